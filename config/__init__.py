@@ -1,0 +1,482 @@
+"""Configuration of aerosonde-ftc: one TOML schema shared by the simulator and the service.
+
+Installed as the package ``ftc_config`` (source directory ``config/``). The packaged
+``default.toml`` holds every model matrix and tuning parameter; a user file is laid over it and
+needs only the keys it changes. Every section is a frozen dataclass; :func:`load` validates types,
+shapes, ranges and finiteness and raises :class:`ConfigError` naming the offending key.
+
+Both ``sim_bridge`` and ``ftc_service`` read this schema; neither imports the other.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["ConfigError", "Config", "load", "load_dict", "default_path", "parse_fault_spec",
+           "FaultSpec", "FAULT_KINDS", "ACTUATORS"]
+
+ACTUATORS = ("aileron", "rudder")
+FAULT_KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss")
+
+
+class ConfigError(ValueError):
+    """Bad configuration; the message starts with the dotted key at fault."""
+
+
+Matrix = tuple[tuple[float, ...], ...]
+Vector = tuple[float, ...]
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"config key {key}: {msg}")
+
+
+# ----------------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class ModelConfig:
+    """Continuous LTI model xdot = A x + B u + E n1, y = C x + D u (thesis eqs. 3.13-3.14)."""
+    A: Matrix
+    B: Matrix
+    C: Matrix
+    E: Matrix
+    D: Matrix | None = None
+    initial_state: Vector = ()
+
+    @property
+    def n(self) -> int:
+        return len(self.A)
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C, D, E) as float arrays; D defaults to zeros."""
+        A, B, C, E = (np.array(m, dtype=float) for m in (self.A, self.B, self.C, self.E))
+        D = np.zeros((C.shape[0], B.shape[1])) if self.D is None else np.array(self.D, float)
+        return A, B, C, D, E
+
+    def validate(self, key: str) -> None:
+        A, B, C, D, E = self.arrays()
+        n = A.shape[0]
+        _check(A.shape == (n, n), f"{key}.A", f"must be square, got {A.shape}")
+        _check(B.shape[0] == n and B.shape[1] == 2, f"{key}.B",
+               f"must be {n}x2 (aileron, rudder), got {B.shape}")
+        _check(C.shape[1] == n, f"{key}.C", f"must have {n} columns, got {C.shape}")
+        _check(E.shape[0] == n, f"{key}.E", f"must have {n} rows, got {E.shape}")
+        _check(D.shape == (C.shape[0], B.shape[1]), f"{key}.D", f"must be {C.shape[0]}x2")
+        _check(len(self.initial_state) in (0, n), f"{key}.initial_state", f"must have {n} entries")
+
+
+@dataclass(frozen=True)
+class ActuatorConfig:
+    limit_rad: Vector = (0.35, 0.35)
+    rate_limit_rad_s: Vector = (0.0, 0.0)
+
+    def validate(self, key: str) -> None:
+        _check(len(self.limit_rad) == 2 and all(v > 0 for v in self.limit_rad),
+               f"{key}.limit_rad", "must be two positive deflection limits (rad)")
+        _check(len(self.rate_limit_rad_s) == 2 and all(v >= 0 for v in self.rate_limit_rad_s),
+               f"{key}.rate_limit_rad_s", "must be two non-negative rates (rad/s; 0 = none)")
+
+
+@dataclass(frozen=True)
+class DisturbancePreset:
+    psd: Vector
+
+
+@dataclass(frozen=True)
+class DisturbanceConfig:
+    """Band-limited white disturbance: held over each period T with variance psd / T."""
+    preset: str = "default"
+    presets: dict[str, DisturbancePreset] = field(default_factory=dict)
+
+    @property
+    def psd(self) -> np.ndarray:
+        """Continuous-time intensity of n1 (two-sided PSD, unit^2 s) of the chosen preset."""
+        return np.array(self.presets[self.preset].psd, dtype=float)
+
+    def validate(self, key: str) -> None:
+        _check(self.preset in self.presets, f"{key}.preset",
+               f"unknown preset {self.preset!r}; known: {sorted(self.presets)}")
+        for name, p in self.presets.items():
+            _check(all(v >= 0 for v in p.psd), f"{key}.presets.{name}.psd", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class SensorNoiseConfig:
+    std: Vector = (0.005, 0.005, 0.005, 0.002, 0.002)
+    floor: Vector = (1e-5,) * 5
+
+    def validate(self, key: str) -> None:
+        _check(all(v >= 0 for v in self.std), f"{key}.std", "must be >= 0")
+        _check(all(v > 0 for v in self.floor), f"{key}.floor", "must be > 0")
+        _check(len(self.std) == len(self.floor), f"{key}.floor", "must match std in length")
+
+    def design_std(self) -> np.ndarray:
+        """Std the detector assumes: max(std, floor) per output."""
+        return np.maximum(np.array(self.std, float), np.array(self.floor, float))
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    system_id: int = 1
+    vehicle_component: int = 1
+    service_component: int = 191
+    heartbeat_hz: float = 1.0
+
+    def validate(self, key: str) -> None:
+        _check(1 <= self.system_id <= 255, f"{key}.system_id", "must be in 1..255")
+        _check(self.heartbeat_hz > 0, f"{key}.heartbeat_hz", "must be > 0")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    rate_hz: float = 100.0
+    physics_substeps: int = 10
+    command_timeout_s: float = 0.5
+    failsafe: str = "neutral"
+    allow_fault_injection: bool = True
+    lockstep_wait_log_s: float = 2.0
+    seed: int = 0
+    faults: tuple[str, ...] = ()
+
+    def validate(self, key: str) -> None:
+        _check(0 < self.rate_hz <= 10000, f"{key}.rate_hz", "must be in (0, 10000] Hz")
+        _check(self.physics_substeps >= 1, f"{key}.physics_substeps", "must be >= 1")
+        _check(self.command_timeout_s > 0, f"{key}.command_timeout_s", "must be > 0")
+        _check(self.failsafe in ("neutral", "hold"), f"{key}.failsafe",
+               "must be 'neutral' or 'hold'")
+        for i, spec in enumerate(self.faults):
+            try:
+                parse_fault_spec(spec)
+            except ValueError as exc:
+                raise ConfigError(f"config key {key}.faults[{i}]: {exc}") from None
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    rate_hz: float = 0.0
+    link_loss_periods: int = 25
+    max_predicted_periods: int = 5
+    status_hz: float = 10.0
+    alert_history: int = 50
+
+    def validate(self, key: str) -> None:
+        _check(self.rate_hz >= 0, f"{key}.rate_hz", "must be >= 0 (0 = from telemetry)")
+        _check(self.link_loss_periods >= 2, f"{key}.link_loss_periods", "must be >= 2")
+        _check(self.max_predicted_periods >= 0, f"{key}.max_predicted_periods", "must be >= 0")
+        _check(self.status_hz > 0, f"{key}.status_hz", "must be > 0")
+        _check(self.alert_history >= 1, f"{key}.alert_history", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class ZenohConfig:
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
+    connect: tuple[str, ...] = ()
+    key_prefix: str = "ftc"
+
+    def validate(self, key: str) -> None:
+        _check(bool(self.key_prefix) and "*" not in self.key_prefix, f"{key}.key_prefix",
+               "must be a non-empty key without wildcards")
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    eigenvalues: Vector = (-11.5397, -19.4274, -2.0692, -0.9755, -0.4240)
+
+    def validate(self, key: str) -> None:
+        _check(all(v < 0 for v in self.eigenvalues), f"{key}.eigenvalues",
+               "must all be negative (stable observer, rad/s)")
+        _check(len(set(self.eigenvalues)) == len(self.eigenvalues), f"{key}.eigenvalues",
+               "must be distinct")
+
+
+@dataclass(frozen=True)
+class SprtConfig:
+    alpha: float = 1e-9
+    beta: float = 1e-3
+    shift_sigma: float = 8.0
+    clear_samples: int = 25
+
+    def validate(self, key: str) -> None:
+        _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
+        _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")
+        _check(self.shift_sigma > 0, f"{key}.shift_sigma", "must be > 0")
+        _check(self.clear_samples >= 1, f"{key}.clear_samples", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class IsolationConfig:
+    window_samples: int = 30
+    min_samples: int = 3
+    ambiguity_ratio: float = 1.5
+
+    def validate(self, key: str) -> None:
+        _check(self.window_samples >= 2, f"{key}.window_samples", "must be >= 2")
+        _check(1 <= self.min_samples <= self.window_samples, f"{key}.min_samples",
+               "must be in 1..window_samples")
+        _check(self.ambiguity_ratio >= 1, f"{key}.ambiguity_ratio", "must be >= 1")
+
+
+@dataclass(frozen=True)
+class LqrConfig:
+    state_max: Vector = (2.0, 0.5, 0.5, 0.05, 0.1)
+    input_max: Vector = (0.35, 0.35)
+
+    def validate(self, key: str) -> None:
+        _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")
+        _check(len(self.input_max) == 2 and all(v > 0 for v in self.input_max),
+               f"{key}.input_max", "must be two values > 0")
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    bias_psd: float = 1e-2
+    drift_psd: float = 1.0
+    pulse_psd: float = 1e2
+
+    def validate(self, key: str) -> None:
+        for name in ("bias_psd", "drift_psd", "pulse_psd"):
+            _check(getattr(self, name) > 0, f"{key}.{name}", "must be > 0")
+
+
+MODEL_NAMES = ("nominal",) + tuple(f"{a}_{k}" for a in ACTUATORS
+                                   for k in ("bias", "drift", "pulse", "stuck"))
+
+
+@dataclass(frozen=True)
+class MmstConfig:
+    a: float = 1.0
+    b: float = 1.0
+    forgetting: float = 5.0
+    dwell_s: float = 0.2
+    hysteresis: float = 0.1
+    bumpless_tau_s: float = 0.05
+    models: tuple[str, ...] = MODEL_NAMES
+
+    def validate(self, key: str) -> None:
+        _check(self.a >= 0 and self.b > 0 and self.forgetting > 0, key,
+               "need a >= 0, b > 0, forgetting > 0 (thesis section 8.3.2)")
+        _check(self.dwell_s >= 0 and 0 <= self.hysteresis < 1 and self.bumpless_tau_s >= 0,
+               key, "need dwell_s >= 0, 0 <= hysteresis < 1, bumpless_tau_s >= 0")
+        _check(bool(self.models) and self.models[0] == "nominal", f"{key}.models",
+               "must start with 'nominal'")
+        for m in self.models:
+            _check(m in MODEL_NAMES, f"{key}.models", f"unknown model {m!r}; known: {MODEL_NAMES}")
+
+
+@dataclass(frozen=True)
+class Config:
+    model: ModelConfig
+    actuators: ActuatorConfig
+    disturbance: DisturbanceConfig
+    sensor_noise: SensorNoiseConfig
+    mavlink: MavlinkConfig
+    sim: SimConfig
+    service: ServiceConfig
+    zenoh: ZenohConfig
+    observer: ObserverConfig
+    sprt: SprtConfig
+    isolation: IsolationConfig
+    lqr: LqrConfig
+    kalman: KalmanConfig
+    mmst: MmstConfig
+    source: str = "<default>"
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            section = getattr(self, f.name)
+            if hasattr(section, "validate"):
+                section.validate(f.name)
+        n = self.model.n
+        m = len(self.model.C)
+        _check(len(self.sensor_noise.std) == m, "sensor_noise.std", f"must have {m} entries")
+        _check(len(self.observer.eigenvalues) == n, "observer.eigenvalues",
+               f"must have {n} entries")
+        _check(len(self.lqr.state_max) == n, "lqr.state_max", f"must have {n} entries")
+        for name, p in self.disturbance.presets.items():
+            _check(len(p.psd) == len(self.model.E[0]), f"disturbance.presets.{name}.psd",
+                   f"must have {len(self.model.E[0])} entries (columns of E)")
+
+    def replace(self, **sections: Any) -> "Config":
+        """A copy with some sections replaced, e.g. ``cfg.replace(sim=...)``; re-validated."""
+        new = dataclasses.replace(self, **sections)
+        new.validate()
+        return new
+
+
+# ------------------------------------------------------------------------------- conversion
+def _convert(value: Any, tp: Any, key: str) -> Any:
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (types.UnionType, typing.Union):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _convert(value, inner[0], key)
+    if tp is float:
+        _check(isinstance(value, (int, float)) and not isinstance(value, bool), key,
+               f"expected a number, got {value!r}")
+        _check(math.isfinite(value), key, f"must be finite, got {value!r}")
+        return float(value)
+    if tp is int:
+        _check(isinstance(value, int) and not isinstance(value, bool), key,
+               f"expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        _check(isinstance(value, bool), key, f"expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        _check(isinstance(value, str), key, f"expected a string, got {value!r}")
+        return value
+    if origin is tuple:
+        _check(isinstance(value, list), key, f"expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{key}[{i}]") for i, v in enumerate(value))
+        raise TypeError(tp)
+    if origin is dict:
+        _check(isinstance(value, dict), key, f"expected a table, got {value!r}")
+        return {k: _convert(v, args[1], f"{key}.{k}") for k, v in value.items()}
+    if dataclasses.is_dataclass(tp):
+        _check(isinstance(value, dict), key, f"expected a table, got {value!r}")
+        hints = typing.get_type_hints(tp)
+        names = {f.name for f in dataclasses.fields(tp)}
+        for k in value:
+            _check(k in names, f"{key}.{k}" if key else k, "unknown key")
+        kwargs = {}
+        for f in dataclasses.fields(tp):
+            sub = f"{key}.{f.name}" if key else f.name
+            if f.name in value:
+                kwargs[f.name] = _convert(value[f.name], hints[f.name], sub)
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"config key {sub}: missing")
+        return tp(**kwargs)
+    raise TypeError(f"unsupported schema type {tp!r}")
+
+
+def _merge(base: dict, over: dict, key: str = "") -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        sub = f"{key}.{k}" if key else k
+        if isinstance(v, dict) and isinstance(base.get(k), dict) and not sub.startswith(
+                "disturbance.presets."):
+            out[k] = _merge(base[k], v, sub)
+        else:
+            out[k] = v
+    return out
+
+
+def default_path() -> Path:
+    """Path of the packaged default configuration."""
+    return Path(str(resources.files("ftc_config").joinpath("default.toml")))
+
+
+def _read(path: Path) -> dict:
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path}: not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path}: not valid TOML: {exc}") from None
+
+
+def load_dict(data: dict, source: str = "<dict>", base: dict | None = None) -> Config:
+    """Build a validated :class:`Config` from a TOML-shaped dict laid over ``base`` (defaults)."""
+    merged = _merge(_read(default_path()) if base is None else base, data)
+    merged.pop("source", None)
+    cfg = _convert(merged, Config, "")
+    cfg = dataclasses.replace(cfg, source=source)
+    cfg.validate()
+    return cfg
+
+
+def load(path: str | Path | None = None, overrides: dict | None = None) -> Config:
+    """Load the packaged defaults, lay the file at ``path`` (if any) and ``overrides`` over them.
+
+    Raises :class:`ConfigError` with a one-line message naming the bad key.
+    """
+    data: dict = {}
+    source = "<default>"
+    if path is not None:
+        data = _read(Path(path))
+        source = str(path)
+    if overrides:
+        data = _merge(data, overrides)
+    return load_dict(data, source=source)
+
+
+# ------------------------------------------------------------------------------ fault grammar
+_FAULT_KEYS = {
+    "abrupt": {"magnitude": 0.3},
+    "incipient": {"rate": 1.0},
+    "intermittent": {"amplitude": 1.0, "period": 2.0, "width": 0.08},
+    "stuck": {},
+    "float": {},
+    "loss": {"factor": 0.5},
+}
+
+
+@dataclass(frozen=True)
+class FaultSpec:
+    """One actuator fault: ``ACTUATOR:KIND@T[:key=value,...]`` (INTERFACES.md)."""
+    actuator: str
+    kind: str
+    onset_s: float
+    params: tuple[tuple[str, float], ...] = ()
+
+    def param(self, name: str) -> float:
+        return dict(self.params)[name]
+
+    @property
+    def actuator_index(self) -> int:
+        return ACTUATORS.index(self.actuator)
+
+
+def parse_fault_spec(spec: str) -> FaultSpec:
+    """Parse the ``--fault`` grammar, filling defaults; raise ValueError with a clear message."""
+    try:
+        head, _, rest = spec.partition("@")
+        actuator, _, kind = head.partition(":")
+        onset_txt, _, kv = rest.partition(":")
+    except AttributeError:
+        raise ValueError(f"fault spec must be a string, got {spec!r}") from None
+    if actuator not in ACTUATORS:
+        raise ValueError(f"fault spec {spec!r}: actuator must be one of {ACTUATORS}")
+    if kind not in _FAULT_KEYS:
+        raise ValueError(f"fault spec {spec!r}: kind must be one of {FAULT_KINDS}")
+    if not onset_txt:
+        raise ValueError(f"fault spec {spec!r}: missing onset time '@T'")
+    try:
+        onset = float(onset_txt)
+    except ValueError:
+        raise ValueError(f"fault spec {spec!r}: onset {onset_txt!r} is not a number") from None
+    if not math.isfinite(onset) or onset < 0:
+        raise ValueError(f"fault spec {spec!r}: onset must be a finite time >= 0 s")
+    params = dict(_FAULT_KEYS[kind])
+    if kv:
+        for item in kv.split(","):
+            k, eq, v = item.partition("=")
+            k = k.strip()
+            if not eq or k not in params:
+                raise ValueError(f"fault spec {spec!r}: {kind} takes keys {sorted(params) or 'none'}"
+                                 f", got {item!r}")
+            try:
+                val = float(v)
+            except ValueError:
+                raise ValueError(f"fault spec {spec!r}: {k}={v!r} is not a number") from None
+            if not math.isfinite(val):
+                raise ValueError(f"fault spec {spec!r}: {k} must be finite")
+            params[k] = val
+    if kind == "intermittent" and not (0 < params["width"] < params["period"]):
+        raise ValueError(f"fault spec {spec!r}: need 0 < width < period")
+    if kind == "loss" and not (0 <= params["factor"] <= 1):
+        raise ValueError(f"fault spec {spec!r}: factor must be in [0, 1]")
+    return FaultSpec(actuator, kind, onset, tuple(sorted(params.items())))
