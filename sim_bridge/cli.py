@@ -1,0 +1,136 @@
+"""``ftc-sim``: command line of the bundled Aerosonde lateral simulator (INTERFACES.md)."""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import sys
+
+__all__ = ["main", "build_parser", "parse_options"]
+
+DEFAULT_URL = "udpout:127.0.0.1:14540"
+
+
+class _OneLineParser(argparse.ArgumentParser):
+    """argparse that reports bad input as one line naming the flag, exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+class UsageError(Exception):
+    pass
+
+
+def _positive_float(flag: str):
+    def conv(txt: str) -> float:
+        try:
+            v = float(txt)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{txt!r} is not a number") from None
+        if not math.isfinite(v) or v <= 0:
+            raise argparse.ArgumentTypeError(f"{txt!r}: must be a finite number > 0")
+        return v
+    conv.__name__ = flag
+    return conv
+
+
+def _seed(txt: str) -> int:
+    try:
+        v = int(txt)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{txt!r} is not an integer") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{txt!r}: must be >= 0")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _OneLineParser(
+        prog="ftc-sim",
+        description="SITL-style Aerosonde lateral simulator speaking MAVLink 2 over UDP.")
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="TOML configuration laid over the packaged default.toml")
+    p.add_argument("--mavlink", metavar="URL", default=DEFAULT_URL,
+                   help=f"udpout:HOST:PORT or udpin:HOST:PORT (default {DEFAULT_URL})")
+    p.add_argument("--rate", metavar="HZ", type=_positive_float("rate"), default=None,
+                   help="telemetry rate in Hz (default: config sim.rate_hz, 100)")
+    p.add_argument("--duration", metavar="S", type=_positive_float("duration"), default=None,
+                   help="stop after S seconds of simulated time (default: run until signalled)")
+    p.add_argument("--seed", metavar="N", type=_seed, default=None,
+                   help="random seed (default: config sim.seed)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="advance one period per command answering the last sample")
+    p.add_argument("--no-noise", action="store_true",
+                   help="disturbance and sensor noise off")
+    p.add_argument("--fault", metavar="SPEC", action="append", default=[],
+                   help="ACTUATOR:KIND@T[:key=value,...], repeatable")
+    p.add_argument("--tlog", metavar="FILE", default=None,
+                   help="record every MAVLink packet in and out (pymavlink tlog)")
+    p.add_argument("--truth", metavar="FILE", default=None,
+                   help="write ground truth CSV (time, states, commands, deflections, faults)")
+    p.add_argument("--log-level", default="INFO",
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="logging level (INFO)")
+    return p
+
+
+def parse_options(argv):
+    """(cfg, SimOptions, args) from the command line; raises UsageError with a one-line text."""
+    from ftc_config import ConfigError, load, parse_fault_spec
+
+    from .link import parse_url
+    from .sim import SimOptions
+
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = load(args.config)
+    except ConfigError as exc:
+        raise UsageError(f"--config: {exc}") from None
+    try:
+        parse_url(args.mavlink)
+    except ValueError as exc:
+        raise UsageError(f"argument --mavlink: {exc}") from None
+    faults = []
+    for spec in args.fault:
+        try:
+            faults.append(parse_fault_spec(spec))
+        except ValueError as exc:
+            raise UsageError(f"argument --fault: {exc}") from None
+    rate = args.rate if args.rate is not None else cfg.sim.rate_hz
+    if rate > 10000:
+        raise UsageError(f"argument --rate: {rate:g} Hz is above the 10000 Hz maximum")
+    for flag in ("tlog", "truth"):
+        path = getattr(args, flag)
+        if path is not None:
+            try:
+                open(path, "ab").close()
+            except OSError as exc:
+                raise UsageError(f"argument --{flag}: cannot write {path!r}: "
+                                 f"{exc.strerror}") from None
+    opts = SimOptions(
+        mavlink=args.mavlink, rate_hz=float(rate), duration=args.duration,
+        seed=cfg.sim.seed if args.seed is None else args.seed, lockstep=args.lockstep,
+        noise=not args.no_noise, faults=tuple(faults), tlog=args.tlog, truth=args.truth)
+    return cfg, opts, args
+
+
+def main(argv=None) -> int:
+    try:
+        cfg, opts, args = parse_options(sys.argv[1:] if argv is None else argv)
+    except UsageError as exc:
+        print(f"ftc-sim: error: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from .sim import format_summary, run_simulator
+    try:
+        summary = run_simulator(cfg, opts, install_signals=True)
+    except OSError as exc:
+        print(f"ftc-sim: error: --mavlink {opts.mavlink}: {exc}", file=sys.stderr)
+        return 1
+    print(format_summary(summary), flush=True)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

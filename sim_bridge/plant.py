@@ -1,0 +1,118 @@
+"""The Aerosonde lateral plant: exact zero-order-hold discretisation, pure and batchable.
+
+Continuous model (from ``[model]``)::
+
+    xdot = A x + B delta + E n1,     y = C x + D delta + v
+
+Between physics sub-steps (h = T / physics_substeps, T the telemetry period) the surface
+deflection ``delta`` and the disturbance ``n1`` are constant, so the exact solution is
+
+    x(t + h) = Ad x(t) + Bd delta + Ed n1,   [Ad Bd Ed] = top rows of expm([[A B E], [0 0 0]] h)
+
+The disturbance is band-limited white noise of two-sided intensity ``psd``: held constant over
+each telemetry period and drawn N(0, psd / T) per component (docs/DESIGN.md). Sensor noise
+v ~ N(0, diag(std^2)) is added per sample. All randomness comes from one seeded
+``numpy.random.Generator`` used in a fixed order (sensor noise of sample k, then the disturbance of
+period k), so a run is bit-for-bit reproducible for a seed.
+
+Every function takes states with any leading batch shape ``(..., n)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+__all__ = ["zoh", "Plant", "wrap_pi"]
+
+
+def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of (A, [B E]) at step h: (Ad, Bd, Ed)."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float)
+    E = np.asarray(E, float)
+    n, m, q = A.shape[0], B.shape[1], E.shape[1]
+    M = np.zeros((n + m + q, n + m + q))
+    M[:n, :n] = A
+    M[:n, n:n + m] = B
+    M[:n, n + m:] = E
+    Phi = expm(M * h)
+    return Phi[:n, :n].copy(), Phi[:n, n:n + m].copy(), Phi[:n, n + m:].copy()
+
+
+def wrap_pi(a):
+    """Wrap an angle (array or float) to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@dataclass
+class Plant:
+    """Discretised plant plus its noise sources.
+
+    ``rate_hz`` is the telemetry rate (disturbance hold period T = 1 / rate_hz) and ``substeps``
+    the number of physics steps per period.
+    """
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    E: np.ndarray
+    rate_hz: float
+    substeps: int
+    psd: np.ndarray
+    sensor_std: np.ndarray
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.A, self.B, self.C, self.D, self.E = (np.asarray(m, float) for m in
+                                                  (self.A, self.B, self.C, self.D, self.E))
+        self.psd = np.asarray(self.psd, float)
+        self.sensor_std = np.asarray(self.sensor_std, float)
+        self.T = 1.0 / float(self.rate_hz)
+        self.h = self.T / int(self.substeps)
+        self.Ad, self.Bd, self.Ed = zoh(self.A, self.B, self.E, self.h)
+        self.dist_std = np.sqrt(self.psd / self.T)
+        self.rng = np.random.default_rng(self.seed)
+        self._dist_on = bool(np.any(self.dist_std > 0))
+        self._noise_on = bool(np.any(self.sensor_std > 0))
+
+    @classmethod
+    def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True) -> "Plant":
+        A, B, C, D, E = cfg.model.arrays()
+        psd = cfg.disturbance.psd if noise else np.zeros(E.shape[1])
+        std = np.array(cfg.sensor_noise.std, float) if noise else np.zeros(C.shape[0])
+        return cls(A, B, C, D, E, rate_hz, cfg.sim.physics_substeps, psd, std, seed)
+
+    @property
+    def n(self) -> int:
+        return self.A.shape[0]
+
+    # ------------------------------------------------------------------------ randomness
+    def draw_disturbance(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """n1 for one telemetry period, shape batch + (q,), variance psd / T."""
+        q = self.E.shape[1]
+        if not self._dist_on:
+            return np.zeros(batch + (q,))
+        return self.rng.standard_normal(batch + (q,)) * self.dist_std
+
+    def draw_sensor_noise(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        p = self.C.shape[0]
+        if not self._noise_on:
+            return np.zeros(batch + (p,))
+        return self.rng.standard_normal(batch + (p,)) * self.sensor_std
+
+    # ------------------------------------------------------------------------ dynamics
+    def step(self, x: np.ndarray, delta: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """One physics sub-step of length h: x, delta, d with leading batch shape."""
+        return x @ self.Ad.T + delta @ self.Bd.T + d @ self.Ed.T
+
+    def output(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Noise-free output C x + D delta."""
+        return x @ self.C.T + delta @ self.D.T
+
+    def measure(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        """Measured output y = C x + D delta + v (draws sensor noise)."""
+        y = self.output(x, delta)
+        return y + self.draw_sensor_noise(y.shape[:-1])
