@@ -1,0 +1,259 @@
+"""Zenoh side of the service: status, alerts, the ``state`` queryable and the ``alive`` token.
+
+Key space (INTERFACES.md), ``<p>`` the key prefix (default ``ftc``), ``<id>`` the vehicle id:
+
+- ``<p>/<id>/status``  JSON, periodic, congestion control DROP (a slow subscriber loses samples)
+- ``<p>/<id>/alert``   JSON, one sample per event, reliable, congestion control BLOCK, high
+  priority, in ``seq`` order
+- ``<p>/<id>/state``   queryable: latest status + configuration summary + last N alerts
+- ``<p>/<id>/alive``   liveliness token held while the service runs
+
+Nothing here runs on the tick path. :meth:`Bus.publish_alert` and :meth:`Bus.publish_status`
+only hand the payload to a dedicated publisher thread (an O(1) queue append and an event set);
+the thread does the JSON encoding and the Zenoh calls, so a stalled network or subscriber can
+delay only that thread. Alerts go through a bounded but large FIFO drained by that single thread,
+so they leave in ``seq`` order and, with BLOCK congestion control, are never dropped by Zenoh.
+
+Open the session (:meth:`Bus.open`) in the process that uses it, after any fork; always
+:meth:`Bus.close` it (processes with a live session and callback subscribers can hang at exit).
+"""
+from __future__ import annotations
+
+import collections
+import json
+import logging
+import math
+import threading
+import time
+from typing import Any, Callable, Iterable
+
+import zenoh
+
+__all__ = ["Bus", "BusError", "zenoh_config", "check_endpoint", "json_default"]
+
+log = logging.getLogger("ftc_service.bus")
+
+ALERT_QUEUE_MAX = 100_000
+
+
+class BusError(RuntimeError):
+    """The Zenoh session could not be opened (message names the flag or key)."""
+
+
+def check_endpoint(ep: str) -> str:
+    """Light syntax check of a Zenoh endpoint ``proto/address`` (e.g. ``tcp/127.0.0.1:7447``)."""
+    proto, sep, addr = ep.partition("/")
+    if not sep or not proto or not addr or any(c.isspace() for c in ep):
+        raise ValueError(f"expected a Zenoh endpoint like tcp/127.0.0.1:7447, got {ep!r}")
+    return ep
+
+
+def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> "zenoh.Config":
+    """A Zenoh config: ``mode`` peer or client, explicit endpoints, multicast scouting off."""
+    conf = zenoh.Config()
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return conf
+
+
+def json_default(o: Any) -> Any:
+    """JSON fallback for numpy scalars/arrays (``tolist``) and other odd types."""
+    if hasattr(o, "tolist"):
+        return o.tolist()
+    if hasattr(o, "item"):
+        return o.item()
+    return str(o)
+
+
+def _finite(o: Any) -> Any:
+    """Replace non-finite floats by None so the payload is strict JSON."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    return o
+
+
+def dumps(obj: Any) -> str:
+    return json.dumps(_finite(obj), default=json_default, separators=(",", ":"),
+                      allow_nan=False)
+
+
+class Bus:
+    """One Zenoh session in peer mode publishing one vehicle's status and alerts."""
+
+    def __init__(self, vehicle: str, listen: Iterable[str] = ("tcp/127.0.0.1:7447",),
+                 connect: Iterable[str] = (), key_prefix: str = "ftc", alert_history: int = 50):
+        self.vehicle = vehicle
+        self.listen = list(listen)
+        self.connect = list(connect)
+        self.base = f"{key_prefix}/{vehicle}"
+        self.session: zenoh.Session | None = None
+        self._alerts: collections.deque[dict] = collections.deque()
+        self._history: collections.deque[dict] = collections.deque(maxlen=alert_history)
+        self._status: dict | None = None
+        self._status_new = False
+        self._summary: dict = {}
+        self._lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = False
+        self._thread: threading.Thread | None = None
+        self._entities: list[Any] = []
+        self._token = None
+        self.stats = collections.Counter()
+
+    # ------------------------------------------------------------------ life cycle
+    def open(self) -> "Bus":
+        conf = zenoh_config("peer", self.listen, self.connect)
+        try:
+            self.session = zenoh.open(conf)
+        except Exception as exc:  # zenoh.ZError: bad endpoint, port in use, ...
+            what = f"--zenoh-listen {','.join(self.listen)}"
+            if self.connect:
+                what += f" / --zenoh-connect {','.join(self.connect)}"
+            raise BusError(f"{what}: cannot open the Zenoh session: {exc}".replace("\n", " ")) \
+                from None
+        try:
+            s = self.session
+            enc = zenoh.Encoding.APPLICATION_JSON
+            self._status_pub = s.declare_publisher(
+                f"{self.base}/status", encoding=enc,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.DATA, reliability=zenoh.Reliability.BEST_EFFORT)
+            self._alert_pub = s.declare_publisher(
+                f"{self.base}/alert", encoding=enc,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.INTERACTIVE_HIGH, reliability=zenoh.Reliability.RELIABLE)
+            self._queryable = s.declare_queryable(f"{self.base}/state", self._on_query)
+            self._token = s.liveliness().declare_token(f"{self.base}/alive")
+            self._entities = [self._status_pub, self._alert_pub, self._queryable]
+        except Exception:
+            self.close()
+            raise
+        self._thread = threading.Thread(target=self._run, name="ftc-bus", daemon=True)
+        self._thread.start()
+        log.info("Zenoh session %s: peer, listening on %s%s; keys %s/{status,alert,state,alive}",
+                 self.session.zid(), self.listen,
+                 f", connecting to {self.connect}" if self.connect else "", self.base)
+        return self
+
+    def close(self, drain_timeout_s: float = 2.0) -> None:
+        """Publish the alerts still queued (bounded wait), then undeclare and close the session."""
+        if self._thread is not None:
+            deadline = time.monotonic() + drain_timeout_s
+            while self._alerts and time.monotonic() < deadline and self._thread.is_alive():
+                self._wake.set()
+                time.sleep(0.005)
+            self._stop = True
+            self._wake.set()
+            self._thread.join(timeout=drain_timeout_s)
+            self._thread = None
+            if self._alerts:
+                log.warning("%d alerts were still queued at shutdown", len(self._alerts))
+        session, self.session = self.session, None
+        if session is None:
+            return
+        for ent in [self._token] + self._entities[::-1]:
+            if ent is None:
+                continue
+            try:
+                ent.undeclare()
+            except Exception as exc:  # already gone
+                log.debug("undeclare: %r", exc)
+        self._token = None
+        self._entities = []
+        try:
+            session.close()
+        except Exception as exc:
+            log.debug("session close: %r", exc)
+
+    def __enter__(self) -> "Bus":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ tick-side API
+    def publish_alert(self, alert: dict) -> bool:
+        """Queue an alert (O(1), never blocks). False only if the huge queue is full."""
+        with self._lock:
+            self._history.append(alert)
+            if len(self._alerts) >= ALERT_QUEUE_MAX:
+                self.stats["alerts_overflow"] += 1
+                return False
+            self._alerts.append(alert)
+        self._wake.set()
+        return True
+
+    def publish_status(self, status: dict) -> None:
+        """Offer the latest status; the thread publishes the newest one (older are superseded)."""
+        with self._lock:
+            self._status = status
+            self._status_new = True
+        self._wake.set()
+
+    def set_summary(self, summary: dict) -> None:
+        with self._lock:
+            self._summary = dict(summary)
+
+    # ------------------------------------------------------------------ publisher thread
+    def _run(self) -> None:
+        while True:
+            self._wake.wait(0.2)
+            self._wake.clear()
+            while True:
+                with self._lock:
+                    alert = self._alerts[0] if self._alerts else None
+                if alert is None:
+                    break
+                try:
+                    self._alert_pub.put(dumps(alert))
+                    self.stats["alerts_sent"] += 1
+                except Exception as exc:
+                    self.stats["alert_errors"] += 1
+                    log.error("alert publish failed (will retry): %r", exc)
+                    if self._stop:
+                        return
+                    time.sleep(0.05)
+                    continue
+                with self._lock:
+                    self._alerts.popleft()
+            with self._lock:
+                status = self._status if self._status_new else None
+                self._status_new = False
+            if status is not None:
+                try:
+                    self._status_pub.put(dumps(status))
+                    self.stats["status_sent"] += 1
+                except Exception as exc:
+                    self.stats["status_errors"] += 1
+                    log.debug("status publish failed: %r", exc)
+            if self._stop:
+                return
+
+    def _on_query(self, query: "zenoh.Query") -> None:
+        with self._lock:
+            reply = {"vehicle": self.vehicle, "status": self._status, "config": self._summary,
+                     "alerts": list(self._history)}
+        try:
+            query.reply(f"{self.base}/state", dumps(reply),
+                        encoding=zenoh.Encoding.APPLICATION_JSON)
+            self.stats["queries"] += 1
+        except Exception as exc:
+            log.warning("state query reply failed: %r", exc)
+
+    # ------------------------------------------------------------------ introspection
+    @property
+    def alert_history(self) -> list[dict]:
+        with self._lock:
+            return list(self._history)
+
+    def pending_alerts(self) -> int:
+        return len(self._alerts)
+
+
+StatusSource = Callable[[], dict]

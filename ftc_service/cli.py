@@ -1,0 +1,157 @@
+"""``ftc-service``: the FTC supervisory service (flags in INTERFACES.md).
+
+    ftc-service [--config FILE] [--mavlink URL] [--vehicle ID] [--zenoh-listen EP]
+                [--zenoh-connect EP ...] [--duration S] [--lockstep]
+
+Bad input exits with status 2 and one line naming the flag or config key.
+"""
+from __future__ import annotations
+
+import os
+
+# The core's matrices are tiny: BLAS worker threads only add jitter to the tick (and compete
+# with the Zenoh threads on small machines). Must be set before numpy is first imported.
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse
+import asyncio
+import logging
+import logging.handlers
+import math
+import queue
+import re
+import signal
+import sys
+
+import ftc_config
+
+__all__ = ["main", "build_parser", "setup_logging", "OneLineParser", "check_vehicle"]
+
+PROG = "ftc-service"
+VEHICLE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse that reports bad input as one line (``prog: error: ...``) and exits 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def positive_seconds(txt: str) -> float:
+    try:
+        v = float(txt)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{txt!r} is not a number of seconds") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {txt!r}")
+    return v
+
+
+def check_vehicle(txt: str) -> str:
+    if not VEHICLE_RE.match(txt):
+        raise argparse.ArgumentTypeError(
+            f"{txt!r} is not a valid vehicle id (letters, digits, '_', '-', '.')")
+    return txt
+
+
+def _url(txt: str):
+    from .link import parse_url
+    try:
+        return parse_url(txt)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _endpoint(txt: str) -> str:
+    from .bus import check_endpoint
+    try:
+        return check_endpoint(txt)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog=PROG, description="Fault-tolerant flight-control supervisor: MAVLink "
+                      "telemetry in, surface commands out, status and alerts on Zenoh.")
+    p.add_argument("--config", metavar="FILE", help="TOML laid over the packaged defaults")
+    p.add_argument("--mavlink", metavar="URL", type=_url, default=_url("udpin:127.0.0.1:14540"),
+                   help="udpin:HOST:PORT (bind, reply to the sender) or udpout:HOST:PORT "
+                        "(default udpin:127.0.0.1:14540)")
+    p.add_argument("--vehicle", metavar="ID", type=check_vehicle,
+                   help="vehicle id in the Zenoh keys (default uav<system_id>)")
+    p.add_argument("--zenoh-listen", metavar="ENDPOINT", type=_endpoint, action="append",
+                   help="Zenoh endpoint to listen on (default from config zenoh.listen, "
+                        "tcp/127.0.0.1:7447); repeatable")
+    p.add_argument("--zenoh-connect", metavar="ENDPOINT", type=_endpoint, action="append",
+                   help="Zenoh endpoint to connect to; repeatable")
+    p.add_argument("--duration", metavar="S", type=positive_seconds,
+                   help="stop after S seconds of vehicle time")
+    p.add_argument("--lockstep", action="store_true",
+                   help="set flags bit 0 (lockstep) in HIL_ACTUATOR_CONTROLS; hold the sample "
+                        "that arrives while the design is being computed")
+    p.add_argument("--log-level", default="INFO", type=str.upper,
+                   choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="default INFO")
+    return p
+
+
+def setup_logging(level: str, prog: str) -> logging.handlers.QueueListener:
+    """Log through a queue: the loop only enqueues; a listener thread writes stderr."""
+    q: queue.SimpleQueue = queue.SimpleQueue()
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter(f"%(asctime)s {prog} %(levelname)s %(name)s: "
+                                           "%(message)s"))
+    listener = logging.handlers.QueueListener(q, handler)
+    root = logging.getLogger()
+    root.handlers[:] = [logging.handlers.QueueHandler(q)]
+    root.setLevel(level)
+    listener.start()
+    return listener
+
+
+def _sigterm(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = ftc_config.load(args.config)
+    except ftc_config.ConfigError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    vehicle = args.vehicle or f"uav{cfg.mavlink.system_id}"
+    listen = args.zenoh_listen or list(cfg.zenoh.listen)
+    connect = args.zenoh_connect or list(cfg.zenoh.connect)
+
+    # Until the loop installs its own handlers, SIGTERM unwinds through the finally blocks.
+    signal.signal(signal.SIGTERM, _sigterm)
+    listener = setup_logging(args.log_level, PROG)
+    from .bus import Bus, BusError
+    from .service import FatalError, Service
+    bus = Bus(vehicle, listen=listen, connect=connect, key_prefix=cfg.zenoh.key_prefix,
+              alert_history=cfg.service.alert_history)
+    rc = 0
+    try:
+        bus.open()                          # no fork after this point
+        svc = Service(cfg, args.mavlink, vehicle, lockstep=args.lockstep,
+                      duration_s=args.duration, bus=bus)
+        rc = asyncio.run(svc.run())
+    except (BusError, FatalError, ftc_config.ConfigError) as exc:
+        listener.stop()
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        rc = 2
+    except KeyboardInterrupt:
+        rc = 0
+    finally:
+        bus.close()
+        try:
+            listener.stop()
+        except Exception:
+            pass
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

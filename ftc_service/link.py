@@ -1,0 +1,477 @@
+"""MAVLink endpoint of the service: an asyncio ``DatagramProtocol`` over UDP.
+
+pymavlink's ``MAVLink`` object is used as a sans-IO codec: bytes are parsed in
+``datagram_received`` (one parser per peer address, so interleaved streams never corrupt each
+other) and packed messages are handed to the transport. There is no blocking ``recv_match``.
+
+Telemetry arrives as two messages per sample (INTERFACES.md): ATTITUDE (``time_boot_ms``; roll,
+rollspeed, yaw, yawspeed) and AOA_SSA (``time_usec``; SSA in degrees). :class:`Pairer` joins them
+by timestamp into one :class:`Sample` ``y = [beta, p, r, phi, psi_unwrapped]``. When one half is
+missing or late the sample is still emitted (the other half's entries are NaN and flagged), so the
+loop can fill them from the core's prediction instead of stalling.
+
+Every rejected packet is counted by reason (:attr:`MavlinkLink.counters`) and logged through a
+rate-limited logger, so a hostile or broken stream cannot flood the log.
+"""
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere in this process
+
+import asyncio  # noqa: E402
+import logging  # noqa: E402
+import math  # noqa: E402
+import time  # noqa: E402
+from collections import Counter, OrderedDict  # noqa: E402
+from dataclasses import dataclass, field  # noqa: E402
+from typing import Callable  # noqa: E402
+
+import numpy as np  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+
+__all__ = ["LinkURL", "parse_url", "Sample", "Pairer", "MavlinkLink", "RateLimitedLog",
+           "open_link", "Y_NAMES", "mavlink2"]
+
+log = logging.getLogger("ftc_service.link")
+
+Y_NAMES = ("beta", "p", "r", "phi", "psi")
+I_BETA, I_P, I_R, I_PHI, I_PSI = range(5)
+ATT_IDX = (I_P, I_R, I_PHI, I_PSI)          # entries carried by ATTITUDE
+AOA_IDX = (I_BETA,)                          # entries carried by AOA_SSA
+
+# Plausibility bounds on telemetry (beyond them the value is physically meaningless).
+MAX_RATE_RAD_S = 100.0
+MAX_SSA_DEG = 180.0
+ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
+MAX_PARSERS = 64                             # distinct peer addresses remembered
+
+
+# ------------------------------------------------------------------------------------- URLs
+@dataclass(frozen=True)
+class LinkURL:
+    mode: str        # "udpin" (bind, reply to the sender) or "udpout" (send to host:port)
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.mode}:{self.host}:{self.port}"
+
+
+def parse_url(url: str) -> LinkURL:
+    """Parse ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` (pymavlink URL forms); ValueError if bad."""
+    if not isinstance(url, str):
+        raise ValueError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+    mode, sep, rest = url.partition(":")
+    host, sep2, port_txt = rest.rpartition(":")
+    if mode not in ("udpin", "udpout") or not sep or not sep2 or not host:
+        raise ValueError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
+    try:
+        port = int(port_txt)
+    except ValueError:
+        raise ValueError(f"port {port_txt!r} in {url!r} is not a number") from None
+    if not 0 < port < 65536 and not (mode == "udpin" and port == 0):
+        raise ValueError(f"port {port} in {url!r} is out of range 1..65535")
+    return LinkURL(mode, host.strip("[]"), port)
+
+
+# ------------------------------------------------------------------------------ rate-limited log
+class RateLimitedLog:
+    """Counts events by reason; logs the first of each reason, then at most one line per
+    ``interval_s`` with the number suppressed meanwhile."""
+
+    def __init__(self, logger: logging.Logger, interval_s: float = 5.0,
+                 clock: Callable[[], float] = time.monotonic):
+        self.logger = logger
+        self.interval_s = interval_s
+        self.clock = clock
+        self.counts: Counter[str] = Counter()
+        self._last: dict[str, float] = {}
+        self._suppressed: Counter[str] = Counter()
+
+    def __call__(self, reason: str, detail: str = "", level: int = logging.WARNING) -> None:
+        self.counts[reason] += 1
+        now = self.clock()
+        last = self._last.get(reason)
+        if last is not None and now - last < self.interval_s:
+            self._suppressed[reason] += 1
+            return
+        self._last[reason] = now
+        extra = self._suppressed.pop(reason, 0)
+        more = f" (+{extra} more since last report)" if extra else ""
+        self.logger.log(level, "dropped [%s] %s; total %d%s", reason, detail,
+                        self.counts[reason], more)
+
+
+# ----------------------------------------------------------------------------------- samples
+@dataclass
+class Sample:
+    """One telemetry sample: ``y = [beta, p, r, phi, psi_unwrapped]``; NaN where a half is missing."""
+    time_usec: int
+    y: np.ndarray
+    have_att: bool
+    have_aoa: bool
+    arrived: float = 0.0          # loop clock when its first half arrived (s)
+
+    @property
+    def t(self) -> float:
+        return self.time_usec * 1e-6
+
+    @property
+    def complete(self) -> bool:
+        return self.have_att and self.have_aoa
+
+    @property
+    def missing(self) -> np.ndarray:
+        """Boolean mask of entries not measured in this sample."""
+        return np.isnan(self.y)
+
+
+def wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@dataclass
+class _Pending:
+    time_usec: int
+    y: np.ndarray = field(default_factory=lambda: np.full(5, np.nan))
+    have_att: bool = False
+    have_aoa: bool = False
+    arrived: float = 0.0
+    timer: asyncio.TimerHandle | None = None
+
+
+class Pairer:
+    """Join ATTITUDE and AOA_SSA halves into samples by timestamp.
+
+    Two halves belong together when their timestamps differ by at most half a telemetry period
+    (``set_period``; before that 500 us, the resolution of ``time_boot_ms``). A pending half is
+    emitted alone when a newer half arrives or when its partner has not come within
+    ``timeout_s`` of wall time. Halves at or before the last emitted sample (stale or duplicate)
+    are dropped and counted. ``psi`` is unwrapped across samples.
+    """
+
+    def __init__(self, emit: Callable[[Sample], None], drop: Callable[..., None],
+                 loop: asyncio.AbstractEventLoop | None = None, timeout_s: float = 0.005):
+        self.emit = emit
+        self.drop = drop
+        self.loop = loop
+        self.tolerance_us = 500.0
+        self.period_us: float | None = None
+        self.timeout_s = timeout_s
+        self.pending: _Pending | None = None
+        self.last_emitted_us: int | None = None
+        self._last_halves: tuple[str, ...] = ()
+        self._psi_prev: float | None = None       # last wrapped psi
+        self._psi_unwrapped: float = 0.0
+        self.partial = Counter()                  # emitted without "att" / "aoa"
+
+    def set_period(self, period_s: float) -> None:
+        self.period_us = period_s * 1e6
+        self.tolerance_us = 0.5 * self.period_us
+        self.timeout_s = min(0.5 * period_s, 0.02)
+
+    def reset(self) -> None:
+        """Forget the timeline (after a link loss the vehicle's clock may have restarted)."""
+        self._cancel_timer()
+        self.pending = None
+        self.last_emitted_us = None
+        self._psi_prev = None
+
+    def _cancel_timer(self) -> None:
+        if self.pending is not None and self.pending.timer is not None:
+            self.pending.timer.cancel()
+            self.pending.timer = None
+
+    def _now(self) -> float:
+        return self.loop.time() if self.loop is not None else time.monotonic()
+
+    def _unwrap(self, psi: float) -> float:
+        if self._psi_prev is None:
+            self._psi_unwrapped = psi
+        else:
+            self._psi_unwrapped += wrap_pi(psi - self._psi_prev)
+        self._psi_prev = psi
+        return self._psi_unwrapped
+
+    # half: "att" or "aoa"; time_us the half's own timestamp (ATTITUDE ms converted to us)
+    def _add(self, half: str, time_us: int, values: dict[int, float]) -> None:
+        if self.last_emitted_us is not None and time_us <= self.last_emitted_us + self.tolerance_us:
+            if abs(time_us - self.last_emitted_us) > self.tolerance_us:
+                reason = "stale"
+            elif half in self._last_halves:
+                reason = "duplicate"
+            else:
+                reason = "late_half"        # its sample already went out without it
+            self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
+                              f"t={self.last_emitted_us * 1e-6:.6f}s")
+            return
+        p = self.pending
+        if p is not None:
+            dt = time_us - p.time_usec
+            if abs(dt) <= self.tolerance_us:
+                if getattr(p, "have_" + half):
+                    self.drop("duplicate", f"{half} t={time_us * 1e-6:.6f}s twice")
+                    return
+                self._fill(p, half, time_us, values)
+                self._emit_pending()
+                return
+            if dt < 0:
+                # older than the pending sample but newer than the last emitted: reordered and
+                # already superseded.
+                self.drop("late", f"{half} t={time_us * 1e-6:.6f}s after "
+                                  f"t={p.time_usec * 1e-6:.6f}s")
+                return
+            self._emit_pending()        # partner never came: emit the half we have
+        p = _Pending(time_usec=time_us, arrived=self._now())
+        self._fill(p, half, time_us, values)
+        self.pending = p
+        if self.loop is not None:
+            p.timer = self.loop.call_later(self.timeout_s, self._timeout, p)
+
+    def _fill(self, p: _Pending, half: str, time_us: int, values: dict[int, float]) -> None:
+        for i, v in values.items():
+            p.y[i] = v
+        if half == "att":
+            p.have_att = True
+            p.y[I_PSI] = self._unwrap(values[I_PSI])
+        else:
+            p.have_aoa = True
+            p.time_usec = time_us           # AOA_SSA carries the finer (us) timestamp
+
+    def _timeout(self, p: _Pending) -> None:
+        if self.pending is p:
+            p.timer = None
+            self._emit_pending()
+
+    def _emit_pending(self) -> None:
+        p = self.pending
+        if p is None:
+            return
+        self._cancel_timer()
+        self.pending = None
+        t = p.time_usec
+        if not p.have_aoa and self.period_us:
+            # ATTITUDE alone has ms resolution: snap onto the telemetry grid t_k = k / rate
+            # (DESIGN.md) so the command answering it carries the vehicle's exact time_usec.
+            grid = round(round(t / self.period_us) * self.period_us)
+            if abs(grid - t) <= 500:
+                t = int(grid)
+        if not p.have_att:
+            self.partial["att"] += 1
+        if not p.have_aoa:
+            self.partial["aoa"] += 1
+        self.last_emitted_us = t
+        self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
+        self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived))
+
+    def add_attitude(self, time_boot_ms: int, phi: float, p: float, r: float, psi: float) -> None:
+        self._add("att", int(time_boot_ms) * 1000, {I_P: p, I_R: r, I_PHI: phi, I_PSI: psi})
+
+    def add_aoa(self, time_usec: int, beta_rad: float) -> None:
+        self._add("aoa", int(time_usec), {I_BETA: beta_rad})
+
+
+# ------------------------------------------------------------------------------------ the link
+class MavlinkLink(asyncio.DatagramProtocol):
+    """The service's MAVLink/UDP endpoint.
+
+    ``on_sample(Sample)`` is called (synchronously, from the event loop) for every accepted
+    telemetry sample. ``counters`` counts every drop by reason and the traffic in and out.
+    """
+
+    def __init__(self, url: LinkURL, system_id: int, on_sample: Callable[[Sample], None],
+                 component_id: int = 191, vehicle_component: int = 1,
+                 heartbeat_hz: float = 1.0, log_interval_s: float = 5.0,
+                 on_statustext: Callable[[int, str], None] | None = None):
+        self.url = url
+        self.system_id = system_id
+        self.component_id = component_id
+        self.vehicle_component = vehicle_component
+        self.heartbeat_hz = heartbeat_hz
+        self.on_sample = on_sample
+        self.on_statustext = on_statustext
+        self.codec = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self._parsers: OrderedDict[tuple, mavlink2.MAVLink] = OrderedDict()
+        self.transport: asyncio.DatagramTransport | None = None
+        self.peer: tuple | None = (url.host, url.port) if url.mode == "udpout" else None
+        self.dropped = RateLimitedLog(log, log_interval_s)
+        self.traffic: Counter[str] = Counter()
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.pairer = Pairer(self._emit, self.dropped)
+        self.last_heartbeat: float | None = None     # loop time of the vehicle's last HEARTBEAT
+        self._hb_task: asyncio.Task | None = None
+
+    # -------------------------------------------------------------- counters
+    @property
+    def counters(self) -> dict[str, int]:
+        out = {f"drop_{k}": v for k, v in self.dropped.counts.items()}
+        out.update(self.traffic)
+        out.update({f"partial_no_{k}": v for k, v in self.pairer.partial.items()})
+        return out
+
+    # -------------------------------------------------------------- protocol
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+        self.loop = asyncio.get_running_loop()
+        self.pairer.loop = self.loop
+        self._hb_task = self.loop.create_task(self._heartbeat())
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        if self._hb_task is not None:
+            self._hb_task.cancel()
+        self.transport = None
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP port unreachable etc. (the vehicle is gone); the watchdog handles link loss
+        self.dropped("socket_error", repr(exc), logging.INFO)
+
+    def close(self) -> None:
+        self.pairer.reset()
+        if self._hb_task is not None:
+            self._hb_task.cancel()
+        if self.transport is not None:
+            self.transport.close()
+
+    def _parser(self, addr: tuple) -> mavlink2.MAVLink:
+        p = self._parsers.get(addr)
+        if p is None:
+            p = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
+            p.robust_parsing = True
+            self._parsers[addr] = p
+            if len(self._parsers) > MAX_PARSERS:
+                self._parsers.popitem(last=False)
+        else:
+            self._parsers.move_to_end(addr)
+        return p
+
+    def datagram_received(self, data: bytes, addr: tuple) -> None:
+        self.traffic["datagrams_in"] += 1
+        try:
+            msgs = self._parser(addr).parse_buffer(data)
+        except Exception as exc:  # pymavlink raises on some malformed frames even when robust
+            self._parsers.pop(addr, None)
+            self.dropped("bad_frame", f"from {addr}: {exc}")
+            return
+        for m in msgs or ():
+            try:
+                self._handle(m, addr)
+            except Exception as exc:  # a bad field must never kill the endpoint
+                self.dropped("bad_message", f"{m.get_type()} from {addr}: {exc!r}")
+
+    def _handle(self, m, addr: tuple) -> None:
+        mtype = m.get_type()
+        if mtype == "BAD_DATA":
+            self.dropped("bad_data", f"from {addr}: {getattr(m, 'reason', '')}")
+            return
+        self.traffic["msgs_in"] += 1
+        if m.get_srcSystem() != self.system_id:
+            self.dropped("foreign_system", f"{mtype} from system {m.get_srcSystem()} at {addr}")
+            return
+        comp = m.get_srcComponent()
+        if mtype == "ATTITUDE" or mtype == "AOA_SSA":
+            if comp != self.vehicle_component:
+                self.dropped("foreign_component", f"{mtype} from component {comp} at {addr}")
+                return
+            if mtype == "ATTITUDE":
+                vals = (m.roll, m.rollspeed, m.yawspeed, m.yaw)
+                if not all(math.isfinite(v) for v in vals):
+                    self.dropped("non_finite", f"ATTITUDE {vals}")
+                    return
+                if (abs(m.roll) > math.pi + ANGLE_SLACK or abs(m.yaw) > math.pi + ANGLE_SLACK
+                        or abs(m.rollspeed) > MAX_RATE_RAD_S or abs(m.yawspeed) > MAX_RATE_RAD_S):
+                    self.dropped("out_of_range", f"ATTITUDE {vals}")
+                    return
+                self._accept_peer(addr)
+                self.pairer.add_attitude(m.time_boot_ms, m.roll, m.rollspeed, m.yawspeed, m.yaw)
+            else:
+                if not math.isfinite(m.SSA):
+                    self.dropped("non_finite", f"AOA_SSA SSA={m.SSA}")
+                    return
+                if abs(m.SSA) > MAX_SSA_DEG:
+                    self.dropped("out_of_range", f"AOA_SSA SSA={m.SSA}")
+                    return
+                self._accept_peer(addr)
+                self.pairer.add_aoa(m.time_usec, math.radians(m.SSA))
+            return
+        if mtype == "HEARTBEAT":
+            if comp == self.component_id:
+                self.traffic["own_heartbeat"] += 1
+                return
+            self.last_heartbeat = self.loop.time() if self.loop else time.monotonic()
+            self.traffic["heartbeat_in"] += 1
+            if self.peer is None:
+                self._accept_peer(addr)
+            return
+        if mtype == "STATUSTEXT":
+            text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
+            text = text.rstrip("\x00")
+            log.info("vehicle STATUSTEXT [%d] %s", m.severity, text)
+            if self.on_statustext is not None:
+                self.on_statustext(m.severity, text)
+            return
+        self.traffic[f"other_{mtype}"] += 1
+
+    def _accept_peer(self, addr: tuple) -> None:
+        if self.url.mode == "udpin":
+            if self.peer != addr:
+                if self.peer is not None:
+                    log.info("MAVLink peer moved from %s to %s", self.peer, addr)
+                else:
+                    log.info("MAVLink peer %s", addr)
+                self.peer = addr
+
+    def _emit(self, sample: Sample) -> None:
+        self.traffic["samples"] += 1
+        self.on_sample(sample)
+
+    # -------------------------------------------------------------- sending
+    def send(self, msg) -> bool:
+        if self.transport is None or self.peer is None:
+            return False
+        try:
+            buf = msg.pack(self.codec)
+            if self.url.mode == "udpout":
+                self.transport.sendto(buf)
+            else:
+                self.transport.sendto(buf, self.peer)
+        except OSError as exc:
+            self.dropped("send_error", repr(exc), logging.INFO)
+            return False
+        self.traffic["msgs_out"] += 1
+        return True
+
+    def send_command(self, time_usec: int, aileron_norm: float, rudder_norm: float,
+                     lockstep: bool) -> bool:
+        controls = [0.0] * 16
+        controls[0] = aileron_norm
+        controls[2] = rudder_norm
+        msg = self.codec.hil_actuator_controls_encode(int(time_usec), controls, 0,
+                                                      1 if lockstep else 0)
+        return self.send(msg)
+
+    def send_statustext(self, severity: int, text: str) -> bool:
+        data = text.encode("ascii", "replace")[:50]
+        return self.send(self.codec.statustext_encode(severity, data))
+
+    def send_heartbeat(self) -> bool:
+        return self.send(self.codec.heartbeat_encode(
+            mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
+            mavlink2.MAV_STATE_ACTIVE))
+
+    async def _heartbeat(self) -> None:
+        period = 1.0 / self.heartbeat_hz
+        while True:
+            self.send_heartbeat()
+            await asyncio.sleep(period)
+
+
+async def open_link(url: LinkURL, **kwargs) -> MavlinkLink:
+    """Create the UDP endpoint for ``url`` and return its protocol (started)."""
+    loop = asyncio.get_running_loop()
+    proto = MavlinkLink(url, **kwargs)
+    if url.mode == "udpin":
+        await loop.create_datagram_endpoint(lambda: proto, local_addr=(url.host, url.port))
+    else:
+        await loop.create_datagram_endpoint(lambda: proto, remote_addr=(url.host, url.port))
+    return proto

@@ -1,0 +1,534 @@
+"""The supervisory loop: one tick per telemetry sample.
+
+    telemetry sample --(link.Pairer)--> Service._on_sample --> core.step --> HIL_ACTUATOR_CONTROLS
+                                                     |--> alerts (bus queue), STATUSTEXT
+    status task (status_hz) ---------------------------> bus (latest-value slot)
+    watchdog task -------------------------------------> link_lost / link_restored
+
+The tick runs synchronously inside the datagram callback that completes the sample, so the
+command leaves as soon as the maths is done. The tick never waits on Zenoh, logging or disk: the
+bus only queues (see ``bus.py``) and the process logs through a ``QueueHandler`` (``cli.py``).
+
+Timing. The telemetry timestamps define the grid: a sample ``k`` periods after the previous one
+means ``k - 1`` samples were lost. Up to ``service.max_predicted_periods`` of them are bridged by
+``core.step(y, valid=False)`` (prediction only); a longer gap re-initialises the estimators
+(``core.reset``). A half-sample (ATTITUDE or AOA_SSA missing) is completed from ``core.y_pred``.
+
+Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
+samples are answered with neutral commands), then designs in a worker thread; in lockstep the
+sample that arrives meanwhile is held and answered by the core once the design is ready.
+"""
+from __future__ import annotations
+
+import asyncio
+import collections
+import dataclasses
+import logging
+import math
+import signal
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+import ftc_config
+from .link import LinkURL, MavlinkLink, RateLimitedLog, Sample, mavlink2, open_link
+
+__all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
+
+log = logging.getLogger("ftc_service.service")
+
+ACTUATOR_NAMES = ("aileron", "rudder")
+INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
+TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
+
+
+class FatalError(RuntimeError):
+    """Stops the service with a one-line message naming the flag or config key."""
+
+
+def infer_rate(times_us: list[int]) -> float:
+    """Telemetry rate (Hz) from consecutive sample timestamps (us), robust to a lost sample."""
+    dts = np.diff(np.asarray(times_us, dtype=float))
+    dts = dts[dts > 0]
+    if dts.size == 0:
+        raise ValueError("no increasing timestamps")
+    base = float(np.min(dts))
+    ok = dts[np.abs(dts / base - np.round(dts / base)) < 0.2]
+    periods = ok / np.round(ok / base)         # a lost sample shows as a double period
+    rate = 1e6 / float(np.median(periods))
+    for nice in (round(rate), round(rate, 1)):
+        if nice > 0 and abs(rate - nice) / nice < 2e-3:
+            return float(nice)
+    return rate
+
+
+def _default_core() -> tuple[Callable, Callable, dict]:
+    """The numerical core: (design_fn, core_factory, constants)."""
+    from . import core as core_mod
+    from .design import design
+    consts = {
+        "KINDS": tuple(core_mod.KINDS),
+        "EVENT_DETECTED": core_mod.EVENT_DETECTED,
+        "EVENT_CLEARED": core_mod.EVENT_CLEARED,
+        "EVENT_SWITCHED": core_mod.EVENT_SWITCHED,
+        "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE,
+    }
+    return design, (lambda d: core_mod.Core(d, batch=1)), consts
+
+
+class Service:
+    """One vehicle's supervisor. ``await run()`` returns the exit code."""
+
+    def __init__(self, cfg: ftc_config.Config, url: LinkURL, vehicle: str, *,
+                 lockstep: bool = False, duration_s: float | None = None, bus=None,
+                 core_api: tuple[Callable, Callable, dict] | None = None):
+        self.cfg = cfg
+        self.url = url
+        self.vehicle = vehicle
+        self.lockstep = lockstep
+        self.duration_s = duration_s
+        self.bus = bus
+        self._core_api = core_api
+        self.scfg = cfg.service
+        self.limits = np.asarray(cfg.actuators.limit_rad, dtype=float)
+        self.link: MavlinkLink | None = None
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.errors = RateLimitedLog(log, 5.0)
+
+        # core
+        self.design = None
+        self.core = None
+        self.model_names: tuple[str, ...] = ()
+        self.rate_hz: float | None = cfg.service.rate_hz or None
+        self.rate_source = "config" if self.rate_hz else "telemetry"
+        self.period_us: float | None = 1e6 / self.rate_hz if self.rate_hz else None
+        self._infer_times: list[int] = []
+        self._designing = False
+        self._held: Sample | None = None
+        self._valid = np.ones(1, dtype=bool)
+        self._invalid = np.zeros(1, dtype=bool)
+
+        # loop state
+        self.last_t_us: int | None = None       # last sample flown by the core
+        self._last_seen_us: int | None = None   # last sample accepted at all
+        self.last_rx: float | None = None       # loop time of the last accepted sample
+        self.lost = False
+        self.lost_at: float | None = None
+        self.last_res = None
+        self.last_u = np.zeros(2)
+        self.vehicle_elapsed = 0.0
+        self.fault: dict | None = None
+        self.alert_seq = 0
+        self.status_seq = 0
+        self.alerts: list[dict] = []            # every alert of this run (also in the bus)
+        self.counters = collections.Counter()
+        self._tick_us = np.zeros(TICK_WINDOW)
+        self._lat_us = np.zeros(TICK_WINDOW)
+        self._n_ticks = 0
+        self._rate_marks: collections.deque = collections.deque(maxlen=64)
+        self._stop: asyncio.Event | None = None
+        self.fatal: str | None = None
+
+    # ================================================================== life cycle
+    async def run(self) -> int:
+        self.loop = asyncio.get_running_loop()
+        self._stop = asyncio.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self.loop.add_signal_handler(sig, self._on_signal, sig)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass  # not the main thread (tests) or not supported
+        design_fn, core_factory, consts = self._core_api or _default_core()
+        self._design_fn, self._core_factory = design_fn, core_factory
+        self.KINDS = consts["KINDS"]
+        self.EV_DET = consts["EVENT_DETECTED"]
+        self.EV_CLR = consts["EVENT_CLEARED"]
+        self.EV_SW = consts["EVENT_SWITCHED"]
+        self.EV_UNR = consts["EVENT_UNRECOVERABLE"]
+        if self.rate_hz:
+            # configured rate: design up front so the very first sample is flown by the core
+            self._install(await self.loop.run_in_executor(None, self._build, self.rate_hz))
+        mc = self.cfg.mavlink
+        try:
+            self.link = await open_link(self.url, system_id=mc.system_id,
+                                        on_sample=self._on_sample,
+                                        component_id=mc.service_component,
+                                        vehicle_component=mc.vehicle_component,
+                                        heartbeat_hz=mc.heartbeat_hz)
+        except OSError as exc:
+            raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
+                             f"{exc.strerror or exc}") from None
+        if self.period_us:
+            self.link.pairer.set_period(self.period_us * 1e-6)
+        self._publish_summary()
+        log.info("service %s: MAVLink %s (system %d), %s, rate %s", self.vehicle, self.url,
+                 mc.system_id, "lockstep" if self.lockstep else "real time",
+                 f"{self.rate_hz:g} Hz (config)" if self.rate_hz else "from telemetry")
+        tasks = [self.loop.create_task(self._status_task(), name="status"),
+                 self.loop.create_task(self._watchdog_task(), name="watchdog")]
+        try:
+            await self._stop.wait()
+        finally:
+            for t in tasks:
+                t.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
+            self.link.close()
+            self._publish_status()              # last word on the bus
+            log.info("service %s stopped: %s", self.vehicle, self.summary_line())
+        if self.fatal:
+            raise FatalError(self.fatal)
+        return 0
+
+    def stop(self) -> None:
+        if self._stop is not None:
+            self._stop.set()
+
+    def _on_signal(self, sig: int) -> None:
+        log.info("signal %s: stopping", signal.Signals(sig).name)
+        self.stop()
+
+    def _fail(self, msg: str) -> None:
+        if self.fatal is None:
+            self.fatal = msg
+        log.error("%s", msg)
+        self.stop()
+
+    # ================================================================== design
+    def _build(self, rate_hz: float):
+        d = self._design_fn(self.cfg, rate_hz)
+        return d, self._core_factory(d)
+
+    def _install(self, built) -> None:
+        self.design, self.core = built
+        names = getattr(self.design, "model_names", None)
+        self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
+        log.info("design ready at %g Hz: %d models %s", self.rate_hz, len(self.model_names),
+                 ",".join(self.model_names))
+
+    def _start_design(self, rate_hz: float) -> None:
+        self.rate_hz = rate_hz
+        self.period_us = 1e6 / rate_hz
+        if self.link is not None:
+            self.link.pairer.set_period(1.0 / rate_hz)
+        self._designing = True
+        log.info("telemetry at %g Hz (from %d timestamps); designing", rate_hz,
+                 len(self._infer_times))
+        fut = self.loop.run_in_executor(None, self._build, rate_hz)
+        fut.add_done_callback(self._design_done)
+
+    def _design_done(self, fut: asyncio.Future) -> None:
+        self._designing = False
+        try:
+            built = fut.result()
+        except ftc_config.ConfigError as exc:
+            self._fail(str(exc))
+            return
+        except Exception as exc:
+            self._fail(f"design at {self.rate_hz:g} Hz failed: {exc!r}")
+            return
+        self._install(built)
+        self._publish_summary()
+        held, self._held = self._held, None
+        if held is not None:
+            # startup, not a loop overrun: measure its latency from now
+            held.arrived = 0.0
+            self.last_t_us = None
+            self._last_seen_us = None
+            self._on_sample(held)
+
+    # ================================================================== the tick
+    def _on_sample(self, s: Sample) -> None:
+        now = self.loop.time()
+        if self.lost:
+            self._restored(s, now)
+        self.last_rx = now
+        if self._last_seen_us is not None and s.time_usec > self._last_seen_us:
+            self.vehicle_elapsed += (s.time_usec - self._last_seen_us) * 1e-6
+        self._last_seen_us = s.time_usec
+        if self.core is None:
+            self._startup_sample(s)
+            return
+        t0 = time.perf_counter_ns()
+        core = self.core
+        if self.rate_source == "config" and len(self._infer_times) < INFER_SAMPLES:
+            self._infer_times.append(s.time_usec)
+            if len(self._infer_times) == INFER_SAMPLES:
+                self._check_rate()
+        if self.last_t_us is not None:
+            k = round((s.time_usec - self.last_t_us) / self.period_us)
+            if k <= 0:
+                self.errors("off_grid", f"sample t={s.t:.6f}s not after t={self.last_t_us*1e-6:.6f}s")
+                self.counters["off_grid"] += 1
+                return
+            missing = k - 1
+            if missing:
+                if missing <= self.scfg.max_predicted_periods:
+                    try:
+                        for _ in range(missing):
+                            core.step(np.array(core.y_pred, dtype=float), self._invalid)
+                    except Exception as exc:
+                        self._core_error(exc)
+                        return
+                    self.counters["predicted"] += missing
+                else:
+                    self.counters["resyncs"] += 1
+                    log.warning("gap of %d samples at t=%.3fs (> service.max_predicted_periods="
+                                "%d): re-initialising the estimators", missing, s.t,
+                                self.scfg.max_predicted_periods)
+                    core.reset()
+        y = s.y
+        if not (s.have_att and s.have_aoa):
+            y = y.copy()
+            m = np.isnan(y)
+            y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
+            self.counters["filled"] += 1
+        try:
+            res = core.step(y[None, :], self._valid)
+        except Exception as exc:
+            self._core_error(exc)
+            return
+        u = np.asarray(res.u, dtype=float)[0]
+        if not np.all(np.isfinite(u)):
+            self.errors("core_nonfinite", f"command {u} at t={s.t:.3f}s; sending neutral")
+            u = np.zeros(2)
+        norm = np.clip(u / self.limits, -1.0, 1.0)
+        self.link.send_command(s.time_usec, float(norm[0]), float(norm[1]), self.lockstep)
+        self.last_u = u
+        self.last_res = res
+        self.last_t_us = s.time_usec
+        ev = int(res.events[0])
+        if ev:
+            self._events(res, s)
+        t1 = time.perf_counter_ns()
+        i = self._n_ticks % TICK_WINDOW
+        self._tick_us[i] = (t1 - t0) * 1e-3
+        lat = (self.loop.time() - s.arrived) * 1e6 if s.arrived else self._tick_us[i]
+        self._lat_us[i] = lat
+        self._n_ticks += 1
+        if lat > self.period_us:
+            self.counters["missed"] += 1
+        self._check_duration()
+
+    def _check_duration(self) -> None:
+        if self.duration_s is not None and self.vehicle_elapsed >= self.duration_s - 1e-9:
+            self.stop()
+
+    def _startup_sample(self, s: Sample) -> None:
+        """Before the core exists: answer with neutral commands, infer the rate, design."""
+        if self._designing:
+            if self.lockstep:
+                self._held = s      # answered by the core once the design is ready
+            else:
+                self.link.send_command(s.time_usec, 0.0, 0.0, self.lockstep)
+            return
+        self.link.send_command(s.time_usec, 0.0, 0.0, self.lockstep)
+        self._check_duration()
+        self._infer_times.append(s.time_usec)
+        if len(self._infer_times) >= INFER_SAMPLES:
+            try:
+                rate = infer_rate(self._infer_times)
+            except ValueError:
+                self._infer_times = self._infer_times[-1:]
+                return
+            self._start_design(rate)
+
+    def _check_rate(self) -> None:
+        try:
+            seen = infer_rate(self._infer_times)
+        except ValueError:
+            return
+        if abs(seen - self.rate_hz) > 0.01 * self.rate_hz:
+            self._fail(f"config key service.rate_hz: configured {self.rate_hz:g} Hz but the "
+                       f"telemetry arrives at {seen:g} Hz (set 0 to follow the telemetry)")
+
+    def _core_error(self, exc: Exception) -> None:
+        self.counters["core_errors"] += 1
+        self.errors("core_error", repr(exc), logging.ERROR)
+
+    # ================================================================== events -> alerts
+    def _alert(self, event: str, t: float, **fields: Any) -> dict:
+        self.alert_seq += 1
+        a = {"event": event, "vehicle": self.vehicle, "t": round(t, 6), "seq": self.alert_seq}
+        a.update(fields)
+        self.alerts.append(a)
+        if self.bus is not None:
+            self.bus.publish_alert(a)
+        log.info("alert %s", a)
+        return a
+
+    def _fault_fields(self, res) -> dict:
+        act = int(res.actuator[0])
+        kind = int(res.kind[0])
+        return {
+            "actuator": ACTUATOR_NAMES[act] if 0 <= act < len(ACTUATOR_NAMES) else None,
+            "kind": self.KINDS[kind] if 0 <= kind < len(self.KINDS) else "unknown",
+            "channels": [int(i) for i in np.flatnonzero(np.asarray(res.channels)[0])],
+            "estimate": [float(v) for v in np.asarray(res.fault_estimate)[0]],
+        }
+
+    def _name(self, i: int) -> str | None:
+        return self.model_names[i] if 0 <= i < len(self.model_names) else None
+
+    def _events(self, res, s: Sample) -> None:
+        ev = int(res.events[0])
+        t = s.t
+        if ev & self.EV_CLR:
+            f = dict(self.fault or {})
+            self._alert("fault_cleared", t, actuator=f.get("actuator"), kind=f.get("kind"),
+                        channels=f.get("channels", []))
+            if self.fault is not None:
+                self.fault["active"] = False
+                self.fault["cleared_t"] = round(t, 6)
+            self._statustext(mavlink2.MAV_SEVERITY_NOTICE, f"FTC fault cleared t={t:.2f}")
+        if ev & self.EV_DET:
+            f = self._fault_fields(res)
+            self.fault = dict(f, t=round(t, 6), active=True)
+            self._alert("fault_detected", t, **f)
+            self._statustext(mavlink2.MAV_SEVERITY_CRITICAL,
+                             f"FTC FAULT {f['actuator'] or '?'} {f['kind']} t={t:.2f}")
+        if ev & self.EV_SW:
+            a, b = self._name(int(res.switched_from[0])), self._name(int(res.controller[0]))
+            self._alert("controller_switched", t, **{"from": a, "to": b})
+            self._statustext(mavlink2.MAV_SEVERITY_NOTICE, f"FTC ctrl {a}->{b} t={t:.2f}")
+        if ev & self.EV_UNR:
+            f = self._fault_fields(res)
+            self._alert("fault_unrecoverable", t, **f)
+            self._statustext(mavlink2.MAV_SEVERITY_CRITICAL,
+                             f"FTC UNRECOVERABLE {f['actuator'] or '?'} {f['kind']} t={t:.2f}")
+
+    def _statustext(self, severity: int, text: str) -> None:
+        if self.link is not None:
+            self.link.send_statustext(severity, text)
+
+    # ================================================================== link loss
+    def _loss_timeout_s(self) -> float:
+        period = (self.period_us or 1e4) * 1e-6
+        return self.scfg.link_loss_periods * period
+
+    async def _watchdog_task(self) -> None:
+        while True:
+            timeout = self._loss_timeout_s()
+            await asyncio.sleep(min(0.02, timeout / 5))
+            if self.lost or self.last_rx is None:
+                continue
+            silence = self.loop.time() - self.last_rx
+            if silence > timeout:
+                self._lost(silence)
+
+    def _lost(self, silence: float) -> None:
+        self.lost = True
+        self.lost_at = self.last_rx
+        self.counters["link_lost"] += 1
+        t = (self.last_t_us or 0) * 1e-6
+        log.warning("link lost: no telemetry for %.3f s (service.link_loss_periods=%d); "
+                    "commands stopped", silence, self.scfg.link_loss_periods)
+        self._alert("link_lost", t, silence_s=round(silence, 4))
+        if self.link is not None:
+            self.link.pairer.reset()        # the vehicle's clock may restart
+        self._held = None
+        if self.core is None:
+            self._infer_times = []
+
+    def _restored(self, s: Sample, now: float) -> None:
+        self.lost = False
+        outage = now - (self.lost_at or now)
+        self.last_t_us = None
+        self._last_seen_us = None
+        if self.core is not None:
+            self.core.reset()
+        log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised", s.t,
+                    outage)
+        self._alert("link_restored", s.t, outage_s=round(outage, 4))
+
+    # ================================================================== status
+    def mode(self) -> str:
+        if self.lost:
+            return "link_lost"
+        r = self.last_res
+        if r is not None and bool(np.asarray(r.fault)[0]):
+            return "fault"
+        return "nominal"
+
+    def loop_stats(self) -> dict:
+        n = min(self._n_ticks, TICK_WINDOW)
+        now = time.monotonic()
+        self._rate_marks.append((now, self._n_ticks))
+        while len(self._rate_marks) > 2 and now - self._rate_marks[0][0] > 1.0:
+            self._rate_marks.popleft()
+        t_a, n_a = self._rate_marks[0]
+        rate = (self._n_ticks - n_a) / (now - t_a) if now > t_a else 0.0
+        ticks = self._tick_us[:n]
+        lats = self._lat_us[:n]
+        return {
+            "rate_hz": round(rate, 2),
+            "design_hz": self.rate_hz,
+            "tick_us_p99": round(float(np.percentile(ticks, 99)), 1) if n else None,
+            "tick_us_max": round(float(ticks.max()), 1) if n else None,
+            "latency_us_p99": round(float(np.percentile(lats, 99)), 1) if n else None,
+            "missed": self.counters["missed"],
+            "ticks": self._n_ticks,
+            "predicted": self.counters["predicted"],
+            "filled": self.counters["filled"],
+            "resyncs": self.counters["resyncs"],
+        }
+
+    def status(self) -> dict:
+        r = self.last_res
+        self.status_seq += 1
+        st = {
+            "vehicle": self.vehicle,
+            "t": round((self.last_t_us or 0) * 1e-6, 6),
+            "seq": self.status_seq,
+            "mode": self.mode(),
+            "controller": self._name(int(r.controller[0])) if r is not None else None,
+            "residual": np.asarray(r.residual)[0].tolist() if r is not None else [],
+            "sprt": np.asarray(r.sprt)[0].tolist() if r is not None else [],
+            "fault": self.fault,
+            "loop": self.loop_stats(),
+            "commands": {"aileron": float(self.last_u[0]), "rudder": float(self.last_u[1])},
+        }
+        if self.link is not None:
+            st["link"] = self.link.counters
+        return st
+
+    def _publish_status(self) -> None:
+        if self.bus is not None and (self.last_res is not None or self.lost):
+            self.bus.publish_status(self.status())
+
+    async def _status_task(self) -> None:
+        period = 1.0 / self.scfg.status_hz
+        next_t = self.loop.time()
+        while True:
+            next_t += period
+            await asyncio.sleep(max(0.0, next_t - self.loop.time()))
+            try:
+                self._publish_status()
+            except Exception as exc:
+                self.errors("status_error", repr(exc), logging.ERROR)
+
+    def summary(self) -> dict:
+        c = self.cfg
+        return {
+            "vehicle": self.vehicle,
+            "mavlink": str(self.url),
+            "system_id": c.mavlink.system_id,
+            "lockstep": self.lockstep,
+            "rate_hz": self.rate_hz,
+            "rate_source": self.rate_source,
+            "models": list(self.model_names),
+            "limit_rad": list(c.actuators.limit_rad),
+            "service": dataclasses.asdict(c.service),
+            "sprt": dataclasses.asdict(c.sprt),
+            "config_source": c.source,
+        }
+
+    def _publish_summary(self) -> None:
+        if self.bus is not None:
+            self.bus.set_summary(self.summary())
+
+    def summary_line(self) -> str:
+        ls = self.loop_stats()
+        return (f"{ls['ticks']} ticks, vehicle time {self.vehicle_elapsed:.2f} s, tick p99 "
+                f"{ls['tick_us_p99']} us, missed {ls['missed']}, predicted {ls['predicted']}, "
+                f"alerts {self.alert_seq}")
