@@ -1,0 +1,78 @@
+"""``ftc-sim`` as a process: flag and config errors, and an end-to-end lockstep run."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from simtools import MavClient, read_truth, run_cli, write_config
+
+
+@pytest.mark.parametrize("args, names", [
+    (["--rate", "-5"], "--rate"),
+    (["--rate", "fast"], "--rate"),
+    (["--rate", "20000"], "--rate"),
+    (["--duration", "0"], "--duration"),
+    (["--seed", "-1"], "--seed"),
+    (["--fault", "rudder:abrupt"], "--fault"),
+    (["--fault", "elevator:stuck@1"], "--fault"),
+    (["--fault", "aileron:abrupt@1:size=2"], "--fault"),
+    (["--mavlink", "tcp:127.0.0.1:5760"], "--mavlink"),
+    (["--mavlink", "udpout:127.0.0.1:notaport"], "--mavlink"),
+    (["--tlog", "/nonexistent-dir/x.tlog"], "--tlog"),
+    (["--bogus"], "--bogus"),
+])
+def test_bad_flags_give_one_line_naming_the_flag(args, names):
+    r = run_cli(args + ["--duration", "1"] if "--duration" not in args else args, timeout=20)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and names in lines[0] and lines[0].startswith("ftc-sim: error:")
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[sim]\nbogus = 1\n", "sim.bogus"),
+    ('[sim]\nfailsafe = "explode"\n', "sim.failsafe"),
+    ("[sim]\nfaults = [\"aileron:abrupt\"]\n", "sim.faults[0]"),
+    ("[actuators]\nlimit_rad = [0.35, -1.0]\n", "actuators.limit_rad"),
+])
+def test_bad_config_names_the_key(tmp_path, text, key):
+    cfg = write_config(tmp_path / "bad.toml", text)
+    r = run_cli(["--config", cfg, "--duration", "1"], timeout=20)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and key in lines[0]
+
+
+def test_help():
+    r = run_cli(["--help"], timeout=20)
+    assert r.returncode == 0
+    for flag in ("--config", "--mavlink", "--rate", "--duration", "--seed", "--lockstep",
+                 "--no-noise", "--fault", "--tlog", "--truth"):
+        assert flag in r.stdout
+
+
+def test_cli_lockstep_end_to_end(tmp_path):
+    import subprocess
+    import sys
+
+    from simtools import ROOT
+    truth = tmp_path / "t.csv"
+    with MavClient() as c:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim_bridge", "--mavlink", c.url, "--lockstep",
+             "--duration", "0.2", "--seed", "3", "--truth", str(truth),
+             "--fault", "aileron:abrupt@0.1:magnitude=0.3"],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            seen = c.fly_lockstep(final_usec=200_000, timeout=20.0)
+            out, err = proc.communicate(timeout=15)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    assert proc.returncode == 0, err
+    assert len(seen) == 21
+    lines = out.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ftc-sim summary:")
+    assert "samples sent 21" in lines[0] and "commands received 20" in lines[0]
+    assert "aileron fault onset" in err
+    tr = read_truth(truth)
+    np.testing.assert_allclose(tr["delta_aileron"][tr["t"] >= 0.1], 0.3, atol=1e-12)
