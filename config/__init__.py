@@ -216,13 +216,13 @@ class SprtConfig:
 class IsolationConfig:
     window_samples: int = 30
     min_samples: int = 3
-    ambiguity_ratio: float = 1.5
+    ambiguity_nats: float = 3.0
 
     def validate(self, key: str) -> None:
         _check(self.window_samples >= 2, f"{key}.window_samples", "must be >= 2")
         _check(1 <= self.min_samples <= self.window_samples, f"{key}.min_samples",
                "must be in 1..window_samples")
-        _check(self.ambiguity_ratio >= 1, f"{key}.ambiguity_ratio", "must be >= 1")
+        _check(self.ambiguity_nats >= 0, f"{key}.ambiguity_nats", "must be >= 0")
 
 
 @dataclass(frozen=True)
@@ -253,19 +253,21 @@ MODEL_NAMES = ("nominal",) + tuple(f"{a}_{k}" for a in ACTUATORS
 
 @dataclass(frozen=True)
 class MmstConfig:
-    a: float = 1.0
+    a: float = 0.1
     b: float = 1.0
     forgetting: float = 5.0
     dwell_s: float = 0.2
-    hysteresis: float = 0.1
-    bumpless_tau_s: float = 0.05
+    hysteresis: float = 1.0
+    bumpless_tau_s: float = 0.02
+    authority_horizon_s: float = 0.5
     models: tuple[str, ...] = MODEL_NAMES
 
     def validate(self, key: str) -> None:
         _check(self.a >= 0 and self.b > 0 and self.forgetting > 0, key,
                "need a >= 0, b > 0, forgetting > 0 (thesis section 8.3.2)")
-        _check(self.dwell_s >= 0 and 0 <= self.hysteresis < 1 and self.bumpless_tau_s >= 0,
-               key, "need dwell_s >= 0, 0 <= hysteresis < 1, bumpless_tau_s >= 0")
+        _check(self.dwell_s >= 0 and self.hysteresis >= 0 and self.bumpless_tau_s >= 0
+               and self.authority_horizon_s >= 0, key,
+               "need dwell_s, hysteresis, bumpless_tau_s, authority_horizon_s >= 0")
         _check(bool(self.models) and self.models[0] == "nominal", f"{key}.models",
                "must start with 'nominal'")
         for m in self.models:

@@ -1,0 +1,305 @@
+"""The FTC core: one pure, batch-shaped step of FDI + MMST-LQG reconfiguration.
+
+``Core(design, batch).step(y, valid) -> StepResult`` advances B independent runs by one sample:
+
+1. residual r = W (y - C xhat) of the left-EA observer (``observer``), decoupled from the
+   disturbance; the observer is (re)seeded with xhat = C^+ y at the start and after any gap;
+2. whitening of each channel by its exact innovations filter (``whitening``);
+3. two-sided Wald SPRT per channel (``sprt``) -> fault declared / cleared;
+4. isolation and classification from the residual increments (``isolation``);
+5. the MMST bank (``lqg``, ``mmst``): every model's Kalman filter updates, the switching index
+   picks among the models consistent with the FDI decision, and the active LQG gives u;
+6. the authority check: ``fault_unrecoverable`` when the fault needs more deflection than the
+   surface has (now, or within ``authority_horizon_s`` for a drift).
+
+No sockets, clocks or files: the service calls it with a batch of one (or one row per vehicle),
+the evaluator with one row per Monte Carlo run. State lives in plain arrays on the instance.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from . import isolation, mmst, sprt, whitening
+from .design import Design
+from .isolation import KINDS, UNKNOWN
+
+__all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
+           "EVENT_UNRECOVERABLE", "event_names"]
+
+EVENT_DETECTED = 1
+EVENT_CLEARED = 2
+EVENT_SWITCHED = 4
+EVENT_UNRECOVERABLE = 8
+_LATCHED = np.array([KINDS.index(k) for k in ("stuck", "float", "loss")])
+_EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
+                (EVENT_SWITCHED, "controller_switched"),
+                (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
+
+
+def event_names(mask: int) -> list[str]:
+    """Alert event names set in an ``events`` bitmask, in the order they should be sent."""
+    return [name for bit, name in _EVENT_NAMES if int(mask) & bit]
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One step's outputs, leading batch axis B (see docs/DESIGN.md)."""
+    u: np.ndarray
+    residual: np.ndarray
+    innovation: np.ndarray
+    sprt: np.ndarray
+    fault: np.ndarray
+    actuator: np.ndarray
+    kind: np.ndarray
+    fault_estimate: np.ndarray
+    channels: np.ndarray
+    controller: np.ndarray
+    switched_from: np.ndarray
+    events: np.ndarray
+
+
+class Core:
+    """Batch of B independent FTC supervisors sharing one :class:`Design`."""
+
+    def __init__(self, design: Design, batch: int = 1, reconfigure: bool = True):
+        """``reconfigure=False`` holds the nominal LQG whatever the FDI says (a baseline)."""
+        if batch < 1:
+            raise ValueError("batch must be >= 1")
+        self.design = design
+        self.batch = batch
+        self.reconfigure = reconfigure
+        d = design
+        bank = d.bank
+        self._nm = len(bank)
+        self._offs = np.cumsum([0] + [b.na for b in bank])
+        N = int(self._offs[-1])
+        m = d.model.m
+        self._A = scipy.linalg.block_diag(*[b.A for b in bank])           # (N, N)
+        self._Bu = np.vstack([b.Bu for b in bank])                          # (N, 2)
+        self._C = scipy.linalg.block_diag(*[b.C for b in bank])           # (nm m, N)
+        self._M = scipy.linalg.block_diag(*[b.M for b in bank])           # (N, nm m)
+        self._G = scipy.linalg.block_diag(*[b.G for b in bank])           # (nm 2, N)
+        self._Sinv = np.stack([np.linalg.inv(b.S) for b in bank])          # (nm, m, m)
+        self._logdet = np.array([np.linalg.slogdet(b.S)[1] for b in bank])
+        self._act = np.array([b.actuator for b in bank])
+        self._kindname = [b.kind for b in bank]
+        self._stuck_models = np.array([i for i, b in enumerate(bank) if b.kind == "stuck"])
+        # seed map: plant part of every model from C^+ y
+        self._seed = np.zeros((N, m))
+        for i, b in enumerate(bank):
+            self._seed[self._offs[i]:self._offs[i] + d.model.n] = d.C_pinv
+        # authority: fault-state index per model, and the stuck models' steady-state gain
+        self._fidx = np.array([-1 if b.fault_index is None else self._offs[i] + b.fault_index
+                               for i, b in enumerate(bank)])
+        self._ss_gain = np.zeros(self._nm)
+        for i, b in enumerate(bank):
+            if b.kind == "stuck":
+                o, j = 1 - b.actuator, b.actuator
+                A, Bd = d.model.A_d, d.model.B_d
+                Ko = b.K[o]
+                M_ss = np.eye(d.model.n) - A + np.outer(Bd[:, o], Ko)
+                self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
+        self.reset()
+
+    # ------------------------------------------------------------------------------ state
+    def _fresh_state(self, B: int) -> dict[str, np.ndarray]:
+        d = self.design
+        p, n, N, W = d.p, d.model.n, int(self._offs[-1]), d.window
+        s_hat, P = whitening.init(d.whitening, B)
+        return dict(
+            xhat=np.zeros((B, n)), seeded=np.zeros(B, bool), r_prev=np.zeros((B, p)),
+            wh_s=s_hat, wh_P=P, sprt_state=sprt.init(B, p), fault=np.zeros(B, bool),
+            actuator=np.full(B, -1), kind=np.full(B, UNKNOWN), channels=np.zeros((B, p), bool),
+            clear_count=np.zeros(B, int), chi2_sum=np.zeros((B, 2)),
+            win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
+            unrecoverable=np.zeros(B, bool), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
+            mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
+            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)), f_inst=np.zeros((B, 2)))
+
+    def reset(self, rows: np.ndarray | None = None) -> None:
+        """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
+
+        Rows are re-seeded from their next valid measurement.
+        """
+        fresh = self._fresh_state(self.batch)
+        if rows is None or not hasattr(self, "xhat"):
+            self.__dict__.update(fresh)
+            return
+        rows = np.asarray(rows, bool)
+        for name, arr in fresh.items():
+            getattr(self, name)[rows] = arr[rows]
+
+    @property
+    def y_pred(self) -> np.ndarray:
+        """(B, m) the active model's predicted output for the next sample."""
+        d = self.design
+        out = np.empty((self.batch, d.model.m))
+        for i, b in enumerate(self.design.bank):
+            sel = self.active == i
+            if sel.any():
+                out[sel] = self.X[sel, self._offs[i]:self._offs[i + 1]] @ b.C.T
+        return out
+
+    # ------------------------------------------------------------------------------- step
+    def step(self, y: np.ndarray, valid: np.ndarray | None = None) -> StepResult:
+        """Advance every row by one sample. ``y`` (B, m); ``valid`` (B,) bool (default all).
+
+        Rows with ``valid`` False (or any non-finite y) get a prediction-only step: the
+        Kalman bank predicts, the command comes from the prediction, the FDI is frozen and
+        re-seeded at the next valid sample.
+        """
+        d = self.design
+        B, m, p = self.batch, d.model.m, d.p
+        y = np.asarray(y, float).reshape(B, m)
+        ok = np.isfinite(y).all(axis=1)
+        valid = ok if valid is None else (np.asarray(valid, bool).reshape(B) & ok)
+        y = np.where(valid[:, None], y, 0.0)
+        events = np.zeros(B, int)
+
+        # ---- 1. observer residual (seeded rows) / seeding
+        seed_now = valid & ~self.seeded
+        run = valid & self.seeded
+        innov = self.y_minus_C(y, self.xhat)
+        r = innov @ d.obs.W.T
+        r[~run] = 0.0
+        if seed_now.any():
+            self.xhat[seed_now] = y[seed_now] @ d.C_pinv.T
+            innov[seed_now] = self.y_minus_C(y[seed_now], self.xhat[seed_now])
+            s0, P0 = whitening.init(d.whitening, int(seed_now.sum()))
+            self.wh_s[seed_now], self.wh_P[seed_now] = s0, P0
+            self.r_prev[seed_now] = 0.0
+            self.sprt_state[seed_now] = 0.0
+            self.seeded[seed_now] = True
+
+        # ---- 2-3. whitening and SPRT
+        eta, s_next, P_next, _ = whitening.update(d.whitening, self.wh_s, self.wh_P, r)
+        eta = np.where(run[:, None], eta, 0.0)
+        self.wh_s = np.where(run[:, None], s_next, self.wh_s)
+        self.wh_P = np.where(run[:, None], P_next, self.wh_P)
+        self.sprt_state, alarm, _ = sprt.update(d.sprt, self.sprt_state, eta, run)
+        alarm_any = alarm.any(axis=1)
+
+        # ---- 4. isolation estimates of this sample
+        f_inst, chi2 = isolation.estimate(d.isolation, r, self.r_prev)
+        f_inst[~run] = 0.0
+        self.r_prev = np.where(run[:, None], r, self.r_prev)
+        self.f_inst = f_inst
+
+        detect = run & alarm_any & ~self.fault
+        if detect.any():
+            self.fault[detect] = True
+            self.channels[detect] = alarm[detect]
+            self.chi2_sum[detect] = 0.0
+            self.win_count[detect] = 0
+            self.clear_count[detect] = 0
+            self.unrecoverable[detect] = False
+            events[detect] |= EVENT_DETECTED
+        infault = run & self.fault
+        self.clear_count = np.where(infault & alarm_any, 0,
+                                    np.where(infault, self.clear_count + 1, self.clear_count))
+        self.chi2_sum[infault] += chi2[infault]
+        wpos = np.minimum(self.win_count, d.window - 1)
+        fill = infault & (self.win_count < d.window)
+        rows = np.nonzero(fill)[0]
+        self.win_f[rows, wpos[rows]] = f_inst[rows]
+        self.win_u[rows, wpos[rows]] = self.u_prev[rows]
+        self.win_count[fill] += 1
+        # isolate: GLR between the single-surface hypotheses
+        diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
+        iso = np.where(diff > 2 * d.isolation.ambiguity_nats, 0,
+                       np.where(-diff > 2 * d.isolation.ambiguity_nats, 1, -1))
+        self.actuator = np.where(self.fault, iso, -1)
+        # classify on the isolated surface's window
+        j = np.maximum(self.actuator, 0)
+        bidx = np.arange(B)
+        kind = isolation.classify(d.isolation, self.win_f[bidx, :, j], self.win_u[bidx, :, j],
+                                  self.win_count, d.T_s, d.isolation.var[j])
+        self.kind = np.where(self.fault & (self.actuator >= 0), kind, UNKNOWN)
+
+        # A quiet residual clears a fault only where quiet means healthy: a stuck, floating or
+        # weakened surface is invisible whenever its command matches what it does, so those
+        # stay latched until reset.
+        latched = np.isin(self.kind, _LATCHED) | np.isin(self.active, self._stuck_models)
+        cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
+        if cleared.any():
+            self.fault[cleared] = False
+            self.actuator[cleared] = -1
+            self.kind[cleared] = UNKNOWN
+            events[cleared] |= EVENT_CLEARED
+
+        # ---- 5. MMST bank
+        seed_bank = valid & ~self.bank_seeded
+        if seed_bank.any():
+            self.X[seed_bank] = y[seed_bank] @ self._seed.T
+            self.bank_seeded[seed_bank] = True
+        e = np.tile(y, (1, self._nm)) - self.X @ self._C.T                 # (B, nm m)
+        e = np.where(valid[:, None], e, 0.0)
+        e3 = e.reshape(B, self._nm, m)
+        e2 = np.einsum("bim,imn,bin->bi", e3, self._Sinv, e3) + self._logdet
+        self.mem, J = mmst.index_update(d.mmst, self.mem, e2, valid)
+        allowed = np.zeros((B, self._nm), bool)
+        allowed[:, 0] = ~self.fault
+        fa = self.fault[:, None]
+        act_rows = self.actuator[:, None]
+        allowed |= fa & (self._act[None, :] >= 0) & ((act_rows < 0) | (self._act[None, :] == act_rows))
+        if not self.reconfigure:
+            allowed[:] = False
+            allowed[:, 0] = True
+        new_active = mmst.select(d.mmst, J, allowed, self.active, self.since_switch)
+        switched = new_active != self.active
+        Xpost = self.X + e @ self._M.T
+        U = (Xpost @ self._G.T).reshape(B, self._nm, 2) * -1.0
+        u_raw = U[bidx, new_active]
+        old_cmd = U[bidx, self.active] + self.blend
+        switched_from = np.where(switched, self.active, -1)
+        if switched.any():
+            self.blend[switched] = (old_cmd - u_raw)[switched]
+            self.since_switch[switched] = 0
+            events[switched] |= EVENT_SWITCHED
+        self.active = new_active
+        self.since_switch += 1
+        lim = d.model.limit_rad
+        u = np.clip(u_raw + self.blend, -lim, lim)
+        self.blend *= d.mmst.blend_decay
+
+        # ---- 6. authority
+        fidx = self._fidx[self.active]
+        has_f = fidx >= 0
+        fval = np.where(has_f, Xpost[bidx, np.maximum(fidx, 0)], 0.0)
+        kname = np.array(self._kindname)[self.active]
+        aj = np.maximum(self._act[self.active], 0)
+        need = np.abs(fval)
+        drift = kname == "drift"
+        if drift.any():
+            rate = Xpost[bidx, np.minimum(np.maximum(fidx, 0) + 1, Xpost.shape[1] - 1)]
+            need = np.where(drift, np.abs(fval + rate * d.authority_horizon_s), need)
+        over = np.where(kname == "stuck",
+                        np.abs(self._ss_gain[self.active] * fval) > lim[1 - aj],
+                        need > lim[aj])
+        unrec = self.fault & has_f & over & ~self.unrecoverable
+        if unrec.any():
+            self.unrecoverable[unrec] = True
+            events[unrec] |= EVENT_UNRECOVERABLE
+        fault_est = np.zeros((B, 2))
+        fault_est[bidx, aj] = np.where(has_f & (kname != "stuck"), fval, f_inst[bidx, aj])
+        fault_est[~self.fault] = 0.0
+
+        # ---- 7. predictions for the next sample
+        self.X = Xpost @ self._A.T + u @ self._Bu.T
+        self.xhat = np.where(valid[:, None],
+                             self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T,
+                             self.xhat)
+        self.seeded &= valid          # a gap forces a re-seed at the next valid sample
+        self.u_prev = u
+        return StepResult(
+            u=u, residual=r, innovation=eta, sprt=sprt.statistic(self.sprt_state),
+            fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
+            fault_estimate=fault_est, channels=self.channels.copy(),
+            controller=self.active.copy(), switched_from=switched_from, events=events)
+
+    def y_minus_C(self, y: np.ndarray, xhat: np.ndarray) -> np.ndarray:
+        """Output error y - C xhat of the FDI observer."""
+        return y - xhat @ self.design.model.C.T

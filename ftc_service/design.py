@@ -1,0 +1,110 @@
+"""Everything the core needs, designed once per (configuration, loop rate): ``design(cfg, rate)``.
+
+Refuses designs that would not work: an observer or controller that does not close a stable
+sampled loop raises :class:`ftc_config.ConfigError` naming the configuration key to change.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import ftc_config
+from . import isolation, lqg, mmst, observer, sprt, whitening
+from .model import DiscreteModel, discretise
+
+__all__ = ["Design", "design"]
+
+
+@dataclass(frozen=True)
+class Design:
+    cfg: ftc_config.Config
+    rate_hz: float
+    model: DiscreteModel
+    obs: observer.ObserverDesign
+    z: np.ndarray                       # (p,) residual channel poles
+    whitening: whitening.WhiteningParams
+    sprt: sprt.SprtParams
+    isolation: isolation.IsolationParams
+    bank: tuple[lqg.BankModel, ...]
+    mmst: mmst.MmstParams
+    C_pinv: np.ndarray                  # (n, m) observer (re)initialisation xhat = C^+ y
+    clear_samples: int
+    window: int
+    authority_horizon_s: float
+
+    @property
+    def T_s(self) -> float:
+        return self.model.T_s
+
+    @property
+    def model_names(self) -> tuple[str, ...]:
+        return tuple(b.name for b in self.bank)
+
+    @property
+    def p(self) -> int:
+        return self.obs.p
+
+    def summary(self) -> dict:
+        """JSON-ready summary of the active configuration (for the state queryable)."""
+        F = self.obs.F(self.model.A_d, self.model.C)
+        return {
+            "config": self.cfg.source,
+            "rate_hz": self.rate_hz,
+            "residual_channels": self.p,
+            "observer_poles_z": [float(v) for v in np.sort(np.linalg.eigvals(F).real)],
+            "sprt": {"alpha": self.sprt.alpha, "beta": self.sprt.beta,
+                     "shift_sigma": float(np.max(self.sprt.shift)),
+                     "thresholds": list(sprt.thresholds(self.sprt.alpha, self.sprt.beta))},
+            "models": list(self.model_names),
+            "limits_rad": [float(v) for v in self.model.limit_rad],
+            "disturbance_preset": self.cfg.disturbance.preset,
+        }
+
+
+def _spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M))))
+
+
+def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
+    """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
+    model = discretise(cfg, rate_hz)
+    T = model.T_s
+    try:
+        obs = observer.design_discrete(model.A_d, model.C, model.E_d, cfg.observer.eigenvalues, T)
+    except observer.DesignError as exc:
+        raise ftc_config.ConfigError(f"config key observer.eigenvalues: {exc}") from None
+    F = obs.F(model.A_d, model.C)
+    if _spectral_radius(F) >= 1.0:
+        raise ftc_config.ConfigError("config key observer.eigenvalues: sampled observer unstable")
+    z = np.exp(np.asarray(cfg.observer.eigenvalues, float) * T)[:obs.p]
+    square = model.C.shape[0] == model.C.shape[1]
+    wp = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square)
+    sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
+                         shift=np.full(obs.p, cfg.sprt.shift_sigma))
+    ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
+                               cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
+    try:
+        bank = lqg.design_bank(model, cfg)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ftc_config.ConfigError(f"config key lqr: bank design failed: {exc}") from None
+    for bm in bank:
+        true_B = model.B_d.copy()
+        if bm.kind == "stuck":
+            true_B[:, bm.actuator] = 0.0
+        rho = _spectral_radius(lqg.closed_loop_matrix(model, bm, true_B))
+        if not rho < 1.0:
+            raise ftc_config.ConfigError(
+                f"config key lqr: controller {bm.name!r} does not close a stable sampled loop "
+                f"at {rate_hz:g} Hz (spectral radius {rho:.4f})")
+    mc = cfg.mmst
+    mp = mmst.MmstParams(a=mc.a, b=mc.b, decay=math.exp(-mc.forgetting * T),
+                         dwell_samples=int(round(mc.dwell_s / T)), hysteresis=mc.hysteresis,
+                         blend_decay=math.exp(-T / mc.bumpless_tau_s) if mc.bumpless_tau_s > 0
+                         else 0.0)
+    return Design(cfg=cfg, rate_hz=float(rate_hz), model=model, obs=obs, z=z, whitening=wp,
+                  sprt=sp, isolation=ip, bank=tuple(bank), mmst=mp,
+                  C_pinv=np.linalg.pinv(model.C), clear_samples=cfg.sprt.clear_samples,
+                  window=cfg.isolation.window_samples,
+                  authority_horizon_s=mc.authority_horizon_s)

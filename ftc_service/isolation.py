@@ -1,0 +1,140 @@
+"""Fault isolation (which surface) and classification (what kind) from the decoupled residual.
+
+Each residual channel obeys ``s_{k+1} = z_i s_k + h_i B_d f_k + noise`` (see ``whitening``), so
+the residual increment
+
+    rho_k = r_k - Z r_{k-1} = G f_{k-1} + n_k,     G = H B_d  (p x 2),  Cov(n) = Sigma
+
+is a direct, one-sample measurement of the equivalent additive surface fault f = delta - u
+(rad) through two known directions, one per surface (directional residuals). Per sample:
+
+* the generalised likelihood ratio of "aileron only" against "rudder only" is the difference of
+  the weighted least-squares misfits ``chi2_j = min_f |rho - g_j f|^2_Sigma^-1``; summed over the
+  samples since detection it isolates the surface (``isolate``);
+* the fit gives ``f_j`` with variance ``1 / (g_j' Sigma^-1 g_j)``.
+
+The kind follows from the shape of f_j against the applied command u_j over a window after the
+detection (``classify``), each a linear least-squares fit, compared by BIC:
+
+| kind         | model of f_j                    | parameters |
+|--------------|---------------------------------|------------|
+| abrupt       | c                               | 1 |
+| incipient    | c0 + c1 t                       | 2 |
+| intermittent | c for t < tau, then 0           | 2 |
+| stuck        | c - u_j  (surface frozen at c)  | 1 |
+| float        | -u_j     (surface at 0)         | 0 |
+| loss         | g u_j    (effectiveness 1 + g)  | 1 |
+
+``unknown`` when fewer than ``min_samples`` samples are in, or the best does not beat every
+rival by ``ambiguity_nats`` (a model that contains the best as a special case, e.g. a ramp
+containing a step, is no rival: BIC already charged it for its extra parameter).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "estimate", "classify"]
+
+KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
+UNKNOWN = KINDS.index("unknown")
+_NPARAM = np.array([1, 2, 2, 1, 0, 1])
+# _CONTAINS[c, b]: model c contains model b as a special case (so c cannot make b ambiguous):
+# incipient (c1 = 0) and intermittent (tau = N) contain abrupt; stuck (c = 0) and loss (g = -1)
+# contain float.
+_CONTAINS = np.zeros((6, 6), bool)
+_CONTAINS[1, 0] = _CONTAINS[2, 0] = _CONTAINS[3, 4] = _CONTAINS[5, 4] = True
+
+
+@dataclass(frozen=True)
+class IsolationParams:
+    Z: np.ndarray            # (p,) channel poles
+    G: np.ndarray            # (p, 2) fault directions H B_d
+    Sigma_inv: np.ndarray    # (p, p)
+    proj: np.ndarray         # (2, p) per-surface single-hypothesis estimator rows
+    var: np.ndarray          # (2,) variance of each single-surface estimate, rad^2
+    min_samples: int
+    ambiguity_nats: float
+
+
+def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> IsolationParams:
+    Z = np.asarray(Z, float)
+    G = H @ B_d
+    D = -(H @ L) - Z[:, None] * W
+    Sigma = W @ R @ W.T + D @ R @ D.T
+    Si = np.linalg.inv(Sigma)
+    info = np.einsum("pj,pq,qj->j", G, Si, G)          # g_j' Sigma^-1 g_j
+    proj = (G.T @ Si) / info[:, None]
+    return IsolationParams(Z=Z, G=G, Sigma_inv=Si, proj=proj, var=1.0 / info,
+                           min_samples=min_samples, ambiguity_nats=ambiguity_nats)
+
+
+def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Per-surface fault estimates f (batch, 2) rad and misfits chi2 (batch, 2) of one sample."""
+    rho = r - params.Z * r_prev
+    f = rho @ params.proj.T                                      # (B, 2)
+    res = rho[:, None, :] - f[:, :, None] * params.G.T[None]     # (B, 2, p)
+    chi2 = np.einsum("bjp,pq,bjq->bj", res, params.Sigma_inv, res)
+    return f, chi2
+
+
+def classify(params: IsolationParams, f: np.ndarray, u: np.ndarray, count: np.ndarray,
+             T_s: float, var: np.ndarray) -> np.ndarray:
+    """Kind index (batch,) from windows ``f``, ``u`` (batch, N) of the isolated surface.
+
+    ``count`` (batch,) how many leading entries of each window are filled; ``var`` (batch,) the
+    variance of one estimate (the noise floor of the fit).
+    """
+    B, N = f.shape
+    idx = np.arange(N)
+    mask = idx[None, :] < count[:, None]
+    cnt = np.maximum(count, 1).astype(float)
+    fm = np.where(mask, f, 0.0)
+    um = np.where(mask, u, 0.0)
+    t = np.where(mask, idx[None, :] * T_s, 0.0)
+
+    def rss_const(y):
+        mean = y.sum(1) / cnt
+        return np.where(mask, (y - mean[:, None]) ** 2, 0.0).sum(1)
+
+    def rss_line(y, x):
+        xm = x.sum(1) / cnt
+        ym = y.sum(1) / cnt
+        sxx = np.where(mask, (x - xm[:, None]) ** 2, 0.0).sum(1)
+        sxy = np.where(mask, (x - xm[:, None]) * (y - ym[:, None]), 0.0).sum(1)
+        syy = np.where(mask, (y - ym[:, None]) ** 2, 0.0).sum(1)
+        return syy - np.where(sxx > 0, sxy ** 2 / np.where(sxx > 0, sxx, 1.0), 0.0)
+
+    def rss_prop(y, x):
+        sxx = (x * x).sum(1)
+        sxy = (x * y).sum(1)
+        syy = (y * y).sum(1)
+        return syy - np.where(sxx > 0, sxy ** 2 / np.where(sxx > 0, sxx, 1.0), 0.0)
+
+    rss = np.empty((B, 6))
+    rss[:, 0] = rss_const(fm)
+    rss[:, 1] = rss_line(fm, t)
+    # intermittent: pulse of height c on [0, tau), zero after; best tau in 1..count-1
+    cs = np.cumsum(fm, 1)
+    cs2 = np.cumsum(fm * fm, 1)
+    total2 = cs2[np.arange(B), np.maximum(count - 1, 0)]
+    n_in = idx[None, :] + 1.0
+    rss_tau = total2[:, None] - cs ** 2 / n_in            # pulse covers samples 0..tau-1
+    rss_tau = np.where(idx[None, :] < count[:, None] - 1, rss_tau, np.inf)
+    rss[:, 2] = np.min(rss_tau, axis=1)
+    su = np.where(mask, fm + um, 0.0)
+    rss[:, 3] = rss_const(su)
+    rss[:, 4] = (su * su).sum(1)
+    rss[:, 5] = rss_prop(fm, um)
+    floor = cnt * var
+    bic = cnt[:, None] * np.log(np.maximum(rss, floor[:, None]) / cnt[:, None]) \
+        + _NPARAM[None, :] * np.log(cnt)[:, None]
+    bic = np.where(np.isfinite(bic), bic, np.inf)
+    best = np.argmin(bic, axis=1)
+    rows = np.arange(B)
+    rivals = np.where(_CONTAINS[:, best].T | (np.arange(6)[None, :] == best[:, None]), np.inf, bic)
+    gap = 0.5 * (rivals.min(axis=1) - bic[rows, best])
+    kind = np.where((count >= params.min_samples) & (gap >= params.ambiguity_nats), best, UNKNOWN)
+    return kind

@@ -1,0 +1,188 @@
+"""Batch closed-loop Monte Carlo runs of the core against a sampled Aerosonde plant (offline).
+
+The evaluator's vehicle: the same physics contract as the simulator (docs/DESIGN.md): exact
+ZOH at ``physics_substeps`` sub-steps per sample, disturbance held per sample with variance
+psd / T, white sensor noise, surface faults evaluated at every sub-step, mechanical limits.
+Every row is one run; all rows step together through one :class:`~ftc_service.core.Core`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+import ftc_config
+from .core import EVENT_DETECTED, Core
+from .design import Design
+
+__all__ = ["FaultRows", "Trace", "run_batch", "fault_rows"]
+
+_KIND_CODE = {k: i for i, k in enumerate(ftc_config.FAULT_KINDS)}
+
+
+@dataclass(frozen=True)
+class FaultRows:
+    """One fault per row (or none): arrays of shape (B,)."""
+    actuator: np.ndarray        # -1 none, 0 aileron, 1 rudder
+    kind: np.ndarray            # index into ftc_config.FAULT_KINDS, -1 none
+    onset_s: np.ndarray
+    p1: np.ndarray              # magnitude | rate | amplitude | - | - | factor
+    p2: np.ndarray              # period (intermittent)
+    p3: np.ndarray              # width (intermittent)
+
+
+def fault_rows(specs: list[ftc_config.FaultSpec | None]) -> FaultRows:
+    """FaultRows from one parsed spec (or None) per row."""
+    B = len(specs)
+    a = np.full(B, -1)
+    k = np.full(B, -1)
+    t0 = np.full(B, np.inf)
+    p1, p2, p3 = np.zeros(B), np.ones(B), np.zeros(B)
+    for i, s in enumerate(specs):
+        if s is None:
+            continue
+        a[i], k[i], t0[i] = s.actuator_index, _KIND_CODE[s.kind], s.onset_s
+        pr = dict(s.params)
+        p1[i] = pr.get("magnitude", pr.get("rate", pr.get("amplitude", pr.get("factor", 0.0))))
+        p2[i] = pr.get("period", 1.0)
+        p3[i] = pr.get("width", 0.0)
+    return FaultRows(a, k, t0, p1, p2, p3)
+
+
+@dataclass
+class Trace:
+    """Per-sample records (T_steps, B, ...) when ``record`` is on, plus per-row summaries."""
+    t: np.ndarray
+    first_detection_s: np.ndarray        # (B,) first detection at or after onset, nan if none
+    false_alarms: np.ndarray             # (B,) detections before onset
+    detections: np.ndarray               # (B,) all detections
+    actuator_at_detection: np.ndarray    # (B,) isolation at the end of the detection window
+    kind_final: np.ndarray               # (B,) kind at the end of the first window
+    ise_phi: np.ndarray                  # (B,) integral of phi^2 after onset, rad^2 s
+    ise_beta: np.ndarray                 # (B,) integral of beta^2 after onset
+    saturated_frac: np.ndarray           # (B, 2) fraction of samples with a surface at its limit
+    unrecoverable: np.ndarray            # (B,) a fault_unrecoverable was raised
+    pulse_flags: list = field(default_factory=list)   # per row: detection times (s)
+    rec: dict = field(default_factory=dict)
+
+
+def _surfaces(u, t, fr: FaultRows, stuck_pos, lim):
+    """Deflection (B, 2) from commands u at time t (s); updates the stuck positions."""
+    delta = u.copy()
+    B = u.shape[0]
+    on = (fr.actuator >= 0) & (t >= fr.onset_s)
+    rows = np.nonzero(on)[0]
+    if rows.size:
+        j = fr.actuator[rows]
+        k = fr.kind[rows]
+        uj = u[rows, j]
+        dt = t - fr.onset_s[rows]
+        add = np.where(k == 0, fr.p1[rows], 0.0)
+        add = np.where(k == 1, fr.p1[rows] * dt, add)
+        pulse = np.mod(dt, fr.p2[rows]) < fr.p3[rows] - 1e-12
+        add = np.where(k == 2, fr.p1[rows] * pulse, add)
+        val = np.clip(uj + add, -lim[j], lim[j])
+        newly = (k == 3) & np.isnan(stuck_pos[rows])
+        stuck_pos[rows[newly]] = np.clip(uj[newly], -lim[j[newly]], lim[j[newly]])
+        val = np.where(k == 3, stuck_pos[rows], val)
+        val = np.where(k == 4, 0.0, val)
+        val = np.where(k == 5, np.clip(fr.p1[rows] * uj, -lim[j], lim[j]), val)
+        delta[rows, j] = val
+    return np.clip(delta, -lim, lim)
+
+
+def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
+              noise: bool = True, substeps: int = 10, record: bool = False,
+              ftc: bool = True, progress=None) -> Trace:
+    """Run B closed-loop runs for ``duration_s`` of simulated time.
+
+    ``ftc=False`` flies the nominal LQG only (no reconfiguration: the bank is held on model 0).
+    ``progress(fraction)`` is called now and then on long batches.
+    """
+    cfg = design.cfg
+    model = design.model
+    T = model.T_s
+    B = faults.actuator.shape[0]
+    n = model.n
+    A, Bc, C, _, E = cfg.model.arrays()
+    h = T / substeps
+    nb, ne = Bc.shape[1], E.shape[1]
+    Mx = np.zeros((n + nb + ne, n + nb + ne))
+    Mx[:n, :n], Mx[:n, n:n + nb], Mx[:n, n + nb:] = A, Bc, E
+    Md = scipy.linalg.expm(Mx * h)
+    Ph, Gb, Ge = Md[:n, :n], Md[:n, n:n + nb], Md[:n, n + nb:]
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
+    std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
+    lim = model.limit_rad
+    core = Core(design, B, reconfigure=ftc)
+    x = np.tile(np.asarray(cfg.model.initial_state or [0.0] * n, float), (B, 1))
+    steps = int(round(duration_s / T))
+    stuck_pos = np.full(B, np.nan)
+    first_det = np.full(B, np.nan)
+    fa = np.zeros(B, int)
+    ndet = np.zeros(B, int)
+    kind_final = np.full(B, -1)
+    act_final = np.full(B, -2)
+    ise_phi = np.zeros(B)
+    ise_beta = np.zeros(B)
+    sat = np.zeros((B, 2))
+    unrec = np.zeros(B, bool)
+    det_times: list[list[float]] = [[] for _ in range(B)]
+    window_end = np.full(B, -1)
+    rec: dict[str, list] = {k: [] for k in ("phi", "beta", "u", "delta", "residual", "sprt",
+                                               "fault", "controller", "innovation")}
+    tt = np.arange(steps) * T
+    for k in range(steps):
+        t = k * T
+        y = x @ C.T + rng.standard_normal((B, model.m)) * std_v
+        res = core.step(y)
+        u = res.u
+        det = (res.events & EVENT_DETECTED) > 0
+        if det.any():
+            ndet += det
+            pre = det & (t <= faults.onset_s)
+            fa += pre
+            post = det & (t > faults.onset_s)
+            newfirst = post & np.isnan(first_det)
+            first_det[newfirst] = t
+            window_end[newfirst] = k + design.window
+            for i in np.nonzero(post)[0]:
+                det_times[i].append(t)
+        done = window_end == k
+        if done.any():
+            kind_final[done] = res.kind[done]
+            act_final[done] = res.actuator[done]
+        unrec |= (res.events & 8) > 0
+        after = t >= faults.onset_s
+        ise_phi += np.where(after, x[:, 3] ** 2, 0.0) * T
+        ise_beta += np.where(after, (x @ C.T)[:, 0] ** 2, 0.0) * T
+        dist = rng.standard_normal((B, ne)) * std_d
+        dsum = np.zeros((B, 2))
+        for s in range(substeps):
+            delta = _surfaces(u, t + s * h, faults, stuck_pos, lim)
+            dsum += delta
+            x = x @ Ph.T + delta @ Gb.T + dist @ Ge.T
+        sat += (np.abs(dsum / substeps) >= lim - 1e-9)
+        if record:
+            rec["phi"].append(x[:, 3].copy())
+            rec["beta"].append(y[:, 0].copy())
+            rec["u"].append(u.copy())
+            rec["delta"].append(dsum / substeps)
+            rec["residual"].append(res.residual.copy())
+            rec["sprt"].append(res.sprt.copy())
+            rec["fault"].append(res.fault.copy())
+            rec["controller"].append(res.controller.copy())
+            rec["innovation"].append(res.innovation.copy())
+        if progress is not None and k % max(1, steps // 20) == 0:
+            progress(k / steps)
+    still = window_end >= steps
+    if still.any():
+        kind_final[still] = core.kind[still]
+        act_final[still] = core.actuator[still]
+    return Trace(t=tt, first_detection_s=first_det, false_alarms=fa, detections=ndet,
+                 actuator_at_detection=act_final, kind_final=kind_final, ise_phi=ise_phi,
+                 ise_beta=ise_beta, saturated_frac=sat / max(steps, 1), unrecoverable=unrec,
+                 pulse_flags=det_times,
+                 rec={k: np.array(v) for k, v in rec.items()} if record else {})

@@ -1,0 +1,83 @@
+"""Two-sided Wald sequential probability ratio test, per channel, batch-shaped (pure).
+
+Thesis chapter 7, with Wald's decision rules (the thesis's section 7.2.1 states them backwards).
+For a normalised innovation eta_k ~ N(0, 1) under H0 and N(+/-M, 1) under H1, the log-likelihood
+ratio of each side accumulates (eq. 7.20 with sigma = 1)
+
+    S+_k = S+_{k-1} + M (eta_k - M / 2),      S-_k = S-_{k-1} - M (eta_k + M / 2)
+
+and each side decides against Wald's thresholds (eqs. 7.21-7.22)
+
+    S >= ln((1 - beta) / alpha)  -> accept H1: alarm, then restart at 0
+    S <= ln(beta / (1 - alpha))  -> accept H0: restart at 0
+    otherwise                    -> continue sampling.
+
+Running a restarted SPRT on every channel and both signs makes a monitor; :func:`update` is one
+pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0)``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SprtParams", "thresholds", "init", "update", "statistic"]
+
+
+def thresholds(alpha: float, beta: float) -> tuple[float, float]:
+    """Wald's (lower, upper) log thresholds ``(ln(beta/(1-alpha)), ln((1-beta)/alpha))``."""
+    if not (0 < alpha < 1 and 0 < beta < 1 and alpha + beta < 1):
+        raise ValueError(f"need 0 < alpha, beta and alpha + beta < 1; got {alpha}, {beta}")
+    return math.log(beta / (1 - alpha)), math.log((1 - beta) / alpha)
+
+
+@dataclass(frozen=True)
+class SprtParams:
+    """``shift`` M in innovation standard deviations (scalar or per channel)."""
+    alpha: float
+    beta: float
+    shift: np.ndarray
+
+    @property
+    def lower(self) -> float:
+        return thresholds(self.alpha, self.beta)[0]
+
+    @property
+    def upper(self) -> float:
+        return thresholds(self.alpha, self.beta)[1]
+
+
+def init(batch: int, channels: int) -> np.ndarray:
+    """SPRT state: (batch, channels, 2) log-likelihood ratios [positive side, negative side]."""
+    return np.zeros((batch, channels, 2))
+
+
+def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
+           active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One SPRT step on normalised innovations ``eta`` (batch, channels).
+
+    Returns ``(state, alarm, accept_h0)``: ``alarm`` (batch, channels) where either side reached
+    the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest (just
+    restarted after accepting H0, or at 0). Rows with ``active`` False keep their state.
+    """
+    lo, hi = thresholds(params.alpha, params.beta)
+    M = np.asarray(params.shift, float)            # scalar or (channels,)
+    inc = np.stack([M * (eta - M / 2), M * (-eta - M / 2)], axis=-1)
+    new = state + inc
+    fire = new >= hi
+    rest = new <= lo
+    new = np.where(fire | rest, 0.0, new)
+    alarm = fire.any(axis=-1)
+    accept = (rest | (new == 0.0)).all(axis=-1) & ~alarm
+    if active is not None:
+        act = np.asarray(active, bool)[:, None]
+        new = np.where(act[..., None], new, state)
+        alarm &= act
+        accept &= act
+    return new, alarm, accept
+
+
+def statistic(state: np.ndarray) -> np.ndarray:
+    """The larger of the two sides' log-likelihood ratios, (batch, channels), nats."""
+    return state.max(axis=-1)
