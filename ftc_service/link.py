@@ -22,6 +22,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere in this p
 import asyncio  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
+import socket  # noqa: E402
 import time  # noqa: E402
 from collections import Counter, OrderedDict  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
@@ -347,12 +348,20 @@ class MavlinkLink(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.traffic["datagrams_in"] += 1
+        parser = self._parser(addr)
         try:
-            msgs = self._parser(addr).parse_buffer(data)
+            msgs = parser.parse_buffer(data)
         except Exception as exc:  # pymavlink raises on some malformed frames even when robust
             self._parsers.pop(addr, None)
             self.dropped("bad_frame", f"from {addr}: {exc}")
             return
+        if parser.buf_len() > 0:
+            # UDP keeps MAVLink frames whole: a partial frame at the end of a datagram is a
+            # truncated packet, never the start of one continued in the next datagram.
+            self.dropped("truncated", f"{parser.buf_len()} bytes from {addr}")
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
         for m in msgs or ():
             try:
                 self._handle(m, addr)
@@ -471,7 +480,14 @@ async def open_link(url: LinkURL, **kwargs) -> MavlinkLink:
     loop = asyncio.get_running_loop()
     proto = MavlinkLink(url, **kwargs)
     if url.mode == "udpin":
-        await loop.create_datagram_endpoint(lambda: proto, local_addr=(url.host, url.port))
+        transport, _ = await loop.create_datagram_endpoint(lambda: proto,
+                                                           local_addr=(url.host, url.port))
     else:
-        await loop.create_datagram_endpoint(lambda: proto, remote_addr=(url.host, url.port))
+        transport, _ = await loop.create_datagram_endpoint(lambda: proto,
+                                                           remote_addr=(url.host, url.port))
+    sock = transport.get_extra_info("socket")
+    try:  # room for bursts (high telemetry rates, a busy moment of the loop)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    except OSError:
+        pass
     return proto

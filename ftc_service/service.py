@@ -476,6 +476,12 @@ class Service:
     def status(self) -> dict:
         r = self.last_res
         self.status_seq += 1
+        if r is not None and self.fault is not None and self.fault.get("active"):
+            # classification firms up after the declaration: report the core's latest view
+            cur = self._fault_fields(r)
+            self.fault.update(kind=cur["kind"], estimate=cur["estimate"])
+            if cur["actuator"] is not None:
+                self.fault["actuator"] = cur["actuator"]
         st = {
             "vehicle": self.vehicle,
             "t": round((self.last_t_us or 0) * 1e-6, 6),
