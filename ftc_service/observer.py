@@ -99,7 +99,8 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
     rows, ws = [], []
     for i in range(n):
         M = lam[i] * np.eye(n) - A
-        if abs(np.linalg.det(M)) < 1e-12 * max(1.0, np.linalg.norm(M) ** n):
+        sv = np.linalg.svd(M, compute_uv=False)
+        if sv[-1] <= 1e-13 * max(sv[0], 1.0):
             raise DesignError(f"eigenvalue {lam[i]} coincides with an eigenvalue of A")
         P = C @ np.linalg.inv(M)                       # admissible subspace, rows span it
         if i < p:

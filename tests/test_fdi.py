@@ -1,0 +1,110 @@
+"""Whitening and the full FDI chain: white innovations, false alarms, detection, isolation."""
+import numpy as np
+import pytest
+
+import ftc_config
+from ftc_service import sprt, whitening
+from ftc_service.design import design
+from ftc_service.isolation import KINDS
+from ftc_service.scenario import fault_rows, run_batch
+
+
+@pytest.fixture(scope="module")
+def d100():
+    return design(ftc_config.load(), 100.0)
+
+
+def _open_loop_residuals(d, B, N, seed):
+    """Residuals of the FDI observer on the noisy, disturbed plant (zero input)."""
+    m = d.model
+    rng = np.random.default_rng(seed)
+    std = np.asarray(d.cfg.sensor_noise.std)
+    x = np.zeros((B, m.n))
+    y = x @ m.C.T + rng.normal(size=(B, m.m)) * std
+    xh = y @ d.C_pinv.T
+    rs = []
+    for _ in range(N):
+        r = (y - xh @ m.C.T) @ d.obs.W.T
+        rs.append(r)
+        dist = rng.normal(size=(B, 2)) * np.sqrt(np.diag(m.dist_cov))
+        xh = xh @ m.A_d.T + (y - xh @ m.C.T) @ d.obs.L.T
+        x = x @ m.A_d.T + dist @ m.E_d.T
+        y = x @ m.C.T + rng.normal(size=(B, m.m)) * std
+    return np.array(rs)
+
+
+def _lag1(X):
+    X = X - X.mean(axis=(0, 1))
+    return (X[1:] * X[:-1]).mean(axis=(0, 1)) / X.var(axis=(0, 1))
+
+
+def test_whitening_gives_exactly_white_unit_innovations(d100):
+    R = _open_loop_residuals(d100, 400, 1500, seed=3)
+    assert np.abs(R[0]).max() < 1e-12                    # r_0 = 0 with xhat_0 = C^-1 y_0
+    s, P = whitening.init(d100.whitening, R.shape[1])
+    etas = []
+    for k in range(1, R.shape[0]):
+        eta, s, P, _ = whitening.update(d100.whitening, s, P, R[k])
+        etas.append(eta)
+    E = np.array(etas)
+    assert _lag1(R[1:]).max() > 0.75                       # coloured before
+    assert np.abs(_lag1(E)).max() < 0.01                   # white after
+    assert np.allclose(E.var(axis=(0, 1)), 1.0, atol=0.02)
+    assert np.allclose(E[:5].var(axis=1), 1.0, atol=0.2)   # exact from the first sample
+
+
+def test_unwhitened_sprt_false_alarms_whitened_does_not(d100):
+    """Same residuals, same SPRT (alpha = 1e-6): coloured input false-alarms, white does not."""
+    R = _open_loop_residuals(d100, 200, 3000, seed=4)[1:]
+    sig = np.sqrt(d100.whitening.rm + d100.whitening.p_stationary)
+    p = sprt.SprtParams(alpha=1e-6, beta=1e-3, shift=np.full(d100.p, 1.0))
+    st_raw = sprt.init(R.shape[1], d100.p)
+    st_w = sprt.init(R.shape[1], d100.p)
+    s, P = whitening.init(d100.whitening, R.shape[1])
+    raw_alarms = white_alarms = 0
+    for r in R:
+        st_raw, a_raw, _ = sprt.update(p, st_raw, r / sig)
+        eta, s, P, _ = whitening.update(d100.whitening, s, P, r)
+        st_w, a_w, _ = sprt.update(p, st_w, eta)
+        raw_alarms += int(a_raw.sum())
+        white_alarms += int(a_w.sum())
+    hours = R.shape[0] * R.shape[1] * d100.T_s / 3600
+    assert raw_alarms / hours > 1000          # thousands per hour without whitening
+    assert white_alarms == 0
+
+
+def test_no_false_alarms_and_one_sample_abrupt_detection(d100):
+    specs = [None] * 20 + [ftc_config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 20
+    tr = run_batch(d100, fault_rows(specs), duration_s=3.5, seed=5)
+    assert tr.false_alarms.sum() == 0
+    assert tr.detections[:20].sum() == 0
+    delay = tr.first_detection_s[20:] - 2.0
+    assert np.allclose(delay, d100.T_s, atol=1e-9)              # one sample
+    assert np.all(tr.actuator_at_detection[20:] == 0)           # aileron
+    assert all(KINDS[k] == "abrupt" for k in tr.kind_final[20:])
+
+
+@pytest.mark.parametrize("spec,kind,actuator,min_right", [
+    ("aileron:incipient@1.0:rate=0.2", "incipient", 0, 0.75),
+    ("aileron:stuck@1.0", "stuck", 0, 0.75),
+    ("aileron:float@1.0", "float", 0, 0.75),
+    ("aileron:loss@1.0:factor=0.3", "loss", 0, 0.75),
+    # the rudder's fault direction is weak (estimate std ~0.036 rad vs 0.0075 for the
+    # aileron): isolation is still sure, the kind only usually right
+    ("rudder:abrupt@1.0:magnitude=0.1", "abrupt", 1, 0.4),
+])
+def test_isolation_and_classification(d100, spec, kind, actuator, min_right):
+    B = 12
+    tr = run_batch(d100, fault_rows([ftc_config.parse_fault_spec(spec)] * B), 3.0, seed=6)
+    assert np.all(np.isfinite(tr.first_detection_s))
+    assert np.mean(tr.actuator_at_detection == actuator) >= 0.9
+    assert np.mean([KINDS[k] == kind for k in tr.kind_final]) >= min_right
+
+
+def test_intermittent_pulses_each_flagged_within_width(d100):
+    spec = ftc_config.parse_fault_spec("aileron:intermittent@1.0:amplitude=1,period=1.0,width=0.03")
+    tr = run_batch(d100, fault_rows([spec] * 10), 3.5, seed=7)
+    for times in tr.pulse_flags:
+        onsets = [1.0, 2.0, 3.0]
+        for t0 in onsets:
+            assert any(t0 < t <= t0 + 0.03 + 1e-9 for t in times), (t0, times)

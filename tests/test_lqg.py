@@ -1,0 +1,71 @@
+"""Every controller in the MMST bank closes a stable sampled loop; the thesis's weights do not."""
+import numpy as np
+import pytest
+import control
+
+import ftc_config
+from ftc_service import lqg
+from ftc_service.design import design
+from ftc_service.scenario import fault_rows, run_batch
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
+def test_every_bank_controller_is_stable_sampled(rate):
+    d = design(ftc_config.load(), rate)
+    assert len(d.bank) == 9
+    for bm in d.bank:
+        true_B = d.model.B_d.copy()
+        if bm.kind == "stuck":
+            true_B[:, bm.actuator] = 0.0
+        rho = np.max(np.abs(np.linalg.eigvals(lqg.closed_loop_matrix(d.model, bm, true_B))))
+        assert rho < 1.0, (bm.name, rho)
+        # closed-loop continuous-equivalent poles are physical (not -1e5 rad/s)
+        lam = np.log(np.linalg.eigvals(d.model.A_d - d.model.B_d @ bm.K).astype(complex)) * rate
+        assert np.abs(lam).max() < 0.5 * np.pi * rate
+
+
+def test_thesis_lqr_weights_are_unusable_when_sampled():
+    cfg = ftc_config.load()
+    A, B, C, D, E = cfg.model.arrays()
+    K, _, poles = control.lqr(A, B, 1e10 * np.eye(5), 0.2 * np.eye(2))     # thesis 'Qinc'
+    assert np.abs(poles).max() > 1e5                                         # rad/s
+    m = design(cfg, 100.0).model
+    rho = np.max(np.abs(np.linalg.eigvals(m.A_d - m.B_d @ np.asarray(K))))
+    assert rho > 1.0                                                          # unstable sampled
+
+
+def test_loop_with_limits_recovers_from_large_upset():
+    """Saturating initial upset (phi = 0.5 rad, p = 1 rad/s): every row returns to level."""
+    cfg = ftc_config.load(overrides={"model": {"initial_state": [2.0, 1.0, 0.5, 0.5, 0.3]}})
+    d = design(cfg, 100.0)
+    tr = run_batch(d, fault_rows([None] * 4), 8.0, seed=8, record=True)
+    phi = tr.rec["phi"]
+    assert np.abs(tr.rec["u"]).max() == pytest.approx(0.35)       # the limits were hit
+    assert np.abs(phi[-100:]).max() < 0.05
+
+
+def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more():
+    d = design(ftc_config.load(), 100.0)
+    tr = run_batch(d, fault_rows([None] * 8), 20.0, seed=9)
+    assert tr.saturated_frac.max() < 0.05
+    dt = design(ftc_config.load(overrides={"disturbance": {"preset": "thesis"}}), 100.0)
+    tt = run_batch(dt, fault_rows([None] * 8), 20.0, seed=9)
+    assert tt.saturated_frac[:, 0].mean() > 0.3
+
+
+def test_ftc_regulates_abrupt_bias_far_better_than_nominal():
+    d = design(ftc_config.load(), 100.0)
+    fr = fault_rows([ftc_config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 10)
+    ftc = run_batch(d, fr, 10.0, seed=10)
+    nom = run_batch(d, fr, 10.0, seed=10, ftc=False)
+    assert np.median(ftc.ise_phi) <= 1e-3 * np.median(nom.ise_phi)
+
+
+def test_fast_drift_is_declared_unrecoverable():
+    d = design(ftc_config.load(), 100.0)
+    fr = fault_rows([ftc_config.parse_fault_spec("aileron:incipient@1.0:rate=1.0")] * 4)
+    tr = run_batch(d, fr, 2.0, seed=11)
+    assert tr.unrecoverable.all()
+    slow = run_batch(d, fault_rows([ftc_config.parse_fault_spec(
+        "aileron:incipient@1.0:rate=0.05")] * 4), 2.0, seed=11)
+    assert not slow.unrecoverable.any()
