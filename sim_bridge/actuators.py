@@ -133,5 +133,15 @@ class Actuators:
         self.delta = [d[0], d[1]]
         return d
 
+    def is_static(self) -> bool:
+        """True when, for a constant command, the deflections cannot change between sub-steps
+        (no time-varying fault, no rate limit)."""
+        if self.rate_limits[0] > 0.0 or self.rate_limits[1] > 0.0:
+            return False
+        for f in self.faults:
+            if f is not None and f.kind in ("incipient", "intermittent"):
+                return False
+        return True
+
     def active_kinds(self) -> tuple[str, str]:
         return tuple(f.kind if f is not None else "" for f in self.faults)  # type: ignore

@@ -69,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record every MAVLink packet in and out (pymavlink tlog)")
     p.add_argument("--truth", metavar="FILE", default=None,
                    help="write ground truth CSV (time, states, commands, deflections, faults)")
+    p.add_argument("--summary-json", metavar="FILE", default=None,
+                   help="also write the exit summary as JSON (for scripts and benchmarks)")
     p.add_argument("--log-level", default="INFO",
                    choices=["DEBUG", "INFO", "WARNING", "ERROR"], help="logging level (INFO)")
     return p
@@ -99,13 +101,13 @@ def parse_options(argv):
     rate = args.rate if args.rate is not None else cfg.sim.rate_hz
     if rate > 10000:
         raise UsageError(f"argument --rate: {rate:g} Hz is above the 10000 Hz maximum")
-    for flag in ("tlog", "truth"):
+    for flag in ("tlog", "truth", "summary_json"):
         path = getattr(args, flag)
         if path is not None:
             try:
                 open(path, "ab").close()
             except OSError as exc:
-                raise UsageError(f"argument --{flag}: cannot write {path!r}: "
+                raise UsageError(f"argument --{flag.replace('_', '-')}: cannot write {path!r}: "
                                  f"{exc.strerror}") from None
     opts = SimOptions(
         mavlink=args.mavlink, rate_hz=float(rate), duration=args.duration,
@@ -129,6 +131,10 @@ def main(argv=None) -> int:
         print(f"ftc-sim: error: --mavlink {opts.mavlink}: {exc}", file=sys.stderr)
         return 1
     print(format_summary(summary), flush=True)
+    if args.summary_json:
+        import json
+        with open(args.summary_json, "w") as fh:
+            json.dump(summary, fh, indent=1)
     return 0
 
 

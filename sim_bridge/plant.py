@@ -73,10 +73,28 @@ class Plant:
         self.T = 1.0 / float(self.rate_hz)
         self.h = self.T / int(self.substeps)
         self.Ad, self.Bd, self.Ed = zoh(self.A, self.B, self.E, self.h)
+        self._period_matrices()
         self.dist_std = np.sqrt(self.psd / self.T)
         self.rng = np.random.default_rng(self.seed)
         self._dist_on = bool(np.any(self.dist_std > 0))
         self._noise_on = bool(np.any(self.sensor_std > 0))
+
+    def _period_matrices(self) -> None:
+        """One telemetry period of N exact sub-steps in closed form.
+
+        With delta_i held over sub-step i and n1 held over the period,
+        x(t_k+1) = Ad^N x + sum_i Ad^(N-1-i) Bd delta_i + (sum_j Ad^j) Ed n1. ``Mcat`` stacks the
+        Ad^(N-1-i) Bd side by side (n x mN) so the sum is one product with the (N, m) deltas.
+        """
+        N = int(self.substeps)
+        n, m = self.B.shape
+        powers = [np.eye(n)]
+        for _ in range(N):
+            powers.append(self.Ad @ powers[-1])
+        self.AdN = powers[N]
+        self.Mcat = np.hstack([powers[N - 1 - i] @ self.Bd for i in range(N)])
+        self.BdN = sum(powers[j] for j in range(N)) @ self.Bd
+        self.EdN = sum(powers[j] for j in range(N)) @ self.Ed
 
     @classmethod
     def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True) -> "Plant":
@@ -107,6 +125,17 @@ class Plant:
     def step(self, x: np.ndarray, delta: np.ndarray, d: np.ndarray) -> np.ndarray:
         """One physics sub-step of length h: x, delta, d with leading batch shape."""
         return x @ self.Ad.T + delta @ self.Bd.T + d @ self.Ed.T
+
+    def advance_period(self, x: np.ndarray, deltas: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """One telemetry period: ``deltas`` shape batch + (N, m) (one row per sub-step), or
+        batch + (m,) when constant over the period; d shape batch + (q,)."""
+        deltas = np.asarray(deltas, float)
+        if deltas.shape[-1:] == (self.B.shape[1],) and (deltas.ndim == x.ndim):
+            forced = deltas @ self.BdN.T
+        else:
+            flat = deltas.reshape(deltas.shape[:-2] + (-1,))
+            forced = flat @ self.Mcat.T
+        return x @ self.AdN.T + forced + d @ self.EdN.T
 
     def output(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """Noise-free output C x + D delta."""

@@ -421,24 +421,38 @@ class Simulator:
         return self.u_applied
 
     def _integrate_period(self, k: int) -> None:
+        """Integrate [t_k, t_k+1): actuator/fault/failsafe logic at every sub-step start, then
+        the exact closed-form propagation of the N sub-steps (Plant.advance_period)."""
         plant = self.plant
-        Ad, Bd = plant.Ad, plant.Bd
+        N = self.N
+        base = k * N
+        denom = self.denom
         d = plant.draw_disturbance()
-        ed = plant.Ed @ d
-        b0, b1 = Bd[:, 0], Bd[:, 1]
         x = self.x
-        base = k * self.N
-        for i in range(self.N):
-            s = (base + i) / self.denom
-            if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
-                self._process_due(s)
-            self._update_failsafe(s)
-            u = self._u_effective()
-            da, dr = self.act.step(s, u)
-            if i == 0 and self.truth is not None:
-                self.truth.write(s, x, u, (da, dr), self.act.active_kinds(), self.failsafe, d)
-            x = Ad @ x + b0 * da + b1 * dr + ed
-        self.x = x
+        s = base / denom
+        if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
+            self._process_due(s)
+        self._update_failsafe(s)
+        u = self._u_effective()
+        first = self.act.step(s, u)
+        if self.truth is not None:
+            self.truth.write(s, x, u, first, self.act.active_kinds(), self.failsafe, d)
+        s_last = (base + N - 1) / denom
+        quiet = (self.act.is_static()
+                 and not (self.events and self.events[0][0] <= s_last + EPS)
+                 and not (self.schedule and self.schedule[0][0] <= s_last + EPS)
+                 and (self.failsafe or s_last - self.t_last_cmd <= self.timeout + EPS))
+        if quiet:  # nothing can change inside the period: constant deflection
+            self.x = plant.advance_period(x, np.array(first, float), d)
+        else:
+            deltas = [first]
+            for i in range(1, N):
+                s = (base + i) / denom
+                if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
+                    self._process_due(s)
+                self._update_failsafe(s)
+                deltas.append(self.act.step(s, self._u_effective()))
+            self.x = plant.advance_period(x, np.array(deltas, float), d)
         self._advances += 1
 
     def _final_truth_row(self, k: int) -> None:

@@ -93,3 +93,24 @@ def test_wrap_pi():
     assert np.all(w >= -np.pi) and np.all(w < np.pi)
     np.testing.assert_allclose(np.cos(w), np.cos(a), atol=1e-12)
     np.testing.assert_allclose(np.sin(w), np.sin(a), atol=1e-12)
+
+
+def test_advance_period_equals_sequential_substeps(cfg):
+    """The closed-form period (used by the sim) equals N sequential exact sub-steps."""
+    p = Plant.from_config(cfg, 100.0, 0, noise=False)
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(5)
+    deltas = rng.uniform(-0.35, 0.35, (p.substeps, 2))
+    d = rng.standard_normal(2) * 0.1
+    xs = x.copy()
+    for i in range(p.substeps):
+        xs = p.step(xs, deltas[i], d)
+    np.testing.assert_allclose(p.advance_period(x, deltas, d), xs, rtol=1e-11, atol=1e-13)
+    const = np.array([0.1, -0.2])
+    xs = x.copy()
+    for i in range(p.substeps):
+        xs = p.step(xs, const, d)
+    np.testing.assert_allclose(p.advance_period(x, const, d), xs, rtol=1e-11, atol=1e-13)
+    X = np.stack([x, 2 * x])
+    np.testing.assert_allclose(p.advance_period(X, np.stack([deltas, deltas]), np.stack([d, d]))[1],
+                               p.advance_period(2 * x, deltas, d), rtol=1e-12, atol=1e-14)
