@@ -150,10 +150,11 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             window_end[newfirst] = k + design.window
             for i in np.nonzero(post)[0]:
                 det_times[i].append(t)
-        done = window_end == k
-        if done.any():
-            kind_final[done] = res.kind[done]
-            act_final[done] = res.actuator[done]
+        # isolation and kind of the first episode: the last decision while it was still
+        # declared, up to the end of the classification window
+        track = (window_end >= k) & res.fault
+        kind_final[track] = res.kind[track]
+        act_final[track] = res.actuator[track]
         unrec |= (res.events & 8) > 0
         after = t >= faults.onset_s
         ise_phi += np.where(after, x[:, 3] ** 2, 0.0) * T
@@ -177,10 +178,6 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             rec["innovation"].append(res.innovation.copy())
         if progress is not None and k % max(1, steps // 20) == 0:
             progress(k / steps)
-    still = window_end >= steps
-    if still.any():
-        kind_final[still] = core.kind[still]
-        act_final[still] = core.actuator[still]
     return Trace(t=tt, first_detection_s=first_det, false_alarms=fa, detections=ndet,
                  actuator_at_detection=act_final, kind_final=kind_final, ise_phi=ise_phi,
                  ise_beta=ise_beta, saturated_frac=sat / max(steps, 1), unrecoverable=unrec,
