@@ -126,11 +126,13 @@ class UdpLink(asyncio.DatagramProtocol):
         log.debug("socket error: %s", exc)
 
     # ------------------------------------------------------------------ sending
-    def set_peer(self, addr) -> None:
-        """udpin: reply to ``addr`` from now on (logged when it changes)."""
+    def set_peer(self, addr) -> bool:
+        """udpin: reply to ``addr`` from now on (logged); True when the peer changed."""
         if self.endpoint.mode == "udpin" and addr != self.peer:
             log.info("link peer is now %s", self._fmt(addr))
             self.peer = addr
+            return True
+        return False
 
     def _drop(self, why: str) -> None:
         self.tx_dropped[why] = self.tx_dropped.get(why, 0) + 1

@@ -150,6 +150,7 @@ class Simulator:
         self.failsafe = False
         self.last_stamp = {"hil": -1, "sact": -1}
         self.peers_seen: set = set()
+        self._flag_warned = False
 
         # loop state
         self.k = 0
@@ -234,7 +235,9 @@ class Simulator:
             if m.get_srcComponent() == self.compid:
                 self.stats.drop("own_component")
                 continue
-            self.link.set_peer(addr)
+            if self.link.set_peer(addr) and self.opts.lockstep and self._last_sample_msgs:
+                for msg in self._last_sample_msgs:  # a new peer: give it the pending sample
+                    self._send(msg)
             self._handle(m, t_recv)
 
     def _for_us(self, m) -> bool:
@@ -247,6 +250,11 @@ class Simulator:
         typ = m.get_type()
         if typ == "HIL_ACTUATOR_CONTROLS":
             c = m.controls
+            if bool(m.flags & 1) != self.opts.lockstep and not self._flag_warned:
+                self._flag_warned = True
+                clog.warning("HIL_ACTUATOR_CONTROLS flags bit 0 (lockstep) is %s but the "
+                             "simulator runs in %s", "set" if m.flags & 1 else "clear",
+                             "lockstep" if self.opts.lockstep else "real time")
             self._command("hil", (c[0], c[2]), m.time_usec, t_recv)
         elif typ == "SET_ACTUATOR_CONTROL_TARGET":
             if not self._for_us(m):
@@ -405,6 +413,7 @@ class Simulator:
                 if self.failsafe:
                     self.failsafe = False
                     log.warning("t=%.4f s failsafe released: command received", s)
+                    self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={s:.3f} failsafe released")
             else:
                 self._activate_fault(payload[0], payload[1], s)
 
@@ -414,6 +423,8 @@ class Simulator:
             self.stats.failsafe_engaged += 1
             log.warning("t=%.4f s failsafe engaged (%s): no command for %.3f s", s,
                         self.failsafe_mode, s - self.t_last_cmd)
+            self._statustext(mavlink.MAV_SEVERITY_WARNING,
+                             f"t={s:.3f} failsafe {self.failsafe_mode}: no command")
 
     def _u_effective(self):
         if self.failsafe and self.failsafe_mode == "neutral":

@@ -76,3 +76,28 @@ def test_cli_lockstep_end_to_end(tmp_path):
     assert "aileron fault onset" in err
     tr = read_truth(truth)
     np.testing.assert_allclose(tr["delta_aileron"][tr["t"] >= 0.1], 0.3, atol=1e-12)
+
+
+def test_sigterm_stops_an_unbounded_run_cleanly(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    from simtools import ROOT
+    truth = tmp_path / "t.csv"
+    with MavClient() as c:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "sim_bridge", "--mavlink", c.url, "--truth", str(truth)],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert c.wait_for("ATTITUDE", 10.0) is not None
+            c.collect(0.3)
+            proc.send_signal(signal.SIGTERM)
+            out, err = proc.communicate(timeout=10)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate()
+    assert proc.returncode == 0, err
+    assert out.startswith("ftc-sim summary: realtime")
+    assert len(read_truth(truth)["t"]) >= 20

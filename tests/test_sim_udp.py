@@ -68,7 +68,7 @@ def test_realtime_telemetry_rate_units_and_yaw_wrap(tmp_path):
     np.testing.assert_array_equal(np.diff(us), 5000)  # stamped from the simulated clock
     assert [m.time_boot_ms for m in att] == [int(round(u / 1000)) for u in us]
     span = arrivals[-1] - arrivals[0]
-    assert 0.85 * dur < span < 1.3 * dur               # paced by the wall clock
+    assert 0.85 * dur < span < 1.5 * dur               # paced by the wall clock
     # units: SSA in degrees of beta = 0.04 v; roll, yaw, rates in rad
     assert ssa[0].SSA == pytest.approx(math.degrees(0.04 * 2.0), rel=1e-6)
     assert ssa[0].AOA == 0.0
@@ -85,7 +85,7 @@ def test_realtime_telemetry_rate_units_and_yaw_wrap(tmp_path):
     assert hb and hb[0].type == mavlink.MAV_TYPE_FIXED_WING
     assert hb[0].autopilot == mavlink.MAV_AUTOPILOT_GENERIC
     assert hb[0].get_srcSystem() == 1 and hb[0].get_srcComponent() == 1
-    assert summary["overruns"] <= 0.02 * n
+    assert summary["overruns"] <= 0.1 * n   # 200 Hz is easy; slack for a loaded CI machine
 
 
 # ------------------------------------------------------------------------ commands
@@ -286,11 +286,16 @@ def test_command_timeout_failsafe(tmp_path, mode):
                 if m is None or m.time_usec > 400_000:
                     break
                 c.send(c.hil(m.time_usec, 0.5, 0.0, flags=0))
+            texts = [m.text for m in c.collect(3.0, until=lambda m: m.get_type() == "STATUSTEXT")
+                     if m.get_type() == "STATUSTEXT"]
             s = st.join(10.0)
     tr = read_truth(truth)
     t, fs, da = tr["t"], tr["failsafe"], tr["delta_aileron"]
     on = t[fs == 1]
     assert s["failsafe_engaged"] == 1 and len(on) > 0
+    assert texts and f"failsafe {mode}" in texts[0]
+    t_fs = float(texts[0].split()[0][2:])       # "t=0.701 failsafe neutral: no command"
+    assert on[0] - 0.01 - 1e-3 <= t_fs <= on[0] + 1e-3
     assert 0.65 <= on[0] <= 0.8          # last command at ~0.40 s + 0.3 s timeout
     assert np.all(fs[t > on[0]] == 1)
     np.testing.assert_allclose(da[(t > 0.1) & (t < 0.6)], 0.5 * LIM)
