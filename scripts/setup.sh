@@ -1,0 +1,17 @@
+#!/usr/bin/env bash
+# Create (or reuse) the project's virtual environment in .venv and install the project with its
+# test extra. Idempotent; needs python3 >= 3.11 with venv, and PyPI reachable.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv with $($PY --version)" >&2
+  "$PY" -m venv .venv
+fi
+stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
+if [ ! -f "$stamp" ]; then
+  echo "setup: installing aerosonde-ftc and its dependencies into .venv" >&2
+  .venv/bin/python -m pip install --quiet --upgrade pip >&2
+  .venv/bin/python -m pip install --quiet -e '.[test]' >&2
+  touch "$stamp"
+fi
