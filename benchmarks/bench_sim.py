@@ -99,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
     a = ap.parse_args(argv)
 
+    print(f"# {os.cpu_count()} CPUs, load average before: "
+          + " ".join(f"{v:.2f}" for v in os.getloadavg()))
     print(f"# real time, {a.rt_seconds:g} s each, trivial responder in a second process")
     print(f"{'rate_hz':>8} {'sent':>7} {'seen':>7} {'overruns':>9} {'ovr_%':>6} "
           f"{'late_p50_ms':>11} {'late_p99_ms':>11} {'late_max_ms':>11} {'slips':>5}")
@@ -119,6 +121,7 @@ def main(argv=None) -> int:
             print(json.dumps({"case": "lockstep", **s}))
         print(f"{r:8g} {s['samples_sent']:8d} {s['wall_time_s']:8.2f} {s['speedup']:12.1f} "
               f"{s['samples_sent'] / s['wall_time_s']:10.0f}", flush=True)
+    print("# load average after: " + " ".join(f"{v:.2f}" for v in os.getloadavg()))
     return 0
 
 

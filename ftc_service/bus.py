@@ -25,7 +25,7 @@ import logging
 import math
 import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Iterable
 
 import zenoh
 
@@ -107,6 +107,10 @@ class Bus:
         self.stats = collections.Counter()
 
     # ------------------------------------------------------------------ life cycle
+    @property
+    def is_open(self) -> bool:
+        return self.session is not None
+
     def open(self) -> "Bus":
         conf = zenoh_config("peer", self.listen, self.connect)
         try:
@@ -255,5 +259,3 @@ class Bus:
     def pending_alerts(self) -> int:
         return len(self._alerts)
 
-
-StatusSource = Callable[[], dict]

@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
               alert_history=cfg.service.alert_history)
     rc = 0
     try:
-        bus.open()                          # no fork after this point
+        # the service opens the bus (after its UDP endpoint); no fork after this point
         svc = Service(cfg, args.mavlink, vehicle, lockstep=args.lockstep,
                       duration_s=args.duration, bus=bus)
         rc = asyncio.run(svc.run())

@@ -146,9 +146,6 @@ class Service:
         self.EV_CLR = consts["EVENT_CLEARED"]
         self.EV_SW = consts["EVENT_SWITCHED"]
         self.EV_UNR = consts["EVENT_UNRECOVERABLE"]
-        if self.rate_hz:
-            # configured rate: design up front so the very first sample is flown by the core
-            self._install(await self.loop.run_in_executor(None, self._build, self.rate_hz))
         mc = self.cfg.mavlink
         try:
             self.link = await open_link(self.url, system_id=mc.system_id,
@@ -159,8 +156,13 @@ class Service:
         except OSError as exc:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
-        if self.period_us:
-            self.link.pairer.set_period(self.period_us * 1e-6)
+        if self.bus is not None and not self.bus.is_open:
+            self.bus.open()                 # after the UDP endpoint: fail fast on a busy port
+        if self.rate_hz:
+            # configured rate: design now (in a worker thread) rather than after inference
+            self._start_design(self.rate_hz)
+        # the pairer learns the period only once the telemetry has confirmed it (_check_rate):
+        # a wrong configured rate must not make it merge distinct samples
         self._publish_summary()
         log.info("service %s: MAVLink %s (system %d), %s, rate %s", self.vehicle, self.url,
                  mc.system_id, "lockstep" if self.lockstep else "real time",
@@ -209,11 +211,12 @@ class Service:
     def _start_design(self, rate_hz: float) -> None:
         self.rate_hz = rate_hz
         self.period_us = 1e6 / rate_hz
-        if self.link is not None:
+        if self.link is not None and self.rate_source == "telemetry":
             self.link.pairer.set_period(1.0 / rate_hz)
         self._designing = True
-        log.info("telemetry at %g Hz (from %d timestamps); designing", rate_hz,
-                 len(self._infer_times))
+        if self.rate_source == "telemetry":
+            log.info("telemetry at %g Hz (from %d timestamps); designing", rate_hz,
+                     len(self._infer_times))
         fut = self.loop.run_in_executor(None, self._build, rate_hz)
         fut.add_done_callback(self._design_done)
 
@@ -341,6 +344,8 @@ class Service:
         if abs(seen - self.rate_hz) > 0.01 * self.rate_hz:
             self._fail(f"config key service.rate_hz: configured {self.rate_hz:g} Hz but the "
                        f"telemetry arrives at {seen:g} Hz (set 0 to follow the telemetry)")
+        elif self.link is not None:
+            self.link.pairer.set_period(1.0 / self.rate_hz)
 
     def _core_error(self, exc: Exception) -> None:
         self.counters["core_errors"] += 1

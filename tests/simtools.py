@@ -124,12 +124,14 @@ class MavClient:
         ``hooks(client, t)`` may send extra messages before the answer. Returns samples seen."""
         seen: dict[int, tuple] = {}
         last_att = None
+        last_answer = None
         end = time.monotonic() + timeout
         last_rx = time.monotonic()
         while time.monotonic() < end and len(seen) < max_samples:
             msgs = self.recv(min(idle, end - time.monotonic()))
             if not msgs:
-                if time.monotonic() - last_rx >= idle:
+                # quiet for ``idle`` s once it has started (a slow start only counts to timeout)
+                if seen and time.monotonic() - last_rx >= idle:
                     break
                 continue
             last_rx = time.monotonic()
@@ -137,6 +139,8 @@ class MavClient:
                 typ = m.get_type()
                 if typ == "ATTITUDE":
                     last_att = m
+                elif typ == "AOA_SSA" and last_answer and m.time_usec == last_answer[0]:
+                    self.send(last_answer[1])    # the sim re-sent its pending sample: re-answer
                 elif typ == "AOA_SSA" and m.time_usec not in seen:
                     t = m.time_usec / 1e6
                     seen[m.time_usec] = (m, last_att)
@@ -146,12 +150,14 @@ class MavClient:
                         hooks(self, t)
                     a, r = policy(t, last_att) if policy is not None else (0.0, 0.0)
                     if answer_with == "hil":
-                        self.send(self.hil(m.time_usec, a, r))
+                        ans = self.hil(m.time_usec, a, r)
                     else:
                         c = [0.0] * 8
                         c[0], c[2] = a, r
-                        self.send(mavlink.MAVLink_set_actuator_control_target_message(
-                            m.time_usec, 0, 1, 1, c))
+                        ans = mavlink.MAVLink_set_actuator_control_target_message(
+                            m.time_usec, 0, 1, 1, c)
+                    self.send(ans)
+                    last_answer = (m.time_usec, ans)
         return seen
 
 

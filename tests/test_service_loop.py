@@ -1,0 +1,168 @@
+"""The supervisory loop in-process with the real core, driven by a scripted MAVLink vehicle over
+loopback UDP: one command per sample, gaps bridged by prediction or resynchronised, half samples
+filled, rate inference and checking, link loss and return, --duration."""
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+
+import pytest
+
+import ftc_config
+from nettools import Vehicle, free_udp_port, wait_for
+from ftc_service.link import LinkURL
+from ftc_service.service import FatalError, Service
+
+RATE = 100.0
+
+
+class Running:
+    """A Service on its own event loop in a thread; always stopped by ``close``."""
+
+    def __init__(self, overrides: dict | None = None, **kw):
+        self.cfg = ftc_config.load(overrides=overrides or {})
+        self.port = free_udp_port()
+        self.svc = Service(self.cfg, LinkURL("udpin", "127.0.0.1", self.port), "uavT", **kw)
+        self.rc = None
+        self.exc: BaseException | None = None
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+        wait_for(lambda: self.svc.link is not None and self.svc.link.transport is not None
+                 or self.exc, 20, what="service link open")
+        if self.cfg.service.rate_hz:
+            wait_for(lambda: self.svc.core is not None or self.exc, 20, what="design")
+        self.v = Vehicle(("127.0.0.1", self.port))
+
+    def _run(self):
+        try:
+            self.rc = asyncio.run(self.svc.run())
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            self.exc = exc
+
+    def step(self, k: int, timeout: float = 2.0, attitude=True, aoa=True):
+        """Send sample k (zeros: the aircraft at trim) and return the command answering it."""
+        t = k / RATE
+        if attitude:
+            self.v.attitude(t)
+        if aoa:
+            self.v.aoa(t)
+        want = round(t * 1e6)
+        return self.v.wait_message("HIL_ACTUATOR_CONTROLS", timeout, lambda m: m.time_usec == want)
+
+    def close(self):
+        if self.svc.loop is not None and self.thread.is_alive():
+            self.svc.loop.call_soon_threadsafe(self.svc.stop)
+        self.thread.join(10)
+        self.v.close()
+        assert not self.thread.is_alive()
+
+
+@pytest.fixture
+def running():
+    made = []
+
+    def make(overrides=None, **kw):
+        r = Running(overrides, **kw)
+        made.append(r)
+        return r
+    yield make
+    for r in made:
+        r.close()
+
+
+def test_one_command_per_sample_with_its_time_and_lockstep_flag(running):
+    r = running({"service": {"rate_hz": RATE}}, lockstep=True)
+    for k in range(30):
+        cmd = r.step(k)
+        assert cmd.flags & 1
+        assert -1.0 <= cmd.controls[0] <= 1.0 and -1.0 <= cmd.controls[2] <= 1.0
+    # the command leaves before the tick's bookkeeping ends: allow the service thread a moment
+    wait_for(lambda: r.svc._n_ticks == 30, 1.0, what="30 ticks")
+    assert r.svc.counters["predicted"] == 0 and r.svc.counters["resyncs"] == 0
+    assert not r.svc.alerts, r.svc.alerts            # the aircraft at trim is fault-free
+
+
+def test_short_gap_is_predicted_long_gap_resynchronises(running):
+    r = running({"service": {"rate_hz": RATE, "max_predicted_periods": 5}})
+    for k in range(20):
+        assert not r.step(k).flags & 1               # not lockstep: bit 0 clear
+    r.step(23)                                       # samples 20..22 lost: 3 predicted
+    assert r.svc.counters["predicted"] == 3 and r.svc.counters["resyncs"] == 0
+    r.step(24)
+    r.step(40)                                       # 15 lost > 5: estimators re-initialised
+    assert r.svc.counters["resyncs"] == 1 and r.svc.counters["predicted"] == 3
+    for k in range(41, 60):
+        r.step(k)
+    assert not [a for a in r.svc.alerts if a["event"].startswith("fault")], r.svc.alerts
+
+
+def test_half_sample_is_filled_from_the_prediction_and_answered(running):
+    r = running({"service": {"rate_hz": RATE}})
+    for k in range(10):
+        r.step(k)
+    t0 = time.monotonic()
+    r.step(10, aoa=False)                            # AOA_SSA lost: answered after T/2
+    assert time.monotonic() - t0 < 0.5
+    r.step(11, attitude=False)
+    assert r.svc.counters["filled"] == 2
+    r.step(12)
+    assert r.svc.link.counters["partial_no_aoa"] == 1
+    assert r.svc.link.counters["partial_no_att"] == 1
+
+
+def test_rate_is_inferred_from_the_telemetry(running):
+    r = running({"service": {"rate_hz": 0.0}}, lockstep=True)
+    for k in range(12):
+        r.step(k)                                    # first samples answered with neutral
+    wait_for(lambda: r.svc.core is not None, 10, what="design")
+    assert r.svc.rate_hz == RATE and r.svc.rate_source == "telemetry"
+    assert r.svc.summary()["models"][0] == "nominal"
+    assert r.svc._n_ticks >= 6
+
+
+def test_configured_rate_that_the_telemetry_contradicts_is_refused(running):
+    r = running({"service": {"rate_hz": 50.0}})
+    for k in range(8):
+        try:
+            r.v.sample(k / RATE)
+        except OSError:
+            break
+        time.sleep(0.01)
+    wait_for(lambda: not r.thread.is_alive(), 10, what="service to stop")
+    assert isinstance(r.exc, FatalError)
+    assert "service.rate_hz" in str(r.exc)
+
+
+def test_link_loss_stops_commands_and_return_reinitialises(running):
+    r = running({"service": {"rate_hz": RATE, "link_loss_periods": 10}})
+    for k in range(20):
+        r.step(k)
+    t_silent = time.monotonic()
+    wait_for(lambda: any(a["event"] == "link_lost" for a in r.svc.alerts), 2.0,
+             what="link_lost")
+    assert time.monotonic() - t_silent < 1.0
+    assert r.svc.mode() == "link_lost"
+    lost = [a for a in r.svc.alerts if a["event"] == "link_lost"][0]
+    assert lost["t"] == pytest.approx(19 / RATE) and lost["vehicle"] == "uavT"
+    # the vehicle comes back with its clock restarted at 0: accepted, estimators re-initialised
+    for k in range(0, 20):
+        r.step(k)
+    ev = [a["event"] for a in r.svc.alerts]
+    assert ev == ["link_lost", "link_restored"], ev
+    assert [a["seq"] for a in r.svc.alerts] == [1, 2]
+    assert r.svc.mode() == "nominal"
+
+
+def test_duration_is_vehicle_time(running):
+    r = running({"service": {"rate_hz": RATE}}, duration_s=0.5)
+    k = 0
+    while r.thread.is_alive() and k < 200:
+        try:
+            r.step(k, timeout=0.5)
+        except AssertionError:
+            break
+        k += 1
+    r.thread.join(5)
+    assert not r.thread.is_alive() and r.rc == 0 and r.exc is None
+    assert 50 <= k <= 52, k                          # stopped at t = 0.5 s of vehicle time
