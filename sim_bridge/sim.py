@@ -127,11 +127,8 @@ class Simulator:
         self.hb_period = 1.0 / float(cfg.mavlink.heartbeat_hz)
         self.stats = Stats()
 
-        specs = list(cfg.sim.faults_parsed) if hasattr(cfg.sim, "faults_parsed") else []
-        if not specs:
-            from ftc_config import parse_fault_spec
-            specs = [parse_fault_spec(s) for s in cfg.sim.faults]
-        specs += list(opts.faults)
+        from ftc_config import parse_fault_spec
+        specs = [parse_fault_spec(s) for s in cfg.sim.faults] + list(opts.faults)
         self.schedule: list[tuple[float, int, int, Fault]] = []
         for i, sp in enumerate(specs):
             f = fault_from_spec(sp)
@@ -631,7 +628,9 @@ def format_summary(s: dict) -> str:
     if s["mode"] == "realtime":
         line += (f"; overruns {s['overruns']} (lateness p50 {s['lateness_p50_ms']:.3f} ms, "
                  f"p99 {s['lateness_p99_ms']:.3f} ms, max {s['lateness_max_ms']:.3f} ms), "
-                 f"slips {s['slips']}")
+                 f"slips {s['slips']}; command latency p50 "
+                 + ("n/a" if math.isnan(s["cmd_latency_p50_ms"])
+                    else f"{s['cmd_latency_p50_ms']:.3f} ms"))
     else:
         line += "; overruns n/a (lockstep)"
     line += (f"; tx dropped: {kv(s['tx_dropped'])}; failsafe engaged {s['failsafe_engaged']}x; "

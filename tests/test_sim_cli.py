@@ -101,3 +101,16 @@ def test_sigterm_stops_an_unbounded_run_cleanly(tmp_path):
     assert proc.returncode == 0, err
     assert out.startswith("ftc-sim summary: realtime")
     assert len(read_truth(truth)["t"]) >= 20
+
+
+def test_udpin_port_in_use_is_a_one_line_error():
+    import socket
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+        r = run_cli(["--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "1"], timeout=20)
+    finally:
+        s.close()
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode != 0 and "--mavlink" in lines[-1] and lines[-1].startswith("ftc-sim:")

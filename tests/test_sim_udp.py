@@ -6,8 +6,10 @@ real time. The simulator runs in-process on its own event loop in a thread and i
 from __future__ import annotations
 
 import math
+import os
 import random
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -387,3 +389,13 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
     assert counts["COMMAND_ACK"] == 1 and counts["STATUSTEXT"] == 1
     assert all(b >= a for a, b in zip(stamps, stamps[1:]))
     assert abs(stamps[0] - time.time()) < 60
+    # and pymavlink's own log dumper reads it
+    import shutil
+    import subprocess
+    import sys
+    dump = shutil.which("mavlogdump.py") or str(Path(sys.executable).parent / "mavlogdump.py")
+    r = subprocess.run([sys.executable, dump, "--types", "AOA_SSA", str(tlog)],
+                       capture_output=True, text=True, timeout=30,
+                       env={**os.environ, "MAVLINK20": "1", "MAVLINK_DIALECT": "ardupilotmega"})
+    assert r.returncode == 0, r.stderr
+    assert sum("AOA_SSA" in line for line in r.stdout.splitlines()) == 31
