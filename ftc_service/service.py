@@ -113,6 +113,7 @@ class Service:
         self.last_t_us: int | None = None       # last sample flown by the core
         self._last_seen_us: int | None = None   # last sample accepted at all
         self.last_rx: float | None = None       # loop time of the last accepted sample
+        self._last_tx = 0.0                     # loop time of the last command sent
         self.lost = False
         self.lost_at: float | None = None
         self.last_res = None
@@ -231,6 +232,7 @@ class Service:
             self._fail(f"design at {self.rate_hz:g} Hz failed: {exc!r}")
             return
         self._install(built)
+        self._last_tx = self.loop.time()     # the vehicle may have waited on us: restart the clock
         self._publish_summary()
         held, self._held = self._held, None
         if held is not None:
@@ -297,6 +299,7 @@ class Service:
             u = np.zeros(2)
         norm = np.clip(u / self.limits, -1.0, 1.0)
         self.link.send_command(s.time_usec, float(norm[0]), float(norm[1]), self.lockstep)
+        self._last_tx = self.loop.time()
         self.last_u = u
         self.last_res = res
         self.last_t_us = s.time_usec
@@ -415,9 +418,9 @@ class Service:
         while True:
             timeout = self._loss_timeout_s()
             await asyncio.sleep(min(0.02, timeout / 5))
-            if self.lost or self.last_rx is None:
-                continue
-            silence = self.loop.time() - self.last_rx
+            if self.lost or self.last_rx is None or self._designing or self._held is not None:
+                continue        # while we hold a sample the silence is ours, not the link's
+            silence = self.loop.time() - max(self.last_rx, self._last_tx)
             if silence > timeout:
                 self._lost(silence)
 
@@ -431,7 +434,6 @@ class Service:
         self._alert("link_lost", t, silence_s=round(silence, 4))
         if self.link is not None:
             self.link.pairer.reset()        # the vehicle's clock may restart
-        self._held = None
         if self.core is None:
             self._infer_times = []
 

@@ -166,3 +166,24 @@ def test_duration_is_vehicle_time(running):
     r.thread.join(5)
     assert not r.thread.is_alive() and r.rc == 0 and r.exc is None
     assert 50 <= k <= 52, k                          # stopped at t = 0.5 s of vehicle time
+
+
+def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running):
+    from ftc_service import core as core_mod
+    from ftc_service.design import design
+
+    def slow_design(cfg, rate):
+        time.sleep(0.6)                              # longer than link_loss_periods * T
+        return design(cfg, rate)
+    consts = {k: getattr(core_mod, k) for k in ("KINDS", "EVENT_DETECTED", "EVENT_CLEARED",
+                                                 "EVENT_SWITCHED", "EVENT_UNRECOVERABLE")}
+    api = (slow_design, lambda d: core_mod.Core(d, batch=1), consts)
+    r = running({"service": {"rate_hz": 0.0}}, lockstep=True, core_api=api)
+    for k in range(5):
+        r.step(k)                                    # neutral answers while inferring
+    t0 = time.monotonic()
+    r.step(5, timeout=5.0)                           # held until the design is ready
+    assert time.monotonic() - t0 >= 0.5
+    for k in range(6, 10):
+        r.step(k)
+    assert r.svc.core is not None and not r.svc.alerts, r.svc.alerts
