@@ -90,6 +90,23 @@ def test_realtime_telemetry_rate_units_and_yaw_wrap(tmp_path):
     assert summary["overruns"] <= 0.1 * n   # 200 Hz is easy; slack for a loaded CI machine
 
 
+def test_realtime_1khz_stamps_and_pacing(tmp_path):
+    with MavClient() as c:
+        argv = ["--mavlink", c.url, "--rate", "1000", "--duration", "0.5"]
+        with SimThread(argv) as st:
+            us, arrivals = [], []
+            end = time.monotonic() + 5.0
+            while time.monotonic() < end and len(us) < 501:
+                for m in c.recv(0.5):
+                    if m.get_type() == "AOA_SSA":
+                        us.append(m.time_usec)
+                        arrivals.append(time.monotonic())
+            s = st.join(10.0)
+    assert s["samples_sent"] == 501 and us == [1000 * k for k in range(501)]
+    assert 0.4 < arrivals[-1] - arrivals[0] < 0.9
+    assert s["slips"] == 0
+
+
 # ------------------------------------------------------------------------ commands
 @pytest.mark.parametrize("answer_with", ["hil", "sact"])
 def test_stamped_commands_move_the_surfaces(tmp_path, answer_with):
