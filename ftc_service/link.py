@@ -166,6 +166,9 @@ class Pairer:
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
         self.partial = Counter()                  # emitted without "att" / "aoa"
+        # called with the sample's time when a half of the last emitted sample comes again
+        # (a lockstep vehicle re-sends the sample it waits on, e.g. when our answer was lost)
+        self.on_repeat: Callable[[int], None] | None = None
 
     def set_period(self, period_s: float) -> None:
         self.period_us = period_s * 1e6
@@ -202,6 +205,8 @@ class Pairer:
                 reason = "stale"
             elif half in self._last_halves:
                 reason = "duplicate"
+                if self.on_repeat is not None:
+                    self.on_repeat(self.last_emitted_us)
             else:
                 reason = "late_half"        # its sample already went out without it
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "

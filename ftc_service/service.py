@@ -114,6 +114,7 @@ class Service:
         self._last_seen_us: int | None = None   # last sample accepted at all
         self.last_rx: float | None = None       # loop time of the last accepted sample
         self._last_tx = 0.0                     # loop time of the last command sent
+        self._last_cmd: tuple[int, float, float] | None = None
         self.lost = False
         self.lost_at: float | None = None
         self.last_res = None
@@ -157,6 +158,7 @@ class Service:
         except OSError as exc:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
+        self.link.pairer.on_repeat = self._on_repeat
         if self.bus is not None and not self.bus.is_open:
             self.bus.open()                 # after the UDP endpoint: fail fast on a busy port
         if self.rate_hz:
@@ -298,8 +300,7 @@ class Service:
             self.errors("core_nonfinite", f"command {u} at t={s.t:.3f}s; sending neutral")
             u = np.zeros(2)
         norm = np.clip(u / self.limits, -1.0, 1.0)
-        self.link.send_command(s.time_usec, float(norm[0]), float(norm[1]), self.lockstep)
-        self._last_tx = self.loop.time()
+        self._send_command(s.time_usec, float(norm[0]), float(norm[1]))
         self.last_u = u
         self.last_res = res
         self.last_t_us = s.time_usec
@@ -316,6 +317,19 @@ class Service:
             self.counters["missed"] += 1
         self._check_duration()
 
+    def _send_command(self, time_usec: int, a: float, r: float) -> None:
+        self.link.send_command(time_usec, a, r, self.lockstep)
+        self._last_cmd = (time_usec, a, r)
+        self._last_tx = self.loop.time()
+
+    def _on_repeat(self, time_usec: int) -> None:
+        """The vehicle sent the sample we last answered again: in lockstep it is still waiting
+        for that answer (lost on the way), so repeat it; the core is not stepped again."""
+        if self.lockstep and self._last_cmd is not None and self._last_cmd[0] == time_usec \
+                and not self.lost:
+            self.counters["reanswered"] += 1
+            self.link.send_command(*self._last_cmd, self.lockstep)
+
     def _check_duration(self) -> None:
         if self.duration_s is not None and self.vehicle_elapsed >= self.duration_s - 1e-9:
             self.stop()
@@ -326,9 +340,9 @@ class Service:
             if self.lockstep:
                 self._held = s      # answered by the core once the design is ready
             else:
-                self.link.send_command(s.time_usec, 0.0, 0.0, self.lockstep)
+                self._send_command(s.time_usec, 0.0, 0.0)
             return
-        self.link.send_command(s.time_usec, 0.0, 0.0, self.lockstep)
+        self._send_command(s.time_usec, 0.0, 0.0)
         self._check_duration()
         self._infer_times.append(s.time_usec)
         if len(self._infer_times) >= INFER_SAMPLES:

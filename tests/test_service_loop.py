@@ -187,3 +187,15 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     for k in range(6, 10):
         r.step(k)
     assert r.svc.core is not None and not r.svc.alerts, r.svc.alerts
+
+
+def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
+    r = running({"service": {"rate_hz": RATE}}, lockstep=True)
+    for k in range(10):
+        first = r.step(k)
+    wait_for(lambda: r.svc._n_ticks == 10, 1.0, what="10 ticks")
+    again = r.step(9)                                # the vehicle re-sends the pending sample
+    assert again.time_usec == first.time_usec and list(again.controls) == list(first.controls)
+    assert r.svc.counters["reanswered"] >= 1 and r.svc._n_ticks == 10
+    r.step(10)
+    wait_for(lambda: r.svc._n_ticks == 11, 1.0, what="11 ticks")
