@@ -33,7 +33,7 @@ EVENT_DETECTED = 1
 EVENT_CLEARED = 2
 EVENT_SWITCHED = 4
 EVENT_UNRECOVERABLE = 8
-_LATCHED = np.array([KINDS.index(k) for k in ("stuck", "float", "loss")])
+_LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by kind index
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -86,7 +86,7 @@ class Core:
         self._logdet = np.array([np.linalg.slogdet(b.S)[1] for b in bank])
         self._act = np.array([b.actuator for b in bank])
         self._kindname = [b.kind for b in bank]
-        self._stuck_models = np.array([i for i, b in enumerate(bank) if b.kind == "stuck"])
+        self._is_stuck = np.array([b.kind == "stuck" for b in bank])
         # seed map: plant part of every model from C^+ y
         self._seed = np.zeros((N, m))
         for i, b in enumerate(bank):
@@ -211,18 +211,24 @@ class Core:
         diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
         iso = np.where(diff > 2 * d.isolation.ambiguity_nats, 0,
                        np.where(-diff > 2 * d.isolation.ambiguity_nats, 1, -1))
+        prev_actuator = self.actuator
         self.actuator = np.where(self.fault, iso, -1)
-        # classify on the isolated surface's window
-        j = np.maximum(self.actuator, 0)
+        # classify on the isolated surface's window, where it changed (a new sample, or a new
+        # isolation); a full window keeps its verdict
         bidx = np.arange(B)
-        kind = isolation.classify(d.isolation, self.win_f[bidx, :, j], self.win_u[bidx, :, j],
-                                  self.win_count, d.T_s, d.isolation.var[j])
-        self.kind = np.where(self.fault & (self.actuator >= 0), kind, UNKNOWN)
+        redo = self.fault & (self.actuator >= 0) & (fill | (self.actuator != prev_actuator))
+        if redo.any():
+            ri = np.nonzero(redo)[0]
+            j = self.actuator[ri]
+            self.kind[ri] = isolation.classify(d.isolation, self.win_f[ri, :, j],
+                                               self.win_u[ri, :, j], self.win_count[ri], d.T_s,
+                                               d.isolation.var[j])
+        self.kind[~self.fault | (self.actuator < 0)] = UNKNOWN
 
         # A quiet residual clears a fault only where quiet means healthy: a stuck, floating or
         # weakened surface is invisible whenever its command matches what it does, so those
         # stay latched until reset.
-        latched = np.isin(self.kind, _LATCHED) | np.isin(self.active, self._stuck_models)
+        latched = _LATCHED[self.kind] | self._is_stuck[self.active]
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
         if cleared.any():
             self.fault[cleared] = False

@@ -67,6 +67,11 @@ class Trace:
     rec: dict = field(default_factory=dict)
 
 
+def _subset(fr: FaultRows, rows: np.ndarray) -> FaultRows:
+    return FaultRows(*(getattr(fr, f)[rows] for f in ("actuator", "kind", "onset_s", "p1", "p2",
+                                                       "p3")))
+
+
 def _surfaces(u, t, fr: FaultRows, stuck_pos, lim):
     """Deflection (B, 2) from commands u at time t (s); updates the stuck positions."""
     delta = u.copy()
@@ -112,6 +117,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     Mx[:n, :n], Mx[:n, n:n + nb], Mx[:n, n + nb:] = A, Bc, E
     Md = scipy.linalg.expm(Mx * h)
     Ph, Gb, Ge = Md[:n, :n], Md[:n, n:n + nb], Md[:n, n + nb:]
+    MT = scipy.linalg.expm(Mx * T)
+    PT, GbT, GeT = MT[:n, :n], MT[:n, n:n + nb], MT[:n, n + nb:]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
     std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
@@ -160,11 +167,25 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         ise_phi += np.where(after, x[:, 3] ** 2, 0.0) * T
         ise_beta += np.where(after, (x @ C.T)[:, 0] ** 2, 0.0) * T
         dist = rng.standard_normal((B, ne)) * std_d
-        dsum = np.zeros((B, 2))
-        for s in range(substeps):
-            delta = _surfaces(u, t + s * h, faults, stuck_pos, lim)
-            dsum += delta
-            x = x @ Ph.T + delta @ Gb.T + dist @ Ge.T
+        # Surfaces are constant over the period unless a ramp or a pulse train is active:
+        # those rows take the sub-steps, the rest one exact step of length T.
+        tv = (faults.kind == 1) | (faults.kind == 2)
+        tv &= t + T > faults.onset_s
+        delta = _surfaces(u, t, faults, stuck_pos, lim)
+        dsum = delta * substeps
+        x_next = x @ PT.T + delta @ GbT.T + dist @ GeT.T
+        if tv.any():
+            ri = np.nonzero(tv)[0]
+            sub = _subset(faults, ri)
+            xs, ds = x[ri], dist[ri]
+            acc = np.zeros((ri.size, 2))
+            for s in range(substeps):
+                dl = _surfaces(u[ri], t + s * h, sub, stuck_pos[ri], lim)
+                acc += dl
+                xs = xs @ Ph.T + dl @ Gb.T + ds @ Ge.T
+            x_next[ri] = xs
+            dsum[ri] = acc
+        x = x_next
         sat += (np.abs(dsum / substeps) >= lim - 1e-9)
         if record:
             rec["phi"].append(x[:, 3].copy())

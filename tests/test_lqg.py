@@ -69,3 +69,19 @@ def test_fast_drift_is_declared_unrecoverable():
     slow = run_batch(d, fault_rows([ftc_config.parse_fault_spec(
         "aileron:incipient@1.0:rate=0.05")] * 4), 2.0, seed=11)
     assert not slow.unrecoverable.any()
+
+
+@pytest.mark.parametrize("spec,model", [
+    ("aileron:abrupt@1.0:magnitude=0.2", "aileron_bias"),
+    ("aileron:incipient@1.0:rate=0.1", "aileron_drift"),
+    ("aileron:stuck@1.0", "aileron_stuck"),
+    ("rudder:abrupt@1.0:magnitude=0.2", "rudder_bias"),
+    (None, "nominal"),
+])
+def test_mmst_selects_the_matching_model(spec, model):
+    d = design(ftc_config.load(), 100.0)
+    specs = [None if spec is None else ftc_config.parse_fault_spec(spec)] * 6
+    tr = run_batch(d, fault_rows(specs), 4.0, seed=12, record=True)
+    final = tr.rec["controller"][-1]
+    names = [d.model_names[i] for i in final]
+    assert np.mean([n == model for n in names]) >= 0.8, names
