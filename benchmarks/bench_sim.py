@@ -43,8 +43,10 @@ def respond(sock: socket.socket, proc: subprocess.Popen, wall_limit: float) -> d
             if proc.poll() is not None:
                 break
             continue
-        # fast path: only AOA_SSA (MAVLink 2 msgid 11020 at bytes 7..9) needs decoding
-        if len(data) < 10 or data[0] != 0xFD or (data[7] | data[8] << 8 | data[9] << 16) != 11020:
+        # fast path: only samples (ATTITUDE 30 + AOA_SSA 11020 in one datagram) need decoding;
+        # the MAVLink 2 msgid of the first frame is at bytes 7..9
+        if len(data) < 10 or data[0] != 0xFD or (data[7] | data[8] << 8 | data[9] << 16) not in (
+                30, 11020):
             continue
         mav.buf = bytearray()
         mav.buf_index = 0

@@ -48,6 +48,10 @@ FAILURE_UNIT_SYSTEM_SERVO = 102
 # FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums
 FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 7: "intermittent", 8: "incipient"}
 LATENCY_WINDOW = 200_000
+# ATTITUDE and AOA_SSA of one sample travel in one UDP datagram (two MAVLink frames): half the
+# syscalls and wake-ups on both sides; pymavlink, MAVProxy and ftc_service parse every frame of a
+# datagram. Each frame is still its own tlog record.
+BUNDLE_SAMPLE = True
 
 
 @dataclass
@@ -184,12 +188,25 @@ class Simulator:
             fut.set_result(False)
 
     # ================================================================== sending
-    def _send(self, msg) -> None:
-        buf = self.codec.encode(msg)
+    def _send(self, *msgs) -> None:
+        """Encode ``msgs`` and send them in one datagram (each is a separate tlog record)."""
+        bufs = [self.codec.encode(m) for m in msgs]
         if self.link is not None:
-            self.link.send(buf)
+            self.link.send(bufs[0] if len(bufs) == 1 else b"".join(bufs))
         if self.tlog is not None:
-            self.tlog.write(buf)
+            for buf in bufs:
+                self.tlog.write(buf)
+
+    def _send_pending_sample(self) -> None:
+        if self._last_sample_msgs:
+            self._send_sample_msgs(self._last_sample_msgs)
+
+    def _send_sample_msgs(self, msgs) -> None:
+        if BUNDLE_SAMPLE:
+            self._send(*msgs)
+        else:
+            for m in msgs:
+                self._send(m)
 
     def _send_heartbeat(self) -> None:
         status = mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
@@ -209,8 +226,7 @@ class Simulator:
             float(y[1]), 0.0, float(y[2]))
         ssa = mavlink.MAVLink_aoa_ssa_message(self.stamp_usec(k), 0.0, math.degrees(float(y[0])))
         self._last_sample_msgs = (att, ssa)
-        self._send(att)
-        self._send(ssa)
+        self._send_sample_msgs(self._last_sample_msgs)
         self.stats.samples_sent += 1
 
     def _ack(self, m, result: int) -> None:
@@ -232,9 +248,8 @@ class Simulator:
             if m.get_srcComponent() == self.compid:
                 self.stats.drop("own_component")
                 continue
-            if self.link.set_peer(addr) and self.opts.lockstep and self._last_sample_msgs:
-                for msg in self._last_sample_msgs:  # a new peer: give it the pending sample
-                    self._send(msg)
+            if self.link.set_peer(addr) and self.opts.lockstep:
+                self._send_pending_sample()  # a new peer: give it the pending sample
             self._handle(m, t_recv)
 
     def _for_us(self, m) -> bool:
@@ -476,9 +491,8 @@ class Simulator:
         seen = -1
         while True:
             self._send_heartbeat()
-            if self.opts.lockstep and self._advances == seen and self._last_sample_msgs:
-                for msg in self._last_sample_msgs:  # re-send sample k for a late peer
-                    self._send(msg)
+            if self.opts.lockstep and self._advances == seen:
+                self._send_pending_sample()  # re-send sample k for a late peer
             seen = self._advances
             await asyncio.sleep(self.hb_period)
 
