@@ -179,7 +179,7 @@ class Core:
         eta = np.where(run[:, None], eta, 0.0)
         self.wh_s = np.where(run[:, None], s_next, self.wh_s)
         self.wh_P = np.where(run[:, None], P_next, self.wh_P)
-        self.sprt_state, alarm, _ = sprt.update(d.sprt, self.sprt_state, eta, run)
+        self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta, run)
         alarm_any = alarm.any(axis=1)
 
         # ---- 4. isolation estimates of this sample
@@ -301,7 +301,7 @@ class Core:
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample
         self.u_prev = u
         return StepResult(
-            u=u, residual=r, innovation=eta, sprt=sprt.statistic(self.sprt_state),
+            u=u, residual=r, innovation=eta, sprt=llr,
             fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events)

@@ -144,6 +144,7 @@ def _plots(d, out_dir: str, seed: int) -> list[str]:
         ax[0].plot(t, tr.rec["residual"][:, i, :])
         ax[0].set_ylabel("residual r = W(y - C xhat)")
         ax[1].plot(t, tr.rec["sprt"][:, i, :])
+        ax[1].set_yscale("symlog", linthresh=10.0)
         ax[1].axhline(d.sprt.upper, color="k", ls="--", lw=0.8, label="Wald upper")
         ax[1].set_ylabel("SPRT statistic (nats)")
         ax[1].legend(loc="upper right")

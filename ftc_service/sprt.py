@@ -13,7 +13,7 @@ and each side decides against Wald's thresholds (eqs. 7.21-7.22)
     otherwise                    -> continue sampling.
 
 Running a restarted SPRT on every channel and both signs makes a monitor; :func:`update` is one
-pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0)``.
+pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0, llr)``.
 """
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SprtParams", "thresholds", "init", "update", "statistic"]
+__all__ = ["SprtParams", "thresholds", "init", "update"]
 
 
 def thresholds(alpha: float, beta: float) -> tuple[float, float]:
@@ -54,17 +54,21 @@ def init(batch: int, channels: int) -> np.ndarray:
 
 
 def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
-           active: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+           active: np.ndarray | None = None
+           ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One SPRT step on normalised innovations ``eta`` (batch, channels).
 
-    Returns ``(state, alarm, accept_h0)``: ``alarm`` (batch, channels) where either side reached
-    the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest (just
-    restarted after accepting H0, or at 0). Rows with ``active`` False keep their state.
+    Returns ``(state, alarm, accept_h0, llr)``: ``alarm`` (batch, channels) where either side
+    reached the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest
+    (just restarted after accepting H0, or at 0), ``llr`` (batch, channels) the larger side's
+    log-likelihood ratio reached this sample, before any restart (what to plot or publish).
+    Rows with ``active`` False keep their state.
     """
     lo, hi = thresholds(params.alpha, params.beta)
     M = np.asarray(params.shift, float)            # scalar or (channels,)
     inc = np.stack([M * (eta - M / 2), M * (-eta - M / 2)], axis=-1)
     new = state + inc
+    llr = new.max(axis=-1)
     fire = new >= hi
     rest = new <= lo
     new = np.where(fire | rest, 0.0, new)
@@ -75,9 +79,5 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
         new = np.where(act[..., None], new, state)
         alarm &= act
         accept &= act
-    return new, alarm, accept
-
-
-def statistic(state: np.ndarray) -> np.ndarray:
-    """The larger of the two sides' log-likelihood ratios, (batch, channels), nats."""
-    return state.max(axis=-1)
+        llr = np.where(act, llr, state.max(axis=-1))
+    return new, alarm, accept, llr

@@ -63,9 +63,9 @@ def test_unwhitened_sprt_false_alarms_whitened_does_not(d100):
     s, P = whitening.init(d100.whitening, R.shape[1])
     raw_alarms = white_alarms = 0
     for r in R:
-        st_raw, a_raw, _ = sprt.update(p, st_raw, r / sig)
+        st_raw, a_raw, _, _ = sprt.update(p, st_raw, r / sig)
         eta, s, P, _ = whitening.update(d100.whitening, s, P, r)
-        st_w, a_w, _ = sprt.update(p, st_w, eta)
+        st_w, a_w, _, _ = sprt.update(p, st_w, eta)
         raw_alarms += int(a_raw.sum())
         white_alarms += int(a_w.sum())
     hours = R.shape[0] * R.shape[1] * d100.T_s / 3600

@@ -20,7 +20,7 @@ def test_decides_h1_at_upper_and_restarts():
     st = sprt.init(1, 1)
     fired_at = None
     for k in range(50):
-        st, alarm, _ = sprt.update(p, st, np.array([[2.0]]))
+        st, alarm, _, _ = sprt.update(p, st, np.array([[2.0]]))
         if alarm[0, 0]:
             fired_at = k
             break
@@ -34,7 +34,7 @@ def test_negative_shift_fires_two_sided():
     st = sprt.init(1, 1)
     alarms = 0
     for _ in range(10):
-        st, alarm, _ = sprt.update(p, st, np.array([[-2.0]]))
+        st, alarm, _, _ = sprt.update(p, st, np.array([[-2.0]]))
         alarms += int(alarm[0, 0])
     assert alarms >= 2
 
@@ -42,7 +42,7 @@ def test_negative_shift_fires_two_sided():
 def test_accepts_h0_at_lower_and_restarts():
     p = sprt.SprtParams(alpha=0.01, beta=0.01, shift=np.array([10.0]))
     st = sprt.init(1, 1) + 1.0
-    st, alarm, accept = sprt.update(p, st, np.array([[0.0]]))   # both sides drop by 50
+    st, alarm, accept, _ = sprt.update(p, st, np.array([[0.0]]))   # both sides drop by 50
     assert not alarm[0, 0]
     assert accept[0, 0]
     assert np.all(st == 0.0)
@@ -82,14 +82,15 @@ def test_update_matches_pure_formula_per_side():
     p = sprt.SprtParams(alpha=1e-6, beta=1e-3, shift=np.array([3.0, 3.0]))
     st = sprt.init(4, 2)
     eta = rng.normal(size=(4, 2)) * 0.5
-    new, alarm, _ = sprt.update(p, st, eta)
+    new, alarm, _, llr = sprt.update(p, st, eta)
     pos = 3.0 * (eta - 1.5)
     neg = 3.0 * (-eta - 1.5)
     lo, hi = sprt.thresholds(1e-6, 1e-3)
     exp_pos = np.where((pos <= lo) | (pos >= hi), 0.0, pos)
     exp_neg = np.where((neg <= lo) | (neg >= hi), 0.0, neg)
     assert np.allclose(new[..., 0], exp_pos) and np.allclose(new[..., 1], exp_neg)
+    assert np.allclose(llr, np.maximum(pos, neg))          # reported before the restart
     inactive = np.array([True, False, True, False])
-    new2, alarm2, _ = sprt.update(p, st + 1.0, np.full((4, 2), 50.0), inactive)
+    new2, alarm2, _, _ = sprt.update(p, st + 1.0, np.full((4, 2), 50.0), inactive)
     assert np.all(new2[~inactive] == 1.0) and not alarm2[~inactive].any()
     assert alarm2[inactive].all()
