@@ -209,6 +209,7 @@ class ZenohObserver:
         self.vehicle = vehicle
         self.lock = threading.Lock()
         self.alerts: list[dict] = []
+        self.alert_rx: list[float] = []                      # monotonic arrival time per alert
         self.status: list[dict] = []
         self.alive: list[tuple[str, str, float]] = []     # (key, PUT/DELETE, monotonic time)
         deadline = time.monotonic() + open_timeout
@@ -235,6 +236,7 @@ class ZenohObserver:
         d = json.loads(s.payload.to_string())
         with self.lock:
             self.alerts.append(d)
+            self.alert_rx.append(time.monotonic())
 
     def _on_status(self, s):
         d = json.loads(s.payload.to_string())
@@ -251,6 +253,19 @@ class ZenohObserver:
     def get_alerts(self, event: str | None = None) -> list[dict]:
         with self.lock:
             return [a for a in self.alerts if event is None or a["event"] == event]
+
+    def wait_alert(self, event: str, timeout: float, after: int = 0) -> tuple[dict, float]:
+        """The first ``event`` alert among alerts[after:], with its arrival time (bounded wait)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self.lock:
+                for a, t in zip(self.alerts[after:], self.alert_rx[after:]):
+                    if a["event"] == event:
+                        return a, t
+            if time.monotonic() > deadline:
+                raise AssertionError(f"no {event} alert within {timeout:g} s; got "
+                                     f"{[a['event'] for a in self.get_alerts()]}")
+            time.sleep(0.01)
 
     def last_status(self) -> dict | None:
         with self.lock:

@@ -1,0 +1,242 @@
+"""End to end: real processes (``python -m sim_bridge``, ``python -m ftc_service``,
+``python -m ftc_service.monitor``), real UDP and a real Zenoh subscriber, loopback only.
+
+Each test picks free ports (so tests can run in parallel), bounds every wait, and stops every
+process it starts (terminate, then kill)."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
+                      py, wait_for)
+
+RATE = 100.0
+T = 1.0 / RATE
+
+
+class Stack:
+    """Ports and process launchers of one test."""
+
+    def __init__(self, tmp_path, procs: list[Proc]):
+        self.tmp = tmp_path
+        self.procs = procs
+        self.udp = free_udp_port()
+        self.zport = free_tcp_port()
+        self.zep = f"tcp/127.0.0.1:{self.zport}"
+        self.obs: ZenohObserver | None = None
+
+    def service(self, *extra: str, name: str = "service") -> Proc:
+        p = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{self.udp}",
+                    "--zenoh-listen", self.zep, "--vehicle", "uav1", *extra),
+                 self.tmp / f"{name}.log")
+        self.procs.append(p)
+        return p
+
+    def sim(self, *extra: str, name: str = "sim") -> Proc:
+        p = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{self.udp}", *extra),
+                 self.tmp / f"{name}.log")
+        self.procs.append(p)
+        return p
+
+    def monitor(self, *extra: str) -> Proc:
+        p = Proc(py("-m", "ftc_service.monitor", "--zenoh-connect", self.zep, *extra),
+                 self.tmp / "monitor.log")
+        self.procs.append(p)
+        return p
+
+    def observe(self) -> ZenohObserver:
+        """Connect a Zenoh subscriber to the service and wait until it is fully routed."""
+        self.obs = ZenohObserver(self.zep, vehicle="uav1")
+        wait_for(lambda: self.obs.is_alive("uav1"), 20, what="liveliness token")
+        wait_for(lambda: (self.obs.query_state("uav1") or {}).get("config"), 20,
+                 interval=0.1, what="state queryable")
+        return self.obs
+
+    def close(self):
+        if self.obs is not None:
+            self.obs.close()
+
+
+@pytest.fixture
+def stack(tmp_path):
+    with processes() as procs:
+        st = Stack(tmp_path, procs)
+        try:
+            yield st
+        finally:
+            st.close()
+
+
+def read_truth(path):
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    phi = np.array([float(r["phi"]) for r in rows])
+    return t, phi
+
+
+def tlog_statustexts(path, component: int):
+    from pymavlink import mavutil
+    os.environ["MAVLINK20"] = "1"
+    mlog = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    try:
+        while True:
+            m = mlog.recv_match(type="STATUSTEXT")
+            if m is None:
+                break
+            if m.get_srcComponent() == component:
+                out.append((m.severity, m.text))
+    finally:
+        mlog.close()
+    return out
+
+
+def test_abrupt_aileron_fault_detected_isolated_switched_and_regulated(stack):
+    onset = 4.373                                    # picked by the test, off the sample grid
+    svc = stack.service("--lockstep", "--duration", "8")
+    obs = stack.observe()
+    mon = stack.monitor("--json", "--alerts-only", "--duration", "120")
+    wait_for(lambda: '"service_alive"' in mon.log(), 20, what="monitor connected")
+    sim = stack.sim("--lockstep", "--duration", "9", "--seed", "7",
+                    "--fault", f"aileron:abrupt@{onset}:magnitude=0.3",
+                    "--truth", str(stack.tmp / "truth.csv"), "--tlog", str(stack.tmp / "sim.tlog"))
+    assert svc.wait(timeout=120) == 0, svc.log()[-3000:]
+    sim.stop()              # a lockstep sim waits for the next command forever: SIGTERM it
+    time.sleep(0.3)                                  # last samples in flight
+    alerts = obs.get_alerts()
+    assert [a["seq"] for a in alerts] == sorted(a["seq"] for a in alerts)
+
+    # no alert before the onset
+    assert all(a["t"] >= onset for a in alerts), alerts
+    det = [a for a in alerts if a["event"] == "fault_detected"]
+    assert len(det) == 1, alerts
+    d = det[0]
+    assert d["actuator"] == "aileron" and d["vehicle"] == "uav1" and d["channels"]
+    delay = d["t"] - onset
+    assert 0 < delay <= 2 * T + 1e-9, delay
+    sw = [a for a in alerts if a["event"] == "controller_switched"]
+    assert sw and sw[0]["from"] == "nominal" and sw[0]["to"].startswith("aileron")
+    assert sw[0]["t"] >= d["t"]
+    assert not [a for a in alerts if a["event"] in ("link_lost", "fault_cleared")]
+
+    # roll stays bounded once the controller has switched
+    t, phi = read_truth(stack.tmp / "truth.csv")
+    after = t >= sw[-1]["t"]
+    assert after.sum() > 200
+    assert np.max(np.abs(phi[after])) < 0.1, np.max(np.abs(phi[after]))
+    assert np.max(np.abs(phi[t < onset])) < 0.1
+
+    # STATUSTEXT to the vehicle: CRITICAL on the declaration, NOTICE on the switch
+    texts = tlog_statustexts(stack.tmp / "sim.tlog", component=191)
+    sev = [s for s, _ in texts]
+    assert mavlink2.MAV_SEVERITY_CRITICAL in sev and mavlink2.MAV_SEVERITY_NOTICE in sev, texts
+
+    # the monitor printed the same alerts as JSON lines and saw the service go
+    wait_for(lambda: '"service_lost"' in mon.log(), 10, what="monitor to see the service go")
+    lines = [json.loads(ln) for ln in mon.log().splitlines() if ln.startswith("{")]
+    assert [x["seq"] for x in lines if x.get("event") == "fault_detected"] == [d["seq"]]
+
+    # the loop figures travel in the status
+    st = obs.last_status()
+    lp = st["loop"]
+    assert lp["tick_us_p99"] > 0 and lp["ticks"] > 700 and "missed" in lp
+    print(f"\nE2E abrupt aileron 0.3 rad @ {onset}s: detected t={d['t']} (delay "
+          f"{delay * 1e3:.1f} ms), kind at declaration {d['kind']}, switched "
+          f"{[(s['from'], s['to'], s['t']) for s in sw]}, max|phi| after switch "
+          f"{np.max(np.abs(phi[after])):.4f} rad; loop p99 {lp['tick_us_p99']} us, "
+          f"missed {lp['missed']} of {lp['ticks']}")
+
+
+def test_no_fault_lockstep_run_of_60_simulated_seconds_raises_no_fault_alert(stack):
+    svc = stack.service("--lockstep", "--duration", "60")
+    obs = stack.observe()
+    sim = stack.sim("--lockstep", "--duration", "61", "--seed", "3")
+    assert svc.wait(timeout=280) == 0, svc.log()[-3000:]
+    sim.stop()
+    time.sleep(0.3)
+    alerts = obs.get_alerts()
+    assert alerts == [], alerts
+    st = obs.last_status()
+    assert st["t"] >= 59.9 and st["mode"] == "nominal" and st["controller"] == "nominal"
+    assert st["fault"] is None
+    print(f"\nE2E no-fault 60 s lockstep: 0 alerts; loop p99 {st['loop']['tick_us_p99']} us, "
+          f"missed {st['loop']['missed']} of {st['loop']['ticks']}")
+
+
+def test_simulator_killed_gives_link_lost_within_a_second_and_restart_link_restored(stack):
+    svc = stack.service()
+    obs = stack.observe()
+    sim = stack.sim("--duration", "60", name="sim1")            # real time
+    wait_for(lambda: (obs.last_status() or {}).get("t", 0) > 2.0, 30, what="2 s of flight")
+    n0 = len(obs.get_alerts())
+    sim.kill()
+    t_kill = time.monotonic()
+    lost, t_rx = obs.wait_alert("link_lost", 3.0, after=n0)
+    assert t_rx - t_kill < 1.0, t_rx - t_kill
+    wait_for(lambda: (obs.last_status() or {}).get("mode") == "link_lost", 2, what="mode")
+    ticks_lost = obs.last_status()["loop"]["ticks"]
+
+    stack.sim("--duration", "60", "--seed", "5", name="sim2")   # clock restarts at 0
+    restored, _ = obs.wait_alert("link_restored", 20, after=n0)
+    assert restored["seq"] > lost["seq"]
+    assert restored["t"] < 0.5                                 # the new vehicle clock
+    # the loop flies again: 2 s of ticks on the new clock, mode nominal
+    wait_for(lambda: (obs.last_status() or {})["loop"]["ticks"] > ticks_lost + 200, 20,
+             what="flight after restore")
+    st = obs.last_status()
+    assert st["mode"] == "nominal" and 1.5 < st["t"] < 10
+    ev = [a["event"] for a in obs.get_alerts()[n0:]]
+    assert ev == ["link_lost", "link_restored"], ev            # no spurious fault alert
+    print(f"\nE2E link: link_lost {1e3 * (t_rx - t_kill):.0f} ms after SIGKILL of the sim")
+    svc.stop()
+
+
+def test_state_queryable_and_liveliness(stack):
+    svc = stack.service("--lockstep", "--duration", "3")
+    obs = stack.observe()
+    st = obs.query_state("uav1")
+    assert st["vehicle"] == "uav1" and st["status"] is None and st["alerts"] == []
+    assert st["config"]["mavlink"] == f"udpin:127.0.0.1:{stack.udp}"
+    assert st["config"]["lockstep"] is True
+    sim = stack.sim("--lockstep", "--duration", "10", "--fault", "aileron:abrupt@1.5")
+    wait_for(lambda: any(a["event"] == "fault_detected" for a in obs.get_alerts()), 60,
+             what="fault alert")
+    st = wait_for(lambda: (lambda s: s if s and s.get("status") else None)(
+        obs.query_state("uav1")), 10, what="state with status")
+    assert st["status"]["vehicle"] == "uav1"
+    assert st["config"]["rate_hz"] == RATE and "nominal" in st["config"]["models"]
+    # the service ends by itself (--duration): its token goes, the exit code is 0
+    assert svc.wait(timeout=60) == 0
+    wait_for(lambda: obs.is_alive("uav1") is False, 5, what="liveliness token to disappear")
+    sim.stop()
+
+    # a second service, stopped by SIGTERM: token gone too; alerts published before anyone
+    # queried are in the state reply (history)
+    svc2 = stack.service(name="service2")
+    wait_for(lambda: obs.is_alive("uav1"), 20, what="second service token")
+    wait_for(lambda: (obs.query_state("uav1") or {}).get("config"), 20, interval=0.1,
+             what="second service state")
+    svc2.p.send_signal(signal.SIGTERM)
+    assert svc2.wait(timeout=20) == 0
+    wait_for(lambda: obs.is_alive("uav1") is False, 5, what="token gone after SIGTERM")
+
+
+def test_state_reply_keeps_the_alert_history(stack):
+    svc = stack.service("--lockstep")
+    sim = stack.sim("--lockstep", "--duration", "4", "--fault", "aileron:abrupt@1.0")
+    # nobody subscribed while this flew: the alerts must still be in the history
+    assert sim.wait(timeout=60) == 0
+    obs = stack.observe()
+    st = obs.query_state("uav1")
+    events = [a["event"] for a in st["alerts"]]
+    assert "fault_detected" in events and "controller_switched" in events, events
+    assert [a["seq"] for a in st["alerts"]] == list(range(1, len(events) + 1))
+    svc.stop()
