@@ -18,11 +18,14 @@ pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 __all__ = ["SprtParams", "thresholds", "init", "update"]
+
+
+_SIDES = np.array([1.0, -1.0])     # positive-mean side, negative-mean side
 
 
 def thresholds(alpha: float, beta: float) -> tuple[float, float]:
@@ -38,14 +41,14 @@ class SprtParams:
     alpha: float
     beta: float
     shift: np.ndarray
+    lower: float = field(init=False)
+    upper: float = field(init=False)
 
-    @property
-    def lower(self) -> float:
-        return thresholds(self.alpha, self.beta)[0]
-
-    @property
-    def upper(self) -> float:
-        return thresholds(self.alpha, self.beta)[1]
+    def __post_init__(self):
+        lo, hi = thresholds(self.alpha, self.beta)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", hi)
+        object.__setattr__(self, "shift", np.asarray(self.shift, float))
 
 
 def init(batch: int, channels: int) -> np.ndarray:
@@ -64,9 +67,9 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
     log-likelihood ratio reached this sample, before any restart (what to plot or publish).
     Rows with ``active`` False keep their state.
     """
-    lo, hi = thresholds(params.alpha, params.beta)
-    M = np.asarray(params.shift, float)            # scalar or (channels,)
-    inc = np.stack([M * (eta - M / 2), M * (-eta - M / 2)], axis=-1)
+    lo, hi = params.lower, params.upper
+    M = params.shift[..., None]                    # scalar or (channels,), then the side axis
+    inc = M * (eta[..., None] * _SIDES - M / 2)
     new = state + inc
     llr = new.max(axis=-1)
     fire = new >= hi
