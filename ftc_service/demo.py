@@ -1,0 +1,332 @@
+"""The main job in one command: ``python -m ftc_service.demo`` (``./run-demo``).
+
+Starts the simulator in real time with an aileron fault a few seconds in, the FTC service and a
+ground-station monitor (all on free loopback ports, so it does not collide with anything already
+running), shows the detection and the controller switch as they happen, ends by itself, prints a
+summary (detection delay, isolation, controller, ISE of phi after the fault, loop figures) and
+writes into the output directory:
+
+- ``report.png``   roll angle, surface commands and deflections, residuals, active controller
+- ``demo.tlog``    every MAVLink packet in and out of the simulator (pymavlink tlog)
+- ``truth.csv``    the simulator's ground truth
+- ``summary.json`` the summary; ``status.jsonl`` / ``alerts.jsonl`` what the monitor received
+- ``sim.log``, ``service.log``, ``monitor.log`` the processes' logs
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from .cli import OneLineParser, positive_seconds
+from .monitor import format_alert, format_status
+
+PROG = "ftc-demo"
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def build_parser() -> OneLineParser:
+    p = OneLineParser(prog=PROG, description="Run simulator + FTC service + monitor with an "
+                      "actuator fault; print a summary, write a PNG report and the tlog.")
+    p.add_argument("--out", metavar="DIR", default="out/demo", help="output directory "
+                   "(default out/demo)")
+    p.add_argument("--config", metavar="FILE", help="TOML laid over the packaged defaults "
+                   "(passed to all three processes)")
+    p.add_argument("--duration", metavar="S", type=positive_seconds, default=15.0,
+                   help="simulated (= wall, real time) seconds (default 15)")
+    p.add_argument("--fault", metavar="SPEC", default="aileron:abrupt@5.0:magnitude=0.3",
+                   help="fault in the ftc-sim grammar (default aileron:abrupt@5.0:magnitude=0.3)")
+    p.add_argument("--seed", type=int, default=1, help="simulator seed (default 1)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="lockstep instead of real time (faster than real time)")
+    return p
+
+
+class _Child:
+    def __init__(self, name: str, args: list[str], out: Path, stdout_pipe: bool = False):
+        self.name = name
+        self.log_path = out / f"{name}.log"
+        self._fh = open(self.log_path, "wb")
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.p = subprocess.Popen(args, stdout=subprocess.PIPE if stdout_pipe else self._fh,
+                                  stderr=self._fh, env=env, start_new_session=True)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        try:
+            if self.p.poll() is None:
+                self.p.terminate()
+                try:
+                    self.p.wait(timeout)
+                except subprocess.TimeoutExpired:
+                    self.p.kill()
+                    self.p.wait(timeout)
+        finally:
+            self._fh.close()
+
+
+def _read_truth(path: Path) -> dict[str, list[float]]:
+    cols: dict[str, list[float]] = {}
+    with open(path) as fh:
+        for row in csv.DictReader(fh):
+            for k, v in row.items():
+                try:
+                    cols.setdefault(k, []).append(float(v) if v not in ("", None) else math.nan)
+                except ValueError:
+                    cols.setdefault(k, []).append(math.nan)
+    return cols
+
+
+def _ise(t: list[float], x: list[float], t0: float, t1: float | None = None) -> float:
+    tot = 0.0
+    for i in range(len(t) - 1):
+        if t[i] >= t0 and (t1 is None or t[i] < t1):
+            tot += x[i] ** 2 * (t[i + 1] - t[i])
+    return tot
+
+
+def _plot(out: Path, truth: dict, statuses: list[dict], alerts: list[dict], onset: float,
+          models: list[str], title: str, t_end: float) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t = np.asarray(truth.get("t", []))
+    fig, ax = plt.subplots(4, 1, figsize=(11, 11), sharex=True)
+    ax[0].plot(t, np.degrees(truth.get("phi", [])), label="φ (truth)")
+    ax[0].set_ylabel("roll φ (deg)")
+    ax[1].plot(t, truth.get("cmd_aileron", []), label="aileron command")
+    ax[1].plot(t, truth.get("delta_aileron", []), "--", label="aileron deflection")
+    ax[1].plot(t, truth.get("cmd_rudder", []), label="rudder command")
+    ax[1].plot(t, truth.get("delta_rudder", []), "--", label="rudder deflection")
+    ax[1].set_ylabel("surface (rad)")
+    if statuses:
+        ts = np.array([s["t"] for s in statuses])
+        res = [s.get("residual") or [] for s in statuses]
+        p = max((len(r) for r in res), default=0)
+        for j in range(p):
+            ax[2].plot(ts, [r[j] if len(r) > j else np.nan for r in res], label=f"r{j}")
+        names = list(models) or sorted({s.get("controller") or "?" for s in statuses})
+        idx = [names.index(s["controller"]) if s.get("controller") in names else np.nan
+               for s in statuses]
+        ax[3].step(ts, idx, where="post")
+        ax[3].set_yticks(range(len(names)))
+        ax[3].set_yticklabels(names)
+    ax[2].set_ylabel("residual (status, 10 Hz)")
+    ax[3].set_ylabel("active controller")
+    ax[3].set_xlabel("vehicle time (s)")
+    for a in ax:
+        a.axvline(onset, color="k", ls=":", lw=1)
+        for al in alerts:
+            if al["event"] == "fault_detected":
+                a.axvline(al["t"], color="r", ls="--", lw=1)
+            elif al["event"] == "controller_switched":
+                a.axvline(al["t"], color="g", ls="--", lw=0.8)
+        a.grid(alpha=0.3)
+    from matplotlib.lines import Line2D
+    ax[0].legend(handles=[Line2D([], [], color="C0", label="φ (truth)"),
+                          Line2D([], [], color="k", ls=":", label="fault onset"),
+                          Line2D([], [], color="r", ls="--", label="fault_detected"),
+                          Line2D([], [], color="g", ls="--", label="controller_switched")],
+                 loc="upper right", fontsize=8)
+    ax[3].set_xlim(0, t_end)
+    ax[1].legend(loc="upper right", fontsize=8)
+    if ax[2].lines:
+        ax[2].legend(loc="upper right", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = out / "report.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    import ftc_config
+    try:
+        cfg = ftc_config.load(args.config)
+        spec = ftc_config.parse_fault_spec(args.fault)
+    except (ftc_config.ConfigError, ValueError) as exc:
+        print(f"{PROG}: error: {'--fault ' if 'fault spec' in str(exc) else ''}{exc}",
+              file=sys.stderr)
+        return 2
+    if spec.onset_s >= args.duration:
+        print(f"{PROG}: error: --fault onset {spec.onset_s:g} s is not before --duration "
+              f"{args.duration:g} s", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    udp = _free_port(socket.SOCK_DGRAM)
+    zep = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+    vehicle = f"uav{cfg.mavlink.system_id}"
+    conf = ["--config", args.config] if args.config else []
+    lock = ["--lockstep"] if args.lockstep else []
+    D = args.duration
+    tlog, truth_csv = out / "demo.tlog", out / "truth.csv"
+    for f in (tlog, truth_csv):
+        f.unlink(missing_ok=True)
+    print(f"== aerosonde-ftc demo: {'lockstep' if args.lockstep else 'real time'}, {D:g} s, "
+          f"fault {args.fault}; output in {out}/")
+
+    children: list[_Child] = []
+    statuses: list[dict] = []
+    alerts: list[dict] = []
+    alive = threading.Event()
+    lost = threading.Event()
+    last_line = [0.0]
+
+    def reader(pipe):
+        for raw in pipe:
+            try:
+                obj = json.loads(raw)
+            except ValueError:
+                continue
+            ev = obj.get("event")
+            if ev == "service_alive":
+                alive.set()
+                print(f"   monitor: service {obj.get('vehicle')} is up")
+            elif ev == "service_lost":
+                lost.set()
+                print(f"   monitor: service {obj.get('vehicle')} has gone")
+            elif ev:
+                alerts.append(obj)
+                print(f">> {format_alert(obj)}", flush=True)
+            else:
+                statuses.append(obj)
+                now = time.monotonic()
+                if now - last_line[0] >= 1.0:
+                    last_line[0] = now
+                    print(f"   {format_status(obj)}", flush=True)
+
+    t_start = time.monotonic()
+    try:
+        svc = _Child("service", [sys.executable, "-m", "ftc_service", *conf, "--mavlink",
+                                 f"udpin:127.0.0.1:{udp}", "--zenoh-listen", zep,
+                                 "--duration", f"{D:g}", *lock], out)
+        children.append(svc)
+        mon = _Child("monitor", [sys.executable, "-m", "ftc_service.monitor", *conf,
+                                 "--zenoh-connect", zep, "--vehicle", vehicle, "--json",
+                                 "--duration", f"{D + 120:g}"], out, stdout_pipe=True)
+        children.append(mon)
+        th = threading.Thread(target=reader, args=(mon.p.stdout,), daemon=True)
+        th.start()
+        if not alive.wait(60):
+            print(f"{PROG}: error: the service did not come up (see {svc.log_path})",
+                  file=sys.stderr)
+            return 1
+        time.sleep(0.3)                      # let the subscriptions settle before flying
+        sim = _Child("sim", [sys.executable, "-m", "sim_bridge", *conf, "--mavlink",
+                             f"udpout:127.0.0.1:{udp}", "--duration", f"{D + 1:g}",
+                             "--seed", str(args.seed), "--fault", args.fault,
+                             "--tlog", str(tlog), "--truth", str(truth_csv), *lock], out)
+        children.append(sim)
+        deadline = time.monotonic() + (D * 3 + 60)
+        while svc.p.poll() is None and time.monotonic() < deadline:
+            if sim.p.poll() is not None and not args.lockstep:
+                break
+            time.sleep(0.1)
+        try:
+            svc.p.wait(10)
+        except subprocess.TimeoutExpired:
+            print("   service did not end by itself: stopping it")
+        svc.stop()
+        sim.stop()          # it runs 1 s longer than the service: stop it once the service ends
+        lost.wait(5)
+        mon.stop()
+        th.join(2)
+    finally:
+        for c in reversed(children):
+            try:
+                c.stop()
+            except Exception:
+                pass
+    wall = time.monotonic() - t_start
+
+    # ------------------------------------------------------------------ summary
+    onset = spec.onset_s
+    det = [a for a in alerts if a["event"] == "fault_detected"]
+    sw = [a for a in alerts if a["event"] == "controller_switched"]
+    early = [a for a in alerts if a["t"] < onset and a["event"] not in ("link_lost",
+                                                                         "link_restored")]
+    last = statuses[-1] if statuses else {}
+    fault = last.get("fault") or (det[0] if det else None)
+    truth = _read_truth(truth_csv) if truth_csv.exists() else {}
+    tt, phi = truth.get("t", []), truth.get("phi", [])
+    ise_after = _ise(tt, phi, onset, D) if tt else math.nan
+    ise_before = _ise(tt, phi, 0.0, onset) if tt else math.nan
+    models = list(cfg.mmst.models)
+    summary = {
+        "fault": args.fault,
+        "onset_s": onset,
+        "detected": bool(det),
+        "detection_t_s": det[0]["t"] if det else None,
+        "detection_delay_s": round(det[0]["t"] - onset, 6) if det else None,
+        "isolated_actuator": (fault or {}).get("actuator"),
+        "kind_at_declaration": det[0]["kind"] if det else None,
+        "kind_latest": (fault or {}).get("kind"),
+        "expected": {"actuator": spec.actuator, "kind": spec.kind},
+        "switches": [{"t": a["t"], "from": a["from"], "to": a["to"]} for a in sw],
+        "controller_final": last.get("controller"),
+        "alerts_before_onset": len(early),
+        "alerts": [a["event"] for a in alerts],
+        "ise_phi_after_fault_rad2s": ise_after,
+        "ise_phi_before_fault_rad2s": ise_before,
+        "max_abs_phi_after_fault_rad": max((abs(p) for t_, p in zip(tt, phi)
+                                            if onset <= t_ <= D), default=None),
+        "loop": last.get("loop"),
+        "wall_s": round(wall, 2),
+        "files": {"report": str(out / "report.png"), "tlog": str(tlog), "truth": str(truth_csv)},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    with open(out / "alerts.jsonl", "w") as fh:
+        fh.writelines(json.dumps(a) + "\n" for a in alerts)
+    with open(out / "status.jsonl", "w") as fh:
+        fh.writelines(json.dumps(s) + "\n" for s in statuses)
+    if truth:
+        title = (f"aerosonde-ftc demo: {args.fault}; detected "
+                 + (f"t={det[0]['t']:.3f} s ({1e3 * (det[0]['t'] - onset):.0f} ms)" if det
+                    else "never"))
+        _plot(out, truth, statuses, alerts, onset, models, title, D)
+
+    lp = last.get("loop") or {}
+    print("\n== summary")
+    print(f"   fault injected     {args.fault} (onset {onset:g} s)")
+    if det:
+        print(f"   detection          t = {det[0]['t']:.3f} s, delay "
+              f"{1e3 * (det[0]['t'] - onset):.1f} ms")
+    else:
+        print("   detection          NONE")
+    print(f"   isolation          actuator {summary['isolated_actuator']}, kind "
+          f"{summary['kind_latest']} (at declaration: {summary['kind_at_declaration']})")
+    print(f"   controller         {' -> '.join(['nominal'] + [s['to'] for s in summary['switches']])}"
+          f" (final {summary['controller_final']})")
+    mx = summary["max_abs_phi_after_fault_rad"]
+    print(f"   ISE of phi         after the fault ({onset:g}-{D:g} s) {ise_after:.3e} rad^2 s; "
+          f"before it (0-{onset:g} s) {ise_before:.3e} rad^2 s; max |phi| after "
+          f"{'-' if mx is None else f'{mx:.4f} rad'}")
+    print(f"   alerts             {len(alerts)} ({', '.join(summary['alerts']) or 'none'}); "
+          f"{len(early)} before onset")
+    print(f"   loop               p99 tick {lp.get('tick_us_p99')} us, missed {lp.get('missed')}"
+          f" of {lp.get('ticks')} ticks, {lp.get('rate_hz')} Hz")
+    print(f"   files              {out / 'report.png'}, {tlog}, {truth_csv}, "
+          f"{out / 'summary.json'}")
+    ok = bool(det) and summary["isolated_actuator"] == spec.actuator and not early
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
