@@ -104,6 +104,8 @@ class Service:
         self.rate_source = "config" if self.rate_hz else "telemetry"
         self.period_us: float | None = 1e6 / self.rate_hz if self.rate_hz else None
         self._infer_times: list[int] = []
+        self._verify_times: list[int] = []
+        self._verifying = self.rate_source == "config"
         self._designing = False
         self._held: Sample | None = None
         self._valid = np.ones(1, dtype=bool)
@@ -123,7 +125,7 @@ class Service:
         self.fault: dict | None = None
         self.alert_seq = 0
         self.status_seq = 0
-        self.alerts: list[dict] = []            # every alert of this run (also in the bus)
+        self.alerts: collections.deque = collections.deque(maxlen=10_000)  # this run's (bounded)
         self.counters = collections.Counter()
         self._tick_us = np.zeros(TICK_WINDOW)
         self._lat_us = np.zeros(TICK_WINDOW)
@@ -246,6 +248,8 @@ class Service:
 
     # ================================================================== the tick
     def _on_sample(self, s: Sample) -> None:
+        if self._stop.is_set():
+            return                  # stopping (e.g. --duration reached): answer nothing more
         now = self.loop.time()
         if self.lost:
             self._restored(s, now)
@@ -258,16 +262,22 @@ class Service:
             return
         t0 = time.perf_counter_ns()
         core = self.core
-        if self.rate_source == "config" and len(self._infer_times) < INFER_SAMPLES:
-            self._infer_times.append(s.time_usec)
-            if len(self._infer_times) == INFER_SAMPLES:
+        if self._verifying:
+            self._verify_times.append(s.time_usec)
+            if len(self._verify_times) >= INFER_SAMPLES:
                 self._check_rate()
+                if self.core is None:           # re-designing at the vehicle's new rate
+                    self._startup_sample(s)
+                    return
         if self.last_t_us is not None:
             k = round((s.time_usec - self.last_t_us) / self.period_us)
             if k <= 0:
-                self.errors("off_grid", f"sample t={s.t:.6f}s not after t={self.last_t_us*1e-6:.6f}s")
+                # closer than half a period to the last one: answer it as the next sample
+                self.errors("off_grid", f"sample t={s.t:.6f}s only "
+                                        f"{(s.time_usec - self.last_t_us) * 1e-3:.3f} ms after "
+                                        f"the last", logging.INFO)
                 self.counters["off_grid"] += 1
-                return
+                k = 1
             missing = k - 1
             if missing:
                 if missing <= self.scfg.max_predicted_periods:
@@ -354,15 +364,30 @@ class Service:
             self._start_design(rate)
 
     def _check_rate(self) -> None:
+        """Compare the telemetry's rate with the design's (at start with a configured rate, and
+        after every link return: the vehicle may have restarted at another rate)."""
+        times, self._verify_times = self._verify_times, []
+        self._verifying = False
         try:
-            seen = infer_rate(self._infer_times)
+            seen = infer_rate(times)
         except ValueError:
             return
-        if abs(seen - self.rate_hz) > 0.01 * self.rate_hz:
+        if abs(seen - self.rate_hz) <= 0.01 * self.rate_hz:
+            if self.link is not None:
+                self.link.pairer.set_period(1.0 / self.rate_hz)
+            return
+        if self.rate_source == "config":
             self._fail(f"config key service.rate_hz: configured {self.rate_hz:g} Hz but the "
                        f"telemetry arrives at {seen:g} Hz (set 0 to follow the telemetry)")
-        elif self.link is not None:
-            self.link.pairer.set_period(1.0 / self.rate_hz)
+            return
+        log.warning("telemetry rate changed from %g Hz to %g Hz: re-designing", self.rate_hz,
+                    seen)
+        self.counters["redesigns"] += 1
+        self.core = None
+        self.design = None
+        self.last_res = None
+        self._infer_times = times
+        self._start_design(seen)
 
     def _core_error(self, exc: Exception) -> None:
         self.counters["core_errors"] += 1
@@ -454,6 +479,8 @@ class Service:
     def _restored(self, s: Sample, now: float) -> None:
         self.lost = False
         outage = now - (self.lost_at or now)
+        self._verifying = self.core is not None
+        self._verify_times = []
         self.last_t_us = None
         self._last_seen_us = None
         if self.core is not None:

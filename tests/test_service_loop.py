@@ -199,3 +199,22 @@ def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
     assert r.svc.counters["reanswered"] >= 1 and r.svc._n_ticks == 10
     r.step(10)
     wait_for(lambda: r.svc._n_ticks == 11, 1.0, what="11 ticks")
+
+
+def test_vehicle_back_at_another_rate_is_redesigned_for(running):
+    r = running({"service": {"rate_hz": 0.0, "link_loss_periods": 10}}, lockstep=True)
+    for k in range(12):
+        r.step(k)
+    wait_for(lambda: r.svc.core is not None, 10, what="design")
+    assert r.svc.rate_hz == RATE
+    wait_for(lambda: r.svc.lost, 2.0, what="link_lost")
+    # back at 50 Hz with a fresh clock: every sample is still answered, then the design follows
+    for k in range(20):
+        t = k / 50.0
+        r.v.attitude(t)
+        r.v.aoa(t)
+        want = round(t * 1e6)
+        r.v.wait_message("HIL_ACTUATOR_CONTROLS", 3.0, lambda m: m.time_usec == want)
+    wait_for(lambda: r.svc.rate_hz == 50.0 and r.svc.core is not None, 5, what="re-design")
+    assert r.svc.counters["redesigns"] == 1
+    assert [a["event"] for a in r.svc.alerts] == ["link_lost", "link_restored"]
