@@ -127,8 +127,7 @@ def main(argv: list[str] | None = None) -> int:
                 session = zenoh.open(zenoh_config("client", connect=connect))
             except zenoh.ZError as exc:
                 if not waited:
-                    msg = f"waiting for a Zenoh peer at {', '.join(connect)} ({exc})".replace(
-                        "\n", " ")
+                    msg = f"waiting for a Zenoh peer at {', '.join(connect)} .."
                     if args.json:
                         print(msg, file=sys.stderr)
                     else:
