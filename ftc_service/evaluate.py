@@ -5,6 +5,10 @@ abrupt step 0.3 rad; incipient unit ramp; intermittent unit pulses, period 3 / 2
 0.14 / 0.03 / 0.08 s) as Monte Carlo batches with the sensor-noise model on, and prints the
 detection delays beside the thesis's Tables 10-1..10-3, with a no-fault batch for the
 false-alarm rate per hour.
+
+``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.campaign`` (grid of fault
+kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines on the same
+noise); ``--quick`` for a short run, ``--json``, ``--report DIR``.
 """
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ import time
 import numpy as np
 
 import ftc_config
+from . import campaign
 from .design import design
 from .isolation import KINDS
 from .scenario import fault_rows, run_batch
@@ -209,7 +214,9 @@ def main(argv: list[str] | None = None) -> int:
     th.add_argument("--json", action="store_true", help="print JSON instead of the table")
     th.add_argument("--plots", metavar="DIR", help="write PNG figures into DIR")
     th.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    sub.add_parser("campaign", help="full Monte Carlo campaign against baselines (issue 5)")
+    cp = sub.add_parser("campaign", help="Monte Carlo campaign of the FTC supervisor against "
+                        "baselines (detection, false alarms, isolation, ISE)")
+    campaign.add_arguments(cp)
     args = ap.parse_args(argv)
     try:
         cfg = ftc_config.load(args.config)
@@ -217,9 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
     if args.cmd == "campaign":
-        print("ftc-eval: campaign is not available yet in this version (tracked as issue 5)",
-              file=sys.stderr)
-        return 3
+        return campaign.run_cli(args, cfg)
     if args.runs < 1:
         print("ftc-eval: --runs must be >= 1", file=sys.stderr)
         return 2

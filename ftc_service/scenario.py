@@ -65,6 +65,9 @@ class Trace:
     unrecoverable: np.ndarray            # (B,) a fault_unrecoverable was raised
     pulse_flags: list = field(default_factory=list)   # per row: detection times (s)
     rec: dict = field(default_factory=dict)
+    # one dict per entry of ``monitors``: first_alarm_s (B,) first alarm after onset (nan if
+    # none), alarms_before_onset (B,) alarms at t <= onset, alarms (B,) all alarms
+    monitors: list = field(default_factory=list)
 
 
 def _subset(fr: FaultRows, rows: np.ndarray) -> FaultRows:
@@ -99,11 +102,16 @@ def _surfaces(u, t, fr: FaultRows, stuck_pos, lim):
 
 def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
               noise: bool = True, substeps: int = 10, record: bool = False,
-              ftc: bool = True, progress=None) -> Trace:
+              ftc: bool = True, progress=None, monitors=None) -> Trace:
     """Run B closed-loop runs for ``duration_s`` of simulated time.
 
     ``ftc=False`` flies the nominal LQG only (no reconfiguration: the bank is held on model 0).
     ``progress(fraction)`` is called now and then on long batches.
+    ``monitors``: optional objects with ``update(t, res, y, x) -> alarm (B,) bool``, called at
+    every sample after the core step with the sample time t (s), the core's
+    :class:`~ftc_service.core.StepResult`, the measurement y (B, m) and the true plant state x
+    (B, n) at t (read-only views: do not modify). A True entry is one alarm event of that row;
+    ``Trace.monitors`` summarises them per monitor. They observe only (the loop is unchanged).
     """
     cfg = design.cfg
     model = design.model
@@ -141,11 +149,22 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     rec: dict[str, list] = {k: [] for k in ("phi", "beta", "u", "delta", "residual", "sprt",
                                                "fault", "controller", "innovation")}
     tt = np.arange(steps) * T
+    mons = list(monitors or [])
+    m_first = [np.full(B, np.nan) for _ in mons]
+    m_pre = [np.zeros(B, int) for _ in mons]
+    m_all = [np.zeros(B, int) for _ in mons]
     for k in range(steps):
         t = k * T
         y = x @ C.T + rng.standard_normal((B, model.m)) * std_v
         res = core.step(y)
         u = res.u
+        for i, mon in enumerate(mons):
+            al = np.asarray(mon.update(t, res, y, x), bool).reshape(B)
+            if al.any():
+                m_all[i] += al
+                m_pre[i] += al & (t <= faults.onset_s)
+                newm = al & (t > faults.onset_s) & np.isnan(m_first[i])
+                m_first[i][newm] = t
         det = (res.events & EVENT_DETECTED) > 0
         if det.any():
             ndet += det
@@ -203,4 +222,6 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
                  actuator_at_detection=act_final, kind_final=kind_final, ise_phi=ise_phi,
                  ise_beta=ise_beta, saturated_frac=sat / max(steps, 1), unrecoverable=unrec,
                  pulse_flags=det_times,
-                 rec={k: np.array(v) for k, v in rec.items()} if record else {})
+                 rec={k: np.array(v) for k, v in rec.items()} if record else {},
+                 monitors=[dict(first_alarm_s=f, alarms_before_onset=p, alarms=a)
+                           for f, p, a in zip(m_first, m_pre, m_all)])

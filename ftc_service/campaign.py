@@ -1,0 +1,822 @@
+"""``ftc-eval campaign``: Monte Carlo detection / false-alarm / isolation / regulation statistics
+of the FTC supervisor against baselines, through the same batch-shaped core as the service.
+
+Grid (``FULL``; ``--quick`` = ``QUICK``): fault kind (abrupt, incipient, intermittent, stuck,
+float, loss) x actuator (aileron, rudder) x magnitude (abrupt step rad, incipient rate rad/s,
+intermittent amplitude rad with period 1 s and width 0.08 s, loss factor; none for stuck and
+float) x onset time x telemetry rate (a ``design(cfg, rate)`` per rate) x seeds, plus long
+no-fault batches. Per rate four ``run_batch`` calls, each one batch with a row per run:
+
+1. calibration no-fault batch (FTC on): the largest fixed-threshold and CUSUM statistics, which
+   become those detectors' thresholds (zero alarms on it: the main detector's false-alarm rate);
+2. evaluation no-fault batch (fresh noise, FTC on): alarms per hour of every detector at its
+   operating threshold and along its ROC threshold grid;
+3. fault batch with FTC: detection delay of the service's detector, isolation, classification,
+   ISE of phi and beta, the ROC delays of the main detector (threshold swept online);
+4. the same fault rows, same seed (same noise), with the nominal LQG held (``ftc=False``): ISE
+   without reconfiguration, and the baselines' delays (a vehicle that has only that detector
+   flies the nominal LQG), and the full-information bound. Before the first detection runs 3 and
+   4 are identical sample for sample.
+
+Definitions:
+
+* delay = first alarm time after onset - onset (alarm at sample t_k; a fault starting at t_f
+  shows in the sample after it, so one sample period T is a hard lower bound); a run is
+  *missed* if nothing fires within ``window_s`` after onset. median / p95 / max over the
+  detected runs of a group.
+* isolation / classification accuracy: fraction of the detected runs whose isolated actuator /
+  kind (as the core reports them at the end of the first detection's classification window)
+  is the injected one.
+* false alarms per hour: alarm events in the evaluation no-fault batch / its simulated hours;
+  pre-onset alarms: alarm events at t <= onset in the fault batches.
+* ISE: sum of phi^2 T (resp. beta^2 T, true state) over [onset, onset + window_s).
+* full-information bound (``InfoBound``): the nominal model's steady-state Kalman filter on all
+  five outputs (``design.bank[0]``: A_d, C, M, S; it sees the disturbance as process noise) has
+  innovations e_k ~ N(mu_k, S) where the fault signature obeys
+  sig_{k+1} = A_d (I - M C) sig_k + B_d f_k, mu_k = C sig_k, with f_k = delta_k - u_k the
+  equivalent additive surface fault actually applied (mean over the physics sub-steps; for
+  stuck / float / loss it depends on the realised command, so it is computed per run, online).
+  An omniscient detector that knows the signature has the log-likelihood ratio
+  sum_j (mu_j' S^-1 e_j - mu_j' S^-1 mu_j / 2) with mean D_k = 1/2 sum_{j<=k} mu_j' S^-1 mu_j
+  (half the cumulative SNR). The bound is t_k - onset at the first sample with
+  D_k >= ln((1 - beta) / alpha) (the service's SPRT threshold, 20.7 nats by default): the delay
+  at which even full information reaches the detector's evidence level on average. It is a
+  reference, not a per-run guarantee (noise can make a run faster).
+
+``--json`` keys (all times s, rates Hz):
+
+* ``quick`` bool, ``seed``, ``config``, ``jobs``, ``grid``: {``kinds``, ``actuators``,
+  ``magnitudes`` {kind: [levels] or [null]}, ``magnitude_unit`` {kind: unit}, ``onsets_s``,
+  ``runs_per_cell`` (seeds per kind x actuator x magnitude x onset), ``duration_s``,
+  ``window_s``, ``rates_hz``, ``fault_rows_per_rate``}
+* ``detectors``: {name: description}; names ``ftc`` (the service), ``thesis_sprt``,
+  ``fixed_threshold``, ``cusum``, ``px4_attitude``; ``nominal_lqg`` is the ftc=False flight.
+* ``no_fault``: {``hours_total``, ``calibration_hours_total``, ``per_rate``: [{``rate_hz``,
+  ``hours``, ``calibration_hours``, ``rows``, ``row_duration_s``, ``thresholds`` {detector:
+  operating threshold}, ``alarms`` {detector: count}, ``alarms_per_hour`` {detector: rate}}]}
+* ``groups``: one per (rate, kind, actuator, magnitude), pooled over onsets and seeds: {``rate_hz``,
+  ``kind``, ``actuator``, ``magnitude`` (null for stuck/float), ``runs``,
+  ``bound_one_sample_s``, ``bound_full_info_s`` {``median``, ``max``} (null if never reached),
+  ``detectors`` {name: {``detected``, ``missed``, ``detected_frac``, ``delay_s`` {``median``,
+  ``p95``, ``max``} (nulls if none), ``pre_onset_alarms``}}, ``isolation_correct_frac``,
+  ``classification_correct_frac`` (over detected runs; null if none), ``kind_mode``,
+  ``unrecoverable_frac``, ``ise_phi`` / ``ise_beta`` {``ftc_median``, ``nominal_median``,
+  ``ftc_better_frac``}, ``delay_s_median_by_onset`` {onset: median of ftc}}
+* ``pre_onset``: per rate {``hours``, ``alarms`` {detector: count}}
+* ``roc``: [{``rate_hz``, ``detector``, ``levels`` (threshold values, ``operating`` index 0 is
+  the operating point), ``level_unit``, ``fa_per_hour``, ``delay_s_median`` (over all fault
+  rows of that rate, a miss counting as infinite; null when more than half are missed),
+  ``detected_frac``}]
+* ``checks``: {``ftc_replica_matches_core``: fraction of fault rows where the ROC replica of the
+  main SPRT at the operating threshold fires first at the core's first detection}
+* ``wall_s``: {``total``, per-rate phase times}, ``report``: PNG paths (with ``--report``)
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+import ftc_config
+from . import baselines as bl
+from .design import Design, design
+from .isolation import KINDS
+from .scenario import FaultRows, _surfaces, _subset, fault_rows, run_batch
+
+__all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "campaign", "print_table",
+           "write_report", "add_arguments", "run_cli"]
+
+DETECTORS = {
+    "ftc": "the service: whitened residuals, two-sided Wald SPRT (alpha=1e-9, beta=1e-3, M=8)",
+    "thesis_sprt": "thesis 7.2.1 settings: one-sided SPRT, alpha=beta=0.2, M=1 sigma, "
+                   "residual / stationary std (no whitening)",
+    "fixed_threshold": "max |residual| / stationary std > c, c calibrated to 0 alarms on a "
+                       "separate no-fault batch",
+    "cusum": "two-sided CUSUM (k=0.5) on the whitened innovations, h calibrated to 0 alarms "
+             "on a separate no-fault batch",
+    "px4_attitude": "PX4 FailureDetector roll check |phi| > 60 deg for 0.3 s (nominal LQG)",
+}
+BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
+UNITS = {"abrupt": "rad", "incipient": "rad/s", "intermittent": "rad (period 1 s, width 0.08 s)",
+         "stuck": "-", "float": "-", "loss": "effectiveness factor"}
+LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
+               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h", "px4_attitude": "roll limit, deg"}
+# ROC threshold grids (the operating point is prepended)
+SWEEP = {
+    "ftc": [3.0, 5.0, 7.0, 10.0, 13.0, 16.0, 25.0, 30.0, 40.0, 60.0],
+    "thesis_sprt": [3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 120.0],
+    "fixed_threshold": [3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0],
+    "cusum": [3.0, 5.0, 7.0, 9.0, 11.0, 13.0, 16.0, 20.0, 25.0, 35.0],
+    "px4_attitude": [15.0, 30.0, 45.0],
+}
+INTERMITTENT_PERIOD_S = 1.0
+INTERMITTENT_WIDTH_S = 0.08
+
+
+@dataclass(frozen=True)
+class Grid:
+    kinds: tuple
+    actuators: tuple
+    magnitudes: dict             # kind -> tuple of levels ((None,) for stuck / float)
+    onsets_s: tuple
+    runs: int                    # seeds per cell
+    window_s: float              # detection horizon and ISE window after onset
+    rates_hz: tuple
+    nofault: dict                # rate -> (rows, row duration s); calibration batch the same
+
+    @property
+    def duration_s(self) -> float:
+        return max(self.onsets_s) + self.window_s
+
+
+FULL = Grid(
+    kinds=ftc_config.FAULT_KINDS, actuators=ftc_config.ACTUATORS,
+    magnitudes={"abrupt": (0.01, 0.03, 0.1, 0.3), "incipient": (0.02, 0.1, 1.0),
+                "intermittent": (0.05, 0.2, 1.0), "stuck": (None,), "float": (None,),
+                "loss": (0.75, 0.5, 0.25)},
+    onsets_s=(1.0, 2.0), runs=16, window_s=2.5, rates_hz=(100.0, 250.0, 1000.0),
+    nofault={100.0: (1080, 20.0), 250.0: (1080, 10.0), 1000.0: (1080, 4.0)})   # 6 + 3 + 1.2 h
+
+QUICK = Grid(
+    kinds=ftc_config.FAULT_KINDS, actuators=ftc_config.ACTUATORS,
+    magnitudes={"abrupt": (0.1,), "incipient": (0.1,), "intermittent": (0.2,), "stuck": (None,),
+                "float": (None,), "loss": (0.5,)},
+    onsets_s=(1.0,), runs=3, window_s=1.5, rates_hz=(100.0, 250.0, 1000.0),
+    nofault={100.0: (100, 6.0), 250.0: (100, 3.0), 1000.0: (100, 1.2)})
+
+
+def _spec(kind: str, actuator: str, mag, onset: float) -> ftc_config.FaultSpec:
+    key = {"abrupt": "magnitude", "incipient": "rate", "intermittent": "amplitude",
+           "loss": "factor"}.get(kind)
+    s = f"{actuator}:{kind}@{onset!r}"
+    if key is not None:
+        s += f":{key}={mag!r}"
+    if kind == "intermittent":
+        s += f",period={INTERMITTENT_PERIOD_S!r},width={INTERMITTENT_WIDTH_S!r}"
+    return ftc_config.parse_fault_spec(s)
+
+
+def cells(grid: Grid) -> list[tuple]:
+    """(kind, actuator, magnitude, onset) of every cell, in row order."""
+    return [(k, a, m, o) for k in grid.kinds for a in grid.actuators
+            for m in grid.magnitudes[k] for o in grid.onsets_s]
+
+
+# ------------------------------------------------------------------------------ monitors
+class IseWindow:
+    """Integral of phi^2 and beta^2 (true state) over [onset, onset + window) per row."""
+
+    def __init__(self, design: Design, onset_s: np.ndarray, window_s: float):
+        self.onset = np.asarray(onset_s, float)
+        self.end = self.onset + window_s - 1e-9
+        self.T = design.T_s
+        self.c_beta = np.asarray(design.model.C[0], float)
+        self.phi = np.zeros(self.onset.shape[0])
+        self.beta = np.zeros(self.onset.shape[0])
+
+    def update(self, t, res, y, x):
+        w = (t >= self.onset - 1e-9) & (t < self.end)
+        if w.any():
+            self.phi += np.where(w, x[:, 3] ** 2, 0.0) * self.T
+            self.beta += np.where(w, (x @ self.c_beta) ** 2, 0.0) * self.T
+        return np.zeros(self.onset.shape[0], bool)
+
+
+class InfoBound:
+    """Full-information delay bound per row (see the module docstring), computed online."""
+
+    def __init__(self, design: Design, faults: FaultRows, substeps: int = 10,
+                 threshold: float | None = None):
+        b0 = design.bank[0]
+        n = design.model.n
+        self.Phi = b0.A[:n, :n] @ (np.eye(n) - b0.M[:n] @ b0.C[:, :n])
+        self.C = b0.C[:, :n]
+        self.Sinv = np.linalg.inv(b0.S)
+        self.Bd = design.model.B_d
+        self.T = design.T_s
+        self.h = design.sprt.upper if threshold is None else threshold
+        self.faults = faults
+        self.substeps = substeps
+        self.lim = design.model.limit_rad
+        B = faults.actuator.shape[0]
+        self.sig = np.zeros((B, n))
+        self.D = np.zeros(B)
+        self.bound_s = np.full(B, np.nan)
+        self.stuck = np.full(B, np.nan)
+
+    def update(self, t, res, y, x):
+        fr = self.faults
+        mu = self.sig @ self.C.T
+        self.D += 0.5 * np.einsum("bi,ij,bj->b", mu, self.Sinv, mu)
+        new = np.isnan(self.bound_s) & (self.D >= self.h) & (t > fr.onset_s)
+        self.bound_s[new] = t - fr.onset_s[new]
+        u = res.u
+        f = _surfaces(u, t, fr, self.stuck, self.lim) - u
+        tv = ((fr.kind == 1) | (fr.kind == 2)) & (t + self.T > fr.onset_s)
+        if tv.any():
+            # ramps and pulse trains: the mean over the sub-steps, all sub-steps in one call
+            # (a row copy per sub-step s with its onset moved by -s h is that row at t + s h)
+            ri = np.nonzero(tv)[0]
+            S = self.substeps
+            sub = _subset(fr, np.repeat(ri, S))
+            shift = np.tile(np.arange(S) * (self.T / S), ri.size)
+            sub = FaultRows(sub.actuator, sub.kind, sub.onset_s - shift, sub.p1, sub.p2, sub.p3)
+            ur = np.repeat(u[ri], S, axis=0)
+            dl = _surfaces(ur, t, sub, np.full(ri.size * S, np.nan), self.lim) - ur
+            f[ri] = dl.reshape(ri.size, S, 2).mean(axis=1)
+        self.sig = self.sig @ self.Phi.T + f @ self.Bd.T
+        return np.zeros(fr.actuator.shape[0], bool)
+
+
+# ----------------------------------------------------------------------------- one rate
+def _levels(name: str, operating: float) -> list[float]:
+    return [operating] + SWEEP[name]
+
+
+def _sweep_arrays(det) -> dict:
+    sw = det.sweep
+    return dict(levels=sw.levels.copy(), first_s=sw.first_s, count=sw.count,
+                count_pre=sw.count_pre, stat_max=sw.stat_max)
+
+
+def _progress(label: str, quiet: bool):
+    state = {"last": -1.0}
+
+    def cb(frac: float) -> None:
+        if quiet:
+            return
+        if frac - state["last"] >= 0.049 or frac == 0:
+            state["last"] = frac
+            print(f"\r  {label}: {100 * frac:5.1f} %", end="", file=sys.stderr, flush=True)
+    return cb
+
+
+def _done(label: str, wall: float, quiet: bool) -> None:
+    if not quiet:
+        print(f"\r  {label}: done in {wall:.1f} s", file=sys.stderr, flush=True)
+
+
+def _phase_calibration(cfg, rate, grid: Grid, seed, quiet):
+    d = design(cfg, rate)
+    rows, dur = grid.nofault[rate]
+    fixed = bl.FixedThreshold(bl.residual_sigma(d), rows, [np.inf])
+    cus = bl.Cusum(d.p, rows, [np.inf])
+    label = f"[{rate:g} Hz] calibration no-fault {rows * dur / 3600:.2f} h ({rows} rows)"
+    t0 = time.perf_counter()
+    tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
+                   progress=_progress(label, quiet), monitors=[fixed, cus])
+    wall = time.perf_counter() - t0
+    _done(label, wall, quiet)
+    return dict(fixed=bl.calibrated_threshold(fixed.sweep.stat_max),
+                cusum=bl.calibrated_threshold(cus.sweep.stat_max),
+                ftc_detections=int(tr.detections.sum()), hours=rows * dur / 3600, wall=wall)
+
+
+def _detectors(d: Design, B: int, onset, calib: dict, which) -> dict:
+    sig = bl.residual_sigma(d)
+    out = {}
+    if "ftc" in which:
+        out["ftc"] = bl.MainSprt(d, B, _levels("ftc", d.sprt.upper), onset)
+    if "thesis_sprt" in which:
+        out["thesis_sprt"] = bl.ThesisSprt(sig, B, levels=_levels("thesis_sprt", math.log(4.0)),
+                                           onset_s=onset)
+    if "fixed_threshold" in which:
+        out["fixed_threshold"] = bl.FixedThreshold(
+            sig, B, _levels("fixed_threshold", calib["fixed"]), onset)
+    if "cusum" in which:
+        out["cusum"] = bl.Cusum(d.p, B, _levels("cusum", calib["cusum"]), onset_s=onset)
+    if "px4_attitude" in which:
+        out["px4_attitude"] = bl.Px4Attitude(B, _levels("px4_attitude", 60.0), onset_s=onset)
+    return out
+
+
+def _phase_nofault(cfg, rate, grid: Grid, seed, calib, quiet):
+    d = design(cfg, rate)
+    rows, dur = grid.nofault[rate]
+    dets = _detectors(d, rows, None, calib, DETECTORS)
+    label = f"[{rate:g} Hz] evaluation no-fault {rows * dur / 3600:.2f} h ({rows} rows)"
+    t0 = time.perf_counter()
+    tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
+                   progress=_progress(label, quiet), monitors=list(dets.values()))
+    wall = time.perf_counter() - t0
+    _done(label, wall, quiet)
+    return dict(hours=rows * dur / 3600, rows=rows, row_duration_s=dur,
+                ftc_core_detections=int(tr.detections.sum()),
+                sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
+
+
+def _fault_rows(grid: Grid) -> tuple[FaultRows, list[tuple], np.ndarray]:
+    cl = cells(grid)
+    specs, cell_idx = [], []
+    for ci, (k, a, m, o) in enumerate(cl):
+        specs += [_spec(k, a, m, o)] * grid.runs
+        cell_idx += [ci] * grid.runs
+    return fault_rows(specs), cl, np.array(cell_idx)
+
+
+def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
+    d = design(cfg, rate)
+    fr, _, _ = _fault_rows(grid)
+    B = fr.actuator.shape[0]
+    ise = IseWindow(d, fr.onset_s, grid.window_s)
+    mons = [ise]
+    if ftc:
+        dets = _detectors(d, B, fr.onset_s, calib, ["ftc"])
+    else:
+        dets = _detectors(d, B, fr.onset_s, calib, BASELINES)
+        bound = InfoBound(d, fr)
+        mons.append(bound)
+    mons += list(dets.values())
+    label = (f"[{rate:g} Hz] fault batch, {'FTC' if ftc else 'nominal LQG'} ({B} rows x "
+             f"{grid.duration_s:g} s)")
+    t0 = time.perf_counter()
+    tr = run_batch(d, fr, grid.duration_s, seed=seed, ftc=ftc, progress=_progress(label, quiet),
+                   monitors=mons)
+    wall = time.perf_counter() - t0
+    _done(label, wall, quiet)
+    out = dict(ise_phi=ise.phi, ise_beta=ise.beta,
+               sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
+    if ftc:
+        out.update(first_det=tr.first_detection_s, pre_fa=tr.false_alarms,
+                   act=tr.actuator_at_detection, kind=tr.kind_final, unrec=tr.unrecoverable)
+    else:
+        out.update(bound=bound.bound_s)
+    return out
+
+
+def _run_phase(args):
+    phase, cfg, rate, grid, seed, calib, quiet = args
+    if phase == "calibration":
+        return _phase_calibration(cfg, rate, grid, seed, quiet)
+    if phase == "nofault":
+        return _phase_nofault(cfg, rate, grid, seed, calib, quiet)
+    return _phase_faults(cfg, rate, grid, seed, calib, phase == "ftc", quiet)
+
+
+def _seeds(seed: int, ri: int) -> dict:
+    base = 1000 * seed + 10 * ri
+    return {"calibration": base + 1, "nofault": base + 2, "ftc": base + 3, "nominal": base + 3}
+
+
+# ------------------------------------------------------------------------------ summaries
+def _stats(v: np.ndarray) -> dict:
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return {"median": None, "p95": None, "max": None}
+    return {"median": float(np.median(v)), "p95": float(np.percentile(v, 95)),
+            "max": float(np.max(v))}
+
+
+def _fnone(v) -> float | None:
+    return None if v is None or not np.isfinite(v) else float(v)
+
+
+def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple[list, dict, list, dict, dict]:
+    fr, cl, cell_idx = _fault_rows(grid)
+    T = 1.0 / rate
+    W = grid.window_s + 1e-9
+    onset = fr.onset_s
+
+    def delays(first):
+        dl = first - onset
+        return np.where(np.isfinite(dl) & (dl <= W), dl, np.nan)
+
+    det_delay = {"ftc": delays(fa["first_det"])}
+    pre = {"ftc": fa["pre_fa"]}
+    for name in BASELINES:
+        det_delay[name] = delays(nom["sweeps"][name]["first_s"][:, 0])
+        pre[name] = nom["sweeps"][name]["count_pre"][:, 0]
+    # groups: (kind, actuator, magnitude), pooled over onsets
+    groups = []
+    keys = []
+    for (k, a, m, o) in cl:
+        if (k, a, m) not in keys:
+            keys.append((k, a, m))
+    cell_key = np.array([keys.index((k, a, m)) for (k, a, m, o) in cl])
+    row_key = cell_key[cell_idx]
+    for gi, (k, a, m) in enumerate(keys):
+        sel = row_key == gi
+        n = int(sel.sum())
+        g = {"rate_hz": rate, "kind": k, "actuator": a, "magnitude": m, "runs": n,
+             "bound_one_sample_s": T}
+        b = nom["bound"][sel]
+        g["bound_full_info_s"] = {"median": _fnone(np.median(b)) if np.isfinite(b).all() else
+                                  (_fnone(np.nanmedian(b)) if np.isfinite(b).mean() >= 0.5
+                                   else None),
+                                  "max": _fnone(np.max(b)) if np.isfinite(b).all() else None,
+                                  "reached_frac": float(np.isfinite(b).mean())}
+        dd = {}
+        for name, dl in det_delay.items():
+            dsel = dl[sel]
+            found = np.isfinite(dsel)
+            dd[name] = {"detected": int(found.sum()), "missed": int(n - found.sum()),
+                        "detected_frac": float(found.mean()), "delay_s": _stats(dsel),
+                        "pre_onset_alarms": int(pre[name][sel].sum())}
+        g["detectors"] = dd
+        found = np.isfinite(det_delay["ftc"][sel])
+        ai = ftc_config.ACTUATORS.index(a)
+        if found.any():
+            iso = fa["act"][sel][found]
+            kinds = [KINDS[x] if x >= 0 else "unknown" for x in fa["kind"][sel][found]]
+            g["isolation_correct_frac"] = float(np.mean(iso == ai))
+            g["classification_correct_frac"] = float(np.mean([x == k for x in kinds]))
+            u, c = np.unique(kinds, return_counts=True)
+            g["kind_mode"] = str(u[np.argmax(c)])
+        else:
+            g["isolation_correct_frac"] = g["classification_correct_frac"] = None
+            g["kind_mode"] = None
+        g["unrecoverable_frac"] = float(fa["unrec"][sel].mean())
+        for q in ("phi", "beta"):
+            f_, n_ = fa[f"ise_{q}"][sel], nom[f"ise_{q}"][sel]
+            g[f"ise_{q}"] = {"ftc_median": float(np.median(f_)),
+                             "nominal_median": float(np.median(n_)),
+                             "ftc_better_frac": float(np.mean(f_ < n_))}
+        by_on = {}
+        for o in grid.onsets_s:
+            s2 = sel & (onset == o)
+            v = det_delay["ftc"][s2]
+            by_on[f"{o:g}"] = _fnone(np.median(v[np.isfinite(v)])) if np.isfinite(v).any() \
+                else None
+        g["delay_s_median_by_onset"] = by_on
+        groups.append(g)
+    # no-fault rates
+    thresholds = {"ftc": float(nf["sweeps"]["ftc"]["levels"][0]),
+                  "thesis_sprt": math.log(4.0), "fixed_threshold": cal["fixed"],
+                  "cusum": cal["cusum"], "px4_attitude": 60.0}
+    alarms = {name: int(nf["sweeps"][name]["count"][:, 0].sum()) for name in DETECTORS}
+    alarms["ftc"] = nf["ftc_core_detections"]
+    nfd = {"rate_hz": rate, "hours": nf["hours"], "calibration_hours": cal["hours"],
+           "rows": nf["rows"], "row_duration_s": nf["row_duration_s"],
+           "thresholds": thresholds, "alarms": alarms,
+           "alarms_per_hour": {k: v / nf["hours"] for k, v in alarms.items()},
+           "calibration_ftc_detections": cal["ftc_detections"]}
+    pre_hours = float(onset.sum() / 3600)
+    pre_d = {"rate_hz": rate, "hours": pre_hours,
+             "alarms": {name: int(v.sum()) for name, v in pre.items()}}
+    # ROC
+    roc = []
+    for name in DETECTORS:
+        src = fa if name == "ftc" else nom
+        first = src["sweeps"][name]["first_s"]
+        lv = src["sweeps"][name]["levels"]
+        dl = first - onset[:, None]
+        dl = np.where(np.isfinite(dl) & (dl <= W), dl, np.inf)
+        med = np.median(dl, axis=0)
+        cnt = nf["sweeps"][name]["count"].sum(axis=0)
+        roc.append({"rate_hz": rate, "detector": name, "levels": [float(v) for v in lv],
+                    "operating": 0, "level_unit": LEVEL_UNITS[name],
+                    "fa_per_hour": [float(c / nf["hours"]) for c in cnt],
+                    "delay_s_median": [_fnone(v) for v in med],
+                    "detected_frac": [float(v) for v in np.isfinite(dl).mean(axis=0)]})
+    rep = fa["sweeps"]["ftc"]["first_s"][:, 0]
+    ok = (np.isnan(rep) & np.isnan(fa["first_det"])) | np.isclose(rep, fa["first_det"])
+    checks = {"ftc_replica_matches_core": float(ok.mean())}
+    return groups, nfd, roc, pre_d, checks
+
+
+# ------------------------------------------------------------------------------- campaign
+def campaign(cfg: ftc_config.Config, quick: bool = False, seed: int = 0, quiet: bool = False,
+             jobs: int = 1, rates=None, runs: int | None = None, report: str | None = None,
+             keep_raw: bool = False) -> dict:
+    """Run the whole campaign; return the JSON-ready result (see the module docstring)."""
+    grid = QUICK if quick else FULL
+    if rates is not None:
+        rows100, dur100 = grid.nofault[100.0]
+        grid = Grid(**{**asdict(grid), "rates_hz": tuple(float(r) for r in rates),
+                       "nofault": {float(r): grid.nofault.get(
+                           float(r), (rows100, max(1.0, dur100 * 100.0 / float(r))))
+                           for r in rates}})
+    if runs is not None:
+        grid = Grid(**{**asdict(grid), "runs": int(runs)})
+    for r in grid.rates_hz:
+        design(cfg, r)                    # refuse a bad design before any batch runs
+    t_start = time.perf_counter()
+    raw: dict = {r: {} for r in grid.rates_hz}
+    walls: dict = {f"{r:g}": {} for r in grid.rates_hz}
+
+    def tasks(phases, r, ri):
+        s = _seeds(seed, ri)
+        cal = raw[r].get("calibration")
+        return [(p, cfg, r, grid, s[p], cal, quiet) for p in phases]
+
+    first = [t for ri, r in enumerate(grid.rates_hz) for t in tasks(["calibration", "ftc"], r, ri)]
+    if jobs > 1:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            res1 = list(ex.map(_run_phase, first))
+            for t, res in zip(first, res1):
+                raw[t[2]][t[0]] = res
+            second = [t for ri, r in enumerate(grid.rates_hz)
+                      for t in tasks(["nofault", "nominal"], r, ri)]
+            res2 = list(ex.map(_run_phase, second))
+            for t, res in zip(second, res2):
+                raw[t[2]][t[0]] = res
+    else:
+        for ri, r in enumerate(grid.rates_hz):
+            for p in ("calibration", "nofault", "ftc", "nominal"):
+                raw[r][p] = _run_phase(tasks([p], r, ri)[0])
+    groups, nofault, roc, pre, checks = [], [], [], [], {}
+    for r in grid.rates_hz:
+        for p in ("calibration", "nofault", "ftc", "nominal"):
+            walls[f"{r:g}"][p] = raw[r][p]["wall"]
+        g, nfd, rc, pr, ck = _summarise_rate(r, grid, raw[r]["calibration"], raw[r]["nofault"],
+                                             raw[r]["ftc"], raw[r]["nominal"])
+        groups += g
+        nofault.append(nfd)
+        roc += rc
+        pre.append(pr)
+        checks[f"{r:g}"] = ck
+    fr, cl, _ = _fault_rows(grid)
+    result = {
+        "quick": quick, "seed": seed, "config": cfg.source, "jobs": jobs,
+        "grid": {"kinds": list(grid.kinds), "actuators": list(grid.actuators),
+                 "magnitudes": {k: list(v) for k, v in grid.magnitudes.items()},
+                 "magnitude_unit": UNITS, "onsets_s": list(grid.onsets_s),
+                 "runs_per_cell": grid.runs, "duration_s": grid.duration_s,
+                 "window_s": grid.window_s, "rates_hz": list(grid.rates_hz),
+                 "fault_rows_per_rate": int(fr.actuator.shape[0]),
+                 "intermittent_period_s": INTERMITTENT_PERIOD_S,
+                 "intermittent_width_s": INTERMITTENT_WIDTH_S},
+        "detectors": dict(DETECTORS, nominal_lqg="the nominal LQG with no FDI or reconfiguration "
+                          "(ftc=False, same noise): ISE reference"),
+        "no_fault": {"hours_total": float(sum(x["hours"] for x in nofault)),
+                     "calibration_hours_total": float(sum(x["calibration_hours"]
+                                                          for x in nofault)),
+                     "per_rate": nofault},
+        "groups": groups, "pre_onset": pre, "roc": roc, "checks": checks,
+        "wall_s": {"total": time.perf_counter() - t_start, "per_rate": walls},
+    }
+    if report:
+        result["report"] = write_report(result, report)
+    if keep_raw:
+        result["_raw"] = raw
+    return result
+
+
+# ---------------------------------------------------------------------------------- table
+def _ms(v) -> str:
+    if v is None:
+        return "-"
+    return f"{1e3 * v:.0f}" if v >= 0.0995 else f"{1e3 * v:.1f}"
+
+
+def _mag(g) -> str:
+    m = g["magnitude"]
+    return "-" if m is None else f"{m:g}"
+
+
+def _e(v) -> str:
+    return f"{v:.1e}" if v is not None else "-"
+
+
+def print_table(res: dict, out=None) -> None:
+    out = out or sys.stdout
+    p = lambda *a: print(*a, file=out)   # noqa: E731
+    gr = res["grid"]
+    p(f"FTC campaign{' (--quick)' if res['quick'] else ''}: {len(gr['kinds'])} kinds x "
+      f"{len(gr['actuators'])} actuators x magnitudes x onsets {gr['onsets_s']} s x "
+      f"{gr['runs_per_cell']} seeds = {gr['fault_rows_per_rate']} fault runs per rate, rates "
+      f"{[f'{r:g}' for r in gr['rates_hz']]} Hz; no-fault {res['no_fault']['hours_total']:.2f} h "
+      f"(+ {res['no_fault']['calibration_hours_total']:.2f} h calibration)")
+    p(f"Delays in ms (alert - onset; missed = nothing within {gr['window_s']:g} s). Bounds: one "
+      "sample T, and the full-information bound (median). ISE over the same window, rad^2 s.")
+    for rate in gr["rates_hz"]:
+        gs = [g for g in res["groups"] if g["rate_hz"] == rate]
+        p("")
+        p(f"== {rate:g} Hz (T = {1e3 / rate:g} ms) == main detector (the service) and regulation")
+        hdr = (f"{'kind':<12} {'act':<7} {'mag':>5} | {'det':>7} {'med':>6} {'p95':>6} "
+               f"{'max':>6} | {'T':>4} {'full':>5} | {'iso':>4} {'cls':>4} {'kind mode':<12} "
+               f"{'preFA':>5} | {'ISE phi FTC':>11} {'nominal':>8} | {'ISE beta FTC':>12} "
+               f"{'nominal':>8}")
+        p(hdr)
+        p("-" * len(hdr))
+        for g in gs:
+            d = g["detectors"]["ftc"]
+            bf = g["bound_full_info_s"]["median"]
+            iso = g["isolation_correct_frac"]
+            cls = g["classification_correct_frac"]
+            p(f"{g['kind']:<12} {g['actuator']:<7} {_mag(g):>5} | "
+              f"{d['detected']:>3}/{g['runs']:<3} {_ms(d['delay_s']['median']):>6} "
+              f"{_ms(d['delay_s']['p95']):>6} {_ms(d['delay_s']['max']):>6} | "
+              f"{_ms(g['bound_one_sample_s']):>4} {_ms(bf):>5} | "
+              f"{'-' if iso is None else f'{100 * iso:.0f}%':>4} "
+              f"{'-' if cls is None else f'{100 * cls:.0f}%':>4} {str(g['kind_mode']):<12} "
+              f"{d['pre_onset_alarms']:>5} | {_e(g['ise_phi']['ftc_median']):>11} "
+              f"{_e(g['ise_phi']['nominal_median']):>8} | "
+              f"{_e(g['ise_beta']['ftc_median']):>12} {_e(g['ise_beta']['nominal_median']):>8}")
+        p("")
+        p(f"-- {rate:g} Hz baselines on the same noise: median delay ms (detected of runs); "
+          "residual baselines and PX4 on the nominal-LQG flight")
+        names = ("ftc",) + BASELINES
+        hdr = f"{'kind':<12} {'act':<7} {'mag':>5} | " + " | ".join(f"{n:>17}" for n in names)
+        p(hdr)
+        p("-" * len(hdr))
+        for g in gs:
+            cellsx = []
+            for n in names:
+                d = g["detectors"][n]
+                cellsx.append(f"{_ms(d['delay_s']['median']):>8} ({d['detected']:>2}/{g['runs']:<2})")
+            p(f"{g['kind']:<12} {g['actuator']:<7} {_mag(g):>5} | " + " | ".join(
+                f"{c:>17}" for c in cellsx))
+    p("")
+    p("False alarms (evaluation no-fault batches, fresh noise; thresholds in brackets) and "
+      "pre-onset alarms in the fault runs")
+    names = ("ftc",) + BASELINES
+    hdr = f"{'rate':>6} {'hours':>6} | " + " | ".join(f"{n:>22}" for n in names)
+    p(hdr)
+    p("-" * len(hdr))
+    for nf, pr in zip(res["no_fault"]["per_rate"], res["pre_onset"]):
+        cellsx = [f"{nf['alarms_per_hour'][n]:>9.3g}/h [{nf['thresholds'][n]:.3g}]" for n in names]
+        p(f"{nf['rate_hz']:>6g} {nf['hours']:>6.2f} | " + " | ".join(f"{c:>22}" for c in cellsx))
+        cellsx = [f"pre-onset {pr['alarms'][n]:>6}" for n in names]
+        p(f"{'':>6} {pr['hours']:>6.2f} | " + " | ".join(f"{c:>22}" for c in cellsx))
+    ck = res["checks"]
+    p("")
+    p("ROC sweeps (delay vs false-alarm rate): see --json 'roc' / --report roc.png. Check: the "
+      "ROC replica of the main SPRT agrees with the core on "
+      + ", ".join(f"{100 * v['ftc_replica_matches_core']:.1f} % ({k} Hz)" for k, v in ck.items())
+      + " of fault runs.")
+    w = res["wall_s"]
+    p(f"Wall time {w['total']:.1f} s.")
+
+
+# --------------------------------------------------------------------------------- report
+def write_report(res: dict, out_dir: str) -> list[str]:
+    """PNG figures (matplotlib Agg) into ``out_dir``; returns their paths."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    os.makedirs(out_dir, exist_ok=True)
+    files = []
+    gr = res["grid"]
+    rates = gr["rates_hz"]
+    names = ("ftc",) + BASELINES
+    colors = {"ftc": "C0", "thesis_sprt": "C3", "fixed_threshold": "C2", "cusum": "C1",
+              "px4_attitude": "C4"}
+
+    def save(fig, name):
+        path = os.path.join(out_dir, name)
+        fig.tight_layout()
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        files.append(path)
+
+    # 1. delay distributions per kind: main detector by rate and actuator (median/p95/max of
+    # each group drawn as a range; detected runs only)
+    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
+    for ax, kind in zip(axes.flat, gr["kinds"]):
+        xs, labels = 0, []
+        for ri, rate in enumerate(rates):
+            for ai, act in enumerate(gr["actuators"]):
+                gs = [g for g in res["groups"] if g["rate_hz"] == rate and g["kind"] == kind
+                      and g["actuator"] == act]
+                for gi, g in enumerate(gs):
+                    for ni, n in enumerate(names):
+                        d = g["detectors"][n]["delay_s"]
+                        if d["median"] is None:
+                            continue
+                        x = xs + ni * 0.15
+                        ax.plot([x, x], [d["median"] * 1e3, d["max"] * 1e3], color=colors[n],
+                                lw=1)
+                        ax.plot([x], [d["median"] * 1e3], "o", color=colors[n], ms=4)
+                        ax.plot([x], [d["p95"] * 1e3], "_", color=colors[n], ms=8)
+                    xs += 1
+                    labels.append(f"{act[0]}{'' if g['magnitude'] is None else g['magnitude']:}"
+                                  f"\n{rate:g}")
+            ax.axvline(xs - 0.3, color="0.8", lw=0.5)
+        ax.set_yscale("log")
+        ax.set_title(kind)
+        ax.set_xticks(np.arange(xs) + 0.3)
+        ax.set_xticklabels(labels, fontsize=5, rotation=90)
+        ax.set_ylabel("delay (ms): median o, p95 -, max")
+    for n in names:
+        axes.flat[0].plot([], [], "o-", color=colors[n], label=n)
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle("Detection delay per kind (group: actuator a/r + magnitude, rate Hz)")
+    save(fig, "delay_by_kind.png")
+
+    # 2. delay vs magnitude, one figure per rate
+    mkinds = [k for k in gr["kinds"] if gr["magnitudes"][k][0] is not None]
+    for rate in rates:
+        fig, axes = plt.subplots(len(gr["actuators"]), len(mkinds),
+                                 figsize=(4 * len(mkinds), 3.5 * len(gr["actuators"])),
+                                 squeeze=False)
+        for ai, act in enumerate(gr["actuators"]):
+            for ki, kind in enumerate(mkinds):
+                ax = axes[ai, ki]
+                gs = [g for g in res["groups"] if g["rate_hz"] == rate and g["kind"] == kind
+                      and g["actuator"] == act]
+                mags = [g["magnitude"] for g in gs]
+                for n in names:
+                    med = [g["detectors"][n]["delay_s"]["median"] for g in gs]
+                    ax.plot(mags, [np.nan if v is None else 1e3 * v for v in med], "o-",
+                            color=colors[n], label=n, ms=4)
+                bf = [g["bound_full_info_s"]["median"] for g in gs]
+                ax.plot(mags, [np.nan if v is None else 1e3 * v for v in bf], "k--",
+                        label="full-information bound")
+                ax.axhline(1e3 / rate, color="k", ls=":", lw=0.8, label="one sample")
+                ax.set_xscale("log")
+                ax.set_yscale("log")
+                ax.set_xlabel(f"{kind} magnitude ({UNITS[kind]})", fontsize=8)
+                ax.set_ylabel("median delay (ms)")
+                ax.set_title(f"{act} {kind}", fontsize=9)
+        axes[0, 0].legend(fontsize=6)
+        fig.suptitle(f"Median detection delay vs magnitude at {rate:g} Hz (missing point: "
+                     "no detection)")
+        save(fig, f"delay_vs_magnitude_{rate:g}Hz.png")
+
+    # 3. ROC
+    fig, axes = plt.subplots(1, len(rates), figsize=(5 * len(rates), 4.2), squeeze=False)
+    for ax, rate in zip(axes[0], rates):
+        hours = [x["hours"] for x in res["no_fault"]["per_rate"] if x["rate_hz"] == rate][0]
+        floor = 0.5 / hours
+        for rc in (r for r in res["roc"] if r["rate_hz"] == rate):
+            fa = np.array(rc["fa_per_hour"])
+            dl = np.array([np.nan if v is None else 1e3 * v for v in rc["delay_s_median"]])
+            order = np.argsort(rc["levels"])
+            fa_p = np.where(fa > 0, fa, floor)
+            ax.plot(fa_p[order], dl[order], ".-", color=colors[rc["detector"]],
+                    label=rc["detector"])
+            ax.plot([fa_p[0]], [dl[0]], "*", ms=12, color=colors[rc["detector"]])
+        ax.axvline(floor, color="0.6", lw=0.6, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel(f"false alarms per hour (no-fault, {hours:.2f} h; 0 drawn at {floor:.2g})")
+        ax.set_ylabel("median delay over all fault runs (ms)")
+        ax.set_title(f"ROC at {rate:g} Hz (* operating point)")
+    axes[0, 0].legend(fontsize=7)
+    save(fig, "roc.png")
+
+    # 4. ISE bars, FTC vs nominal, at the largest magnitude of each kind
+    fig, axes = plt.subplots(len(rates), 2, figsize=(14, 3.3 * len(rates)), squeeze=False)
+    for ri, rate in enumerate(rates):
+        for qi, q in enumerate(("phi", "beta")):
+            ax = axes[ri, qi]
+            labels, f_, n_ = [], [], []
+            for kind in gr["kinds"]:
+                mag = gr["magnitudes"][kind]
+                m = None if mag[0] is None else max(mag, key=lambda v: abs(v - 1.0)
+                                                    if kind == "loss" else v)
+                for act in gr["actuators"]:
+                    g = [g for g in res["groups"] if g["rate_hz"] == rate and g["kind"] == kind
+                         and g["actuator"] == act and g["magnitude"] == m][0]
+                    labels.append(f"{kind}\n{act}" + ("" if m is None else f" {m:g}"))
+                    f_.append(g[f"ise_{q}"]["ftc_median"])
+                    n_.append(g[f"ise_{q}"]["nominal_median"])
+            x = np.arange(len(labels))
+            ax.bar(x - 0.2, f_, 0.4, label="FTC")
+            ax.bar(x + 0.2, n_, 0.4, label="nominal LQG")
+            ax.set_yscale("log")
+            ax.set_xticks(x)
+            ax.set_xticklabels(labels, fontsize=6)
+            ax.set_ylabel(f"median ISE {q} (rad^2 s)")
+            ax.set_title(f"{rate:g} Hz, ISE of {q} over {gr['window_s']:g} s after onset "
+                         "(largest magnitude)", fontsize=9)
+            ax.legend(fontsize=7)
+    save(fig, "ise_bars.png")
+    return files
+
+
+# -------------------------------------------------------------------------------- the CLI
+def add_arguments(p) -> None:
+    p.add_argument("--quick", action="store_true",
+                   help="small grid and short no-fault batches (under a minute)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rates", type=float, nargs="+", default=None,
+                   help="telemetry rates, Hz (default 100 250 1000)")
+    p.add_argument("--runs", type=int, default=None, help="seeds per grid cell")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="worker processes (phases of different rates run in parallel)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.add_argument("--report", metavar="DIR", help="write PNG figures into DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def run_cli(args, cfg: ftc_config.Config) -> int:
+    import json
+    if args.runs is not None and args.runs < 1:
+        print("ftc-eval: --runs must be >= 1", file=sys.stderr)
+        return 2
+    if args.jobs < 1:
+        print("ftc-eval: --jobs must be >= 1", file=sys.stderr)
+        return 2
+    if args.rates is not None and not all(r > 0 for r in args.rates):
+        print("ftc-eval: --rates must be > 0 Hz", file=sys.stderr)
+        return 2
+    try:
+        res = campaign(cfg, quick=args.quick, seed=args.seed, quiet=args.quiet, jobs=args.jobs,
+                       rates=args.rates, runs=args.runs, report=args.report)
+    except ftc_config.ConfigError as exc:
+        print(f"ftc-eval: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        print_table(res)
+        if "report" in res:
+            print(f"Figures: {len(res['report'])} PNG files in {args.report}")
+    return 0
