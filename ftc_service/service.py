@@ -162,7 +162,11 @@ class Service:
                              f"{exc.strerror or exc}") from None
         self.link.pairer.on_repeat = self._on_repeat
         if self.bus is not None and not self.bus.is_open:
-            self.bus.open()                 # after the UDP endpoint: fail fast on a busy port
+            try:
+                self.bus.open()             # after the UDP endpoint: fail fast on a busy port
+            except BaseException:
+                self.link.close()
+                raise
         if self.rate_hz:
             # configured rate: design now (in a worker thread) rather than after inference
             self._start_design(self.rate_hz)
@@ -575,7 +579,17 @@ class Service:
             "service": dataclasses.asdict(c.service),
             "sprt": dataclasses.asdict(c.sprt),
             "config_source": c.source,
+            "design": self._design_summary(),
         }
+
+    def _design_summary(self) -> dict | None:
+        fn = getattr(self.design, "summary", None)
+        if fn is None:
+            return None
+        try:
+            return fn()
+        except Exception as exc:  # a summary must never stop the service
+            return {"error": repr(exc)}
 
     def _publish_summary(self) -> None:
         if self.bus is not None:
