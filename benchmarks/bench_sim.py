@@ -48,6 +48,8 @@ def respond(sock: socket.socket, proc: subprocess.Popen, wall_limit: float) -> d
         if len(data) < 10 or data[0] != 0xFD or (data[7] | data[8] << 8 | data[9] << 16) not in (
                 30, 11020):
             continue
+        if data[7] == 30 and len(data) > data[1] + 12:   # skip the ATTITUDE frame (unsigned)
+            data = data[data[1] + 12:]
         mav.buf = bytearray()
         mav.buf_index = 0
         for m in mav.parse_buffer(data) or ():
@@ -98,6 +100,8 @@ def main(argv=None) -> int:
     ap.add_argument("--rt-seconds", type=float, default=4.0)
     ap.add_argument("--ls-rates", type=float, nargs="+", default=[100, 1000])
     ap.add_argument("--ls-seconds", type=float, default=30.0)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="run each real-time case N times (the machine may be shared)")
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
     a = ap.parse_args(argv)
 
@@ -105,24 +109,27 @@ def main(argv=None) -> int:
           + " ".join(f"{v:.2f}" for v in os.getloadavg()))
     print(f"# real time, {a.rt_seconds:g} s each, trivial responder in a second process")
     print(f"{'rate_hz':>8} {'sent':>7} {'seen':>7} {'overruns':>9} {'ovr_%':>6} "
-          f"{'late_p50_ms':>11} {'late_p99_ms':>11} {'late_max_ms':>11} {'slips':>5}")
+          f"{'late_p50_ms':>11} {'late_p99_ms':>11} {'late_max_ms':>11} {'slips':>5} "
+          f"{'cpu_us/s':>8}")
     for r in a.rates:
-        s = run_case(r, a.rt_seconds, lockstep=False)
-        if a.json:
-            print(json.dumps({"case": "realtime", **s}))
-        n = max(s["samples_sent"], 1)
-        print(f"{r:8g} {s['samples_sent']:7d} {s['samples_seen']:7d} {s['overruns']:9d} "
-              f"{100 * s['overruns'] / n:6.2f} {s['lateness_p50_ms']:11.3f} "
-              f"{s['lateness_p99_ms']:11.3f} {s['lateness_max_ms']:11.3f} {s['slips']:5d}",
-              flush=True)
+        for _ in range(a.repeat):
+            s = run_case(r, a.rt_seconds, lockstep=False)
+            if a.json:
+                print(json.dumps({"case": "realtime", **s}))
+            n = max(s["samples_sent"], 1)
+            print(f"{r:8g} {s['samples_sent']:7d} {s['samples_seen']:7d} {s['overruns']:9d} "
+                  f"{100 * s['overruns'] / n:6.2f} {s['lateness_p50_ms']:11.3f} "
+                  f"{s['lateness_p99_ms']:11.3f} {s['lateness_max_ms']:11.3f} {s['slips']:5d} "
+                  f"{s['cpu_us_per_sample']:8.0f}   load {os.getloadavg()[0]:.2f}", flush=True)
     print(f"# lockstep, {a.ls_seconds:g} s simulated each, same responder")
-    print(f"{'rate_hz':>8} {'samples':>8} {'wall_s':>8} {'sim_s/wall_s':>12} {'samples/s':>10}")
+    print(f"{'rate_hz':>8} {'samples':>8} {'wall_s':>8} {'sim_s/wall_s':>12} {'samples/s':>10} "
+          f"{'cpu_us/s':>8}")
     for r in a.ls_rates:
         s = run_case(r, a.ls_seconds, lockstep=True)
         if a.json:
             print(json.dumps({"case": "lockstep", **s}))
         print(f"{r:8g} {s['samples_sent']:8d} {s['wall_time_s']:8.2f} {s['speedup']:12.1f} "
-              f"{s['samples_sent'] / s['wall_time_s']:10.0f}", flush=True)
+              f"{s['samples_sent'] / s['wall_time_s']:10.0f} {s['cpu_us_per_sample']:8.0f}", flush=True)
     print("# load average after: " + " ".join(f"{v:.2f}" for v in os.getloadavg()))
     return 0
 

@@ -167,6 +167,8 @@ class Simulator:
         self._advances = 0
         self.wall_start = 0.0
         self.wall_elapsed = 0.0
+        self.cpu_start = 0.0
+        self.cpu_elapsed = 0.0
 
     # ================================================================== helpers
     def stamp_usec(self, k: int) -> int:
@@ -582,6 +584,7 @@ class Simulator:
                  "unbounded" if self.K is None else f"{self.K / self.rate:g} s",
                  len(self.schedule))
         self.wall_start = time.perf_counter()
+        self.cpu_start = time.thread_time()
         hb = asyncio.ensure_future(self._heartbeat_loop())
         try:
             if self.opts.lockstep:
@@ -590,6 +593,7 @@ class Simulator:
                 await self._run_realtime()
         finally:
             self.wall_elapsed = time.perf_counter() - self.wall_start
+            self.cpu_elapsed = time.thread_time() - self.cpu_start
             hb.cancel()
             try:
                 await hb
@@ -614,6 +618,8 @@ class Simulator:
             "sim_time_s": sim_t,
             "wall_time_s": self.wall_elapsed,
             "speedup": sim_t / self.wall_elapsed if self.wall_elapsed > 0 else float("nan"),
+            "cpu_time_s": self.cpu_elapsed,
+            "cpu_us_per_sample": 1e6 * self.cpu_elapsed / max(st.samples_sent, 1),
             "samples_sent": st.samples_sent,
             "commands": dict(st.commands),
             "dropped": dict(st.dropped),
@@ -647,7 +653,8 @@ def format_summary(s: dict) -> str:
                     else f"{s['cmd_latency_p50_ms']:.3f} ms"))
     else:
         line += "; overruns n/a (lockstep)"
-    line += (f"; tx dropped: {kv(s['tx_dropped'])}; failsafe engaged {s['failsafe_engaged']}x; "
+    line += (f"; cpu {s['cpu_us_per_sample']:.0f} us/sample"
+             f"; tx dropped: {kv(s['tx_dropped'])}; failsafe engaged {s['failsafe_engaged']}x; "
              f"fault onsets {s['fault_onsets']}, clears {s['fault_clears']}")
     return line
 
