@@ -11,20 +11,24 @@ deflection ``delta`` and the disturbance ``n1`` are constant, so the exact solut
 
 The disturbance is band-limited white noise of two-sided intensity ``psd``: held constant over
 each telemetry period and drawn N(0, psd / T) per component (docs/DESIGN.md). Sensor noise
-v ~ N(0, diag(std^2)) is added per sample. All randomness comes from one seeded
-``numpy.random.Generator`` used in a fixed order (sensor noise of sample k, then the disturbance of
-period k), so a run is bit-for-bit reproducible for a seed.
+v ~ N(0, diag(std^2)) is added per sample. The seed feeds a ``numpy.random.SeedSequence``
+spawning two independent ``Generator`` streams, one for the disturbance and one for the sensor
+noise, each drawn in blocks and consumed in order, so a run is bit-for-bit reproducible for a seed
+(and the disturbance sequence does not depend on whether sensor noise is drawn).
 
 Every function takes states with any leading batch shape ``(..., n)``.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import expm
 
-__all__ = ["zoh", "Plant", "wrap_pi"]
+__all__ = ["zoh", "Plant", "wrap_pi", "wrap_pi_scalar"]
+
+BLOCK = 1024  # random draws are made this many periods/samples at a time
 
 
 def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
@@ -45,6 +49,11 @@ def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
 def wrap_pi(a):
     """Wrap an angle (array or float) to [-pi, pi)."""
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def wrap_pi_scalar(a: float) -> float:
+    """wrap_pi for one Python float (same formula, no numpy overhead)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass
@@ -75,9 +84,15 @@ class Plant:
         self.Ad, self.Bd, self.Ed = zoh(self.A, self.B, self.E, self.h)
         self._period_matrices()
         self.dist_std = np.sqrt(self.psd / self.T)
-        self.rng = np.random.default_rng(self.seed)
+        ss_dist, ss_noise = np.random.SeedSequence(int(self.seed)).spawn(2)
+        self.rng_dist = np.random.default_rng(ss_dist)
+        self.rng_noise = np.random.default_rng(ss_noise)
         self._dist_on = bool(np.any(self.dist_std > 0))
         self._noise_on = bool(np.any(self.sensor_std > 0))
+        self._dbuf = np.empty((0, self.E.shape[1]))
+        self._di = 0
+        self._vbuf = np.empty((0, self.C.shape[0]))
+        self._vi = 0
 
     def _period_matrices(self) -> None:
         """One telemetry period of N exact sub-steps in closed form.
@@ -113,13 +128,26 @@ class Plant:
         q = self.E.shape[1]
         if not self._dist_on:
             return np.zeros(batch + (q,))
-        return self.rng.standard_normal(batch + (q,)) * self.dist_std
+        if batch:
+            return self.rng_dist.standard_normal(batch + (q,)) * self.dist_std
+        if self._di >= len(self._dbuf):
+            self._dbuf = self.rng_dist.standard_normal((BLOCK, q)) * self.dist_std
+            self._di = 0
+        self._di += 1
+        return self._dbuf[self._di - 1]
 
     def draw_sensor_noise(self, batch: tuple[int, ...] = ()) -> np.ndarray:
+        """v for one sample, shape batch + (p,), std ``sensor_std``."""
         p = self.C.shape[0]
         if not self._noise_on:
             return np.zeros(batch + (p,))
-        return self.rng.standard_normal(batch + (p,)) * self.sensor_std
+        if batch:
+            return self.rng_noise.standard_normal(batch + (p,)) * self.sensor_std
+        if self._vi >= len(self._vbuf):
+            self._vbuf = self.rng_noise.standard_normal((BLOCK, p)) * self.sensor_std
+            self._vi = 0
+        self._vi += 1
+        return self._vbuf[self._vi - 1]
 
     # ------------------------------------------------------------------------ dynamics
     def step(self, x: np.ndarray, delta: np.ndarray, d: np.ndarray) -> np.ndarray:

@@ -33,7 +33,7 @@ import numpy as np
 from .actuators import EPS, Actuators, Fault, fault_from_spec
 from .link import UdpLink, parse_url
 from .mav import Codec, mavlink
-from .plant import Plant, wrap_pi
+from .plant import Plant, wrap_pi_scalar
 from .recording import TlogWriter, TruthWriter
 
 __all__ = ["SimOptions", "Simulator", "run_simulator", "new_event_loop"]
@@ -222,11 +222,10 @@ class Simulator:
     def _send_sample(self, k: int) -> None:
         t = self.t_of(k)
         delta = np.array(self.act.delta, float)
-        y = self.plant.measure(self.x, delta)
+        y = self.plant.measure(self.x, delta).tolist()
         att = mavlink.MAVLink_attitude_message(
-            int(round(t * 1e3)) & 0xFFFFFFFF, float(y[3]), 0.0, float(wrap_pi(y[4])),
-            float(y[1]), 0.0, float(y[2]))
-        ssa = mavlink.MAVLink_aoa_ssa_message(self.stamp_usec(k), 0.0, math.degrees(float(y[0])))
+            int(round(t * 1e3)) & 0xFFFFFFFF, y[3], 0.0, wrap_pi_scalar(y[4]), y[1], 0.0, y[2])
+        ssa = mavlink.MAVLink_aoa_ssa_message(self.stamp_usec(k), 0.0, math.degrees(y[0]))
         self._last_sample_msgs = (att, ssa)
         self._send_sample_msgs(self._last_sample_msgs)
         self.stats.samples_sent += 1
