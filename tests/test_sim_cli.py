@@ -21,11 +21,21 @@ from simtools import MavClient, read_truth, run_cli, write_config
     (["--tlog", "/nonexistent-dir/x.tlog"], "--tlog"),
     (["--bogus"], "--bogus"),
 ])
-def test_bad_flags_give_one_line_naming_the_flag(args, names):
-    r = run_cli(args + ["--duration", "1"] if "--duration" not in args else args, timeout=20)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
+def test_bad_flags_give_one_line_naming_the_flag(args, names, capsys):
+    from sim_bridge.cli import main
+    rc = main(args + ["--duration", "1"] if "--duration" not in args else args)
+    err = capsys.readouterr().err
+    assert rc == 2
+    lines = err.strip().splitlines()
     assert len(lines) == 1 and names in lines[0] and lines[0].startswith("ftc-sim: error:")
+
+
+@pytest.mark.parametrize("args, names", [(["--rate", "-5"], "--rate"),
+                                         (["--fault", "rudder:abrupt"], "--fault")])
+def test_bad_flags_exit_status_of_the_process(args, names):
+    r = run_cli(args + ["--duration", "1"], timeout=20)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and names in lines[0]
 
 
 @pytest.mark.parametrize("text, key", [
@@ -34,11 +44,19 @@ def test_bad_flags_give_one_line_naming_the_flag(args, names):
     ("[sim]\nfaults = [\"aileron:abrupt\"]\n", "sim.faults[0]"),
     ("[actuators]\nlimit_rad = [0.35, -1.0]\n", "actuators.limit_rad"),
 ])
-def test_bad_config_names_the_key(tmp_path, text, key):
+def test_bad_config_names_the_key(tmp_path, text, key, capsys):
+    from sim_bridge.cli import main
     cfg = write_config(tmp_path / "bad.toml", text)
+    rc = main(["--config", cfg, "--duration", "1"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(lines) == 1 and key in lines[0]
+
+
+def test_bad_config_exit_status_of_the_process(tmp_path):
+    cfg = write_config(tmp_path / "bad.toml", "[sim]\nrate_hz = -1.0\n")
     r = run_cli(["--config", cfg, "--duration", "1"], timeout=20)
     lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1 and key in lines[0]
+    assert r.returncode == 2 and len(lines) == 1 and "sim.rate_hz" in lines[0]
 
 
 def test_help():
