@@ -2,6 +2,7 @@
 
     .venv/bin/python benchmarks/bench_sim.py                   # defaults below
     .venv/bin/python benchmarks/bench_sim.py --rates 100 1000 --rt-seconds 3 --ls-seconds 20
+    .venv/bin/python benchmarks/bench_sim.py --rt-priority 10   # both sides SCHED_FIFO (root)
 
 Each case starts ``python -m sim_bridge`` as a subprocess sending to a UDP port of this process,
 which plays a trivial responder: it answers every AOA_SSA sample with a HIL_ACTUATOR_CONTROLS
@@ -63,7 +64,8 @@ def respond(sock: socket.socket, proc: subprocess.Popen, wall_limit: float) -> d
     return {"samples_seen": samples, "answered": answered}
 
 
-def run_case(rate: float, seconds: float, lockstep: bool, noise: bool = True) -> dict:
+def run_case(rate: float, seconds: float, lockstep: bool, noise: bool = True,
+             rt_priority: int | None = None) -> dict:
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     sock.bind(("127.0.0.1", 0))
@@ -77,6 +79,8 @@ def run_case(rate: float, seconds: float, lockstep: bool, noise: bool = True) ->
             cmd.append("--lockstep")
         if not noise:
             cmd.append("--no-noise")
+        if rt_priority is not None:
+            cmd += ["--rt-priority", str(rt_priority)]
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)
         try:
@@ -102,8 +106,15 @@ def main(argv=None) -> int:
     ap.add_argument("--ls-seconds", type=float, default=30.0)
     ap.add_argument("--repeat", type=int, default=1,
                     help="run each real-time case N times (the machine may be shared)")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="pass --rt-priority N to ftc-sim (and use SCHED_FIFO N for the responder)")
     ap.add_argument("--json", action="store_true", help="print one JSON object per case")
     a = ap.parse_args(argv)
+    if a.rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
+        except OSError as exc:
+            print(f"# responder: SCHED_FIFO not applied ({exc})")
 
     print(f"# {os.cpu_count()} CPUs, load average before: "
           + " ".join(f"{v:.2f}" for v in os.getloadavg()))
@@ -113,7 +124,7 @@ def main(argv=None) -> int:
           f"{'cpu_us/s':>8}")
     for r in a.rates:
         for _ in range(a.repeat):
-            s = run_case(r, a.rt_seconds, lockstep=False)
+            s = run_case(r, a.rt_seconds, lockstep=False, rt_priority=a.rt_priority)
             if a.json:
                 print(json.dumps({"case": "realtime", **s}))
             n = max(s["samples_sent"], 1)
@@ -125,7 +136,7 @@ def main(argv=None) -> int:
     print(f"{'rate_hz':>8} {'samples':>8} {'wall_s':>8} {'sim_s/wall_s':>12} {'samples/s':>10} "
           f"{'cpu_us/s':>8}")
     for r in a.ls_rates:
-        s = run_case(r, a.ls_seconds, lockstep=True)
+        s = run_case(r, a.ls_seconds, lockstep=True, rt_priority=a.rt_priority)
         if a.json:
             print(json.dumps({"case": "lockstep", **s}))
         print(f"{r:8g} {s['samples_sent']:8d} {s['wall_time_s']:8.2f} {s['speedup']:12.1f} "

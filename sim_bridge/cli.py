@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record every MAVLink packet in and out (pymavlink tlog)")
     p.add_argument("--truth", metavar="FILE", default=None,
                    help="write ground truth CSV (time, states, commands, deflections, faults)")
+    p.add_argument("--rt-priority", metavar="N", type=int, default=None,
+                   help="run under SCHED_FIFO priority N (1-99; needs root or CAP_SYS_NICE): "
+                        "steadier pacing on a loaded machine; off by default")
     p.add_argument("--summary-json", metavar="FILE", default=None,
                    help="also write the exit summary as JSON (for scripts and benchmarks)")
     p.add_argument("--log-level", default="INFO",
@@ -109,6 +112,8 @@ def parse_options(argv):
             except OSError as exc:
                 raise UsageError(f"argument --{flag.replace('_', '-')}: cannot write {path!r}: "
                                  f"{exc.strerror}") from None
+    if args.rt_priority is not None and not (1 <= args.rt_priority <= 99):
+        raise UsageError(f"argument --rt-priority: {args.rt_priority} is not in 1..99")
     opts = SimOptions(
         mavlink=args.mavlink, rate_hz=float(rate), duration=args.duration,
         seed=cfg.sim.seed if args.seed is None else args.seed, lockstep=args.lockstep,
@@ -125,6 +130,16 @@ def main(argv=None) -> int:
     logging.basicConfig(level=getattr(logging, args.log_level), stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from .sim import format_summary, run_simulator
+    if args.rt_priority is not None:
+        import os
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+            logging.getLogger("sim_bridge.cli").info("running under SCHED_FIFO priority %d",
+                                                     args.rt_priority)
+        except (OSError, AttributeError) as exc:
+            logging.getLogger("sim_bridge.cli").warning(
+                "--rt-priority %d not applied (%s); running with normal priority",
+                args.rt_priority, exc)
     try:
         summary = run_simulator(cfg, opts, install_signals=True)
     except OSError as exc:

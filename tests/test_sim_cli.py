@@ -20,6 +20,7 @@ from simtools import MavClient, read_truth, run_cli, write_config
     (["--mavlink", "udpout:127.0.0.1:notaport"], "--mavlink"),
     (["--tlog", "/nonexistent-dir/x.tlog"], "--tlog"),
     (["--bogus"], "--bogus"),
+    (["--rt-priority", "0"], "--rt-priority"),
 ])
 def test_bad_flags_give_one_line_naming_the_flag(args, names, capsys):
     from sim_bridge.cli import main
