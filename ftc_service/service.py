@@ -14,6 +14,12 @@ means ``k - 1`` samples were lost. Up to ``service.max_predicted_periods`` of th
 ``core.step(y, valid=False)`` (prediction only); a longer gap re-initialises the estimators
 (``core.reset``). A half-sample (ATTITUDE or AOA_SSA missing) is completed from ``core.y_pred``.
 
+Loop figures (status ``loop``): ``tick_us_p99`` is the compute time of a tick (sample in to
+command out) over a sliding window; a tick is ``missed`` when its command left more than one
+period after its sample arrived or, in real time, more than one period later than the best offset
+seen between our clock and the vehicle's (a stalled loop reads queued datagrams late, which the
+arrival time alone would hide).
+
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
 sample that arrives meanwhile is held and answered by the core once the design is ready.
@@ -41,6 +47,7 @@ log = logging.getLogger("ftc_service.service")
 ACTUATOR_NAMES = ("aileron", "rudder")
 INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
 TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
+LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
 
 
 class FatalError(RuntimeError):
@@ -129,6 +136,9 @@ class Service:
         self.counters = collections.Counter()
         self._tick_us = np.zeros(TICK_WINDOW)
         self._lat_us = np.zeros(TICK_WINDOW)
+        self._late_us = np.zeros(TICK_WINDOW)
+        self._off_base: float | None = None
+        self._late_run = 0
         self._n_ticks = 0
         self._rate_marks: collections.deque = collections.deque(maxlen=64)
         self._stop: asyncio.Event | None = None
@@ -326,10 +336,33 @@ class Service:
         self._tick_us[i] = (t1 - t0) * 1e-3
         lat = (self.loop.time() - s.arrived) * 1e6 if s.arrived else self._tick_us[i]
         self._lat_us[i] = lat
+        late = self._lateness_us(s)
+        self._late_us[i] = late
         self._n_ticks += 1
-        if lat > self.period_us:
+        if lat > self.period_us or late > self.period_us:
             self.counters["missed"] += 1
         self._check_duration()
+
+    def _lateness_us(self, s: Sample) -> float:
+        """Real time: how much later than the best seen this command left, against the vehicle
+        clock. A stalled loop reads its queued datagrams late, which the arrival-based latency
+        cannot see; this can. (Lockstep: 0, the vehicle clock waits for us.)"""
+        if self.lockstep:
+            return 0.0
+        off = self._last_tx - s.t
+        if self._off_base is None or off < self._off_base:
+            self._off_base = off
+            self._late_run = 0
+            return 0.0
+        late = (off - self._off_base) * 1e6
+        if late > self.period_us:
+            self._late_run += 1
+            if self._late_run > LATE_REANCHOR:   # the vehicle re-anchored its clock
+                self._off_base = off
+                self._late_run = 0
+        else:
+            self._late_run = 0
+        return late
 
     def _send_command(self, time_usec: int, a: float, r: float) -> None:
         self.link.send_command(time_usec, a, r, self.lockstep)
@@ -485,6 +518,7 @@ class Service:
         outage = now - (self.lost_at or now)
         self._verifying = self.core is not None
         self._verify_times = []
+        self._off_base = None
         self.last_t_us = None
         self._last_seen_us = None
         if self.core is not None:
@@ -518,6 +552,7 @@ class Service:
             "tick_us_p99": round(float(np.percentile(ticks, 99)), 1) if n else None,
             "tick_us_max": round(float(ticks.max()), 1) if n else None,
             "latency_us_p99": round(float(np.percentile(lats, 99)), 1) if n else None,
+            "late_us_max": round(float(self._late_us[:n].max()), 1) if n else None,
             "missed": self.counters["missed"],
             "ticks": self._n_ticks,
             "predicted": self.counters["predicted"],

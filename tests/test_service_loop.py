@@ -218,3 +218,19 @@ def test_vehicle_back_at_another_rate_is_redesigned_for(running):
     wait_for(lambda: r.svc.rate_hz == 50.0 and r.svc.core is not None, 5, what="re-design")
     assert r.svc.counters["redesigns"] == 1
     assert [a["event"] for a in r.svc.alerts] == ["link_lost", "link_restored"]
+
+
+def test_real_time_stall_counts_as_missed_ticks(running):
+    r = running({"service": {"rate_hz": RATE}})
+    t_start = time.monotonic()
+    for k in range(20):                              # paced like the vehicle's clock
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k)
+    wait_for(lambda: r.svc._n_ticks == 20, 1.0, what="20 ticks")
+    assert r.svc.counters["missed"] == 0
+    time.sleep(0.15)                                 # 150 ms behind the vehicle clock...
+    for k in range(20, 25):                          # ...these samples are answered late
+        r.step(k)
+    wait_for(lambda: r.svc._n_ticks == 25, 1.0, what="25 ticks")
+    assert r.svc.counters["missed"] >= 5
+    assert r.svc.loop_stats()["late_us_max"] > 100_000
