@@ -60,7 +60,8 @@ Definitions:
   ``detectors`` {name: {``detected``, ``missed``, ``detected_frac``, ``delay_s`` {``median``,
   ``p95``, ``max``} (nulls if none), ``pre_onset_alarms``}}, ``isolation_correct_frac``,
   ``classification_correct_frac`` (over detected runs; null if none), ``kind_mode``,
-  ``unrecoverable_frac``, ``ise_phi`` / ``ise_beta`` {``ftc_median``, ``nominal_median``,
+  ``unrecoverable_frac``, ``nominal_max_abs_phi_deg`` {``median``, ``max``} (largest |phi| of
+  each nominal-LQG run, what the PX4 check sees), ``ise_phi`` / ``ise_beta`` {``ftc_median``, ``nominal_median``,
   ``ftc_better_frac``}, ``delay_s_median_by_onset`` {onset: median of ftc}}
 * ``pre_onset``: per rate {``hours``, ``alarms`` {detector: count}}
 * ``roc``: [{``rate_hz``, ``detector``, ``levels`` (threshold values, ``operating`` index 0 is
@@ -108,10 +109,10 @@ LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper t
                "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h", "px4_attitude": "roll limit, deg"}
 # ROC threshold grids (the operating point is prepended)
 SWEEP = {
-    "ftc": [3.0, 5.0, 7.0, 10.0, 13.0, 16.0, 25.0, 30.0, 40.0, 60.0],
-    "thesis_sprt": [3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0, 120.0],
-    "fixed_threshold": [3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 7.0, 8.0],
-    "cusum": [3.0, 5.0, 7.0, 9.0, 11.0, 13.0, 16.0, 20.0, 25.0, 35.0],
+    "ftc": [4.0, 7.0, 10.0, 14.0, 30.0, 45.0],          # one sprt.update per level: keep short
+    "thesis_sprt": [3.0, 5.0, 8.0, 12.0, 20.0, 30.0, 50.0, 80.0],
+    "fixed_threshold": [3.0, 3.5, 4.0, 4.5, 5.0, 6.0, 7.0, 8.0],
+    "cusum": [3.0, 5.0, 7.0, 9.0, 12.0, 16.0, 22.0, 30.0],
     "px4_attitude": [15.0, 30.0, 45.0],
 }
 INTERMITTENT_PERIOD_S = 1.0
@@ -140,13 +141,13 @@ FULL = Grid(
                 "intermittent": (0.05, 0.2, 1.0), "stuck": (None,), "float": (None,),
                 "loss": (0.75, 0.5, 0.25)},
     onsets_s=(1.0, 2.0), runs=16, window_s=2.5, rates_hz=(100.0, 250.0, 1000.0),
-    nofault={100.0: (1080, 20.0), 250.0: (1080, 10.0), 1000.0: (1080, 4.0)})   # 6 + 3 + 1.2 h
+    nofault={100.0: (1200, 21.0), 250.0: (1200, 7.5), 1000.0: (1200, 2.4)})   # 7 + 2.5 + 0.8 h
 
 QUICK = Grid(
     kinds=ftc_config.FAULT_KINDS, actuators=ftc_config.ACTUATORS,
     magnitudes={"abrupt": (0.1,), "incipient": (0.1,), "intermittent": (0.2,), "stuck": (None,),
                 "float": (None,), "loss": (0.5,)},
-    onsets_s=(1.0,), runs=3, window_s=1.5, rates_hz=(100.0, 250.0, 1000.0),
+    onsets_s=(0.5,), runs=3, window_s=1.5, rates_hz=(100.0, 250.0, 1000.0),
     nofault={100.0: (100, 6.0), 250.0: (100, 3.0), 1000.0: (100, 1.2)})
 
 
@@ -376,7 +377,7 @@ def _fnone(v) -> float | None:
     return None if v is None or not np.isfinite(v) else float(v)
 
 
-def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple[list, dict, list, dict, dict]:
+def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
     fr, cl, cell_idx = _fault_rows(grid)
     T = 1.0 / rate
     W = grid.window_s + 1e-9
@@ -431,6 +432,9 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple[list, dict, lis
             g["isolation_correct_frac"] = g["classification_correct_frac"] = None
             g["kind_mode"] = None
         g["unrecoverable_frac"] = float(fa["unrec"][sel].mean())
+        phimax = nom["sweeps"]["px4_attitude"]["stat_max"][sel]
+        g["nominal_max_abs_phi_deg"] = {"median": float(np.median(phimax)),
+                                        "max": float(np.max(phimax))}
         for q in ("phi", "beta"):
             f_, n_ = fa[f"ise_{q}"][sel], nom[f"ise_{q}"][sel]
             g[f"ise_{q}"] = {"ftc_median": float(np.median(f_)),
@@ -476,7 +480,10 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple[list, dict, lis
     rep = fa["sweeps"]["ftc"]["first_s"][:, 0]
     ok = (np.isnan(rep) & np.isnan(fa["first_det"])) | np.isclose(rep, fa["first_det"])
     checks = {"ftc_replica_matches_core": float(ok.mean())}
-    return groups, nfd, roc, pre_d, checks
+    runs = {"kind": np.array([k for (k, a, m, o) in cl])[cell_idx],
+            "actuator": np.array([a for (k, a, m, o) in cl])[cell_idx],
+            "delay": det_delay, "bound": np.where(nom["bound"] <= W, nom["bound"], np.nan)}
+    return groups, nfd, roc, pre_d, checks, runs
 
 
 # ------------------------------------------------------------------------------- campaign
@@ -519,12 +526,12 @@ def campaign(cfg: ftc_config.Config, quick: bool = False, seed: int = 0, quiet: 
         for ri, r in enumerate(grid.rates_hz):
             for p in ("calibration", "nofault", "ftc", "nominal"):
                 raw[r][p] = _run_phase(tasks([p], r, ri)[0])
-    groups, nofault, roc, pre, checks = [], [], [], [], {}
+    groups, nofault, roc, pre, checks, runs = [], [], [], [], {}, {}
     for r in grid.rates_hz:
         for p in ("calibration", "nofault", "ftc", "nominal"):
             walls[f"{r:g}"][p] = raw[r][p]["wall"]
-        g, nfd, rc, pr, ck = _summarise_rate(r, grid, raw[r]["calibration"], raw[r]["nofault"],
-                                             raw[r]["ftc"], raw[r]["nominal"])
+        g, nfd, rc, pr, ck, runs[r] = _summarise_rate(
+            r, grid, raw[r]["calibration"], raw[r]["nofault"], raw[r]["ftc"], raw[r]["nominal"])
         groups += g
         nofault.append(nfd)
         roc += rc
@@ -551,7 +558,7 @@ def campaign(cfg: ftc_config.Config, quick: bool = False, seed: int = 0, quiet: 
         "wall_s": {"total": time.perf_counter() - t_start, "per_rate": walls},
     }
     if report:
-        result["report"] = write_report(result, report)
+        result["report"] = write_report(result, report, runs)
     if keep_raw:
         result["_raw"] = raw
     return result
@@ -583,7 +590,9 @@ def print_table(res: dict, out=None) -> None:
       f"{[f'{r:g}' for r in gr['rates_hz']]} Hz; no-fault {res['no_fault']['hours_total']:.2f} h "
       f"(+ {res['no_fault']['calibration_hours_total']:.2f} h calibration)")
     p(f"Delays in ms (alert - onset; missed = nothing within {gr['window_s']:g} s). Bounds: one "
-      "sample T, and the full-information bound (median). ISE over the same window, rad^2 s.")
+      "sample T, and the full-information bound (median). iso / cls: isolation / kind right, "
+      "of the detected runs. preFA: alarms before onset. ISE (median) over the same window, "
+      "rad^2 s.")
     for rate in gr["rates_hz"]:
         gs = [g for g in res["groups"] if g["rate_hz"] == rate]
         p("")
@@ -612,7 +621,8 @@ def print_table(res: dict, out=None) -> None:
         p(f"-- {rate:g} Hz baselines on the same noise: median delay ms (detected of runs); "
           "residual baselines and PX4 on the nominal-LQG flight")
         names = ("ftc",) + BASELINES
-        hdr = f"{'kind':<12} {'act':<7} {'mag':>5} | " + " | ".join(f"{n:>17}" for n in names)
+        hdr = (f"{'kind':<12} {'act':<7} {'mag':>5} | " + " | ".join(f"{n:>17}" for n in names)
+               + " | max|phi| nominal")
         p(hdr)
         p("-" * len(hdr))
         for g in gs:
@@ -620,8 +630,12 @@ def print_table(res: dict, out=None) -> None:
             for n in names:
                 d = g["detectors"][n]
                 cellsx.append(f"{_ms(d['delay_s']['median']):>8} ({d['detected']:>2}/{g['runs']:<2})")
+            mp = g["nominal_max_abs_phi_deg"]["max"]
             p(f"{g['kind']:<12} {g['actuator']:<7} {_mag(g):>5} | " + " | ".join(
-                f"{c:>17}" for c in cellsx))
+                f"{c:>17}" for c in cellsx) + f" | {mp:>8.1f} deg")
+        nf = [x for x in res["no_fault"]["per_rate"] if x["rate_hz"] == rate][0]
+        p(f"   thesis_sprt raises {nf['alarms_per_hour']['thesis_sprt']:.3g} alarms/h with no "
+          "fault at all: its 'delay' is mostly the wait for its next false alarm.")
     p("")
     p("False alarms (evaluation no-fault batches, fresh noise; thresholds in brackets) and "
       "pre-onset alarms in the fault runs")
@@ -645,8 +659,12 @@ def print_table(res: dict, out=None) -> None:
 
 
 # --------------------------------------------------------------------------------- report
-def write_report(res: dict, out_dir: str) -> list[str]:
-    """PNG figures (matplotlib Agg) into ``out_dir``; returns their paths."""
+def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
+    """PNG figures (matplotlib Agg) into ``out_dir``; returns their paths.
+
+    ``runs`` {rate: {"kind", "actuator", "delay" {detector: (rows,)}, "bound"}}: per-run
+    delays (nan = missed) from the campaign (not part of the JSON).
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -665,39 +683,69 @@ def write_report(res: dict, out_dir: str) -> list[str]:
         plt.close(fig)
         files.append(path)
 
-    # 1. delay distributions per kind: main detector by rate and actuator (median/p95/max of
-    # each group drawn as a range; detected runs only)
-    fig, axes = plt.subplots(2, 3, figsize=(14, 8))
+    # 1. delay distributions per kind: boxes of the per-run delays (detected runs) of every
+    # detector, grouped by rate; and the main detector's empirical CDF including the misses
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
+    nd = len(names)
     for ax, kind in zip(axes.flat, gr["kinds"]):
-        xs, labels = 0, []
         for ri, rate in enumerate(rates):
-            for ai, act in enumerate(gr["actuators"]):
-                gs = [g for g in res["groups"] if g["rate_hz"] == rate and g["kind"] == kind
-                      and g["actuator"] == act]
-                for gi, g in enumerate(gs):
-                    for ni, n in enumerate(names):
-                        d = g["detectors"][n]["delay_s"]
-                        if d["median"] is None:
-                            continue
-                        x = xs + ni * 0.15
-                        ax.plot([x, x], [d["median"] * 1e3, d["max"] * 1e3], color=colors[n],
-                                lw=1)
-                        ax.plot([x], [d["median"] * 1e3], "o", color=colors[n], ms=4)
-                        ax.plot([x], [d["p95"] * 1e3], "_", color=colors[n], ms=8)
-                    xs += 1
-                    labels.append(f"{act[0]}{'' if g['magnitude'] is None else g['magnitude']:}"
-                                  f"\n{rate:g}")
-            ax.axvline(xs - 0.3, color="0.8", lw=0.5)
+            rr = runs[rate]
+            sel = rr["kind"] == kind
+            for ni, n in enumerate(names):
+                v = rr["delay"][n][sel]
+                x = ri * (nd + 1) + ni
+                found = v[np.isfinite(v)] * 1e3
+                if found.size:
+                    bp = ax.boxplot([found], positions=[x], widths=0.7, whis=(5, 95),
+                                    showfliers=True, flierprops=dict(ms=2), patch_artist=True)
+                    for box in bp["boxes"]:
+                        box.set_facecolor(colors[n])
+                        box.set_alpha(0.6)
+                ax.text(x, 0.01, f"{100 * np.isfinite(v).mean():.0f}%", fontsize=6,
+                        ha="center", va="bottom", transform=ax.get_xaxis_transform(),
+                        rotation=90, color=colors[n])
+            ax.plot([ri * (nd + 1) - 0.5, ri * (nd + 1) + nd - 0.5], [1e3 / rate] * 2, "k:",
+                    lw=0.8)
         ax.set_yscale("log")
+        ax.set_xticks([ri * (nd + 1) + (nd - 1) / 2 for ri in range(len(rates))])
+        ax.set_xticklabels([f"{r:g} Hz" for r in rates])
         ax.set_title(kind)
-        ax.set_xticks(np.arange(xs) + 0.3)
-        ax.set_xticklabels(labels, fontsize=5, rotation=90)
-        ax.set_ylabel("delay (ms): median o, p95 -, max")
+        ax.set_ylabel("delay (ms), box 25-75 %, whiskers 5-95 %")
     for n in names:
-        axes.flat[0].plot([], [], "o-", color=colors[n], label=n)
-    axes.flat[0].legend(fontsize=7)
-    fig.suptitle("Detection delay per kind (group: actuator a/r + magnitude, rate Hz)")
+        axes.flat[0].bar([0], [0], color=colors[n], alpha=0.6, label=n, width=0)
+    axes.flat[0].plot([], [], "k:", label="one sample")
+    axes.flat[0].legend(fontsize=7, loc="lower left")
+    fig.suptitle("Detection delay per kind, actuators and magnitudes pooled (boxes: detected "
+                 "runs; percentages at the bottom: detected within the window). Residual "
+                 "baselines and PX4 on the nominal-LQG flight.", fontsize=9)
     save(fig, "delay_by_kind.png")
+
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    for ax, kind in zip(axes.flat, gr["kinds"]):
+        for ri, rate in enumerate(rates):
+            rr = runs[rate]
+            for ai, act in enumerate(gr["actuators"]):
+                sel = (rr["kind"] == kind) & (rr["actuator"] == act)
+                for key, ls in (("ftc", "-"), ("bound", "--")):
+                    v = (rr["delay"]["ftc"] if key == "ftc" else rr["bound"])[sel]
+                    if not v.size:
+                        continue
+                    xs = np.sort(v[np.isfinite(v)]) * 1e3
+                    ys = np.arange(1, xs.size + 1) / v.size
+                    ax.step(np.r_[xs, gr["window_s"] * 1e3], np.r_[ys, ys[-1] if ys.size else 0],
+                            where="post", color=f"C{ri}", ls=ls, lw=1.4 if ai == 0 else 0.8,
+                            alpha=1.0 if ai == 0 else 0.7,
+                            label=(f"{rate:g} Hz {act}" if key == "ftc" else None))
+        ax.set_xscale("log")
+        ax.set_ylim(0, 1.02)
+        ax.set_title(kind)
+        ax.set_xlabel("delay (ms)")
+        ax.set_ylabel("fraction of runs detected")
+    axes.flat[0].plot([], [], "k--", label="full-information bound")
+    axes.flat[0].legend(fontsize=6)
+    fig.suptitle("Service detector: CDF of the detection delay per kind (thick aileron, thin "
+                 "rudder; a curve ending below 1 = missed runs)", fontsize=9)
+    save(fig, "delay_cdf_by_kind.png")
 
     # 2. delay vs magnitude, one figure per rate
     mkinds = [k for k in gr["kinds"] if gr["magnitudes"][k][0] is not None]
@@ -719,7 +767,8 @@ def write_report(res: dict, out_dir: str) -> list[str]:
                 ax.plot(mags, [np.nan if v is None else 1e3 * v for v in bf], "k--",
                         label="full-information bound")
                 ax.axhline(1e3 / rate, color="k", ls=":", lw=0.8, label="one sample")
-                ax.set_xscale("log")
+                if kind != "loss":
+                    ax.set_xscale("log")
                 ax.set_yscale("log")
                 ax.set_xlabel(f"{kind} magnitude ({UNITS[kind]})", fontsize=8)
                 ax.set_ylabel("median delay (ms)")
@@ -792,6 +841,7 @@ def add_arguments(p) -> None:
     p.add_argument("--jobs", type=int, default=1,
                    help="worker processes (phases of different rates run in parallel)")
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    p.add_argument("--json-out", metavar="FILE", help="also write the JSON into FILE")
     p.add_argument("--report", metavar="DIR", help="write PNG figures into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
@@ -813,6 +863,9 @@ def run_cli(args, cfg: ftc_config.Config) -> int:
     except ftc_config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
+            json.dump(res, fh, indent=1)
     if args.json:
         print(json.dumps(res, indent=1))
     else:
