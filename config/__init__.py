@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ConfigError", "Config", "load", "load_dict", "default_path", "parse_fault_spec",
-           "FaultSpec", "FAULT_KINDS", "ACTUATORS"]
+           "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS"]
 
 ACTUATORS = ("aileron", "rudder")
 FAULT_KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss")
@@ -416,7 +416,8 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
 
 
 # ------------------------------------------------------------------------------ fault grammar
-_FAULT_KEYS = {
+# Parameters of each fault kind and their defaults (radians, seconds), INTERFACES.md grammar.
+FAULT_DEFAULTS = {
     "abrupt": {"magnitude": 0.3},
     "incipient": {"rate": 1.0},
     "intermittent": {"amplitude": 1.0, "period": 2.0, "width": 0.08},
@@ -452,7 +453,7 @@ def parse_fault_spec(spec: str) -> FaultSpec:
         raise ValueError(f"fault spec must be a string, got {spec!r}") from None
     if actuator not in ACTUATORS:
         raise ValueError(f"fault spec {spec!r}: actuator must be one of {ACTUATORS}")
-    if kind not in _FAULT_KEYS:
+    if kind not in FAULT_DEFAULTS:
         raise ValueError(f"fault spec {spec!r}: kind must be one of {FAULT_KINDS}")
     if not onset_txt:
         raise ValueError(f"fault spec {spec!r}: missing onset time '@T'")
@@ -462,7 +463,7 @@ def parse_fault_spec(spec: str) -> FaultSpec:
         raise ValueError(f"fault spec {spec!r}: onset {onset_txt!r} is not a number") from None
     if not math.isfinite(onset) or onset < 0:
         raise ValueError(f"fault spec {spec!r}: onset must be a finite time >= 0 s")
-    params = dict(_FAULT_KEYS[kind])
+    params = dict(FAULT_DEFAULTS[kind])
     if kv:
         for item in kv.split(","):
             k, eq, v = item.partition("=")

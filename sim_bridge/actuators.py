@@ -17,18 +17,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import ftc_config
+
 __all__ = ["Fault", "Actuators", "fault_target", "pulse_on", "fault_from_spec", "EPS"]
 
 EPS = 1e-9  # time tolerance (s) for onsets and pulse edges on the sub-step grid
 
-DEFAULTS = {
-    "abrupt": {"magnitude": 0.3},
-    "incipient": {"rate": 1.0},
-    "intermittent": {"amplitude": 1.0, "period": 2.0, "width": 0.08},
-    "stuck": {},
-    "float": {},
-    "loss": {"factor": 0.5},
-}
+DEFAULTS = ftc_config.FAULT_DEFAULTS   # one table of kinds and default parameters
 
 
 @dataclass
