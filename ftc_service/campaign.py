@@ -12,11 +12,12 @@ no-fault batches. Per rate four ``run_batch`` calls, each one batch with a row p
 2. evaluation no-fault batch (fresh noise, FTC on): alarms per hour of every detector at its
    operating threshold and along its ROC threshold grid;
 3. fault batch with FTC: detection delay of the service's detector, isolation, classification,
-   ISE of phi and beta, the ROC delays of the main detector (threshold swept online);
+   ISE of phi and beta;
 4. the same fault rows, same seed (same noise), with the nominal LQG held (``ftc=False``): ISE
-   without reconfiguration, and the baselines' delays (a vehicle that has only that detector
-   flies the nominal LQG), and the full-information bound. Before the first detection runs 3 and
-   4 are identical sample for sample.
+   without reconfiguration; the baselines' delays (a vehicle that has only that detector flies
+   the nominal LQG), every detector's ROC delays (thresholds swept online; the service's SPRT
+   through a replica) and the full-information bound. Before the first detection runs 3 and 4
+   are identical sample for sample, so the service's delay is the same in both.
 
 Definitions:
 
@@ -68,8 +69,9 @@ Definitions:
   the operating point), ``level_unit``, ``fa_per_hour``, ``delay_s_median`` (over all fault
   rows of that rate, a miss counting as infinite; null when more than half are missed),
   ``detected_frac``}]
-* ``checks``: {``ftc_replica_matches_core``: fraction of fault rows where the ROC replica of the
-  main SPRT at the operating threshold fires first at the core's first detection}
+* ``checks``: {rate: {``ftc_replica_matches_core``: fraction of fault rows where the ROC replica
+  of the main SPRT at the operating threshold (nominal flight) first fires at the core's first
+  detection (FTC flight); 1.0 expected}}
 * ``wall_s``: {``total``, per-rate phase times}, ``report``: PNG paths (with ``--report``)
 """
 from __future__ import annotations
@@ -245,11 +247,11 @@ def _sweep_arrays(det) -> dict:
                 count_pre=sw.count_pre, stat_max=sw.stat_max)
 
 
-def _progress(label: str, quiet: bool):
+def _progress(label: str, quiet):
     state = {"last": -1.0}
 
     def cb(frac: float) -> None:
-        if quiet:
+        if quiet:            # True: nothing; "lines": only the done lines (parallel workers)
             return
         if frac - state["last"] >= 0.049 or frac == 0:
             state["last"] = frac
@@ -257,8 +259,8 @@ def _progress(label: str, quiet: bool):
     return cb
 
 
-def _done(label: str, wall: float, quiet: bool) -> None:
-    if not quiet:
+def _done(label: str, wall: float, quiet) -> None:
+    if quiet is not True:
         print(f"\r  {label}: done in {wall:.1f} s", file=sys.stderr, flush=True)
 
 
@@ -327,9 +329,11 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
     ise = IseWindow(d, fr.onset_s, grid.window_s)
     mons = [ise]
     if ftc:
-        dets = _detectors(d, B, fr.onset_s, calib, ["ftc"])
+        dets = {}
     else:
-        dets = _detectors(d, B, fr.onset_s, calib, BASELINES)
+        # every detector, the service's SPRT replica included, on the nominal flight: a
+        # threshold other than the service's must not see data reconfigured by the service
+        dets = _detectors(d, B, fr.onset_s, calib, DETECTORS)
         bound = InfoBound(d, fr)
         mons.append(bound)
     mons += list(dets.values())
@@ -465,9 +469,8 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
     # ROC
     roc = []
     for name in DETECTORS:
-        src = fa if name == "ftc" else nom
-        first = src["sweeps"][name]["first_s"]
-        lv = src["sweeps"][name]["levels"]
+        first = nom["sweeps"][name]["first_s"]
+        lv = nom["sweeps"][name]["levels"]
         dl = first - onset[:, None]
         dl = np.where(np.isfinite(dl) & (dl <= W), dl, np.inf)
         med = np.median(dl, axis=0)
@@ -477,7 +480,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
                     "fa_per_hour": [float(c / nf["hours"]) for c in cnt],
                     "delay_s_median": [_fnone(v) for v in med],
                     "detected_frac": [float(v) for v in np.isfinite(dl).mean(axis=0)]})
-    rep = fa["sweeps"]["ftc"]["first_s"][:, 0]
+    rep = nom["sweeps"]["ftc"]["first_s"][:, 0]
     ok = (np.isnan(rep) & np.isnan(fa["first_det"])) | np.isclose(rep, fa["first_det"])
     checks = {"ftc_replica_matches_core": float(ok.mean())}
     runs = {"kind": np.array([k for (k, a, m, o) in cl])[cell_idx],
@@ -509,7 +512,8 @@ def campaign(cfg: ftc_config.Config, quick: bool = False, seed: int = 0, quiet: 
     def tasks(phases, r, ri):
         s = _seeds(seed, ri)
         cal = raw[r].get("calibration")
-        return [(p, cfg, r, grid, s[p], cal, quiet) for p in phases]
+        q = quiet if (quiet or jobs == 1) else "lines"
+        return [(p, cfg, r, grid, s[p], cal, q) for p in phases]
 
     first = [t for ri, r in enumerate(grid.rates_hz) for t in tasks(["calibration", "ftc"], r, ri)]
     if jobs > 1:
