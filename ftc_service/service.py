@@ -139,6 +139,7 @@ class Service:
         self._late_us = np.zeros(TICK_WINDOW)
         self._off_base: float | None = None
         self._late_run = 0
+        self._behind = False                    # real time: the loop stalled, catching up
         self._n_ticks = 0
         self._rate_marks: collections.deque = collections.deque(maxlen=64)
         self._stop: asyncio.Event | None = None
@@ -308,6 +309,20 @@ class Service:
                                 "%d): re-initialising the estimators", missing, s.t,
                                 self.scfg.max_predicted_periods)
                     core.reset()
+        valid = self._valid
+        if self._behind:
+            # the commands of a stalled stretch reached the vehicle late (it held the previous
+            # one meanwhile), so these samples do not match what the core assumed was applied:
+            # predict only until we are on time again, then re-initialise the estimators
+            if self._pre_lateness_us(s, now) <= self.period_us:
+                self._behind = False
+                self.counters["resyncs"] += 1
+                log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
+                            "estimators", s.t)
+                core.reset()
+            else:
+                valid = self._invalid
+                self.counters["predicted_late"] += 1
         y = s.y
         if not (s.have_att and s.have_aoa):
             y = y.copy()
@@ -315,7 +330,7 @@ class Service:
             y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
             self.counters["filled"] += 1
         try:
-            res = core.step(y[None, :], self._valid)
+            res = core.step(y[None, :], valid)
         except Exception as exc:
             self._core_error(exc)
             return
@@ -341,7 +356,18 @@ class Service:
         self._n_ticks += 1
         if lat > self.period_us or late > self.period_us:
             self.counters["missed"] += 1
+            if late > self.period_us and not self._behind:
+                self._behind = True
+                self.counters["stalls"] += 1
+                log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): loop stalled",
+                            s.t, late * 1e-3)
         self._check_duration()
+
+    def _pre_lateness_us(self, s: Sample, now: float) -> float:
+        """Lateness of a sample as it starts its tick (real time; see _lateness_us)."""
+        if self.lockstep or self._off_base is None:
+            return 0.0
+        return (now - s.t - self._off_base) * 1e6
 
     def _lateness_us(self, s: Sample) -> float:
         """Real time: how much later than the best seen this command left, against the vehicle
@@ -350,6 +376,9 @@ class Service:
         if self.lockstep:
             return 0.0
         off = self._last_tx - s.t
+        if self._off_base is not None:
+            # follow a slow drift between the two clocks (up to 100 ppm) without forgetting a stall
+            self._off_base += 1e-4 * self.period_us * 1e-6
         if self._off_base is None or off < self._off_base:
             self._off_base = off
             self._late_run = 0
@@ -493,7 +522,11 @@ class Service:
     async def _watchdog_task(self) -> None:
         while True:
             timeout = self._loss_timeout_s()
-            await asyncio.sleep(min(0.02, timeout / 5))
+            interval = min(0.02, timeout / 5)
+            due = self.loop.time() + interval
+            await asyncio.sleep(interval)
+            if self.loop.time() - due > timeout / 2:
+                continue        # we were stalled ourselves: let the queued datagrams in first
             if self.lost or self.last_rx is None or self._designing or self._held is not None:
                 continue        # while we hold a sample the silence is ours, not the link's
             silence = self.loop.time() - max(self.last_rx, self._last_tx)
@@ -519,6 +552,7 @@ class Service:
         self._verifying = self.core is not None
         self._verify_times = []
         self._off_base = None
+        self._behind = False
         self.last_t_us = None
         self._last_seen_us = None
         if self.core is not None:

@@ -234,3 +234,21 @@ def test_real_time_stall_counts_as_missed_ticks(running):
     wait_for(lambda: r.svc._n_ticks == 25, 1.0, what="25 ticks")
     assert r.svc.counters["missed"] >= 5
     assert r.svc.loop_stats()["late_us_max"] > 100_000
+
+
+def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching_up(running):
+    """The vehicle held the previous command while the loop was stalled, so the queued samples
+    do not match the commands the core assumed: predict through them, then re-initialise."""
+    r = running({"service": {"rate_hz": RATE}})
+    t_start = time.monotonic()
+    for k in range(30):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k)
+    time.sleep(0.2)                                  # a 200 ms stall (behind the vehicle)
+    t_start = time.monotonic() - 30 / RATE - 0.2
+    for k in range(30, 80):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k)
+    c = r.svc.counters
+    assert c["stalls"] == 1 and c["resyncs"] == 1 and c["predicted_late"] >= 1
+    assert not r.svc.alerts, r.svc.alerts
