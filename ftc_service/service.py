@@ -314,7 +314,7 @@ class Service:
             # the commands of a stalled stretch reached the vehicle late (it held the previous
             # one meanwhile), so these samples do not match what the core assumed was applied:
             # predict only until we are on time again, then re-initialise the estimators
-            if self._pre_lateness_us(s, now) <= self.period_us:
+            if self._pre_lateness_us(s, now) <= 0.5 * self.period_us:     # hysteresis
                 self._behind = False
                 self.counters["resyncs"] += 1
                 log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "

@@ -240,3 +240,27 @@ def test_state_reply_keeps_the_alert_history(stack):
     assert "fault_detected" in events and "controller_switched" in events, events
     assert [a["seq"] for a in st["alerts"]] == list(range(1, len(events) + 1))
     svc.stop()
+
+
+def test_real_time_service_stall_raises_no_false_alert_and_a_later_fault_is_still_caught(stack):
+    """SIGSTOP the service for 150 ms in a real-time flight: the simulator holds the previous
+    command meanwhile. No fault or link alert may follow; a fault injected later is detected."""
+    onset = 5.0
+    svc = stack.service("--duration", "8")
+    obs = stack.observe()
+    stack.sim("--duration", "9", "--seed", "2", "--fault", f"aileron:abrupt@{onset}")
+    wait_for(lambda: (obs.last_status() or {}).get("t", 0) > 3.0, 30, what="3 s of flight")
+    svc.p.send_signal(signal.SIGSTOP)
+    try:
+        time.sleep(0.15)
+    finally:
+        svc.p.send_signal(signal.SIGCONT)
+    assert svc.wait(timeout=60) == 0
+    time.sleep(0.3)
+    alerts = obs.get_alerts()
+    assert all(a["t"] >= onset for a in alerts), alerts
+    det = [a for a in alerts if a["event"] == "fault_detected"]
+    assert len(det) == 1 and det[0]["actuator"] == "aileron"
+    assert 0 < det[0]["t"] - onset <= 2 * T + 1e-9
+    lp = obs.last_status()["loop"]
+    assert lp["missed"] >= 5 and lp["late_us_max"] > 100_000 and lp["resyncs"] >= 1
