@@ -671,6 +671,8 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     """
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.lines
+    import matplotlib.patches
     import matplotlib.pyplot as plt
     os.makedirs(out_dir, exist_ok=True)
     files = []
@@ -680,9 +682,9 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     colors = {"ftc": "C0", "thesis_sprt": "C3", "fixed_threshold": "C2", "cusum": "C1",
               "px4_attitude": "C4"}
 
-    def save(fig, name):
+    def save(fig, name, rect=(0, 0, 1, 1)):
         path = os.path.join(out_dir, name)
-        fig.tight_layout()
+        fig.tight_layout(rect=rect)
         fig.savefig(path, dpi=90)
         plt.close(fig)
         files.append(path)
@@ -715,14 +717,13 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
         ax.set_xticklabels([f"{r:g} Hz" for r in rates])
         ax.set_title(kind)
         ax.set_ylabel("delay (ms), box 25-75 %, whiskers 5-95 %")
-    for n in names:
-        axes.flat[0].bar([0], [0], color=colors[n], alpha=0.6, label=n, width=0)
-    axes.flat[0].plot([], [], "k:", label="one sample")
-    axes.flat[0].legend(fontsize=7, loc="lower left")
+    handles = [matplotlib.patches.Patch(color=colors[n], alpha=0.6, label=n) for n in names]
+    handles.append(matplotlib.lines.Line2D([], [], color="k", ls=":", label="one sample"))
+    fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
     fig.suptitle("Detection delay per kind, actuators and magnitudes pooled (boxes: detected "
                  "runs; percentages at the bottom: detected within the window). Residual "
                  "baselines and PX4 on the nominal-LQG flight.", fontsize=9)
-    save(fig, "delay_by_kind.png")
+    save(fig, "delay_by_kind.png", rect=(0, 0.04, 1, 1))
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
     for ax, kind in zip(axes.flat, gr["kinds"]):
