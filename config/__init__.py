@@ -260,14 +260,15 @@ class MmstConfig:
     hysteresis: float = 1.0
     bumpless_tau_s: float = 0.02
     authority_horizon_s: float = 0.5
+    authority_persist_s: float = 0.1
     models: tuple[str, ...] = MODEL_NAMES
 
     def validate(self, key: str) -> None:
         _check(self.a >= 0 and self.b > 0 and self.forgetting > 0, key,
                "need a >= 0, b > 0, forgetting > 0 (thesis section 8.3.2)")
         _check(self.dwell_s >= 0 and self.hysteresis >= 0 and self.bumpless_tau_s >= 0
-               and self.authority_horizon_s >= 0, key,
-               "need dwell_s, hysteresis, bumpless_tau_s, authority_horizon_s >= 0")
+               and self.authority_horizon_s >= 0 and self.authority_persist_s >= 0, key,
+               "need dwell_s, hysteresis, bumpless_tau_s, authority_* >= 0")
         _check(bool(self.models) and self.models[0] == "nominal", f"{key}.models",
                "must start with 'nominal'")
         for m in self.models:

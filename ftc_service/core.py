@@ -10,7 +10,8 @@
 5. the MMST bank (``lqg``, ``mmst``): every model's Kalman filter updates, the switching index
    picks among the models consistent with the FDI decision, and the active LQG gives u;
 6. the authority check: ``fault_unrecoverable`` when the fault needs more deflection than the
-   surface has (now, or within ``authority_horizon_s`` for a drift).
+   surface has (now, or within ``authority_horizon_s`` for a drift), for ``authority_persist_s``
+   in a row (so an estimator transient is not taken for a verdict).
 
 No sockets, clocks or files: the service calls it with a batch of one (or one row per vehicle),
 the evaluator with one row per Monte Carlo run. State lives in plain arrays on the instance.
@@ -33,6 +34,7 @@ EVENT_DETECTED = 1
 EVENT_CLEARED = 2
 EVENT_SWITCHED = 4
 EVENT_UNRECOVERABLE = 8
+_GAVE_UP = np.array([k in ("stuck", "float") for k in KINDS])            # by kind index
 _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by kind index
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
@@ -78,15 +80,23 @@ class Core:
         N = int(self._offs[-1])
         m = d.model.m
         self._A = scipy.linalg.block_diag(*[b.A for b in bank])           # (N, N)
-        self._Bu = np.vstack([b.Bu for b in bank])                          # (N, 2)
+        self._Bu = scipy.linalg.block_diag(*[b.Bu for b in bank])         # (N, nm 2)
         self._C = scipy.linalg.block_diag(*[b.C for b in bank])           # (nm m, N)
         self._M = scipy.linalg.block_diag(*[b.M for b in bank])           # (N, nm m)
         self._G = scipy.linalg.block_diag(*[b.G for b in bank])           # (nm 2, N)
         self._Sinv = np.stack([np.linalg.inv(b.S) for b in bank])          # (nm, m, m)
         self._logdet = np.array([np.linalg.slogdet(b.S)[1] for b in bank])
         self._act = np.array([b.actuator for b in bank])
-        self._kindname = [b.kind for b in bank]
+        self._kindname = np.array([b.kind for b in bank])
+        names = [b.name for b in bank]
+        self._authority_model = np.array([
+            names.index(b.name.replace("_pulse", "_bias"))
+            if b.kind == "pulse" and b.name.replace("_pulse", "_bias") in names else i
+            for i, b in enumerate(bank)])
         self._is_stuck = np.array([b.kind == "stuck" for b in bank])
+        add = [i for i, b in enumerate(bank) if b.kind in ("bias", "drift", "pulse")]
+        self._add_models = np.array(add, dtype=int)
+        self._add_act = np.array([bank[i].actuator for i in add], dtype=int)
         # seed map: plant part of every model from C^+ y
         self._seed = np.zeros((N, m))
         for i, b in enumerate(bank):
@@ -94,6 +104,7 @@ class Core:
         # authority: fault-state index per model, and the stuck models' steady-state gain
         self._fidx = np.array([-1 if b.fault_index is None else self._offs[i] + b.fault_index
                                for i, b in enumerate(bank)])
+        self._add_fidx = self._fidx[self._add_models] if add else np.zeros(0, int)
         self._ss_gain = np.zeros(self._nm)
         for i, b in enumerate(bank):
             if b.kind == "stuck":
@@ -115,7 +126,7 @@ class Core:
             actuator=np.full(B, -1), kind=np.full(B, UNKNOWN), channels=np.zeros((B, p), bool),
             clear_count=np.zeros(B, int), chi2_sum=np.zeros((B, 2)),
             win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
-            unrecoverable=np.zeros(B, bool), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
+            unrecoverable=np.zeros(B, bool), over_count=np.zeros(B, int), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
             mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
             blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)), f_inst=np.zeros((B, 2)))
 
@@ -251,6 +262,11 @@ class Core:
         fa = self.fault[:, None]
         act_rows = self.actuator[:, None]
         allowed |= fa & (self._act[None, :] >= 0) & ((act_rows < 0) | (self._act[None, :] == act_rows))
+        # Giving up a surface needs positive evidence: stuck models compete only once the
+        # fault is classified stuck or float, and then they alone.
+        gave_up = _GAVE_UP[self.kind][:, None]
+        allowed &= np.where(gave_up, self._is_stuck[None, :], ~self._is_stuck[None, :]) | \
+            ~fa
         if not self.reconfigure:
             allowed[:] = False
             allowed[:, 0] = True
@@ -271,30 +287,45 @@ class Core:
         u = np.clip(u_raw + self.blend, -lim, lim)
         self.blend *= d.mmst.blend_decay
 
-        # ---- 6. authority
-        fidx = self._fidx[self.active]
+        # ---- 6. authority, judged on the persistent-fault estimate (a pulse model's fast,
+        # noisy estimate is read through its actuator's bias model)
+        amodel = self._authority_model[self.active]
+        fidx = self._fidx[amodel]
         has_f = fidx >= 0
         fval = np.where(has_f, Xpost[bidx, np.maximum(fidx, 0)], 0.0)
-        kname = np.array(self._kindname)[self.active]
-        aj = np.maximum(self._act[self.active], 0)
+        kname = self._kindname[amodel]
+        aj = np.maximum(self._act[amodel], 0)
         need = np.abs(fval)
         drift = kname == "drift"
         if drift.any():
             rate = Xpost[bidx, np.minimum(np.maximum(fidx, 0) + 1, Xpost.shape[1] - 1)]
             need = np.where(drift, np.abs(fval + rate * d.authority_horizon_s), need)
         over = np.where(kname == "stuck",
-                        np.abs(self._ss_gain[self.active] * fval) > lim[1 - aj],
+                        np.abs(self._ss_gain[amodel] * fval) > lim[1 - aj],
                         need > lim[aj])
-        unrec = self.fault & has_f & over & ~self.unrecoverable
+        self.over_count = np.where(self.fault & has_f & over, self.over_count + 1, 0)
+        unrec = (self.over_count >= d.authority_persist) & ~self.unrecoverable
         if unrec.any():
             self.unrecoverable[unrec] = True
             events[unrec] |= EVENT_UNRECOVERABLE
         fault_est = np.zeros((B, 2))
-        fault_est[bidx, aj] = np.where(has_f & (kname != "stuck"), fval, f_inst[bidx, aj])
+        fidx_a = self._fidx[self.active]
+        f_active = np.where(fidx_a >= 0, Xpost[bidx, np.maximum(fidx_a, 0)], 0.0)
+        aj = np.maximum(self._act[self.active], 0)
+        fault_est[bidx, aj] = np.where((fidx_a >= 0) & ~self._is_stuck[self.active], f_active,
+                                       f_inst[bidx, aj])
         fault_est[~self.fault] = 0.0
 
         # ---- 7. predictions for the next sample
-        self.X = Xpost @ self._A.T + u @ self._Bu.T
+        # Each additive-fault model feeds its plant the deflection it believes the surface
+        # made, clip(u + f_hat) (the mechanical limit acts after the fault), as u_eff + f_hat.
+        U_eff = np.repeat(u[:, None, :], self._nm, axis=1)                # (B, nm, 2)
+        if self._add_models.size:
+            fa = Xpost[:, self._add_fidx]                                    # (B, n_add)
+            ja = self._add_act
+            ua = u[:, ja]
+            U_eff[:, self._add_models, ja] = np.clip(ua + fa, -lim[ja], lim[ja]) - fa
+        self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
         self.xhat = np.where(valid[:, None],
                              self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T,
                              self.xhat)

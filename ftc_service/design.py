@@ -33,6 +33,7 @@ class Design:
     clear_samples: int
     window: int
     authority_horizon_s: float
+    authority_persist: int              # samples the authority shortfall must last
 
     @property
     def T_s(self) -> float:
@@ -107,4 +108,5 @@ def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
                   sprt=sp, isolation=ip, bank=tuple(bank), mmst=mp,
                   C_pinv=np.linalg.pinv(model.C), clear_samples=cfg.sprt.clear_samples,
                   window=cfg.isolation.window_samples,
-                  authority_horizon_s=mc.authority_horizon_s)
+                  authority_horizon_s=mc.authority_horizon_s,
+                  authority_persist=max(1, int(round(mc.authority_persist_s / T))))

@@ -8,7 +8,9 @@ identification error (its innovation) e_i. The switching index is thesis form 4 
 with e_i^2 := e_i' S_i^-1 e_i + ln det S_i (minus twice the Gaussian log-likelihood, so models
 with more freedom pay for their larger innovation covariance), computed recursively as
 ``mem <- exp(-lambda T) mem + (1 - exp(-lambda T)) e^2`` (the b-term is an exponentially
-weighted mean). The active model changes to the argmin of J over the *allowed* models when the
+weighted mean). Which models may compete is the FDI's decision (``core``): nominal while no
+fault is declared, the isolated actuator's models once one is, its stuck model only once the
+fault is classified stuck or float. The active model changes to the argmin of J over the *allowed* models when the
 challenger beats the incumbent by ``hysteresis`` and the incumbent has been active for
 ``dwell_s`` (a change of the allowed set, e.g. a fault declaration, switches at once).
 Bumpless transfer: at a switch the command offset (old - new) is carried and decays with time

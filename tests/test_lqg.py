@@ -85,3 +85,16 @@ def test_mmst_selects_the_matching_model(spec, model):
     final = tr.rec["controller"][-1]
     names = [d.model_names[i] for i in final]
     assert np.mean([n == model for n in names]) >= 0.8, names
+
+
+@pytest.mark.parametrize("rate", [200.0, 500.0])
+def test_recoverable_bias_is_not_called_unrecoverable_at_high_rates(rate):
+    """A 0.3 rad bias leaves 0.05 rad of aileron: recoverable. Stuck models need a stuck
+    classification before they may take over (they used to grab the first switch and saturate
+    the surface themselves)."""
+    d = design(ftc_config.load(), rate)
+    fr = fault_rows([ftc_config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")] * 30)
+    tr = run_batch(d, fr, 4.0, seed=3, record=True)
+    assert not tr.unrecoverable.any()
+    stuck = [i for i, n in enumerate(d.model_names) if n.endswith("_stuck")]
+    assert not np.isin(tr.rec["controller"], stuck).any()
