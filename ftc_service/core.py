@@ -84,7 +84,9 @@ class Core:
         self._C = scipy.linalg.block_diag(*[b.C for b in bank])           # (nm m, N)
         self._M = scipy.linalg.block_diag(*[b.M for b in bank])           # (N, nm m)
         self._G = scipy.linalg.block_diag(*[b.G for b in bank])           # (nm 2, N)
-        self._Sinv = np.stack([np.linalg.inv(b.S) for b in bank])          # (nm, m, m)
+        # e' S^-1 e = |chol(S)^-1 e|^2, one block-diagonal product for all models
+        self._Linv = scipy.linalg.block_diag(
+            *[np.linalg.inv(np.linalg.cholesky(b.S)) for b in bank])     # (nm m, nm m)
         self._logdet = np.array([np.linalg.slogdet(b.S)[1] for b in bank])
         self._act = np.array([b.actuator for b in bank])
         self._kindname = np.array([b.kind for b in bank])
@@ -128,7 +130,7 @@ class Core:
             win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
             unrecoverable=np.zeros(B, bool), over_count=np.zeros(B, int), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
             mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
-            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)), f_inst=np.zeros((B, 2)))
+            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
@@ -163,20 +165,39 @@ class Core:
         re-seeded at the next valid sample.
         """
         d = self.design
-        B, m, p = self.batch, d.model.m, d.p
+        B, m = self.batch, d.model.m
         y = np.asarray(y, float).reshape(B, m)
         ok = np.isfinite(y).all(axis=1)
         valid = ok if valid is None else (np.asarray(valid, bool).reshape(B) & ok)
-        y = np.where(valid[:, None], y, 0.0)
+        if not valid.all():
+            y = np.where(valid[:, None], y, 0.0)
         events = np.zeros(B, int)
+        run, innov, r, eta, alarm, llr = self._residual_test(y, valid)
+        alarm_any = alarm.any(axis=1)
+        if alarm_any.any() or self.fault.any():
+            f_inst = self._decide(run, r, alarm, alarm_any, events)
+        else:
+            f_inst = np.zeros((B, 2))
+        self.r_prev = np.where(run[:, None], r, self.r_prev)
+        u, Xpost, switched_from = self._bank(y, valid, events)
+        fault_est = self._authority(Xpost, f_inst, events) if self.fault.any() \
+            else np.zeros((B, 2))
+        self._predict(y, valid, u, innov, Xpost)
+        return StepResult(
+            u=u, residual=r, innovation=eta, sprt=llr,
+            fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
+            fault_estimate=fault_est, channels=self.channels.copy(),
+            controller=self.active.copy(), switched_from=switched_from, events=events)
 
-        # ---- 1. observer residual (seeded rows) / seeding
+    # -- 1-3: observer residual, whitening, SPRT
+    def _residual_test(self, y, valid):
+        d = self.design
         seed_now = valid & ~self.seeded
         run = valid & self.seeded
         innov = self.y_minus_C(y, self.xhat)
         r = innov @ d.obs.W.T
-        r[~run] = 0.0
         if seed_now.any():
+            r[~run] = 0.0
             self.xhat[seed_now] = y[seed_now] @ d.C_pinv.T
             innov[seed_now] = self.y_minus_C(y[seed_now], self.xhat[seed_now])
             s0, P0 = whitening.init(d.whitening, int(seed_now.sum()))
@@ -184,21 +205,25 @@ class Core:
             self.r_prev[seed_now] = 0.0
             self.sprt_state[seed_now] = 0.0
             self.seeded[seed_now] = True
-
-        # ---- 2-3. whitening and SPRT
+        elif not run.all():
+            r[~run] = 0.0
         eta, s_next, P_next, _ = whitening.update(d.whitening, self.wh_s, self.wh_P, r)
-        eta = np.where(run[:, None], eta, 0.0)
-        self.wh_s = np.where(run[:, None], s_next, self.wh_s)
-        self.wh_P = np.where(run[:, None], P_next, self.wh_P)
-        self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta, run)
-        alarm_any = alarm.any(axis=1)
+        if run.all():
+            self.wh_s, self.wh_P = s_next, P_next
+            self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta)
+        else:
+            eta = np.where(run[:, None], eta, 0.0)
+            self.wh_s = np.where(run[:, None], s_next, self.wh_s)
+            self.wh_P = np.where(run[:, None], P_next, self.wh_P)
+            self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta, run)
+        return run, innov, r, eta, alarm, llr
 
-        # ---- 4. isolation estimates of this sample
+    # -- 4: declare, isolate, classify, clear (only where something is happening)
+    def _decide(self, run, r, alarm, alarm_any, events) -> np.ndarray:
+        d = self.design
+        B = self.batch
         f_inst, chi2 = isolation.estimate(d.isolation, r, self.r_prev)
         f_inst[~run] = 0.0
-        self.r_prev = np.where(run[:, None], r, self.r_prev)
-        self.f_inst = f_inst
-
         detect = run & alarm_any & ~self.fault
         if detect.any():
             self.fault[detect] = True
@@ -220,13 +245,12 @@ class Core:
         self.win_count[fill] += 1
         # isolate: GLR between the single-surface hypotheses
         diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
-        iso = np.where(diff > 2 * d.isolation.ambiguity_nats, 0,
-                       np.where(-diff > 2 * d.isolation.ambiguity_nats, 1, -1))
+        gap = 2 * d.isolation.ambiguity_nats
+        iso = np.where(diff > gap, 0, np.where(-diff > gap, 1, -1))
         prev_actuator = self.actuator
         self.actuator = np.where(self.fault, iso, -1)
         # classify on the isolated surface's window, where it changed (a new sample, or a new
         # isolation); a full window keeps its verdict
-        bidx = np.arange(B)
         redo = self.fault & (self.actuator >= 0) & (fill | (self.actuator != prev_actuator))
         if redo.any():
             ri = np.nonzero(redo)[0]
@@ -235,7 +259,6 @@ class Core:
                                                self.win_u[ri, :, j], self.win_count[ri], d.T_s,
                                                d.isolation.var[j])
         self.kind[~self.fault | (self.actuator < 0)] = UNKNOWN
-
         # A quiet residual clears a fault only where quiet means healthy: a stuck, floating or
         # weakened surface is invisible whenever its command matches what it does, so those
         # stay latched until reset.
@@ -246,38 +269,34 @@ class Core:
             self.actuator[cleared] = -1
             self.kind[cleared] = UNKNOWN
             events[cleared] |= EVENT_CLEARED
+        return f_inst
 
-        # ---- 5. MMST bank
+    # -- 5: MMST bank: every model's filter, the switching index, the active LQG
+    def _bank(self, y, valid, events):
+        d = self.design
+        B, m = self.batch, d.model.m
         seed_bank = valid & ~self.bank_seeded
         if seed_bank.any():
             self.X[seed_bank] = y[seed_bank] @ self._seed.T
             self.bank_seeded[seed_bank] = True
         e = np.tile(y, (1, self._nm)) - self.X @ self._C.T                 # (B, nm m)
-        e = np.where(valid[:, None], e, 0.0)
-        e3 = e.reshape(B, self._nm, m)
-        e2 = np.einsum("bim,imn,bin->bi", e3, self._Sinv, e3) + self._logdet
+        if not valid.all():
+            e = np.where(valid[:, None], e, 0.0)
+        w = e @ self._Linv.T
+        e2 = (w * w).reshape(B, self._nm, m).sum(axis=2) + self._logdet
         self.mem, J = mmst.index_update(d.mmst, self.mem, e2, valid)
-        allowed = np.zeros((B, self._nm), bool)
-        allowed[:, 0] = ~self.fault
-        fa = self.fault[:, None]
-        act_rows = self.actuator[:, None]
-        allowed |= fa & (self._act[None, :] >= 0) & ((act_rows < 0) | (self._act[None, :] == act_rows))
-        # Giving up a surface needs positive evidence: stuck models compete only once the
-        # fault is classified stuck or float, and then they alone.
-        gave_up = _GAVE_UP[self.kind][:, None]
-        allowed &= np.where(gave_up, self._is_stuck[None, :], ~self._is_stuck[None, :]) | \
-            ~fa
-        if not self.reconfigure:
-            allowed[:] = False
-            allowed[:, 0] = True
-        new_active = mmst.select(d.mmst, J, allowed, self.active, self.since_switch)
+        if self.fault.any() or self.active.any():
+            new_active = mmst.select(d.mmst, J, self._allowed(), self.active, self.since_switch)
+        else:
+            new_active = self.active                    # nominal everywhere, nothing to pick
         switched = new_active != self.active
         Xpost = self.X + e @ self._M.T
         U = (Xpost @ self._G.T).reshape(B, self._nm, 2) * -1.0
+        bidx = np.arange(B)
         u_raw = U[bidx, new_active]
-        old_cmd = U[bidx, self.active] + self.blend
         switched_from = np.where(switched, self.active, -1)
         if switched.any():
+            old_cmd = U[bidx, self.active] + self.blend
             self.blend[switched] = (old_cmd - u_raw)[switched]
             self.since_switch[switched] = 0
             events[switched] |= EVENT_SWITCHED
@@ -286,9 +305,32 @@ class Core:
         lim = d.model.limit_rad
         u = np.clip(u_raw + self.blend, -lim, lim)
         self.blend *= d.mmst.blend_decay
+        return u, Xpost, switched_from
 
-        # ---- 6. authority, judged on the persistent-fault estimate (a pulse model's fast,
-        # noisy estimate is read through its actuator's bias model)
+    def _allowed(self) -> np.ndarray:
+        """(B, models) which models may compete, from the FDI decision."""
+        allowed = np.zeros((self.batch, self._nm), bool)
+        allowed[:, 0] = ~self.fault
+        fa = self.fault[:, None]
+        act_rows = self.actuator[:, None]
+        allowed |= fa & (self._act[None, :] >= 0) & (
+            (act_rows < 0) | (self._act[None, :] == act_rows))
+        # Giving up a surface needs positive evidence: stuck models compete only once the
+        # fault is classified stuck or float, and then they alone.
+        gave_up = _GAVE_UP[self.kind][:, None]
+        allowed &= np.where(gave_up, self._is_stuck[None, :], ~self._is_stuck[None, :]) | ~fa
+        if not self.reconfigure:
+            allowed[:] = False
+            allowed[:, 0] = True
+        return allowed
+
+    # -- 6: authority, judged on the persistent-fault estimate (a pulse model's fast, noisy
+    # estimate is read through its actuator's bias model)
+    def _authority(self, Xpost, f_inst, events) -> np.ndarray:
+        d = self.design
+        B = self.batch
+        bidx = np.arange(B)
+        lim = d.model.limit_rad
         amodel = self._authority_model[self.active]
         fidx = self._fidx[amodel]
         has_f = fidx >= 0
@@ -315,8 +357,13 @@ class Core:
         fault_est[bidx, aj] = np.where((fidx_a >= 0) & ~self._is_stuck[self.active], f_active,
                                        f_inst[bidx, aj])
         fault_est[~self.fault] = 0.0
+        return fault_est
 
-        # ---- 7. predictions for the next sample
+    # -- 7: predictions for the next sample
+    def _predict(self, y, valid, u, innov, Xpost) -> None:
+        d = self.design
+        B = self.batch
+        lim = d.model.limit_rad
         # Each additive-fault model feeds its plant the deflection it believes the surface
         # made, clip(u + f_hat) (the mechanical limit acts after the fault), as u_eff + f_hat.
         U_eff = np.repeat(u[:, None, :], self._nm, axis=1)                # (B, nm, 2)
@@ -326,16 +373,10 @@ class Core:
             ua = u[:, ja]
             U_eff[:, self._add_models, ja] = np.clip(ua + fa, -lim[ja], lim[ja]) - fa
         self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
-        self.xhat = np.where(valid[:, None],
-                             self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T,
-                             self.xhat)
+        x_next = self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T
+        self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample
         self.u_prev = u
-        return StepResult(
-            u=u, residual=r, innovation=eta, sprt=llr,
-            fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
-            fault_estimate=fault_est, channels=self.channels.copy(),
-            controller=self.active.copy(), switched_from=switched_from, events=events)
 
     def y_minus_C(self, y: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """Output error y - C xhat of the FDI observer."""

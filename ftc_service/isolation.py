@@ -52,8 +52,8 @@ class IsolationParams:
     Z: np.ndarray            # (p,) channel poles
     G: np.ndarray            # (p, 2) fault directions H B_d
     Sigma_inv: np.ndarray    # (p, p)
-    proj: np.ndarray         # (2, p) per-surface single-hypothesis estimator rows
     var: np.ndarray          # (2,) variance of each single-surface estimate, rad^2
+    SiG: np.ndarray          # (p, 2) Sigma^-1 G
     min_samples: int
     ambiguity_nats: float
 
@@ -65,8 +65,7 @@ def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> 
     Sigma = W @ R @ W.T + D @ R @ D.T
     Si = np.linalg.inv(Sigma)
     info = np.einsum("pj,pq,qj->j", G, Si, G)          # g_j' Sigma^-1 g_j
-    proj = (G.T @ Si) / info[:, None]
-    return IsolationParams(Z=Z, G=G, Sigma_inv=Si, proj=proj, var=1.0 / info,
+    return IsolationParams(Z=Z, G=G, Sigma_inv=Si, var=1.0 / info, SiG=Si @ G,
                            min_samples=min_samples, ambiguity_nats=ambiguity_nats)
 
 
@@ -74,9 +73,12 @@ def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
     """Per-surface fault estimates f (batch, 2) rad and misfits chi2 (batch, 2) of one sample."""
     rho = r - params.Z * r_prev
-    f = rho @ params.proj.T                                      # (B, 2)
-    res = rho[:, None, :] - f[:, :, None] * params.G.T[None]     # (B, 2, p)
-    chi2 = np.einsum("bjp,pq,bjq->bj", res, params.Sigma_inv, res)
+    # weighted LS per surface: f_j = g_j' S^-1 rho / (g_j' S^-1 g_j); misfit
+    # |rho - g_j f_j|^2_S^-1 = rho' S^-1 rho - f_j^2 (g_j' S^-1 g_j)
+    gs = rho @ params.SiG                                        # (B, 2)
+    f = gs * params.var
+    rr = np.einsum("bp,pq,bq->b", rho, params.Sigma_inv, rho)
+    chi2 = rr[:, None] - gs * f
     return f, chi2
 
 

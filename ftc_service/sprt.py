@@ -77,7 +77,7 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
     new = np.where(fire | rest, 0.0, new)
     alarm = fire.any(axis=-1)
     accept = (rest | (new == 0.0)).all(axis=-1) & ~alarm
-    if active is not None:
+    if active is not None and not np.all(active):
         act = np.asarray(active, bool)[:, None]
         new = np.where(act[..., None], new, state)
         alarm &= act
