@@ -1,0 +1,301 @@
+"""Shared helpers of the benchmark scripts: machine context, percentiles, child processes.
+
+Every figure is printed with the 1-minute load average at the moment it was measured (the
+machines here are small and shared); ``Figure`` records are collected by ``python -m
+benchmarks`` into one table of figures against their targets.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:          # `python benchmarks/x.py` puts benchmarks/ first
+    sys.path.insert(0, str(ROOT))
+
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+import numpy as np  # noqa: E402
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+# ------------------------------------------------------------------------------ context
+def load1() -> float:
+    return os.getloadavg()[0]
+
+
+def loadavg() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def git_state() -> str:
+    """Commit of the tree measured, with '+dirty' when package code differs from it."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True,
+                              capture_output=True, timeout=10).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "ftc_service",
+                                "sim_bridge", "config"], cwd=ROOT, text=True,
+                               capture_output=True, timeout=10).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return head + ("+dirty" if dirty else "")
+
+
+def header(title: str) -> None:
+    print(f"\n== {title}")
+    print(f"# {_dt.datetime.now().isoformat(timespec='seconds')}, {os.cpu_count()} CPUs, "
+          f"python {platform.python_version()}, numpy {np.__version__}, tree {git_state()}, "
+          f"load average {loadavg()}", flush=True)
+
+
+def pct(a, q) -> float:
+    a = np.asarray(a, float)
+    a = a[np.isfinite(a)]
+    return float(np.percentile(a, q)) if a.size else float("nan")
+
+
+def median(vals) -> float:
+    v = [x for x in vals if x is not None and np.isfinite(x)]
+    return float(np.median(v)) if v else float("nan")
+
+
+def spread(vals, fmt="{:.0f}") -> str:
+    """'median (min-max)' of repeated figures."""
+    v = [x for x in vals if x is not None and np.isfinite(x)]
+    if not v:
+        return "n/a"
+    if len(v) == 1:
+        return fmt.format(v[0])
+    return f"{fmt.format(np.median(v))} ({fmt.format(min(v))}-{fmt.format(max(v))})"
+
+
+# ------------------------------------------------------------------------------ figures
+@dataclass
+class Figure:
+    """One measured figure, optionally against a target."""
+    bench: str
+    name: str
+    value: float
+    unit: str
+    target: str = ""
+    met: bool | None = None              # None: no target
+    load: float = field(default_factory=load1)
+    note: str = ""
+
+    def line(self) -> str:
+        verdict = "" if self.met is None else ("MET" if self.met else "MISSED")
+        v = f"{self.value:.4g}" if isinstance(self.value, float) else str(self.value)
+        return (f"{self.name:<58} {v:>10} {self.unit:<10} {self.target:<18} {verdict:<7} "
+                f"load {self.load:.2f}  {self.note}")
+
+
+def print_figures(figs: list[Figure]) -> None:
+    print(f"{'figure':<58} {'value':>10} {'unit':<10} {'target':<18} {'':<7}")
+    for f in figs:
+        print(f.line())
+
+
+def figures_json(figs: list[Figure]) -> list[dict]:
+    return [asdict(f) for f in figs]
+
+
+def write_json(path: str | Path, figs: list[Figure], extra: dict | None = None) -> None:
+    out = {"date": _dt.datetime.now().isoformat(timespec="seconds"), "tree": git_state(),
+           "cpus": os.cpu_count(), "figures": figures_json(figs)}
+    if extra:
+        out.update(extra)
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(out, indent=1, default=float))
+
+
+# ------------------------------------------------------------------------------ processes
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def free_tcp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Child:
+    """A child process (own session) whose stdout+stderr go to a log file."""
+
+    def __init__(self, args: list[str], log_path: Path, env: dict | None = None):
+        self.args = args
+        self.log_path = Path(log_path)
+        self._fh = open(self.log_path, "wb")
+        e = dict(os.environ)
+        e["PYTHONUNBUFFERED"] = "1"
+        if env:
+            e.update(env)
+        self.p = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT, cwd=ROOT,
+                                  env=e, start_new_session=True)
+        self.stopped = False          # SIGSTOPped by us
+
+    @property
+    def pid(self) -> int:
+        return self.p.pid
+
+    def poll(self):
+        return self.p.poll()
+
+    def log(self) -> str:
+        try:
+            self._fh.flush()
+        except ValueError:
+            pass
+        try:
+            return self.log_path.read_text(errors="replace")
+        except FileNotFoundError:
+            return ""
+
+    def wait_log(self, text: str, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in self.log():
+                return True
+            if self.poll() is not None:
+                return text in self.log()
+            time.sleep(0.05)
+        return False
+
+    def sigstop(self) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, signal.SIGSTOP)
+            self.stopped = True
+
+    def sigcont(self) -> None:
+        if self.stopped and self.poll() is None:
+            os.kill(self.pid, signal.SIGCONT)
+        self.stopped = False
+
+    def stop(self, timeout: float = 10.0) -> int | None:
+        """SIGCONT if we stopped it, SIGTERM, then SIGKILL; always closes the log."""
+        try:
+            if self.p.poll() is None:
+                self.sigcont()
+                self.p.terminate()
+                try:
+                    self.p.wait(timeout=timeout)
+                except subprocess.TimeoutExpired:
+                    self.p.kill()
+                    self.p.wait(timeout=timeout)
+            return self.p.returncode
+        finally:
+            self._fh.close()
+
+
+@contextmanager
+def children() -> Iterator[list[Child]]:
+    """Collect Child processes; on exit stop every one, last started first."""
+    procs: list[Child] = []
+    try:
+        yield procs
+    finally:
+        for c in reversed(procs):
+            try:
+                c.stop()
+            except Exception as exc:   # keep stopping the others
+                print(f"# could not stop {c.args[:4]}: {exc!r}", file=sys.stderr)
+
+
+def proc_cpu_s(pid: int) -> float | None:
+    """utime + stime of a process (all threads), seconds; None if it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK    # fields 14, 15 of stat(5)
+
+
+def tcp_queues(port: int) -> dict:
+    """Sum of tx_queue / rx_queue bytes of the IPv4/6 loopback TCP sockets with local port
+    ``port`` (the server side) and with remote port ``port`` (the clients)."""
+    out = {"server_tx": 0, "server_rx": 0, "client_tx": 0, "client_rx": 0, "conns": 0}
+    for path in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(path).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for ln in lines:
+            f = ln.split()
+            if len(f) < 5 or f[3] != "01":          # ESTABLISHED only
+                continue
+            lport = int(f[1].rsplit(":", 1)[1], 16)
+            rport = int(f[2].rsplit(":", 1)[1], 16)
+            tx, rx = (int(v, 16) for v in f[4].split(":"))
+            if lport == port:
+                out["server_tx"] += tx
+                out["server_rx"] += rx
+                out["conns"] += 1
+            elif rport == port:
+                out["client_tx"] += tx
+                out["client_rx"] += rx
+    return out
+
+
+class Sampler(threading.Thread):
+    """Samples (monotonic time, CPU seconds of each pid, tcp queues of a port) periodically."""
+
+    def __init__(self, interval: float = 0.25, tcp_port: int | None = None):
+        super().__init__(daemon=True, name="bench-sampler")
+        self.interval = interval
+        self.tcp_port = tcp_port
+        self.pids: dict[str, int] = {}
+        self.rows: list[tuple[float, dict, dict | None]] = []
+        self._halt = threading.Event()
+
+    def watch(self, name: str, pid: int) -> None:
+        self.pids[name] = pid
+
+    def sample(self) -> tuple[float, dict, dict | None]:
+        t = time.monotonic()
+        cpu = {n: proc_cpu_s(p) for n, p in list(self.pids.items())}
+        q = tcp_queues(self.tcp_port) if self.tcp_port else None
+        row = (t, cpu, q)
+        self.rows.append(row)
+        return row
+
+    def run(self) -> None:
+        while not self._halt.wait(self.interval):
+            self.sample()
+
+    def halt(self) -> None:
+        self._halt.set()
+        self.join(timeout=5)
+
+    def cpu_percent(self, name: str, t0: float, t1: float) -> float:
+        """CPU % of one core used by ``name`` between the samples nearest t0 and t1."""
+        rows = [(t, c.get(name)) for t, c, _ in self.rows if c.get(name) is not None]
+        if len(rows) < 2:
+            return float("nan")
+        a = min(rows, key=lambda r: abs(r[0] - t0))
+        b = min(rows, key=lambda r: abs(r[0] - t1))
+        if b[0] <= a[0]:
+            return float("nan")
+        return 100.0 * (b[1] - a[1]) / (b[0] - a[0])
+
+    def max_queue(self, key: str, t0: float = -1e18, t1: float = 1e18) -> int:
+        vals = [q[key] for t, _, q in self.rows if q is not None and t0 <= t <= t1]
+        return max(vals) if vals else 0
+
+
+def py(*args: str) -> list[str]:
+    return [sys.executable, *args]

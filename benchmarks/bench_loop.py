@@ -1,0 +1,255 @@
+"""Closed loop over loopback UDP: simulator in real time + ``ftc-service`` in real time.
+
+    .venv/bin/python -m benchmarks.bench_loop [--quick] [--rates 100 400 1000] [--seconds 60]
+                                              [--repeat 1] [--rt-priority N]
+
+For each rate: ``ftc-service`` is started as its own process (``python -m ftc_service``, a config
+with ``service.rate_hz`` set so it designs before the first sample, Zenoh on a free port, no
+subscriber), then the simulator (``python -m benchmarks._simtap``: the packaged ``ftc-sim``
+with a latency tap, see that file) in real time for ``--seconds`` of simulated time.
+
+Measured, over the samples after ``--warmup`` seconds:
+
+* **latency** telemetry-sent -> command-received, on the simulator's side: from the moment the
+  sample's datagram was handed to the kernel to the moment the simulator's event loop read the
+  HIL_ACTUATOR_CONTROLS stamped with that sample (p50 / p99 / max). It therefore also contains
+  the simulator's own delay in reading the answer when it is busy integrating the next period.
+* **missed ticks**, counted two ways: by the vehicle (a sample whose command came more than one
+  telemetry period after the sample left, or never), and by the service itself (its ``missed``
+  counter, from its exit summary line; the same counter its status ``loop.missed`` carries).
+* **service CPU %** of one core: utime + stime of the service process (all its threads: loop,
+  Zenoh, logging) from /proc/<pid>/stat over the measured window; the simulator's too.
+
+Target (issue 5): 1 kHz with 0 missed ticks and p99 <= 1 ms.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import (Child, Figure, Sampler, children, free_tcp_port,  # noqa: E402
+                                free_udp_port, header, load1, median, pct, print_figures, py,
+                                spread)
+
+import numpy as np  # noqa: E402
+
+BENCH = "loop"
+SUMMARY_RE = re.compile(r"stopped: (\d+) ticks, vehicle time ([\d.]+) s, tick p99 ([\d.None]+) us, "
+                        r"missed (\d+), predicted (\d+)")
+
+
+def _set_fifo(pid: int, prio: int) -> str:
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(prio))
+        return f"SCHED_FIFO {prio}"
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO not applied ({exc})"
+
+
+def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
+                    subscriber: str | None = None, sleep_s: float = 5.0,
+                    rt_priority: int | None = None, status_hz: float | None = None,
+                    keep_dir: str | None = None) -> dict:
+    """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
+    or "sigstop" (a live subscriber SIGSTOPped once it has received its first status)."""
+    tmp_ctx = tempfile.TemporaryDirectory(prefix="ftc-bench-")
+    tmp = Path(keep_dir) if keep_dir else Path(tmp_ctx.name)
+    tmp.mkdir(parents=True, exist_ok=True)
+    udp, zport = free_udp_port(), free_tcp_port()
+    cfg = tmp / "bench.toml"
+    lines = ["[service]", f"rate_hz = {float(rate)!r}"]
+    if status_hz:
+        lines.append(f"status_hz = {float(status_hz)!r}")
+    cfg.write_text("\n".join(lines) + "\n")
+    tap = tmp / "tap.json"
+    out: dict = {"rate_hz": rate, "seconds": seconds, "subscriber": subscriber or "none",
+                 "load_start": load1(), "status_hz": status_hz or 10.0}
+    sampler = Sampler(interval=0.25, tcp_port=zport)
+    try:
+        with children() as procs:
+            svc = Child(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+                           f"udpin:127.0.0.1:{udp}", "--vehicle", "bench", "--zenoh-listen",
+                           f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"), tmp / "service.log")
+            procs.append(svc)
+            if not svc.wait_log("design ready", 180):
+                raise RuntimeError(f"service did not become ready:\n{svc.log()[-2000:]}")
+            if rt_priority is not None:
+                out["service_sched"] = _set_fifo(svc.pid, rt_priority)
+            sampler.watch("service", svc.pid)
+            sub = None
+            if subscriber:
+                mode = "sleep" if subscriber == "sleep" else "live"
+                sub = Child(py("-m", "benchmarks._subscriber", "--connect",
+                               f"tcp/127.0.0.1:{zport}", "--mode", mode, "--sleep-s",
+                               str(sleep_s)), tmp / "subscriber.log")
+                procs.append(sub)
+                if not sub.wait_log("ready", 60):
+                    raise RuntimeError(f"subscriber not ready:\n{sub.log()[-2000:]}")
+                sampler.watch("subscriber", sub.pid)
+            sim_args = ["-m", "benchmarks._simtap", "--tap-out", str(tap), "--mavlink",
+                        f"udpout:127.0.0.1:{udp}", "--rate", f"{rate:g}", "--duration",
+                        f"{seconds:g}", "--log-level", "WARNING"]
+            if rt_priority is not None:
+                sim_args += ["--rt-priority", str(rt_priority)]
+            sampler.start()
+            sim = Child(py(*sim_args), tmp / "sim.log")
+            procs.append(sim)
+            sampler.watch("sim", sim.pid)
+            if sub is not None:
+                if not sub.wait_log("first ", 30):
+                    raise RuntimeError(f"subscriber got no sample:\n{sub.log()[-2000:]}")
+                out["subscriber_first_t"] = time.monotonic()
+                if subscriber == "sigstop":
+                    sub.sigstop()
+            deadline = time.monotonic() + 2 * seconds + 120
+            while sim.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.1)
+            if sim.poll() is None:
+                raise RuntimeError(f"simulator did not finish:\n{sim.log()[-2000:]}")
+            sampler.sample()
+            t_sim_end = time.monotonic()
+            if sim.poll() != 0:
+                raise RuntimeError(f"simulator failed ({sim.poll()}):\n{sim.log()[-2000:]}")
+            out["load_end"] = load1()
+            svc.stop()
+            if sub is not None:
+                sub.stop()
+            m = SUMMARY_RE.search(svc.log())
+            if m:
+                out["svc_ticks"], out["svc_missed"] = int(m.group(1)), int(m.group(4))
+                out["svc_tick_p99_us"] = float(m.group(3)) if m.group(3) != "None" else None
+                out["svc_predicted"] = int(m.group(5))
+            else:
+                out["svc_missed"] = None
+                out["svc_log_tail"] = svc.log()[-1500:]
+            if sub is not None:
+                mm = re.search(r"counts status=(\d+) alert=(\d+) bytes=(\d+)", sub.log())
+                out["sub_status"] = int(mm.group(1)) if mm else None
+                out["sub_bytes"] = int(mm.group(3)) if mm else None
+    finally:
+        sampler.halt()
+    data = json.loads(tap.read_text())
+    send = np.asarray(data["send_t"], float)
+    recv = np.asarray([np.nan if v is None else v for v in data["recv_t"]], float)
+    T = 1.0 / rate
+    t_first = send[0]
+    win = (send >= t_first + warmup) & (send <= send[-1] - max(0.1, 5 * T))
+    lat = (recv - send)[win]
+    late = ~np.isfinite(lat) | (lat > T)
+    s = data["summary"]
+    t0w, t1w = t_first + warmup, send[-1]
+    out.update({
+        "samples": int(win.sum()),
+        "lat_p50_ms": pct(lat, 50) * 1e3, "lat_p99_ms": pct(lat, 99) * 1e3,
+        "lat_max_ms": float(np.nanmax(lat)) * 1e3 if np.isfinite(lat).any() else float("nan"),
+        "veh_missed": int(late.sum()), "veh_unanswered": int((~np.isfinite(lat)).sum()),
+        "svc_cpu_pct": sampler.cpu_percent("service", t0w, t1w),
+        "sim_cpu_pct": sampler.cpu_percent("sim", t0w, t1w),
+        "sim_overruns": s.get("overruns"), "sim_slips": s.get("slips"),
+        "sim_late_p99_ms": s.get("lateness_p99_ms"),
+        "zenoh_server_txq_max": sampler.max_queue("server_tx"),
+        "zenoh_client_rxq_max": sampler.max_queue("client_rx"),
+    })
+    if subscriber:
+        out["sub_cpu_pct"] = sampler.cpu_percent("subscriber", t0w, t1w)
+    # CPU the service spent per tick it flew: its demand at this rate is rate * this
+    svc_rows = [(t, c["service"]) for t, c, _ in sampler.rows if c.get("service") is not None]
+    if len(svc_rows) >= 2 and out.get("svc_ticks"):
+        out["svc_cpu_us_per_tick"] = 1e6 * (svc_rows[-1][1] - svc_rows[0][1]) / out["svc_ticks"]
+    else:
+        out["svc_cpu_us_per_tick"] = float("nan")
+    out["t_sim_end"] = t_sim_end
+    tmp_ctx.cleanup()
+    return out
+
+
+ROW_HEAD = (f"{'rate':>6} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} {'lat_p99_ms':>10} "
+            f"{'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} {'svc_cpu_%':>9} "
+            f"{'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11}  load")
+
+
+def row(r: dict) -> str:
+    return (f"{r['rate_hz']:6g} {r['subscriber']:>10} {r['samples']:8d} {r['lat_p50_ms']:10.3f} "
+            f"{r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} {r['veh_missed']:10d} "
+            f"{str(r.get('svc_missed')):>10} {r['svc_cpu_pct']:9.1f} {r['sim_cpu_pct']:9.1f} "
+            f"{str(r['sim_overruns']):>7} {r['svc_cpu_us_per_tick']:11.0f}  {r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
+
+
+def run(args) -> list[Figure]:
+    header("closed loop over loopback UDP: simulator real time + ftc-service real time")
+    seconds = args.seconds if args.seconds else (10.0 if args.quick else 60.0)
+    repeat = args.repeat or 1
+    print(f"# {seconds:g} s simulated per run, first {args.warmup:g} s discarded, {repeat} run(s) "
+          f"per rate; latency = sample datagram sent -> its HIL_ACTUATOR_CONTROLS read, on the "
+          f"simulator's clock" + (f"; both processes SCHED_FIFO {args.rt_priority}"
+                                  if args.rt_priority is not None else ""))
+    print(ROW_HEAD)
+    figs: list[Figure] = []
+    for rate in args.rates:
+        runs = []
+        for _ in range(repeat):
+            r = run_closed_loop(rate, seconds, warmup=args.warmup, rt_priority=args.rt_priority)
+            runs.append(r)
+            print(row(r), flush=True)
+        tag = f"{rate:g} Hz" + (f", FIFO {args.rt_priority}" if args.rt_priority is not None
+                                else "")
+        p50 = median([r["lat_p50_ms"] for r in runs])
+        p99 = median([r["lat_p99_ms"] for r in runs])
+        vm = median([r["veh_missed"] for r in runs])
+        sm = median([r["svc_missed"] for r in runs if r.get("svc_missed") is not None])
+        n = median([r["samples"] for r in runs])
+        cpu = median([r["svc_cpu_pct"] for r in runs])
+        load = median([r["load_start"] for r in runs])
+        is_target = abs(rate - 1000.0) < 1e-9
+        figs += [
+            Figure(BENCH, f"closed loop {tag}: latency p50", round(p50, 3), "ms", load=load),
+            Figure(BENCH, f"closed loop {tag}: latency p99", round(p99, 3), "ms",
+                   "<= 1 ms" if is_target else "", bool(p99 <= 1.0) if is_target else None,
+                   load=load),
+            Figure(BENCH, f"closed loop {tag}: missed ticks (vehicle side)", int(vm), "ticks",
+                   "0" if is_target else "", bool(vm == 0) if is_target else None, load=load,
+                   note=f"of {int(n)} samples ({100 * vm / max(n, 1):.2f} %)"),
+            Figure(BENCH, f"closed loop {tag}: missed ticks (service counter)",
+                   int(sm) if np.isfinite(sm) else float("nan"), "ticks",
+                   "0" if is_target else "", bool(sm == 0) if is_target else None, load=load),
+            Figure(BENCH, f"closed loop {tag}: service CPU", round(cpu, 1), "% core",
+                   load=load, note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "
+                                   f"service {median([r['svc_cpu_us_per_tick'] for r in runs]):.0f}"
+                                   f" us CPU per tick flown"),
+        ]
+    return figs
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="10 s per rate instead of 60 s")
+    ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 400.0, 1000.0])
+    ap.add_argument("--seconds", type=float, default=0.0,
+                    help="simulated seconds per run (default 60, quick 10)")
+    ap.add_argument("--warmup", type=float, default=1.0, help="seconds discarded at the start")
+    ap.add_argument("--repeat", type=int, default=0, help="runs per rate (default 1)")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="SCHED_FIFO priority N for the simulator (its --rt-priority) and the "
+                         "service's main thread (root); off by default")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    figs = run(args)
+    print()
+    print_figures(figs)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
