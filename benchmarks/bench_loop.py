@@ -37,8 +37,8 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks._common import (Child, Figure, Sampler, children, free_tcp_port,  # noqa: E402
-                                free_udp_port, header, load1, median, pct, print_figures, py,
-                                spread)
+                                free_udp_port, header, load1, median, pct, print_figures,
+                                proc_cpu_s, py)
 
 import numpy as np  # noqa: E402
 
@@ -58,7 +58,7 @@ def _set_fifo(pid: int, prio: int) -> str:
 def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                     subscriber: str | None = None, sleep_s: float = 5.0,
                     rt_priority: int | None = None, status_hz: float | None = None,
-                    keep_dir: str | None = None) -> dict:
+                    idle_s: float = 3.0, keep_dir: str | None = None) -> dict:
     """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
     or "sigstop" (a live subscriber SIGSTOPped once it has received its first status)."""
     tmp_ctx = tempfile.TemporaryDirectory(prefix="ftc-bench-")
@@ -95,6 +95,12 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                 if not sub.wait_log("ready", 60):
                     raise RuntimeError(f"subscriber not ready:\n{sub.log()[-2000:]}")
                 sampler.watch("subscriber", sub.pid)
+            # the service's CPU with no telemetry (Zenoh runtime, watchdog, heartbeat timers)
+            c0, t0 = proc_cpu_s(svc.pid), time.monotonic()
+            time.sleep(idle_s)
+            c1, t1 = proc_cpu_s(svc.pid), time.monotonic()
+            out["svc_idle_cpu_pct"] = 100.0 * (c1 - c0) / (t1 - t0) if c0 is not None and \
+                c1 is not None else float("nan")
             sim_args = ["-m", "benchmarks._simtap", "--tap-out", str(tap), "--mavlink",
                         f"udpout:127.0.0.1:{udp}", "--rate", f"{rate:g}", "--duration",
                         f"{seconds:g}", "--log-level", "WARNING"]
@@ -122,7 +128,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             out["load_end"] = load1()
             svc.stop()
             if sub is not None:
-                sub.stop()
+                sub.stop(timeout=3.0)
             m = SUMMARY_RE.search(svc.log())
             if m:
                 out["svc_ticks"], out["svc_missed"] = int(m.group(1)), int(m.group(4))
@@ -223,6 +229,7 @@ def run(args) -> list[Figure]:
                    "0" if is_target else "", bool(sm == 0) if is_target else None, load=load),
             Figure(BENCH, f"closed loop {tag}: service CPU", round(cpu, 1), "% core",
                    load=load, note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "
+                                   f"service idle {median([r['svc_idle_cpu_pct'] for r in runs]):.1f} %; "
                                    f"service {median([r['svc_cpu_us_per_tick'] for r in runs]):.0f}"
                                    f" us CPU per tick flown"),
         ]

@@ -7,8 +7,8 @@
   ``Core(design, 1).step`` replaying a closed-loop no-fault flight flown with that design.
 * **Vehicles per process** -- ``Core(design, B).step`` with B = 1, 10, 50 rows at 100 Hz, one
   row per vehicle, replaying B closed-loop flights (``run_batch`` with B rows): all rows
-  fault-free, and half of the rows with an abrupt aileron fault at 2 s (the fault-path stages
-  then run every tick). Target (issue 5): p99 <= 2 ms at 50 vehicles.
+  fault-free, and every other row (row 0 included) with an abrupt aileron fault at 2 s (the
+  fault-path stages then run every tick). Target (issue 5): p99 <= 2 ms at 50 vehicles.
 
   The service process today serves ONE vehicle (``Service`` builds ``Core(d, batch=1)``; one
   MAVLink link, one Zenoh key prefix). This figure is of the batch core a multi-vehicle service
@@ -104,7 +104,7 @@ def run(args) -> list[Figure]:
         for half in (False, True):
             ys = flights(d, B, seconds, half)
             m = measure(d, ys, repeat)
-            label = f"{B} vehicles" + (", half with a fault" if half else ", no fault")
+            label = f"{B} vehicles" + (", every other one faulted" if half else ", no fault")
             print(line(label, m), flush=True)
             w99, c99 = median(m["w99"]), median(m["c99"])
             c50 = median(m["c50"])
@@ -112,7 +112,8 @@ def run(args) -> list[Figure]:
                 b1 = c50
             is_t = B == 50
             figs.append(Figure(
-                BENCH, f"batch core tick, {B} vehicles{', half faulted' if half else ''}: p99",
+                BENCH, f"batch core tick, {B} vehicles"
+                       f"{', every other one faulted' if half else ', no fault'}: p99",
                 round(w99), "us", "<= 2000 us" if is_t else "",
                 bool(w99 <= TARGET_US) if is_t else None,
                 note=f"p50 {median(m['w50']):.0f} us; CPU p99 {c99:.0f} us; "
