@@ -130,10 +130,64 @@ class MavlinkConfig:
     vehicle_component: int = 1
     service_component: int = 191
     heartbeat_hz: float = 1.0
+    # MAVLink 2 signing (package ftc_mavlink): off while signing_key_file is "".
+    signing_key_file: str = ""              # 32-byte secret: 64 hex chars or 32 raw bytes, 0600
+    signing_link_id: int = 0                # link id in our outgoing signatures, 0..255
+    accept_unsigned_heartbeat: bool = False  # with signing on: take an unsigned HEARTBEAT
+    signing_timestamp_file: str = ""        # persist signing timestamps here ("" = do not)
 
     def validate(self, key: str) -> None:
         _check(1 <= self.system_id <= 255, f"{key}.system_id", "must be in 1..255")
+        _check(1 <= self.vehicle_component <= 255, f"{key}.vehicle_component",
+               "must be in 1..255")
+        _check(1 <= self.service_component <= 255, f"{key}.service_component",
+               "must be in 1..255")
         _check(self.heartbeat_hz > 0, f"{key}.heartbeat_hz", "must be > 0")
+        _check(0 <= self.signing_link_id <= 255, f"{key}.signing_link_id", "must be in 0..255")
+        _check(not self.signing_timestamp_file or bool(self.signing_key_file),
+               f"{key}.signing_timestamp_file", "needs mavlink.signing_key_file (signing on)")
+        self.signing_key(key)
+
+    def signing_key(self, key: str = "mavlink") -> bytes | None:
+        """The signing secret read from ``signing_key_file`` (None when signing is off).
+
+        The file holds 32 bytes, raw or as 64 hex digits (surrounding whitespace ignored); it
+        must be a regular file that neither group nor others may access (chmod 600). A relative
+        path is taken from the working directory. ConfigError names the key otherwise.
+        """
+        path = self.signing_key_file
+        if not path:
+            return None
+        k = f"{key}.signing_key_file"
+        import os
+        import stat as st_
+        try:
+            info = os.stat(path)
+        except OSError as exc:
+            raise ConfigError(f"config key {k}: cannot read {path!r}: "
+                              f"{exc.strerror or exc}") from None
+        _check(st_.S_ISREG(info.st_mode), k, f"{path!r} is not a regular file")
+        mode = st_.S_IMODE(info.st_mode)
+        _check(not mode & 0o077, k, f"{path!r} is accessible by group/others (mode "
+               f"{mode:04o}); a signing key must be private: chmod 600 {path}")
+        try:
+            with open(path, "rb") as fh:
+                data = fh.read(200)
+        except OSError as exc:
+            raise ConfigError(f"config key {k}: cannot read {path!r}: "
+                              f"{exc.strerror or exc}") from None
+        if len(data) == 32:
+            secret = data
+        else:
+            txt = data.strip()
+            try:
+                secret = bytes.fromhex(txt.decode("ascii")) if len(txt) == 64 else b""
+            except (UnicodeDecodeError, ValueError):
+                secret = b""
+            _check(len(secret) == 32, k, f"{path!r} must hold a 32-byte secret: 64 hex "
+                   f"digits or 32 raw bytes (got {len(data)} bytes)")
+        _check(any(secret), k, f"{path!r}: an all-zero key is not a secret")
+        return secret
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,11 @@
 """MAVLink endpoint of the service: an asyncio ``DatagramProtocol`` over UDP.
 
-pymavlink's ``MAVLink`` object is used as a sans-IO codec: bytes are parsed in
-``datagram_received`` (one parser per peer address, so interleaved streams never corrupt each
-other) and packed messages are handed to the transport. There is no blocking ``recv_match``.
+The MAVLink conventions shared with the simulator -- dialect, sans-IO codec with robust
+per-datagram decoding and drop reasons, URL forms, MAVLink 2 signing -- are in
+:mod:`ftc_mavlink`. Bytes are decoded one datagram at a time in ``datagram_received`` by one
+:class:`ftc_mavlink.Codec` for every peer (one parser state and one signing state: a replay from
+another address is still a replay), and packed messages are handed to the transport. There is
+no blocking ``recv_match``.
 
 Telemetry arrives as two messages per sample (INTERFACES.md): ATTITUDE (``time_boot_ms``; roll,
 rollspeed, yaw, yawspeed) and AOA_SSA (``time_usec``; SSA in degrees). :class:`Pairer` joins them
@@ -10,26 +13,28 @@ by timestamp into one :class:`Sample` ``y = [beta, p, r, phi, psi_unwrapped]``. 
 missing or late the sample is still emitted (the other half's entries are NaN and flagged), so the
 loop can fill them from the core's prediction instead of stalling.
 
-Every rejected packet is counted by reason (:attr:`MavlinkLink.counters`) and logged through a
-rate-limited logger, so a hostile or broken stream cannot flood the log.
+Every rejected part of a datagram is counted by reason (``drop_<reason>`` in
+:attr:`MavlinkLink.counters`) and logged through a rate-limited logger, so a hostile or broken
+stream cannot flood the log. Every datagram is also accounted once: ``datagrams_in`` =
+``datagrams_used`` (something in it was used) + the sum of ``unused_<reason>`` (nothing was; the
+reason of its first rejected part, ``ignored`` for valid messages we do not use).
 """
 from __future__ import annotations
 
-import os
+import asyncio
+import logging
+import math
+import socket
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Callable
 
-os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere in this process
+import numpy as np
 
-import asyncio  # noqa: E402
-import logging  # noqa: E402
-import math  # noqa: E402
-import socket  # noqa: E402
-import time  # noqa: E402
-from collections import Counter, OrderedDict  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
-from typing import Callable  # noqa: E402
-
-import numpy as np  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+from ftc_mavlink import Codec, Endpoint, SigningSettings
+from ftc_mavlink import mavlink as mavlink2
+from ftc_mavlink import parse_url as _parse_url
 
 __all__ = ["LinkURL", "parse_url", "Sample", "Pairer", "MavlinkLink", "RateLimitedLog",
            "open_link", "Y_NAMES", "mavlink2"]
@@ -45,35 +50,24 @@ AOA_IDX = (I_BETA,)                          # entries carried by AOA_SSA
 MAX_RATE_RAD_S = 100.0
 MAX_SSA_DEG = 180.0
 ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
-MAX_PARSERS = 64                             # distinct peer addresses remembered
+# A vehicle's clock cannot run ahead of ours by more than this plus twice the wall time since
+# its last sample (real time: 1x; lockstep advances one period per answer): a half stamped
+# further ahead is dropped as ``time_jump`` (it would make every genuine sample after it stale).
+MAX_TIME_JUMP_S = 1.0
+# codec reasons -> the service's counter names (framing errors are all "bad_data")
+_CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
+                  "unknown_msgid": "unknown_msgid", "unsigned": "unsigned",
+                  "bad_signature": "bad_signature", "replayed": "replayed",
+                  "stale_timestamp": "stale_timestamp"}
 
 
 # ------------------------------------------------------------------------------------- URLs
-@dataclass(frozen=True)
-class LinkURL:
-    mode: str        # "udpin" (bind, reply to the sender) or "udpout" (send to host:port)
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.mode}:{self.host}:{self.port}"
+LinkURL = Endpoint     # mode "udpin" (bind, reply to the sender) or "udpout"; host; port
 
 
 def parse_url(url: str) -> LinkURL:
     """Parse ``udpin:HOST:PORT`` / ``udpout:HOST:PORT`` (pymavlink URL forms); ValueError if bad."""
-    if not isinstance(url, str):
-        raise ValueError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-    mode, sep, rest = url.partition(":")
-    host, sep2, port_txt = rest.rpartition(":")
-    if mode not in ("udpin", "udpout") or not sep or not sep2 or not host:
-        raise ValueError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
-    try:
-        port = int(port_txt)
-    except ValueError:
-        raise ValueError(f"port {port_txt!r} in {url!r} is not a number") from None
-    if not 0 < port < 65536 and not (mode == "udpin" and port == 0):
-        raise ValueError(f"port {port} in {url!r} is out of range 1..65535")
-    return LinkURL(mode, host.strip("[]"), port)
+    return _parse_url(url)
 
 
 # ------------------------------------------------------------------------------ rate-limited log
@@ -87,11 +81,15 @@ class RateLimitedLog:
         self.interval_s = interval_s
         self.clock = clock
         self.counts: Counter[str] = Counter()
+        self.total = 0                      # all events, every reason
+        self.last_reason: str | None = None
         self._last: dict[str, float] = {}
         self._suppressed: Counter[str] = Counter()
 
     def __call__(self, reason: str, detail: str = "", level: int = logging.WARNING) -> None:
         self.counts[reason] += 1
+        self.total += 1
+        self.last_reason = reason
         now = self.clock()
         last = self._last.get(reason)
         if last is not None and now - last < self.interval_s:
@@ -162,6 +160,7 @@ class Pairer:
         self.timeout_s = timeout_s
         self.pending: _Pending | None = None
         self.last_emitted_us: int | None = None
+        self._last_emit_wall: float = 0.0         # loop clock of the last emission
         self._last_halves: tuple[str, ...] = ()
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
@@ -181,6 +180,7 @@ class Pairer:
         self.pending = None
         self.last_emitted_us = None
         self._psi_prev = None
+        self._last_emit_wall = 0.0
 
     def _cancel_timer(self) -> None:
         if self.pending is not None and self.pending.timer is not None:
@@ -212,6 +212,12 @@ class Pairer:
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
                               f"t={self.last_emitted_us * 1e-6:.6f}s")
             return
+        if self.last_emitted_us is not None:
+            ahead = (time_us - self.last_emitted_us) * 1e-6
+            if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - self._last_emit_wall):
+                self.drop("time_jump", f"{half} t={time_us * 1e-6:.6f}s is {ahead:.3f} s after "
+                                       f"the last sample t={self.last_emitted_us * 1e-6:.6f}s")
+                return
         p = self.pending
         if p is not None:
             dt = time_us - p.time_usec
@@ -268,6 +274,7 @@ class Pairer:
         if not p.have_aoa:
             self.partial["aoa"] += 1
         self.last_emitted_us = t
+        self._last_emit_wall = self._now()
         self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived))
 
@@ -284,12 +291,15 @@ class MavlinkLink(asyncio.DatagramProtocol):
 
     ``on_sample(Sample)`` is called (synchronously, from the event loop) for every accepted
     telemetry sample. ``counters`` counts every drop by reason and the traffic in and out.
+    Signing: ``signing`` (an :class:`ftc_mavlink.SigningSettings`) or, if not given,
+    ``mavlink_cfg`` (an ``ftc_config.MavlinkConfig``, whose signing keys decide); neither = off.
     """
 
     def __init__(self, url: LinkURL, system_id: int, on_sample: Callable[[Sample], None],
                  component_id: int = 191, vehicle_component: int = 1,
                  heartbeat_hz: float = 1.0, log_interval_s: float = 5.0,
-                 on_statustext: Callable[[int, str], None] | None = None):
+                 on_statustext: Callable[[int, str], None] | None = None,
+                 signing: SigningSettings | None = None, mavlink_cfg=None):
         self.url = url
         self.system_id = system_id
         self.component_id = component_id
@@ -297,23 +307,32 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.heartbeat_hz = heartbeat_hz
         self.on_sample = on_sample
         self.on_statustext = on_statustext
-        self.codec = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._parsers: OrderedDict[tuple, mavlink2.MAVLink] = OrderedDict()
+        if signing is None and mavlink_cfg is not None:
+            signing = SigningSettings.from_config(mavlink_cfg)
+        self.codec = Codec(system_id, component_id, signing)
         self.transport: asyncio.DatagramTransport | None = None
         self.peer: tuple | None = (url.host, url.port) if url.mode == "udpout" else None
         self.dropped = RateLimitedLog(log, log_interval_s)
         self.traffic: Counter[str] = Counter()
+        self.unused: Counter[str] = Counter()        # datagrams of which nothing was used
         self.loop: asyncio.AbstractEventLoop | None = None
         self.pairer = Pairer(self._emit, self.dropped)
         self.last_heartbeat: float | None = None     # loop time of the vehicle's last HEARTBEAT
         self._hb_task: asyncio.Task | None = None
+        if signing is not None:
+            log.info("MAVLink signing on (key %s, link id %d, unsigned HEARTBEAT %s, "
+                     "timestamps %s)", signing.key_id, signing.link_id,
+                     "accepted" if signing.accept_unsigned_heartbeat else "refused",
+                     signing.timestamp_file or "not kept across restarts")
 
     # -------------------------------------------------------------- counters
     @property
     def counters(self) -> dict[str, int]:
         out = {f"drop_{k}": v for k, v in self.dropped.counts.items()}
         out.update(self.traffic)
+        out.update({f"unused_{k}": v for k, v in self.unused.items()})
         out.update({f"partial_no_{k}": v for k, v in self.pairer.partial.items()})
+        out.update({f"signing_{k}": v for k, v in self.codec.counters.items()})
         return out
 
     # -------------------------------------------------------------- protocol
@@ -338,96 +357,90 @@ class MavlinkLink(asyncio.DatagramProtocol):
             self._hb_task.cancel()
         if self.transport is not None:
             self.transport.close()
-
-    def _parser(self, addr: tuple) -> mavlink2.MAVLink:
-        p = self._parsers.get(addr)
-        if p is None:
-            p = mavlink2.MAVLink(None, srcSystem=self.system_id, srcComponent=self.component_id)
-            p.robust_parsing = True
-            self._parsers[addr] = p
-            if len(self._parsers) > MAX_PARSERS:
-                self._parsers.popitem(last=False)
-        else:
-            self._parsers.move_to_end(addr)
-        return p
+        self.codec.close()
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.traffic["datagrams_in"] += 1
-        parser = self._parser(addr)
-        try:
-            msgs = parser.parse_buffer(data)
-        except Exception as exc:  # pymavlink raises on some malformed frames even when robust
-            self._parsers.pop(addr, None)
-            self.dropped("bad_frame", f"from {addr}: {exc}")
-            return
-        if parser.buf_len() > 0:
-            # UDP keeps MAVLink frames whole: a partial frame at the end of a datagram is a
-            # truncated packet, never the start of one continued in the next datagram.
-            self.dropped("truncated", f"{parser.buf_len()} bytes from {addr}")
-            parser.buf = bytearray()
-            parser.buf_index = 0
-            parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        for m in msgs or ():
+        msgs, bad = self.codec.decode_datagram(data)
+        first: str | None = None
+        for why in bad:
+            name = _CODEC_REASONS.get(why, "bad_data")
+            self.dropped(name, f"{why}: {len(data)} bytes from {addr}")
+            first = first or name
+        used = False
+        for m in msgs:
+            before = self.dropped.total
             try:
-                self._handle(m, addr)
+                why = self._handle(m, addr)
             except Exception as exc:  # a bad field must never kill the endpoint
                 self.dropped("bad_message", f"{m.get_type()} from {addr}: {exc!r}")
+                why = "bad_message"
+            if self.dropped.total != before:       # rejected further down (e.g. the pairer)
+                why = self.dropped.last_reason or why or "dropped"
+            if why is None:
+                used = True
+            elif first is None:
+                first = why
+        if used:
+            self.traffic["datagrams_used"] += 1
+        else:
+            self.unused[first or "empty"] += 1
 
-    def _handle(self, m, addr: tuple) -> None:
+    def _handle(self, m, addr: tuple) -> str | None:
+        """Act on one decoded message; None if it was used, else why not (a drop reason, or
+        "ignored" / "own_heartbeat" for valid messages we have no use for)."""
         mtype = m.get_type()
-        if mtype == "BAD_DATA":
-            self.dropped("bad_data", f"from {addr}: {getattr(m, 'reason', '')}")
-            return
         self.traffic["msgs_in"] += 1
         if m.get_srcSystem() != self.system_id:
             self.dropped("foreign_system", f"{mtype} from system {m.get_srcSystem()} at {addr}")
-            return
+            return "foreign_system"
         comp = m.get_srcComponent()
         if mtype == "ATTITUDE" or mtype == "AOA_SSA":
             if comp != self.vehicle_component:
                 self.dropped("foreign_component", f"{mtype} from component {comp} at {addr}")
-                return
+                return "foreign_component"
             if mtype == "ATTITUDE":
                 vals = (m.roll, m.rollspeed, m.yawspeed, m.yaw)
                 if not all(math.isfinite(v) for v in vals):
                     self.dropped("non_finite", f"ATTITUDE {vals}")
-                    return
+                    return "non_finite"
                 if (abs(m.roll) > math.pi + ANGLE_SLACK or abs(m.yaw) > math.pi + ANGLE_SLACK
                         or abs(m.rollspeed) > MAX_RATE_RAD_S or abs(m.yawspeed) > MAX_RATE_RAD_S):
                     self.dropped("out_of_range", f"ATTITUDE {vals}")
-                    return
-                self._accept_peer(addr)
+                    return "out_of_range"
+                self._accept_peer(m, addr)
                 self.pairer.add_attitude(m.time_boot_ms, m.roll, m.rollspeed, m.yawspeed, m.yaw)
             else:
                 if not math.isfinite(m.SSA):
                     self.dropped("non_finite", f"AOA_SSA SSA={m.SSA}")
-                    return
+                    return "non_finite"
                 if abs(m.SSA) > MAX_SSA_DEG:
                     self.dropped("out_of_range", f"AOA_SSA SSA={m.SSA}")
-                    return
-                self._accept_peer(addr)
+                    return "out_of_range"
+                self._accept_peer(m, addr)
                 self.pairer.add_aoa(m.time_usec, math.radians(m.SSA))
-            return
+            return None
         if mtype == "HEARTBEAT":
             if comp == self.component_id:
                 self.traffic["own_heartbeat"] += 1
-                return
+                return "own_heartbeat"
             self.last_heartbeat = self.loop.time() if self.loop else time.monotonic()
             self.traffic["heartbeat_in"] += 1
             if self.peer is None:
-                self._accept_peer(addr)
-            return
+                self._accept_peer(m, addr)
+            return None
         if mtype == "STATUSTEXT":
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
             text = text.rstrip("\x00")
             log.info("vehicle STATUSTEXT [%d] %s", m.severity, text)
             if self.on_statustext is not None:
                 self.on_statustext(m.severity, text)
-            return
+            return None
         self.traffic[f"other_{mtype}"] += 1
+        return "ignored"
 
-    def _accept_peer(self, addr: tuple) -> None:
-        if self.url.mode == "udpin":
+    def _accept_peer(self, m, addr: tuple) -> None:
+        if self.url.mode == "udpin" and self.codec.trusted(m):
             if self.peer != addr:
                 if self.peer is not None:
                     log.info("MAVLink peer moved from %s to %s", self.peer, addr)
@@ -444,7 +457,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         if self.transport is None or self.peer is None:
             return False
         try:
-            buf = msg.pack(self.codec)
+            buf = self.codec.encode(msg)
             if self.url.mode == "udpout":
                 self.transport.sendto(buf)
             else:
@@ -460,18 +473,18 @@ class MavlinkLink(asyncio.DatagramProtocol):
         controls = [0.0] * 16
         controls[0] = aileron_norm
         controls[2] = rudder_norm
-        msg = self.codec.hil_actuator_controls_encode(int(time_usec), controls, 0,
-                                                      1 if lockstep else 0)
+        msg = mavlink2.MAVLink_hil_actuator_controls_message(int(time_usec), controls, 0,
+                                                             1 if lockstep else 0)
         return self.send(msg)
 
     def send_statustext(self, severity: int, text: str) -> bool:
         data = text.encode("ascii", "replace")[:50]
-        return self.send(self.codec.statustext_encode(severity, data))
+        return self.send(mavlink2.MAVLink_statustext_message(severity, data))
 
     def send_heartbeat(self) -> bool:
-        return self.send(self.codec.heartbeat_encode(
+        return self.send(mavlink2.MAVLink_heartbeat_message(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
-            mavlink2.MAV_STATE_ACTIVE))
+            mavlink2.MAV_STATE_ACTIVE, 3))
 
     async def _heartbeat(self) -> None:
         period = 1.0 / self.heartbeat_hz
@@ -484,12 +497,16 @@ async def open_link(url: LinkURL, **kwargs) -> MavlinkLink:
     """Create the UDP endpoint for ``url`` and return its protocol (started)."""
     loop = asyncio.get_running_loop()
     proto = MavlinkLink(url, **kwargs)
-    if url.mode == "udpin":
-        transport, _ = await loop.create_datagram_endpoint(lambda: proto,
-                                                           local_addr=(url.host, url.port))
-    else:
-        transport, _ = await loop.create_datagram_endpoint(lambda: proto,
-                                                           remote_addr=(url.host, url.port))
+    try:
+        if url.mode == "udpin":
+            transport, _ = await loop.create_datagram_endpoint(lambda: proto,
+                                                               local_addr=(url.host, url.port))
+        else:
+            transport, _ = await loop.create_datagram_endpoint(lambda: proto,
+                                                               remote_addr=(url.host, url.port))
+    except BaseException:
+        proto.codec.close()
+        raise
     sock = transport.get_extra_info("socket")
     try:  # room for bursts (high telemetry rates, a busy moment of the loop)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)

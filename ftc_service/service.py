@@ -167,12 +167,14 @@ class Service:
                                         on_sample=self._on_sample,
                                         component_id=mc.service_component,
                                         vehicle_component=mc.vehicle_component,
-                                        heartbeat_hz=mc.heartbeat_hz)
+                                        heartbeat_hz=mc.heartbeat_hz, mavlink_cfg=mc)
         except OSError as exc:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
         self.link.pairer.on_repeat = self._on_repeat
         if self.bus is not None and not self.bus.is_open:
+            if getattr(self.bus, "security", False) is None:
+                self.bus.configure(self.cfg.zenoh)      # TLS / access control from [zenoh]
             try:
                 self.bus.open()             # after the UDP endpoint: fail fast on a busy port
             except BaseException:

@@ -140,8 +140,12 @@ def main(argv=None) -> int:
             logging.getLogger("sim_bridge.cli").warning(
                 "--rt-priority %d not applied (%s); running with normal priority",
                 args.rt_priority, exc)
+    from ftc_config import ConfigError
     try:
         summary = run_simulator(cfg, opts, install_signals=True)
+    except ConfigError as exc:                # e.g. the signing timestamp file
+        print(f"ftc-sim: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"ftc-sim: error: --mavlink {opts.mavlink}: {exc}", file=sys.stderr)
         return 1

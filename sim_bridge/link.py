@@ -1,6 +1,6 @@
 """asyncio UDP endpoint for the simulator (a ``DatagramProtocol``; no blocking reads).
 
-URL forms (pymavlink style):
+URL forms (pymavlink style; parsed by :func:`ftc_mavlink.parse_url`, shared with the service):
 
 * ``udpout:HOST:PORT`` -- send to HOST:PORT from an ephemeral local socket; replies are received
   on that same socket (it is not connected, so they may come from any address).
@@ -14,47 +14,15 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
-from dataclasses import dataclass
 from typing import Callable
+
+from ftc_mavlink import Endpoint, parse_url
 
 __all__ = ["Endpoint", "parse_url", "UdpLink"]
 
 log = logging.getLogger("sim_bridge.link")
 
 MAX_WRITE_BUFFER = 1 << 18  # bytes queued in the transport before we drop outgoing packets
-
-
-@dataclass(frozen=True)
-class Endpoint:
-    mode: str   # "udpout" or "udpin"
-    host: str
-    port: int
-
-    def __str__(self) -> str:
-        return f"{self.mode}:{self.host}:{self.port}"
-
-
-def parse_url(url: str) -> Endpoint:
-    """Parse ``udpout:HOST:PORT`` / ``udpin:HOST:PORT``; ValueError with a clear message."""
-    scheme, sep, rest = url.partition(":")
-    if not sep:
-        raise ValueError(f"{url!r}: expected udpout:HOST:PORT or udpin:HOST:PORT")
-    scheme = scheme.lower()
-    if scheme == "udp":
-        scheme = "udpin"
-    if scheme not in ("udpout", "udpin"):
-        raise ValueError(f"{url!r}: scheme must be udpout or udpin (got {scheme!r})")
-    host, sep, port_txt = rest.rpartition(":")
-    if not sep or not host:
-        raise ValueError(f"{url!r}: expected {scheme}:HOST:PORT")
-    host = host.strip("[]")
-    try:
-        port = int(port_txt)
-    except ValueError:
-        raise ValueError(f"{url!r}: port {port_txt!r} is not a number") from None
-    if not (0 < port < 65536) and not (scheme == "udpin" and port == 0):
-        raise ValueError(f"{url!r}: port must be in 1..65535")
-    return Endpoint(scheme, host, port)
 
 
 class UdpLink(asyncio.DatagramProtocol):

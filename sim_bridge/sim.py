@@ -123,7 +123,7 @@ class Simulator:
         self.x = np.array(x0, float) if len(x0) == n else np.zeros(n)
         self.sysid = cfg.mavlink.system_id
         self.compid = cfg.mavlink.vehicle_component
-        self.codec = Codec(self.sysid, self.compid)
+        self.codec = Codec.from_config(cfg.mavlink, self.compid)   # signing per [mavlink]
         self.timeout = float(cfg.sim.command_timeout_s)
         self.failsafe_mode = cfg.sim.failsafe
         self.allow_injection = bool(cfg.sim.allow_fault_injection)
@@ -249,7 +249,8 @@ class Simulator:
             if m.get_srcComponent() == self.compid:
                 self.stats.drop("own_component")
                 continue
-            if self.link.set_peer(addr) and self.opts.lockstep:
+            # with signing on, only a signed message may redirect our telemetry
+            if self.codec.trusted(m) and self.link.set_peer(addr) and self.opts.lockstep:
                 self._send_pending_sample()  # a new peer: give it the pending sample
             self._handle(m, t_recv)
 
@@ -600,6 +601,7 @@ class Simulator:
                 pass
             await asyncio.sleep(0)  # let the last sends go out
             self.link.close()
+            self.codec.close()            # last save of the signing timestamps
             if self.tlog is not None:
                 self.tlog.close()
             if self.truth is not None:

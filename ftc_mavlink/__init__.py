@@ -1,0 +1,23 @@
+"""MAVLink conventions shared by the simulator (``sim_bridge``) and the service (``ftc_service``).
+
+Neither of those packages imports the other; both import this one (and ``ftc_config``):
+
+* :data:`mavlink` -- the pymavlink ``ardupilotmega`` dialect, imported with ``MAVLINK20`` set;
+* :class:`Codec` -- the sans-IO codec: encode with our own sequence numbers, decode one UDP
+  datagram at a time robustly, every rejected part named by a drop reason (:data:`DROP_REASONS`);
+* :func:`parse_url` / :class:`Endpoint` -- the ``udpin:`` / ``udpout:`` URL forms;
+* MAVLink 2 signing (:mod:`ftc_mavlink.signing`): :class:`SigningSettings`,
+  :class:`SignedMAVLink` (pymavlink's ``check_signature`` with verification *before* the stream
+  timestamp moves) and :class:`TimestampStore` (signing timestamps kept across restarts).
+"""
+from __future__ import annotations
+
+from .dialect import mavlink
+from .url import Endpoint, parse_url
+from .signing import (SignedMAVLink, SigningSettings, TimestampStore, SIGNING_REASONS,
+                      mavlink_time_now)
+from .codec import Codec, DROP_REASONS, drop_reason_of_bad_data
+
+__all__ = ["mavlink", "Endpoint", "parse_url", "Codec", "DROP_REASONS",
+           "drop_reason_of_bad_data", "SignedMAVLink", "SigningSettings", "TimestampStore",
+           "SIGNING_REASONS", "mavlink_time_now"]

@@ -1,0 +1,197 @@
+"""The sans-IO MAVLink 2 codec both endpoints use.
+
+pymavlink's ``MAVLink`` object (here :class:`~ftc_mavlink.signing.SignedMAVLink`) only packs
+messages we hand it and parses bytes we hand it; all I/O belongs to the endpoint (asyncio).
+
+Decoding is done one UDP datagram at a time: the parser's buffer is reset before and after
+each datagram, so a truncated frame in one datagram can never swallow the start of the next
+one, and one parser serves every peer (the signing state -- the streams' timestamps -- must be
+one for all source addresses, or a replay from a new address would look like a new stream).
+
+Every rejected part of a datagram is named by a drop reason (:data:`DROP_REASONS`). A datagram
+from which nothing decodes yields exactly **one** reason (its first failure), so an endpoint
+that counts reasons accounts for every datagram it could not use; junk next to good frames
+yields one reason per bad part.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from typing import Callable
+
+from .dialect import mavlink
+from .signing import (RESERVE_10US, SIGNING_REASONS, SignedMAVLink, SigningSettings,
+                      TimestampStore, mavlink_time_now)
+
+__all__ = ["Codec", "DROP_REASONS", "drop_reason_of_bad_data"]
+
+log = logging.getLogger("ftc_mavlink.codec")
+
+DROP_REASONS = ("bad_prefix", "bad_crc", "bad_length", "bad_flags", "malformed",
+                "unknown_msgid", "truncated") + SIGNING_REASONS
+
+
+def drop_reason_of_bad_data(reason: str) -> str:
+    """Short counter name for a pymavlink ``MAVLink_bad_data`` reason string."""
+    r = reason.lower()
+    if r.startswith("signature "):
+        why = r[len("signature "):]
+        return why if why in SIGNING_REASONS else "bad_signature"
+    if "prefix" in r:
+        return "bad_prefix"
+    if "crc" in r:
+        return "bad_crc"
+    if "length" in r or "unpack" in r:
+        return "bad_length"
+    if "incompat" in r:
+        return "bad_flags"
+    if "signature" in r:
+        return "bad_signature"
+    return "malformed"
+
+
+class Codec:
+    """Encode with our own sequence numbers (signed when signing is on); decode whole
+    datagrams robustly.
+
+    ``counters``: ``signed_in`` (frames with a verified signature), ``unsigned_heartbeat_in``
+    (accepted under ``accept_unsigned_heartbeat``), ``timestamp_saves``, ``timestamp_save_errors``.
+    """
+
+    def __init__(self, system_id: int, component_id: int,
+                 signing: SigningSettings | None = None, *,
+                 clock: Callable[[], float] = time.time,
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
+        self.mav = SignedMAVLink(system_id, component_id, signing)
+        self.signing = signing
+        self.clock = clock
+        self.monotonic = monotonic
+        self.counters: Counter[str] = Counter()
+        self.store: TimestampStore | None = None
+        self._reserved = 0                       # own timestamp stored in the file
+        self._next_save = 0.0
+        self._closed = False
+        if signing is not None:
+            s = self.mav.signing
+            s.timestamp = mavlink_time_now(clock)
+            if signing.timestamp_file:
+                self.store = TimestampStore(
+                    signing.timestamp_file, f"{system_id}/{component_id}/{signing.link_id}",
+                    signing.key_id)
+                own, streams = self.store.load()
+                s.timestamp = max(s.timestamp, own)
+                s.stream_timestamps.update(streams)
+                try:
+                    self.save()
+                except OSError as exc:
+                    from ftc_config import ConfigError
+                    raise ConfigError(f"config key mavlink.signing_timestamp_file: "
+                                      f"{signing.timestamp_file!r}: cannot write: "
+                                      f"{exc.strerror or exc}") from None
+                log.info("signing timestamps from %s: own %d, %d stream(s)",
+                         signing.timestamp_file, s.timestamp, len(streams))
+
+    @classmethod
+    def from_config(cls, mc, component_id: int, **kw) -> "Codec":
+        """The codec of an endpoint from ``ftc_config.MavlinkConfig`` (signing per its keys)."""
+        return cls(mc.system_id, component_id, SigningSettings.from_config(mc), **kw)
+
+    @property
+    def signing_on(self) -> bool:
+        return self.signing is not None
+
+    def trusted(self, m) -> bool:
+        """May this message change who we talk to? Signing off: yes; on: only if signed (an
+        unsigned HEARTBEAT accepted under ``accept_unsigned_heartbeat`` is not)."""
+        return self.signing is None or bool(getattr(m, "_signed", False))
+
+    # ------------------------------------------------------------------ encoding
+    def encode(self, msg) -> bytes:
+        if self.signing is not None:
+            s = self.mav.signing
+            now = mavlink_time_now(self.clock)
+            if now > s.timestamp:
+                s.timestamp = now
+            if self.store is not None and (s.timestamp + 1 >= self._reserved
+                                           or self.monotonic() >= self._next_save):
+                self._save_quietly()
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    @property
+    def timestamp(self) -> int:
+        """The signing timestamp the next outgoing packet will carry (at least)."""
+        return self.mav.signing.timestamp
+
+    # ------------------------------------------------------------------ persistence
+    def save(self, clean: bool = False) -> None:
+        """Write the signing timestamps now (OSError on failure)."""
+        if self.store is None:
+            return
+        s = self.mav.signing
+        own = max(s.timestamp, mavlink_time_now(self.clock)) + RESERVE_10US
+        self.store.save(own, dict(s.stream_timestamps), clean=clean)
+        self._reserved = own
+        self._next_save = self.monotonic() + self.signing.save_interval_s
+        self.counters["timestamp_saves"] += 1
+
+    def _save_quietly(self, clean: bool = False) -> None:
+        try:
+            self.save(clean)
+        except OSError as exc:
+            self.counters["timestamp_save_errors"] += 1
+            self._next_save = self.monotonic() + max(1.0, self.signing.save_interval_s)
+            if self.counters["timestamp_save_errors"] in (1, 10, 100, 1000):
+                log.warning("cannot save signing timestamps to %s: %s (%d failures)",
+                            self.store.path, exc, self.counters["timestamp_save_errors"])
+
+    def close(self) -> None:
+        """Save the timestamps a last time (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            self._save_quietly(clean=True)
+
+    # ------------------------------------------------------------------ decoding
+    def _reset(self) -> None:
+        m = self.mav
+        m.buf = bytearray()
+        m.buf_index = 0
+        m.expected_length = mavlink.HEADER_LEN_V1 + 2
+        m.have_prefix_error = False
+
+    def decode_datagram(self, data: bytes) -> tuple[list, list[str]]:
+        """Decode one datagram: (good messages, drop reasons of the bad parts).
+
+        Never raises on bad input: random bytes, truncated frames, bad CRCs, unknown message
+        ids and signature failures all come back as drop reasons; a datagram without any good
+        message gives exactly one reason.
+        """
+        self._reset()
+        good: list = []
+        bad: list[str] = []
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except Exception:  # pymavlink should not raise with robust_parsing; be safe
+            msgs = []
+            bad.append("malformed")
+        for m in msgs:
+            t = m.get_type()
+            if t == "BAD_DATA":
+                bad.append(drop_reason_of_bad_data(str(getattr(m, "reason", ""))))
+            elif t.startswith("UNKNOWN_"):
+                bad.append("unknown_msgid")
+            else:
+                good.append(m)
+                if self.signing is not None:
+                    if getattr(m, "_signed", False):
+                        self.counters["signed_in"] += 1
+                    else:
+                        self.counters["unsigned_heartbeat_in"] += 1
+        if self.mav.buf_len() > 0:
+            bad.append("truncated")
+        self._reset()
+        if not good and len(bad) > 1:
+            del bad[1:]
+        return good, bad
