@@ -235,10 +235,22 @@ class ZenohConfig:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:7447",)
     connect: tuple[str, ...] = ()
     key_prefix: str = "ftc"
+    # TLS (endpoints tls/HOST:PORT): PEM files; a relative path is taken from the working dir
+    tls_certificate: str = ""     # our certificate on tls/ listeners (with tls_private_key)
+    tls_private_key: str = ""     # its private key
+    tls_root_ca: str = ""         # CA that signed the peer we connect to (monitor, connect)
+    # access control of the service's session: "open" (none) or "read_only" (remote sessions
+    # may subscribe to and query <key_prefix>/**, never put or delete into it)
+    acl: str = "open"
 
     def validate(self, key: str) -> None:
         _check(bool(self.key_prefix) and "*" not in self.key_prefix, f"{key}.key_prefix",
                "must be a non-empty key without wildcards")
+        _check(bool(self.tls_certificate) == bool(self.tls_private_key),
+               f"{key}.tls_private_key" if self.tls_certificate else f"{key}.tls_certificate",
+               "tls_certificate and tls_private_key go together (both or neither)")
+        _check(self.acl in ("open", "read_only"), f"{key}.acl",
+               f"must be 'open' or 'read_only', got {self.acl!r}")
 
 
 @dataclass(frozen=True)
@@ -256,26 +268,26 @@ class ObserverConfig:
 class SprtConfig:
     alpha: float = 1e-9
     beta: float = 1e-3
-    shift_sigma: float = 8.0
+    shift_sigma: tuple[float, ...] = (8.0, 2.0, 0.5)
     clear_samples: int = 25
 
     def validate(self, key: str) -> None:
         _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
         _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")
-        _check(self.shift_sigma > 0, f"{key}.shift_sigma", "must be > 0")
+        _check(len(self.shift_sigma) >= 1 and all(v > 0 for v in self.shift_sigma),
+               f"{key}.shift_sigma", "must be a non-empty list of shifts > 0 (sigmas)")
         _check(self.clear_samples >= 1, f"{key}.clear_samples", "must be >= 1")
 
 
 @dataclass(frozen=True)
 class IsolationConfig:
-    window_samples: int = 30
+    window_s: float = 1.0
     min_samples: int = 3
     ambiguity_nats: float = 3.0
 
     def validate(self, key: str) -> None:
-        _check(self.window_samples >= 2, f"{key}.window_samples", "must be >= 2")
-        _check(1 <= self.min_samples <= self.window_samples, f"{key}.min_samples",
-               "must be in 1..window_samples")
+        _check(self.window_s > 0, f"{key}.window_s", "must be > 0 s")
+        _check(self.min_samples >= 1, f"{key}.min_samples", "must be >= 1")
         _check(self.ambiguity_nats >= 0, f"{key}.ambiguity_nats", "must be >= 0")
 
 

@@ -221,7 +221,7 @@ class MainSprt(_Detector):
         super().__init__(batch, levels, onset_s)
         self.params = [_sprt.SprtParams(alpha=(1 - beta) * math.exp(-u), beta=beta,
                                         shift=design.sprt.shift) for u in self.levels]
-        self.state = [_sprt.init(batch, design.p) for _ in self.levels]
+        self.state = [_sprt.init(batch, design.p, design.sprt.n_shifts) for _ in self.levels]
 
     def step(self, t: float, eta: np.ndarray) -> np.ndarray:
         ev = np.empty((self.batch, len(self.params)), bool)

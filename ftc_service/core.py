@@ -124,10 +124,11 @@ class Core:
         s_hat, P = whitening.init(d.whitening, B)
         return dict(
             xhat=np.zeros((B, n)), seeded=np.zeros(B, bool), r_prev=np.zeros((B, p)),
-            wh_s=s_hat, wh_P=P, sprt_state=sprt.init(B, p), fault=np.zeros(B, bool),
+            wh_s=s_hat, wh_P=P, sprt_state=sprt.init(B, p, d.sprt.n_shifts), fault=np.zeros(B, bool),
             actuator=np.full(B, -1), kind=np.full(B, UNKNOWN), channels=np.zeros((B, p), bool),
             clear_count=np.zeros(B, int), chi2_sum=np.zeros((B, 2)),
             win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
+            blk_f=np.zeros((B, 2)), blk_u=np.zeros((B, 2)), blk_n=np.zeros(B, int),
             unrecoverable=np.zeros(B, bool), over_count=np.zeros(B, int), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
             mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
             blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)))
@@ -230,6 +231,9 @@ class Core:
             self.channels[detect] = alarm[detect]
             self.chi2_sum[detect] = 0.0
             self.win_count[detect] = 0
+            self.blk_n[detect] = 0
+            self.blk_f[detect] = 0.0
+            self.blk_u[detect] = 0.0
             self.clear_count[detect] = 0
             self.unrecoverable[detect] = False
             events[detect] |= EVENT_DETECTED
@@ -237,12 +241,23 @@ class Core:
         self.clear_count = np.where(infault & alarm_any, 0,
                                     np.where(infault, self.clear_count + 1, self.clear_count))
         self.chi2_sum[infault] += chi2[infault]
-        wpos = np.minimum(self.win_count, d.window - 1)
-        fill = infault & (self.win_count < d.window)
-        rows = np.nonzero(fill)[0]
-        self.win_f[rows, wpos[rows]] = f_inst[rows]
-        self.win_u[rows, wpos[rows]] = self.u_prev[rows]
-        self.win_count[fill] += 1
+        # the classification window holds block means of `window_block` samples (at most ~100
+        # slots whatever the rate): the fault estimate and the command applied with it
+        acc = infault & (self.win_count < d.window)
+        self.blk_f[acc] += f_inst[acc]
+        self.blk_u[acc] += self.u_prev[acc]
+        self.blk_n[acc] += 1
+        fill = acc & (self.blk_n >= d.window_block)
+        if fill.any():
+            rows = np.nonzero(fill)[0]
+            wpos = self.win_count[rows]
+            n_blk = self.blk_n[rows, None]
+            self.win_f[rows, wpos] = self.blk_f[rows] / n_blk
+            self.win_u[rows, wpos] = self.blk_u[rows] / n_blk
+            self.win_count[rows] += 1
+            self.blk_f[rows] = 0.0
+            self.blk_u[rows] = 0.0
+            self.blk_n[rows] = 0
         # isolate: GLR between the single-surface hypotheses
         diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
         gap = 2 * d.isolation.ambiguity_nats
@@ -256,19 +271,22 @@ class Core:
             ri = np.nonzero(redo)[0]
             j = self.actuator[ri]
             self.kind[ri] = isolation.classify(d.isolation, self.win_f[ri, :, j],
-                                               self.win_u[ri, :, j], self.win_count[ri], d.T_s,
-                                               d.isolation.var[j])
+                                               self.win_u[ri, :, j], self.win_count[ri],
+                                               d.T_s * d.window_block,
+                                               d.isolation.var[j] / d.window_block)
         self.kind[~self.fault | (self.actuator < 0)] = UNKNOWN
-        # A quiet residual clears a fault only where quiet means healthy: a stuck, floating or
-        # weakened surface is invisible whenever its command matches what it does, so those
-        # stay latched until reset.
-        latched = _LATCHED[self.kind] | self._is_stuck[self.active]
+        # A quiet residual clears a fault only where quiet means healthy: a surface finally
+        # classified stuck, floating or weakened is invisible whenever its command matches what
+        # it does, so those stay latched until reset.
+        final = self.win_count >= d.window           # the classification window is full
+        latched = (_LATCHED[self.kind] & final) | self._is_stuck[self.active]
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
         if cleared.any():
             self.fault[cleared] = False
             self.actuator[cleared] = -1
             self.kind[cleared] = UNKNOWN
-            events[cleared] |= EVENT_CLEARED
+            self.seeded[cleared] = False     # restart the residual generator clean: the
+            events[cleared] |= EVENT_CLEARED  # whitening filter still carries the episode
         return f_inst
 
     # -- 5: MMST bank: every model's filter, the switching index, the active LQG
@@ -316,8 +334,9 @@ class Core:
         allowed |= fa & (self._act[None, :] >= 0) & (
             (act_rows < 0) | (self._act[None, :] == act_rows))
         # Giving up a surface needs positive evidence: stuck models compete only once the
-        # fault is classified stuck or float, and then they alone.
-        gave_up = _GAVE_UP[self.kind][:, None]
+        # fault is finally classified stuck or float (a full window: a saturating pulse looks
+        # stuck while it lasts), and then they alone.
+        gave_up = (_GAVE_UP[self.kind] & (self.win_count >= self.design.window))[:, None]
         allowed &= np.where(gave_up, self._is_stuck[None, :], ~self._is_stuck[None, :]) | ~fa
         if not self.reconfigure:
             allowed[:] = False

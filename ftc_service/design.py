@@ -14,7 +14,11 @@ import ftc_config
 from . import isolation, lqg, mmst, observer, sprt, whitening
 from .model import DiscreteModel, discretise
 
-__all__ = ["Design", "design"]
+__all__ = ["Design", "design", "MAX_WINDOW_SLOTS"]
+
+# The classification window keeps at most this many slots; at high rates each slot is the mean
+# of several samples (same evidence, bounded cost).
+MAX_WINDOW_SLOTS = 100
 
 
 @dataclass(frozen=True)
@@ -31,7 +35,8 @@ class Design:
     mmst: mmst.MmstParams
     C_pinv: np.ndarray                  # (n, m) observer (re)initialisation xhat = C^+ y
     clear_samples: int
-    window: int
+    window: int                         # slots of the classification window
+    window_block: int                   # samples averaged into one slot
     authority_horizon_s: float
     authority_persist: int              # samples the authority shortfall must last
 
@@ -56,7 +61,7 @@ class Design:
             "residual_channels": self.p,
             "observer_poles_z": [float(v) for v in np.sort(np.linalg.eigvals(F).real)],
             "sprt": {"alpha": self.sprt.alpha, "beta": self.sprt.beta,
-                     "shift_sigma": float(np.max(self.sprt.shift)),
+                     "shift_sigma": [float(v) for v in self.sprt.shift[0]],
                      "thresholds": list(sprt.thresholds(self.sprt.alpha, self.sprt.beta))},
             "models": list(self.model_names),
             "limits_rad": [float(v) for v in self.model.limit_rad],
@@ -83,7 +88,7 @@ def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
     square = model.C.shape[0] == model.C.shape[1]
     wp = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square)
     sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
-                         shift=np.full(obs.p, cfg.sprt.shift_sigma))
+                         shift=np.tile(np.asarray(cfg.sprt.shift_sigma, float), (obs.p, 1)))
     ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
                                cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
     try:
@@ -104,9 +109,12 @@ def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
                          dwell_samples=int(round(mc.dwell_s / T)), hysteresis=mc.hysteresis,
                          blend_decay=math.exp(-T / mc.bumpless_tau_s) if mc.bumpless_tau_s > 0
                          else 0.0)
+    n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))
+    block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
+    window = max(cfg.isolation.min_samples + 1, n_win // block)
     return Design(cfg=cfg, rate_hz=float(rate_hz), model=model, obs=obs, z=z, whitening=wp,
                   sprt=sp, isolation=ip, bank=tuple(bank), mmst=mp,
                   C_pinv=np.linalg.pinv(model.C), clear_samples=cfg.sprt.clear_samples,
-                  window=cfg.isolation.window_samples,
+                  window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))))

@@ -118,7 +118,7 @@ def thesis(cfg: ftc_config.Config, rate_hz: float, runs: int, seed: int, fa_hour
         "sensor_noise_std": list(cfg.sensor_noise.std),
         "disturbance_preset": cfg.disturbance.preset,
         "sprt": {"alpha": cfg.sprt.alpha, "beta": cfg.sprt.beta,
-                 "shift_sigma": cfg.sprt.shift_sigma},
+                 "shift_sigma": list(cfg.sprt.shift_sigma)},
         "rows": rows,
         "false_alarm_hours": hours,
         "false_alarms": int(fa.detections.sum()),

@@ -173,7 +173,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             post = det & (t > faults.onset_s)
             newfirst = post & np.isnan(first_det)
             first_det[newfirst] = t
-            window_end[newfirst] = k + design.window
+            window_end[newfirst] = k + design.window * design.window_block
             for i in np.nonzero(post)[0]:
                 det_times[i].append(t)
         # isolation and kind of the first episode: the last decision while it was still

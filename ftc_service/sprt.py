@@ -12,8 +12,10 @@ and each side decides against Wald's thresholds (eqs. 7.21-7.22)
     S <= ln(beta / (1 - alpha))  -> accept H0: restart at 0
     otherwise                    -> continue sampling.
 
-Running a restarted SPRT on every channel and both signs makes a monitor; :func:`update` is one
-pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0, llr)``.
+Running a restarted SPRT on every channel and both signs makes a monitor. Several shifts M may
+run side by side on every channel (a large one answers a large fault in one sample, a small one
+accumulates evidence of a small fault; each keeps Wald's thresholds, so the false-alarm budget
+is per test). :func:`update` is one pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0, llr)``.
 """
 from __future__ import annotations
 
@@ -37,7 +39,8 @@ def thresholds(alpha: float, beta: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class SprtParams:
-    """``shift`` M in innovation standard deviations (scalar or per channel)."""
+    """``shift``: the mean shifts M tested for, in innovation standard deviations; a scalar, a
+    list of S shifts, or an array (channels, S). Stored as (channels or 1, S)."""
     alpha: float
     beta: float
     shift: np.ndarray
@@ -48,39 +51,47 @@ class SprtParams:
         lo, hi = thresholds(self.alpha, self.beta)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", hi)
-        object.__setattr__(self, "shift", np.asarray(self.shift, float))
+        M = np.asarray(self.shift, float)
+        M = M.reshape(1, -1) if M.ndim < 2 else M
+        if not (M.size and np.all(M > 0)):
+            raise ValueError("SPRT shifts must be > 0")
+        object.__setattr__(self, "shift", M)
+
+    @property
+    def n_shifts(self) -> int:
+        return self.shift.shape[-1]
 
 
-def init(batch: int, channels: int) -> np.ndarray:
-    """SPRT state: (batch, channels, 2) log-likelihood ratios [positive side, negative side]."""
-    return np.zeros((batch, channels, 2))
+def init(batch: int, channels: int, n_shifts: int = 1) -> np.ndarray:
+    """SPRT state: (batch, channels, shifts, 2) log-likelihood ratios [positive, negative side]."""
+    return np.zeros((batch, channels, n_shifts, 2))
 
 
 def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
            active: np.ndarray | None = None
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One SPRT step on normalised innovations ``eta`` (batch, channels).
+    """One SPRT step on normalised innovations ``eta`` (batch, channels), every shift and side.
 
     Returns ``(state, alarm, accept_h0, llr)``: ``alarm`` (batch, channels) where either side
-    reached the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest
+    (of any shift) reached the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest
     (just restarted after accepting H0, or at 0), ``llr`` (batch, channels) the larger side's
     log-likelihood ratio reached this sample, before any restart (what to plot or publish).
     Rows with ``active`` False keep their state.
     """
     lo, hi = params.lower, params.upper
-    M = params.shift[..., None]                    # scalar or (channels,), then the side axis
-    inc = M * (eta[..., None] * _SIDES - M / 2)
+    M = params.shift[..., None]                    # (channels or 1, shifts, 1)
+    inc = M * (eta[..., None, None] * _SIDES - M / 2)
     new = state + inc
-    llr = new.max(axis=-1)
+    llr = new.max(axis=(-2, -1))
     fire = new >= hi
     rest = new <= lo
     new = np.where(fire | rest, 0.0, new)
-    alarm = fire.any(axis=-1)
-    accept = (rest | (new == 0.0)).all(axis=-1) & ~alarm
+    alarm = fire.any(axis=(-2, -1))
+    accept = (rest | (new == 0.0)).all(axis=(-2, -1)) & ~alarm
     if active is not None and not np.all(active):
         act = np.asarray(active, bool)[:, None]
-        new = np.where(act[..., None], new, state)
+        new = np.where(act[..., None, None], new, state)
         alarm &= act
         accept &= act
-        llr = np.where(act, llr, state.max(axis=-1))
+        llr = np.where(act, llr, state.max(axis=(-2, -1)))
     return new, alarm, accept, llr

@@ -50,7 +50,7 @@ def test_thesis_sprt_divides_by_sigma_and_matches_core_sprt_positive_side():
     rng = np.random.default_rng(0)
     sigma = np.array([0.5, 2.0, 1.0])
     det = bl.ThesisSprt(sigma, batch=40)
-    p = sprt.SprtParams(alpha=0.2, beta=0.2, shift=np.ones(3))
+    p = sprt.SprtParams(alpha=0.2, beta=0.2, shift=1.0)
     st = sprt.init(40, 3)
     n_alarms = 0
     for k in range(200):
@@ -58,7 +58,7 @@ def test_thesis_sprt_divides_by_sigma_and_matches_core_sprt_positive_side():
         pos = det.S[..., 0] + (r / sigma - 0.5)                  # positive side before restart
         ev = det.step(k * 0.01, r)
         st, alarm, _, _ = sprt.update(p, st, r / sigma)
-        assert np.allclose(det.S[..., 0], st[..., 0])            # same positive-side LLR
+        assert np.allclose(det.S[..., 0], st[..., 0, 0])         # same positive-side LLR
         assert np.array_equal(ev, (pos >= math.log(4.0)).any(axis=1))
         n_alarms += int(ev.sum())
     assert n_alarms > 100

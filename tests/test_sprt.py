@@ -79,7 +79,7 @@ def test_error_rates_on_synthetic_data(alpha, beta, M):
 
 def test_update_matches_pure_formula_per_side():
     rng = np.random.default_rng(2)
-    p = sprt.SprtParams(alpha=1e-6, beta=1e-3, shift=np.array([3.0, 3.0]))
+    p = sprt.SprtParams(alpha=1e-6, beta=1e-3, shift=np.array([[3.0], [3.0]]))  # per channel
     st = sprt.init(4, 2)
     eta = rng.normal(size=(4, 2)) * 0.5
     new, alarm, _, llr = sprt.update(p, st, eta)
@@ -88,9 +88,30 @@ def test_update_matches_pure_formula_per_side():
     lo, hi = sprt.thresholds(1e-6, 1e-3)
     exp_pos = np.where((pos <= lo) | (pos >= hi), 0.0, pos)
     exp_neg = np.where((neg <= lo) | (neg >= hi), 0.0, neg)
-    assert np.allclose(new[..., 0], exp_pos) and np.allclose(new[..., 1], exp_neg)
+    assert np.allclose(new[..., 0, 0], exp_pos) and np.allclose(new[..., 0, 1], exp_neg)
     assert np.allclose(llr, np.maximum(pos, neg))          # reported before the restart
     inactive = np.array([True, False, True, False])
     new2, alarm2, _, _ = sprt.update(p, st + 1.0, np.full((4, 2), 50.0), inactive)
     assert np.all(new2[~inactive] == 1.0) and not alarm2[~inactive].any()
     assert alarm2[inactive].all()
+
+
+def test_several_shifts_run_side_by_side():
+    """A small shift accumulates a small mean change the large one never sees."""
+    p = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=[8.0, 1.0])
+    big_only = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=[8.0])
+    assert p.n_shifts == 2
+    st = sprt.init(1, 1, 2)
+    st1 = sprt.init(1, 1, 1)
+    fired = fired_big = None
+    for k in range(200):
+        eta = np.array([[2.0]])                  # a steady 2-sigma shift
+        st, a, _, _ = sprt.update(p, st, eta)
+        st1, a1, _, _ = sprt.update(big_only, st1, eta)
+        if a[0, 0] and fired is None:
+            fired = k
+        if a1[0, 0] and fired_big is None:
+            fired_big = k
+    # M = 1: each sample adds 1 * (2 - 0.5) = 1.5 nats; ln((1-1e-3)/1e-9) = 20.7 -> 14th sample
+    assert fired == 13
+    assert fired_big is None                     # M = 8: 8 * (2 - 4) < 0, never
