@@ -20,6 +20,13 @@ Measured, over the samples after ``--warmup`` seconds:
 * **service CPU %** of one core: utime + stime of the service process (all its threads: loop,
   Zenoh, logging) from /proc/<pid>/stat over the measured window; the simulator's too.
 
+* **service CPU per tick flown** -- the service's CPU over the run divided by the ticks it
+  flew: at rate R its demand is about R x this (plus its idle CPU, measured before the
+  simulator starts: Zenoh runtime, watchdog and heartbeat timers).
+* **floor** -- the same run with ``benchmarks._responder`` (pymavlink decode + encode in a
+  blocking socket loop, no maths, no asyncio, no Zenoh) in place of the service
+  (``--floor-seconds``): the latency any Python MAVLink loop pays here.
+
 Target (issue 5): 1 kHz with 0 missed ticks and p99 <= 1 ms.
 """
 from __future__ import annotations
@@ -58,9 +65,11 @@ def _set_fifo(pid: int, prio: int) -> str:
 def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                     subscriber: str | None = None, sleep_s: float = 5.0,
                     rt_priority: int | None = None, status_hz: float | None = None,
-                    idle_s: float = 3.0, keep_dir: str | None = None) -> dict:
+                    idle_s: float = 3.0, keep_dir: str | None = None,
+                    responder: bool = False) -> dict:
     """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
-    or "sigstop" (a live subscriber SIGSTOPped once it has received its first status)."""
+    or "sigstop" (a live subscriber SIGSTOPped once it has received its first status).
+    ``responder``: the trivial pymavlink responder (``_responder``) in place of the service."""
     tmp_ctx = tempfile.TemporaryDirectory(prefix="ftc-bench-")
     tmp = Path(keep_dir) if keep_dir else Path(tmp_ctx.name)
     tmp.mkdir(parents=True, exist_ok=True)
@@ -72,16 +81,24 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     cfg.write_text("\n".join(lines) + "\n")
     tap = tmp / "tap.json"
     out: dict = {"rate_hz": rate, "seconds": seconds, "subscriber": subscriber or "none",
-                 "load_start": load1(), "status_hz": status_hz or 10.0}
+                 "load_start": load1(), "status_hz": status_hz or 10.0,
+                 "peer": "responder" if responder else "ftc-service"}
     sampler = Sampler(interval=0.25, tcp_port=zport)
     try:
         with children() as procs:
-            svc = Child(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
-                           f"udpin:127.0.0.1:{udp}", "--vehicle", "bench", "--zenoh-listen",
-                           f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"), tmp / "service.log")
+            if responder:
+                svc = Child(py("-m", "benchmarks._responder", "--port", str(udp)),
+                            tmp / "responder.log")
+                ready = "ready"
+            else:
+                svc = Child(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+                               f"udpin:127.0.0.1:{udp}", "--vehicle", "bench", "--zenoh-listen",
+                               f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"),
+                            tmp / "service.log")
+                ready = "design ready"
             procs.append(svc)
-            if not svc.wait_log("design ready", 180):
-                raise RuntimeError(f"service did not become ready:\n{svc.log()[-2000:]}")
+            if not svc.wait_log(ready, 180):
+                raise RuntimeError(f"{svc.args[2]} did not become ready:\n{svc.log()[-2000:]}")
             if rt_priority is not None:
                 out["service_sched"] = _set_fifo(svc.pid, rt_priority)
             sampler.watch("service", svc.pid)
@@ -130,7 +147,10 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             if sub is not None:
                 sub.stop(timeout=3.0)
             m = SUMMARY_RE.search(svc.log())
-            if m:
+            ma = re.search(r"answered (\d+)", svc.log())
+            if responder and ma:
+                out["svc_ticks"], out["svc_missed"] = int(ma.group(1)), None
+            elif m:
                 out["svc_ticks"], out["svc_missed"] = int(m.group(1)), int(m.group(4))
                 out["svc_tick_p99_us"] = float(m.group(3)) if m.group(3) != "None" else None
                 out["svc_predicted"] = int(m.group(5))
@@ -153,6 +173,13 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     late = ~np.isfinite(lat) | (lat > T)
     s = data["summary"]
     t0w, t1w = t_first + warmup, send[-1]
+    # are the late ticks phase-locked to the status period (the status task runs on the loop
+    # thread)? share of them in the fullest tenth of the period; 0.1 if unrelated
+    P = 1.0 / (status_hz or 10.0)
+    ph = ((send[win][late] - t_first) % P) / P
+    out["late_phase_peak"] = (float(np.bincount((ph * 10).astype(int).clip(0, 9),
+                                                minlength=10).max()) / ph.size
+                              if ph.size >= 5 else float("nan"))
     out.update({
         "samples": int(win.sum()),
         "lat_p50_ms": pct(lat, 50) * 1e3, "lat_p99_ms": pct(lat, 99) * 1e3,
@@ -178,16 +205,16 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     return out
 
 
-ROW_HEAD = (f"{'rate':>6} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} {'lat_p99_ms':>10} "
+ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} {'lat_p99_ms':>10} "
             f"{'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} {'svc_cpu_%':>9} "
-            f"{'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11}  load")
+            f"{'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11} {'late@phase':>10}  load")
 
 
 def row(r: dict) -> str:
-    return (f"{r['rate_hz']:6g} {r['subscriber']:>10} {r['samples']:8d} {r['lat_p50_ms']:10.3f} "
+    return (f"{r['rate_hz']:6g} {r['peer']:>11} {r['subscriber']:>10} {r['samples']:8d} {r['lat_p50_ms']:10.3f} "
             f"{r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} {r['veh_missed']:10d} "
             f"{str(r.get('svc_missed')):>10} {r['svc_cpu_pct']:9.1f} {r['sim_cpu_pct']:9.1f} "
-            f"{str(r['sim_overruns']):>7} {r['svc_cpu_us_per_tick']:11.0f}  {r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
+            f"{str(r['sim_overruns']):>7} {r['svc_cpu_us_per_tick']:11.0f} {r['late_phase_peak']:10.2f}  {r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
 
 
 def run(args) -> list[Figure]:
@@ -203,11 +230,18 @@ def run(args) -> list[Figure]:
     for rate in args.rates:
         runs = []
         for _ in range(repeat):
-            r = run_closed_loop(rate, seconds, warmup=args.warmup, rt_priority=args.rt_priority)
+            r = run_closed_loop(rate, seconds, warmup=args.warmup, rt_priority=args.rt_priority,
+                                status_hz=args.status_hz)
             runs.append(r)
             print(row(r), flush=True)
         tag = f"{rate:g} Hz" + (f", FIFO {args.rt_priority}" if args.rt_priority is not None
-                                else "")
+                                else "") + (f", status {args.status_hz:g} Hz" if args.status_hz
+                                            else "")
+        floor = None
+        if args.floor_seconds > 0:
+            floor = run_closed_loop(rate, min(seconds, args.floor_seconds), warmup=args.warmup,
+                                    rt_priority=args.rt_priority, responder=True, idle_s=0.5)
+            print(row(floor), flush=True)
         p50 = median([r["lat_p50_ms"] for r in runs])
         p99 = median([r["lat_p99_ms"] for r in runs])
         vm = median([r["veh_missed"] for r in runs])
@@ -217,13 +251,18 @@ def run(args) -> list[Figure]:
         load = median([r["load_start"] for r in runs])
         is_target = abs(rate - 1000.0) < 1e-9
         figs += [
-            Figure(BENCH, f"closed loop {tag}: latency p50", round(p50, 3), "ms", load=load),
+            Figure(BENCH, f"closed loop {tag}: latency p50", round(p50, 3), "ms", load=load,
+                   note=(f"pymavlink-only responder: p50 {floor['lat_p50_ms']:.3f} / p99 "
+                         f"{floor['lat_p99_ms']:.3f} ms, missed {floor['veh_missed']}"
+                         if floor else "")),
             Figure(BENCH, f"closed loop {tag}: latency p99", round(p99, 3), "ms",
                    "<= 1 ms" if is_target else "", bool(p99 <= 1.0) if is_target else None,
                    load=load),
             Figure(BENCH, f"closed loop {tag}: missed ticks (vehicle side)", int(vm), "ticks",
                    "0" if is_target else "", bool(vm == 0) if is_target else None, load=load,
-                   note=f"of {int(n)} samples ({100 * vm / max(n, 1):.2f} %)"),
+                   note=f"of {int(n)} samples ({100 * vm / max(n, 1):.2f} %); "
+                        f"{100 * median([r['late_phase_peak'] for r in runs]):.0f} % of them in "
+                        f"one tenth of the status period (10 % if unrelated)"),
             Figure(BENCH, f"closed loop {tag}: missed ticks (service counter)",
                    int(sm) if np.isfinite(sm) else float("nan"), "ticks",
                    "0" if is_target else "", bool(sm == 0) if is_target else None, load=load),
@@ -244,6 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulated seconds per run (default 60, quick 10)")
     ap.add_argument("--warmup", type=float, default=1.0, help="seconds discarded at the start")
     ap.add_argument("--repeat", type=int, default=0, help="runs per rate (default 1)")
+    ap.add_argument("--floor-seconds", type=float, default=20.0,
+                    help="also run the trivial pymavlink responder in place of the service for "
+                         "min(--seconds, this) per rate (0: skip)")
+    ap.add_argument("--status-hz", type=float, default=None,
+                    help="service.status_hz for the service (default: the config's, 10)")
     ap.add_argument("--rt-priority", type=int, default=None,
                     help="SCHED_FIFO priority N for the simulator (its --rt-priority) and the "
                          "service's main thread (root); off by default")
