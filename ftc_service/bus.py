@@ -16,11 +16,20 @@ so they leave in ``seq`` order and, with BLOCK congestion control, are never dro
 
 Open the session (:meth:`Bus.open`) in the process that uses it, after any fork; always
 :meth:`Bus.close` it (processes with a live session and callback subscribers can hang at exit).
+
+Security (config ``[zenoh]``, README "Security"): ``tls/HOST:PORT`` listeners use
+``tls_certificate`` / ``tls_private_key``; sessions that connect to ``tls/`` endpoints verify the
+peer with ``tls_root_ca``. ``acl = "read_only"`` installs a Zenoh ``access_control`` block on
+the service's session: remote sessions may subscribe to and query ``<prefix>/**`` but every
+put, delete, queryable or liveliness token they send into it is denied at ingress (the service's
+own publications are local, so they are not affected).
 """
 from __future__ import annotations
 
 import collections
+import dataclasses
 import json
+import os
 import logging
 import math
 import threading
@@ -29,7 +38,8 @@ from typing import Any, Iterable
 
 import zenoh
 
-__all__ = ["Bus", "BusError", "zenoh_config", "check_endpoint", "json_default"]
+__all__ = ["Bus", "BusError", "Security", "zenoh_config", "check_endpoint", "json_default",
+           "read_only_acl"]
 
 log = logging.getLogger("ftc_service.bus")
 
@@ -48,13 +58,67 @@ def check_endpoint(ep: str) -> str:
     return ep
 
 
-def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> "zenoh.Config":
-    """A Zenoh config: ``mode`` peer or client, explicit endpoints, multicast scouting off."""
+@dataclasses.dataclass(frozen=True)
+class Security:
+    """TLS files and access control of one session (config ``[zenoh]``; "" = not set)."""
+    tls_certificate: str = ""
+    tls_private_key: str = ""
+    tls_root_ca: str = ""
+    acl: str = "open"
+    key_prefix: str = "ftc"
+
+    @classmethod
+    def from_config(cls, zc) -> "Security":
+        """From an ``ftc_config.ZenohConfig``."""
+        return cls(zc.tls_certificate, zc.tls_private_key, zc.tls_root_ca, zc.acl, zc.key_prefix)
+
+    def check(self, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> None:
+        """BusError naming the config key when a file is missing or a tls/ endpoint lacks one."""
+        for name in ("tls_certificate", "tls_private_key", "tls_root_ca"):
+            path = getattr(self, name)
+            if path and not os.path.isfile(path):
+                raise BusError(f"config key zenoh.{name}: cannot read {path!r}")
+        if any(ep.startswith("tls/") for ep in listen) and not self.tls_certificate:
+            raise BusError("config key zenoh.tls_certificate: a tls/ listen endpoint needs a "
+                           "certificate and zenoh.tls_private_key")
+
+
+def read_only_acl(key_prefix: str) -> dict:
+    """Zenoh 1.x ``access_control`` block: remote sessions may subscribe to and query
+    ``<key_prefix>/**`` but cannot put, delete, declare a queryable or a liveliness token in it."""
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": [{
+            "id": "no-remote-writes",
+            "permission": "deny",
+            "flows": ["ingress"],
+            "messages": ["put", "delete", "declare_queryable", "liveliness_token"],
+            "key_exprs": [f"{key_prefix}/**"],
+        }],
+        "subjects": [{"id": "any-remote"}],           # no attribute: matches every remote
+        "policies": [{"rules": ["no-remote-writes"], "subjects": ["any-remote"]}],
+    }
+
+
+def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 security: Security | None = None) -> "zenoh.Config":
+    """A Zenoh config: ``mode`` peer or client, explicit endpoints, multicast scouting off;
+    TLS files and access control from ``security``."""
     conf = zenoh.Config()
     conf.insert_json5("mode", json.dumps(mode))
     conf.insert_json5("listen/endpoints", json.dumps(list(listen)))
     conf.insert_json5("connect/endpoints", json.dumps(list(connect)))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    if security is not None:
+        tls = {"root_ca_certificate": security.tls_root_ca,
+               "listen_certificate": security.tls_certificate,
+               "listen_private_key": security.tls_private_key}
+        for k, v in tls.items():
+            if v:
+                conf.insert_json5(f"transport/link/tls/{k}", json.dumps(os.path.abspath(v)))
+        if security.acl == "read_only":
+            conf.insert_json5("access_control", json.dumps(read_only_acl(security.key_prefix)))
     return conf
 
 
@@ -87,8 +151,10 @@ class Bus:
     """One Zenoh session in peer mode publishing one vehicle's status and alerts."""
 
     def __init__(self, vehicle: str, listen: Iterable[str] = ("tcp/127.0.0.1:7447",),
-                 connect: Iterable[str] = (), key_prefix: str = "ftc", alert_history: int = 50):
+                 connect: Iterable[str] = (), key_prefix: str = "ftc", alert_history: int = 50,
+                 security: Security | None = None):
         self.vehicle = vehicle
+        self.security = security
         self.listen = list(listen)
         self.connect = list(connect)
         self.base = f"{key_prefix}/{vehicle}"
@@ -111,8 +177,14 @@ class Bus:
     def is_open(self) -> bool:
         return self.session is not None
 
+    def configure(self, zenoh_cfg) -> None:
+        """Take TLS and access control from an ``ftc_config.ZenohConfig`` (before ``open``)."""
+        self.security = Security.from_config(zenoh_cfg)
+
     def open(self) -> "Bus":
-        conf = zenoh_config("peer", self.listen, self.connect)
+        if self.security is not None:
+            self.security.check(self.listen, self.connect)
+        conf = zenoh_config("peer", self.listen, self.connect, self.security)
         try:
             self.session = zenoh.open(conf)
         except Exception as exc:  # zenoh.ZError: bad endpoint, port in use, ...
@@ -140,9 +212,11 @@ class Bus:
             raise
         self._thread = threading.Thread(target=self._run, name="ftc-bus", daemon=True)
         self._thread.start()
-        log.info("Zenoh session %s: peer, listening on %s%s; keys %s/{status,alert,state,alive}",
-                 self.session.zid(), self.listen,
-                 f", connecting to {self.connect}" if self.connect else "", self.base)
+        sec = self.security
+        log.info("Zenoh session %s: peer, listening on %s%s; keys %s/{status,alert,state,alive}"
+                 "%s", self.session.zid(), self.listen,
+                 f", connecting to {self.connect}" if self.connect else "", self.base,
+                 f"; access control {sec.acl}" if sec is not None and sec.acl != "open" else "")
         return self
 
     def close(self, drain_timeout_s: float = 2.0) -> None:

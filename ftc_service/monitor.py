@@ -3,7 +3,8 @@
     ftc-monitor [--zenoh-connect EP ...] [--vehicle ID|all] [--json] [--duration S]
 
 Connects in client mode (default ``tcp/127.0.0.1:7447``, the service's default listener; it waits
-for the service if it is not up yet), subscribes to ``<p>/<id>/status`` and ``<p>/<id>/alert``
+for the service if it is not up yet; ``tls/HOST:PORT`` endpoints are verified with the config's
+``zenoh.tls_root_ca``), subscribes to ``<p>/<id>/status`` and ``<p>/<id>/alert``
 and to the ``<p>/<id>/alive`` liveliness tokens. The human view keeps one live status line per
 vehicle (mode, controller, fault, loop rate) and prints every alert on its own line; ``--json``
 prints one JSON object per line instead: every alert and status payload as received, plus
@@ -99,8 +100,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     import zenoh
-    from .bus import zenoh_config
+    from .bus import BusError, Security, zenoh_config
     connect = args.zenoh_connect or [DEFAULT_CONNECT]
+    # a ground station verifies a tls/ service with zenoh.tls_root_ca (unset: the public web
+    # roots); access control is the service's business, not ours
+    sec = Security(tls_root_ca=cfg.zenoh.tls_root_ca, key_prefix=cfg.zenoh.key_prefix)
+    try:
+        sec.check()
+    except BusError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
     prefix = cfg.zenoh.key_prefix
     vid = "*" if args.vehicle == "all" else args.vehicle
     deadline = time.monotonic() + args.duration if args.duration else None
@@ -124,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         waited = False
         while session is None:
             try:
-                session = zenoh.open(zenoh_config("client", connect=connect))
+                session = zenoh.open(zenoh_config("client", connect=connect, security=sec))
             except zenoh.ZError as exc:
                 if not waited:
                     msg = f"waiting for a Zenoh peer at {', '.join(connect)} .."

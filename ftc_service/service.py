@@ -18,7 +18,10 @@ Loop figures (status ``loop``): ``tick_us_p99`` is the compute time of a tick (s
 command out) over a sliding window; a tick is ``missed`` when its command left more than one
 period after its sample arrived or, in real time, more than one period later than the best offset
 seen between our clock and the vehicle's (a stalled loop reads queued datagrams late, which the
-arrival time alone would hide).
+arrival time alone would hide). Lateness counts as a stall only when the loop itself was blocked:
+a probe task wakes every ``LAG_PROBE_S``; if it has not run for a while (or woke late) the loop was
+stalled. A sample that is late while the loop ran freely was delayed by the network (jitter): it
+is counted as ``late_network``, not missed, and does not trigger the stall handling.
 
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
@@ -48,6 +51,7 @@ ACTUATOR_NAMES = ("aileron", "rudder")
 INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
 TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
 LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
+LAG_PROBE_S = 0.005        # loop-lag probe interval (tells a stalled loop from network delay)
 
 
 class FatalError(RuntimeError):
@@ -140,6 +144,8 @@ class Service:
         self._off_base: float | None = None
         self._late_run = 0
         self._behind = False                    # real time: the loop stalled, catching up
+        self._probe_t: float | None = None      # loop time the lag probe last ran
+        self._stall_seen = -math.inf            # loop time a blocked loop was last noticed
         self._n_ticks = 0
         self._rate_marks: collections.deque = collections.deque(maxlen=64)
         self._stop: asyncio.Event | None = None
@@ -190,7 +196,8 @@ class Service:
                  mc.system_id, "lockstep" if self.lockstep else "real time",
                  f"{self.rate_hz:g} Hz (config)" if self.rate_hz else "from telemetry")
         tasks = [self.loop.create_task(self._status_task(), name="status"),
-                 self.loop.create_task(self._watchdog_task(), name="watchdog")]
+                 self.loop.create_task(self._watchdog_task(), name="watchdog"),
+                 self.loop.create_task(self._lag_probe_task(), name="lag_probe")]
         try:
             await self._stop.wait()
         finally:
@@ -356,6 +363,9 @@ class Service:
         late = self._lateness_us(s)
         self._late_us[i] = late
         self._n_ticks += 1
+        if late > self.period_us and not self._loop_stalled(late):
+            self.counters["late_network"] += 1      # delayed on the way, not by us
+            late = 0.0
         if lat > self.period_us or late > self.period_us:
             self.counters["missed"] += 1
             if late > self.period_us and not self._behind:
@@ -364,6 +374,24 @@ class Service:
                 log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): loop stalled",
                             s.t, late * 1e-3)
         self._check_duration()
+
+    def _loop_stalled(self, late_us: float) -> bool:
+        """Was our loop blocked recently enough to explain ``late_us`` of lateness? (Else the
+        sample came late through the network.)"""
+        now = self.loop.time()
+        period = self.period_us * 1e-6
+        if self._probe_t is not None and now - self._probe_t > LAG_PROBE_S + period:
+            self._stall_seen = now              # the probe has not run: we are blocked right now
+        return now - self._stall_seen <= late_us * 1e-6 + 2 * period
+
+    async def _lag_probe_task(self) -> None:
+        while True:
+            due = self.loop.time() + LAG_PROBE_S
+            await asyncio.sleep(LAG_PROBE_S)
+            now = self.loop.time()
+            if self.period_us is not None and now - due > self.period_us * 1e-6:
+                self._stall_seen = now
+            self._probe_t = now
 
     def _pre_lateness_us(self, s: Sample, now: float) -> float:
         """Lateness of a sample as it starts its tick (real time; see _lateness_us)."""
@@ -590,6 +618,7 @@ class Service:
             "latency_us_p99": round(float(np.percentile(lats, 99)), 1) if n else None,
             "late_us_max": round(float(self._late_us[:n].max()), 1) if n else None,
             "missed": self.counters["missed"],
+            "late_network": self.counters["late_network"],
             "ticks": self._n_ticks,
             "predicted": self.counters["predicted"],
             "filled": self.counters["filled"],

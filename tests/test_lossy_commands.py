@@ -22,7 +22,10 @@ import pytest
 import ftc_config
 from ftc_service.core import EVENT_DETECTED, Core
 from ftc_service.design import design
-from sim_bridge.plant import Plant
+try:                                   # the plant moves from sim_bridge to its own package
+    from aerosonde.plant import Plant
+except ImportError:
+    from sim_bridge.plant import Plant
 
 RATE = 100.0
 SUBSTEPS = 10
