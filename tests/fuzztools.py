@@ -1,0 +1,570 @@
+"""Hostile-input generators and drivers for the fuzz tests and ``benchmarks/fuzz_long.py``.
+
+Two drivers, one per UDP endpoint, both over real loopback sockets and bounded in time:
+
+* :func:`fuzz_service` plays the vehicle against an in-process ``ftc_service`` (real design and
+  core, wrapped to record every ``y`` it is stepped with): per round a burst of hostile
+  datagrams, then one legitimate telemetry sample, whose HIL_ACTUATOR_CONTROLS it waits for.
+* :func:`fuzz_sim` plays the service against an in-process ``ftc-sim`` in lockstep: per sample
+  a burst of hostile datagrams, then the legitimate command.
+
+Every hostile datagram is built so that it *must* be rejected (bit flips: 1-3 bits in the part
+covered by the CRC, where CRC-16/X.25 catches every such error, or in the signature; plausible
+values from a wrong identity carry marker values no legitimate sample has), and each holds at
+most one unit (one frame, or junk), so each rejected datagram costs exactly one drop reason.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ftc_mavlink import Codec, SigningSettings, mavlink, mavlink_time_now
+
+SECRET = bytes(range(1, 33))
+OTHER_SECRET = bytes(range(101, 133))
+RATE = 100.0
+MARK = 2.5                      # phi / controls of hostile-but-plausible frames
+
+
+def f32(x: float) -> float:
+    return float(np.float32(x))
+
+
+def write_key(path, secret: bytes = SECRET, mode: int = 0o600, hex_form: bool = True) -> str:
+    with open(path, "wb") as fh:
+        fh.write((secret.hex() + "\n").encode() if hex_form else secret)
+    os.chmod(path, mode)
+    return str(path)
+
+
+class Frames:
+    """Encoder of one sender identity (optionally signing)."""
+
+    def __init__(self, sysid: int, compid: int, secret: bytes | None = None, link_id: int = 0):
+        self.codec = Codec(sysid, compid,
+                           SigningSettings(secret, link_id) if secret is not None else None)
+
+    def enc(self, msg, ts: int | None = None) -> bytes:
+        """Encode ``msg``; with ``ts`` sign with exactly that timestamp (past or future)."""
+        if ts is None:
+            return self.codec.encode(msg)
+        mav = self.codec.mav
+        mav.signing.timestamp = ts
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
+
+def flip_bits(rng, frame: bytes, signed: bool) -> bytes:
+    b = bytearray(frame)
+    # bytes 3..6 (compat flags, seq, sysid, compid) and 10.. (payload, CRC, signature): never the
+    # marker, length, incompat flags or message id, which would re-frame the packet instead
+    pos = [i for i in range(3, len(b)) if not 7 <= i <= 9]
+    nbits = int(rng.integers(1, 4))
+    bits = set()
+    while len(bits) < nbits:
+        bits.add((pos[int(rng.integers(0, len(pos)))], int(rng.integers(0, 8))))
+    for i, j in bits:
+        b[i] ^= 1 << j
+    return bytes(b)
+
+
+def random_bytes(rng) -> bytes:
+    return rng.bytes(int(rng.integers(1, 300)))
+
+
+def truncate(rng, frame: bytes) -> bytes:
+    return frame[:int(rng.integers(1, len(frame)))]
+
+
+# ===================================================================================== service
+def legit_values(k: int) -> tuple[float, float, float, float, float]:
+    """(phi, p, r, psi, ssa_deg) of legitimate sample k, float32-exact."""
+    return (f32(0.2 * math.sin(0.05 * k)), f32(0.1 * math.cos(0.07 * k)),
+            f32(0.05 * math.sin(0.03 * k)), f32(math.remainder(0.01 * k, 2 * math.pi)),
+            f32(2.0 * math.sin(0.04 * k)))
+
+
+class VehicleFuzz:
+    """Datagrams a vehicle (system 1, component 1) might send, and hostile ones."""
+
+    CATS = ("random", "truncated", "bitflip", "nan", "huge_value", "huge_time", "foreign_sys",
+            "foreign_comp", "replay", "reorder")
+    SIGNED_CATS = ("unsigned", "unsigned_heartbeat", "wrong_key", "forged_future",
+                   "stale_stream")
+
+    def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
+        self.rng = np.random.default_rng(seed)
+        self.secret = secret
+        self.veh = Frames(1, 1, secret, link_id)
+        self.foreign = Frames(42, 1, secret, link_id)
+        self.othercomp = Frames(1, 190, secret, link_id)
+        self.cats = self.CATS
+        if secret is not None:
+            self.unsigned = Frames(1, 1)
+            self.wrongkey = Frames(1, 1, OTHER_SECRET, link_id)
+            self.stale = Frames(1, 1, secret, (link_id + 7) % 256)
+            self.cats = self.CATS + self.SIGNED_CATS
+        self.sent_legit: list[bytes] = []
+        self.expected: dict[int, tuple[float, float, float, float]] = {}
+        self.cat: Counter[str] = Counter()
+        self.legit_count = 0
+
+    @staticmethod
+    def stamp(k: int) -> int:
+        return int(round(k * 1e6 / RATE))
+
+    def _att(self, f: Frames, k: int, phi, p, r, psi, ms=None, ts=None) -> bytes:
+        ms = int(round(k * 1e3 / RATE)) if ms is None else ms
+        return f.enc(mavlink.MAVLink_attitude_message(ms, phi, 0.0, psi, p, 0.0, r), ts)
+
+    def _aoa(self, f: Frames, k: int, ssa, us=None, ts=None) -> bytes:
+        us = self.stamp(k) if us is None else us
+        return f.enc(mavlink.MAVLink_aoa_ssa_message(us, 0.0, ssa), ts)
+
+    def legit(self, k: int) -> bytes:
+        phi, p, r, psi, ssa = legit_values(k)
+        d = self._att(self.veh, k, phi, p, r, psi) + self._aoa(self.veh, k, ssa)
+        self.sent_legit.append(d)
+        self.expected[self.stamp(k)] = (math.radians(ssa), p, r, phi)
+        self.legit_count += 1
+        return d
+
+    def _marked(self, f: Frames, k: int, ts=None) -> bytes:
+        """A plausible frame for sample k with marker values (never legitimate)."""
+        if self.rng.random() < 0.5:
+            return self._att(f, k, MARK, 0.5, 0.5, 0.0, ts=ts)
+        return self._aoa(f, k, 45.0, ts=ts)
+
+    def hostile(self, k: int, n: int) -> list[bytes]:
+        """n hostile datagrams to send before legitimate sample k (k >= 3)."""
+        rng = self.rng
+        out = []
+        for _ in range(n):
+            c = self.cats[int(rng.integers(0, len(self.cats)))]
+            self.cat[c] += 1
+            if c == "random":
+                d = random_bytes(rng)
+            elif c == "truncated":
+                d = truncate(rng, self._marked(self.veh, k))
+            elif c == "bitflip":
+                d = flip_bits(rng, self._marked(self.veh, k), self.secret is not None)
+            elif c == "nan":
+                v = (math.nan, math.inf, -math.inf)[int(rng.integers(0, 3))]
+                j = int(rng.integers(0, 4))
+                if j == 3:
+                    d = self._aoa(self.veh, k, v)
+                else:
+                    vals = [0.0, 0.0, 0.0, 0.0]
+                    vals[j] = v
+                    d = self._att(self.veh, k, *vals)
+            elif c == "huge_value":
+                v = float(rng.choice([1e30, -1e30, 3.0e38, 1e4]))
+                j = int(rng.integers(0, 4))
+                if j == 3:
+                    d = self._aoa(self.veh, k, v)
+                else:
+                    vals = [0.0, 0.0, 0.0, 0.0]
+                    vals[j] = v
+                    d = self._att(self.veh, k, *vals)
+            elif c == "huge_time":
+                if rng.random() < 0.5:
+                    d = self._aoa(self.veh, k, 1.0, us=int(rng.integers(2**40, 2**63)))
+                else:
+                    d = self._att(self.veh, k, 0.1, 0, 0, 0, ms=int(rng.integers(2**31, 2**32)))
+            elif c == "foreign_sys":
+                d = self._marked(self.foreign, k)
+            elif c == "foreign_comp":
+                d = self._marked(self.othercomp, k)
+            elif c == "replay":
+                i = len(self.sent_legit) - 1 - int(rng.integers(0, min(20, len(self.sent_legit))))
+                d = self.sent_legit[i]
+            elif c == "reorder":
+                j = int(rng.integers(1, min(k, 10) + 1))
+                d = self._att(self.veh, k - j, MARK, 0, 0, 0) + self._aoa(self.veh, k - j, 45.0)
+            elif c in ("unsigned", "unsigned_heartbeat"):
+                if c == "unsigned":
+                    d = self._marked(self.unsigned, k)
+                else:
+                    d = self.unsigned.enc(mavlink.MAVLink_heartbeat_message(
+                        mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4, 3))
+            elif c == "wrong_key":
+                d = self._marked(self.wrongkey, k)
+            elif c == "forged_future":
+                d = self._marked(self.wrongkey, k, ts=mavlink_time_now() + 3600 * 100_000)
+            elif c == "stale_stream":
+                d = self._marked(self.stale, k, ts=mavlink_time_now() - 120 * 100_000)
+            else:  # pragma: no cover
+                raise AssertionError(c)
+            out.append(d)
+        return out
+
+
+class RecordingCore:
+    """Wraps the real core: counts steps, non-finite inputs, and keeps the valid rows."""
+
+    def __init__(self, core):
+        self._core = core
+        self.steps = 0
+        self.nonfinite = 0
+        self.rows: list[tuple[float, ...]] = []
+
+    def step(self, y, valid):
+        y = np.asarray(y, dtype=float)
+        self.steps += 1
+        if not np.all(np.isfinite(y)):
+            self.nonfinite += 1
+        v = np.asarray(valid, dtype=bool)
+        for row in y[v]:
+            self.rows.append(tuple(float(x) for x in row))
+        return self._core.step(y, valid)
+
+    def __getattr__(self, name):
+        return getattr(self._core, name)
+
+
+@dataclass
+class FuzzResult:
+    sent: int = 0
+    hostile: int = 0
+    legit: int = 0
+    seconds: float = 0.0
+    counters: dict = field(default_factory=dict)
+    categories: dict = field(default_factory=dict)
+    answers: list = field(default_factory=list)       # time_usec of every command received
+    unsigned_answers: int = 0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def rate(self) -> float:
+        return self.sent / self.seconds if self.seconds > 0 else float("nan")
+
+
+def _recv_until(sock: socket.socket, rx: Codec, pred, timeout: float, sink: list) -> bool:
+    """Decode datagrams into ``sink`` until ``pred(msg)`` holds or ``timeout``; True if it did."""
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return False
+        sock.settimeout(left)
+        try:
+            data, addr = sock.recvfrom(65536)
+        except (socket.timeout, BlockingIOError):
+            return False
+        msgs, _ = rx.decode_datagram(data)
+        hit = False
+        for m in msgs:
+            sink.append((m, addr))
+            if pred(m):
+                hit = True
+        if hit:
+            return True
+
+
+def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None,
+                 burst: int = 50, tmpdir=None, timeout_s: float = 120.0) -> FuzzResult:
+    """Fuzz an in-process service (udpin on a free loopback port) with ``n_datagrams``."""
+    import asyncio
+
+    import ftc_config
+    from ftc_service import core as core_mod
+    from ftc_service.design import design
+    from ftc_service.link import LinkURL
+    from ftc_service.service import Service
+
+    over = {"service": {"rate_hz": RATE}}
+    if secret is not None:
+        over["mavlink"] = {"signing_key_file": write_key(os.path.join(tmpdir, "svc.key"), secret)}
+    cfg = ftc_config.load(overrides=over)
+    cores: list[RecordingCore] = []
+
+    def make_core(d):
+        c = RecordingCore(core_mod.Core(d, batch=1))
+        cores.append(c)
+        return c
+    consts = {"KINDS": tuple(core_mod.KINDS), "EVENT_DETECTED": core_mod.EVENT_DETECTED,
+              "EVENT_CLEARED": core_mod.EVENT_CLEARED, "EVENT_SWITCHED": core_mod.EVENT_SWITCHED,
+              "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE}
+    svc = Service(cfg, LinkURL("udpin", "127.0.0.1", 0), "uavF",
+                  core_api=(design, make_core, consts))
+    box: dict = {}
+
+    def run():
+        try:
+            box["rc"] = asyncio.run(svc.run())
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            box["exc"] = exc
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    res = FuzzResult()
+    try:
+        t_end = time.monotonic() + 30
+        while not (svc.link is not None and svc.link.transport is not None and svc.core):
+            assert "exc" not in box, box.get("exc")
+            assert time.monotonic() < t_end, "service did not start"
+            time.sleep(0.01)
+        target = svc.link.transport.get_extra_info("sockname")[:2]
+        rx = Codec(255, 0, SigningSettings(secret) if secret is not None else None)
+        fz = VehicleFuzz(seed, secret)
+        got: list = []
+        k = 0
+        t0 = time.monotonic()
+        deadline = t0 + timeout_s
+        while res.sent < n_datagrams:
+            assert time.monotonic() < deadline, f"fuzz_service: out of time after {res.sent}"
+            if k >= 3:
+                for d in fz.hostile(k, min(burst, n_datagrams - res.sent)):
+                    sock.sendto(d, target)
+                    res.sent += 1
+                    res.hostile += 1
+            want = fz.stamp(k)
+            sock.sendto(fz.legit(k), target)
+            res.sent += 1
+            res.legit += 1
+            ok = _recv_until(sock, rx, lambda m: m.get_type() == "HIL_ACTUATOR_CONTROLS"
+                             and m.time_usec == want, 5.0, got)
+            assert ok, f"no command answered legitimate sample {k} (t={want} us)"
+            k += 1
+        res.seconds = time.monotonic() - t0
+        # a quiet moment for the last datagrams to be counted
+        _recv_until(sock, rx, lambda m: False, 0.05, got)
+        res.counters = dict(svc.link.counters)
+        res.categories = dict(fz.cat)
+        res.answers = [m.time_usec for m, _ in got if m.get_type() == "HIL_ACTUATOR_CONTROLS"]
+        res.unsigned_answers = sum(1 for m, _ in got if secret is not None
+                                   and not getattr(m, "_signed", False))
+        core = cores[-1] if cores else None
+        res.extra = {"expected": fz.expected, "core_steps": core.steps if core else 0,
+                     "core_nonfinite": core.nonfinite if core else 0,
+                     "core_rows": core.rows if core else [], "legit_samples": fz.legit_count,
+                     "service_counters": dict(svc.counters)}
+    finally:
+        if svc.loop is not None and th.is_alive():
+            svc.loop.call_soon_threadsafe(svc.stop)
+        th.join(15)
+        sock.close()
+    assert not th.is_alive(), "service did not stop"
+    if "exc" in box:
+        raise box["exc"]
+    return res
+
+
+# ========================================================================================= sim
+def legit_command(k: int) -> tuple[float, float]:
+    return f32(0.5 * math.sin(0.1 * k)), f32(0.3 * math.cos(0.13 * k))
+
+
+class ServiceSideFuzz:
+    """Commands a service (system 1, component 191) might send to the simulator, and hostile
+    ones."""
+
+    CATS = ("random", "truncated", "bitflip", "nan", "huge_time", "future", "stale", "replay",
+            "foreign_sys", "own_comp", "not_for_us", "bad_group", "cmd_not_for_us")
+    SIGNED_CATS = ("unsigned", "wrong_key", "forged_future", "stale_stream")
+
+    def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
+        self.rng = np.random.default_rng(seed)
+        self.secret = secret
+        self.svc = Frames(1, 191, secret, link_id)
+        self.foreign = Frames(42, 191, secret, link_id)
+        self.owncomp = Frames(1, 1, secret, link_id)
+        self.cats = self.CATS
+        if secret is not None:
+            self.unsigned = Frames(1, 191)
+            self.wrongkey = Frames(1, 191, OTHER_SECRET, link_id)
+            self.stale = Frames(1, 191, secret, (link_id + 7) % 256)
+            self.cats = self.CATS + self.SIGNED_CATS
+        self.sent_legit: list[bytes] = []
+        self.cat: Counter[str] = Counter()
+
+    @staticmethod
+    def hil(time_usec: int, a: float, r: float):
+        c = [0.0] * 16
+        c[0], c[2] = a, r
+        return mavlink.MAVLink_hil_actuator_controls_message(time_usec, c, 0, 1)
+
+    def legit(self, time_usec: int, k: int) -> bytes:
+        d = self.svc.enc(self.hil(time_usec, *legit_command(k)))
+        self.sent_legit.append(d)
+        return d
+
+    def hostile(self, time_usec: int, n: int) -> list[bytes]:
+        rng = self.rng
+        per = int(round(1e6 / RATE))
+        out = []
+        for _ in range(n):
+            c = self.cats[int(rng.integers(0, len(self.cats)))]
+            self.cat[c] += 1
+            mark = self.hil(time_usec, MARK, -MARK)
+            if c == "random":
+                d = random_bytes(rng)
+            elif c == "truncated":
+                d = truncate(rng, self.svc.enc(mark))
+            elif c == "bitflip":
+                d = flip_bits(rng, self.svc.enc(mark), self.secret is not None)
+            elif c == "nan":
+                v = (math.nan, math.inf, -math.inf)[int(rng.integers(0, 3))]
+                d = self.svc.enc(self.hil(time_usec, v, 0.0) if rng.random() < 0.5
+                                 else self.hil(time_usec, 0.0, v))
+            elif c == "huge_time":
+                d = self.svc.enc(self.hil(int(rng.integers(2**40, 2**63)), 0.9, 0.9))
+            elif c == "future":
+                d = self.svc.enc(self.hil(time_usec + per * int(rng.integers(1, 6)), 0.9, 0.9))
+            elif c == "stale":           # needs time_usec >= one period (not sample 0)
+                j = int(rng.integers(1, min(5, time_usec // per) + 1))
+                d = self.svc.enc(self.hil(time_usec - per * j, 0.9, 0.9))
+            elif c == "replay":
+                if self.sent_legit:
+                    i = len(self.sent_legit) - 1 - int(rng.integers(0, min(20,
+                                                                           len(self.sent_legit))))
+                    d = self.sent_legit[i]
+                else:
+                    d = random_bytes(rng)
+                    self.cat[c] -= 1
+                    self.cat["random"] += 1
+            elif c == "foreign_sys":
+                d = self.foreign.enc(mark)
+            elif c == "own_comp":
+                d = self.owncomp.enc(mark)
+            elif c == "not_for_us":
+                ctl = [MARK, 0, MARK, 0, 0, 0, 0, 0]
+                d = self.svc.enc(mavlink.MAVLink_set_actuator_control_target_message(
+                    time_usec, 0, 9, 1, ctl))
+            elif c == "bad_group":
+                ctl = [MARK, 0, MARK, 0, 0, 0, 0, 0]
+                d = self.svc.enc(mavlink.MAVLink_set_actuator_control_target_message(
+                    time_usec, 2, 1, 1, ctl))
+            elif c == "cmd_not_for_us":
+                d = self.svc.enc(mavlink.MAVLink_command_long_message(
+                    9, 1, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
+            elif c == "unsigned":
+                d = self.unsigned.enc(mark)
+            elif c == "wrong_key":
+                d = self.wrongkey.enc(mark)
+            elif c == "forged_future":
+                d = self.wrongkey.enc(mark, ts=mavlink_time_now() + 3600 * 100_000)
+            elif c == "stale_stream":
+                d = self.stale.enc(mark, ts=mavlink_time_now() - 120 * 100_000)
+            else:  # pragma: no cover
+                raise AssertionError(c)
+            out.append(d)
+        return out
+
+
+def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, burst: int = 50,
+             tmpdir=None, timeout_s: float = 120.0) -> FuzzResult:
+    """Fuzz an in-process simulator (lockstep, udpout to our socket) with ``n_datagrams``;
+    returns the result with the simulator's summary and truth rows in ``extra``."""
+    from sim_bridge.cli import parse_options
+    from sim_bridge.sim import run_simulator
+
+    n_rounds = n_datagrams // (burst + 1) + 1
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    port = sock.getsockname()[1]
+    truth = os.path.join(tmpdir, "fuzz_truth.csv")
+    argv = ["--mavlink", f"udpout:127.0.0.1:{port}", "--lockstep", "--duration",
+            f"{n_rounds / RATE:.6f}", "--rate", f"{RATE:g}", "--truth", truth]
+    if secret is not None:
+        cfgp = os.path.join(tmpdir, "sim.toml")
+        with open(cfgp, "w") as fh:
+            fh.write(f'[mavlink]\nsigning_key_file = "{write_key(os.path.join(tmpdir, "sim.key"), secret)}"\n')
+        argv += ["--config", cfgp]
+    cfg, opts, _ = parse_options(argv)
+    box: dict = {}
+    started = threading.Event()
+
+    def run():
+        try:
+            box["summary"] = run_simulator(cfg, opts, started=lambda s: (box.update(sim=s),
+                                                                         started.set()),
+                                           stopper=lambda fn: box.update(stop=fn))
+        except BaseException as exc:  # noqa: BLE001
+            box["exc"] = exc
+        finally:
+            started.set()
+    th = threading.Thread(target=run, daemon=True)
+    th.start()
+    res = FuzzResult()
+    rx = Codec(255, 0, SigningSettings(secret) if secret is not None else None)
+    fz = ServiceSideFuzz(seed, secret)
+    try:
+        assert started.wait(20), "simulator did not start"
+        if "exc" in box:
+            raise box["exc"]
+        t0 = time.monotonic()
+        deadline = t0 + timeout_s
+        answered: set[int] = set()
+        k_of: dict[int, int] = {}
+        unsigned_in = 0
+        final = int(round(n_rounds * 1e6 / RATE))
+        peer = None
+        while True:
+            assert time.monotonic() < deadline, f"fuzz_sim: out of time after {res.sent}"
+            sock.settimeout(min(2.0, max(deadline - time.monotonic(), 0.01)))
+            try:
+                data, peer = sock.recvfrom(65536)
+            except socket.timeout:
+                if not th.is_alive():
+                    break
+                continue
+            msgs, _ = rx.decode_datagram(data)
+            for m in msgs:
+                if secret is not None and not getattr(m, "_signed", False):
+                    unsigned_in += 1
+                if m.get_type() != "AOA_SSA":
+                    continue
+                t = m.time_usec
+                if t >= final:
+                    break
+                if t in answered:            # the sim re-sent its sample: answer afresh
+                    sock.sendto(fz.legit(t, k_of[t]), peer)
+                    res.sent += 1
+                    res.legit += 1
+                    res.extra["reanswers"] = res.extra.get("reanswers", 0) + 1
+                    continue
+                k = len(answered)
+                n = min(burst, n_datagrams - res.sent - 1) if t > 0 else 0
+                for d in fz.hostile(t, max(n, 0)):
+                    sock.sendto(d, peer)
+                    res.sent += 1
+                    res.hostile += 1
+                answered.add(t)
+                k_of[t] = k
+                sock.sendto(fz.legit(t, k), peer)
+                res.sent += 1
+                res.legit += 1
+            else:
+                continue
+            break
+        res.seconds = time.monotonic() - t0
+        th.join(20)
+        assert not th.is_alive(), "simulator did not finish"
+        if "exc" in box:
+            raise box["exc"]
+        sim = box["sim"]
+        s = box["summary"]
+        res.counters = {"rx_datagrams": sim.link.rx_datagrams if sim.link else None,
+                        "dropped": dict(s["dropped"]), "commands": dict(s["commands"]),
+                        "ignored": dict(s["ignored"]), "signing": dict(sim.codec.counters)}
+        res.categories = dict(fz.cat)
+        res.unsigned_answers = unsigned_in
+        res.extra.update(summary=s, truth=truth, rounds=len(answered))
+    finally:
+        if th.is_alive() and "stop" in box:
+            box["stop"]()
+            th.join(10)
+        sock.close()
+    return res

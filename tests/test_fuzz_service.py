@@ -1,0 +1,74 @@
+"""Hostile and broken input against the service's UDP endpoint (real loopback sockets, the real
+design and core): random bytes, truncated and bit-flipped frames, NaN/inf/huge values, huge
+timestamps, wrong system/component ids, replays, reordering; with signing on also unsigned,
+wrong-key, forged-future-timestamp and stale-stream packets. 60,000 datagrams in all.
+
+Checked: the endpoint survives and answers every legitimate sample (each exactly once, with its
+time_usec, and nothing else); the core never sees a non-finite y nor any value of a rejected
+frame; every datagram is accounted once (used + sum of unused reasons = received = sent) and the
+reasons that a category determines are counted exactly."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import fuzztools as F
+
+N = 30_000
+
+
+def check(res, signed: bool) -> None:
+    c = res.counters
+    cat = res.categories
+    ex = res.extra
+    # no crash, nothing lost on the way: every datagram sent was received and accounted once
+    assert c["datagrams_in"] == res.sent == res.hostile + res.legit
+    unused = {k[len("unused_"):]: v for k, v in c.items() if k.startswith("unused_")}
+    assert c["datagrams_used"] == res.legit
+    assert sum(unused.values()) == res.sent - c["datagrams_used"] == res.hostile
+    assert c["samples"] == res.legit == ex["legit_samples"]
+    # reasons a category fixes, exactly
+    assert unused.get("non_finite", 0) == cat["nan"]
+    assert unused.get("out_of_range", 0) == cat["huge_value"]
+    assert unused.get("time_jump", 0) == cat["huge_time"]
+    assert unused.get("foreign_system", 0) == cat["foreign_sys"]
+    assert unused.get("foreign_component", 0) == cat["foreign_comp"]
+    assert unused.get("truncated", 0) >= cat["truncated"]
+    assert unused.get("bad_data", 0) + unused.get("bad_signature", 0) >= cat["bitflip"]
+    if signed:
+        assert unused.get("unsigned", 0) == cat["unsigned"] + cat["unsigned_heartbeat"]
+        assert unused.get("replayed", 0) == cat["replay"]
+        assert unused.get("stale_timestamp", 0) == cat["stale_stream"]
+        assert unused.get("bad_signature", 0) >= cat["wrong_key"] + cat["forged_future"]
+        assert res.unsigned_answers == 0, "the service must sign what it sends"
+    else:
+        assert unused.get("duplicate", 0) + unused.get("stale", 0) \
+            == cat["replay"] + cat["reorder"]
+    allowed = {"bad_data", "truncated", "bad_frame", "unknown_msgid", "non_finite",
+               "out_of_range", "time_jump", "foreign_system", "foreign_component", "duplicate",
+               "stale", "late", "unsigned", "bad_signature", "replayed", "stale_timestamp"}
+    assert set(unused) <= allowed, set(unused) - allowed
+    # commands: one per legitimate sample, with its time, and no other
+    expected = ex["expected"]
+    assert sorted(res.answers) == sorted(expected)
+    # the core: stepped once per legitimate sample, never with a non-finite or rejected value
+    assert ex["core_nonfinite"] == 0
+    assert ex["core_steps"] == res.legit
+    legit_rows = set(expected.values())
+    for row in ex["core_rows"]:
+        assert all(math.isfinite(v) for v in row)
+        assert tuple(row[:4]) in legit_rows, f"the core saw a value no legitimate sample had: {row}"
+    assert ex["service_counters"].get("core_errors", 0) == 0
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_service_unsigned(tmp_path):
+    res = F.fuzz_service(N, seed=11, tmpdir=str(tmp_path), timeout_s=90)
+    check(res, signed=False)
+
+
+@pytest.mark.timeout(120)
+def test_fuzz_service_signed(tmp_path):
+    res = F.fuzz_service(N, seed=12, secret=F.SECRET, tmpdir=str(tmp_path), timeout_s=90)
+    check(res, signed=True)
