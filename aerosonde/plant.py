@@ -1,5 +1,7 @@
 """The Aerosonde lateral plant: exact zero-order-hold discretisation, pure and batchable.
 
+Shared by the simulator and the offline evaluator (``aerosonde``; formerly ``sim_bridge.plant``).
+
 Continuous model (from ``[model]``)::
 
     xdot = A x + B delta + E n1,     y = C x + D delta + v

@@ -1,27 +1,23 @@
-"""Control surfaces: deflection limits, optional rate limit, faults and failsafe. Pure code.
+"""The simulator's control surfaces: runtime fault management over the shared surface model.
 
-Semantics (docs/DESIGN.md, INTERFACES.md fault grammar; angles rad, times s):
-
-* the commanded deflection u is turned into a target by the active fault of that surface:
-  ``abrupt`` u + magnitude; ``incipient`` u + rate * (t - onset); ``intermittent`` u + amplitude
-  during [onset + j*period, onset + j*period + width), else u; ``loss`` factor * u;
-* then the rate limit (if non-zero) and the mechanical limit apply;
-* ``stuck``: the deflection is frozen at its value at onset (no limit applies, it is already in
-  range); ``float``: deflection 0 and no moment.
-
-The deflection returned is what the plant sees (B delta), so ``float`` and ``loss`` act through it.
-Fault shapes are evaluated at the start of each physics sub-step by the caller.
+The deflection arithmetic -- fault shapes, stuck / float, mechanical and rate limits -- is
+``aerosonde.surfaces.Surfaces`` (a batch of one here), the same model the offline evaluator flies;
+its docstring is the definition of every fault kind. This module keeps what only a running
+simulator needs: the :class:`Fault` records (scheduled with ``--fault`` / ``sim.faults`` or
+injected with MAV_CMD_INJECT_FAILURE, replacing or clearing the active one), and the sub-step
+bookkeeping of a telemetry period (the first sub-step evaluated at once, the rest queued and
+evaluated together, in order, before anything reads or changes the surfaces).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
+import numpy as np
+
 import ftc_config
+from aerosonde.surfaces import EPS, KIND_CODE, TIME_VARYING, Surfaces, fault_params
 
-__all__ = ["Fault", "Actuators", "fault_target", "pulse_on", "fault_from_spec", "EPS"]
-
-EPS = 1e-9  # time tolerance (s) for onsets and pulse edges on the sub-step grid
+__all__ = ["Fault", "Actuators", "fault_from_spec", "EPS"]
 
 DEFAULTS = ftc_config.FAULT_DEFAULTS   # one table of kinds and default parameters
 
@@ -33,7 +29,7 @@ class Fault:
     onset: float
     params: dict = field(default_factory=dict)
     source: str = "schedule"     # "schedule" (--fault / sim.faults) or "inject" (MAVLink)
-    frozen: float | None = None  # stuck: the deflection captured at onset
+    frozen: float | None = None  # stuck: the deflection it freezes (for the log)
 
     def __post_init__(self) -> None:
         if self.kind not in DEFAULTS:
@@ -52,91 +48,95 @@ def fault_from_spec(spec) -> Fault:
     return Fault(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
 
 
-def pulse_on(tau: float, period: float, width: float) -> bool:
-    """True inside the pulses of a train that starts at tau = 0."""
-    if tau < -EPS:
-        return False
-    return math.fmod(tau + EPS, period) < width
-
-
-def fault_target(fault: Fault | None, t: float, u: float) -> float:
-    """Target deflection (before rate/mechanical limits) for additive/loss faults."""
-    if fault is None:
-        return u
-    k = fault.kind
-    p = fault.params
-    tau = t - fault.onset
-    if k == "abrupt":
-        return u + p["magnitude"]
-    if k == "incipient":
-        return u + p["rate"] * max(tau, 0.0)
-    if k == "intermittent":
-        return u + (p["amplitude"] if pulse_on(tau, p["period"], p["width"]) else 0.0)
-    if k == "loss":
-        return p["factor"] * u
-    if k == "float":
-        return 0.0
-    raise ValueError(f"fault_target: {k} is not a target fault")
-
-
 class Actuators:
-    """Two surfaces [aileron, rudder] with their faults. State: the current deflections."""
+    """Two surfaces [aileron, rudder] of one vehicle with their faults.
+
+    ``step(t, u)`` evaluates the sub-step starting at t now; ``queue(t, u)`` defers a later
+    sub-step of the same period and ``period_deltas()`` returns the period's deflections
+    (N, 2). Reading ``delta``, ``peek`` or changing a fault first evaluates what is queued.
+    """
 
     def __init__(self, limits, rate_limits, h: float) -> None:
-        self.limits = [float(v) for v in limits]
-        self.rate_limits = [float(v) for v in rate_limits]
-        self.h = float(h)
-        self.delta = [0.0, 0.0]
+        self.surfaces = Surfaces(limits, rate_limits, h, 1)
         self.faults: list[Fault | None] = [None, None]
+        self._tv = False
+        self._rows: list[np.ndarray] = []     # evaluated sub-steps of the period, (1, 2) each
+        self._qt: list[float] = []
+        self._qu: list = []
 
+    # ------------------------------------------------------------------ faults
     def set_fault(self, j: int, fault: Fault) -> Fault | None:
         """Activate ``fault`` on surface j (replacing any active one); returns the old one."""
+        self._flush()
         old = self.faults[j]
+        s = self.surfaces
         if fault.kind == "stuck":
-            fault.frozen = self.delta[j]
+            # what aerosonde freezes: the deflection held over the sub-step before onset
+            fault.frozen = float(s.delta[0, j])
+        s.set_fault(j, KIND_CODE[fault.kind], fault.onset,
+                    *fault_params(fault.kind, fault.params))
         self.faults[j] = fault
+        self._update_tv()
         return old
 
     def clear_fault(self, j: int) -> Fault | None:
+        self._flush()
         old = self.faults[j]
         self.faults[j] = None
+        self.surfaces.clear_fault(j)
+        self._update_tv()
         return old
 
-    def _one(self, j: int, t: float, u: float) -> float:
-        f = self.faults[j]
-        if f is not None:
-            if f.kind == "stuck":
-                return f.frozen if f.frozen is not None else self.delta[j]
-            if f.kind == "float":
-                return 0.0
-        target = fault_target(f, t, u)
-        rl = self.rate_limits[j]
-        if rl > 0.0:
-            step = rl * self.h
-            prev = self.delta[j]
-            target = min(max(target, prev - step), prev + step)
-        lim = self.limits[j]
-        return min(max(target, -lim), lim)
+    def _update_tv(self) -> None:
+        self._tv = any(f is not None and KIND_CODE[f.kind] in TIME_VARYING for f in self.faults)
+
+    # ------------------------------------------------------------------ deflections
+    @property
+    def delta(self) -> np.ndarray:
+        """Deflections (2,) held over the latest sub-step (a view: do not modify)."""
+        if self._qt:
+            self._flush()
+        return self.surfaces.delta[0]
+
+    def step(self, t: float, u) -> tuple[float, float]:
+        """Deflections for the sub-step starting at t with command u; starts a new period."""
+        if self._qt:
+            self._flush()
+        d = self.surfaces.deflect((t,), (u,))[0]
+        self._rows = [d]
+        return tuple(d[0].tolist())
+
+    def queue(self, t: float, u) -> None:
+        """The next sub-step of the period (starting at t, command u), evaluated later."""
+        self._qt.append(t)
+        self._qu.append(u)
+
+    def period_deltas(self) -> np.ndarray:
+        """Deflections (N, 2) of the sub-steps since the last ``step``, in order."""
+        if self._qt:
+            self._flush()
+        rows = self._rows
+        return rows[0] if len(rows) == 1 else np.concatenate(rows, axis=0)
+
+    def _flush(self) -> None:
+        if not self._qt:
+            return
+        u = np.array(self._qu, float)[:, None, :]               # (S, 1, 2)
+        d = self.surfaces.deflect(self._qt, u)[:, 0, :]          # (S, 2)
+        self._rows.append(d)
+        self._qt = []
+        self._qu = []
 
     def peek(self, t: float, u) -> tuple[float, float]:
         """Deflections that a sub-step starting at t with command u would use (no state change)."""
-        return (self._one(0, t, float(u[0])), self._one(1, t, float(u[1])))
-
-    def step(self, t: float, u) -> tuple[float, float]:
-        """Deflections for the sub-step starting at t; updates the surface state."""
-        d = self.peek(t, u)
-        self.delta = [d[0], d[1]]
-        return d
+        if self._qt:
+            self._flush()
+        return tuple(self.surfaces.deflect((t,), (u,), commit=False)[0, 0].tolist())
 
     def is_static(self) -> bool:
-        """True when, for a constant command, the deflections cannot change between sub-steps
-        (no time-varying fault, no rate limit)."""
-        if self.rate_limits[0] > 0.0 or self.rate_limits[1] > 0.0:
-            return False
-        for f in self.faults:
-            if f is not None and f.kind in ("incipient", "intermittent"):
-                return False
-        return True
+        """True when, for a constant command, the deflections cannot change after the sub-step
+        just evaluated (no ramp or pulse train active, no rate limit slewing)."""
+        return not (self._tv or self.surfaces.slewing[0])
 
     def active_kinds(self) -> tuple[str, str]:
         return tuple(f.kind if f is not None else "" for f in self.faults)  # type: ignore

@@ -30,10 +30,11 @@ from typing import Sequence
 
 import numpy as np
 
+from aerosonde.plant import Plant, wrap_pi_scalar
+
 from .actuators import EPS, Actuators, Fault, fault_from_spec
 from .link import UdpLink, parse_url
 from .mav import Codec, mavlink
-from .plant import Plant, wrap_pi_scalar
 from .recording import TlogWriter, TruthWriter
 
 __all__ = ["SimOptions", "Simulator", "run_simulator", "new_event_loop"]
@@ -470,14 +471,13 @@ class Simulator:
         if quiet:  # nothing can change inside the period: constant deflection
             self.x = plant.advance_period(x, np.array(first, float), d)
         else:
-            deltas = [first]
             for i in range(1, N):
                 s = (base + i) / denom
                 if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
                     self._process_due(s)
                 self._update_failsafe(s)
-                deltas.append(self.act.step(s, self._u_effective()))
-            self.x = plant.advance_period(x, np.array(deltas, float), d)
+                self.act.queue(s, self._u_effective())
+            self.x = plant.advance_period(x, self.act.period_deltas(), d)
         self._advances += 1
 
     def _final_truth_row(self, k: int) -> None:

@@ -4,7 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_bridge.actuators import Actuators, Fault, pulse_on
+from aerosonde.surfaces import pulse_on
+from sim_bridge.actuators import Actuators, Fault
 
 H = 1e-3
 

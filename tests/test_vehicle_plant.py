@@ -1,4 +1,5 @@
-"""Unit tests of the pure plant: exact ZOH, batching, disturbance intensity, reproducibility."""
+"""Unit tests of the shared plant (aerosonde.plant): exact ZOH, batching, disturbance intensity,
+reproducibility."""
 from __future__ import annotations
 
 import control
@@ -7,7 +8,7 @@ import pytest
 from scipy.signal import cont2discrete
 
 import ftc_config
-from sim_bridge.plant import Plant, wrap_pi, zoh
+from aerosonde.plant import Plant, wrap_pi, zoh
 
 
 @pytest.fixture(scope="module")

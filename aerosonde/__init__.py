@@ -1,0 +1,20 @@
+"""aerosonde: the vehicle model that both the simulator (``sim_bridge``) and the offline
+evaluator (``ftc_service.scenario``) fly.
+
+* :mod:`aerosonde.plant` -- the lateral-directional plant: exact ZOH sub-steps, closed-form
+  telemetry periods, seeded noise streams; batchable.
+* :mod:`aerosonde.surfaces` -- the two control surfaces of a batch of vehicles: fault kinds
+  (abrupt, incipient, intermittent, stuck, float, loss), mechanical and rate limits. The one
+  definition of the fault semantics.
+* :mod:`aerosonde.vehicle` -- plant + surfaces flying a period with the command held, constant
+  rows in one exact step, time-varying rows sub-stepped.
+
+Pure numerics: imports only numpy, scipy and ``ftc_config``; never ``sim_bridge`` or
+``ftc_service`` (both import it).
+"""
+from .plant import Plant, wrap_pi, wrap_pi_scalar, zoh
+from .surfaces import EPS, KIND_CODE, Surfaces, fault_params, pulse_on, substep_times
+from .vehicle import Vehicle
+
+__all__ = ["Plant", "zoh", "wrap_pi", "wrap_pi_scalar", "Surfaces", "Vehicle", "EPS",
+           "KIND_CODE", "fault_params", "pulse_on", "substep_times"]
