@@ -1,0 +1,152 @@
+"""Crashes and restarts with real processes on loopback (free ports, bounded waits, every process
+stopped): the service SIGKILLed mid-flight and restarted; the simulator restarted under a running
+service in lockstep (the real-time case is in test_e2e_service.py)."""
+from __future__ import annotations
+
+import csv
+import os
+import re
+import time
+
+import numpy as np
+
+from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
+                      wait_for)
+
+RATE = 100.0
+
+
+def tlog_statustexts(path, component: int):
+    from pymavlink import mavutil
+    os.environ["MAVLINK20"] = "1"
+    mlog = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    try:
+        while True:
+            m = mlog.recv_match(type="STATUSTEXT")
+            if m is None:
+                break
+            if m.get_srcComponent() == component:
+                out.append((m.severity, m.text))
+    finally:
+        mlog.close()
+    return out
+
+
+def sim_time_of(log: str, pattern: str) -> float | None:
+    """Simulated time ``t=X s`` of the first simulator log line matching ``pattern``."""
+    m = re.search(r"t=([0-9.]+) s " + pattern, log)
+    return float(m.group(1)) if m else None
+
+
+def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault(tmp_path):
+    udp, zport = free_udp_port(), free_tcp_port()
+    zep = f"tcp/127.0.0.1:{zport}"
+    svc_args = py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                  "--zenoh-listen", zep, "--vehicle", "uav1")
+    obs1 = obs2 = None
+    with processes() as procs:
+        try:
+            svc1 = Proc(svc_args, tmp_path / "service1.log")
+            procs.append(svc1)
+            obs1 = ZenohObserver(zep, vehicle="uav1")
+            wait_for(lambda: obs1.is_alive("uav1"), 20, what="first service")
+            sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
+                          "--duration", "60", "--seed", "9", "--tlog", str(tmp_path / "sim.tlog"),
+                          "--truth", str(tmp_path / "truth.csv")), tmp_path / "sim.log")
+            procs.append(sim)
+            wait_for(lambda: (obs1.last_status() or {}).get("t", 0) > 2.0, 30,
+                     what="2 s of flight")
+
+            # SIGKILL: no goodbye; the simulator's command timeout (0.5 s) must take over
+            svc1.kill()
+            t_kill = time.monotonic()
+            wait_for(lambda: "failsafe engaged (neutral)" in sim.log(), 3,
+                     what="simulator failsafe")
+            t_fs = time.monotonic()
+            assert 0.3 < t_fs - t_kill < 1.5, t_fs - t_kill
+            obs1.close()
+            obs1 = None
+            time.sleep(0.5)                              # flying on neutral surfaces meanwhile
+
+            # restart: control resumes within a second of the new service being up
+            svc2 = Proc(svc_args, tmp_path / "service2.log")
+            procs.append(svc2)
+            obs2 = ZenohObserver(zep, vehicle="uav1")
+            wait_for(lambda: obs2.is_alive("uav1"), 20, what="restarted service")
+            t_up = time.monotonic()
+            wait_for(lambda: "failsafe released" in sim.log(), 3, what="failsafe released")
+            st = wait_for(lambda: (lambda s: s if s and s.get("controller") else None)(
+                obs2.last_status()), 3, what="the core flying again")
+            t_ctrl = time.monotonic()
+            assert t_ctrl - t_up < 1.0, t_ctrl - t_up
+            t_restart_sim = st["t"]
+            # estimators re-converge, no spurious fault: 4 s of nominal flight
+            wait_for(lambda: (obs2.last_status() or {}).get("t", 0) > t_restart_sim + 4.0, 20,
+                     what="4 s after the restart")
+            st = obs2.last_status()
+            assert obs2.get_alerts() == [], obs2.get_alerts()
+            assert st["mode"] == "nominal" and st["fault"] is None, st
+            assert st["loop"]["resyncs"] == 0, st["loop"]
+            sim_log = sim.log()
+            sim.stop()
+        finally:
+            for o in (obs1, obs2):
+                if o is not None:
+                    o.close()
+
+    # the simulator said so: log lines and STATUSTEXT to the ground
+    t_engaged = sim_time_of(sim_log, r"failsafe engaged \(neutral\)")
+    t_released = sim_time_of(sim_log, "failsafe released")
+    assert t_engaged is not None and t_released is not None and t_released > t_engaged
+    texts = [t for _, t in tlog_statustexts(tmp_path / "sim.tlog", component=1)]
+    assert any("failsafe neutral" in t for t in texts), texts
+    assert any("failsafe released" in t for t in texts), texts
+    # the surfaces went to neutral during the outage, the roll stayed bounded after it
+    with open(tmp_path / "truth.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    phi = np.array([float(r["phi"]) for r in rows])
+    fs = np.array([r["failsafe"] in ("1", "True", "true") for r in rows])
+    delta = np.array([[float(r["delta_aileron"]), float(r["delta_rudder"])] for r in rows])
+    assert fs.sum() > 0.8 * (t_released - t_engaged) * RATE, fs.sum()      # ~one row / period
+    assert np.all(delta[fs] == 0.0), delta[fs][:5]
+    after = t > t_released + 1.0
+    assert after.sum() > 200 and np.max(np.abs(phi[after])) < 0.1, np.max(np.abs(phi[after]))
+    print(f"\nservice SIGKILL: failsafe {1e3 * (t_fs - t_kill):.0f} ms after the kill (sim "
+          f"t={t_engaged:.3f}..{t_released:.3f} s on neutral surfaces); restarted service "
+          f"flying {1e3 * (t_ctrl - t_up):.0f} ms after its token appeared; 0 alerts")
+
+
+def test_lockstep_simulator_restarted_under_the_service_link_lost_restored_no_fault(tmp_path):
+    udp, zport = free_udp_port(), free_tcp_port()
+    zep = f"tcp/127.0.0.1:{zport}"
+    obs = None
+    with processes() as procs:
+        try:
+            svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                          "--zenoh-listen", zep, "--vehicle", "uav1", "--lockstep"),
+                       tmp_path / "service.log")
+            procs.append(svc)
+            obs = ZenohObserver(zep, vehicle="uav1")
+            wait_for(lambda: obs.is_alive("uav1"), 20, what="service")
+            sim_args = ["--mavlink", f"udpout:127.0.0.1:{udp}", "--lockstep", "--duration",
+                        "600"]
+            sim1 = Proc(py("-m", "sim_bridge", *sim_args, "--seed", "1"), tmp_path / "sim1.log")
+            procs.append(sim1)
+            wait_for(lambda: (obs.last_status() or {}).get("t", 0) > 5.0, 30, what="5 s")
+            sim1.kill()
+            lost, _ = obs.wait_alert("link_lost", 5)
+            ticks = obs.last_status()["loop"]["ticks"]
+            procs.append(Proc(py("-m", "sim_bridge", *sim_args, "--seed", "2"),
+                              tmp_path / "sim2.log"))
+            restored, _ = obs.wait_alert("link_restored", 20)
+            assert restored["t"] < 0.5 and restored["seq"] > lost["seq"]
+            wait_for(lambda: (obs.last_status() or {})["loop"]["ticks"] > ticks + 1000, 30,
+                     what="10 s of lockstep flight on the new clock")
+            st = obs.last_status()
+            assert st["mode"] == "nominal" and st["fault"] is None and st["loop"]["missed"] == 0
+            assert [a["event"] for a in obs.get_alerts()] == ["link_lost", "link_restored"]
+        finally:
+            if obs is not None:
+                obs.close()

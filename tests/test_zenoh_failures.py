@@ -1,0 +1,95 @@
+"""Faults of the bus, with real processes: the Zenoh peer the service should connect to is
+absent at start; the only subscriber (an ``ftc-monitor`` process) is stalled with SIGSTOP while
+alerts are published to it; the subscriber is SIGKILLed mid-flight. In every case the loop's
+timing is unchanged (no missed tick beyond machine noise, tick p99 within a generous bound of the
+quiet runs) and the
+alerts published while nobody (or only a stalled subscriber) listened are available afterwards
+through the ``state`` queryable (the last N alerts).
+
+Each run is a 20-simulated-second lockstep flight with an abrupt aileron fault at 10 s (alerts:
+fault_detected, controller_switched, ...); the tick figures come from the service's own status
+(its 2000-tick window covers the whole flight).
+"""
+from __future__ import annotations
+
+import signal
+import statistics
+import time
+
+from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
+                      wait_for)
+
+FLIGHT_S = 20
+ONSET = 10.0
+
+
+def flight(tmp_path, name: str, subscriber: str | None) -> dict:
+    """One lockstep flight; ``subscriber``: None, "stalled" or "killed". Returns the state reply
+    queried after the flight, with the subscriber gone."""
+    udp, zport = free_udp_port(), free_tcp_port()
+    zep = f"tcp/127.0.0.1:{zport}"
+    absent = f"tcp/127.0.0.1:{free_tcp_port()}"       # nobody listens there
+    obs = None
+    mon = None
+    with processes() as procs:
+        try:
+            svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                          "--zenoh-listen", zep, "--zenoh-connect", absent, "--vehicle", "uav1",
+                          "--lockstep"), tmp_path / f"{name}-service.log")
+            procs.append(svc)
+            if subscriber:
+                mon = Proc(py("-m", "ftc_service.monitor", "--zenoh-connect", zep, "--json",
+                              "--duration", "120"), tmp_path / f"{name}-monitor.log")
+                procs.append(mon)
+                wait_for(lambda: '"service_alive"' in mon.log(), 30, what="monitor subscribed")
+                if subscriber == "stalled":
+                    mon.p.send_signal(signal.SIGSTOP)
+            else:
+                wait_for(lambda: "design" in svc.log() or "service uav1" in svc.log(), 30,
+                         interval=0.05, what="service up")
+            sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
+                          "--lockstep", "--duration", str(FLIGHT_S), "--seed", "3", "--fault",
+                          f"aileron:abrupt@{ONSET}"), tmp_path / f"{name}-sim.log")
+            procs.append(sim)
+            if subscriber == "killed":
+                wait_for(lambda: '"fault_detected"' in mon.log(), 60, what="monitor saw alert")
+                mon.kill()
+            assert sim.wait(timeout=120) == 0, sim.log()[-2000:]
+            if mon is not None and subscriber == "stalled":
+                # still stopped: it must have received nothing of the alerts meanwhile
+                assert '"fault_detected"' not in mon.log()
+                mon.kill()
+            assert svc.poll() is None, svc.log()[-2000:]
+            obs = ZenohObserver(zep, vehicle="uav1")          # a late ground station
+            st = wait_for(lambda: obs.query_state("uav1"), 20, interval=0.2, what="state")
+            svc.stop()
+            return st
+        finally:
+            if obs is not None:
+                obs.close()
+
+
+def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_path):
+    runs = {}
+    for name, sub in (("quiet", None), ("stalled", "stalled"), ("killed", "killed"),
+                      ("quiet2", None)):
+        runs[name] = flight(tmp_path, name, sub)
+    figs = {}
+    for name, st in runs.items():
+        lp = st["status"]["loop"]
+        figs[name] = lp["tick_us_p99"]
+        assert lp["ticks"] >= FLIGHT_S * 100 - 5, (name, lp)
+        # no missed tick (a tick preempted > 10 ms by another process is machine noise: a
+        # loop that waited on Zenoh would miss one per published sample)
+        assert lp["missed"] <= 3, (name, lp)
+        # the alerts of the flight are in the state reply, in order
+        ev = [a["event"] for a in st["alerts"]]
+        assert ev[:1] == ["fault_detected"] and "controller_switched" in ev, (name, ev)
+        assert [a["seq"] for a in st["alerts"]] == list(range(1, len(ev) + 1)), (name, ev)
+        assert all(a["t"] >= ONSET for a in st["alerts"]), (name, st["alerts"])
+    base = statistics.median([figs["quiet"], figs["quiet2"]])
+    for name in ("stalled", "killed"):
+        # generous: machine noise on a small shared box, but a loop that waited on Zenoh would
+        # show ticks of tens of milliseconds (and missed ticks)
+        assert figs[name] < max(3.0 * base, base + 1500.0) and figs[name] < 8000.0, figs
+    print(f"\nZenoh faults, lockstep {FLIGHT_S} s flights, tick p99 us: {figs}")
