@@ -14,10 +14,13 @@ missing or late the sample is still emitted (the other half's entries are NaN an
 loop can fill them from the core's prediction instead of stalling.
 
 Every rejected part of a datagram is counted by reason (``drop_<reason>`` in
-:attr:`MavlinkLink.counters`) and logged through a rate-limited logger, so a hostile or broken
+:attr:`MavlinkLink.counters`; a datagram from which nothing decodes counts once, see
+:class:`ftc_mavlink.Codec`) and logged through a rate-limited logger, so a hostile or broken
 stream cannot flood the log. Every datagram is also accounted once: ``datagrams_in`` =
 ``datagrams_used`` (something in it was used) + the sum of ``unused_<reason>`` (nothing was; the
-reason of its first rejected part, ``ignored`` for valid messages we do not use).
+reason of its first rejected part, ``ignored`` for valid messages we do not use). With signing
+on (``[mavlink] signing_key_file``) the reasons include ``unsigned``, ``bad_signature``,
+``replayed`` and ``stale_timestamp``, and only a signed message may choose our peer.
 """
 from __future__ import annotations
 
