@@ -18,10 +18,12 @@ Loop figures (status ``loop``): ``tick_us_p99`` is the compute time of a tick (s
 command out) over a sliding window; a tick is ``missed`` when its command left more than one
 period after its sample arrived or, in real time, more than one period later than the best offset
 seen between our clock and the vehicle's (a stalled loop reads queued datagrams late, which the
-arrival time alone would hide). Lateness counts as a stall only when the loop itself was blocked:
-a probe task wakes every ``LAG_PROBE_S``; if it has not run for a while (or woke late) the loop was
-stalled. A sample that is late while the loop ran freely was delayed by the network (jitter): it
-is counted as ``late_network``, not missed, and does not trigger the stall handling.
+arrival time alone would hide). Lateness counts as a stall when the loop itself was blocked (a
+probe task wakes every ``LAG_PROBE_S``; if it has not run for a while, or woke late, the loop was
+stalled) or when it exceeds ``JITTER_PERIODS`` periods whatever the cause (the vehicle then held
+one command that long). A sample up to ``JITTER_PERIODS`` late while the loop ran freely was
+delayed by the network (jitter): it is counted as ``late_network``, not missed, and does not
+trigger the stall handling.
 
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
@@ -52,6 +54,7 @@ INFER_SAMPLES = 5          # telemetry samples used to infer the rate when servi
 TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
 LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
 LAG_PROBE_S = 0.005        # loop-lag probe interval (tells a stalled loop from network delay)
+JITTER_PERIODS = 4         # network lateness tolerated as jitter (beyond: handled as a stall)
 
 
 class FatalError(RuntimeError):
@@ -363,7 +366,8 @@ class Service:
         late = self._lateness_us(s)
         self._late_us[i] = late
         self._n_ticks += 1
-        if late > self.period_us and not self._loop_stalled(late):
+        if self.period_us < late <= JITTER_PERIODS * self.period_us \
+                and not self._loop_stalled(late):
             self.counters["late_network"] += 1      # delayed on the way, not by us
             late = 0.0
         if lat > self.period_us or late > self.period_us:
