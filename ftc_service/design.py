@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from control.exception import ControlArgument
 
 import ftc_config
 from . import isolation, lqg, mmst, observer, sprt, whitening
@@ -93,7 +94,7 @@ def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
                                cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
     try:
         bank = lqg.design_bank(model, cfg)
-    except (np.linalg.LinAlgError, ValueError) as exc:
+    except (np.linalg.LinAlgError, ValueError, ControlArgument) as exc:   # e.g. weights 1/max^2
         raise ftc_config.ConfigError(f"config key lqr: bank design failed: {exc}") from None
     for bm in bank:
         true_B = model.B_d.copy()
