@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/soak.py                    # 3600 s simulated (full soak)
     .venv/bin/python benchmarks/soak.py --duration 120     # short run
     .venv/bin/python benchmarks/soak.py --json-out out/soak.json
+    .venv/bin/python benchmarks/soak.py --rt-priority 10     # both under SCHED_FIFO (root)
 
 Starts ``python -m ftc_service --lockstep --duration D`` and ``python -m sim_bridge --lockstep``
 on free loopback ports, with a Zenoh subscriber on the service's alerts and status. Samples the
@@ -10,7 +11,9 @@ resident memory (VmRSS) of both processes every ``--sample-s`` seconds of wall t
 the median RSS of the first samples after the warm-up (``--warmup`` fraction of the run, at least
 60 simulated seconds) with the median of the last ones. Passes (exit 0) when both processes grew
 by less than ``--max-growth`` (5 %), no fault alert (nor any other alert) was raised and the
-service missed no tick; prints every figure either way.
+service missed no tick; prints every figure either way. A tick is missed when its command
+left more than one period after its sample arrived: on a small shared machine another process
+can preempt the loop that long; ``--rt-priority N`` runs both processes under SCHED_FIFO N.
 """
 from __future__ import annotations
 
@@ -123,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-growth", type=float, default=0.05, help="allowed RSS growth (0.05)")
     ap.add_argument("--logs", default=None, help="directory for the two process logs")
     ap.add_argument("--json-out", default=None)
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="run both processes under SCHED_FIFO priority N (needs root)")
     args = ap.parse_args(argv)
 
     logs = Path(args.logs) if args.logs else Path(
@@ -131,6 +136,10 @@ def main(argv: list[str] | None = None) -> int:
     udp, zport = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_STREAM)
     zep = f"tcp/127.0.0.1:{zport}"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
+
+    def rt():                       # in the child, before exec: every thread inherits it
+        if args.rt_priority is not None:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
     svc_log = open(logs / "service.log", "wb")
     sim_log = open(logs / "sim.log", "wb")
     svc = subprocess.Popen([sys.executable, "-m", "ftc_service", "--mavlink",
@@ -138,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                             "--lockstep", "--duration", f"{args.duration:g}",
                             "--log-level", "WARNING"],
                            cwd=ROOT, env=env, stdout=svc_log, stderr=subprocess.STDOUT,
-                           start_new_session=True)
+                           start_new_session=True, preexec_fn=rt)
     sim = None
     watch = None
     samples: list[tuple[float, float, int, int]] = []     # (wall s, sim t, rss svc, rss sim)
@@ -153,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
                                 f"{args.rate:g}", "--duration", f"{args.duration + 5:g}",
                                 "--seed", str(args.seed), "--log-level", "WARNING"],
                                cwd=ROOT, env=env, stdout=sim_log, stderr=subprocess.STDOUT,
-                               start_new_session=True)
+                               start_new_session=True, preexec_fn=rt)
         t_start = time.monotonic()
         last_print = t_start
         while svc.poll() is None:
@@ -211,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     figs.update(alerts=len(alerts), fault_alerts=len(faults), missed=lp.get("missed"),
                 ticks=lp.get("ticks"), tick_us_p99=lp.get("tick_us_p99"),
                 tick_us_max=lp.get("tick_us_max"), predicted=lp.get("predicted"),
-                resyncs=lp.get("resyncs"), load_avg=os.getloadavg()[0])
+                resyncs=lp.get("resyncs"), load_avg=round(os.getloadavg()[0], 2),
+                rt_priority=args.rt_priority)
     ok &= not alerts and lp.get("missed") == 0
     figs["pass"] = bool(ok)
     print(f"soak {args.duration:g} s simulated at {args.rate:g} Hz (lockstep): "
