@@ -93,3 +93,25 @@ def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_p
         # show ticks of tens of milliseconds (and missed ticks)
         assert figs[name] < max(3.0 * base, base + 1500.0) and figs[name] < 8000.0, figs
     print(f"\nZenoh faults, lockstep {FLIGHT_S} s flights, tick p99 us: {figs}")
+
+
+def test_state_reply_keeps_exactly_the_last_n_alerts_published_to_nobody():
+    """In-process bus, nobody subscribed while 7 alerts go out: a ground station that comes
+    later gets the last ``alert_history`` (3) of them, in order, from the state reply."""
+    from ftc_service.bus import Bus
+    ep = f"tcp/127.0.0.1:{free_tcp_port()}"
+    bus = Bus("uav7", listen=[ep], alert_history=3).open()
+    obs = None
+    try:
+        for i in range(1, 8):
+            assert bus.publish_alert({"event": "link_lost", "vehicle": "uav7", "t": float(i),
+                                      "seq": i})
+        wait_for(lambda: bus.pending_alerts() == 0, 5, what="alerts sent to nobody")
+        obs = ZenohObserver(ep, vehicle="uav7")
+        st = wait_for(lambda: obs.query_state("uav7"), 10, interval=0.1, what="state reply")
+        assert [a["seq"] for a in st["alerts"]] == [5, 6, 7], st["alerts"]
+        assert obs.get_alerts() == []                 # they were not re-published
+    finally:
+        if obs is not None:
+            obs.close()
+        bus.close()
