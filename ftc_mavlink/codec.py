@@ -57,6 +57,12 @@ class Codec:
 
     ``counters``: ``signed_in`` (frames with a verified signature), ``unsigned_heartbeat_in``
     (accepted under ``accept_unsigned_heartbeat``), ``timestamp_saves``, ``timestamp_save_errors``.
+
+    Timestamps (with ``timestamp_file``): loaded at construction (and written once, so an
+    unusable file is refused at start-up), then a snapshot every ``save_interval_s`` while we
+    send, written by a thread, and a last synchronous write at :meth:`close`. Should our own
+    timestamp reach the value stored in the file (more than :data:`RESERVE_10US` ahead of the
+    last written snapshot), the next packet waits for a synchronous write.
     """
 
     def __init__(self, system_id: int, component_id: int,
@@ -67,10 +73,10 @@ class Codec:
         self.signing = signing
         self.clock = clock
         self.monotonic = monotonic
-        self.counters: Counter[str] = Counter()
+        self._counters: Counter[str] = Counter()
         self.store: TimestampStore | None = None
-        self._reserved = 0                       # own timestamp stored in the file
         self._next_save = 0.0
+        self._retry_at = 0.0                     # after a failed synchronous write
         self._closed = False
         if signing is not None:
             s = self.mav.signing
@@ -113,9 +119,14 @@ class Codec:
             now = mavlink_time_now(self.clock)
             if now > s.timestamp:
                 s.timestamp = now
-            if self.store is not None and (s.timestamp + 1 >= self._reserved
-                                           or self.monotonic() >= self._next_save):
-                self._save_quietly()
+            st = self.store
+            if st is not None:
+                if s.timestamp + 1 >= st.durable_own:
+                    if self.monotonic() >= self._retry_at:
+                        self._save_quietly()        # out of reserve: write before sending
+                elif self.monotonic() >= self._next_save:
+                    st.submit(self._own_to_store(), dict(s.stream_timestamps))
+                    self._next_save = self.monotonic() + self.signing.save_interval_s
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
@@ -125,33 +136,47 @@ class Codec:
         """The signing timestamp the next outgoing packet will carry (at least)."""
         return self.mav.signing.timestamp
 
+    @property
+    def counters(self) -> dict[str, int]:
+        out = dict(self._counters)
+        if self.store is not None:
+            out["timestamp_saves"] = self.store.saves
+            if self.store.errors:
+                out["timestamp_save_errors"] = self.store.errors
+        return out
+
     # ------------------------------------------------------------------ persistence
+    def _own_to_store(self) -> int:
+        s = self.mav.signing
+        return max(s.timestamp, mavlink_time_now(self.clock)) + RESERVE_10US
+
     def save(self, clean: bool = False) -> None:
-        """Write the signing timestamps now (OSError on failure)."""
+        """Write the signing timestamps now, synchronously (OSError on failure)."""
         if self.store is None:
             return
         s = self.mav.signing
-        own = max(s.timestamp, mavlink_time_now(self.clock)) + RESERVE_10US
-        self.store.save(own, dict(s.stream_timestamps), clean=clean)
-        self._reserved = own
+        self.store.save(self._own_to_store(), dict(s.stream_timestamps), clean=clean)
         self._next_save = self.monotonic() + self.signing.save_interval_s
-        self.counters["timestamp_saves"] += 1
 
     def _save_quietly(self, clean: bool = False) -> None:
         try:
             self.save(clean)
         except OSError as exc:
-            self.counters["timestamp_save_errors"] += 1
-            self._next_save = self.monotonic() + max(1.0, self.signing.save_interval_s)
-            if self.counters["timestamp_save_errors"] in (1, 10, 100, 1000):
+            st = self.store
+            st.errors += 1
+            st.last_error = exc
+            self._retry_at = self._next_save = self.monotonic() + 1.0
+            if st.errors in (1, 10, 100, 1000):
                 log.warning("cannot save signing timestamps to %s: %s (%d failures)",
-                            self.store.path, exc, self.counters["timestamp_save_errors"])
+                            st.path, exc, st.errors)
 
     def close(self) -> None:
-        """Save the timestamps a last time (idempotent)."""
+        """Finish the writer thread and save the timestamps a last time (idempotent)."""
         if not self._closed:
             self._closed = True
-            self._save_quietly(clean=True)
+            if self.store is not None:
+                self.store.stop()
+                self._save_quietly(clean=True)
 
     # ------------------------------------------------------------------ decoding
     def _reset(self) -> None:
@@ -186,9 +211,9 @@ class Codec:
                 good.append(m)
                 if self.signing is not None:
                     if getattr(m, "_signed", False):
-                        self.counters["signed_in"] += 1
+                        self._counters["signed_in"] += 1
                     else:
-                        self.counters["unsigned_heartbeat_in"] += 1
+                        self._counters["unsigned_heartbeat_in"] += 1
         if self.mav.buf_len() > 0:
             bad.append("truncated")
         self._reset()

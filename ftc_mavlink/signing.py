@@ -35,6 +35,7 @@ import json
 import logging
 import os
 import struct
+import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
@@ -172,8 +173,10 @@ class TimestampStore:
     ``identity`` = ``"system/component/link_id"`` of the local endpoint; ``key_id`` the key's
     fingerprint (an entry written under another key is ignored: its streams are another key's).
     :meth:`load` raises ``ftc_config.ConfigError`` naming ``config_key`` if the file exists but
-    cannot be read or parsed (starting afresh would reopen every replay); :meth:`save` raises
-    OSError.
+    cannot be read or parsed (starting afresh would reopen every replay); :meth:`save` writes
+    now and raises OSError; :meth:`submit` hands a snapshot to a writer thread (the event loop
+    never waits on the disk). Writes never go back: each merges the last one written (own
+    timestamp and every stream's: the maximum), whatever order they come in.
     """
 
     FORMAT = "ftc-mavlink-signing-timestamps/1"
@@ -184,6 +187,17 @@ class TimestampStore:
         self.identity = identity
         self.key_id = key_id
         self.config_key = config_key
+        self.saves = 0
+        self.errors = 0
+        self.last_error: OSError | None = None
+        self.durable_own = 0                    # own timestamp in the file (as last written)
+        self._written: dict = {}                # streams as last written
+        self._write_lock = threading.Lock()
+        self._cv = threading.Condition()
+        self._pending: tuple[int, dict] | None = None
+        self._busy = False
+        self._stop = False
+        self._thread: threading.Thread | None = None
 
     def _error(self, msg: str):
         from ftc_config import ConfigError
@@ -235,6 +249,71 @@ class TimestampStore:
         return own, streams
 
     def save(self, own: int, streams: dict, clean: bool = False) -> None:
+        """Write now (merged with what was written before); OSError on failure."""
+        with self._write_lock:
+            own = max(int(own), self.durable_own)
+            merged = dict(self._written)
+            for k, t in streams.items():
+                if t > merged.get(k, -1):
+                    merged[k] = int(t)
+            self._write(own, merged, clean)
+            self.durable_own = own
+            self._written = merged
+            self.saves += 1
+
+    # ---------------------------------------------------------------- writer thread
+    def submit(self, own: int, streams: dict) -> None:
+        """Save this snapshot soon, from the writer thread (the latest snapshot wins)."""
+        with self._cv:
+            self._pending = (own, streams)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._worker, daemon=True,
+                                                name="ftc-mavlink-timestamps")
+                self._thread.start()
+            self._cv.notify()
+
+    def _worker(self) -> None:
+        while True:
+            with self._cv:
+                while self._pending is None and not self._stop:
+                    self._cv.wait()
+                if self._pending is None:
+                    return
+                job, self._pending = self._pending, None
+                self._busy = True
+            try:
+                self.save(*job)
+            except OSError as exc:
+                self.errors += 1
+                self.last_error = exc
+                if self.errors in (1, 10, 100, 1000):
+                    log.warning("cannot save signing timestamps to %s: %s (%d failures)",
+                                self.path, exc, self.errors)
+            finally:
+                with self._cv:
+                    self._busy = False
+                    self._cv.notify_all()
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait until every submitted snapshot is written (or failed); False on timeout."""
+        end = time.monotonic() + timeout
+        with self._cv:
+            while self._pending is not None or self._busy:
+                left = end - time.monotonic()
+                if left <= 0 or self._thread is None:
+                    return False
+                self._cv.wait(left)
+        return True
+
+    def stop(self) -> None:
+        """Finish pending writes and end the writer thread."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify_all()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def _write(self, own: int, streams: dict, clean: bool) -> None:
         fd = self._lock()
         try:
             try:

@@ -286,14 +286,27 @@ def test_a_crash_between_saves_never_makes_our_timestamps_go_back(tmp_path):
     for f in early:
         assert decode1(a, f)[1] is None
     mono.t = 0.2
-    a.encode(att(0))                                   # periodic save happens here
+    a.encode(att(0))                                   # a periodic snapshot is taken here...
+    assert a.store.flush()                             # ...and written by the writer thread
     saves = a.counters["timestamp_saves"]
+    assert saves == 2                                  # (the first at start-up)
     sent = [a.encode(att(k)) for k in range(2000)]     # then 2000 packets and no save...
     assert a.counters["timestamp_saves"] == saves
     del a                                              # ...and a crash (no close)
     b = Codec(1, 1, st)
     assert ts_of(b.encode(att(0))) > max(ts_of(f) for f in sent)
     assert [decode1(b, f)[1] for f in early] == ["replayed"] * 5
+    # a genuine peer an hour ahead drags our timestamp past what the file holds: the next
+    # packet waits for a synchronous write, so even a crash right after it cannot go back
+    ahead = veh.enc(att(9), ts=mavlink_time_now() + HOUR_10US)
+    assert decode1(b, ahead)[1] is None
+    saves = b.counters["timestamp_saves"]
+    last = b.encode(att(1))
+    assert ts_of(last) >= ts_of(ahead) and b.counters["timestamp_saves"] == saves + 1
+    del b
+    c = Codec(1, 1, st)
+    assert ts_of(c.encode(att(0))) > ts_of(last)
+    c.close()
 
 
 def test_one_file_serves_both_ends_and_bad_files_are_refused(tmp_path):
