@@ -294,7 +294,7 @@ class IsolationConfig:
 @dataclass(frozen=True)
 class LqrConfig:
     state_max: Vector = (2.0, 0.5, 0.5, 0.05, 0.1)
-    input_max: Vector = (0.35, 0.35)
+    input_max: Vector = (0.05, 0.05)
 
     def validate(self, key: str) -> None:
         _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")

@@ -161,9 +161,9 @@ class Core:
     def step(self, y: np.ndarray, valid: np.ndarray | None = None) -> StepResult:
         """Advance every row by one sample. ``y`` (B, m); ``valid`` (B,) bool (default all).
 
-        Rows with ``valid`` False (or any non-finite y) get a prediction-only step: the
-        Kalman bank predicts, the command comes from the prediction, the FDI is frozen and
-        re-seeded at the next valid sample.
+        Rows with ``valid`` False (or any non-finite y) get a prediction-only step: no command
+        goes out for a missing sample, so the vehicle holds the last one and the bank predicts
+        with it (``u`` returns it); the FDI is frozen and re-seeded at the next valid sample.
         """
         d = self.design
         B, m = self.batch, d.model.m
@@ -322,6 +322,9 @@ class Core:
         self.since_switch += 1
         lim = d.model.limit_rad
         u = np.clip(u_raw + self.blend, -lim, lim)
+        if not valid.all():
+            # no sample, no command sent: the vehicle goes on with the one it has
+            u = np.where(valid[:, None], u, self.u_prev)
         self.blend *= d.mmst.blend_decay
         return u, Xpost, switched_from
 

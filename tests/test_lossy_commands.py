@@ -9,10 +9,10 @@ jump and the 8-sigma SPRT fires. The service cannot know which command was lost 
 not report what it applied), so it cannot correct the core's assumption by itself.
 
 Measured here with the bundled plant and the real core: 20 % command loss -> tens of false
-alarms per minute with the default tuning, none with smoother commands (``[lqr] input_max``
-0.05 rad: command increments about 6x smaller, roll std 0.009 -> 0.014 rad). The default-tuning
-case is an expected failure (strict xfail) until the core tolerates a held command (see the
-lossy-link section of README "Failure behaviour").
+alarms per minute with the first default tuning (``[lqr] input_max`` 0.35 rad), none with smoother
+commands (``input_max`` 0.05 rad: command increments about 6x smaller, roll std 0.009 -> 0.014
+rad), which is therefore the default now; the core also assumes the held command for a missing
+sample (no command goes out for it).
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ except ImportError:
 
 RATE = 100.0
 SUBSTEPS = 10
-SMOOTH = {"lqr": {"input_max": [0.05, 0.05]}}
+SMOOTH = {"lqr": {"input_max": [0.05, 0.05]}}        # the default since the lossy-link work
+AGGRESSIVE = {"lqr": {"input_max": [0.35, 0.35]}}   # the first default: noise-driven commands
 
 
 def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0.0,
@@ -88,7 +89,7 @@ def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0
 
 
 def test_lossless_closed_loop_has_no_false_alarm_with_either_tuning():
-    for over in ({}, SMOOTH):
+    for over in (AGGRESSIVE, SMOOTH):
         det, _, _ = closed_loop(ftc_config.load(overrides=over), 20.0)
         assert det == [], (over, det)
 
@@ -109,9 +110,11 @@ def test_smooth_commands_tolerate_20pct_command_loss_and_2_period_delays():
         assert det[0] <= delivered[2] + 1e-9, (seed, det[0], delivered[:4])
 
 
-@pytest.mark.xfail(strict=True, reason="core: a held (lost) command is taken for an aileron "
-                   "fault when the LQG command is noise-driven (default [lqr] weights); needs a "
-                   "core that tolerates the held-command hypothesis or smoother commands")
 def test_default_tuning_tolerates_20pct_command_loss():
+    """The default [lqr] weights are the smooth ones (input_max 0.05 rad), and a missing sample
+    makes the core assume the held command: 20 % loss both ways with delays, no false alarm."""
     det, _, du_std = closed_loop(ftc_config.load(), 20.0, cmd_loss=0.2, seed=4)
+    assert det == [], f"{len(det)} false alarms in 20 s (du std {du_std}): {det[:5]}"
+    det, _, du_std = closed_loop(ftc_config.load(), 20.0, cmd_loss=0.2, cmd_delay_max=20,
+                                 tm_loss=0.2, seed=4)
     assert det == [], f"{len(det)} false alarms in 20 s (du std {du_std}): {det[:5]}"
