@@ -6,9 +6,9 @@ stall of our own loop; commands keep flowing (the simulator's command-timeout fa
 trips); an abrupt aileron fault is still detected within three samples of its first delivered
 sample after the onset.
 
-The service flies with smoother commands (``[lqr] input_max = 0.05``): with the default tuning a
-*lost command* is indistinguishable from a small abrupt aileron fault (tests/test_lossy_commands.py
-shows why, deterministically, and keeps the default-tuning case as an expected failure).
+The default configuration is used on both ends. It flies smooth commands (``[lqr] input_max``
+0.05 rad): with noise-driven commands (0.35 rad, the first default) a *lost command* is
+indistinguishable from a small abrupt aileron fault (tests/test_lossy_commands.py shows why).
 """
 from __future__ import annotations
 
@@ -25,7 +25,6 @@ from udpproxy import Impairment, UdpProxy
 
 RATE = 100.0
 T = 1.0 / RATE
-SMOOTH_TOML = "[lqr]\ninput_max = [0.05, 0.05]\n"
 
 
 def delivered_sample_times(proxy: UdpProxy) -> list[float]:
@@ -89,8 +88,6 @@ def test_udpproxy_is_seeded_and_counts_every_datagram():
 def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_caught(tmp_path):
     onset = 11.337
     duration = 13.5
-    cfg = tmp_path / "smooth.toml"
-    cfg.write_text(SMOOTH_TOML)
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
     imp = dict(loss=0.2, jitter_s=0.020)
@@ -99,14 +96,14 @@ def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_c
                                         seed=20, record=True) as px:
         try:
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
-                          "--zenoh-listen", zep, "--vehicle", "uav1", "--config", str(cfg)),
+                          "--zenoh-listen", zep, "--vehicle", "uav1"),
                        tmp_path / "service.log")
             procs.append(svc)
             obs = ZenohObserver(zep, vehicle="uav1")
             wait_for(lambda: obs.is_alive("uav1"), 20, what="liveliness token")
             summary = tmp_path / "sim.json"
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{px.port}",
-                          "--config", str(cfg), "--duration", str(duration), "--seed", "5",
+                          "--duration", str(duration), "--seed", "5",
                           "--fault", f"aileron:abrupt@{onset}:magnitude=0.3",
                           "--summary-json", str(summary)),
                        tmp_path / "sim.log")
