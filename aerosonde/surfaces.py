@@ -149,10 +149,16 @@ class Surfaces:
         self._has_ramp = bool(np.any(k == INCIPIENT))
         self._has_pulse = bool(np.any(k == INTERMITTENT))
         self._has_fixed = bool(np.any(self._fixed))
+        self._tv = (k == INCIPIENT) | (k == INTERMITTENT)
         self._stuck = k == STUCK
         self._has_stuck = bool(np.any(self._stuck))
-        self._capture = bool(np.any(self._stuck & np.isnan(self.frozen)))
-        self._tv = (k == INCIPIENT) | (k == INTERMITTENT)
+        on = self._onset_e[k != NONE]
+        self._all_on = float(on.max()) if on.size else -np.inf   # every fault active from here
+        self._frozen_changed()
+
+    def _frozen_changed(self) -> None:
+        self._capture = bool(np.any(self._stuck & np.isnan(self.frozen)))   # a stuck to freeze
+        self._hold = np.where(self._stuck, self.frozen, 0.0)     # stuck: frozen; float: 0
 
     # ----------------------------------------------------------------------- queries
     def varying(self, t0: float, t1: float, rows=None) -> np.ndarray:
@@ -200,9 +206,10 @@ class Surfaces:
             u = u[None]
         S = len(t)
         r = slice(None) if rows is None else rows
+        act = None                    # None: every fault of the batch active, stuck values known
         if self._any:
-            t = np.asarray(t, float).reshape(S, 1, 1)
-            act = self._onset_e[r] <= t                         # (S, b, 2) fault active
+            if t[0] < self._all_on or self._capture:
+                act = self._onset_e[r] <= np.asarray(t, float).reshape(S, 1, 1)   # (S, b, 2)
             tgt = _clip(self._target(t, u, act, r), self.nlim, self.lim)
         else:
             tgt = _clip(u, self.nlim, self.lim)
@@ -220,9 +227,13 @@ class Surfaces:
             slew = p != tgt[-1]                                # (b, 2) short of the target
             tgt[-1] = p
         if self._has_fixed:
-            fixed = act & self._fixed[r]
-            hold = self._held(tgt, act, r, commit) if self._has_stuck else 0.0
-            tgt = np.where(fixed, hold, tgt)
+            if act is None:
+                fixed = self._fixed[r]
+                tgt = np.where(fixed, self._hold[r], tgt)
+            else:
+                fixed = act & self._fixed[r]
+                hold = self._held(tgt, act, r, commit) if self._has_stuck else 0.0
+                tgt = np.where(fixed, hold, tgt)
             if slew is not None:
                 slew &= ~fixed[-1]                             # a held surface does not slew
         if commit:
@@ -232,19 +243,20 @@ class Surfaces:
         return tgt
 
     def _target(self, t, u, act, r):
-        """Fault target (S, b, 2) before the limits; u where no fault is active."""
+        """Fault target (S, b, 2) before the limits: u where no fault is active (``act``, or
+        None when all are). Surfaces without a fault have gain 1 and no other term."""
         if not (self._has_gain or self._has_bias or self._has_ramp or self._has_pulse):
             return u                                           # only stuck / float faults
         tgt = u * self._gain[r] if self._has_gain else u
         if self._has_bias:
             tgt = tgt + self._bias[r]
         if self._has_ramp or self._has_pulse:
-            tau = t - self._tau0[r]
+            tau = np.asarray(t, float).reshape(-1, 1, 1) - self._tau0[r]
             if self._has_ramp:
                 tgt = tgt + self._slope[r] * np.maximum(tau, 0.0)
             if self._has_pulse:
                 tgt = tgt + self._amp[r] * pulse_on(tau, self.p2[r], self.p3[r])
-        return np.where(act, tgt, u)
+        return tgt if act is None else np.where(act, tgt, u)
 
     def _held(self, seq, act, r, commit):
         """Held deflections (b, 2) of stuck surfaces (0 elsewhere). A stuck surface first active
@@ -260,5 +272,5 @@ class Surfaces:
                 frozen = np.where(need, cap, frozen)
                 if commit:
                     self.frozen[r] = frozen
-                    self._capture = bool(np.any(self._stuck & np.isnan(self.frozen)))
+                    self._frozen_changed()
         return np.where(self._stuck[r], frozen, 0.0)

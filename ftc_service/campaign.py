@@ -89,7 +89,7 @@ import ftc_config
 from . import baselines as bl
 from .design import Design, design
 from .isolation import KINDS
-from .scenario import FaultRows, _surfaces, _subset, fault_rows, run_batch
+from .scenario import FaultRows, fault_rows, run_batch, vehicle
 
 __all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "campaign", "print_table",
            "write_report", "add_arguments", "run_cli"]
@@ -204,13 +204,12 @@ class InfoBound:
         self.T = design.T_s
         self.h = design.sprt.upper if threshold is None else threshold
         self.faults = faults
-        self.substeps = substeps
-        self.lim = design.model.limit_rad
+        # the surfaces of the vehicle run_batch flies (same faults, same state as it goes)
+        self.vehicle = vehicle(design, faults, substeps)
         B = faults.actuator.shape[0]
         self.sig = np.zeros((B, n))
         self.D = np.zeros(B)
         self.bound_s = np.full(B, np.nan)
-        self.stuck = np.full(B, np.nan)
 
     def update(self, t, res, y, x):
         fr = self.faults
@@ -219,19 +218,13 @@ class InfoBound:
         new = np.isnan(self.bound_s) & (self.D >= self.h) & (t > fr.onset_s)
         self.bound_s[new] = t - fr.onset_s[new]
         u = res.u
-        f = _surfaces(u, t, fr, self.stuck, self.lim) - u
-        tv = ((fr.kind == 1) | (fr.kind == 2)) & (t + self.T > fr.onset_s)
-        if tv.any():
-            # ramps and pulse trains: the mean over the sub-steps, all sub-steps in one call
-            # (a row copy per sub-step s with its onset moved by -s h is that row at t + s h)
-            ri = np.nonzero(tv)[0]
-            S = self.substeps
-            sub = _subset(fr, np.repeat(ri, S))
-            shift = np.tile(np.arange(S) * (self.T / S), ri.size)
-            sub = FaultRows(sub.actuator, sub.kind, sub.onset_s - shift, sub.p1, sub.p2, sub.p3)
-            ur = np.repeat(u[ri], S, axis=0)
-            dl = _surfaces(ur, t, sub, np.full(ri.size * S, np.nan), self.lim) - ur
-            f[ri] = dl.reshape(ri.size, S, 2).mean(axis=1)
+        # the fault's effect on the input over the coming period: mean deflection minus command
+        # (rows with a ramp, a pulse train or an onset inside the period: over the sub-steps)
+        first, rows, seq = self.vehicle.surfaces.period(self.vehicle.times(int(round(t / self.T))),
+                                                        u)
+        f = first - u
+        if rows.size:
+            f[rows] = seq.mean(axis=0) - u[rows]
         self.sig = self.sig @ self.Phi.T + f @ self.Bd.T
         return np.zeros(fr.actuator.shape[0], bool)
 

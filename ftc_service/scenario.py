@@ -1,25 +1,27 @@
 """Batch closed-loop Monte Carlo runs of the core against a sampled Aerosonde plant (offline).
 
-The evaluator's vehicle: the same physics contract as the simulator (docs/DESIGN.md): exact
-ZOH at ``physics_substeps`` sub-steps per sample, disturbance held per sample with variance
-psd / T, white sensor noise, surface faults evaluated at every sub-step, mechanical limits.
-Every row is one run; all rows step together through one :class:`~ftc_service.core.Core`.
+The evaluator flies the simulator's vehicle: ``aerosonde.Vehicle`` (the plant and the surface /
+fault model of ``aerosonde``, the same code ``sim_bridge`` runs as a batch of one), exact ZOH at
+``substeps`` sub-steps per sample, surfaces evaluated at every sub-step start, mechanical and
+rate limits (docs/DESIGN.md). Rows whose surfaces are constant over a period take one exact
+closed-form step; rows with a fault starting inside it, a ramp, a pulse train or a slewing rate
+limit are sub-stepped. The disturbance is held per sample with variance psd / T and the sensor
+noise is white; both are drawn here from one ``default_rng(seed)`` stream (sensor noise, then
+disturbance, each sample). Every row is one run; all rows step together through one
+:class:`~ftc_service.core.Core`.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 import ftc_config
+from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
 from .core import EVENT_DETECTED, Core
 from .design import Design
 
-__all__ = ["FaultRows", "Trace", "run_batch", "fault_rows"]
-
-_KIND_CODE = {k: i for i, k in enumerate(ftc_config.FAULT_KINDS)}
-
+__all__ = ["FaultRows", "Trace", "run_batch", "fault_rows", "vehicle"]
 
 @dataclass(frozen=True)
 class FaultRows:
@@ -42,11 +44,8 @@ def fault_rows(specs: list[ftc_config.FaultSpec | None]) -> FaultRows:
     for i, s in enumerate(specs):
         if s is None:
             continue
-        a[i], k[i], t0[i] = s.actuator_index, _KIND_CODE[s.kind], s.onset_s
-        pr = dict(s.params)
-        p1[i] = pr.get("magnitude", pr.get("rate", pr.get("amplitude", pr.get("factor", 0.0))))
-        p2[i] = pr.get("period", 1.0)
-        p3[i] = pr.get("width", 0.0)
+        a[i], k[i], t0[i] = s.actuator_index, KIND_CODE[s.kind], s.onset_s
+        p1[i], p2[i], p3[i] = fault_params(s.kind, dict(s.params))
     return FaultRows(a, k, t0, p1, p2, p3)
 
 
@@ -70,34 +69,17 @@ class Trace:
     monitors: list = field(default_factory=list)
 
 
-def _subset(fr: FaultRows, rows: np.ndarray) -> FaultRows:
-    return FaultRows(*(getattr(fr, f)[rows] for f in ("actuator", "kind", "onset_s", "p1", "p2",
-                                                       "p3")))
-
-
-def _surfaces(u, t, fr: FaultRows, stuck_pos, lim):
-    """Deflection (B, 2) from commands u at time t (s); updates the stuck positions."""
-    delta = u.copy()
-    B = u.shape[0]
-    on = (fr.actuator >= 0) & (t >= fr.onset_s)
-    rows = np.nonzero(on)[0]
-    if rows.size:
-        j = fr.actuator[rows]
-        k = fr.kind[rows]
-        uj = u[rows, j]
-        dt = t - fr.onset_s[rows]
-        add = np.where(k == 0, fr.p1[rows], 0.0)
-        add = np.where(k == 1, fr.p1[rows] * dt, add)
-        pulse = np.mod(dt, fr.p2[rows]) < fr.p3[rows] - 1e-12
-        add = np.where(k == 2, fr.p1[rows] * pulse, add)
-        val = np.clip(uj + add, -lim[j], lim[j])
-        newly = (k == 3) & np.isnan(stuck_pos[rows])
-        stuck_pos[rows[newly]] = np.clip(uj[newly], -lim[j[newly]], lim[j[newly]])
-        val = np.where(k == 3, stuck_pos[rows], val)
-        val = np.where(k == 4, 0.0, val)
-        val = np.where(k == 5, np.clip(fr.p1[rows] * uj, -lim[j], lim[j]), val)
-        delta[rows, j] = val
-    return np.clip(delta, -lim, lim)
+def vehicle(design: Design, faults: FaultRows, substeps: int = 10) -> Vehicle:
+    """The noise-free batch of vehicles ``run_batch`` flies (B = rows of ``faults``), at the
+    design's sample period with ``substeps`` sub-steps, faults set, at the initial state."""
+    cfg = design.cfg
+    A, Bc, C, D, E = cfg.model.arrays()
+    plant = Plant(A, Bc, C, D, E, 1.0 / design.model.T_s, substeps, np.zeros(E.shape[1]),
+                  np.zeros(C.shape[0]))
+    veh = Vehicle(plant, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
+                  faults.actuator.shape[0], cfg.model.initial_state)
+    veh.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1, faults.p2, faults.p3)
+    return veh
 
 
 def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
@@ -117,24 +99,15 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     model = design.model
     T = model.T_s
     B = faults.actuator.shape[0]
-    n = model.n
-    A, Bc, C, _, E = cfg.model.arrays()
-    h = T / substeps
-    nb, ne = Bc.shape[1], E.shape[1]
-    Mx = np.zeros((n + nb + ne, n + nb + ne))
-    Mx[:n, :n], Mx[:n, n:n + nb], Mx[:n, n + nb:] = A, Bc, E
-    Md = scipy.linalg.expm(Mx * h)
-    Ph, Gb, Ge = Md[:n, :n], Md[:n, n:n + nb], Md[:n, n + nb:]
-    MT = scipy.linalg.expm(Mx * T)
-    PT, GbT, GeT = MT[:n, :n], MT[:n, n:n + nb], MT[:n, n + nb:]
+    C = np.asarray(cfg.model.C, float)
+    veh = vehicle(design, faults, substeps)
+    ne = veh.plant.E.shape[1]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
     std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
     lim = model.limit_rad
     core = Core(design, B, reconfigure=ftc)
-    x = np.tile(np.asarray(cfg.model.initial_state or [0.0] * n, float), (B, 1))
     steps = int(round(duration_s / T))
-    stuck_pos = np.full(B, np.nan)
     first_det = np.full(B, np.nan)
     fa = np.zeros(B, int)
     ndet = np.zeros(B, int)
@@ -155,7 +128,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_all = [np.zeros(B, int) for _ in mons]
     for k in range(steps):
         t = k * T
-        y = x @ C.T + rng.standard_normal((B, model.m)) * std_v
+        x = veh.x
+        y = veh.output() + rng.standard_normal((B, model.m)) * std_v
         res = core.step(y)
         u = res.u
         for i, mon in enumerate(mons):
@@ -186,31 +160,14 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         ise_phi += np.where(after, x[:, 3] ** 2, 0.0) * T
         ise_beta += np.where(after, (x @ C.T)[:, 0] ** 2, 0.0) * T
         dist = rng.standard_normal((B, ne)) * std_d
-        # Surfaces are constant over the period unless a ramp or a pulse train is active:
-        # those rows take the sub-steps, the rest one exact step of length T.
-        tv = (faults.kind == 1) | (faults.kind == 2)
-        tv &= t + T > faults.onset_s
-        delta = _surfaces(u, t, faults, stuck_pos, lim)
-        dsum = delta * substeps
-        x_next = x @ PT.T + delta @ GbT.T + dist @ GeT.T
-        if tv.any():
-            ri = np.nonzero(tv)[0]
-            sub = _subset(faults, ri)
-            xs, ds = x[ri], dist[ri]
-            acc = np.zeros((ri.size, 2))
-            for s in range(substeps):
-                dl = _surfaces(u[ri], t + s * h, sub, stuck_pos[ri], lim)
-                acc += dl
-                xs = xs @ Ph.T + dl @ Gb.T + ds @ Ge.T
-            x_next[ri] = xs
-            dsum[ri] = acc
-        x = x_next
-        sat += (np.abs(dsum / substeps) >= lim - 1e-9)
+        delta = veh.advance(k, u, dist)        # mean deflection over the period's sub-steps
+        x = veh.x
+        sat += (np.abs(delta) >= lim - 1e-9)
         if record:
             rec["phi"].append(x[:, 3].copy())
             rec["beta"].append(y[:, 0].copy())
             rec["u"].append(u.copy())
-            rec["delta"].append(dsum / substeps)
+            rec["delta"].append(delta)
             rec["residual"].append(res.residual.copy())
             rec["sprt"].append(res.sprt.copy())
             rec["fault"].append(res.fault.copy())

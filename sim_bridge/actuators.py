@@ -51,9 +51,11 @@ def fault_from_spec(spec) -> Fault:
 class Actuators:
     """Two surfaces [aileron, rudder] of one vehicle with their faults.
 
-    ``step(t, u)`` evaluates the sub-step starting at t now; ``queue(t, u)`` defers a later
-    sub-step of the same period and ``period_deltas()`` returns the period's deflections
-    (N, 2). Reading ``delta``, ``peek`` or changing a fault first evaluates what is queued.
+    ``begin(t, u)`` starts a period with the sub-step starting at t (``step`` does the same and
+    evaluates it at once); ``queue(t, u)`` adds a later sub-step of the same period and
+    ``period_deltas()`` returns the period's deflections (N, 2). Queued sub-steps are evaluated
+    together, in order, before anything reads the surfaces (``delta``, ``peek``, ``is_static``
+    under a rate limit) or changes a fault.
     """
 
     def __init__(self, limits, rate_limits, h: float) -> None:
@@ -98,6 +100,15 @@ class Actuators:
             self._flush()
         return self.surfaces.delta[0]
 
+    def begin(self, t: float, u) -> None:
+        """Start a period with its first sub-step (starting at t, command u), evaluated when
+        first needed: a period with a ramp or pulse train is evaluated in one call."""
+        if self._qt:
+            self._flush()
+        self._rows = []
+        self._qt.append(t)
+        self._qu.append(u)
+
     def step(self, t: float, u) -> tuple[float, float]:
         """Deflections for the sub-step starting at t with command u; starts a new period."""
         if self._qt:
@@ -121,9 +132,11 @@ class Actuators:
     def _flush(self) -> None:
         if not self._qt:
             return
-        u = np.array(self._qu, float)[:, None, :]               # (S, 1, 2)
-        d = self.surfaces.deflect(self._qt, u)[:, 0, :]          # (S, 2)
-        self._rows.append(d)
+        u = np.array(self._qu, float)                           # (S, 2)
+        if len(self._qt) == 1:                                   # one sub-step: u is (b=1, 2)
+            self._rows.append(self.surfaces.deflect(self._qt, u)[0])
+        else:
+            self._rows.append(self.surfaces.deflect(self._qt, u[:, None, :])[:, 0, :])
         self._qt = []
         self._qu = []
 
@@ -134,9 +147,15 @@ class Actuators:
         return tuple(self.surfaces.deflect((t,), (u,), commit=False)[0, 0].tolist())
 
     def is_static(self) -> bool:
-        """True when, for a constant command, the deflections cannot change after the sub-step
-        just evaluated (no ramp or pulse train active, no rate limit slewing)."""
-        return not (self._tv or self.surfaces.slewing[0])
+        """True when, for a constant command, the deflections cannot change after the latest
+        sub-step (no ramp or pulse train active, no rate limit slewing)."""
+        if self._tv:
+            return False
+        if not self.surfaces.rate_on:
+            return True
+        if self._qt:
+            self._flush()
+        return not self.surfaces.slewing[0]
 
     def active_kinds(self) -> tuple[str, str]:
         return tuple(f.kind if f is not None else "" for f in self.faults)  # type: ignore

@@ -460,16 +460,16 @@ class Simulator:
             self._process_due(s)
         self._update_failsafe(s)
         u = self._u_effective()
-        first = self.act.step(s, u)
+        self.act.begin(s, u)
         if self.truth is not None:
-            self.truth.write(s, x, u, first, self.act.active_kinds(), self.failsafe, d)
+            self.truth.write(s, x, u, self.act.delta, self.act.active_kinds(), self.failsafe, d)
         s_last = (base + N - 1) / denom
         quiet = (self.act.is_static()
                  and not (self.events and self.events[0][0] <= s_last + EPS)
                  and not (self.schedule and self.schedule[0][0] <= s_last + EPS)
                  and (self.failsafe or s_last - self.t_last_cmd <= self.timeout + EPS))
         if quiet:  # nothing can change inside the period: constant deflection
-            self.x = plant.advance_period(x, np.array(first, float), d)
+            self.x = plant.advance_period(x, self.act.delta, d)
         else:
             for i in range(1, N):
                 s = (base + i) / denom
