@@ -151,6 +151,11 @@ class Pairer:
     emitted alone when a newer half arrives or when its partner has not come within
     ``timeout_s`` of wall time. Halves at or before the last emitted sample (stale or duplicate)
     are dropped and counted. ``psi`` is unwrapped across samples.
+
+    A half stamped further ahead of the last sample than the vehicle could have advanced
+    (:data:`MAX_TIME_JUMP_S` plus twice the wall time since) is dropped as ``time_jump``; after
+    :meth:`reset` the last timeline still bounds the next one from above (a restarted vehicle
+    goes back, which is accepted), so one broken stamp cannot capture a link that was lost.
     """
 
     def __init__(self, emit: Callable[[Sample], None], drop: Callable[..., None],
@@ -164,6 +169,7 @@ class Pairer:
         self.pending: _Pending | None = None
         self.last_emitted_us: int | None = None
         self._last_emit_wall: float = 0.0         # loop clock of the last emission
+        self._ref: tuple[int, float] | None = None  # (last sample, its loop time) before reset
         self._last_halves: tuple[str, ...] = ()
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
@@ -181,6 +187,8 @@ class Pairer:
         """Forget the timeline (after a link loss the vehicle's clock may have restarted)."""
         self._cancel_timer()
         self.pending = None
+        if self.last_emitted_us is not None:
+            self._ref = (self.last_emitted_us, self._last_emit_wall)
         self.last_emitted_us = None
         self._psi_prev = None
         self._last_emit_wall = 0.0
@@ -215,11 +223,13 @@ class Pairer:
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
                               f"t={self.last_emitted_us * 1e-6:.6f}s")
             return
-        if self.last_emitted_us is not None:
-            ahead = (time_us - self.last_emitted_us) * 1e-6
-            if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - self._last_emit_wall):
+        ref = ((self.last_emitted_us, self._last_emit_wall) if self.last_emitted_us is not None
+               else self._ref)
+        if ref is not None:
+            ahead = (time_us - ref[0]) * 1e-6
+            if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - ref[1]):
                 self.drop("time_jump", f"{half} t={time_us * 1e-6:.6f}s is {ahead:.3f} s after "
-                                       f"the last sample t={self.last_emitted_us * 1e-6:.6f}s")
+                                       f"the last sample t={ref[0] * 1e-6:.6f}s")
                 return
         p = self.pending
         if p is not None:
@@ -278,6 +288,7 @@ class Pairer:
             self.partial["aoa"] += 1
         self.last_emitted_us = t
         self._last_emit_wall = self._now()
+        self._ref = None
         self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived))
 

@@ -280,7 +280,9 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
     from ftc_service.link import LinkURL
     from ftc_service.service import Service
 
-    over = {"service": {"rate_hz": RATE}}
+    # no link loss: a loaded machine may pause the fuzzer for longer than 25 periods, and after
+    # a link loss an unsigned link accepts any plausible timeline (a reordered old sample)
+    over = {"service": {"rate_hz": RATE, "link_loss_periods": 1_000_000}}
     if secret is not None:
         over["mavlink"] = {"signing_key_file": write_key(os.path.join(tmpdir, "svc.key"), secret)}
     cfg = ftc_config.load(overrides=over)
