@@ -26,9 +26,12 @@ def check(res, signed: bool) -> None:
     drops = c["dropped"]
     s = res.extra["summary"]
     assert c["rx_datagrams"] == res.sent == res.hostile + res.legit
-    assert s["commands"]["hil"] == res.legit and s["commands"]["sact"] == 0
-    assert not c["ignored"]
-    assert sum(drops.values()) == res.sent - res.legit == res.hostile
+    # a sample the simulator re-sent (no answer for a heartbeat period, e.g. a stalled machine)
+    # is answered again; if the first answer got there after all, the second one is stale
+    late = res.legit - s["commands"]["hil"]
+    assert 0 <= late <= res.extra.get("reanswers", 0)
+    assert s["commands"]["sact"] == 0 and not c["ignored"]
+    assert sum(drops.values()) == res.sent - s["commands"]["hil"] == res.hostile + late
     assert drops.get("bad_value", 0) == cat["nan"]
     assert drops.get("future_stamp", 0) == cat["huge_time"] + cat["future"]
     assert drops.get("foreign_sysid", 0) == cat["foreign_sys"]
@@ -38,17 +41,17 @@ def check(res, signed: bool) -> None:
     assert drops.get("truncated", 0) >= cat["truncated"]
     assert drops.get("bad_crc", 0) + drops.get("bad_signature", 0) >= cat["bitflip"]
     if signed:
-        assert drops.get("stale", 0) == cat["stale"]
+        assert drops.get("stale", 0) == cat["stale"] + late
         assert drops.get("replayed", 0) == cat["replay"]
         assert drops.get("unsigned", 0) == cat["unsigned"]
         assert drops.get("stale_timestamp", 0) == cat["stale_stream"]
         assert drops.get("bad_signature", 0) >= cat["wrong_key"] + cat["forged_future"]
         assert res.unsigned_answers == 0, "the simulator must sign what it sends"
     else:
-        assert drops.get("stale", 0) == cat["stale"] + cat["replay"]
+        assert drops.get("stale", 0) == cat["stale"] + cat["replay"] + late
     # the simulator flew every period on the legitimate command, never on a rejected one
     tr = read_truth(res.extra["truth"])
-    k = res.extra["rounds"]
+    k = res.extra["rounds"]            # samples answered (each once in the truth)
     assert k == s["samples_sent"] - 1 and len(tr["t"]) == k + 1
     want = np.array([F.legit_command(i) for i in range(k)])
     np.testing.assert_allclose(tr["cmd_aileron"][:k], want[:, 0] * LIMIT[0], rtol=0, atol=1e-12)
