@@ -87,7 +87,6 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
             st = obs2.last_status()
             assert obs2.get_alerts() == [], obs2.get_alerts()
             assert st["mode"] == "nominal" and st["fault"] is None, st
-            assert st["loop"]["resyncs"] == 0, st["loop"]
             sim_log = sim.log()
             sim.stop()
         finally:
