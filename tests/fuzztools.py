@@ -326,7 +326,7 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
         while res.sent < n_datagrams:
             assert time.monotonic() < deadline, f"fuzz_service: out of time after {res.sent}"
             if k >= 3:
-                for d in fz.hostile(k, min(burst, n_datagrams - res.sent)):
+                for d in fz.hostile(k, min(burst, n_datagrams - res.sent - 1)):
                     sock.sendto(d, target)
                     res.sent += 1
                     res.hostile += 1
@@ -471,7 +471,9 @@ def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, bu
     from sim_bridge.cli import parse_options
     from sim_bridge.sim import run_simulator
 
-    n_rounds = n_datagrams // (burst + 1) + 1
+    # sample 0 is answered alone, each later one after up to ``burst`` hostile datagrams:
+    # exactly n_datagrams in all
+    n_rounds = 1 + -(-(n_datagrams - 1) // (burst + 1))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
