@@ -54,10 +54,18 @@ SUMMARY_RE = re.compile(r"stopped: (\d+) ticks, vehicle time ([\d.]+) s, tick p9
                         r"missed (\d+), predicted (\d+)")
 
 
-def _set_fifo(pid: int, prio: int) -> str:
+def _set_fifo(pid: int, prio: int, all_threads: bool = False) -> str:
+    """SCHED_FIFO for the main thread of ``pid`` (or every thread it has now)."""
+    tids = [pid]
+    if all_threads:
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        except OSError:
+            pass
     try:
-        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(prio))
-        return f"SCHED_FIFO {prio}"
+        for tid in tids:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(prio))
+        return f"SCHED_FIFO {prio} on {len(tids)} thread(s)"
     except (OSError, AttributeError) as exc:
         return f"SCHED_FIFO not applied ({exc})"
 
@@ -66,7 +74,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                     subscriber: str | None = None, sleep_s: float = 5.0,
                     rt_priority: int | None = None, status_hz: float | None = None,
                     idle_s: float = 3.0, keep_dir: str | None = None,
-                    responder: bool = False) -> dict:
+                    responder: bool = False, rt_all_threads: bool = False) -> dict:
     """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
     or "sigstop" (a live subscriber SIGSTOPped once it has received its first status).
     ``responder``: the trivial pymavlink responder (``_responder``) in place of the service."""
@@ -100,7 +108,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             if not svc.wait_log(ready, 180):
                 raise RuntimeError(f"{svc.args[2]} did not become ready:\n{svc.log()[-2000:]}")
             if rt_priority is not None:
-                out["service_sched"] = _set_fifo(svc.pid, rt_priority)
+                out["service_sched"] = _set_fifo(svc.pid, rt_priority, rt_all_threads)
             sampler.watch("service", svc.pid)
             sub = None
             if subscriber:
@@ -175,11 +183,12 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     t0w, t1w = t_first + warmup, send[-1]
     # are the late ticks phase-locked to the status period (the status task runs on the loop
     # thread)? share of them in the fullest tenth of the period; 0.1 if unrelated
+    # (meaningful only when the status period spans many ticks)
     P = 1.0 / (status_hz or 10.0)
     ph = ((send[win][late] - t_first) % P) / P
     out["late_phase_peak"] = (float(np.bincount((ph * 10).astype(int).clip(0, 9),
                                                 minlength=10).max()) / ph.size
-                              if ph.size >= 5 else float("nan"))
+                              if ph.size >= 5 and P >= 10 * T else float("nan"))
     out.update({
         "samples": int(win.sum()),
         "lat_p50_ms": pct(lat, 50) * 1e3, "lat_p99_ms": pct(lat, 99) * 1e3,
@@ -231,12 +240,14 @@ def run(args) -> list[Figure]:
         runs = []
         for _ in range(repeat):
             r = run_closed_loop(rate, seconds, warmup=args.warmup, rt_priority=args.rt_priority,
-                                status_hz=args.status_hz)
+                                status_hz=args.status_hz, rt_all_threads=args.rt_all_threads)
             runs.append(r)
             print(row(r), flush=True)
-        tag = f"{rate:g} Hz" + (f", FIFO {args.rt_priority}" if args.rt_priority is not None
-                                else "") + (f", status {args.status_hz:g} Hz" if args.status_hz
-                                            else "")
+        tag = f"{rate:g} Hz"
+        if args.rt_priority is not None:
+            tag += f", FIFO {args.rt_priority}" + (" all threads" if args.rt_all_threads else "")
+        if args.status_hz:
+            tag += f", status {args.status_hz:g} Hz"
         floor = None
         if args.floor_seconds > 0:
             floor = run_closed_loop(rate, min(seconds, args.floor_seconds), warmup=args.warmup,
@@ -286,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--floor-seconds", type=float, default=20.0,
                     help="also run the trivial pymavlink responder in place of the service for "
                          "min(--seconds, this) per rate (0: skip)")
+    ap.add_argument("--rt-all-threads", action="store_true",
+                    help="with --rt-priority: every thread of the service (bus, Zenoh, logging) "
+                         "SCHED_FIFO, not only its main thread")
     ap.add_argument("--status-hz", type=float, default=None,
                     help="service.status_hz for the service (default: the config's, 10)")
     ap.add_argument("--rt-priority", type=int, default=None,
