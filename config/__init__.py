@@ -221,6 +221,7 @@ class ServiceConfig:
     max_predicted_periods: int = 5
     status_hz: float = 10.0
     alert_history: int = 50
+    settle_s: float = 0.2         # start-up window after an estimator restart (ftc_service.service)
 
     def validate(self, key: str) -> None:
         _check(self.rate_hz >= 0, f"{key}.rate_hz", "must be >= 0 (0 = from telemetry)")
@@ -228,6 +229,7 @@ class ServiceConfig:
         _check(self.max_predicted_periods >= 0, f"{key}.max_predicted_periods", "must be >= 0")
         _check(self.status_hz > 0, f"{key}.status_hz", "must be > 0")
         _check(self.alert_history >= 1, f"{key}.alert_history", "must be >= 1")
+        _check(0 <= self.settle_s <= 5, f"{key}.settle_s", "must be in [0, 5] s")
 
 
 @dataclass(frozen=True)

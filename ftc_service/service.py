@@ -25,6 +25,14 @@ one command that long). A sample up to ``JITTER_PERIODS`` late while the loop ra
 delayed by the network (jitter): it is counted as ``late_network``, not missed, and does not
 trigger the stall handling.
 
+Start-up transient. When the estimators (re)start -- first design, a resync, a link return, the
+end of a stall -- the core's first command is a step from the one the vehicle holds (after a
+failsafe on neutral surfaces it can be 0.15 rad), and in real time it reaches the vehicle part
+of a period late: the core, which assumes it acted from the sample's time, sees the very
+signature of an abrupt surface fault. A detection within ``service.settle_s`` of such a restart
+is therefore taken for that transient (:class:`Settle`: estimators re-initialised, counted
+``settle_resets``, no alert); a real fault present meanwhile is declared once the window is over.
+
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
 sample that arrives meanwhile is held and answered by the core once the design is ready.
@@ -59,6 +67,30 @@ JITTER_PERIODS = 4         # network lateness tolerated as jitter (beyond: handl
 
 class FatalError(RuntimeError):
     """Stops the service with a one-line message naming the flag or config key."""
+
+
+class Settle:
+    """The start-up window after every (re)start of the estimators (module docstring): a
+    detection inside it re-initialises the core instead of becoming an alert."""
+
+    def __init__(self, samples: int):
+        self.samples = max(0, int(samples))
+        self.left = 0
+        self.resets = 0
+
+    def restart(self) -> None:
+        self.left = self.samples
+
+    def filter(self, core, events: int, detected_bit: int) -> int:
+        """The events of this step to act on (0 if the detection was the transient)."""
+        if self.left <= 0:
+            return events
+        self.left -= 1
+        if events & detected_bit:
+            core.reset()
+            self.resets += 1
+            return 0
+        return events
 
 
 def infer_rate(times_us: list[int]) -> float:
@@ -149,6 +181,7 @@ class Service:
         self._behind = False                    # real time: the loop stalled, catching up
         self._probe_t: float | None = None      # loop time the lag probe last ran
         self._stall_seen = -math.inf            # loop time a blocked loop was last noticed
+        self._settle = Settle(0)                # start-up window, sized once the rate is known
         self._n_ticks = 0
         self._rate_marks: collections.deque = collections.deque(maxlen=64)
         self._stop: asyncio.Event | None = None
@@ -239,6 +272,8 @@ class Service:
         self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
         log.info("design ready at %g Hz: %d models %s", self.rate_hz, len(self.model_names),
                  ",".join(self.model_names))
+        self._settle = Settle(round(self.scfg.settle_s * self.rate_hz))
+        self._settle.restart()
 
     def _start_design(self, rate_hz: float) -> None:
         self.rate_hz = rate_hz
@@ -321,6 +356,7 @@ class Service:
                                 "%d): re-initialising the estimators", missing, s.t,
                                 self.scfg.max_predicted_periods)
                     core.reset()
+                    self._settle.restart()
         valid = self._valid
         if self._behind:
             # the commands of a stalled stretch reached the vehicle late (it held the previous
@@ -332,6 +368,7 @@ class Service:
                 log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
                             "estimators", s.t)
                 core.reset()
+                self._settle.restart()
             else:
                 valid = self._invalid
                 self.counters["predicted_late"] += 1
@@ -356,6 +393,12 @@ class Service:
         self.last_res = res
         self.last_t_us = s.time_usec
         ev = int(res.events[0])
+        if self._settle.left:
+            ev = self._settle.filter(core, ev, self.EV_DET)
+            if self._settle.resets != self.counters["settle_resets"]:
+                self.counters["settle_resets"] = self._settle.resets
+                log.warning("detection at t=%.3fs within service.settle_s of an estimator "
+                            "restart: start-up transient, estimators re-initialised", s.t)
         if ev:
             self._events(res, s)
         t1 = time.perf_counter_ns()
@@ -591,6 +634,7 @@ class Service:
         self._last_seen_us = None
         if self.core is not None:
             self.core.reset()
+            self._settle.restart()
         log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised", s.t,
                     outage)
         self._alert("link_restored", s.t, outage_s=round(outage, 4))
@@ -627,6 +671,7 @@ class Service:
             "predicted": self.counters["predicted"],
             "filled": self.counters["filled"],
             "resyncs": self.counters["resyncs"],
+            "settle_resets": self.counters["settle_resets"],
         }
 
     def status(self) -> dict:

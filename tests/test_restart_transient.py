@@ -1,0 +1,87 @@
+"""The start-up transient after a restart, deterministic (plant + core + the service's
+:class:`ftc_service.service.Settle`, no sockets).
+
+Found in the SIGKILL/restart test on a loaded machine: after ~5 s on neutral failsafe surfaces the
+aircraft has drifted (phi -0.13 rad), the restarted core's first command is a 0.14 rad step, and
+it reached the vehicle part of a period late. The core assumes its command acted from the
+sample's time, so the lag is an aileron input step: a false ``fault_detected`` at the second
+sample. The service's settle window (``service.settle_s``) takes a detection that soon after an
+estimator restart for that transient (re-initialise, no alert); a real fault is still declared.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import ftc_config
+from ftc_service.core import EVENT_DETECTED, Core
+from ftc_service.design import design
+from ftc_service.service import Settle
+
+try:
+    from aerosonde.plant import Plant
+except ImportError:                      # before the plant moved to its own package
+    from sim_bridge.plant import Plant
+
+RATE = 100.0
+SUBSTEPS = 10
+# state of the simulator 5 s into a failsafe on neutral surfaces (from the failing run's truth)
+DRIFTED = [-0.0721, -0.0175, -0.0580, -0.1332, -0.1752]
+
+
+def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=1):
+    """Fly from DRIFTED with a fresh core; its first command acts ``first_delay`` sub-steps
+    (ms) late, later ones 1 ms late. Returns the sample indices where a detection is *acted on*
+    (after the settle filter), the number of settle resets and the indices of the raw detections."""
+    cfg = ftc_config.load()
+    plant = Plant.from_config(cfg, RATE, seed)
+    core = Core(design(cfg, RATE), batch=1)
+    lim = np.asarray(cfg.actuators.limit_rad, float)
+    st = Settle(settle or 0)
+    st.restart()
+    x = np.array(DRIFTED)
+    applied = np.zeros(2)
+    acted, raw = [], []
+    for k in range(int(round(seconds * RATE))):
+        t = k / RATE
+        res = core.step(plant.measure(x, applied)[None, :])
+        ev = int(res.events[0])
+        if ev & EVENT_DETECTED:
+            raw.append(k)
+        if settle is not None:
+            ev = st.filter(core, ev, EVENT_DETECTED)
+        if ev & EVENT_DETECTED:
+            acted.append(k)
+        u = np.asarray(res.u, float)[0].copy()
+        delay = first_delay if k == 0 else 1
+        d = plant.draw_disturbance()
+        deltas = np.empty((SUBSTEPS, 2))
+        for i in range(SUBSTEPS):
+            if i == delay:
+                applied = u
+            dd = applied.copy()
+            if onset is not None and t + i / (RATE * SUBSTEPS) >= onset:
+                dd[0] = np.clip(dd[0] + 0.3, -lim[0], lim[0])
+            deltas[i] = dd
+        x = plant.advance_period(x, deltas, d)
+    return acted, st.resets, raw
+
+
+def test_late_first_command_after_a_drift_looks_like_a_fault_without_the_settle_window():
+    hits = [restart(8, None, seed=s)[0][:1] for s in range(4)]
+    assert hits == [[1]] * 4, hits          # the mechanism: every seed, at the second sample
+    hits = [restart(0, None, seed=s)[0] for s in range(4)]
+    assert hits == [[]] * 4, hits           # on time, nothing
+
+
+def test_settle_window_absorbs_the_transient_and_still_declares_real_faults():
+    n = round(ftc_config.load().service.settle_s * RATE)
+    assert n == 20
+    for s in range(4):
+        acted, resets, raw = restart(8, n, seed=s)
+        assert acted == [] and resets >= 1 and raw, (s, acted, resets, raw)
+    # a fault present from 0.053 s (inside the window) is declared once the window is over
+    acted, _, _ = restart(8, n, onset=0.053, seed=2)
+    assert acted and n <= acted[0] <= n + 3, acted
+    # a fault well after the window: detected as usual, within two samples of the onset
+    acted, _, _ = restart(8, n, onset=1.0037, seed=3)
+    assert acted and 101 <= acted[0] <= 102, acted
