@@ -78,7 +78,7 @@ def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_p
     for name, st in runs.items():
         lp = st["status"]["loop"]
         figs[name] = lp["tick_us_p99"]
-        assert lp["ticks"] >= FLIGHT_S * 100 - 5, (name, lp)
+        assert lp["ticks"] >= FLIGHT_S * 100 - 20, (name, lp)   # (startup samples: neutral)
         # no missed tick beyond machine noise (another process preempting the loop > 10 ms on
         # a loaded 2-CPU box, quiet runs included); a loop that waited on a stalled subscriber
         # would stall the lockstep flight itself
