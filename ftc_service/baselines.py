@@ -223,15 +223,16 @@ class MainSprt(_Detector):
                                         shift=design.sprt.shift) for u in self.levels]
         self.state = [_sprt.init(batch, design.p, design.sprt.n_shifts) for _ in self.levels]
 
-    def step(self, t: float, eta: np.ndarray) -> np.ndarray:
+    def step(self, t: float, eta: np.ndarray, tested: np.ndarray | None = None) -> np.ndarray:
+        """``tested``: rows where the core ran its test this sample (it skips seeds and gaps)."""
         ev = np.empty((self.batch, len(self.params)), bool)
         stat = None
         for i, p in enumerate(self.params):
-            self.state[i], alarm, _, llr = _sprt.update(p, self.state[i], eta)
+            self.state[i], alarm, _, llr = _sprt.update(p, self.state[i], eta, tested)
             ev[:, i] = alarm.any(axis=1)
             if i == 0:
                 stat = llr.max(axis=1)
         return self._book(t, stat, ev)
 
     def update(self, t, res, y, x):
-        return self.step(t, res.innovation)
+        return self.step(t, res.innovation, res.tested)

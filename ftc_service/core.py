@@ -61,6 +61,7 @@ class StepResult:
     controller: np.ndarray
     switched_from: np.ndarray
     events: np.ndarray
+    tested: np.ndarray        # (B,) the residual test ran on this sample (not a seed or a gap)
 
 
 class Core:
@@ -188,7 +189,8 @@ class Core:
             u=u, residual=r, innovation=eta, sprt=llr,
             fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
-            controller=self.active.copy(), switched_from=switched_from, events=events)
+            controller=self.active.copy(), switched_from=switched_from, events=events,
+            tested=run)
 
     # -- 1-3: observer residual, whitening, SPRT
     def _residual_test(self, y, valid):
