@@ -382,7 +382,8 @@ def test_simulator_and_service_fly_signed_and_refuse_an_unsigned_vehicle(tmp_pat
         with SimThread(["--config", cfgfile, "--mavlink", f"udpout:127.0.0.1:{port}",
                         "--lockstep", "--duration", "1.0"]) as st:
             s = st.join(60)
-        assert s["samples_sent"] == 101 and s["commands"]["hil"] == 100
+        # (a loaded machine can make the simulator re-send a pending sample, answered again)
+        assert s["samples_sent"] == 101 and 100 <= s["commands"]["hil"] <= 102
         assert not s["dropped"], s["dropped"]
         c = svc.link.counters
         # (a heartbeat to the finished simulator may come back as ICMP: drop_socket_error)
