@@ -1,7 +1,7 @@
 """Run every benchmark and print one table of figures against their targets.
 
     .venv/bin/python -m benchmarks                 # all, full length (about 15 minutes)
-    .venv/bin/python -m benchmarks --quick         # all, short (about 3 minutes)
+    .venv/bin/python -m benchmarks --quick         # all, short (about 4 minutes)
     .venv/bin/python -m benchmarks --only tick batch
     .venv/bin/python -m benchmarks --json-out out/bench.json --markdown
 
