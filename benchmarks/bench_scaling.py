@@ -109,7 +109,7 @@ def run(args) -> list[Figure]:
             w99, c99 = median(m["w99"]), median(m["c99"])
             c50 = median(m["c50"])
             if not half and b1 is None:
-                b1 = c50
+                b1, B1 = c50, B
             is_t = B == 50
             figs.append(Figure(
                 BENCH, f"batch core tick, {B} vehicles"
@@ -118,7 +118,7 @@ def run(args) -> list[Figure]:
                 bool(w99 <= TARGET_US) if is_t else None,
                 note=f"p50 {median(m['w50']):.0f} us; CPU p99 {c99:.0f} us; "
                      f"{c50 / B:.0f} us CPU per vehicle"
-                     + (f" ({c50 / b1:.1f}x the 1-vehicle tick)" if b1 else "")))
+                     + (f" ({c50 / b1:.1f}x the {B1}-vehicle tick)" if b1 else "")))
     return figs
 
 
