@@ -13,6 +13,7 @@ fault_detected, controller_switched, ...); the tick figures come from the servic
 from __future__ import annotations
 
 import signal
+import socket
 import statistics
 import time
 
@@ -28,7 +29,11 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
     queried after the flight, with the subscriber gone."""
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
-    absent = f"tcp/127.0.0.1:{free_tcp_port()}"       # nobody listens there
+    # nobody listens there: the port is held bound but not listening (connects are refused),
+    # so no other process on the machine can take it while the service keeps retrying
+    hold = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    hold.bind(("127.0.0.1", 0))
+    absent = f"tcp/127.0.0.1:{hold.getsockname()[1]}"
     obs = None
     mon = None
     with processes() as procs:
@@ -67,6 +72,7 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
         finally:
             if obs is not None:
                 obs.close()
+            hold.close()
 
 
 def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_path):
