@@ -39,8 +39,8 @@ except ImportError:  # numpy < 2
     except ImportError:
         _clip = np.clip
 
-__all__ = ["Surfaces", "fault_params", "pulse_on", "substep_times", "EPS", "KIND_CODE", "ABRUPT", "INCIPIENT",
-           "INTERMITTENT", "STUCK", "FLOAT", "LOSS", "NONE", "TIME_VARYING"]
+__all__ = ["Surfaces", "fault_params", "pulse_on", "substep_times", "EPS", "KIND_CODE", "ABRUPT",
+           "INCIPIENT", "INTERMITTENT", "STUCK", "FLOAT", "LOSS", "NONE", "TIME_VARYING"]
 
 EPS = 1e-9  # time tolerance (s) for onsets and pulse edges on the sub-step grid
 
@@ -106,7 +106,8 @@ class Surfaces:
     # ----------------------------------------------------------------------- fault table
     def set_fault(self, j: int, kind: int, onset, p1=0.0, p2=1.0, p3=0.0, rows=None) -> None:
         """Put a fault of ``kind`` (code, NONE clears) on surface j of ``rows`` (all if None),
-        replacing any; parameters broadcast over the rows. A stuck is frozen at its onset."""
+        replacing any; parameters broadcast over the rows. A stuck freezes, at its first active
+        sub-step, the deflection held over the sub-step before."""
         r = slice(None) if rows is None else rows
         self.kind[r, j] = kind
         self.onset[r, j] = np.where(np.asarray(kind) == NONE, np.inf, onset)
@@ -172,10 +173,6 @@ class Surfaces:
         on_by_t1 = oe <= t1
         starts = on_by_t1 & (oe > t0)
         return np.any(starts | (on_by_t1 & self._tv[r]), axis=-1)
-
-    def active(self, t: float) -> np.ndarray:
-        """(B, 2) kind code of the fault active at time t (NONE where none)."""
-        return np.where(self._onset_e <= t, self.kind, NONE)
 
     # ----------------------------------------------------------------------- deflections
     def period(self, t, u):

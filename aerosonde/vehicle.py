@@ -35,17 +35,6 @@ class Vehicle:
         self.rate_hz = float(plant.rate_hz)
         self.N = int(plant.substeps)
 
-    @classmethod
-    def from_config(cls, cfg, rate_hz: float, batch: int, substeps: int | None = None,
-                    noise: bool = True, seed: int = 0) -> "Vehicle":
-        A, B, C, D, E = cfg.model.arrays()
-        psd = cfg.disturbance.psd if noise else np.zeros(E.shape[1])
-        std = np.array(cfg.sensor_noise.std, float) if noise else np.zeros(C.shape[0])
-        N = cfg.sim.physics_substeps if substeps is None else substeps
-        plant = Plant(A, B, C, D, E, rate_hz, N, psd, std, seed)
-        return cls(plant, cfg.actuators.limit_rad, cfg.actuators.rate_limit_rad_s, batch,
-                   cfg.model.initial_state)
-
     def set_rows(self, actuator, kind, onset, p1, p2, p3) -> None:
         """One fault per row (see :meth:`Surfaces.set_rows`)."""
         self.surfaces.set_rows(actuator, kind, onset, p1, p2, p3)
