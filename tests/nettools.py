@@ -290,3 +290,21 @@ class ZenohObserver:
             except Exception:
                 pass
         self.session.close()
+
+
+def tlog_statustexts(path, component: int) -> list[tuple[int, str]]:
+    """(severity, text) of every STATUSTEXT from ``component`` in a tlog."""
+    from pymavlink import mavutil
+    os.environ["MAVLINK20"] = "1"
+    mlog = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    out = []
+    try:
+        while True:
+            m = mlog.recv_match(type="STATUSTEXT")
+            if m is None:
+                break
+            if m.get_srcComponent() == component:
+                out.append((m.severity, m.text))
+    finally:
+        mlog.close()
+    return out

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
-                      py, wait_for)
+                      py, tlog_statustexts, wait_for)
 
 RATE = 100.0
 T = 1.0 / RATE
@@ -80,23 +80,6 @@ def read_truth(path):
     t = np.array([float(r["t"]) for r in rows])
     phi = np.array([float(r["phi"]) for r in rows])
     return t, phi
-
-
-def tlog_statustexts(path, component: int):
-    from pymavlink import mavutil
-    os.environ["MAVLINK20"] = "1"
-    mlog = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out = []
-    try:
-        while True:
-            m = mlog.recv_match(type="STATUSTEXT")
-            if m is None:
-                break
-            if m.get_srcComponent() == component:
-                out.append((m.severity, m.text))
-    finally:
-        mlog.close()
-    return out
 
 
 def test_abrupt_aileron_fault_detected_isolated_switched_and_regulated(stack):

@@ -11,26 +11,9 @@ import time
 import numpy as np
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
-                      wait_for)
+                      tlog_statustexts, wait_for)
 
 RATE = 100.0
-
-
-def tlog_statustexts(path, component: int):
-    from pymavlink import mavutil
-    os.environ["MAVLINK20"] = "1"
-    mlog = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
-    out = []
-    try:
-        while True:
-            m = mlog.recv_match(type="STATUSTEXT")
-            if m is None:
-                break
-            if m.get_srcComponent() == component:
-                out.append((m.severity, m.text))
-    finally:
-        mlog.close()
-    return out
 
 
 def sim_time_of(log: str, pattern: str) -> float | None:
