@@ -1,5 +1,5 @@
 """aerosonde: the vehicle model that both the simulator (``sim_bridge``) and the offline
-evaluator (``ftc_service.scenario``) fly.
+evaluator (``ftc_service.evaluation.scenario``) fly.
 
 * :mod:`aerosonde.plant` -- the lateral-directional plant: exact ZOH sub-steps, closed-form
   telemetry periods, seeded noise streams; batchable.
@@ -9,7 +9,7 @@ evaluator (``ftc_service.scenario``) fly.
 * :mod:`aerosonde.vehicle` -- plant + surfaces flying a period with the command held, constant
   rows in one exact step, time-varying rows sub-stepped.
 
-Pure numerics: imports only numpy, scipy and ``ftc_config``; never ``sim_bridge`` or
+Pure numerics: imports only numpy, scipy and ``config``; never ``sim_bridge`` or
 ``ftc_service`` (both import it).
 """
 from .plant import Plant, wrap_pi, wrap_pi_scalar, zoh

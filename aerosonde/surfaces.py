@@ -4,7 +4,7 @@ The one definition of what a surface does with its command, used by the simulato
 one) and by the offline evaluator (a batch of Monte Carlo runs). Shapes: ``B`` rows (vehicles),
 two surfaces [aileron, rudder] per row, ``S`` sub-steps per call. Angles rad, times s.
 
-Each (row, surface) holds at most one fault: a kind (``ftc_config.FAULT_KINDS`` index, -1 none),
+Each (row, surface) holds at most one fault: a kind (``config.FAULT_KINDS`` index, -1 none),
 an onset and three parameters ``p1`` (magnitude | rate | amplitude | - | - | factor), ``p2``
 (period) and ``p3`` (width). The fault is **active** at a sub-step starting at t when
 t >= onset - EPS. With u the command held over the sub-step and tau = t - onset:
@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
-import ftc_config
+import config
 
 try:    # the clip ufunc itself: numpy.clip's Python wrapper costs more than the arithmetic
     from numpy._core.umath import clip as _clip
@@ -44,7 +44,7 @@ __all__ = ["Surfaces", "fault_params", "pulse_on", "substep_times", "EPS", "KIND
 
 EPS = 1e-9  # time tolerance (s) for onsets and pulse edges on the sub-step grid
 
-KIND_CODE = {k: i for i, k in enumerate(ftc_config.FAULT_KINDS)}
+KIND_CODE = {k: i for i, k in enumerate(config.FAULT_KINDS)}
 NONE = -1
 ABRUPT, INCIPIENT, INTERMITTENT, STUCK, FLOAT, LOSS = (
     KIND_CODE[k] for k in ("abrupt", "incipient", "intermittent", "stuck", "float", "loss"))
@@ -53,9 +53,9 @@ TIME_VARYING = (INCIPIENT, INTERMITTENT)   # the deflection moves under a consta
 
 def fault_params(kind: str, params: dict) -> tuple[float, float, float]:
     """(p1, p2, p3) of a fault of ``kind`` from its named parameters (defaults filled from
-    ``ftc_config.FAULT_DEFAULTS``): p1 = magnitude | rate | amplitude | factor, p2 = period,
+    ``config.FAULT_DEFAULTS``): p1 = magnitude | rate | amplitude | factor, p2 = period,
     p3 = width."""
-    full = dict(ftc_config.FAULT_DEFAULTS[kind])
+    full = dict(config.FAULT_DEFAULTS[kind])
     full.update(params)
     p1 = full.get("magnitude", full.get("rate", full.get("amplitude", full.get("factor", 0.0))))
     return float(p1), float(full.get("period", 1.0)), float(full.get("width", 0.0))

@@ -3,7 +3,7 @@
     .venv/bin/python -m benchmarks.bench_batch [--quick] [--runs 1000] [--duration 10]
                                                [--rate 100] [--repeat 3]
 
-``ftc_service.scenario.run_batch(design, faults, duration)`` with ``--runs`` rows (half of
+``ftc_service.evaluation.scenario.run_batch(design, faults, duration)`` with ``--runs`` rows (half of
 them with an abrupt aileron fault at 5 s, the others fault-free), ``--duration`` simulated
 seconds each at ``--rate`` Hz: plant (exact ZOH, noise, surfaces), the batch core (observer,
 whitening, SPRT, isolation, MMST bank, LQG) and the bookkeeping, one ``Core.step`` per sample
@@ -26,17 +26,17 @@ if __package__ in (None, ""):
 
 from benchmarks._common import Figure, header, load1, median, print_figures, spread  # noqa: E402
 
-import ftc_config  # noqa: E402
+import config  # noqa: E402
 from ftc_service.core import Core  # noqa: E402
-from ftc_service.design import design  # noqa: E402
-from ftc_service.scenario import fault_rows, run_batch  # noqa: E402
+from ftc_service.core.design import design  # noqa: E402
+from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
 
 BENCH = "batch"
 TARGET = 2e4
 
 
 def batch_rows(runs: int):
-    spec = ftc_config.parse_fault_spec("aileron:abrupt@5:magnitude=0.3")
+    spec = config.parse_fault_spec("aileron:abrupt@5:magnitude=0.3")
     return fault_rows([spec if i % 2 else None for i in range(runs)])
 
 
@@ -69,9 +69,9 @@ def core_share(d, runs: int, duration: float) -> tuple[float, float, int]:
 
 
 def run(args) -> list[Figure]:
-    header("batch campaign throughput through ftc_service.scenario.run_batch")
+    header("batch campaign throughput through ftc_service.evaluation.scenario.run_batch")
     repeat = args.repeat or (1 if args.quick else 3)
-    d = design(ftc_config.load(), args.rate)
+    d = design(config.load(), args.rate)
     sim_s = args.runs * args.duration
     print(f"# {args.runs} runs x {args.duration:g} s at {args.rate:g} Hz (half with an abrupt "
           f"aileron fault at 5 s), {len(d.bank)} models, {repeat} repetition(s)")

@@ -12,10 +12,10 @@ import time
 import numpy as np
 
 import ftc_service  # noqa: F401  (sets single-threaded BLAS before numpy loads)
-import ftc_config
+import config
 from ftc_service.core import Core
-from ftc_service.design import design
-from ftc_service.scenario import fault_rows, run_batch
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 def tick_cost(d, n: int = 5000) -> tuple[float, float]:
@@ -37,11 +37,11 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
     args = ap.parse_args()
-    d = design(ftc_config.load(), args.rate)
+    d = design(config.load(), args.rate)
     p50, p99 = tick_cost(d)
     print(f"core tick, batch 1, {args.rate:g} Hz design, {len(d.bank)} models: "
           f"p50 {p50:.0f} us, p99 {p99:.0f} us  (1 kHz budget 1000 us: p99 ratio {p99 / 1000:.2f})")
-    spec = ftc_config.parse_fault_spec("aileron:abrupt@5:magnitude=0.3")
+    spec = config.parse_fault_spec("aileron:abrupt@5:magnitude=0.3")
     fr = fault_rows([spec if i % 2 else None for i in range(args.runs)])
     t0 = time.perf_counter()
     run_batch(d, fr, args.duration, seed=1)

@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.bench_scaling [--quick] [--vehicles 1 10 50] [--repeat 3]
 
-* **Bank size** -- configurations with subsets of ``mmst.models`` (``ftc_config.load(overrides=
+* **Bank size** -- configurations with subsets of ``mmst.models`` (``config.load(overrides=
   {"mmst": {"models": [...]}})``: 1, 3, 5, 7 and 9 models, nominal first), designed at 100 Hz;
   ``Core(design, 1).step`` replaying a closed-loop no-fault flight flown with that design.
 * **Vehicles per process** -- ``Core(design, B).step`` with B = 1, 10, 50 rows at 100 Hz, one
@@ -32,9 +32,9 @@ from benchmarks.bench_tick import _RecordY, time_core  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-import ftc_config  # noqa: E402
-from ftc_service.design import design  # noqa: E402
-from ftc_service.scenario import fault_rows, run_batch  # noqa: E402
+import config  # noqa: E402
+from ftc_service.core.design import design  # noqa: E402
+from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
 
 BENCH = "scaling"
 ORDER = ["nominal", "aileron_bias", "rudder_bias", "aileron_drift", "rudder_drift",
@@ -43,7 +43,7 @@ TARGET_US = 2000.0
 
 
 def flights(d, B: int, seconds: float, faulted_half: bool, seed: int = 5) -> np.ndarray:
-    spec = ftc_config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")
+    spec = config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")
     rows = [spec if (faulted_half and i % 2 == 0) else None for i in range(B)]
     rec = _RecordY()
     run_batch(d, fault_rows(rows), seconds, seed=seed, monitors=[rec])
@@ -83,7 +83,7 @@ def run(args) -> list[Figure]:
     base = None
     for nm in args.models:
         names = ORDER[:nm]
-        cfg = ftc_config.load(overrides={"mmst": {"models": names}})
+        cfg = config.load(overrides={"mmst": {"models": names}})
         d = design(cfg, rate)
         nstate = int(sum(b.na for b in d.bank))
         ys = flights(d, 1, seconds, False)
@@ -98,7 +98,7 @@ def run(args) -> list[Figure]:
     print("# vehicles per process: Core(design, B).step, one row per vehicle (the service "
           "today serves one vehicle: this is the batch core a multi-vehicle service would step)")
     print(HEAD)
-    d = design(ftc_config.load(), rate)
+    d = design(config.load(), rate)
     b1 = None
     for B in args.vehicles:
         for half in (False, True):

@@ -43,11 +43,11 @@ from benchmarks._common import Figure, header, load1, median, pct, print_figures
 
 import numpy as np  # noqa: E402
 
-import ftc_config  # noqa: E402
+import config  # noqa: E402
 from ftc_service import core as core_mod  # noqa: E402
 from ftc_service.core import Core  # noqa: E402
-from ftc_service.design import design  # noqa: E402
-from ftc_service.scenario import fault_rows, run_batch  # noqa: E402
+from ftc_service.core.design import design  # noqa: E402
+from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
@@ -70,7 +70,7 @@ class _RecordY:
 
 def flight_measurements(d, seconds: float, fault: bool, seed: int = 3) -> np.ndarray:
     """(steps, 1, 5) measurements of one closed-loop flight (run_batch, batch of one)."""
-    spec = ftc_config.parse_fault_spec(FAULT_SPEC) if fault else None
+    spec = config.parse_fault_spec(FAULT_SPEC) if fault else None
     rec = _RecordY()
     run_batch(d, fault_rows([spec]), seconds, seed=seed, monitors=[rec])
     return np.stack(rec.ys)
@@ -254,7 +254,7 @@ class _Prof:
 
 def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
     """[(name, parent, incl_us, excl_us, calls) per tick], step_us per tick, C calls per tick."""
-    from ftc_service import isolation, mmst, sprt, whitening
+    from ftc_service.core import isolation, mmst, sprt, whitening
     prof = _Prof()
     saved = []
     # the Core methods the step calls (whatever the current structure of core.py is)
@@ -305,7 +305,7 @@ def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
 def run(args) -> list[Figure]:
     figs: list[Figure] = []
     header("per-tick compute of the core at batch 1, and the pymavlink floor")
-    cfg = ftc_config.load()
+    cfg = config.load()
     seconds = 4.0 if args.quick else 10.0
     repeat = args.repeat or (2 if args.quick else 5)
     for rate in args.rates:

@@ -43,9 +43,9 @@ from benchmarks.bench_tick import flight_measurements, offline_service, sim_data
 
 import numpy as np  # noqa: E402
 
-import ftc_config  # noqa: E402
+import config  # noqa: E402
 from ftc_service.bus import Bus, dumps  # noqa: E402
-from ftc_service.design import design  # noqa: E402
+from ftc_service.core.design import design  # noqa: E402
 
 BENCH = "zenoh"
 
@@ -67,7 +67,7 @@ def publish_costs(n: int) -> dict:
     import logging
     logging.getLogger("ftc_service").setLevel(logging.ERROR)
     from pymavlink.dialects.v20 import ardupilotmega as mavlink2
-    d = design(ftc_config.load(), 100.0)
+    d = design(config.load(), 100.0)
     svc, loop = offline_service(d, 100.0)
     ys = flight_measurements(d, 25.0, False)            # fills the 2000-tick window
     sim = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)

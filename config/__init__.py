@@ -1,6 +1,6 @@
 """Configuration of aerosonde-ftc: one TOML schema shared by the simulator and the service.
 
-Installed as the package ``ftc_config`` (source directory ``config/``). The packaged
+Installed as the package ``config`` (source directory ``config/``). The packaged
 ``default.toml`` holds every model matrix and tuning parameter; a user file is laid over it and
 needs only the keys it changes. Every section is a frozen dataclass; :func:`load` validates types,
 shapes, ranges and finiteness and raises :class:`ConfigError` naming the offending key.
@@ -24,8 +24,7 @@ import numpy as np
 __all__ = ["ConfigError", "Config", "load", "load_dict", "default_path", "parse_fault_spec",
            "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS"]
 
-ACTUATORS = ("aileron", "rudder")
-FAULT_KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss")
+ACTUATORS = ("aileron", "rudder")            # the surfaces, in input order (see config.faults)
 
 
 class ConfigError(ValueError):
@@ -146,48 +145,6 @@ class MavlinkConfig:
         _check(0 <= self.signing_link_id <= 255, f"{key}.signing_link_id", "must be in 0..255")
         _check(not self.signing_timestamp_file or bool(self.signing_key_file),
                f"{key}.signing_timestamp_file", "needs mavlink.signing_key_file (signing on)")
-        self.signing_key(key)
-
-    def signing_key(self, key: str = "mavlink") -> bytes | None:
-        """The signing secret read from ``signing_key_file`` (None when signing is off).
-
-        The file holds 32 bytes, raw or as 64 hex digits (surrounding whitespace ignored); it
-        must be a regular file that neither group nor others may access (chmod 600). A relative
-        path is taken from the working directory. ConfigError names the key otherwise.
-        """
-        path = self.signing_key_file
-        if not path:
-            return None
-        k = f"{key}.signing_key_file"
-        import os
-        import stat as st_
-        try:
-            info = os.stat(path)
-        except OSError as exc:
-            raise ConfigError(f"config key {k}: cannot read {path!r}: "
-                              f"{exc.strerror or exc}") from None
-        _check(st_.S_ISREG(info.st_mode), k, f"{path!r} is not a regular file")
-        mode = st_.S_IMODE(info.st_mode)
-        _check(not mode & 0o077, k, f"{path!r} is accessible by group/others (mode "
-               f"{mode:04o}); a signing key must be private: chmod 600 {path}")
-        try:
-            with open(path, "rb") as fh:
-                data = fh.read(200)
-        except OSError as exc:
-            raise ConfigError(f"config key {k}: cannot read {path!r}: "
-                              f"{exc.strerror or exc}") from None
-        if len(data) == 32:
-            secret = data
-        else:
-            txt = data.strip()
-            try:
-                secret = bytes.fromhex(txt.decode("ascii")) if len(txt) == 64 else b""
-            except (UnicodeDecodeError, ValueError):
-                secret = b""
-            _check(len(secret) == 32, k, f"{path!r} must hold a 32-byte secret: 64 hex "
-                   f"digits or 32 raw bytes (got {len(data)} bytes)")
-        _check(any(secret), k, f"{path!r}: an all-zero key is not a secret")
-        return secret
 
 
 @dataclass(frozen=True)
@@ -446,7 +403,7 @@ def _merge(base: dict, over: dict, key: str = "") -> dict:
 
 def default_path() -> Path:
     """Path of the packaged default configuration."""
-    return Path(str(resources.files("ftc_config").joinpath("default.toml")))
+    return Path(str(resources.files("config").joinpath("default.toml")))
 
 
 def _read(path: Path) -> dict:
@@ -484,71 +441,6 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
     return load_dict(data, source=source)
 
 
-# ------------------------------------------------------------------------------ fault grammar
-# Parameters of each fault kind and their defaults (radians, seconds), INTERFACES.md grammar.
-FAULT_DEFAULTS = {
-    "abrupt": {"magnitude": 0.3},
-    "incipient": {"rate": 1.0},
-    "intermittent": {"amplitude": 1.0, "period": 2.0, "width": 0.08},
-    "stuck": {},
-    "float": {},
-    "loss": {"factor": 0.5},
-}
-
-
-@dataclass(frozen=True)
-class FaultSpec:
-    """One actuator fault: ``ACTUATOR:KIND@T[:key=value,...]`` (INTERFACES.md)."""
-    actuator: str
-    kind: str
-    onset_s: float
-    params: tuple[tuple[str, float], ...] = ()
-
-    def param(self, name: str) -> float:
-        return dict(self.params)[name]
-
-    @property
-    def actuator_index(self) -> int:
-        return ACTUATORS.index(self.actuator)
-
-
-def parse_fault_spec(spec: str) -> FaultSpec:
-    """Parse the ``--fault`` grammar, filling defaults; raise ValueError with a clear message."""
-    try:
-        head, _, rest = spec.partition("@")
-        actuator, _, kind = head.partition(":")
-        onset_txt, _, kv = rest.partition(":")
-    except AttributeError:
-        raise ValueError(f"fault spec must be a string, got {spec!r}") from None
-    if actuator not in ACTUATORS:
-        raise ValueError(f"fault spec {spec!r}: actuator must be one of {ACTUATORS}")
-    if kind not in FAULT_DEFAULTS:
-        raise ValueError(f"fault spec {spec!r}: kind must be one of {FAULT_KINDS}")
-    if not onset_txt:
-        raise ValueError(f"fault spec {spec!r}: missing onset time '@T'")
-    try:
-        onset = float(onset_txt)
-    except ValueError:
-        raise ValueError(f"fault spec {spec!r}: onset {onset_txt!r} is not a number") from None
-    if not math.isfinite(onset) or onset < 0:
-        raise ValueError(f"fault spec {spec!r}: onset must be a finite time >= 0 s")
-    params = dict(FAULT_DEFAULTS[kind])
-    if kv:
-        for item in kv.split(","):
-            k, eq, v = item.partition("=")
-            k = k.strip()
-            if not eq or k not in params:
-                raise ValueError(f"fault spec {spec!r}: {kind} takes keys {sorted(params) or 'none'}"
-                                 f", got {item!r}")
-            try:
-                val = float(v)
-            except ValueError:
-                raise ValueError(f"fault spec {spec!r}: {k}={v!r} is not a number") from None
-            if not math.isfinite(val):
-                raise ValueError(f"fault spec {spec!r}: {k} must be finite")
-            params[k] = val
-    if kind == "intermittent" and not (0 < params["width"] < params["period"]):
-        raise ValueError(f"fault spec {spec!r}: need 0 < width < period")
-    if kind == "loss" and not (0 <= params["factor"] <= 1):
-        raise ValueError(f"fault spec {spec!r}: factor must be in [0, 1]")
-    return FaultSpec(actuator, kind, onset, tuple(sorted(params.items())))
+# The fault grammar lives in config/faults.py; re-exported here for callers of config.*.
+from .faults import (ACTUATORS, FAULT_DEFAULTS, FAULT_KINDS, FaultSpec,  # noqa: E402
+                     parse_fault_spec)

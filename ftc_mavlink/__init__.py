@@ -1,6 +1,6 @@
 """MAVLink conventions shared by the simulator (``sim_bridge``) and the service (``ftc_service``).
 
-Neither of those packages imports the other; both import this one (and ``ftc_config``):
+Neither of those packages imports the other; both import this one (and ``config``):
 
 * :data:`mavlink` -- the pymavlink ``ardupilotmega`` dialect, imported with ``MAVLINK20`` set;
 * :class:`Codec` -- the sans-IO codec: encode with our own sequence numbers, decode one UDP

@@ -91,7 +91,7 @@ class Codec:
                 try:
                     self.save()
                 except OSError as exc:
-                    from ftc_config import ConfigError
+                    from config import ConfigError
                     raise ConfigError(f"config key mavlink.signing_timestamp_file: "
                                       f"{signing.timestamp_file!r}: cannot write: "
                                       f"{exc.strerror or exc}") from None
@@ -100,7 +100,7 @@ class Codec:
 
     @classmethod
     def from_config(cls, mc, component_id: int, **kw) -> "Codec":
-        """The codec of an endpoint from ``ftc_config.MavlinkConfig`` (signing per its keys)."""
+        """The codec of an endpoint from ``config.MavlinkConfig`` (signing per its keys)."""
         return cls(mc.system_id, component_id, SigningSettings.from_config(mc), **kw)
 
     @property

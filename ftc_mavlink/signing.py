@@ -1,7 +1,7 @@
 """MAVLink 2 message signing for both ends.
 
 Signing is off by default and on when ``mavlink.signing_key_file`` names a private key file
-(``ftc_config.MavlinkConfig.signing_key`` reads and checks it). With signing on:
+(``config.MavlinkConfig.signing_key`` reads and checks it). With signing on:
 
 * every packet we send is signed with our link id and a timestamp that never goes backwards
   (10 us units since 2015-01-01, at least the wall clock, +1 per packet);
@@ -40,9 +40,11 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+from config import ConfigError
+
 from .dialect import mavlink
 
-__all__ = ["SigningSettings", "SignedMAVLink", "TimestampStore", "SIGNING_REASONS",
+__all__ = ["read_signing_key", "SigningSettings", "SignedMAVLink", "TimestampStore", "SIGNING_REASONS",
            "mavlink_time_now", "MAVLINK_EPOCH_UNIX", "NEW_STREAM_WINDOW_10US", "RESERVE_10US"]
 
 log = logging.getLogger("ftc_mavlink.signing")
@@ -57,6 +59,52 @@ _SIG = struct.Struct("<IH")
 def mavlink_time_now(clock: Callable[[], float] = time.time) -> int:
     """Current signing timestamp: 10 us units since 2015-01-01 UTC."""
     return int((clock() - MAVLINK_EPOCH_UNIX) * 100_000)
+
+
+def _check(cond: bool, key: str, msg: str) -> None:
+    if not cond:
+        raise ConfigError(f"config key {key}: {msg}")
+
+
+def read_signing_key(path: str, key: str = "mavlink.signing_key_file") -> bytes | None:
+    """The signing secret read from the key file ``path`` (None when ``path`` is "": signing off).
+
+    The file holds 32 bytes, raw or as 64 hex digits (surrounding whitespace ignored); it
+    must be a regular file that neither group nor others may access (chmod 600). A relative
+    path is taken from the working directory. ConfigError names the key otherwise.
+    """
+    if not path:
+        return None
+    k = key
+    import os
+    import stat as st_
+    try:
+        info = os.stat(path)
+    except OSError as exc:
+        raise ConfigError(f"config key {k}: cannot read {path!r}: "
+                          f"{exc.strerror or exc}") from None
+    _check(st_.S_ISREG(info.st_mode), k, f"{path!r} is not a regular file")
+    mode = st_.S_IMODE(info.st_mode)
+    _check(not mode & 0o077, k, f"{path!r} is accessible by group/others (mode "
+           f"{mode:04o}); a signing key must be private: chmod 600 {path}")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(200)
+    except OSError as exc:
+        raise ConfigError(f"config key {k}: cannot read {path!r}: "
+                          f"{exc.strerror or exc}") from None
+    if len(data) == 32:
+        secret = data
+    else:
+        txt = data.strip()
+        try:
+            secret = bytes.fromhex(txt.decode("ascii")) if len(txt) == 64 else b""
+        except (UnicodeDecodeError, ValueError):
+            secret = b""
+        _check(len(secret) == 32, k, f"{path!r} must hold a 32-byte secret: 64 hex "
+               f"digits or 32 raw bytes (got {len(data)} bytes)")
+    _check(any(secret), k, f"{path!r}: an all-zero key is not a secret")
+    return secret
 
 
 @dataclass(frozen=True)
@@ -87,9 +135,9 @@ class SigningSettings:
 
     @classmethod
     def from_config(cls, mc, key: str = "mavlink") -> "SigningSettings | None":
-        """Settings from an ``ftc_config.MavlinkConfig``; None when signing is off.
-        Raises ``ftc_config.ConfigError`` naming the key on a bad key file."""
-        secret = mc.signing_key(key)
+        """Settings from an ``config.MavlinkConfig``; None when signing is off.
+        Raises ``config.ConfigError`` naming the key on a bad key file."""
+        secret = read_signing_key(mc.signing_key_file, f"{key}.signing_key_file")
         if secret is None:
             return None
         return cls(secret=secret, link_id=mc.signing_link_id,
@@ -172,7 +220,7 @@ class TimestampStore:
 
     ``identity`` = ``"system/component/link_id"`` of the local endpoint; ``key_id`` the key's
     fingerprint (an entry written under another key is ignored: its streams are another key's).
-    :meth:`load` raises ``ftc_config.ConfigError`` naming ``config_key`` if the file exists but
+    :meth:`load` raises ``config.ConfigError`` naming ``config_key`` if the file exists but
     cannot be read or parsed (starting afresh would reopen every replay); :meth:`save` writes
     now and raises OSError; :meth:`submit` hands a snapshot to a writer thread (the event loop
     never waits on the disk). Writes never go back: each merges the last one written (own
@@ -200,7 +248,6 @@ class TimestampStore:
         self._thread: threading.Thread | None = None
 
     def _error(self, msg: str):
-        from ftc_config import ConfigError
         return ConfigError(f"config key {self.config_key}: {self.path!r}: {msg}")
 
     def _lock(self):

@@ -69,7 +69,7 @@ class Security:
 
     @classmethod
     def from_config(cls, zc) -> "Security":
-        """From an ``ftc_config.ZenohConfig``."""
+        """From an ``config.ZenohConfig``."""
         return cls(zc.tls_certificate, zc.tls_private_key, zc.tls_root_ca, zc.acl, zc.key_prefix)
 
     def check(self, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> None:
@@ -178,7 +178,7 @@ class Bus:
         return self.session is not None
 
     def configure(self, zenoh_cfg) -> None:
-        """Take TLS and access control from an ``ftc_config.ZenohConfig`` (before ``open``)."""
+        """Take TLS and access control from an ``config.ZenohConfig`` (before ``open``)."""
         self.security = Security.from_config(zenoh_cfg)
 
     def open(self) -> "Bus":

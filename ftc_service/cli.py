@@ -24,7 +24,7 @@ import re
 import signal
 import sys
 
-import ftc_config
+import config
 
 __all__ = ["main", "build_parser", "setup_logging", "OneLineParser", "check_vehicle"]
 
@@ -117,8 +117,8 @@ def _sigterm(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        cfg = ftc_config.load(args.config)
-    except ftc_config.ConfigError as exc:
+        cfg = config.load(args.config)
+    except config.ConfigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     vehicle = args.vehicle or f"uav{cfg.mavlink.system_id}"
@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         svc = Service(cfg, args.mavlink, vehicle, lockstep=args.lockstep,
                       duration_s=args.duration, bus=bus)
         rc = asyncio.run(svc.run())
-    except (BusError, FatalError, ftc_config.ConfigError) as exc:
+    except (BusError, FatalError, config.ConfigError) as exc:
         listener.stop()
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         rc = 2

@@ -306,7 +306,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
     ``on_sample(Sample)`` is called (synchronously, from the event loop) for every accepted
     telemetry sample. ``counters`` counts every drop by reason and the traffic in and out.
     Signing: ``signing`` (an :class:`ftc_mavlink.SigningSettings`) or, if not given,
-    ``mavlink_cfg`` (an ``ftc_config.MavlinkConfig``, whose signing keys decide); neither = off.
+    ``mavlink_cfg`` (an ``config.MavlinkConfig``, whose signing keys decide); neither = off.
     """
 
     def __init__(self, url: LinkURL, system_id: int, on_sample: Callable[[Sample], None],

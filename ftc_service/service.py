@@ -50,7 +50,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-import ftc_config
+import config
 from .link import LinkURL, MavlinkLink, RateLimitedLog, Sample, mavlink2, open_link
 
 __all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
@@ -112,7 +112,7 @@ def infer_rate(times_us: list[int]) -> float:
 def _default_core() -> tuple[Callable, Callable, dict]:
     """The numerical core: (design_fn, core_factory, constants)."""
     from . import core as core_mod
-    from .design import design
+    from .core.design import design
     consts = {
         "KINDS": tuple(core_mod.KINDS),
         "EVENT_DETECTED": core_mod.EVENT_DETECTED,
@@ -126,7 +126,7 @@ def _default_core() -> tuple[Callable, Callable, dict]:
 class Service:
     """One vehicle's supervisor. ``await run()`` returns the exit code."""
 
-    def __init__(self, cfg: ftc_config.Config, url: LinkURL, vehicle: str, *,
+    def __init__(self, cfg: config.Config, url: LinkURL, vehicle: str, *,
                  lockstep: bool = False, duration_s: float | None = None, bus=None,
                  core_api: tuple[Callable, Callable, dict] | None = None):
         self.cfg = cfg
@@ -291,7 +291,7 @@ class Service:
         self._designing = False
         try:
             built = fut.result()
-        except ftc_config.ConfigError as exc:
+        except config.ConfigError as exc:
             self._fail(str(exc))
             return
         except Exception as exc:

@@ -14,12 +14,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import ftc_config
+import config
 from aerosonde.surfaces import EPS, KIND_CODE, TIME_VARYING, Surfaces, fault_params
 
 __all__ = ["Fault", "Actuators", "fault_from_spec", "EPS"]
 
-DEFAULTS = ftc_config.FAULT_DEFAULTS   # one table of kinds and default parameters
+DEFAULTS = config.FAULT_DEFAULTS   # one table of kinds and default parameters
 
 
 @dataclass
@@ -44,7 +44,7 @@ class Fault:
 
 
 def fault_from_spec(spec) -> Fault:
-    """A :class:`Fault` from an ``ftc_config.FaultSpec``."""
+    """A :class:`Fault` from an ``config.FaultSpec``."""
     return Fault(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
 
 

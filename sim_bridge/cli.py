@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def parse_options(argv):
     """(cfg, SimOptions, args) from the command line; raises UsageError with a one-line text."""
-    from ftc_config import ConfigError, load, parse_fault_spec
+    from config import ConfigError, load, parse_fault_spec
 
     from .link import parse_url
     from .sim import SimOptions
@@ -140,7 +140,7 @@ def main(argv=None) -> int:
             logging.getLogger("sim_bridge.cli").warning(
                 "--rt-priority %d not applied (%s); running with normal priority",
                 args.rt_priority, exc)
-    from ftc_config import ConfigError
+    from config import ConfigError
     try:
         summary = run_simulator(cfg, opts, install_signals=True)
     except ConfigError as exc:                # e.g. the signing timestamp file

@@ -63,7 +63,7 @@ class SimOptions:
     seed: int = 0
     lockstep: bool = False
     noise: bool = True
-    faults: Sequence = ()          # ftc_config.FaultSpec, in addition to cfg.sim.faults
+    faults: Sequence = ()          # config.FaultSpec, in addition to cfg.sim.faults
     tlog: str | None = None
     truth: str | None = None
 
@@ -132,7 +132,7 @@ class Simulator:
         self.hb_period = 1.0 / float(cfg.mavlink.heartbeat_hz)
         self.stats = Stats()
 
-        from ftc_config import parse_fault_spec
+        from config import parse_fault_spec
         specs = [parse_fault_spec(s) for s in cfg.sim.faults] + list(opts.faults)
         self.schedule: list[tuple[float, int, int, Fault]] = []
         for i, sp in enumerate(specs):

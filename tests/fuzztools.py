@@ -274,9 +274,9 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
     """Fuzz an in-process service (udpin on a free loopback port) with ``n_datagrams``."""
     import asyncio
 
-    import ftc_config
+    import config
     from ftc_service import core as core_mod
-    from ftc_service.design import design
+    from ftc_service.core.design import design
     from ftc_service.link import LinkURL
     from ftc_service.service import Service
 
@@ -285,7 +285,7 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
     over = {"service": {"rate_hz": RATE, "link_loss_periods": 1_000_000}}
     if secret is not None:
         over["mavlink"] = {"signing_key_file": write_key(os.path.join(tmpdir, "svc.key"), secret)}
-    cfg = ftc_config.load(overrides=over)
+    cfg = config.load(overrides=over)
     cores: list[RecordingCore] = []
 
     def make_core(d):

@@ -4,16 +4,16 @@ import math
 import numpy as np
 import pytest
 
-import ftc_config
-from ftc_service import baselines as bl
-from ftc_service import sprt
-from ftc_service.design import design
-from ftc_service.scenario import fault_rows, run_batch
+import config
+from ftc_service.evaluation import baselines as bl
+from ftc_service.core import sprt
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 @pytest.fixture(scope="module")
 def d100():
-    return design(ftc_config.load(), 100.0)
+    return design(config.load(), 100.0)
 
 
 def _feed(det, values, T=0.01):
@@ -131,8 +131,8 @@ def test_px4_attitude_needs_0_3_s_of_persistence():
 
 # ------------------------------------------------------------------ on the real closed loop
 def test_run_batch_unchanged_by_monitors_and_main_replica_matches_core(d100):
-    specs = ([ftc_config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.05")] * 4
-             + [ftc_config.parse_fault_spec("rudder:incipient@0.5:rate=0.1")] * 4 + [None] * 4)
+    specs = ([config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.05")] * 4
+             + [config.parse_fault_spec("rudder:incipient@0.5:rate=0.1")] * 4 + [None] * 4)
     fr = fault_rows(specs)
     plain = run_batch(d100, fr, 1.5, seed=3)
     main = bl.MainSprt(d100, 12, levels=[d100.sprt.upper, 5.0, 40.0], onset_s=fr.onset_s)

@@ -6,15 +6,15 @@ import sys
 import numpy as np
 import pytest
 
-import ftc_config
-from ftc_service import campaign
-from ftc_service.design import design
-from ftc_service.scenario import fault_rows, run_batch
+import config
+from ftc_service.evaluation import campaign
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 @pytest.fixture(scope="module")
 def d100():
-    return design(ftc_config.load(), 100.0)
+    return design(config.load(), 100.0)
 
 
 def _closed_form_bound(d, f, h):
@@ -35,8 +35,8 @@ def _closed_form_bound(d, f, h):
 
 def test_full_information_bound_matches_the_model_matrices(d100):
     mags = [0.3, 0.02, 0.003]
-    specs = [ftc_config.parse_fault_spec(f"aileron:abrupt@0.5:magnitude={m}") for m in mags]
-    specs += [ftc_config.parse_fault_spec("rudder:abrupt@0.5:magnitude=0.003")]
+    specs = [config.parse_fault_spec(f"aileron:abrupt@0.5:magnitude={m}") for m in mags]
+    specs += [config.parse_fault_spec("rudder:abrupt@0.5:magnitude=0.003")]
     fr = fault_rows(specs)
     bound = campaign.InfoBound(d100, fr)
     run_batch(d100, fr, 1.5, seed=1, ftc=False, monitors=[bound])
@@ -50,7 +50,7 @@ def test_full_information_bound_matches_the_model_matrices(d100):
 
 
 def test_ise_window_equals_trace_ise_over_the_same_interval(d100):
-    fr = fault_rows([ftc_config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.1")] * 3)
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.1")] * 3)
     full = campaign.IseWindow(d100, fr.onset_s, 10.0)            # past the end of the run
     short = campaign.IseWindow(d100, fr.onset_s, 0.2)
     tr = run_batch(d100, fr, 1.0, seed=2, ftc=False, monitors=[full, short])
@@ -60,7 +60,7 @@ def test_ise_window_equals_trace_ise_over_the_same_interval(d100):
 
 
 def test_quick_campaign_json_cli():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluate", "campaign", "--quick",
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign", "--quick",
                           "--json", "--quiet"], capture_output=True, text=True, timeout=150)
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout)
@@ -70,7 +70,7 @@ def test_quick_campaign_json_cli():
     assert res["quick"] is True
     gr = res["grid"]
     assert gr["rates_hz"] == [100.0, 250.0, 1000.0]
-    assert set(gr["kinds"]) == set(ftc_config.FAULT_KINDS)
+    assert set(gr["kinds"]) == set(config.FAULT_KINDS)
     names = {"ftc", "thesis_sprt", "fixed_threshold", "cusum", "px4_attitude"}
     assert names <= set(res["detectors"])
     n_groups = sum(len(v) for v in gr["magnitudes"].values()) * len(gr["actuators"])
@@ -113,7 +113,7 @@ def test_quick_campaign_json_cli():
 
 
 def test_campaign_bad_flag_is_a_one_line_error():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluate", "campaign", "--runs",
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign", "--runs",
                           "0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "--runs" in out.stderr

@@ -18,7 +18,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-import ftc_config
+import config
 from fuzztools import write_key
 from nettools import ROOT, free_tcp_port, free_udp_port
 
@@ -60,7 +60,7 @@ SCHEMA_CASES = [
 
 
 def _a_eigenvalue() -> float:
-    A = np.array(ftc_config.load().model.A, float)
+    A = np.array(config.load().model.A, float)
     lam = np.linalg.eigvals(A)
     return float(min(lam[np.abs(lam.imag) < 1e-12].real))       # the roll subsidence pole
 
@@ -155,9 +155,9 @@ def test_unstable_designs_are_refused_by_the_service_at_start_up(files):
     for name, text, key in DESIGN_CASES:
         cfg = files["dir"] / f"design_{name}.toml"
         cfg.write_text("[service]\nrate_hz = 100.0\n" + text())
-        with pytest.raises(ftc_config.ConfigError) as ei:     # the same refusal in-process
-            from ftc_service.design import design
-            design(ftc_config.load(cfg), 100.0)
+        with pytest.raises(config.ConfigError) as ei:     # the same refusal in-process
+            from ftc_service.core.design import design
+            design(config.load(cfg), 100.0)
         assert key in str(ei.value)
         jobs.append(_service_cmd(str(cfg)))
         expect.append((name, key))

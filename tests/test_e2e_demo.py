@@ -10,7 +10,7 @@ from nettools import ROOT, py
 
 def test_demo_runs_and_writes_its_report(tmp_path):
     out = tmp_path / "demo"
-    res = subprocess.run(py("-m", "ftc_service.demo", "--lockstep", "--duration", "5",
+    res = subprocess.run(py("-m", "ftc_demo.demo", "--lockstep", "--duration", "5",
                             "--fault", "aileron:abrupt@2.5:magnitude=0.3", "--out", str(out)),
                          capture_output=True, text=True, timeout=240, cwd=ROOT)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

@@ -1,5 +1,5 @@
 """End to end: real processes (``python -m sim_bridge``, ``python -m ftc_service``,
-``python -m ftc_service.monitor``), real UDP and a real Zenoh subscriber, loopback only.
+``python -m ftc_monitor.monitor``), real UDP and a real Zenoh subscriber, loopback only.
 
 Each test picks free ports (so tests can run in parallel), bounds every wait, and stops every
 process it starts (terminate, then kill)."""
@@ -46,7 +46,7 @@ class Stack:
         return p
 
     def monitor(self, *extra: str) -> Proc:
-        p = Proc(py("-m", "ftc_service.monitor", "--zenoh-connect", self.zep, *extra),
+        p = Proc(py("-m", "ftc_monitor.monitor", "--zenoh-connect", self.zep, *extra),
                  self.tmp / "monitor.log")
         self.procs.append(p)
         return p

@@ -8,7 +8,7 @@ import pytest
 
 def test_eval_thesis_json_and_plots(tmp_path):
     out = subprocess.run(
-        [sys.executable, "-m", "ftc_service.evaluate", "thesis", "--runs", "3",
+        [sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs", "3",
          "--fa-hours", "0.02", "--json", "--quiet", "--plots", str(tmp_path)],
         capture_output=True, text=True, timeout=240)
     assert out.returncode == 0, out.stderr
@@ -28,7 +28,7 @@ def test_eval_thesis_json_and_plots(tmp_path):
 
 
 def test_eval_bad_flag_is_a_one_line_error():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluate", "thesis", "--runs", "0"],
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs", "0"],
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "--runs" in out.stderr
@@ -37,7 +37,7 @@ def test_eval_bad_flag_is_a_one_line_error():
 def test_eval_bad_config_key_named(tmp_path):
     cfg = tmp_path / "bad.toml"
     cfg.write_text("[sprt]\nalpha = -1.0\n")
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluate", "--config", str(cfg),
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "--config", str(cfg),
                           "thesis"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "sprt.alpha" in out.stderr

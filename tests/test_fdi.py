@@ -2,16 +2,16 @@
 import numpy as np
 import pytest
 
-import ftc_config
-from ftc_service import sprt, whitening
-from ftc_service.design import design
-from ftc_service.isolation import KINDS
-from ftc_service.scenario import fault_rows, run_batch
+import config
+from ftc_service.core import sprt, whitening
+from ftc_service.core.design import design
+from ftc_service.core.isolation import KINDS
+from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 @pytest.fixture(scope="module")
 def d100():
-    return design(ftc_config.load(), 100.0)
+    return design(config.load(), 100.0)
 
 
 def _open_loop_residuals(d, B, N, seed):
@@ -74,7 +74,7 @@ def test_unwhitened_sprt_false_alarms_whitened_does_not(d100):
 
 
 def test_no_false_alarms_and_one_sample_abrupt_detection(d100):
-    specs = [None] * 20 + [ftc_config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 20
+    specs = [None] * 20 + [config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 20
     tr = run_batch(d100, fault_rows(specs), duration_s=3.5, seed=5)
     assert tr.false_alarms.sum() == 0
     assert tr.detections[:20].sum() == 0
@@ -96,7 +96,7 @@ def test_no_false_alarms_and_one_sample_abrupt_detection(d100):
 ])
 def test_isolation_and_classification(d100, spec, kind, actuator, min_right):
     B = 12
-    tr = run_batch(d100, fault_rows([ftc_config.parse_fault_spec(spec)] * B), 3.0, seed=6)
+    tr = run_batch(d100, fault_rows([config.parse_fault_spec(spec)] * B), 3.0, seed=6)
     assert np.all(np.isfinite(tr.first_detection_s))
     assert np.mean(tr.actuator_at_detection == actuator) >= 0.9
     kinds = (kind,) if isinstance(kind, str) else kind
@@ -104,7 +104,7 @@ def test_isolation_and_classification(d100, spec, kind, actuator, min_right):
 
 
 def test_intermittent_pulses_each_flagged_within_width(d100):
-    spec = ftc_config.parse_fault_spec("aileron:intermittent@1.0:amplitude=1,period=1.0,width=0.03")
+    spec = config.parse_fault_spec("aileron:intermittent@1.0:amplitude=1,period=1.0,width=0.03")
     tr = run_batch(d100, fault_rows([spec] * 10), 3.5, seed=7)
     for times in tr.pulse_flags:
         onsets = [1.0, 2.0, 3.0]

@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import ftc_config
+import config
 from ftc_service.core import EVENT_DETECTED, Core
-from ftc_service.design import design
+from ftc_service.core.design import design
 try:                                   # the plant moves from sim_bridge to its own package
     from aerosonde.plant import Plant
 except ImportError:
@@ -90,14 +90,14 @@ def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0
 
 def test_lossless_closed_loop_has_no_false_alarm_with_either_tuning():
     for over in (AGGRESSIVE, SMOOTH):
-        det, _, _ = closed_loop(ftc_config.load(overrides=over), 20.0)
+        det, _, _ = closed_loop(config.load(overrides=over), 20.0)
         assert det == [], (over, det)
 
 
 def test_smooth_commands_tolerate_20pct_command_loss_and_2_period_delays():
     """No false alarm with 20 % telemetry loss, 20 % command loss and commands delayed up to two
     periods; an abrupt aileron fault is still caught within three delivered samples."""
-    cfg = ftc_config.load(overrides=SMOOTH)
+    cfg = config.load(overrides=SMOOTH)
     det, _, du_std = closed_loop(cfg, 30.0, cmd_loss=0.2, cmd_delay_max=20, tm_loss=0.2, seed=4)
     assert det == [], det
     assert du_std[0] < 0.006, du_std
@@ -113,8 +113,8 @@ def test_smooth_commands_tolerate_20pct_command_loss_and_2_period_delays():
 def test_default_tuning_tolerates_20pct_command_loss():
     """The default [lqr] weights are the smooth ones (input_max 0.05 rad), and a missing sample
     makes the core assume the held command: 20 % loss both ways with delays, no false alarm."""
-    det, _, du_std = closed_loop(ftc_config.load(), 20.0, cmd_loss=0.2, seed=4)
+    det, _, du_std = closed_loop(config.load(), 20.0, cmd_loss=0.2, seed=4)
     assert det == [], f"{len(det)} false alarms in 20 s (du std {du_std}): {det[:5]}"
-    det, _, du_std = closed_loop(ftc_config.load(), 20.0, cmd_loss=0.2, cmd_delay_max=20,
+    det, _, du_std = closed_loop(config.load(), 20.0, cmd_loss=0.2, cmd_delay_max=20,
                                  tm_loss=0.2, seed=4)
     assert det == [], f"{len(det)} false alarms in 20 s (du std {du_std}): {det[:5]}"

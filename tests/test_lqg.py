@@ -3,15 +3,15 @@ import numpy as np
 import pytest
 import control
 
-import ftc_config
-from ftc_service import lqg
-from ftc_service.design import design
-from ftc_service.scenario import fault_rows, run_batch
+import config
+from ftc_service.core import lqg
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 @pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
 def test_every_bank_controller_is_stable_sampled(rate):
-    d = design(ftc_config.load(), rate)
+    d = design(config.load(), rate)
     assert len(d.bank) == 9
     for bm in d.bank:
         true_B = d.model.B_d.copy()
@@ -25,7 +25,7 @@ def test_every_bank_controller_is_stable_sampled(rate):
 
 
 def test_thesis_lqr_weights_are_unusable_when_sampled():
-    cfg = ftc_config.load()
+    cfg = config.load()
     A, B, C, D, E = cfg.model.arrays()
     K, _, poles = control.lqr(A, B, 1e10 * np.eye(5), 0.2 * np.eye(2))     # thesis 'Qinc'
     assert np.abs(poles).max() > 1e5                                         # rad/s
@@ -36,7 +36,7 @@ def test_thesis_lqr_weights_are_unusable_when_sampled():
 
 def test_loop_with_limits_recovers_from_large_upset():
     """Saturating initial upset (phi = 0.5 rad, p = 1 rad/s): every row returns to level."""
-    cfg = ftc_config.load(overrides={"model": {"initial_state": [2.0, 1.0, 0.5, 0.5, 0.3]}})
+    cfg = config.load(overrides={"model": {"initial_state": [2.0, 1.0, 0.5, 0.5, 0.3]}})
     d = design(cfg, 100.0)
     tr = run_batch(d, fault_rows([None] * 4), 12.0, seed=8, record=True)
     phi = tr.rec["phi"]
@@ -45,28 +45,28 @@ def test_loop_with_limits_recovers_from_large_upset():
 
 
 def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more():
-    d = design(ftc_config.load(), 100.0)
+    d = design(config.load(), 100.0)
     tr = run_batch(d, fault_rows([None] * 8), 20.0, seed=9)
     assert tr.saturated_frac.max() < 0.05
-    dt = design(ftc_config.load(overrides={"disturbance": {"preset": "thesis"}}), 100.0)
+    dt = design(config.load(overrides={"disturbance": {"preset": "thesis"}}), 100.0)
     tt = run_batch(dt, fault_rows([None] * 8), 20.0, seed=9)
     assert tt.saturated_frac[:, 0].mean() > 0.15
 
 
 def test_ftc_regulates_abrupt_bias_far_better_than_nominal():
-    d = design(ftc_config.load(), 100.0)
-    fr = fault_rows([ftc_config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 10)
+    d = design(config.load(), 100.0)
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 10)
     ftc = run_batch(d, fr, 10.0, seed=10)
     nom = run_batch(d, fr, 10.0, seed=10, ftc=False)
     assert np.median(ftc.ise_phi) <= 1e-3 * np.median(nom.ise_phi)
 
 
 def test_fast_drift_is_declared_unrecoverable():
-    d = design(ftc_config.load(), 100.0)
-    fr = fault_rows([ftc_config.parse_fault_spec("aileron:incipient@1.0:rate=1.0")] * 4)
+    d = design(config.load(), 100.0)
+    fr = fault_rows([config.parse_fault_spec("aileron:incipient@1.0:rate=1.0")] * 4)
     tr = run_batch(d, fr, 2.0, seed=11)
     assert tr.unrecoverable.all()
-    slow = run_batch(d, fault_rows([ftc_config.parse_fault_spec(
+    slow = run_batch(d, fault_rows([config.parse_fault_spec(
         "aileron:incipient@1.0:rate=0.05")] * 4), 2.0, seed=11)
     assert not slow.unrecoverable.any()
 
@@ -80,8 +80,8 @@ def test_fast_drift_is_declared_unrecoverable():
 def test_mmst_selects_the_matching_model(spec, model):
     """(A stuck surface's model takes over only after a stuck/float classification; that is
     covered by test_fdi and the campaign, and is not certain within 3 s.)"""
-    d = design(ftc_config.load(), 100.0)
-    specs = [None if spec is None else ftc_config.parse_fault_spec(spec)] * 6
+    d = design(config.load(), 100.0)
+    specs = [None if spec is None else config.parse_fault_spec(spec)] * 6
     tr = run_batch(d, fault_rows(specs), 4.0, seed=12, record=True)
     final = tr.rec["controller"][-1]
     names = [d.model_names[i] for i in final]
@@ -93,8 +93,8 @@ def test_recoverable_bias_is_not_called_unrecoverable_at_high_rates(rate):
     """A 0.3 rad bias leaves 0.05 rad of aileron: recoverable. Stuck models need a stuck
     classification before they may take over (they used to grab the first switch and saturate
     the surface themselves)."""
-    d = design(ftc_config.load(), rate)
-    fr = fault_rows([ftc_config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")] * 30)
+    d = design(config.load(), rate)
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")] * 30)
     tr = run_batch(d, fr, 4.0, seed=3, record=True)
     assert not tr.unrecoverable.any()
     stuck = [i for i, n in enumerate(d.model_names) if n.endswith("_stuck")]

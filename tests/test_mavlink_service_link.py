@@ -88,16 +88,16 @@ def test_every_datagram_is_accounted_once_and_only_signed_messages_pick_the_peer
 
 
 def test_the_link_takes_signing_from_the_mavlink_config(tmp_path):
-    import ftc_config
+    import config
     from ftc_service.link import MavlinkLink
     from fuzztools import write_key
     key = write_key(tmp_path / "k.key")
-    mc = ftc_config.load(overrides={"mavlink": {"signing_key_file": key,
+    mc = config.load(overrides={"mavlink": {"signing_key_file": key,
                                                 "signing_link_id": 5}}).mavlink
     link = MavlinkLink(LinkURL("udpin", "127.0.0.1", 0), 1, lambda s: None, mavlink_cfg=mc)
     assert link.codec.signing_on and link.codec.mav.signing.link_id == 5
     frame = link.codec.encode(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
     assert frame[2] & mavlink.MAVLINK_IFLAG_SIGNED and frame[-13] == 5
     off = MavlinkLink(LinkURL("udpin", "127.0.0.1", 0), 1, lambda s: None,
-                      mavlink_cfg=ftc_config.load().mavlink)
+                      mavlink_cfg=config.load().mavlink)
     assert not off.codec.signing_on

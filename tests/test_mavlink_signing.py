@@ -16,9 +16,9 @@ import time
 import pymavlink
 import pytest
 
-import ftc_config
+import config
 from ftc_mavlink import Codec, SigningSettings, TimestampStore, mavlink, mavlink_time_now
-from ftc_mavlink.signing import NEW_STREAM_WINDOW_10US, SignedMAVLink
+from ftc_mavlink.signing import NEW_STREAM_WINDOW_10US, SignedMAVLink, read_signing_key
 from fuzztools import OTHER_SECRET, SECRET, Frames, write_key
 from nettools import free_udp_port, wait_for
 
@@ -51,13 +51,13 @@ def decode1(codec: Codec, data: bytes):
 
 
 # ------------------------------------------------------------------------------------ key files
-def mav_cfg(**kw) -> ftc_config.MavlinkConfig:
-    return ftc_config.load(overrides={"mavlink": kw}).mavlink
+def mav_cfg(**kw) -> config.MavlinkConfig:
+    return config.load(overrides={"mavlink": kw}).mavlink
 
 
 def test_key_file_hex_or_raw_and_off_by_default(tmp_path):
-    assert ftc_config.load().mavlink.signing_key(None) is None
-    assert SigningSettings.from_config(ftc_config.load().mavlink) is None
+    assert read_signing_key(config.load().mavlink.signing_key_file) is None
+    assert SigningSettings.from_config(config.load().mavlink) is None
     hexkey = write_key(tmp_path / "hex.key", SECRET, hex_form=True)
     rawkey = write_key(tmp_path / "raw.key", SECRET, hex_form=False)
     for path in (hexkey, rawkey):
@@ -69,7 +69,7 @@ def test_key_file_hex_or_raw_and_off_by_default(tmp_path):
     p = tmp_path / "tricky.key"
     p.write_bytes(tricky)
     os.chmod(p, 0o600)
-    assert mav_cfg(signing_key_file=str(p)).signing_key() == tricky
+    assert read_signing_key(str(p)) == tricky
 
 
 @pytest.mark.parametrize("content,mode,what", [
@@ -86,8 +86,8 @@ def test_bad_key_files_are_refused_naming_the_key(tmp_path, content, mode, what)
     p = tmp_path / "k"
     p.write_bytes(content)
     os.chmod(p, mode)
-    with pytest.raises(ftc_config.ConfigError) as ei:
-        mav_cfg(signing_key_file=str(p))
+    with pytest.raises(config.ConfigError) as ei:
+        SigningSettings.from_config(mav_cfg(signing_key_file=str(p)))
     msg = str(ei.value)
     assert msg.startswith("config key mavlink.signing_key_file:") and what in msg
     assert "\n" not in msg
@@ -96,14 +96,14 @@ def test_bad_key_files_are_refused_naming_the_key(tmp_path, content, mode, what)
 def test_missing_key_file_directory_and_other_keys(tmp_path):
     for path, what in ((str(tmp_path / "nope"), "cannot read"),
                        (str(tmp_path), "not a regular file")):
-        with pytest.raises(ftc_config.ConfigError, match="mavlink.signing_key_file") as ei:
-            mav_cfg(signing_key_file=path)
+        with pytest.raises(config.ConfigError, match="mavlink.signing_key_file") as ei:
+            SigningSettings.from_config(mav_cfg(signing_key_file=path))
         assert what in str(ei.value)
-    with pytest.raises(ftc_config.ConfigError, match="mavlink.signing_link_id"):
+    with pytest.raises(config.ConfigError, match="mavlink.signing_link_id"):
         mav_cfg(signing_link_id=256)
-    with pytest.raises(ftc_config.ConfigError, match="mavlink.signing_timestamp_file"):
+    with pytest.raises(config.ConfigError, match="mavlink.signing_timestamp_file"):
         mav_cfg(signing_timestamp_file=str(tmp_path / "ts.json"))
-    with pytest.raises(ftc_config.ConfigError, match="mavlink.accept_unsigned_heartbeat"):
+    with pytest.raises(config.ConfigError, match="mavlink.accept_unsigned_heartbeat"):
         mav_cfg(accept_unsigned_heartbeat="yes")
 
 
@@ -328,10 +328,10 @@ def test_one_file_serves_both_ends_and_bad_files_are_refused(tmp_path):
     # a corrupt file is refused at start-up, naming the key
     with open(ts_file, "w") as fh:
         fh.write("{not json")
-    with pytest.raises(ftc_config.ConfigError, match="mavlink.signing_timestamp_file"):
+    with pytest.raises(config.ConfigError, match="mavlink.signing_timestamp_file"):
         Codec(1, 191, SigningSettings(SECRET, timestamp_file=ts_file))
     # an unwritable place too
-    with pytest.raises(ftc_config.ConfigError, match="mavlink.signing_timestamp_file"):
+    with pytest.raises(config.ConfigError, match="mavlink.signing_timestamp_file"):
         Codec(1, 191, SigningSettings(SECRET, timestamp_file=str(tmp_path / "no" / "ts.json")))
     assert TimestampStore(str(tmp_path / "absent.json"), "1/1/0", "x").load() == (0, {})
 
@@ -375,7 +375,7 @@ def test_simulator_and_service_fly_signed_and_refuse_an_unsigned_vehicle(tmp_pat
     key = write_key(tmp_path / "k.key")
     cfgfile = _config(tmp_path, signing_key_file=key,
                       signing_timestamp_file=str(tmp_path / "ts.json"))
-    cfg = ftc_config.load(cfgfile, overrides={"service": {"rate_hz": 100.0}})
+    cfg = config.load(cfgfile, overrides={"service": {"rate_hz": 100.0}})
     port = free_udp_port()
     svc, th, box = _run_service_thread(cfg, port)
     try:

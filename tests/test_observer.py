@@ -3,9 +3,9 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-import ftc_config
-from ftc_service.model import discretise
-from ftc_service.observer import (DesignError, decoupling_gain, design_discrete,
+import config
+from ftc_service.core.model import discretise
+from ftc_service.core.observer import (DesignError, decoupling_gain, design_discrete,
                                   left_eigenstructure_gain)
 
 EX_A = np.array([[0, 3, 4], [1, 2, 3], [0, 2, 5.0]])
@@ -38,7 +38,7 @@ def test_rows_of_WC_are_left_eigenvectors():
 
 @pytest.mark.parametrize("rate", [50.0, 100.0, 250.0, 1000.0])
 def test_discrete_design_decouples_sampled_disturbance(rate):
-    cfg = ftc_config.load()
+    cfg = config.load()
     m = discretise(cfg, rate)
     des = design_discrete(m.A_d, m.C, m.E_d, cfg.observer.eigenvalues, m.T_s)
     F = des.F(m.A_d, m.C)
@@ -51,7 +51,7 @@ def test_discrete_design_decouples_sampled_disturbance(rate):
 
 
 def test_naive_c2d_of_continuous_design_leaks():
-    cfg = ftc_config.load()
+    cfg = config.load()
     m = discretise(cfg, 100.0)
     ct = left_eigenstructure_gain(m.A, m.C, m.E, cfg.observer.eigenvalues)
     assert decoupling_gain(ct.F(m.A, m.C), ct.H, m.E, discrete=False) < 1e-9   # fine in CT
@@ -60,7 +60,7 @@ def test_naive_c2d_of_continuous_design_leaks():
 
 
 def test_residual_under_disturbance_alone_is_round_off():
-    cfg = ftc_config.load(overrides={"disturbance": {"preset": "thesis"}})
+    cfg = config.load(overrides={"disturbance": {"preset": "thesis"}})
     m = discretise(cfg, 100.0)
     des = design_discrete(m.A_d, m.C, m.E_d, cfg.observer.eigenvalues, m.T_s)
     rng = np.random.default_rng(0)
@@ -88,7 +88,7 @@ def test_undecouplable_case_is_refused():
 
 
 def test_printed_chapter10_A_row_is_unstable_appendix_is_physical():
-    cfg = ftc_config.load()
+    cfg = config.load()
     A = cfg.model.arrays()[0]
     lam = np.linalg.eigvals(A)
     assert lam.real.max() < 0.05                                # spiral near-neutral

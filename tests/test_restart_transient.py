@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import numpy as np
 
-import ftc_config
+import config
 from ftc_service.core import EVENT_DETECTED, Core
-from ftc_service.design import design
+from ftc_service.core.design import design
 from ftc_service.service import Settle
 
 try:
@@ -32,7 +32,7 @@ def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=
     """Fly from DRIFTED with a fresh core; its first command acts ``first_delay`` sub-steps
     (ms) late, later ones 1 ms late. Returns the sample indices where a detection is *acted on*
     (after the settle filter), the number of settle resets and the indices of the raw detections."""
-    cfg = ftc_config.load()
+    cfg = config.load()
     plant = Plant.from_config(cfg, RATE, seed)
     core = Core(design(cfg, RATE), batch=1)
     lim = np.asarray(cfg.actuators.limit_rad, float)
@@ -74,7 +74,7 @@ def test_late_first_command_after_a_drift_looks_like_a_fault_without_the_settle_
 
 
 def test_settle_window_absorbs_the_transient_and_still_declares_real_faults():
-    n = round(ftc_config.load().service.settle_s * RATE)
+    n = round(config.load().service.settle_s * RATE)
     assert n == 20
     for s in range(4):
         acted, resets, raw = restart(8, n, seed=s)

@@ -80,7 +80,7 @@ def test_help_lists_the_contract_flags():
     for flag in ("--config", "--mavlink", "--vehicle", "--zenoh-listen", "--zenoh-connect",
                  "--duration"):
         assert flag in res.stdout
-    res = run("-m", "ftc_service.monitor", "--help")
+    res = run("-m", "ftc_monitor.monitor", "--help")
     assert res.returncode == 0
     for flag in ("--config", "--zenoh-connect", "--vehicle", "--json", "--duration"):
         assert flag in res.stdout
@@ -92,12 +92,12 @@ def test_help_lists_the_contract_flags():
     (["--duration", "0"], "--duration"),
 ])
 def test_monitor_bad_flags(args, names):
-    line = one_line_error(run("-m", "ftc_service.monitor", *args))
+    line = one_line_error(run("-m", "ftc_monitor.monitor", *args))
     assert line.startswith("ftc-monitor: error:") and names in line
 
 
 def test_monitor_without_a_service_waits_and_ends_on_duration():
-    res = run("-m", "ftc_service.monitor", "--zenoh-connect",
+    res = run("-m", "ftc_monitor.monitor", "--zenoh-connect",
               f"tcp/127.0.0.1:{free_tcp_port()}", "--duration", "1", "--json", timeout=30)
     assert res.returncode == 0
     assert res.stdout == ""                           # nothing to report, JSON stays clean

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-import ftc_config
+import config
 from nettools import Vehicle, free_udp_port, wait_for
 from ftc_service.link import LinkURL
 from ftc_service.service import FatalError, Service
@@ -21,7 +21,7 @@ class Running:
     """A Service on its own event loop in a thread; always stopped by ``close``."""
 
     def __init__(self, overrides: dict | None = None, **kw):
-        self.cfg = ftc_config.load(overrides=overrides or {})
+        self.cfg = config.load(overrides=overrides or {})
         self.port = free_udp_port()
         self.svc = Service(self.cfg, LinkURL("udpin", "127.0.0.1", self.port), "uavT", **kw)
         self.rc = None
@@ -170,7 +170,7 @@ def test_duration_is_vehicle_time(running):
 
 def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running):
     from ftc_service import core as core_mod
-    from ftc_service.design import design
+    from ftc_service.core.design import design
 
     def slow_design(cfg, rate):
         time.sleep(0.6)                              # longer than link_loss_periods * T

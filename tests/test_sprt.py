@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from ftc_service import sprt
+from ftc_service.core import sprt
 
 
 def test_wald_thresholds():

@@ -1,4 +1,4 @@
-"""The simulator (sim_bridge) and the offline evaluator (ftc_service.scenario) fly the same vehicle:
+"""The simulator (sim_bridge) and the offline evaluator (ftc_service.evaluation.scenario) fly the same vehicle:
 for the same commands and faults they produce the same surface deflections, sub-step by sub-step,
 for every fault kind (and the same states, up to round-off)."""
 from __future__ import annotations
@@ -9,9 +9,9 @@ import logging
 import numpy as np
 import pytest
 
-import ftc_config
-from ftc_service.design import design
-from ftc_service.scenario import fault_rows, run_batch, vehicle
+import config
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, run_batch, vehicle
 from sim_bridge.sim import SimOptions, Simulator
 
 RATE = 100.0
@@ -29,7 +29,7 @@ SPECS = ["aileron:abrupt@0.2:magnitude=0.3",
 
 @pytest.fixture(scope="module")
 def cfg():
-    return ftc_config.load()
+    return config.load()
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def sim_replay(cfg, spec: str, commands: np.ndarray):
     one answering each sample; returns the sub-step deflections (K, N, 2) and states (K, n)."""
     logging.getLogger("sim_bridge").setLevel(logging.ERROR)
     sim = Simulator(cfg, SimOptions(rate_hz=RATE, lockstep=True, noise=False,
-                                    faults=[ftc_config.parse_fault_spec(spec)]))
+                                    faults=[config.parse_fault_spec(spec)]))
     N = sim.N
     caught = []
     advance = sim.plant.advance_period
@@ -69,7 +69,7 @@ def sim_replay(cfg, spec: str, commands: np.ndarray):
 def evaluator_replay(d, specs, commands: np.ndarray):
     """Fly the evaluator's vehicle (the one run_batch builds) with ``commands`` (K, B, 2) and no
     disturbance; returns the sub-step deflections (K, B, N, 2) and states (K, B, n)."""
-    veh = vehicle(d, fault_rows([ftc_config.parse_fault_spec(s) for s in specs]))
+    veh = vehicle(d, fault_rows([config.parse_fault_spec(s) for s in specs]))
     N = veh.N
     period = veh.surfaces.period
     caught = []
@@ -136,7 +136,7 @@ def test_run_batch_commands_replayed_in_the_simulator(cfg, noise):
     c = dataclasses.replace(cfg, model=dataclasses.replace(
         cfg.model, initial_state=[0.5, 0.05, -0.02, 0.04, 0.0]))   # excite a noise-free flight
     d = design(c, RATE)
-    tr = run_batch(d, fault_rows([ftc_config.parse_fault_spec(s) for s in SPECS]), 0.6, seed=3,
+    tr = run_batch(d, fault_rows([config.parse_fault_spec(s) for s in SPECS]), 0.6, seed=3,
                    noise=noise, record=True)
     for i, spec in enumerate(SPECS):
         sim_d, sim_x = sim_replay(c, spec, tr.rec["u"][:, i])

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-import ftc_config
+import config
 from aerosonde.plant import Plant, wrap_pi, zoh
 
 
 @pytest.fixture(scope="module")
 def cfg():
-    return ftc_config.load()
+    return config.load()
 
 
 @pytest.mark.parametrize("h", [1e-4, 1e-3, 1e-2])

@@ -147,7 +147,7 @@ def test_tls_listener_and_read_only_acl_with_the_real_service(tmp_path, pki):
                     client(e, ca).close()
 
             # the monitor, configured with the CA, shows the status over TLS
-            mon = Proc(py("-m", "ftc_service.monitor", "--config", str(cfg), "--zenoh-connect",
+            mon = Proc(py("-m", "ftc_monitor.monitor", "--config", str(cfg), "--zenoh-connect",
                           ep, "--json", "--duration", "60"), tmp_path / "monitor.log")
             procs.append(mon)
             wait_for(lambda: '"mode"' in mon.log(), 30, what="monitor status over TLS")

@@ -43,7 +43,7 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
                           "--lockstep"), tmp_path / f"{name}-service.log")
             procs.append(svc)
             if subscriber:
-                mon = Proc(py("-m", "ftc_service.monitor", "--zenoh-connect", zep, "--json",
+                mon = Proc(py("-m", "ftc_monitor.monitor", "--zenoh-connect", zep, "--json",
                               "--duration", "120"), tmp_path / f"{name}-monitor.log")
                 procs.append(mon)
                 wait_for(lambda: '"service_alive"' in mon.log(), 30, what="monitor subscribed")

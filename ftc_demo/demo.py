@@ -1,4 +1,4 @@
-"""The main job in one command: ``python -m ftc_service.demo`` (``./run-demo``).
+"""The main job in one command: ``python -m ftc_demo.demo`` (``./run-demo``).
 
 Starts the simulator in real time with an aileron fault a few seconds in, the FTC service and a
 ground-station monitor (all on free loopback ports, so it does not collide with anything already
@@ -26,8 +26,8 @@ import threading
 import time
 from pathlib import Path
 
-from .cli import OneLineParser, positive_seconds
-from .monitor import format_alert, format_status
+from ftc_service.cli import OneLineParser, positive_seconds
+from ftc_monitor.monitor import format_alert, format_status
 
 PROG = "ftc-demo"
 
@@ -156,11 +156,11 @@ def _plot(out: Path, truth: dict, statuses: list[dict], alerts: list[dict], onse
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    import ftc_config
+    import config
     try:
-        cfg = ftc_config.load(args.config)
-        spec = ftc_config.parse_fault_spec(args.fault)
-    except (ftc_config.ConfigError, ValueError) as exc:
+        cfg = config.load(args.config)
+        spec = config.parse_fault_spec(args.fault)
+    except (config.ConfigError, ValueError) as exc:
         print(f"{PROG}: error: {'--fault ' if 'fault spec' in str(exc) else ''}{exc}",
               file=sys.stderr)
         return 2
@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
                                  f"udpin:127.0.0.1:{udp}", "--zenoh-listen", zep,
                                  "--duration", f"{D:g}", *lock], out)
         children.append(svc)
-        mon = _Child("monitor", [sys.executable, "-m", "ftc_service.monitor", *conf,
+        mon = _Child("monitor", [sys.executable, "-m", "ftc_monitor.monitor", *conf,
                                  "--zenoh-connect", zep, "--vehicle", vehicle, "--json",
                                  "--duration", f"{D + 120:g}"], out, stdout_pipe=True)
         children.append(mon)

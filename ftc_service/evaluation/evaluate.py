@@ -6,7 +6,7 @@ abrupt step 0.3 rad; incipient unit ramp; intermittent unit pulses, period 3 / 2
 detection delays beside the thesis's Tables 10-1..10-3, with a no-fault batch for the
 false-alarm rate per hour.
 
-``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.campaign`` (grid of fault
+``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.evaluation.campaign`` (grid of fault
 kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines on the same
 noise); ``--quick`` for a short run, ``--json``, ``--report DIR``.
 """
@@ -19,10 +19,10 @@ import time
 
 import numpy as np
 
-import ftc_config
+import config
 from . import campaign
-from .design import design
-from .isolation import KINDS
+from ..core.design import design
+from ..core.isolation import KINDS
 from .scenario import fault_rows, run_batch
 
 __all__ = ["THESIS_SCENARIOS", "thesis", "main"]
@@ -56,13 +56,13 @@ def _mode(values: list[str]) -> str:
     return str(u[np.argmax(c)])
 
 
-def thesis(cfg: ftc_config.Config, rate_hz: float, runs: int, seed: int, fa_hours: float,
+def thesis(cfg: config.Config, rate_hz: float, runs: int, seed: int, fa_hours: float,
            quiet: bool = False, plots: str | None = None) -> dict:
     """Run the thesis scenarios and the no-fault batch; return the JSON-ready result."""
     d = design(cfg, rate_hz)
     specs = []
     for _, _, s, _ in THESIS_SCENARIOS:
-        specs += [ftc_config.parse_fault_spec(s)] * runs
+        specs += [config.parse_fault_spec(s)] * runs
     t0 = time.perf_counter()
     tr = run_batch(d, fault_rows(specs), DURATION_S, seed=seed,
                    progress=_progress(f"{len(THESIS_SCENARIOS)} scenarios x {runs} runs", quiet))
@@ -79,8 +79,8 @@ def thesis(cfg: ftc_config.Config, rate_hz: float, runs: int, seed: int, fa_hour
             "delay_s_p95": float(np.percentile(delay[found], 95)) if found.any() else None,
             "thesis_delay_s": thesis_delay,
             "detected_frac": float(found.mean()),
-            "actuator": ftc_config.ACTUATORS[0] if np.mean(iso == 0) >= 0.5 else (
-                ftc_config.ACTUATORS[1] if np.mean(iso == 1) >= 0.5 else "unknown"),
+            "actuator": config.ACTUATORS[0] if np.mean(iso == 0) >= 0.5 else (
+                config.ACTUATORS[1] if np.mean(iso == 1) >= 0.5 else "unknown"),
             "isolation_correct_frac": float(np.mean(iso == 0)),
             "kind": _mode(kinds),
             "kind_correct_frac": float(np.mean([k == name for k in kinds])) if kinds else 0.0,
@@ -89,7 +89,7 @@ def thesis(cfg: ftc_config.Config, rate_hz: float, runs: int, seed: int, fa_hour
             "ise_phi_median": float(np.median(tr.ise_phi[sl])),
         }
         if name == "intermittent":
-            sp = ftc_config.parse_fault_spec(spec)
+            sp = config.parse_fault_spec(spec)
             period, width = sp.param("period"), sp.param("width")
             onsets = np.arange(tf, DURATION_S, period)
             ok = 0
@@ -141,7 +141,7 @@ def _plots(d, out_dir: str, seed: int) -> list[str]:
     files = []
     cases = [("nofault", None, None)] + [(f"{n}_t{int(t)}", s, t) for n, t, s, _ in
                                          THESIS_SCENARIOS]
-    specs = [None if s is None else ftc_config.parse_fault_spec(s) for _, s, _ in cases]
+    specs = [None if s is None else config.parse_fault_spec(s) for _, s, _ in cases]
     tr = run_batch(d, fault_rows(specs), DURATION_S, seed=seed + 2, record=True)
     t = tr.t
     for i, (name, spec, tf) in enumerate(cases):
@@ -219,8 +219,8 @@ def main(argv: list[str] | None = None) -> int:
     campaign.add_arguments(cp)
     args = ap.parse_args(argv)
     try:
-        cfg = ftc_config.load(args.config)
-    except ftc_config.ConfigError as exc:
+        cfg = config.load(args.config)
+    except config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
     if args.cmd == "campaign":
@@ -238,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         res = thesis(cfg, rate, args.runs, args.seed, args.fa_hours, quiet=args.quiet,
                      plots=args.plots)
-    except ftc_config.ConfigError as exc:
+    except config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -19,8 +19,8 @@ import signal
 import sys
 import time
 
-import ftc_config
-from .cli import OneLineParser, check_vehicle, positive_seconds
+import config
+from ftc_service.cli import OneLineParser, check_vehicle, positive_seconds
 
 __all__ = ["main", "format_status", "format_alert"]
 
@@ -29,7 +29,7 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 
 def _endpoint(txt: str) -> str:
-    from .bus import check_endpoint
+    from ftc_service.bus import check_endpoint
     try:
         return check_endpoint(txt)
     except ValueError as exc:
@@ -95,12 +95,12 @@ def _sigterm(signum, frame):
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        cfg = ftc_config.load(args.config)
-    except ftc_config.ConfigError as exc:
+        cfg = config.load(args.config)
+    except config.ConfigError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     import zenoh
-    from .bus import BusError, Security, zenoh_config
+    from ftc_service.bus import BusError, Security, zenoh_config
     connect = args.zenoh_connect or [DEFAULT_CONNECT]
     # a ground station verifies a tls/ service with zenoh.tls_root_ca (unset: the public web
     # roots); access control is the service's business, not ours

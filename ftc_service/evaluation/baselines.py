@@ -1,6 +1,6 @@
 """Baseline fault detectors for ``ftc-eval campaign``: pure, batch-shaped monitors.
 
-Each class is a ``run_batch`` monitor (``ftc_service.scenario.run_batch(..., monitors=[...])``):
+Each class is a ``run_batch`` monitor (``ftc_service.evaluation.scenario.run_batch(..., monitors=[...])``):
 ``update(t, res, y, x) -> alarm (B,) bool`` is called at every sample with the core's
 :class:`~ftc_service.core.StepResult` ``res``; it returns one *alarm event* per row (True at the
 sample the detector raises an alarm; a detector that stays above its threshold raises one event,
@@ -50,8 +50,8 @@ import math
 
 import numpy as np
 
-from . import sprt as _sprt
-from .design import Design
+from ..core import sprt as _sprt
+from ..core.design import Design
 
 __all__ = ["Sweep", "ThesisSprt", "FixedThreshold", "Cusum", "Px4Attitude", "MainSprt",
            "residual_sigma", "calibrated_threshold"]

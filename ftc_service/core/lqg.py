@@ -30,7 +30,7 @@ import control
 import numpy as np
 import scipy.linalg
 
-import ftc_config
+import config
 from .model import DiscreteModel
 
 __all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix"]
@@ -80,7 +80,7 @@ def _kalman(A, C, Qw, R):
     return P, S, M
 
 
-def design_bank(model: DiscreteModel, cfg: ftc_config.Config) -> list[BankModel]:
+def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
     """Design every model named in ``cfg.mmst.models`` at the model's sample period."""
     n, m, T = model.n, model.m, model.T_s
     A_d, B_d, C = model.A_d, model.B_d, model.C
@@ -95,7 +95,7 @@ def design_bank(model: DiscreteModel, cfg: ftc_config.Config) -> list[BankModel]
             act, kind, extra = -1, "nominal", 0
         else:
             act_name, kind = name.split("_")
-            act = ftc_config.ACTUATORS.index(act_name)
+            act = config.ACTUATORS.index(act_name)
             extra = 2 if kind == "drift" else 1
         na = n + extra
         A = np.zeros((na, na))

@@ -85,10 +85,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-import ftc_config
+import config
 from . import baselines as bl
-from .design import Design, design
-from .isolation import KINDS
+from ..core.design import Design, design
+from ..core.isolation import KINDS
 from .scenario import FaultRows, fault_rows, run_batch, vehicle
 
 __all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "campaign", "print_table",
@@ -138,7 +138,7 @@ class Grid:
 
 
 FULL = Grid(
-    kinds=ftc_config.FAULT_KINDS, actuators=ftc_config.ACTUATORS,
+    kinds=config.FAULT_KINDS, actuators=config.ACTUATORS,
     magnitudes={"abrupt": (0.01, 0.03, 0.1, 0.3), "incipient": (0.02, 0.1, 1.0),
                 "intermittent": (0.05, 0.2, 1.0), "stuck": (None,), "float": (None,),
                 "loss": (0.75, 0.5, 0.25)},
@@ -146,14 +146,14 @@ FULL = Grid(
     nofault={100.0: (1200, 21.0), 250.0: (1200, 7.5), 1000.0: (1200, 2.4)})   # 7 + 2.5 + 0.8 h
 
 QUICK = Grid(
-    kinds=ftc_config.FAULT_KINDS, actuators=ftc_config.ACTUATORS,
+    kinds=config.FAULT_KINDS, actuators=config.ACTUATORS,
     magnitudes={"abrupt": (0.1,), "incipient": (0.1,), "intermittent": (0.2,), "stuck": (None,),
                 "float": (None,), "loss": (0.5,)},
     onsets_s=(0.5,), runs=3, window_s=1.5, rates_hz=(100.0, 250.0, 1000.0),
     nofault={100.0: (100, 6.0), 250.0: (100, 3.0), 1000.0: (100, 1.2)})
 
 
-def _spec(kind: str, actuator: str, mag, onset: float) -> ftc_config.FaultSpec:
+def _spec(kind: str, actuator: str, mag, onset: float) -> config.FaultSpec:
     key = {"abrupt": "magnitude", "incipient": "rate", "intermittent": "amplitude",
            "loss": "factor"}.get(kind)
     s = f"{actuator}:{kind}@{onset!r}"
@@ -161,7 +161,7 @@ def _spec(kind: str, actuator: str, mag, onset: float) -> ftc_config.FaultSpec:
         s += f":{key}={mag!r}"
     if kind == "intermittent":
         s += f",period={INTERMITTENT_PERIOD_S!r},width={INTERMITTENT_WIDTH_S!r}"
-    return ftc_config.parse_fault_spec(s)
+    return config.parse_fault_spec(s)
 
 
 def cells(grid: Grid) -> list[tuple]:
@@ -417,7 +417,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
                         "pre_onset_alarms": int(pre[name][sel].sum())}
         g["detectors"] = dd
         found = np.isfinite(det_delay["ftc"][sel])
-        ai = ftc_config.ACTUATORS.index(a)
+        ai = config.ACTUATORS.index(a)
         if found.any():
             iso = fa["act"][sel][found]
             kinds = [KINDS[x] if x >= 0 else "unknown" for x in fa["kind"][sel][found]]
@@ -483,7 +483,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
 
 
 # ------------------------------------------------------------------------------- campaign
-def campaign(cfg: ftc_config.Config, quick: bool = False, seed: int = 0, quiet: bool = False,
+def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool = False,
              jobs: int = 1, rates=None, runs: int | None = None, report: str | None = None,
              keep_raw: bool = False) -> dict:
     """Run the whole campaign; return the JSON-ready result (see the module docstring)."""
@@ -844,7 +844,7 @@ def add_arguments(p) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
-def run_cli(args, cfg: ftc_config.Config) -> int:
+def run_cli(args, cfg: config.Config) -> int:
     import json
     if args.runs is not None and args.runs < 1:
         print("ftc-eval: --runs must be >= 1", file=sys.stderr)
@@ -858,7 +858,7 @@ def run_cli(args, cfg: ftc_config.Config) -> int:
     try:
         res = campaign(cfg, quick=args.quick, seed=args.seed, quiet=args.quiet, jobs=args.jobs,
                        rates=args.rates, runs=args.runs, report=args.report)
-    except ftc_config.ConfigError as exc:
+    except config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
     if args.json_out:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import control
 import numpy as np
 
-import ftc_config
+import config
 
 __all__ = ["DiscreteModel", "discretise"]
 
@@ -67,7 +67,7 @@ def _frozen(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def discretise(cfg: ftc_config.Config, rate_hz: float) -> DiscreteModel:
+def discretise(cfg: config.Config, rate_hz: float) -> DiscreteModel:
     """Exact ZOH discretisation of ``[B E]`` at ``rate_hz`` (Hz) with python-control ``c2d``."""
     if not (np.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"loop rate must be a positive number of Hz, got {rate_hz!r}")

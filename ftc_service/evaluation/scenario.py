@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import ftc_config
+import config
 from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
-from .core import EVENT_DETECTED, Core
-from .design import Design
+from ..core.engine import EVENT_DETECTED, Core
+from ..core.design import Design
 
 __all__ = ["FaultRows", "Trace", "run_batch", "fault_rows", "vehicle"]
 
@@ -27,14 +27,14 @@ __all__ = ["FaultRows", "Trace", "run_batch", "fault_rows", "vehicle"]
 class FaultRows:
     """One fault per row (or none): arrays of shape (B,)."""
     actuator: np.ndarray        # -1 none, 0 aileron, 1 rudder
-    kind: np.ndarray            # index into ftc_config.FAULT_KINDS, -1 none
+    kind: np.ndarray            # index into config.FAULT_KINDS, -1 none
     onset_s: np.ndarray
     p1: np.ndarray              # magnitude | rate | amplitude | - | - | factor
     p2: np.ndarray              # period (intermittent)
     p3: np.ndarray              # width (intermittent)
 
 
-def fault_rows(specs: list[ftc_config.FaultSpec | None]) -> FaultRows:
+def fault_rows(specs: list[config.FaultSpec | None]) -> FaultRows:
     """FaultRows from one parsed spec (or None) per row."""
     B = len(specs)
     a = np.full(B, -1)

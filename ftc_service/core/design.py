@@ -1,7 +1,7 @@
 """Everything the core needs, designed once per (configuration, loop rate): ``design(cfg, rate)``.
 
 Refuses designs that would not work: an observer or controller that does not close a stable
-sampled loop raises :class:`ftc_config.ConfigError` naming the configuration key to change.
+sampled loop raises :class:`config.ConfigError` naming the configuration key to change.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from control.exception import ControlArgument
 
-import ftc_config
+import config
 from . import isolation, lqg, mmst, observer, sprt, whitening
 from .model import DiscreteModel, discretise
 
@@ -24,7 +24,7 @@ MAX_WINDOW_SLOTS = 100
 
 @dataclass(frozen=True)
 class Design:
-    cfg: ftc_config.Config
+    cfg: config.Config
     rate_hz: float
     model: DiscreteModel
     obs: observer.ObserverDesign
@@ -74,17 +74,17 @@ def _spectral_radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
+def design(cfg: config.Config, rate_hz: float) -> Design:
     """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
     model = discretise(cfg, rate_hz)
     T = model.T_s
     try:
         obs = observer.design_discrete(model.A_d, model.C, model.E_d, cfg.observer.eigenvalues, T)
     except observer.DesignError as exc:
-        raise ftc_config.ConfigError(f"config key observer.eigenvalues: {exc}") from None
+        raise config.ConfigError(f"config key observer.eigenvalues: {exc}") from None
     F = obs.F(model.A_d, model.C)
     if _spectral_radius(F) >= 1.0:
-        raise ftc_config.ConfigError("config key observer.eigenvalues: sampled observer unstable")
+        raise config.ConfigError("config key observer.eigenvalues: sampled observer unstable")
     z = np.exp(np.asarray(cfg.observer.eigenvalues, float) * T)[:obs.p]
     square = model.C.shape[0] == model.C.shape[1]
     wp = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square)
@@ -95,14 +95,14 @@ def design(cfg: ftc_config.Config, rate_hz: float) -> Design:
     try:
         bank = lqg.design_bank(model, cfg)
     except (np.linalg.LinAlgError, ValueError, ControlArgument) as exc:   # e.g. weights 1/max^2
-        raise ftc_config.ConfigError(f"config key lqr: bank design failed: {exc}") from None
+        raise config.ConfigError(f"config key lqr: bank design failed: {exc}") from None
     for bm in bank:
         true_B = model.B_d.copy()
         if bm.kind == "stuck":
             true_B[:, bm.actuator] = 0.0
         rho = _spectral_radius(lqg.closed_loop_matrix(model, bm, true_B))
         if not rho < 1.0:
-            raise ftc_config.ConfigError(
+            raise config.ConfigError(
                 f"config key lqr: controller {bm.name!r} does not close a stable sampled loop "
                 f"at {rate_hz:g} Hz (spectral radius {rho:.4f})")
     mc = cfg.mmst

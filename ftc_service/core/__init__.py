@@ -1,0 +1,21 @@
+"""The numerical core: pure, batch-shaped maths (arrays in, arrays out; no sockets, no clocks).
+
+One topic per module, in the order of the block diagram:
+
+* :mod:`.model` -- the lateral model and its exact sampling at the loop rate;
+* :mod:`.observer` -- Luenberger observer, residuals decoupled by left eigenstructure assignment;
+* :mod:`.whitening` -- innovations filter making each residual channel white, unit variance;
+* :mod:`.sprt` -- Wald's two-sided SPRT on every channel;
+* :mod:`.isolation` -- which surface, which kind;
+* :mod:`.lqg`, :mod:`.mmst` -- the bank of discrete LQG regulators and the switching logic;
+* :mod:`.design` -- all of the above designed once per (configuration, rate);
+* :mod:`.engine` -- :class:`Core`, one step of everything for B rows (the service uses B = 1,
+  the evaluator one row per run).
+
+``from ftc_service.core import Core, StepResult, KINDS, EVENT_DETECTED`` is the public entry.
+"""
+from .engine import (EVENT_CLEARED, EVENT_DETECTED, EVENT_SWITCHED, EVENT_UNRECOVERABLE, KINDS,
+                     Core, StepResult, event_names)
+
+__all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
+           "EVENT_UNRECOVERABLE", "event_names"]
