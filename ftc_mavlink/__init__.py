@@ -6,6 +6,7 @@ Neither of those packages imports the other; both import this one (and ``config`
 * :class:`Codec` -- the sans-IO codec: encode with our own sequence numbers, decode one UDP
   datagram at a time robustly, every rejected part named by a drop reason (:data:`DROP_REASONS`);
 * :func:`parse_url` / :class:`Endpoint` -- the ``udpin:`` / ``udpout:`` URL forms;
+* :func:`addressed_to` -- who a message is for (any system may address us; 0 = broadcast);
 * MAVLink 2 signing (:mod:`ftc_mavlink.signing`): :class:`SigningSettings`,
   :class:`SignedMAVLink` (pymavlink's ``check_signature`` with verification *before* the stream
   timestamp moves) and :class:`TimestampStore` (signing timestamps kept across restarts).
@@ -17,7 +18,8 @@ from .url import Endpoint, parse_url
 from .signing import (SignedMAVLink, SigningSettings, TimestampStore, SIGNING_REASONS,
                       mavlink_time_now)
 from .codec import Codec, DROP_REASONS, drop_reason_of_bad_data
+from .addressing import addressed_to, has_target
 
 __all__ = ["mavlink", "Endpoint", "parse_url", "Codec", "DROP_REASONS",
            "drop_reason_of_bad_data", "SignedMAVLink", "SigningSettings", "TimestampStore",
-           "SIGNING_REASONS", "mavlink_time_now"]
+           "SIGNING_REASONS", "mavlink_time_now", "addressed_to", "has_target"]

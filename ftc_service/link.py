@@ -13,6 +13,16 @@ by timestamp into one :class:`Sample` ``y = [beta, p, r, phi, psi_unwrapped]``. 
 missing or late the sample is still emitted (the other half's entries are NaN and flagged), so the
 loop can fill them from the core's prediction instead of stalling.
 
+Sources (INTERFACES.md, MAVLink). Telemetry and the vehicle's HEARTBEAT and STATUSTEXT are taken
+only from the vehicle -- system ``system_id``, component ``vehicle_component`` -- from whatever
+address they come (directly, or through a ground station routing for us, e.g. MAVProxy
+``--out``); telemetry from another system is ``foreign_system``, from another component of ours
+``foreign_component``. Another system's HEARTBEAT (a GCS: 255, MAV_TYPE_GCS) is never taken for
+the vehicle's (``heartbeat_other``, unused reason ``other_heartbeat``). A message with target
+fields must be addressed to us (:func:`ftc_mavlink.addressed_to`: 0 = broadcast), from any
+system, else ``not_for_us`` (e.g. the vehicle's COMMAND_ACK to a GCS, routed to us too). The
+peer we send to is the address of the vehicle's telemetry (with signing on: signed telemetry).
+
 Every rejected part of a datagram is counted by reason (``drop_<reason>`` in
 :attr:`MavlinkLink.counters`; a datagram from which nothing decodes counts once, see
 :class:`ftc_mavlink.Codec`) and logged through a rate-limited logger, so a hostile or broken
@@ -35,7 +45,7 @@ from typing import Callable
 
 import numpy as np
 
-from ftc_mavlink import Codec, Endpoint, SigningSettings
+from ftc_mavlink import Codec, Endpoint, SigningSettings, addressed_to
 from ftc_mavlink import mavlink as mavlink2
 from ftc_mavlink import parse_url as _parse_url
 
@@ -57,6 +67,9 @@ ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
 # its last sample (real time: 1x; lockstep advances one period per answer): a half stamped
 # further ahead is dropped as ``time_jump`` (it would make every genuine sample after it stale).
 MAX_TIME_JUMP_S = 1.0
+# messages taken only from the vehicle (system_id, vehicle_component), whatever address they
+# come from (directly, or through a ground station routing for us)
+TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA"})
 # codec reasons -> the service's counter names (framing errors are all "bad_data")
 _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
                   "unknown_msgid": "unknown_msgid", "unsigned": "unsigned",
@@ -405,14 +418,17 @@ class MavlinkLink(asyncio.DatagramProtocol):
         "ignored" / "own_heartbeat" for valid messages we have no use for)."""
         mtype = m.get_type()
         self.traffic["msgs_in"] += 1
-        if m.get_srcSystem() != self.system_id:
-            self.dropped("foreign_system", f"{mtype} from system {m.get_srcSystem()} at {addr}")
-            return "foreign_system"
-        comp = m.get_srcComponent()
+        src, comp = m.get_srcSystem(), m.get_srcComponent()
+        if addressed_to(m, self.system_id, self.component_id) is False:
+            self.dropped("not_for_us", f"{mtype} from {src}/{comp} at {addr} for "
+                         f"{m.target_system}/{getattr(m, 'target_component', 0)}", logging.INFO)
+            return "not_for_us"
+        from_vehicle = src == self.system_id and comp == self.vehicle_component
+        if mtype in TELEMETRY and not from_vehicle:
+            why = "foreign_system" if src != self.system_id else "foreign_component"
+            self.dropped(why, f"{mtype} from {src}/{comp} at {addr}")
+            return why
         if mtype == "ATTITUDE" or mtype == "AOA_SSA":
-            if comp != self.vehicle_component:
-                self.dropped("foreign_component", f"{mtype} from component {comp} at {addr}")
-                return "foreign_component"
             if mtype == "ATTITUDE":
                 vals = (m.roll, m.rollspeed, m.yawspeed, m.yaw)
                 if not all(math.isfinite(v) for v in vals):
@@ -435,15 +451,18 @@ class MavlinkLink(asyncio.DatagramProtocol):
                 self.pairer.add_aoa(m.time_usec, math.radians(m.SSA))
             return None
         if mtype == "HEARTBEAT":
-            if comp == self.component_id:
+            if src == self.system_id and comp == self.component_id:
                 self.traffic["own_heartbeat"] += 1
                 return "own_heartbeat"
+            if not from_vehicle:            # a ground station's (255, MAV_TYPE_GCS), a camera's
+                self.traffic["heartbeat_other"] += 1
+                return "other_heartbeat"
             self.last_heartbeat = self.loop.time() if self.loop else time.monotonic()
             self.traffic["heartbeat_in"] += 1
             if self.peer is None:
                 self._accept_peer(m, addr)
             return None
-        if mtype == "STATUSTEXT":
+        if mtype == "STATUSTEXT" and from_vehicle:
             text = m.text if isinstance(m.text, str) else bytes(m.text).decode("ascii", "replace")
             text = text.rstrip("\x00")
             log.info("vehicle STATUSTEXT [%d] %s", m.severity, text)

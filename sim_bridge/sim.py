@@ -31,6 +31,7 @@ from typing import Sequence
 import numpy as np
 
 from aerosonde.plant import Plant, wrap_pi_scalar
+from ftc_mavlink import addressed_to
 
 from .actuators import EPS, Actuators, Fault, fault_from_spec
 from .link import UdpLink, parse_url
@@ -49,6 +50,8 @@ FAILURE_UNIT_SYSTEM_SERVO = 102
 # FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums
 FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 7: "intermittent", 8: "incipient"}
 LATENCY_WINDOW = 200_000
+# untargeted commands taken only from our own system id (see Simulator.on_datagram)
+OWN_SYSTEM_ONLY = frozenset({"HIL_ACTUATOR_CONTROLS"})
 # ATTITUDE and AOA_SSA of one sample travel in one UDP datagram (two MAVLink frames): half the
 # syscalls and wake-ups on both sides; pymavlink, MAVProxy and ftc_service parse every frame of a
 # datagram. Each frame is still its own tlog record.
@@ -73,7 +76,8 @@ class Stats:
     samples_sent: int = 0
     commands: dict = field(default_factory=lambda: {"hil": 0, "sact": 0, "rc": 0})
     dropped: dict = field(default_factory=dict)
-    ignored: dict = field(default_factory=dict)
+    ignored: dict = field(default_factory=dict)   # valid messages not used, by type
+    heartbeats: int = 0
     overruns: int = 0
     slips: int = 0
     failsafe_engaged: int = 0
@@ -237,6 +241,16 @@ class Simulator:
 
     # ================================================================== receiving
     def on_datagram(self, data: bytes, addr, t_recv: float) -> None:
+        """Decode one datagram; every message is handled or counted once by reason.
+
+        Addressing (INTERFACES.md; :func:`ftc_mavlink.addressed_to`): a message from any system
+        is taken when it is addressed to us (``target_system`` 0 or ours, ``target_component``
+        0 or ours; else ``not_for_us``), so a ground station with its own system id (MAVProxy:
+        255) can override RC or inject a failure. HIL_ACTUATOR_CONTROLS carries no target: it is
+        our own system's command stream (the onboard computer's), taken only from our system id
+        (else ``foreign_sysid``). Our own system/component looped back: ``own_component``. With
+        signing on, the codec has refused every unsigned message (``unsigned``) before this.
+        """
         msgs, bad = self.codec.decode_datagram(data)
         for why in bad:
             self.stats.drop(why)
@@ -244,22 +258,20 @@ class Simulator:
             if self.tlog is not None:
                 self.tlog.write(m.get_msgbuf())
             src = m.get_srcSystem()
-            if src != self.sysid:
-                self.stats.drop("foreign_sysid")
-                continue
-            if m.get_srcComponent() == self.compid:
+            if src == self.sysid and m.get_srcComponent() == self.compid:
                 self.stats.drop("own_component")
+                continue
+            to_us = addressed_to(m, self.sysid, self.compid)
+            if to_us is False:
+                self.stats.drop("not_for_us")
+                continue
+            if to_us is None and src != self.sysid and m.get_type() in OWN_SYSTEM_ONLY:
+                self.stats.drop("foreign_sysid")
                 continue
             # with signing on, only a signed message may redirect our telemetry
             if self.codec.trusted(m) and self.link.set_peer(addr) and self.opts.lockstep:
                 self._send_pending_sample()  # a new peer: give it the pending sample
             self._handle(m, t_recv)
-
-    def _for_us(self, m) -> bool:
-        ok = (m.target_system in (0, self.sysid) and m.target_component in (0, self.compid))
-        if not ok:
-            self.stats.drop("not_for_us")
-        return ok
 
     def _handle(self, m, t_recv: float) -> None:
         typ = m.get_type()
@@ -272,16 +284,12 @@ class Simulator:
                              "lockstep" if self.opts.lockstep else "real time")
             self._command("hil", (c[0], c[2]), m.time_usec, t_recv)
         elif typ == "SET_ACTUATOR_CONTROL_TARGET":
-            if not self._for_us(m):
-                return
             if m.group_mlx != 0:
                 self.stats.drop("unsupported_group")
                 return
             c = m.controls
             self._command("sact", (c[0], c[2]), m.time_usec, t_recv)
         elif typ == "RC_CHANNELS_OVERRIDE":
-            if not self._for_us(m):
-                return
             vals = []
             for pwm in (m.chan1_raw, m.chan4_raw):
                 vals.append(None if pwm in (0, 65535) else (pwm - 1500) / 500.0)
@@ -290,10 +298,9 @@ class Simulator:
                 return
             self._command("rc", tuple(vals), None, t_recv)
         elif typ == "COMMAND_LONG":
-            if not self._for_us(m):
-                return
             self._command_long(m, t_recv)
         elif typ == "HEARTBEAT":
+            self.stats.heartbeats += 1
             key = (m.get_srcSystem(), m.get_srcComponent())
             if key not in self.peers_seen:
                 self.peers_seen.add(key)
@@ -342,7 +349,9 @@ class Simulator:
 
     def _command_long(self, m, t_recv: float) -> None:
         if m.command != MAV_CMD_INJECT_FAILURE:
-            clog.info("COMMAND_LONG %d unsupported", m.command)
+            clog.info("COMMAND_LONG %d from %d/%d unsupported", m.command, m.get_srcSystem(),
+                      m.get_srcComponent())
+            self.stats.ignored["COMMAND_LONG"] = self.stats.ignored.get("COMMAND_LONG", 0) + 1
             self._ack(m, mavlink.MAV_RESULT_UNSUPPORTED)
             return
         unit, ftype, inst = m.param1, m.param2, m.param3
@@ -625,6 +634,7 @@ class Simulator:
             "commands": dict(st.commands),
             "dropped": dict(st.dropped),
             "ignored": dict(st.ignored),
+            "heartbeats_in": st.heartbeats,
             "tx_dropped": tx,
             "overruns": st.overruns,
             "slips": st.slips,

@@ -92,13 +92,18 @@ def legit_values(k: int) -> tuple[float, float, float, float, float]:
             f32(2.0 * math.sin(0.04 * k)))
 
 
+def _gcs_heartbeat():
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID,
+                                             0, 0, 0, 3)
+
+
 class VehicleFuzz:
     """Datagrams a vehicle (system 1, component 1) might send, and hostile ones."""
 
     CATS = ("random", "truncated", "bitflip", "nan", "huge_value", "huge_time", "foreign_sys",
-            "foreign_comp", "replay", "reorder")
+            "foreign_comp", "replay", "reorder", "gcs_heartbeat", "gcs_not_for_us")
     SIGNED_CATS = ("unsigned", "unsigned_heartbeat", "wrong_key", "forged_future",
-                   "stale_stream")
+                   "stale_stream", "gcs_unsigned")
 
     def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
         self.rng = np.random.default_rng(seed)
@@ -106,8 +111,10 @@ class VehicleFuzz:
         self.veh = Frames(1, 1, secret, link_id)
         self.foreign = Frames(42, 1, secret, link_id)
         self.othercomp = Frames(1, 190, secret, link_id)
+        self.gcs = Frames(255, 190, secret, link_id)
         self.cats = self.CATS
         if secret is not None:
+            self.gcs_plain = Frames(255, 190)
             self.unsigned = Frames(1, 1)
             self.wrongkey = Frames(1, 1, OTHER_SECRET, link_id)
             self.stale = Frames(1, 1, secret, (link_id + 7) % 256)
@@ -189,6 +196,13 @@ class VehicleFuzz:
             elif c == "reorder":
                 j = int(rng.integers(1, min(k, 10) + 1))
                 d = self._att(self.veh, k - j, MARK, 0, 0, 0) + self._aoa(self.veh, k - j, 45.0)
+            elif c == "gcs_heartbeat":       # never taken for the vehicle's
+                d = self.gcs.enc(_gcs_heartbeat())
+            elif c == "gcs_not_for_us":      # a GCS's command to the vehicle, routed to us too
+                d = self.gcs.enc(mavlink.MAVLink_command_long_message(
+                    1, 1, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
+            elif c == "gcs_unsigned":
+                d = self.gcs_plain.enc(_gcs_heartbeat())
             elif c in ("unsigned", "unsigned_heartbeat"):
                 if c == "unsigned":
                     d = self._marked(self.unsigned, k)
@@ -350,7 +364,8 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
         res.extra = {"expected": fz.expected, "core_steps": core.steps if core else 0,
                      "core_nonfinite": core.nonfinite if core else 0,
                      "core_rows": core.rows if core else [], "legit_samples": fz.legit_count,
-                     "service_counters": dict(svc.counters)}
+                     "service_counters": dict(svc.counters),
+                     "last_heartbeat": svc.link.last_heartbeat}
     finally:
         if svc.loop is not None and th.is_alive():
             svc.loop.call_soon_threadsafe(svc.stop)
@@ -372,8 +387,11 @@ class ServiceSideFuzz:
     ones."""
 
     CATS = ("random", "truncated", "bitflip", "nan", "huge_time", "future", "stale", "replay",
-            "foreign_sys", "own_comp", "not_for_us", "bad_group", "cmd_not_for_us")
-    SIGNED_CATS = ("unsigned", "wrong_key", "forged_future", "stale_stream")
+            "foreign_sys", "own_comp", "not_for_us", "bad_group", "cmd_not_for_us",
+            # a ground station (system 255): addressed elsewhere, or to us but harmless
+            "gcs_not_for_us", "gcs_cmd_not_for_us", "gcs_rc_release", "gcs_heartbeat",
+            "gcs_inject_clear", "gcs_unsupported_cmd")
+    SIGNED_CATS = ("unsigned", "wrong_key", "forged_future", "stale_stream", "gcs_unsigned")
 
     def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
         self.rng = np.random.default_rng(seed)
@@ -381,8 +399,10 @@ class ServiceSideFuzz:
         self.svc = Frames(1, 191, secret, link_id)
         self.foreign = Frames(42, 191, secret, link_id)
         self.owncomp = Frames(1, 1, secret, link_id)
+        self.gcs = Frames(255, 190, secret, link_id)
         self.cats = self.CATS
         if secret is not None:
+            self.gcs_plain = Frames(255, 190)
             self.unsigned = Frames(1, 191)
             self.wrongkey = Frames(1, 191, OTHER_SECRET, link_id)
             self.stale = Frames(1, 191, secret, (link_id + 7) % 256)
@@ -450,6 +470,27 @@ class ServiceSideFuzz:
             elif c == "cmd_not_for_us":
                 d = self.svc.enc(mavlink.MAVLink_command_long_message(
                     9, 1, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
+            elif c == "gcs_not_for_us":
+                d = self.gcs.enc(mavlink.MAVLink_rc_channels_override_message(
+                    9, 1, 1900, 1500, 1500, 1100, 0, 0, 0, 0))
+            elif c == "gcs_cmd_not_for_us":
+                d = self.gcs.enc(mavlink.MAVLink_command_long_message(
+                    1, 50, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
+            elif c == "gcs_rc_release":        # for us, but no channel overridden
+                d = self.gcs.enc(mavlink.MAVLink_rc_channels_override_message(
+                    1, 1, 0, 0, 0, 0, 0, 0, 0, 0))
+            elif c == "gcs_heartbeat":
+                d = self.gcs.enc(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+            elif c == "gcs_inject_clear":      # FAILURE_TYPE OK: clears (nothing is active)
+                d = self.gcs.enc(mavlink.MAVLink_command_long_message(
+                    1, 1, 420, 0, 102.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0))
+            elif c == "gcs_unsupported_cmd":   # MAV_CMD_COMPONENT_ARM_DISARM: UNSUPPORTED
+                d = self.gcs.enc(mavlink.MAVLink_command_long_message(
+                    1, 0, 400, 0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            elif c == "gcs_unsigned":          # a GCS without the key, flying the aileron
+                d = self.gcs_plain.enc(mavlink.MAVLink_rc_channels_override_message(
+                    1, 1, 1900, 1500, 1500, 1100, 0, 0, 0, 0))
             elif c == "unsigned":
                 d = self.unsigned.enc(mark)
             elif c == "wrong_key":
@@ -562,7 +603,9 @@ def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, bu
         s = box["summary"]
         res.counters = {"rx_datagrams": sim.link.rx_datagrams if sim.link else None,
                         "dropped": dict(s["dropped"]), "commands": dict(s["commands"]),
-                        "ignored": dict(s["ignored"]), "signing": dict(sim.codec.counters)}
+                        "ignored": dict(s["ignored"]), "signing": dict(sim.codec.counters),
+                        "injections": dict(s["injections"]),
+                        "heartbeats_in": s["heartbeats_in"]}
         res.categories = dict(fz.cat)
         res.unsigned_answers = unsigned_in
         res.extra.update(summary=s, truth=truth, rounds=len(answered))

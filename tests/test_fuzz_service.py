@@ -1,7 +1,8 @@
 """Hostile and broken input against the service's UDP endpoint (real loopback sockets, the real
 design and core): random bytes, truncated and bit-flipped frames, NaN/inf/huge values, huge
-timestamps, wrong system/component ids, replays, reordering; with signing on also unsigned,
-wrong-key, forged-future-timestamp and stale-stream packets. 60,000 datagrams in all.
+timestamps, wrong system/component ids, replays, reordering, a ground station's (system 255)
+HEARTBEAT and its command to the vehicle; with signing on also unsigned (a GCS without the key
+too), wrong-key, forged-future-timestamp and stale-stream packets. 60,000 datagrams in all.
 
 Checked: the endpoint survives and answers every legitimate sample (each exactly once, with its
 time_usec, and nothing else); the core never sees a non-finite y nor any value of a rejected
@@ -34,10 +35,15 @@ def check(res, signed: bool) -> None:
     assert unused.get("time_jump", 0) == cat["huge_time"]
     assert unused.get("foreign_system", 0) == cat["foreign_sys"]
     assert unused.get("foreign_component", 0) == cat["foreign_comp"]
+    # a GCS is another system: its HEARTBEAT is not the vehicle's, its commands are not for us
+    assert unused.get("other_heartbeat", 0) == c.get("heartbeat_other", 0) == cat["gcs_heartbeat"]
+    assert unused.get("not_for_us", 0) == cat["gcs_not_for_us"]
+    assert c.get("heartbeat_in", 0) == 0 and ex["last_heartbeat"] is None
     assert unused.get("truncated", 0) >= cat["truncated"]
     assert unused.get("bad_data", 0) + unused.get("bad_signature", 0) >= cat["bitflip"]
     if signed:
-        assert unused.get("unsigned", 0) == cat["unsigned"] + cat["unsigned_heartbeat"]
+        assert unused.get("unsigned", 0) == (cat["unsigned"] + cat["unsigned_heartbeat"]
+                                             + cat["gcs_unsigned"])
         assert unused.get("replayed", 0) == cat["replay"]
         assert unused.get("stale_timestamp", 0) == cat["stale_stream"]
         assert unused.get("bad_signature", 0) >= cat["wrong_key"] + cat["forged_future"]
@@ -47,7 +53,8 @@ def check(res, signed: bool) -> None:
             == cat["replay"] + cat["reorder"]
     allowed = {"bad_data", "truncated", "bad_frame", "unknown_msgid", "non_finite",
                "out_of_range", "time_jump", "foreign_system", "foreign_component", "duplicate",
-               "stale", "late", "unsigned", "bad_signature", "replayed", "stale_timestamp"}
+               "stale", "late", "unsigned", "bad_signature", "replayed", "stale_timestamp",
+               "other_heartbeat", "not_for_us"}
     assert set(unused) <= allowed, set(unused) - allowed
     # commands: one per legitimate sample, with its time, and no other
     expected = ex["expected"]

@@ -101,3 +101,52 @@ def test_the_link_takes_signing_from_the_mavlink_config(tmp_path):
     off = MavlinkLink(LinkURL("udpin", "127.0.0.1", 0), 1, lambda s: None,
                       mavlink_cfg=config.load().mavlink)
     assert not off.codec.signing_on
+
+
+def test_a_ground_station_is_another_system_and_may_route_the_vehicle():
+    """MAVProxy-like setup without MAVProxy: the vehicle's telemetry reaches us from the router's
+    address (taken: its source is the vehicle, 1/1, and it picks our peer); the GCS's own
+    HEARTBEAT (255, MAV_TYPE_GCS) is not the vehicle's; the vehicle's COMMAND_ACK to the GCS is
+    not for us; a command addressed to us (or broadcast) is a valid message we do not use."""
+    async def body():
+        samples = []
+        link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
+                               on_sample=samples.append)
+        port = link.transport.get_extra_info("sockname")[1]
+        veh, gcs = Frames(1, 1), Frames(255, 190)
+        router = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        router.bind(("127.0.0.1", 0))
+        to = ("127.0.0.1", port)
+        hb_gcs = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS,
+                                                   mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+        try:
+            router.sendto(gcs.enc(hb_gcs), to)
+            await asyncio.sleep(0.05)
+            assert link.peer is None and link.last_heartbeat is None
+            router.sendto(veh.enc(mavlink.MAVLink_heartbeat_message(1, 8, 0, 0, 4, 3)), to)
+            router.sendto(veh.enc(mavlink.MAVLink_attitude_message(10, 0.1, 0, 0, 0, 0, 0))
+                          + veh.enc(mavlink.MAVLink_aoa_ssa_message(10_000, 0, 1.0)), to)
+            router.sendto(veh.enc(mavlink.MAVLink_command_ack_message(420, 0, 0, 0, 255, 190)),
+                          to)
+            router.sendto(gcs.enc(mavlink.MAVLink_command_long_message(
+                1, 1, 420, 0, 102, 4, 1, 0, 0.15, 0, 0)), to)               # for the vehicle
+            router.sendto(gcs.enc(mavlink.MAVLink_command_long_message(
+                1, 191, 400, 0, 1, 0, 0, 0, 0, 0, 0)), to)                  # for us
+            router.sendto(gcs.enc(mavlink.MAVLink_command_long_message(
+                0, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0)), to)                    # broadcast
+            router.sendto(gcs.enc(mavlink.MAVLink_attitude_message(20, 2.5, 0, 0, 0, 0, 0)), to)
+            await asyncio.sleep(0.1)
+            assert link.peer == router.getsockname()
+            assert len(samples) == 1 and samples[0].complete
+            assert link.last_heartbeat is not None
+            c = link.counters
+            assert c["datagrams_in"] == 8 and c["datagrams_used"] == 2
+            assert c["heartbeat_in"] == 1 and c["heartbeat_other"] == 1
+            unused = {k: v for k, v in c.items() if k.startswith("unused_")}
+            assert unused == {"unused_other_heartbeat": 1, "unused_not_for_us": 2,
+                              "unused_ignored": 2, "unused_foreign_system": 1}
+            assert c["drop_not_for_us"] == 2 and c["drop_foreign_system"] == 1
+        finally:
+            link.close()
+            router.close()
+    asyncio.run(asyncio.wait_for(body(), 20))

@@ -123,9 +123,13 @@ def test_stamped_commands_move_the_surfaces(tmp_path, answer_with):
     assert tr["p"][k + 5] < 0     # the aileron (B[1,0] < 0) rolls the aircraft
 
 
-def test_rc_channels_override_moves_the_surfaces(tmp_path):
+@pytest.mark.parametrize("sender", ["own_system", "gcs"])
+def test_rc_channels_override_moves_the_surfaces(tmp_path, sender):
+    """From our own system, and from a ground station with its own system id (MAVProxy's 255)
+    on another socket: both address us, so both fly the surfaces."""
     truth = tmp_path / "rc.csv"
-    with MavClient() as c:
+    with MavClient() as c, MavClient(sysid=255, compid=190) as gcs:
+        src = c if sender == "own_system" else gcs
         argv = ["--mavlink", c.url, "--duration", "0.8", "--no-noise", "--truth", str(truth)]
         with SimThread(argv) as st:
             assert c.wait_for("AOA_SSA", 5.0) is not None
@@ -135,20 +139,23 @@ def test_rc_channels_override_moves_the_surfaces(tmp_path):
             while time.monotonic() < end and i < 200:
                 # first only the rudder (aileron ignored with 0), then only the aileron (65535)
                 if i < 10:
-                    c.send(rc(1, 1, 0, 1500, 1500, 1250, 0, 0, 0, 0))
+                    msg = rc(1, 1, 0, 1500, 1500, 1250, 0, 0, 0, 0)
                 else:
-                    c.send(rc(1, 1, 1750, 1500, 1500, 65535, 0, 0, 0, 0))
+                    msg = rc(1, 1, 1750, 1500, 1500, 65535, 0, 0, 0, 0)
+                src.send_raw(msg.pack(src.mav), c.peer)
                 i += 1
                 c.recv(0.02)
             s = st.join(10.0)
     tr = read_truth(truth)
-    assert s["commands"]["rc"] == i
+    assert s["commands"]["rc"] == i and not s["dropped"]
     last = tr["t"] > 0.45
     np.testing.assert_allclose(tr["delta_aileron"][last], 0.5 * LIM)
     np.testing.assert_allclose(tr["delta_rudder"][last], -0.5 * LIM)   # kept from chan4
 
 
 def test_foreign_system_and_wrong_target_are_dropped(tmp_path):
+    """HIL_ACTUATOR_CONTROLS has no target: only our own system's is taken (foreign_sysid);
+    a targeted message for another system is not_for_us whoever sends it."""
     with MavClient() as c:
         stranger = MavClient(sysid=42)
         try:
@@ -157,12 +164,35 @@ def test_foreign_system_and_wrong_target_are_dropped(tmp_path):
                                   cl.peer)
                 cl.send(mavlink.MAVLink_rc_channels_override_message(
                     7, 1, 2000, 1500, 1500, 2000, 0, 0, 0, 0))
+                stranger.send_raw(mavlink.MAVLink_rc_channels_override_message(
+                    1, 5, 2000, 1500, 1500, 2000, 0, 0, 0, 0).pack(stranger.mav), cl.peer)
             tr, s, _ = lockstep(c, tmp_path, ["--no-noise"], duration=0.2,
                                 policy=lambda t, a: (0.1, 0.1), hooks=hooks)
         finally:
             stranger.close()
-    assert s["dropped"]["foreign_sysid"] == 20 and s["dropped"]["not_for_us"] == 20
+    assert s["dropped"] == {"foreign_sysid": 20, "not_for_us": 40}
     np.testing.assert_allclose(tr["delta_aileron"][:-1], 0.1 * LIM)
+
+
+def test_a_ground_station_injects_a_failure_and_gets_the_ack(tmp_path):
+    """MAV_CMD_INJECT_FAILURE from system 255 (a GCS) on its own socket: accepted, the fault
+    applied at the sample it arrived on, COMMAND_ACK addressed back to 255/190."""
+    with MavClient() as c, MavClient(sysid=255, compid=190) as gcs:
+        def hooks(cl, t):
+            if round(t, 4) == 0.1:
+                gcs.send_raw(gcs.inject(4, 1, 0.2).pack(gcs.mav), cl.peer)
+                gcs.send_raw(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)
+                    .pack(gcs.mav), cl.peer)   # loopback: queued before the answer below
+        tr, s, _ = lockstep(c, tmp_path, ["--no-noise"], duration=0.3, hooks=hooks)
+        acks = [m for m in c.received if m.get_type() == "COMMAND_ACK"]
+    assert [(a.result, a.target_system, a.target_component) for a in acks] == [
+        (mavlink.MAV_RESULT_ACCEPTED, 255, 190)]
+    k = np.rint(tr["t"] * RATE).astype(int)
+    assert np.all(tr["delta_aileron"][k < 10] == 0)
+    np.testing.assert_allclose(tr["delta_aileron"][k >= 10], 0.2, atol=1e-12)
+    assert s["injections"] == {"ACCEPTED": 1} and not s["dropped"]
+    assert s["heartbeats_in"] == 1
 
 
 # ------------------------------------------------------------------------ scheduled faults
