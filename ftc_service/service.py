@@ -33,6 +33,15 @@ signature of an abrupt surface fault. A detection within ``service.settle_s`` of
 is therefore taken for that transient (:class:`Settle`: estimators re-initialised, counted
 ``settle_resets``, no alert); a real fault present meanwhile is declared once the window is over.
 
+Applied input. The vehicle reports with each sample the command it applied over the period just
+flown (SERVO_OUTPUT_RAW, ``Sample.applied``, rad): after a lost, late or reordered command it
+held an older one. The tick hands it to the core (``core.step(..., u_applied=...)``), which uses
+it in place of the command it assumed applied; a sample without it keeps that assumption.
+
+Fault alerts. ``actuator`` always names a surface for a fault (the core names the more likely
+one at the declaration); ``isolated`` says whether the residual evidence since the declaration
+has confirmed it (false: the declaration's choice, which status ``fault`` may still change).
+
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
 sample that arrives meanwhile is held and answered by the core once the design is ready.
@@ -378,8 +387,12 @@ class Service:
             m = np.isnan(y)
             y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
             self.counters["filled"] += 1
+        applied = self._applied_input(s)
         try:
-            res = core.step(y[None, :], valid)
+            if applied is None:
+                res = core.step(y[None, :], valid)
+            else:
+                res = core.step(y[None, :], valid, u_applied=applied, applied_valid=self._valid)
         except Exception as exc:
             self._core_error(exc)
             return
@@ -421,6 +434,22 @@ class Service:
                 log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): loop stalled",
                             s.t, late * 1e-3)
         self._check_duration()
+
+    def _applied_input(self, s: Sample) -> np.ndarray | None:
+        """(1, 2) rad: the input the vehicle reports it applied over the period that ended at
+        ``s`` (None when the sample does not carry one, or carries a bad one: the core then
+        keeps assuming the command it sent)."""
+        a = getattr(s, "applied", None)
+        if a is None:
+            return None
+        a = np.asarray(a, dtype=float).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)) \
+                or np.any(np.abs(a) > self.limits * (1.0 + 1e-6) + 1e-9):
+            self.errors("bad_applied", f"applied input {a} at t={s.t:.3f}s ignored")
+            self.counters["bad_applied"] += 1
+            return None
+        self.counters["applied"] += 1
+        return a[None, :]
 
     def _loop_stalled(self, late_us: float) -> bool:
         """Was our loop blocked recently enough to explain ``late_us`` of lateness? (Else the
@@ -553,6 +582,7 @@ class Service:
         return {
             "actuator": ACTUATOR_NAMES[act] if 0 <= act < len(ACTUATOR_NAMES) else None,
             "kind": self.KINDS[kind] if 0 <= kind < len(self.KINDS) else "unknown",
+            "isolated": bool(np.asarray(getattr(res, "isolated", res.actuator >= 0))[0]),
             "channels": [int(i) for i in np.flatnonzero(np.asarray(res.channels)[0])],
             "estimate": [float(v) for v in np.asarray(res.fault_estimate)[0]],
         }
@@ -672,6 +702,7 @@ class Service:
             "filled": self.counters["filled"],
             "resyncs": self.counters["resyncs"],
             "settle_resets": self.counters["settle_resets"],
+            "applied": self.counters["applied"],        # samples whose applied input was used
         }
 
     def status(self) -> dict:
@@ -680,7 +711,8 @@ class Service:
         if r is not None and self.fault is not None and self.fault.get("active"):
             # classification firms up after the declaration: report the core's latest view
             cur = self._fault_fields(r)
-            self.fault.update(kind=cur["kind"], estimate=cur["estimate"])
+            self.fault.update(kind=cur["kind"], estimate=cur["estimate"],
+                              isolated=cur["isolated"])
             if cur["actuator"] is not None:
                 self.fault["actuator"] = cur["actuator"]
         st = {
@@ -691,12 +723,14 @@ class Service:
             "controller": self._name(int(r.controller[0])) if r is not None else None,
             "residual": np.asarray(r.residual)[0].tolist() if r is not None else [],
             "sprt": np.asarray(r.sprt)[0].tolist() if r is not None else [],
-            "fault": self.fault,
+            # copies: the bus thread serialises this while the loop thread goes on (issue 10)
+            "fault": None if self.fault is None else {
+                k: list(v) if isinstance(v, list) else v for k, v in self.fault.items()},
             "loop": self.loop_stats(),
             "commands": {"aileron": float(self.last_u[0]), "rudder": float(self.last_u[1])},
         }
         if self.link is not None:
-            st["link"] = self.link.counters
+            st["link"] = dict(self.link.counters)
         return st
 
     def _publish_status(self) -> None:

@@ -65,7 +65,7 @@ def test_quick_campaign_json_cli():
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout)
     for key in ("quick", "seed", "config", "grid", "detectors", "no_fault", "groups",
-                "pre_onset", "roc", "checks", "wall_s"):
+                "pre_onset", "isolation", "roc", "checks", "wall_s"):
         assert key in res, key
     assert res["quick"] is True
     gr = res["grid"]
@@ -78,8 +78,10 @@ def test_quick_campaign_json_cli():
     for g in res["groups"]:
         for key in ("rate_hz", "kind", "actuator", "magnitude", "runs", "bound_one_sample_s",
                     "bound_full_info_s", "detectors", "isolation_correct_frac",
+                    "isolation_at_declaration_correct_frac", "declared_without_surface",
                     "classification_correct_frac", "ise_phi", "ise_beta", "unrecoverable_frac"):
             assert key in g, key
+        assert g["declared_without_surface"] == 0       # every declaration names a surface
         assert set(g["detectors"]) == names
         for d in g["detectors"].values():
             assert {"detected", "missed", "detected_frac", "delay_s", "pre_onset_alarms"} <= set(d)
@@ -95,6 +97,11 @@ def test_quick_campaign_json_cli():
     assert ab["detectors"]["ftc"]["detected_frac"] == 1.0
     assert ab["detectors"]["ftc"]["delay_s"]["max"] == pytest.approx(0.01)
     assert ab["isolation_correct_frac"] == 1.0
+    assert ab["isolation_at_declaration_correct_frac"] == 1.0
+    assert [x["rate_hz"] for x in res["isolation"]] == gr["rates_hz"]
+    for iso in res["isolation"]:
+        assert iso["declared_without_surface"] == 0 and iso["detected"] > 0
+        assert 0.0 <= iso["at_declaration_correct_frac"] <= 1.0
     assert ab["ise_phi"]["ftc_median"] < 0.1 * ab["ise_phi"]["nominal_median"]
     # false alarms: the service none, the thesis settings thousands per hour
     for nf in res["no_fault"]["per_rate"]:

@@ -1,20 +1,24 @@
-"""Why lost commands make false alarms, in a deterministic closed loop (no sockets).
+"""Why lost commands made false alarms, and the applied input that ends them (no sockets).
 
 The vehicle applies the last command it *received*. When the command answering sample k is lost
 (or arrives after t_k+1), the plant flies period k with the previous one while the core assumed
 its own u_k: the FDI sees an aileron input step of u_(k-1) - u_k, the very signature of an abrupt
-aileron fault. With the default LQR weights the command is noise-driven (std of u_k - u_(k-1)
-about 0.02 rad per sample at 100 Hz), so one lost command looks like a 4-11 sigma roll-rate
-jump and the 8-sigma SPRT fires. The service cannot know which command was lost (the vehicle does
-not report what it applied), so it cannot correct the core's assumption by itself.
+aileron fault. With the first default LQR weights the command was noise-driven (std of
+u_k - u_(k-1) about 0.02 rad per sample at 100 Hz), so one lost command looked like a 4-11 sigma
+roll-rate jump and the 8-sigma SPRT fired: tens of false alarms per minute at 20 % command loss
+(``[lqr] input_max`` 0.35 rad), none in 20 s with smoother commands (0.05 rad, the default since).
 
-Measured here with the bundled plant and the real core: 20 % command loss -> tens of false
-alarms per minute with the first default tuning (``[lqr] input_max`` 0.35 rad), none with smoother
-commands (``input_max`` 0.05 rad: command increments about 6x smaller, roll std 0.009 -> 0.014
-rad), which is therefore the default now; the core also assumes the held command for a missing
-sample (no command goes out for it).
+Smooth commands only make the mismatch small. The cure is to know it: the vehicle reports with
+each sample the command it applied over the period just flown (SERVO_OUTPUT_RAW), and the core
+uses it in place of the one it assumed (``Core.step(..., u_applied=...)``). ``lossy_batch`` flies
+the batch core (one row per vehicle, a link of its own each) over a link that loses and delays
+(so reorders) datagrams both ways, the vehicle holding the newest command it received from the
+first physics sub-step after it arrived; it measures false alarms per hour over an hour or more
+of flight, with and without the report.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
@@ -22,6 +26,7 @@ import pytest
 import config
 from ftc_service.core import EVENT_DETECTED, Core
 from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, vehicle
 try:                                   # the plant moves from sim_bridge to its own package
     from aerosonde.plant import Plant
 except ImportError:
@@ -118,3 +123,177 @@ def test_default_tuning_tolerates_20pct_command_loss():
     det, _, du_std = closed_loop(config.load(), 20.0, cmd_loss=0.2, cmd_delay_max=20,
                                  tm_loss=0.2, seed=4)
     assert det == [], f"{len(det)} false alarms in 20 s (du std {du_std}): {det[:5]}"
+
+
+# ------------------------------------------------------------------ the batch lossy link
+def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, report=True,
+                fault: str | None = None, seed=0, max_predicted=5):
+    """``rows`` vehicles at 100 Hz, each through its own link that drops every datagram with
+    probability ``loss`` and delays it by U(0, ``delay_max_s``) s, both ways (a delay longer
+    than the gap to the next datagram reorders them).
+
+    Link and service as the real ones behave: the service takes a sample only if it is newer
+    than every sample it has taken (the pairer drops a late older one), bridges up to
+    ``max_predicted`` missing samples by prediction and re-initialises after a longer gap, and
+    answers each sample it takes at once; the vehicle applies a command from the first physics
+    sub-step (1 ms) starting after it arrived, and only if it is newer than every command it
+    received before (stale stamps are dropped, as the simulator does), else holds. With
+    ``report`` each sample carries the mean command the vehicle applied over the period that
+    ended at it, handed to the core as ``u_applied``. ``fault``: a spec for every row (onsets
+    then staggered over one period so they fall on different sub-steps).
+
+    Returns dict: ``detections`` (rows,) count, ``first`` (rows,) first detection time after
+    the onset (nan), ``actuator_at_first`` (rows,), ``taken`` (steps, rows) bool samples the
+    service took, ``hours`` flown, ``resyncs``.
+    """
+    RATE_, N = 100.0, SUBSTEPS
+    T, h = 1.0 / RATE_, 1.0 / (RATE_ * N)
+    steps = int(round(seconds * RATE_))
+    d = design(cfg, RATE_)
+    core = Core(d, batch=rows)
+    if fault is None:
+        fr = fault_rows([None] * rows)
+    else:
+        spec = config.parse_fault_spec(fault)
+        fr = fault_rows([spec] * rows)
+        fr = dataclasses.replace(fr, onset_s=fr.onset_s + (np.arange(rows) % N) * h)
+    veh = vehicle(d, fr, N)
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(cfg.sensor_noise.std, float)
+    std_d = np.sqrt(np.asarray(cfg.disturbance.psd, float) / T)
+    # the link, drawn up front: sample k reaches the service at t_k + up[k] (inf = lost)
+    t_k = np.arange(steps) * T
+    up = np.where(rng.random((steps, rows)) < loss, np.inf,
+                  rng.random((steps, rows)) * delay_max_s)
+    down = np.where(rng.random((steps, rows)) < loss, np.inf,
+                    rng.random((steps, rows)) * delay_max_s)
+    arrive = t_k[:, None] + up
+    # taken: delivered and no newer sample arrived before it (delays < 3 periods)
+    later_first = np.full((steps, rows), np.inf)
+    for j in (1, 2, 3):
+        later_first[:-j] = np.minimum(later_first[:-j], arrive[j:])
+    taken = np.isfinite(arrive) & (arrive < later_first)
+    # the command answering sample k reaches the vehicle at arrive + down; it acts from the
+    # first sub-step starting at or after that (global sub-step index)
+    cmd_sub = np.ceil((arrive + down) / h - 1e-9)
+    cmd_sub = np.where(taken & np.isfinite(cmd_sub), cmd_sub, np.inf)
+    ring = 8                           # commands kept (in flight for at most 4 periods + 1 ms)
+    cols = np.arange(rows)
+    pend_u = np.zeros((ring, rows, 2))
+    pend_sub = np.full((ring, rows), np.inf)
+    pend_stamp = np.full((ring, rows), -1)
+    held = np.zeros((rows, 2))
+    newest = np.full(rows, -1)                       # newest stamp the vehicle received
+    since = np.zeros(rows, int)                      # samples missed in a row
+    assert 2 * delay_max_s + 2 * T < ring * T     # a command leaves the ring after it acted
+    applied_mean = None
+    detections = np.zeros(rows, int)
+    first = np.full(rows, np.nan)
+    act_first = np.full(rows, -2)
+    resyncs = 0
+    for k in range(steps):
+        y = veh.output() + rng.standard_normal((rows, 5)) * std_v
+        valid = taken[k]
+        reset = valid & (since > max_predicted)
+        if reset.any():
+            core.reset(reset)
+            resyncs += int(reset.sum())
+        if report and applied_mean is not None:
+            res = core.step(y, valid, u_applied=applied_mean, applied_valid=valid)
+        else:
+            res = core.step(y, valid)
+        since = np.where(valid, 0, since + 1)
+        det = (res.events & EVENT_DETECTED) > 0
+        detections += det
+        newf = det & np.isnan(first) & (t_k[k] > fr.onset_s)
+        first[newf] = t_k[k]
+        act_first[newf] = res.actuator[newf]
+        slot = k % ring
+        pend_u[slot] = res.u
+        pend_sub[slot] = cmd_sub[k]
+        pend_stamp[slot] = k
+        # fly period k: at each sub-step the newest command received by then (if newer than
+        # what the vehicle holds), else the held one
+        s_glob = k * N + np.arange(N)
+        got = np.where(pend_sub[None] <= s_glob[:, None, None], pend_stamp[None], -1)
+        best_slot = np.argmax(got, axis=1)                                 # (N, rows)
+        best = np.take_along_axis(got, best_slot[:, None, :], axis=1)[:, 0]
+        newer = best > newest[None]
+        u_sub = np.where(newer[..., None], pend_u[best_slot, cols], held[None])
+        held = u_sub[-1]
+        newest = np.maximum(newest, best[-1])
+        applied_mean = u_sub.mean(axis=0)
+        deltas = veh.surfaces.deflect(veh.times(k), u_sub)            # (N, rows, 2)
+        dist = rng.standard_normal((rows, 2)) * std_d
+        veh.x = veh.plant.advance_period(veh.x, deltas.transpose(1, 0, 2), dist)
+    return {"detections": detections, "first": first, "actuator_at_first": act_first,
+            "taken": taken, "hours": rows * seconds / 3600.0, "resyncs": resyncs,
+            "onset": fr.onset_s, "t": t_k}
+
+
+def test_reported_applied_input_no_false_alarm_in_an_hour_of_lossy_reordered_link():
+    """20 % loss both ways, every datagram delayed U(0, 20) ms (reordered), 1.2 h of flight:
+    without the report the held commands make false alarms; with it, none."""
+    cfg = config.load()
+    with_r = lossy_batch(cfg, 72, 60.0, report=True, seed=21)
+    assert with_r["hours"] >= 1.0
+    assert with_r["detections"].sum() == 0, (
+        f"{with_r['detections'].sum()} false alarms in {with_r['hours']:.2f} h")
+    # the link was what it says: a fifth of the samples lost, some taken out of order dropped
+    frac = with_r["taken"].mean()
+    assert 0.7 < frac < 0.8, frac
+    assert with_r["resyncs"] > 0                     # > 5 samples lost in a row happens too
+    without = lossy_batch(cfg, 72, 60.0, report=False, seed=21)
+    print(f"\nlossy link 20 % / U(0, 20 ms) both ways, {with_r['hours']:.2f} h: "
+          f"false alarms with the applied input {with_r['detections'].sum()}, without "
+          f"{without['detections'].sum()} ({without['detections'].sum() / without['hours']:.1f}"
+          f"/h); resyncs {with_r['resyncs']}")
+    assert without["detections"].sum() > 0           # the mechanism is real
+
+
+@pytest.mark.parametrize("magnitude", [0.1, 0.3])
+def test_abrupt_aileron_fault_through_the_lossy_link_found_within_three_samples(magnitude):
+    """The same link with the report: an aileron step at 5 s (+ one period of sub-step
+    offsets) is declared within three samples the service took after it, named aileron."""
+    cfg = config.load()
+    out = lossy_batch(cfg, 40, 6.0, report=True, seed=5,
+                      fault=f"aileron:abrupt@5.0:magnitude={magnitude}")
+    taken, t = out["taken"], out["t"]
+    for r in range(40):
+        after = t[taken[:, r] & (t > out["onset"][r])]
+        assert np.isfinite(out["first"][r]), r
+        assert out["first"][r] <= after[2] + 1e-9, (r, out["first"][r], after[:4])
+        assert out["actuator_at_first"][r] == 0, r
+    pre = out["detections"] - np.isfinite(out["first"])
+    assert np.all(pre == 0), pre                     # nothing before the onset
+
+
+def test_applied_input_equal_to_the_assumed_one_changes_nothing():
+    """Reporting exactly the command the core assumed is the same as reporting nothing (bit
+    for bit); a report that differs moves the prediction by B_d (u_applied - u) in the
+    observer, and only in the rows that report it."""
+    cfg = config.load()
+    d = design(cfg, RATE)
+    fr = fault_rows([None, config.parse_fault_spec("aileron:abrupt@0.3:magnitude=0.1")] * 2)
+    veh = vehicle(d, fr, SUBSTEPS)
+    rng = np.random.default_rng(2)
+    a, b = Core(d, batch=4), Core(d, batch=4)
+    u_prev = np.zeros((4, 2))
+    for k in range(80):
+        y = veh.output() + rng.standard_normal((4, 5)) * 1e-3
+        ra = a.step(y)
+        rb = b.step(y, u_applied=u_prev, applied_valid=np.ones(4, bool))
+        for f in ("u", "residual", "innovation", "sprt", "fault", "actuator", "kind",
+                  "fault_estimate", "controller", "events"):
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), (k, f)
+        u_prev = ra.u.copy()
+        veh.advance(k, ra.u, np.zeros((4, 2)))
+    assert np.array_equal(a.xhat, b.xhat) and np.array_equal(a.X, b.X)
+    xa, Xa = a.xhat.copy(), a.X.copy()
+    du = np.array([[0.01, -0.02]] * 4)
+    rep = np.array([True, False, True, False])
+    a._apply_input(u_prev + du, rep)
+    assert np.allclose(a.xhat[rep] - xa[rep], du[rep] @ d.model.B_d.T, rtol=0, atol=1e-15)
+    assert np.array_equal(a.xhat[~rep], xa[~rep]) and np.array_equal(a.X[~rep], Xa[~rep])
+    n = d.model.n
+    assert np.allclose(a.X[rep, :n] - Xa[rep, :n], du[rep] @ d.model.B_d.T, rtol=0, atol=1e-15)

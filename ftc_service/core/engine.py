@@ -6,12 +6,22 @@
    disturbance; the observer is (re)seeded with xhat = C^+ y at the start and after any gap;
 2. whitening of each channel by its exact innovations filter (``whitening``);
 3. two-sided Wald SPRT per channel (``sprt``) -> fault declared / cleared;
-4. isolation and classification from the residual increments (``isolation``);
+4. isolation and classification from the residual increments (``isolation``): a declaration
+   always names the more likely surface (``isolation.declare`` on the evidence windows of the
+   SPRT tests that fired); the GLR since the declaration then confirms or changes it;
 5. the MMST bank (``lqg``, ``mmst``): every model's Kalman filter updates, the switching index
    picks among the models consistent with the FDI decision, and the active LQG gives u;
 6. the authority check: ``fault_unrecoverable`` when the fault needs more deflection than the
    surface has (now, or within ``authority_horizon_s`` for a drift), for ``authority_persist_s``
    in a row (so an estimator transient is not taken for a verdict).
+
+Timing and the applied input. Sample k reports the state at t_k, after the plant flew
+[t_(k-1), t_k) with the input applied then. Step k-1 predicted sample k with the command it
+returned (the one assumed applied over that period: a missing sample sends none, so the held
+one). When the vehicle reports what it really applied over [t_(k-1), t_k) (``u_applied`` of
+step k: after a lost, late or reordered command it held an older one), step k first replaces
+the assumed input of that prediction by the reported one (observer, every bank model, the
+classification window), then tests the sample. Without a report the assumption stands.
 
 No sockets, clocks or files: the service calls it with a batch of one (or one row per vehicle),
 the evaluator with one row per Monte Carlo run. State lives in plain arrays on the instance.
@@ -54,7 +64,8 @@ class StepResult:
     innovation: np.ndarray
     sprt: np.ndarray
     fault: np.ndarray
-    actuator: np.ndarray
+    actuator: np.ndarray      # (B,) surface named: -1 only without a declared fault
+    isolated: np.ndarray      # (B,) bool: the GLR since the declaration confirms ``actuator``
     kind: np.ndarray
     fault_estimate: np.ndarray
     channels: np.ndarray
@@ -123,16 +134,21 @@ class Core:
         d = self.design
         p, n, N, W = d.p, d.model.n, int(self._offs[-1]), d.window
         s_hat, P = whitening.init(d.whitening, B)
+        S = d.sprt.n_shifts
         return dict(
             xhat=np.zeros((B, n)), seeded=np.zeros(B, bool), r_prev=np.zeros((B, p)),
             wh_s=s_hat, wh_P=P, sprt_state=sprt.init(B, p, d.sprt.n_shifts), fault=np.zeros(B, bool),
-            actuator=np.full(B, -1), kind=np.full(B, UNKNOWN), channels=np.zeros((B, p), bool),
+            actuator=np.full(B, -1), iso=np.full(B, -1), kind=np.full(B, UNKNOWN),
+            channels=np.zeros((B, p), bool),
+            ev_S=np.zeros((B, p, S, 2, p)), ev_n=np.zeros((B, p, S, 2), int),
             clear_count=np.zeros(B, int), chi2_sum=np.zeros((B, 2)),
             win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
             blk_f=np.zeros((B, 2)), blk_u=np.zeros((B, 2)), blk_n=np.zeros(B, int),
             unrecoverable=np.zeros(B, bool), over_count=np.zeros(B, int), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
             mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
-            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)))
+            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)), u_flown=np.zeros((B, 2)),
+            pred_fa=np.zeros((B, self._add_models.size)),
+            pred_ueff=np.zeros((B, self._nm, 2)))
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
@@ -159,12 +175,20 @@ class Core:
         return out
 
     # ------------------------------------------------------------------------------- step
-    def step(self, y: np.ndarray, valid: np.ndarray | None = None) -> StepResult:
+    def step(self, y: np.ndarray, valid: np.ndarray | None = None,
+             u_applied: np.ndarray | None = None, applied_valid: np.ndarray | None = None
+             ) -> StepResult:
         """Advance every row by one sample. ``y`` (B, m); ``valid`` (B,) bool (default all).
 
         Rows with ``valid`` False (or any non-finite y) get a prediction-only step: no command
         goes out for a missing sample, so the vehicle holds the last one and the bank predicts
         with it (``u`` returns it); the FDI is frozen and re-seeded at the next valid sample.
+
+        ``u_applied`` (B, 2) rad: the input the vehicle reports it applied over the period that
+        ended at this sample (the mean over the period if the command changed inside it);
+        ``applied_valid`` (B,) bool which rows have a report (default: the finite rows). It
+        replaces the command assumed applied over that period (module docstring); rows without a
+        report keep the assumption (the command returned by the previous step).
         """
         d = self.design
         B, m = self.batch, d.model.m
@@ -173,11 +197,12 @@ class Core:
         valid = ok if valid is None else (np.asarray(valid, bool).reshape(B) & ok)
         if not valid.all():
             y = np.where(valid[:, None], y, 0.0)
+        self._apply_input(u_applied, applied_valid)
         events = np.zeros(B, int)
-        run, innov, r, eta, alarm, llr = self._residual_test(y, valid)
+        run, innov, r, eta, alarm, llr, ev_S, ev_n = self._residual_test(y, valid)
         alarm_any = alarm.any(axis=1)
         if alarm_any.any() or self.fault.any():
-            f_inst = self._decide(run, r, alarm, alarm_any, events)
+            f_inst = self._decide(run, r, alarm, alarm_any, events, ev_S, ev_n)
         else:
             f_inst = np.zeros((B, 2))
         self.r_prev = np.where(run[:, None], r, self.r_prev)
@@ -187,10 +212,46 @@ class Core:
         self._predict(y, valid, u, innov, Xpost)
         return StepResult(
             u=u, residual=r, innovation=eta, sprt=llr,
-            fault=self.fault.copy(), actuator=self.actuator.copy(), kind=self.kind.copy(),
+            fault=self.fault.copy(), actuator=self.actuator.copy(), isolated=self.iso >= 0,
+            kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events,
             tested=run)
+
+    # -- 0: the input that really drove the plant over the period just flown
+    def _apply_input(self, u_applied, applied_valid) -> None:
+        """Replace the assumed input of the last prediction by the reported one (see the module
+        docstring): the observer's xhat gets B_d (u_a - u), each bank model the difference of
+        its effective inputs (an additive-fault model feeds clip(u + f_hat) - f_hat, with the
+        f_hat it predicted with)."""
+        self.u_flown = self.u_prev
+        if u_applied is None:
+            return
+        B = self.batch
+        ua = np.asarray(u_applied, float).reshape(B, 2)
+        av = np.isfinite(ua).all(axis=1)
+        if applied_valid is not None:
+            av &= np.asarray(applied_valid, bool).reshape(B)
+        if not av.any():
+            return
+        ua = np.where(av[:, None], ua, self.u_prev)
+        change = av & (ua != self.u_prev).any(axis=1)
+        self.u_flown = ua
+        if not change.any():
+            return
+        d = self.design
+        du = ua - self.u_prev
+        ueff = self._effective_inputs(ua, self.pred_fa)
+        dX = (ueff - self.pred_ueff).reshape(B, -1) @ self._Bu.T
+        if change.all():
+            self.xhat = self.xhat + du @ d.model.B_d.T
+            self.X = self.X + dX
+            self.pred_ueff = ueff
+        else:
+            c = change[:, None]
+            self.xhat = np.where(c, self.xhat + du @ d.model.B_d.T, self.xhat)
+            self.X = np.where(c, self.X + dX, self.X)
+            self.pred_ueff = np.where(c[:, :, None], ueff, self.pred_ueff)
 
     # -- 1-3: observer residual, whitening, SPRT
     def _residual_test(self, y, valid):
@@ -219,10 +280,19 @@ class Core:
             self.wh_s = np.where(run[:, None], s_next, self.wh_s)
             self.wh_P = np.where(run[:, None], P_next, self.wh_P)
             self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta, run)
-        return run, innov, r, eta, alarm, llr
+        # the evidence window of every SPRT test (channel, shift, side): the sum and count of
+        # the residual increments since the test last restarted, this sample included
+        rho = isolation.increment(d.isolation, r, self.r_prev)
+        runc = run[:, None, None, None]
+        ev_S = self.ev_S + np.where(runc[..., None], rho[:, None, None, None, :], 0.0)
+        ev_n = self.ev_n + runc
+        restarted = self.sprt_state == 0.0
+        self.ev_S = np.where(restarted[..., None], 0.0, ev_S)
+        self.ev_n = np.where(restarted, 0, ev_n)
+        return run, innov, r, eta, alarm, llr, ev_S, ev_n
 
     # -- 4: declare, isolate, classify, clear (only where something is happening)
-    def _decide(self, run, r, alarm, alarm_any, events) -> np.ndarray:
+    def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:
         d = self.design
         B = self.batch
         f_inst, chi2 = isolation.estimate(d.isolation, r, self.r_prev)
@@ -238,16 +308,27 @@ class Core:
             self.blk_u[detect] = 0.0
             self.clear_count[detect] = 0
             self.unrecoverable[detect] = False
+            # name the more likely surface now, on the windows of the tests of the channels
+            # that fired (isolation.declare); the GLR below confirms or changes it later
+            rows = np.nonzero(detect)[0]
+            cand_n = np.where(alarm[rows][:, :, None, None], ev_n[rows], 0)
+            best, _ = isolation.declare(d.isolation, ev_S[rows].reshape(rows.size, -1, d.p),
+                                        cand_n.reshape(rows.size, -1))
+            self.actuator[rows] = best
+            self.iso[rows] = -1
             events[detect] |= EVENT_DETECTED
         infault = run & self.fault
         self.clear_count = np.where(infault & alarm_any, 0,
                                     np.where(infault, self.clear_count + 1, self.clear_count))
-        self.chi2_sum[infault] += chi2[infault]
+        # the GLR that confirms the declared surface starts with the sample after the declaring
+        # one (that sample's evidence is the declaration's own, on its whole window)
+        conf = infault & ~detect
+        self.chi2_sum[conf] += chi2[conf]
         # the classification window holds block means of `window_block` samples (at most ~100
         # slots whatever the rate): the fault estimate and the command applied with it
         acc = infault & (self.win_count < d.window)
         self.blk_f[acc] += f_inst[acc]
-        self.blk_u[acc] += self.u_prev[acc]
+        self.blk_u[acc] += self.u_flown[acc]
         self.blk_n[acc] += 1
         fill = acc & (self.blk_n >= d.window_block)
         if fill.any():
@@ -260,23 +341,27 @@ class Core:
             self.blk_f[rows] = 0.0
             self.blk_u[rows] = 0.0
             self.blk_n[rows] = 0
-        # isolate: GLR between the single-surface hypotheses
+        # isolate: GLR between the single-surface hypotheses since the declaration; ``iso`` is
+        # its decisive answer (-1 while within the ambiguity margin), ``actuator`` the surface
+        # named: the decisive answer, else the last one (at first the declaration's)
         diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
         gap = 2 * d.isolation.ambiguity_nats
         iso = np.where(diff > gap, 0, np.where(-diff > gap, 1, -1))
-        prev_actuator = self.actuator
-        self.actuator = np.where(self.fault, iso, -1)
+        prev_iso = self.iso
+        self.iso = np.where(self.fault, iso, -1)
+        self.actuator = np.where(self.fault, np.where(self.iso >= 0, self.iso, self.actuator),
+                                 -1)
         # classify on the isolated surface's window, where it changed (a new sample, or a new
         # isolation); a full window keeps its verdict
-        redo = self.fault & (self.actuator >= 0) & (fill | (self.actuator != prev_actuator))
+        redo = self.fault & (self.iso >= 0) & (fill | (self.iso != prev_iso))
         if redo.any():
             ri = np.nonzero(redo)[0]
-            j = self.actuator[ri]
+            j = self.iso[ri]
             self.kind[ri] = isolation.classify(d.isolation, self.win_f[ri, :, j],
                                                self.win_u[ri, :, j], self.win_count[ri],
                                                d.T_s * d.window_block,
                                                d.isolation.var[j] / d.window_block)
-        self.kind[~self.fault | (self.actuator < 0)] = UNKNOWN
+        self.kind[~self.fault | (self.iso < 0)] = UNKNOWN
         # A quiet residual clears a fault only where quiet means healthy: a surface finally
         # classified stuck, floating or weakened is invisible whenever its command matches what
         # it does, so those stay latched until reset.
@@ -286,6 +371,7 @@ class Core:
         if cleared.any():
             self.fault[cleared] = False
             self.actuator[cleared] = -1
+            self.iso[cleared] = -1
             self.kind[cleared] = UNKNOWN
             self.seeded[cleared] = False     # restart the residual generator clean: the
             events[cleared] |= EVENT_CLEARED  # whitening filter still carries the episode
@@ -335,7 +421,7 @@ class Core:
         allowed = np.zeros((self.batch, self._nm), bool)
         allowed[:, 0] = ~self.fault
         fa = self.fault[:, None]
-        act_rows = self.actuator[:, None]
+        act_rows = self.iso[:, None]        # ambiguous (-1): both surfaces' models compete
         allowed |= fa & (self._act[None, :] >= 0) & (
             (act_rows < 0) | (self._act[None, :] == act_rows))
         # Giving up a surface needs positive evidence: stuck models compete only once the
@@ -387,20 +473,26 @@ class Core:
     def _predict(self, y, valid, u, innov, Xpost) -> None:
         d = self.design
         B = self.batch
-        lim = d.model.limit_rad
-        # Each additive-fault model feeds its plant the deflection it believes the surface
-        # made, clip(u + f_hat) (the mechanical limit acts after the fault), as u_eff + f_hat.
-        U_eff = np.repeat(u[:, None, :], self._nm, axis=1)                # (B, nm, 2)
-        if self._add_models.size:
-            fa = Xpost[:, self._add_fidx]                                    # (B, n_add)
-            ja = self._add_act
-            ua = u[:, ja]
-            U_eff[:, self._add_models, ja] = np.clip(ua + fa, -lim[ja], lim[ja]) - fa
+        fa = Xpost[:, self._add_fidx]                                        # (B, n_add)
+        U_eff = self._effective_inputs(u, fa)
         self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
+        self.pred_fa, self.pred_ueff = fa, U_eff      # kept to correct by the applied input
         x_next = self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample
         self.u_prev = u
+
+    def _effective_inputs(self, u: np.ndarray, fa: np.ndarray) -> np.ndarray:
+        """(B, nm, 2) the input each bank model feeds its plant for command ``u`` (B, 2): each
+        additive-fault model the deflection it believes the surface made, clip(u + f_hat) (the
+        mechanical limit acts after the fault), as u_eff + f_hat; ``fa`` (B, n_add) its f_hat."""
+        U_eff = np.repeat(u[:, None, :], self._nm, axis=1)
+        if self._add_models.size:
+            lim = self.design.model.limit_rad
+            ja = self._add_act
+            ua = u[:, ja]
+            U_eff[:, self._add_models, ja] = np.clip(ua + fa, -lim[ja], lim[ja]) - fa
+        return U_eff
 
     def y_minus_C(self, y: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """Output error y - C xhat of the FDI observer."""

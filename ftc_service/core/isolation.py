@@ -13,6 +13,22 @@ is a direct, one-sample measurement of the equivalent additive surface fault f =
   samples since detection it isolates the surface (``isolate``);
 * the fit gives ``f_j`` with variance ``1 / (g_j' Sigma^-1 g_j)``.
 
+Isolation at declaration (``declare``). The detection is made on the evidence the SPRT tests
+gathered since their last restart, so the surface named with the declaration is judged on the
+same samples: over a window of n increments the sum S = sum_k rho_k has mean g_j F, with
+F = sum_k f_k whatever the fault's shape (a step, a ramp, a pulse of one sign), and covariance
+
+    Omega_n = n Sigma + (n - 1) (D R W' + W R D')       (n_k = W v_k + D v_(k-1) is MA(1))
+
+so the GLR of "surface j, any F" is ``lambda_j = (g_j' Omega_n^-1 S)^2 / (g_j' Omega_n^-1 g_j)``
+(twice the log-likelihood gain over "no fault"). The declaration names the hypothesis of the
+largest lambda over the candidate windows (the windows of the SPRT tests of the channels that
+fired) and the hypotheses: a joint maximum-likelihood choice of onset window and surface, always
+a definite answer. Hypotheses are the columns of ``G``; today both are surfaces (aileron,
+rudder), so a surface fault is always named. A later non-surface hypothesis (a sensor fault, a
+column of its own signature) would be the only way to name no surface: ambiguity between surfaces
+never does. After the declaration the running GLR above refines the choice (``isolate``).
+
 The kind follows from the shape of f_j against the applied command u_j over a window after the
 detection (``classify``), each a linear least-squares fit, compared by BIC:
 
@@ -35,7 +51,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "estimate", "classify"]
+__all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
+           "declare", "classify"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -56,6 +73,8 @@ class IsolationParams:
     SiG: np.ndarray          # (p, 2) Sigma^-1 G
     min_samples: int
     ambiguity_nats: float
+    Sigma: np.ndarray        # (p, p) Cov(n_k) of one increment
+    lag: np.ndarray          # (p, p) D R W' + W R D': Cov(n_k, n_k+1) + its transpose
 
 
 def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> IsolationParams:
@@ -65,14 +84,21 @@ def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> 
     Sigma = W @ R @ W.T + D @ R @ D.T
     Si = np.linalg.inv(Sigma)
     info = np.einsum("pj,pq,qj->j", G, Si, G)          # g_j' Sigma^-1 g_j
+    cross = D @ R @ W.T
     return IsolationParams(Z=Z, G=G, Sigma_inv=Si, var=1.0 / info, SiG=Si @ G,
-                           min_samples=min_samples, ambiguity_nats=ambiguity_nats)
+                           min_samples=min_samples, ambiguity_nats=ambiguity_nats,
+                           Sigma=Sigma, lag=cross + cross.T)
+
+
+def increment(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray) -> np.ndarray:
+    """Residual increments rho = r - Z r_prev (batch, p): G f of the period before, plus noise."""
+    return r - params.Z * r_prev
 
 
 def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray]:
     """Per-surface fault estimates f (batch, 2) rad and misfits chi2 (batch, 2) of one sample."""
-    rho = r - params.Z * r_prev
+    rho = increment(params, r, r_prev)
     # weighted LS per surface: f_j = g_j' S^-1 rho / (g_j' S^-1 g_j); misfit
     # |rho - g_j f_j|^2_S^-1 = rho' S^-1 rho - f_j^2 (g_j' S^-1 g_j)
     gs = rho @ params.SiG                                        # (B, 2)
@@ -80,6 +106,38 @@ def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
     rr = np.einsum("bp,pq,bq->b", rho, params.Sigma_inv, rho)
     chi2 = rr[:, None] - gs * f
     return f, chi2
+
+
+def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray]:
+    """The hypothesis to name with a declaration, from candidate evidence windows.
+
+    Parameters
+    ----------
+    S : (batch, c, p) sums of the increments ``rho`` over each of c candidate windows.
+    n : (batch, c) number of increments in each window; 0 = no candidate (ignored).
+
+    Returns
+    -------
+    best : (batch,) index of the column of ``G`` (0 aileron, 1 rudder) with the largest GLR
+        ``lambda_j = (g_j' Omega_n^-1 S)^2 / (g_j' Omega_n^-1 g_j)`` over all windows (module
+        docstring); 0 for a row with no candidate at all (never happens after an alarm).
+    glr : (batch, hypotheses) the largest lambda_j of each hypothesis over the windows.
+    """
+    S = np.asarray(S, float)
+    n = np.asarray(n)
+    Bn, c, p = S.shape
+    h = params.G.shape[1]
+    nn = np.maximum(n, 1).astype(float)[..., None, None]
+    Omega = nn * params.Sigma + (nn - 1.0) * params.lag                  # (batch, c, p, p)
+    rhs = np.concatenate([S[..., None], np.broadcast_to(params.G, (Bn, c, p, h))], axis=-1)
+    sol = np.linalg.solve(Omega, rhs)                                    # Omega^-1 [S, G]
+    num = np.einsum("pj,bcp->bcj", params.G, sol[..., 0])                # g_j' Omega^-1 S
+    den = np.einsum("pj,bcpj->bcj", params.G, sol[..., 1:])              # g_j' Omega^-1 g_j
+    lam = np.where((n > 0)[..., None], num * num / den, -np.inf)        # (batch, c, h)
+    glr = lam.max(axis=1)
+    best = np.where(np.isfinite(glr).any(axis=1), np.argmax(glr, axis=1), 0)
+    return best, glr
 
 
 def classify(params: IsolationParams, f: np.ndarray, u: np.ndarray, count: np.ndarray,

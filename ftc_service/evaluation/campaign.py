@@ -27,7 +27,9 @@ Definitions:
   detected runs of a group.
 * isolation / classification accuracy: fraction of the detected runs whose isolated actuator /
   kind (as the core reports them at the end of the first detection's classification window)
-  is the injected one.
+  is the injected one. Isolation *at declaration*: the same fraction for the surface named by
+  the first detection itself (what the ``fault_detected`` alert carries); a declaration that
+  names no surface counts as wrong (``declared_without_surface`` counts them: 0 expected).
 * false alarms per hour: alarm events in the evaluation no-fault batch / its simulated hours;
   pre-onset alarms: alarm events at t <= onset in the fault batches.
 * ISE: sum of phi^2 T (resp. beta^2 T, true state) over [onset, onset + window_s).
@@ -60,11 +62,15 @@ Definitions:
   ``bound_one_sample_s``, ``bound_full_info_s`` {``median``, ``max``} (null if never reached),
   ``detectors`` {name: {``detected``, ``missed``, ``detected_frac``, ``delay_s`` {``median``,
   ``p95``, ``max``} (nulls if none), ``pre_onset_alarms``}}, ``isolation_correct_frac``,
-  ``classification_correct_frac`` (over detected runs; null if none), ``kind_mode``,
+  ``isolation_at_declaration_correct_frac``, ``classification_correct_frac`` (over detected
+  runs; null if none), ``declared_without_surface`` (detected runs), ``kind_mode``,
   ``unrecoverable_frac``, ``nominal_max_abs_phi_deg`` {``median``, ``max``} (largest |phi| of
   each nominal-LQG run, what the PX4 check sees), ``ise_phi`` / ``ise_beta`` {``ftc_median``, ``nominal_median``,
   ``ftc_better_frac``}, ``delay_s_median_by_onset`` {onset: median of ftc}}
 * ``pre_onset``: per rate {``hours``, ``alarms`` {detector: count}}
+* ``isolation``: per rate {``rate_hz``, ``detected`` (fault runs detected within the window),
+  ``at_declaration_correct_frac``, ``final_correct_frac``, ``declared_without_surface``}, all
+  fault runs of the rate pooled
 * ``roc``: [{``rate_hz``, ``detector``, ``levels`` (threshold values, ``operating`` index 0 is
   the operating point), ``level_unit``, ``fa_per_hour``, ``delay_s_median`` (over all fault
   rows of that rate, a miss counting as infinite; null when more than half are missed),
@@ -341,7 +347,8 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
                sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
     if ftc:
         out.update(first_det=tr.first_detection_s, pre_fa=tr.false_alarms,
-                   act=tr.actuator_at_detection, kind=tr.kind_final, unrec=tr.unrecoverable)
+                   act=tr.actuator_at_detection, act_decl=tr.actuator_at_declaration,
+                   kind=tr.kind_final, unrec=tr.unrecoverable)
     else:
         out.update(bound=bound.bound_s)
     return out
@@ -420,14 +427,18 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
         ai = config.ACTUATORS.index(a)
         if found.any():
             iso = fa["act"][sel][found]
+            decl = fa["act_decl"][sel][found]
             kinds = [KINDS[x] if x >= 0 else "unknown" for x in fa["kind"][sel][found]]
             g["isolation_correct_frac"] = float(np.mean(iso == ai))
+            g["isolation_at_declaration_correct_frac"] = float(np.mean(decl == ai))
             g["classification_correct_frac"] = float(np.mean([x == k for x in kinds]))
             u, c = np.unique(kinds, return_counts=True)
             g["kind_mode"] = str(u[np.argmax(c)])
         else:
             g["isolation_correct_frac"] = g["classification_correct_frac"] = None
+            g["isolation_at_declaration_correct_frac"] = None
             g["kind_mode"] = None
+        g["declared_without_surface"] = int(np.sum(fa["act_decl"][sel][found] < 0))
         g["unrecoverable_frac"] = float(fa["unrec"][sel].mean())
         phimax = nom["sweeps"]["px4_attitude"]["stat_max"][sel]
         g["nominal_max_abs_phi_deg"] = {"median": float(np.median(phimax)),
@@ -456,6 +467,14 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
            "thresholds": thresholds, "alarms": alarms,
            "alarms_per_hour": {k: v / nf["hours"] for k, v in alarms.items()},
            "calibration_ftc_detections": cal["ftc_detections"]}
+    found = np.isfinite(det_delay["ftc"])
+    truth = fr.actuator[found]
+    iso_d = {"rate_hz": rate, "detected": int(found.sum()),
+             "at_declaration_correct_frac": _fnone(np.mean(fa["act_decl"][found] == truth))
+             if found.any() else None,
+             "final_correct_frac": _fnone(np.mean(fa["act"][found] == truth))
+             if found.any() else None,
+             "declared_without_surface": int(np.sum(fa["act_decl"][found] < 0))}
     pre_hours = float(onset.sum() / 3600)
     pre_d = {"rate_hz": rate, "hours": pre_hours,
              "alarms": {name: int(v.sum()) for name, v in pre.items()}}
@@ -479,7 +498,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
     runs = {"kind": np.array([k for (k, a, m, o) in cl])[cell_idx],
             "actuator": np.array([a for (k, a, m, o) in cl])[cell_idx],
             "delay": det_delay, "bound": np.where(nom["bound"] <= W, nom["bound"], np.nan)}
-    return groups, nfd, roc, pre_d, checks, runs
+    return groups, nfd, roc, pre_d, checks, runs, iso_d
 
 
 # ------------------------------------------------------------------------------- campaign
@@ -523,16 +542,17 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
         for ri, r in enumerate(grid.rates_hz):
             for p in ("calibration", "nofault", "ftc", "nominal"):
                 raw[r][p] = _run_phase(tasks([p], r, ri)[0])
-    groups, nofault, roc, pre, checks, runs = [], [], [], [], {}, {}
+    groups, nofault, roc, pre, checks, runs, isol = [], [], [], [], {}, {}, []
     for r in grid.rates_hz:
         for p in ("calibration", "nofault", "ftc", "nominal"):
             walls[f"{r:g}"][p] = raw[r][p]["wall"]
-        g, nfd, rc, pr, ck, runs[r] = _summarise_rate(
+        g, nfd, rc, pr, ck, runs[r], iso_r = _summarise_rate(
             r, grid, raw[r]["calibration"], raw[r]["nofault"], raw[r]["ftc"], raw[r]["nominal"])
         groups += g
         nofault.append(nfd)
         roc += rc
         pre.append(pr)
+        isol.append(iso_r)
         checks[f"{r:g}"] = ck
     fr, cl, _ = _fault_rows(grid)
     result = {
@@ -551,7 +571,7 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
                      "calibration_hours_total": float(sum(x["calibration_hours"]
                                                           for x in nofault)),
                      "per_rate": nofault},
-        "groups": groups, "pre_onset": pre, "roc": roc, "checks": checks,
+        "groups": groups, "pre_onset": pre, "isolation": isol, "roc": roc, "checks": checks,
         "wall_s": {"total": time.perf_counter() - t_start, "per_rate": walls},
     }
     if report:
@@ -587,15 +607,17 @@ def print_table(res: dict, out=None) -> None:
       f"{[f'{r:g}' for r in gr['rates_hz']]} Hz; no-fault {res['no_fault']['hours_total']:.2f} h "
       f"(+ {res['no_fault']['calibration_hours_total']:.2f} h calibration)")
     p(f"Delays in ms (alert - onset; missed = nothing within {gr['window_s']:g} s). Bounds: one "
-      "sample T, and the full-information bound (median). iso / cls: isolation / kind right, "
-      "of the detected runs. preFA: alarms before onset. ISE (median) over the same window, "
+      "sample T, and the full-information bound (median). decl / iso / cls: surface named by "
+      "the declaration / surface and kind at the end of the classification window right, of "
+      "the detected runs. preFA: alarms before onset. ISE (median) over the same window, "
       "rad^2 s.")
     for rate in gr["rates_hz"]:
         gs = [g for g in res["groups"] if g["rate_hz"] == rate]
         p("")
         p(f"== {rate:g} Hz (T = {1e3 / rate:g} ms) == main detector (the service) and regulation")
         hdr = (f"{'kind':<12} {'act':<7} {'mag':>5} | {'det':>7} {'med':>6} {'p95':>6} "
-               f"{'max':>6} | {'T':>4} {'full':>5} | {'iso':>4} {'cls':>4} {'kind mode':<12} "
+               f"{'max':>6} | {'T':>4} {'full':>5} | {'decl':>4} {'iso':>4} {'cls':>4} "
+               f"{'kind mode':<12} "
                f"{'preFA':>5} | {'ISE phi FTC':>11} {'nominal':>8} | {'ISE beta FTC':>12} "
                f"{'nominal':>8}")
         p(hdr)
@@ -604,11 +626,13 @@ def print_table(res: dict, out=None) -> None:
             d = g["detectors"]["ftc"]
             bf = g["bound_full_info_s"]["median"]
             iso = g["isolation_correct_frac"]
+            dec = g["isolation_at_declaration_correct_frac"]
             cls = g["classification_correct_frac"]
             p(f"{g['kind']:<12} {g['actuator']:<7} {_mag(g):>5} | "
               f"{d['detected']:>3}/{g['runs']:<3} {_ms(d['delay_s']['median']):>6} "
               f"{_ms(d['delay_s']['p95']):>6} {_ms(d['delay_s']['max']):>6} | "
               f"{_ms(g['bound_one_sample_s']):>4} {_ms(bf):>5} | "
+              f"{'-' if dec is None else f'{100 * dec:.0f}%':>4} "
               f"{'-' if iso is None else f'{100 * iso:.0f}%':>4} "
               f"{'-' if cls is None else f'{100 * cls:.0f}%':>4} {str(g['kind_mode']):<12} "
               f"{d['pre_onset_alarms']:>5} | {_e(g['ise_phi']['ftc_median']):>11} "
@@ -633,6 +657,15 @@ def print_table(res: dict, out=None) -> None:
         nf = [x for x in res["no_fault"]["per_rate"] if x["rate_hz"] == rate][0]
         p(f"   thesis_sprt raises {nf['alarms_per_hour']['thesis_sprt']:.3g} alarms/h with no "
           "fault at all: its 'delay' is mostly the wait for its next false alarm.")
+    p("")
+    p("Isolation, all fault runs of a rate pooled (detected runs): the surface named by the "
+      "declaration (the fault_detected alert) and at the end of the classification window")
+    for iso in res.get("isolation", []):
+        dec, fin = iso["at_declaration_correct_frac"], iso["final_correct_frac"]
+        p(f"{iso['rate_hz']:>6g} Hz: {iso['detected']} detected, right at declaration "
+          f"{'-' if dec is None else f'{100 * dec:.1f} %'}, final "
+          f"{'-' if fin is None else f'{100 * fin:.1f} %'}, declared without a surface "
+          f"{iso['declared_without_surface']}")
     p("")
     p("False alarms (evaluation no-fault batches, fresh noise; thresholds in brackets) and "
       "pre-onset alarms in the fault runs")

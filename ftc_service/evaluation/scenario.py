@@ -57,6 +57,7 @@ class Trace:
     false_alarms: np.ndarray             # (B,) detections before onset
     detections: np.ndarray               # (B,) all detections
     actuator_at_detection: np.ndarray    # (B,) isolation at the end of the detection window
+    actuator_at_declaration: np.ndarray  # (B,) surface named by the first detection (-2 none)
     kind_final: np.ndarray               # (B,) kind at the end of the first window
     ise_phi: np.ndarray                  # (B,) integral of phi^2 after onset, rad^2 s
     ise_beta: np.ndarray                 # (B,) integral of beta^2 after onset
@@ -113,6 +114,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     ndet = np.zeros(B, int)
     kind_final = np.full(B, -1)
     act_final = np.full(B, -2)
+    act_decl = np.full(B, -2)
     ise_phi = np.zeros(B)
     ise_beta = np.zeros(B)
     sat = np.zeros((B, 2))
@@ -147,6 +149,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             post = det & (t > faults.onset_s)
             newfirst = post & np.isnan(first_det)
             first_det[newfirst] = t
+            act_decl[newfirst] = res.actuator[newfirst]
             window_end[newfirst] = k + design.window * design.window_block
             for i in np.nonzero(post)[0]:
                 det_times[i].append(t)
@@ -176,7 +179,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         if progress is not None and k % max(1, steps // 20) == 0:
             progress(k / steps)
     return Trace(t=tt, first_detection_s=first_det, false_alarms=fa, detections=ndet,
-                 actuator_at_detection=act_final, kind_final=kind_final, ise_phi=ise_phi,
+                 actuator_at_detection=act_final, actuator_at_declaration=act_decl,
+                 kind_final=kind_final, ise_phi=ise_phi,
                  ise_beta=ise_beta, saturated_frac=sat / max(steps, 1), unrecoverable=unrec,
                  pulse_flags=det_times,
                  rec={k: np.array(v) for k, v in rec.items()} if record else {},
