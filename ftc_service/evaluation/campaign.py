@@ -5,7 +5,8 @@ Grid (``FULL``; ``--quick`` = ``QUICK``): fault kind (abrupt, incipient, intermi
 float, loss) x actuator (aileron, rudder) x magnitude (abrupt step rad, incipient rate rad/s,
 intermittent amplitude rad with period 1 s and width 0.08 s, loss factor; none for stuck and
 float) x onset time x telemetry rate (a ``design(cfg, rate)`` per rate) x seeds, plus long
-no-fault batches. Per rate four ``run_batch`` calls, each one batch with a row per run:
+no-fault batches. Per rate four batches (phases), a row per run, each cut into chunks of
+``Grid.chunk_rows`` rows, one ``run_batch`` call per chunk:
 
 1. calibration no-fault batch (FTC on): the largest fixed-threshold and CUSUM statistics, which
    become those detectors' thresholds (zero alarms on it: the main detector's false-alarm rate);
@@ -18,6 +19,14 @@ no-fault batches. Per rate four ``run_batch`` calls, each one batch with a row p
    the nominal LQG), every detector's ROC delays (thresholds swept online; the service's SPRT
    through a replica) and the full-information bound. Before the first detection runs 3 and 4
    are identical sample for sample, so the service's delay is the same in both.
+
+Chunks and seeds: a chunk's noise seed comes from the campaign seed, the rate, the phase and
+the chunk's index only (:func:`chunk_seed`; the fault chunks of 3 and 4 share theirs), and the
+chunks of a phase are put back together in row order, so the result depends on ``--seed`` and
+the grid (``chunk_rows`` included), not on where the chunks ran (this process, ``--jobs N``
+processes, or a Dask cluster, ``--scheduler ADDR``: :mod:`.executor`) or in what order they
+finished. The calibration and FTC chunks of every rate run first, then the no-fault and
+nominal chunks that need the calibrated thresholds.
 
 Definitions:
 
@@ -48,10 +57,12 @@ Definitions:
 
 ``--json`` keys (all times s, rates Hz):
 
-* ``quick`` bool, ``seed``, ``config``, ``jobs``, ``grid``: {``kinds``, ``actuators``,
+* ``quick`` bool, ``seed``, ``config``, ``jobs``, ``executor``: {``kind`` (in-process,
+  processes, dask), ``scheduler`` (address or null), ``workers`` (at the start), ``chunks``},
+  ``grid``: {``kinds``, ``actuators``,
   ``magnitudes`` {kind: [levels] or [null]}, ``magnitude_unit`` {kind: unit}, ``onsets_s``,
   ``runs_per_cell`` (seeds per kind x actuator x magnitude x onset), ``duration_s``,
-  ``window_s``, ``rates_hz``, ``fault_rows_per_rate``}
+  ``window_s``, ``rates_hz``, ``chunk_rows``, ``fault_rows_per_rate``}
 * ``detectors``: {name: description}; names ``ftc`` (the service), ``thesis_sprt``,
   ``fixed_threshold``, ``cusum``, ``px4_attitude``; ``nominal_lqg`` is the ftc=False flight.
 * ``no_fault``: {``hours_total``, ``calibration_hours_total``, ``per_rate``: [{``rate_hz``,
@@ -78,7 +89,8 @@ Definitions:
 * ``checks``: {rate: {``ftc_replica_matches_core``: fraction of fault rows where the ROC replica
   of the main SPRT at the operating threshold (nominal flight) first fires at the core's first
   detection (FTC flight); 1.0 expected}}
-* ``wall_s``: {``total``, per-rate phase times}, ``report``: PNG paths (with ``--report``)
+* ``wall_s``: {``total``, ``per_rate`` phase times: the sum of the phase's chunk times, where
+  they ran}, ``report``: PNG paths (with ``--report``)
 """
 from __future__ import annotations
 
@@ -86,7 +98,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -95,10 +106,12 @@ import config
 from . import baselines as bl
 from ..core.design import Design, design
 from ..core.isolation import KINDS
+from . import executor
+from .executor import ExecutorError, Progress, open_executor
 from .scenario import FaultRows, fault_rows, run_batch, vehicle
 
-__all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "campaign", "print_table",
-           "write_report", "add_arguments", "run_cli"]
+__all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "Chunk", "chunks", "chunk_seed",
+           "campaign", "print_table", "write_report", "add_arguments", "run_cli"]
 
 DETECTORS = {
     "ftc": "the service: whitened residuals, two-sided Wald SPRT (alpha=1e-9, beta=1e-3, M=8)",
@@ -137,6 +150,7 @@ class Grid:
     window_s: float              # detection horizon and ISE window after onset
     rates_hz: tuple
     nofault: dict                # rate -> (rows, row duration s); calibration batch the same
+    chunk_rows: int = 200        # rows per chunk (the unit of work a worker runs; seeded alone)
 
     @property
     def duration_s(self) -> float:
@@ -246,37 +260,25 @@ def _sweep_arrays(det) -> dict:
                 count_pre=sw.count_pre, stat_max=sw.stat_max)
 
 
-def _progress(label: str, quiet):
-    state = {"last": -1.0}
-
-    def cb(frac: float) -> None:
-        if quiet:            # True: nothing; "lines": only the done lines (parallel workers)
-            return
-        if frac - state["last"] >= 0.049 or frac == 0:
-            state["last"] = frac
-            print(f"\r  {label}: {100 * frac:5.1f} %", end="", file=sys.stderr, flush=True)
-    return cb
-
-
-def _done(label: str, wall: float, quiet) -> None:
-    if quiet is not True:
-        print(f"\r  {label}: done in {wall:.1f} s", file=sys.stderr, flush=True)
-
-
-def _phase_calibration(cfg, rate, grid: Grid, seed, quiet):
+def _phase_calibration(cfg, rate, grid: Grid, seed, rows):
     d = design(cfg, rate)
-    rows, dur = grid.nofault[rate]
-    fixed = bl.FixedThreshold(bl.residual_sigma(d), rows, [np.inf])
-    cus = bl.Cusum(d.p, rows, [np.inf])
-    label = f"[{rate:g} Hz] calibration no-fault {rows * dur / 3600:.2f} h ({rows} rows)"
+    n = rows[1] - rows[0]
+    dur = grid.nofault[rate][1]
+    fixed = bl.FixedThreshold(bl.residual_sigma(d), n, [np.inf])
+    cus = bl.Cusum(d.p, n, [np.inf])
     t0 = time.perf_counter()
-    tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
-                   progress=_progress(label, quiet), monitors=[fixed, cus])
-    wall = time.perf_counter() - t0
-    _done(label, wall, quiet)
-    return dict(fixed=bl.calibrated_threshold(fixed.sweep.stat_max),
-                cusum=bl.calibrated_threshold(cus.sweep.stat_max),
-                ftc_detections=int(tr.detections.sum()), hours=rows * dur / 3600, wall=wall)
+    tr = run_batch(d, fault_rows([None] * n), dur, seed=seed, monitors=[fixed, cus])
+    return dict(fixed_stat_max=fixed.sweep.stat_max, cusum_stat_max=cus.sweep.stat_max,
+                ftc_detections=int(tr.detections.sum()), wall=time.perf_counter() - t0)
+
+
+def _calibration(rate, grid: Grid, merged: dict) -> dict:
+    """The calibrated thresholds from the merged calibration chunks of one rate."""
+    rows, dur = grid.nofault[rate]
+    return dict(fixed=bl.calibrated_threshold(merged["fixed_stat_max"]),
+                cusum=bl.calibrated_threshold(merged["cusum_stat_max"]),
+                ftc_detections=merged["ftc_detections"], hours=rows * dur / 3600,
+                wall=merged["wall"])
 
 
 def _detectors(d: Design, B: int, onset, calib: dict, which) -> dict:
@@ -297,22 +299,20 @@ def _detectors(d: Design, B: int, onset, calib: dict, which) -> dict:
     return out
 
 
-def _phase_nofault(cfg, rate, grid: Grid, seed, calib, quiet):
+def _phase_nofault(cfg, rate, grid: Grid, seed, calib, rows):
     d = design(cfg, rate)
-    rows, dur = grid.nofault[rate]
-    dets = _detectors(d, rows, None, calib, DETECTORS)
-    label = f"[{rate:g} Hz] evaluation no-fault {rows * dur / 3600:.2f} h ({rows} rows)"
+    n = rows[1] - rows[0]
+    dur = grid.nofault[rate][1]
+    dets = _detectors(d, n, None, calib, DETECTORS)
     t0 = time.perf_counter()
-    tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
-                   progress=_progress(label, quiet), monitors=list(dets.values()))
-    wall = time.perf_counter() - t0
-    _done(label, wall, quiet)
-    return dict(hours=rows * dur / 3600, rows=rows, row_duration_s=dur,
-                ftc_core_detections=int(tr.detections.sum()),
-                sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
+    tr = run_batch(d, fault_rows([None] * n), dur, seed=seed, monitors=list(dets.values()))
+    return dict(ftc_core_detections=int(tr.detections.sum()),
+                sweeps={k: _sweep_arrays(v) for k, v in dets.items()},
+                wall=time.perf_counter() - t0)
 
 
 def _fault_rows(grid: Grid) -> tuple[FaultRows, list[tuple], np.ndarray]:
+    """The fault rows of one rate (every cell x ``grid.runs``), their cells and row -> cell."""
     cl = cells(grid)
     specs, cell_idx = [], []
     for ci, (k, a, m, o) in enumerate(cl):
@@ -321,9 +321,15 @@ def _fault_rows(grid: Grid) -> tuple[FaultRows, list[tuple], np.ndarray]:
     return fault_rows(specs), cl, np.array(cell_idx)
 
 
-def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
+def _rows_of(fr: FaultRows, rows) -> FaultRows:
+    """Rows [start, stop) of ``fr``."""
+    sl = slice(*rows)
+    return FaultRows(**{k: v[sl] for k, v in vars(fr).items()})
+
+
+def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows):
     d = design(cfg, rate)
-    fr, _, _ = _fault_rows(grid)
+    fr = _rows_of(_fault_rows(grid)[0], rows)
     B = fr.actuator.shape[0]
     ise = IseWindow(d, fr.onset_s, grid.window_s)
     mons = [ise]
@@ -336,13 +342,9 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
         bound = InfoBound(d, fr)
         mons.append(bound)
     mons += list(dets.values())
-    label = (f"[{rate:g} Hz] fault batch, {'FTC' if ftc else 'nominal LQG'} ({B} rows x "
-             f"{grid.duration_s:g} s)")
     t0 = time.perf_counter()
-    tr = run_batch(d, fr, grid.duration_s, seed=seed, ftc=ftc, progress=_progress(label, quiet),
-                   monitors=mons)
+    tr = run_batch(d, fr, grid.duration_s, seed=seed, ftc=ftc, monitors=mons)
     wall = time.perf_counter() - t0
-    _done(label, wall, quiet)
     out = dict(ise_phi=ise.phi, ise_beta=ise.beta,
                sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
     if ftc:
@@ -354,18 +356,97 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, quiet):
     return out
 
 
-def _run_phase(args):
-    phase, cfg, rate, grid, seed, calib, quiet = args
-    if phase == "calibration":
-        return _phase_calibration(cfg, rate, grid, seed, quiet)
-    if phase == "nofault":
-        return _phase_nofault(cfg, rate, grid, seed, calib, quiet)
-    return _phase_faults(cfg, rate, grid, seed, calib, phase == "ftc", quiet)
+# ------------------------------------------------------------------------------- chunks
+PHASES = ("calibration", "nofault", "ftc", "nominal")
+# noise stream of each phase: the FTC and nominal-LQG fault flights share theirs (same noise)
+_STREAM = {"calibration": 1, "nofault": 2, "ftc": 3, "nominal": 3}
+# rough cost of a row-sample of each phase (its monitors), to start the longest chunks first
+_COST = {"calibration": 1.0, "nofault": 1.5, "ftc": 1.5, "nominal": 5.0}
 
 
-def _seeds(seed: int, ri: int) -> dict:
-    base = 1000 * seed + 10 * ri
-    return {"calibration": base + 1, "nofault": base + 2, "ftc": base + 3, "nominal": base + 3}
+@dataclass(frozen=True)
+class Chunk:
+    """Rows [start, stop) of one phase's batch at one rate; ``index`` counts from 0 in it."""
+    phase: str
+    rate_hz: float
+    index: int
+    start: int
+    stop: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.rate_hz:g} Hz {self.phase} rows {self.start}-{self.stop - 1}"
+
+
+def chunk_seed(seed: int, rate_hz: float, phase: str, index: int) -> int:
+    """Noise seed of one chunk, from the campaign seed, the rate (in mHz), the phase's noise
+    stream and the chunk's index only (``numpy.random.SeedSequence``): a chunk's result does
+    not depend on where or when it ran, nor on which other rates the campaign has."""
+    ss = np.random.SeedSequence([seed, round(rate_hz * 1000), _STREAM[phase], index])
+    return int(ss.generate_state(1, np.uint64)[0])
+
+
+def chunks(grid: Grid, phases=PHASES) -> list[Chunk]:
+    """The chunks of ``phases`` at every rate of ``grid``, in (rate, phase, row) order."""
+    out = []
+    n_fault = len(cells(grid)) * grid.runs
+    for r in grid.rates_hz:
+        for ph in phases:
+            n = grid.nofault[r][0] if ph in ("calibration", "nofault") else n_fault
+            for i, a in enumerate(range(0, n, grid.chunk_rows)):
+                out.append(Chunk(ph, r, i, a, min(n, a + grid.chunk_rows)))
+    return out
+
+
+def _cost(c: Chunk, grid: Grid) -> float:
+    nofault = c.phase in ("calibration", "nofault")
+    dur = grid.nofault[c.rate_hz][1] if nofault else grid.duration_s
+    return (c.stop - c.start) * dur * c.rate_hz * _COST[c.phase]
+
+
+def _run_chunk(c: Chunk, cfg, grid: Grid, seed: int, calib):
+    """One chunk: its phase's batch on its rows with its own seed (``chunk_seed``)."""
+    s = chunk_seed(seed, c.rate_hz, c.phase, c.index)
+    rows = (c.start, c.stop)
+    if c.phase == "calibration":
+        return _phase_calibration(cfg, c.rate_hz, grid, s, rows)
+    if c.phase == "nofault":
+        return _phase_nofault(cfg, c.rate_hz, grid, s, calib, rows)
+    return _phase_faults(cfg, c.rate_hz, grid, s, calib, c.phase == "ftc", rows)
+
+
+def _merge(parts: list[dict]) -> dict:
+    """One phase's result from its chunks' results in row order: per-row arrays (rows first)
+    concatenated, counts and wall times summed, sweep threshold ``levels`` (the same in every
+    chunk) kept."""
+    out = {}
+    for k, v in parts[0].items():
+        vs = [p[k] for p in parts]
+        if k == "levels":
+            out[k] = v
+        elif isinstance(v, dict):
+            out[k] = _merge(vs)
+        elif isinstance(v, np.ndarray):
+            out[k] = np.concatenate(vs, axis=0)
+        elif isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+            out[k] = sum(vs)
+        else:
+            raise TypeError(f"chunk field {k!r} of type {type(v).__name__}: no merge rule")
+    return out
+
+
+def _run_stage(ex, cs: list[Chunk], cfg, grid: Grid, seed: int, calib: dict,
+               progress) -> dict:
+    """Run the chunks ``cs`` on executor ``ex`` (the costliest submitted first); returns
+    {(rate, phase): merged result}, the chunks merged in row order."""
+    order = sorted(range(len(cs)), key=lambda i: -_cost(cs[i], grid))
+    args = [(cs[i], cfg, grid, seed, calib.get(cs[i].rate_hz)) for i in order]
+    res = ex.map(_run_chunk, args, what="campaign chunk", names=[cs[i].name for i in order],
+                 progress=progress)
+    by: dict = {}
+    for i, r in zip(order, res):
+        by.setdefault((cs[i].rate_hz, cs[i].phase), []).append((cs[i].index, r))
+    return {k: _merge([r for _, r in sorted(v, key=lambda t: t[0])]) for k, v in by.items()}
 
 
 # ------------------------------------------------------------------------------ summaries
@@ -504,8 +585,20 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
 # ------------------------------------------------------------------------------- campaign
 def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool = False,
              jobs: int = 1, rates=None, runs: int | None = None, report: str | None = None,
-             keep_raw: bool = False) -> dict:
-    """Run the whole campaign; return the JSON-ready result (see the module docstring)."""
+             keep_raw: bool = False, scheduler: str | None = None, progress: str = "auto",
+             chunk_rows: int | None = None, on_chunk=None) -> dict:
+    """Run the whole campaign; return the JSON-ready result (see the module docstring).
+
+    The batches are cut into chunks of ``grid.chunk_rows`` rows (``chunk_rows`` overrides it),
+    each seeded by :func:`chunk_seed`; they run in this process (``jobs`` 1), on ``jobs`` local
+    processes, or on the Dask cluster whose scheduler is at ``scheduler`` (``jobs`` must then
+    be 1), with the same result (see :mod:`.executor`). ``progress``: chunks done on stderr,
+    a mode of :class:`~.executor.Progress` (``quiet`` turns it off); ``on_chunk(done, total)``
+    is called after every finished chunk. Raises :class:`~.executor.ExecutorError` when the
+    chunks could not all be run.
+    """
+    if scheduler and jobs > 1:
+        raise ValueError("jobs and scheduler exclude each other (the cluster sets the workers)")
     grid = QUICK if quick else FULL
     if rates is not None:
         rows100, dur100 = grid.nofault[100.0]
@@ -515,33 +608,32 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
                            for r in rates}})
     if runs is not None:
         grid = Grid(**{**asdict(grid), "runs": int(runs)})
+    if chunk_rows is not None:
+        grid = Grid(**{**asdict(grid), "chunk_rows": int(chunk_rows)})
+    if grid.chunk_rows < 1 or seed < 0:
+        raise ValueError("chunk_rows must be >= 1 and seed >= 0")
     for r in grid.rates_hz:
         design(cfg, r)                    # refuse a bad design before any batch runs
     t_start = time.perf_counter()
+    stage1 = chunks(grid, ("calibration", "ftc"))
+    stage2 = chunks(grid, ("nofault", "nominal"))     # need the calibrated thresholds
+    total = len(stage1) + len(stage2)
+    bar = Progress(total, "campaign", "off" if quiet else progress, on_advance=on_chunk)
     raw: dict = {r: {} for r in grid.rates_hz}
     walls: dict = {f"{r:g}": {} for r in grid.rates_hz}
-
-    def tasks(phases, r, ri):
-        s = _seeds(seed, ri)
-        cal = raw[r].get("calibration")
-        q = quiet if (quiet or jobs == 1) else "lines"
-        return [(p, cfg, r, grid, s[p], cal, q) for p in phases]
-
-    first = [t for ri, r in enumerate(grid.rates_hz) for t in tasks(["calibration", "ftc"], r, ri)]
-    if jobs > 1:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            res1 = list(ex.map(_run_phase, first))
-            for t, res in zip(first, res1):
-                raw[t[2]][t[0]] = res
-            second = [t for ri, r in enumerate(grid.rates_hz)
-                      for t in tasks(["nofault", "nominal"], r, ri)]
-            res2 = list(ex.map(_run_phase, second))
-            for t, res in zip(second, res2):
-                raw[t[2]][t[0]] = res
-    else:
-        for ri, r in enumerate(grid.rates_hz):
-            for p in ("calibration", "nofault", "ftc", "nominal"):
-                raw[r][p] = _run_phase(tasks([p], r, ri)[0])
+    try:
+        with open_executor(scheduler, jobs) as ex:
+            where = ex.describe()
+            for (r, ph), m in _run_stage(ex, stage1, cfg, grid, seed, {}, bar).items():
+                raw[r][ph] = _calibration(r, grid, m) if ph == "calibration" else m
+            calib = {r: raw[r]["calibration"] for r in grid.rates_hz}
+            for (r, ph), m in _run_stage(ex, stage2, cfg, grid, seed, calib, bar).items():
+                raw[r][ph] = m
+    finally:
+        bar.close()
+    for r in grid.rates_hz:
+        rows, dur = grid.nofault[r]
+        raw[r]["nofault"].update(hours=rows * dur / 3600, rows=rows, row_duration_s=dur)
     groups, nofault, roc, pre, checks, runs, isol = [], [], [], [], {}, {}, []
     for r in grid.rates_hz:
         for p in ("calibration", "nofault", "ftc", "nominal"):
@@ -557,11 +649,13 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     fr, cl, _ = _fault_rows(grid)
     result = {
         "quick": quick, "seed": seed, "config": cfg.source, "jobs": jobs,
+        "executor": {**where, "chunks": total},
         "grid": {"kinds": list(grid.kinds), "actuators": list(grid.actuators),
                  "magnitudes": {k: list(v) for k, v in grid.magnitudes.items()},
                  "magnitude_unit": UNITS, "onsets_s": list(grid.onsets_s),
                  "runs_per_cell": grid.runs, "duration_s": grid.duration_s,
                  "window_s": grid.window_s, "rates_hz": list(grid.rates_hz),
+                 "chunk_rows": grid.chunk_rows,
                  "fault_rows_per_rate": int(fr.actuator.shape[0]),
                  "intermittent_period_s": INTERMITTENT_PERIOD_S,
                  "intermittent_width_s": INTERMITTENT_WIDTH_S},
@@ -869,8 +963,7 @@ def add_arguments(p) -> None:
     p.add_argument("--rates", type=float, nargs="+", default=None,
                    help="telemetry rates, Hz (default 100 250 1000)")
     p.add_argument("--runs", type=int, default=None, help="seeds per grid cell")
-    p.add_argument("--jobs", type=int, default=1,
-                   help="worker processes (phases of different rates run in parallel)")
+    executor.add_arguments(p)
     p.add_argument("--json", action="store_true", help="print JSON instead of the table")
     p.add_argument("--json-out", metavar="FILE", help="also write the JSON into FILE")
     p.add_argument("--report", metavar="DIR", help="write PNG figures into DIR")
@@ -882,16 +975,24 @@ def run_cli(args, cfg: config.Config) -> int:
     if args.runs is not None and args.runs < 1:
         print("ftc-eval: --runs must be >= 1", file=sys.stderr)
         return 2
-    if args.jobs < 1:
-        print("ftc-eval: --jobs must be >= 1", file=sys.stderr)
+    bad = executor.check_arguments(args)
+    if bad:
+        print(f"ftc-eval: {bad}", file=sys.stderr)
+        return 2
+    if args.seed < 0:
+        print("ftc-eval: --seed must be >= 0", file=sys.stderr)
         return 2
     if args.rates is not None and not all(r > 0 for r in args.rates):
         print("ftc-eval: --rates must be > 0 Hz", file=sys.stderr)
         return 2
     try:
         res = campaign(cfg, quick=args.quick, seed=args.seed, quiet=args.quiet, jobs=args.jobs,
-                       rates=args.rates, runs=args.runs, report=args.report)
+                       rates=args.rates, runs=args.runs, report=args.report,
+                       scheduler=args.scheduler, progress=args.progress)
     except config.ConfigError as exc:
+        print(f"ftc-eval: {exc}", file=sys.stderr)
+        return 2
+    except ExecutorError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
     if args.json_out:

@@ -8,7 +8,9 @@ false-alarm rate per hour.
 
 ``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.evaluation.campaign`` (grid of fault
 kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines on the same
-noise); ``--quick`` for a short run, ``--json``, ``--report DIR``.
+noise); ``--quick`` for a short run, ``--json``, ``--report DIR``; its chunks run in this
+process, on ``--jobs N`` local processes or on an existing Dask cluster (``--scheduler
+tcp://HOST:8786``, ``ftc_service.evaluation.executor``), with the same result.
 """
 from __future__ import annotations
 

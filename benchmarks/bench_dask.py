@@ -1,0 +1,167 @@
+"""Dask campaigns: two workers against one on the same campaign, on a loopback cluster.
+
+    .venv/bin/python -m benchmarks.bench_dask [--quick] [--workload campaign] [--rates 100 ...]
+                                              [--runs N] [--chunk-rows N] [--no-local]
+
+Starts a ``dask scheduler`` and one ``dask worker`` (one thread; the nanny gives it one BLAS
+thread) on 127.0.0.1, runs the workload through ``--scheduler`` (the Python API,
+``campaign(..., scheduler=ADDR)``), starts a second worker and runs it again. Before each timed
+run every worker has imported the package (no import in the figure). Figures: wall time with one
+and with two workers, the speed-up (one / two), the workers' CPU during each run (a loaded
+machine cannot give two workers two cores: the CPU says whether it did), and for reference the
+same workload in this process (``--no-local`` skips it). Both cluster runs must give the same
+result (and the local one too): checked, a mismatch is an error.
+
+Workloads: ``campaign`` is ``ftc-eval campaign --quick`` (``--rates``, ``--runs`` and
+``--chunk-rows`` resize it; the default 20-row chunks give 42 chunks, small enough to balance on
+two workers). Issue 13's target, two workers >= 1.8 x one, is set on the JSBSim robustness
+campaign (``ftc-eval robustness``), the workload that needs a cluster; on the FTC campaign the
+ratio is printed against it for reference only (no verdict).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._common import (Child, Figure, Sampler, children, free_tcp_port, header,  # noqa: E402
+                                load1, print_figures)
+
+import config  # noqa: E402
+from ftc_service.evaluation import campaign as cp  # noqa: E402
+from ftc_service.evaluation.executor import scheduler_command, worker_command  # noqa: E402
+
+BENCH = "dask"
+TARGET = 1.8
+START_S = 120.0
+
+
+def _campaign(args, scheduler: str | None) -> dict:
+    kw = {"quick": True, "rates": args.rates, "runs": args.runs, "chunk_rows": args.chunk_rows}
+    return cp.campaign(config.load(), quiet=True, scheduler=scheduler, **kw)
+
+
+WORKLOADS = {"campaign": _campaign}     # robustness: when `ftc-eval robustness` exists
+
+
+def _comparable(res: dict) -> str:
+    return json.dumps({k: v for k, v in res.items() if k not in ("wall_s", "executor", "jobs")},
+                      sort_keys=True)
+
+
+def _warm() -> int:
+    import os
+
+    import ftc_service.evaluation.campaign  # noqa: F401
+    return os.getpid()
+
+
+def _timed(fn, args, address, sampler: Sampler, pids: dict) -> tuple[float, dict, dict]:
+    """(wall s, result, CPU % of each worker process over the run)."""
+    t0 = time.monotonic()
+    sampler.sample()
+    w0 = time.perf_counter()
+    res = fn(args, address)
+    wall = time.perf_counter() - w0
+    sampler.sample()
+    t1 = time.monotonic()
+    return wall, res, {n: sampler.cpu_percent(n, t0, t1) for n in pids}
+
+
+def run(args) -> list[Figure]:
+    from distributed import Client
+    header(f"Dask: {args.workload} on 1 and 2 loopback workers")
+    fn = WORKLOADS[args.workload]
+    if args.quick and args.rates is None:
+        args.rates = [100.0]
+    print(f"# workload {args.workload}: --quick grid, rates {args.rates or 'default'}, runs "
+          f"{args.runs or 'default'}, {args.chunk_rows}-row chunks")
+    figs: list[Figure] = []
+    local = None
+    if not args.no_local:
+        ld = load1()
+        w0 = time.perf_counter()
+        local = fn(args, None)
+        wall_local = time.perf_counter() - w0
+        print(f"  in this process: {wall_local:.1f} s (load {ld:.2f})", flush=True)
+        figs.append(Figure(BENCH, f"{args.workload}: in-process wall time", round(wall_local, 1),
+                           "s", load=ld))
+    logdir = Path(args.logdir)
+    logdir.mkdir(parents=True, exist_ok=True)
+    port = free_tcp_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    sampler = Sampler(interval=0.5)
+    with children() as procs:
+        sched = Child(scheduler_command(port), logdir / "scheduler.log")
+        procs.append(sched)
+        if not sched.wait_log(f"Scheduler at:     {addr}", START_S):
+            raise RuntimeError(f"dask scheduler did not start: {sched.log()[-1000:]}")
+        client = Client(addr, timeout=10, set_as_default=False)
+        try:
+            walls, cpus, results = {}, {}, {}
+            for n in (1, 2):
+                procs.append(Child(worker_command(addr, str(logdir / f"w{n}")),
+                                   logdir / f"worker{n}.log"))
+                client.wait_for_workers(n, timeout=START_S)
+                pids = {f"worker{i + 1}": pid for i, pid in
+                        enumerate(sorted(client.run(_warm).values()))}
+                for name, pid in pids.items():
+                    sampler.watch(name, pid)
+                ld = load1()
+                walls[n], results[n], cpus[n] = _timed(fn, args, addr, sampler, pids)
+                cpu = ", ".join(f"{v:.0f} %" for v in cpus[n].values())
+                print(f"  {n} worker{'s' if n > 1 else ''}: {walls[n]:.1f} s, worker CPU {cpu} "
+                      f"(load {ld:.2f})", flush=True)
+                figs.append(Figure(BENCH, f"{args.workload} on {n} dask worker(s): wall time",
+                                   round(walls[n], 1), "s", load=ld,
+                                   note=f"worker CPU {cpu}"))
+        finally:
+            client.close(timeout=10)
+    same = _comparable(results[1]) == _comparable(results[2])
+    same_local = local is None or _comparable(local) == _comparable(results[1])
+    if not (same and same_local):
+        raise RuntimeError("the runs gave different results (1 vs 2 workers: "
+                           f"{'same' if same else 'DIFFERENT'}; local vs cluster: "
+                           f"{'same' if same_local else 'DIFFERENT'})")
+    ratio = walls[1] / walls[2]
+    n_chunks = results[2]["executor"]["chunks"]
+    robust = args.workload == "robustness"
+    print(f"# speed-up 2 workers / 1 worker: {ratio:.2f} x (target >= {TARGET} on the robustness "
+          f"campaign); {n_chunks} chunks; results identical in every run")
+    figs.append(Figure(BENCH, f"{args.workload}: 2 dask workers vs 1 (speed-up)", round(ratio, 2),
+                       "x", f">= {TARGET}" + ("" if robust else " (robustness)"),
+                       bool(ratio >= TARGET) if robust else None,
+                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s; {n_chunks} chunks"))
+    return figs
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="100 Hz only (a shorter campaign)")
+    ap.add_argument("--workload", choices=sorted(WORKLOADS), default="campaign")
+    ap.add_argument("--rates", type=float, nargs="+", default=None,
+                    help="campaign rates, Hz (default: the --quick grid's 100 250 1000)")
+    ap.add_argument("--runs", type=int, default=None, help="seeds per grid cell")
+    ap.add_argument("--chunk-rows", type=int, default=20, help="rows per chunk")
+    ap.add_argument("--no-local", action="store_true", help="skip the in-process reference")
+    ap.add_argument("--logdir", default=str(Path(__file__).resolve().parents[1] / "out" /
+                                          "bench_dask"),
+                    help="scheduler / worker logs and scratch space")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    figs = run(args)
+    print()
+    print_figures(figs)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
