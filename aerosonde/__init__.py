@@ -11,6 +11,16 @@ evaluator (``ftc_service.evaluation.scenario``) fly.
 
 Pure numerics: imports only numpy, scipy and ``config``; never ``sim_bridge`` or
 ``ftc_service`` (both import it).
+
+The JSBSim airframes (issue 11) are modules of their own, not imported here (importing
+``aerosonde`` does not load JSBSim):
+
+* :mod:`aerosonde.airframe` -- ``thesis`` | ``aerosonde`` | ``jsbsim:MODEL`` | ``FILE.toml``, the
+  JSBSim loader, coefficient dispersion, rad <-> command maps of the surfaces;
+* :mod:`aerosonde.trim` -- level-flight trim on the held aircraft (our own solve);
+* :mod:`aerosonde.linearise` -- the lateral trim linearisation and its ``[model]`` TOML;
+* :mod:`aerosonde.jsbsim_plant` -- one JSBSim aircraft at 1 kHz with its own longitudinal
+  autopilot, turbulence and wind, fed a deflection per sub-step by :mod:`aerosonde.surfaces`.
 """
 from .plant import Plant, wrap_pi, wrap_pi_scalar, zoh
 from .surfaces import EPS, KIND_CODE, Surfaces, fault_params, pulse_on, substep_times

@@ -314,3 +314,41 @@ def test_c172p_flies_level_under_its_autopilot():
     assert abs(tl.airspeed_m_s - pl.trim.airspeed_m_s) < 0.5
     lim_a, lim_r = pl.surface_limits_rad
     assert 0.2 < lim_a < 0.3 and 0.2 < lim_r < 0.3                # its own FCS travel
+
+
+def test_user_airframe_file(tmp_path):
+    """FILE.toml: [airframe] jsbsim = an aircraft file (relative to the TOML) or a JSBSim model."""
+    src = resolve("aerosonde").xml
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "mine.xml").write_text(src.read_text())
+    f = tmp_path / "mine.toml"
+    f.write_text('[airframe]\njsbsim = "mine/mine.xml"\nairspeed_m_s = 24.0\naltitude_m = 150.0\n')
+    af = resolve(str(f))
+    assert af.is_jsbsim and af.model == "mine" and af.default_airspeed_m_s() == 24.0
+    tp = trim(af)
+    assert tp.airspeed_m_s == 24.0 and tp.altitude_m == 150.0
+    g = tmp_path / "cessna.toml"
+    g.write_text('[airframe]\njsbsim = "c172p"\n')
+    assert resolve(str(g)).xml == resolve("jsbsim:c172p").xml
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[airframe]\njsbsim = "c172p"\nspeed = 3\n')
+    with pytest.raises(AirframeError, match="unknown key airframe.speed"):
+        resolve(str(bad))
+
+
+def test_surfaces_model_sits_in_front_of_the_plant():
+    """aerosonde.surfaces hands the plant one deflection per physics sub-step: an abrupt aileron
+    bias of +0.05 rad at 0.1 s under a zero command rolls the aircraft right."""
+    from aerosonde.surfaces import ABRUPT, Surfaces, substep_times
+    pl = JSBSimPlant("aerosonde")
+    rate_hz, n_sub = 100.0, int(round(pl.opt.physics_rate_hz / 100.0))
+    surf = Surfaces((0.35, 0.35), (0.0, 0.0), pl.h_s, batch=1)
+    surf.set_fault(0, ABRUPT, 0.1, p1=0.05)
+    u = np.zeros((1, 2))
+    for k in range(50):                                  # 0.5 s of telemetry periods
+        seq = surf.deflect(substep_times(k, rate_hz, n_sub), u)   # (N, 1, 2)
+        pl.advance(seq[:, 0, :])
+        if k == 9:
+            assert abs(pl.lateral()[1]) < 1e-3           # before onset: level
+    assert pl.t_s == pytest.approx(0.5)
+    assert pl.lateral()[1] > 0.05 and pl.lateral()[3] > 0.005
