@@ -7,6 +7,7 @@ Neither of those packages imports the other; both import this one (and ``config`
   datagram at a time robustly, every rejected part named by a drop reason (:data:`DROP_REASONS`);
 * :func:`parse_url` / :class:`Endpoint` -- the ``udpin:`` / ``udpout:`` URL forms;
 * :func:`addressed_to` -- who a message is for (any system may address us; 0 = broadcast);
+* :mod:`ftc_mavlink.servo` -- SERVO_OUTPUT_RAW as the applied command: µs <-> normalised;
 * MAVLink 2 signing (:mod:`ftc_mavlink.signing`): :class:`SigningSettings`,
   :class:`SignedMAVLink` (pymavlink's ``check_signature`` with verification *before* the stream
   timestamp moves) and :class:`TimestampStore` (signing timestamps kept across restarts).
@@ -19,7 +20,11 @@ from .signing import (SignedMAVLink, SigningSettings, TimestampStore, SIGNING_RE
                       mavlink_time_now)
 from .codec import Codec, DROP_REASONS, drop_reason_of_bad_data
 from .addressing import addressed_to, has_target
+from .servo import (SERVO_CHANNELS, SERVO_HALF_RANGE_US, SERVO_NEUTRAL_US, servo_norm, servo_us,
+                    stamp32, wrap_diff32)
 
 __all__ = ["mavlink", "Endpoint", "parse_url", "Codec", "DROP_REASONS",
            "drop_reason_of_bad_data", "SignedMAVLink", "SigningSettings", "TimestampStore",
-           "SIGNING_REASONS", "mavlink_time_now", "addressed_to", "has_target"]
+           "SIGNING_REASONS", "mavlink_time_now", "addressed_to", "has_target",
+           "SERVO_CHANNELS", "SERVO_HALF_RANGE_US", "SERVO_NEUTRAL_US", "servo_norm", "servo_us",
+           "stamp32", "wrap_diff32"]

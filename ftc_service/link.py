@@ -11,7 +11,9 @@ Telemetry arrives as two messages per sample (INTERFACES.md): ATTITUDE (``time_b
 rollspeed, yaw, yawspeed) and AOA_SSA (``time_usec``; SSA in degrees). :class:`Pairer` joins them
 by timestamp into one :class:`Sample` ``y = [beta, p, r, phi, psi_unwrapped]``. When one half is
 missing or late the sample is still emitted (the other half's entries are NaN and flagged), so the
-loop can fill them from the core's prediction instead of stalling.
+loop can fill them from the core's prediction instead of stalling. SERVO_OUTPUT_RAW of the same
+stamp (the command the vehicle applied over the period just flown) is attached to the sample as
+:attr:`Sample.applied` when it comes in time, never waited for (see :class:`Sample`).
 
 Sources (INTERFACES.md, MAVLink). Telemetry and the vehicle's HEARTBEAT and STATUSTEXT are taken
 only from the vehicle -- system ``system_id``, component ``vehicle_component`` -- from whatever
@@ -28,7 +30,8 @@ Every rejected part of a datagram is counted by reason (``drop_<reason>`` in
 :class:`ftc_mavlink.Codec`) and logged through a rate-limited logger, so a hostile or broken
 stream cannot flood the log. Every datagram is also accounted once: ``datagrams_in`` =
 ``datagrams_used`` (something in it was used) + the sum of ``unused_<reason>`` (nothing was; the
-reason of its first rejected part, ``ignored`` for valid messages we do not use). With signing
+reason of its first rejected part, else ``ignored`` / ``own_heartbeat`` / ``other_heartbeat``
+for valid messages we have no use for). With signing
 on (``[mavlink] signing_key_file``) the reasons include ``unsigned``, ``bad_signature``,
 ``replayed`` and ``stale_timestamp``, and only a signed message may choose our peer.
 """
@@ -39,13 +42,14 @@ import logging
 import math
 import socket
 import time
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from ftc_mavlink import Codec, Endpoint, SigningSettings, addressed_to
+from ftc_mavlink import (Codec, Endpoint, SigningSettings, addressed_to, servo_norm, servo_us,
+                         stamp32, wrap_diff32)
 from ftc_mavlink import mavlink as mavlink2
 from ftc_mavlink import parse_url as _parse_url
 
@@ -69,7 +73,11 @@ ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
 MAX_TIME_JUMP_S = 1.0
 # messages taken only from the vehicle (system_id, vehicle_component), whatever address they
 # come from (directly, or through a ground station routing for us)
-TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA"})
+TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA", "SERVO_OUTPUT_RAW"})
+# applied commands kept for samples not begun yet; commands we sent kept for matching them
+APPLIED_AHEAD = 4
+SENT_HISTORY = 64
+SERVO_MIN_US, SERVO_MAX_US = 1000, 2000
 # codec reasons -> the service's counter names (framing errors are all "bad_data")
 _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
                   "unknown_msgid": "unknown_msgid", "unsigned": "unsigned",
@@ -121,12 +129,41 @@ class RateLimitedLog:
 # ----------------------------------------------------------------------------------- samples
 @dataclass
 class Sample:
-    """One telemetry sample: ``y = [beta, p, r, phi, psi_unwrapped]``; NaN where a half is missing."""
+    """One telemetry sample k, stamped t_k = ``time_usec``.
+
+    ``y = [beta, p, r, phi, psi_unwrapped]`` (rad, rad/s); NaN where a half is missing.
+
+    ``applied`` -- what the vehicle reports it applied (SERVO_OUTPUT_RAW stamped with this
+    sample's ``time_usec`` mod 2^32, INTERFACES.md): the command ``[aileron, rudder]`` in rad
+    in effect over the period that *ends* at this sample, [t_(k-1), t_k). Normally that is the
+    command we sent in answer to sample k-1; after a lost or late command it is the one the
+    vehicle held; when a command took effect inside the period (real time: it arrived after
+    the period began) the simulator reports the mean over the period's physics sub-steps; a
+    ground station's RC override shows here too. It is the command, not the surface deflection
+    (a surface fault is not in it). For sample 0: the vehicle's initial command. Shape (2,).
+
+    ``applied`` is None when no SERVO_OUTPUT_RAW for this stamp arrived before the sample was
+    emitted (lost, late, a vehicle that does not send it, or a link given no ``limits_rad``);
+    the sample never waits for it.
+
+    ``applied_exact`` -- True when the reported µs pair equals the µs pair (ftc_mavlink.servo)
+    of a command we sent for an earlier sample (the newest such): ``applied`` is then that
+    command exactly, as the vehicle applied it (``clip(float32(norm), -1, 1) * limit``). False:
+    ``applied`` is decoded from the µs values, ``(us - 1500) / 500 * limit``, resolution
+    ``limit / 500`` rad per µs (7.0e-4 rad for the default 0.35 rad limit), error at most half
+    of that; this is the case for a blend inside a period and for commands we did not send.
+    Why match: a constant half-µs error (3.5e-4 rad) is an aileron bias to the detector; on the
+    default 100 Hz design it shifts the normalised innovations by 0.07 / 0.04 / 0.11 / 0.11 σ
+    per channel against the smallest SPRT shift of 0.5 σ (a full µs, 0.23 σ, raised a false
+    detection within 30 s), so the µs value alone is too coarse for steady flight.
+    """
     time_usec: int
     y: np.ndarray
     have_att: bool
     have_aoa: bool
     arrived: float = 0.0          # loop clock when its first half arrived (s)
+    applied: np.ndarray | None = None
+    applied_exact: bool = False
 
     @property
     def t(self) -> float:
@@ -154,6 +191,7 @@ class _Pending:
     have_aoa: bool = False
     arrived: float = 0.0
     timer: asyncio.TimerHandle | None = None
+    applied: tuple[np.ndarray, bool] | None = None
 
 
 class Pairer:
@@ -169,6 +207,13 @@ class Pairer:
     (:data:`MAX_TIME_JUMP_S` plus twice the wall time since) is dropped as ``time_jump``; after
     :meth:`reset` the last timeline still bounds the next one from above (a restarted vehicle
     goes back, which is accepted), so one broken stamp cannot capture a link that was lost.
+
+    The applied command (:meth:`add_applied`, from SERVO_OUTPUT_RAW, uint32 stamp) is attached
+    to the sample of the same stamp when it arrives before that sample is emitted: a sample
+    still completes with ATTITUDE + AOA_SSA alone and never waits for it. One that comes for a
+    sample already emitted is dropped (``late_applied``; ``duplicate`` if it had one; ``stale``
+    if older); one stamped ahead of every half is kept (at most :data:`APPLIED_AHEAD` of them)
+    for its sample; kept ones whose sample never came are counted in ``applied_unmatched``.
     """
 
     def __init__(self, emit: Callable[[Sample], None], drop: Callable[..., None],
@@ -186,7 +231,11 @@ class Pairer:
         self._last_halves: tuple[str, ...] = ()
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
-        self.partial = Counter()                  # emitted without "att" / "aoa"
+        self.partial = Counter()                  # emitted without "att" / "aoa" / "applied"
+        self._ahead: deque = deque(maxlen=APPLIED_AHEAD)   # (time_us, applied, exact)
+        self._last_had_applied = False
+        self._applied_seen = False
+        self.applied_unmatched = 0
         # called with the sample's time when a half of the last emitted sample comes again
         # (a lockstep vehicle re-sends the sample it waits on, e.g. when our answer was lost)
         self.on_repeat: Callable[[int], None] | None = None
@@ -205,6 +254,8 @@ class Pairer:
         self.last_emitted_us = None
         self._psi_prev = None
         self._last_emit_wall = 0.0
+        self.applied_unmatched += len(self._ahead)
+        self._ahead.clear()
 
     def _cancel_timer(self) -> None:
         if self.pending is not None and self.pending.timer is not None:
@@ -222,6 +273,25 @@ class Pairer:
         self._psi_prev = psi
         return self._psi_unwrapped
 
+    def _reference(self) -> tuple[int, float] | None:
+        """(last sample's time_us, its loop time), or the timeline before the last reset."""
+        if self.last_emitted_us is not None:
+            return (self.last_emitted_us, self._last_emit_wall)
+        return self._ref
+
+    def _time_jump(self, what: str, time_us: int) -> bool:
+        """Drop (``time_jump``) and return True if ``time_us`` is further ahead of the last
+        sample than the vehicle could have advanced."""
+        ref = self._reference()
+        if ref is None:
+            return False
+        ahead = (time_us - ref[0]) * 1e-6
+        if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - ref[1]):
+            self.drop("time_jump", f"{what} t={time_us * 1e-6:.6f}s is {ahead:.3f} s after "
+                                   f"the last sample t={ref[0] * 1e-6:.6f}s")
+            return True
+        return False
+
     # half: "att" or "aoa"; time_us the half's own timestamp (ATTITUDE ms converted to us)
     def _add(self, half: str, time_us: int, values: dict[int, float]) -> None:
         if self.last_emitted_us is not None and time_us <= self.last_emitted_us + self.tolerance_us:
@@ -236,14 +306,8 @@ class Pairer:
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
                               f"t={self.last_emitted_us * 1e-6:.6f}s")
             return
-        ref = ((self.last_emitted_us, self._last_emit_wall) if self.last_emitted_us is not None
-               else self._ref)
-        if ref is not None:
-            ahead = (time_us - ref[0]) * 1e-6
-            if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - ref[1]):
-                self.drop("time_jump", f"{half} t={time_us * 1e-6:.6f}s is {ahead:.3f} s after "
-                                       f"the last sample t={ref[0] * 1e-6:.6f}s")
-                return
+        if self._time_jump(half, time_us):
+            return
         p = self.pending
         if p is not None:
             dt = time_us - p.time_usec
@@ -299,11 +363,66 @@ class Pairer:
             self.partial["att"] += 1
         if not p.have_aoa:
             self.partial["aoa"] += 1
+        applied = p.applied
+        if self._ahead:
+            keep: deque = deque(maxlen=APPLIED_AHEAD)
+            for entry in self._ahead:
+                if applied is None and abs(entry[0] - t) <= self.tolerance_us:
+                    applied = (entry[1], entry[2])
+                elif entry[0] > t + self.tolerance_us:
+                    keep.append(entry)
+                else:
+                    self.applied_unmatched += 1     # its sample never came
+            self._ahead = keep
+        if applied is None and self._applied_seen:
+            self.partial["applied"] += 1
         self.last_emitted_us = t
         self._last_emit_wall = self._now()
         self._ref = None
         self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
-        self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived))
+        self._last_had_applied = applied is not None
+        self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived,
+                         None if applied is None else applied[0],
+                         False if applied is None else applied[1]))
+
+    def add_applied(self, time_usec32: int, applied: np.ndarray, exact: bool) -> None:
+        """The applied command (rad, shape (2,)) reported for the sample stamped
+        ``time_usec32`` (mod 2^32; unwrapped against the pending or last sample)."""
+        self._applied_seen = True
+        p = self.pending
+        ref = (p.time_usec if p is not None else
+               self.last_emitted_us if self.last_emitted_us is not None else
+               self._ref[0] if self._ref is not None else None)
+        time_us = int(time_usec32) if ref is None else ref + wrap_diff32(time_usec32, ref)
+        last = self.last_emitted_us
+        tol = self.tolerance_us
+        if last is not None and time_us <= last + tol:
+            if abs(time_us - last) > tol:
+                reason = "stale"
+            elif self._last_had_applied:
+                reason = "duplicate"
+            else:
+                reason = "late_applied"     # its sample already went out without it
+            self.drop(reason, f"applied t={time_us * 1e-6:.6f}s, last sample "
+                              f"t={last * 1e-6:.6f}s")
+            return
+        if self._time_jump("applied", time_us):
+            return
+        if p is not None:
+            dt = time_us - p.time_usec
+            if abs(dt) <= tol:
+                if p.applied is not None:
+                    self.drop("duplicate", f"applied t={time_us * 1e-6:.6f}s twice")
+                    return
+                p.applied = (applied, exact)
+                return
+            if dt < 0:
+                self.drop("late", f"applied t={time_us * 1e-6:.6f}s after "
+                                  f"t={p.time_usec * 1e-6:.6f}s")
+                return
+        if len(self._ahead) == self._ahead.maxlen:
+            self.applied_unmatched += 1             # the oldest kept one goes
+        self._ahead.append((time_us, applied, exact))
 
     def add_attitude(self, time_boot_ms: int, phi: float, p: float, r: float, psi: float) -> None:
         self._add("att", int(time_boot_ms) * 1000, {I_P: p, I_R: r, I_PHI: phi, I_PSI: psi})
@@ -320,14 +439,30 @@ class MavlinkLink(asyncio.DatagramProtocol):
     telemetry sample. ``counters`` counts every drop by reason and the traffic in and out.
     Signing: ``signing`` (an :class:`ftc_mavlink.SigningSettings`) or, if not given,
     ``mavlink_cfg`` (an ``config.MavlinkConfig``, whose signing keys decide); neither = off.
+
+    ``limits_rad`` (``config.actuators.limit_rad``: [aileron, rudder] deflection limits, rad)
+    turns on the applied command: SERVO_OUTPUT_RAW from the vehicle is decoded into
+    :attr:`Sample.applied` and reconciled with the commands sent by :meth:`send_command` (see
+    :class:`Sample` for the exact semantics). Without it SERVO_OUTPUT_RAW is ``ignored``.
+    Counters: ``applied_exact`` / ``applied_decoded`` (SERVO_OUTPUT_RAW from the vehicle that
+    matched a sent command / was decoded from µs, before pairing), ``applied_unmatched`` (kept for a sample that never came), ``partial_no_applied``
+    (samples emitted without one, once the vehicle has sent any).
     """
 
     def __init__(self, url: LinkURL, system_id: int, on_sample: Callable[[Sample], None],
                  component_id: int = 191, vehicle_component: int = 1,
                  heartbeat_hz: float = 1.0, log_interval_s: float = 5.0,
                  on_statustext: Callable[[int, str], None] | None = None,
-                 signing: SigningSettings | None = None, mavlink_cfg=None):
+                 signing: SigningSettings | None = None, mavlink_cfg=None,
+                 limits_rad: tuple[float, float] | None = None):
         self.url = url
+        if limits_rad is not None:
+            limits_rad = (float(limits_rad[0]), float(limits_rad[1]))
+            if not all(math.isfinite(v) and v > 0 for v in limits_rad):
+                raise ValueError(f"limits_rad must be two positive numbers, got {limits_rad}")
+        self.limits_rad = limits_rad
+        # commands sent: (time_usec mod 2^32, us aileron, us rudder, rad aileron, rad rudder)
+        self._sent: deque = deque(maxlen=SENT_HISTORY)
         self.system_id = system_id
         self.component_id = component_id
         self.vehicle_component = vehicle_component
@@ -359,6 +494,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
         out.update(self.traffic)
         out.update({f"unused_{k}": v for k, v in self.unused.items()})
         out.update({f"partial_no_{k}": v for k, v in self.pairer.partial.items()})
+        if self.pairer.applied_unmatched:
+            out["applied_unmatched"] = self.pairer.applied_unmatched
         out.update({f"signing_{k}": v for k, v in self.codec.counters.items()})
         return out
 
@@ -389,12 +526,15 @@ class MavlinkLink(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.traffic["datagrams_in"] += 1
         msgs, bad = self.codec.decode_datagram(data)
-        first: str | None = None
+        first: str | None = None                    # the first drop reason
+        soft: str | None = None                     # the first "ignored" / "other_heartbeat"
         for why in bad:
             name = _CODEC_REASONS.get(why, "bad_data")
             self.dropped(name, f"{why}: {len(data)} bytes from {addr}")
             first = first or name
         used = False
+        if len(msgs) > 1:   # the applied command first: it is attached when its sample completes
+            msgs.sort(key=lambda m: m.get_type() != "SERVO_OUTPUT_RAW")
         for m in msgs:
             before = self.dropped.total
             try:
@@ -404,14 +544,15 @@ class MavlinkLink(asyncio.DatagramProtocol):
                 why = "bad_message"
             if self.dropped.total != before:       # rejected further down (e.g. the pairer)
                 why = self.dropped.last_reason or why or "dropped"
-            if why is None:
+                first = first or why
+            elif why is None:
                 used = True
-            elif first is None:
-                first = why
+            else:                                   # valid, of no use: named if nothing else
+                soft = soft or why
         if used:
             self.traffic["datagrams_used"] += 1
         else:
-            self.unused[first or "empty"] += 1
+            self.unused[first or soft or "empty"] += 1
 
     def _handle(self, m, addr: tuple) -> str | None:
         """Act on one decoded message; None if it was used, else why not (a drop reason, or
@@ -450,6 +591,19 @@ class MavlinkLink(asyncio.DatagramProtocol):
                 self._accept_peer(m, addr)
                 self.pairer.add_aoa(m.time_usec, math.radians(m.SSA))
             return None
+        if mtype == "SERVO_OUTPUT_RAW":
+            if self.limits_rad is None or m.port != 0:
+                self.traffic["other_SERVO_OUTPUT_RAW"] += 1
+                return "ignored"
+            us = (m.servo1_raw, m.servo4_raw)
+            if not all(SERVO_MIN_US <= v <= SERVO_MAX_US for v in us):
+                self.dropped("out_of_range", f"SERVO_OUTPUT_RAW servo1/4 {us} us")
+                return "out_of_range"
+            applied, exact = self._applied_of(m.time_usec, us)
+            self.traffic["applied_exact" if exact else "applied_decoded"] += 1
+            self._accept_peer(m, addr)
+            self.pairer.add_applied(m.time_usec, applied, exact)
+            return None
         if mtype == "HEARTBEAT":
             if src == self.system_id and comp == self.component_id:
                 self.traffic["own_heartbeat"] += 1
@@ -471,6 +625,15 @@ class MavlinkLink(asyncio.DatagramProtocol):
             return None
         self.traffic[f"other_{mtype}"] += 1
         return "ignored"
+
+    def _applied_of(self, time_usec32: int, us: tuple[int, int]) -> tuple[np.ndarray, bool]:
+        """The applied command (rad) of a SERVO_OUTPUT_RAW µs pair: exactly the newest command
+        we sent for an earlier sample whose µs pair it is, else decoded from the µs."""
+        for t32, ua, ur, a, r in reversed(self._sent):
+            if ua == us[0] and ur == us[1] and wrap_diff32(t32, time_usec32) < 0:
+                return np.array([a, r]), True
+        la, lr = self.limits_rad
+        return np.array([servo_norm(us[0]) * la, servo_norm(us[1]) * lr]), False
 
     def _accept_peer(self, m, addr: tuple) -> None:
         if self.url.mode == "udpin" and self.codec.trusted(m):
@@ -508,6 +671,14 @@ class MavlinkLink(asyncio.DatagramProtocol):
         controls[2] = rudder_norm
         msg = mavlink2.MAVLink_hil_actuator_controls_message(int(time_usec), controls, 0,
                                                              1 if lockstep else 0)
+        if self.limits_rad is not None:
+            # what the vehicle makes of it (float32 on the wire, clipped, times the limit) and
+            # the µs it will report if it applies it unchanged (ftc_mavlink.servo)
+            la, lr = self.limits_rad
+            a = min(max(float(np.float32(aileron_norm)), -1.0), 1.0) * la
+            r = min(max(float(np.float32(rudder_norm)), -1.0), 1.0) * lr
+            if math.isfinite(a) and math.isfinite(r):
+                self._sent.append((stamp32(time_usec), servo_us(a / la), servo_us(r / lr), a, r))
         return self.send(msg)
 
     def send_statustext(self, severity: int, text: str) -> bool:

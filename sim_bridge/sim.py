@@ -14,6 +14,11 @@ integrates [t_k, t_k+1) in ``physics_substeps`` exact ZOH sub-steps of h = T / s
   While it waits it heartbeats, re-sends sample k at each heartbeat (so a late-starting peer can
   pick it up) and logs that it waits every ``sim.lockstep_wait_log_s``.
 
+Reported with each sample k (SERVO_OUTPUT_RAW, INTERFACES.md): the command applied over the
+period just flown, [t_k-1, t_k) -- the one in effect (after failsafe) throughout it, or, when a
+command took effect inside it (real time: it arrived after the period began), the mean over the
+period's physics sub-steps. It is the command, not the deflection: a surface fault is not in it.
+
 Command timeout: no fresh command for ``sim.command_timeout_s`` of sim time -> failsafe
 (``neutral``: command 0; ``hold``: keep the last command), logged at engage and release.
 """
@@ -31,7 +36,7 @@ from typing import Sequence
 import numpy as np
 
 from aerosonde.plant import Plant, wrap_pi_scalar
-from ftc_mavlink import addressed_to
+from ftc_mavlink import addressed_to, servo_us, stamp32
 
 from .actuators import EPS, Actuators, Fault, fault_from_spec
 from .link import UdpLink, parse_url
@@ -152,6 +157,7 @@ class Simulator:
         self.events: collections.deque = collections.deque()  # (t_arr, kind, payload)
         self.u_latest = [0.0, 0.0]       # latest command received (rad)
         self.u_applied = (0.0, 0.0)      # command in effect in the plant (rad)
+        self.u_period = (0.0, 0.0)       # command applied over the last period (rad, see below)
         self.t_last_cmd = 0.0            # sim time the command in effect arrived
         self.failsafe = False
         self.last_stamp = {"hil": -1, "sact": -1}
@@ -231,7 +237,13 @@ class Simulator:
         att = mavlink.MAVLink_attitude_message(
             int(round(t * 1e3)) & 0xFFFFFFFF, y[3], 0.0, wrap_pi_scalar(y[4]), y[1], 0.0, y[2])
         ssa = mavlink.MAVLink_aoa_ssa_message(self.stamp_usec(k), 0.0, math.degrees(y[0]))
-        self._last_sample_msgs = (att, ssa)
+        # what the vehicle applied over [t_k-1, t_k) (u_period), first: a receiver has it when
+        # the sample completes (ftc_mavlink.servo: 1500 +/- 500 us over +/-limit)
+        ua, ur = self.u_period
+        servo = mavlink.MAVLink_servo_output_raw_message(
+            stamp32(self.stamp_usec(k)), 0, servo_us(ua / self.limits[0]), 0, 0,
+            servo_us(ur / self.limits[1]), 0, 0, 0, 0)
+        self._last_sample_msgs = (servo, att, ssa)
         self._send_sample_msgs(self._last_sample_msgs)
         self.stats.samples_sent += 1
 
@@ -479,14 +491,24 @@ class Simulator:
                  and (self.failsafe or s_last - self.t_last_cmd <= self.timeout + EPS))
         if quiet:  # nothing can change inside the period: constant deflection
             self.x = plant.advance_period(x, self.act.delta, d)
+            self.u_period = u
         else:
+            changed = False
+            acc = [u[0], u[1]]
             for i in range(1, N):
                 s = (base + i) / denom
                 if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
                     self._process_due(s)
                 self._update_failsafe(s)
-                self.act.queue(s, self._u_effective())
+                ui = self._u_effective()
+                self.act.queue(s, ui)
+                changed = changed or ui != u
+                acc[0] += ui[0]
+                acc[1] += ui[1]
             self.x = plant.advance_period(x, self.act.period_deltas(), d)
+            # the command applied over the period: the one held throughout (a lost or late
+            # command: the previous one), or the sub-step mean when one arrived within it
+            self.u_period = (acc[0] / N, acc[1] / N) if changed else u
         self._advances += 1
 
     def _final_truth_row(self, k: int) -> None:

@@ -85,6 +85,11 @@ def truncate(rng, frame: bytes) -> bytes:
 
 
 # ===================================================================================== service
+def legit_servo_us(k: int) -> tuple[int, int]:
+    """(servo1_raw, servo4_raw) of legitimate sample k, within 1000..2000 us."""
+    return 1000 + (37 * k) % 1001, 1000 + (53 * k + 500) % 1001
+
+
 def legit_values(k: int) -> tuple[float, float, float, float, float]:
     """(phi, p, r, psi, ssa_deg) of legitimate sample k, float32-exact."""
     return (f32(0.2 * math.sin(0.05 * k)), f32(0.1 * math.cos(0.07 * k)),
@@ -101,7 +106,8 @@ class VehicleFuzz:
     """Datagrams a vehicle (system 1, component 1) might send, and hostile ones."""
 
     CATS = ("random", "truncated", "bitflip", "nan", "huge_value", "huge_time", "foreign_sys",
-            "foreign_comp", "replay", "reorder", "gcs_heartbeat", "gcs_not_for_us")
+            "foreign_comp", "replay", "reorder", "gcs_heartbeat", "gcs_not_for_us",
+            "servo_out_of_range", "servo_foreign", "servo_duplicate")
     SIGNED_CATS = ("unsigned", "unsigned_heartbeat", "wrong_key", "forged_future",
                    "stale_stream", "gcs_unsigned")
 
@@ -121,6 +127,7 @@ class VehicleFuzz:
             self.cats = self.CATS + self.SIGNED_CATS
         self.sent_legit: list[bytes] = []
         self.expected: dict[int, tuple[float, float, float, float]] = {}
+        self.expected_servo: dict[int, tuple[int, int]] = {}
         self.cat: Counter[str] = Counter()
         self.legit_count = 0
 
@@ -136,11 +143,18 @@ class VehicleFuzz:
         us = self.stamp(k) if us is None else us
         return f.enc(mavlink.MAVLink_aoa_ssa_message(us, 0.0, ssa), ts)
 
+    def _servo(self, f: Frames, k: int, us_a: int, us_r: int) -> bytes:
+        return f.enc(mavlink.MAVLink_servo_output_raw_message(
+            self.stamp(k) % 2**32, 0, us_a, 0, 0, us_r, 0, 0, 0, 0))
+
     def legit(self, k: int) -> bytes:
         phi, p, r, psi, ssa = legit_values(k)
-        d = self._att(self.veh, k, phi, p, r, psi) + self._aoa(self.veh, k, ssa)
+        us = legit_servo_us(k)
+        d = (self._servo(self.veh, k, *us) + self._att(self.veh, k, phi, p, r, psi)
+             + self._aoa(self.veh, k, ssa))
         self.sent_legit.append(d)
         self.expected[self.stamp(k)] = (math.radians(ssa), p, r, phi)
+        self.expected_servo[self.stamp(k)] = us
         self.legit_count += 1
         return d
 
@@ -196,6 +210,12 @@ class VehicleFuzz:
             elif c == "reorder":
                 j = int(rng.integers(1, min(k, 10) + 1))
                 d = self._att(self.veh, k - j, MARK, 0, 0, 0) + self._aoa(self.veh, k - j, 45.0)
+            elif c == "servo_out_of_range":
+                d = self._servo(self.veh, k, *((2500, 1500), (1500, 0))[int(rng.integers(0, 2))])
+            elif c == "servo_foreign":
+                d = self._servo(self.foreign, k, 1900, 1100)
+            elif c == "servo_duplicate":     # for the sample already emitted (it had one)
+                d = self._servo(self.veh, k - 1, 1900, 1100)
             elif c == "gcs_heartbeat":       # never taken for the vehicle's
                 d = self.gcs.enc(_gcs_heartbeat())
             elif c == "gcs_not_for_us":      # a GCS's command to the vehicle, routed to us too
@@ -229,8 +249,9 @@ class RecordingCore:
         self.steps = 0
         self.nonfinite = 0
         self.rows: list[tuple[float, ...]] = []
+        self.applied: list[tuple[float, ...]] = []     # applied inputs handed to the core
 
-    def step(self, y, valid):
+    def step(self, y, valid, **kw):
         y = np.asarray(y, dtype=float)
         self.steps += 1
         if not np.all(np.isfinite(y)):
@@ -238,7 +259,10 @@ class RecordingCore:
         v = np.asarray(valid, dtype=bool)
         for row in y[v]:
             self.rows.append(tuple(float(x) for x in row))
-        return self._core.step(y, valid)
+        if kw.get("u_applied") is not None:
+            for row in np.asarray(kw["u_applied"], float).reshape(-1, 2):
+                self.applied.append(tuple(float(x) for x in row))
+        return self._core.step(y, valid, **kw)
 
     def __getattr__(self, name):
         return getattr(self._core, name)
@@ -330,6 +354,16 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
             assert "exc" not in box, box.get("exc")
             assert time.monotonic() < t_end, "service did not start"
             time.sleep(0.01)
+        # the applied command on (until the service passes its limits to the link itself)
+        if svc.link.limits_rad is None:
+            svc.link.limits_rad = tuple(cfg.actuators.limit_rad)
+        applied: list = []
+        emit = svc.link.on_sample
+
+        def record(sample):
+            applied.append((sample.time_usec, sample.applied, sample.applied_exact))
+            emit(sample)
+        svc.link.on_sample = record
         target = svc.link.transport.get_extra_info("sockname")[:2]
         rx = Codec(255, 0, SigningSettings(secret) if secret is not None else None)
         fz = VehicleFuzz(seed, secret)
@@ -364,8 +398,11 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
         res.extra = {"expected": fz.expected, "core_steps": core.steps if core else 0,
                      "core_nonfinite": core.nonfinite if core else 0,
                      "core_rows": core.rows if core else [], "legit_samples": fz.legit_count,
+                     "core_applied": core.applied if core else [],
                      "service_counters": dict(svc.counters),
-                     "last_heartbeat": svc.link.last_heartbeat}
+                     "last_heartbeat": svc.link.last_heartbeat,
+                     "applied": applied, "expected_servo": fz.expected_servo,
+                     "limits_rad": svc.link.limits_rad}
     finally:
         if svc.loop is not None and th.is_alive():
             svc.loop.call_soon_threadsafe(svc.stop)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import asyncio
 import socket
 
+import numpy as np
+
 from ftc_mavlink import Codec, SigningSettings, mavlink
 from ftc_service.link import MAX_TIME_JUMP_S, LinkURL, Pairer, open_link
 from fuzztools import SECRET, Frames
@@ -149,4 +151,126 @@ def test_a_ground_station_is_another_system_and_may_route_the_vehicle():
         finally:
             link.close()
             router.close()
+    asyncio.run(asyncio.wait_for(body(), 20))
+
+
+# ------------------------------------------------------------------ the applied command
+LIM = (0.35, 0.35)
+
+
+def _servo(us_a, us_r, t32, port=0):
+    return mavlink.MAVLink_servo_output_raw_message(t32, port, us_a, 0, 0, us_r, 0, 0, 0, 0)
+
+
+def test_the_pairer_attaches_the_applied_command_without_waiting_for_it():
+    p, out, drops = _pairer()
+    a1 = np.array([0.1, -0.2])
+    p.add_applied(10_000, a1, True)                 # before its sample's halves
+    _sample(p, 1)
+    assert out[-1].applied is a1 and out[-1].applied_exact
+    _sample(p, 2)                                   # none for this one: emitted all the same
+    assert out[-1].time_usec == 20_000 and out[-1].applied is None
+    p.add_applied(20_000, a1, False)                # too late for its sample
+    p.add_applied(10_000, a1, False)                # older still
+    assert drops == ["late_applied", "stale"]
+    p.add_attitude(30, 0.0, 0.0, 0.0, 0.0)          # between the halves
+    p.add_applied(30_000, a1, False)
+    p.add_applied(30_000, a1, False)
+    p.add_aoa(30_000, 0.0)
+    assert out[-1].applied is a1 and not out[-1].applied_exact
+    assert drops[-1] == "duplicate"
+    p.add_applied(30_000, a1, False)                # the vehicle re-sent its sample
+    assert drops[-1] == "duplicate" and p.partial["applied"] == 1
+    p.add_applied(2**31, a1, False)                 # 35 minutes ahead: broken or forged
+    assert drops[-1] == "time_jump"
+    p.add_applied(60_000, a1, False)                # kept, but its sample never comes
+    _sample(p, 7)
+    assert out[-1].applied is None and p.applied_unmatched == 1
+
+
+def test_the_applied_stamp_is_matched_across_the_uint32_wrap():
+    p, out, drops = _pairer()
+    base = 2**32 - 10_000                          # sample k just before the wrap, 4295 s in
+    a = [np.array([0.01 * i, 0.0]) for i in range(3)]
+    for i in range(3):
+        us = base + i * 10_000
+        p.add_applied(us % 2**32, a[i], False)
+        p.add_attitude(us // 1000, 0.0, 0.0, 0.0, 0.0)
+        p.add_aoa(us, 0.0)
+    assert [s.time_usec for s in out] == [base, base + 10_000, base + 20_000]
+    assert [s.applied for s in out] == a and not drops
+
+
+def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent():
+    """µs pair of a command we sent -> that command exactly; any other pair (a blend, a GCS's RC
+    override, a failsafe) -> decoded at limit/500 rad per µs; garbage is dropped by reason."""
+    async def body():
+        samples = []
+        link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
+                               on_sample=samples.append, limits_rad=LIM)
+        port = link.transport.get_extra_info("sockname")[1]
+        veh = Frames(1, 1)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        to = ("127.0.0.1", port)
+
+        def sample(k, *extra, first=()):
+            us = k * 10_000
+            sock.sendto(b"".join(veh.enc(m) for m in first)
+                        + veh.enc(mavlink.MAVLink_attitude_message(us // 1000, 0, 0, 0, 0, 0, 0))
+                        + veh.enc(mavlink.MAVLink_aoa_ssa_message(us, 0, 0))
+                        + b"".join(veh.enc(m) for m in extra), to)
+
+        try:
+            sample(1, _servo(1500, 1500, 10_000))               # initial command: neutral
+            await asyncio.sleep(0.05)
+            c1 = (0.123456789, -0.5)                             # a command we send for t_1
+            link.send_command(10_000, *c1, lockstep=False)
+            a1 = [float(np.float32(v)) * lim for v, lim in zip(c1, LIM)]
+            us1 = (1500 + round(500 * a1[0] / LIM[0]), 1500 + round(500 * a1[1] / LIM[1]))
+            sample(2, _servo(*us1, 20_000))                      # applied as sent (after)
+            link.send_command(20_000, 0.9, 0.9, lockstep=False)  # lost on the way
+            sample(3, first=[_servo(*us1, 30_000)])              # held (before the halves)
+            sample(4, _servo(1900, 1100, 40_000))                # a GCS's RC override
+            sample(5, _servo(999, 1500, 50_000))                 # not a servo value
+            sample(6, _servo(1500, 1500, 60_000, port=1))        # servos 9..16
+            await asyncio.sleep(0.15)
+            assert [s.time_usec for s in samples] == [k * 10_000 for k in range(1, 7)]
+            got = {s.time_usec // 10_000: s for s in samples}
+            np.testing.assert_array_equal(got[1].applied, [0.0, 0.0])
+            assert not got[1].applied_exact
+            for k in (2, 3):
+                assert got[k].applied_exact and list(got[k].applied) == a1
+            assert not got[4].applied_exact
+            np.testing.assert_allclose(got[4].applied, [0.8 * LIM[0], -0.8 * LIM[1]], rtol=1e-12)
+            assert got[5].applied is None and got[6].applied is None
+            c = link.counters
+            assert c["applied_exact"] == 2 and c["applied_decoded"] == 2
+            assert c["drop_out_of_range"] == 1 and c["other_SERVO_OUTPUT_RAW"] == 1
+            assert c["partial_no_applied"] == 2 and c["datagrams_used"] == 6
+        finally:
+            link.close()
+            sock.close()
+    asyncio.run(asyncio.wait_for(body(), 20))
+
+
+def test_without_limits_the_link_ignores_servo_output_raw():
+    async def body():
+        samples = []
+        link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
+                               on_sample=samples.append)
+        port = link.transport.get_extra_info("sockname")[1]
+        veh = Frames(1, 1)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            sock.sendto(veh.enc(_servo(1500, 1500, 10_000))
+                        + veh.enc(mavlink.MAVLink_attitude_message(10, 0, 0, 0, 0, 0, 0))
+                        + veh.enc(mavlink.MAVLink_aoa_ssa_message(10_000, 0, 0)),
+                        ("127.0.0.1", port))
+            await asyncio.sleep(0.05)
+        try:
+            assert len(samples) == 1 and samples[0].applied is None
+            assert link.counters["other_SERVO_OUTPUT_RAW"] == 1
+            assert "partial_no_applied" not in link.counters
+        finally:
+            link.close()
     asyncio.run(asyncio.wait_for(body(), 20))

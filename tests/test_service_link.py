@@ -276,3 +276,92 @@ def test_random_and_mangled_datagrams_never_make_samples_or_kill_the_link():
             link.close()
             v.close()
     run(body())
+
+
+# ------------------------------------------------------------- the applied command, real sim
+LIMITS = (0.35, 0.35)
+
+
+def _fly_sim(tmp_path, argv, policy, skip=lambda k: False, timeout=30.0):
+    """The real simulator (in-process thread) answered by a real MavlinkLink: each sample k is
+    answered with ``policy(k)`` (normalised) unless ``skip(k)``. Returns (samples, sent, truth)."""
+    from simtools import SimThread, read_truth
+    truth = tmp_path / "truth.csv"
+    lockstep = "--lockstep" in argv
+
+    async def body():
+        samples, sent = [], {}
+        link = None
+
+        def on_sample(s):
+            samples.append(s)
+            k = round(s.time_usec * 100 / 1e6)
+            if not skip(k):
+                sent[k] = policy(k)
+                link.send_command(s.time_usec, *sent[k], lockstep=lockstep)
+        link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
+                               on_sample=on_sample, limits_rad=LIMITS)
+        port = link.transport.get_extra_info("sockname")[1]
+        st = SimThread(["--mavlink", f"udpout:127.0.0.1:{port}", "--rate", "100",
+                        "--truth", str(truth), "--no-noise", *argv])
+        try:
+            st.start()
+            deadline = time.monotonic() + timeout
+            while st.thread.is_alive() and time.monotonic() < deadline:
+                await asyncio.sleep(0.02)
+            await asyncio.sleep(0.05)                   # the last datagrams
+            st.join(5.0)
+        finally:
+            st.stop()
+            link.close()
+        return samples, sent, link.counters
+    samples, sent, counters = asyncio.run(asyncio.wait_for(body(), timeout + 20))
+    return samples, sent, counters, read_truth(truth)
+
+
+def test_lockstep_every_sample_reports_exactly_the_command_that_answered_the_one_before(tmp_path):
+    def policy(k):
+        return (math.sin(0.37 * k), 0.6 * math.cos(0.23 * k))  # every command a new value
+    samples, sent, c, tr = _fly_sim(tmp_path, ["--lockstep", "--duration", "0.5"], policy)
+    assert len(samples) == 51 and all(s.applied is not None for s in samples)
+    np.testing.assert_array_equal(samples[0].applied, [0.0, 0.0])     # the initial command
+    for s in samples[1:]:
+        k = round(s.time_usec / 1e4)
+        want = [float(np.float32(v)) * lim for v, lim in zip(sent[k - 1], LIMITS)]
+        assert s.applied_exact and list(s.applied) == want, (k, s.applied, want)
+        # and it is what the simulator flew
+        assert list(s.applied) == [tr["cmd_aileron"][k - 1], tr["cmd_rudder"][k - 1]]
+    assert c["applied_exact"] == 50 and c["applied_decoded"] == 1
+
+
+def test_real_time_a_lost_command_is_reported_as_the_one_held(tmp_path):
+    """Commands change every 10 samples; the answer to the first sample of each new value is
+    never sent, so the vehicle holds the previous one over that period. Wherever the command in
+    effect was the same at both ends of a period (the truth file), the report of that period is
+    exactly that command, matched to the one we sent; where it changed inside the period the
+    report lies between the two (to half a µs)."""
+    def policy(k):
+        return (0.1 * (k // 10 % 5) - 0.2, -0.15 * (k // 10 % 3))
+    samples, sent, c, tr = _fly_sim(tmp_path, ["--duration", "1.5"], policy,
+                                    skip=lambda k: k % 10 == 0)
+    half_us = [0.5 * lim / 500 for lim in LIMITS]
+    cmd = np.column_stack([tr["cmd_aileron"], tr["cmd_rudder"]])
+    sent_rad = {j: tuple(float(np.float32(v)) * lim for v, lim in zip(u, LIMITS))
+                for j, u in sent.items()}
+    held = blended = skipped_held = 0
+    for s in samples:
+        k = round(s.time_usec / 1e4)
+        if s.applied is None or k == 0 or k >= len(cmd):
+            continue
+        a, b = cmd[k - 1], cmd[k]            # in effect at the start / end of the period
+        if np.array_equal(a, b):
+            assert list(s.applied) == list(a), (k, s.applied, a)
+            earlier = {sent_rad[j] for j in sent_rad if j < k}      # matched: sent before
+            assert s.applied_exact == (tuple(a) in earlier), (k, a)   # (not the initial 0)
+            held += 1
+            skipped_held += (k - 1) % 10 == 0
+        else:
+            lo, hi = np.minimum(a, b) - half_us, np.maximum(a, b) + half_us
+            assert np.all(lo <= s.applied) and np.all(s.applied <= hi), (k, s.applied, a, b)
+            blended += 1
+    assert skipped_held >= 1 and held + blended >= 100

@@ -121,6 +121,12 @@ def test_stamped_commands_move_the_surfaces(tmp_path, answer_with):
     np.testing.assert_allclose(tr["cmd_aileron"][k:], 0.5 * LIM)
     assert s["commands"][answer_with] == 50
     assert tr["p"][k + 5] < 0     # the aileron (B[1,0] < 0) rolls the aircraft
+    # SERVO_OUTPUT_RAW with each sample: the command applied over the period just flown
+    servo = [m for m in c.received if m.get_type() == "SERVO_OUTPUT_RAW"]
+    assert [m.time_usec for m in servo] == [10_000 * i for i in range(51)]
+    assert [m.servo1_raw for m in servo] == [1500] * 21 + [1500 + 250] * 30
+    assert [m.servo4_raw for m in servo] == [1500] * 21 + [1500 - 125] * 30
+    assert {(m.port, m.servo2_raw, m.servo3_raw) for m in servo} == {(0, 0, 0)}
 
 
 @pytest.mark.parametrize("sender", ["own_system", "gcs"])
@@ -431,6 +437,7 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
         stamps.append(m._timestamp)
     conn.close()
     assert counts["ATTITUDE"] == 31 and counts["AOA_SSA"] == 31
+    assert counts["SERVO_OUTPUT_RAW"] == 31
     assert counts["HIL_ACTUATOR_CONTROLS"] == 30           # packets in are recorded too
     assert counts["HEARTBEAT"] >= 1 and counts["COMMAND_LONG"] == 1
     assert counts["COMMAND_ACK"] == 1 and counts["STATUSTEXT"] == 1
