@@ -16,8 +16,8 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["SERVO_NEUTRAL_US", "SERVO_HALF_RANGE_US", "SERVO_CHANNELS", "servo_us",
-           "servo_norm", "stamp32", "wrap_diff32"]
+__all__ = ["SERVO_CHANNELS", "SERVO_HALF_RANGE_US", "SERVO_NEUTRAL_US", "servo_norm",
+           "servo_us", "stamp32", "wrap_diff32"]
 
 SERVO_NEUTRAL_US = 1500
 SERVO_HALF_RANGE_US = 500

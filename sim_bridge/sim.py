@@ -657,6 +657,7 @@ class Simulator:
             "dropped": dict(st.dropped),
             "ignored": dict(st.ignored),
             "heartbeats_in": st.heartbeats,
+            "rx_datagrams": self.link.rx_datagrams if self.link else 0,
             "tx_dropped": tx,
             "overruns": st.overruns,
             "slips": st.slips,

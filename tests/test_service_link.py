@@ -342,7 +342,7 @@ def test_real_time_a_lost_command_is_reported_as_the_one_held(tmp_path):
     report lies between the two (to half a µs)."""
     def policy(k):
         return (0.1 * (k // 10 % 5) - 0.2, -0.15 * (k // 10 % 3))
-    samples, sent, c, tr = _fly_sim(tmp_path, ["--duration", "1.5"], policy,
+    samples, sent, _, tr = _fly_sim(tmp_path, ["--duration", "1.5"], policy,
                                     skip=lambda k: k % 10 == 0)
     half_us = [0.5 * lim / 500 for lim in LIMITS]
     cmd = np.column_stack([tr["cmd_aileron"], tr["cmd_rudder"]])
