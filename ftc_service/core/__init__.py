@@ -10,7 +10,8 @@ One topic per module, in the order of the block diagram:
 * :mod:`.lqg`, :mod:`.mmst` -- the bank of discrete LQG regulators and the switching logic;
 * :mod:`.design` -- all of the above designed once per (configuration, rate);
 * :mod:`.engine` -- :class:`Core`, one step of everything for B rows (the service uses B = 1,
-  the evaluator one row per run).
+  the evaluator one row per run);
+* :mod:`.state` -- :class:`~.state.CoreState`, the typed state the step carries.
 
 ``from ftc_service.core import Core, StepResult, KINDS, EVENT_DETECTED`` is the public entry.
 """

@@ -24,11 +24,13 @@ the assumed input of that prediction by the reported one (observer, every bank m
 classification window), then tests the sample. Without a report the assumption stands.
 
 No sockets, clocks or files: the service calls it with a batch of one (or one row per vehicle),
-the evaluator with one row per Monte Carlo run. State lives in plain arrays on the instance.
+the evaluator with one row per Monte Carlo run. The state is one typed record of arrays
+(:class:`~.state.CoreState`, ``Core.state``; its fields are also attributes of the Core).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from operator import attrgetter
 
 import numpy as np
 import scipy.linalg
@@ -36,6 +38,7 @@ import scipy.linalg
 from . import isolation, mmst, sprt, whitening
 from .design import Design
 from .isolation import KINDS, UNKNOWN
+from .state import FIELDS, CoreState, StateDims
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
            "EVENT_UNRECOVERABLE", "event_names"]
@@ -127,41 +130,29 @@ class Core:
                 Ko = b.K[o]
                 M_ss = np.eye(d.model.n) - A + np.outer(Bd[:, o], Ko)
                 self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
+        self._dims = StateDims(n=d.model.n, m=m, p=d.p, S=d.sprt.n_shifts, W=d.window, N=N,
+                               nm=self._nm, n_add=len(add))
+        self.state: CoreState | None = None
         self.reset()
 
     # ------------------------------------------------------------------------------ state
-    def _fresh_state(self, B: int) -> dict[str, np.ndarray]:
-        d = self.design
-        p, n, N, W = d.p, d.model.n, int(self._offs[-1]), d.window
-        s_hat, P = whitening.init(d.whitening, B)
-        S = d.sprt.n_shifts
-        return dict(
-            xhat=np.zeros((B, n)), seeded=np.zeros(B, bool), r_prev=np.zeros((B, p)),
-            wh_s=s_hat, wh_P=P, sprt_state=sprt.init(B, p, d.sprt.n_shifts), fault=np.zeros(B, bool),
-            actuator=np.full(B, -1), iso=np.full(B, -1), kind=np.full(B, UNKNOWN),
-            channels=np.zeros((B, p), bool),
-            ev_S=np.zeros((B, p, S, 2, p)), ev_n=np.zeros((B, p, S, 2), int),
-            clear_count=np.zeros(B, int), chi2_sum=np.zeros((B, 2)),
-            win_f=np.zeros((B, W, 2)), win_u=np.zeros((B, W, 2)), win_count=np.zeros(B, int),
-            blk_f=np.zeros((B, 2)), blk_u=np.zeros((B, 2)), blk_n=np.zeros(B, int),
-            unrecoverable=np.zeros(B, bool), over_count=np.zeros(B, int), X=np.zeros((B, N)), bank_seeded=np.zeros(B, bool),
-            mem=np.zeros((B, self._nm)), active=np.zeros(B, int), since_switch=np.zeros(B, int),
-            blend=np.zeros((B, 2)), u_prev=np.zeros((B, 2)), u_flown=np.zeros((B, 2)),
-            pred_fa=np.zeros((B, self._add_models.size)),
-            pred_ueff=np.zeros((B, self._nm, 2)))
+    def _initial(self) -> dict:
+        """Initial values of the state fields that do not start at 0."""
+        return {"wh_P": self.design.whitening.p_start, "actuator": -1, "iso": -1,
+                "kind": UNKNOWN}
+
+    def _fresh_state(self, B: int) -> CoreState:
+        return CoreState.allocate(self._dims, B, self._initial())
 
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
 
         Rows are re-seeded from their next valid measurement.
         """
-        fresh = self._fresh_state(self.batch)
-        if rows is None or not hasattr(self, "xhat"):
-            self.__dict__.update(fresh)
+        if self.state is None or rows is None:
+            self.state = self._fresh_state(self.batch)
             return
-        rows = np.asarray(rows, bool)
-        for name, arr in fresh.items():
-            getattr(self, name)[rows] = arr[rows]
+        self.state.load(self._fresh_state(self.batch), np.asarray(rows, bool))
 
     @property
     def y_pred(self) -> np.ndarray:
@@ -373,6 +364,8 @@ class Core:
             self.actuator[cleared] = -1
             self.iso[cleared] = -1
             self.kind[cleared] = UNKNOWN
+            self.over_count[cleared] = 0     # (every row without a fault has none: rows are
+            #                                  independent, whatever the others do)
             self.seeded[cleared] = False     # restart the residual generator clean: the
             events[cleared] |= EVENT_CLEARED  # whitening filter still carries the episode
         return f_inst
@@ -497,3 +490,16 @@ class Core:
     def y_minus_C(self, y: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """Output error y - C xhat of the FDI observer."""
         return y - xhat @ self.design.model.C.T
+
+
+def _state_attribute(name: str) -> property:
+    def set_(self, value):
+        setattr(self.state, name, value)
+    return property(attrgetter("state." + name), set_, doc=f"``self.state.{name}``")
+
+
+# the numpy reference reads and replaces the state's arrays as attributes of the Core
+for _name in FIELDS:
+    setattr(Core, _name, _state_attribute(_name))
+del _name
+

@@ -1,0 +1,200 @@
+"""The core's state: one typed record of arrays with a leading batch axis B (pure).
+
+:class:`CoreState` holds everything :class:`~ftc_service.core.engine.Core` carries from one
+sample to the next, for B independent rows. Both implementations of the step share it: the numpy
+reference (``engine``) reads and replaces its arrays, the compiled kernel (``kernel``) updates
+them in place. For the kernel the arrays are views into three flat buffers (one per dtype,
+``CoreState.allocate(..., flat=True)``), each field stored with the batch index fastest
+(a field of shape (B, k...) is a (k..., B) block of its buffer), so the kernel's loops over rows
+run on contiguous memory; the fields still have the shapes below.
+
+| field | shape | dtype | meaning |
+|---|---|---|---|
+| ``xhat`` | (B, n) | float | FDI observer estimate (prior of the next sample) |
+| ``r_prev`` | (B, p) | float | residual of the previous tested sample |
+| ``wh_s``, ``wh_P`` | (B, p) | float | whitening filter state and variance |
+| ``sprt_state`` | (B, p, S, 2) | float | SPRT log-likelihood ratios per channel, shift, side |
+| ``chi2_sum`` | (B, 2) | float | isolation misfits summed since the declaration |
+| ``win_f``, ``win_u`` | (B, W, 2) | float | classification window: fault estimate, command |
+| ``blk_f``, ``blk_u`` | (B, 2) | float | the window slot being accumulated |
+| ``X`` | (B, N) | float | every bank model's state estimate (prior), stacked |
+| ``mem`` | (B, nm) | float | MMST index memory per model |
+| ``blend`` | (B, 2) | float | bumpless-transfer offset, rad |
+| ``u_prev`` | (B, 2) | float | command of the previous step, rad |
+| ``u_flown`` | (B, 2) | float | input the plant flew over the last period (reported or assumed), rad |
+| ``ev_S``, ``ev_n`` | (B, p, S, 2, p), (B, p, S, 2) | float, int | each SPRT test's evidence window: sum and count of residual increments since its restart |
+| ``pred_fa``, ``pred_ueff`` | (B, n_add), (B, nm, 2) | float | fault estimates and effective inputs the last prediction used |
+| ``actuator``, ``iso``, ``kind`` | (B,) | int | surface named (-1 none), the GLR's decisive surface (-1 ambiguous), kind index |
+| ``clear_count``, ``win_count``, ``blk_n`` | (B,) | int | H0 run length, window slots, slot samples |
+| ``over_count`` | (B,) | int | samples the authority shortfall has lasted |
+| ``active``, ``since_switch`` | (B,) | int | active model, samples since the last switch |
+| ``seeded``, ``bank_seeded`` | (B,) | bool | observer / bank initialised from a sample |
+| ``fault``, ``unrecoverable`` | (B,) | bool | fault declared; fault_unrecoverable raised |
+| ``channels`` | (B, p) | bool | channels that fired at the declaration |
+
+Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
+states, nm bank models, n_add additive-fault models (:class:`StateDims`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["StateDims", "CoreState", "FIELDS"]
+
+
+@dataclass(frozen=True)
+class StateDims:
+    """Sizes of the state arrays (besides the batch B)."""
+    n: int        # plant states
+    m: int        # measured outputs
+    p: int        # residual channels
+    S: int        # SPRT shifts per channel
+    W: int        # classification window slots
+    N: int        # stacked bank states
+    nm: int       # bank models
+    n_add: int    # additive-fault (bias, drift, pulse) models
+
+
+# name -> (dtype, shape after B as StateDims attribute names or ints). The order is the layout
+# of the flat buffers (the kernel addresses the fields by their index in this table).
+FIELDS: dict[str, tuple[type, tuple]] = {
+    "xhat": (np.float64, ("n",)),
+    "r_prev": (np.float64, ("p",)),
+    "wh_s": (np.float64, ("p",)),
+    "wh_P": (np.float64, ("p",)),
+    "sprt_state": (np.float64, ("p", "S", 2)),
+    "chi2_sum": (np.float64, (2,)),
+    "win_f": (np.float64, ("W", 2)),
+    "win_u": (np.float64, ("W", 2)),
+    "blk_f": (np.float64, (2,)),
+    "blk_u": (np.float64, (2,)),
+    "X": (np.float64, ("N",)),
+    "mem": (np.float64, ("nm",)),
+    "blend": (np.float64, (2,)),
+    "u_prev": (np.float64, (2,)),
+    "u_flown": (np.float64, (2,)),
+    "ev_S": (np.float64, ("p", "S", 2, "p")),
+    "pred_fa": (np.float64, ("n_add",)),
+    "pred_ueff": (np.float64, ("nm", 2)),
+    "actuator": (np.int64, ()),
+    "iso": (np.int64, ()),
+    "kind": (np.int64, ()),
+    "clear_count": (np.int64, ()),
+    "win_count": (np.int64, ()),
+    "blk_n": (np.int64, ()),
+    "over_count": (np.int64, ()),
+    "active": (np.int64, ()),
+    "since_switch": (np.int64, ()),
+    "ev_n": (np.int64, ("p", "S", 2)),
+    "seeded": (np.bool_, ()),
+    "bank_seeded": (np.bool_, ()),
+    "fault": (np.bool_, ()),
+    "unrecoverable": (np.bool_, ()),
+    "channels": (np.bool_, ("p",)),
+}
+_DTYPES = (np.float64, np.int64, np.bool_)
+
+
+def _shape(dims: StateDims, spec: tuple) -> tuple[int, ...]:
+    return tuple(getattr(dims, s) if isinstance(s, str) else int(s) for s in spec)
+
+
+@dataclass(eq=False)
+class CoreState:
+    """The state of B rows (module docstring for the fields). Build with :meth:`allocate`."""
+    xhat: np.ndarray
+    r_prev: np.ndarray
+    wh_s: np.ndarray
+    wh_P: np.ndarray
+    sprt_state: np.ndarray
+    chi2_sum: np.ndarray
+    win_f: np.ndarray
+    win_u: np.ndarray
+    blk_f: np.ndarray
+    blk_u: np.ndarray
+    X: np.ndarray
+    mem: np.ndarray
+    blend: np.ndarray
+    u_prev: np.ndarray
+    u_flown: np.ndarray
+    ev_S: np.ndarray
+    pred_fa: np.ndarray
+    pred_ueff: np.ndarray
+    actuator: np.ndarray
+    iso: np.ndarray
+    kind: np.ndarray
+    clear_count: np.ndarray
+    win_count: np.ndarray
+    blk_n: np.ndarray
+    over_count: np.ndarray
+    active: np.ndarray
+    since_switch: np.ndarray
+    ev_n: np.ndarray
+    seeded: np.ndarray
+    bank_seeded: np.ndarray
+    fault: np.ndarray
+    unrecoverable: np.ndarray
+    channels: np.ndarray
+    # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
+    buffers: tuple | None = field(default=None, repr=False)
+
+    @classmethod
+    def allocate(cls, dims: StateDims, batch: int, initial: dict[str, object],
+                 flat: bool = False, scratch: tuple[int, int, int] = (0, 0, 0)
+                 ) -> "CoreState":
+        """A fresh state of ``batch`` rows: ``initial`` maps field names to their initial value
+        (a scalar, or an array broadcasting to one row's shape); the others start at 0.
+
+        ``flat=True`` backs the fields with three flat buffers, batch index fastest (module
+        docstring); ``buffers`` is then ``(float_buf, int_buf, bool_buf, offsets)`` with
+        ``offsets[i]`` the start of field i of ``FIELDS`` in its buffer, followed by the starts
+        of ``scratch`` (float, int, bool) entries of work space after the fields.
+        """
+        B = int(batch)
+        out: dict[str, np.ndarray] = {}
+        if not flat:
+            for name, (dt, spec) in FIELDS.items():
+                out[name] = np.zeros((B,) + _shape(dims, spec), dt)
+            buffers = None
+        else:
+            sizes = {dt: 0 for dt in _DTYPES}
+            offsets = np.zeros(len(FIELDS), np.int64)
+            for i, (name, (dt, spec)) in enumerate(FIELDS.items()):
+                offsets[i] = sizes[dt]
+                sizes[dt] += B * int(np.prod(_shape(dims, spec), dtype=np.int64))
+            bases = [sizes[dt] for dt in _DTYPES]
+            for dt, extra in zip(_DTYPES, scratch):
+                sizes[dt] += int(extra)
+            bufs = {dt: np.zeros(sizes[dt], dt) for dt in _DTYPES}
+            for i, (name, (dt, spec)) in enumerate(FIELDS.items()):
+                shp = _shape(dims, spec)
+                k = int(np.prod(shp, dtype=np.int64))
+                block = bufs[dt][offsets[i]:offsets[i] + k * B].reshape(shp + (B,))
+                out[name] = np.moveaxis(block, -1, 0)        # (B, ...) view, B fastest
+            buffers = (bufs[np.float64], bufs[np.int64], bufs[np.bool_],
+                       np.concatenate([offsets, np.asarray(bases, np.int64)]))
+        for name, value in initial.items():
+            out[name][...] = value
+        return cls(**out, buffers=buffers)
+
+    @property
+    def batch(self) -> int:
+        return self.xhat.shape[0]
+
+    def load(self, other: "CoreState", rows: np.ndarray | None = None) -> None:
+        """Copy ``other``'s values into this state's arrays, in place (all rows, or the rows of
+        a bool mask)."""
+        for name in FIELDS:
+            dst = getattr(self, name)
+            src = getattr(other, name)
+            if rows is None:
+                dst[...] = src
+            else:
+                dst[rows] = src[rows]
+
+    def copy(self) -> "CoreState":
+        """An independent copy with separate (not flat) arrays."""
+        return CoreState(**{name: np.array(getattr(self, name)) for name in FIELDS})
+
