@@ -4,6 +4,10 @@
                 [--zenoh-connect EP ...] [--duration S] [--lockstep]
 
 Bad input exits with status 2 and one line naming the flag or config key.
+
+Before the loop starts, the core's implementation is chosen and its compiled kernel loaded (from
+numba's cache; ``FTC_KERNEL``, ``ftc_service.core.backend``): one log line says which, so no
+compilation happens once samples arrive.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ import queue
 import re
 import signal
 import sys
+import time
 
 import config
 
@@ -128,6 +133,18 @@ def main(argv: list[str] | None = None) -> int:
     # Until the loop installs its own handlers, SIGTERM unwinds through the finally blocks.
     signal.signal(signal.SIGTERM, _sigterm)
     listener = setup_logging(args.log_level, PROG)
+    try:
+        t0 = time.monotonic()
+        from .core import kernel_status
+        status = kernel_status()                  # load / compile before the first sample
+        logging.getLogger("ftc_service.cli").info("%s, %.2f s", status.line,
+                                                  time.monotonic() - t0)
+    except Exception as exc:                      # FTC_KERNEL=numba and it does not load
+        listener.stop()
+        print(f"{PROG}: error: FTC_KERNEL=numba: the compiled core kernel does not load: "
+              f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
+              file=sys.stderr)
+        return 2
     from .bus import Bus, BusError
     from .service import FatalError, Service
     bus = Bus(vehicle, listen=listen, connect=connect, key_prefix=cfg.zenoh.key_prefix,

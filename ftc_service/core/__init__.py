@@ -10,13 +10,15 @@ One topic per module, in the order of the block diagram:
 * :mod:`.lqg`, :mod:`.mmst` -- the bank of discrete LQG regulators and the switching logic;
 * :mod:`.design` -- all of the above designed once per (configuration, rate);
 * :mod:`.engine` -- :class:`Core`, one step of everything for B rows (the service uses B = 1,
-  the evaluator one row per run);
-* :mod:`.state` -- :class:`~.state.CoreState`, the typed state the step carries.
+  the evaluator one row per run), the numpy reference of the step;
+* :mod:`.state` -- :class:`~.state.CoreState`, the typed state the step carries;
+* :mod:`.kernel` -- the same step compiled (numba), chosen by :mod:`.backend` (``FTC_KERNEL``,
+  fallback to the reference).
 
 ``from ftc_service.core import Core, StepResult, KINDS, EVENT_DETECTED`` is the public entry.
 """
 from .engine import (EVENT_CLEARED, EVENT_DETECTED, EVENT_SWITCHED, EVENT_UNRECOVERABLE, KINDS,
-                     Core, StepResult, event_names)
+                     Core, StepResult, event_names, kernel_status)
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
-           "EVENT_UNRECOVERABLE", "event_names"]
+           "EVENT_UNRECOVERABLE", "event_names", "kernel_status"]

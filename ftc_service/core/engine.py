@@ -25,7 +25,9 @@ classification window), then tests the sample. Without a report the assumption s
 
 No sockets, clocks or files: the service calls it with a batch of one (or one row per vehicle),
 the evaluator with one row per Monte Carlo run. The state is one typed record of arrays
-(:class:`~.state.CoreState`, ``Core.state``; its fields are also attributes of the Core).
+(:class:`~.state.CoreState`, ``Core.state``; its fields are also attributes of the Core). The
+methods below are the numpy reference of the step; ``kernel`` is the same maths compiled (numba),
+used when it loads (``backend``: ``FTC_KERNEL``, the fallback to this reference).
 """
 from __future__ import annotations
 
@@ -37,11 +39,12 @@ import scipy.linalg
 
 from . import isolation, mmst, sprt, whitening
 from .design import Design
+from . import backend as _backend
 from .isolation import KINDS, UNKNOWN
 from .state import FIELDS, CoreState, StateDims
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
-           "EVENT_UNRECOVERABLE", "event_names"]
+           "EVENT_UNRECOVERABLE", "event_names", "kernel_status"]
 
 EVENT_DETECTED = 1
 EVENT_CLEARED = 2
@@ -81,8 +84,13 @@ class StepResult:
 class Core:
     """Batch of B independent FTC supervisors sharing one :class:`Design`."""
 
-    def __init__(self, design: Design, batch: int = 1, reconfigure: bool = True):
-        """``reconfigure=False`` holds the nominal LQG whatever the FDI says (a baseline)."""
+    def __init__(self, design: Design, batch: int = 1, reconfigure: bool = True,
+                 backend: str | None = None):
+        """``reconfigure=False`` holds the nominal LQG whatever the FDI says (a baseline).
+
+        ``backend``: None the process's choice (``backend.load``: the compiled kernel when it
+        loads, else numpy), "numpy" the reference whatever that choice (tests, benchmarks).
+        """
         if batch < 1:
             raise ValueError("batch must be >= 1")
         self.design = design
@@ -132,8 +140,18 @@ class Core:
                 self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
         self._dims = StateDims(n=d.model.n, m=m, p=d.p, S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add))
+        if backend not in (None, "numpy"):
+            raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
+        status = _backend.load() if backend is None else None
+        self._kernel = status.kernel if status is not None else None
+        self.backend = "numba" if self._kernel is not None else "numpy"
         self.state: CoreState | None = None
         self.reset()
+        if self._kernel is not None:
+            from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
+            self._pf, self._pi = pack(self, self.state.buffers[3])
+            self._nout = (N_OUT_F(d.p), N_OUT_I, N_OUT_B(d.p))
+            self._no_report = np.full((batch, 2), np.nan)
 
     # ------------------------------------------------------------------------------ state
     def _initial(self) -> dict:
@@ -149,10 +167,20 @@ class Core:
 
         Rows are re-seeded from their next valid measurement.
         """
-        if self.state is None or rows is None:
+        flat = self._kernel is not None
+        if self.state is None:
+            scratch = (0, 0, 0)
+            if flat:
+                from .kernel import work_sizes
+                scratch = work_sizes(self._dims, self.batch)
+            self.state = CoreState.allocate(
+                self._dims, self.batch, self._initial(), flat=flat, scratch=scratch)
+            return
+        if rows is None and not flat:
             self.state = self._fresh_state(self.batch)
             return
-        self.state.load(self._fresh_state(self.batch), np.asarray(rows, bool))
+        self.state.load(self._fresh_state(self.batch),
+                        None if rows is None else np.asarray(rows, bool))
 
     @property
     def y_pred(self) -> np.ndarray:
@@ -181,6 +209,8 @@ class Core:
         replaces the command assumed applied over that period (module docstring); rows without a
         report keep the assumption (the command returned by the previous step).
         """
+        if self._kernel is not None:
+            return self._step_kernel(y, valid, u_applied, applied_valid)
         d = self.design
         B, m = self.batch, d.model.m
         y = np.asarray(y, float).reshape(B, m)
@@ -208,6 +238,26 @@ class Core:
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events,
             tested=run)
+
+    def _step_kernel(self, y, valid, u_applied, applied_valid) -> StepResult:
+        """``step`` by the compiled kernel (``kernel.step``: same maths, one call)."""
+        B = self.batch
+        y = np.ascontiguousarray(y, dtype=float).reshape(B, self.design.model.m)
+        if valid is not None:           # the kernel reads a missing sample as a non-finite row
+            y = np.where(np.asarray(valid, bool).reshape(B, 1), y, np.nan)
+        if u_applied is None:
+            ua = self._no_report
+        else:                           # ... and a row without a report as a non-finite one
+            ua = np.ascontiguousarray(u_applied, dtype=float).reshape(B, 2)
+            if applied_valid is not None:
+                ua = np.where(np.asarray(applied_valid, bool).reshape(B, 1), ua, np.nan)
+        nf, ni, nb = self._nout
+        of = np.empty((B, nf))
+        oi = np.empty((B, ni), np.int64)
+        ob = np.empty((B, nb), bool)
+        sf, si, sb, _ = self.state.buffers
+        self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
+        return _result(of, oi, ob, self.design.p)
 
     # -- 0: the input that really drove the plant over the period just flown
     def _apply_input(self, u_applied, applied_valid) -> None:
@@ -492,6 +542,16 @@ class Core:
         return y - xhat @ self.design.model.C.T
 
 
+def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray, p: int) -> StepResult:
+    """StepResult of views into the kernel's output rows (``kernel.N_OUT_*``)."""
+    return StepResult(
+        u=of[:, :2], residual=of[:, 2:2 + p], innovation=of[:, 2 + p:2 + 2 * p],
+        sprt=of[:, 2 + 2 * p:2 + 3 * p], fault=ob[:, 0], actuator=oi[:, 0],
+        isolated=ob[:, 2 + p], kind=oi[:, 1], fault_estimate=of[:, 2 + 3 * p:],
+        channels=ob[:, 1:1 + p], controller=oi[:, 2], switched_from=oi[:, 3], events=oi[:, 4],
+        tested=ob[:, 1 + p])
+
+
 def _state_attribute(name: str) -> property:
     def set_(self, value):
         setattr(self.state, name, value)
@@ -503,3 +563,7 @@ for _name in FIELDS:
     setattr(Core, _name, _state_attribute(_name))
 del _name
 
+
+def kernel_status() -> _backend.KernelStatus:
+    """The implementation ``Core.step`` uses in this process (decided once; ``backend``)."""
+    return _backend.load()

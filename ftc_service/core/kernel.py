@@ -1,0 +1,917 @@
+"""The compiled core step: the maths of :meth:`Core.step <ftc_service.core.engine.Core.step>`
+for B rows in one numba call (``njit(cache=True)``), on the flat :class:`~.state.CoreState`.
+
+The numpy implementation in ``engine`` is the reference; this module computes the same
+quantities in the same order of operations per row (every stage of ``engine``: observer
+residual, whitening, SPRT, declaration / isolation / classification / clearing, the MMST bank
+with its Kalman filters and switching, the authority check, the predictions), so both agree to
+rounding (``tests/test_kernel.py`` holds them to 1e-12 on every fault kind and rate). Why: a
+tick of the reference is ~70 numpy calls on (1, 5)-sized arrays, i.e. interpreter overhead;
+here it is one call.
+
+Layout. Parameters are packed once per :class:`Core` into a float and an int vector
+(:func:`pack`; a field is addressed by its slot constant ``F_*`` / ``I_*``), the state lives in
+three flat buffers with the batch index fastest (``CoreState.allocate(..., flat=True)``): every
+loop over rows runs on contiguous memory, and a (B, k) field is a (k, B) block here. The
+products with the stacked bank matrices (block diagonal, mostly zero) loop over their non-zero
+entries only (coordinate lists built by :func:`pack`).
+
+Importing this module imports numba; ``engine`` imports it only when the compiled kernel is
+wanted and falls back to the numpy reference when the import or the compilation fails.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from .state import FIELDS, StateDims
+
+__all__ = ["pack", "step", "run_steps", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
+           "N_OUT_B"]
+
+_jit = numba.njit(cache=True, nogil=True)
+
+# ---------------------------------------------------------------------------------- slots
+# float parameter vectors
+F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_start",
+           "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
+           "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
+           "iso_Sigma", "iso_lag")
+(F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
+ F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
+ F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG) = range(len(F_SLOTS))
+# float scalars (slot F_SCAL)
+(S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON) = range(10)
+# int parameter vectors
+I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
+           "latched", "gave_up", "nparam", "contains",
+           "bC_r", "bC_c", "bLinv_r", "bLinv_c", "bM_r", "bM_c", "bG_r", "bG_c", "bA_r", "bA_c",
+           "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state")
+(I_DIMS, I_ACT, I_AMODEL, I_FIDX, I_ISSTUCK, I_ISDRIFT, I_ADD, I_ADDACT, I_LATCHED, I_GAVEUP,
+ I_NPARAM, I_CONTAINS, I_BC_R, I_BC_C, I_BLINV_R, I_BLINV_C, I_BM_R, I_BM_C, I_BG_R, I_BG_C,
+ I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE) = range(len(I_SLOTS))
+# int scalars (slot I_DIMS)
+(D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
+ D_UNKNOWN) = range(14)
+NF, NI = len(F_SLOTS), len(I_SLOTS)
+
+# state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
+# the flat buffers, then the float, int and bool scratch bases (``work_sizes``)
+_IDX = {name: i for i, name in enumerate(FIELDS)}
+NFIELDS = len(FIELDS)
+X_XHAT, X_RPREV, X_WHS, X_WHP, X_SPRT, X_CHI2 = (
+    _IDX[k] for k in ("xhat", "r_prev", "wh_s", "wh_P", "sprt_state", "chi2_sum"))
+X_WINF, X_WINU, X_BLKF, X_BLKU, X_X, X_MEM, X_BLEND, X_UPREV = (
+    _IDX[k] for k in ("win_f", "win_u", "blk_f", "blk_u", "X", "mem", "blend", "u_prev"))
+X_UFLOWN, X_EVS, X_PREDFA, X_PREDUEFF, X_EVN = (
+    _IDX[k] for k in ("u_flown", "ev_S", "pred_fa", "pred_ueff", "ev_n"))
+X_ACT, X_ISO, X_KIND, X_CLEAR, X_WINC, X_BLKN, X_OVER, X_ACTIVE, X_SINCE = (
+    _IDX[k] for k in ("actuator", "iso", "kind", "clear_count", "win_count", "blk_n",
+                      "over_count", "active", "since_switch"))
+X_SEEDED, X_BSEEDED, X_FAULT, X_UNREC, X_CHAN = (
+    _IDX[k] for k in ("seeded", "bank_seeded", "fault", "unrecoverable", "channels"))
+
+# outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
+# fault_estimate (2); ints actuator | kind | controller | switched_from | events; bools
+# fault | channels (p) | tested | isolated
+N_OUT_I = 5
+
+
+def N_OUT_F(p: int) -> int:
+    return 4 + 3 * p
+
+
+def N_OUT_B(p: int) -> int:
+    return 3 + p
+
+
+# ---------------------------------------------------------------------------------- packing
+def _coo(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r, c = np.nonzero(M)
+    return r.astype(np.int64), c.astype(np.int64), np.ascontiguousarray(M[r, c], float)
+
+
+def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(float params, int params) of a :class:`Core` (its design and stacked bank matrices)
+    with its flat state's offsets (``CoreState.buffers[3]``).
+
+    Each vector starts with nothing but data; the int vector carries a header of offsets:
+    ``pi[0:NF+1]`` the float slots' bounds in ``pf``, ``pi[NF+1:NF+NI+2]`` the int slots'
+    bounds in ``pi`` itself.
+    """
+    from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
+    from .engine import _GAVE_UP, _LATCHED
+    d = core.design
+    obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
+    scal = np.zeros(10)
+    scal[S_LO], scal[S_HI] = sp.lower, sp.upper
+    scal[S_AMB] = ip.ambiguity_nats
+    scal[S_TWIN] = d.T_s * d.window_block
+    scal[S_MA], scal[S_MB], scal[S_DECAY] = mp.a, mp.b, mp.decay
+    scal[S_HYST], scal[S_BLEND] = mp.hysteresis, mp.blend_decay
+    scal[S_HORIZON] = d.authority_horizon_s
+    bank = {}
+    for name, M in (("bC", core._C), ("bLinv", core._Linv), ("bM", core._M), ("bG", core._G),
+                    ("bA", core._A), ("bBu", core._Bu), ("bseed", core._seed)):
+        bank[name] = _coo(np.asarray(M, float))
+    shift = np.broadcast_to(sp.shift, (d.p, sp.n_shifts))
+    fl = {"C": d.model.C, "W": obs.W, "C_pinv": d.C_pinv, "A_d": d.model.A_d, "B_d": d.model.B_d,
+          "L": obs.L, "wz": wp.z, "wq": wp.q, "wrm": wp.rm, "wg": wp.g, "wp_start": wp.p_start,
+          "shift": shift, "iso_Z": ip.Z, "iso_SiG": ip.SiG, "iso_var": ip.var,
+          "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
+          "limit": d.model.limit_rad, "scal": scal, "iso_G": ip.G, "iso_Sigma": ip.Sigma,
+          "iso_lag": ip.lag}
+    for name, (r, c, v) in bank.items():
+        fl[name + "_v"] = v
+    dims = np.zeros(14, np.int64)
+    dims[D_N], dims[D_M], dims[D_P], dims[D_S] = d.model.n, d.model.m, d.p, sp.n_shifts
+    dims[D_W], dims[D_NB], dims[D_NM] = d.window, int(core._offs[-1]), core._nm
+    dims[D_BLOCK], dims[D_CLEAR], dims[D_MINS] = d.window_block, d.clear_samples, ip.min_samples
+    dims[D_DWELL], dims[D_PERSIST] = mp.dwell_samples, d.authority_persist
+    dims[D_RECONF], dims[D_UNKNOWN] = int(core.reconfigure), UNKNOWN
+    kinds = [b.kind for b in d.bank]
+    it = {"dims": dims, "act": core._act, "amodel": core._authority_model, "fidx": core._fidx,
+          "is_stuck": core._is_stuck, "is_drift": np.array([k == "drift" for k in kinds]),
+          "add_models": core._add_models, "add_act": core._add_act,
+          "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS}
+    assert len(_NPARAM) == len(KINDS) - 1
+    for name, (r, c, v) in bank.items():
+        it[name + "_r"], it[name + "_c"] = r, c
+    it["state"] = np.asarray(state_offsets, np.int64)
+    if it["state"].size != NFIELDS + 3:
+        raise ValueError("state offsets: need the fields' and the three scratch bases")
+    fparts = [np.ascontiguousarray(fl[s], float).ravel() for s in F_SLOTS]
+    iparts = [np.ascontiguousarray(it[s]).astype(np.int64).ravel() for s in I_SLOTS]
+    fb = np.concatenate([[0], np.cumsum([a.size for a in fparts])])
+    head = NF + 1 + NI + 1
+    ib = head + np.concatenate([[0], np.cumsum([a.size for a in iparts])])
+    pf = np.concatenate(fparts) if fparts else np.zeros(0)
+    pi = np.concatenate([fb, ib] + iparts).astype(np.int64)
+    return np.ascontiguousarray(pf), np.ascontiguousarray(pi)
+
+
+# ---------------------------------------------------------------------------------- helpers
+@_jit
+def _fv(pf, pi, k):
+    return pf[pi[k]:pi[k + 1]]
+
+
+@_jit
+def _iv(pi, k):
+    o = NF + 1 + k
+    return pi[pi[o]:pi[o + 1]]
+
+
+@_jit
+def _sv(buf, so, k, size, B):
+    """State field k of ``size`` entries per row: a (size, B) view."""
+    o = so[k]
+    return buf[o:o + size * B].reshape((size, B))
+
+
+@_jit
+def _spmv(rr, cc, vv, src, dst):
+    """dst[rr[k], b] += vv[k] * src[cc[k], b] for every stored entry k and row b."""
+    B = src.shape[1]
+    for k in range(rr.size):
+        r = rr[k]
+        c = cc[k]
+        v = vv[k]
+        for b in range(B):
+            dst[r, b] += v * src[c, b]
+
+
+@_jit
+def _clip(x, lo, hi):
+    """numpy.clip of one value (NaN passes through as numpy's does)."""
+    if x < lo:
+        return lo
+    if x > hi:
+        return hi
+    return x
+
+
+@_jit
+def _classify(f, u, count, T_s, var, min_samples, amb, nparam, contains, unknown):
+    """``isolation.classify`` of one row: kind index from windows f, u (N,)."""
+    N = f.shape[0]
+    cnt = float(max(count, 1))
+    nk = nparam.shape[0]
+    rss = np.empty(nk)
+    # masked sums (entries past count are 0 in every masked array of the reference)
+    sf = 0.0
+    st = 0.0
+    su_ = 0.0
+    for i in range(min(count, N)):
+        sf += f[i]
+        st += i * T_s
+        su_ += f[i] + u[i]
+    mean_f = sf / cnt
+    xm = st / cnt
+    mean_su = su_ / cnt
+    r0 = 0.0
+    sxx = 0.0
+    sxy = 0.0
+    syy = 0.0
+    r3 = 0.0
+    r4 = 0.0
+    pxx = 0.0
+    pxy = 0.0
+    pyy = 0.0
+    for i in range(N):
+        if i < count:
+            fm = f[i]
+            um = u[i]
+            t = i * T_s
+            dv = fm - mean_f
+            r0 += dv * dv
+            dx = t - xm
+            sxx += dx * dx
+            sxy += dx * dv
+            syy += dv * dv
+            s = fm + um
+            ds = s - mean_su
+            r3 += ds * ds
+            r4 += s * s
+            pxx += um * um
+            pxy += um * fm
+            pyy += fm * fm
+    rss[0] = r0
+    rss[1] = syy - (sxy * sxy / sxx if sxx > 0 else 0.0)
+    # intermittent: best pulse length tau in 1..count-1
+    total2 = 0.0
+    last = max(count - 1, 0)
+    for i in range(min(last + 1, N)):
+        total2 += f[i] * f[i] if i < count else 0.0
+    best_tau = np.inf
+    cs = 0.0
+    for i in range(N):
+        cs += f[i] if i < count else 0.0
+        if i < count - 1:
+            v = total2 - cs * cs / (i + 1.0)
+            if v < best_tau or (v != v and best_tau == best_tau):
+                best_tau = v
+    rss[2] = best_tau
+    rss[3] = r3
+    rss[4] = r4
+    rss[5] = pyy - (pxy * pxy / pxx if pxx > 0 else 0.0)
+    floor = cnt * var
+    bic = np.empty(nk)
+    lc = np.log(cnt)
+    for k in range(nk):
+        v = rss[k]
+        if v != v:
+            bk = np.nan
+        else:
+            bk = cnt * np.log((v if v > floor else floor) / cnt) + nparam[k] * lc
+        bic[k] = bk if np.isfinite(bk) else np.inf
+    best = 0
+    for k in range(1, nk):
+        if bic[k] < bic[best]:
+            best = k
+    rival = np.inf
+    for k in range(nk):
+        if k != best and not contains[k * nk + best]:
+            if bic[k] < rival:
+                rival = bic[k]
+    gap = 0.5 * (rival - bic[best])
+    if count >= min_samples and gap >= amb:
+        return best
+    return unknown
+
+
+@_jit
+def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
+    """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
+    the surface (column of G) of the largest GLR over the windows."""
+    G = _fv(pf, pi, F_ISOG).reshape((p, 2))
+    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
+    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    glr0 = -np.inf
+    glr1 = -np.inf
+    Om = np.empty((p, p))
+    rhs = np.empty((p, 3))
+    for i in range(p):
+        if not alarm[i, b]:
+            continue
+        for k in range(i * S * 2, (i + 1) * S * 2):
+            cnt = ev_n[k, b]
+            if cnt <= 0:
+                continue
+            nn = float(max(cnt, 1))
+            for q in range(p):
+                for c in range(p):
+                    Om[q, c] = nn * Sigma[q, c] + (nn - 1.0) * lag[q, c]
+                rhs[q, 0] = ev_S[k * p + q, b]
+                rhs[q, 1] = G[q, 0]
+                rhs[q, 2] = G[q, 1]
+            sol = np.linalg.solve(Om, rhs)
+            for j in range(2):
+                num = 0.0
+                den = 0.0
+                for q in range(p):
+                    num += G[q, j] * sol[q, 0]
+                    den += G[q, j] * sol[q, 1 + j]
+                lam = num * num / den
+                if j == 0:
+                    if glr0 == glr0 and not lam <= glr0:
+                        glr0 = lam
+                elif glr1 == glr1 and not lam <= glr1:
+                    glr1 = lam
+    if not (np.isfinite(glr0) or np.isfinite(glr1)):
+        return 0
+    if glr0 != glr0:
+        return 0
+    if glr1 != glr1:
+        return 1
+    return 0 if glr0 >= glr1 else 1
+
+
+# ---------------------------------------------------------------------------------- workspace
+def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
+    """(float, int, bool) scratch entries the step needs for B rows (carved at the top of
+    ``step`` in this order), appended to the state buffers."""
+    n, m, p, NB, nm, W = dims.n, dims.m, dims.p, dims.N, dims.nm, dims.W
+    ne = nm * m
+    per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
+    return per_f * B + 2 * W, B, (5 + p) * B
+
+
+# ---------------------------------------------------------------------------------- the step
+@_jit
+def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
+    """One :meth:`Core.step` of every row. ``y`` (B, m): a row with a non-finite value is a
+    missing sample (``valid`` False); ``ua`` (B, 2) the applied input reported over the period
+    just flown, a non-finite row for none (``u_applied``, ``applied_valid``). Results go to
+    ``of`` (B, N_OUT_F), ``oi`` (B, N_OUT_I), ``ob`` (B, N_OUT_B); the state (and the scratch
+    after it) is updated in place."""
+    dims = _iv(pi, I_DIMS)
+    so = _iv(pi, I_STATE)
+    n = dims[D_N]
+    m = dims[D_M]
+    p = dims[D_P]
+    S = dims[D_S]
+    W = dims[D_W]
+    NB = dims[D_NB]
+    nm = dims[D_NM]
+    B = y.shape[0]
+    NE = nm * m
+    scal = _fv(pf, pi, F_SCAL)
+    lim = _fv(pf, pi, F_LIMIT)
+    # state views (k, B)
+    xhat = _sv(sf, so, X_XHAT, n, B)
+    r_prev = _sv(sf, so, X_RPREV, p, B)
+    wh_s = _sv(sf, so, X_WHS, p, B)
+    wh_P = _sv(sf, so, X_WHP, p, B)
+    sprt = _sv(sf, so, X_SPRT, p * S * 2, B)
+    chi2_sum = _sv(sf, so, X_CHI2, 2, B)
+    win_f = _sv(sf, so, X_WINF, W * 2, B)
+    win_u = _sv(sf, so, X_WINU, W * 2, B)
+    blk_f = _sv(sf, so, X_BLKF, 2, B)
+    blk_u = _sv(sf, so, X_BLKU, 2, B)
+    X = _sv(sf, so, X_X, NB, B)
+    mem = _sv(sf, so, X_MEM, nm, B)
+    blend = _sv(sf, so, X_BLEND, 2, B)
+    u_prev = _sv(sf, so, X_UPREV, 2, B)
+    u_flown = _sv(sf, so, X_UFLOWN, 2, B)
+    ev_S = _sv(sf, so, X_EVS, p * S * 2 * p, B)
+    n_add = _iv(pi, I_ADD).size
+    pred_fa = _sv(sf, so, X_PREDFA, n_add, B)
+    pred_ueff = _sv(sf, so, X_PREDUEFF, 2 * nm, B)
+    ev_n = _sv(si, so, X_EVN, p * S * 2, B)
+    iso_s = _sv(si, so, X_ISO, 1, B)[0]
+    actuator = _sv(si, so, X_ACT, 1, B)[0]
+    kind = _sv(si, so, X_KIND, 1, B)[0]
+    clear_count = _sv(si, so, X_CLEAR, 1, B)[0]
+    win_count = _sv(si, so, X_WINC, 1, B)[0]
+    blk_n = _sv(si, so, X_BLKN, 1, B)[0]
+    over_count = _sv(si, so, X_OVER, 1, B)[0]
+    active = _sv(si, so, X_ACTIVE, 1, B)[0]
+    since = _sv(si, so, X_SINCE, 1, B)[0]
+    seeded = _sv(sb, so, X_SEEDED, 1, B)[0]
+    bank_seeded = _sv(sb, so, X_BSEEDED, 1, B)[0]
+    fault = _sv(sb, so, X_FAULT, 1, B)[0]
+    unrec = _sv(sb, so, X_UNREC, 1, B)[0]
+    channels = _sv(sb, so, X_CHAN, p, B)
+    # scratch views, (k, B), in work_sizes' order
+    o = so[NFIELDS]
+    yv = sf[o:o + m * B].reshape((m, B)); o += m * B
+    innov = sf[o:o + m * B].reshape((m, B)); o += m * B
+    r = sf[o:o + p * B].reshape((p, B)); o += p * B
+    eta = sf[o:o + p * B].reshape((p, B)); o += p * B
+    llr = sf[o:o + p * B].reshape((p, B)); o += p * B
+    rho = sf[o:o + p * B].reshape((p, B)); o += p * B
+    f_inst = sf[o:o + 2 * B].reshape((2, B)); o += 2 * B
+    e = sf[o:o + NE * B].reshape((NE, B)); o += NE * B
+    w = sf[o:o + NE * B].reshape((NE, B)); o += NE * B
+    J = sf[o:o + nm * B].reshape((nm, B)); o += nm * B
+    Xpost = sf[o:o + NB * B].reshape((NB, B)); o += NB * B
+    U = sf[o:o + 2 * nm * B].reshape((2 * nm, B)); o += 2 * nm * B
+    Ueff = sf[o:o + 2 * nm * B].reshape((2 * nm, B)); o += 2 * nm * B
+    Xn = sf[o:o + NB * B].reshape((NB, B)); o += NB * B
+    xn = sf[o:o + n * B].reshape((n, B)); o += n * B
+    acc1 = sf[o:o + B]; o += B
+    acc2 = sf[o:o + B]; o += B
+    acc3 = sf[o:o + B]; o += B
+    wf = sf[o:o + W]; o += W
+    wu = sf[o:o + W]; o += W
+    oi_ = so[NFIELDS + 1]
+    new_active = si[oi_:oi_ + B]
+    ob_ = so[NFIELDS + 2]
+    valid = sb[ob_:ob_ + B]; ob_ += B
+    run = sb[ob_:ob_ + B]; ob_ += B
+    seed_now = sb[ob_:ob_ + B]; ob_ += B
+    alarm_any = sb[ob_:ob_ + B]; ob_ += B
+    change = sb[ob_:ob_ + B]; ob_ += B
+    alarm = sb[ob_:ob_ + p * B].reshape((p, B))
+
+    # -- inputs: a row is valid when every value is finite; invalid rows read y = 0
+    for b in range(B):
+        ok = True
+        for i in range(m):
+            if not np.isfinite(y[b, i]):
+                ok = False
+        valid[b] = ok
+        for i in range(m):
+            yv[i, b] = y[b, i] if ok else 0.0
+        oi[b, 4] = 0
+
+    # -- 0: the input that really drove the plant over the period just flown (reported rows)
+    any_change = False
+    for b in range(B):
+        av = np.isfinite(ua[b, 0]) and np.isfinite(ua[b, 1])
+        change[b] = False
+        for j in range(2):
+            u_flown[j, b] = ua[b, j] if av else u_prev[j, b]
+            if av and ua[b, j] != u_prev[j, b]:
+                change[b] = True
+        any_change = any_change or change[b]
+    fidx_k = _iv(pi, I_FIDX)
+    add = _iv(pi, I_ADD)
+    add_act = _iv(pi, I_ADDACT)
+    if any_change:
+        Bd = _fv(pf, pi, F_BD).reshape((n, 2))
+        for b in range(B):
+            if not change[b]:
+                continue
+            du0 = ua[b, 0] - u_prev[0, b]
+            du1 = ua[b, 1] - u_prev[1, b]
+            for i in range(n):
+                xhat[i, b] = xhat[i, b] + (du0 * Bd[i, 0] + du1 * Bd[i, 1])
+            for i in range(nm):
+                for j in range(2):
+                    Ueff[i * 2 + j, b] = ua[b, j]
+            for q in range(add.size):
+                i = add[q]
+                ja = add_act[q]
+                fa = pred_fa[q, b]
+                Ueff[i * 2 + ja, b] = _clip(ua[b, ja] + fa, -lim[ja], lim[ja]) - fa
+            for i in range(NB):
+                Xn[i, b] = 0.0
+            rr_ = _iv(pi, I_BBU_R)
+            cc_ = _iv(pi, I_BBU_C)
+            vv_ = _fv(pf, pi, F_BBU)
+            for k in range(rr_.size):
+                Xn[rr_[k], b] += vv_[k] * (Ueff[cc_[k], b] - pred_ueff[cc_[k], b])
+            for i in range(NB):
+                X[i, b] = X[i, b] + Xn[i, b]
+            for k in range(2 * nm):
+                pred_ueff[k, b] = Ueff[k, b]
+
+    # -- 1: observer residual r = W (y - C xhat); (re)seed xhat = C^+ y
+    any_seed = False
+    all_run = True
+    for b in range(B):
+        seed_now[b] = valid[b] and not seeded[b]
+        run[b] = valid[b] and seeded[b]
+        any_seed = any_seed or seed_now[b]
+        all_run = all_run and run[b]
+    C = _fv(pf, pi, F_C).reshape((m, n))
+    Wm = _fv(pf, pi, F_W).reshape((p, m))
+    for i in range(m):
+        for b in range(B):
+            acc1[b] = 0.0
+        for j in range(n):
+            c = C[i, j]
+            if c != 0.0:
+                for b in range(B):
+                    acc1[b] += c * xhat[j, b]
+        for b in range(B):
+            innov[i, b] = yv[i, b] - acc1[b]
+    for i in range(p):
+        for b in range(B):
+            acc1[b] = 0.0
+        for j in range(m):
+            c = Wm[i, j]
+            for b in range(B):
+                acc1[b] += c * innov[j, b]
+        for b in range(B):
+            r[i, b] = acc1[b] if run[b] else 0.0
+    if any_seed:
+        wps = _fv(pf, pi, F_WPSTART)
+        Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
+        for b in range(B):
+            if seed_now[b]:
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(m):
+                        acc += Cp[i, j] * yv[j, b]
+                    xhat[i, b] = acc
+                for i in range(m):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += C[i, j] * xhat[j, b]
+                    innov[i, b] = yv[i, b] - acc
+                for i in range(p):
+                    wh_s[i, b] = 0.0
+                    wh_P[i, b] = wps[i]
+                    r_prev[i, b] = 0.0
+                for k in range(p * S * 2):
+                    sprt[k, b] = 0.0
+                seeded[b] = True
+
+    # -- 2: whitening (exact innovations filter of each channel)
+    wz = _fv(pf, pi, F_WZ)
+    wq = _fv(pf, pi, F_WQ)
+    wrm = _fv(pf, pi, F_WRM)
+    wg = _fv(pf, pi, F_WG)
+    for i in range(p):
+        z = wz[i]
+        for b in range(B):
+            P = wh_P[i, b]
+            Sv = P + wrm[i]
+            eps = r[i, b] - wh_s[i, b]
+            K = (z * P + wg[i]) / Sv
+            if run[b]:
+                wh_s[i, b] = z * wh_s[i, b] + K * eps
+                wh_P[i, b] = z * z * P + wq[i] - K * K * Sv
+                eta[i, b] = eps / math.sqrt(Sv)
+            else:
+                eta[i, b] = 0.0
+
+    # -- 3: SPRT on every channel, shift and side
+    shift = _fv(pf, pi, F_SHIFT).reshape((p, S))
+    lo = scal[S_LO]
+    hi = scal[S_HI]
+    for b in range(B):
+        alarm_any[b] = False
+    for i in range(p):
+        for b in range(B):
+            llr[i, b] = -np.inf
+            alarm[i, b] = False
+        for s in range(S):
+            M = shift[i, s]
+            for side in range(2):
+                k = (i * S + s) * 2 + side
+                sd = 1.0 if side == 0 else -1.0
+                for b in range(B):
+                    old = sprt[k, b]
+                    if run[b]:
+                        new = old + M * (eta[i, b] * sd - M / 2)
+                        best = llr[i, b]
+                        if best == best and not new <= best:      # numpy max: NaN wins
+                            llr[i, b] = new
+                        if new >= hi:
+                            alarm[i, b] = True
+                            alarm_any[b] = True
+                            new = 0.0
+                        elif new <= lo:
+                            new = 0.0
+                        sprt[k, b] = new
+                    else:
+                        best = llr[i, b]
+                        if best == best and not old <= best:
+                            llr[i, b] = old
+
+    # the evidence window of every SPRT test: sum and count of the residual increments since
+    # the test last restarted, this sample included (zeroed where it restarted, after step 4)
+    Zi = _fv(pf, pi, F_ISOZ)
+    for q in range(p):
+        for b in range(B):
+            rho[q, b] = r[q, b] - Zi[q] * r_prev[q, b]
+    for k in range(p * S * 2):
+        for q in range(p):
+            for b in range(B):
+                if run[b]:
+                    ev_S[k * p + q, b] = ev_S[k * p + q, b] + rho[q, b]
+        for b in range(B):
+            if run[b]:
+                ev_n[k, b] += 1
+
+    # -- 4: declare, isolate, classify, clear (rows with an alarm or a declared fault)
+    SiG = _fv(pf, pi, F_ISOSIG).reshape((p, 2))
+    ivar = _fv(pf, pi, F_ISOVAR)
+    Si = _fv(pf, pi, F_ISOSI).reshape((p, p))
+    is_stuck = _iv(pi, I_ISSTUCK)
+    latched_k = _iv(pi, I_LATCHED)
+    unknown = dims[D_UNKNOWN]
+    block = dims[D_BLOCK]
+    gap = 2 * scal[S_AMB]
+    for b in range(B):
+        f_inst[0, b] = 0.0
+        f_inst[1, b] = 0.0
+        if not (alarm_any[b] or fault[b]):
+            continue
+        # one-sample estimate and misfits (isolation.estimate)
+        rr = 0.0
+        for i in range(p):
+            acc = 0.0
+            for j in range(p):
+                acc += Si[i, j] * rho[j, b]
+            rr += rho[i, b] * acc
+        chi2_0 = 0.0
+        chi2_1 = 0.0
+        for j in range(2):
+            gs = 0.0
+            for i in range(p):
+                gs += rho[i, b] * SiG[i, j]
+            fj = gs * ivar[j]
+            if j == 0:
+                chi2_0 = rr - gs * fj
+            else:
+                chi2_1 = rr - gs * fj
+            if run[b]:
+                f_inst[j, b] = fj
+        detect = run[b] and alarm_any[b] and not fault[b]
+        if detect:
+            fault[b] = True
+            for i in range(p):
+                channels[i, b] = alarm[i, b]
+            chi2_sum[0, b] = 0.0
+            chi2_sum[1, b] = 0.0
+            win_count[b] = 0
+            blk_n[b] = 0
+            blk_f[0, b] = 0.0
+            blk_f[1, b] = 0.0
+            blk_u[0, b] = 0.0
+            blk_u[1, b] = 0.0
+            clear_count[b] = 0
+            unrec[b] = False
+            # name the more likely surface now, on the windows of the tests of the channels
+            # that fired (isolation.declare); the GLR below confirms or changes it later
+            actuator[b] = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S)
+            iso_s[b] = -1
+            oi[b, 4] |= 1
+        infault = run[b] and fault[b]
+        fill = False
+        if infault:
+            clear_count[b] = 0 if alarm_any[b] else clear_count[b] + 1
+            if not detect:      # the declaring sample's evidence is the declaration's own
+                chi2_sum[0, b] += chi2_0
+                chi2_sum[1, b] += chi2_1
+            if win_count[b] < W:
+                blk_f[0, b] += f_inst[0, b]
+                blk_f[1, b] += f_inst[1, b]
+                blk_u[0, b] += u_flown[0, b]
+                blk_u[1, b] += u_flown[1, b]
+                blk_n[b] += 1
+                if blk_n[b] >= block:
+                    fill = True
+                    wpos = win_count[b]
+                    nb = blk_n[b]
+                    for j in range(2):
+                        win_f[wpos * 2 + j, b] = blk_f[j, b] / nb
+                        win_u[wpos * 2 + j, b] = blk_u[j, b] / nb
+                        blk_f[j, b] = 0.0
+                        blk_u[j, b] = 0.0
+                    win_count[b] += 1
+                    blk_n[b] = 0
+        diff = chi2_sum[1, b] - chi2_sum[0, b]
+        iso = 0 if diff > gap else (1 if -diff > gap else -1)
+        prev_iso = iso_s[b]
+        iso_s[b] = iso if fault[b] else -1
+        if not fault[b]:
+            actuator[b] = -1
+        elif iso_s[b] >= 0:
+            actuator[b] = iso_s[b]
+        if fault[b] and iso_s[b] >= 0 and (fill or iso_s[b] != prev_iso):
+            j = iso_s[b]
+            for i in range(W):
+                wf[i] = win_f[i * 2 + j, b]
+                wu[i] = win_u[i * 2 + j, b]
+            kind[b] = _classify(wf, wu, win_count[b], scal[S_TWIN], ivar[j] / block,
+                                dims[D_MINS], scal[S_AMB], _iv(pi, I_NPARAM),
+                                _iv(pi, I_CONTAINS), unknown)
+        if (not fault[b]) or iso_s[b] < 0:
+            kind[b] = unknown
+        final = win_count[b] >= W
+        latched = (latched_k[kind[b]] != 0 and final) or is_stuck[active[b]] != 0
+        if infault and clear_count[b] >= dims[D_CLEAR] and not latched:
+            fault[b] = False
+            actuator[b] = -1
+            iso_s[b] = -1
+            kind[b] = unknown
+            over_count[b] = 0
+            seeded[b] = False
+            oi[b, 4] |= 2
+    for i in range(p):
+        for b in range(B):
+            if run[b]:
+                r_prev[i, b] = r[i, b]
+    for k in range(p * S * 2):
+        for b in range(B):
+            if sprt[k, b] == 0.0:
+                ev_n[k, b] = 0
+                for q in range(p):
+                    ev_S[k * p + q, b] = 0.0
+
+    # -- 5: MMST bank: every model's Kalman filter, the switching index, the active LQG
+    rr_ = _iv(pi, I_BSEED_R)
+    cc_ = _iv(pi, I_BSEED_C)
+    vv_ = _fv(pf, pi, F_BSEED)
+    for b in range(B):
+        if valid[b] and not bank_seeded[b]:
+            for i in range(NB):
+                X[i, b] = 0.0
+            for k in range(rr_.size):
+                X[rr_[k], b] += vv_[k] * yv[cc_[k], b]
+            bank_seeded[b] = True
+    e[:, :] = 0.0
+    _spmv(_iv(pi, I_BC_R), _iv(pi, I_BC_C), _fv(pf, pi, F_BC), X, e)
+    for k in range(NE):
+        i = k % m
+        for b in range(B):
+            e[k, b] = yv[i, b] - e[k, b] if valid[b] else 0.0
+    w[:, :] = 0.0
+    _spmv(_iv(pi, I_BLINV_R), _iv(pi, I_BLINV_C), _fv(pf, pi, F_BLINV), e, w)
+    logdet = _fv(pf, pi, F_LOGDET)
+    decay = scal[S_DECAY]
+    ma = scal[S_MA]
+    mb = scal[S_MB]
+    for i in range(nm):
+        for b in range(B):
+            acc1[b] = 0.0
+        for k in range(i * m, (i + 1) * m):
+            for b in range(B):
+                acc1[b] += w[k, b] * w[k, b]
+        for b in range(B):
+            e2 = acc1[b] + logdet[i]
+            if valid[b]:
+                mem[i, b] = decay * mem[i, b] + (1.0 - decay) * e2
+            J[i, b] = ma * e2 + mb * mem[i, b]
+    act = _iv(pi, I_ACT)
+    gave_up_k = _iv(pi, I_GAVEUP)
+    reconf = dims[D_RECONF] != 0
+    hyst = scal[S_HYST]
+    dwell = dims[D_DWELL]
+    for b in range(B):
+        cur = active[b]
+        new_active[b] = cur
+        if not (fault[b] or cur != 0):
+            continue
+        fa = fault[b]
+        ab = iso_s[b]               # ambiguous (-1): both surfaces' models compete
+        gave_up = gave_up_k[kind[b]] != 0 and win_count[b] >= W
+        best = 0
+        bv = np.inf
+        vcur = np.inf
+        cur_ok = False
+        for i in range(nm):
+            al = (i == 0) and not fa
+            if fa and act[i] >= 0 and (ab < 0 or act[i] == ab):
+                al = True
+            if fa:
+                al = al and ((is_stuck[i] != 0) if gave_up else (is_stuck[i] == 0))
+            if not reconf:
+                al = i == 0
+            v = J[i, b] if al else np.inf
+            if i == 0 or v < bv:
+                best = i
+                bv = v
+            if i == cur:
+                vcur = v
+                cur_ok = al
+        if not cur_ok or (bv + hyst < vcur and since[b] >= dwell):
+            new_active[b] = best
+    Xpost[:, :] = X
+    _spmv(_iv(pi, I_BM_R), _iv(pi, I_BM_C), _fv(pf, pi, F_BM), e, Xpost)
+    U[:, :] = 0.0
+    _spmv(_iv(pi, I_BG_R), _iv(pi, I_BG_C), _fv(pf, pi, F_BG), Xpost, U)
+    bd = scal[S_BLEND]
+    for b in range(B):
+        na_ = new_active[b]
+        old = active[b]
+        sw = na_ != old
+        oi[b, 3] = old if sw else -1
+        for j in range(2):
+            u_raw = U[na_ * 2 + j, b] * -1.0
+            if sw:
+                blend[j, b] = (U[old * 2 + j, b] * -1.0 + blend[j, b]) - u_raw
+            uj = _clip(u_raw + blend[j, b], -lim[j], lim[j])
+            of[b, j] = uj if valid[b] else u_prev[j, b]        # the command, u
+            blend[j, b] *= bd
+        if sw:
+            since[b] = 0
+            oi[b, 4] |= 4
+        active[b] = na_
+        since[b] += 1
+
+    # -- 6: authority (rows with a declared fault)
+    amodel_k = _iv(pi, I_AMODEL)
+    is_drift = _iv(pi, I_ISDRIFT)
+    ss_gain = _fv(pf, pi, F_SSGAIN)
+    fe = 2 + 3 * p
+    for b in range(B):
+        of[b, fe] = 0.0
+        of[b, fe + 1] = 0.0
+        if not fault[b]:
+            continue
+        am = amodel_k[active[b]]
+        fi = fidx_k[am]
+        has_f = fi >= 0
+        fval = Xpost[fi, b] if has_f else 0.0
+        aj = max(act[am], 0)
+        need = abs(fval)
+        if is_drift[am] != 0:
+            ri = min(max(fi, 0) + 1, NB - 1)
+            need = abs(fval + Xpost[ri, b] * scal[S_HORIZON])
+        if is_stuck[am] != 0:
+            over = abs(ss_gain[am] * fval) > lim[1 - aj]
+        else:
+            over = need > lim[aj]
+        over_count[b] = over_count[b] + 1 if (has_f and over) else 0
+        if over_count[b] >= dims[D_PERSIST] and not unrec[b]:
+            unrec[b] = True
+            oi[b, 4] |= 8
+        ac = active[b]
+        fa_i = fidx_k[ac]
+        aj = max(act[ac], 0)
+        if fa_i >= 0 and is_stuck[ac] == 0:
+            of[b, fe + aj] = Xpost[fa_i, b]
+        else:
+            of[b, fe + aj] = f_inst[aj, b]
+
+    # -- 7: predictions for the next sample
+    for i in range(nm):
+        for j in range(2):
+            for b in range(B):
+                Ueff[i * 2 + j, b] = of[b, j]
+    for q in range(add.size):
+        i = add[q]
+        ja = add_act[q]
+        fi = fidx_k[i]
+        for b in range(B):
+            fa = Xpost[fi, b]
+            pred_fa[q, b] = fa
+            Ueff[i * 2 + ja, b] = _clip(of[b, ja] + fa, -lim[ja], lim[ja]) - fa
+    Xn[:, :] = 0.0
+    _spmv(_iv(pi, I_BA_R), _iv(pi, I_BA_C), _fv(pf, pi, F_BA), Xpost, Xn)
+    X[:, :] = 0.0
+    _spmv(_iv(pi, I_BBU_R), _iv(pi, I_BBU_C), _fv(pf, pi, F_BBU), Ueff, X)
+    for i in range(NB):
+        for b in range(B):
+            X[i, b] = Xn[i, b] + X[i, b]
+    for k in range(2 * nm):
+        for b in range(B):
+            pred_ueff[k, b] = Ueff[k, b]
+    Ad = _fv(pf, pi, F_AD).reshape((n, n))
+    Bd = _fv(pf, pi, F_BD).reshape((n, 2))
+    Lm = _fv(pf, pi, F_L).reshape((n, m))
+    for i in range(n):
+        for b in range(B):
+            acc1[b] = 0.0
+            acc2[b] = 0.0
+            acc3[b] = 0.0
+        for j in range(n):
+            c = Ad[i, j]
+            for b in range(B):
+                acc1[b] += xhat[j, b] * c
+        for j in range(2):
+            c = Bd[i, j]
+            for b in range(B):
+                acc2[b] += of[b, j] * c
+        for j in range(m):
+            c = Lm[i, j]
+            for b in range(B):
+                acc3[b] += innov[j, b] * c
+        for b in range(B):
+            xn[i, b] = acc1[b] + acc2[b] + acc3[b]
+    for b in range(B):
+        if valid[b]:
+            for i in range(n):
+                xhat[i, b] = xn[i, b]
+        else:
+            seeded[b] = False
+        u_prev[0, b] = of[b, 0]
+        u_prev[1, b] = of[b, 1]
+        for i in range(p):
+            of[b, 2 + i] = r[i, b]
+            of[b, 2 + p + i] = eta[i, b]
+            of[b, 2 + 2 * p + i] = llr[i, b]
+            ob[b, 1 + i] = channels[i, b]
+        oi[b, 0] = actuator[b]
+        oi[b, 1] = kind[b]
+        oi[b, 2] = active[b]
+        ob[b, 0] = fault[b]
+        ob[b, 1 + p] = run[b]
+        ob[b, 2 + p] = iso_s[b] >= 0
+
+
+@_jit
+def run_steps(pf, pi, sf, si, sb, ys, uas, of, oi, ob):
+    """``step`` over K samples ``ys`` (K, B, m) and reports ``uas`` (K, B, 2) given in advance
+    (they do not depend on the commands: replays, open-loop tests); outputs (K, B, ...)."""
+    for k in range(ys.shape[0]):
+        step(pf, pi, sf, si, sb, ys[k], uas[k], of[k], oi[k], ob[k])

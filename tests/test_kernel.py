@@ -1,0 +1,387 @@
+"""The compiled kernel (``ftc_service.core.kernel``) against the numpy reference (``engine``).
+
+Closed-loop flights of the real plant (``scenario.vehicle``) with one row per fault kind on each
+surface and one without a fault, at 100, 250 and 1000 Hz, with missing samples (``valid``
+False, or a non-finite value), lost commands (the plant holds the previous one) reported by the
+vehicle for some rows (``u_applied`` / ``applied_valid``), a reset of some rows and of all rows
+in mid-flight, the nominal-only baseline (``reconfigure=False``) and a batch of one (the
+service's shape). Two properties:
+
+* **one step** -- from the same state (the reference's, copied into the kernel's before every
+  step), both produce the same result and the same next state: every decision (events, fault,
+  surface, kind, controller, switches, channels, tested) identical, every number within
+  1e-12 (|a - b| <= 1e-12 (1 + |a|));
+* **free flight** -- each core on its own state for the whole flight: the same decisions at
+  every step, the numbers within 1e-8 of each signal's largest magnitude. Rounding differs
+  between the two (BLAS against loops, another summation order) and the slowest estimators
+  amplify it: at 1 kHz the drift-rate state of a drift model (a difference of fault estimates
+  1 ms apart) carries ~1e-10 of relative difference after 4 s, so the per-step property is the
+  one held to 1e-12.
+
+Also: the choice of implementation (``FTC_KERNEL``), the fallback to numpy without numba or
+when compilation fails (subprocesses), no compilation after start-up, a read-only install.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import config
+from ftc_service.core import (EVENT_CLEARED, EVENT_DETECTED, EVENT_SWITCHED, EVENT_UNRECOVERABLE,
+                              KINDS, Core, backend)
+from ftc_service.core.design import design
+from ftc_service.core.state import FIELDS, CoreState
+from ftc_service.evaluation.scenario import fault_rows, vehicle
+
+ROOT = Path(__file__).resolve().parents[1]
+RATES = (100.0, 250.0, 1000.0)
+SPECS = [None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
+    "abrupt@1:magnitude=0.3", "incipient@1:rate=0.2",
+    "intermittent@1:amplitude=0.2,period=0.6,width=0.25", "stuck@1", "float@1",
+    "loss@1:factor=0.3")]
+DECISIONS = ("fault", "actuator", "isolated", "kind", "channels", "controller", "switched_from",
+             "events", "tested")
+NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate")
+SECONDS = 4.0
+
+
+def _kernel_loaded() -> bool:
+    st = backend.load()
+    assert st.backend == "numba", (
+        f"the compiled kernel did not load in the test process: {st.line} (numba is a "
+        f"dependency; FTC_KERNEL={os.environ.get('FTC_KERNEL')!r})")
+    return True
+
+
+def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
+           seed=3):
+    """Fly the reference core in closed loop; step the kernel core beside it on the same data.
+
+    Yields ``(k, ref_result, kernel_result, ref_core, kernel_core)`` after every step.
+    ``synced``: the kernel core starts each step from the reference's state.
+    """
+    d = design(config.load(), rate)
+    fr = fault_rows([config.parse_fault_spec(s) if s else None for s in batch_specs])
+    B = len(batch_specs)
+    veh = vehicle(d, fr)
+    ref = Core(d, B, reconfigure=reconfigure, backend="numpy")
+    ker = Core(d, B, reconfigure=reconfigure)
+    assert ref.backend == "numpy" and ker.backend == "numba"
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(d.cfg.sensor_noise.std, float)
+    std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * rate)
+    steps = int(round(seconds * rate))
+    flown = np.zeros((B, 2))                 # the command the plant holds
+    report = None
+    for k in range(steps):
+        if k == int(0.45 * steps):
+            rows = np.arange(B) % 3 == 1
+            ref.reset(rows)
+            ker.reset(rows)
+        if k == int(0.8 * steps):
+            ref.reset()
+            ker.reset()
+        y = veh.output() + rng.standard_normal((B, d.model.m)) * std_v
+        valid = rng.random(B) > 0.03
+        if k % 97 == 5:
+            y[k % B, 2] = np.nan                       # a non-finite value: a missing sample
+        if synced:
+            ker.state.load(ref.state)
+        if report is None:
+            ra = ref.step(y, valid)
+            rb = ker.step(y, valid)
+        else:
+            ra = ref.step(y, valid, u_applied=report[0], applied_valid=report[1])
+            rb = ker.step(y, valid, u_applied=report[0], applied_valid=report[1])
+        yield k, ra, rb, ref, ker
+        lost = rng.random(B) < 0.1                 # the command of this sample does not arrive
+        flown = np.where(lost[:, None], flown, ra.u)
+        report = (flown.copy(), rng.random(B) < 0.7) if k % 5 else None
+        veh.advance(k, flown, rng.standard_normal((B, 2)) * std_d)
+
+
+def _close(a, b, tol):
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    return float(np.max(np.abs(a - b) / (1.0 + np.abs(a)), initial=0.0)) <= tol
+
+
+@pytest.mark.parametrize("rate", RATES)
+def test_one_step_agrees_with_reference(rate):
+    """Every step of a flight with every fault kind on both surfaces, from the same state."""
+    _kernel_loaded()
+    seen = 0
+    untested = 0
+    for k, ra, rb, ref, ker in flight(rate):
+        for f in DECISIONS:
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for f in NUMBERS:
+            assert _close(getattr(ra, f), getattr(rb, f), 1e-12), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for name in FIELDS:
+            a, b = getattr(ref.state, name), getattr(ker.state, name)
+            if a.dtype.kind == "f":
+                assert _close(a, b, 1e-12), (name, k)
+            else:
+                assert np.array_equal(a, b), (name, k, a, b)
+        seen |= int(np.bitwise_or.reduce(ra.events))
+        untested += int((~ra.tested).sum())
+    assert seen == EVENT_DETECTED | EVENT_CLEARED | EVENT_SWITCHED | EVENT_UNRECOVERABLE, seen
+    assert untested > 0
+
+
+@pytest.mark.parametrize("rate", RATES)
+def test_free_flight_makes_the_same_decisions(rate):
+    _kernel_loaded()
+    err = {f: 0.0 for f in NUMBERS}
+    scale = {f: 0.0 for f in NUMBERS}
+    kinds = set()
+    for k, ra, rb, ref, ker in flight(rate, synced=False):
+        for f in DECISIONS:
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for f in NUMBERS:
+            a, b = getattr(ra, f), getattr(rb, f)
+            err[f] = max(err[f], float(np.max(np.abs(a - b))))
+            scale[f] = max(scale[f], float(np.max(np.abs(a))))
+        kinds |= set(ra.kind[ra.fault].tolist())
+    for f in NUMBERS:
+        assert err[f] <= 1e-8 * max(scale[f], 1e-300), (f, err[f], scale[f])
+    assert len(kinds - {KINDS.index("unknown")}) >= 3, kinds      # the classifier ran
+
+
+@pytest.mark.parametrize("rate", (100.0, 1000.0))
+def test_baseline_and_batch_of_one(rate):
+    """The nominal-only baseline, and one row at a time as the service steps it."""
+    _kernel_loaded()
+    for k, ra, rb, *_ in flight(rate, reconfigure=False, seconds=2.0):
+        for f in DECISIONS:
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), (f, k)
+        for f in NUMBERS:
+            assert _close(getattr(ra, f), getattr(rb, f), 1e-12), (f, k)
+    for spec in ("aileron:stuck@0.5", "rudder:intermittent@0.5:amplitude=0.2,period=0.4,width=0.1"):
+        for k, ra, rb, *_ in flight(rate, batch_specs=[spec], synced=False, seconds=2.0):
+            for f in DECISIONS:
+                assert np.array_equal(getattr(ra, f), getattr(rb, f)), (spec, f, k)
+
+
+def test_state_record_and_reset():
+    """The flat state presents every field with its shape and dtype; reset restores it."""
+    _kernel_loaded()
+    d = design(config.load(), 100.0)
+    ref = Core(d, 3, backend="numpy")
+    ker = Core(d, 3)
+    assert ker.state.buffers is not None and ref.state.buffers is None
+    assert tuple(f for f in CoreState.__dataclass_fields__ if f != "buffers") == tuple(FIELDS)
+    for name in FIELDS:
+        a, b = getattr(ref.state, name), getattr(ker.state, name)
+        assert a.shape == b.shape and a.dtype == b.dtype, name
+        assert np.array_equal(a, b), name
+        assert getattr(ker, name) is getattr(ker.state, name)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        ker.step(rng.standard_normal((3, 5)) * 0.01)
+    sf = ker.state.buffers[0]
+    ker.reset(np.array([True, False, False]))
+    assert ker.state.buffers[0] is sf                 # in place: the kernel keeps its buffers
+    fresh = Core(d, 3, backend="numpy").state
+    for name in FIELDS:
+        assert np.array_equal(getattr(ker.state, name)[0], getattr(fresh, name)[0]), name
+    ker.reset()
+    for name in FIELDS:
+        assert np.array_equal(getattr(ker.state, name), getattr(fresh, name)), name
+
+
+def test_no_compilation_after_start_up():
+    """Inputs of any layout or dtype reach the one compiled signature; nothing compiles."""
+    _kernel_loaded()
+    kern = backend.load().kernel
+    d = design(config.load(), 100.0)
+    core = Core(d, 2)
+    n_sigs = len(kern.step.signatures)
+    y = np.random.default_rng(1).standard_normal((5, 2)).T * 0.01      # F-ordered
+    core.step(y)
+    core.step(y.astype(np.float32), valid=[True, False])
+    core.step(y.tolist(), valid=np.array([1, 1], np.int8))
+    core.step(np.ascontiguousarray(y), valid=(True, True))
+    assert len(kern.step.signatures) == n_sigs == 1
+    with pytest.raises(Exception):                    # compilation is switched off after start
+        kern.step(core._pf, core._pi, *core.state.buffers[:3], y.astype(np.float32),
+                  np.empty((2, 16)), np.empty((2, 5), np.int64), np.empty((2, 6), bool))
+
+
+# ---------------------------------------------------------------------------- the choice
+def _run(code: str, env_extra: dict, cwd=ROOT, pythonpath=None, prefix=(), timeout=600):
+    env = {k: v for k, v in os.environ.items() if k not in ("FTC_KERNEL", "NUMBA_CACHE_DIR")}
+    env.update(env_extra)
+    if pythonpath is not None:
+        env["PYTHONPATH"] = pythonpath
+    return subprocess.run([*prefix, sys.executable, "-c", textwrap.dedent(code)],
+                          capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd)
+
+
+STEP_AND_REPORT = textwrap.dedent("""
+    import numpy as np, config
+    from ftc_service.core import Core, kernel_status
+    from ftc_service.core.design import design
+    core = Core(design(config.load(), 100.0), 1)
+    for k in range(50):
+        res = core.step(np.full((1, 5), 1e-3))
+    assert np.isfinite(res.u).all()
+    print("BACKEND", core.backend)
+    print("LINE", kernel_status().line)
+""")
+
+
+def _lines(out: str, tag: str) -> list[str]:
+    return [ln[len(tag) + 1:] for ln in out.splitlines() if ln.startswith(tag + " ")]
+
+
+def test_default_is_the_compiled_kernel():
+    p = _run(STEP_AND_REPORT, {})
+    assert p.returncode == 0, p.stderr
+    assert _lines(p.stdout, "BACKEND") == ["numba"]
+    assert "core kernel: compiled (numba" in _lines(p.stdout, "LINE")[0]
+
+
+def test_env_var_forces_the_numpy_reference():
+    p = _run(STEP_AND_REPORT + "import sys; print('NUMBA', 'numba' in sys.modules)\n",
+             {"FTC_KERNEL": "numpy"})
+    assert p.returncode == 0, p.stderr
+    assert _lines(p.stdout, "BACKEND") == ["numpy"]
+    assert _lines(p.stdout, "LINE") == ["core kernel: numpy reference (FTC_KERNEL=numpy)"]
+    assert _lines(p.stdout, "NUMBA") == ["False"]            # not even imported
+
+
+def test_bad_env_value_is_one_line_and_numpy():
+    p = _run(STEP_AND_REPORT, {"FTC_KERNEL": "fortran"})
+    assert p.returncode == 0, p.stderr
+    assert _lines(p.stdout, "BACKEND") == ["numpy"]
+    assert "FTC_KERNEL='fortran' is not one of auto, numba, numpy" in p.stdout
+
+
+BLOCK_NUMBA = textwrap.dedent("""
+    import sys
+    class _NoNumba:
+        def find_spec(self, name, path=None, target=None):
+            if name == "numba" or name.startswith("numba."):
+                raise ImportError("No module named 'numba' (blocked by the test)")
+    sys.meta_path.insert(0, _NoNumba())
+""")
+
+
+def test_without_numba_falls_back_to_numpy():
+    p = _run(BLOCK_NUMBA + STEP_AND_REPORT, {})
+    assert p.returncode == 0, p.stderr
+    assert _lines(p.stdout, "BACKEND") == ["numpy"]
+    line, = _lines(p.stdout, "LINE")
+    assert line.startswith("core kernel: numpy reference (compiled kernel unavailable: "
+                           "ImportError: No module named 'numba'"), line
+    assert "Traceback" not in p.stderr
+
+
+def test_without_numba_and_forced_is_an_error():
+    p = _run(BLOCK_NUMBA + STEP_AND_REPORT, {"FTC_KERNEL": "numba"})
+    assert p.returncode != 0 and "No module named 'numba'" in p.stderr
+
+
+def test_compilation_failure_falls_back_to_numpy():
+    code = textwrap.dedent("""
+        from numba.core import dispatcher, errors
+        def broken(self, sig):
+            raise errors.TypingError("simulated compiler failure")
+        dispatcher.Dispatcher.compile = broken
+    """) + STEP_AND_REPORT
+    p = _run(code, {})
+    assert p.returncode == 0, p.stderr
+    assert _lines(p.stdout, "BACKEND") == ["numpy"]
+    line, = _lines(p.stdout, "LINE")
+    assert "TypingError: simulated compiler failure" in line, line
+
+
+def test_read_only_install_caches_elsewhere():
+    """A read-only tree and an unwritable home: the kernel's cache goes to the temp directory
+    (the decorators find a cache location; compiling is covered by the tests above). Run as an
+    unprivileged user (``setpriv``, uid 65534) when the suite runs as root, whom permissions do
+    not stop."""
+    root_user = os.geteuid() == 0
+    if root_user and shutil.which("setpriv") is None:
+        pytest.fail("running as root without setpriv: cannot make a read-only install")
+    base = Path(tempfile.mkdtemp(prefix="ftc-ro-"))
+    try:
+        base.chmod(0o755)
+        ro = base / "site"
+        for pkg in ("ftc_service", "config", "aerosonde"):
+            shutil.copytree(ROOT / pkg, ro / pkg, ignore=shutil.ignore_patterns("__pycache__"))
+        home = base / "home"
+        home.mkdir()
+        tmp = base / "tmp"
+        tmp.mkdir()
+        tmp.chmod(0o777)
+        dirs = [home, ro] + [d for d in ro.rglob("*") if d.is_dir()]
+        for d in dirs:
+            d.chmod(0o555)
+        code = """
+            import os, tempfile, ftc_service.core.backend as b
+            k = b._import_kernel()
+            print("FILE", k.__file__)
+            print("CACHE", k.step.stats.cache_path)
+            print("UID", os.geteuid())
+        """
+        env = {"HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"), "TMPDIR": str(tmp),
+               "PYTHONDONTWRITEBYTECODE": "1"}
+        prefix = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"] \
+            if root_user else []
+        p = _run(code, env, cwd=base, pythonpath=str(ro), prefix=prefix)
+        for d in dirs:
+            d.chmod(0o755)
+        assert p.returncode == 0, p.stderr
+        assert _lines(p.stdout, "FILE")[0].startswith(str(ro))
+        uid = int(_lines(p.stdout, "UID")[0])
+        assert uid != 0
+        cache, = _lines(p.stdout, "CACHE")
+        assert cache.startswith(str(tmp / f"ftc-numba-cache-{uid}")), cache
+    finally:
+        for d in [base] + [d for d in base.rglob("*") if d.is_dir()]:
+            d.chmod(0o755)
+        shutil.rmtree(base, ignore_errors=True)
+
+
+@pytest.mark.parametrize("choice,expect", [("", "core kernel: compiled (numba"),
+                                           ("numpy", "core kernel: numpy reference")])
+def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
+    """``ftc-service`` loads the kernel before its loop and says so in one log line (then it
+    waits for telemetry: stopped with SIGTERM once its loop runs)."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from nettools import free_tcp_port, free_udp_port, wait_for
+    env = {k: v for k, v in os.environ.items() if k != "FTC_KERNEL"}
+    if choice:
+        env["FTC_KERNEL"] = choice
+    log = tmp_path / "service.log"
+    with open(log, "wb") as fh:
+        proc = subprocess.Popen([sys.executable, "-m", "ftc_service", "--mavlink",
+                                 f"udpin:127.0.0.1:{free_udp_port()}", "--zenoh-listen",
+                                 f"tcp/127.0.0.1:{free_tcp_port()}"],
+                                stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+        try:
+            wait_for(lambda: "rate from telemetry" in log.read_text() or proc.poll() is not None,
+                     timeout=120)
+        finally:
+            proc.terminate()
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=20)
+    text = log.read_text()
+    lines = [ln for ln in text.splitlines() if "core kernel:" in ln]
+    assert len(lines) == 1 and expect in lines[0], text
