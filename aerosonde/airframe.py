@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["AirframeError", "Airframe", "Dispersion", "SurfaceMap", "resolve", "load_fdm",
+           "command_limits_rad", "travel_from_trim_rad", "linear_airframe_config",
            "airframes_dir", "jsbsim_root", "CRUISE_CL", "DEFAULT_ALTITUDE_M"]
 
 FT = 0.3048                    # m per ft
@@ -320,7 +321,7 @@ class SurfaceMap:
         return norm * self.gain_pos if norm >= 0.0 else norm * self.gain_neg
 
     @classmethod
-    def measure(cls, fdm, cmd: str, pos: str, airframe: str, probe: float = 0.1) -> "SurfaceMap":
+    def measure(cls, fdm, cmd: str, pos: str, airframe: str, probe: float = 0.1) -> SurfaceMap:
         """Measure the map by commanding +/- ``probe`` and +/- 1 and reading ``pos`` after an
         initialisation run (the FCS evaluated at dt = 0). Leaves the command at 0."""
         vals = {}
@@ -336,3 +337,65 @@ class SurfaceMap:
                                 f"(+{probe:g} -> {vals[probe]:.4g} rad, -{probe:g} -> "
                                 f"{vals[-probe]:.4g} rad): cannot map rad to commands")
         return cls(cmd, pos, gp, gn, vals[1.0], vals[-1.0])
+
+
+# ------------------------------------------------------------------------------ command limits
+def travel_from_trim_rad(maps: dict, aileron_trim_rad: float, rudder_trim_rad: float
+                         ) -> tuple[float, float]:
+    """(aileron, rudder) deflection available from the trim deflections both ways (rad): the
+    smaller of the FCS travel above and below trim, per surface (``maps`` from
+    ``aerosonde.trim.surface_maps``)."""
+    am, rm = maps["aileron"], maps["rudder"]
+    return (float(min(am.max_pos_rad - aileron_trim_rad, aileron_trim_rad - am.max_neg_rad)),
+            float(min(rm.max_pos_rad - rudder_trim_rad, rudder_trim_rad - rm.max_neg_rad)))
+
+
+def command_limits_rad(airframe: Airframe | str, configured, *, trim=None, maps=None,
+                       airspeed_m_s: float | None = None) -> tuple[float, float]:
+    """The deflection limits (aileron, rudder) in rad that ``controls[0]`` / ``controls[2]`` = +/-1
+    stand for (INTERFACES.md "Commands"), the same on both ends of the link:
+
+    * linear airframes (``thesis``, a TOML ``[model]``): ``configured`` (``[actuators]
+      limit_rad``);
+    * JSBSim airframes: per surface min(configured, travel from trim), the travel
+      (:func:`travel_from_trim_rad`) measured on the aircraft's own FCS at the level trim of the
+      *nominal* aircraft (undispersed: the service is never told the dispersion) at
+      ``airspeed_m_s`` (None: its cruise), i.e. ``JSBSimPlant.surface_limits_rad`` of the
+      undispersed plant. ``trim`` (an ``aerosonde.trim.TrimPoint``) and ``maps`` of that nominal
+      aircraft may be given when the caller has them (e.g. from ``linearise``); else they are
+      computed (a load and a trim, ~1 s).
+
+    Raises :class:`AirframeError` when the airframe does not load or trim.
+    """
+    af = resolve(airframe) if isinstance(airframe, str) else airframe
+    conf = tuple(float(v) for v in configured)
+    if not af.is_jsbsim:
+        return conf[0], conf[1]
+    if trim is None or maps is None:
+        from .trim import surface_maps
+        from .trim import trim as trim_fn
+        fdm, _ = load_fdm(af, 1.0 / 120.0)
+        maps = surface_maps(fdm, af.name)
+        trim = trim_fn(af, airspeed_m_s, None, fdm=fdm, maps=maps)
+    travel = travel_from_trim_rad(maps, trim.aileron_rad, trim.rudder_rad)
+    return min(conf[0], travel[0]), min(conf[1], travel[1])
+
+
+def linear_airframe_config(cfg, af: Airframe | str):
+    """``cfg`` flying the linear airframe ``af``: unchanged for ``thesis``, its ``[model]`` laid
+    over the configuration's for a TOML file with a ``[model]`` table (validated as
+    ``config.load`` validates one)."""
+    af = resolve(af) if isinstance(af, str) else af
+    if af.is_jsbsim:
+        raise AirframeError(f"airframe {af.name}: not a linear airframe")
+    if af.toml is None:
+        return cfg
+    import dataclasses
+
+    import config
+    data = tomllib.loads(af.toml.read_text())
+    try:
+        model = config.load_dict({"model": data["model"]}, source=str(af.toml)).model
+    except config.ConfigError as exc:
+        raise AirframeError(f"airframe {af.toml}: {exc}") from None
+    return dataclasses.replace(cfg, model=model)

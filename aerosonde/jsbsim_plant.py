@@ -40,7 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .airframe import FT, Airframe, AirframeError, Dispersion, load_fdm, resolve
+from .airframe import (FT, Airframe, AirframeError, Dispersion, load_fdm, resolve,
+                       travel_from_trim_rad)
 from .trim import Controls, TrimPoint, derivatives, hold_at, surface_maps, trim
 
 __all__ = ["PlantOptions", "AutopilotGains", "Autopilot", "JSBSimPlant", "Telemetry",
@@ -280,12 +281,8 @@ class JSBSimPlant:
         self._ap_every = int(round(options.physics_rate_hz / options.autopilot_rate_hz))
         self.autopilot = Autopilot(self.gains, self.trim, self.maps["elevator"],
                                    self._ap_every * self.h_s)
-        am, rm = self.maps["aileron"], self.maps["rudder"]
-        tp = self.trim
-        self.surface_limits_rad = (min(am.max_pos_rad - tp.aileron_rad,
-                                       tp.aileron_rad - am.max_neg_rad),
-                                   min(rm.max_pos_rad - tp.rudder_rad,
-                                       tp.rudder_rad - rm.max_neg_rad))
+        self.surface_limits_rad = travel_from_trim_rad(self.maps, self.trim.aileron_rad,
+                                                       self.trim.rudder_rad)
         self._start()
         pm = fdm.get_property_manager()
         node = pm.get_node

@@ -32,8 +32,8 @@ def main(argv=None) -> int:
     out_path = argv[i + 1]
     del argv[i:i + 2]
 
-    from sim_bridge import sim as sim_mod
     from sim_bridge import cli
+    from sim_bridge import sim as sim_mod
 
     original = sim_mod.Simulator
 
@@ -42,6 +42,15 @@ def main(argv=None) -> int:
             super().__init__(*a, **k)
             self.tap_send: list[float] = []
             self.tap_recv: dict[int, float] = {}
+            command = self.adapter.command     # the adapter's command handler, tapped
+
+            def tapped(source, norm, stamp, t_sim):
+                if source == "hil" and stamp is not None:
+                    k = int(round(stamp * self.rate / 1e6))
+                    if k not in self.tap_recv:
+                        self.tap_recv[k] = self.loop.time()   # still inside datagram_received
+                return command(source, norm, stamp, t_sim)
+            self.adapter.command = tapped
 
         def _send_sample(self, k: int) -> None:
             super()._send_sample(k)
@@ -49,12 +58,6 @@ def main(argv=None) -> int:
             if k == len(self.tap_send):
                 self.tap_send.append(self.loop.time())
 
-        def _command(self, source, norm, stamp, t_recv):
-            if source == "hil" and stamp is not None:
-                k = int(round(stamp * self.rate / 1e6))
-                if k not in self.tap_recv:
-                    self.tap_recv[k] = t_recv
-            return super()._command(source, norm, stamp, t_recv)
 
     made: list = []
 

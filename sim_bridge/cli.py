@@ -45,6 +45,29 @@ def _seed(txt: str) -> int:
     return v
 
 
+def _fraction(txt: str) -> float:
+    try:
+        v = float(txt)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{txt!r} is not a number") from None
+    if not (math.isfinite(v) and 0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"{txt!r}: must be in [0, 1)")
+    return v
+
+
+def _wind(txt: str) -> tuple[float, float]:
+    parts = txt.split(",")
+    try:
+        vals = tuple(float(p) for p in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{txt!r}: expected N,E in m/s (e.g. 0,5)") from None
+    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"{txt!r}: expected two finite numbers N,E in m/s")
+    if math.hypot(*vals) > 50.0:
+        raise argparse.ArgumentTypeError(f"{txt!r}: wind above 50 m/s")
+    return vals  # type: ignore[return-value]
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="ftc-sim",
@@ -63,6 +86,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="advance one period per command answering the last sample")
     p.add_argument("--no-noise", action="store_true",
                    help="disturbance and sensor noise off")
+    p.add_argument("--airframe", metavar="NAME|FILE", default="thesis",
+                   help="thesis (the linear model, default), aerosonde (JSBSim), jsbsim:MODEL "
+                        "(an aircraft of JSBSim's data, e.g. jsbsim:c172p) or FILE.toml")
+    p.add_argument("--turbulence", default="none",
+                   choices=["none", "light", "moderate", "severe"],
+                   help="MIL-F-8785C Dryden turbulence, seeded by --seed (JSBSim airframes)")
+    p.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
+                   help="steady wind, north and east components in m/s of the air's motion "
+                        "(JSBSim airframes; default 0,0)")
+    p.add_argument("--dispersion", metavar="FRAC", type=_fraction, default=0.0,
+                   help="fly a plant that is not the design model, drawn from --seed: thesis, "
+                        "every nonzero entry of A and B times 1 + U(-FRAC, FRAC); JSBSim, every "
+                        "aerodynamic coefficient likewise (default 0: none)")
     p.add_argument("--fault", metavar="SPEC", action="append", default=[],
                    help="ACTUATOR:KIND@T[:key=value,...], repeatable")
     p.add_argument("--tlog", metavar="FILE", default=None,
@@ -114,10 +150,24 @@ def parse_options(argv):
                                  f"{exc.strerror}") from None
     if args.rt_priority is not None and not (1 <= args.rt_priority <= 99):
         raise UsageError(f"argument --rt-priority: {args.rt_priority} is not in 1..99")
+    from aerosonde.airframe import AirframeError, resolve
+    try:
+        af = resolve(args.airframe)
+    except AirframeError as exc:
+        raise UsageError(f"argument --airframe: {exc}") from None
+    if not af.is_jsbsim:
+        if args.turbulence != "none":
+            raise UsageError(f"argument --turbulence: needs a JSBSim airframe (--airframe "
+                             f"{args.airframe} is linear)")
+        if args.wind != (0.0, 0.0):
+            raise UsageError(f"argument --wind: needs a JSBSim airframe (--airframe "
+                             f"{args.airframe} is linear)")
     opts = SimOptions(
         mavlink=args.mavlink, rate_hz=float(rate), duration=args.duration,
         seed=cfg.sim.seed if args.seed is None else args.seed, lockstep=args.lockstep,
-        noise=not args.no_noise, faults=tuple(faults), tlog=args.tlog, truth=args.truth)
+        noise=not args.no_noise, dispersion=args.dispersion, faults=tuple(faults),
+        tlog=args.tlog, truth=args.truth, airframe=args.airframe,
+        turbulence=args.turbulence, wind_ne_m_s=tuple(args.wind))
     return cfg, opts, args
 
 
@@ -140,9 +190,13 @@ def main(argv=None) -> int:
             logging.getLogger("sim_bridge.cli").warning(
                 "--rt-priority %d not applied (%s); running with normal priority",
                 args.rt_priority, exc)
+    from aerosonde.airframe import AirframeError
     from config import ConfigError
     try:
         summary = run_simulator(cfg, opts, install_signals=True)
+    except AirframeError as exc:              # does not load, does not trim, ...
+        print(f"ftc-sim: error: --airframe: {exc}", file=sys.stderr)
+        return 2
     except ConfigError as exc:                # e.g. the signing timestamp file
         print(f"ftc-sim: error: {exc}", file=sys.stderr)
         return 2

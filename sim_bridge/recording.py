@@ -7,6 +7,9 @@ and ``mavlogdump.py`` read). Only well-formed packets are recorded (garbage is c
 truth CSV: one row per telemetry sample k, written when period [t_k, t_k+1) starts: the true
 state x(t_k), the command in effect (rad), the surface deflections at t_k (rad), the active fault
 kind per surface (empty = none), the failsafe flag and the disturbance n1 held over the period.
+A JSBSim aircraft's state is v p r phi psi then theta q alpha beta (rad, rad/s), airspeed (m/s),
+altitude (m above sea level), north east (m from the home), throttle (0..1), elevator (rad); it
+has no n1 columns (its turbulence is in the air mass).
 Floats are written with ``repr`` (round-trip exact), so identical runs give identical files.
 """
 from __future__ import annotations
@@ -40,15 +43,20 @@ class TlogWriter:
             self.fh = None  # type: ignore[assignment]
 
 
-def truth_columns(n: int, q: int) -> list[str]:
-    states = list(STATE_NAMES_5) if n == 5 else [f"x{i}" for i in range(n)]
+def truth_columns(n, q) -> list[str]:
+    """Column names: ``n`` the state count (5: v p r phi psi) or the state names, ``q`` the
+    disturbance count (n1_i) or names."""
+    if isinstance(n, int):
+        states = list(STATE_NAMES_5) if n == 5 else [f"x{i}" for i in range(n)]
+    else:
+        states = list(n)
+    dist = [f"n1_{i}" for i in range(q)] if isinstance(q, int) else list(q)
     return (["t"] + states + ["cmd_aileron", "cmd_rudder", "delta_aileron", "delta_rudder",
-                              "fault_aileron", "fault_rudder", "failsafe"]
-            + [f"n1_{i}" for i in range(q)])
+                              "fault_aileron", "fault_rudder", "failsafe"] + dist)
 
 
 class TruthWriter:
-    def __init__(self, path: str, n: int, q: int) -> None:
+    def __init__(self, path: str, n, q) -> None:
         self.path = path
         self.fh: IO[str] = open(path, "w", newline="")
         self.fh.write(",".join(truth_columns(n, q)) + "\n")

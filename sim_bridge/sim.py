@@ -1,7 +1,11 @@
-"""The simulator run loop: plant + actuators + MAVLink over UDP, real time or lockstep.
+"""The simulator's drivers: a :class:`~sim_bridge.vehicle.Vehicle` and its
+:class:`~sim_bridge.adapter.MavlinkAdapter` over UDP, in real time or lockstep (asyncio).
 
-Timing (docs/DESIGN.md): sample k is at t_k = k / rate and reports x(t_k); the plant then
-integrates [t_k, t_k+1) in ``physics_substeps`` exact ZOH sub-steps of h = T / substeps.
+The vehicle (physics, faults, failsafe, command holding) and the adapter (MAVLink <-> vehicle
+calls) are sans-IO; this module owns the socket, the clock, the tlog and the truth file.
+
+Timing (docs/DESIGN.md): sample k is at t_k = k / rate and reports the state at t_k; the plant
+then integrates [t_k, t_k+1) in ``physics_substeps`` sub-steps of h = T / substeps.
 
 * **Real time**: paced by the wall clock (``loop.time()``); sim time = wall time since start.
   Period k is integrated when its end is due; a command (or an injected fault) that arrived at sim
@@ -14,53 +18,53 @@ integrates [t_k, t_k+1) in ``physics_substeps`` exact ZOH sub-steps of h = T / s
   While it waits it heartbeats, re-sends sample k at each heartbeat (so a late-starting peer can
   pick it up) and logs that it waits every ``sim.lockstep_wait_log_s``.
 
-Reported with each sample k (SERVO_OUTPUT_RAW, INTERFACES.md): the command applied over the
-period just flown, [t_k-1, t_k) -- the one in effect (after failsafe) throughout it, or, when a
-command took effect inside it (real time: it arrived after the period began), the mean over the
-period's physics sub-steps. It is the command, not the deflection: a surface fault is not in it.
-
-Command timeout: no fresh command for ``sim.command_timeout_s`` of sim time -> failsafe
-(``neutral``: command 0; ``hold``: keep the last command), logged at engage and release.
+Airframes (``SimOptions.airframe``, INTERFACES.md "Airframes"): ``thesis`` (or a TOML ``[model]``)
+flies the linear plant; ``aerosonde``, ``jsbsim:MODEL`` or an airframe file fly JSBSim
+(``sim_bridge.plants``), trimmed level at the fixed home with their own longitudinal autopilot,
+``turbulence`` / ``wind_ne_m_s`` in the atmosphere and ``dispersion`` in the aircraft file.
+Commands are normalised over :func:`aerosonde.airframe.command_limits_rad` (the service uses the
+same function).
 """
 from __future__ import annotations
 
 import asyncio
-import bisect
-import collections
 import logging
 import math
 import time
-from dataclasses import dataclass, field
-from typing import Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from aerosonde.plant import Plant, wrap_pi_scalar
-from ftc_mavlink import addressed_to, servo_us, stamp32
-
-from .actuators import EPS, Actuators, Fault, fault_from_spec
+from .adapter import BUNDLE_SAMPLE, MAV_CMD_INJECT_FAILURE, MavlinkAdapter, Stats
 from .link import UdpLink, parse_url
-from .mav import Codec, mavlink
+from .mav import Codec
+from .plants import JSBSimVehiclePlant
 from .recording import TlogWriter, TruthWriter
+from .vehicle import (
+    ACT_NAMES,
+    FAILURE_TYPES,
+    FAILURE_UNIT_SYSTEM_SERVO,
+    Vehicle,
+    VehicleOptions,
+)
 
-__all__ = ["SimOptions", "Simulator", "run_simulator", "new_event_loop"]
+__all__ = [
+    "ACT_NAMES",
+    "BUNDLE_SAMPLE",
+    "FAILURE_TYPES",
+    "FAILURE_UNIT_SYSTEM_SERVO",
+    "MAV_CMD_INJECT_FAILURE",
+    "SimOptions",
+    "Simulator",
+    "Stats",
+    "build_vehicle",
+    "format_summary",
+    "new_event_loop",
+    "run_simulator",
+]
 
 log = logging.getLogger("sim_bridge.sim")
-flog = logging.getLogger("sim_bridge.faults")
-clog = logging.getLogger("sim_bridge.commands")
-
-ACT_NAMES = ("aileron", "rudder")
-MAV_CMD_INJECT_FAILURE = 420
-FAILURE_UNIT_SYSTEM_SERVO = 102
-# FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums
-FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 7: "intermittent", 8: "incipient"}
-LATENCY_WINDOW = 200_000
-# untargeted commands taken only from our own system id (see Simulator.on_datagram)
-OWN_SYSTEM_ONLY = frozenset({"HIL_ACTUATOR_CONTROLS"})
-# ATTITUDE and AOA_SSA of one sample travel in one UDP datagram (two MAVLink frames): half the
-# syscalls and wake-ups on both sides; pymavlink, MAVProxy and ftc_service parse every frame of a
-# datagram. Each frame is still its own tlog record.
-BUNDLE_SAMPLE = True
 
 
 @dataclass
@@ -71,31 +75,13 @@ class SimOptions:
     seed: int = 0
     lockstep: bool = False
     noise: bool = True
+    dispersion: float = 0.0        # plant != model, seeded by `seed` (INTERFACES.md)
     faults: Sequence = ()          # config.FaultSpec, in addition to cfg.sim.faults
     tlog: str | None = None
     truth: str | None = None
-
-
-@dataclass
-class Stats:
-    samples_sent: int = 0
-    commands: dict = field(default_factory=lambda: {"hil": 0, "sact": 0, "rc": 0})
-    dropped: dict = field(default_factory=dict)
-    ignored: dict = field(default_factory=dict)   # valid messages not used, by type
-    heartbeats: int = 0
-    overruns: int = 0
-    slips: int = 0
-    failsafe_engaged: int = 0
-    fault_onsets: int = 0
-    fault_clears: int = 0
-    injections: dict = field(default_factory=dict)
-    lateness: collections.deque = field(
-        default_factory=lambda: collections.deque(maxlen=LATENCY_WINDOW))
-    cmd_latency: collections.deque = field(
-        default_factory=lambda: collections.deque(maxlen=LATENCY_WINDOW))
-
-    def drop(self, why: str, n: int = 1) -> None:
-        self.dropped[why] = self.dropped.get(why, 0) + n
+    airframe: str = "thesis"       # thesis | aerosonde | jsbsim:MODEL | FILE.toml
+    turbulence: str = "none"       # JSBSim airframes: none | light | moderate | severe
+    wind_ne_m_s: tuple[float, float] = (0.0, 0.0)   # JSBSim airframes: steady wind N, E m/s
 
 
 def _pct(values, q) -> float:
@@ -114,67 +100,109 @@ def new_event_loop() -> asyncio.AbstractEventLoop:
     return asyncio.SelectorEventLoop(selectors.SelectSelector())
 
 
+def build_vehicle(cfg, opts: SimOptions, truth=None) -> tuple[Vehicle, str]:
+    """The vehicle ``opts`` asks for, and a one-line description of its plant.
+
+    Raises ``aerosonde.airframe.AirframeError`` (one line naming the cause) for an airframe that
+    cannot be flown (unknown, does not load, does not trim)."""
+    from aerosonde.airframe import command_limits_rad, linear_airframe_config, resolve
+    from config import parse_fault_spec
+
+    from .plants import LinearPlant
+    specs = [parse_fault_spec(s) for s in cfg.sim.faults] + list(opts.faults)
+    rate = float(opts.rate_hz)
+    af = resolve(opts.airframe)
+    if not af.is_jsbsim:
+        cfg = linear_airframe_config(cfg, af)
+        plant = LinearPlant.from_config(cfg, rate, opts.seed, noise=opts.noise,
+                                        dispersion=opts.dispersion)
+        vopts = VehicleOptions.from_config(cfg, rate, opts.lockstep)
+        return Vehicle(plant, vopts, specs, truth), f"airframe {af.name} (linear)"
+    from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
+    N = int(cfg.sim.physics_substeps)
+    phys = rate * N
+    ap_every = max(1, int(round(phys / 100.0)))
+    popts = PlantOptions(physics_rate_hz=phys, autopilot_rate_hz=phys / ap_every,
+                         turbulence=opts.turbulence, wind_ne_m_s=tuple(opts.wind_ne_m_s),
+                         dispersion=float(opts.dispersion), seed=int(opts.seed))
+    jp = JSBSimPlant(af, popts)
+    nominal = jp if not opts.dispersion else None
+    limits = command_limits_rad(af, cfg.actuators.limit_rad,
+                                trim=None if nominal is None else nominal.trim,
+                                maps=None if nominal is None else nominal.maps)
+    std = cfg.sensor_noise.std if opts.noise else None
+    plant = JSBSimVehiclePlant(jp, N, std, opts.seed)
+    vopts = VehicleOptions.from_config(cfg, rate, opts.lockstep, limits_rad=limits)
+    tp = jp.trim
+    desc = (f"airframe {af.name} (JSBSim, trimmed at {tp.airspeed_m_s:g} m/s, "
+            f"{tp.altitude_m:g} m, alpha {tp.alpha_rad:.4f} rad, throttle "
+            f"{tp.throttle_norm:.3f}; physics {phys:g} Hz; turbulence {opts.turbulence}, wind "
+            f"N,E {opts.wind_ne_m_s[0]:g},{opts.wind_ne_m_s[1]:g} m/s, dispersion "
+            f"{opts.dispersion:g}; command limits {limits[0]:.4f}, {limits[1]:.4f} rad)")
+    return Vehicle(plant, vopts, specs, truth), desc
+
+
+class _Port:
+    """The adapter's port onto the UDP link and the tlog."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+
+    def send(self, datagram: bytes) -> None:
+        if self.sim.link is not None:
+            self.sim.link.send(datagram)
+
+    def record(self, packet: bytes) -> None:
+        if self.sim.tlog is not None:
+            self.sim.tlog.write(packet)
+
+    def set_peer(self, addr) -> bool:
+        return self.sim.link is not None and self.sim.link.set_peer(addr)
+
+
+class _TruthProxy:
+    """The vehicle's truth sink: the driver's writer once it is open."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self.sim = sim
+
+    def write(self, *row) -> None:
+        if self.sim.truth is not None:
+            self.sim.truth.write(*row)
+
+
 class Simulator:
+    """One simulator run: the vehicle, its MAVLink adapter, the UDP link and the driver loops."""
+
     def __init__(self, cfg, opts: SimOptions) -> None:
         self.cfg = cfg
         self.opts = opts
         self.endpoint = parse_url(opts.mavlink)
         self.rate = float(opts.rate_hz)
         self.T = 1.0 / self.rate
-        self.N = int(cfg.sim.physics_substeps)
-        self.denom = self.rate * self.N
         self.K = None if opts.duration is None else int(round(opts.duration * self.rate))
-        self.plant = Plant.from_config(cfg, self.rate, opts.seed, noise=opts.noise)
-        self.h = self.plant.h
-        self.act = Actuators(cfg.actuators.limit_rad, cfg.actuators.rate_limit_rad_s, self.h)
-        self.limits = tuple(float(v) for v in cfg.actuators.limit_rad)
-        n = self.plant.n
-        x0 = cfg.model.initial_state
-        self.x = np.array(x0, float) if len(x0) == n else np.zeros(n)
+        self.tlog: TlogWriter | None = None
+        self.truth: TruthWriter | None = None
+        self.vehicle, self.plant_desc = build_vehicle(cfg, opts, _TruthProxy(self))
+        self.N = self.vehicle.N
+        self.h = self.vehicle.h
+        self.limits = self.vehicle.limits
         self.sysid = cfg.mavlink.system_id
         self.compid = cfg.mavlink.vehicle_component
         self.codec = Codec.from_config(cfg.mavlink, self.compid)   # signing per [mavlink]
-        self.timeout = float(cfg.sim.command_timeout_s)
-        self.failsafe_mode = cfg.sim.failsafe
-        self.allow_injection = bool(cfg.sim.allow_fault_injection)
         self.wait_log_s = float(cfg.sim.lockstep_wait_log_s)
         self.hb_period = 1.0 / float(cfg.mavlink.heartbeat_hz)
-        self.stats = Stats()
-
-        from config import parse_fault_spec
-        specs = [parse_fault_spec(s) for s in cfg.sim.faults] + list(opts.faults)
-        self.schedule: list[tuple[float, int, int, Fault]] = []
-        for i, sp in enumerate(specs):
-            f = fault_from_spec(sp)
-            self.schedule.append((f.onset, i, sp.actuator_index, f))
-            if f.kind == "intermittent" and f.params["width"] < self.h:
-                log.warning("fault %s:%s width %.4g s is below the physics step %.4g s; "
-                            "pulses will be missed", sp.actuator, f.kind, f.params["width"],
-                            self.h)
-        self.schedule.sort(key=lambda e: (e[0], e[1]))
-
-        # command / event state
-        self.events: collections.deque = collections.deque()  # (t_arr, kind, payload)
-        self.u_latest = [0.0, 0.0]       # latest command received (rad)
-        self.u_applied = (0.0, 0.0)      # command in effect in the plant (rad)
-        self.u_period = (0.0, 0.0)       # command applied over the last period (rad, see below)
-        self.t_last_cmd = 0.0            # sim time the command in effect arrived
-        self.failsafe = False
-        self.last_stamp = {"hil": -1, "sact": -1}
-        self.peers_seen: set = set()
-        self._flag_warned = False
-
-        # loop state
-        self.k = 0
+        self.adapter = MavlinkAdapter(self.vehicle, self.codec, self.sysid, self.compid,
+                                      _Port(self), opts.lockstep,
+                                      nav=isinstance(self.vehicle.plant, JSBSimVehiclePlant),
+                                      on_answer=self._answer)
+        self.stats: Stats = self.adapter.stats
         self.t0 = 0.0
         self.loop: asyncio.AbstractEventLoop | None = None
         self.link: UdpLink | None = None
-        self.tlog: TlogWriter | None = None
-        self.truth: TruthWriter | None = None
         self._stop = False
         self._answered = False
         self._answer_fut: asyncio.Future | None = None
-        self._last_sample_msgs: tuple = ()
         self._advances = 0
         self.wall_start = 0.0
         self.wall_elapsed = 0.0
@@ -182,8 +210,12 @@ class Simulator:
         self.cpu_elapsed = 0.0
 
     # ================================================================== helpers
+    @property
+    def k(self) -> int:
+        return self.vehicle.k
+
     def stamp_usec(self, k: int) -> int:
-        return int(round(k * 1e6 / self.rate))
+        return self.vehicle.stamp_usec(k)
 
     def t_of(self, k: int) -> float:
         return k / self.rate
@@ -191,7 +223,7 @@ class Simulator:
     def sim_now(self, t_loop: float) -> float:
         """Sim time of a loop-clock instant (lockstep: sim time is frozen at t_k while waiting)."""
         if self.opts.lockstep:
-            return self.t_of(self.k)
+            return self.t_of(self.vehicle.k)
         return t_loop - self.t0
 
     def request_stop(self) -> None:
@@ -200,332 +232,33 @@ class Simulator:
         if fut is not None and not fut.done():
             fut.set_result(False)
 
-    # ================================================================== sending
-    def _send(self, *msgs) -> None:
-        """Encode ``msgs`` and send them in one datagram (each is a separate tlog record)."""
-        bufs = [self.codec.encode(m) for m in msgs]
-        if self.link is not None:
-            self.link.send(bufs[0] if len(bufs) == 1 else b"".join(bufs))
-        if self.tlog is not None:
-            for buf in bufs:
-                self.tlog.write(buf)
+    def _answer(self) -> None:
+        self._answered = True
+        fut = self._answer_fut
+        if fut is not None and not fut.done():
+            fut.set_result(True)
 
-    def _send_pending_sample(self) -> None:
-        if self._last_sample_msgs:
-            self._send_sample_msgs(self._last_sample_msgs)
-
-    def _send_sample_msgs(self, msgs) -> None:
-        if BUNDLE_SAMPLE:
-            self._send(*msgs)
-        else:
-            for m in msgs:
-                self._send(m)
-
-    def _send_heartbeat(self) -> None:
-        status = mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
-        self._send(mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC,
-            mavlink.MAV_MODE_FLAG_HIL_ENABLED, 0, status, 3))
-
-    def _statustext(self, severity: int, text: str) -> None:
-        self._send(mavlink.MAVLink_statustext_message(severity, text.encode()[:50]))
+    def on_datagram(self, data: bytes, addr, t_recv: float) -> None:
+        self.adapter.on_datagram(data, addr, self.sim_now(t_recv))
 
     def _send_sample(self, k: int) -> None:
-        t = self.t_of(k)
-        delta = np.array(self.act.delta, float)
-        y = self.plant.measure(self.x, delta).tolist()
-        att = mavlink.MAVLink_attitude_message(
-            int(round(t * 1e3)) & 0xFFFFFFFF, y[3], 0.0, wrap_pi_scalar(y[4]), y[1], 0.0, y[2])
-        ssa = mavlink.MAVLink_aoa_ssa_message(self.stamp_usec(k), 0.0, math.degrees(y[0]))
-        # what the vehicle applied over [t_k-1, t_k) (u_period), first: a receiver has it when
-        # the sample completes (ftc_mavlink.servo: 1500 +/- 500 us over +/-limit)
-        ua, ur = self.u_period
-        servo = mavlink.MAVLink_servo_output_raw_message(
-            stamp32(self.stamp_usec(k)), 0, servo_us(ua / self.limits[0]), 0, 0,
-            servo_us(ur / self.limits[1]), 0, 0, 0, 0)
-        self._last_sample_msgs = (servo, att, ssa)
-        self._send_sample_msgs(self._last_sample_msgs)
-        self.stats.samples_sent += 1
+        """Send the vehicle's latest sample (sample k) and what it has to tell."""
+        self.adapter.send_notices()
+        self.adapter.send_sample(self.vehicle.sample)
 
-    def _ack(self, m, result: int) -> None:
-        self._send(mavlink.MAVLink_command_ack_message(
-            m.command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()))
-
-    # ================================================================== receiving
-    def on_datagram(self, data: bytes, addr, t_recv: float) -> None:
-        """Decode one datagram; every message is handled or counted once by reason.
-
-        Addressing (INTERFACES.md; :func:`ftc_mavlink.addressed_to`): a message from any system
-        is taken when it is addressed to us (``target_system`` 0 or ours, ``target_component``
-        0 or ours; else ``not_for_us``), so a ground station with its own system id (MAVProxy:
-        255) can override RC or inject a failure. HIL_ACTUATOR_CONTROLS carries no target: it is
-        our own system's command stream (the onboard computer's), taken only from our system id
-        (else ``foreign_sysid``). Our own system/component looped back: ``own_component``. With
-        signing on, the codec has refused every unsigned message (``unsigned``) before this.
-        """
-        msgs, bad = self.codec.decode_datagram(data)
-        for why in bad:
-            self.stats.drop(why)
-        for m in msgs:
-            if self.tlog is not None:
-                self.tlog.write(m.get_msgbuf())
-            src = m.get_srcSystem()
-            if src == self.sysid and m.get_srcComponent() == self.compid:
-                self.stats.drop("own_component")
-                continue
-            to_us = addressed_to(m, self.sysid, self.compid)
-            if to_us is False:
-                self.stats.drop("not_for_us")
-                continue
-            if to_us is None and src != self.sysid and m.get_type() in OWN_SYSTEM_ONLY:
-                self.stats.drop("foreign_sysid")
-                continue
-            # with signing on, only a signed message may redirect our telemetry
-            if self.codec.trusted(m) and self.link.set_peer(addr) and self.opts.lockstep:
-                self._send_pending_sample()  # a new peer: give it the pending sample
-            self._handle(m, t_recv)
-
-    def _handle(self, m, t_recv: float) -> None:
-        typ = m.get_type()
-        if typ == "HIL_ACTUATOR_CONTROLS":
-            c = m.controls
-            if bool(m.flags & 1) != self.opts.lockstep and not self._flag_warned:
-                self._flag_warned = True
-                clog.warning("HIL_ACTUATOR_CONTROLS flags bit 0 (lockstep) is %s but the "
-                             "simulator runs in %s", "set" if m.flags & 1 else "clear",
-                             "lockstep" if self.opts.lockstep else "real time")
-            self._command("hil", (c[0], c[2]), m.time_usec, t_recv)
-        elif typ == "SET_ACTUATOR_CONTROL_TARGET":
-            if m.group_mlx != 0:
-                self.stats.drop("unsupported_group")
-                return
-            c = m.controls
-            self._command("sact", (c[0], c[2]), m.time_usec, t_recv)
-        elif typ == "RC_CHANNELS_OVERRIDE":
-            vals = []
-            for pwm in (m.chan1_raw, m.chan4_raw):
-                vals.append(None if pwm in (0, 65535) else (pwm - 1500) / 500.0)
-            if vals[0] is None and vals[1] is None:
-                self.stats.drop("rc_no_channels")
-                return
-            self._command("rc", tuple(vals), None, t_recv)
-        elif typ == "COMMAND_LONG":
-            self._command_long(m, t_recv)
-        elif typ == "HEARTBEAT":
-            self.stats.heartbeats += 1
-            key = (m.get_srcSystem(), m.get_srcComponent())
-            if key not in self.peers_seen:
-                self.peers_seen.add(key)
-                log.info("heartbeat from %d/%d (type %d)", key[0], key[1], m.type)
-        else:
-            self.stats.ignored[typ] = self.stats.ignored.get(typ, 0) + 1
-
-    def _command(self, source: str, norm, stamp, t_recv: float) -> None:
-        """A surface command; ``norm`` = (aileron, rudder) normalised, None = keep that one."""
-        vals = []
-        for v in norm:
-            if v is None:
-                vals.append(None)
-                continue
-            if not math.isfinite(v):
-                self.stats.drop("bad_value")
-                return
-            vals.append(min(max(float(v), -1.0), 1.0))
-        lockstep = self.opts.lockstep
-        want = self.stamp_usec(self.k)
-        if stamp is not None:
-            if lockstep:
-                if stamp < want:
-                    self.stats.drop("stale")
-                    return
-                if stamp > want:
-                    self.stats.drop("future_stamp")
-                    return
-            else:
-                if stamp < self.last_stamp[source]:
-                    self.stats.drop("stale")
-                    return
-                self.last_stamp[source] = stamp
-                self.stats.cmd_latency.append(self.sim_now(t_recv) - stamp * 1e-6)
-        self.stats.commands[source] += 1
-        for j in (0, 1):
-            if vals[j] is not None:
-                self.u_latest[j] = vals[j] * self.limits[j]
-        t_arr = self.sim_now(t_recv)
-        self.events.append((t_arr, "cmd", (self.u_latest[0], self.u_latest[1])))
-        if lockstep and stamp is not None and stamp == want:
-            self._answered = True
-            fut = self._answer_fut
-            if fut is not None and not fut.done():
-                fut.set_result(True)
-
-    def _command_long(self, m, t_recv: float) -> None:
-        if m.command != MAV_CMD_INJECT_FAILURE:
-            clog.info("COMMAND_LONG %d from %d/%d unsupported", m.command, m.get_srcSystem(),
-                      m.get_srcComponent())
-            self.stats.ignored["COMMAND_LONG"] = self.stats.ignored.get("COMMAND_LONG", 0) + 1
-            self._ack(m, mavlink.MAV_RESULT_UNSUPPORTED)
-            return
-        unit, ftype, inst = m.param1, m.param2, m.param3
-
-        def answer(result: int, why: str) -> None:
-            name = {mavlink.MAV_RESULT_ACCEPTED: "ACCEPTED", mavlink.MAV_RESULT_DENIED: "DENIED",
-                    mavlink.MAV_RESULT_UNSUPPORTED: "UNSUPPORTED"}.get(result, str(result))
-            self.stats.injections[name] = self.stats.injections.get(name, 0) + 1
-            flog.info("MAV_CMD_INJECT_FAILURE unit=%g type=%g instance=%g -> %s%s",
-                      unit, ftype, inst, name, f" ({why})" if why else "")
-            self._ack(m, result)
-
-        if not self.allow_injection:
-            return answer(mavlink.MAV_RESULT_DENIED, "sim.allow_fault_injection is false")
-        if not (math.isfinite(unit) and int(unit) == FAILURE_UNIT_SYSTEM_SERVO):
-            return answer(mavlink.MAV_RESULT_UNSUPPORTED, "only FAILURE_UNIT_SYSTEM_SERVO")
-        if not (math.isfinite(ftype) and int(ftype) in FAILURE_TYPES):
-            return answer(mavlink.MAV_RESULT_UNSUPPORTED, "failure type not simulated")
-        if not (math.isfinite(inst) and int(inst) in (0, 1, 2)):
-            return answer(mavlink.MAV_RESULT_DENIED, "instance must be 1 aileron, 2 rudder, 0 all")
-        kind = FAILURE_TYPES[int(ftype)]
-        surfaces = (0, 1) if int(inst) == 0 else (int(inst) - 1,)
-
-        def p(v, default):
-            return float(v) if math.isfinite(v) else default
-
-        params: dict = {}
-        if kind == "abrupt":
-            params = {"magnitude": p(m.param5, 0.3)}
-        elif kind == "incipient":
-            params = {"rate": p(m.param5, 1.0)}
-        elif kind == "intermittent":
-            params = {"amplitude": p(m.param5, 1.0), "period": p(m.param6, 2.0),
-                      "width": p(m.param7, 0.08)}
-            if not (0 < params["width"] < params["period"]):
-                return answer(mavlink.MAV_RESULT_DENIED, "need 0 < width (param7) < period")
-        t_arr = self.sim_now(t_recv)
-        for j in surfaces:
-            f = None if kind is None else Fault(kind, t_arr, dict(params), "inject")
-            self.events.append((t_arr, "fault", (j, f)))
-        answer(mavlink.MAV_RESULT_ACCEPTED, "")
-
-    # ================================================================== physics
-    def _activate_fault(self, j: int, f: Fault | None, s: float) -> None:
-        name = ACT_NAMES[j]
-        if f is None:
-            old = self.act.clear_fault(j)
-            if old is None:
-                flog.info("t=%.4f s %s: clear requested, no fault active", s, name)
-                return
-            self.stats.fault_clears += 1
-            flog.warning("t=%.4f s %s fault cleared (was %s)", s, name, old.describe())
-            self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={s:.3f} {name} fault cleared")
-            return
-        if f.source == "inject":
-            f.onset = s
-        old = self.act.set_fault(j, f)
-        if old is not None:
-            self.stats.fault_clears += 1
-            flog.warning("t=%.4f s %s fault cleared (replaced: was %s)", s, name, old.describe())
-        self.stats.fault_onsets += 1
-        extra = f" frozen at {f.frozen:.4f} rad" if f.kind == "stuck" else ""
-        flog.warning("t=%.4f s %s fault onset (%s): %s%s", s, name, f.source, f.describe(),
-                     extra)
-        self._statustext(mavlink.MAV_SEVERITY_WARNING, f"t={s:.3f} {name} {f.describe()}")
-
-    def _process_due(self, s: float) -> None:
-        ev = self.events
-        sc = self.schedule
-        while True:
-            te = ev[0][0] if ev else math.inf
-            ts = sc[0][0] if sc else math.inf
-            if min(te, ts) > s + EPS:
-                return
-            if ts <= te:
-                _, _, j, f = sc.pop(0)
-                self._activate_fault(j, f, s)
-                continue
-            t_arr, kind, payload = ev.popleft()
-            if kind == "cmd":
-                self.u_applied = payload
-                self.t_last_cmd = t_arr
-                if self.failsafe:
-                    self.failsafe = False
-                    log.warning("t=%.4f s failsafe released: command received", s)
-                    self._statustext(mavlink.MAV_SEVERITY_NOTICE, f"t={s:.3f} failsafe released")
-            else:
-                self._activate_fault(payload[0], payload[1], s)
-
-    def _update_failsafe(self, s: float) -> None:
-        if not self.failsafe and s - self.t_last_cmd > self.timeout + EPS:
-            self.failsafe = True
-            self.stats.failsafe_engaged += 1
-            log.warning("t=%.4f s failsafe engaged (%s): no command for %.3f s", s,
-                        self.failsafe_mode, s - self.t_last_cmd)
-            self._statustext(mavlink.MAV_SEVERITY_WARNING,
-                             f"t={s:.3f} failsafe {self.failsafe_mode}: no command")
-
-    def _u_effective(self):
-        if self.failsafe and self.failsafe_mode == "neutral":
-            return (0.0, 0.0)
-        return self.u_applied
-
-    def _integrate_period(self, k: int) -> None:
-        """Integrate [t_k, t_k+1): actuator/fault/failsafe logic at every sub-step start, then
-        the exact closed-form propagation of the N sub-steps (Plant.advance_period)."""
-        plant = self.plant
-        N = self.N
-        base = k * N
-        denom = self.denom
-        d = plant.draw_disturbance()
-        x = self.x
-        s = base / denom
-        if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
-            self._process_due(s)
-        self._update_failsafe(s)
-        u = self._u_effective()
-        self.act.begin(s, u)
-        if self.truth is not None:
-            self.truth.write(s, x, u, self.act.delta, self.act.active_kinds(), self.failsafe, d)
-        s_last = (base + N - 1) / denom
-        quiet = (self.act.is_static()
-                 and not (self.events and self.events[0][0] <= s_last + EPS)
-                 and not (self.schedule and self.schedule[0][0] <= s_last + EPS)
-                 and (self.failsafe or s_last - self.t_last_cmd <= self.timeout + EPS))
-        if quiet:  # nothing can change inside the period: constant deflection
-            self.x = plant.advance_period(x, self.act.delta, d)
-            self.u_period = u
-        else:
-            changed = False
-            acc = [u[0], u[1]]
-            for i in range(1, N):
-                s = (base + i) / denom
-                if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
-                    self._process_due(s)
-                self._update_failsafe(s)
-                ui = self._u_effective()
-                self.act.queue(s, ui)
-                changed = changed or ui != u
-                acc[0] += ui[0]
-                acc[1] += ui[1]
-            self.x = plant.advance_period(x, self.act.period_deltas(), d)
-            # the command applied over the period: the one held throughout (a lost or late
-            # command: the previous one), or the sub-step mean when one arrived within it
-            self.u_period = (acc[0] / N, acc[1] / N) if changed else u
+    def _fly(self) -> int:
+        """Integrate the pending period; returns the new sample's index."""
+        self.vehicle.fly_period()
         self._advances += 1
-
-    def _final_truth_row(self, k: int) -> None:
-        if self.truth is None:
-            return
-        s = self.t_of(k)
-        u = self._u_effective()
-        self.truth.write(s, self.x, u, self.act.peek(s, u), self.act.active_kinds(),
-                         self.failsafe, np.zeros(self.plant.E.shape[1]))
+        return self.vehicle.k
 
     # ================================================================== loops
     async def _heartbeat_loop(self) -> None:
         seen = -1
         while True:
-            self._send_heartbeat()
+            self.adapter.send_heartbeat()
             if self.opts.lockstep and self._advances == seen:
-                self._send_pending_sample()  # re-send sample k for a late peer
+                self.adapter.send_pending_sample()  # re-send sample k for a late peer
             seen = self._advances
             await asyncio.sleep(self.hb_period)
 
@@ -533,6 +266,7 @@ class Simulator:
         loop = self.loop
         T = self.T
         self.t0 = loop.time()
+        self.vehicle.start()
         self._send_sample(0)
         self.stats.lateness.append(0.0)
         k = 0
@@ -557,24 +291,21 @@ class Simulator:
                 log.warning("real time: %.3f s behind at t=%.3f s; re-anchoring the clock "
                             "(sim time no longer equals wall time)", lag, self.t_of(k + 1))
                 self.t0 += lag
-                self.events = collections.deque(
-                    (max(t - lag, self.t_of(k)), kind, p) for t, kind, p in self.events)
-            self._integrate_period(k)
-            k += 1
-            self.k = k
+                self.vehicle.shift_pending(lag)
+            k = self._fly()
             self._send_sample(k)
             late = loop.time() - (self.t0 + k * T)
             self.stats.lateness.append(late)
             if late > T:
                 self.stats.overruns += 1
-        self._final_truth_row(k)
+        self.vehicle.finish()
 
     async def _run_lockstep(self) -> None:
         loop = self.loop
         self.t0 = loop.time()
         k = 0
-        self.k = 0
         self._answered = False
+        self.vehicle.start()
         self._send_sample(0)
         while not self._stop and (self.K is None or k < self.K):
             waited = 0.0
@@ -593,12 +324,10 @@ class Simulator:
                              k, self.t_of(k))
             if self._stop:
                 break
-            self._integrate_period(k)
-            k += 1
-            self.k = k
+            k = self._fly()
             self._answered = False
             self._send_sample(k)
-        self._final_truth_row(k)
+        self.vehicle.finish()
 
     async def run(self) -> dict:
         self.loop = asyncio.get_running_loop()
@@ -607,13 +336,14 @@ class Simulator:
         if self.opts.tlog:
             self.tlog = TlogWriter(self.opts.tlog)
         if self.opts.truth:
-            self.truth = TruthWriter(self.opts.truth, self.plant.n, self.plant.E.shape[1])
+            p = self.vehicle.plant
+            self.truth = TruthWriter(self.opts.truth, p.state_names, p.disturbance_names)
         log.info("ftc-sim: %s, %g Hz telemetry, %d physics sub-steps (h = %.6g s), seed %d, "
-                 "noise %s, duration %s, %d scheduled fault(s)",
+                 "noise %s, duration %s, %d scheduled fault(s); %s",
                  "lockstep" if self.opts.lockstep else "real time", self.rate, self.N, self.h,
                  self.opts.seed, "on" if self.opts.noise else "off",
                  "unbounded" if self.K is None else f"{self.K / self.rate:g} s",
-                 len(self.schedule))
+                 len(self.vehicle.schedule), self.plant_desc)
         self.wall_start = time.perf_counter()
         self.cpu_start = time.thread_time()
         hb = asyncio.ensure_future(self._heartbeat_loop())
@@ -642,10 +372,12 @@ class Simulator:
     # ================================================================== reporting
     def summary(self) -> dict:
         st = self.stats
-        sim_t = self.t_of(self.k)
+        v = self.vehicle
+        sim_t = self.t_of(v.k)
         tx = dict(self.link.tx_dropped) if self.link else {}
         return {
             "mode": "lockstep" if self.opts.lockstep else "realtime",
+            "airframe": self.opts.airframe,
             "rate_hz": self.rate,
             "sim_time_s": sim_t,
             "wall_time_s": self.wall_elapsed,
@@ -665,9 +397,9 @@ class Simulator:
             "lateness_p99_ms": _pct(st.lateness, 99) * 1e3,
             "lateness_max_ms": (max(st.lateness) * 1e3) if st.lateness else float("nan"),
             "cmd_latency_p50_ms": _pct(st.cmd_latency, 50) * 1e3,
-            "failsafe_engaged": st.failsafe_engaged,
-            "fault_onsets": st.fault_onsets,
-            "fault_clears": st.fault_clears,
+            "failsafe_engaged": v.failsafe_engaged,
+            "fault_onsets": v.fault_onsets,
+            "fault_clears": v.fault_clears,
             "injections": dict(st.injections),
         }
 

@@ -12,9 +12,10 @@ import pytest
 import config
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, run_batch, vehicle
-from sim_bridge.sim import SimOptions, Simulator
+from sim_bridge.sim import SimOptions, build_vehicle
 
 RATE = 100.0
+LIM = 0.35            # [actuators] limit_rad of the default configuration, both surfaces
 # every kind, both surfaces, onsets on and off the sample grid (sub-steps are 1 ms)
 SPECS = ["aileron:abrupt@0.2:magnitude=0.3",
          "rudder:incipient@0.205:rate=2.0",
@@ -42,27 +43,30 @@ def with_rate_limits(cfg, rl):
                                                                   rate_limit_rad_s=rl))
 
 
-def sim_replay(cfg, spec: str, commands: np.ndarray):
-    """Fly the simulator (in-process, lockstep timing, noise off) with ``commands`` (K, 2), the
-    one answering each sample; returns the sub-step deflections (K, N, 2) and states (K, n)."""
+def sim_replay(cfg, spec: str, norm: np.ndarray):
+    """Fly the simulator's vehicle (sans-IO, lockstep timing, noise off) with the normalised
+    commands ``norm`` (K, 2) (as HIL_ACTUATOR_CONTROLS carries them; the vehicle holds
+    norm * limit), the one answering each sample; returns the sub-step deflections (K, N, 2)
+    and states (K, n)."""
     logging.getLogger("sim_bridge").setLevel(logging.ERROR)
-    sim = Simulator(cfg, SimOptions(rate_hz=RATE, lockstep=True, noise=False,
-                                    faults=[config.parse_fault_spec(spec)]))
-    N = sim.N
+    veh, _ = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=True, noise=False,
+                                           faults=[config.parse_fault_spec(spec)]))
+    N = veh.N
     caught = []
-    advance = sim.plant.advance_period
+    fly = veh.plant.fly
 
-    def spy(x, deltas, d):
+    def spy(deltas):
         caught.append(np.broadcast_to(np.asarray(deltas, float).reshape(-1, 2), (N, 2)).copy())
-        return advance(x, deltas, d)
+        return fly(deltas)
 
-    sim.plant.advance_period = spy
+    veh.plant.fly = spy
     xs = []
-    for k, u in enumerate(commands):
-        sim.k = k
-        sim.events.append((sim.t_of(k), "cmd", (float(u[0]), float(u[1]))))
-        sim._integrate_period(k)
-        xs.append(sim.x.copy())
+    veh.start()
+    for k, w in enumerate(norm):
+        r = veh.apply_command((float(w[0]), float(w[1])), veh.stamp_usec(k), veh.t_of(k))
+        assert r.accepted and r.answers
+        veh.fly_period()
+        xs.append(veh.plant.truth_state().copy())
     return np.array(caught), np.array(xs)
 
 
@@ -101,10 +105,10 @@ def test_same_deflections_sub_step_by_sub_step(cfg, d100, rate_limits):
     c = cfg if rate_limits is None else with_rate_limits(cfg, rate_limits)
     d = d100 if rate_limits is None else design(c, RATE)
     K = 60
-    u = commands(K, len(SPECS), seed=1)
-    ev_d, ev_x = evaluator_replay(d, SPECS, u)
+    w = commands(K, len(SPECS), seed=1) / LIM
+    ev_d, ev_x = evaluator_replay(d, SPECS, w * LIM)          # the commands the vehicle holds
     for i, spec in enumerate(SPECS):
-        sim_d, sim_x = sim_replay(c, spec, u[:, i])
+        sim_d, sim_x = sim_replay(c, spec, w[:, i])
         np.testing.assert_array_equal(sim_d, ev_d[:, i], err_msg=spec)
         np.testing.assert_allclose(sim_x, ev_x[:, i], rtol=1e-11, atol=1e-13, err_msg=spec)
         assert np.ptp(sim_d[:, :, 0]) + np.ptp(sim_d[:, :, 1]) > 0.1     # not a trivial flight
@@ -120,10 +124,10 @@ def test_stuck_is_the_deflection_held_before_onset_on_both_sides(cfg, d100):
     (the evaluator used to freeze the command at onset)."""
     K = 50
     u = np.zeros((K, 1, 2))
-    u[:, 0, 0] = np.linspace(-0.3, 0.3, K)
+    u[:, 0, 0] = (np.linspace(-0.3, 0.3, K) / LIM) * LIM     # what the vehicle holds
     spec = "aileron:stuck@0.3"
     ev_d, _ = evaluator_replay(d100, [spec], u)
-    sim_d, _ = sim_replay(cfg, spec, u[:, 0])
+    sim_d, _ = sim_replay(cfg, spec, u[:, 0] / LIM)
     k = 30
     assert np.all(ev_d[k:, 0, :, 0] == u[k - 1, 0, 0]) and u[k - 1, 0, 0] != u[k, 0, 0]
     np.testing.assert_array_equal(sim_d, ev_d[:, 0])
@@ -139,7 +143,7 @@ def test_run_batch_commands_replayed_in_the_simulator(cfg, noise):
     tr = run_batch(d, fault_rows([config.parse_fault_spec(s) for s in SPECS]), 0.6, seed=3,
                    noise=noise, record=True)
     for i, spec in enumerate(SPECS):
-        sim_d, sim_x = sim_replay(c, spec, tr.rec["u"][:, i])
+        sim_d, sim_x = sim_replay(c, spec, tr.rec["u"][:, i] / LIM)
         np.testing.assert_allclose(sim_d.mean(axis=1), tr.rec["delta"][:, i], rtol=0, atol=1e-15,
                                    err_msg=spec)
         if not noise:

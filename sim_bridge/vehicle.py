@@ -1,0 +1,450 @@
+"""The vehicle side of the simulator, sans-IO: physics, faults, failsafe and command holding.
+
+No socket, no clock, no MAVLink: the caller (``sim_bridge.adapter`` turns MAVLink into these
+calls; ``sim_bridge.sim`` drives them in real time or lockstep; tests call them directly) passes
+simulated time in and gets typed, frozen records back.
+
+* :meth:`Vehicle.start` returns sample 0; :meth:`Vehicle.fly_period` integrates period k,
+  [t_k, t_k+1), and returns sample k+1 (t_k = k / rate).
+* :meth:`Vehicle.apply_command` (normalised surfaces, the sample stamp it answers, the sim time
+  it arrived) -> :class:`CommandResult`; the command takes effect from the first physics sub-step
+  starting at or after its arrival, the previous one holding until then.
+* :meth:`Vehicle.inject` (MAV_CMD_INJECT_FAILURE's unit, type, instance, params) ->
+  :class:`InjectResult`; the fault starts at the first sub-step at or after its arrival.
+* :meth:`Vehicle.notices` drains what a ground station should be told (fault onsets and clears,
+  failsafe engage / release) as :class:`Notice` records.
+
+Timing (docs/DESIGN.md): surface, fault and failsafe logic run at every physics sub-step start
+(h = T / substeps), the plant (:class:`VehiclePlant`: the linear ``thesis`` plant or a JSBSim
+aircraft, ``sim_bridge.plants``) integrates the period with the sub-step deflections.
+
+Command timeout: no fresh command for ``command_timeout_s`` of sim time -> failsafe (``neutral``:
+command 0; ``hold``: keep the last command), told at engage and release.
+
+The command applied over a period (reported in SERVO_OUTPUT_RAW with the next sample) is the one
+in effect throughout it, or the mean over its sub-steps when one took effect inside it.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .actuators import EPS, Actuators, Fault, fault_from_spec
+
+__all__ = [
+    "ACT_NAMES",
+    "FAILURE_TYPES",
+    "FAILURE_UNIT_SYSTEM_SERVO",
+    "CommandResult",
+    "InjectResult",
+    "NavSample",
+    "Notice",
+    "PlantSample",
+    "TelemetrySample",
+    "Vehicle",
+    "VehicleOptions",
+    "VehiclePlant",
+]
+
+log = logging.getLogger("sim_bridge.sim")
+flog = logging.getLogger("sim_bridge.faults")
+
+ACT_NAMES = ("aileron", "rudder")
+FAILURE_UNIT_SYSTEM_SERVO = 102
+# FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums
+FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 7: "intermittent", 8: "incipient"}
+
+
+# ====================================================================== records
+@dataclass(frozen=True)
+class NavSample:
+    """What a ground station shows of a real aircraft (JSBSim airframes), SI units: airspeed,
+    ground speed m/s; heading deg [0, 360); throttle [0, 1]; altitude m above mean sea level and
+    above the home; climb m/s (up); latitude, longitude deg; velocity north, east, down m/s."""
+    airspeed_m_s: float
+    groundspeed_m_s: float
+    heading_deg: float
+    throttle: float
+    alt_msl_m: float
+    alt_rel_m: float
+    climb_m_s: float
+    lat_deg: float
+    lon_deg: float
+    vn_m_s: float
+    ve_m_s: float
+    vd_m_s: float
+
+
+@dataclass(frozen=True)
+class PlantSample:
+    """One measurement of the plant: the lateral outputs [beta rad, p rad/s, r rad/s, phi rad,
+    psi rad (unwrapped)] with sensor noise, the longitudinal attitude (theta rad, q rad/s, alpha
+    rad; 0 on the linear plant) and, for a real aircraft, the navigation data."""
+    beta_rad: float
+    p_rad_s: float
+    r_rad_s: float
+    phi_rad: float
+    psi_rad: float
+    theta_rad: float = 0.0
+    q_rad_s: float = 0.0
+    alpha_rad: float = 0.0
+    nav: NavSample | None = None
+
+
+@dataclass(frozen=True)
+class TelemetrySample:
+    """Sample k at t_s = k / rate: the measurement and the command applied over the period just
+    flown, [t_k-1, t_k) (rad; sample 0: the initial command)."""
+    k: int
+    t_s: float
+    time_usec: int
+    meas: PlantSample
+    applied_rad: tuple[float, float]
+    failsafe: bool
+
+
+@dataclass(frozen=True)
+class Notice:
+    """Something a ground station should be told: ``severity`` ``"warning"`` or ``"notice"``."""
+    t_s: float
+    severity: str
+    text: str
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """``accepted``; else ``reason`` (a drop reason: ``bad_value``, ``stale``, ``future_stamp``).
+    ``answers``: the command answers the pending sample (lockstep: the period may be flown)."""
+    accepted: bool
+    reason: str = ""
+    answers: bool = False
+
+
+@dataclass(frozen=True)
+class InjectResult:
+    """``result`` ``"ACCEPTED"``, ``"DENIED"`` or ``"UNSUPPORTED"``; ``why`` for the log."""
+    result: str
+    why: str = ""
+
+
+class VehiclePlant(Protocol):
+    """What the vehicle flies (``sim_bridge.plants``): deflections are rad [aileron, rudder].
+
+    ``state_names`` / ``disturbance_names`` name the truth CSV columns of :meth:`truth_state` and
+    of the disturbance returned by :meth:`begin_period`.
+    """
+    state_names: tuple[str, ...]
+    disturbance_names: tuple[str, ...]
+
+    def begin_period(self) -> np.ndarray:
+        """Start a period: draw (and return) its disturbance."""
+
+    def fly(self, deltas: np.ndarray) -> None:
+        """Fly the period: ``deltas`` (2,) held over every sub-step, or (N, 2) one per sub-step."""
+
+    def measure(self, delta: np.ndarray) -> PlantSample:
+        """The sample at the current state with the deflection ``delta`` held (draws noise)."""
+
+    def truth_state(self) -> np.ndarray:
+        """The true state for the truth CSV (``state_names``)."""
+
+
+@dataclass(frozen=True)
+class VehicleOptions:
+    """``rate_hz`` telemetry rate, ``substeps`` physics sub-steps per period, ``limits_rad``
+    command normalisation and mechanical limits (aileron, rudder), ``rate_limits_rad_s`` (0 =
+    none), ``command_timeout_s`` and ``failsafe`` (``neutral`` | ``hold``), ``allow_injection``
+    (MAV_CMD_INJECT_FAILURE), ``lockstep`` (commands must answer the pending sample exactly)."""
+    rate_hz: float = 100.0
+    substeps: int = 10
+    limits_rad: tuple[float, float] = (0.35, 0.35)
+    rate_limits_rad_s: tuple[float, float] = (0.0, 0.0)
+    command_timeout_s: float = 0.5
+    failsafe: str = "neutral"
+    allow_injection: bool = True
+    lockstep: bool = False
+
+    @classmethod
+    def from_config(cls, cfg, rate_hz: float, lockstep: bool,
+                    limits_rad: Sequence[float] | None = None) -> VehicleOptions:
+        lim = cfg.actuators.limit_rad if limits_rad is None else limits_rad
+        return cls(rate_hz=float(rate_hz), substeps=int(cfg.sim.physics_substeps),
+                   limits_rad=tuple(float(v) for v in lim),   # type: ignore[arg-type]
+                   rate_limits_rad_s=tuple(float(v) for v in cfg.actuators.rate_limit_rad_s),  # type: ignore[arg-type]
+                   command_timeout_s=float(cfg.sim.command_timeout_s),
+                   failsafe=str(cfg.sim.failsafe),
+                   allow_injection=bool(cfg.sim.allow_fault_injection), lockstep=bool(lockstep))
+
+
+class TruthSink(Protocol):
+    def write(self, t, x, cmd, delta, faults, failsafe: bool, d) -> None: ...
+
+
+# ====================================================================== the vehicle
+class Vehicle:
+    """One simulated vehicle (see the module docstring). ``faults``: ``config.FaultSpec``
+    schedule; ``truth``: an optional sink of one row per period start (``TruthWriter``)."""
+
+    def __init__(self, plant: VehiclePlant, opts: VehicleOptions, faults: Sequence = (),
+                 truth: TruthSink | None = None) -> None:
+        self.plant = plant
+        self.opts = opts
+        self.rate = float(opts.rate_hz)
+        self.N = int(opts.substeps)
+        self.denom = self.rate * self.N
+        self.h = 1.0 / self.denom
+        self.limits = tuple(float(v) for v in opts.limits_rad)
+        self.act = Actuators(self.limits, opts.rate_limits_rad_s, self.h)
+        self.timeout = float(opts.command_timeout_s)
+        self.failsafe_mode = opts.failsafe
+        self.truth = truth
+        self.schedule: list[tuple[float, int, int, Fault]] = []
+        for i, sp in enumerate(faults):
+            f = fault_from_spec(sp)
+            self.schedule.append((f.onset, i, sp.actuator_index, f))
+            if f.kind == "intermittent" and f.params["width"] < self.h:
+                log.warning("fault %s:%s width %.4g s is below the physics step %.4g s; "
+                            "pulses will be missed", sp.actuator, f.kind, f.params["width"],
+                            self.h)
+        self.schedule.sort(key=lambda e: (e[0], e[1]))
+        self.events: collections.deque = collections.deque()  # (t_arr, kind, payload)
+        self.u_latest = [0.0, 0.0]       # latest command received (rad)
+        self.u_applied = (0.0, 0.0)      # command in effect in the plant (rad)
+        self.u_period = (0.0, 0.0)       # command applied over the last period (rad)
+        self.t_last_cmd = 0.0            # sim time the command in effect arrived
+        self.failsafe = False
+        self.last_stamp = {"hil": -1, "sact": -1}
+        self.k = 0
+        self.failsafe_engaged = 0
+        self.fault_onsets = 0
+        self.fault_clears = 0
+        self._notices: list[Notice] = []
+        self.sample: TelemetrySample | None = None     # the latest sample (pending in lockstep)
+
+    # ------------------------------------------------------------------ time
+    def stamp_usec(self, k: int) -> int:
+        return int(round(k * 1e6 / self.rate))
+
+    def t_of(self, k: int) -> float:
+        return k / self.rate
+
+    @property
+    def t_s(self) -> float:
+        """Sim time of the latest sample, s."""
+        return self.k / self.rate
+
+    # ------------------------------------------------------------------ inputs
+    def apply_command(self, norm, stamp: int | None, t: float, source: str = "hil"
+                      ) -> CommandResult:
+        """A surface command arriving at sim time ``t``: ``norm`` = (aileron, rudder) normalised
+        to the limits (None keeps that surface), clipped to [-1, 1]; ``stamp`` the ``time_usec``
+        of the sample it answers (None: unstamped, e.g. RC override); ``source`` its stream
+        (``hil``, ``sact``, ``rc``; stale stamps are judged per stream in real time)."""
+        vals = []
+        for v in norm:
+            if v is None:
+                vals.append(None)
+                continue
+            if not math.isfinite(v):
+                return CommandResult(False, "bad_value")
+            vals.append(min(max(float(v), -1.0), 1.0))
+        want = self.stamp_usec(self.k)
+        if stamp is not None:
+            if self.opts.lockstep:
+                if stamp < want:
+                    return CommandResult(False, "stale")
+                if stamp > want:
+                    return CommandResult(False, "future_stamp")
+            else:
+                if stamp < self.last_stamp[source]:
+                    return CommandResult(False, "stale")
+                self.last_stamp[source] = stamp
+        for j in (0, 1):
+            if vals[j] is not None:
+                self.u_latest[j] = vals[j] * self.limits[j]
+        self.events.append((t, "cmd", (self.u_latest[0], self.u_latest[1])))
+        return CommandResult(True, "", self.opts.lockstep and stamp is not None and stamp == want)
+
+    def inject(self, unit: float, ftype: float, instance: float, params: Sequence[float],
+               t: float) -> InjectResult:
+        """MAV_CMD_INJECT_FAILURE arriving at sim time ``t`` (INTERFACES.md): ``params`` =
+        (param5, param6, param7); NaN takes the default."""
+        if not self.opts.allow_injection:
+            return InjectResult("DENIED", "sim.allow_fault_injection is false")
+        if not (math.isfinite(unit) and int(unit) == FAILURE_UNIT_SYSTEM_SERVO):
+            return InjectResult("UNSUPPORTED", "only FAILURE_UNIT_SYSTEM_SERVO")
+        if not (math.isfinite(ftype) and int(ftype) in FAILURE_TYPES):
+            return InjectResult("UNSUPPORTED", "failure type not simulated")
+        if not (math.isfinite(instance) and int(instance) in (0, 1, 2)):
+            return InjectResult("DENIED", "instance must be 1 aileron, 2 rudder, 0 all")
+        kind = FAILURE_TYPES[int(ftype)]
+        surfaces = (0, 1) if int(instance) == 0 else (int(instance) - 1,)
+        p5, p6, p7 = (list(params) + [math.nan] * 3)[:3]
+
+        def p(v, default):
+            return float(v) if math.isfinite(v) else default
+
+        kp: dict = {}
+        if kind == "abrupt":
+            kp = {"magnitude": p(p5, 0.3)}
+        elif kind == "incipient":
+            kp = {"rate": p(p5, 1.0)}
+        elif kind == "intermittent":
+            kp = {"amplitude": p(p5, 1.0), "period": p(p6, 2.0), "width": p(p7, 0.08)}
+            if not (0 < kp["width"] < kp["period"]):
+                return InjectResult("DENIED", "need 0 < width (param7) < period")
+        for j in surfaces:
+            f = None if kind is None else Fault(kind, t, dict(kp), "inject")
+            self.events.append((t, "fault", (j, f)))
+        return InjectResult("ACCEPTED")
+
+    def shift_pending(self, lag_s: float) -> None:
+        """The real-time clock was re-anchored ``lag_s`` later: pending arrivals move with it
+        (never before the current sample)."""
+        t_k = self.t_of(self.k)
+        self.events = collections.deque(
+            (max(t - lag_s, t_k), kind, p) for t, kind, p in self.events)
+
+    def notices(self) -> list[Notice]:
+        """Drain the notices raised since the last call, in order."""
+        out, self._notices = self._notices, []
+        return out
+
+    # ------------------------------------------------------------------ flying
+    def start(self) -> TelemetrySample:
+        """Sample 0."""
+        return self._sample(0)
+
+    def fly_period(self) -> TelemetrySample:
+        """Integrate period k, [t_k, t_k+1), and return sample k+1."""
+        self._integrate_period(self.k)
+        self.k += 1
+        return self._sample(self.k)
+
+    def finish(self) -> None:
+        """The last truth row (at the latest sample, nothing flown after it)."""
+        if self.truth is None:
+            return
+        s = self.t_of(self.k)
+        u = self._u_effective()
+        self.truth.write(s, self.plant.truth_state(), u, self.act.peek(s, u),
+                         self.act.active_kinds(), self.failsafe,
+                         np.zeros(len(self.plant.disturbance_names)))
+
+    def _sample(self, k: int) -> TelemetrySample:
+        meas = self.plant.measure(np.array(self.act.delta, float))
+        s = TelemetrySample(k, self.t_of(k), self.stamp_usec(k), meas, self.u_period,
+                            self.failsafe)
+        self.sample = s
+        return s
+
+    def _notice(self, severity: str, s: float, text: str) -> None:
+        self._notices.append(Notice(s, severity, text))
+
+    def _activate_fault(self, j: int, f: Fault | None, s: float) -> None:
+        name = ACT_NAMES[j]
+        if f is None:
+            old = self.act.clear_fault(j)
+            if old is None:
+                flog.info("t=%.4f s %s: clear requested, no fault active", s, name)
+                return
+            self.fault_clears += 1
+            flog.warning("t=%.4f s %s fault cleared (was %s)", s, name, old.describe())
+            self._notice("notice", s, f"t={s:.3f} {name} fault cleared")
+            return
+        if f.source == "inject":
+            f.onset = s
+        old = self.act.set_fault(j, f)
+        if old is not None:
+            self.fault_clears += 1
+            flog.warning("t=%.4f s %s fault cleared (replaced: was %s)", s, name, old.describe())
+        self.fault_onsets += 1
+        extra = f" frozen at {f.frozen:.4f} rad" if f.kind == "stuck" else ""
+        flog.warning("t=%.4f s %s fault onset (%s): %s%s", s, name, f.source, f.describe(),
+                     extra)
+        self._notice("warning", s, f"t={s:.3f} {name} {f.describe()}")
+
+    def _process_due(self, s: float) -> None:
+        ev = self.events
+        sc = self.schedule
+        while True:
+            te = ev[0][0] if ev else math.inf
+            ts = sc[0][0] if sc else math.inf
+            if min(te, ts) > s + EPS:
+                return
+            if ts <= te:
+                _, _, j, f = sc.pop(0)
+                self._activate_fault(j, f, s)
+                continue
+            t_arr, kind, payload = ev.popleft()
+            if kind == "cmd":
+                self.u_applied = payload
+                self.t_last_cmd = t_arr
+                if self.failsafe:
+                    self.failsafe = False
+                    log.warning("t=%.4f s failsafe released: command received", s)
+                    self._notice("notice", s, f"t={s:.3f} failsafe released")
+            else:
+                self._activate_fault(payload[0], payload[1], s)
+
+    def _update_failsafe(self, s: float) -> None:
+        if not self.failsafe and s - self.t_last_cmd > self.timeout + EPS:
+            self.failsafe = True
+            self.failsafe_engaged += 1
+            log.warning("t=%.4f s failsafe engaged (%s): no command for %.3f s", s,
+                        self.failsafe_mode, s - self.t_last_cmd)
+            self._notice("warning", s, f"t={s:.3f} failsafe {self.failsafe_mode}: no command")
+
+    def _u_effective(self):
+        if self.failsafe and self.failsafe_mode == "neutral":
+            return (0.0, 0.0)
+        return self.u_applied
+
+    def _integrate_period(self, k: int) -> None:
+        """Integrate [t_k, t_k+1): actuator/fault/failsafe logic at every sub-step start, then
+        the plant over the N sub-steps with their deflections."""
+        plant = self.plant
+        N = self.N
+        base = k * N
+        denom = self.denom
+        d = plant.begin_period()
+        s = base / denom
+        if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
+            self._process_due(s)
+        self._update_failsafe(s)
+        u = self._u_effective()
+        self.act.begin(s, u)
+        if self.truth is not None:
+            self.truth.write(s, plant.truth_state(), u, self.act.delta, self.act.active_kinds(),
+                             self.failsafe, d)
+        s_last = (base + N - 1) / denom
+        quiet = (self.act.is_static()
+                 and not (self.events and self.events[0][0] <= s_last + EPS)
+                 and not (self.schedule and self.schedule[0][0] <= s_last + EPS)
+                 and (self.failsafe or s_last - self.t_last_cmd <= self.timeout + EPS))
+        if quiet:  # nothing can change inside the period: constant deflection
+            plant.fly(self.act.delta)
+            self.u_period = u
+        else:
+            changed = False
+            acc = [u[0], u[1]]
+            for i in range(1, N):
+                s = (base + i) / denom
+                if self.events or (self.schedule and self.schedule[0][0] <= s + EPS):
+                    self._process_due(s)
+                self._update_failsafe(s)
+                ui = self._u_effective()
+                self.act.queue(s, ui)
+                changed = changed or ui != u
+                acc[0] += ui[0]
+                acc[1] += ui[1]
+            plant.fly(self.act.period_deltas())
+            # the command applied over the period: the one held throughout (a lost or late
+            # command: the previous one), or the sub-step mean when one arrived within it
+            self.u_period = (acc[0] / N, acc[1] / N) if changed else u
