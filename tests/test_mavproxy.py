@@ -23,6 +23,7 @@ depend on how loaded the machine is.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -32,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from fuzztools import write_key
 from nettools import Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py, wait_for
-from simtools import read_truth
+from simtools import mavlink, read_truth
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
 LIMIT = 0.35
@@ -295,3 +296,49 @@ def test_signed_link_through_mavproxy_refuses_its_unsigned_traffic(tmp_path):
     assert set(s["dropped"]) == {"unsigned"}, s["dropped"]
     assert s["dropped"]["unsigned"] >= 10 + 1           # the 10 overrides and the injection, at least
     assert _accounted(s) == s["rx_datagrams"]
+
+
+def test_mavproxy_sees_a_flying_jsbsim_aerosonde(tmp_path):
+    """``ftc-sim --airframe aerosonde --turbulence moderate --wind 0,5`` (real time, no service:
+    the lateral failsafe holds the surfaces neutral, the aircraft's own autopilot holds airspeed
+    and altitude): MAVProxy detects the vehicle and records, in its own tlog, HEARTBEATs of a
+    fixed wing, ATTITUDE with pitch, VFR_HUD and GLOBAL_POSITION_INT with the values of a
+    trimmed Aerosonde at 25 m/s, 100 m, near the fixed home (PX4 SITL's, 47.397742 N 8.545594 E),
+    heading north, drifting east in the 5 m/s crosswind."""
+    with processes() as procs:
+        st = Stack(tmp_path, procs)
+        mp = st.mavproxy(route=False)
+        sim = st.sim("--airframe", "aerosonde", "--turbulence", "moderate", "--wind", "0,5",
+                     "--seed", "2", "--duration", "120")
+        mp.wait_output("Detected vehicle 1:1", 60)
+        wait_for(lambda: sum(m.get_type() == "GLOBAL_POSITION_INT" for m in mp.tlog()) >= 30,
+                 90, interval=0.5, what="30 GLOBAL_POSITION_INT in MAVProxy's tlog")
+        assert sim.poll() is None
+        assert sim.stop() == 0, sim.log()[-3000:]
+        mp.stop()
+        msgs = [m for m in mp.tlog() if m.get_srcSystem() == 1]
+    by = {}
+    for m in msgs:
+        by.setdefault(m.get_type(), []).append(m)
+    hb = by["HEARTBEAT"]
+    assert {(m.type, m.autopilot) for m in hb} == {(mavlink.MAV_TYPE_FIXED_WING,
+                                                   mavlink.MAV_AUTOPILOT_GENERIC)}
+    hud, pos, att, ssa = by["VFR_HUD"], by["GLOBAL_POSITION_INT"], by["ATTITUDE"], by["AOA_SSA"]
+    assert len(att) >= 10 * len(pos) - 20                    # attitude 100 Hz, position 10 Hz
+    for h in hud:
+        assert 20.0 < h.airspeed < 30.0 and 15.0 < h.groundspeed < 35.0, h
+        assert 80.0 < h.alt < 120.0 and abs(h.climb) < 5.0 and 0 < h.throttle <= 100, h
+        assert h.heading < 60 or h.heading > 300, h
+    lat0, lon0 = 47.397742, 8.545594
+    for p in pos:
+        assert abs(p.lat / 1e7 - lat0) < 0.05 and abs(p.lon / 1e7 - lon0) < 0.05, p
+        assert 80_000 < p.alt < 120_000 and 80_000 < p.relative_alt < 120_000, p
+        assert 15.0 < math.hypot(p.vx, p.vy) / 100.0 < 35.0 and abs(p.vz) < 500, p
+    # it moved: north at about the airspeed, and the crosswind carried it east
+    first, last = pos[0], pos[-1]
+    dt = (last.time_boot_ms - first.time_boot_ms) / 1000.0
+    dn = (last.lat - first.lat) / 1e7 * math.pi / 180 * 6378137.0
+    assert dt > 2.5 and 15.0 < dn / dt < 32.0, (dt, dn)
+    assert last.lon > first.lon
+    assert max(abs(m.pitch) for m in att) > 0.0 and max(abs(m.AOA) for m in ssa) > 1.0
+    assert all(abs(m.roll) < 1.0 for m in att)                # wings held near level
