@@ -197,6 +197,8 @@ class Simulator:
                                       nav=isinstance(self.vehicle.plant, JSBSimVehiclePlant),
                                       on_answer=self._answer)
         self.stats: Stats = self.adapter.stats
+        self._crashable = isinstance(self.vehicle.plant, JSBSimVehiclePlant)
+        self.crashed = False
         self.t0 = 0.0
         self.loop: asyncio.AbstractEventLoop | None = None
         self.link: UdpLink | None = None
@@ -247,9 +249,15 @@ class Simulator:
         self.adapter.send_sample(self.vehicle.sample)
 
     def _fly(self) -> int:
-        """Integrate the pending period; returns the new sample's index."""
+        """Integrate the pending period; returns the new sample's index. A JSBSim aircraft
+        that has hit the terrain (or whose state is no longer finite) ends the run."""
         self.vehicle.fly_period()
         self._advances += 1
+        if self._crashable and self.vehicle.plant.crashed and not self._stop:
+            log.error("t=%.3f s: the aircraft is below the terrain (or its state is not "
+                      "finite); stopping the simulation", self.vehicle.t_s)
+            self.crashed = True
+            self._stop = True
         return self.vehicle.k
 
     # ================================================================== loops
@@ -378,6 +386,7 @@ class Simulator:
         return {
             "mode": "lockstep" if self.opts.lockstep else "realtime",
             "airframe": self.opts.airframe,
+            "crashed": self.crashed,
             "rate_hz": self.rate,
             "sim_time_s": sim_t,
             "wall_time_s": self.wall_elapsed,
