@@ -39,8 +39,8 @@ held an older one. The tick hands it to the core (``core.step(..., u_applied=...
 it in place of the command it assumed applied; a sample without it keeps that assumption.
 
 Fault alerts. ``actuator`` always names a surface for a fault (the core names the more likely
-one at the declaration); ``isolated`` says whether the residual evidence since the declaration
-has confirmed it (false: the declaration's choice, which status ``fault`` may still change).
+one at the declaration); ``isolated`` says whether the residual evidence is decisive for it
+(false: the more likely surface, which status ``fault`` may still change).
 
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the

@@ -1,14 +1,14 @@
 """Every fault declaration names a surface (issue 9 part 3): ``isolation.declare`` and the core.
 
 The declaration names the hypothesis of the largest window-sum GLR over the evidence windows of
-the SPRT tests that fired (``ftc_service.core.isolation``); the running GLR since the declaration
-then confirms it (``StepResult.isolated``) or changes it. Measured with the batch core, 100 Hz,
-default configuration, 200 seeds per scenario, onset 2.5 s (``run_batch(..., seed=7)``): right at
-declaration 100 % for drifts of 0.05 rad/s, steps of 0.05 and 0.01 rad, stuck and pulses on
+the SPRT tests that fired (``ftc_service.core.isolation``); the GLRs over the episode then
+confirm it (``StepResult.isolated``: decisive beyond the ambiguity margin) or change it.
+Measured with the batch core, 100 Hz, default configuration, 200 seeds per scenario, onset
+2.5 s (``run_batch(..., seed=7)``): right at declaration 100 % for drifts of 0.05 rad/s, steps of 0.05 and 0.01 rad, stuck and pulses on
 either surface and the floating aileron, 99 % for the floating rudder, 99.5 % for 50 % losses;
-no declaration without a surface. (The surface at the end of the 1 s classification window,
-after the confirming GLR, is right in only 61 % for the 0.01 rad rudder step and 71 % for the
-rudder loss: that GLR sums MA(1)-correlated increments as if independent.)
+no declaration without a surface. The surface at the end of the 1 s classification window,
+after the confirming GLRs, is right in 98.4 % (rudder loss) to 100 %; with the per-sample chi2
+GLR alone it was 61 % for the 0.01 rad rudder step and 71 % for the rudder loss.
 """
 from __future__ import annotations
 
@@ -58,7 +58,7 @@ def test_declare_is_the_gaussian_glr_and_picks_the_signature(d100):
     n = 7
     Om = n * ip.Sigma + (n - 1) * ip.lag
     S = ip.G[:, 1] * 0.05 + rng.standard_normal(ip.Sigma.shape[0]) * 1e-3
-    best, glr = isolation.declare(ip, S[None, None, :], np.array([[n]]))
+    best, glr, win = isolation.declare(ip, S[None, None, :], np.array([[n]]))
     Oi = np.linalg.inv(Om)
     for j in (0, 1):
         F = (ip.G[:, j] @ Oi @ S) / (ip.G[:, j] @ Oi @ ip.G[:, j])
@@ -82,26 +82,26 @@ def test_declare_is_the_gaussian_glr_and_picks_the_signature(d100):
         Om = k * ip.Sigma + (k - 1) * ip.lag
         S[b, sig_win[b]] += g * 6.0 / np.sqrt(g @ np.linalg.solve(Om, g))
     S[:, 0] = 1e3                                      # ignored: count 0
-    best, _ = isolation.declare(ip, S, counts)
+    best, _, win = isolation.declare(ip, S, counts)
     assert np.mean(best == truth) > 0.97
+    assert np.mean(win == sig_win) > 0.9 and np.all(win > 0)
 
 
 def test_no_fault_names_no_surface_and_a_declared_fault_always_names_one(d100):
     """A healthy row has actuator -1 and isolated False; a row with a fault declared names a
-    surface at every step of its episode (before the GLR confirms it too)."""
+    surface at every step of its episode (whether or not the evidence is decisive yet)."""
     specs = [None] * 8 + [config.parse_fault_spec("rudder:abrupt@0.5:magnitude=0.01")] * 24
-    seen = {"fault_steps": 0, "unconfirmed_steps": 0}
+    seen = {"fault_steps": 0}
 
     class Check:
         def update(self, t, res, y, x):
             assert np.all((res.actuator >= 0) == res.fault)
             assert not np.any(res.isolated & ~res.fault)
             seen["fault_steps"] += int(res.fault.sum())
-            seen["unconfirmed_steps"] += int((res.fault & ~res.isolated).sum())
             return np.zeros(res.fault.shape[0], bool)
 
     run_batch(d100, fault_rows(specs), 2.5, seed=11, monitors=[Check()])
-    assert seen["fault_steps"] > 0 and seen["unconfirmed_steps"] > 0
+    assert seen["fault_steps"] > 0
 
 
 # measured right-at-declaration fractions (module docstring); the floors leave room for seeds
@@ -126,8 +126,8 @@ def test_declaration_names_the_right_surface_over_many_seeds(d100, spec, floor):
 
 
 def test_the_drift_of_the_issue_is_named_aileron_when_declared(d100):
-    """The drift of the issue (0.05 rad/s aileron at 2.5 s, declared after ~0.24 s): the step
-    that declares it already names the aileron; the core's GLR confirms it only later."""
+    """The drift of the issue (0.05 rad/s aileron at 2.5 s, declared after ~0.24 s, once with
+    ``actuator: null``): the step that declares it names the aileron."""
     fr = fault_rows([config.parse_fault_spec("aileron:incipient@2.5:rate=0.05")] * 16)
     at_decl = []
 
@@ -140,5 +140,16 @@ def test_the_drift_of_the_issue_is_named_aileron_when_declared(d100):
     run_batch(d100, fr, 3.5, seed=2, monitors=[Grab()])
     assert len(at_decl) >= 16
     assert all(a == 0 for a, _ in at_decl), at_decl
-    assert not all(iso for _, iso in at_decl)          # named before the GLR is decisive
 
+
+
+@pytest.mark.parametrize("spec", ["rudder:abrupt@2.5:magnitude=0.01", "rudder:loss@2.5:factor=0.5"])
+def test_confirmation_keeps_a_right_declaration_on_the_weak_rudder(d100, spec):
+    """The episode-window GLR confirms small rudder faults (the per-sample chi2 GLR alone
+    overturned 39 % / 29 % of these right declarations): measured 100 % / 98.4 % right at the
+    end of the classification window."""
+    fr = fault_rows([config.parse_fault_spec(spec)] * 48)
+    tr = run_batch(d100, fr, 4.0, seed=7)
+    det = np.isfinite(tr.first_detection_s)
+    assert det.mean() > 0.85
+    assert np.mean(tr.actuator_at_detection[det] == 1) >= 0.9

@@ -252,3 +252,19 @@ def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching
     c = r.svc.counters
     assert c["stalls"] == 1 and c["resyncs"] == 1 and c["predicted_late"] >= 1
     assert not r.svc.alerts, r.svc.alerts
+
+
+def test_status_hands_out_copies_not_the_live_fault_record():
+    """status() is serialised on the bus thread while the loop thread updates the fault record:
+    it must hand out a copy (issue 10)."""
+    cfg = config.load()
+    svc = Service(cfg, LinkURL("udpin", "127.0.0.1", free_udp_port()), "uavT")
+    svc.fault = {"actuator": "aileron", "kind": "unknown", "channels": [0, 2],
+                 "estimate": [0.1, 0.0], "isolated": False, "t": 1.0, "active": True}
+    st = svc.status()
+    assert st["fault"] == svc.fault
+    assert st["fault"] is not svc.fault
+    assert st["fault"]["channels"] is not svc.fault["channels"]
+    svc.fault["kind"] = "abrupt"
+    svc.fault["channels"].append(3)
+    assert st["fault"]["kind"] == "unknown" and st["fault"]["channels"] == [0, 2]

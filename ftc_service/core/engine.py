@@ -8,7 +8,7 @@
 3. two-sided Wald SPRT per channel (``sprt``) -> fault declared / cleared;
 4. isolation and classification from the residual increments (``isolation``): a declaration
    always names the more likely surface (``isolation.declare`` on the evidence windows of the
-   SPRT tests that fired); the GLR since the declaration then confirms or changes it;
+   SPRT tests that fired); the GLRs over the episode then confirm or change it;
 5. the MMST bank (``lqg``, ``mmst``): every model's Kalman filter updates, the switching index
    picks among the models consistent with the FDI decision, and the active LQG gives u;
 6. the authority check: ``fault_unrecoverable`` when the fault needs more deflection than the
@@ -71,7 +71,7 @@ class StepResult:
     sprt: np.ndarray
     fault: np.ndarray
     actuator: np.ndarray      # (B,) surface named: -1 only without a declared fault
-    isolated: np.ndarray      # (B,) bool: the GLR since the declaration confirms ``actuator``
+    isolated: np.ndarray      # (B,) bool: the evidence is decisive for ``actuator``
     kind: np.ndarray
     fault_estimate: np.ndarray
     channels: np.ndarray
@@ -350,21 +350,29 @@ class Core:
             self.clear_count[detect] = 0
             self.unrecoverable[detect] = False
             # name the more likely surface now, on the windows of the tests of the channels
-            # that fired (isolation.declare); the GLR below confirms or changes it later
+            # that fired (isolation.declare); the GLRs below confirm or change it later
             rows = np.nonzero(detect)[0]
             cand_n = np.where(alarm[rows][:, :, None, None], ev_n[rows], 0)
-            best, _ = isolation.declare(d.isolation, ev_S[rows].reshape(rows.size, -1, d.p),
-                                        cand_n.reshape(rows.size, -1))
+            cS = ev_S[rows].reshape(rows.size, -1, d.p)
+            cn = cand_n.reshape(rows.size, -1)
+            best, _, win = isolation.declare(d.isolation, cS, cn)
             self.actuator[rows] = best
+            self.ep_n[rows] = cn[np.arange(rows.size), win]
+            self.ep_S[rows] = np.where(self.ep_n[rows, None] > 0,
+                                       cS[np.arange(rows.size), win], 0.0)
             self.iso[rows] = -1
             events[detect] |= EVENT_DETECTED
         infault = run & self.fault
         self.clear_count = np.where(infault & alarm_any, 0,
                                     np.where(infault, self.clear_count + 1, self.clear_count))
-        # the GLR that confirms the declared surface starts with the sample after the declaring
-        # one (that sample's evidence is the declaration's own, on its whole window)
+        # the free-shape GLR that confirms the declared surface starts with the sample after the
+        # declaring one (that sample's evidence is the declaration's own, on its whole window)
         conf = infault & ~detect
         self.chi2_sum[conf] += chi2[conf]
+        if conf.any():                   # the episode window of the window-sum GLR grows
+            rho = isolation.increment(d.isolation, r, self.r_prev)
+            self.ep_S[conf] += rho[conf]
+            self.ep_n[conf] += 1
         # the classification window holds block means of `window_block` samples (at most ~100
         # slots whatever the rate): the fault estimate and the command applied with it
         acc = infault & (self.win_count < d.window)
@@ -382,12 +390,21 @@ class Core:
             self.blk_f[rows] = 0.0
             self.blk_u[rows] = 0.0
             self.blk_n[rows] = 0
-        # isolate: GLR between the single-surface hypotheses since the declaration; ``iso`` is
-        # its decisive answer (-1 while within the ambiguity margin), ``actuator`` the surface
-        # named: the decisive answer, else the last one (at first the declaration's)
+        # isolate: GLRs between the single-surface hypotheses since the declaration (isolation
+        # module docstring); ``iso`` is their decisive answer (-1 while within the ambiguity
+        # margin), ``actuator`` the surface named: the decisive answer, else the last one (at
+        # first the declaration's). First the free-shape GLR (per-sample fits) ...
         diff = self.chi2_sum[:, 1] - self.chi2_sum[:, 0]           # > 0 favours aileron
         gap = 2 * d.isolation.ambiguity_nats
         iso = np.where(diff > gap, 0, np.where(-diff > gap, 1, -1))
+        # ... and the window-sum GLR over the episode window (the declaration's winning window
+        # grown by every sample since): decisive first, the free-shape GLR where it is not
+        fr = np.nonzero(self.fault)[0]
+        if fr.size:
+            _, glr, _ = isolation.declare(d.isolation, self.ep_S[fr, None, :], self.ep_n[fr, None])
+            sd = glr[:, 0] - glr[:, 1]                             # > 0 favours aileron
+            s_iso = np.where(sd > gap, 0, np.where(-sd > gap, 1, -1))
+            iso[fr] = np.where(s_iso >= 0, s_iso, iso[fr])
         prev_iso = self.iso
         self.iso = np.where(self.fault, iso, -1)
         self.actuator = np.where(self.fault, np.where(self.iso >= 0, self.iso, self.actuator),

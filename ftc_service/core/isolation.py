@@ -27,7 +27,15 @@ fired) and the hypotheses: a joint maximum-likelihood choice of onset window and
 a definite answer. Hypotheses are the columns of ``G``; today both are surfaces (aileron,
 rudder), so a surface fault is always named. A later non-surface hypothesis (a sensor fault, a
 column of its own signature) would be the only way to name no surface: ambiguity between surfaces
-never does. After the declaration the running GLR above refines the choice (``isolate``).
+never does.
+
+Confirmation after the declaration, two GLRs, each decisive beyond ``2 ambiguity_nats``: the
+window-sum GLR above over the *episode window* (the declaration's winning window, grown by every
+sample since: strong for a fault of one sign, a step of 0.01 rad on the weak rudder direction is
+10 sigma after 40 samples) decides first; where it is not decisive (a zero-mean f such as a float
+or a loss, f = -u or (g - 1) u) the summed per-sample misfits chi2_j decide. (The chi2 sum treats
+the MA(1) increments as independent, so alone it is over-confident: it overturned a right
+declaration of a 0.01 rad rudder step in 39 % of runs, against under 1 % with the episode GLR.)
 
 The kind follows from the shape of f_j against the applied command u_j over a window after the
 detection (``classify``), each a linear least-squares fit, compared by BIC:
@@ -123,6 +131,7 @@ def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
         ``lambda_j = (g_j' Omega_n^-1 S)^2 / (g_j' Omega_n^-1 g_j)`` over all windows (module
         docstring); 0 for a row with no candidate at all (never happens after an alarm).
     glr : (batch, hypotheses) the largest lambda_j of each hypothesis over the windows.
+    win : (batch,) the window of the winning lambda.
     """
     S = np.asarray(S, float)
     n = np.asarray(n)
@@ -137,7 +146,8 @@ def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
     lam = np.where((n > 0)[..., None], num * num / den, -np.inf)        # (batch, c, h)
     glr = lam.max(axis=1)
     best = np.where(np.isfinite(glr).any(axis=1), np.argmax(glr, axis=1), 0)
-    return best, glr
+    win = np.argmax(lam[np.arange(Bn), :, best], axis=1)
+    return best, glr, win
 
 
 def classify(params: IsolationParams, f: np.ndarray, u: np.ndarray, count: np.ndarray,

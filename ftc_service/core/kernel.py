@@ -65,8 +65,8 @@ X_XHAT, X_RPREV, X_WHS, X_WHP, X_SPRT, X_CHI2 = (
     _IDX[k] for k in ("xhat", "r_prev", "wh_s", "wh_P", "sprt_state", "chi2_sum"))
 X_WINF, X_WINU, X_BLKF, X_BLKU, X_X, X_MEM, X_BLEND, X_UPREV = (
     _IDX[k] for k in ("win_f", "win_u", "blk_f", "blk_u", "X", "mem", "blend", "u_prev"))
-X_UFLOWN, X_EVS, X_PREDFA, X_PREDUEFF, X_EVN = (
-    _IDX[k] for k in ("u_flown", "ev_S", "pred_fa", "pred_ueff", "ev_n"))
+X_UFLOWN, X_EVS, X_PREDFA, X_PREDUEFF, X_EVN, X_EPS, X_EPN = (
+    _IDX[k] for k in ("u_flown", "ev_S", "pred_fa", "pred_ueff", "ev_n", "ep_S", "ep_n"))
 X_ACT, X_ISO, X_KIND, X_CLEAR, X_WINC, X_BLKN, X_OVER, X_ACTIVE, X_SINCE = (
     _IDX[k] for k in ("actuator", "iso", "kind", "clear_count", "win_count", "blk_n",
                       "over_count", "active", "since_switch"))
@@ -283,14 +283,44 @@ def _classify(f, u, count, T_s, var, min_samples, amb, nparam, contains, unknown
 
 
 @_jit
+def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
+    """(lambda_0, lambda_1) of ``isolation.declare`` for one window: increment sum
+    ``src[off:off + p, b]`` over ``cnt`` > 0 increments."""
+    nn = float(max(cnt, 1))
+    for q in range(p):
+        for c in range(p):
+            Om[q, c] = nn * Sigma[q, c] + (nn - 1.0) * lag[q, c]
+        rhs[q, 0] = src[off + q, b]
+        rhs[q, 1] = G[q, 0]
+        rhs[q, 2] = G[q, 1]
+    sol = np.linalg.solve(Om, rhs)
+    lam0 = 0.0
+    lam1 = 0.0
+    for j in range(2):
+        num = 0.0
+        den = 0.0
+        for q in range(p):
+            num += G[q, j] * sol[q, 0]
+            den += G[q, j] * sol[q, 1 + j]
+        if j == 0:
+            lam0 = num * num / den
+        else:
+            lam1 = num * num / den
+    return lam0, lam1
+
+
+@_jit
 def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
     """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
-    the surface (column of G) of the largest GLR over the windows."""
+    (the surface (column of G) of the largest GLR over the windows, the test whose window that
+    is, -1 if none)."""
     G = _fv(pf, pi, F_ISOG).reshape((p, 2))
     Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
     lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
     glr0 = -np.inf
     glr1 = -np.inf
+    k0 = -1
+    k1 = -1
     Om = np.empty((p, p))
     rhs = np.empty((p, 3))
     for i in range(p):
@@ -300,33 +330,36 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
             cnt = ev_n[k, b]
             if cnt <= 0:
                 continue
-            nn = float(max(cnt, 1))
-            for q in range(p):
-                for c in range(p):
-                    Om[q, c] = nn * Sigma[q, c] + (nn - 1.0) * lag[q, c]
-                rhs[q, 0] = ev_S[k * p + q, b]
-                rhs[q, 1] = G[q, 0]
-                rhs[q, 2] = G[q, 1]
-            sol = np.linalg.solve(Om, rhs)
-            for j in range(2):
-                num = 0.0
-                den = 0.0
-                for q in range(p):
-                    num += G[q, j] * sol[q, 0]
-                    den += G[q, j] * sol[q, 1 + j]
-                lam = num * num / den
-                if j == 0:
-                    if glr0 == glr0 and not lam <= glr0:
-                        glr0 = lam
-                elif glr1 == glr1 and not lam <= glr1:
-                    glr1 = lam
+            lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, ev_S, k * p, b, cnt, p)
+            if glr0 == glr0 and not lam0 <= glr0:           # numpy max: NaN wins
+                glr0 = lam0
+                k0 = k
+            if glr1 == glr1 and not lam1 <= glr1:
+                glr1 = lam1
+                k1 = k
     if not (np.isfinite(glr0) or np.isfinite(glr1)):
-        return 0
+        return 0, -1
     if glr0 != glr0:
-        return 0
+        return 0, k0
     if glr1 != glr1:
-        return 1
-    return 0 if glr0 >= glr1 else 1
+        return 1, k1
+    return (0, k0) if glr0 >= glr1 else (1, k1)
+
+
+@_jit
+def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap):
+    """The window-sum GLR's decisive surface over the episode window of row b (-1: not)."""
+    cnt = ep_n[b]
+    if cnt <= 0:
+        return -1
+    G = _fv(pf, pi, F_ISOG).reshape((p, 2))
+    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
+    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    Om = np.empty((p, p))
+    rhs = np.empty((p, 3))
+    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, ep_S, 0, b, cnt, p)
+    sd = lam0 - lam1
+    return 0 if sd > gap else (1 if -sd > gap else -1)
 
 
 # ---------------------------------------------------------------------------------- workspace
@@ -381,6 +414,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     pred_fa = _sv(sf, so, X_PREDFA, n_add, B)
     pred_ueff = _sv(sf, so, X_PREDUEFF, 2 * nm, B)
     ev_n = _sv(si, so, X_EVN, p * S * 2, B)
+    ep_S = _sv(sf, so, X_EPS, p, B)
+    ep_n = _sv(si, so, X_EPN, 1, B)[0]
     iso_s = _sv(si, so, X_ISO, 1, B)[0]
     actuator = _sv(si, so, X_ACT, 1, B)[0]
     kind = _sv(si, so, X_KIND, 1, B)[0]
@@ -651,7 +686,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             unrec[b] = False
             # name the more likely surface now, on the windows of the tests of the channels
             # that fired (isolation.declare); the GLR below confirms or changes it later
-            actuator[b] = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S)
+            best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S)
+            actuator[b] = best
+            ep_n[b] = ev_n[kw, b] if kw >= 0 else 0
+            for q in range(p):
+                ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
             iso_s[b] = -1
             oi[b, 4] |= 1
         infault = run[b] and fault[b]
@@ -661,6 +700,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             if not detect:      # the declaring sample's evidence is the declaration's own
                 chi2_sum[0, b] += chi2_0
                 chi2_sum[1, b] += chi2_1
+                for q in range(p):          # the episode window grows
+                    ep_S[q, b] += rho[q, b]
+                ep_n[b] += 1
             if win_count[b] < W:
                 blk_f[0, b] += f_inst[0, b]
                 blk_f[1, b] += f_inst[1, b]
@@ -680,6 +722,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     blk_n[b] = 0
         diff = chi2_sum[1, b] - chi2_sum[0, b]
         iso = 0 if diff > gap else (1 if -diff > gap else -1)
+        if fault[b]:            # the episode's window-sum GLR decides first where decisive
+            s_iso = _episode_iso(pf, pi, ep_S, ep_n, b, p, gap)
+            if s_iso >= 0:
+                iso = s_iso
         prev_iso = iso_s[b]
         iso_s[b] = iso if fault[b] else -1
         if not fault[b]:

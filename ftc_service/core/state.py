@@ -23,6 +23,7 @@ run on contiguous memory; the fields still have the shapes below.
 | ``u_prev`` | (B, 2) | float | command of the previous step, rad |
 | ``u_flown`` | (B, 2) | float | input the plant flew over the last period (reported or assumed), rad |
 | ``ev_S``, ``ev_n`` | (B, p, S, 2, p), (B, p, S, 2) | float, int | each SPRT test's evidence window: sum and count of residual increments since its restart |
+| ``ep_S``, ``ep_n`` | (B, p), (B,) | float, int | the fault episode's window (the declaration's winning window grown since): sum and count of increments |
 | ``pred_fa``, ``pred_ueff`` | (B, n_add), (B, nm, 2) | float | fault estimates and effective inputs the last prediction used |
 | ``actuator``, ``iso``, ``kind`` | (B,) | int | surface named (-1 none), the GLR's decisive surface (-1 ambiguous), kind index |
 | ``clear_count``, ``win_count``, ``blk_n`` | (B,) | int | H0 run length, window slots, slot samples |
@@ -76,6 +77,7 @@ FIELDS: dict[str, tuple[type, tuple]] = {
     "u_prev": (np.float64, (2,)),
     "u_flown": (np.float64, (2,)),
     "ev_S": (np.float64, ("p", "S", 2, "p")),
+    "ep_S": (np.float64, ("p",)),
     "pred_fa": (np.float64, ("n_add",)),
     "pred_ueff": (np.float64, ("nm", 2)),
     "actuator": (np.int64, ()),
@@ -88,6 +90,7 @@ FIELDS: dict[str, tuple[type, tuple]] = {
     "active": (np.int64, ()),
     "since_switch": (np.int64, ()),
     "ev_n": (np.int64, ("p", "S", 2)),
+    "ep_n": (np.int64, ()),
     "seeded": (np.bool_, ()),
     "bank_seeded": (np.bool_, ()),
     "fault": (np.bool_, ()),
@@ -120,6 +123,7 @@ class CoreState:
     u_prev: np.ndarray
     u_flown: np.ndarray
     ev_S: np.ndarray
+    ep_S: np.ndarray
     pred_fa: np.ndarray
     pred_ueff: np.ndarray
     actuator: np.ndarray
@@ -132,6 +136,7 @@ class CoreState:
     active: np.ndarray
     since_switch: np.ndarray
     ev_n: np.ndarray
+    ep_n: np.ndarray
     seeded: np.ndarray
     bank_seeded: np.ndarray
     fault: np.ndarray
