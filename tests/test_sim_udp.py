@@ -453,3 +453,56 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
                        env={**os.environ, "MAVLINK20": "1", "MAVLINK_DIALECT": "ardupilotmega"})
     assert r.returncode == 0, r.stderr
     assert sum("AOA_SSA" in line for line in r.stdout.splitlines()) == 31
+
+
+def test_lockstep_jsbsim_aerosonde_over_udp_with_fault_truth_and_tlog(tmp_path):
+    """The JSBSim Aerosonde through the whole driver: lockstep over loopback UDP, a scheduled
+    aileron fault applied by the same surfaces model at the physics sub-steps, the truth CSV
+    with the aircraft's extra states, a tlog pymavlink reads, VFR_HUD / GLOBAL_POSITION_INT at
+    10 Hz beside the 100 Hz samples; the same seed and answers give the same truth file."""
+    from pymavlink import mavutil
+
+    def run(name):
+        tlog = tmp_path / f"{name}.tlog"
+        with MavClient() as c:
+            tr, s, seen = lockstep(c, tmp_path, ["--airframe", "aerosonde", "--turbulence",
+                                                 "light", "--seed", "2", "--tlog", str(tlog),
+                                                 "--fault", "aileron:abrupt@0.5:magnitude=0.05"],
+                                   duration=1.0, name=f"{name}.csv",
+                                   policy=lambda t, att: (0.0, 0.0))
+            got = list(c.received)
+        return tr, s, got, tlog
+
+    tr, s, got, tlog = run("a")
+    assert s["samples_sent"] == 101 and s["commands"]["hil"] == 100 and not s["dropped"]
+    assert not s["crashed"] and s["airframe"] == "aerosonde"
+    for col in ("theta", "q", "alpha", "beta", "airspeed", "altitude", "north", "east"):
+        assert col in tr
+    assert "n1_0" not in tr
+    on = tr["t"] >= 0.5 - 1e-9
+    np.testing.assert_allclose(tr["delta_aileron"][on], 0.05, atol=1e-12)
+    assert np.all(tr["delta_aileron"][~on] == 0.0)
+    assert np.all(np.abs(tr["airspeed"] - 25.0) < 1.0) and np.all(np.abs(tr["altitude"] - 100) < 1)
+    assert tr["phi"][-1] > tr["phi"][k_of(tr, 0.5)]            # positive aileron rolls right
+    types = [m.get_type() for m in got]
+    # the client stops at sample 100's datagram; its nav datagram follows it (in the tlog)
+    assert types.count("AOA_SSA") == 101 and types.count("VFR_HUD") >= 10
+    assert types.count("GLOBAL_POSITION_INT") >= 10
+    ssa = [m for m in got if m.get_type() == "AOA_SSA"]
+    # SSA (degrees) is the aircraft's beta plus sensor noise (std 0.005 rad = 0.29 deg)
+    e = np.array([m.SSA for m in ssa]) - np.degrees(tr["beta"])
+    assert abs(e.mean()) < 0.15 and 0.15 < e.std() < 0.45, (e.mean(), e.std())
+    conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    n = {}
+    try:
+        for _ in range(100_000):
+            m = conn.recv_match()
+            if m is None:
+                break
+            n[m.get_type()] = n.get(m.get_type(), 0) + 1
+    finally:
+        conn.close()
+    assert n["ATTITUDE"] == 101 and n["HIL_ACTUATOR_CONTROLS"] == 100
+    assert n["VFR_HUD"] == n["GLOBAL_POSITION_INT"] == 11      # samples 0, 10, ..., 100
+    tr2, *_ = run("b")
+    assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()

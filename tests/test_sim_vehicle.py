@@ -214,6 +214,10 @@ def test_aerosonde_vehicle_flies_and_reports_a_real_aircraft(cfg, aerosonde_vehi
     assert s.applied_rad == (0.3 * LIM, 0.0)
     tr = veh.plant.truth_state()
     assert len(tr) == len(veh.plant.state_names) == 15
+    names = veh.plant.state_names
+    m = veh.plant.measure(veh.act.delta)                     # noise off: the aircraft's own
+    assert (m.beta_rad, m.p_rad_s, m.r_rad_s, m.phi_rad, m.theta_rad) == tuple(
+        tr[names.index(c)] for c in ("beta", "p", "r", "phi", "theta"))
 
 
 def test_command_limits_come_from_the_aircraft_unless_the_config_is_smaller():
@@ -254,3 +258,16 @@ def test_cli_plant_flags_reach_the_options():
                              "0,5", "--dispersion", "0.1", "--seed", "3"])
     assert (o.airframe, o.turbulence, o.wind_ne_m_s, o.dispersion, o.seed) == (
         "aerosonde", "moderate", (0.0, 5.0), 0.1, 3)
+
+
+def test_jsbsim_vehicle_is_deterministic_for_a_seed_in_turbulence(cfg):
+    """Dryden turbulence, crosswind and sensor noise seeded by --seed: the same seed and the
+    same commands give the same samples (lockstep runs repeat), another seed other gusts."""
+    def flight(seed):
+        veh, _ = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=True, airframe="aerosonde",
+                                               turbulence="moderate", wind_ne_m_s=(0.0, 5.0),
+                                               seed=seed))
+        return fly_answering(veh, [(0.1 * math.sin(0.05 * k), 0.0) for k in range(60)])
+    a, b, c = flight(3), flight(3), flight(4)
+    assert a == b
+    assert a[-1].meas.phi_rad != c[-1].meas.phi_rad
