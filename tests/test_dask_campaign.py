@@ -236,6 +236,16 @@ def test_progress_lines_count_chunks():
     assert buf.getvalue().splitlines()[-1].startswith("campaign: 3/3 chunks done")
 
 
+def test_progress_bar_when_asked_even_off_a_terminal():
+    import io
+    buf = io.StringIO()
+    p = Progress(2, "campaign", mode="bar", stream=buf)
+    p.advance()
+    p.advance()
+    p.close()
+    assert "campaign" in buf.getvalue() and "2/2" in buf.getvalue()
+
+
 def test_chunk_seeds_come_from_seed_rate_phase_and_index_only():
     s = cp.chunk_seed
     assert s(0, 100.0, "ftc", 2) == s(0, 100.0, "nominal", 2)      # same noise, both flights

@@ -150,7 +150,8 @@ class Grid:
     window_s: float              # detection horizon and ISE window after onset
     rates_hz: tuple
     nofault: dict                # rate -> (rows, row duration s); calibration batch the same
-    chunk_rows: int = 200        # rows per chunk (the unit of work a worker runs; seeded alone)
+    chunk_rows: int = 240        # rows per chunk (a worker's unit of work, seeded alone): FULL
+                                 # batches of 1200 and 960 rows in 5 and 4 chunks (54 in all)
 
     @property
     def duration_s(self) -> float:
