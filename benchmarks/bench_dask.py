@@ -16,7 +16,8 @@ Workloads: ``campaign`` is ``ftc-eval campaign --quick`` (``--rates``, ``--runs`
 ``--chunk-rows`` resize it; the default 20-row chunks give 42 chunks, small enough to balance on
 two workers). Issue 13's target, two workers >= 1.8 x one, is set on the JSBSim robustness
 campaign (``ftc-eval robustness``), the workload that needs a cluster; on the FTC campaign the
-ratio is printed against it for reference only (no verdict).
+ratio is printed against it for reference only (no verdict). A run where the two workers
+together got under 170 % CPU (a shared, loaded machine) is marked CPU-starved, without verdict.
 """
 from __future__ import annotations
 
@@ -130,13 +131,19 @@ def run(args) -> list[Figure]:
                            f"{'same' if same_local else 'DIFFERENT'})")
     ratio = walls[1] / walls[2]
     n_chunks = results[2]["executor"]["chunks"]
+    cpu2 = sum(cpus[2].values())
+    starved = not cpu2 >= 170.0             # nan (no sample) counts as starved
+    if starved:
+        print(f"# the two workers got {cpu2:.0f} % CPU in all (< 170 %): the machine did not give "
+              "them two cores; the speed-up is the machine's, not the code's")
     robust = args.workload == "robustness"
     print(f"# speed-up 2 workers / 1 worker: {ratio:.2f} x (target >= {TARGET} on the robustness "
           f"campaign); {n_chunks} chunks; results identical in every run")
     figs.append(Figure(BENCH, f"{args.workload}: 2 dask workers vs 1 (speed-up)", round(ratio, 2),
                        "x", f">= {TARGET}" + ("" if robust else " (robustness)"),
-                       bool(ratio >= TARGET) if robust else None,
-                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s; {n_chunks} chunks"))
+                       bool(ratio >= TARGET) if robust and not starved else None,
+                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s; {n_chunks} chunks; workers "
+                            f"{cpu2:.0f} % CPU" + ("; CPU-STARVED, not valid" if starved else "")))
     return figs
 
 
