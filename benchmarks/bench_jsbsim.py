@@ -161,7 +161,8 @@ def closed_loop(name: str, seconds: float, tmp: Path, airframe_flag: bool,
             raise RuntimeError(f"simulator failed: {sim.log()[-1500:]}")
     s = json.loads(sj.read_text())
     s["service_cpu_s"] = cpu_svc
-    s["service_log_tail"] = svc.log()[-400:]
+    s["service_kernel"] = next((ln.split("INFO ftc_service.cli: ", 1)[-1] for ln in
+                                svc.log().splitlines() if "core kernel" in ln), "?")
     return s
 
 
@@ -183,7 +184,8 @@ def run_loop(args) -> list[Figure]:
         print(f"  {name}: real-time factor {s['speedup']:.1f} ({s['sim_time_s']:g} s simulated "
               f"in {s['wall_time_s']:.2f} s); sim CPU {s['cpu_us_per_sample']:.0f} us/sample, "
               f"service CPU {svc_us:.0f} us/sample; commands "
-              f"{s['commands']['hil']}, dropped {s['dropped']}  (load {ld:.2f})", flush=True)
+              f"{s['commands']['hil']}, dropped {s['dropped']}  (load {ld:.2f}); service "
+              f"{s['service_kernel']}", flush=True)
         target = name != "thesis"
         figs.append(Figure(
             BENCH, f"closed loop {name}, lockstep 100 Hz"

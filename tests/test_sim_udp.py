@@ -506,3 +506,14 @@ def test_lockstep_jsbsim_aerosonde_over_udp_with_fault_truth_and_tlog(tmp_path):
     assert n["VFR_HUD"] == n["GLOBAL_POSITION_INT"] == 11      # samples 0, 10, ..., 100
     tr2, *_ = run("b")
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
+
+
+def test_a_crashed_jsbsim_aircraft_ends_the_run(tmp_path, caplog):
+    """Full aileron and rudder held: the Aerosonde spirals into the terrain; the simulator says
+    so in one log line and stops (summary ``crashed``) instead of flying a state below ground."""
+    with MavClient() as c:
+        tr, s, _ = lockstep(c, tmp_path, ["--airframe", "aerosonde", "--no-noise"],
+                            duration=60.0, policy=lambda t, att: (1.0, 1.0))
+    assert s["crashed"] and 1.0 < s["sim_time_s"] < 60.0
+    assert tr["altitude"][-1] <= 0.0 < tr["altitude"][-2] or not np.isfinite(tr["altitude"][-1])
+    assert any("below the terrain" in r.getMessage() for r in caplog.records)
