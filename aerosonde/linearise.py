@@ -48,7 +48,9 @@ from .trim import (
 )
 
 __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives",
-           "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS", "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix"]
+           "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS", "STATE_NAMES", "INPUT_NAMES",
+           "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE", "AirframeConfig",
+           "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
 INPUT_NAMES = ("aileron", "rudder")
@@ -156,11 +158,62 @@ def check_design(m: LateralModel, C: np.ndarray | None = None) -> None:
             raise LinearisationError(f"{at} is not {what} (rank {rank} of {A.shape[0]})")
 
 
-def disturbance_matrix(B: np.ndarray) -> np.ndarray:
-    """E of the JSBSim airframes: the columns of B (a disturbance enters where an aileron or
-    rudder deflection would: a gust rolling / yawing moment in the surfaces' directions). A first
-    choice, documented in ``model_toml``; the robust-FDI issue revisits it."""
-    return np.array(B, float).copy()
+def disturbance_matrix(m: LateralModel) -> np.ndarray:
+    """E (5, 2) of the JSBSim airframes: where atmospheric turbulence enters the lateral model.
+
+    JSBSim's aerodynamics see the air-relative velocities and rates: v_air = v - v_g,
+    p_air = p - p_g (MIL-F-8785C Dryden gusts, FGWinds). With the state's v air-relative (the
+    measured sideslip, beta = v / V) and p, r, phi, psi inertial:
+
+    * column 0, the side gust: vdot_air = ... - vdot_g, so E[:, 0] = e_v with n1_0 = -vdot_g
+      (m/s^2);
+    * column 1, the roll gust: the aerodynamic moments of p_air, E[:, 1] = [0, A_pp, A_rp, 0, 0]
+      (the roll-rate damping and cross derivatives of A) with n1_1 = -p_g (rad/s); the side
+      force of p (C_Y_p, zero for the Aerosonde) and the yaw gust r_g are left out.
+
+    The observer's residual is decoupled from span(E) (``W C E = 0``), so E must not contain a
+    surface direction: E = B would blind the residual to both surfaces' faults. The turbulence
+    components left out (yaw gust, the gusts' effect through the kinematics, nonlinearity)
+    reach the residual: the robust-FDI issue's work.
+    """
+    E = np.zeros((5, 2))
+    E[0, 0] = 1.0
+    E[1, 1] = m.A[1, 1]
+    E[2, 1] = m.A[2, 1]
+    return E
+
+
+# MIL-F-8785C reference intensities, wind at 20 ft AGL in ft/s (as aerosonde.jsbsim_plant)
+_W20_FPS = {"none": 0.0, "light": 25.0, "moderate": 50.0, "severe": 75.0}
+DEFAULT_TURBULENCE = "light"
+
+
+def dryden_psd(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
+               ) -> tuple[float, float]:
+    """Intensities (two-sided PSD, unit^2 s, as ``[disturbance] psd``) of the two columns of
+    :func:`disturbance_matrix` for MIL-F-8785C turbulence ``level`` at low altitude (JSBSim's
+    FGWinds formulas, h in ft clipped to [10, 1000]):
+
+        sigma_w = 0.1 W20,   sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4,
+        L_v = h / (0.177 + 0.000823 h)^1.2,   L_w = h
+        side gust  v_g = sigma_v sqrt(L_v / (pi V)) (1 + 2 sqrt(3) L_v s / V) / (1 + 2 L_v s / V)^2
+                   -> vdot_g is white above V / L_v with intensity 3 sigma_v^2 V / (4 pi L_v)
+        roll gust  p_g = sigma_w sqrt(0.8 / V) (pi / (4 b))^(1/6) / (L_w^(1/3) (1 + 4 b s / (pi V)))
+                   -> below pi V / (4 b) white with intensity sigma_w^2 0.8 / V (pi / 4 b)^(1/3) / L_w^(2/3)
+
+    (unit-intensity white noise driving the filters). Estimates for the bank's Kalman filters
+    (the residual is decoupled from both columns): the gusts are coloured, not white."""
+    w20 = _W20_FPS[level]
+    V = airspeed_m_s / 0.3048
+    h = min(max(altitude_m / 0.3048, 10.0), 1000.0)
+    b = span_m / 0.3048
+    sw = 0.1 * w20
+    k = 0.177 + 0.000823 * h
+    sv = sw / k ** 0.4
+    Lv = h / k ** 1.2
+    q_v = 3.0 * sv ** 2 * V / (4.0 * math.pi * Lv) * 0.3048 ** 2        # (m/s^2)^2 s
+    q_p = sw ** 2 * 0.8 / V * (math.pi / (4.0 * b)) ** (1.0 / 3.0) / h ** (2.0 / 3.0)
+    return float(q_v), float(q_p)
 
 
 def _fmt_matrix(M: np.ndarray) -> str:
@@ -172,12 +225,12 @@ def model_toml(m: LateralModel) -> str:
     """The ``[model]`` section (A, B, C, E, initial_state) of ``m``, as TOML text with comments
     naming the airframe, trim point, method and poles. C = diag(1/V, 1, 1, 1, 1) measures
     beta = v / V (rad) as the service expects (config/default.toml: y = [beta, p, r, phi, psi]);
-    E = B (:func:`disturbance_matrix`)."""
+    E the side and roll gusts (:func:`disturbance_matrix`)."""
     tp = m.trim
     V = tp.airspeed_m_s
     C = np.eye(5)
     C[0, 0] = 1.0 / V
-    E = disturbance_matrix(m.B)
+    E = disturbance_matrix(m)
     poles = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-9 else f"{z.real:.4g}"
                       for z in sorted(m.poles, key=lambda z: (z.real, z.imag)))
     lines = [
@@ -191,8 +244,8 @@ def model_toml(m: LateralModel) -> str:
         "# state  x = [v (m/s), p (rad/s), r (rad/s), phi (rad), psi (rad)]",
         "# input  u = [delta_a, delta_r] (rad, from trim; positive aileron rolls right)",
         f"# output y = [beta (rad), p, r, phi, psi]   (beta = v / V, V = {V:g} m/s)",
-        "# E = B: a disturbance enters in the directions of the two surfaces (gust rolling and",
-        "# yawing moments); a first choice, to be revisited by the robust-FDI work.",
+        "# E = [side gust e_v, roll gust (A_pp, A_rp)]: turbulence as JSBSim's aerodynamics see it",
+        "# (air-relative v and p); the residual is decoupled from it (aerosonde.linearise).",
         "[model]",
         f"A = {_fmt_matrix(m.A)}",
         f"B = {_fmt_matrix(m.B)}",
@@ -286,3 +339,91 @@ def beard_mclain_lateral(rho: float, u: float, w: float, theta: float,
         [0.0, 0.0],
     ])
     return A, B
+
+
+# ------------------------------------------------------------------------------ design config
+@dataclass(frozen=True)
+class AirframeConfig:
+    """The configuration the service designs on for one airframe (:func:`airframe_config`).
+
+    ``cfg`` the configuration with every airframe-dependent key replaced, ``limits_rad`` the
+    command normalisation (aileron, rudder; :func:`aerosonde.airframe.command_limits_rad`, the
+    simulator's), ``model`` the linearisation (None for linear airframes), ``line`` one log
+    line describing it, ``seconds`` the wall time taken (trim + linearisation + checks)."""
+    cfg: object
+    limits_rad: tuple[float, float]
+    model: LateralModel | None
+    line: str
+    seconds: float
+
+
+def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> AirframeConfig:
+    """``cfg`` for the design on ``airframe`` (name or :class:`Airframe`).
+
+    * ``thesis``: ``cfg`` itself (today's design, bit-identical); a TOML ``[model]`` airframe:
+      its model laid over ``cfg`` (:func:`aerosonde.airframe.linear_airframe_config`).
+    * JSBSim airframes: the level trim at ``airspeed_m_s`` (None: cruise, as the simulator flies)
+      is linearised (:func:`linearise`, refused when not controllable / observable) and replaces
+      what depends on the aircraft:
+
+      - ``[model]``: A, B of the linearisation, C = diag(1/V, 1, 1, 1, 1) (y = [beta, p, r, phi,
+        psi]), E the side and roll gusts (:func:`disturbance_matrix`), D none, x0 = 0;
+      - ``[actuators] limit_rad``: min(configured, the FCS travel from trim), the simulator's
+        command normalisation (:func:`~aerosonde.airframe.command_limits_rad`);
+      - ``[disturbance]``: presets ``none``, ``light``, ``moderate``, ``severe`` (Dryden,
+        :func:`dryden_psd` at the trim airspeed, altitude and the aircraft's span) and
+        ``default`` = ``light``, in E's units; the configured preset must be one of them.
+
+      What stays: sensor noise (a property of the sensors, the simulator draws the same),
+      observer poles, SPRT, isolation, LQR Bryson weights, Kalman fault-state intensities,
+      MMST (all in the lateral state's units, the same for every aircraft); a design that does
+      not close with them is refused by ``design`` naming the key.
+
+    Raises :class:`AirframeError` (TrimError, LinearisationError; one line naming the airframe
+    and cause); a configured disturbance preset the airframe does not define is one too.
+    """
+    import dataclasses
+    import time
+
+    import config
+
+    from .airframe import command_limits_rad, linear_airframe_config, resolve
+    t0 = time.perf_counter()
+    af = resolve(airframe) if isinstance(airframe, str) else airframe
+    if not af.is_jsbsim:
+        c = linear_airframe_config(cfg, af)
+        lim = tuple(float(v) for v in c.actuators.limit_rad)
+        return AirframeConfig(c, (lim[0], lim[1]), None, f"airframe {af.name} (linear model)",
+                              time.perf_counter() - t0)
+    fdm, _ = load_fdm(af, 1.0 / 120.0)
+    m = linearise(af, airspeed_m_s, fdm=fdm)
+    maps = surface_maps(fdm, af.name)
+    lim = command_limits_rad(af, cfg.actuators.limit_rad, trim=m.trim, maps=maps)
+    tp = m.trim
+    span_m = float(fdm["metrics/bw-ft"]) * 0.3048
+    presets = {lvl: config.DisturbancePreset(psd=dryden_psd(lvl, tp.airspeed_m_s,
+                                                            tp.altitude_m, span_m))
+               for lvl in _W20_FPS}
+    presets["default"] = presets[DEFAULT_TURBULENCE]
+    preset = cfg.disturbance.preset
+    if preset not in presets:
+        raise AirframeError(f"airframe {af.name}: config key disturbance.preset {preset!r} is "
+                            f"not defined for a JSBSim airframe (known: {', '.join(presets)})")
+    C = np.eye(5)
+    C[0, 0] = 1.0 / tp.airspeed_m_s
+    tup = lambda M: tuple(tuple(float(v) for v in row) for row in np.asarray(M))  # noqa: E731
+    model = config.ModelConfig(A=tup(m.A), B=tup(m.B), C=tup(C), E=tup(disturbance_matrix(m)),
+                               D=None, initial_state=(0.0,) * 5)
+    try:
+        new = cfg.replace(model=model,
+                          actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),
+                          disturbance=config.DisturbanceConfig(preset=preset, presets=presets))
+    except config.ConfigError as exc:
+        raise AirframeError(f"airframe {af.name}: {exc}") from None
+    new = dataclasses.replace(new, source=f"{cfg.source} + airframe {af.name}")
+    line = (f"airframe {af.name}: designing on its lateral trim linearisation at "
+            f"{tp.airspeed_m_s:g} m/s, {tp.altitude_m:g} m (poles "
+            + ", ".join(f"{z.real:.3g}{z.imag:+.3g}j" if abs(z.imag) > 1e-9 else f"{z.real:.3g}"
+                        for z in sorted(m.poles, key=lambda z: (z.real, z.imag)))
+            + f"), command limits {lim[0]:.4f}, {lim[1]:.4f} rad")
+    return AirframeConfig(new, (float(lim[0]), float(lim[1])), m, line, time.perf_counter() - t0)

@@ -1,7 +1,7 @@
 """``ftc-service``: the FTC supervisory service (flags in INTERFACES.md).
 
-    ftc-service [--config FILE] [--mavlink URL] [--vehicle ID] [--zenoh-listen EP]
-                [--zenoh-connect EP ...] [--duration S] [--lockstep]
+    ftc-service [--config FILE] [--airframe NAME|FILE] [--mavlink URL] [--vehicle ID]
+                [--zenoh-listen EP] [--zenoh-connect EP ...] [--duration S] [--lockstep]
 
 Bad input exits with status 2 and one line naming the flag or config key.
 
@@ -69,6 +69,15 @@ def _url(txt: str):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _airframe(txt: str) -> str:
+    from aerosonde.airframe import AirframeError, resolve
+    try:
+        resolve(txt)
+    except AirframeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return txt
+
+
 def _endpoint(txt: str) -> str:
     from .bus import check_endpoint
     try:
@@ -81,6 +90,9 @@ def build_parser() -> OneLineParser:
     p = OneLineParser(prog=PROG, description="Fault-tolerant flight-control supervisor: MAVLink "
                       "telemetry in, surface commands out, status and alerts on Zenoh.")
     p.add_argument("--config", metavar="FILE", help="TOML laid over the packaged defaults")
+    p.add_argument("--airframe", metavar="NAME|FILE", type=_airframe, default="thesis",
+                   help="thesis (default) | aerosonde | jsbsim:MODEL | FILE.toml: design on its "
+                        "lateral trim linearisation (the simulator's --airframe)")
     p.add_argument("--mavlink", metavar="URL", type=_url, default=_url("udpin:127.0.0.1:14540"),
                    help="udpin:HOST:PORT (bind, reply to the sender) or udpout:HOST:PORT "
                         "(default udpin:127.0.0.1:14540)")
@@ -153,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # the service opens the bus (after its UDP endpoint); no fork after this point
         svc = Service(cfg, args.mavlink, vehicle, lockstep=args.lockstep,
-                      duration_s=args.duration, bus=bus)
+                      duration_s=args.duration, bus=bus, airframe=args.airframe)
         rc = asyncio.run(svc.run())
     except (BusError, FatalError, config.ConfigError) as exc:
         listener.stop()

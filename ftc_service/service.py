@@ -45,6 +45,13 @@ one at the declaration); ``isolated`` says whether the residual evidence is deci
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
 sample that arrives meanwhile is held and answered by the core once the design is ready.
+
+Airframe (``--airframe``, INTERFACES.md "Airframes"). ``thesis`` designs on the configuration as
+it is. Any other airframe is trimmed and linearised in a worker thread from the start
+(:func:`aerosonde.linearise.airframe_config`: the ``[model]``, command limits and disturbance
+presets replaced), while the first samples are answered with neutral commands; the design waits
+for it. An airframe that does not trim or a linearisation that is not controllable / observable
+stops the service with the one-line cause (``FatalError``, exit 2).
 """
 from __future__ import annotations
 
@@ -137,8 +144,11 @@ class Service:
 
     def __init__(self, cfg: config.Config, url: LinkURL, vehicle: str, *,
                  lockstep: bool = False, duration_s: float | None = None, bus=None,
-                 core_api: tuple[Callable, Callable, dict] | None = None):
+                 core_api: tuple[Callable, Callable, dict] | None = None,
+                 airframe: str = "thesis"):
         self.cfg = cfg
+        self.airframe = airframe
+        self._af_job = None                     # concurrent Future of the airframe's config
         self.url = url
         self.vehicle = vehicle
         self.lockstep = lockstep
@@ -212,6 +222,8 @@ class Service:
         self.EV_CLR = consts["EVENT_CLEARED"]
         self.EV_SW = consts["EVENT_SWITCHED"]
         self.EV_UNR = consts["EVENT_UNRECOVERABLE"]
+        if self.airframe != "thesis":
+            self._start_airframe()
         mc = self.cfg.mavlink
         try:
             self.link = await open_link(self.url, system_id=mc.system_id,
@@ -271,8 +283,44 @@ class Service:
         self.stop()
 
     # ================================================================== design
+    def _start_airframe(self) -> None:
+        """Trim and linearise the airframe in a worker thread (module docstring)."""
+        import concurrent.futures
+
+        from aerosonde.linearise import airframe_config
+        ex = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="airframe")
+        self._af_job = ex.submit(airframe_config, self.cfg, self.airframe)
+        ex.shutdown(wait=False)
+        asyncio.wrap_future(self._af_job, loop=self.loop).add_done_callback(
+            self._airframe_done)
+
+    def _airframe_cfg(self) -> config.Config:
+        """The configuration the design uses (waits for the airframe's; FatalError if refused)."""
+        if self._af_job is None:
+            return self.cfg
+        from aerosonde.airframe import AirframeError
+        try:
+            return self._af_job.result().cfg
+        except AirframeError as exc:
+            raise FatalError(str(exc)) from None
+
+    def _airframe_done(self, fut: asyncio.Future) -> None:
+        try:
+            ac = self._af_job.result()
+        except Exception as exc:
+            from aerosonde.airframe import AirframeError
+            self._fail(str(exc) if isinstance(exc, AirframeError)
+                       else f"airframe {self.airframe}: {type(exc).__name__}: {exc}")
+            return
+        self.cfg = ac.cfg
+        self.limits = np.asarray(ac.limits_rad, dtype=float)
+        if self.link is not None and getattr(self.link, "limits_rad", None) is not None:
+            self.link.limits_rad = tuple(ac.limits_rad)     # SERVO_OUTPUT_RAW decoding
+        log.info("%s (%.2f s)", ac.line, ac.seconds)
+        self._publish_summary()
+
     def _build(self, rate_hz: float):
-        d = self._design_fn(self.cfg, rate_hz)
+        d = self._design_fn(self._airframe_cfg(), rate_hz)
         return d, self._core_factory(d)
 
     def _install(self, built) -> None:
@@ -300,7 +348,7 @@ class Service:
         self._designing = False
         try:
             built = fut.result()
-        except config.ConfigError as exc:
+        except (config.ConfigError, FatalError) as exc:
             self._fail(str(exc))
             return
         except Exception as exc:
@@ -755,6 +803,7 @@ class Service:
             "mavlink": str(self.url),
             "system_id": c.mavlink.system_id,
             "lockstep": self.lockstep,
+            "airframe": self.airframe,
             "rate_hz": self.rate_hz,
             "rate_source": self.rate_source,
             "models": list(self.model_names),

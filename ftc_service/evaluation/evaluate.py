@@ -11,6 +11,12 @@ kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines
 noise); ``--quick`` for a short run, ``--json``, ``--report DIR``; its chunks run in this
 process, on ``--jobs N`` local processes or on an existing Dask cluster (``--scheduler
 tcp://HOST:8786``, ``ftc_service.evaluation.executor``), with the same result.
+
+``--airframe NAME|FILE`` on every subcommand (INTERFACES.md "Airframes"): the design is the
+airframe's (:func:`aerosonde.linearise.airframe_config`) and, for JSBSim airframes, ``thesis``
+flies one JSBSim aircraft per run (``scenario.Flight``; ``--turbulence``, ``--wind``), its runs
+cut into chunks on ``--jobs N`` processes or a Dask cluster. ``ftc-eval linearise --airframe NAME
+[--airspeed V] [--out FILE]`` writes the ``[model]`` TOML of the trim linearisation.
 """
 from __future__ import annotations
 
@@ -25,7 +31,7 @@ import config
 from . import campaign
 from ..core.design import design
 from ..core.isolation import KINDS
-from .scenario import fault_rows, run_batch
+from .scenario import Flight, fault_rows, run_batch, run_chunked
 
 __all__ = ["THESIS_SCENARIOS", "thesis", "main"]
 
@@ -59,15 +65,27 @@ def _mode(values: list[str]) -> str:
 
 
 def thesis(cfg: config.Config, rate_hz: float, runs: int, seed: int, fa_hours: float,
-           quiet: bool = False, plots: str | None = None) -> dict:
-    """Run the thesis scenarios and the no-fault batch; return the JSON-ready result."""
+           quiet: bool = False, plots: str | None = None, flight: Flight | None = None,
+           executor=None) -> dict:
+    """Run the thesis scenarios and the no-fault batch; return the JSON-ready result.
+    ``flight``: fly JSBSim aircraft (``cfg`` then the airframe's, ``airframe_config``), the runs
+    spread over ``executor`` (default this process)."""
     d = design(cfg, rate_hz)
     specs = []
     for _, _, s, _ in THESIS_SCENARIOS:
         specs += [config.parse_fault_spec(s)] * runs
     t0 = time.perf_counter()
-    tr = run_batch(d, fault_rows(specs), DURATION_S, seed=seed,
-                   progress=_progress(f"{len(THESIS_SCENARIOS)} scenarios x {runs} runs", quiet))
+    if flight is not None:
+        from .executor import InProcess
+        ex = executor or InProcess()
+
+        def batch(faults, dur, seed, progress=None):
+            return run_chunked(cfg, rate_hz, faults, dur, seed, flight, ex)
+    else:
+        batch = lambda faults, dur, seed, progress=None: run_batch(  # noqa: E731
+            d, faults, dur, seed=seed, progress=progress)
+    tr = batch(fault_rows(specs), DURATION_S, seed,
+               progress=_progress(f"{len(THESIS_SCENARIOS)} scenarios x {runs} runs", quiet))
     rows = []
     for i, (name, tf, spec, thesis_delay) in enumerate(THESIS_SCENARIOS):
         sl = slice(i * runs, (i + 1) * runs)
@@ -109,8 +127,8 @@ def thesis(cfg: config.Config, rate_hz: float, runs: int, seed: int, fa_hours: f
     # no-fault batch: at least fa_hours of simulated flight
     n_fa = max(1, int(np.ceil(fa_hours * 3600 / DURATION_S)))
     t1 = time.perf_counter()
-    fa = run_batch(d, fault_rows([None] * n_fa), DURATION_S, seed=seed + 1,
-                   progress=_progress(f"no-fault batch, {n_fa * DURATION_S / 3600:.2f} h", quiet))
+    fa = batch(fault_rows([None] * n_fa), DURATION_S, seed + 1,
+               progress=_progress(f"no-fault batch, {n_fa * DURATION_S / 3600:.2f} h", quiet))
     t_fa_wall = time.perf_counter() - t1
     if not quiet:
         print(file=sys.stderr)
@@ -125,9 +143,13 @@ def thesis(cfg: config.Config, rate_hz: float, runs: int, seed: int, fa_hours: f
         "false_alarm_hours": hours,
         "false_alarms": int(fa.detections.sum()),
         "false_alarms_per_hour": float(fa.detections.sum() / hours),
+        "airframe": "thesis" if flight is None else flight.airframe,
+        "plant": "linear model" if flight is None else {
+            "jsbsim": flight.airframe, "turbulence": flight.turbulence,
+            "wind_ne_m_s": list(flight.wind_ne_m_s), "dispersion": flight.dispersion},
         "wall_s": {"scenarios": t_fault_wall, "no_fault": t_fa_wall},
     }
-    if plots:
+    if plots and flight is None:
         result["plots"] = _plots(d, plots, seed)
     return result
 
@@ -203,11 +225,81 @@ def _print_table(res: dict) -> None:
           "needs more than the +/-0.35 rad the surface has.")
 
 
+def add_airframe_argument(p) -> None:
+    """``--airframe NAME|FILE`` of an ``ftc-eval`` subcommand (INTERFACES.md "Airframes")."""
+    p.add_argument("--airframe", metavar="NAME|FILE", default="thesis",
+                   help="thesis (default) | aerosonde | jsbsim:MODEL | FILE.toml: design on its "
+                        "lateral trim linearisation")
+
+
+def airframe_cfg(args, cfg: config.Config) -> config.Config:
+    """The configuration of ``args.airframe`` (``aerosonde.linearise.airframe_config``); raises
+    ``aerosonde.airframe.AirframeError`` (one line) when it is refused."""
+    if getattr(args, "airframe", "thesis") == "thesis":
+        return cfg
+    from aerosonde.linearise import airframe_config
+    ac = airframe_config(cfg, args.airframe)
+    print(f"ftc-eval: {ac.line} ({ac.seconds:.2f} s)", file=sys.stderr)
+    return ac.cfg
+
+
+def linearise_cli(args) -> int:
+    from aerosonde.airframe import AirframeError, resolve
+    from aerosonde.linearise import linearise, model_toml
+    try:
+        af = resolve(args.airframe)
+        if not af.is_jsbsim:
+            print(f"ftc-eval: error: --airframe {args.airframe}: a linear airframe, its [model] "
+                  "is the configuration's; linearise takes a JSBSim airframe", file=sys.stderr)
+            return 2
+        if args.airspeed is not None and not (np.isfinite(args.airspeed) and args.airspeed > 0):
+            print("ftc-eval: error: --airspeed must be > 0 m/s", file=sys.stderr)
+            return 2
+        text = model_toml(linearise(af, args.airspeed))
+    except AirframeError as exc:
+        print(f"ftc-eval: error: {exc}", file=sys.stderr)
+        return 2
+    if args.out:
+        try:
+            with open(args.out, "w") as fh:
+                fh.write(text)
+        except OSError as exc:
+            print(f"ftc-eval: error: --out {args.out}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _wind(txt: str) -> tuple[float, float]:
+    try:
+        n, e = (float(v) for v in txt.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{txt!r}: expected N,E in m/s") from None
+    if not (np.isfinite(n) and np.isfinite(e)):
+        raise argparse.ArgumentTypeError(f"{txt!r}: expected finite N,E in m/s")
+    return n, e
+
+
 def main(argv: list[str] | None = None) -> int:
+    from . import executor as executor_mod
     ap = argparse.ArgumentParser(prog="ftc-eval", description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="TOML file laid over the packaged defaults")
     sub = ap.add_subparsers(dest="cmd", required=True)
+    ln = sub.add_parser("linearise", help="write the [model] TOML of an airframe's lateral trim "
+                        "linearisation")
+    ln.add_argument("--airframe", metavar="NAME|FILE", required=True,
+                    help="aerosonde | jsbsim:MODEL | FILE.toml")
+    ln.add_argument("--airspeed", metavar="V", type=float, default=None,
+                    help="trim airspeed, m/s (default: the airframe's cruise)")
+    ln.add_argument("--out", metavar="FILE", help="write here (default: stdout)")
     th = sub.add_parser("thesis", help="thesis section 10.4 scenarios vs Tables 10-1..10-3")
+    add_airframe_argument(th)
+    th.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                    default="none", help="JSBSim airframes: MIL-F-8785C Dryden (default none)")
+    th.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
+                    help="JSBSim airframes: steady wind, m/s (default 0,0)")
+    executor_mod.add_arguments(th)
     th.add_argument("--rate", type=float, default=None, help="loop rate, Hz (default sim.rate_hz)")
     th.add_argument("--runs", type=int, default=100, help="Monte Carlo runs per scenario")
     th.add_argument("--seed", type=int, default=0)
@@ -219,13 +311,28 @@ def main(argv: list[str] | None = None) -> int:
     cp = sub.add_parser("campaign", help="Monte Carlo campaign of the FTC supervisor against "
                         "baselines (detection, false alarms, isolation, ISE)")
     campaign.add_arguments(cp)
+    add_airframe_argument(cp)
     args = ap.parse_args(argv)
+    if args.cmd == "linearise":
+        return linearise_cli(args)
+    from aerosonde.airframe import AirframeError, resolve
     try:
         cfg = config.load(args.config)
+        is_jsbsim = resolve(args.airframe).is_jsbsim
+        cfg = airframe_cfg(args, cfg)
     except config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
         return 2
+    except AirframeError as exc:
+        print(f"ftc-eval: error: --airframe: {exc}", file=sys.stderr)
+        return 2
     if args.cmd == "campaign":
+        if is_jsbsim:
+            print(f"ftc-eval: error: campaign --airframe {args.airframe}: the campaign flies "
+                  "the linear design model (designed on the airframe's linearisation); a "
+                  "JSBSim campaign is not built yet: use ftc-eval thesis --airframe",
+                  file=sys.stderr)
+            return 2
         return campaign.run_cli(args, cfg)
     if args.runs < 1:
         print("ftc-eval: --runs must be >= 1", file=sys.stderr)
@@ -237,11 +344,24 @@ def main(argv: list[str] | None = None) -> int:
     if not rate > 0:
         print("ftc-eval: --rate must be > 0 Hz", file=sys.stderr)
         return 2
+    bad = executor_mod.check_arguments(args)
+    if bad:
+        print(f"ftc-eval: error: {bad}", file=sys.stderr)
+        return 2
+    if not is_jsbsim and (args.turbulence != "none" or args.wind != (0.0, 0.0)):
+        print(f"ftc-eval: error: --turbulence / --wind need a JSBSim airframe (--airframe "
+              f"{args.airframe} is linear)", file=sys.stderr)
+        return 2
+    flight = Flight(args.airframe, args.turbulence, args.wind) if is_jsbsim else None
     try:
-        res = thesis(cfg, rate, args.runs, args.seed, args.fa_hours, quiet=args.quiet,
-                     plots=args.plots)
+        with executor_mod.open_executor(args.scheduler, args.jobs) as ex:
+            res = thesis(cfg, rate, args.runs, args.seed, args.fa_hours, quiet=args.quiet,
+                         plots=args.plots, flight=flight, executor=ex)
     except config.ConfigError as exc:
         print(f"ftc-eval: {exc}", file=sys.stderr)
+        return 2
+    except executor_mod.ExecutorError as exc:
+        print(f"ftc-eval: error: {exc}", file=sys.stderr)
         return 2
     if args.json:
         print(json.dumps(res, indent=2))

@@ -9,6 +9,18 @@ limit are sub-stepped. The disturbance is held per sample with variance psd / T 
 noise is white; both are drawn here from one ``default_rng(seed)`` stream (sensor noise, then
 disturbance, each sample). Every row is one run; all rows step together through one
 :class:`~ftc_service.core.Core`.
+
+JSBSim airframes (``run_batch(..., flight=Flight(...))``, INTERFACES.md "Airframes"): each row is
+its own :class:`aerosonde.jsbsim_plant.JSBSimPlant` (one JSBSim instance per run, trimmed at
+the airframe's cruise, its longitudinal autopilot on, turbulence, wind and dispersion as
+``flight`` says, seeded per row from ``(seed, row)``), stepped at every physics sub-step
+(``substeps`` per sample) with the deflection the surfaces model (``aerosonde.Surfaces``, the
+same fault semantics and limits) gives for that sub-step: the simulator's JSBSim vehicle. The
+measurement is [beta, p, r, phi, psi] of the aircraft (aero/beta-rad, body rates, Euler angles,
+psi wrapped to [-pi, pi)) plus the same sensor noise; the modelled disturbance is not drawn
+into the plant (the atmosphere is JSBSim's), its random draws are still made so a row's sensor
+noise does not depend on the plant. The state ``x`` the summaries read is [v (air-relative), p,
+r, phi, psi]. Runs spread over processes by cutting the rows into chunks (:func:`run_chunked`).
 """
 from __future__ import annotations
 
@@ -21,7 +33,95 @@ from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
 from ..core.engine import EVENT_DETECTED, Core
 from ..core.design import Design
 
-__all__ = ["FaultRows", "Trace", "run_batch", "fault_rows", "vehicle"]
+__all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
+           "merge_traces", "fault_rows", "vehicle"]
+
+
+@dataclass(frozen=True)
+class Flight:
+    """How the rows of a JSBSim batch fly: ``airframe`` (a JSBSim airframe name or file),
+    ``turbulence`` (none | light | moderate | severe, MIL-F-8785C Dryden), ``wind_ne_m_s``
+    steady wind N, E (m/s), ``dispersion`` FRAC of every aerodynamic coefficient (per row)."""
+    airframe: str
+    turbulence: str = "none"
+    wind_ne_m_s: tuple[float, float] = (0.0, 0.0)
+    dispersion: float = 0.0
+
+
+def _row_seed(seed: int, row: int) -> int:
+    """The JSBSim seed (turbulence, dispersion, < 2^31) of row ``row`` of a batch seeded ``seed``."""
+    return int(np.random.SeedSequence([int(seed), 0xA1F, int(row)]).generate_state(1)[0]
+               % (2 ** 31))
+
+
+class JSBSimVehicles:
+    """B JSBSim aircraft behind one batch of surfaces (module docstring); the interface of
+    :class:`aerosonde.Vehicle` that :func:`run_batch` uses (``x``, ``output``, ``advance``)."""
+
+    def __init__(self, flight: Flight, limits, rate_limits, rate_hz: float, substeps: int,
+                 faults: FaultRows, seed: int, row0: int = 0) -> None:
+        from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
+        from aerosonde.airframe import FT, resolve
+        from aerosonde.surfaces import Surfaces, substep_times
+        self._times = substep_times
+        af = resolve(flight.airframe)
+        self.rate_hz, self.N = float(rate_hz), int(substeps)
+        phys = self.rate_hz * self.N
+        ap_every = max(1, int(round(phys / 100.0)))
+        B = faults.actuator.shape[0]
+        self.B = B
+        self.plants = [JSBSimPlant(af, PlantOptions(
+            physics_rate_hz=phys, autopilot_rate_hz=phys / ap_every,
+            turbulence=flight.turbulence, wind_ne_m_s=tuple(flight.wind_ne_m_s),
+            dispersion=float(flight.dispersion), seed=_row_seed(seed, row0 + i)))
+            for i in range(B)]
+        self.surfaces = Surfaces(limits, rate_limits, 1.0 / phys, B)
+        self.surfaces.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1,
+                               faults.p2, faults.p3)
+        self._ft = FT
+        self._nodes = []
+        for jp in self.plants:
+            node = jp.fdm.get_property_manager().get_node
+            self._nodes.append([node(n) for n in (
+                "velocities/v-aero-fps", "velocities/p-rad_sec", "velocities/r-rad_sec",
+                "attitude/phi-rad", "attitude/psi-rad", "aero/beta-rad")])
+        self._read()
+
+    def _read(self) -> None:
+        vals = np.array([[n.get_double_value() for n in ns] for ns in self._nodes]).reshape(
+            self.B, 6)
+        vals[:, 0] *= self._ft
+        vals[:, 4] = (vals[:, 4] + np.pi) % (2.0 * np.pi) - np.pi
+        self.x = vals[:, :5].copy()
+        self._y = vals[:, [5, 1, 2, 3, 4]]
+
+    def output(self) -> np.ndarray:
+        """Noise-free [beta, p, r, phi, psi] (B, 5) of the aircraft."""
+        return self._y.copy()
+
+    @property
+    def crashed(self) -> np.ndarray:
+        return np.array([jp.crashed for jp in self.plants])
+
+    def advance(self, k: int, u, d=None) -> np.ndarray:
+        """Fly period k with commands u (B, 2) held (``d`` ignored: JSBSim's atmosphere);
+        returns the mean deflection (B, 2) over the period's sub-steps."""
+        first, rows, seq = self.surfaces.period(self._times(k, self.rate_hz, self.N), u)
+        mean = first.copy()
+        varying = {int(r): j for j, r in enumerate(rows)}
+        for i, jp in enumerate(self.plants):
+            step = jp.step
+            j = varying.get(i)
+            if j is None:
+                a, r = float(first[i, 0]), float(first[i, 1])
+                for _ in range(self.N):
+                    step(a, r)
+            else:
+                for a, r in seq[:, j].tolist():
+                    step(a, r)
+                mean[i] = seq[:, j].mean(axis=0)
+        self._read()
+        return mean
 
 @dataclass(frozen=True)
 class FaultRows:
@@ -85,8 +185,12 @@ def vehicle(design: Design, faults: FaultRows, substeps: int = 10) -> Vehicle:
 
 def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
               noise: bool = True, substeps: int = 10, record: bool = False,
-              ftc: bool = True, progress=None, monitors=None) -> Trace:
+              ftc: bool = True, progress=None, monitors=None, flight: Flight | None = None,
+              row0: int = 0) -> Trace:
     """Run B closed-loop runs for ``duration_s`` of simulated time.
+
+    ``flight``: fly JSBSim aircraft (module docstring), rows seeded from (``seed``, ``row0`` +
+    row index), so a chunk of a batch flies what those rows would fly in the whole batch.
 
     ``ftc=False`` flies the nominal LQG only (no reconfiguration: the bank is held on model 0).
     ``progress(fraction)`` is called now and then on long batches.
@@ -101,8 +205,12 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     T = model.T_s
     B = faults.actuator.shape[0]
     C = np.asarray(cfg.model.C, float)
-    veh = vehicle(design, faults, substeps)
-    ne = veh.plant.E.shape[1]
+    if flight is None:
+        veh = vehicle(design, faults, substeps)
+    else:
+        veh = JSBSimVehicles(flight, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
+                             1.0 / T, substeps, faults, seed, row0)
+    ne = model.E.shape[1]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
     std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
@@ -186,3 +294,40 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
                  rec={k: np.array(v) for k, v in rec.items()} if record else {},
                  monitors=[dict(first_alarm_s=f, alarms_before_onset=p, alarms=a)
                            for f, p, a in zip(m_first, m_pre, m_all)])
+
+
+_ROW_FIELDS = ("first_detection_s", "false_alarms", "detections", "actuator_at_detection",
+               "actuator_at_declaration", "kind_final", "ise_phi", "ise_beta", "saturated_frac",
+               "unrecoverable")
+
+
+def merge_traces(parts: list[Trace]) -> Trace:
+    """One Trace of the rows of ``parts`` in order (per-row summaries; no records, monitors)."""
+    return Trace(t=parts[0].t, **{f: np.concatenate([getattr(p, f) for p in parts])
+                                  for f in _ROW_FIELDS},
+                 pulse_flags=[x for p in parts for x in p.pulse_flags])
+
+
+def _chunk(cfg, rate_hz: float, faults: FaultRows, duration_s: float, seed: int, row0: int,
+           flight: Flight | None, substeps: int) -> Trace:
+    from ..core.design import design
+    return run_batch(design(cfg, rate_hz), faults, duration_s, seed=seed, substeps=substeps,
+                     flight=flight, row0=row0)
+
+
+def run_chunked(cfg, rate_hz: float, faults: FaultRows, duration_s: float, seed: int,
+                flight: Flight | None, executor, chunk_rows: int = 24,
+                substeps: int = 10) -> Trace:
+    """``run_batch`` over the rows of ``faults`` cut into chunks of ``chunk_rows`` run on
+    ``executor`` (:mod:`.executor`: this process, local processes or a Dask cluster), each
+    chunk designing at ``rate_hz`` itself and seeded from (``seed``, chunk index) for the
+    noise; JSBSim rows from (``seed``, row) as in one batch. Rows merged in order."""
+    B = faults.actuator.shape[0]
+    args = []
+    for c, r0 in enumerate(range(0, B, chunk_rows)):
+        sl = slice(r0, min(B, r0 + chunk_rows))
+        part = FaultRows(*(getattr(faults, f)[sl] for f in ("actuator", "kind", "onset_s",
+                                                            "p1", "p2", "p3")))
+        cseed = int(np.random.SeedSequence([int(seed), c]).generate_state(1)[0])
+        args.append((cfg, rate_hz, part, duration_s, cseed, r0, flight, substeps))
+    return merge_traces(executor.map(_chunk, args))
