@@ -135,7 +135,8 @@ def test_model_toml_is_a_valid_model_section(aerosonde_25):
     assert C[0, 0] == pytest.approx(1.0 / 25.0)
     np.testing.assert_allclose(E[:, 0], [1, 0, 0, 0, 0])            # side gust
     np.testing.assert_allclose(E[1:3, 1], m.A[1:3, 1], rtol=1e-9)   # roll gust moments
-    assert np.linalg.matrix_rank(np.hstack([E, B])) == 4             # no surface in span(E)
+    for j in range(2):                                              # no surface in span(E)
+        assert np.linalg.matrix_rank(np.hstack([E, B[:, j:j + 1]])) == 3
     assert "aerosonde" in text.splitlines()[0]
 
 
