@@ -271,3 +271,17 @@ def test_jsbsim_vehicle_is_deterministic_for_a_seed_in_turbulence(cfg):
     a, b, c = flight(3), flight(3), flight(4)
     assert a == b
     assert a[-1].meas.phi_rad != c[-1].meas.phi_rad
+
+
+def test_c172p_flies_in_the_vehicle_untouched(cfg):
+    """``jsbsim:c172p`` with no hand tuning: trimmed at its own cruise, held by the designed
+    autopilot, commands normalised over its own (smaller) surface travel."""
+    veh, desc = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=True, noise=False,
+                                              airframe="jsbsim:c172p", seed=1))
+    tp = veh.plant.jp.trim
+    assert veh.limits == command_limits_rad("jsbsim:c172p", cfg.actuators.limit_rad)
+    assert veh.limits[0] < LIM and veh.limits[1] < LIM and "c172p" in desc
+    s = fly_answering(veh, [(0.0, 0.0)] * 300)[-1]
+    n = s.meas.nav
+    assert abs(n.airspeed_m_s - tp.airspeed_m_s) < 0.05 * tp.airspeed_m_s
+    assert abs(n.alt_msl_m - tp.altitude_m) < 5.0 and abs(s.meas.phi_rad) < 0.2
