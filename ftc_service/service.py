@@ -32,11 +32,18 @@ of a period late: the core, which assumes it acted from the sample's time, sees 
 signature of an abrupt surface fault. A detection within ``service.settle_s`` of such a restart
 is therefore taken for that transient (:class:`Settle`: estimators re-initialised, counted
 ``settle_resets``, no alert); a real fault present meanwhile is declared once the window is over.
+When every sample of the window carries the vehicle's applied input (below), the core knew how
+that command really acted and a detection stands.
 
 Applied input. The vehicle reports with each sample the command it applied over the period just
 flown (SERVO_OUTPUT_RAW, ``Sample.applied``, rad): after a lost, late or reordered command it
 held an older one. The tick hands it to the core (``core.step(..., u_applied=...)``), which uses
-it in place of the command it assumed applied; a sample without it keeps that assumption.
+it in place of the command it assumed applied; a sample without it keeps that assumption, and
+so does a report within one µs (the report's resolution) of it. The same report makes a stall
+of our loop harmless to the detector: the commands of a stalled stretch reached the vehicle
+late, but the samples that say what it held meanwhile are tested as usual (counted
+``late_reported``); only samples without a report are predicted through (``predicted_late``),
+and the estimators re-initialised when the loop has caught up.
 
 Fault alerts. ``actuator`` always names a surface for a fault (the core names the more likely
 one at the declaration); ``isolated`` says whether the residual evidence is decisive for it
@@ -67,6 +74,7 @@ from typing import Any, Callable
 import numpy as np
 
 import config
+from ftc_mavlink import SERVO_HALF_RANGE_US
 from .link import LinkURL, MavlinkLink, RateLimitedLog, Sample, mavlink2, open_link
 
 __all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
@@ -93,16 +101,23 @@ class Settle:
         self.samples = max(0, int(samples))
         self.left = 0
         self.resets = 0
+        self.blind = False
 
     def restart(self) -> None:
         self.left = self.samples
+        self.blind = False
 
-    def filter(self, core, events: int, detected_bit: int) -> int:
-        """The events of this step to act on (0 if the detection was the transient)."""
+    def filter(self, core, events: int, detected_bit: int, reported: bool = False) -> int:
+        """The events of this step to act on (0 if the detection was the transient).
+
+        ``reported``: this sample carried the vehicle's applied input. While every sample of the
+        window did, the core knew how the first command really acted, so a detection is not
+        that transient and stands."""
         if self.left <= 0:
             return events
         self.left -= 1
-        if events & detected_bit:
+        self.blind = self.blind or not reported
+        if events & detected_bit and self.blind:
             core.reset()
             self.resets += 1
             return 0
@@ -136,7 +151,9 @@ def _default_core() -> tuple[Callable, Callable, dict]:
         "EVENT_SWITCHED": core_mod.EVENT_SWITCHED,
         "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE,
     }
-    return design, (lambda d: core_mod.Core(d, batch=1)), consts
+    # the applied input comes in SERVO_OUTPUT_RAW µs: one µs is the report's resolution
+    return design, (lambda d: core_mod.Core(
+        d, batch=1, applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)), consts
 
 
 class Service:
@@ -198,6 +215,7 @@ class Service:
         self._off_base: float | None = None
         self._late_run = 0
         self._behind = False                    # real time: the loop stalled, catching up
+        self._stall_blind = False               # ... and met a sample without the applied input
         self._probe_t: float | None = None      # loop time the lag probe last ran
         self._stall_seen = -math.inf            # loop time a blocked loop was last noticed
         self._settle = Settle(0)                # start-up window, sized once the rate is known
@@ -230,7 +248,8 @@ class Service:
                                         on_sample=self._on_sample,
                                         component_id=mc.service_component,
                                         vehicle_component=mc.vehicle_component,
-                                        heartbeat_hz=mc.heartbeat_hz, mavlink_cfg=mc)
+                                        heartbeat_hz=mc.heartbeat_hz, mavlink_cfg=mc,
+                                        limits_rad=tuple(self.limits))
         except OSError as exc:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
@@ -414,28 +433,35 @@ class Service:
                                 self.scfg.max_predicted_periods)
                     core.reset()
                     self._settle.restart()
+        applied = self._applied_input(s)
         valid = self._valid
         if self._behind:
             # the commands of a stalled stretch reached the vehicle late (it held the previous
-            # one meanwhile), so these samples do not match what the core assumed was applied:
-            # predict only until we are on time again, then re-initialise the estimators
+            # one meanwhile). A sample that reports what the vehicle applied is tested as usual
+            # (the core corrects its assumption); one that does not cannot be matched with the
+            # core's assumption: predict only until we are on time again, and then (only if
+            # such a sample was met) re-initialise the estimators
             if self._pre_lateness_us(s, now) <= 0.5 * self.period_us:     # hysteresis
                 self._behind = False
-                self.counters["resyncs"] += 1
-                log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
-                            "estimators", s.t)
-                core.reset()
-                self._settle.restart()
-            else:
+                if self._stall_blind:
+                    self.counters["resyncs"] += 1
+                    log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
+                                "estimators", s.t)
+                    core.reset()
+                    self._settle.restart()
+                self._stall_blind = False
+            elif applied is None:
                 valid = self._invalid
+                self._stall_blind = True
                 self.counters["predicted_late"] += 1
+            else:
+                self.counters["late_reported"] += 1
         y = s.y
         if not (s.have_att and s.have_aoa):
             y = y.copy()
             m = np.isnan(y)
             y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
             self.counters["filled"] += 1
-        applied = self._applied_input(s)
         try:
             if applied is None:
                 res = core.step(y[None, :], valid)
@@ -455,7 +481,7 @@ class Service:
         self.last_t_us = s.time_usec
         ev = int(res.events[0])
         if self._settle.left:
-            ev = self._settle.filter(core, ev, self.EV_DET)
+            ev = self._settle.filter(core, ev, self.EV_DET, reported=applied is not None)
             if self._settle.resets != self.counters["settle_resets"]:
                 self.counters["settle_resets"] = self._settle.resets
                 log.warning("detection at t=%.3fs within service.settle_s of an estimator "
@@ -497,6 +523,8 @@ class Service:
             self.counters["bad_applied"] += 1
             return None
         self.counters["applied"] += 1
+        if np.any(np.abs(a - self.last_u) > self.limits / SERVO_HALF_RANGE_US):
+            self.counters["applied_held"] += 1      # not what we sent last: lost or late
         return a[None, :]
 
     def _loop_stalled(self, late_us: float) -> bool:
@@ -708,6 +736,7 @@ class Service:
         self._verify_times = []
         self._off_base = None
         self._behind = False
+        self._stall_blind = False
         self.last_t_us = None
         self._last_seen_us = None
         if self.core is not None:
@@ -750,7 +779,10 @@ class Service:
             "filled": self.counters["filled"],
             "resyncs": self.counters["resyncs"],
             "settle_resets": self.counters["settle_resets"],
-            "applied": self.counters["applied"],        # samples whose applied input was used
+            "applied": self.counters["applied"],        # samples carrying the applied input
+            "applied_held": self.counters["applied_held"],   # ... that was not our last command
+            "predicted_late": self.counters["predicted_late"],
+            "late_reported": self.counters["late_reported"],
         }
 
     def status(self) -> dict:

@@ -227,7 +227,9 @@ def test_state_reply_keeps_the_alert_history(stack):
 
 def test_real_time_service_stall_raises_no_false_alert_and_a_later_fault_is_still_caught(stack):
     """SIGSTOP the service for 150 ms in a real-time flight: the simulator holds the previous
-    command meanwhile. No fault or link alert may follow; a fault injected later is detected."""
+    command meanwhile. No fault or link alert may follow; a fault injected later is detected.
+    The queued samples report what the simulator applied meanwhile (SERVO_OUTPUT_RAW), so the
+    service tests them as usual (``late_reported``) rather than predicting through them."""
     onset = 5.0
     svc = stack.service("--duration", "8")
     obs = stack.observe()
@@ -246,4 +248,4 @@ def test_real_time_service_stall_raises_no_false_alert_and_a_later_fault_is_stil
     assert len(det) == 1 and det[0]["actuator"] == "aileron"
     assert 0 < det[0]["t"] - onset <= 2 * T + 1e-9
     lp = obs.last_status()["loop"]
-    assert lp["missed"] >= 5 and lp["late_us_max"] > 100_000 and lp["resyncs"] >= 1
+    assert lp["missed"] >= 5 and lp["late_us_max"] > 100_000 and lp["late_reported"] >= 1

@@ -62,18 +62,21 @@ def _kernel_loaded() -> bool:
 
 
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
-           seed=3):
+           seed=3, quantised=False):
     """Fly the reference core in closed loop; step the kernel core beside it on the same data.
 
     Yields ``(k, ref_result, kernel_result, ref_core, kernel_core)`` after every step.
-    ``synced``: the kernel core starts each step from the reference's state.
+    ``synced``: the kernel core starts each step from the reference's state. ``quantised``: the
+    reports come in whole µs of SERVO_OUTPUT_RAW and both cores are told that resolution.
     """
     d = design(config.load(), rate)
     fr = fault_rows([config.parse_fault_spec(s) if s else None for s in batch_specs])
     B = len(batch_specs)
     veh = vehicle(d, fr)
-    ref = Core(d, B, reconfigure=reconfigure, backend="numpy")
-    ker = Core(d, B, reconfigure=reconfigure)
+    lim = d.model.limit_rad
+    res = lim / 500.0 if quantised else 0.0
+    ref = Core(d, B, reconfigure=reconfigure, backend="numpy", applied_resolution_rad=res)
+    ker = Core(d, B, reconfigure=reconfigure, applied_resolution_rad=res)
     assert ref.backend == "numpy" and ker.backend == "numba"
     rng = np.random.default_rng(seed)
     std_v = np.asarray(d.cfg.sensor_noise.std, float)
@@ -104,7 +107,8 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
         yield k, ra, rb, ref, ker
         lost = rng.random(B) < 0.1                 # the command of this sample does not arrive
         flown = np.where(lost[:, None], flown, ra.u)
-        report = (flown.copy(), rng.random(B) < 0.7) if k % 5 else None
+        rep = np.floor(500.0 * flown / lim + 0.5) / 500.0 * lim if quantised else flown.copy()
+        report = (rep, rng.random(B) < 0.7) if k % 5 else None
         veh.advance(k, flown, rng.standard_normal((B, 2)) * std_d)
 
 
@@ -114,13 +118,14 @@ def _close(a, b, tol):
     return float(np.max(np.abs(a - b) / (1.0 + np.abs(a)), initial=0.0)) <= tol
 
 
-@pytest.mark.parametrize("rate", RATES)
-def test_one_step_agrees_with_reference(rate):
-    """Every step of a flight with every fault kind on both surfaces, from the same state."""
+@pytest.mark.parametrize("rate,quantised", [(r, False) for r in RATES] + [(100.0, True)])
+def test_one_step_agrees_with_reference(rate, quantised):
+    """Every step of a flight with every fault kind on both surfaces, from the same state
+    (and with reports in whole µs, the cores told their resolution)."""
     _kernel_loaded()
     seen = 0
     untested = 0
-    for k, ra, rb, ref, ker in flight(rate):
+    for k, ra, rb, ref, ker in flight(rate, quantised=quantised):
         for f in DECISIONS:
             assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
                 (f, k, getattr(ra, f), getattr(rb, f))

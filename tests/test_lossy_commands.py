@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 import config
+from ftc_mavlink import SERVO_HALF_RANGE_US
 from ftc_service.core import EVENT_DETECTED, Core
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, vehicle
@@ -127,7 +128,7 @@ def test_default_tuning_tolerates_20pct_command_loss():
 
 # ------------------------------------------------------------------ the batch lossy link
 def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, report=True,
-                fault: str | None = None, seed=0, max_predicted=5):
+                fault: str | None = None, seed=0, max_predicted=5, quantise=True):
     """``rows`` vehicles at 100 Hz, each through its own link that drops every datagram with
     probability ``loss`` and delays it by U(0, ``delay_max_s``) s, both ways (a delay longer
     than the gap to the next datagram reorders them).
@@ -139,8 +140,11 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     sub-step (1 ms) starting after it arrived, and only if it is newer than every command it
     received before (stale stamps are dropped, as the simulator does), else holds. With
     ``report`` each sample carries the mean command the vehicle applied over the period that
-    ended at it, handed to the core as ``u_applied``. ``fault``: a spec for every row (onsets
-    then staggered over one period so they fall on different sub-steps).
+    ended at it, handed to the core as ``u_applied``; with ``quantise`` as the service gets it
+    through SERVO_OUTPUT_RAW (ftc_mavlink.servo): exact when one command was held over the
+    whole period (the link matches it to a command it sent), else the sub-step mean decoded
+    from whole µs, and the core told the resolution (limit / 500 rad). ``fault``: a spec for
+    every row (onsets then staggered over one period so they fall on different sub-steps).
 
     Returns dict: ``detections`` (rows,) count, ``first`` (rows,) first detection time after
     the onset (nan), ``actuator_at_first`` (rows,), ``taken`` (steps, rows) bool samples the
@@ -150,7 +154,9 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     T, h = 1.0 / RATE_, 1.0 / (RATE_ * N)
     steps = int(round(seconds * RATE_))
     d = design(cfg, RATE_)
-    core = Core(d, batch=rows)
+    lim = d.model.limit_rad
+    core = Core(d, batch=rows, applied_resolution_rad=lim / SERVO_HALF_RANGE_US if quantise
+                else 0.0)
     if fault is None:
         fr = fault_rows([None] * rows)
     else:
@@ -168,16 +174,16 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     down = np.where(rng.random((steps, rows)) < loss, np.inf,
                     rng.random((steps, rows)) * delay_max_s)
     arrive = t_k[:, None] + up
-    # taken: delivered and no newer sample arrived before it (delays < 3 periods)
+    # taken: delivered and no newer sample arrived before it
     later_first = np.full((steps, rows), np.inf)
-    for j in (1, 2, 3):
+    for j in range(1, int(np.ceil(delay_max_s / T)) + 2):
         later_first[:-j] = np.minimum(later_first[:-j], arrive[j:])
     taken = np.isfinite(arrive) & (arrive < later_first)
     # the command answering sample k reaches the vehicle at arrive + down; it acts from the
     # first sub-step starting at or after that (global sub-step index)
     cmd_sub = np.ceil((arrive + down) / h - 1e-9)
     cmd_sub = np.where(taken & np.isfinite(cmd_sub), cmd_sub, np.inf)
-    ring = 8                           # commands kept (in flight for at most 4 periods + 1 ms)
+    ring = int(np.ceil(2 * delay_max_s / T)) + 4      # commands kept (longer than in flight)
     cols = np.arange(rows)
     pend_u = np.zeros((ring, rows, 2))
     pend_sub = np.full((ring, rows), np.inf)
@@ -223,6 +229,10 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
         held = u_sub[-1]
         newest = np.maximum(newest, best[-1])
         applied_mean = u_sub.mean(axis=0)
+        if quantise:
+            us = np.floor(SERVO_HALF_RANGE_US * np.clip(applied_mean / lim, -1, 1) + 0.5)
+            blend = (u_sub != u_sub[:1]).any(axis=(0, 2))
+            applied_mean[blend] = (us / SERVO_HALF_RANGE_US * lim)[blend]
         deltas = veh.surfaces.deflect(veh.times(k), u_sub)            # (N, rows, 2)
         dist = rng.standard_normal((rows, 2)) * std_d
         veh.x = veh.plant.advance_period(veh.x, deltas.transpose(1, 0, 2), dist)
@@ -297,3 +307,20 @@ def test_applied_input_equal_to_the_assumed_one_changes_nothing():
     assert np.array_equal(a.xhat[~rep], xa[~rep]) and np.array_equal(a.X[~rep], Xa[~rep])
     n = d.model.n
     assert np.allclose(a.X[rep, :n] - Xa[rep, :n], du[rep] @ d.model.B_d.T, rtol=0, atol=1e-15)
+
+
+def test_a_report_within_its_resolution_confirms_the_assumed_input():
+    """A report within ``applied_resolution_rad`` (one µs of SERVO_OUTPUT_RAW) of the assumed
+    input keeps the exact assumption; beyond it the report replaces it."""
+    d = design(config.load(), RATE)
+    core = Core(d, batch=2, applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)
+    y = np.zeros((2, 5))
+    core.step(y)
+    core.step(y + 1e-4)
+    x0, u0 = core.xhat.copy(), core.u_prev.copy()
+    one_us = d.model.limit_rad / SERVO_HALF_RANGE_US
+    near = u0[0] + 0.4 * one_us
+    far = u0[1] + np.array([0.0, 3.0]) * one_us
+    core._apply_input(np.vstack([near, far]), None)
+    assert np.array_equal(core.xhat[0], x0[0])
+    assert np.allclose(core.xhat[1] - x0[1], (far - u0[1]) @ d.model.B_d.T, rtol=0, atol=1e-15)

@@ -1,23 +1,27 @@
 """Lossy links in real time: simulator <-> tests/udpproxy.py <-> service, a Zenoh subscriber.
 
-20 % loss and 20 ms of uniform jitter in both directions (so datagrams are also reordered):
-missing samples are predicted, not taken for faults; a network-late sample is not taken for a
-stall of our own loop; commands keep flowing (the simulator's command-timeout failsafe never
-trips); an abrupt aileron fault is still detected within three samples of its first delivered
-sample after the onset.
+20 % loss and every datagram delayed U(0, 20) ms in both directions (so datagrams are also
+reordered: the proxy sends each at its own due time), 20 s of real-time flight (the issue 9
+scenario): missing samples are predicted, not taken for faults; a network-late sample is not
+taken for a stall of our own loop; commands keep flowing (the simulator's command-timeout
+failsafe never trips); lost and late commands, which make the vehicle hold an older one, are not
+taken for a fault, because the vehicle reports what it applied (SERVO_OUTPUT_RAW) and the
+detector uses that; a real 0.15 rad aileron bias is still detected within three samples of its
+first delivered sample after the onset, named aileron, and not called unrecoverable.
 
-The default configuration is used on both ends. It flies smooth commands (``[lqr] input_max``
-0.05 rad): with noise-driven commands (0.35 rad, the first default) a *lost command* is
-indistinguishable from a small abrupt aileron fault (tests/test_lossy_commands.py shows why).
+The default configuration is used on both ends. Before the applied input was used, this link
+raised a false aileron fault at 8.6 s of a 20 s flight and then took the real bias for a float.
+One 20 s flight cannot measure a false-alarm rate: the same link without the applied input makes
+about 25 false alarms per hour (so this test passes without it in most runs too); the rate is
+measured over hours, without sockets, in tests/test_lossy_commands.py (none with it in 10 h).
+Here the point is the real pipeline: the simulator's SERVO_OUTPUT_RAW reaches the detector for
+(nearly) every sample it takes, often reporting a command other than the last one sent.
 """
 from __future__ import annotations
 
 import json
-import os
 import socket
 import time
-
-import pytest
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
                       py, wait_for)
@@ -86,8 +90,8 @@ def test_udpproxy_is_seeded_and_counts_every_datagram():
 
 
 def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_caught(tmp_path):
-    onset = 11.337
-    duration = 13.5
+    onset = 16.337
+    duration = 20.0
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
     imp = dict(loss=0.2, jitter_s=0.020)
@@ -104,7 +108,7 @@ def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_c
             summary = tmp_path / "sim.json"
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{px.port}",
                           "--duration", str(duration), "--seed", "5",
-                          "--fault", f"aileron:abrupt@{onset}:magnitude=0.3",
+                          "--fault", f"aileron:abrupt@{onset}:magnitude=0.15",
                           "--summary-json", str(summary)),
                        tmp_path / "sim.log")
             procs.append(sim)
@@ -140,14 +144,20 @@ def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_c
     # jitter is not a stall: network-late samples are counted apart (real stalls of our own
     # loop, which do re-initialise the estimators, happen too on a loaded machine)
     assert lp["late_network"] > 50, lp
+    # the detector had the vehicle's applied input for (nearly) every sample it took
+    assert lp["applied"] > 0.9 * lp["ticks"], lp
+    # ... and it did differ from the command sent when commands were lost or late
+    assert lp["applied_held"] > 100, lp
 
     # the fault: detected within three samples of its first delivered sample after the onset
     det = [a for a in alerts if a["event"] == "fault_detected"]
     assert det and det[0]["actuator"] == "aileron", alerts
+    assert not [a for a in alerts if a["event"] == "fault_unrecoverable"], alerts
     after = [t for t in delivered_sample_times(px) if t > onset]
     assert det[0]["t"] <= after[2] + 1e-6, (det[0]["t"], after[:5])
     print(f"\nlossy link 20 % / 20 ms both ways: proxy {counters}; service predicted "
           f"{lp['predicted']}, late_network {lp['late_network']}, missed {lp['missed']}; "
           f"first delivered after onset {after[:3]}, detected t={det[0]['t']} "
           f"({round((det[0]['t'] - after[0]) / T) + 1}. delivered-grid sample); sim failsafe "
-          f"{sim_sum['failsafe_engaged']}, commands {sim_sum['commands']}")
+          f"{sim_sum['failsafe_engaged']}, commands {sim_sum['commands']}; applied used "
+          f"{lp['applied']} of {lp['ticks']} ticks; fault at end {st.get('fault')}")

@@ -10,6 +10,7 @@ import time
 import pytest
 
 import config
+from ftc_mavlink import SERVO_NEUTRAL_US, stamp32
 from nettools import Vehicle, free_udp_port, wait_for
 from ftc_service.link import LinkURL
 from ftc_service.service import FatalError, Service
@@ -40,9 +41,13 @@ class Running:
         except BaseException as exc:  # noqa: BLE001 - reported by the test
             self.exc = exc
 
-    def step(self, k: int, timeout: float = 2.0, attitude=True, aoa=True):
-        """Send sample k (zeros: the aircraft at trim) and return the command answering it."""
+    def step(self, k: int, timeout: float = 2.0, attitude=True, aoa=True, servo=False):
+        """Send sample k (zeros: the aircraft at trim) and return the command answering it;
+        ``servo``: with SERVO_OUTPUT_RAW first, reporting neutral surfaces applied."""
         t = k / RATE
+        if servo:
+            self.v.send(self.v.mav.servo_output_raw_encode(
+                stamp32(round(t * 1e6)), 0, SERVO_NEUTRAL_US, 0, 0, SERVO_NEUTRAL_US, 0, 0, 0, 0))
         if attitude:
             self.v.attitude(t)
         if aoa:
@@ -251,6 +256,26 @@ def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching
         r.step(k)
     c = r.svc.counters
     assert c["stalls"] == 1 and c["resyncs"] == 1 and c["predicted_late"] >= 1
+    assert not r.svc.alerts, r.svc.alerts
+
+
+def test_real_time_stall_with_the_applied_input_keeps_testing(running):
+    """The same stall, the vehicle reporting what it applied with each sample: the queued
+    samples say what it held, so they are tested as usual; nothing to re-initialise."""
+    r = running({"service": {"rate_hz": RATE}})
+    t_start = time.monotonic()
+    for k in range(30):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k, servo=True)
+    time.sleep(0.2)
+    t_start = time.monotonic() - 30 / RATE - 0.2
+    for k in range(30, 80):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k, servo=True)
+    c = r.svc.counters
+    assert c["stalls"] >= 1 and c["late_reported"] >= 1, c
+    assert c["predicted_late"] == 0 and c["resyncs"] == 0, c
+    assert c["applied"] >= 70, c
     assert not r.svc.alerts, r.svc.alerts
 
 

@@ -85,17 +85,26 @@ class Core:
     """Batch of B independent FTC supervisors sharing one :class:`Design`."""
 
     def __init__(self, design: Design, batch: int = 1, reconfigure: bool = True,
-                 backend: str | None = None):
+                 backend: str | None = None, applied_resolution_rad=0.0):
         """``reconfigure=False`` holds the nominal LQG whatever the FDI says (a baseline).
 
         ``backend``: None the process's choice (``backend.load``: the compiled kernel when it
         loads, else numpy), "numpy" the reference whatever that choice (tests, benchmarks).
+
+        ``applied_resolution_rad`` (scalar or (2,), rad): the resolution of the reported applied
+        input (e.g. one µs of SERVO_OUTPUT_RAW, limit / 500). A report within it of the input
+        the core assumed confirms the assumption, which is then kept: it is exact, the report is
+        not (a constant rounding error would act like a small surface bias in steady flight).
         """
         if batch < 1:
             raise ValueError("batch must be >= 1")
         self.design = design
         self.batch = batch
         self.reconfigure = reconfigure
+        res = np.broadcast_to(np.asarray(applied_resolution_rad, float), (2,)).copy()
+        if not np.all(np.isfinite(res) & (res >= 0)):
+            raise ValueError(f"applied_resolution_rad must be >= 0, got {applied_resolution_rad}")
+        self.applied_resolution = res
         d = design
         bank = d.bank
         self._nm = len(bank)
@@ -207,7 +216,8 @@ class Core:
         ended at this sample (the mean over the period if the command changed inside it);
         ``applied_valid`` (B,) bool which rows have a report (default: the finite rows). It
         replaces the command assumed applied over that period (module docstring); rows without a
-        report keep the assumption (the command returned by the previous step).
+        report, or whose report is within ``applied_resolution_rad`` of it, keep the assumption
+        (the command returned by the previous step).
         """
         if self._kernel is not None:
             return self._step_kernel(y, valid, u_applied, applied_valid)
@@ -275,11 +285,12 @@ class Core:
             av &= np.asarray(applied_valid, bool).reshape(B)
         if not av.any():
             return
-        ua = np.where(av[:, None], ua, self.u_prev)
-        change = av & (ua != self.u_prev).any(axis=1)
-        self.u_flown = ua
+        # a report within the resolution of the assumption confirms it (kept: it is exact)
+        change = av & (np.abs(ua - self.u_prev) > self.applied_resolution).any(axis=1)
         if not change.any():
             return
+        ua = np.where(change[:, None], ua, self.u_prev)
+        self.u_flown = ua
         d = self.design
         du = ua - self.u_prev
         ueff = self._effective_inputs(ua, self.pred_fa)

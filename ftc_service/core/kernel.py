@@ -38,10 +38,10 @@ _jit = numba.njit(cache=True, nogil=True)
 F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_start",
            "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
-           "iso_Sigma", "iso_lag")
+           "iso_Sigma", "iso_lag", "applied_res")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
- F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG) = range(len(F_SLOTS))
+ F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON) = range(10)
 # int parameter vectors
@@ -122,7 +122,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "shift": shift, "iso_Z": ip.Z, "iso_SiG": ip.SiG, "iso_var": ip.var,
           "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
           "limit": d.model.limit_rad, "scal": scal, "iso_G": ip.G, "iso_Sigma": ip.Sigma,
-          "iso_lag": ip.lag}
+          "iso_lag": ip.lag, "applied_res": core.applied_resolution}
     for name, (r, c, v) in bank.items():
         fl[name + "_v"] = v
     dims = np.zeros(14, np.int64)
@@ -473,15 +473,18 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             yv[i, b] = y[b, i] if ok else 0.0
         oi[b, 4] = 0
 
-    # -- 0: the input that really drove the plant over the period just flown (reported rows)
+    # -- 0: the input that really drove the plant over the period just flown (reported rows;
+    # a report within the resolution of the assumption confirms it, which is kept)
     any_change = False
+    ares = _fv(pf, pi, F_APPRES)
     for b in range(B):
         av = np.isfinite(ua[b, 0]) and np.isfinite(ua[b, 1])
         change[b] = False
         for j in range(2):
-            u_flown[j, b] = ua[b, j] if av else u_prev[j, b]
-            if av and ua[b, j] != u_prev[j, b]:
+            if av and abs(ua[b, j] - u_prev[j, b]) > ares[j]:
                 change[b] = True
+        for j in range(2):
+            u_flown[j, b] = ua[b, j] if change[b] else u_prev[j, b]
         any_change = any_change or change[b]
     fidx_k = _iv(pi, I_FIDX)
     add = _iv(pi, I_ADD)
