@@ -1,17 +1,24 @@
 """Batch campaign throughput: simulated run-seconds per wall-second through ``run_batch``.
 
     .venv/bin/python -m benchmarks.bench_batch [--quick] [--runs 1000] [--duration 10]
-                                               [--rate 100] [--repeat 3]
+                                               [--rate 100] [--repeat 3] [--no-numpy]
 
 ``ftc_service.evaluation.scenario.run_batch(design, faults, duration)`` with ``--runs`` rows (half of
 them with an abrupt aileron fault at 5 s, the others fault-free), ``--duration`` simulated
 seconds each at ``--rate`` Hz: plant (exact ZOH, noise, surfaces), the batch core (observer,
-whitening, SPRT, isolation, MMST bank, LQG) and the bookkeeping, one ``Core.step`` per sample
-for all rows at once. Throughput = runs x duration / wall time; target (issue 5) about 2e4
-run-s per wall-s, i.e. the 1000 x 10 s batch in about 0.5 s.
+whitening, SPRT, isolation, MMST bank of 9 models, LQG) and the bookkeeping. Throughput = runs x
+duration / wall time. Measured in the same run:
 
-Where the time goes: a second pass times ``Core.step`` inside the same batch (a wrapper on the
-class method), so the share of the core and of the rest (plant, noise, bookkeeping) is printed.
+* **reference** (the floor, issue 13): the same plant and noise with a plain numpy observer +
+  whitening + SPRT (the core's own stage functions, vectorised over the rows) and the nominal
+  LQR on the observer's estimate -- no isolation, no bank, no bookkeeping. Target: the full
+  detector and bank at >= 1x its throughput;
+* **compiled** (the default): the compiled core, the static stretches of periods flown in one
+  compiled call each (``scenario.static_periods``, ``flight_kernel``);
+* **compiled, period by period** (``stretches=False``): one compiled core step per period, the
+  plant and bookkeeping in numpy;
+* **numpy reference core** (``--no-numpy`` skips it; one repetition): what the batch cost before
+  the compiled kernel.
 """
 from __future__ import annotations
 
@@ -26,13 +33,17 @@ if __package__ in (None, ""):
 
 from benchmarks._common import Figure, header, load1, median, print_figures, spread  # noqa: E402
 
+import numpy as np  # noqa: E402
+
 import config  # noqa: E402
-from ftc_service.core import Core  # noqa: E402
+from ftc_service.core import kernel_status, sprt, whitening  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
-from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
+from ftc_service.evaluation import scenario  # noqa: E402
+from ftc_service.evaluation.scenario import fault_rows, run_batch, vehicle  # noqa: E402
 
 BENCH = "batch"
-TARGET = 2e4
+TARGET = 2e4              # issue 5
+REF_RATIO_TARGET = 1.0    # issue 13: >= 1x the plain numpy observer + SPRT
 
 
 def batch_rows(runs: int):
@@ -40,32 +51,46 @@ def batch_rows(runs: int):
     return fault_rows([spec if i % 2 else None for i in range(runs)])
 
 
-def timed_batch(d, runs: int, duration: float, seed: int = 1) -> float:
-    fr = batch_rows(runs)
+def reference_batch(d, faults, duration_s: float, seed: int = 1) -> np.ndarray:
+    """The floor: ``run_batch``'s plant and noise stream with a plain numpy FDI (observer
+    residual, whitening, SPRT: the core's stage functions) and u = -K xhat (nominal LQR).
+    Returns the alarms per row (so nothing is optimised away)."""
+    cfg, model = d.cfg, d.model
+    T = model.T_s
+    B = faults.actuator.shape[0]
+    veh = vehicle(d, faults)
+    ne = veh.plant.E.shape[1]
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(cfg.sensor_noise.std, float)
+    std_d = np.sqrt(cfg.disturbance.psd / T)
+    lim = model.limit_rad
+    K = d.bank[0].K
+    C, W, L, Ad, Bd = model.C, d.obs.W, d.obs.L, model.A_d, model.B_d
+    s_hat, P = whitening.init(d.whitening, B)
+    st = sprt.init(B, d.p, d.sprt.n_shifts)
+    xhat = None
+    alarms = np.zeros(B, int)
+    for k in range(int(round(duration_s / T))):
+        y = veh.output() + rng.standard_normal((B, model.m)) * std_v
+        if xhat is None:
+            xhat = y @ d.C_pinv.T
+        innov = y - xhat @ C.T
+        r = innov @ W.T
+        eta, s_hat, P, _ = whitening.update(d.whitening, s_hat, P, r)
+        st, alarm, _, _ = sprt.update(d.sprt, st, eta)
+        alarms += alarm.any(axis=1)
+        u = np.clip(-(xhat @ K.T), -lim, lim)
+        xhat = xhat @ Ad.T + u @ Bd.T + innov @ L.T
+        veh.advance(k, u, rng.standard_normal((B, ne)) * std_d)
+    return alarms
+
+
+def timed(fn) -> tuple[float, float]:
+    """(wall, process CPU) seconds of ``fn()``."""
+    c0 = time.process_time()
     t0 = time.perf_counter()
-    run_batch(d, fr, duration, seed=seed)
-    return time.perf_counter() - t0
-
-
-def core_share(d, runs: int, duration: float) -> tuple[float, float, int]:
-    """(wall of the batch, wall inside Core.step, steps) with a timing wrapper on Core.step."""
-    spent = [0.0, 0]
-    orig = Core.step
-
-    @functools.wraps(orig)
-    def step(self, *a, **k):
-        t0 = time.perf_counter()
-        try:
-            return orig(self, *a, **k)
-        finally:
-            spent[0] += time.perf_counter() - t0
-            spent[1] += 1
-    Core.step = step
-    try:
-        wall = timed_batch(d, runs, duration)
-    finally:
-        Core.step = orig
-    return wall, spent[0], spent[1]
+    fn()
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def run(args) -> list[Figure]:
@@ -73,34 +98,75 @@ def run(args) -> list[Figure]:
     repeat = args.repeat or (1 if args.quick else 3)
     d = design(config.load(), args.rate)
     sim_s = args.runs * args.duration
+    fr = batch_rows(args.runs)
+    st = kernel_status()
     print(f"# {args.runs} runs x {args.duration:g} s at {args.rate:g} Hz (half with an abrupt "
-          f"aileron fault at 5 s), {len(d.bank)} models, {repeat} repetition(s)")
-    walls, loads = [], []
-    for i in range(repeat):
-        loads.append(load1())
-        w = timed_batch(d, args.runs, args.duration, seed=1 + i)
-        walls.append(w)
-        print(f"  run {i + 1}: {w:.2f} s wall, {sim_s / w:.4g} run-s per wall-s  "
-              f"(load {loads[-1]:.2f})", flush=True)
-    wall = median(walls)
-    thr = sim_s / wall
-    print(f"# throughput {spread([sim_s / w for w in walls], '{:.4g}')} run-s per wall-s; "
-          f"target {TARGET:.0e}: ratio {thr / TARGET:.3f}; the batch takes {wall:.2f} s "
-          f"(target {sim_s / TARGET:.2f} s)")
-    w2, in_core, steps = core_share(d, args.runs, args.duration)
-    print(f"# where the time goes (a second, wrapped pass: {w2:.2f} s): Core.step "
-          f"{in_core:.2f} s ({100 * in_core / w2:.0f} %, {1e3 * in_core / steps:.2f} ms per "
-          f"batch step of {args.runs} rows = {1e6 * in_core / steps / args.runs:.2f} us per "
-          f"row-step), plant + noise + bookkeeping {w2 - in_core:.2f} s "
-          f"({100 * (w2 - in_core) / w2:.0f} %)")
-    return [
+          f"aileron fault at 5 s), {len(d.bank)} models, {repeat} repetition(s); {st.line}")
+    paths = {
+        "reference: plain numpy observer + SPRT": lambda i: reference_batch(
+            d, fr, args.duration, seed=1 + i),
+        "compiled core, static stretches in one call": lambda i: run_batch(
+            d, fr, args.duration, seed=1 + i),
+        "compiled core, period by period": lambda i: run_batch(
+            d, fr, args.duration, seed=1 + i, stretches=False),
+    }
+    scenario._flight_kernel()        # loaded (from numba's cache) before any timing
+    run_batch(d, batch_rows(2), 0.1)
+    walls: dict[str, list[float]] = {k: [] for k in paths}
+    cpus: dict[str, list[float]] = {k: [] for k in paths}
+    loads = []
+    for i in range(repeat):          # interleaved, so load changes hit every path alike
+        for name, fn in paths.items():
+            loads.append(load1())
+            w, c = timed(lambda: fn(i))
+            walls[name].append(w)
+            cpus[name].append(c)
+            print(f"  {name:<46} run {i + 1}: {w:7.2f} s wall ({c:6.2f} s CPU), "
+                  f"{sim_s / w:9.4g} run-s per wall-s  (load {loads[-1]:.2f})", flush=True)
+    np_wall = None
+    if args.numpy:
+        orig = scenario.Core
+        scenario.Core = functools.partial(orig, backend="numpy")
+        try:
+            loads.append(load1())
+            np_wall, np_cpu = timed(lambda: run_batch(d, fr, args.duration, seed=1))
+        finally:
+            scenario.Core = orig
+        print(f"  {'numpy reference core (before the kernel)':<46} run 1: {np_wall:7.2f} s "
+              f"wall ({np_cpu:6.2f} s CPU), {sim_s / np_wall:9.4g} run-s per wall-s  "
+              f"(load {loads[-1]:.2f})")
+    thr = {k: sim_s / median(v) for k, v in walls.items()}
+    cthr = {k: sim_s / median(v) for k, v in cpus.items()}
+    ref = thr["reference: plain numpy observer + SPRT"]
+    fast = thr["compiled core, static stretches in one call"]
+    per = thr["compiled core, period by period"]
+    cref = cthr["reference: plain numpy observer + SPRT"]
+    for k, v in walls.items():
+        print(f"# {k}: {spread([sim_s / w for w in v], '{:.4g}')} run-s per wall-s, "
+              f"{thr[k] / ref:.2f}x the reference; per CPU-s {cthr[k]:.4g}, "
+              f"{cthr[k] / cref:.2f}x the reference")
+    if np_wall is not None:
+        print(f"# numpy reference core: {sim_s / np_wall:.4g} run-s per wall-s, "
+              f"{sim_s / np_wall / ref:.2f}x the reference; compiled / numpy core: "
+              f"{fast * np_wall / sim_s:.1f}x")
+    figs = [
         Figure(BENCH, f"batch {args.runs} x {args.duration:g} s at {args.rate:g} Hz: throughput",
-               round(thr), "run-s/s", f">= {TARGET:.0e}", bool(thr >= TARGET),
-               load=median(loads), note=f"{wall:.2f} s wall; ratio {thr / TARGET:.3f}"),
-        Figure(BENCH, "batch: share of Core.step in the batch wall time",
-               round(100 * in_core / w2), "%",
-               note=f"{1e6 * in_core / steps / args.runs:.2f} us per row-step"),
+               round(fast), "run-s/s", f">= {TARGET:.0e}", bool(fast >= TARGET),
+               load=median(loads), note=f"compiled core + static stretches; "
+                                        f"{median(walls['compiled core, static stretches in one call']):.2f} s wall"),
+        Figure(BENCH, "batch: ratio to the plain numpy observer + SPRT (same run)",
+               round(fast / ref, 2), "x", f">= {REF_RATIO_TARGET:g}x",
+               bool(fast / ref >= REF_RATIO_TARGET), load=median(loads),
+               note=f"reference {ref:.4g} run-s/s; in CPU time "
+                    f"{cthr['compiled core, static stretches in one call'] / cref:.2f}x"),
+        Figure(BENCH, "batch: compiled core period by period, ratio to the reference",
+               round(per / ref, 2), "x", note=f"{per:.4g} run-s/s"),
     ]
+    if np_wall is not None:
+        figs.append(Figure(BENCH, "batch: numpy core (before), ratio to the reference",
+                           round(sim_s / np_wall / ref, 2), "x",
+                           note=f"{sim_s / np_wall:.4g} run-s/s, one run"))
+    return figs
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -110,6 +176,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--repeat", type=int, default=0, help="repetitions (default 3, quick 1)")
+    ap.add_argument("--no-numpy", dest="numpy", action="store_false",
+                    help="skip the (slow) run with the numpy reference core")
     return ap
 
 

@@ -4,13 +4,15 @@
 
 For each design rate:
 
-* **core** -- ``Core(design, 1).step(y)`` (observer + whitening + SPRT + isolation + MMST bank +
-  LQG + authority), replaying the measurements of a closed-loop flight from
+* **core** -- ``Core(design, 1).step(y)`` (observer + whitening + SPRT + isolation + MMST bank
+  of 9 models + LQG + authority), replaying the measurements of a closed-loop flight from
   ``scenario.run_batch`` (so the core sees the data it sees in flight): all ticks of a no-fault
   flight, and the ticks with a fault declared of a flight with an abrupt aileron fault at 2 s
   (the isolation/classification, bank switching and authority paths run then). Wall time
   (what the loop experiences, preemption by other processes included) and the thread's CPU
-  time (compute only) of every tick.
+  time (compute only) of every tick; for the compiled kernel (the default, issue 13 target
+  p99 <= 30 us in every state) and, in the same run, the numpy reference
+  (``Core(..., backend="numpy")``).
 * **MAVLink floor** -- what any Python MAVLink loop pays per tick with pymavlink, on the bytes
   the simulator really sends: decode of the datagram holding ATTITUDE + AOA_SSA (the service's
   parser: ``parse_buffer``, robust parsing) plus encode + pack of the HIL_ACTUATOR_CONTROLS
@@ -18,10 +20,11 @@ For each design rate:
 * **service tick in-process** -- the service's whole per-sample path without sockets or the
   event loop: ``MavlinkLink.datagram_received`` -> pairer -> ``Service._on_sample`` ->
   ``core.step`` -> command encode -> transport (a no-op ``sendto``) -> loop statistics.
-* **where the core's time goes** -- each method of ``Core`` and each stage function it calls
-  (``whitening.update``, ``sprt.update``, ``isolation.*``, ``mmst.*``) timed by a wrapper,
-  inclusive and exclusive, per tick; and the number of Python-level C calls per tick
-  (``sys.setprofile``), which is what a tick on 5x5..45x45 matrices costs: dispatch, not flops.
+* **where the core's time goes** -- each method of the numpy reference and each stage function
+  it calls (``whitening.update``, ``sprt.update``, ``isolation.*``, ``mmst.*``) timed by a
+  wrapper, inclusive and exclusive, per tick; and the number of Python-level C calls per tick
+  (``sys.setprofile``) of the reference and of the kernel path: on 5x5..55x55 matrices a tick
+  costs dispatch, not flops.
 
 Each figure is the median over ``--repeat`` repetitions (min-max in brackets).
 """
@@ -53,6 +56,7 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 BENCH = "tick"
+P99_TARGET_US = 30.0        # issue 13: core.step p99 at batch 1, every state
 FAULT_SPEC = "aileron:abrupt@2:magnitude=0.3"
 
 
@@ -76,12 +80,13 @@ def flight_measurements(d, seconds: float, fault: bool, seed: int = 3) -> np.nda
     return np.stack(rec.ys)
 
 
-def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False
+def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backend=None
               ) -> tuple[np.ndarray, np.ndarray]:
     """Step a fresh core through ``ys`` (steps, B, 5); per-step (wall, thread CPU) time in
     microseconds. Wall time includes preemption by other processes; CPU time does not.
-    ``fault_only``: keep only the ticks that end with a fault declared (row 0)."""
-    core = Core(d, batch)
+    ``fault_only``: keep only the ticks that end with a fault declared (row 0).
+    ``backend``: None the compiled kernel (the default), "numpy" the reference."""
+    core = Core(d, batch, backend=backend)
     wall = np.empty(len(ys))
     cpu = np.empty(len(ys))
     keep = np.ones(len(ys), bool)
@@ -258,7 +263,7 @@ def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
     prof = _Prof()
     saved = []
     # the Core methods the step calls (whatever the current structure of core.py is)
-    skip = {"__init__", "_fresh_state", "reset", "y_pred"}
+    skip = {"__init__", "_fresh_state", "_initial", "reset", "y_pred", "_step_kernel"}
     for name, fn in list(vars(Core).items()):
         if callable(fn) and not name.startswith("__") and name not in skip:
             saved.append((Core, name, fn))
@@ -270,7 +275,7 @@ def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
                 saved.append((mod, name, fn))
                 setattr(mod, name, prof.wrap(f"{mod.__name__.rsplit('.', 1)[1]}.{name}", fn))
     try:
-        core = Core(d, 1)
+        core = Core(d, 1, backend="numpy")
         for y in ys:
             core.step(y)
     finally:
@@ -278,19 +283,20 @@ def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
             setattr(owner, name, fn)
     # C-level calls per tick (numpy functions and methods, builtins; operators such as @, +,
     # indexing are not reported by the profiler hook) in a second, unwrapped pass
-    core2 = Core(d, 1)
-    n_c = [0]
-
-    def count(frame, event, arg):
-        if event == "c_call":
-            n_c[0] += 1
+    n_c = [0, 0]
     sub = ys[: min(len(ys), 2000)]
-    sys.setprofile(count)
-    try:
-        for y in sub:
-            core2.step(y)
-    finally:
-        sys.setprofile(None)
+    for i, backend in enumerate(("numpy", None)):
+        core2 = Core(d, 1, backend=backend)
+
+        def count(frame, event, arg, i=i):
+            if event == "c_call":
+                n_c[i] += 1
+        sys.setprofile(count)
+        try:
+            for y in sub:
+                core2.step(y)
+        finally:
+            sys.setprofile(None)
     n = len(ys)
     step_us = prof.incl["Core.step"] / n * 1e-3
     rows = []
@@ -298,7 +304,7 @@ def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
         rows.append((name, prof.parent.get(name, ""), prof.incl[name] / n * 1e-3,
                      prof.excl[name] / n * 1e-3, prof.calls[name] / n))
     rows.sort(key=lambda r: -r[2])
-    return rows, step_us, n_c[0] / len(sub)
+    return rows, step_us, (n_c[0] / len(sub), n_c[1] / len(sub))
 
 
 # ------------------------------------------------------------------------------ main
@@ -325,18 +331,20 @@ def run(args) -> list[Figure]:
                   f"{load1():.2f}", flush=True)
 
         for fname, ys in flights.items():
-            p50s, p99s, mx, c50s, c99s, cmx = [], [], [], [], [], []
-            for _ in range(repeat):
-                t, c = time_core(d, ys, fault_only=fname == "fault declared")
-                p50s.append(pct(t, 50))
-                p99s.append(pct(t, 99))
-                mx.append(float(t.max()))
-                c50s.append(pct(c, 50))
-                c99s.append(pct(c, 99))
-                cmx.append(float(c.max()))
-            show(f"core.step, {fname}", p50s, p99s, mx)
-            show(f"  (thread CPU time of the same ticks)", c50s, c99s, cmx)
-            res[f"cpu {fname}"] = (c50s, c99s)
+            for backend, what in ((None, ""), ("numpy", " (numpy reference)")):
+                p50s, p99s, mx, c50s, c99s, cmx = [], [], [], [], [], []
+                for _ in range(repeat):
+                    t, c = time_core(d, ys, fault_only=fname == "fault declared",
+                                     backend=backend)
+                    p50s.append(pct(t, 50))
+                    p99s.append(pct(t, 99))
+                    mx.append(float(t.max()))
+                    c50s.append(pct(c, 50))
+                    c99s.append(pct(c, 99))
+                    cmx.append(float(c.max()))
+                show(f"core.step{what}, {fname}", p50s, p99s, mx)
+                show(f"  (thread CPU time of the same ticks)", c50s, c99s, cmx)
+                res[f"cpu{what} {fname}"] = (c50s, c99s)
         p50s = {k: [] for k in ("decode", "encode", "both")}
         p99s = {k: [] for k in ("decode", "encode", "both")}
         mx = {k: [] for k in ("decode", "encode", "both")}
@@ -367,20 +375,31 @@ def run(args) -> list[Figure]:
         s50, s99 = median(sp50), median(sp99)
         cc99 = median(res["cpu no fault"][1])
         kc99 = median(res["cpu fault declared"][1])
+        n50 = median(res["core.step (numpy reference), no fault"][0])
+        n99 = median(res["core.step (numpy reference), no fault"][1])
+        nk50 = median(res["core.step (numpy reference), fault declared"][0])
+        nk99 = median(res["core.step (numpy reference), fault declared"][1])
         period = 1e6 / rate
         print(f"# ratio core / pymavlink floor: p50 {c50 / f50:.1f}x, p99 {c99 / f99:.1f}x; "
               f"service in-process / core: p50 {s50 / c50:.2f}x; "
-              f"core p99 / period ({period:.0f} us): {c99 / period:.2f}")
+              f"core p99 / period ({period:.0f} us): {c99 / period:.2f}; numpy reference / "
+              f"kernel: p50 {n50 / c50:.1f}x (no fault), {nk50 / k50:.1f}x (fault declared)")
         tag = f"{rate:g} Hz design"
         figs += [
-            Figure(BENCH, f"core tick batch 1 p50, no fault ({tag})", round(c50, 1), "us"),
+            Figure(BENCH, f"core tick batch 1 p50, no fault ({tag})", round(c50, 1), "us",
+                   note=f"numpy reference {n50:.0f} us"),
             Figure(BENCH, f"core tick batch 1 p99, no fault ({tag})", round(c99, 1), "us",
-                   note=f"{c99 / period:.2f} of a period (wall time, preemption included)"),
+                   f"<= {P99_TARGET_US:g} us", bool(c99 <= P99_TARGET_US),
+                   note=f"{c99 / period:.2f} of a period (wall time, preemption included); "
+                        f"numpy reference {n99:.0f} us"),
             Figure(BENCH, f"core tick batch 1 p99 CPU time, no fault ({tag})", round(cc99, 1),
                    "us", note="excludes preemption"),
-            Figure(BENCH, f"core tick batch 1 p50, fault declared ({tag})", round(k50, 1), "us"),
+            Figure(BENCH, f"core tick batch 1 p50, fault declared ({tag})", round(k50, 1), "us",
+                   note=f"numpy reference {nk50:.0f} us"),
             Figure(BENCH, f"core tick batch 1 p99, fault declared ({tag})", round(k99, 1), "us",
-                   note=f"{k99 / period:.2f} of a period (wall time, preemption included)"),
+                   f"<= {P99_TARGET_US:g} us", bool(k99 <= P99_TARGET_US),
+                   note=f"{k99 / period:.2f} of a period (wall time, preemption included); "
+                        f"numpy reference {nk99:.0f} us"),
             Figure(BENCH, f"core tick batch 1 p99 CPU time, fault declared ({tag})", round(kc99, 1),
                    "us", note="excludes preemption"),
             Figure(BENCH, f"pymavlink decode+encode p50 / p99 ({tag})",
@@ -393,12 +412,13 @@ def run(args) -> list[Figure]:
     # where the time goes (at the last rate; the cost does not depend on the rate)
     d = design(cfg, args.rates[-1])
     ys = flight_measurements(d, seconds, True)
-    rows, step_us, c_calls = breakdown(d, ys)
+    rows, step_us, (c_calls, k_calls) = breakdown(d, ys)
     op = tiny_op_us()
     nbank = int(sum(b.na for b in d.bank))
-    print(f"\n# where the core's time goes ({args.rates[-1]:g} Hz design, flight with the fault, "
-          f"{len(ys)} ticks; wrapper overhead included): step {step_us:.0f} us/tick; "
-          f">= {c_calls:.0f} numpy/builtin calls per tick (operators not counted); one numpy "
+    print(f"\n# where the numpy reference's time goes ({args.rates[-1]:g} Hz design, flight with "
+          f"the fault, {len(ys)} ticks; wrapper overhead included): step {step_us:.0f} us/tick; "
+          f">= {c_calls:.0f} numpy/builtin calls per tick (operators not counted; the compiled "
+          f"kernel's path: {k_calls:.0f}, one of them the kernel); one numpy "
           f"call on a (1,5) array costs {op:.2f} us on this machine now; the largest product "
           f"is (1x{nbank})(x{nbank}x{nbank}) = {nbank * nbank} multiply-adds")
     print(f"{'function':<28} {'inside':<24} {'incl_us/tick':>12} {'excl_us/tick':>12} "
@@ -406,7 +426,8 @@ def run(args) -> list[Figure]:
     for name, parent, incl, excl, calls in rows:
         print(f"{name:<28} {parent:<24} {incl:12.1f} {excl:12.1f} {calls:10.2f}")
     figs.append(Figure(BENCH, "numpy/builtin calls per core tick (lower bound)", round(c_calls),
-                       "calls", note=f"one tiny numpy call = {op:.2f} us now"))
+                       "calls", note=f"numpy reference; one tiny numpy call = {op:.2f} us now; "
+                                     f"kernel path {k_calls:.0f}"))
     return figs
 
 

@@ -15,6 +15,8 @@ if [ ! -f "$stamp" ]; then
   .venv/bin/python -m pip install --quiet -e '.[test]' >&2
   touch "$stamp"
 fi
-# Compile the core's kernel into numba's cache now (a cold cache costs ~30 s of CPU once), so
-# no test, service or evaluator process compiles it on its first sample. Loads in ~1 s when warm.
-.venv/bin/python -c "from ftc_service.core import kernel_status as k; print('setup: ' + k().line)" >&2
+# Compile the core's kernel (and the evaluator's flights) into numba's cache now (a cold cache
+# costs ~1 min of CPU once), so no test, service or evaluator process compiles them on its
+# first sample. ~1 s when warm.
+.venv/bin/python -c "from ftc_service.core import kernel_status as k; print('setup: ' + k().line)
+from ftc_service.evaluation.scenario import _flight_kernel; _flight_kernel()" >&2

@@ -390,3 +390,76 @@ def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
     text = log.read_text()
     lines = [ln for ln in text.splitlines() if "core kernel:" in ln]
     assert len(lines) == 1 and expect in lines[0], text
+
+
+# ---------------------------------------------------------------------------- batch flights
+BATCH_SPECS = [None, None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
+    "abrupt@1:magnitude=0.3", "abrupt@0.7512:magnitude=-0.2", "incipient@1.003:rate=0.2",
+    "intermittent@1:amplitude=0.2,period=0.6,width=0.25", "stuck@1", "stuck@1.0037",
+    "float@1.5", "loss@1:factor=0.3")]
+TRACE_EXACT = ("false_alarms", "detections", "actuator_at_detection", "actuator_at_declaration",
+               "kind_final", "unrecoverable")
+TRACE_NUMBERS = ("first_detection_s", "ise_phi", "ise_beta", "saturated_frac")
+
+
+def _same_trace(a, b):
+    for f in TRACE_EXACT:
+        assert np.array_equal(getattr(a, f), getattr(b, f)), (f, getattr(a, f), getattr(b, f))
+    for f in TRACE_NUMBERS:
+        x, y = getattr(a, f), getattr(b, f)
+        assert np.array_equal(np.isnan(x), np.isnan(y)), f
+        assert _close(np.nan_to_num(x), np.nan_to_num(y), 1e-12), (f, x, y)
+    assert a.pulse_flags == b.pulse_flags
+
+
+@pytest.mark.parametrize("rate", RATES)
+def test_batch_stretches_equal_period_by_period(rate, monkeypatch):
+    """``run_batch`` flying static stretches in one compiled call gives the per-period result:
+    every fault kind on both surfaces, onsets on and off the sample grid, a stuck surface
+    captured inside a period, no-fault rows."""
+    _kernel_loaded()
+    from ftc_service.evaluation import scenario
+    d = design(config.load(), rate)
+    fr = fault_rows([config.parse_fault_spec(s) if s else None for s in BATCH_SPECS])
+    calls = []
+    fly = scenario._flight_kernel()
+    assert fly is not None
+    monkeypatch.setattr(scenario, "_FLY", [lambda *a: calls.append(1) or fly(*a)])
+    ref = scenario.run_batch(d, fr, 2.5, seed=4, stretches=False)
+    assert not calls
+    got = scenario.run_batch(d, fr, 2.5, seed=4)
+    assert calls                                      # stretches were flown compiled
+    _same_trace(ref, got)
+
+
+def test_batch_stretches_detection_log_refills(monkeypatch):
+    """A compiled call stops when its detection log is full; the noise stream goes on exactly."""
+    _kernel_loaded()
+    from ftc_service.evaluation import scenario
+    d = design(config.load(), 100.0)
+    specs = ["aileron:abrupt@0.5:magnitude=0.3", "rudder:abrupt@0.5:magnitude=0.3", None]
+    fr = fault_rows([config.parse_fault_spec(s) if s else None for s in specs])
+    ref = scenario.run_batch(d, fr, 3.0, seed=2, noise=True, stretches=False)
+    monkeypatch.setattr(scenario, "_DET_LOG_ROWS", 1)
+    _same_trace(ref, scenario.run_batch(d, fr, 3.0, seed=2))
+
+
+def test_batch_with_rate_limits_or_monitors_goes_period_by_period(monkeypatch):
+    _kernel_loaded()
+    from ftc_service.evaluation import scenario
+    d = design(config.load(overrides={"actuators": {"rate_limit_rad_s": [2.0, 2.0]}}), 100.0)
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.2"), None])
+    calls = []
+    fly = scenario._flight_kernel()
+    monkeypatch.setattr(scenario, "_FLY", [lambda *a: calls.append(1) or fly(*a)])
+
+    class Count:
+        n = 0
+
+        def update(self, t, res, y, x):
+            Count.n += 1
+            return np.zeros(y.shape[0], bool)
+    scenario.run_batch(d, fr, 1.0, seed=1, monitors=[Count()])
+    assert not calls and Count.n == 100
+    scenario.run_batch(d, fr, 1.0, seed=1)             # a rate limit: sub-steps every period
+    assert not calls

@@ -28,7 +28,7 @@ import numpy as np
 
 from .state import FIELDS, StateDims
 
-__all__ = ["pack", "step", "run_steps", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
+__all__ = ["pack", "step", "run_steps", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
            "N_OUT_B"]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -48,10 +48,12 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
            "bC_r", "bC_c", "bLinv_r", "bLinv_c", "bM_r", "bM_c", "bG_r", "bG_c", "bA_r", "bA_c",
-           "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state")
+           "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state", "bC_f", "bLinv_f", "bG_f", "bA_f",
+           "bC_e", "bLinv_e", "bG_e", "bA_e")
 (I_DIMS, I_ACT, I_AMODEL, I_FIDX, I_ISSTUCK, I_ISDRIFT, I_ADD, I_ADDACT, I_LATCHED, I_GAVEUP,
  I_NPARAM, I_CONTAINS, I_BC_R, I_BC_C, I_BLINV_R, I_BLINV_C, I_BM_R, I_BM_C, I_BG_R, I_BG_C,
- I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE) = range(len(I_SLOTS))
+ I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE, I_BC_F, I_BLINV_F, I_BG_F,
+ I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN) = range(14)
@@ -112,10 +114,9 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     scal[S_MA], scal[S_MB], scal[S_DECAY] = mp.a, mp.b, mp.decay
     scal[S_HYST], scal[S_BLEND] = mp.hysteresis, mp.blend_decay
     scal[S_HORIZON] = d.authority_horizon_s
-    bank = {}
-    for name, M in (("bC", core._C), ("bLinv", core._Linv), ("bM", core._M), ("bG", core._G),
-                    ("bA", core._A), ("bBu", core._Bu), ("bseed", core._seed)):
-        bank[name] = _coo(np.asarray(M, float))
+    mats = {"bC": core._C, "bLinv": core._Linv, "bM": core._M, "bG": core._G, "bA": core._A,
+            "bBu": core._Bu, "bseed": core._seed}
+    bank = {name: _coo(np.asarray(M, float)) for name, M in mats.items()}
     shift = np.broadcast_to(sp.shift, (d.p, sp.n_shifts))
     fl = {"C": d.model.C, "W": obs.W, "C_pinv": d.C_pinv, "A_d": d.model.A_d, "B_d": d.model.B_d,
           "L": obs.L, "wz": wp.z, "wq": wp.q, "wrm": wp.rm, "wg": wp.g, "wp_start": wp.p_start,
@@ -139,6 +140,12 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     assert len(_NPARAM) == len(KINDS) - 1
     for name, (r, c, v) in bank.items():
         it[name + "_r"], it[name + "_c"] = r, c
+        # the first stored entry of each row assigns, the others add; rows without any are
+        # set to 0 (``_spmv_set``: no separate zeroing pass)
+        first = np.ones(r.size, bool)
+        first[1:] = r[1:] != r[:-1]
+        it[name + "_f"] = first
+        it[name + "_e"] = np.setdiff1d(np.arange(mats[name].shape[0]), r)
     it["state"] = np.asarray(state_offsets, np.int64)
     if it["state"].size != NFIELDS + 3:
         raise ValueError("state offsets: need the fields' and the three scratch bases")
@@ -181,6 +188,26 @@ def _spmv(rr, cc, vv, src, dst):
         v = vv[k]
         for b in range(B):
             dst[r, b] += v * src[c, b]
+
+
+@_jit
+def _spmv_set(rr, cc, vv, ff, empty, src, dst):
+    """dst = M src for the stored entries of M (row-sorted; ``ff`` marks each row's first)."""
+    B = src.shape[1]
+    for k in range(rr.size):
+        r = rr[k]
+        c = cc[k]
+        v = vv[k]
+        if ff[k]:
+            for b in range(B):
+                dst[r, b] = v * src[c, b]
+        else:
+            for b in range(B):
+                dst[r, b] += v * src[c, b]
+    for q in range(empty.size):
+        r = empty[q]
+        for b in range(B):
+            dst[r, b] = 0.0
 
 
 @_jit
@@ -629,14 +656,20 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     for q in range(p):
         for b in range(B):
             rho[q, b] = r[q, b] - Zi[q] * r_prev[q, b]
+    # (a test that restarted on a row without an alarm is zeroed at once; the windows of a
+    # row with an alarm are kept for its declaration and zeroed after step 4)
     for k in range(p * S * 2):
+        for b in range(B):
+            if sprt[k, b] == 0.0 and not alarm_any[b]:
+                ev_n[k, b] = 0
+            elif run[b]:
+                ev_n[k, b] += 1
         for q in range(p):
             for b in range(B):
-                if run[b]:
+                if sprt[k, b] == 0.0 and not alarm_any[b]:
+                    ev_S[k * p + q, b] = 0.0
+                elif run[b]:
                     ev_S[k * p + q, b] = ev_S[k * p + q, b] + rho[q, b]
-        for b in range(B):
-            if run[b]:
-                ev_n[k, b] += 1
 
     # -- 4: declare, isolate, classify, clear (rows with an alarm or a declared fault)
     SiG = _fv(pf, pi, F_ISOSIG).reshape((p, 2))
@@ -759,12 +792,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         for b in range(B):
             if run[b]:
                 r_prev[i, b] = r[i, b]
-    for k in range(p * S * 2):
-        for b in range(B):
-            if sprt[k, b] == 0.0:
-                ev_n[k, b] = 0
-                for q in range(p):
-                    ev_S[k * p + q, b] = 0.0
+    for b in range(B):
+        if alarm_any[b]:
+            for k in range(p * S * 2):
+                if sprt[k, b] == 0.0:
+                    ev_n[k, b] = 0
+                    for q in range(p):
+                        ev_S[k * p + q, b] = 0.0
 
     # -- 5: MMST bank: every model's Kalman filter, the switching index, the active LQG
     rr_ = _iv(pi, I_BSEED_R)
@@ -777,14 +811,14 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for k in range(rr_.size):
                 X[rr_[k], b] += vv_[k] * yv[cc_[k], b]
             bank_seeded[b] = True
-    e[:, :] = 0.0
-    _spmv(_iv(pi, I_BC_R), _iv(pi, I_BC_C), _fv(pf, pi, F_BC), X, e)
+    _spmv_set(_iv(pi, I_BC_R), _iv(pi, I_BC_C), _fv(pf, pi, F_BC), _iv(pi, I_BC_F),
+              _iv(pi, I_BC_E), X, e)
     for k in range(NE):
         i = k % m
         for b in range(B):
             e[k, b] = yv[i, b] - e[k, b] if valid[b] else 0.0
-    w[:, :] = 0.0
-    _spmv(_iv(pi, I_BLINV_R), _iv(pi, I_BLINV_C), _fv(pf, pi, F_BLINV), e, w)
+    _spmv_set(_iv(pi, I_BLINV_R), _iv(pi, I_BLINV_C), _fv(pf, pi, F_BLINV),
+              _iv(pi, I_BLINV_F), _iv(pi, I_BLINV_E), e, w)
     logdet = _fv(pf, pi, F_LOGDET)
     decay = scal[S_DECAY]
     ma = scal[S_MA]
@@ -836,8 +870,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             new_active[b] = best
     Xpost[:, :] = X
     _spmv(_iv(pi, I_BM_R), _iv(pi, I_BM_C), _fv(pf, pi, F_BM), e, Xpost)
-    U[:, :] = 0.0
-    _spmv(_iv(pi, I_BG_R), _iv(pi, I_BG_C), _fv(pf, pi, F_BG), Xpost, U)
+    _spmv_set(_iv(pi, I_BG_R), _iv(pi, I_BG_C), _fv(pf, pi, F_BG), _iv(pi, I_BG_F),
+              _iv(pi, I_BG_E), Xpost, U)
     bd = scal[S_BLEND]
     for b in range(B):
         na_ = new_active[b]
@@ -905,13 +939,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             fa = Xpost[fi, b]
             pred_fa[q, b] = fa
             Ueff[i * 2 + ja, b] = _clip(of[b, ja] + fa, -lim[ja], lim[ja]) - fa
-    Xn[:, :] = 0.0
-    _spmv(_iv(pi, I_BA_R), _iv(pi, I_BA_C), _fv(pf, pi, F_BA), Xpost, Xn)
-    X[:, :] = 0.0
+    _spmv_set(_iv(pi, I_BA_R), _iv(pi, I_BA_C), _fv(pf, pi, F_BA), _iv(pi, I_BA_F),
+              _iv(pi, I_BA_E), Xpost, X)
     _spmv(_iv(pi, I_BBU_R), _iv(pi, I_BBU_C), _fv(pf, pi, F_BBU), Ueff, X)
-    for i in range(NB):
-        for b in range(B):
-            X[i, b] = Xn[i, b] + X[i, b]
     for k in range(2 * nm):
         for b in range(B):
             pred_ueff[k, b] = Ueff[k, b]
@@ -964,3 +994,123 @@ def run_steps(pf, pi, sf, si, sb, ys, uas, of, oi, ob):
     (they do not depend on the commands: replays, open-loop tests); outputs (K, B, ...)."""
     for k in range(ys.shape[0]):
         step(pf, pi, sf, si, sb, ys[k], uas[k], of[k], oi[k], ob[k])
+
+
+# ---------------------------------------------------------------------------------- flights
+# Many closed-loop periods in one call, for ``ftc_service.evaluation.scenario.run_batch``. It
+# lives here, with the step it calls, because numba's cache tracks the source file of each
+# function only: a cached flight must be recompiled whenever the step changes.
+@_jit
+def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim, x, delta,
+        noise, std_v, std_d, k0, T, onset, window_steps, Cb, ua_none, of, oi, ob,
+        first_det, fa, ndet, kind_final, act_final, act_decl, window_end, ise_phi, ise_beta,
+        sat, unrec, det_rows, det_t, counts):
+    """Fly ``noise.shape[0]`` periods of ``run_batch`` from period ``k0``: plant, noise, the
+    core step and the per-row bookkeeping, in one call.
+
+    ``run_batch`` hands over a stretch of periods where every surface of every row keeps one
+    static command-to-deflection map, given by ``aerosonde.surfaces``' own coefficients
+    (``gain``, ``bias``, ``fixed``, ``hold``: deflection = hold for a frozen or floating surface,
+    else clip(gain u + bias)) and no rate limit acts. Over such a period the exact ZOH period
+    map of the plant is ``x+ = AdN x + BdN delta + EdN d`` (``aerosonde.plant``) and the output
+    ``y = C x + D delta + v``. ``noise`` (K, B (m + ne)) holds ``run_batch``'s standard normals
+    in its per-period order (sensor noise, then disturbance), scaled here by ``std_v``,
+    ``std_d``, so the result is the per-period path's, to rounding.
+
+    ``x`` (B, n), ``delta`` (B, 2) the plant state and held deflection, updated in place, as
+    are ``run_batch``'s per-row summaries; detections after onset are logged to ``det_rows`` /
+    ``det_t`` from ``counts[0]``. Stops early when that log is full; returns the number of
+    periods flown.
+    """
+    B = x.shape[0]
+    n = x.shape[1]
+    m = Cp.shape[0]
+    ne = EdN.shape[1]
+    K = noise.shape[0]
+    y = np.empty((B, m))
+    d = np.empty(ne)
+    dl = np.empty(2)
+    xn = np.empty(n)
+    cap = det_rows.shape[0]
+    for j in range(K):
+        if counts[0] + B > cap:
+            return j
+        kk = k0 + j
+        t = kk * T
+        for b in range(B):
+            for i in range(m):
+                a1 = 0.0
+                for q in range(n):
+                    a1 += x[b, q] * Cp[i, q]
+                a2 = 0.0
+                for q in range(2):
+                    a2 += delta[b, q] * Dp[i, q]
+                y[b, i] = (a1 + a2) + noise[j, b * m + i] * std_v[i]
+        step(pf, pi, sf, si, sb, y, ua_none, of, oi, ob)
+        base = B * m
+        for b in range(B):
+            ev = oi[b, 4]
+            if ev & 1:
+                ndet[b] += 1
+                if t <= onset[b]:
+                    fa[b] += 1
+                else:
+                    if first_det[b] != first_det[b]:
+                        first_det[b] = t
+                        act_decl[b] = oi[b, 0]
+                        window_end[b] = kk + window_steps
+                    det_rows[counts[0]] = b
+                    det_t[counts[0]] = t
+                    counts[0] += 1
+            if window_end[b] >= kk and ob[b, 0]:
+                kind_final[b] = oi[b, 1]
+                act_final[b] = oi[b, 0]
+            if ev & 8:
+                unrec[b] = True
+            if t >= onset[b]:
+                v = x[b, 3] * x[b, 3]
+                ise_phi[b] += v * T
+                beta = 0.0
+                for q in range(n):
+                    beta += x[b, q] * Cb[0, q]
+                ise_beta[b] += (beta * beta) * T
+            # the period: static surface map, then the exact ZOH period map
+            for q in range(ne):
+                d[q] = noise[j, base + b * ne + q] * std_d[q]
+            for s in range(2):
+                if fixed[b, s]:
+                    v = hold[b, s]
+                else:
+                    v = of[b, s] * gain[b, s] + bias[b, s]
+                    if v < -lim[s]:
+                        v = -lim[s]
+                    elif v > lim[s]:
+                        v = lim[s]
+                dl[s] = v
+                delta[b, s] = v
+                if abs(v) >= lim[s] - 1e-9:
+                    sat[b, s] += 1.0
+            for i in range(n):
+                a1 = 0.0
+                for q in range(n):
+                    a1 += x[b, q] * AdN[i, q]
+                a2 = 0.0
+                for q in range(2):
+                    a2 += dl[q] * BdN[i, q]
+                a3 = 0.0
+                for q in range(ne):
+                    a3 += d[q] * EdN[i, q]
+                xn[i] = (a1 + a2) + a3
+            for i in range(n):
+                x[b, i] = xn[i]
+    return K
+
+
+def fly_signature():
+    """The one argument signature ``fly`` is compiled for."""
+    from numba import types
+    f1, i1, b1 = types.float64[::1], types.int64[::1], types.boolean[::1]
+    f2, b2, i2 = types.float64[:, ::1], types.boolean[:, ::1], types.int64[:, ::1]
+    return (f1, i1, f1, i1, b1, f2, f2, f2, f2, f2, f2, f2, b2, f2, f1, f2, f2, f2, f1, f1,
+            types.int64, types.float64, f1, types.int64, f2, f2, f2, i2, b2,
+            f1, i1, i1, i1, i1, i1, i1, f1, f1, f2, b1, i1, f1, i1)

@@ -21,6 +21,13 @@ psi wrapped to [-pi, pi)) plus the same sensor noise; the modelled disturbance i
 into the plant (the atmosphere is JSBSim's), its random draws are still made so a row's sensor
 noise does not depend on the plant. The state ``x`` the summaries read is [v (air-relative), p,
 r, phi, psi]. Runs spread over processes by cutting the rows into chunks (:func:`run_chunked`).
+
+With the linear plant, the compiled core, no monitors and no recording, the periods where the
+plant allows it (every surface keeps one static command-to-deflection map and no rate limit
+acts: :func:`static_periods`) are flown many at a time in one compiled call, plant and
+bookkeeping included (``ftc_service.core.kernel.fly``); the others (a fault starting, a ramp or
+pulse train, a stuck surface being captured) period by period as before. Same noise stream,
+same results (to rounding).
 """
 from __future__ import annotations
 
@@ -30,11 +37,66 @@ import numpy as np
 
 import config
 from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
+from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 from ..core.engine import EVENT_DETECTED, Core
 from ..core.design import Design
 
 __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
-           "merge_traces", "fault_rows", "vehicle"]
+           "merge_traces", "fault_rows", "vehicle", "static_periods"]
+
+# periods flown per compiled call at most: K * B rows of noise (7 doubles each) in memory
+_CHUNK_ROW_PERIODS = 200_000
+_FLY: list = []             # the loaded flight kernel (or None once it failed to load)
+_DET_LOG_ROWS = 4           # detections logged per compiled call: this many times B
+
+
+def _flight_kernel():
+    """``core.kernel.fly`` compiled for its one signature (from numba's cache), or None when
+    the compiled core is not in use or it does not load (then period by period)."""
+    if not _FLY:
+        try:
+            from ..core import kernel_status
+            kernel = kernel_status().kernel
+            if kernel is None:
+                raise ImportError("numpy reference core")
+            kernel.fly.compile(kernel.fly_signature())
+            kernel.fly.disable_compile()
+            _FLY.append(kernel.fly)
+        except Exception:          # no numba or no compiler: period by period
+            _FLY.append(None)
+    return _FLY[0]
+
+
+def static_periods(veh: Vehicle, k: int, kmax: int) -> int:
+    """How many periods from period k (at most ``kmax``) every surface of every row flies with
+    one static command-to-deflection map (the same active faults throughout, none starting
+    inside a period, no ramp or pulse train acting, no stuck surface left to capture, no rate
+    limit): 0 when period k itself is not one."""
+    surf = veh.surfaces
+    if surf.rate_on:
+        return 0
+    on = surf.kind != NONE
+    if not on.any():
+        return kmax
+    N, rate = veh.N, veh.rate_hz
+    oe = surf._onset_e[on]
+    kind = surf.kind[on]
+    frozen = surf.frozen[on]
+
+    def t_sub(j, i):
+        return (j * N + np.asarray(i, float)) / (float(rate) * N)       # substep_times
+    j_on = np.maximum(np.ceil((oe * rate * N - (N - 1)) / N), 0).astype(np.int64)
+    for _ in range(2):          # the first period whose last sub-step the fault is active at
+        j_on = np.where(t_sub(j_on, N - 1) < oe, j_on + 1, j_on)
+        j_on = np.where((j_on > 0) & (t_sub(j_on - 1, N - 1) >= oe), j_on - 1, j_on)
+    inside = oe > t_sub(j_on, 0)
+    tv = np.isin(kind, TIME_VARYING)
+    capture = (kind == STUCK) & np.isnan(frozen)
+    blocked = (tv & (k >= j_on)) | ((capture | inside) & (k == j_on))
+    if blocked.any():
+        return 0
+    later = j_on[j_on > k]
+    return int(min(kmax, later.min() - k)) if later.size else int(kmax)
 
 
 @dataclass(frozen=True)
@@ -186,7 +248,7 @@ def vehicle(design: Design, faults: FaultRows, substeps: int = 10) -> Vehicle:
 def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
               noise: bool = True, substeps: int = 10, record: bool = False,
               ftc: bool = True, progress=None, monitors=None, flight: Flight | None = None,
-              row0: int = 0) -> Trace:
+              row0: int = 0, stretches: bool = True) -> Trace:
     """Run B closed-loop runs for ``duration_s`` of simulated time.
 
     ``flight``: fly JSBSim aircraft (module docstring), rows seeded from (``seed``, ``row0`` +
@@ -199,6 +261,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     :class:`~ftc_service.core.StepResult`, the measurement y (B, m) and the true plant state x
     (B, n) at t (read-only views: do not modify). A True entry is one alarm event of that row;
     ``Trace.monitors`` summarises them per monitor. They observe only (the loop is unchanged).
+    ``stretches=False`` flies every period through Python (no compiled stretches; the reference
+    the compiled path is tested against).
     """
     cfg = design.cfg
     model = design.model
@@ -236,7 +300,11 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_first = [np.full(B, np.nan) for _ in mons]
     m_pre = [np.zeros(B, int) for _ in mons]
     m_all = [np.zeros(B, int) for _ in mons]
-    for k in range(steps):
+    fly = _flight_kernel() if (stretches and flight is None and core.backend == "numba"
+                               and not mons and not record) else None
+
+    def one_period(k: int) -> None:
+        nonlocal sat, ndet, fa, ise_phi, ise_beta, unrec
         t = k * T
         x = veh.x
         y = veh.output() + rng.standard_normal((B, model.m)) * std_v
@@ -285,6 +353,54 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             rec["controller"].append(res.controller.copy())
             rec["innovation"].append(res.innovation.copy())
         if progress is not None and k % max(1, steps // 20) == 0:
+            progress(k / steps)
+
+    k = 0
+    if fly is not None:
+        sf, si, sb, _ = core.state.buffers
+        p = veh.plant
+        surf = veh.surfaces
+        nf, ni, nb = core._nout
+        of, oi, ob = np.empty((B, nf)), np.empty((B, ni), np.int64), np.empty((B, nb), bool)
+        cap = max(1, min(steps, _CHUNK_ROW_PERIODS // B))
+        if progress is not None:
+            cap = min(cap, max(1, steps // 20))
+        log_rows = np.empty(_DET_LOG_ROWS * B, np.int64)
+        log_t = np.empty(_DET_LOG_ROWS * B)
+        counts = np.zeros(1, np.int64)
+        mats = [np.ascontiguousarray(a, float) for a in (p.AdN, p.BdN, p.EdN, p.C, p.D, C)]
+        onset = np.ascontiguousarray(faults.onset_s, float)
+        wsteps = int(design.window * design.window_block)
+        lim_w, std_vw, std_dw = (np.array(a, float) for a in (lim, std_v, std_d))  # writable
+    while k < steps:
+        K = static_periods(veh, k, min(steps - k, cap)) if fly is not None else 0
+        if K == 0:
+            one_period(k)
+            k += 1
+            continue
+        t0 = k * T
+        act = surf._onset_e <= t0             # the faults active over the whole stretch
+        gain = np.where(act, surf._gain, 1.0)
+        bias = np.where(act, surf._bias, 0.0)
+        fixed = np.ascontiguousarray(act & surf._fixed)
+        hold = np.ascontiguousarray(surf._hold, float)
+        x = np.ascontiguousarray(veh.x, float)
+        saved = rng.bit_generator.state
+        noise_k = rng.standard_normal((K, B * (model.m + ne)))   # the per-period draws, in order
+        counts[0] = 0
+        done = fly(core._pf, core._pi, sf, si, sb, *mats[:5], gain, bias, fixed, hold,
+                   lim_w, x, surf.delta, noise_k, std_vw, std_dw,
+                   k, float(T), onset, wsteps, mats[5], core._no_report, of, oi, ob,
+                   first_det, fa, ndet, kind_final, act_final, act_decl, window_end, ise_phi,
+                   ise_beta, sat, unrec, log_rows, log_t, counts)
+        if done < K:                      # the detection log filled: give back unused draws
+            rng.bit_generator.state = saved
+            rng.standard_normal((done, B * (model.m + ne)))
+        veh.x = x
+        for i in range(int(counts[0])):
+            det_times[int(log_rows[i])].append(float(log_t[i]))
+        k += done
+        if progress is not None:
             progress(k / steps)
     return Trace(t=tt, first_detection_s=first_det, false_alarms=fa, detections=ndet,
                  actuator_at_detection=act_final, actuator_at_declaration=act_decl,
