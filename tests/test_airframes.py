@@ -10,13 +10,13 @@ import sys
 
 import numpy as np
 import pytest
+from nettools import ROOT
+from test_config_refusal import _refused, _run, _service_cmd
 
 import config
 from aerosonde.airframe import command_limits_rad, resolve
 from aerosonde.linearise import airframe_config, linearise
 from ftc_service.core.design import design
-from nettools import ROOT
-from test_config_refusal import _refused, _run, _service_cmd
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +34,7 @@ def test_thesis_designs_on_the_configuration_as_it_is(cfg):
 def test_jsbsim_airframe_config_is_its_linearisation(cfg, name):
     ac = airframe_config(cfg, name)
     m = linearise(resolve(name))
-    A, B, C, D, E = ac.cfg.model.arrays()
+    A, B, C, D, _ = ac.cfg.model.arrays()
     np.testing.assert_allclose(A, m.A, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(B, m.B, rtol=1e-9, atol=1e-12)
     assert C[0, 0] == pytest.approx(1.0 / m.trim.airspeed_m_s) and np.all(D == 0)
@@ -63,7 +63,7 @@ def test_linearise_writes_a_model_that_loads_and_designs(tmp_path):
     out = tmp_path / "aerosonde23.toml"
     res = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "linearise",
                           "--airframe", "aerosonde", "--airspeed", "23", "--out", str(out)],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+                         cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)
     assert res.returncode == 0, res.stderr
     c = config.load(out)
     m = linearise(resolve("aerosonde"), 23.0)

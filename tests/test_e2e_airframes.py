@@ -18,8 +18,7 @@ import time
 
 import numpy as np
 import pytest
-
-from nettools import processes, wait_for
+from nettools import processes
 from simtools import read_truth
 from test_e2e_service import Stack
 
@@ -102,7 +101,7 @@ def test_abrupt_aileron_fault_on_a_jsbsim_airframe_is_detected(stack, airframe):
 def test_no_fault_flight_on_a_jsbsim_airframe_stays_controlled_and_alerts_are_counted(
         stack, airframe):
     dur = 30.0
-    alerts, tr, st, _ = _fly(stack, airframe, dur)
+    alerts, tr, _st, _ = _fly(stack, airframe, dur)
     _common(tr, dur, _limits(airframe))
     det = [a for a in alerts if a["event"] == "fault_detected"]
     names = [a["actuator"] for a in det]

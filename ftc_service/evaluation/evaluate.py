@@ -82,8 +82,8 @@ def thesis(cfg: config.Config, rate_hz: float, runs: int, seed: int, fa_hours: f
         def batch(faults, dur, seed, progress=None):
             return run_chunked(cfg, rate_hz, faults, dur, seed, flight, ex)
     else:
-        batch = lambda faults, dur, seed, progress=None: run_batch(  # noqa: E731
-            d, faults, dur, seed=seed, progress=progress)
+        def batch(faults, dur, seed, progress=None):
+            return run_batch(d, faults, dur, seed=seed, progress=progress)
     tr = batch(fault_rows(specs), DURATION_S, seed,
                progress=_progress(f"{len(THESIS_SCENARIOS)} scenarios x {runs} runs", quiet))
     rows = []

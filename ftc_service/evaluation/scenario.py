@@ -122,8 +122,8 @@ class JSBSimVehicles:
 
     def __init__(self, flight: Flight, limits, rate_limits, rate_hz: float, substeps: int,
                  faults: FaultRows, seed: int, row0: int = 0) -> None:
-        from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
         from aerosonde.airframe import FT, resolve
+        from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
         from aerosonde.surfaces import Surfaces, substep_times
         self._times = substep_times
         af = resolve(flight.airframe)
