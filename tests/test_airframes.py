@@ -75,7 +75,7 @@ def test_linearise_writes_a_model_that_loads_and_designs(tmp_path):
     assert ac.cfg.model == c.model
 
 
-@pytest.mark.timeout(240)
+@pytest.mark.timeout(1800)
 def test_airframes_the_service_cannot_design_on_are_refused_at_start_up(tmp_path):
     """A linearisation that is not controllable / observable (LinearisationError, a subclass
     of AirframeError, test_jsbsim_plant) takes the same path as the trim failure here."""
@@ -87,8 +87,9 @@ def test_airframes_the_service_cannot_design_on_are_refused_at_start_up(tmp_path
              (["--airframe", "jsbsim:no_such_plane"], "--airframe")]
     for extra, key in cases:
         # no telemetry ever arrives: the refusal does not wait for the vehicle
-        res = _run(_service_cmd(str(cfgf))[:-2] + ["--duration", "30"] + extra, timeout=120)
+        # a failing trim tries every restart: ~11 s of CPU, minutes on a loaded machine
+        res = _run(_service_cmd(str(cfgf))[:-2] + ["--duration", "30"] + extra, timeout=400)
         _refused(res, "ftc-service", key)
         ev = _run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs",
-                   "1", "--fa-hours", "0.001", "--quiet"] + extra, timeout=120)
+                   "1", "--fa-hours", "0.001", "--quiet"] + extra, timeout=400)
         _refused(ev, "ftc-eval", key)
