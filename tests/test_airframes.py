@@ -93,3 +93,22 @@ def test_airframes_the_service_cannot_design_on_are_refused_at_start_up(tmp_path
         ev = _run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs",
                    "1", "--fa-hours", "0.001", "--quiet"] + extra, timeout=400)
         _refused(ev, "ftc-eval", key)
+
+
+@pytest.mark.timeout(900)
+def test_evaluator_flies_one_jsbsim_aircraft_per_run_deterministically(cfg):
+    """``run_chunked`` with a Flight: each row its own JSBSim Aerosonde behind the surfaces
+    model; the same seed gives the same rows in one chunk or one chunk per row (JSBSim seeded
+    per row), and on local processes."""
+    from ftc_service.evaluation.executor import InProcess, LocalProcesses
+    from ftc_service.evaluation.scenario import Flight, fault_rows, run_chunked
+    ac = airframe_config(cfg, "aerosonde")
+    specs = [None, config.parse_fault_spec("aileron:abrupt@1.0:magnitude=0.1")]
+    fl = Flight("aerosonde", "light", (0.0, 3.0))
+    a = run_chunked(ac.cfg, 100.0, fault_rows(specs), 2.0, 4, fl, InProcess(), chunk_rows=1)
+    with LocalProcesses(2) as ex:
+        b = run_chunked(ac.cfg, 100.0, fault_rows(specs), 2.0, 4, fl, ex, chunk_rows=1)
+    for f in ("first_detection_s", "false_alarms", "detections", "ise_phi", "kind_final"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    assert np.all(np.isfinite(a.ise_phi)) and a.ise_phi[1] > 0
+    assert a.first_detection_s[1] > 1.0                 # the fault is detected after its onset
