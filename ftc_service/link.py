@@ -201,7 +201,10 @@ class Pairer:
     (``set_period``; before that 500 us, the resolution of ``time_boot_ms``). A pending half is
     emitted alone when a newer half arrives or when its partner has not come within
     ``timeout_s`` of wall time. Halves at or before the last emitted sample (stale or duplicate)
-    are dropped and counted. ``psi`` is unwrapped across samples.
+    are dropped and counted, except a re-sent copy of the last sample that :attr:`on_repeat`
+    takes (a lockstep vehicle waiting on our answer re-sends it each heartbeat period): its
+    parts are used, counted in :attr:`repeated` (``repeated_<part>``). ``psi`` is unwrapped
+    across samples.
 
     A half stamped further ahead of the last sample than the vehicle could have advanced
     (:data:`MAX_TIME_JUMP_S` plus twice the wall time since) is dropped as ``time_jump``; after
@@ -236,9 +239,13 @@ class Pairer:
         self._last_had_applied = False
         self._applied_seen = False
         self.applied_unmatched = 0
-        # called with the sample's time when a half of the last emitted sample comes again
-        # (a lockstep vehicle re-sends the sample it waits on, e.g. when our answer was lost)
-        self.on_repeat: Callable[[int], None] | None = None
+        # called with the sample's time when the last emitted sample comes again (a lockstep
+        # vehicle re-sends the sample it waits on, e.g. when our answer was lost), once per
+        # re-sent copy; True if the repeat was taken (answered again), else it is a duplicate
+        self.on_repeat: Callable[[int], bool] | None = None
+        self.repeated: Counter[str] = Counter()   # parts of re-sent samples taken (not drops)
+        self._repeat_parts: set[str] = set()      # parts of the last sample seen again so far
+        self._repeat_taken = False
 
     def set_period(self, period_s: float) -> None:
         self.period_us = period_s * 1e6
@@ -256,6 +263,21 @@ class Pairer:
         self._last_emit_wall = 0.0
         self.applied_unmatched += len(self._ahead)
         self._ahead.clear()
+
+    def _repeat(self, part: str) -> bool:
+        """A part (``att`` / ``aoa`` / ``applied``) of the last emitted sample came again: True
+        if it is taken as part of a re-sent copy (counted in :attr:`repeated`), else the
+        caller drops it as ``duplicate``. :attr:`on_repeat` is asked once per copy: a part
+        already seen again starts the next copy."""
+        if self.on_repeat is None or self.last_emitted_us is None:
+            return False
+        if not self._repeat_parts or part in self._repeat_parts:
+            self._repeat_parts.clear()
+            self._repeat_taken = bool(self.on_repeat(self.last_emitted_us))
+        self._repeat_parts.add(part)
+        if self._repeat_taken:
+            self.repeated[part] += 1
+        return self._repeat_taken
 
     def _cancel_timer(self) -> None:
         if self.pending is not None and self.pending.timer is not None:
@@ -298,9 +320,9 @@ class Pairer:
             if abs(time_us - self.last_emitted_us) > self.tolerance_us:
                 reason = "stale"
             elif half in self._last_halves:
+                if self._repeat(half):
+                    return
                 reason = "duplicate"
-                if self.on_repeat is not None:
-                    self.on_repeat(self.last_emitted_us)
             else:
                 reason = "late_half"        # its sample already went out without it
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
@@ -381,6 +403,7 @@ class Pairer:
         self._ref = None
         self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
         self._last_had_applied = applied is not None
+        self._repeat_parts.clear()
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived,
                          None if applied is None else applied[0],
                          False if applied is None else applied[1]))
@@ -400,6 +423,8 @@ class Pairer:
             if abs(time_us - last) > tol:
                 reason = "stale"
             elif self._last_had_applied:
+                if self._repeat("applied"):
+                    return
                 reason = "duplicate"
             else:
                 reason = "late_applied"     # its sample already went out without it
@@ -494,6 +519,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         out.update(self.traffic)
         out.update({f"unused_{k}": v for k, v in self.unused.items()})
         out.update({f"partial_no_{k}": v for k, v in self.pairer.partial.items()})
+        out.update({f"repeated_{k}": v for k, v in self.pairer.repeated.items()})
         if self.pairer.applied_unmatched:
             out["applied_unmatched"] = self.pairer.applied_unmatched
         out.update({f"signing_{k}": v for k, v in self.codec.counters.items()})

@@ -580,13 +580,20 @@ class Service:
         self._last_cmd = (time_usec, a, r)
         self._last_tx = self.loop.time()
 
-    def _on_repeat(self, time_usec: int) -> None:
+    def _on_repeat(self, time_usec: int) -> bool:
         """The vehicle sent the sample we last answered again: in lockstep it is still waiting
-        for that answer (lost on the way), so repeat it; the core is not stepped again."""
+        for that answer (lost on the way), so repeat it; the core is not stepped again.
+        True if answered again, or if it is the sample held for the design under way (answered
+        when the design is ready): the re-sent copy is used, not a duplicate."""
+        if self.lockstep and self._held is not None and self._held.time_usec == time_usec:
+            self.counters["repeat_while_designing"] += 1
+            return True
         if self.lockstep and self._last_cmd is not None and self._last_cmd[0] == time_usec \
                 and not self.lost:
             self.counters["reanswered"] += 1
             self.link.send_command(*self._last_cmd, self.lockstep)
+            return True
+        return False
 
     def _check_duration(self) -> None:
         if self.duration_s is not None and self.vehicle_elapsed >= self.duration_s - 1e-9:
