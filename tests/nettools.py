@@ -18,6 +18,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
+# Bound (s) for a started service to come up: imports, the core kernel from numba's cache
+# (scripts/setup.sh fills it; ~1 s of CPU when warm, a cold cache compiles ~30 s of CPU, more
+# wall time on a loaded machine), Zenoh. A readiness deadline, not a sleep: waits on it end as
+# soon as the service answers, and fail at once if the process has exited.
+STARTUP_TIMEOUT_S = 120.0
+
 
 # ------------------------------------------------------------------------------ ports
 def free_udp_port() -> int:
@@ -100,6 +106,18 @@ def processes() -> Iterator[list[Proc]]:
 
 def py(*args: str) -> list[str]:
     return [sys.executable, *args]
+
+
+def wait_ready(pred: Callable[[], object], proc: Proc | None, what: str,
+               timeout: float = STARTUP_TIMEOUT_S) -> object:
+    """:func:`wait_for` a started process's readiness (``pred``) within ``timeout``, failing
+    at once with its log tail if it has exited meanwhile."""
+    def ready():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"process exited (rc {proc.poll()}) before {what}:\n"
+                                 f"{proc.log()[-2000:]}")
+        return pred()
+    return wait_for(ready, timeout, interval=0.05, what=what)
 
 
 def wait_for(pred: Callable[[], object], timeout: float, interval: float = 0.02,
@@ -201,7 +219,9 @@ class ZenohObserver:
     """A client-mode Zenoh session subscribed to one vehicle's status, alerts and liveliness."""
 
     def __init__(self, endpoint: str, vehicle: str = "*", prefix: str = "ftc",
-                 open_timeout: float = 20.0):
+                 open_timeout: float = STARTUP_TIMEOUT_S, proc: Proc | None = None):
+        """Connect to ``endpoint``, retrying until its listener is up (within
+        ``open_timeout``; at once an error if ``proc``, the process that listens, exited)."""
         import zenoh
         from ftc_service.bus import zenoh_config
         self.zenoh = zenoh
@@ -218,6 +238,9 @@ class ZenohObserver:
                 self.session = zenoh.open(zenoh_config("client", connect=[endpoint]))
                 break
             except zenoh.ZError:
+                if proc is not None and proc.poll() is not None:
+                    raise AssertionError(f"process exited (rc {proc.poll()}) before its Zenoh "
+                                         f"listener {endpoint} was up:\n{proc.log()[-2000:]}")
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.1)

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
-                      py, tlog_statustexts, wait_for)
+                      py, tlog_statustexts, wait_for, wait_ready)
 
 RATE = 100.0
 T = 1.0 / RATE
@@ -31,12 +31,14 @@ class Stack:
         self.zport = free_tcp_port()
         self.zep = f"tcp/127.0.0.1:{self.zport}"
         self.obs: ZenohObserver | None = None
+        self.svc: Proc | None = None                 # the last service started
 
     def service(self, *extra: str, name: str = "service") -> Proc:
         p = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{self.udp}",
                     "--zenoh-listen", self.zep, "--vehicle", "uav1", *extra),
                  self.tmp / f"{name}.log")
         self.procs.append(p)
+        self.svc = p
         return p
 
     def sim(self, *extra: str, name: str = "sim") -> Proc:
@@ -53,10 +55,10 @@ class Stack:
 
     def observe(self) -> ZenohObserver:
         """Connect a Zenoh subscriber to the service and wait until it is fully routed."""
-        self.obs = ZenohObserver(self.zep, vehicle="uav1")
-        wait_for(lambda: self.obs.is_alive("uav1"), 20, what="liveliness token")
-        wait_for(lambda: (self.obs.query_state("uav1") or {}).get("config"), 20,
-                 interval=0.1, what="state queryable")
+        self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
+        wait_ready(lambda: self.obs.is_alive("uav1"), self.svc, "liveliness token")
+        wait_ready(lambda: (self.obs.query_state("uav1") or {}).get("config"), self.svc,
+                   "state queryable")
         return self.obs
 
     def close(self):

@@ -24,7 +24,7 @@ import socket
 import time
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
-                      py, wait_for)
+                      py, wait_for, wait_ready)
 from udpproxy import Impairment, UdpProxy
 
 RATE = 100.0
@@ -103,8 +103,8 @@ def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_c
                           "--zenoh-listen", zep, "--vehicle", "uav1"),
                        tmp_path / "service.log")
             procs.append(svc)
-            obs = ZenohObserver(zep, vehicle="uav1")
-            wait_for(lambda: obs.is_alive("uav1"), 20, what="liveliness token")
+            obs = ZenohObserver(zep, vehicle="uav1", proc=svc)
+            wait_ready(lambda: obs.is_alive("uav1"), svc, "liveliness token")
             summary = tmp_path / "sim.json"
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{px.port}",
                           "--duration", str(duration), "--seed", "5",

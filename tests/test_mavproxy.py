@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 from fuzztools import write_key
-from nettools import Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py, wait_for
+from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py, wait_for,
+                      wait_ready)
 from simtools import mavlink, read_truth
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
@@ -122,19 +123,21 @@ class Stack:
         self.mp_port = free_udp_port()
         self.zep = f"tcp/127.0.0.1:{free_tcp_port()}"
         self.obs: ZenohObserver | None = None
+        self.svc: Proc | None = None                 # the last service started
 
     def service(self, *extra: str) -> Proc:
         p = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{self.svc_port}",
                     "--zenoh-listen", self.zep, "--vehicle", "uav1", *extra),
                  self.tmp / "service.log")
         self.procs.append(p)
+        self.svc = p
         return p
 
     def observe(self) -> ZenohObserver:
-        self.obs = ZenohObserver(self.zep, vehicle="uav1")
-        wait_for(lambda: self.obs.is_alive("uav1"), 30, what="liveliness token")
-        wait_for(lambda: (self.obs.query_state("uav1") or {}).get("config"), 30,
-                 interval=0.1, what="state queryable")
+        self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
+        wait_ready(lambda: self.obs.is_alive("uav1"), self.svc, "liveliness token")
+        wait_ready(lambda: (self.obs.query_state("uav1") or {}).get("config"), self.svc,
+                   "state queryable")
         return self.obs
 
     def mavproxy(self, route: bool = True) -> MavProxy:

@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
-                      tlog_statustexts, wait_for)
+                      tlog_statustexts, wait_for, wait_ready)
 
 RATE = 100.0
 
@@ -32,8 +32,8 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
         try:
             svc1 = Proc(svc_args, tmp_path / "service1.log")
             procs.append(svc1)
-            obs1 = ZenohObserver(zep, vehicle="uav1")
-            wait_for(lambda: obs1.is_alive("uav1"), 20, what="first service")
+            obs1 = ZenohObserver(zep, vehicle="uav1", proc=svc1)
+            wait_ready(lambda: obs1.is_alive("uav1"), svc1, "first service")
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
                           "--duration", "60", "--seed", "9", "--tlog", str(tmp_path / "sim.tlog"),
                           "--truth", str(tmp_path / "truth.csv")), tmp_path / "sim.log")
@@ -55,8 +55,8 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
             # restart: control resumes within a second of the new service being up
             svc2 = Proc(svc_args, tmp_path / "service2.log")
             procs.append(svc2)
-            obs2 = ZenohObserver(zep, vehicle="uav1")
-            wait_for(lambda: obs2.is_alive("uav1"), 20, what="restarted service")
+            obs2 = ZenohObserver(zep, vehicle="uav1", proc=svc2)
+            wait_ready(lambda: obs2.is_alive("uav1"), svc2, "restarted service")
             t_up = time.monotonic()
             wait_for(lambda: "failsafe released" in sim.log(), 3, what="failsafe released")
             st = wait_for(lambda: (lambda s: s if s and s.get("controller") else None)(
@@ -110,8 +110,8 @@ def test_lockstep_simulator_restarted_under_the_service_link_lost_restored_no_fa
                           "--zenoh-listen", zep, "--vehicle", "uav1", "--lockstep"),
                        tmp_path / "service.log")
             procs.append(svc)
-            obs = ZenohObserver(zep, vehicle="uav1")
-            wait_for(lambda: obs.is_alive("uav1"), 20, what="service")
+            obs = ZenohObserver(zep, vehicle="uav1", proc=svc)
+            wait_ready(lambda: obs.is_alive("uav1"), svc, "service")
             sim_args = ["--mavlink", f"udpout:127.0.0.1:{udp}", "--lockstep", "--duration",
                         "600"]
             sim1 = Proc(py("-m", "sim_bridge", *sim_args, "--seed", "1"), tmp_path / "sim1.log")
