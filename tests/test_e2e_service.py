@@ -206,9 +206,9 @@ def test_state_queryable_and_liveliness(stack):
     # a second service, stopped by SIGTERM: token gone too; alerts published before anyone
     # queried are in the state reply (history)
     svc2 = stack.service(name="service2")
-    wait_for(lambda: obs.is_alive("uav1"), 20, what="second service token")
-    wait_for(lambda: (obs.query_state("uav1") or {}).get("config"), 20, interval=0.1,
-             what="second service state")
+    wait_ready(lambda: obs.is_alive("uav1"), svc2, "second service token")
+    wait_ready(lambda: (obs.query_state("uav1") or {}).get("config"), svc2,
+               "second service state")
     svc2.p.send_signal(signal.SIGTERM)
     assert svc2.wait(timeout=20) == 0
     wait_for(lambda: obs.is_alive("uav1") is False, 5, what="token gone after SIGTERM")

@@ -18,7 +18,7 @@ import statistics
 import time
 
 from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
-                      wait_for)
+                      wait_for, wait_ready)
 
 FLIGHT_S = 20
 ONSET = 10.0
@@ -46,12 +46,12 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
                 mon = Proc(py("-m", "ftc_monitor.monitor", "--zenoh-connect", zep, "--json",
                               "--duration", "120"), tmp_path / f"{name}-monitor.log")
                 procs.append(mon)
-                wait_for(lambda: '"service_alive"' in mon.log(), 30, what="monitor subscribed")
+                wait_ready(lambda: '"service_alive"' in mon.log(), svc, "monitor subscribed")
                 if subscriber == "stalled":
                     mon.p.send_signal(signal.SIGSTOP)
             else:
-                wait_for(lambda: "design" in svc.log() or "service uav1" in svc.log(), 30,
-                         interval=0.05, what="service up")
+                wait_ready(lambda: "design" in svc.log() or "service uav1" in svc.log(), svc,
+                           "service up")
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
                           "--lockstep", "--duration", str(FLIGHT_S), "--seed", "3", "--fault",
                           f"aileron:abrupt@{ONSET}"), tmp_path / f"{name}-sim.log")
