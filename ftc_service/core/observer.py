@@ -21,29 +21,57 @@ Left eigenvector parametrisation: l_i (A - L C) = lambda_i l_i  <=>  l_i (lambda
 with w_i := -l_i L, i.e. l_i must lie in the admissible row space ``P_i = C (lambda_i I - A)^{-1}``.
 Stacking T = [l_1; ...; l_n] and Wm = [w_1; ...; w_n] gives ``L = -T^{-1} Wm``. This replaces the
 thesis's MATLAB (Appendix A), whose ``inv(lambda(i))*eye(n)`` is a bug.
+
+Canonical design: the same configuration gives the same observer on every machine. Theorem 6.1
+fixes the residual *subspace* span(W) (the left null space of C E) but not a basis of it, and each
+basis is a different detector. So nothing is taken as LAPACK returns it (its bases and signs
+depend on the BLAS kernel): ranks are decided with an explicit tolerance (:data:`RANK_RTOL`),
+and every basis or direction with freedom left, W and the remaining left eigenvectors, is chosen
+by one rule, :func:`canonical_basis` (the orthonormal basis closest to fixed coordinate rows, a
+fixed order and sign). What is left differs between kernels only by round-off (``L``, ``W`` agree
+to ~1e-14 relative; ``tests/test_design_repro.py``).
 """
 from __future__ import annotations
 
+import itertools
+import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
-__all__ = ["ObserverDesign", "DesignError", "left_null_space", "left_eigenstructure_gain",
-           "design_discrete", "decoupling_gain"]
+__all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
+           "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
+           "decoupling_gain"]
 
 
 class DesignError(ValueError):
     """The requested eigenstructure cannot be assigned (message says why)."""
 
 
+# Rank decisions, relative to the largest singular value. The singular values of C E_d for the
+# bundled model are 0.42 and 3e-17 (E's two columns are equal: the disturbance acts in one
+# direction). Round-off in E_d (a matrix exponential) or an E typed to 15 digits gives spurious
+# singular values of 1e-17..1e-13 relative, and LAPACK's own default cut-off (eps max(m, d)
+# s_max, about 5e-16 here) sits among them: a 1e-14 perturbation of E then changed the residual
+# count from 4 to 3. 1e-9 is five decades above that round-off and still tiny as a coupling: a
+# direction counted as decoupled passes at most 1e-9 of what a coupled one sees of the
+# disturbance, far below the sensor noise (default disturbance: about 2e-3 in y per sample, so
+# < 1e-11 leaks, against a noise std of 2e-3). A genuine coupling of 1e-6 is counted as one.
+RANK_RTOL = 1e-9
+# Two candidates of the canonical rules (below) within this relative margin are a tie, settled by
+# a fixed order: a tie that is exact in exact arithmetic must not be decided by round-off.
+TIE_RTOL = 1e-9
+_MAX_SUBSETS = 20000           # reference-sensor subsets searched (m choose p); beyond: refused
+
+
 @dataclass(frozen=True)
 class ObserverDesign:
     """Result of left eigenstructure assignment.
 
-    ``L`` (n, m) observer gain, ``W`` (p, m) residual weighting, ``H = W C`` (p, n),
-    ``eigenvalues`` (n,) the assigned poles (rows of H carry the first p), ``T`` (n, n) the
-    left eigenvectors as rows.
+    ``L`` (n, m) observer gain, ``W`` (p, m) residual weighting (the canonical basis of
+    :func:`left_null_space`), ``H = W C`` (p, n), ``eigenvalues`` (n,) the assigned poles (rows
+    of H carry the first p), ``T`` (n, n) the left eigenvectors as rows (the canonical ones, see
+    :func:`left_eigenstructure_gain`).
     """
     L: np.ndarray
     W: np.ndarray
@@ -60,9 +88,89 @@ class ObserverDesign:
         return A - self.L @ C
 
 
-def left_null_space(M: np.ndarray, tol: float | None = None) -> np.ndarray:
-    """Orthonormal rows W with W M = 0 (scipy ``null_space`` of M^T), shape (m - rank M, m)."""
-    return scipy.linalg.null_space(np.asarray(M, float).T, rcond=tol).T
+def numerical_rank(s, rtol: float = RANK_RTOL) -> int:
+    """Number of singular values ``s`` (in descending order) above ``rtol * s[0]``.
+
+    0 for an empty or zero matrix. See :data:`RANK_RTOL` for the choice of tolerance.
+    """
+    s = np.asarray(s, float)
+    if s.size == 0 or not s[0] > 0:
+        return 0
+    return int(np.count_nonzero(s > rtol * s[0]))
+
+
+# The only two places LAPACK's bases enter; every rule below is invariant to them.
+def _row_basis(M: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
+    """Some orthonormal rows (LAPACK's) spanning the row space of M, shape (rank M, cols)."""
+    _, s, Vt = np.linalg.svd(np.atleast_2d(M), full_matrices=False)
+    return Vt[:numerical_rank(s, rtol)]
+
+
+def _left_null_basis(M: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
+    """Some orthonormal rows (LAPACK's) W with W M = 0, shape (rows - rank M, rows)."""
+    U, s, _ = np.linalg.svd(np.atleast_2d(M), full_matrices=True)
+    return U[:, numerical_rank(s, rtol):].T
+
+
+def canonical_basis(Q: np.ndarray, k: int | None = None) -> np.ndarray:
+    """The canonical k orthonormal rows in the subspace spanned by the orthonormal rows ``Q``.
+
+    ``Q`` (s, m) is *any* orthonormal basis of a subspace S of R^m; the result (k, m), k <= s
+    (default s), depends on S only, not on which basis was handed in. The rule:
+
+    1. Reference coordinates: of the k-subsets J of {0..m-1}, the one whose coordinate rows
+       ``R_J = I[J]`` have the best-conditioned projection onto S, i.e. the largest volume
+       ``prod sigma(R_J Q')`` (the product of the singular values, unchanged under any rotation
+       Q -> G Q); candidates within :data:`TIE_RTOL` of the largest are a tie, which goes to the
+       first subset in lexicographic order. For a one-dimensional disturbance direction v
+       (S = v-perp) this drops the coordinate with the largest |v_j|, the one the
+       disturbance dominates.
+    2. The basis: the orthonormal rows of S closest to R_J (min |B - R_J|_F over orthonormal
+       B with rows in S), which is the polar factor, i.e. Loewdin's symmetric
+       orthonormalisation of the projected reference rows:
+
+           R_J Q' = U Sigma V',   B = U V' Q  =  (R_J P R_J')^{-1/2} R_J P,   P = Q' Q.
+
+       It is unique because step 1 makes R_J Q' nonsingular, and basis-free because P is.
+       Row order follows J (ascending coordinate), and the sign is fixed too: B R_J' =
+       U Sigma U' is positive definite, so every row has a positive entry at its own reference
+       coordinate.
+
+    Why this rule: the residual subspace is fixed by the model (Theorem 6.1), but each basis of
+    it is a different detector (which combination of output errors gets which pole, whitening
+    filter and SPRT). Taking LAPACK's basis made the detector, and every figure, depend on the
+    BLAS kernel. Closest-to-coordinates also keeps each channel readable: channel i is sensor
+    J_i's output error with the disturbance direction projected out.
+
+    Raises :class:`DesignError` if m choose k exceeds the search limit (20000 subsets).
+    """
+    Q = np.atleast_2d(np.asarray(Q, float))
+    s_dim, m = Q.shape
+    k = s_dim if k is None else int(k)
+    if not 0 < k <= s_dim:
+        raise ValueError(f"need 0 < k <= {s_dim}, got {k}")
+    if math.comb(m, k) > _MAX_SUBSETS:
+        raise DesignError(f"{m} outputs, {k} channels: {math.comb(m, k)} reference subsets to "
+                          f"search, more than {_MAX_SUBSETS}")
+    subsets = np.array(list(itertools.combinations(range(m), k)))      # lexicographic
+    vol = np.prod(np.linalg.svd(Q[:, subsets].transpose(1, 0, 2), compute_uv=False), axis=1)
+    J = subsets[int(np.flatnonzero(vol >= vol.max() * (1.0 - TIE_RTOL))[0])]
+    U, _, Vt = np.linalg.svd(Q[:, J].T, full_matrices=False)           # R_J Q' = U S V'
+    return (U @ Vt) @ Q
+
+
+def left_null_space(M: np.ndarray, rtol: float = RANK_RTOL, k: int | None = None) -> np.ndarray:
+    """Canonical orthonormal rows W with W M = 0, shape (min(k, m - rank M), m).
+
+    The rank is decided with ``rtol`` relative to the largest singular value (:data:`RANK_RTOL`,
+    where the choice is explained); the basis is :func:`canonical_basis` of the null space, so it
+    does not depend on the basis the SVD returned (nor on the BLAS kernel). ``k`` keeps only the
+    canonical k of them (default all).
+    """
+    null = _left_null_basis(np.asarray(M, float), rtol)
+    if null.shape[0] == 0:
+        return null
+    return canonical_basis(null, None if k is None else min(k, null.shape[0]))
 
 
 def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
@@ -73,8 +181,14 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
     ----------
     A, C, E : (n, n), (m, n), (n, d) arrays; continuous or discrete, the algebra is the same.
     eigenvalues : n real, distinct values, none an eigenvalue of A. The first p = m - rank(C E)
-        are carried by the rows of H = W C; the rest get the admissible left eigenvectors most
-        orthogonal to those already chosen (good conditioning, thesis 6.2 step 2).
+        (rank with :data:`RANK_RTOL`) are carried by the rows of H = W C, W the canonical left
+        null space of C E (:func:`left_null_space`), channel i getting eigenvalue i.
+        The rest get admissible left eigenvectors as orthogonal as possible to those already
+        chosen (good conditioning, thesis 6.2 step 2), made canonical the same way: of the unit
+        vectors l of the admissible subspace maximising |l| projected off the rows so far (a
+        subspace when the maximum is multiple, e.g. a square C admits every direction), the
+        one closest to a coordinate axis, signed positive there (:func:`canonical_basis` with
+        k = 1). The gain L does not depend on these signs; T does, and is fixed with them.
     rtol : relative tolerance for "h_i lies in its admissible subspace".
 
     Raises :class:`DesignError` if C E has full row rank (no decoupled residual exists), if a row
@@ -82,19 +196,16 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
     """
     A, C, E = (np.atleast_2d(np.asarray(x, float)) for x in (A, C, E))
     lam = np.asarray(eigenvalues, dtype=complex)
-    n, m = A.shape[0], C.shape[0]
+    n = A.shape[0]
     if lam.shape != (n,):
         raise DesignError(f"need {n} eigenvalues, got {lam.shape[0]}")
     if np.any(np.abs(lam.imag) > 0) or len(np.unique(lam.real)) != n:
         raise DesignError("eigenvalues must be real and distinct")
     lam = lam.real
-    W = left_null_space(C @ E)
+    W = left_null_space(C @ E, k=n)          # at most n rows can be independent eigenvectors
     p = W.shape[0]
     if p == 0:
         raise DesignError("C E has full row rank: no residual can be decoupled from E")
-    if p > n:
-        W = W[:n]
-        p = n
     H = W @ C
     rows, ws = [], []
     for i in range(n):
@@ -113,12 +224,12 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
                     f"distance {np.linalg.norm(l - target):.3g} from its admissible subspace")
             l = target                                   # exact: keep H itself as the row
         else:
-            # Component of the admissible subspace orthogonal to the rows chosen so far.
-            Qp = scipy.linalg.orth(P.T)                  # (n, r) basis of the subspace
-            prev = np.array(rows)
-            Qo = scipy.linalg.null_space(prev) if len(rows) else np.eye(n)   # (n, n - i)
-            U, s, Vt = np.linalg.svd(Qo.T @ Qp)
-            l = Qp @ Vt[0]
+            Qp = _row_basis(P)                           # (r, n) the admissible subspace
+            Vo = _row_basis(np.array(rows))              # (i, n) the rows chosen so far
+            G = Qp @ (np.eye(n) - Vo.T @ Vo) @ Qp.T      # |projection off them|^2, on Qp
+            mu, V = np.linalg.eigh(0.5 * (G + G.T))      # ascending
+            best = V[:, mu >= mu[-1] - TIE_RTOL].T @ Qp  # every most-orthogonal direction
+            l = canonical_basis(best, 1)[0]
             w, *_ = np.linalg.lstsq(P.T, l, rcond=None)
             l = w @ P
             scale = np.linalg.norm(l)
