@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import config
-from ftc_service.core import sprt, whitening
+from ftc_service.core import EVENT_CLEARED, sprt, whitening
 from ftc_service.core.design import design
 from ftc_service.core.isolation import KINDS
 from ftc_service.evaluation.scenario import fault_rows, run_batch
@@ -38,19 +38,36 @@ def _lag1(X):
     return (X[1:] * X[:-1]).mean(axis=(0, 1)) / X.var(axis=(0, 1))
 
 
-def test_whitening_gives_exactly_white_unit_innovations(d100):
-    R = _open_loop_residuals(d100, 400, 1500, seed=3)
+@pytest.mark.parametrize("seed", [3, 13, 23])
+def test_whitening_gives_exactly_white_unit_innovations(d100, seed):
+    R = _open_loop_residuals(d100, 400, 1500, seed=seed)
     assert np.abs(R[0]).max() < 1e-12                    # r_0 = 0 with xhat_0 = C^-1 y_0
-    s, P = whitening.init(d100.whitening, R.shape[1])
-    etas = []
+    wp = d100.whitening
+    s, P = whitening.init(wp, R.shape[1])
+    etas, restarted = [], []
     for k in range(1, R.shape[0]):
-        eta, s, P, _ = whitening.update(d100.whitening, s, P, R[k])
+        eta, s, P, _ = whitening.update(wp, s, P, R[k])
         etas.append(eta)
+        if k == 700:                 # a second filter, restarted from r_700 alone
+            s2, P2 = whitening.restart_from(wp, R[k])
+        elif k > 700:
+            eta2, s2, P2, _ = whitening.update(wp, s2, P2, R[k])
+            restarted.append(eta2)
     E = np.array(etas)
-    assert _lag1(R[1:]).max() > 0.75                       # coloured before
+    # coloured before: the lag-1 correlation of each channel is its ARMA(1,1) value
+    # (z P + g) / (P + rm), up to 0.79 here
+    rho1 = (wp.z * wp.p_stationary + wp.g) / (wp.p_stationary + wp.rm)
+    assert rho1.max() > 0.6
+    assert np.allclose(_lag1(R[1:]), rho1, atol=0.03)
     assert np.abs(_lag1(E)).max() < 0.01                   # white after
     assert np.allclose(E.var(axis=(0, 1)), 1.0, atol=0.02)
-    assert np.allclose(E[:5].var(axis=1), 1.0, atol=0.2)   # exact from the first sample
+    # exact from the first sample (per channel, the first 5 samples of 400 runs: std 0.03)
+    assert np.allclose(E[:5].var(axis=(0, 1)), 1.0, atol=0.2)
+    # restarted from one residual: unit variance from its first innovation on, and white
+    E2 = np.array(restarted)
+    assert np.allclose(E2[:5].var(axis=(0, 1)), 1.0, atol=0.2)
+    assert np.allclose(E2.var(axis=(0, 1)), 1.0, atol=0.03)
+    assert np.abs(_lag1(E2)).max() < 0.015
 
 
 def test_unwhitened_sprt_false_alarms_whitened_does_not(d100):
@@ -103,10 +120,33 @@ def test_isolation_and_classification(d100, spec, kind, actuator, min_right):
     assert np.mean([KINDS[k] in kinds for k in tr.kind_final]) >= min_right
 
 
-def test_intermittent_pulses_each_flagged_within_width(d100):
-    spec = config.parse_fault_spec("aileron:intermittent@1.0:amplitude=1,period=1.0,width=0.03")
-    tr = run_batch(d100, fault_rows([spec] * 10), 3.5, seed=7)
-    for times in tr.pulse_flags:
-        onsets = [1.0, 2.0, 3.0]
-        for t0 in onsets:
-            assert any(t0 < t <= t0 + 0.03 + 1e-9 for t in times), (t0, times)
+class _Events:
+    """Monitor for run_batch: keeps every sample's core events (B,)."""
+    def __init__(self):
+        self.events = []
+
+    def update(self, t, res, y, x):
+        self.events.append(res.events.copy())
+        return np.zeros(res.events.shape, bool)
+
+
+@pytest.mark.parametrize("seed", [7, 8, 9, 10])
+def test_intermittent_pulses_each_flagged_within_width_and_cleared_between(d100, seed):
+    """A pulse train is flagged pulse by pulse: each 1 rad, 30 ms pulse is detected within its
+    width, and the fault it raised clears clear_samples after the pulse ends (the whitening
+    filter restarts at each alarm, so the pulse's decaying after-effect raises no more)."""
+    width, T = 0.03, d100.T_s
+    spec = config.parse_fault_spec(
+        f"aileron:intermittent@1.0:amplitude=1,period=1.0,width={width}")
+    mon = _Events()
+    tr = run_batch(d100, fault_rows([spec] * 16), 3.5, seed=seed, monitors=[mon])
+    ev = np.array(mon.events)
+    t = np.arange(ev.shape[0]) * T
+    clear_by = width + (d100.clear_samples + 3) * T
+    for row, times in enumerate(tr.pulse_flags):
+        cleared = t[(ev[:, row] & EVENT_CLEARED) > 0]
+        for t0 in [1.0, 2.0, 3.0]:
+            assert any(t0 < t <= t0 + width + 1e-9 for t in times), (row, t0, times)
+        for t0 in [1.0, 2.0]:
+            assert any(t0 + width < c <= t0 + clear_by + 1e-9 for c in cleared), \
+                (row, t0, cleared)

@@ -5,7 +5,9 @@
 1. residual r = W (y - C xhat) of the left-EA observer (``observer``), decoupled from the
    disturbance; the observer is (re)seeded with xhat = C^+ y at the start and after any gap;
 2. whitening of each channel by its exact innovations filter (``whitening``);
-3. two-sided Wald SPRT per channel (``sprt``) -> fault declared / cleared;
+3. two-sided Wald SPRT per channel (``sprt``) -> fault declared / cleared (``clear_samples``
+   alarm-free samples; after every alarm the whitening restarts from the current residual,
+   so only fault input after it can keep the fault declared);
 4. isolation and classification from the residual increments (``isolation``): a declaration
    always names the more likely surface (``isolation.declare`` on the evidence windows of the
    SPRT tests that fired); the GLRs over the episode then confirm or change it;
@@ -376,6 +378,21 @@ class Core:
         infault = run & self.fault
         self.clear_count = np.where(infault & alarm_any, 0,
                                     np.where(infault, self.clear_count + 1, self.clear_count))
+        # After an alarm the whitening filter restarts from this residual (see
+        # whitening.restart_from), and with it every SPRT test of the row and its evidence
+        # window: what was tested so far is explained, only new fault input may raise the next
+        # alarm. Otherwise a pulse's after-effect, decaying as (z - K)^k (0.99 per sample on
+        # the beta channel at 100 Hz), kept alarming for up to 0.9 s after the pulse ended
+        # (p99 0.8 s), so a fault raised by one pulse of a 1 s train could still be declared
+        # when the next came, which then went unflagged. Now it clears clear_samples after the
+        # pulse. The price: a persistent fault too small to alarm again within clear_samples
+        # of fresh evidence clears and is re-detected.
+        renew = run & alarm_any
+        if renew.any():
+            self.wh_s[renew], self.wh_P[renew] = whitening.restart_from(d.whitening, r[renew])
+            self.sprt_state[renew] = 0.0
+            self.ev_S[renew] = 0.0
+            self.ev_n[renew] = 0
         # the free-shape GLR that confirms the declared surface starts with the sample after the
         # declaring one (that sample's evidence is the declaration's own, on its whole window)
         conf = infault & ~detect

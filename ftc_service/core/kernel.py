@@ -38,10 +38,10 @@ _jit = numba.njit(cache=True, nogil=True)
 F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_start",
            "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
-           "iso_Sigma", "iso_lag", "applied_res")
+           "iso_Sigma", "iso_lag", "applied_res", "wp_restart")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
- F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES) = range(len(F_SLOTS))
+ F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON) = range(10)
 # int parameter vectors
@@ -123,7 +123,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "shift": shift, "iso_Z": ip.Z, "iso_SiG": ip.SiG, "iso_var": ip.var,
           "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
           "limit": d.model.limit_rad, "scal": scal, "iso_G": ip.G, "iso_Sigma": ip.Sigma,
-          "iso_lag": ip.lag, "applied_res": core.applied_resolution}
+          "iso_lag": ip.lag, "applied_res": core.applied_resolution, "wp_restart": wp.p_restart}
     for name, (r, c, v) in bank.items():
         fl[name + "_v"] = v
     dims = np.zeros(14, np.int64)
@@ -677,6 +677,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     Si = _fv(pf, pi, F_ISOSI).reshape((p, p))
     is_stuck = _iv(pi, I_ISSTUCK)
     latched_k = _iv(pi, I_LATCHED)
+    wpr = _fv(pf, pi, F_WPRESTART)
     unknown = dims[D_UNKNOWN]
     block = dims[D_BLOCK]
     gap = 2 * scal[S_AMB]
@@ -729,6 +730,14 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
             iso_s[b] = -1
             oi[b, 4] |= 1
+        if run[b] and alarm_any[b]:
+            # after an alarm the whitening restarts from this residual (whitening.restart_from)
+            # with every SPRT test of the row (their evidence windows are zeroed below)
+            for i in range(p):
+                wh_s[i, b] = wz[i] * r[i, b]
+                wh_P[i, b] = wpr[i]
+            for k in range(p * S * 2):
+                sprt[k, b] = 0.0
         infault = run[b] and fault[b]
         fill = False
         if infault:

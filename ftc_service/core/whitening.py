@@ -22,19 +22,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WhiteningParams", "make_params", "init", "update"]
+__all__ = ["WhiteningParams", "make_params", "init", "restart_from", "update"]
 
 
 @dataclass(frozen=True)
 class WhiteningParams:
     """Per channel (p,): pole ``z``, process-noise var ``q``, measurement var ``rm``, cross
-    covariance ``g``; ``p_start`` prior variance of s at the first sample after (re)start."""
+    covariance ``g``; ``p_start`` prior variance of s at the first sample after (re)start;
+    ``p_restart`` = (c - z w) R (c - z w)', its variance given the last residual alone
+    (:func:`restart_from`; equal to ``p_start`` with the exact start)."""
     z: np.ndarray
     q: np.ndarray
     rm: np.ndarray
     g: np.ndarray
     p_start: np.ndarray
     p_stationary: np.ndarray
+    p_restart: np.ndarray
 
 
 def make_params(z: np.ndarray, H: np.ndarray, W: np.ndarray, L: np.ndarray, R: np.ndarray,
@@ -47,14 +50,29 @@ def make_params(z: np.ndarray, H: np.ndarray, W: np.ndarray, L: np.ndarray, R: n
     g = np.einsum("im,mn,in->i", c, R, W)
     p_stat = q / (1.0 - z ** 2)
     d = c - z[:, None] * W
-    p_start = np.einsum("im,mn,in->i", d, R, d) if exact_start else p_stat
-    return WhiteningParams(z=z, q=q, rm=rm, g=g, p_start=p_start, p_stationary=p_stat)
+    p_restart = np.einsum("im,mn,in->i", d, R, d)
+    p_start = p_restart if exact_start else p_stat
+    return WhiteningParams(z=z, q=q, rm=rm, g=g, p_start=p_start, p_stationary=p_stat,
+                           p_restart=p_restart)
 
 
 def init(params: WhiteningParams, batch: int) -> tuple[np.ndarray, np.ndarray]:
     """State (s_hat, P), each (batch, p), for the sample after a (re)start."""
     p = params.z.shape[0]
     return np.zeros((batch, p)), np.broadcast_to(params.p_start, (batch, p)).copy()
+
+
+def restart_from(params: WhiteningParams, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """State (s_hat, P), each (batch, p), for the sample after ``r`` (batch, p), forgetting all
+    before it: the filter conditioned on r_k alone (a diffuse prior on s_k).
+
+    With s_k = r_k - w_i v_k, the next state s_{k+1} = z_i r_k + (c_i - z_i w_i) v_k has mean
+    z_i r_k and variance ``p_restart`` (the exact-start variance above, for any C). The next
+    innovation is then the residual increment r_{k+1} - z_i r_k: it sees only what entered
+    after sample k.
+    """
+    r = np.asarray(r, float)
+    return params.z * r, np.broadcast_to(params.p_restart, r.shape).copy()
 
 
 def update(params: WhiteningParams, s_hat: np.ndarray, P: np.ndarray, r: np.ndarray
