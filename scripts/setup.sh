@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Create (or reuse) the project's virtual environment in .venv and install the project with its
-# test extra. Idempotent; needs python3 >= 3.11 with venv, and PyPI reachable.
+# test extra, at the versions pinned in constraints.txt (the ones the tests passed with; refresh
+# them with scripts/lock.sh). Idempotent: reinstalls when pyproject.toml or constraints.txt
+# change. Needs python3 >= 3.11 with venv, and PyPI reachable.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
@@ -8,11 +10,12 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv with $($PY --version)" >&2
   "$PY" -m venv .venv
 fi
-stamp=.venv/.installed-$(sha1sum pyproject.toml | cut -c1-12)
+stamp=.venv/.installed-$(cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)
 if [ ! -f "$stamp" ]; then
-  echo "setup: installing aerosonde-ftc and its dependencies into .venv" >&2
+  echo "setup: installing aerosonde-ftc and its dependencies (constraints.txt) into .venv" >&2
   .venv/bin/python -m pip install --quiet --upgrade pip >&2
-  .venv/bin/python -m pip install --quiet -e '.[test]' >&2
+  .venv/bin/python -m pip install --quiet -c constraints.txt -e '.[test]' >&2
+  rm -f .venv/.installed-*
   touch "$stamp"
 fi
 # Compile the core's kernel (and the evaluator's flights) into numba's cache now (a cold cache
