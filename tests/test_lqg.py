@@ -1,4 +1,5 @@
-"""Every controller in the MMST bank closes a stable sampled loop; the thesis's weights do not."""
+"""Every controller in the MMST bank closes a stable sampled loop; the thesis's continuous LQR gain,
+sampled, does not (its weights designed in discrete time do)."""
 import numpy as np
 import pytest
 import control
@@ -24,14 +25,22 @@ def test_every_bank_controller_is_stable_sampled(rate):
         assert np.abs(lam).max() < 0.5 * np.pi * rate
 
 
-def test_thesis_lqr_weights_are_unusable_when_sampled():
+def test_thesis_continuous_lqr_gain_is_unstable_through_a_zoh_dlqr_with_its_weights_is_not():
+    """The thesis's weights (Q = 1e10 I, R = 0.2 I) in a *continuous* LQR put poles out to
+    ~2.5e7 rad/s; that gain applied through a 100 Hz zero-order hold diverges (spectral radius
+    ~2.2e5). The same weights designed with ``dlqr`` at 100 Hz close a stable sampled loop
+    (spectral radius 0.9958): what fails is sampling a continuous design, not the weights."""
     cfg = config.load()
-    A, B, C, D, E = cfg.model.arrays()
-    K, _, poles = control.lqr(A, B, 1e10 * np.eye(5), 0.2 * np.eye(2))     # thesis 'Qinc'
+    A, B = cfg.model.arrays()[:2]
+    Q, R = 1e10 * np.eye(5), 0.2 * np.eye(2)                                 # thesis 'Qinc'
+    K, _, poles = control.lqr(A, B, Q, R)
     assert np.abs(poles).max() > 1e5                                         # rad/s
     m = design(cfg, 100.0).model
     rho = np.max(np.abs(np.linalg.eigvals(m.A_d - m.B_d @ np.asarray(K))))
     assert rho > 1.0                                                          # unstable sampled
+    Kd, _, _ = control.dlqr(m.A_d, m.B_d, Q, R)
+    rho_d = np.max(np.abs(np.linalg.eigvals(m.A_d - m.B_d @ np.asarray(Kd))))
+    assert 0.99 < rho_d < 1.0                                                 # stable (0.9958)
 
 
 def test_loop_with_limits_recovers_from_large_upset():
@@ -54,6 +63,9 @@ def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more()
 
 
 def test_ftc_regulates_abrupt_bias_far_better_than_nominal():
+    """Integral of phi^2 after a 0.3 rad aileron bias: the MMST-LQG's median over 10 noisy runs
+    against the nominal LQG's. Measured 4.2e-4 here (3.3e-4 and 3.6e-4 with seeds 11, 12;
+    3e-5 without noise); asserted <= 1e-3."""
     d = design(config.load(), 100.0)
     fr = fault_rows([config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 10)
     ftc = run_batch(d, fr, 10.0, seed=10)

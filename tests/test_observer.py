@@ -1,7 +1,10 @@
-"""Left eigenstructure assignment: Example 6.1, exact discrete decoupling, and the naive-c2d leak."""
+"""Left eigenstructure assignment: Example 6.1, exact discrete decoupling, and how much a continuous
+design sampled afterwards leaks (Euler gain, c2d gain)."""
+import itertools
+
+import control
 import numpy as np
 import pytest
-import scipy.linalg
 
 import config
 from ftc_service.core.model import discretise
@@ -20,7 +23,7 @@ def test_example_6_1_thesis_gain_is_valid_and_reproduced():
     assert np.allclose(np.sort(np.linalg.eigvals(F).real), [-3, -2, -1])
     des = left_eigenstructure_gain(EX_A, EX_C, EX_E, [-1, -2, -3])
     assert des.W.shape == (1, 2)
-    assert np.allclose(np.abs(des.H), [[0, 0, 1]])          # W C = [0 0 1] (up to sign)
+    assert np.allclose(des.H, [[0, 0, 1]])                  # W C = [0 0 1], canonical sign
     assert decoupling_gain(F, des.H, EX_E, discrete=False) < 1e-12
     # our general algorithm (non-square C) gives a valid gain: same poles, decoupled
     Fo = des.F(EX_A, EX_C)
@@ -50,13 +53,49 @@ def test_discrete_design_decouples_sampled_disturbance(rate):
     assert np.allclose(np.sort(np.linalg.eigvals(F).real), z, atol=1e-10)
 
 
-def test_naive_c2d_of_continuous_design_leaks():
-    cfg = config.load()
-    m = discretise(cfg, 100.0)
+def _continuous_design(cfg, rate):
+    m = discretise(cfg, rate)
     ct = left_eigenstructure_gain(m.A, m.C, m.E, cfg.observer.eigenvalues)
     assert decoupling_gain(ct.F(m.A, m.C), ct.H, m.E, discrete=False) < 1e-9   # fine in CT
-    F_naive = m.A_d - (ct.L * m.T_s) @ m.C            # Euler-sampled gain on the exact plant
-    assert decoupling_gain(F_naive, ct.H, m.E_d, discrete=True) > 0.1
+    return m, ct
+
+
+def test_euler_sampled_gain_of_continuous_design_is_unstable_or_leaks():
+    """The continuous gain L applied as L T (forward Euler) on the exact sampled plant: unstable
+    at 50 and 100 Hz (spectral radius 1.0109, 1.0004 measured); where stable, at 250 and
+    1000 Hz, it leaks 8.9 and 1.4, about 100 times the c2d gain's leak."""
+    cfg = config.load()
+    for rate, stable in ((50.0, False), (100.0, False), (250.0, True), (1000.0, True)):
+        m, ct = _continuous_design(cfg, rate)
+        F_euler = m.A_d - (ct.L * m.T_s) @ m.C
+        assert (np.abs(np.linalg.eigvals(F_euler)).max() < 1.0) == stable, rate
+        if stable:
+            assert decoupling_gain(F_euler, ct.H, m.E_d, discrete=True) > 1.0, rate
+
+
+def _c2d_leak(cfg, rate):
+    """Leak of the continuous design discretised by c2d (ZOH of the output injection):
+    xhat+ = A_d xhat + B_d u + L_d (y - C xhat), L_d = int_0^T exp(A s) ds L, on the sampled
+    plant: max over frequency of |H (zI - A_d + L_d C)^-1 E_d| (entrywise), and the spectral
+    radius of A_d - L_d C."""
+    m, ct = _continuous_design(cfg, rate)
+    L_d = np.asarray(control.c2d(control.ss(m.A, ct.L, np.eye(m.n), 0), m.T_s, "zoh").B)
+    F = m.A_d - L_d @ m.C
+    return decoupling_gain(F, ct.H, m.E_d, discrete=True), float(np.abs(np.linalg.eigvals(F)).max())
+
+
+def test_c2d_discretised_continuous_observer_leaks_less_as_the_rate_rises():
+    """Measured: 0.368 / 0.181 / 0.0705 / 0.0130 at 50 / 100 / 250 / 1000 Hz (the disturbance
+    direction sampled, E_d, is not E; the leak falls about as 1 / rate), against < 1e-9 for the
+    discrete design (test_discrete_design_decouples_sampled_disturbance)."""
+    cfg = config.load()
+    rates = [50.0, 100.0, 250.0, 1000.0]
+    res = [_c2d_leak(cfg, r) for r in rates]
+    leaks = [g for g, _ in res]
+    assert all(rho < 1.0 for _, rho in res)                  # a stable observer: finite gains
+    assert min(leaks[:3]) > 0.05                              # 50-250 Hz
+    assert all(a > b for a, b in itertools.pairwise(leaks))   # decreasing with rate
+    assert 1e-3 < leaks[-1] < 0.02                            # still not decoupled at 1 kHz
 
 
 def test_residual_under_disturbance_alone_is_round_off():

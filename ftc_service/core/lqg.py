@@ -15,9 +15,11 @@ and compensated:
 with f the additive fault on surface j (rad), ``x+ = A_d x + B_d (u + e_j f) + E_d n1``. The
 Kalman filter of each model is the steady-state discrete filter (DARE, scipy) in *current
 estimate* form; the LQR is ``control.dlqr`` on the sampled plant with Bryson weights
-(``[lqr]``), so every loop is designed at the rate it runs at. The thesis's weights (Q up to 1e10,
-R = 0.2, continuous) put the closed-loop poles near -1e5..-1e6 rad/s; sampled at 100 Hz that
-loop is unstable (``tests/test_lqg.py`` shows both).
+(``[lqr]``), so every loop is designed at the rate it runs at. The thesis's weights (Q = 1e10 I,
+R = 0.2 I) in a continuous LQR put closed-loop poles out to ~2.5e7 rad/s, and that gain applied
+through a 100 Hz zero-order hold diverges (spectral radius ~2e5); the same weights designed with
+``dlqr`` at 100 Hz close a stable loop (spectral radius 0.9958). ``tests/test_lqg.py`` shows all
+three.
 
 Stuck models regulate with the remaining surface only, commanding the stuck one to its
 estimated position (so nothing jumps if it frees).
