@@ -55,9 +55,9 @@ def test_whitening_gives_exactly_white_unit_innovations(d100, seed):
             restarted.append(eta2)
     E = np.array(etas)
     # coloured before: the lag-1 correlation of each channel is its ARMA(1,1) value
-    # (z P + g) / (P + rm), up to 0.79 here
+    # (z P + g) / (P + rm), up to 0.59 here
     rho1 = (wp.z * wp.p_stationary + wp.g) / (wp.p_stationary + wp.rm)
-    assert rho1.max() > 0.6
+    assert rho1.max() > 0.5
     assert np.allclose(_lag1(R[1:]), rho1, atol=0.03)
     assert np.abs(_lag1(E)).max() < 0.01                   # white after
     assert np.allclose(E.var(axis=(0, 1)), 1.0, atol=0.02)

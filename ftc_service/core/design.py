@@ -79,7 +79,8 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     model = discretise(cfg, rate_hz)
     T = model.T_s
     try:
-        obs = observer.design_discrete(model.A_d, model.C, model.E_d, cfg.observer.eigenvalues, T)
+        obs = observer.design_discrete(model.A_d, model.C, model.E_d, cfg.observer.eigenvalues, T,
+                                       noise_std=model.noise_std)
     except observer.DesignError as exc:
         raise config.ConfigError(f"config key observer.eigenvalues: {exc}") from None
     F = obs.F(model.A_d, model.C)

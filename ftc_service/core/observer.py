@@ -28,7 +28,8 @@ basis is a different detector. So nothing is taken as LAPACK returns it (its bas
 depend on the BLAS kernel): ranks are decided with an explicit tolerance (:data:`RANK_RTOL`),
 and every basis or direction with freedom left, W and the remaining left eigenvectors, is chosen
 by one rule, :func:`canonical_basis` (the orthonormal basis closest to fixed coordinate rows, a
-fixed order and sign). What is left differs between kernels only by round-off (``L``, ``W`` agree
+fixed order and sign; the service takes W's coordinates as the outputs in units of their noise
+std). What is left differs between kernels only by round-off (``L``, ``W`` agree
 to ~1e-14 relative; ``tests/test_design_repro.py``).
 """
 from __future__ import annotations
@@ -69,7 +70,8 @@ class ObserverDesign:
     """Result of left eigenstructure assignment.
 
     ``L`` (n, m) observer gain, ``W`` (p, m) residual weighting (the canonical basis of
-    :func:`left_null_space`), ``H = W C`` (p, n), ``eigenvalues`` (n,) the assigned poles (rows
+    :func:`left_null_space`, in the noise metric when the design had ``noise_std``),
+    ``H = W C`` (p, n), ``eigenvalues`` (n,) the assigned poles (rows
     of H carry the first p), ``T`` (n, n) the left eigenvectors as rows (the canonical ones, see
     :func:`left_eigenstructure_gain`).
     """
@@ -140,7 +142,9 @@ def canonical_basis(Q: np.ndarray, k: int | None = None) -> np.ndarray:
     it is a different detector (which combination of output errors gets which pole, whitening
     filter and SPRT). Taking LAPACK's basis made the detector, and every figure, depend on the
     BLAS kernel. Closest-to-coordinates also keeps each channel readable: channel i is sensor
-    J_i's output error with the disturbance direction projected out.
+    J_i's output error with the disturbance direction projected out. The basis matters: with
+    the bundled model, two LAPACK bases found a 0.01 rad rudder bias after a median 0.22 s and
+    0.78 s. This rule fixes the choice; it does not optimise it.
 
     Raises :class:`DesignError` if m choose k exceeds the search limit (20000 subsets).
     """
@@ -174,7 +178,8 @@ def left_null_space(M: np.ndarray, rtol: float = RANK_RTOL, k: int | None = None
 
 
 def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
-                             eigenvalues, rtol: float = 1e-9) -> ObserverDesign:
+                             eigenvalues, rtol: float = 1e-9,
+                             noise_std=None) -> ObserverDesign:
     """Observer gain L and weighting W with a residual decoupled from ``E`` (Theorem 6.1).
 
     Parameters
@@ -182,7 +187,8 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
     A, C, E : (n, n), (m, n), (n, d) arrays; continuous or discrete, the algebra is the same.
     eigenvalues : n real, distinct values, none an eigenvalue of A. The first p = m - rank(C E)
         (rank with :data:`RANK_RTOL`) are carried by the rows of H = W C, W the canonical left
-        null space of C E (:func:`left_null_space`), channel i getting eigenvalue i.
+        null space of C E (:func:`left_null_space`), channel i getting eigenvalue i; with
+        ``noise_std`` the rule works on the noise-normalised outputs (below).
         The rest get admissible left eigenvectors as orthogonal as possible to those already
         chosen (good conditioning, thesis 6.2 step 2), made canonical the same way: of the unit
         vectors l of the admissible subspace maximising |l| projected off the rows so far (a
@@ -190,19 +196,25 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
         one closest to a coordinate axis, signed positive there (:func:`canonical_basis` with
         k = 1). The gain L does not depend on these signs; T does, and is fixed with them.
     rtol : relative tolerance for "h_i lies in its admissible subspace".
+    noise_std : (m,) sensor noise std, optional. Then W = Wn S with S = diag(1 / noise_std) and
+        Wn the canonical left null space of S C E: the reference rows are each sensor's output
+        error in units of its own noise, so the rule does not depend on the units the outputs
+        are given in (beta in rad or deg), and W R W' = I (unit, uncorrelated sensor noise on
+        every channel at each sample). Without it, the outputs' own coordinates (W W' = I).
 
     Raises :class:`DesignError` if C E has full row rank (no decoupled residual exists), if a row
     of W C is not assignable at its eigenvalue, or if the eigenvector matrix is singular.
     """
     A, C, E = (np.atleast_2d(np.asarray(x, float)) for x in (A, C, E))
     lam = np.asarray(eigenvalues, dtype=complex)
-    n = A.shape[0]
+    n, m = A.shape[0], C.shape[0]
     if lam.shape != (n,):
         raise DesignError(f"need {n} eigenvalues, got {lam.shape[0]}")
     if np.any(np.abs(lam.imag) > 0) or len(np.unique(lam.real)) != n:
         raise DesignError("eigenvalues must be real and distinct")
     lam = lam.real
-    W = left_null_space(C @ E, k=n)          # at most n rows can be independent eigenvectors
+    S = np.eye(m) if noise_std is None else np.diag(1.0 / np.asarray(noise_std, float))
+    W = left_null_space(S @ C @ E, k=n) @ S  # at most n rows can be independent eigenvectors
     p = W.shape[0]
     if p == 0:
         raise DesignError("C E has full row rank: no residual can be decoupled from E")
@@ -245,10 +257,11 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
 
 
 def design_discrete(A_d: np.ndarray, C: np.ndarray, E_d: np.ndarray, eigenvalues_ct,
-                    T_s: float) -> ObserverDesign:
-    """Left-EA design of the sampled observer: poles z_i = exp(lambda_i T_s), decoupled from E_d."""
+                    T_s: float, noise_std=None) -> ObserverDesign:
+    """Left-EA design of the sampled observer: poles z_i = exp(lambda_i T_s), decoupled from E_d
+    (``noise_std``: see :func:`left_eigenstructure_gain`)."""
     z = np.exp(np.asarray(eigenvalues_ct, float) * T_s)
-    return left_eigenstructure_gain(A_d, C, E_d, z)
+    return left_eigenstructure_gain(A_d, C, E_d, z, noise_std=noise_std)
 
 
 def decoupling_gain(F: np.ndarray, H: np.ndarray, E: np.ndarray, discrete: bool = True,
