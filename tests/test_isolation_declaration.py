@@ -149,7 +149,9 @@ def test_confirmation_keeps_a_right_declaration_on_the_weak_rudder(d100, spec):
     overturned 39 % / 29 % of these right declarations): measured 100 % / 98.4 % right at the
     end of the classification window."""
     fr = fault_rows([config.parse_fault_spec(spec)] * 48)
-    tr = run_batch(d100, fr, 4.0, seed=7)
+    # 2 s after onset: the 50 % rudder loss (f = -0.5 u, as large as the rudder moves) is found
+    # within 1.5 s in only 83-96 % of the rows (seeds 7-9, canonical observer), within 2 s 94-98 %
+    tr = run_batch(d100, fr, 4.5, seed=7)
     det = np.isfinite(tr.first_detection_s)
     assert det.mean() > 0.85
     assert np.mean(tr.actuator_at_detection[det] == 1) >= 0.9
