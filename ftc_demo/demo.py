@@ -55,6 +55,9 @@ def build_parser() -> OneLineParser:
     return p
 
 
+SERVICE_STARTUP_S = 180.0    # bound on the service coming up (s)
+
+
 class _Child:
     def __init__(self, name: str, args: list[str], out: Path, stdout_pipe: bool = False):
         self.name = name
@@ -224,10 +227,16 @@ def main(argv: list[str] | None = None) -> int:
         children.append(mon)
         th = threading.Thread(target=reader, args=(mon.p.stdout,), daemon=True)
         th.start()
-        if not alive.wait(60):
-            print(f"{PROG}: error: the service did not come up (see {svc.log_path})",
-                  file=sys.stderr)
-            return 1
+        # up = its liveliness token seen; bounded generously (a cold numba cache compiles the
+        # core's kernel first: ~1 min of CPU), and over at once if the service exited
+        up_by = time.monotonic() + SERVICE_STARTUP_S
+        while not alive.wait(0.2):
+            if svc.p.poll() is not None or time.monotonic() > up_by:
+                why = (f"exited with {svc.p.returncode}" if svc.p.poll() is not None
+                       else f"not up within {SERVICE_STARTUP_S:g} s")
+                print(f"{PROG}: error: the service did not come up ({why}; see "
+                      f"{svc.log_path})", file=sys.stderr)
+                return 1
         time.sleep(0.3)                      # let the subscriptions settle before flying
         sim = _Child("sim", [sys.executable, "-m", "sim_bridge", *conf, "--mavlink",
                              f"udpout:127.0.0.1:{udp}", "--duration", f"{D + 1:g}",
