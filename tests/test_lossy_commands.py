@@ -14,7 +14,10 @@ uses it in place of the one it assumed (``Core.step(..., u_applied=...)``). ``lo
 the batch core (one row per vehicle, a link of its own each) over a link that loses and delays
 (so reorders) datagrams both ways, the vehicle holding the newest command it received from the
 first physics sub-step after it arrived; it measures false alarms per hour over an hour or more
-of flight, with and without the report.
+of flight, with and without the report. Measured once over 10 h (``python
+tests/test_lossy_commands.py --hours 10``: 100 rows x 360 s, 20 % loss and U(0, 20 ms) delay both
+ways, 240 resyncs): 0 false alarms with the report, 288 (28.8 per hour) without; the 20 h of
+flight took 130-210 s with the compiled kernel on a loaded 2-core machine.
 """
 from __future__ import annotations
 
@@ -324,3 +327,20 @@ def test_a_report_within_its_resolution_confirms_the_assumed_input():
     core._apply_input(np.vstack([near, far]), None)
     assert np.array_equal(core.xhat[0], x0[0])
     assert np.allclose(core.xhat[1] - x0[1], (far - u0[1]) @ d.model.B_d.T, rtol=0, atol=1e-15)
+
+
+if __name__ == "__main__":               # the long measurement of the module docstring
+    import argparse
+    import time
+
+    ap = argparse.ArgumentParser(description="false alarms per hour through the lossy link")
+    ap.add_argument("--hours", type=float, default=10.0, help="flight hours per variant")
+    ap.add_argument("--seed", type=int, default=100)
+    a = ap.parse_args()
+    rows_, secs = 100, 3600.0 * a.hours / 100
+    t0 = time.perf_counter()
+    for rep_ in (True, False):
+        o = lossy_batch(config.load(), rows_, secs, report=rep_, seed=a.seed)
+        print(f"applied input {'reported' if rep_ else 'absent  '}: {o['detections'].sum()} "
+              f"false alarms in {o['hours']:.2f} h ({o['detections'].sum() / o['hours']:.2f}/h), "
+              f"resyncs {o['resyncs']}, wall {time.perf_counter() - t0:.0f} s", flush=True)
