@@ -202,7 +202,8 @@ class Dispersion:
         return self.frac > 0.0
 
 
-def _aero_element(root: ET.Element, xml: Path) -> tuple[ET.Element, ET.ElementTree | None, Path]:
+def _aero_element(root: ET.Element,
+                  xml: Path) -> tuple[ET.Element, ET.ElementTree[ET.Element] | None, Path]:
     """The <aerodynamics> element, possibly from its own file (``file=`` attribute)."""
     aero = root.find("aerodynamics")
     if aero is None:

@@ -40,8 +40,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .airframe import (FT, Airframe, AirframeError, Dispersion, load_fdm, resolve,
-                       travel_from_trim_rad)
+from .airframe import (
+    FT,
+    Airframe,
+    AirframeError,
+    Dispersion,
+    load_fdm,
+    resolve,
+    travel_from_trim_rad,
+)
 from .trim import Controls, TrimPoint, derivatives, hold_at, surface_maps, trim
 
 __all__ = ["PlantOptions", "AutopilotGains", "Autopilot", "JSBSimPlant", "Telemetry",
@@ -411,7 +418,8 @@ class JSBSimPlant:
             r_rad_s=f["velocities/r-rad_sec"], alpha_rad=f["aero/alpha-rad"],
             beta_rad=f["aero/beta-rad"], airspeed_m_s=f["velocities/vt-fps"] * FT,
             groundspeed_m_s=math.hypot(vn, ve), altitude_m=f["position/h-sl-meters"],
-            climb_m_s=-f["velocities/v-down-fps"] * FT, lat_deg=lat, lon_deg=lon, heading_deg=math.degrees(psi) % 360.0,
+            climb_m_s=-f["velocities/v-down-fps"] * FT, lat_deg=lat, lon_deg=lon,
+            heading_deg=math.degrees(psi) % 360.0,
             throttle=f["fcs/throttle-pos-norm"], elevator_rad=f["fcs/elevator-pos-rad"],
             north_m=north, east_m=east, v_m_s=f["velocities/v-aero-fps"] * FT)
 

@@ -33,10 +33,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .airframe import Airframe, AirframeError, load_fdm
+
+if TYPE_CHECKING:
+    import config
 from .trim import (
     Controls,
     FlightState,
@@ -48,9 +52,9 @@ from .trim import (
 )
 
 __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives",
-           "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS", "STATE_NAMES", "INPUT_NAMES",
-           "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE", "AirframeConfig",
-           "airframe_config"]
+           "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
+           "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
+           "AirframeConfig", "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
 INPUT_NAMES = ("aileron", "rudder")
@@ -199,7 +203,8 @@ def dryden_psd(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
         side gust  v_g = sigma_v sqrt(L_v / (pi V)) (1 + 2 sqrt(3) L_v s / V) / (1 + 2 L_v s / V)^2
                    -> vdot_g is white above V / L_v with intensity 3 sigma_v^2 V / (4 pi L_v)
         roll gust  p_g = sigma_w sqrt(0.8 / V) (pi / (4 b))^(1/6) / (L_w^(1/3) (1 + 4 b s / (pi V)))
-                   -> below pi V / (4 b) white with intensity sigma_w^2 0.8 / V (pi / 4 b)^(1/3) / L_w^(2/3)
+                   -> below pi V / (4 b) white with intensity
+                      sigma_w^2 0.8 / V (pi / 4 b)^(1/3) / L_w^(2/3)
 
     (unit-intensity white noise driving the filters). Estimates for the bank's Kalman filters
     (the residual is decoupled from both columns): the gusts are coloured, not white."""
@@ -238,7 +243,8 @@ def model_toml(m: LateralModel) -> str:
         "# aerosonde.linearise.model_toml.",
         f"# Trim: level flight at {V:g} m/s, {tp.altitude_m:g} m; alpha = theta = "
         f"{tp.alpha_rad:.5f} rad, elevator {tp.elevator_rad:.5f} rad, throttle "
-        f"{tp.throttle_norm:.4f}, aileron {tp.aileron_rad:.5f} rad, rudder {tp.rudder_rad:.5f} rad.",
+        f"{tp.throttle_norm:.4f}, aileron {tp.aileron_rad:.5f} rad, rudder "
+        f"{tp.rudder_rad:.5f} rad.",
         "# Longitudinal autopilot loops frozen (elevator, throttle held at trim).",
         f"# Poles of A: {poles}",
         "# state  x = [v (m/s), p (rad/s), r (rad/s), phi (rad), psi (rad)]",
@@ -297,7 +303,8 @@ def beard_mclain_lateral(rho: float, u: float, w: float, theta: float,
         L_v = rho S b C_p_beta sqrt(u^2 + w^2) / 2         L_p = rho V S b^2 C_p_p / 4 ...
         N_* likewise with C_r_*;  C_p_x = G3 C_l_x + G4 C_n_x,  C_r_x = G4 C_l_x + G8 C_n_x,
         G = Jx Jz - Jxz^2, G3 = Jz / G, G4 = Jxz / G, G8 = Jx / G   (ch. 3, p. 36)
-        phi row [0, 1, tan theta*, 0, 0],  psi row [0, 0, sec theta*, 0, 0],  vdot_phi = g cos theta*
+        phi row [0, 1, tan theta*, 0, 0],  psi row [0, 0, sec theta*, 0, 0],
+        vdot_phi = g cos theta*
 
     ``rho`` kg/m^3, ``u``, ``w`` m/s, ``theta`` rad. With ``C_D`` given, Y_v also gets the
     body-y component of a drag evaluated in wind axes (as JSBSim does), -rho S V C_D / (2 m).
@@ -350,7 +357,7 @@ class AirframeConfig:
     command normalisation (aileron, rudder; :func:`aerosonde.airframe.command_limits_rad`, the
     simulator's), ``model`` the linearisation (None for linear airframes), ``line`` one log
     line describing it, ``seconds`` the wall time taken (trim + linearisation + checks)."""
-    cfg: object
+    cfg: config.Config
     limits_rad: tuple[float, float]
     model: LateralModel | None
     line: str

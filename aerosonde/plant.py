@@ -114,7 +114,7 @@ class Plant:
         self.EdN = sum(powers[j] for j in range(N)) @ self.Ed
 
     @classmethod
-    def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True) -> "Plant":
+    def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True) -> Plant:
         A, B, C, D, E = cfg.model.arrays()
         psd = cfg.disturbance.psd if noise else np.zeros(E.shape[1])
         std = np.array(cfg.sensor_noise.std, float) if noise else np.zeros(C.shape[0])

@@ -27,17 +27,26 @@ S times with one is the same arithmetic. Initially every surface is at 0 with no
 """
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
 import config
 
-try:    # the clip ufunc itself: numpy.clip's Python wrapper costs more than the arithmetic
-    from numpy._core.umath import clip as _clip
-except ImportError:  # numpy < 2
-    try:
-        from numpy.core.umath import clip as _clip
-    except ImportError:
-        _clip = np.clip
+
+def _clip_ufunc() -> Callable[..., Any]:
+    """The clip ufunc itself: numpy.clip's Python wrapper costs more than the arithmetic."""
+    for name in ("numpy._core.umath", "numpy.core.umath"):      # numpy >= 2, numpy < 2
+        try:
+            return importlib.import_module(name).clip
+        except (ImportError, AttributeError):
+            continue
+    return np.clip
+
+
+_clip = _clip_ufunc()
 
 __all__ = ["Surfaces", "fault_params", "pulse_on", "substep_times", "EPS", "KIND_CODE", "ABRUPT",
            "INCIPIENT", "INTERMITTENT", "STUCK", "FLOAT", "LOSS", "NONE", "TIME_VARYING"]

@@ -200,6 +200,7 @@ def trim(af: Airframe, airspeed_m_s: float | None = None, altitude_m: float | No
             best = sol
         if _converged(sol.fun):
             break
+    assert best is not None                       # the loop above ran at least once
     x = best.x
     s, c = unpack(x)
     hold_at(fdm, s, c)
@@ -235,7 +236,7 @@ def _why(x, lo, hi, r, fdm) -> str:
     if x[0] >= hi[0] - 0.05 or (abs(r[2]) > 0.1 and r[2] > 0):
         lift_hint = "not enough lift (below stall speed?); "
     acc = ", ".join(f"{n}={v:.3g}" for n, v in zip(
-        ("udot", "vdot", "wdot"), r[:3])) + " m/s^2, " + ", ".join(
-        f"{n}={v:.3g}" for n, v in zip(("pdot", "qdot", "rdot"), r[3:])) + " rad/s^2"
+        ("udot", "vdot", "wdot"), r[:3], strict=True)) + " m/s^2, " + ", ".join(
+        f"{n}={v:.3g}" for n, v in zip(("pdot", "qdot", "rdot"), r[3:], strict=True)) + " rad/s^2"
     lim = ("; " + ", ".join(at)) if at else ""
     return f"{lift_hint}no level-flight equilibrium, residual {acc}{lim}"

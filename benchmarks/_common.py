@@ -1,4 +1,5 @@
-"""Shared helpers of the benchmark scripts: machine context, percentiles, child processes.
+"""Shared helpers of the benchmark scripts: machine context, percentiles, figures, process
+sampling. Ports and child processes are the shared ``harness`` package (as in the tests).
 
 Every figure is printed with the 1-minute load average at the moment it was measured (the
 machines here are small and shared); ``Figure`` records are collected by ``python -m
@@ -6,26 +7,26 @@ benchmarks`` into one table of figures against their targets.
 """
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
 import json
 import os
 import platform
-import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:          # `python benchmarks/x.py` puts benchmarks/ first
     sys.path.insert(0, str(ROOT))
 
 import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 import numpy as np  # noqa: E402
 
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -87,7 +88,7 @@ class Figure:
     """One measured figure, optionally against a target."""
     bench: str
     name: str
-    value: float
+    value: float | str                   # a number, or "p50 / p99" style text
     unit: str
     target: str = ""
     met: bool | None = None              # None: no target
@@ -120,101 +121,26 @@ def write_json(path: str | Path, figs: list[Figure], extra: dict | None = None) 
     Path(path).write_text(json.dumps(out, indent=1, default=float))
 
 
+# ------------------------------------------------------------------------------ entry points
+def bench_parser(doc: str | None, quick_help: str) -> argparse.ArgumentParser:
+    """The parser every benchmark starts from: its docstring's first line and ``--quick`` (the
+    short version ``python -m benchmarks --quick`` runs)."""
+    ap = argparse.ArgumentParser(description=(doc or "").splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help=quick_help)
+    return ap
+
+
+def bench_main(build_parser: Callable[[], argparse.ArgumentParser],
+               run: Callable[[argparse.Namespace], list[Figure]], argv: list[str] | None) -> int:
+    """``main`` of one benchmark run alone: parse, run, print its figures."""
+    args = build_parser().parse_args(argv)
+    figs = run(args)
+    print()
+    print_figures(figs)
+    return 0
+
+
 # ------------------------------------------------------------------------------ processes
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Child:
-    """A child process (own session) whose stdout+stderr go to a log file."""
-
-    def __init__(self, args: list[str], log_path: Path, env: dict | None = None):
-        self.args = args
-        self.log_path = Path(log_path)
-        self._fh = open(self.log_path, "wb")
-        e = dict(os.environ)
-        e["PYTHONUNBUFFERED"] = "1"
-        if env:
-            e.update(env)
-        self.p = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT, cwd=ROOT,
-                                  env=e, start_new_session=True)
-        self.stopped = False          # SIGSTOPped by us
-
-    @property
-    def pid(self) -> int:
-        return self.p.pid
-
-    def poll(self):
-        return self.p.poll()
-
-    def log(self) -> str:
-        try:
-            self._fh.flush()
-        except ValueError:
-            pass
-        try:
-            return self.log_path.read_text(errors="replace")
-        except FileNotFoundError:
-            return ""
-
-    def wait_log(self, text: str, timeout: float) -> bool:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if text in self.log():
-                return True
-            if self.poll() is not None:
-                return text in self.log()
-            time.sleep(0.05)
-        return False
-
-    def sigstop(self) -> None:
-        if self.poll() is None:
-            os.kill(self.pid, signal.SIGSTOP)
-            self.stopped = True
-
-    def sigcont(self) -> None:
-        if self.stopped and self.poll() is None:
-            os.kill(self.pid, signal.SIGCONT)
-        self.stopped = False
-
-    def stop(self, timeout: float = 10.0) -> int | None:
-        """SIGCONT if we stopped it, SIGTERM, then SIGKILL; always closes the log."""
-        try:
-            if self.p.poll() is None:
-                self.sigcont()
-                self.p.terminate()
-                try:
-                    self.p.wait(timeout=timeout)
-                except subprocess.TimeoutExpired:
-                    self.p.kill()
-                    self.p.wait(timeout=timeout)
-            return self.p.returncode
-        finally:
-            self._fh.close()
-
-
-@contextmanager
-def children() -> Iterator[list[Child]]:
-    """Collect Child processes; on exit stop every one, last started first."""
-    procs: list[Child] = []
-    try:
-        yield procs
-    finally:
-        for c in reversed(procs):
-            try:
-                c.stop()
-            except Exception as exc:   # keep stopping the others
-                print(f"# could not stop {c.args[:4]}: {exc!r}", file=sys.stderr)
-
-
 def proc_cpu_s(pid: int) -> float | None:
     """utime + stime of a process (all threads), seconds; None if it is gone."""
     try:
@@ -283,7 +209,7 @@ class Sampler(threading.Thread):
 
     def cpu_percent(self, name: str, t0: float, t1: float) -> float:
         """CPU % of one core used by ``name`` between the samples nearest t0 and t1."""
-        rows = [(t, c.get(name)) for t, c, _ in self.rows if c.get(name) is not None]
+        rows = [(t, v) for t, c, _ in self.rows if (v := c.get(name)) is not None]
         if len(rows) < 2:
             return float("nan")
         a = min(rows, key=lambda r: abs(r[0] - t0))
@@ -296,6 +222,3 @@ class Sampler(threading.Thread):
         vals = [q[key] for t, _, q in self.rows if q is not None and t0 <= t <= t1]
         return max(vals) if vals else 0
 
-
-def py(*args: str) -> list[str]:
-    return [sys.executable, *args]

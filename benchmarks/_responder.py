@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     while not stop:
         try:
             data, addr = sock.recvfrom(65536)
-        except socket.timeout:
+        except TimeoutError:
             continue
         except InterruptedError:
             continue

@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     original = sim_mod.Simulator
 
-    class TapSimulator(original):
+    class TapSimulator(sim_mod.Simulator):
         def __init__(self, *a, **k):
             super().__init__(*a, **k)
             self.tap_send: list[float] = []
@@ -56,6 +56,7 @@ def main(argv=None) -> int:
             super()._send_sample(k)
             # _send_sample is called once per k, in order (real time and lockstep)
             if k == len(self.tap_send):
+                assert self.loop is not None                  # set while the simulator runs
                 self.tap_send.append(self.loop.time())
 
 
@@ -66,11 +67,12 @@ def main(argv=None) -> int:
             super().__init__(*a, **k)
             made.append(self)
 
-    sim_mod.Simulator = Recorder            # run_simulator builds sim_mod.Simulator(...)
+    # run_simulator builds sim_mod.Simulator(...): swap the class for the run, then restore
+    sim_mod.Simulator = Recorder            # type: ignore[misc]
     try:
         rc = cli.main(argv)
     finally:
-        sim_mod.Simulator = original
+        sim_mod.Simulator = original        # type: ignore[misc]
     if made:
         s = made[0]
         n = len(s.tap_send)

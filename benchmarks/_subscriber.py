@@ -26,6 +26,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     import zenoh
+
     from ftc_service.bus import zenoh_config
 
     stop = threading.Event()

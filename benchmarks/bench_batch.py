@@ -3,11 +3,11 @@
     .venv/bin/python -m benchmarks.bench_batch [--quick] [--runs 1000] [--duration 10]
                                                [--rate 100] [--repeat 3] [--no-numpy]
 
-``ftc_service.evaluation.scenario.run_batch(design, faults, duration)`` with ``--runs`` rows (half of
-them with an abrupt aileron fault at 5 s, the others fault-free), ``--duration`` simulated
-seconds each at ``--rate`` Hz: plant (exact ZOH, noise, surfaces), the batch core (observer,
-whitening, SPRT, isolation, MMST bank of 9 models, LQG) and the bookkeeping. Throughput = runs x
-duration / wall time. Measured in the same run:
+``ftc_service.evaluation.scenario.run_batch(design, faults, duration)`` with ``--runs`` rows
+(half of them with an abrupt aileron fault at 5 s, the others fault-free), ``--duration``
+simulated seconds each at ``--rate`` Hz: plant (exact ZOH, noise, surfaces), the batch core
+(observer, whitening, SPRT, isolation, MMST bank of 9 models, LQG) and the bookkeeping.
+Throughput = runs x duration / wall time. Measured in the same run:
 
 * **reference** (the floor, issue 13): the same plant and noise with a plain numpy observer +
   whitening + SPRT (the core's own stage functions, vectorised over the rows) and the nominal
@@ -31,11 +31,14 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Figure, header, load1, median, print_figures, spread  # noqa: E402
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
 
 import config  # noqa: E402
+from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, spread  # noqa: E402
 from ftc_service.core import kernel_status, sprt, whitening  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
 from ftc_service.evaluation import scenario  # noqa: E402
@@ -118,7 +121,7 @@ def run(args) -> list[Figure]:
     for i in range(repeat):          # interleaved, so load changes hit every path alike
         for name, fn in paths.items():
             loads.append(load1())
-            w, c = timed(lambda: fn(i))
+            w, c = timed(lambda fn=fn, i=i: fn(i))
             walls[name].append(w)
             cpus[name].append(c)
             print(f"  {name:<46} run {i + 1}: {w:7.2f} s wall ({c:6.2f} s CPU), "
@@ -126,12 +129,13 @@ def run(args) -> list[Figure]:
     np_wall = None
     if args.numpy:
         orig = scenario.Core
-        scenario.Core = functools.partial(orig, backend="numpy")
+        # swapped for this run, restored below
+        scenario.Core = functools.partial(orig, backend="numpy")  # type: ignore[misc,assignment]
         try:
             loads.append(load1())
             np_wall, np_cpu = timed(lambda: run_batch(d, fr, args.duration, seed=1))
         finally:
-            scenario.Core = orig
+            scenario.Core = orig        # type: ignore[misc]
         print(f"  {'numpy reference core (before the kernel)':<46} run 1: {np_wall:7.2f} s "
               f"wall ({np_cpu:6.2f} s CPU), {sim_s / np_wall:9.4g} run-s per wall-s  "
               f"(load {loads[-1]:.2f})")
@@ -152,8 +156,9 @@ def run(args) -> list[Figure]:
     figs = [
         Figure(BENCH, f"batch {args.runs} x {args.duration:g} s at {args.rate:g} Hz: throughput",
                round(fast), "run-s/s", f">= {TARGET:.0e}", bool(fast >= TARGET),
-               load=median(loads), note=f"compiled core + static stretches; "
-                                        f"{median(walls['compiled core, static stretches in one call']):.2f} s wall"),
+               load=median(loads),
+               note=f"compiled core + static stretches; "
+                    f"{median(walls['compiled core, static stretches in one call']):.2f} s wall"),
         Figure(BENCH, "batch: ratio to the plain numpy observer + SPRT (same run)",
                round(fast / ref, 2), "x", f">= {REF_RATIO_TARGET:g}x",
                bool(fast / ref >= REF_RATIO_TARGET), load=median(loads),
@@ -170,8 +175,7 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="one repetition")
+    ap = bench_parser(__doc__, "one repetition")
     ap.add_argument("--runs", type=int, default=1000)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
@@ -181,12 +185,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -9,9 +9,11 @@ from __future__ import annotations
 import argparse
 import time
 
+import ftc_service  # noqa: F401  (sets single-threaded BLAS before numpy loads)
+
+# isort: split
 import numpy as np
 
-import ftc_service  # noqa: F401  (sets single-threaded BLAS before numpy loads)
 import config
 from ftc_service.core import Core
 from ftc_service.core.design import design

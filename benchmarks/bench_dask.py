@@ -30,12 +30,15 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import (Child, Figure, Sampler, children, free_tcp_port, header,  # noqa: E402
-                                load1, print_figures)
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import config  # noqa: E402
+from benchmarks._common import Figure, Sampler, bench_main, bench_parser, header, load1  # noqa: E402
 from ftc_service.evaluation import campaign as cp  # noqa: E402
 from ftc_service.evaluation.executor import scheduler_command, worker_command  # noqa: E402
+from harness import Proc, free_tcp_port, processes  # noqa: E402
 
 BENCH = "dask"
 TARGET = 1.8
@@ -97,8 +100,8 @@ def run(args) -> list[Figure]:
     port = free_tcp_port()
     addr = f"tcp://127.0.0.1:{port}"
     sampler = Sampler(interval=0.5)
-    with children() as procs:
-        sched = Child(scheduler_command(port), logdir / "scheduler.log")
+    with processes(stop_timeout=10.0) as procs:
+        sched = Proc(scheduler_command(port), logdir / "scheduler.log")
         procs.append(sched)
         if not sched.wait_log(f"Scheduler at:     {addr}", START_S):
             raise RuntimeError(f"dask scheduler did not start: {sched.log()[-1000:]}")
@@ -106,7 +109,7 @@ def run(args) -> list[Figure]:
         try:
             walls, cpus, results = {}, {}, {}
             for n in (1, 2):
-                procs.append(Child(worker_command(addr, str(logdir / f"w{n}")),
+                procs.append(Proc(worker_command(addr, str(logdir / f"w{n}")),
                                    logdir / f"worker{n}.log"))
                 client.wait_for_workers(n, timeout=START_S)
                 pids = {f"worker{i + 1}": pid for i, pid in
@@ -148,8 +151,7 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="100 Hz only (a shorter campaign)")
+    ap = bench_parser(__doc__, "100 Hz only (a shorter campaign)")
     ap.add_argument("--workload", choices=sorted(WORKLOADS), default="campaign")
     ap.add_argument("--rates", type=float, nargs="+", default=None,
                     help="campaign rates, Hz (default: the --quick grid's 100 250 1000)")
@@ -162,12 +164,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -18,8 +18,9 @@ telemetry, 1 kHz physics) as two processes over loopback UDP, the service design
 airframe's trim linearisation (``--airframe NAME`` when the service takes it, else ``--config``
 with the ``[model]`` of ``aerosonde.linearise.model_toml``: the same matrices). The factor is the
 simulator's own (its exit summary: simulated s / wall s of its run loop, from sample 0 to the
-last; the trim and the service's design are before it), with each process's CPU per sample. Beside it: JSBSim's own ``FGFDMExec.run`` loop on the same aircraft (the floor the
-Python plant adds to), and the factor from the process's CPU time (what the plant would reach on
+last; the trim and the service's design are before it), with each process's CPU per sample.
+Beside it: JSBSim's own ``FGFDMExec.run`` loop on the same aircraft (the floor the Python plant
+adds to), and the factor from the process's CPU time (what the plant would reach on
 an idle core: on a shared machine the wall-clock factor mostly measures the other processes).
 """
 from __future__ import annotations
@@ -33,9 +34,12 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Figure, header, load1, median, print_figures, spread  # noqa: E402
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions  # noqa: E402
+from benchmarks._common import Figure, bench_parser, header, load1, median, print_figures, spread  # noqa: E402
 
 BENCH = "jsbsim"
 TARGET = 50.0          # real-time factor at 1 kHz physics (issue 11)
@@ -118,7 +122,7 @@ def closed_loop(name: str, seconds: float, tmp: Path, airframe_flag: bool,
     needs root: what the pair reaches when other processes do not take its cores)."""
     import json
 
-    from benchmarks._common import Child, free_tcp_port, free_udp_port, py
+    from harness import Proc, free_tcp_port, free_udp_port, processes, py
     svc_args = []
     sim_extra = []
     if name != "thesis":
@@ -134,19 +138,21 @@ def closed_loop(name: str, seconds: float, tmp: Path, airframe_flag: bool,
     udp = free_udp_port()
     zep = f"tcp/127.0.0.1:{free_tcp_port()}"
     sj = tmp / f"sim-{name.replace(':', '_')}.json"
-    from benchmarks._common import children, proc_cpu_s
+    from benchmarks._common import proc_cpu_s
     pre = [] if rt_priority is None else ["chrt", "-f", str(rt_priority)]
-    with children() as procs:
-        svc = Child(pre + py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
-                       "--zenoh-listen", zep, "--lockstep", "--duration", f"{seconds + 30:g}",
-                       "--log-level", "INFO", *svc_args), tmp / "service.log")
+    with processes(stop_timeout=10.0) as procs:
+        svc = Proc(pre + py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                            "--zenoh-listen", zep, "--lockstep", "--duration",
+                            f"{seconds + 30:g}", "--log-level", "INFO", *svc_args),
+                   tmp / "service.log")
         procs.append(svc)
         if not svc.wait_log("MAVLink udpin", 180):
             raise RuntimeError(f"service did not start: {svc.log()[-1500:]}")
-        sim = Child(pre + py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}", "--lockstep",
-                       "--rate", "100", "--duration", f"{seconds:g}", "--seed", "1",
-                       "--log-level", "WARNING", "--summary-json", str(sj), *sim_extra),
-                    tmp / "sim.log")
+        sim = Proc(pre + py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
+                            "--lockstep", "--rate", "100", "--duration", f"{seconds:g}",
+                            "--seed", "1", "--log-level", "WARNING", "--summary-json", str(sj),
+                            *sim_extra),
+                   tmp / "sim.log")
         procs.append(sim)
         cpu0 = proc_cpu_s(svc.pid) or 0.0       # the service's start-up (imports, design)
         cpu_svc = None
@@ -198,8 +204,7 @@ def run_loop(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="5 s per case, one repetition")
+    ap = bench_parser(__doc__, "5 s per case, one repetition")
     ap.add_argument("--seconds", type=float, default=None,
                     help="simulated seconds per case (default 20)")
     ap.add_argument("--rate", type=float, default=1000.0, help="physics rate, Hz")

@@ -43,11 +43,24 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import (Child, Figure, Sampler, children, free_tcp_port,  # noqa: E402
-                                free_udp_port, header, load1, median, pct, print_figures,
-                                proc_cpu_s, py)
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
+
+from benchmarks._common import (  # noqa: E402
+    Figure,
+    Sampler,
+    bench_main,
+    bench_parser,
+    header,
+    load1,
+    median,
+    pct,
+    proc_cpu_s,
+)
+from harness import Proc, free_tcp_port, free_udp_port, processes, py  # noqa: E402
 
 BENCH = "loop"
 SUMMARY_RE = re.compile(r"stopped: (\d+) ticks, vehicle time ([\d.]+) s, tick p99 ([\d.None]+) us, "
@@ -93,13 +106,13 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                  "peer": "responder" if responder else "ftc-service"}
     sampler = Sampler(interval=0.25, tcp_port=zport)
     try:
-        with children() as procs:
+        with processes(stop_timeout=10.0) as procs:
             if responder:
-                svc = Child(py("-m", "benchmarks._responder", "--port", str(udp)),
+                svc = Proc(py("-m", "benchmarks._responder", "--port", str(udp)),
                             tmp / "responder.log")
                 ready = "ready"
             else:
-                svc = Child(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+                svc = Proc(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
                                f"udpin:127.0.0.1:{udp}", "--vehicle", "bench", "--zenoh-listen",
                                f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"),
                             tmp / "service.log")
@@ -113,7 +126,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             sub = None
             if subscriber:
                 mode = "sleep" if subscriber == "sleep" else "live"
-                sub = Child(py("-m", "benchmarks._subscriber", "--connect",
+                sub = Proc(py("-m", "benchmarks._subscriber", "--connect",
                                f"tcp/127.0.0.1:{zport}", "--mode", mode, "--sleep-s",
                                str(sleep_s)), tmp / "subscriber.log")
                 procs.append(sub)
@@ -132,7 +145,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             if rt_priority is not None:
                 sim_args += ["--rt-priority", str(rt_priority)]
             sampler.start()
-            sim = Child(py(*sim_args), tmp / "sim.log")
+            sim = Proc(py(*sim_args), tmp / "sim.log")
             procs.append(sim)
             sampler.watch("sim", sim.pid)
             if sub is not None:
@@ -214,16 +227,19 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     return out
 
 
-ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} {'lat_p99_ms':>10} "
-            f"{'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} {'svc_cpu_%':>9} "
-            f"{'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11} {'late@phase':>10}  load")
+ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} "
+            f"{'lat_p99_ms':>10} {'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} "
+            f"{'svc_cpu_%':>9} {'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11} "
+            f"{'late@phase':>10}  load")
 
 
 def row(r: dict) -> str:
-    return (f"{r['rate_hz']:6g} {r['peer']:>11} {r['subscriber']:>10} {r['samples']:8d} {r['lat_p50_ms']:10.3f} "
-            f"{r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} {r['veh_missed']:10d} "
-            f"{str(r.get('svc_missed')):>10} {r['svc_cpu_pct']:9.1f} {r['sim_cpu_pct']:9.1f} "
-            f"{str(r['sim_overruns']):>7} {r['svc_cpu_us_per_tick']:11.0f} {r['late_phase_peak']:10.2f}  {r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
+    return (f"{r['rate_hz']:6g} {r['peer']:>11} {r['subscriber']:>10} {r['samples']:8d} "
+            f"{r['lat_p50_ms']:10.3f} {r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} "
+            f"{r['veh_missed']:10d} {str(r.get('svc_missed')):>10} {r['svc_cpu_pct']:9.1f} "
+            f"{r['sim_cpu_pct']:9.1f} {str(r['sim_overruns']):>7} "
+            f"{r['svc_cpu_us_per_tick']:11.0f} {r['late_phase_peak']:10.2f}  "
+            f"{r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
 
 
 def run(args) -> list[Figure]:
@@ -278,17 +294,17 @@ def run(args) -> list[Figure]:
                    int(sm) if np.isfinite(sm) else float("nan"), "ticks",
                    "0" if is_target else "", bool(sm == 0) if is_target else None, load=load),
             Figure(BENCH, f"closed loop {tag}: service CPU", round(cpu, 1), "% core",
-                   load=load, note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "
-                                   f"service idle {median([r['svc_idle_cpu_pct'] for r in runs]):.1f} %; "
-                                   f"service {median([r['svc_cpu_us_per_tick'] for r in runs]):.0f}"
-                                   f" us CPU per tick flown"),
+                   load=load,
+                   note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "
+                        f"service idle {median([r['svc_idle_cpu_pct'] for r in runs]):.1f} %; "
+                        f"service {median([r['svc_cpu_us_per_tick'] for r in runs]):.0f}"
+                        f" us CPU per tick flown"),
         ]
     return figs
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="10 s per rate instead of 60 s")
+    ap = bench_parser(__doc__, "10 s per rate instead of 60 s")
     ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 400.0, 1000.0])
     ap.add_argument("--seconds", type=float, default=0.0,
                     help="simulated seconds per run (default 60, quick 10)")
@@ -308,12 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

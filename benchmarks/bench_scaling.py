@@ -27,12 +27,15 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Figure, header, load1, median, pct, print_figures, spread  # noqa: E402
-from benchmarks.bench_tick import _RecordY, time_core  # noqa: E402
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
 
 import config  # noqa: E402
+from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, pct, spread  # noqa: E402
+from benchmarks.bench_tick import _RecordY, time_core  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
 from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
 
@@ -123,8 +126,7 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="4 s flights, 2 repetitions")
+    ap = bench_parser(__doc__, "4 s flights, 2 repetitions")
     ap.add_argument("--vehicles", type=int, nargs="+", default=[1, 10, 50])
     ap.add_argument("--models", type=int, nargs="+", default=[1, 3, 5, 7, 9],
                     help="bank sizes (first N of: " + ", ".join(ORDER) + ")")
@@ -133,12 +135,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

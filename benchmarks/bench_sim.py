@@ -40,7 +40,7 @@ def respond(sock: socket.socket, proc: subprocess.Popen, wall_limit: float) -> d
     while time.monotonic() < end:
         try:
             data, peer = sock.recvfrom(65536)
-        except socket.timeout:
+        except TimeoutError:
             if proc.poll() is not None:
                 break
             continue
@@ -140,7 +140,8 @@ def main(argv=None) -> int:
         if a.json:
             print(json.dumps({"case": "lockstep", **s}))
         print(f"{r:8g} {s['samples_sent']:8d} {s['wall_time_s']:8.2f} {s['speedup']:12.1f} "
-              f"{s['samples_sent'] / s['wall_time_s']:10.0f} {s['cpu_us_per_sample']:8.0f}", flush=True)
+              f"{s['samples_sent'] / s['wall_time_s']:10.0f} {s['cpu_us_per_sample']:8.0f}",
+              flush=True)
     print("# load average after: " + " ".join(f"{v:.2f}" for v in os.getloadavg()))
     return 0
 

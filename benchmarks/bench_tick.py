@@ -38,15 +38,19 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Figure, header, load1, median, pct, print_figures, spread  # noqa: E402
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
 
 import config  # noqa: E402
+from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, pct, spread  # noqa: E402
 from ftc_service import core as core_mod  # noqa: E402
 from ftc_service.core import Core  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
@@ -160,8 +164,11 @@ def time_mavlink(n: int, rate: float, ys: np.ndarray) -> dict[str, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------ offline service
-class _NullTransport:
+class _NullTransport(asyncio.DatagramTransport):
+    """Counts what the link would send (no socket)."""
+
     def __init__(self):
+        super().__init__()
         self.sent = 0
 
     def sendto(self, data, addr=None):
@@ -257,11 +264,11 @@ class _Prof:
         return w
 
 
-def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, float]:
+def breakdown(d, ys: np.ndarray) -> tuple[list[tuple], float, tuple[float, float]]:
     """[(name, parent, incl_us, excl_us, calls) per tick], step_us per tick, C calls per tick."""
     from ftc_service.core import isolation, mmst, sprt, whitening
     prof = _Prof()
-    saved = []
+    saved: list[tuple[Any, str, Any]] = []      # (owner, name, original) to restore
     # the Core methods the step calls (whatever the current structure of core.py is)
     skip = {"__init__", "_fresh_state", "_initial", "reset", "y_pred", "_step_kernel"}
     for name, fn in list(vars(Core).items()):
@@ -325,7 +332,7 @@ def run(args) -> list[Figure]:
         print(f"{'path':<44} {'p50_us':>16} {'p99_us':>16} {'max_us':>10}  load")
         res: dict[str, tuple[list, list]] = {}
 
-        def show(label, p50s, p99s, mx):
+        def show(label, p50s, p99s, mx, res=res):
             res[label] = (p50s, p99s)
             print(f"{label:<44} {spread(p50s):>16} {spread(p99s):>16} {max(mx):10.0f}  "
                   f"{load1():.2f}", flush=True)
@@ -343,21 +350,21 @@ def run(args) -> list[Figure]:
                     c99s.append(pct(c, 99))
                     cmx.append(float(c.max()))
                 show(f"core.step{what}, {fname}", p50s, p99s, mx)
-                show(f"  (thread CPU time of the same ticks)", c50s, c99s, cmx)
+                show("  (thread CPU time of the same ticks)", c50s, c99s, cmx)
                 res[f"cpu{what} {fname}"] = (c50s, c99s)
-        p50s = {k: [] for k in ("decode", "encode", "both")}
-        p99s = {k: [] for k in ("decode", "encode", "both")}
-        mx = {k: [] for k in ("decode", "encode", "both")}
+        m50: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
+        m99: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
+        mmx: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
         for _ in range(repeat):
             tm = time_mavlink(n, rate, flights["no fault"])
             for k, v in tm.items():
-                p50s[k].append(pct(v, 50))
-                p99s[k].append(pct(v, 99))
-                mx[k].append(float(v.max()))
-        show("pymavlink decode ATTITUDE+AOA_SSA", p50s["decode"], p99s["decode"], mx["decode"])
-        show("pymavlink encode HIL_ACTUATOR_CONTROLS", p50s["encode"], p99s["encode"],
-             mx["encode"])
-        show("pymavlink floor (decode + encode)", p50s["both"], p99s["both"], mx["both"])
+                m50[k].append(pct(v, 50))
+                m99[k].append(pct(v, 99))
+                mmx[k].append(float(v.max()))
+        show("pymavlink decode ATTITUDE+AOA_SSA", m50["decode"], m99["decode"], mmx["decode"])
+        show("pymavlink encode HIL_ACTUATOR_CONTROLS", m50["encode"], m99["encode"],
+             mmx["encode"])
+        show("pymavlink floor (decode + encode)", m50["both"], m99["both"], mmx["both"])
         sp50, sp99, smx = [], [], []
         for _ in range(repeat):
             t = time_service(d, rate, flights["no fault"])
@@ -432,20 +439,15 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="shorter flights, 2 repetitions")
+    ap = bench_parser(__doc__, "shorter flights, 2 repetitions")
     ap.add_argument("--rates", type=float, nargs="+", default=[100.0, 1000.0],
                     help="design rates in Hz (default 100 1000)")
     ap.add_argument("--repeat", type=int, default=0, help="repetitions (default 5, quick 2)")
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

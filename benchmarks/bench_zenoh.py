@@ -36,16 +36,19 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import (Child, Figure, children, free_tcp_port, header, load1,  # noqa: E402
-                                median, pct, print_figures, py)
-from benchmarks.bench_loop import ROW_HEAD, row, run_closed_loop  # noqa: E402
-from benchmarks.bench_tick import flight_measurements, offline_service, sim_datagram  # noqa: E402
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
 
 import config  # noqa: E402
+from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, pct  # noqa: E402
+from benchmarks.bench_loop import ROW_HEAD, row, run_closed_loop  # noqa: E402
+from benchmarks.bench_tick import flight_measurements, offline_service, sim_datagram  # noqa: E402
 from ftc_service.bus import Bus, dumps  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
+from harness import Proc, free_tcp_port, processes, py  # noqa: E402
 
 BENCH = "zenoh"
 
@@ -92,8 +95,8 @@ def publish_costs(n: int) -> dict:
         out["dumps(status)"] = _timeit(lambda: dumps(st), n)
         pub = bus._status_pub       # the bus thread's own call (private: measured as used)
         out["put, no subscriber"] = _timeit(lambda: pub.put(payload), n, 0.001)
-        with tempfile.TemporaryDirectory() as tmp, children() as procs:
-            sub = Child(py("-m", "benchmarks._subscriber", "--connect",
+        with tempfile.TemporaryDirectory() as tmp, processes(stop_timeout=10.0) as procs:
+            sub = Proc(py("-m", "benchmarks._subscriber", "--connect",
                            f"tcp/127.0.0.1:{port}"), Path(tmp) / "sub.log")
             procs.append(sub)
             if not sub.wait_log("ready", 60):
@@ -131,7 +134,8 @@ def run(args) -> list[Figure]:
                note=f"p99 {pct(costs['status()'], 99) + pct(costs['publish_status()'], 99):.0f} us;"
                     f" once per status period (10 Hz), between ticks"),
         Figure(BENCH, "publish_status() alone (hand-off) p50 / p99",
-               f"{pct(costs['publish_status()'], 50):.1f} / {pct(costs['publish_status()'], 99):.1f}",
+               f"{pct(costs['publish_status()'], 50):.1f} / "
+               f"{pct(costs['publish_status()'], 99):.1f}",
                "us"),
         Figure(BENCH, "publish_alert() on a tick with an event p50 / p99",
                f"{pct(costs['publish_alert()'], 50):.1f} / {pct(costs['publish_alert()'], 99):.1f}",
@@ -169,7 +173,7 @@ def run(args) -> list[Figure]:
             txq = max(r["zenoh_server_txq_max"] for r in res[c])
             rxq = max(r["zenoh_client_rxq_max"] for r in res[c])
             ld = median([r["load_start"] for r in res[c]])
-            if c == "none" or base99 is None:
+            if c == "none" or base99 is None or base_m is None:
                 figs.append(Figure(BENCH, f"loop {args.rate:g} Hz, status {hz:g} Hz, no subscriber:"
                                           f" latency p99", round(p99, 3), "ms", load=ld,
                                    note=f"missed {int(miss)} of {int(nsamp)}"))
@@ -186,9 +190,7 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true",
-                    help="300 calls; 10 s runs, status 200 Hz, none/sleep/sigstop")
+    ap = bench_parser(__doc__, "300 calls; 10 s runs, status 200 Hz, none/sleep/sigstop")
     ap.add_argument("--rate", type=float, default=100.0, help="telemetry rate (default 100)")
     ap.add_argument("--seconds", type=float, default=0.0, help="per run (default 30, quick 10)")
     ap.add_argument("--status-hz", type=float, nargs="+", default=None,
@@ -199,12 +201,8 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+def main(argv: list[str] | None = None) -> int:
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ for p in (ROOT, ROOT / "tests"):
         sys.path.insert(0, str(p))
 
 import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
 import fuzztools as F  # noqa: E402
 import test_fuzz_service  # noqa: E402
 import test_fuzz_sim  # noqa: E402
@@ -78,7 +79,8 @@ def main(argv=None) -> int:
             total_s += res.seconds
             if endpoint == "service":
                 c = res.counters
-                counters = {"datagrams_in": c["datagrams_in"], "datagrams_used": c["datagrams_used"],
+                counters = {"datagrams_in": c["datagrams_in"],
+                            "datagrams_used": c["datagrams_used"],
                             "unused": {k[7:]: v for k, v in sorted(c.items())
                                        if k.startswith("unused_")}}
             else:

@@ -20,9 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -32,11 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-
-def free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from harness import Proc, free_tcp_port, free_udp_port, processes, py  # noqa: E402
 
 
 def rss_kib(pid: int) -> int | None:
@@ -55,6 +48,7 @@ class Watch:
 
     def __init__(self, endpoint: str, vehicle: str):
         import zenoh
+
         from ftc_service.bus import zenoh_config
         deadline = time.monotonic() + 30
         while True:
@@ -100,16 +94,6 @@ class Watch:
         self.session.close()
 
 
-def stop(p: subprocess.Popen) -> None:
-    if p.poll() is None:
-        p.send_signal(signal.SIGTERM)
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(timeout=10)
-
-
 def median(v: list[float]) -> float:
     s = sorted(v)
     n = len(s)
@@ -133,59 +117,53 @@ def main(argv: list[str] | None = None) -> int:
     logs = Path(args.logs) if args.logs else Path(
         os.environ.get("TMPDIR", "/tmp")) / f"ftc-soak-{os.getpid()}"
     logs.mkdir(parents=True, exist_ok=True)
-    udp, zport = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_STREAM)
+    udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
 
     def rt():                       # in the child, before exec: every thread inherits it
         if args.rt_priority is not None:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
-    svc_log = open(logs / "service.log", "wb")
-    sim_log = open(logs / "sim.log", "wb")
-    svc = subprocess.Popen([sys.executable, "-m", "ftc_service", "--mavlink",
-                            f"udpin:127.0.0.1:{udp}", "--zenoh-listen", zep, "--vehicle", "soak",
-                            "--lockstep", "--duration", f"{args.duration:g}",
-                            "--log-level", "WARNING"],
-                           cwd=ROOT, env=env, stdout=svc_log, stderr=subprocess.STDOUT,
-                           start_new_session=True, preexec_fn=rt)
-    sim = None
     watch = None
     samples: list[tuple[float, float, int, int]] = []     # (wall s, sim t, rss svc, rss sim)
     t_start = time.monotonic()
     try:
-        watch = Watch(zep, "soak")
-        deadline = time.monotonic() + 30
-        while not watch.alive and time.monotonic() < deadline:
-            time.sleep(0.05)
-        sim = subprocess.Popen([sys.executable, "-m", "sim_bridge", "--mavlink",
-                                f"udpout:127.0.0.1:{udp}", "--lockstep", "--rate",
-                                f"{args.rate:g}", "--duration", f"{args.duration + 5:g}",
-                                "--seed", str(args.seed), "--log-level", "WARNING"],
-                               cwd=ROOT, env=env, stdout=sim_log, stderr=subprocess.STDOUT,
-                               start_new_session=True, preexec_fn=rt)
-        t_start = time.monotonic()
-        last_print = t_start
-        while svc.poll() is None:
-            time.sleep(args.sample_s)
-            a, b = rss_kib(svc.pid), rss_kib(sim.pid)
-            with watch.lock:
-                t_sim = (watch.status or {}).get("t", 0.0)
-            if a and b:
-                samples.append((time.monotonic() - t_start, t_sim, a, b))
-            if time.monotonic() - last_print > 60:
-                last_print = time.monotonic()
-                print(f"  soak: t={t_sim:7.1f} s simulated, wall {last_print - t_start:6.0f} s, "
-                      f"RSS service {a} KiB, sim {b} KiB, alerts {len(watch.alerts)}",
-                      flush=True)
-            if sim.poll() is not None:
-                break
-        rc = svc.wait(timeout=60)
-        wall = time.monotonic() - t_start
-        time.sleep(0.5)                      # the last status / alerts in flight
+        # on leaving, the simulator is stopped, then the service (SIGTERM, SIGKILL after 10 s)
+        with processes(stop_timeout=10.0) as procs:
+            svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
+                          "--zenoh-listen", zep, "--vehicle", "soak", "--lockstep",
+                          "--duration", f"{args.duration:g}", "--log-level", "WARNING"),
+                       logs / "service.log", preexec_fn=rt)
+            procs.append(svc)
+            watch = Watch(zep, "soak")
+            deadline = time.monotonic() + 30
+            while not watch.alive and time.monotonic() < deadline:
+                time.sleep(0.05)
+            sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
+                          "--lockstep", "--rate", f"{args.rate:g}",
+                          "--duration", f"{args.duration + 5:g}", "--seed", str(args.seed),
+                          "--log-level", "WARNING"),
+                       logs / "sim.log", preexec_fn=rt)
+            procs.append(sim)
+            t_start = time.monotonic()
+            last_print = t_start
+            while svc.poll() is None:
+                time.sleep(args.sample_s)
+                a, b = rss_kib(svc.pid), rss_kib(sim.pid)
+                with watch.lock:
+                    t_sim = (watch.status or {}).get("t", 0.0)
+                if a and b:
+                    samples.append((time.monotonic() - t_start, t_sim, a, b))
+                if time.monotonic() - last_print > 60:
+                    last_print = time.monotonic()
+                    print(f"  soak: t={t_sim:7.1f} s simulated, wall "
+                          f"{last_print - t_start:6.0f} s, RSS service {a} KiB, sim {b} KiB, "
+                          f"alerts {len(watch.alerts)}", flush=True)
+                if sim.poll() is not None:
+                    break
+            rc = svc.wait(timeout=60)
+            wall = time.monotonic() - t_start
+            time.sleep(0.5)                      # the last status / alerts in flight
     finally:
-        if sim is not None:
-            stop(sim)
-        stop(svc)
         if watch is not None:
             with watch.lock:
                 alerts = list(watch.alerts)
@@ -193,8 +171,6 @@ def main(argv: list[str] | None = None) -> int:
             watch.close()
         else:
             alerts, st = [], None
-        svc_log.close()
-        sim_log.close()
 
     lp = (st or {}).get("loop", {})
     t_end = (st or {}).get("t", 0.0)

@@ -333,7 +333,7 @@ class Config:
             _check(len(p.psd) == len(self.model.E[0]), f"disturbance.presets.{name}.psd",
                    f"must have {len(self.model.E[0])} entries (columns of E)")
 
-    def replace(self, **sections: Any) -> "Config":
+    def replace(self, **sections: Any) -> Config:
         """A copy with some sections replaced, e.g. ``cfg.replace(sim=...)``; re-validated."""
         new = dataclasses.replace(self, **sections)
         new.validate()
@@ -372,7 +372,7 @@ def _convert(value: Any, tp: Any, key: str) -> Any:
     if origin is dict:
         _check(isinstance(value, dict), key, f"expected a table, got {value!r}")
         return {k: _convert(v, args[1], f"{key}.{k}") for k, v in value.items()}
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         _check(isinstance(value, dict), key, f"expected a table, got {value!r}")
         hints = typing.get_type_hints(tp)
         names = {f.name for f in dataclasses.fields(tp)}
@@ -442,5 +442,4 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
 
 
 # The fault grammar lives in config/faults.py; re-exported here for callers of config.*.
-from .faults import (ACTUATORS, FAULT_DEFAULTS, FAULT_KINDS, FaultSpec,  # noqa: E402
-                     parse_fault_spec)
+from .faults import ACTUATORS, FAULT_DEFAULTS, FAULT_KINDS, FaultSpec, parse_fault_spec  # noqa: E402

@@ -67,8 +67,8 @@ def parse_fault_spec(spec: str) -> FaultSpec:
             k, eq, v = item.partition("=")
             k = k.strip()
             if not eq or k not in params:
-                raise ValueError(f"fault spec {spec!r}: {kind} takes keys {sorted(params) or 'none'}"
-                                 f", got {item!r}")
+                raise ValueError(f"fault spec {spec!r}: {kind} takes keys "
+                                 f"{sorted(params) or 'none'}, got {item!r}")
             try:
                 val = float(v)
             except ValueError:

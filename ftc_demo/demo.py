@@ -14,7 +14,6 @@ writes into the output directory:
 """
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -26,8 +25,8 @@ import threading
 import time
 from pathlib import Path
 
-from ftc_service.cli import OneLineParser, positive_seconds
 from ftc_monitor.monitor import format_alert, format_status
+from ftc_service.cli import OneLineParser, positive_seconds
 
 PROG = "ftc-demo"
 
@@ -294,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         "alerts": [a["event"] for a in alerts],
         "ise_phi_after_fault_rad2s": ise_after,
         "ise_phi_before_fault_rad2s": ise_before,
-        "max_abs_phi_after_fault_rad": max((abs(p) for t_, p in zip(tt, phi)
+        "max_abs_phi_after_fault_rad": max((abs(p) for t_, p in zip(tt, phi, strict=True)
                                             if onset <= t_ <= D), default=None),
         "loop": last.get("loop"),
         "wall_s": round(wall, 2),
@@ -321,8 +320,8 @@ def main(argv: list[str] | None = None) -> int:
         print("   detection          NONE")
     print(f"   isolation          actuator {summary['isolated_actuator']}, kind "
           f"{summary['kind_latest']} (at declaration: {summary['kind_at_declaration']})")
-    print(f"   controller         {' -> '.join(['nominal'] + [s['to'] for s in summary['switches']])}"
-          f" (final {summary['controller_final']})")
+    chain = " -> ".join(["nominal"] + [s["to"] for s in summary["switches"]])
+    print(f"   controller         {chain} (final {summary['controller_final']})")
     mx = summary["max_abs_phi_after_fault_rad"]
     print(f"   ISE of phi         after the fault ({onset:g}-{D:g} s) {ise_after:.3e} rad^2 s; "
           f"before it (0-{onset:g} s) {ise_before:.3e} rad^2 s; max |phi| after "

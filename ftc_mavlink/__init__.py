@@ -14,14 +14,26 @@ Neither of those packages imports the other; both import this one (and ``config`
 """
 from __future__ import annotations
 
-from .dialect import mavlink
-from .url import Endpoint, parse_url
-from .signing import (SignedMAVLink, SigningSettings, TimestampStore, SIGNING_REASONS,
-                      mavlink_time_now)
-from .codec import Codec, DROP_REASONS, drop_reason_of_bad_data
 from .addressing import addressed_to, has_target
-from .servo import (SERVO_CHANNELS, SERVO_HALF_RANGE_US, SERVO_NEUTRAL_US, servo_norm, servo_us,
-                    stamp32, wrap_diff32)
+from .codec import DROP_REASONS, Codec, drop_reason_of_bad_data
+from .dialect import mavlink
+from .servo import (
+    SERVO_CHANNELS,
+    SERVO_HALF_RANGE_US,
+    SERVO_NEUTRAL_US,
+    servo_norm,
+    servo_us,
+    stamp32,
+    wrap_diff32,
+)
+from .signing import (
+    SIGNING_REASONS,
+    SignedMAVLink,
+    SigningSettings,
+    TimestampStore,
+    mavlink_time_now,
+)
+from .url import Endpoint, parse_url
 
 __all__ = ["mavlink", "Endpoint", "parse_url", "Codec", "DROP_REASONS",
            "drop_reason_of_bad_data", "SignedMAVLink", "SigningSettings", "TimestampStore",

@@ -18,11 +18,17 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from typing import Callable
+from collections.abc import Callable
 
 from .dialect import mavlink
-from .signing import (RESERVE_10US, SIGNING_REASONS, SignedMAVLink, SigningSettings,
-                      TimestampStore, mavlink_time_now)
+from .signing import (
+    RESERVE_10US,
+    SIGNING_REASONS,
+    SignedMAVLink,
+    SigningSettings,
+    TimestampStore,
+    mavlink_time_now,
+)
 
 __all__ = ["Codec", "DROP_REASONS", "drop_reason_of_bad_data"]
 
@@ -99,7 +105,7 @@ class Codec:
                          signing.timestamp_file, s.timestamp, len(streams))
 
     @classmethod
-    def from_config(cls, mc, component_id: int, **kw) -> "Codec":
+    def from_config(cls, mc, component_id: int, **kw) -> Codec:
         """The codec of an endpoint from ``config.MavlinkConfig`` (signing per its keys)."""
         return cls(mc.system_id, component_id, SigningSettings.from_config(mc), **kw)
 
@@ -154,6 +160,7 @@ class Codec:
         """Write the signing timestamps now, synchronously (OSError on failure)."""
         if self.store is None:
             return
+        assert self.signing is not None               # a store exists only with signing
         s = self.mav.signing
         self.store.save(self._own_to_store(), dict(s.stream_timestamps), clean=clean)
         self._next_save = self.monotonic() + self.signing.save_interval_s
@@ -163,6 +170,7 @@ class Codec:
             self.save(clean)
         except OSError as exc:
             st = self.store
+            assert st is not None                         # save() raises only with a store
             st.errors += 1
             st.last_error = exc
             self._retry_at = self._next_save = self.monotonic() + 1.0

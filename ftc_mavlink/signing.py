@@ -37,15 +37,16 @@ import os
 import struct
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from config import ConfigError
 
 from .dialect import mavlink
 
-__all__ = ["read_signing_key", "SigningSettings", "SignedMAVLink", "TimestampStore", "SIGNING_REASONS",
-           "mavlink_time_now", "MAVLINK_EPOCH_UNIX", "NEW_STREAM_WINDOW_10US", "RESERVE_10US"]
+__all__ = ["read_signing_key", "SigningSettings", "SignedMAVLink", "TimestampStore",
+           "SIGNING_REASONS", "mavlink_time_now", "MAVLINK_EPOCH_UNIX", "NEW_STREAM_WINDOW_10US",
+           "RESERVE_10US"]
 
 log = logging.getLogger("ftc_mavlink.signing")
 
@@ -134,7 +135,7 @@ class SigningSettings:
         return hashlib.sha256(b"ftc-mavlink key id" + bytes(self.secret)).hexdigest()[:12]
 
     @classmethod
-    def from_config(cls, mc, key: str = "mavlink") -> "SigningSettings | None":
+    def from_config(cls, mc, key: str = "mavlink") -> SigningSettings | None:
         """Settings from an ``config.MavlinkConfig``; None when signing is off.
         Raises ``config.ConfigError`` naming the key on a bad key file."""
         secret = read_signing_key(mc.signing_key_file, f"{key}.signing_key_file")
@@ -169,7 +170,7 @@ class SignedMAVLink(mavlink.MAVLink):
             self.accept_unsigned_heartbeat = settings.accept_unsigned_heartbeat
 
     @staticmethod
-    def _allow_unsigned(mav: "SignedMAVLink", msg_id: int) -> bool:
+    def _allow_unsigned(mav: SignedMAVLink, msg_id: int) -> bool:
         # pymavlink asks this both for unsigned frames and for signed frames that failed
         if mav.sig_fail is not None:
             return False                    # signed but bad: never let it through

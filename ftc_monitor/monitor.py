@@ -100,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     import zenoh
+
     from ftc_service.bus import BusError, Security, zenoh_config
     connect = args.zenoh_connect or [DEFAULT_CONNECT]
     # a ground station verifies a tls/ service with zenoh.tls_root_ca (unset: the public web
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         while session is None:
             try:
                 session = zenoh.open(zenoh_config("client", connect=connect, security=sec))
-            except zenoh.ZError as exc:
+            except zenoh.ZError:
                 if not waited:
                     msg = f"waiting for a Zenoh peer at {', '.join(connect)} .."
                     if args.json:
@@ -142,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                     else:
                         emit_line(msg)
                     waited = True
-                if left() is not None and left() <= 0:
+                if (rem := left()) is not None and rem <= 0:
                     return 0
                 time.sleep(0.2)
         if not args.json:

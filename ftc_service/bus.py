@@ -29,12 +29,13 @@ from __future__ import annotations
 import collections
 import dataclasses
 import json
-import os
 import logging
 import math
+import os
 import threading
 import time
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 import zenoh
 
@@ -68,7 +69,7 @@ class Security:
     key_prefix: str = "ftc"
 
     @classmethod
-    def from_config(cls, zc) -> "Security":
+    def from_config(cls, zc) -> Security:
         """From an ``config.ZenohConfig``."""
         return cls(zc.tls_certificate, zc.tls_private_key, zc.tls_root_ca, zc.acl, zc.key_prefix)
 
@@ -102,7 +103,7 @@ def read_only_acl(key_prefix: str) -> dict:
 
 
 def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] = (),
-                 security: Security | None = None) -> "zenoh.Config":
+                 security: Security | None = None) -> zenoh.Config:
     """A Zenoh config: ``mode`` peer or client, explicit endpoints, multicast scouting off;
     TLS files and access control from ``security``."""
     conf = zenoh.Config()
@@ -169,8 +170,8 @@ class Bus:
         self._stop = False
         self._thread: threading.Thread | None = None
         self._entities: list[Any] = []
-        self._token = None
-        self.stats = collections.Counter()
+        self._token: zenoh.LivelinessToken | None = None
+        self.stats: collections.Counter[str] = collections.Counter()
 
     # ------------------------------------------------------------------ life cycle
     @property
@@ -181,7 +182,7 @@ class Bus:
         """Take TLS and access control from an ``config.ZenohConfig`` (before ``open``)."""
         self.security = Security.from_config(zenoh_cfg)
 
-    def open(self) -> "Bus":
+    def open(self) -> Bus:
         if self.security is not None:
             self.security.check(self.listen, self.connect)
         conf = zenoh_config("peer", self.listen, self.connect, self.security)
@@ -249,7 +250,7 @@ class Bus:
         except Exception as exc:
             log.debug("session close: %r", exc)
 
-    def __enter__(self) -> "Bus":
+    def __enter__(self) -> Bus:
         return self.open()
 
     def __exit__(self, *exc) -> None:
@@ -313,7 +314,7 @@ class Bus:
             if self._stop:
                 return
 
-    def _on_query(self, query: "zenoh.Query") -> None:
+    def _on_query(self, query: zenoh.Query) -> None:
         with self._lock:
             reply = {"vehicle": self.vehicle, "status": self._status, "config": self._summary,
                      "alerts": list(self._history)}

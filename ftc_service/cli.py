@@ -11,13 +11,8 @@ compilation happens once samples arrive.
 """
 from __future__ import annotations
 
-import os
-
-# The core's matrices are tiny: BLAS worker threads only add jitter to the tick (and compete
-# with the Zenoh threads on small machines). Must be set before numpy is first imported.
-for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
-
+# Single-threaded BLAS (the core's matrices are tiny; worker threads only add jitter to the
+# tick) is set by ftc_service/__init__.py, which runs before this module, before numpy loads.
 import argparse
 import asyncio
 import logging
@@ -40,7 +35,7 @@ VEHICLE_RE = re.compile(r"^[A-Za-z0-9_.-]+$")
 class OneLineParser(argparse.ArgumentParser):
     """argparse that reports bad input as one line (``prog: error: ...``) and exits 2."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

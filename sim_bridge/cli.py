@@ -65,7 +65,7 @@ def _wind(txt: str) -> tuple[float, float]:
         raise argparse.ArgumentTypeError(f"{txt!r}: expected two finite numbers N,E in m/s")
     if math.hypot(*vals) > 50.0:
         raise argparse.ArgumentTypeError(f"{txt!r}: wind above 50 m/s")
-    return vals  # type: ignore[return-value]
+    return vals
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -14,7 +14,8 @@ from __future__ import annotations
 import asyncio
 import logging
 import socket
-from typing import Callable
+from collections.abc import Callable
+from typing import Any
 
 from ftc_mavlink import Endpoint, parse_url
 
@@ -51,6 +52,7 @@ class UdpLink(asyncio.DatagramProtocol):
         if not infos:
             raise OSError(f"cannot resolve {ep.host!r}")
         family, _, _, _, addr = infos[0]
+        local: Any                      # (host, port), or (host, port, flow, scope) for IPv6
         if ep.mode == "udpout":
             local = ("::", 0) if family == socket.AF_INET6 else ("0.0.0.0", 0)
             self.peer = addr
@@ -112,7 +114,8 @@ class UdpLink(asyncio.DatagramProtocol):
         if self.peer is None:
             self._drop("no_peer")
             return False
-        if self.transport.get_write_buffer_size() > MAX_WRITE_BUFFER:
+        # selector datagram transports have it; asyncio's stubs declare it on WriteTransport only
+        if self.transport.get_write_buffer_size() > MAX_WRITE_BUFFER:  # type: ignore[attr-defined]
             self._drop("backpressure")
             return False
         try:

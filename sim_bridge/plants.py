@@ -1,8 +1,9 @@
 """The plants a :class:`sim_bridge.vehicle.Vehicle` flies (``VehiclePlant``): deflections in rad.
 
-* :class:`LinearPlant` -- the ``thesis`` airframe (or a TOML ``[model]``): ``aerosonde.plant.Plant``,
-  the exact ZOH period (one closed-form product per period), the disturbance n1 through E drawn
-  per period and sensor noise per sample (both seeded, as before the vehicle was cut out).
+* :class:`LinearPlant` -- the ``thesis`` airframe (or a TOML ``[model]``):
+  ``aerosonde.plant.Plant``, the exact ZOH period (one closed-form product per period), the
+  disturbance n1 through E drawn per period and sensor noise per sample (both seeded, as before
+  the vehicle was cut out).
 * :class:`JSBSimVehiclePlant` -- a JSBSim aircraft (``aerosonde``, ``jsbsim:MODEL``, an airframe
   file): ``aerosonde.jsbsim_plant.JSBSimPlant`` stepped once per physics sub-step with that
   sub-step's deflection (from trim), its own longitudinal autopilot holding airspeed and
@@ -56,7 +57,9 @@ class LinearPlant:
             from aerosonde.airframe import AirframeError
             raise AirframeError("dispersion of a linear airframe needs aerosonde.dispersion, "
                                 "which this tree does not have yet")
-        return cls(Plant.from_config(cfg, rate_hz, seed, noise=noise, dispersion=dispersion),
+        # (the check above: only once Plant.from_config takes it)
+        return cls(Plant.from_config(cfg, rate_hz, seed, noise=noise,
+                                     dispersion=dispersion),  # type: ignore[call-arg]
                    cfg.model.initial_state)
 
     def begin_period(self) -> np.ndarray:

@@ -246,7 +246,7 @@ class Vehicle:
         to the limits (None keeps that surface), clipped to [-1, 1]; ``stamp`` the ``time_usec``
         of the sample it answers (None: unstamped, e.g. RC override); ``source`` its stream
         (``hil``, ``sact``, ``rc``; stale stamps are judged per stream in real time)."""
-        vals = []
+        vals: list[float | None] = []
         for v in norm:
             if v is None:
                 vals.append(None)
@@ -266,8 +266,9 @@ class Vehicle:
                     return CommandResult(False, "stale")
                 self.last_stamp[source] = stamp
         for j in (0, 1):
-            if vals[j] is not None:
-                self.u_latest[j] = vals[j] * self.limits[j]
+            vj = vals[j]
+            if vj is not None:
+                self.u_latest[j] = vj * self.limits[j]
         self.events.append((t, "cmd", (self.u_latest[0], self.u_latest[1])))
         return CommandResult(True, "", self.opts.lockstep and stamp is not None and stamp == want)
 

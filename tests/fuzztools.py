@@ -21,7 +21,9 @@ import socket
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +70,7 @@ def flip_bits(rng, frame: bytes, signed: bool) -> bytes:
     # marker, length, incompat flags or message id, which would re-frame the packet instead
     pos = [i for i in range(3, len(b)) if not 7 <= i <= 9]
     nbits = int(rng.integers(1, 4))
-    bits = set()
+    bits: set[tuple[int, int]] = set()
     while len(bits) < nbits:
         bits.add((pos[int(rng.integers(0, len(pos)))], int(rng.integers(0, 8))))
     for i, j in bits:
@@ -102,7 +104,77 @@ def _gcs_heartbeat():
                                              0, 0, 0, 3)
 
 
-class VehicleFuzz:
+class SenderFuzz:
+    """The frame sets of one legitimate sender and what both drivers do with them.
+
+    ``own`` is the sender (``sysid``/``compid``); beside it ``foreign`` (system 42, same
+    component), ``other`` (same system, component ``other_compid``), ``gcs`` (a ground station,
+    255/190) and, with a ``secret``: ``gcs_plain`` (that ground station without the key),
+    ``unsigned``, ``wrongkey`` (another key) and ``stale`` (the right key on a stream with
+    another link id), all as ``own``. Each hostile datagram is one category drawn uniformly from
+    ``CATS`` (plus ``SIGNED_CATS`` when signing); :meth:`_shared` builds the categories both
+    sides have, from ``marked(frames, ts)`` (a plausible frame with marker values from that
+    sender, never legitimate).
+    """
+
+    CATS: tuple[str, ...] = ()
+    SIGNED_CATS: tuple[str, ...] = ()
+
+    def __init__(self, seed: int, secret: bytes | None, link_id: int, sysid: int, compid: int,
+                 other_compid: int):
+        self.rng = np.random.default_rng(seed)
+        self.secret = secret
+        self.own = Frames(sysid, compid, secret, link_id)
+        self.foreign = Frames(42, compid, secret, link_id)
+        self.other = Frames(sysid, other_compid, secret, link_id)
+        self.gcs = Frames(255, 190, secret, link_id)
+        self.cats = self.CATS
+        if secret is not None:
+            self.gcs_plain = Frames(255, 190)
+            self.unsigned = Frames(sysid, compid)
+            self.wrongkey = Frames(sysid, compid, OTHER_SECRET, link_id)
+            self.stale = Frames(sysid, compid, secret, (link_id + 7) % 256)
+            self.cats = self.CATS + self.SIGNED_CATS
+        self.sent_legit: list[bytes] = []
+        self.cat: Counter[str] = Counter()
+
+    def _draw(self) -> str:
+        c = self.cats[int(self.rng.integers(0, len(self.cats)))]
+        self.cat[c] += 1
+        return c
+
+    def _shared(self, c: str, marked: Callable[..., bytes]) -> bytes | None:
+        """The datagram of category ``c`` if both sides have it, else None."""
+        rng = self.rng
+        if c == "random":
+            return random_bytes(rng)
+        if c == "truncated":
+            return truncate(rng, marked(self.own))
+        if c == "bitflip":
+            return flip_bits(rng, marked(self.own), self.secret is not None)
+        if c == "foreign_sys":
+            return marked(self.foreign)
+        if c == "replay":               # one of the last 20 legitimate datagrams
+            if not self.sent_legit:     # (none yet: random bytes instead)
+                self.cat[c] -= 1
+                self.cat["random"] += 1
+                return random_bytes(rng)
+            i = len(self.sent_legit) - 1 - int(rng.integers(0, min(20, len(self.sent_legit))))
+            return self.sent_legit[i]
+        if c == "gcs_heartbeat":        # never taken for the sender's
+            return self.gcs.enc(_gcs_heartbeat())
+        if c == "unsigned":
+            return marked(self.unsigned)
+        if c == "wrong_key":
+            return marked(self.wrongkey)
+        if c == "forged_future":
+            return marked(self.wrongkey, mavlink_time_now() + 3600 * 100_000)
+        if c == "stale_stream":
+            return marked(self.stale, mavlink_time_now() - 120 * 100_000)
+        return None
+
+
+class VehicleFuzz(SenderFuzz):
     """Datagrams a vehicle (system 1, component 1) might send, and hostile ones."""
 
     CATS = ("random", "truncated", "bitflip", "nan", "huge_value", "huge_time", "foreign_sys",
@@ -112,23 +184,9 @@ class VehicleFuzz:
                    "stale_stream", "gcs_unsigned")
 
     def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
-        self.rng = np.random.default_rng(seed)
-        self.secret = secret
-        self.veh = Frames(1, 1, secret, link_id)
-        self.foreign = Frames(42, 1, secret, link_id)
-        self.othercomp = Frames(1, 190, secret, link_id)
-        self.gcs = Frames(255, 190, secret, link_id)
-        self.cats = self.CATS
-        if secret is not None:
-            self.gcs_plain = Frames(255, 190)
-            self.unsigned = Frames(1, 1)
-            self.wrongkey = Frames(1, 1, OTHER_SECRET, link_id)
-            self.stale = Frames(1, 1, secret, (link_id + 7) % 256)
-            self.cats = self.CATS + self.SIGNED_CATS
-        self.sent_legit: list[bytes] = []
+        super().__init__(seed, secret, link_id, sysid=1, compid=1, other_compid=190)
         self.expected: dict[int, tuple[float, float, float, float]] = {}
         self.expected_servo: dict[int, tuple[int, int]] = {}
-        self.cat: Counter[str] = Counter()
         self.legit_count = 0
 
     @staticmethod
@@ -150,8 +208,8 @@ class VehicleFuzz:
     def legit(self, k: int) -> bytes:
         phi, p, r, psi, ssa = legit_values(k)
         us = legit_servo_us(k)
-        d = (self._servo(self.veh, k, *us) + self._att(self.veh, k, phi, p, r, psi)
-             + self._aoa(self.veh, k, ssa))
+        d = (self._servo(self.own, k, *us) + self._att(self.own, k, phi, p, r, psi)
+             + self._aoa(self.own, k, ssa))
         self.sent_legit.append(d)
         self.expected[self.stamp(k)] = (math.radians(ssa), p, r, phi)
         self.expected_servo[self.stamp(k)] = us
@@ -169,72 +227,46 @@ class VehicleFuzz:
         rng = self.rng
         out = []
         for _ in range(n):
-            c = self.cats[int(rng.integers(0, len(self.cats)))]
-            self.cat[c] += 1
-            if c == "random":
-                d = random_bytes(rng)
-            elif c == "truncated":
-                d = truncate(rng, self._marked(self.veh, k))
-            elif c == "bitflip":
-                d = flip_bits(rng, self._marked(self.veh, k), self.secret is not None)
-            elif c == "nan":
-                v = (math.nan, math.inf, -math.inf)[int(rng.integers(0, 3))]
+            c = self._draw()
+            d = self._shared(c, lambda f, ts=None: self._marked(f, k, ts))
+            if d is not None:
+                pass
+            elif c in ("nan", "huge_value"):
+                if c == "nan":
+                    v = (math.nan, math.inf, -math.inf)[int(rng.integers(0, 3))]
+                else:
+                    v = float(rng.choice([1e30, -1e30, 3.0e38, 1e4]))
                 j = int(rng.integers(0, 4))
                 if j == 3:
-                    d = self._aoa(self.veh, k, v)
+                    d = self._aoa(self.own, k, v)
                 else:
                     vals = [0.0, 0.0, 0.0, 0.0]
                     vals[j] = v
-                    d = self._att(self.veh, k, *vals)
-            elif c == "huge_value":
-                v = float(rng.choice([1e30, -1e30, 3.0e38, 1e4]))
-                j = int(rng.integers(0, 4))
-                if j == 3:
-                    d = self._aoa(self.veh, k, v)
-                else:
-                    vals = [0.0, 0.0, 0.0, 0.0]
-                    vals[j] = v
-                    d = self._att(self.veh, k, *vals)
+                    d = self._att(self.own, k, *vals)
             elif c == "huge_time":
                 if rng.random() < 0.5:
-                    d = self._aoa(self.veh, k, 1.0, us=int(rng.integers(2**40, 2**63)))
+                    d = self._aoa(self.own, k, 1.0, us=int(rng.integers(2**40, 2**63)))
                 else:
-                    d = self._att(self.veh, k, 0.1, 0, 0, 0, ms=int(rng.integers(2**31, 2**32)))
-            elif c == "foreign_sys":
-                d = self._marked(self.foreign, k)
+                    d = self._att(self.own, k, 0.1, 0, 0, 0, ms=int(rng.integers(2**31, 2**32)))
             elif c == "foreign_comp":
-                d = self._marked(self.othercomp, k)
-            elif c == "replay":
-                i = len(self.sent_legit) - 1 - int(rng.integers(0, min(20, len(self.sent_legit))))
-                d = self.sent_legit[i]
+                d = self._marked(self.other, k)
             elif c == "reorder":
                 j = int(rng.integers(1, min(k, 10) + 1))
-                d = self._att(self.veh, k - j, MARK, 0, 0, 0) + self._aoa(self.veh, k - j, 45.0)
+                d = self._att(self.own, k - j, MARK, 0, 0, 0) + self._aoa(self.own, k - j, 45.0)
             elif c == "servo_out_of_range":
-                d = self._servo(self.veh, k, *((2500, 1500), (1500, 0))[int(rng.integers(0, 2))])
+                d = self._servo(self.own, k, *((2500, 1500), (1500, 0))[int(rng.integers(0, 2))])
             elif c == "servo_foreign":
                 d = self._servo(self.foreign, k, 1900, 1100)
             elif c == "servo_duplicate":     # for the sample already emitted (it had one)
-                d = self._servo(self.veh, k - 1, 1900, 1100)
-            elif c == "gcs_heartbeat":       # never taken for the vehicle's
-                d = self.gcs.enc(_gcs_heartbeat())
+                d = self._servo(self.own, k - 1, 1900, 1100)
             elif c == "gcs_not_for_us":      # a GCS's command to the vehicle, routed to us too
                 d = self.gcs.enc(mavlink.MAVLink_command_long_message(
                     1, 1, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
             elif c == "gcs_unsigned":
                 d = self.gcs_plain.enc(_gcs_heartbeat())
-            elif c in ("unsigned", "unsigned_heartbeat"):
-                if c == "unsigned":
-                    d = self._marked(self.unsigned, k)
-                else:
-                    d = self.unsigned.enc(mavlink.MAVLink_heartbeat_message(
-                        mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4, 3))
-            elif c == "wrong_key":
-                d = self._marked(self.wrongkey, k)
-            elif c == "forged_future":
-                d = self._marked(self.wrongkey, k, ts=mavlink_time_now() + 3600 * 100_000)
-            elif c == "stale_stream":
-                d = self._marked(self.stale, k, ts=mavlink_time_now() - 120 * 100_000)
+            elif c == "unsigned_heartbeat":
+                d = self.unsigned.enc(mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_FIXED_WING, mavlink.MAV_AUTOPILOT_GENERIC, 0, 0, 4, 3))
             else:  # pragma: no cover
                 raise AssertionError(c)
             out.append(d)
@@ -295,7 +327,7 @@ def _recv_until(sock: socket.socket, rx: Codec, pred, timeout: float, sink: list
         sock.settimeout(left)
         try:
             data, addr = sock.recvfrom(65536)
-        except (socket.timeout, BlockingIOError):
+        except (TimeoutError, BlockingIOError):
             return False
         msgs, _ = rx.decode_datagram(data)
         hit = False
@@ -320,7 +352,8 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
 
     # no link loss: a loaded machine may pause the fuzzer for longer than 25 periods, and after
     # a link loss an unsigned link accepts any plausible timeline (a reordered old sample)
-    over = {"service": {"rate_hz": RATE, "link_loss_periods": 1_000_000}}
+    over: dict[str, dict[str, Any]] = {
+        "service": {"rate_hz": RATE, "link_loss_periods": 1_000_000}}
     if secret is not None:
         over["mavlink"] = {"signing_key_file": write_key(os.path.join(tmpdir, "svc.key"), secret)}
     cfg = config.load(overrides=over)
@@ -382,8 +415,8 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
             sock.sendto(fz.legit(k), target)
             res.sent += 1
             res.legit += 1
-            ok = _recv_until(sock, rx, lambda m: m.get_type() == "HIL_ACTUATOR_CONTROLS"
-                             and m.time_usec == want, 5.0, got)
+            ok = _recv_until(sock, rx, lambda m, want=want: m.get_type() ==
+                             "HIL_ACTUATOR_CONTROLS" and m.time_usec == want, 5.0, got)
             assert ok, f"no command answered legitimate sample {k} (t={want} us)"
             k += 1
         res.seconds = time.monotonic() - t0
@@ -419,7 +452,7 @@ def legit_command(k: int) -> tuple[float, float]:
     return f32(0.5 * math.sin(0.1 * k)), f32(0.3 * math.cos(0.13 * k))
 
 
-class ServiceSideFuzz:
+class ServiceSideFuzz(SenderFuzz):
     """Commands a service (system 1, component 191) might send to the simulator, and hostile
     ones."""
 
@@ -431,21 +464,7 @@ class ServiceSideFuzz:
     SIGNED_CATS = ("unsigned", "wrong_key", "forged_future", "stale_stream", "gcs_unsigned")
 
     def __init__(self, seed: int, secret: bytes | None = None, link_id: int = 0):
-        self.rng = np.random.default_rng(seed)
-        self.secret = secret
-        self.svc = Frames(1, 191, secret, link_id)
-        self.foreign = Frames(42, 191, secret, link_id)
-        self.owncomp = Frames(1, 1, secret, link_id)
-        self.gcs = Frames(255, 190, secret, link_id)
-        self.cats = self.CATS
-        if secret is not None:
-            self.gcs_plain = Frames(255, 190)
-            self.unsigned = Frames(1, 191)
-            self.wrongkey = Frames(1, 191, OTHER_SECRET, link_id)
-            self.stale = Frames(1, 191, secret, (link_id + 7) % 256)
-            self.cats = self.CATS + self.SIGNED_CATS
-        self.sent_legit: list[bytes] = []
-        self.cat: Counter[str] = Counter()
+        super().__init__(seed, secret, link_id, sysid=1, compid=191, other_compid=1)
 
     @staticmethod
     def hil(time_usec: int, a: float, r: float):
@@ -454,7 +473,7 @@ class ServiceSideFuzz:
         return mavlink.MAVLink_hil_actuator_controls_message(time_usec, c, 0, 1)
 
     def legit(self, time_usec: int, k: int) -> bytes:
-        d = self.svc.enc(self.hil(time_usec, *legit_command(k)))
+        d = self.own.enc(self.hil(time_usec, *legit_command(k)))
         self.sent_legit.append(d)
         return d
 
@@ -463,49 +482,34 @@ class ServiceSideFuzz:
         per = int(round(1e6 / RATE))
         out = []
         for _ in range(n):
-            c = self.cats[int(rng.integers(0, len(self.cats)))]
-            self.cat[c] += 1
+            c = self._draw()
             mark = self.hil(time_usec, MARK, -MARK)
-            if c == "random":
-                d = random_bytes(rng)
-            elif c == "truncated":
-                d = truncate(rng, self.svc.enc(mark))
-            elif c == "bitflip":
-                d = flip_bits(rng, self.svc.enc(mark), self.secret is not None)
+            d = self._shared(c, lambda f, ts=None, mark=mark: f.enc(mark, ts))
+            if d is not None:
+                pass
             elif c == "nan":
                 v = (math.nan, math.inf, -math.inf)[int(rng.integers(0, 3))]
-                d = self.svc.enc(self.hil(time_usec, v, 0.0) if rng.random() < 0.5
+                d = self.own.enc(self.hil(time_usec, v, 0.0) if rng.random() < 0.5
                                  else self.hil(time_usec, 0.0, v))
             elif c == "huge_time":
-                d = self.svc.enc(self.hil(int(rng.integers(2**40, 2**63)), 0.9, 0.9))
+                d = self.own.enc(self.hil(int(rng.integers(2**40, 2**63)), 0.9, 0.9))
             elif c == "future":
-                d = self.svc.enc(self.hil(time_usec + per * int(rng.integers(1, 6)), 0.9, 0.9))
+                d = self.own.enc(self.hil(time_usec + per * int(rng.integers(1, 6)), 0.9, 0.9))
             elif c == "stale":           # needs time_usec >= one period (not sample 0)
                 j = int(rng.integers(1, min(5, time_usec // per) + 1))
-                d = self.svc.enc(self.hil(time_usec - per * j, 0.9, 0.9))
-            elif c == "replay":
-                if self.sent_legit:
-                    i = len(self.sent_legit) - 1 - int(rng.integers(0, min(20,
-                                                                           len(self.sent_legit))))
-                    d = self.sent_legit[i]
-                else:
-                    d = random_bytes(rng)
-                    self.cat[c] -= 1
-                    self.cat["random"] += 1
-            elif c == "foreign_sys":
-                d = self.foreign.enc(mark)
+                d = self.own.enc(self.hil(time_usec - per * j, 0.9, 0.9))
             elif c == "own_comp":
-                d = self.owncomp.enc(mark)
+                d = self.other.enc(mark)
             elif c == "not_for_us":
                 ctl = [MARK, 0, MARK, 0, 0, 0, 0, 0]
-                d = self.svc.enc(mavlink.MAVLink_set_actuator_control_target_message(
+                d = self.own.enc(mavlink.MAVLink_set_actuator_control_target_message(
                     time_usec, 0, 9, 1, ctl))
             elif c == "bad_group":
                 ctl = [MARK, 0, MARK, 0, 0, 0, 0, 0]
-                d = self.svc.enc(mavlink.MAVLink_set_actuator_control_target_message(
+                d = self.own.enc(mavlink.MAVLink_set_actuator_control_target_message(
                     time_usec, 2, 1, 1, ctl))
             elif c == "cmd_not_for_us":
-                d = self.svc.enc(mavlink.MAVLink_command_long_message(
+                d = self.own.enc(mavlink.MAVLink_command_long_message(
                     9, 1, 420, 0, 102.0, 4.0, 1.0, 0.0, 0.3, 0.0, 0.0))
             elif c == "gcs_not_for_us":
                 d = self.gcs.enc(mavlink.MAVLink_rc_channels_override_message(
@@ -516,9 +520,6 @@ class ServiceSideFuzz:
             elif c == "gcs_rc_release":        # for us, but no channel overridden
                 d = self.gcs.enc(mavlink.MAVLink_rc_channels_override_message(
                     1, 1, 0, 0, 0, 0, 0, 0, 0, 0))
-            elif c == "gcs_heartbeat":
-                d = self.gcs.enc(mavlink.MAVLink_heartbeat_message(
-                    mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
             elif c == "gcs_inject_clear":      # FAILURE_TYPE OK: clears (nothing is active)
                 d = self.gcs.enc(mavlink.MAVLink_command_long_message(
                     1, 1, 420, 0, 102.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0))
@@ -528,14 +529,6 @@ class ServiceSideFuzz:
             elif c == "gcs_unsigned":          # a GCS without the key, flying the aileron
                 d = self.gcs_plain.enc(mavlink.MAVLink_rc_channels_override_message(
                     1, 1, 1900, 1500, 1500, 1100, 0, 0, 0, 0))
-            elif c == "unsigned":
-                d = self.unsigned.enc(mark)
-            elif c == "wrong_key":
-                d = self.wrongkey.enc(mark)
-            elif c == "forged_future":
-                d = self.wrongkey.enc(mark, ts=mavlink_time_now() + 3600 * 100_000)
-            elif c == "stale_stream":
-                d = self.stale.enc(mark, ts=mavlink_time_now() - 120 * 100_000)
             else:  # pragma: no cover
                 raise AssertionError(c)
             out.append(d)
@@ -561,8 +554,9 @@ def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, bu
             f"{n_rounds / RATE:.6f}", "--rate", f"{RATE:g}", "--truth", truth]
     if secret is not None:
         cfgp = os.path.join(tmpdir, "sim.toml")
+        key = write_key(os.path.join(tmpdir, "sim.key"), secret)
         with open(cfgp, "w") as fh:
-            fh.write(f'[mavlink]\nsigning_key_file = "{write_key(os.path.join(tmpdir, "sim.key"), secret)}"\n')
+            fh.write(f'[mavlink]\nsigning_key_file = "{key}"\n')
         argv += ["--config", cfgp]
     cfg, opts, _ = parse_options(argv)
     box: dict = {}
@@ -598,7 +592,7 @@ def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, bu
             sock.settimeout(min(2.0, max(deadline - time.monotonic(), 0.01)))
             try:
                 data, peer = sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 if not th.is_alive():
                     break
                 continue

@@ -1,144 +1,27 @@
-"""Test tools for the service: free ports, bounded process handling, a tiny MAVLink vehicle,
-and a Zenoh observer. Loopback only; every wait is bounded in time."""
+"""Test tools for the service: a tiny MAVLink vehicle, a Zenoh observer, tlog reading.
+Ports, processes and readiness waits are the shared ``harness`` package. Loopback only; every
+wait is bounded in time."""
 from __future__ import annotations
 
 import json
 import os
 import socket
-import subprocess
-import sys
 import threading
 import time
-from contextlib import contextmanager
-from pathlib import Path
-from typing import Callable, Iterator
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-
-# Bound (s) for a started service to come up: imports, the core kernel from numba's cache
-# (scripts/setup.sh fills it; ~1 s of CPU when warm, a cold cache compiles ~30 s of CPU, more
-# wall time on a loaded machine), Zenoh. A readiness deadline, not a sleep: waits on it end as
-# soon as the service answers, and fail at once if the process has exited.
-STARTUP_TIMEOUT_S = 120.0
-
-
-# ------------------------------------------------------------------------------ ports
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-# ------------------------------------------------------------------------------ processes
-class Proc:
-    """A child process whose stdout+stderr go to a log file (no pipe to fill up)."""
-
-    def __init__(self, args: list[str], log_path: Path, env: dict | None = None):
-        self.args = args
-        self.log_path = Path(log_path)
-        self._fh = open(self.log_path, "wb")
-        e = dict(os.environ)
-        e.setdefault("PYTHONUNBUFFERED", "1")
-        if env:
-            e.update(env)
-        self.p = subprocess.Popen(args, stdout=self._fh, stderr=subprocess.STDOUT, cwd=ROOT,
-                                  env=e, start_new_session=True)
-
-    @property
-    def pid(self) -> int:
-        return self.p.pid
-
-    def poll(self):
-        return self.p.poll()
-
-    def wait(self, timeout: float) -> int:
-        return self.p.wait(timeout=timeout)
-
-    def log(self) -> str:
-        self._fh.flush()
-        try:
-            return self.log_path.read_text(errors="replace")
-        except FileNotFoundError:
-            return ""
-
-    def stop(self, timeout: float = 5.0) -> int | None:
-        """terminate, then kill; always closes the log file."""
-        try:
-            if self.p.poll() is None:
-                self.p.terminate()
-                try:
-                    self.p.wait(timeout=timeout)
-                except subprocess.TimeoutExpired:
-                    self.p.kill()
-                    self.p.wait(timeout=timeout)
-            return self.p.returncode
-        finally:
-            self._fh.close()
-
-    def kill(self) -> None:
-        if self.p.poll() is None:
-            self.p.kill()
-            self.p.wait(timeout=5)
-
-
-@contextmanager
-def processes() -> Iterator[list[Proc]]:
-    """Collect Procs; on exit stop every one, last started first."""
-    procs: list[Proc] = []
-    try:
-        yield procs
-    finally:
-        for p in reversed(procs):
-            try:
-                p.stop()
-            except Exception:
-                pass
-
-
-def py(*args: str) -> list[str]:
-    return [sys.executable, *args]
-
-
-def wait_ready(pred: Callable[[], object], proc: Proc | None, what: str,
-               timeout: float = STARTUP_TIMEOUT_S) -> object:
-    """:func:`wait_for` a started process's readiness (``pred``) within ``timeout``, failing
-    at once with its log tail if it has exited meanwhile."""
-    def ready():
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"process exited (rc {proc.poll()}) before {what}:\n"
-                                 f"{proc.log()[-2000:]}")
-        return pred()
-    return wait_for(ready, timeout, interval=0.05, what=what)
-
-
-def wait_for(pred: Callable[[], object], timeout: float, interval: float = 0.02,
-             what: str = "condition"):
-    """Poll ``pred`` until truthy or ``timeout``; returns its value or raises AssertionError."""
-    deadline = time.monotonic() + timeout
-    while True:
-        v = pred()
-        if v:
-            return v
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
-        time.sleep(interval)
+from harness import STARTUP_TIMEOUT_S, Proc  # noqa: E402
 
 
 # ------------------------------------------------------------------------------ MAVLink vehicle
 class Vehicle:
     """A minimal MAVLink 'vehicle' on a UDP socket: sends telemetry, collects what comes back."""
 
-    def __init__(self, target: tuple[str, int] | None = None, bind: tuple[str, int] = ("127.0.0.1", 0),
-                 system_id: int = 1, component_id: int = 1):
+    def __init__(self, target: tuple[str, int] | None = None,
+                 bind: tuple[str, int] = ("127.0.0.1", 0), system_id: int = 1,
+                 component_id: int = 1):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(bind)
         self.sock.settimeout(0.05)
@@ -157,7 +40,10 @@ class Vehicle:
         return mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
 
     def send_raw(self, data: bytes, to: tuple | None = None) -> None:
-        self.sock.sendto(data, to or self.target or self.peer)
+        dest = to or self.target or self.peer
+        if dest is None:
+            raise ValueError("no destination: no target given and no peer heard from yet")
+        self.sock.sendto(data, dest)
 
     def send(self, msg, codec=None, to: tuple | None = None) -> None:
         self.send_raw(msg.pack(codec or self.mav), to)
@@ -184,7 +70,7 @@ class Vehicle:
     def poll(self, duration: float = 0.05) -> list:
         """Receive for up to ``duration`` s, returning as soon as something has arrived (then
         draining what is already queued); returns the new messages."""
-        out = []
+        out: list = []
         deadline = time.monotonic() + duration
         while True:
             left = deadline - time.monotonic()
@@ -193,7 +79,7 @@ class Vehicle:
             self.sock.settimeout(left if not out else 0.0)
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 break
             self.peer = addr
             for m in self.rx.parse_buffer(data) or ():
@@ -223,6 +109,7 @@ class ZenohObserver:
         """Connect to ``endpoint``, retrying until its listener is up (within
         ``open_timeout``; at once an error if ``proc``, the process that listens, exited)."""
         import zenoh
+
         from ftc_service.bus import zenoh_config
         self.zenoh = zenoh
         self.prefix = prefix
@@ -240,7 +127,8 @@ class ZenohObserver:
             except zenoh.ZError:
                 if proc is not None and proc.poll() is not None:
                     raise AssertionError(f"process exited (rc {proc.poll()}) before its Zenoh "
-                                         f"listener {endpoint} was up:\n{proc.log()[-2000:]}")
+                                         f"listener {endpoint} was up:\n{proc.log()[-2000:]}"
+                                         ) from None
                 if time.monotonic() > deadline:
                     raise
                 time.sleep(0.1)
@@ -282,7 +170,7 @@ class ZenohObserver:
         deadline = time.monotonic() + timeout
         while True:
             with self.lock:
-                for a, t in zip(self.alerts[after:], self.alert_rx[after:]):
+                for a, t in zip(self.alerts[after:], self.alert_rx[after:], strict=True):
                     if a["event"] == event:
                         return a, t
             if time.monotonic() > deadline:

@@ -12,28 +12,13 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    try:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-    finally:
-        s.close()
-
-
-def write_config(path: Path, text: str) -> str:
-    path.write_text(text)
-    return str(path)
+from harness import ROOT  # noqa: E402
 
 
 class MavClient:
@@ -69,14 +54,17 @@ class MavClient:
         self.send_raw(buf)
 
     def send_raw(self, data: bytes, peer=None) -> None:
-        self.sock.sendto(data, peer or self.peer)
+        dest = peer or self.peer
+        if dest is None:
+            raise ValueError("no destination: no peer given and none heard from yet")
+        self.sock.sendto(data, dest)
 
     def recv(self, timeout: float) -> list:
         """Messages of one datagram, or [] on timeout."""
         self.sock.settimeout(max(timeout, 1e-4))
         try:
             data, addr = self.sock.recvfrom(65536)
-        except (socket.timeout, BlockingIOError):
+        except (TimeoutError, BlockingIOError):
             return []
         self.peer = addr
         self.mav.buf = bytearray()
@@ -191,7 +179,7 @@ class SimThread:
     def _set_stopper(self, fn) -> None:
         self._stop = fn
 
-    def start(self) -> "SimThread":
+    def start(self) -> SimThread:
         self.thread.start()
         assert self._started.wait(10.0), "simulator did not start"
         if self.error is not None:
@@ -227,10 +215,10 @@ def run_cli(args: list[str], timeout: float = 30.0) -> subprocess.CompletedProce
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         out, err = proc.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
+    except subprocess.TimeoutExpired as exc:
         proc.kill()
         out, err = proc.communicate()
-        raise AssertionError(f"ftc-sim {args} timed out; stderr:\n{err}")
+        raise AssertionError(f"ftc-sim {args} timed out; stderr:\n{err}") from exc
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -5,23 +5,20 @@ airframes that do not trim or do not linearise into a controllable, observable m
 by ftc-service and ftc-eval at start-up in one line, exit 2. Real JSBSim, real processes."""
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 
 import numpy as np
 import pytest
-from nettools import ROOT
-from test_config_refusal import _refused, _run, _service_cmd
 
 import config
 from aerosonde.airframe import command_limits_rad, resolve
 from aerosonde.linearise import airframe_config, linearise
 from ftc_service.core.design import design
+from harness import ROOT
 
-
-@pytest.fixture(scope="module")
-def cfg():
-    return config.load()
+from test_config_refusal import _refused, _run, _service_cmd
 
 
 def test_thesis_designs_on_the_configuration_as_it_is(cfg):
@@ -42,7 +39,7 @@ def test_jsbsim_airframe_config_is_its_linearisation(cfg, name):
     assert tuple(ac.cfg.actuators.limit_rad) == pytest.approx(ac.limits_rad)
     assert set(ac.cfg.disturbance.presets) == {"default", "none", "light", "moderate", "severe"}
     psd = [ac.cfg.disturbance.presets[k].psd for k in ("light", "moderate", "severe")]
-    assert all(np.all(np.asarray(a) < np.asarray(b)) for a, b in zip(psd, psd[1:]))
+    assert all(np.all(np.asarray(a) < np.asarray(b)) for a, b in itertools.pairwise(psd))
     # what does not depend on the aircraft stays
     assert ac.cfg.sensor_noise == cfg.sensor_noise and ac.cfg.sprt == cfg.sprt
     d = design(ac.cfg, 100.0)
@@ -59,6 +56,7 @@ def test_a_disturbance_preset_the_airframe_lacks_is_refused(cfg):
         airframe_config(c, "aerosonde")
 
 
+@pytest.mark.e2e
 def test_linearise_writes_a_model_that_loads_and_designs(tmp_path):
     out = tmp_path / "aerosonde23.toml"
     res = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "linearise",
@@ -75,6 +73,7 @@ def test_linearise_writes_a_model_that_loads_and_designs(tmp_path):
     assert ac.cfg.model == c.model
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(1800)
 def test_airframes_the_service_cannot_design_on_are_refused_at_start_up(tmp_path):
     """A linearisation that is not controllable / observable (LinearisationError, a subclass

@@ -5,15 +5,9 @@ import numpy as np
 import pytest
 
 import config
-from ftc_service.evaluation import baselines as bl
 from ftc_service.core import sprt
-from ftc_service.core.design import design
+from ftc_service.evaluation import baselines as bl
 from ftc_service.evaluation.scenario import fault_rows, run_batch
-
-
-@pytest.fixture(scope="module")
-def d100():
-    return design(config.load(), 100.0)
 
 
 def _feed(det, values, T=0.01):

@@ -8,13 +8,7 @@ import pytest
 
 import config
 from ftc_service.evaluation import campaign
-from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, run_batch
-
-
-@pytest.fixture(scope="module")
-def d100():
-    return design(config.load(), 100.0)
 
 
 def _closed_form_bound(d, f, h):
@@ -59,9 +53,12 @@ def test_ise_window_equals_trace_ise_over_the_same_interval(d100):
     assert np.all(short.phi < full.phi) and np.all(short.phi > 0)
 
 
+@pytest.mark.e2e
+@pytest.mark.slow
 def test_quick_campaign_json_cli():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign", "--quick",
-                          "--json", "--quiet"], capture_output=True, text=True, timeout=150)
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign",
+                          "--quick", "--json", "--quiet"], capture_output=True, text=True,
+                         timeout=150)
     assert out.returncode == 0, out.stderr[-2000:]
     res = json.loads(out.stdout)
     for key in ("quick", "seed", "config", "grid", "detectors", "no_fault", "groups",
@@ -119,8 +116,9 @@ def test_quick_campaign_json_cli():
         assert ck["ftc_replica_matches_core"] == 1.0
 
 
+@pytest.mark.e2e
 def test_campaign_bad_flag_is_a_one_line_error():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign", "--runs",
-                          "0"], capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign",
+                          "--runs", "0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "--runs" in out.stderr

@@ -19,8 +19,11 @@ import numpy as np
 import pytest
 
 import config
+from harness import ROOT, free_tcp_port, free_udp_port
+
 from fuzztools import write_key
-from nettools import ROOT, free_tcp_port, free_udp_port
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 EV = "-19.4274, -2.0692, -0.9755, -0.4240"      # the last four default observer poles
 B_INF = ("[model]\nB = [[-1.25, 3.19], [inf, 1.98], [-4.33, -20.17], [0.0, 0.0], "
@@ -66,8 +69,8 @@ def _a_eigenvalue() -> float:
 
 
 DESIGN_CASES = [
-    ("observer_pole_of_the_plant", lambda: f"[observer]\neigenvalues = [{_a_eigenvalue()!r}, {EV}]\n",
-     "observer.eigenvalues"),
+    ("observer_pole_of_the_plant",
+     lambda: f"[observer]\neigenvalues = [{_a_eigenvalue()!r}, {EV}]\n", "observer.eigenvalues"),
     ("observer_samples_onto_unit_circle", lambda: f"[observer]\neigenvalues = [-1e-20, {EV}]\n",
      "observer.eigenvalues"),
     ("observer_poles_collide_when_sampled",
@@ -102,7 +105,8 @@ def _run(cmd: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess:
     except subprocess.TimeoutExpired:
         p.kill()
         out, err = p.communicate()
-        return subprocess.CompletedProcess(cmd, None, out, err + "\n<timed out>")
+        # no exit status: timed out (typeshed wants an int)
+        return subprocess.CompletedProcess(cmd, None, out, err + "\n<timed out>")  # type: ignore[arg-type]
     return subprocess.CompletedProcess(cmd, p.returncode, out, err)
 
 
@@ -140,7 +144,7 @@ def test_bad_configs_are_refused_by_both_commands(files):
             jobs.append(make(str(cfg)))
             expect.append((name, prog, key))
     failures = []
-    for (name, prog, key), res in zip(expect, _run_all(jobs)):
+    for (name, prog, key), res in zip(expect, _run_all(jobs), strict=True):
         try:
             _refused(res, prog, key)
         except AssertionError as exc:
@@ -162,7 +166,7 @@ def test_unstable_designs_are_refused_by_the_service_at_start_up(files):
         jobs.append(_service_cmd(str(cfg)))
         expect.append((name, key))
     failures = []
-    for (name, key), res in zip(expect, _run_all(jobs)):
+    for (name, key), res in zip(expect, _run_all(jobs), strict=True):
         try:
             _refused(res, "ftc-service", key)
         except AssertionError as exc:

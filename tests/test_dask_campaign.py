@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from nettools import Proc, free_tcp_port, processes, wait_for
 
 import config
 from ftc_service.evaluation import campaign as cp
@@ -29,6 +28,7 @@ from ftc_service.evaluation.executor import (
     scheduler_command,
     worker_command,
 )
+from harness import Proc, free_tcp_port, processes, wait_for
 
 # 100 Hz only, one seed per cell, 25-row chunks: 4 calibration + 4 no-fault + 1 FTC + 1
 # nominal chunks (10), about 5 s of CPU in all
@@ -107,6 +107,7 @@ def _campaign_tasks(client) -> dict:
 
 
 # ------------------------------------------------------------------------------ cluster
+@pytest.mark.e2e
 def test_cluster_runs_the_chunks_on_both_workers_with_the_local_result(cluster, local_result):
     from distributed import get_task_stream
     with get_task_stream(client=cluster.client) as ts:
@@ -122,6 +123,7 @@ def test_cluster_runs_the_chunks_on_both_workers_with_the_local_result(cluster, 
     assert res["no_fault"]["per_rate"][0]["rows"] == cp.QUICK.nofault[100.0][0]
 
 
+@pytest.mark.e2e
 def test_a_worker_killed_mid_run_is_a_rerun_chunk_and_the_same_result(cluster, local_result):
     killed: dict = {}
 
@@ -148,6 +150,7 @@ def test_a_worker_killed_mid_run_is_a_rerun_chunk_and_the_same_result(cluster, l
 
 
 # ------------------------------------------------------------------------- no result
+@pytest.mark.e2e
 def test_unreachable_scheduler_is_a_one_line_error():
     # a port held bound but not listening: refused, and no other process can take it meanwhile
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
@@ -163,6 +166,7 @@ def test_unreachable_scheduler_is_a_one_line_error():
     assert out.stdout == ""
 
 
+@pytest.mark.e2e
 def test_jobs_and_scheduler_together_are_refused():
     out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "campaign",
                           "--quick", "--jobs", "2", "--scheduler", "tcp://127.0.0.1:8786"],
@@ -171,6 +175,7 @@ def test_jobs_and_scheduler_together_are_refused():
     assert "--jobs" in out.stderr and "--scheduler" in out.stderr
 
 
+@pytest.mark.e2e
 def test_chunks_that_cannot_run_are_an_error_naming_how_many(tmp_path):
     """A scheduler without workers, then a scheduler that dies mid-run: never a result."""
     with processes() as procs:
@@ -207,6 +212,7 @@ def _fails_on_one(x: int) -> int:
     return x
 
 
+@pytest.mark.e2e
 def test_local_processes_return_chunk_order_not_finish_order():
     args = [(i, 0.3 * (3 - i)) for i in range(4)]          # the last finishes first
     seen = []
@@ -216,8 +222,9 @@ def test_local_processes_return_chunk_order_not_finish_order():
     assert seen == [(1, 4), (2, 4), (3, 4), (4, 4)]
 
 
-@pytest.mark.parametrize("make", [InProcess, lambda: LocalProcesses(2)],
-                         ids=["in-process", "processes"])
+@pytest.mark.parametrize("make", [pytest.param(InProcess, id="in-process"),
+                                  pytest.param(lambda: LocalProcesses(2), id="processes",
+                                               marks=pytest.mark.e2e)])
 def test_a_failing_chunk_is_an_error_naming_it(make):
     with make() as ex, pytest.raises(ExecutorError,
                                      match=r"chunk 1 \(b\) failed: ValueError: bad chunk 1$"):

@@ -18,9 +18,13 @@ import time
 
 import numpy as np
 import pytest
-from nettools import processes
+
+from harness import processes
+
 from simtools import read_truth
 from test_e2e_service import Stack
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 AIRFRAMES = ["aerosonde", "jsbsim:c172p"]
 PLANT = ("--turbulence", "moderate", "--wind", "0,5")

@@ -5,7 +5,11 @@ from __future__ import annotations
 import json
 import subprocess
 
-from nettools import ROOT, py
+import pytest
+
+from harness import ROOT, py
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 
 def test_demo_runs_and_writes_its_report(tmp_path):

@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import time
 
 import numpy as np
 import pytest
 
-from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
-                      py, tlog_statustexts, wait_for, wait_ready)
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+
+from nettools import ZenohObserver, mavlink2, tlog_statustexts
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 T = 1.0 / RATE
@@ -55,11 +57,11 @@ class Stack:
 
     def observe(self) -> ZenohObserver:
         """Connect a Zenoh subscriber to the service and wait until it is fully routed."""
-        self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
-        wait_ready(lambda: self.obs.is_alive("uav1"), self.svc, "liveliness token")
-        wait_ready(lambda: (self.obs.query_state("uav1") or {}).get("config"), self.svc,
+        obs = self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
+        wait_ready(lambda: obs.is_alive("uav1"), self.svc, "liveliness token")
+        wait_ready(lambda: (obs.query_state("uav1") or {}).get("config"), self.svc,
                    "state queryable")
-        return self.obs
+        return obs
 
     def close(self):
         if self.obs is not None:

@@ -5,7 +5,10 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
+
+@pytest.mark.slow
 def test_eval_thesis_json_and_plots(tmp_path):
     out = subprocess.run(
         [sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs", "3",
@@ -28,16 +31,15 @@ def test_eval_thesis_json_and_plots(tmp_path):
 
 
 def test_eval_bad_flag_is_a_one_line_error():
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis", "--runs", "0"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "thesis",
+                          "--runs", "0"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "--runs" in out.stderr
 
 
-def test_eval_bad_config_key_named(tmp_path):
-    cfg = tmp_path / "bad.toml"
-    cfg.write_text("[sprt]\nalpha = -1.0\n")
-    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "--config", str(cfg),
+def test_eval_bad_config_key_named(write_toml):
+    cfg = write_toml("bad.toml", "[sprt]\nalpha = -1.0\n")
+    out = subprocess.run([sys.executable, "-m", "ftc_service.evaluation.evaluate", "--config", cfg,
                           "thesis"], capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
     assert "sprt.alpha" in out.stderr

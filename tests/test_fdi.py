@@ -4,14 +4,8 @@ import pytest
 
 import config
 from ftc_service.core import EVENT_CLEARED, sprt, whitening
-from ftc_service.core.design import design
 from ftc_service.core.isolation import KINDS
 from ftc_service.evaluation.scenario import fault_rows, run_batch
-
-
-@pytest.fixture(scope="module")
-def d100():
-    return design(config.load(), 100.0)
 
 
 def _open_loop_residuals(d, B, N, seed):

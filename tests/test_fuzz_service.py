@@ -18,6 +18,8 @@ import pytest
 
 import fuzztools as F
 
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
+
 N = 30_000
 
 
@@ -79,10 +81,10 @@ def check(res, signed: bool) -> None:
     assert set(ex["core_applied"]) <= taken, "the core got an applied input no sample carried"
     assert 0 < len(ex["core_applied"]) == ex["service_counters"].get("applied", 0)
     for t, got, exact in ex["applied"]:
-        want = [(u - 1500) / 500 * li for u, li in zip(ex["expected_servo"][t], lim)]
+        want = [(u - 1500) / 500 * li for u, li in zip(ex["expected_servo"][t], lim, strict=True)]
         assert got is not None, t
         tol = [0.5 / 500 * li + 1e-12 for li in lim] if exact else [1e-12, 1e-12]
-        assert all(abs(g - w) <= e for g, w, e in zip(got, want, tol)), (t, got, want)
+        assert all(abs(g - w) <= e for g, w, e in zip(got, want, tol, strict=True)), (t, got, want)
 
 
 @pytest.mark.timeout(120)

@@ -19,6 +19,8 @@ import pytest
 import fuzztools as F
 from simtools import read_truth
 
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
+
 N = 30_000
 LIMIT = (0.35, 0.35)
 

@@ -3,12 +3,13 @@
 The declaration names the hypothesis of the largest window-sum GLR over the evidence windows of
 the SPRT tests that fired (``ftc_service.core.isolation``); the GLRs over the episode then
 confirm it (``StepResult.isolated``: decisive beyond the ambiguity margin) or change it.
-Measured with the batch core, 100 Hz, default configuration, 200 seeds per scenario, onset
-2.5 s (``run_batch(..., seed=7)``): right at declaration 100 % for drifts of 0.05 rad/s, steps of 0.05 and 0.01 rad, stuck and pulses on
-either surface and the floating aileron, 99 % for the floating rudder, 99.5 % for 50 % losses;
-no declaration without a surface. The surface at the end of the 1 s classification window,
-after the confirming GLRs, is right in 98.4 % (rudder loss) to 100 %; with the per-sample chi2
-GLR alone it was 61 % for the 0.01 rad rudder step and 71 % for the rudder loss.
+Measured with the batch core, 100 Hz, default configuration, 200 seeds per scenario, onset 2.5 s
+(``run_batch(..., seed=7)``): right at declaration 100 % for drifts of 0.05 rad/s, steps of 0.05
+and 0.01 rad, stuck and pulses on either surface and the floating aileron, 99 % for the floating
+rudder, 99.5 % for 50 % losses; no declaration without a surface. The surface at the end of the 1 s
+classification window, after the confirming GLRs, is right in 98.4 % (rudder loss) to 100 %; with
+the per-sample chi2 GLR alone it was 61 % for the 0.01 rad rudder step and 71 % for the rudder
+loss.
 """
 from __future__ import annotations
 
@@ -134,7 +135,7 @@ def test_the_drift_of_the_issue_is_named_aileron_when_declared(d100):
     class Grab:
         def update(self, t, res, y, x):
             det = (res.events & 1) > 0
-            at_decl.extend(zip(res.actuator[det].tolist(), res.isolated[det].tolist()))
+            at_decl.extend(zip(res.actuator[det].tolist(), res.isolated[det].tolist(), strict=True))
             return det
 
     run_batch(d100, fr, 3.5, seed=2, monitors=[Grab()])

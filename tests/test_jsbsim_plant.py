@@ -22,8 +22,14 @@ import pytest
 import config
 from aerosonde.airframe import FT, AirframeError, Dispersion, load_fdm, resolve
 from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
-from aerosonde.linearise import (LateralModel, LinearisationError, beard_mclain_lateral,
-                                 check_design, linearise, model_toml)
+from aerosonde.linearise import (
+    LateralModel,
+    LinearisationError,
+    beard_mclain_lateral,
+    check_design,
+    linearise,
+    model_toml,
+)
 from aerosonde.trim import TrimError, hold_at, trim
 
 RHO_SLUG_FT3_TO_KG_M3 = 515.378818

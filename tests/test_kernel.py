@@ -35,13 +35,20 @@ import numpy as np
 import pytest
 
 import config
-from ftc_service.core import (EVENT_CLEARED, EVENT_DETECTED, EVENT_SWITCHED, EVENT_UNRECOVERABLE,
-                              KINDS, Core, backend)
+from ftc_service.core import (
+    EVENT_CLEARED,
+    EVENT_DETECTED,
+    EVENT_SWITCHED,
+    EVENT_UNRECOVERABLE,
+    KINDS,
+    Core,
+    backend,
+)
 from ftc_service.core.design import design
 from ftc_service.core.state import FIELDS, CoreState
 from ftc_service.evaluation.scenario import fault_rows, vehicle
+from harness import ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 RATES = (100.0, 250.0, 1000.0)
 SPECS = [None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
     "abrupt@1:magnitude=0.3", "incipient@1:rate=0.2",
@@ -97,6 +104,7 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
         if k % 97 == 5:
             y[k % B, 2] = np.nan                       # a non-finite value: a missing sample
         if synced:
+            assert ker.state is not None and ref.state is not None
             ker.state.load(ref.state)
         if report is None:
             ra = ref.step(y, valid)
@@ -150,7 +158,7 @@ def test_free_flight_makes_the_same_decisions(rate):
     err = {f: 0.0 for f in NUMBERS}
     scale = {f: 0.0 for f in NUMBERS}
     kinds = set()
-    for k, ra, rb, ref, ker in flight(rate, synced=False):
+    for k, ra, rb, _ref, _ker in flight(rate, synced=False):
         for f in DECISIONS:
             assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
                 (f, k, getattr(ra, f), getattr(rb, f))
@@ -219,9 +227,12 @@ def test_no_compilation_after_start_up():
     core.step(y.tolist(), valid=np.array([1, 1], np.int8))
     core.step(np.ascontiguousarray(y), valid=(True, True))
     assert len(kern.step.signatures) == n_sigs == 1
-    with pytest.raises(Exception):                    # compilation is switched off after start
+    # compilation is switched off after start: a float32 y finds no signature (with every
+    # argument given: a missing one would raise a TypeError of its own)
+    with pytest.raises(TypeError, match="No matching definition"):
         kern.step(core._pf, core._pi, *core.state.buffers[:3], y.astype(np.float32),
-                  np.empty((2, 16)), np.empty((2, 5), np.int64), np.empty((2, 6), bool))
+                  np.full((2, 2), np.nan), np.empty((2, 16)), np.empty((2, 5), np.int64),
+                  np.empty((2, 6), bool))
 
 
 # ---------------------------------------------------------------------------- the choice
@@ -251,6 +262,7 @@ def _lines(out: str, tag: str) -> list[str]:
     return [ln[len(tag) + 1:] for ln in out.splitlines() if ln.startswith(tag + " ")]
 
 
+@pytest.mark.e2e
 def test_default_is_the_compiled_kernel():
     p = _run(STEP_AND_REPORT, {})
     assert p.returncode == 0, p.stderr
@@ -258,6 +270,7 @@ def test_default_is_the_compiled_kernel():
     assert "core kernel: compiled (numba" in _lines(p.stdout, "LINE")[0]
 
 
+@pytest.mark.e2e
 def test_env_var_forces_the_numpy_reference():
     p = _run(STEP_AND_REPORT + "import sys; print('NUMBA', 'numba' in sys.modules)\n",
              {"FTC_KERNEL": "numpy"})
@@ -267,6 +280,7 @@ def test_env_var_forces_the_numpy_reference():
     assert _lines(p.stdout, "NUMBA") == ["False"]            # not even imported
 
 
+@pytest.mark.e2e
 def test_bad_env_value_is_one_line_and_numpy():
     p = _run(STEP_AND_REPORT, {"FTC_KERNEL": "fortran"})
     assert p.returncode == 0, p.stderr
@@ -284,6 +298,7 @@ BLOCK_NUMBA = textwrap.dedent("""
 """)
 
 
+@pytest.mark.e2e
 def test_without_numba_falls_back_to_numpy():
     p = _run(BLOCK_NUMBA + STEP_AND_REPORT, {})
     assert p.returncode == 0, p.stderr
@@ -294,11 +309,13 @@ def test_without_numba_falls_back_to_numpy():
     assert "Traceback" not in p.stderr
 
 
+@pytest.mark.e2e
 def test_without_numba_and_forced_is_an_error():
     p = _run(BLOCK_NUMBA + STEP_AND_REPORT, {"FTC_KERNEL": "numba"})
     assert p.returncode != 0 and "No module named 'numba'" in p.stderr
 
 
+@pytest.mark.e2e
 def test_compilation_failure_falls_back_to_numpy():
     code = textwrap.dedent("""
         from numba.core import dispatcher, errors
@@ -313,6 +330,7 @@ def test_compilation_failure_falls_back_to_numpy():
     assert "TypingError: simulated compiler failure" in line, line
 
 
+@pytest.mark.e2e
 def test_read_only_install_caches_elsewhere():
     """A read-only tree and an unwritable home: the kernel's cache goes to the temp directory
     (the decorators find a cache location; compiling is covered by the tests above). Run as an
@@ -361,13 +379,13 @@ def test_read_only_install_caches_elsewhere():
         shutil.rmtree(base, ignore_errors=True)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("choice,expect", [("", "core kernel: compiled (numba"),
                                            ("numpy", "core kernel: numpy reference")])
 def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
     """``ftc-service`` loads the kernel before its loop and says so in one log line (then it
     waits for telemetry: stopped with SIGTERM once its loop runs)."""
-    sys.path.insert(0, str(ROOT / "tests"))
-    from nettools import free_tcp_port, free_udp_port, wait_for
+    from harness import free_tcp_port, free_udp_port, wait_for
     env = {k: v for k, v in os.environ.items() if k != "FTC_KERNEL"}
     if choice:
         env["FTC_KERNEL"] = choice

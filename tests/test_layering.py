@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+from harness import ROOT
 
 CORE_FORBIDDEN = {"asyncio", "socket", "selectors", "zenoh", "threading", "time", "datetime",
                   "logging", "ftc_mavlink", "sim_bridge", "ftc_monitor", "ftc_demo"}
@@ -52,6 +52,7 @@ def test_core_imports_no_io_and_no_clock(path):
     assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
 
+@pytest.mark.e2e
 def test_core_import_pulls_in_no_event_loop_or_zenoh():
     code = ("import sys, ftc_service.core, ftc_service.core.design; "
             "print(','.join(m for m in ('asyncio', 'zenoh') if m in sys.modules))")

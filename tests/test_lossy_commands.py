@@ -27,14 +27,11 @@ import numpy as np
 import pytest
 
 import config
+from aerosonde.plant import Plant
 from ftc_mavlink import SERVO_HALF_RANGE_US
 from ftc_service.core import EVENT_DETECTED, Core
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, vehicle
-try:                                   # the plant moves from sim_bridge to its own package
-    from aerosonde.plant import Plant
-except ImportError:
-    from sim_bridge.plant import Plant
 
 RATE = 100.0
 SUBSTEPS = 10
@@ -244,6 +241,7 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
             "onset": fr.onset_s, "t": t_k}
 
 
+@pytest.mark.slow
 def test_reported_applied_input_no_false_alarm_in_an_hour_of_lossy_reordered_link():
     """20 % loss both ways, every datagram delayed U(0, 20) ms (reordered), 1.2 h of flight:
     without the report the held commands make false alarms; with it, none."""

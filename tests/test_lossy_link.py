@@ -23,9 +23,14 @@ import json
 import socket
 import time
 
-from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, mavlink2, processes,
-                      py, wait_for, wait_ready)
+import pytest
+
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_ready
+
+from nettools import ZenohObserver, mavlink2
 from udpproxy import Impairment, UdpProxy
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 T = 1.0 / RATE
@@ -72,7 +77,7 @@ def test_udpproxy_is_seeded_and_counts_every_datagram():
                 while True:
                     try:
                         got.append(int.from_bytes(sink.recv(16), "big"))
-                    except socket.timeout:
+                    except TimeoutError:
                         break
                 return c, got
         finally:

@@ -1,8 +1,8 @@
 """Every controller in the MMST bank closes a stable sampled loop; the thesis's continuous LQR gain,
 sampled, does not (its weights designed in discrete time do)."""
+import control
 import numpy as np
 import pytest
-import control
 
 import config
 from ftc_service.core import lqg
@@ -11,8 +11,8 @@ from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 
 @pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
-def test_every_bank_controller_is_stable_sampled(rate):
-    d = design(config.load(), rate)
+def test_every_bank_controller_is_stable_sampled(design_at, rate):
+    d = design_at(rate)
     assert len(d.bank) == 9
     for bm in d.bank:
         true_B = d.model.B_d.copy()
@@ -25,12 +25,11 @@ def test_every_bank_controller_is_stable_sampled(rate):
         assert np.abs(lam).max() < 0.5 * np.pi * rate
 
 
-def test_thesis_continuous_lqr_gain_is_unstable_through_a_zoh_dlqr_with_its_weights_is_not():
+def test_thesis_continuous_lqr_gain_is_unstable_through_a_zoh_dlqr_with_its_weights_is_not(cfg):
     """The thesis's weights (Q = 1e10 I, R = 0.2 I) in a *continuous* LQR put poles out to
     ~2.5e7 rad/s; that gain applied through a 100 Hz zero-order hold diverges (spectral radius
     ~2.2e5). The same weights designed with ``dlqr`` at 100 Hz close a stable sampled loop
     (spectral radius 0.9958): what fails is sampling a continuous design, not the weights."""
-    cfg = config.load()
     A, B = cfg.model.arrays()[:2]
     Q, R = 1e10 * np.eye(5), 0.2 * np.eye(2)                                 # thesis 'Qinc'
     K, _, poles = control.lqr(A, B, Q, R)
@@ -53,8 +52,8 @@ def test_loop_with_limits_recovers_from_large_upset():
     assert np.abs(phi[-100:]).max() < 0.05
 
 
-def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more():
-    d = design(config.load(), 100.0)
+def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more(d100):
+    d = d100
     tr = run_batch(d, fault_rows([None] * 8), 20.0, seed=9)
     assert tr.saturated_frac.max() < 0.05
     dt = design(config.load(overrides={"disturbance": {"preset": "thesis"}}), 100.0)
@@ -62,19 +61,19 @@ def test_default_disturbance_saturates_under_5_percent_thesis_preset_much_more()
     assert tt.saturated_frac[:, 0].mean() > 0.15
 
 
-def test_ftc_regulates_abrupt_bias_far_better_than_nominal():
+def test_ftc_regulates_abrupt_bias_far_better_than_nominal(d100):
     """Integral of phi^2 after a 0.3 rad aileron bias: the MMST-LQG's median over 10 noisy runs
     against the nominal LQG's. Measured 4.2e-4 here (3.3e-4 and 3.6e-4 with seeds 11, 12;
     3e-5 without noise); asserted <= 1e-3."""
-    d = design(config.load(), 100.0)
+    d = d100
     fr = fault_rows([config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 10)
     ftc = run_batch(d, fr, 10.0, seed=10)
     nom = run_batch(d, fr, 10.0, seed=10, ftc=False)
     assert np.median(ftc.ise_phi) <= 1e-3 * np.median(nom.ise_phi)
 
 
-def test_fast_drift_is_declared_unrecoverable():
-    d = design(config.load(), 100.0)
+def test_fast_drift_is_declared_unrecoverable(d100):
+    d = d100
     fr = fault_rows([config.parse_fault_spec("aileron:incipient@1.0:rate=1.0")] * 4)
     tr = run_batch(d, fr, 2.0, seed=11)
     assert tr.unrecoverable.all()
@@ -89,10 +88,10 @@ def test_fast_drift_is_declared_unrecoverable():
     ("rudder:abrupt@1.0:magnitude=0.2", "rudder_bias"),
     (None, "nominal"),
 ])
-def test_mmst_selects_the_matching_model(spec, model):
+def test_mmst_selects_the_matching_model(d100, spec, model):
     """(A stuck surface's model takes over only after a stuck/float classification; that is
     covered by test_fdi and the campaign, and is not certain within 3 s.)"""
-    d = design(config.load(), 100.0)
+    d = d100
     specs = [None if spec is None else config.parse_fault_spec(spec)] * 6
     tr = run_batch(d, fault_rows(specs), 4.0, seed=12, record=True)
     final = tr.rec["controller"][-1]
@@ -101,11 +100,11 @@ def test_mmst_selects_the_matching_model(spec, model):
 
 
 @pytest.mark.parametrize("rate", [200.0, 500.0])
-def test_recoverable_bias_is_not_called_unrecoverable_at_high_rates(rate):
+def test_recoverable_bias_is_not_called_unrecoverable_at_high_rates(design_at, rate):
     """A 0.3 rad bias leaves 0.05 rad of aileron: recoverable. Stuck models need a stuck
     classification before they may take over (they used to grab the first switch and saturate
     the surface themselves)."""
-    d = design(config.load(), rate)
+    d = design_at(rate)
     fr = fault_rows([config.parse_fault_spec("aileron:abrupt@2:magnitude=0.3")] * 30)
     tr = run_batch(d, fr, 4.0, seed=3, record=True)
     assert not tr.unrecoverable.any()

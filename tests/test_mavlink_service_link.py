@@ -6,9 +6,11 @@ import asyncio
 import socket
 
 import numpy as np
+import pytest
 
-from ftc_mavlink import Codec, SigningSettings, mavlink
+from ftc_mavlink import SigningSettings, mavlink
 from ftc_service.link import MAX_TIME_JUMP_S, LinkURL, Pairer, open_link
+
 from fuzztools import SECRET, Frames
 
 
@@ -46,6 +48,7 @@ def test_a_stamp_far_ahead_is_a_time_jump_even_after_a_reset():
     assert out[-1].time_usec == 400_000
 
 
+@pytest.mark.e2e
 def test_every_datagram_is_accounted_once_and_only_signed_messages_pick_the_peer():
     async def body():
         samples = []
@@ -92,6 +95,7 @@ def test_every_datagram_is_accounted_once_and_only_signed_messages_pick_the_peer
 def test_the_link_takes_signing_from_the_mavlink_config(tmp_path):
     import config
     from ftc_service.link import MavlinkLink
+
     from fuzztools import write_key
     key = write_key(tmp_path / "k.key")
     mc = config.load(overrides={"mavlink": {"signing_key_file": key,
@@ -105,6 +109,7 @@ def test_the_link_takes_signing_from_the_mavlink_config(tmp_path):
     assert not off.codec.signing_on
 
 
+@pytest.mark.e2e
 def test_a_ground_station_is_another_system_and_may_route_the_vehicle():
     """MAVProxy-like setup without MAVProxy: the vehicle's telemetry reaches us from the router's
     address (taken: its source is the vehicle, 1/1, and it picks our peer); the GCS's own
@@ -201,6 +206,7 @@ def test_the_applied_stamp_is_matched_across_the_uint32_wrap():
     assert [s.applied for s in out] == a and not drops
 
 
+@pytest.mark.e2e
 def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent():
     """µs pair of a command we sent -> that command exactly; any other pair (a blend, a GCS's RC
     override, a failsafe) -> decoded at limit/500 rad per µs; garbage is dropped by reason."""
@@ -226,7 +232,7 @@ def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent()
             await asyncio.sleep(0.05)
             c1 = (0.123456789, -0.5)                             # a command we send for t_1
             link.send_command(10_000, *c1, lockstep=False)
-            a1 = [float(np.float32(v)) * lim for v, lim in zip(c1, LIM)]
+            a1 = [float(np.float32(v)) * lim for v, lim in zip(c1, LIM, strict=True)]
             us1 = (1500 + round(500 * a1[0] / LIM[0]), 1500 + round(500 * a1[1] / LIM[1]))
             sample(2, _servo(*us1, 20_000))                      # applied as sent (after)
             link.send_command(20_000, 0.9, 0.9, lockstep=False)  # lost on the way
@@ -254,6 +260,7 @@ def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent()
     asyncio.run(asyncio.wait_for(body(), 20))
 
 
+@pytest.mark.e2e
 def test_without_limits_the_link_ignores_servo_output_raw():
     async def body():
         samples = []

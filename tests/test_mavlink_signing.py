@@ -4,6 +4,7 @@ kept across restarts, and both endpoints flying signed over loopback UDP."""
 from __future__ import annotations
 
 import asyncio
+import itertools
 import json
 import os
 import signal
@@ -19,10 +20,10 @@ import pytest
 import config
 from ftc_mavlink import Codec, SigningSettings, TimestampStore, mavlink, mavlink_time_now
 from ftc_mavlink.signing import NEW_STREAM_WINDOW_10US, SignedMAVLink, read_signing_key
-from fuzztools import OTHER_SECRET, SECRET, Frames, write_key
-from nettools import free_udp_port, wait_for
+from harness import ROOT, free_udp_port, wait_for
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from fuzztools import OTHER_SECRET, SECRET, Frames, write_key
+
 HOUR_10US = 3600 * 100_000
 
 
@@ -153,7 +154,7 @@ def test_outgoing_signatures_carry_our_link_id_and_rising_timestamps():
     frames = [c.encode(att(k)) for k in range(50)]
     ts = [ts_of(f) for f in frames]
     assert all(f[2] & mavlink.MAVLINK_IFLAG_SIGNED and f[-13] == 42 for f in frames)
-    assert all(b > a for a, b in zip(ts, ts[1:]))
+    assert all(b > a for a, b in itertools.pairwise(ts))
     assert abs(ts[0] - mavlink_time_now()) < 100_000          # wall clock, 10 us units
     assert [f[4] for f in frames[:3]] == [0, 1, 2]              # sequence numbers advance
 
@@ -191,6 +192,7 @@ def test_forged_future_timestamp_does_not_block_the_legitimate_stream():
         assert stock_ok == [True, False] + [False] * 10
 
 
+@pytest.mark.e2e
 def test_forged_future_timestamp_over_udp_against_the_service_link():
     from ftc_service.link import LinkURL, open_link
 
@@ -337,11 +339,9 @@ def test_one_file_serves_both_ends_and_bad_files_are_refused(tmp_path):
 
 
 # ------------------------------------------------------------------ the endpoints, signed
-def _config(tmp_path, name="c.toml", **mav) -> str:
-    lines = ["[mavlink]"] + [f"{k} = {json.dumps(v)}" for k, v in mav.items()]
-    p = tmp_path / name
-    p.write_text("\n".join(lines) + "\n")
-    return str(p)
+def _mavlink_toml(**mav) -> str:
+    """A config file's text with these ``[mavlink]`` keys."""
+    return "\n".join(["[mavlink]"] + [f"{k} = {json.dumps(v)}" for k, v in mav.items()]) + "\n"
 
 
 def _run_service_thread(cfg, port, lockstep=True):
@@ -369,12 +369,13 @@ def _stop_service(svc, th):
     assert not th.is_alive()
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(120)
-def test_simulator_and_service_fly_signed_and_refuse_an_unsigned_vehicle(tmp_path):
+def test_simulator_and_service_fly_signed_and_refuse_an_unsigned_vehicle(tmp_path, write_toml):
     from simtools import SimThread
     key = write_key(tmp_path / "k.key")
-    cfgfile = _config(tmp_path, signing_key_file=key,
-                      signing_timestamp_file=str(tmp_path / "ts.json"))
+    cfgfile = write_toml("c.toml", _mavlink_toml(
+        signing_key_file=key, signing_timestamp_file=str(tmp_path / "ts.json")))
     cfg = config.load(cfgfile, overrides={"service": {"rate_hz": 100.0}})
     port = free_udp_port()
     svc, th, box = _run_service_thread(cfg, port)
@@ -414,14 +415,15 @@ def _sim_proc(args, log):
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(120)
-def test_ftc_sim_restarted_keeps_its_timestamps_and_refuses_old_commands(tmp_path):
+def test_ftc_sim_restarted_keeps_its_timestamps_and_refuses_old_commands(tmp_path, write_toml):
     """ftc-sim with signing and a timestamp file: commands it accepted are refused as replays
     by the next run (stopped cleanly), and its own timestamps never go back, even after a
     SIGKILL."""
     key = write_key(tmp_path / "k.key")
-    cfgfile = _config(tmp_path, signing_key_file=key,
-                      signing_timestamp_file=str(tmp_path / "ts.json"))
+    cfgfile = write_toml("c.toml", _mavlink_toml(
+        signing_key_file=key, signing_timestamp_file=str(tmp_path / "ts.json")))
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.2)
@@ -443,7 +445,7 @@ def test_ftc_sim_restarted_keeps_its_timestamps_and_refuses_old_commands(tmp_pat
                 until_stamps is None or len(stamps) < until_stamps):
             try:
                 data, peer = sock.recvfrom(65536)
-            except socket.timeout:
+            except TimeoutError:
                 continue
             good, bad = rxc.decode_datagram(data)
             assert not bad, bad

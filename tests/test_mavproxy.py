@@ -31,10 +31,15 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+
 from fuzztools import write_key
-from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py, wait_for,
-                      wait_ready)
+from nettools import ZenohObserver
 from simtools import mavlink, read_truth
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 MAVPROXY = shutil.which("mavproxy.py") or str(Path(sys.executable).parent / "mavproxy.py")
 LIMIT = 0.35
@@ -68,6 +73,7 @@ class MavProxy:
     def command(self, line: str) -> None:
         """Type one line at MAVProxy's prompt."""
         assert self.p.poll() is None, f"MAVProxy exited:\n{self.log()[-2000:]}"
+        assert self.p.stdin is not None                   # started with stdin=PIPE
         self.p.stdin.write(line.encode() + b"\n")
         self.p.stdin.flush()
 
@@ -95,7 +101,8 @@ class MavProxy:
         try:
             if self.p.poll() is None:
                 try:
-                    self.p.stdin.close()
+                    if self.p.stdin is not None:
+                        self.p.stdin.close()
                 except OSError:
                     pass
                 try:
@@ -134,11 +141,11 @@ class Stack:
         return p
 
     def observe(self) -> ZenohObserver:
-        self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
-        wait_ready(lambda: self.obs.is_alive("uav1"), self.svc, "liveliness token")
-        wait_ready(lambda: (self.obs.query_state("uav1") or {}).get("config"), self.svc,
+        obs = self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
+        wait_ready(lambda: obs.is_alive("uav1"), self.svc, "liveliness token")
+        wait_ready(lambda: (obs.query_state("uav1") or {}).get("config"), self.svc,
                    "state queryable")
-        return self.obs
+        return obs
 
     def mavproxy(self, route: bool = True) -> MavProxy:
         outs = (f"udpout:127.0.0.1:{self.svc_port}",) if route else ()
@@ -297,7 +304,7 @@ def test_signed_link_through_mavproxy_refuses_its_unsigned_traffic(tmp_path):
     assert not any(tr["fault_aileron"]) and s["injections"] == {} and s["commands"]["rc"] == 0
     assert s["commands"]["hil"] >= 300                  # the signed flight went on through it
     assert set(s["dropped"]) == {"unsigned"}, s["dropped"]
-    assert s["dropped"]["unsigned"] >= 10 + 1           # the 10 overrides and the injection, at least
+    assert s["dropped"]["unsigned"] >= 10 + 1           # the 10 overrides and the injection
     assert _accounted(s) == s["rx_datagrams"]
 
 

@@ -8,8 +8,12 @@ import pytest
 
 import config
 from ftc_service.core.model import discretise
-from ftc_service.core.observer import (DesignError, decoupling_gain, design_discrete,
-                                  left_eigenstructure_gain)
+from ftc_service.core.observer import (
+    DesignError,
+    decoupling_gain,
+    design_discrete,
+    left_eigenstructure_gain,
+)
 
 EX_A = np.array([[0, 3, 4], [1, 2, 3], [0, 2, 5.0]])
 EX_C = np.array([[0, 1, 0], [0, 0, 1.0]])
@@ -40,8 +44,7 @@ def test_rows_of_WC_are_left_eigenvectors():
 
 
 @pytest.mark.parametrize("rate", [50.0, 100.0, 250.0, 1000.0])
-def test_discrete_design_decouples_sampled_disturbance(rate):
-    cfg = config.load()
+def test_discrete_design_decouples_sampled_disturbance(cfg, rate):
     m = discretise(cfg, rate)
     des = design_discrete(m.A_d, m.C, m.E_d, cfg.observer.eigenvalues, m.T_s)
     F = des.F(m.A_d, m.C)
@@ -60,11 +63,10 @@ def _continuous_design(cfg, rate):
     return m, ct
 
 
-def test_euler_sampled_gain_of_continuous_design_is_unstable_or_leaks():
+def test_euler_sampled_gain_of_continuous_design_is_unstable_or_leaks(cfg):
     """The continuous gain L applied as L T (forward Euler) on the exact sampled plant: unstable
     at 50 and 100 Hz (spectral radius 1.0109, 1.0004 measured); where stable, at 250 and
     1000 Hz, it leaks 8.9 and 1.4, about 100 times the c2d gain's leak."""
-    cfg = config.load()
     for rate, stable in ((50.0, False), (100.0, False), (250.0, True), (1000.0, True)):
         m, ct = _continuous_design(cfg, rate)
         F_euler = m.A_d - (ct.L * m.T_s) @ m.C
@@ -84,11 +86,10 @@ def _c2d_leak(cfg, rate):
     return decoupling_gain(F, ct.H, m.E_d, discrete=True), float(np.abs(np.linalg.eigvals(F)).max())
 
 
-def test_c2d_discretised_continuous_observer_leaks_less_as_the_rate_rises():
+def test_c2d_discretised_continuous_observer_leaks_less_as_the_rate_rises(cfg):
     """Measured: 0.368 / 0.181 / 0.0705 / 0.0130 at 50 / 100 / 250 / 1000 Hz (the disturbance
     direction sampled, E_d, is not E; the leak falls about as 1 / rate), against < 1e-9 for the
     discrete design (test_discrete_design_decouples_sampled_disturbance)."""
-    cfg = config.load()
     rates = [50.0, 100.0, 250.0, 1000.0]
     res = [_c2d_leak(cfg, r) for r in rates]
     leaks = [g for g, _ in res]
@@ -106,7 +107,7 @@ def test_residual_under_disturbance_alone_is_round_off():
     x = np.zeros(5)
     xh = np.zeros(5)
     worst, state_rms = 0.0, 0.0
-    for k in range(3000):
+    for _ in range(3000):
         y = m.C @ x
         r = des.W @ (y - m.C @ xh)
         worst = max(worst, np.abs(r).max())
@@ -126,8 +127,7 @@ def test_undecouplable_case_is_refused():
         left_eigenstructure_gain(EX_A, EX_C, EX_E, [-1, -1, -3])
 
 
-def test_printed_chapter10_A_row_is_unstable_appendix_is_physical():
-    cfg = config.load()
+def test_printed_chapter10_A_row_is_unstable_appendix_is_physical(cfg):
     A = cfg.model.arrays()[0]
     lam = np.linalg.eigvals(A)
     assert lam.real.max() < 0.05                                # spiral near-neutral

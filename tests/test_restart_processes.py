@@ -4,14 +4,17 @@ service in lockstep (the real-time case is in test_e2e_service.py)."""
 from __future__ import annotations
 
 import csv
-import os
 import re
 import time
 
 import numpy as np
+import pytest
 
-from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
-                      tlog_statustexts, wait_for, wait_ready)
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+
+from nettools import ZenohObserver, tlog_statustexts
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 

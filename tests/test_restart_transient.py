@@ -13,14 +13,10 @@ from __future__ import annotations
 import numpy as np
 
 import config
+from aerosonde.plant import Plant
 from ftc_service.core import EVENT_DETECTED, Core
 from ftc_service.core.design import design
 from ftc_service.service import Settle
-
-try:
-    from aerosonde.plant import Plant
-except ImportError:                      # before the plant moved to its own package
-    from sim_bridge.plant import Plant
 
 RATE = 100.0
 SUBSTEPS = 10

@@ -6,7 +6,9 @@ import subprocess
 
 import pytest
 
-from nettools import ROOT, free_tcp_port, free_udp_port, py
+from harness import ROOT, free_tcp_port, free_udp_port, py
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 
 def run(*args, timeout=60):
@@ -43,10 +45,8 @@ def test_bad_flags(args, names):
     ("[service]\nno_such_key = 1\n", "service.no_such_key"),
     ("[mavlink]\nsystem_id = 0\n", "mavlink.system_id"),
 ])
-def test_bad_config_names_the_key(tmp_path, toml, key):
-    f = tmp_path / "bad.toml"
-    f.write_text(toml)
-    line = one_line_error(run("-m", "ftc_service", "--config", str(f)))
+def test_bad_config_names_the_key(write_toml, toml, key):
+    line = one_line_error(run("-m", "ftc_service", "--config", write_toml("bad.toml", toml)))
     assert key in line
 
 

@@ -10,9 +10,10 @@ import time
 import numpy as np
 import pytest
 
-from nettools import Vehicle, mavlink2
 from ftc_service.link import LinkURL, Pairer, RateLimitedLog, open_link, parse_url
 from ftc_service.service import infer_rate
+
+from nettools import Vehicle, mavlink2
 
 
 async def _until(pred, timeout=2.0):
@@ -34,6 +35,7 @@ def run(coro):
     return asyncio.run(asyncio.wait_for(coro, 20))
 
 
+@pytest.mark.e2e
 def test_pairs_attitude_and_aoa_into_one_sample_with_units():
     async def body():
         samples = []
@@ -59,6 +61,7 @@ def test_pairs_attitude_and_aoa_into_one_sample_with_units():
     run(body())
 
 
+@pytest.mark.e2e
 def test_psi_is_unwrapped_across_pi():
     async def body():
         samples = []
@@ -78,6 +81,7 @@ def test_psi_is_unwrapped_across_pi():
     run(body())
 
 
+@pytest.mark.e2e
 def test_missing_half_is_emitted_alone_not_stalled():
     async def body():
         samples = []
@@ -110,6 +114,7 @@ def test_missing_half_is_emitted_alone_not_stalled():
     run(body())
 
 
+@pytest.mark.e2e
 def test_rejects_bad_input_with_a_counter_per_reason():
     async def body():
         samples = []
@@ -155,6 +160,7 @@ def test_rejects_bad_input_with_a_counter_per_reason():
     run(body())
 
 
+@pytest.mark.e2e
 def test_heartbeat_and_commands_reach_the_sender():
     async def body():
         samples = []
@@ -182,6 +188,7 @@ def test_heartbeat_and_commands_reach_the_sender():
     run(body())
 
 
+@pytest.mark.e2e
 def test_udpout_sends_to_the_configured_address():
     async def body():
         samples = []
@@ -240,6 +247,7 @@ def test_infer_rate():
         infer_rate([5, 5])
 
 
+@pytest.mark.e2e
 def test_random_and_mangled_datagrams_never_make_samples_or_kill_the_link():
     async def body():
         samples = []
@@ -319,6 +327,7 @@ def _fly_sim(tmp_path, argv, policy, skip=lambda k: False, timeout=30.0):
     return samples, sent, counters, read_truth(truth)
 
 
+@pytest.mark.e2e
 def test_lockstep_every_sample_reports_exactly_the_command_that_answered_the_one_before(tmp_path):
     def policy(k):
         return (math.sin(0.37 * k), 0.6 * math.cos(0.23 * k))  # every command a new value
@@ -327,13 +336,14 @@ def test_lockstep_every_sample_reports_exactly_the_command_that_answered_the_one
     np.testing.assert_array_equal(samples[0].applied, [0.0, 0.0])     # the initial command
     for s in samples[1:]:
         k = round(s.time_usec / 1e4)
-        want = [float(np.float32(v)) * lim for v, lim in zip(sent[k - 1], LIMITS)]
+        want = [float(np.float32(v)) * lim for v, lim in zip(sent[k - 1], LIMITS, strict=True)]
         assert s.applied_exact and list(s.applied) == want, (k, s.applied, want)
         # and it is what the simulator flew
         assert list(s.applied) == [tr["cmd_aileron"][k - 1], tr["cmd_rudder"][k - 1]]
     assert c["applied_exact"] == 50 and c["applied_decoded"] == 1
 
 
+@pytest.mark.e2e
 def test_real_time_a_lost_command_is_reported_as_the_one_held(tmp_path):
     """Commands change every 10 samples; the answer to the first sample of each new value is
     never sent, so the vehicle holds the previous one over that period. Wherever the command in
@@ -346,7 +356,7 @@ def test_real_time_a_lost_command_is_reported_as_the_one_held(tmp_path):
                                     skip=lambda k: k % 10 == 0)
     half_us = [0.5 * lim / 500 for lim in LIMITS]
     cmd = np.column_stack([tr["cmd_aileron"], tr["cmd_rudder"]])
-    sent_rad = {j: tuple(float(np.float32(v)) * lim for v, lim in zip(u, LIMITS))
+    sent_rad = {j: tuple(float(np.float32(v)) * lim for v, lim in zip(u, LIMITS, strict=True))
                 for j, u in sent.items()}
     held = blended = skipped_held = 0
     for s in samples:

@@ -11,9 +11,13 @@ import pytest
 
 import config
 from ftc_mavlink import SERVO_NEUTRAL_US, stamp32
-from nettools import Vehicle, free_udp_port, wait_for
 from ftc_service.link import LinkURL
 from ftc_service.service import FatalError, Service
+from harness import free_udp_port, wait_for
+
+from nettools import Vehicle
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 
@@ -219,7 +223,7 @@ def test_vehicle_back_at_another_rate_is_redesigned_for(running):
         r.v.attitude(t)
         r.v.aoa(t)
         want = round(t * 1e6)
-        r.v.wait_message("HIL_ACTUATOR_CONTROLS", 3.0, lambda m: m.time_usec == want)
+        r.v.wait_message("HIL_ACTUATOR_CONTROLS", 3.0, lambda m, want=want: m.time_usec == want)
     wait_for(lambda: r.svc.rate_hz == 50.0 and r.svc.core is not None, 5, what="re-design")
     assert r.svc.counters["redesigns"] == 1
     assert [a["event"] for a in r.svc.alerts] == ["link_lost", "link_restored"]

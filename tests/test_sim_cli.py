@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from simtools import MavClient, read_truth, run_cli, write_config
+from simtools import MavClient, read_truth, run_cli
 
 
 @pytest.mark.parametrize("args, names", [
@@ -31,6 +31,7 @@ def test_bad_flags_give_one_line_naming_the_flag(args, names, capsys):
     assert len(lines) == 1 and names in lines[0] and lines[0].startswith("ftc-sim: error:")
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("args, names", [(["--rate", "-5"], "--rate"),
                                          (["--fault", "rudder:abrupt"], "--fault")])
 def test_bad_flags_exit_status_of_the_process(args, names):
@@ -45,21 +46,23 @@ def test_bad_flags_exit_status_of_the_process(args, names):
     ("[sim]\nfaults = [\"aileron:abrupt\"]\n", "sim.faults[0]"),
     ("[actuators]\nlimit_rad = [0.35, -1.0]\n", "actuators.limit_rad"),
 ])
-def test_bad_config_names_the_key(tmp_path, text, key, capsys):
+def test_bad_config_names_the_key(write_toml, text, key, capsys):
     from sim_bridge.cli import main
-    cfg = write_config(tmp_path / "bad.toml", text)
+    cfg = write_toml("bad.toml", text)
     rc = main(["--config", cfg, "--duration", "1"])
     lines = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(lines) == 1 and key in lines[0]
 
 
-def test_bad_config_exit_status_of_the_process(tmp_path):
-    cfg = write_config(tmp_path / "bad.toml", "[sim]\nrate_hz = -1.0\n")
+@pytest.mark.e2e
+def test_bad_config_exit_status_of_the_process(write_toml):
+    cfg = write_toml("bad.toml", "[sim]\nrate_hz = -1.0\n")
     r = run_cli(["--config", cfg, "--duration", "1"], timeout=20)
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and "sim.rate_hz" in lines[0]
 
 
+@pytest.mark.e2e
 def test_help():
     r = run_cli(["--help"], timeout=20)
     assert r.returncode == 0
@@ -68,11 +71,12 @@ def test_help():
         assert flag in r.stdout
 
 
+@pytest.mark.e2e
 def test_cli_lockstep_end_to_end(tmp_path):
     import subprocess
     import sys
 
-    from simtools import ROOT
+    from harness import ROOT
     truth = tmp_path / "t.csv"
     with MavClient() as c:
         proc = subprocess.Popen(
@@ -97,12 +101,13 @@ def test_cli_lockstep_end_to_end(tmp_path):
     np.testing.assert_allclose(tr["delta_aileron"][tr["t"] >= 0.1], 0.3, atol=1e-12)
 
 
+@pytest.mark.e2e
 def test_sigterm_stops_an_unbounded_run_cleanly(tmp_path):
     import signal
     import subprocess
     import sys
 
-    from simtools import ROOT
+    from harness import ROOT
     truth = tmp_path / "t.csv"
     with MavClient() as c:
         proc = subprocess.Popen(
@@ -122,6 +127,7 @@ def test_sigterm_stops_an_unbounded_run_cleanly(tmp_path):
     assert len(read_truth(truth)["t"]) >= 20
 
 
+@pytest.mark.e2e
 def test_udpin_port_in_use_is_a_one_line_error():
     import socket
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -5,6 +5,7 @@ real time. The simulator runs in-process on its own event loop in a thread and i
 """
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import random
@@ -14,7 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simtools import MavClient, SimThread, free_udp_port, mavlink, read_truth, write_config
+from harness import free_udp_port
+
+from simtools import MavClient, SimThread, mavlink, read_truth
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 LIM = 0.35
@@ -38,9 +43,9 @@ def k_of(tr, t):
 
 
 # ------------------------------------------------------------------------ telemetry, units
-def test_realtime_telemetry_rate_units_and_yaw_wrap(tmp_path):
-    cfg = write_config(tmp_path / "c.toml",
-                       "[model]\ninitial_state = [2.0, 0.1, 0.6, 0.2, 3.0]\n")
+def test_realtime_telemetry_rate_units_and_yaw_wrap(tmp_path, write_toml):
+    cfg = write_toml("c.toml",
+                     "[model]\ninitial_state = [2.0, 0.1, 0.6, 0.2, 3.0]\n")
     rate, dur = 200.0, 1.0
     with MavClient() as c:
         argv = ["--config", cfg, "--mavlink", c.url, "--rate", "200", "--duration", "1",
@@ -229,9 +234,9 @@ def test_scheduled_stuck_and_incipient(tmp_path):
     np.testing.assert_allclose(dr, np.clip(0.5 * (t - 0.2), 0.0, LIM), atol=1e-12)
 
 
-def test_scheduled_float_and_loss_from_config(tmp_path):
-    cfg = write_config(tmp_path / "c.toml",
-                       '[sim]\nfaults = ["rudder:float@0.3", "aileron:loss@0.3:factor=0.4"]\n')
+def test_scheduled_float_and_loss_from_config(tmp_path, write_toml):
+    cfg = write_toml("c.toml",
+                     '[sim]\nfaults = ["rudder:float@0.3", "aileron:loss@0.3:factor=0.4"]\n')
     with MavClient() as c:
         tr, s, _ = lockstep(c, tmp_path, ["--config", cfg, "--no-noise"], duration=0.6,
                             policy=lambda t, a: (0.6, 0.8))
@@ -295,8 +300,8 @@ def test_injected_faults_ack_statustext_and_shapes(tmp_path):
     assert s["fault_onsets"] == 5 and s["injections"]["ACCEPTED"] == 6
 
 
-def test_injection_denied_when_disabled(tmp_path):
-    cfg = write_config(tmp_path / "c.toml", "[sim]\nallow_fault_injection = false\n")
+def test_injection_denied_when_disabled(tmp_path, write_toml):
+    cfg = write_toml("c.toml", "[sim]\nallow_fault_injection = false\n")
     with MavClient() as c:
         tr, s, _ = lockstep(c, tmp_path, ["--config", cfg, "--no-noise"], duration=0.2,
                             hooks=lambda cl, t: cl.send(cl.inject(4, 1, 0.3))
@@ -327,9 +332,9 @@ def test_lockstep_is_deterministic(tmp_path):
 
 # ------------------------------------------------------------------------ failsafe
 @pytest.mark.parametrize("mode", ["neutral", "hold"])
-def test_command_timeout_failsafe(tmp_path, mode):
-    cfg = write_config(tmp_path / "c.toml",
-                       f'[sim]\ncommand_timeout_s = 0.3\nfailsafe = "{mode}"\n')
+def test_command_timeout_failsafe(tmp_path, write_toml, mode):
+    cfg = write_toml("c.toml",
+                     f'[sim]\ncommand_timeout_s = 0.3\nfailsafe = "{mode}"\n')
     truth = tmp_path / "fs.csv"
     with MavClient() as c:
         argv = ["--config", cfg, "--mavlink", c.url, "--duration", "1.2", "--no-noise",
@@ -389,8 +394,8 @@ def test_garbage_datagrams_are_counted_and_survived(tmp_path):
     np.testing.assert_allclose(tr["delta_aileron"][:-1], 0.2 * LIM)
 
 
-def test_lockstep_waits_heartbeating_and_resends(tmp_path, caplog):
-    cfg = write_config(tmp_path / "c.toml", "[sim]\nlockstep_wait_log_s = 0.3\n")
+def test_lockstep_waits_heartbeating_and_resends(write_toml, caplog):
+    cfg = write_toml("c.toml", "[sim]\nlockstep_wait_log_s = 0.3\n")
     with MavClient() as c:
         argv = ["--config", cfg, "--mavlink", c.url, "--lockstep", "--duration", "0.05"]
         with caplog.at_level("INFO", logger="sim_bridge"):
@@ -441,7 +446,7 @@ def test_tlog_is_readable_by_pymavlink(tmp_path):
     assert counts["HIL_ACTUATOR_CONTROLS"] == 30           # packets in are recorded too
     assert counts["HEARTBEAT"] >= 1 and counts["COMMAND_LONG"] == 1
     assert counts["COMMAND_ACK"] == 1 and counts["STATUSTEXT"] == 1
-    assert all(b >= a for a, b in zip(stamps, stamps[1:]))
+    assert all(b >= a for a, b in itertools.pairwise(stamps))
     assert abs(stamps[0] - time.time()) < 60
     # and pymavlink's own log dumper reads it
     import shutil

@@ -52,7 +52,6 @@ def test_accepts_h0_at_lower_and_restarts():
 def test_error_rates_on_synthetic_data(alpha, beta, M):
     """Run many independent one-shot tests (stop at the first decision): Wald's bounds hold."""
     rng = np.random.default_rng(1)
-    p = sprt.SprtParams(alpha=alpha, beta=beta, shift=np.array([M]))
     lo, hi = sprt.thresholds(alpha, beta)
     n = 20000
 

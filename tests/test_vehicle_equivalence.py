@@ -1,6 +1,6 @@
-"""The simulator (sim_bridge) and the offline evaluator (ftc_service.evaluation.scenario) fly the same vehicle:
-for the same commands and faults they produce the same surface deflections, sub-step by sub-step,
-for every fault kind (and the same states, up to round-off)."""
+"""The simulator (sim_bridge) and the offline evaluator (ftc_service.evaluation.scenario) fly the
+same vehicle: for the same commands and faults they produce the same surface deflections,
+sub-step by sub-step, for every fault kind (and the same states, up to round-off)."""
 from __future__ import annotations
 
 import dataclasses
@@ -28,16 +28,6 @@ SPECS = ["aileron:abrupt@0.2:magnitude=0.3",
          "rudder:abrupt@0.4437:magnitude=-0.1"]
 
 
-@pytest.fixture(scope="module")
-def cfg():
-    return config.load()
-
-
-@pytest.fixture(scope="module")
-def d100(cfg):
-    return design(cfg, RATE)
-
-
 def with_rate_limits(cfg, rl):
     return dataclasses.replace(cfg, actuators=dataclasses.replace(cfg.actuators,
                                                                   rate_limit_rad_s=rl))
@@ -59,7 +49,7 @@ def sim_replay(cfg, spec: str, norm: np.ndarray):
         caught.append(np.broadcast_to(np.asarray(deltas, float).reshape(-1, 2), (N, 2)).copy())
         return fly(deltas)
 
-    veh.plant.fly = spy
+    veh.plant.fly = spy                 # type: ignore[method-assign]  # spy on this instance
     xs = []
     veh.start()
     for k, w in enumerate(norm):
@@ -85,7 +75,7 @@ def evaluator_replay(d, specs, commands: np.ndarray):
         caught.append(full)
         return first, rows, seq
 
-    veh.surfaces.period = spy
+    veh.surfaces.period = spy           # type: ignore[method-assign]  # spy on this instance
     xs = []
     for k, u in enumerate(commands):
         veh.advance(k, u, np.zeros((len(specs), veh.plant.E.shape[1])))

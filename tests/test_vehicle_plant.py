@@ -7,13 +7,7 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-import config
 from aerosonde.plant import Plant, wrap_pi, zoh
-
-
-@pytest.fixture(scope="module")
-def cfg():
-    return config.load()
 
 
 @pytest.mark.parametrize("h", [1e-4, 1e-3, 1e-2])
@@ -109,7 +103,7 @@ def test_advance_period_equals_sequential_substeps(cfg):
     np.testing.assert_allclose(p.advance_period(x, deltas, d), xs, rtol=1e-11, atol=1e-13)
     const = np.array([0.1, -0.2])
     xs = x.copy()
-    for i in range(p.substeps):
+    for _ in range(p.substeps):
         xs = p.step(xs, const, d)
     np.testing.assert_allclose(p.advance_period(x, const, d), xs, rtol=1e-11, atol=1e-13)
     X = np.stack([x, 2 * x])

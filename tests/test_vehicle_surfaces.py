@@ -5,8 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aerosonde.surfaces import (ABRUPT, FLOAT, INCIPIENT, INTERMITTENT, KIND_CODE, LOSS, NONE,
-                                STUCK, Surfaces, fault_params, pulse_on, substep_times)
+from aerosonde.surfaces import (
+    ABRUPT,
+    FLOAT,
+    INCIPIENT,
+    INTERMITTENT,
+    KIND_CODE,
+    LOSS,
+    NONE,
+    STUCK,
+    Surfaces,
+    fault_params,
+    pulse_on,
+    substep_times,
+)
 
 H = 1e-3
 LIM = 0.35
@@ -176,7 +188,7 @@ def test_one_call_equals_one_sub_step_per_call(rate_limits):
     runs = []
     for split in (None, 1, 7):
         s = make(rate_limits, B)
-        s.set_rows(*(np.array(c) for c in zip(*specs)))
+        s.set_rows(*(np.array(c) for c in zip(*specs, strict=True)))
         if split is None:
             runs.append(s.deflect(t, u))
         else:

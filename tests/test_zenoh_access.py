@@ -19,7 +19,9 @@ import pytest
 import zenoh
 
 from ftc_service.bus import Bus, Security, zenoh_config
-from nettools import Proc, free_tcp_port, free_udp_port, processes, py, wait_for
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 
 def make_ca(d: Path, name: str) -> tuple[Path, Path]:
@@ -117,13 +119,13 @@ def forge(gs: zenoh.Session) -> list:
     return ents
 
 
-def test_tls_listener_and_read_only_acl_with_the_real_service(tmp_path, pki):
+def test_tls_listener_and_read_only_acl_with_the_real_service(tmp_path, write_toml, pki):
     port = free_tcp_port()
     ep = f"tls/127.0.0.1:{port}"
-    cfg = tmp_path / "secure.toml"
-    cfg.write_text(f'[zenoh]\nlisten = ["{ep}"]\ntls_certificate = "{pki["cert"]}"\n'
-                   f'tls_private_key = "{pki["key"]}"\ntls_root_ca = "{pki["ca"]}"\n'
-                   'acl = "read_only"\n')
+    cfg = write_toml("secure.toml",
+                     f'[zenoh]\nlisten = ["{ep}"]\ntls_certificate = "{pki["cert"]}"\n'
+                     f'tls_private_key = "{pki["key"]}"\ntls_root_ca = "{pki["ca"]}"\n'
+                     'acl = "read_only"\n')
     udp = free_udp_port()
     good = hostile = None
     with processes() as procs:
@@ -201,16 +203,15 @@ def test_open_acl_lets_the_forged_alert_through_control(tmp_path, pki):
         bus.close()
 
 
-def test_tls_config_errors_name_the_key(tmp_path):
-    cfg = tmp_path / "bad.toml"
-    cfg.write_text(f'[zenoh]\nlisten = ["tls/127.0.0.1:{free_tcp_port()}"]\n')
-    r = subprocess.run(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+def test_tls_config_errors_name_the_key(write_toml):
+    cfg = write_toml("bad.toml", f'[zenoh]\nlisten = ["tls/127.0.0.1:{free_tcp_port()}"]\n')
+    r = subprocess.run(py("-m", "ftc_service", "--config", cfg, "--mavlink",
                           f"udpin:127.0.0.1:{free_udp_port()}", "--duration", "1"),
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "zenoh.tls_certificate" in r.stderr, r.stderr
-    cfg.write_text('[zenoh]\ntls_certificate = "/nonexistent/c.pem"\n'
-                   'tls_private_key = "/nonexistent/k.pem"\n')
-    r = subprocess.run(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+    cfg = write_toml("bad.toml", '[zenoh]\ntls_certificate = "/nonexistent/c.pem"\n'
+                     'tls_private_key = "/nonexistent/k.pem"\n')
+    r = subprocess.run(py("-m", "ftc_service", "--config", cfg, "--mavlink",
                           f"udpin:127.0.0.1:{free_udp_port()}", "--zenoh-listen",
                           f"tcp/127.0.0.1:{free_tcp_port()}", "--duration", "1"),
                        capture_output=True, text=True, timeout=60)

@@ -15,10 +15,14 @@ from __future__ import annotations
 import signal
 import socket
 import statistics
-import time
 
-from nettools import (Proc, ZenohObserver, free_tcp_port, free_udp_port, processes, py,
-                      wait_for, wait_ready)
+import pytest
+
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+
+from nettools import ZenohObserver
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 FLIGHT_S = 20
 ONSET = 10.0
@@ -57,6 +61,7 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
                           f"aileron:abrupt@{ONSET}"), tmp_path / f"{name}-sim.log")
             procs.append(sim)
             if subscriber == "killed":
+                assert mon is not None
                 wait_for(lambda: '"fault_detected"' in mon.log(), 60, what="monitor saw alert")
                 mon.kill()
             assert sim.wait(timeout=120) == 0, sim.log()[-2000:]
@@ -75,6 +80,7 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
             hold.close()
 
 
+@pytest.mark.slow
 def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_path):
     runs = {}
     for name, sub in (("quiet", None), ("stalled", "stalled"), ("killed", "killed"),

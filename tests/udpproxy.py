@@ -142,7 +142,7 @@ class UdpProxy:
         with self._lock:
             return list(d.delivered)
 
-    def start(self) -> "UdpProxy":
+    def start(self) -> UdpProxy:
         self._thread = threading.Thread(target=self._run, name="udpproxy", daemon=True)
         self._thread.start()
         return self
@@ -162,7 +162,7 @@ class UdpProxy:
             except OSError:
                 pass
 
-    def __enter__(self) -> "UdpProxy":
+    def __enter__(self) -> UdpProxy:
         return self.start()
 
     def __exit__(self, *exc) -> None:

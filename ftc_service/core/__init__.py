@@ -17,8 +17,17 @@ One topic per module, in the order of the block diagram:
 
 ``from ftc_service.core import Core, StepResult, KINDS, EVENT_DETECTED`` is the public entry.
 """
-from .engine import (EVENT_CLEARED, EVENT_DETECTED, EVENT_SWITCHED, EVENT_UNRECOVERABLE, KINDS,
-                     Core, StepResult, event_names, kernel_status)
+from .engine import (
+    EVENT_CLEARED,
+    EVENT_DETECTED,
+    EVENT_SWITCHED,
+    EVENT_UNRECOVERABLE,
+    KINDS,
+    Core,
+    StepResult,
+    event_names,
+    kernel_status,
+)
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
            "EVENT_UNRECOVERABLE", "event_names", "kernel_status"]

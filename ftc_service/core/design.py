@@ -12,6 +12,7 @@ import numpy as np
 from control.exception import ControlArgument
 
 import config
+
 from . import isolation, lqg, mmst, observer, sprt, whitening
 from .model import DiscreteModel, discretise
 

@@ -117,7 +117,7 @@ def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
 
 
 def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray]:
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The hypothesis to name with a declaration, from candidate evidence windows.
 
     Parameters

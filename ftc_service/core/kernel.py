@@ -103,8 +103,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``pi[0:NF+1]`` the float slots' bounds in ``pf``, ``pi[NF+1:NF+NI+2]`` the int slots'
     bounds in ``pi`` itself.
     """
-    from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     from .engine import _GAVE_UP, _LATCHED
+    from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
     scal = np.zeros(10)

@@ -4,13 +4,13 @@ discrete time at the loop rate).
 Each model augments the sampled plant with the dynamics of its fault so the fault is estimated
 and compensated:
 
-| model            | extra states          | fault dynamics (per sample T)            | control            |
-|------------------|-----------------------|------------------------------------------|--------------------|
-| ``nominal``      | none                  |                                          | u = -K x           |
-| ``<act>_bias``   | f                     | f+ = f + w,  var bias_psd T              | u = -K x - e_j f   |
-| ``<act>_drift``  | f, fdot               | f+ = f + T fdot, fdot+ = fdot + w        | u = -K x - e_j f   |
-| ``<act>_pulse``  | f                     | f+ = f + w,  var pulse_psd T (fast)      | u = -K x - e_j f   |
-| ``<act>_stuck``  | delta_s               | surface j frozen at delta_s (random walk)| other surface only |
+| model           | extra states | fault dynamics (per sample T)             | control            |
+|-----------------|--------------|-------------------------------------------|--------------------|
+| ``nominal``     | none         |                                           | u = -K x           |
+| ``<act>_bias``  | f            | f+ = f + w,  var bias_psd T               | u = -K x - e_j f   |
+| ``<act>_drift`` | f, fdot      | f+ = f + T fdot, fdot+ = fdot + w         | u = -K x - e_j f   |
+| ``<act>_pulse`` | f            | f+ = f + w,  var pulse_psd T (fast)       | u = -K x - e_j f   |
+| ``<act>_stuck`` | delta_s      | surface j frozen at delta_s (random walk) | other surface only |
 
 with f the additive fault on surface j (rad), ``x+ = A_d x + B_d (u + e_j f) + E_d n1``. The
 Kalman filter of each model is the steady-state discrete filter (DARE, scipy) in *current
@@ -33,6 +33,7 @@ import numpy as np
 import scipy.linalg
 
 import config
+
 from .model import DiscreteModel
 
 __all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix"]

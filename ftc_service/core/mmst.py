@@ -10,9 +10,10 @@ with more freedom pay for their larger innovation covariance), computed recursiv
 ``mem <- exp(-lambda T) mem + (1 - exp(-lambda T)) e^2`` (the b-term is an exponentially
 weighted mean). Which models may compete is the FDI's decision (``core``): nominal while no
 fault is declared, the isolated actuator's models once one is, its stuck model only once the
-fault is classified stuck or float. The active model changes to the argmin of J over the *allowed* models when the
-challenger beats the incumbent by ``hysteresis`` and the incumbent has been active for
-``dwell_s`` (a change of the allowed set, e.g. a fault declaration, switches at once).
+fault is classified stuck or float. The active model changes to the argmin of J over the
+*allowed* models when the challenger beats the incumbent by ``hysteresis`` and the incumbent
+has been active for ``dwell_s`` (a change of the allowed set, e.g. a fault declaration, switches
+at once).
 Bumpless transfer: at a switch the command offset (old - new) is carried and decays with time
 constant ``bumpless_tau_s``.
 """

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
+from numpy.typing import ArrayLike
 
 import config
 
@@ -61,7 +62,7 @@ class DiscreteModel:
         return self.E_d @ self.dist_cov @ self.E_d.T
 
 
-def _frozen(a: np.ndarray) -> np.ndarray:
+def _frozen(a: ArrayLike) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.setflags(write=False)
     return a
@@ -73,7 +74,7 @@ def discretise(cfg: config.Config, rate_hz: float) -> DiscreteModel:
         raise ValueError(f"loop rate must be a positive number of Hz, got {rate_hz!r}")
     A, B, C, D, E = cfg.model.arrays()
     T = 1.0 / rate_hz
-    n, d = A.shape[0], E.shape[1]
+    d = E.shape[1]
     sys_d = control.c2d(control.ss(A, np.hstack([B, E]), C, np.zeros((C.shape[0], 2 + d))),
                         T, method="zoh")
     Bd_all = np.asarray(sys_d.B)

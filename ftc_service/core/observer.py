@@ -219,7 +219,8 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
     if p == 0:
         raise DesignError("C E has full row rank: no residual can be decoupled from E")
     H = W @ C
-    rows, ws = [], []
+    rows: list[np.ndarray] = []
+    ws: list[np.ndarray] = []
     for i in range(n):
         M = lam[i] * np.eye(n) - A
         sv = np.linalg.svd(M, compute_uv=False)
@@ -229,29 +230,30 @@ def left_eigenstructure_gain(A: np.ndarray, C: np.ndarray, E: np.ndarray,
         if i < p:
             target = H[i]
             w, *_ = np.linalg.lstsq(P.T, target, rcond=None)
-            l = w @ P
-            if np.linalg.norm(l - target) > rtol * max(1.0, np.linalg.norm(target)):
+            t_row = w @ P
+            if np.linalg.norm(t_row - target) > rtol * max(1.0, float(np.linalg.norm(target))):
                 raise DesignError(
                     f"row {i} of W C is not a feasible left eigenvector at {lam[i]}: "
-                    f"distance {np.linalg.norm(l - target):.3g} from its admissible subspace")
-            l = target                                   # exact: keep H itself as the row
+                    f"distance {np.linalg.norm(t_row - target):.3g} from its admissible subspace")
+            t_row = target                                   # exact: keep H itself as the row
         else:
             Qp = _row_basis(P)                           # (r, n) the admissible subspace
             Vo = _row_basis(np.array(rows))              # (i, n) the rows chosen so far
             G = Qp @ (np.eye(n) - Vo.T @ Vo) @ Qp.T      # |projection off them|^2, on Qp
             mu, V = np.linalg.eigh(0.5 * (G + G.T))      # ascending
             best = V[:, mu >= mu[-1] - TIE_RTOL].T @ Qp  # every most-orthogonal direction
-            l = canonical_basis(best, 1)[0]
-            w, *_ = np.linalg.lstsq(P.T, l, rcond=None)
-            l = w @ P
-            scale = np.linalg.norm(l)
-            l, w = l / scale, w / scale
-        rows.append(l)
+            t_row = canonical_basis(best, 1)[0]
+            w, *_ = np.linalg.lstsq(P.T, t_row, rcond=None)
+            t_row = w @ P
+            scale = np.linalg.norm(t_row)
+            t_row, w = t_row / scale, w / scale
+        rows.append(t_row)
         ws.append(w)
     Tm = np.array(rows)
     Wm = np.array(ws)
     if np.linalg.cond(Tm) > 1e10:
-        raise DesignError(f"left eigenvector matrix is near-singular (cond {np.linalg.cond(Tm):.2g})")
+        raise DesignError(
+            f"left eigenvector matrix is near-singular (cond {np.linalg.cond(Tm):.2g})")
     L = -np.linalg.solve(Tm, Wm)
     return ObserverDesign(L=L, W=W, H=H, eigenvalues=lam, T=Tm)
 

@@ -15,7 +15,8 @@ and each side decides against Wald's thresholds (eqs. 7.21-7.22)
 Running a restarted SPRT on every channel and both signs makes a monitor. Several shifts M may
 run side by side on every channel (a large one answers a large fault in one sample, a small one
 accumulates evidence of a small fault; each keeps Wald's thresholds, so the false-alarm budget
-is per test). :func:`update` is one pure step of it: ``update(params, state, eta, active) -> (state, alarm, accept_h0, llr)``.
+is per test). :func:`update` is one pure step of it:
+``update(params, state, eta, active) -> (state, alarm, accept_h0, llr)``.
 """
 from __future__ import annotations
 
@@ -73,9 +74,10 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
     """One SPRT step on normalised innovations ``eta`` (batch, channels), every shift and side.
 
     Returns ``(state, alarm, accept_h0, llr)``: ``alarm`` (batch, channels) where either side
-    (of any shift) reached the upper threshold, ``accept_h0`` (batch, channels) where both sides are at rest
-    (just restarted after accepting H0, or at 0), ``llr`` (batch, channels) the larger side's
-    log-likelihood ratio reached this sample, before any restart (what to plot or publish).
+    (of any shift) reached the upper threshold, ``accept_h0`` (batch, channels) where both sides
+    are at rest (just restarted after accepting H0, or at 0), ``llr`` (batch, channels) the
+    larger side's log-likelihood ratio reached this sample, before any restart (what to plot or
+    publish).
     Rows with ``active`` False keep their state.
     """
     lo, hi = params.lower, params.upper

@@ -148,7 +148,7 @@ class CoreState:
     @classmethod
     def allocate(cls, dims: StateDims, batch: int, initial: dict[str, object],
                  flat: bool = False, scratch: tuple[int, int, int] = (0, 0, 0)
-                 ) -> "CoreState":
+                 ) -> CoreState:
         """A fresh state of ``batch`` rows: ``initial`` maps field names to their initial value
         (a scalar, or an array broadcasting to one row's shape); the others start at 0.
 
@@ -188,7 +188,7 @@ class CoreState:
     def batch(self) -> int:
         return self.xhat.shape[0]
 
-    def load(self, other: "CoreState", rows: np.ndarray | None = None) -> None:
+    def load(self, other: CoreState, rows: np.ndarray | None = None) -> None:
         """Copy ``other``'s values into this state's arrays, in place (all rows, or the rows of
         a bool mask)."""
         for name in FIELDS:
@@ -199,7 +199,7 @@ class CoreState:
             else:
                 dst[rows] = src[rows]
 
-    def copy(self) -> "CoreState":
+    def copy(self) -> CoreState:
         """An independent copy with separate (not flat) arrays."""
         return CoreState(**{name: np.array(getattr(self, name)) for name in FIELDS})
 

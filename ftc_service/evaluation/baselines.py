@@ -1,6 +1,7 @@
 """Baseline fault detectors for ``ftc-eval campaign``: pure, batch-shaped monitors.
 
-Each class is a ``run_batch`` monitor (``ftc_service.evaluation.scenario.run_batch(..., monitors=[...])``):
+Each class is a ``run_batch`` monitor
+(``ftc_service.evaluation.scenario.run_batch(..., monitors=[...])``):
 ``update(t, res, y, x) -> alarm (B,) bool`` is called at every sample with the core's
 :class:`~ftc_service.core.StepResult` ``res``; it returns one *alarm event* per row (True at the
 sample the detector raises an alarm; a detector that stays above its threshold raises one event,

@@ -76,8 +76,8 @@ Definitions:
   ``isolation_at_declaration_correct_frac``, ``classification_correct_frac`` (over detected
   runs; null if none), ``declared_without_surface`` (detected runs), ``kind_mode``,
   ``unrecoverable_frac``, ``nominal_max_abs_phi_deg`` {``median``, ``max``} (largest |phi| of
-  each nominal-LQG run, what the PX4 check sees), ``ise_phi`` / ``ise_beta`` {``ftc_median``, ``nominal_median``,
-  ``ftc_better_frac``}, ``delay_s_median_by_onset`` {onset: median of ftc}}
+  each nominal-LQG run, what the PX4 check sees), ``ise_phi`` / ``ise_beta`` {``ftc_median``,
+  ``nominal_median``, ``ftc_better_frac``}, ``delay_s_median_by_onset`` {onset: median of ftc}}
 * ``pre_onset``: per rate {``hours``, ``alarms`` {detector: count}}
 * ``isolation``: per rate {``rate_hz``, ``detected`` (fault runs detected within the window),
   ``at_declaration_correct_frac``, ``final_correct_frac``, ``declared_without_surface``}, all
@@ -99,13 +99,15 @@ import os
 import sys
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
 import config
-from . import baselines as bl
+
 from ..core.design import Design, design
 from ..core.isolation import KINDS
+from . import baselines as bl
 from . import executor
 from .executor import ExecutorError, Progress, open_executor
 from .scenario import FaultRows, fault_rows, run_batch, vehicle
@@ -127,7 +129,8 @@ BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
 UNITS = {"abrupt": "rad", "incipient": "rad/s", "intermittent": "rad (period 1 s, width 0.08 s)",
          "stuck": "-", "float": "-", "loss": "effectiveness factor"}
 LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
-               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h", "px4_attitude": "roll limit, deg"}
+               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h",
+               "px4_attitude": "roll limit, deg"}
 # ROC threshold grids (the operating point is prepended)
 SWEEP = {
     "ftc": [4.0, 7.0, 10.0, 14.0, 30.0, 45.0],          # one sprt.update per level: keep short
@@ -284,7 +287,7 @@ def _calibration(rate, grid: Grid, merged: dict) -> dict:
 
 def _detectors(d: Design, B: int, onset, calib: dict, which) -> dict:
     sig = bl.residual_sigma(d)
-    out = {}
+    out: dict[str, Any] = {}
     if "ftc" in which:
         out["ftc"] = bl.MainSprt(d, B, _levels("ftc", d.sprt.upper), onset)
     if "thesis_sprt" in which:
@@ -333,7 +336,7 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows):
     fr = _rows_of(_fault_rows(grid)[0], rows)
     B = fr.actuator.shape[0]
     ise = IseWindow(d, fr.onset_s, grid.window_s)
-    mons = [ise]
+    mons: list[Any] = [ise]
     if ftc:
         dets = {}
     else:
@@ -445,7 +448,7 @@ def _run_stage(ex, cs: list[Chunk], cfg, grid: Grid, seed: int, calib: dict,
     res = ex.map(_run_chunk, args, what="campaign chunk", names=[cs[i].name for i in order],
                  progress=progress)
     by: dict = {}
-    for i, r in zip(order, res):
+    for i, r in zip(order, res, strict=True):
         by.setdefault((cs[i].rate_hz, cs[i].phase), []).append((cs[i].index, r))
     return {k: _merge([r for _, r in sorted(v, key=lambda t: t[0])]) for k, v in by.items()}
 
@@ -481,7 +484,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
     # groups: (kind, actuator, magnitude), pooled over onsets
     groups = []
     keys = []
-    for (k, a, m, o) in cl:
+    for (k, a, m, _o) in cl:
         if (k, a, m) not in keys:
             keys.append((k, a, m))
     cell_key = np.array([keys.index((k, a, m)) for (k, a, m, o) in cl])
@@ -635,11 +638,11 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     for r in grid.rates_hz:
         rows, dur = grid.nofault[r]
         raw[r]["nofault"].update(hours=rows * dur / 3600, rows=rows, row_duration_s=dur)
-    groups, nofault, roc, pre, checks, runs, isol = [], [], [], [], {}, {}, []
+    groups, nofault, roc, pre, checks, runs_by_rate, isol = [], [], [], [], {}, {}, []
     for r in grid.rates_hz:
         for p in ("calibration", "nofault", "ftc", "nominal"):
             walls[f"{r:g}"][p] = raw[r][p]["wall"]
-        g, nfd, rc, pr, ck, runs[r], iso_r = _summarise_rate(
+        g, nfd, rc, pr, ck, runs_by_rate[r], iso_r = _summarise_rate(
             r, grid, raw[r]["calibration"], raw[r]["nofault"], raw[r]["ftc"], raw[r]["nominal"])
         groups += g
         nofault.append(nfd)
@@ -670,7 +673,7 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
         "wall_s": {"total": time.perf_counter() - t_start, "per_rate": walls},
     }
     if report:
-        result["report"] = write_report(result, report, runs)
+        result["report"] = write_report(result, report, runs_by_rate)
     if keep_raw:
         result["_raw"] = raw
     return result
@@ -745,7 +748,8 @@ def print_table(res: dict, out=None) -> None:
             cellsx = []
             for n in names:
                 d = g["detectors"][n]
-                cellsx.append(f"{_ms(d['delay_s']['median']):>8} ({d['detected']:>2}/{g['runs']:<2})")
+                cellsx.append(f"{_ms(d['delay_s']['median']):>8} "
+                              f"({d['detected']:>2}/{g['runs']:<2})")
             mp = g["nominal_max_abs_phi_deg"]["max"]
             p(f"{g['kind']:<12} {g['actuator']:<7} {_mag(g):>5} | " + " | ".join(
                 f"{c:>17}" for c in cellsx) + f" | {mp:>8.1f} deg")
@@ -768,7 +772,7 @@ def print_table(res: dict, out=None) -> None:
     hdr = f"{'rate':>6} {'hours':>6} | " + " | ".join(f"{n:>22}" for n in names)
     p(hdr)
     p("-" * len(hdr))
-    for nf, pr in zip(res["no_fault"]["per_rate"], res["pre_onset"]):
+    for nf, pr in zip(res["no_fault"]["per_rate"], res["pre_onset"], strict=True):
         cellsx = [f"{nf['alarms_per_hour'][n]:>9.3g}/h [{nf['thresholds'][n]:.3g}]" for n in names]
         p(f"{nf['rate_hz']:>6g} {nf['hours']:>6.2f} | " + " | ".join(f"{c:>22}" for c in cellsx))
         cellsx = [f"pre-onset {pr['alarms'][n]:>6}" for n in names]
@@ -814,7 +818,7 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     # detector, grouped by rate; and the main detector's empirical CDF including the misses
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5))
     nd = len(names)
-    for ax, kind in zip(axes.flat, gr["kinds"]):
+    for ax, kind in zip(axes.flat, gr["kinds"], strict=False):
         for ri, rate in enumerate(rates):
             rr = runs[rate]
             sel = rr["kind"] == kind
@@ -838,7 +842,8 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
         ax.set_xticklabels([f"{r:g} Hz" for r in rates])
         ax.set_title(kind)
         ax.set_ylabel("delay (ms), box 25-75 %, whiskers 5-95 %")
-    handles = [matplotlib.patches.Patch(color=colors[n], alpha=0.6, label=n) for n in names]
+    handles: list[Any] = [matplotlib.patches.Patch(color=colors[n], alpha=0.6, label=n)
+                          for n in names]
     handles.append(matplotlib.lines.Line2D([], [], color="k", ls=":", label="one sample"))
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8)
     fig.suptitle("Detection delay per kind, actuators and magnitudes pooled (boxes: detected "
@@ -847,7 +852,7 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     save(fig, "delay_by_kind.png", rect=(0, 0.04, 1, 1))
 
     fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    for ax, kind in zip(axes.flat, gr["kinds"]):
+    for ax, kind in zip(axes.flat, gr["kinds"], strict=False):
         for ri, rate in enumerate(rates):
             rr = runs[rate]
             for ai, act in enumerate(gr["actuators"]):
@@ -906,7 +911,7 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
 
     # 3. ROC
     fig, axes = plt.subplots(1, len(rates), figsize=(5 * len(rates), 4.2), squeeze=False)
-    for ax, rate in zip(axes[0], rates):
+    for ax, rate in zip(axes[0], rates, strict=True):
         hours = [x["hours"] for x in res["no_fault"]["per_rate"] if x["rate_hz"] == rate][0]
         floor = 0.5 / hours
         for rc in (r for r in res["roc"] if r["rate_hz"] == rate):
@@ -942,11 +947,11 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
                     labels.append(f"{kind}\n{act}" + ("" if m is None else f" {m:g}"))
                     f_.append(g[f"ise_{q}"]["ftc_median"])
                     n_.append(g[f"ise_{q}"]["nominal_median"])
-            x = np.arange(len(labels))
-            ax.bar(x - 0.2, f_, 0.4, label="FTC")
-            ax.bar(x + 0.2, n_, 0.4, label="nominal LQG")
+            pos = np.arange(len(labels))
+            ax.bar(pos - 0.2, f_, 0.4, label="FTC")
+            ax.bar(pos + 0.2, n_, 0.4, label="nominal LQG")
             ax.set_yscale("log")
-            ax.set_xticks(x)
+            ax.set_xticks(pos)
             ax.set_xticklabels(labels, fontsize=6)
             ax.set_ylabel(f"median ISE {q} (rad^2 s)")
             ax.set_title(f"{rate:g} Hz, ISE of {q} over {gr['window_s']:g} s after onset "

@@ -6,9 +6,9 @@ abrupt step 0.3 rad; incipient unit ramp; intermittent unit pulses, period 3 / 2
 detection delays beside the thesis's Tables 10-1..10-3, with a no-fault batch for the
 false-alarm rate per hour.
 
-``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.evaluation.campaign`` (grid of fault
-kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines on the same
-noise); ``--quick`` for a short run, ``--json``, ``--report DIR``; its chunks run in this
+``ftc-eval campaign`` runs the Monte Carlo campaign of ``ftc_service.evaluation.campaign`` (grid
+of fault kinds, actuators, magnitudes, onsets and rates, long no-fault batches, baselines on the
+same noise); ``--quick`` for a short run, ``--json``, ``--report DIR``; its chunks run in this
 process, on ``--jobs N`` local processes or on an existing Dask cluster (``--scheduler
 tcp://HOST:8786``, ``ftc_service.evaluation.executor``), with the same result.
 
@@ -28,9 +28,10 @@ import time
 import numpy as np
 
 import config
-from . import campaign
+
 from ..core.design import design
 from ..core.isolation import KINDS
+from . import campaign
 from .scenario import Flight, fault_rows, run_batch, run_chunked
 
 __all__ = ["THESIS_SCENARIOS", "thesis", "main"]

@@ -91,7 +91,7 @@ class Progress:
         self._last = -float("inf")
         self._bar = None
         if mode == "bar":
-            from tqdm import tqdm  # type: ignore[import-untyped]
+            from tqdm import tqdm
             self._bar = tqdm(total=self.total, desc=label, unit="chunk", file=self.stream,
                              dynamic_ncols=True, leave=True)
 
@@ -303,7 +303,7 @@ class DaskCluster(Executor):
                                "the scheduler is unreachable")
                         raise ExecutorError(f"--scheduler {self.address}: {why} for "
                                             f"{self.workers_timeout_s:g} s: {n - got} of {n} "
-                                            f"{what}s missing")
+                                            f"{what}s missing") from None
                     continue
                 if have[i]:
                     continue

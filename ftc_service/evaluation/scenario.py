@@ -31,15 +31,18 @@ same results (to rounding).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 import config
 from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
 from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
-from ..core.engine import EVENT_DETECTED, Core
+
 from ..core.design import Design
+from ..core.engine import EVENT_DETECTED, Core
 
 __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
            "merge_traces", "fault_rows", "vehicle", "static_periods"]
@@ -111,7 +114,7 @@ class Flight:
 
 
 def _row_seed(seed: int, row: int) -> int:
-    """The JSBSim seed (turbulence, dispersion, < 2^31) of row ``row`` of a batch seeded ``seed``."""
+    """The JSBSim seed (turbulence, dispersion, < 2^31) of row ``row`` of a batch ``seed``."""
     return int(np.random.SeedSequence([int(seed), 0xA1F, int(row)]).generate_state(1)[0]
                % (2 ** 31))
 
@@ -134,7 +137,8 @@ class JSBSimVehicles:
         self.B = B
         self.plants = [JSBSimPlant(af, PlantOptions(
             physics_rate_hz=phys, autopilot_rate_hz=phys / ap_every,
-            turbulence=flight.turbulence, wind_ne_m_s=tuple(flight.wind_ne_m_s),
+            turbulence=flight.turbulence,
+            wind_ne_m_s=(float(flight.wind_ne_m_s[0]), float(flight.wind_ne_m_s[1])),
             dispersion=float(flight.dispersion), seed=_row_seed(seed, row0 + i)))
             for i in range(B)]
         self.surfaces = Surfaces(limits, rate_limits, 1.0 / phys, B)
@@ -196,7 +200,7 @@ class FaultRows:
     p3: np.ndarray              # width (intermittent)
 
 
-def fault_rows(specs: list[config.FaultSpec | None]) -> FaultRows:
+def fault_rows(specs: Sequence[config.FaultSpec | None]) -> FaultRows:
     """FaultRows from one parsed spec (or None) per row."""
     B = len(specs)
     a = np.full(B, -1)
@@ -269,6 +273,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     T = model.T_s
     B = faults.actuator.shape[0]
     C = np.asarray(cfg.model.C, float)
+    veh: Vehicle | JSBSimVehicles
     if flight is None:
         veh = vehicle(design, faults, substeps)
     else:
@@ -327,8 +332,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             first_det[newfirst] = t
             act_decl[newfirst] = res.actuator[newfirst]
             window_end[newfirst] = k + design.window * design.window_block
-            for i in np.nonzero(post)[0]:
-                det_times[i].append(t)
+            for j in np.nonzero(post)[0]:
+                det_times[j].append(t)
         # isolation and kind of the first episode: the last decision while it was still
         # declared, up to the end of the classification window
         track = (window_end >= k) & res.fault
@@ -409,7 +414,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
                  pulse_flags=det_times,
                  rec={k: np.array(v) for k, v in rec.items()} if record else {},
                  monitors=[dict(first_alarm_s=f, alarms_before_onset=p, alarms=a)
-                           for f, p, a in zip(m_first, m_pre, m_all)])
+                           for f, p, a in zip(m_first, m_pre, m_all, strict=True)])
 
 
 _ROW_FIELDS = ("first_detection_s", "false_alarms", "detections", "actuator_at_detection",
@@ -419,9 +424,9 @@ _ROW_FIELDS = ("first_detection_s", "false_alarms", "detections", "actuator_at_d
 
 def merge_traces(parts: list[Trace]) -> Trace:
     """One Trace of the rows of ``parts`` in order (per-row summaries; no records, monitors)."""
-    return Trace(t=parts[0].t, **{f: np.concatenate([getattr(p, f) for p in parts])
-                                  for f in _ROW_FIELDS},
-                 pulse_flags=[x for p in parts for x in p.pulse_flags])
+    rows: dict[str, Any] = {f: np.concatenate([getattr(p, f) for p in parts])
+                            for f in _ROW_FIELDS}
+    return Trace(t=parts[0].t, **rows, pulse_flags=[x for p in parts for x in p.pulse_flags])
 
 
 def _chunk(cfg, rate_hz: float, faults: FaultRows, duration_s: float, seed: int, row0: int,
