@@ -418,7 +418,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
                             f"not defined for a JSBSim airframe (known: {', '.join(presets)})")
     C = np.eye(5)
     C[0, 0] = 1.0 / tp.airspeed_m_s
-    tup = lambda M: tuple(tuple(float(v) for v in row) for row in np.asarray(M))
+    def tup(M):
+        return tuple(tuple(float(v) for v in row) for row in np.asarray(M))
     model = config.ModelConfig(A=tup(m.A), B=tup(m.B), C=tup(C), E=tup(disturbance_matrix(m)),
                                D=None, initial_state=(0.0,) * 5)
     try:
