@@ -14,6 +14,7 @@ import dataclasses
 import glob
 import os
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -31,7 +32,7 @@ def openblas_corenames() -> dict[str, str]:
     import scipy.linalg  # loads scipy's OpenBLAS
     out: dict[str, str] = {}
     for pkg in (numpy, scipy):
-        libdir = os.path.dirname(pkg.__file__) + ".libs"
+        libdir = os.path.dirname(str(pkg.__file__)) + ".libs"
         for path in sorted(glob.glob(os.path.join(libdir, "*openblas*.so*"))):
             lib = ctypes.CDLL(path)
             for sym in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename",
@@ -97,7 +98,8 @@ def design_arrays(rates=RATES_HZ) -> dict[str, np.ndarray]:
 def main(path: str) -> None:
     arrays = design_arrays()
     names = openblas_corenames()
-    np.savez(path, **arrays, **{f"corename:{k}": np.array(v) for k, v in names.items()})
+    out: dict[str, Any] = {**arrays, **{f"corename:{k}": np.array(v) for k, v in names.items()}}
+    np.savez(path, **out)
 
 
 if __name__ == "__main__":
