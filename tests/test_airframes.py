@@ -94,6 +94,7 @@ def test_airframes_the_service_cannot_design_on_are_refused_at_start_up(tmp_path
         _refused(ev, "ftc-eval", key)
 
 
+@pytest.mark.e2e
 @pytest.mark.timeout(900)
 def test_evaluator_flies_one_jsbsim_aircraft_per_run_deterministically(cfg):
     """``run_chunked`` with a Flight: each row its own JSBSim Aerosonde behind the surfaces

@@ -60,6 +60,7 @@ def _kernel_dumps(tmp_path) -> dict[str, dict]:
     return dumps
 
 
+@pytest.mark.e2e
 def test_design_and_traces_identical_under_three_openblas_kernels(tmp_path):
     dumps = _kernel_dumps(tmp_path)
     ref_k, *others = list(dumps)
@@ -86,6 +87,7 @@ def _numbers(obj, path=""):
     return {path: obj}
 
 
+@pytest.mark.e2e
 def test_ftc_eval_json_identical_under_two_kernels(tmp_path):
     docs = {}
     for k in KERNELS[:2]:
