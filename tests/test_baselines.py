@@ -133,8 +133,14 @@ def test_run_batch_unchanged_by_monitors_and_main_replica_matches_core(d100):
     cus = bl.Cusum(d100.p, 12, [10.0], onset_s=fr.onset_s)
     mon = run_batch(d100, fr, 1.5, seed=3, monitors=[main, cus])
     for f in ("first_detection_s", "false_alarms", "detections", "actuator_at_detection",
-              "kind_final", "ise_phi", "ise_beta", "saturated_frac"):
+              "kind_final", "saturated_frac"):
         assert np.array_equal(getattr(plain, f), getattr(mon, f), equal_nan=True), f
+    # Without monitors run_batch flies the static stretches of periods in one compiled call
+    # (core.kernel.fly); with monitors it steps each sample so they see it. Same maths, another
+    # summation order: the integrals agree to round-off (measured <= 6e-15 relative).
+    for f in ("ise_phi", "ise_beta"):
+        np.testing.assert_allclose(getattr(mon, f), getattr(plain, f), rtol=1e-12, atol=0,
+                                   err_msg=f)
     assert np.array_equal(main.sweep.first_s[:, 0], plain.first_detection_s, equal_nan=True)
     assert np.isfinite(plain.first_detection_s[:8]).all()
     # the run_batch summary of a monitor is the same bookkeeping as its own sweep
