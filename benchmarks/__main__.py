@@ -25,7 +25,7 @@ if __package__ in (None, ""):
 
 from benchmarks._common import Figure, git_state, loadavg, print_figures, write_json  # noqa: E402
 
-BENCHES = ("tick", "scaling", "batch", "zenoh", "loop")
+BENCHES = ("tick", "scaling", "batch", "startup", "zenoh", "loop")
 
 
 def _module(name: str):

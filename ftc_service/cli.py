@@ -6,8 +6,8 @@
 Bad input exits with status 2 and one line naming the flag or config key.
 
 Before the loop starts, the core's implementation is chosen and its compiled kernel loaded (from
-numba's cache; ``FTC_KERNEL``, ``ftc_service.core.backend``): one log line says which, so no
-compilation happens once samples arrive.
+numba's cache; ``FTC_KERNEL``, ``ftc_service.core.backend``), in a thread beside the rest of the
+start-up: one log line says which, and no compilation happens once samples arrive.
 """
 from __future__ import annotations
 
@@ -22,6 +22,7 @@ import queue
 import re
 import signal
 import sys
+import threading
 import time
 
 import config
@@ -122,6 +123,29 @@ def setup_logging(level: str, prog: str) -> logging.handlers.QueueListener:
     return listener
 
 
+class _KernelWarmUp(threading.Thread):
+    """Loads the core's implementation (``ftc_service.core.backend``: the compiled kernel from
+    numba's cache) beside the rest of the start-up (the core is built only once the telemetry
+    has given the rate, and then waits for this load if it is still running), and logs the one
+    line saying which. With ``FTC_KERNEL=numba`` and no kernel, the error is logged here and the
+    design fails with it (the service stops, status 2)."""
+
+    def __init__(self):
+        super().__init__(name="kernel-warm-up", daemon=True)
+
+    def run(self) -> None:
+        t0 = time.monotonic()
+        log = logging.getLogger("ftc_service.cli")
+        try:
+            from .core import kernel_status
+            status = kernel_status()
+        except Exception as exc:
+            log.error("core kernel: FTC_KERNEL=numba, and the compiled kernel does not load: "
+                      "%s: %s", type(exc).__name__, str(exc).splitlines()[0] if str(exc) else "")
+            return
+        log.info("%s, %.2f s", status.line, time.monotonic() - t0)
+
+
 def _sigterm(signum, frame):
     raise SystemExit(128 + signum)
 
@@ -140,18 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     # Until the loop installs its own handlers, SIGTERM unwinds through the finally blocks.
     signal.signal(signal.SIGTERM, _sigterm)
     listener = setup_logging(args.log_level, PROG)
-    try:
-        t0 = time.monotonic()
-        from .core import kernel_status
-        status = kernel_status()                  # load / compile before the first sample
-        logging.getLogger("ftc_service.cli").info("%s, %.2f s", status.line,
-                                                  time.monotonic() - t0)
-    except Exception as exc:                      # FTC_KERNEL=numba and it does not load
-        listener.stop()
-        print(f"{PROG}: error: FTC_KERNEL=numba: the compiled core kernel does not load: "
-              f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}",
-              file=sys.stderr)
-        return 2
+    warm = _KernelWarmUp()
+    warm.start()                 # meanwhile: the I/O shell's imports, the sockets, the bus
     from .bus import Bus, BusError
     from .service import FatalError, Service
     bus = Bus(vehicle, listen=listen, connect=connect, key_prefix=cfg.zenoh.key_prefix,

@@ -383,8 +383,8 @@ def test_read_only_install_caches_elsewhere():
 @pytest.mark.parametrize("choice,expect", [("", "core kernel: compiled (numba"),
                                            ("numpy", "core kernel: numpy reference")])
 def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
-    """``ftc-service`` loads the kernel before its loop and says so in one log line (then it
-    waits for telemetry: stopped with SIGTERM once its loop runs)."""
+    """``ftc-service`` loads the kernel at start-up (beside its other start-up work) and says so
+    in one log line (then it waits for telemetry: stopped with SIGTERM once its loop runs)."""
     from harness import free_tcp_port, free_udp_port, wait_for
     env = {k: v for k, v in os.environ.items() if k != "FTC_KERNEL"}
     if choice:
@@ -396,7 +396,8 @@ def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
                                  f"tcp/127.0.0.1:{free_tcp_port()}"],
                                 stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
         try:
-            wait_for(lambda: "rate from telemetry" in log.read_text() or proc.poll() is not None,
+            wait_for(lambda: ("rate from telemetry" in log.read_text()
+                              and "core kernel:" in log.read_text()) or proc.poll() is not None,
                      timeout=120)
         finally:
             proc.terminate()

@@ -60,12 +60,8 @@ def signatures(kernel) -> dict:
     from numba import types
     f1, i1, b1 = types.float64[::1], types.int64[::1], types.boolean[::1]
     f2, i2, b2 = types.float64[:, ::1], types.int64[:, ::1], types.boolean[:, ::1]
-    f3, i3, b3 = (types.Array(t, 3, "C") for t in (types.float64, types.int64, types.boolean))
     state = (f1, i1, f1, i1, b1)
-    return {
-        kernel.step: [state + (f2, f2, f2, i2, b2)],
-        kernel.run_steps: [state + (f3, f3, f3, i3, b3)],
-    }
+    return {kernel.step: [state + (f2, f2, f2, i2, b2)]}
 
 
 def _fallback_cache_dir() -> str:
@@ -93,7 +89,13 @@ def _compile(kernel) -> tuple[str, bool]:
     cache = ""
     for disp, sigs in signatures(kernel).items():
         for sig in sigs:
-            disp.compile(sig)
+            if tuple(sig) in disp.overloads:        # another caller of load() got there first
+                continue
+            try:
+                disp.compile(sig)
+            except RuntimeError:                     # ... and switched compilation off since
+                if tuple(sig) not in disp.overloads:
+                    raise
         st = disp.stats
         hits += sum(st.cache_hits.values())
         misses += sum(st.cache_misses.values())
@@ -103,7 +105,10 @@ def _compile(kernel) -> tuple[str, bool]:
 
 
 def load() -> KernelStatus:
-    """Choose the implementation (module docstring) once per process; compile the kernel."""
+    """Choose the implementation (module docstring) once per process; compile the kernel.
+
+    Callers in two threads at once (a warm-up and a first :class:`Core`) both get the kernel:
+    imports wait for each other, compilation is numba's, under its lock."""
     global _STATUS
     if _STATUS is not None:
         return _STATUS

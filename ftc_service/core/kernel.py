@@ -28,7 +28,7 @@ import numpy as np
 
 from .state import FIELDS, StateDims
 
-__all__ = ["pack", "step", "run_steps", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
+__all__ = ["pack", "step", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
            "N_OUT_B"]
 
 _jit = numba.njit(cache=True, nogil=True)
@@ -995,14 +995,6 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         ob[b, 0] = fault[b]
         ob[b, 1 + p] = run[b]
         ob[b, 2 + p] = iso_s[b] >= 0
-
-
-@_jit
-def run_steps(pf, pi, sf, si, sb, ys, uas, of, oi, ob):
-    """``step`` over K samples ``ys`` (K, B, m) and reports ``uas`` (K, B, 2) given in advance
-    (they do not depend on the commands: replays, open-loop tests); outputs (K, B, ...)."""
-    for k in range(ys.shape[0]):
-        step(pf, pi, sf, si, sb, ys[k], uas[k], of[k], oi[k], ob[k])
 
 
 # ---------------------------------------------------------------------------------- flights
