@@ -310,6 +310,45 @@ def _classify(f, u, count, T_s, var, min_samples, amb, nparam, contains, unknown
 
 
 @_jit
+def _solve_spd(Om, rhs, p):
+    """Omega^-1 rhs for a symmetric positive definite Omega (p, p), by Cholesky, in place: the
+    factor goes to the strict lower triangle of ``Om`` (its diagonal apart), ``rhs`` becomes
+    the solution (no LAPACK call: this runs every sample of every declared fault). A factor
+    that is not positive falls back to ``np.linalg.solve`` on Omega (rebuilt from its upper
+    triangle)."""
+    k = rhs.shape[1]
+    dg = np.empty(p)
+    for j in range(p):
+        d = Om[j, j]
+        for q in range(j):
+            d -= Om[j, q] * Om[j, q]
+        if not d > 0.0:
+            for i in range(p):
+                for q in range(i):
+                    Om[i, q] = Om[q, i]
+            return np.linalg.solve(Om, rhs)
+        d = math.sqrt(d)
+        dg[j] = d
+        for i in range(j + 1, p):
+            v = Om[j, i]                      # = Omega[i, j], the upper triangle is intact
+            for q in range(j):
+                v -= Om[i, q] * Om[j, q]
+            Om[i, j] = v / d
+    for c in range(k):
+        for i in range(p):
+            v = rhs[i, c]
+            for q in range(i):
+                v -= Om[i, q] * rhs[q, c]
+            rhs[i, c] = v / dg[i]
+        for i in range(p - 1, -1, -1):
+            v = rhs[i, c]
+            for q in range(i + 1, p):
+                v -= Om[q, i] * rhs[q, c]
+            rhs[i, c] = v / dg[i]
+    return rhs
+
+
+@_jit
 def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
     """(lambda_0, lambda_1) of ``isolation.declare`` for one window: increment sum
     ``src[off:off + p, b]`` over ``cnt`` > 0 increments."""
@@ -320,7 +359,7 @@ def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
         rhs[q, 0] = src[off + q, b]
         rhs[q, 1] = G[q, 0]
         rhs[q, 2] = G[q, 1]
-    sol = np.linalg.solve(Om, rhs)
+    sol = _solve_spd(Om, rhs, p)
     lam0 = 0.0
     lam1 = 0.0
     for j in range(2):
