@@ -310,14 +310,13 @@ def _classify(f, u, count, T_s, var, min_samples, amb, nparam, contains, unknown
 
 
 @_jit
-def _solve_spd(Om, rhs, p):
+def _solve_spd(Om, rhs, dg, p):
     """Omega^-1 rhs for a symmetric positive definite Omega (p, p), by Cholesky, in place: the
     factor goes to the strict lower triangle of ``Om`` (its diagonal apart), ``rhs`` becomes
     the solution (no LAPACK call: this runs every sample of every declared fault). A factor
     that is not positive falls back to ``np.linalg.solve`` on Omega (rebuilt from its upper
     triangle)."""
     k = rhs.shape[1]
-    dg = np.empty(p)
     for j in range(p):
         d = Om[j, j]
         for q in range(j):
@@ -349,7 +348,7 @@ def _solve_spd(Om, rhs, p):
 
 
 @_jit
-def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
+def _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p):
     """(lambda_0, lambda_1) of ``isolation.declare`` for one window: increment sum
     ``src[off:off + p, b]`` over ``cnt`` > 0 increments."""
     nn = float(max(cnt, 1))
@@ -359,7 +358,7 @@ def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
         rhs[q, 0] = src[off + q, b]
         rhs[q, 1] = G[q, 0]
         rhs[q, 2] = G[q, 1]
-    sol = _solve_spd(Om, rhs, p)
+    sol = _solve_spd(Om, rhs, dg, p)
     lam0 = 0.0
     lam1 = 0.0
     for j in range(2):
@@ -376,7 +375,7 @@ def _glr_window(G, Sigma, lag, Om, rhs, src, off, b, cnt, p):
 
 
 @_jit
-def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
+def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
     """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
     (the surface (column of G) of the largest GLR over the windows, the test whose window that
     is, -1 if none)."""
@@ -387,8 +386,6 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
     glr1 = -np.inf
     k0 = -1
     k1 = -1
-    Om = np.empty((p, p))
-    rhs = np.empty((p, 3))
     for i in range(p):
         if not alarm[i, b]:
             continue
@@ -396,7 +393,7 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
             cnt = ev_n[k, b]
             if cnt <= 0:
                 continue
-            lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, ev_S, k * p, b, cnt, p)
+            lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt, p)
             if glr0 == glr0 and not lam0 <= glr0:           # numpy max: NaN wins
                 glr0 = lam0
                 k0 = k
@@ -413,7 +410,7 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S):
 
 
 @_jit
-def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap):
+def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, Om, rhs, dg):
     """The window-sum GLR's decisive surface over the episode window of row b (-1: not)."""
     cnt = ep_n[b]
     if cnt <= 0:
@@ -421,9 +418,7 @@ def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap):
     G = _fv(pf, pi, F_ISOG).reshape((p, 2))
     Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
     lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
-    Om = np.empty((p, p))
-    rhs = np.empty((p, 3))
-    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, ep_S, 0, b, cnt, p)
+    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p)
     sd = lam0 - lam1
     return 0 if sd > gap else (1 if -sd > gap else -1)
 
@@ -711,6 +706,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     ev_S[k * p + q, b] = ev_S[k * p + q, b] + rho[q, b]
 
     # -- 4: declare, isolate, classify, clear (rows with an alarm or a declared fault)
+    g_Om = np.empty((p, p))          # the GLRs' small solves (once per step, not per row)
+    g_rhs = np.empty((p, 3))
+    g_dg = np.empty(p)
     SiG = _fv(pf, pi, F_ISOSIG).reshape((p, 2))
     ivar = _fv(pf, pi, F_ISOVAR)
     Si = _fv(pf, pi, F_ISOSI).reshape((p, p))
@@ -762,7 +760,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             unrec[b] = False
             # name the more likely surface now, on the windows of the tests of the channels
             # that fired (isolation.declare); the GLR below confirms or changes it later
-            best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S)
+            best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg)
             actuator[b] = best
             ep_n[b] = ev_n[kw, b] if kw >= 0 else 0
             for q in range(p):
@@ -807,7 +805,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         diff = chi2_sum[1, b] - chi2_sum[0, b]
         iso = 0 if diff > gap else (1 if -diff > gap else -1)
         if fault[b]:            # the episode's window-sum GLR decides first where decisive
-            s_iso = _episode_iso(pf, pi, ep_S, ep_n, b, p, gap)
+            s_iso = _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, g_Om, g_rhs, g_dg)
             if s_iso >= 0:
                 iso = s_iso
         prev_iso = iso_s[b]
