@@ -30,10 +30,14 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import (Child, Figure, free_tcp_port, free_udp_port, header, load1,  # noqa: E402
-                                median, print_figures, py, spread)
+import ftc_service  # noqa: E402,F401  (single-threaded BLAS before numpy is imported)
+
+# isort: split
 
 import numpy as np  # noqa: E402
+
+from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, spread  # noqa: E402
+from harness import Proc, free_tcp_port, free_udp_port, py  # noqa: E402
 
 os.environ["MAVLINK20"] = "1"
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
@@ -56,7 +60,7 @@ def one_start(rate: float, env: dict, log_path: Path, timeout_s: float = 180.0
     period = 1.0 / rate
     first_any = first_core = None
     t0 = time.monotonic()
-    child = Child(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{port}",
+    child = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{port}",
                      "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"),
                   log_path, env=env)
     try:
@@ -153,8 +157,7 @@ def run(args) -> list[Figure]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="2 starts per case")
+    ap = bench_parser(__doc__, "2 starts per case")
     ap.add_argument("--repeat", type=int, default=0, help="starts per case (default 5)")
     ap.add_argument("--rate", type=float, default=100.0, help="telemetry rate, Hz")
     ap.add_argument("--cold", action="store_true", help="also one start with an empty cache")
@@ -162,11 +165,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
-    figs = run(args)
-    print()
-    print_figures(figs)
-    return 0
+    return bench_main(build_parser, run, argv)
 
 
 if __name__ == "__main__":
