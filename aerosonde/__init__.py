@@ -8,6 +8,8 @@ evaluator (``ftc_service.evaluation.scenario``) fly.
   definition of the fault semantics.
 * :mod:`aerosonde.vehicle` -- plant + surfaces flying a period with the command held, constant
   rows in one exact step, time-varying rows sub-stepped.
+* :mod:`aerosonde.dispersion` -- the flown plant is not the design model: seeded dispersion of
+  A and B, unmodelled gusts outside span(E) (``ftc-sim --dispersion``, ``ftc-eval robustness``).
 
 Pure numerics: imports only numpy, scipy and ``config``; never ``sim_bridge`` or
 ``ftc_service`` (both import it).

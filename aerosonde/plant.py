@@ -18,7 +18,9 @@ spawning two independent ``Generator`` streams, one for the disturbance and one 
 noise, each drawn in blocks and consumed in order, so a run is bit-for-bit reproducible for a seed
 (and the disturbance sequence does not depend on whether sensor noise is drawn).
 
-Every function takes states with any leading batch shape ``(..., n)``.
+Every function takes states with any leading batch shape ``(..., n)``. ``A`` and ``B`` may also
+carry one matrix per row, shapes (R, n, n) and (R, n, k) (a batch of R different flown plants,
+``aerosonde.dispersion``): states are then (R, n) and every product is taken row by row.
 """
 from __future__ import annotations
 
@@ -35,10 +37,15 @@ BLOCK = 1024  # random draws are made this many periods/samples at a time
 
 def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation of (A, [B E]) at step h: (Ad, Bd, Ed)."""
+    """Exact ZOH discretisation of (A, [B E]) at step h: (Ad, Bd, Ed).
+
+    A (R, n, n) with B (R, n, k) (one plant per row; E shared) gives (R, ...) results."""
     A = np.asarray(A, float)
     B = np.asarray(B, float)
     E = np.asarray(E, float)
+    if A.ndim == 3:
+        parts = [zoh(A[i], B[i], E, h) for i in range(A.shape[0])]
+        return tuple(np.stack([p[j] for p in parts]) for j in range(3))
     n, m, q = A.shape[0], B.shape[1], E.shape[1]
     M = np.zeros((n + m + q, n + m + q))
     M[:n, :n] = A
@@ -46,6 +53,13 @@ def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
     M[:n, n + m:] = E
     Phi = expm(M * h)
     return Phi[:n, :n].copy(), Phi[:n, n:n + m].copy(), Phi[:n, n + m:].copy()
+
+
+def _mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """M x for states x (..., k): M (n, k) shared, or (R, n, k) one per row of x (R, k)."""
+    if M.ndim == 2:
+        return x @ M.T
+    return np.matmul(M, x[..., None])[..., 0]
 
 
 def wrap_pi(a):
@@ -79,6 +93,12 @@ class Plant:
     def __post_init__(self) -> None:
         self.A, self.B, self.C, self.D, self.E = (np.asarray(m, float) for m in
                                                   (self.A, self.B, self.C, self.D, self.E))
+        if self.A.ndim == 3 or self.B.ndim == 3:     # one plant per row: both per row
+            R = self.A.shape[0] if self.A.ndim == 3 else self.B.shape[0]
+            if self.A.ndim == 2:
+                self.A = np.broadcast_to(self.A, (R,) + self.A.shape).copy()
+            if self.B.ndim == 2:
+                self.B = np.broadcast_to(self.B, (R,) + self.B.shape).copy()
         self.psd = np.asarray(self.psd, float)
         self.sensor_std = np.asarray(self.sensor_std, float)
         self.T = 1.0 / float(self.rate_hz)
@@ -104,25 +124,48 @@ class Plant:
         Ad^(N-1-i) Bd side by side (n x mN) so the sum is one product with the (N, m) deltas.
         """
         N = int(self.substeps)
-        n, m = self.B.shape
-        powers = [np.eye(n)]
+        n = self.A.shape[-1]
+        powers = [np.broadcast_to(np.eye(n), self.Ad.shape)]
         for _ in range(N):
             powers.append(self.Ad @ powers[-1])
         self.AdN = powers[N]
-        self.Mcat = np.hstack([powers[N - 1 - i] @ self.Bd for i in range(N)])
+        self.Mcat = np.concatenate([powers[N - 1 - i] @ self.Bd for i in range(N)], axis=-1)
         self.BdN = sum(powers[j] for j in range(N)) @ self.Bd
         self.EdN = sum(powers[j] for j in range(N)) @ self.Ed
 
     @classmethod
-    def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True) -> Plant:
+    def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True,
+                    dispersion: float = 0.0) -> Plant:
+        """The ``[model]`` plant; ``dispersion`` > 0: A and B dispersed for ``seed``
+        (``aerosonde.dispersion.disperse_linear`` on ``dispersion_rng(seed)``)."""
         A, B, C, D, E = cfg.model.arrays()
+        if dispersion > 0:
+            from .dispersion import disperse_linear, dispersion_rng
+            A, B = disperse_linear(A, B, dispersion, dispersion_rng(seed))
         psd = cfg.disturbance.psd if noise else np.zeros(E.shape[1])
         std = np.array(cfg.sensor_noise.std, float) if noise else np.zeros(C.shape[0])
         return cls(A, B, C, D, E, rate_hz, cfg.sim.physics_substeps, psd, std, seed)
 
     @property
     def n(self) -> int:
-        return self.A.shape[0]
+        return self.A.shape[-1]
+
+    @property
+    def per_row(self) -> bool:
+        """True when every row flies its own (A, B) (shapes (R, n, n), (R, n, k))."""
+        return self.A.ndim == 3
+
+    def rows(self, idx) -> "Plant":
+        """A view of the plant restricted to rows ``idx`` (itself if shared)."""
+        if not self.per_row:
+            return self
+        sub = object.__new__(Plant)
+        sub.__dict__.update(self.__dict__)
+        for k in ("A", "B", "Ad", "Bd", "Ed", "AdN", "Mcat", "BdN", "EdN"):
+            v = getattr(self, k)
+            if v.ndim == 3:
+                setattr(sub, k, v[idx])
+        return sub
 
     # ------------------------------------------------------------------------ randomness
     def draw_disturbance(self, batch: tuple[int, ...] = ()) -> np.ndarray:
@@ -154,18 +197,18 @@ class Plant:
     # ------------------------------------------------------------------------ dynamics
     def step(self, x: np.ndarray, delta: np.ndarray, d: np.ndarray) -> np.ndarray:
         """One physics sub-step of length h: x, delta, d with leading batch shape."""
-        return x @ self.Ad.T + delta @ self.Bd.T + d @ self.Ed.T
+        return _mv(self.Ad, x) + _mv(self.Bd, delta) + _mv(self.Ed, d)
 
     def advance_period(self, x: np.ndarray, deltas: np.ndarray, d: np.ndarray) -> np.ndarray:
         """One telemetry period: ``deltas`` shape batch + (N, m) (one row per sub-step), or
         batch + (m,) when constant over the period; d shape batch + (q,)."""
         deltas = np.asarray(deltas, float)
-        if deltas.shape[-1:] == (self.B.shape[1],) and (deltas.ndim == x.ndim):
-            forced = deltas @ self.BdN.T
+        if deltas.shape[-1:] == (self.B.shape[-1],) and (deltas.ndim == x.ndim):
+            forced = _mv(self.BdN, deltas)
         else:
             flat = deltas.reshape(deltas.shape[:-2] + (-1,))
-            forced = flat @ self.Mcat.T
-        return x @ self.AdN.T + forced + d @ self.EdN.T
+            forced = _mv(self.Mcat, flat)
+        return _mv(self.AdN, x) + forced + _mv(self.EdN, d)
 
     def output(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         """Noise-free output C x + D delta."""

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .plant import Plant
+from .plant import Plant, _mv
 from .surfaces import Surfaces, substep_times
 
 __all__ = ["Vehicle"]
@@ -21,6 +21,8 @@ __all__ = ["Vehicle"]
 class Vehicle:
     """``batch`` vehicles: plant matrices, surfaces and states ``x`` (B, n).
 
+    A plant with one (A, B) per row (``Plant.per_row``) must have ``batch`` rows.
+
     Disturbance and sensor noise are the caller's to draw (so a caller keeps its own random
     streams); ``advance`` takes the disturbance of the period.
     """
@@ -28,6 +30,8 @@ class Vehicle:
     def __init__(self, plant: Plant, limits, rate_limits, batch: int, x0=None) -> None:
         self.plant = plant
         self.B = int(batch)
+        if plant.per_row and plant.A.shape[0] != self.B:
+            raise ValueError(f"plant has {plant.A.shape[0]} rows of matrices, batch is {self.B}")
         self.surfaces = Surfaces(limits, rate_limits, plant.h, self.B)
         n = plant.n
         x0 = np.zeros(n) if x0 is None or len(x0) != n else np.asarray(x0, float)
@@ -53,10 +57,10 @@ class Vehicle:
         p = self.plant
         first, rows, seq = self.surfaces.period(self.times(k), u)
         x = self.x
-        x_next = x @ p.AdN.T + first @ p.BdN.T + d @ p.EdN.T
+        x_next = _mv(p.AdN, x) + _mv(p.BdN, first) + _mv(p.EdN, d)
         mean = first.copy()
         if rows.size:
-            x_next[rows] = p.advance_period(x[rows], seq.transpose(1, 0, 2), d[rows])
+            x_next[rows] = p.rows(rows).advance_period(x[rows], seq.transpose(1, 0, 2), d[rows])
             mean[rows] = seq.mean(axis=0)
         self.x = x_next
         return mean

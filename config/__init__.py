@@ -239,6 +239,37 @@ class SprtConfig:
 
 
 @dataclass(frozen=True)
+class RobustConfig:
+    """Robustness of the residual test to plant != model (``ftc_service.core.robust``).
+
+    ``uncertainty``: assumed relative error of every nonzero entry of A and B (fraction, 0..0.9);
+    ``bound_gain``: fraction of the worst-case model-error bound the SPRT allows for (0 = off,
+    1 = the worst case); ``process_psd``: intensity of unmodelled white process noise on each
+    state derivative, (unit/s)^2 s, added to the residual's noise model (0 = none);
+    ``adaptive``: with process_psd, run both noise models and test on the likelier one
+    (``memory_s``, ``switch_nats``, ``clip_sigma``), else always the process-noise one.
+    """
+    uncertainty: float = 0.0
+    bound_gain: float = 0.0
+    process_psd: Vector = ()
+    adaptive: bool = True          # choose between noise models with and without process_psd
+    memory_s: float = 1.0          # memory of that choice's log-likelihoods, s
+    switch_nats: float = 30.0      # its hysteresis, nats
+    clip_sigma: float = 3.0        # largest |innovation| one sample contributes to it, sigmas
+
+    def validate(self, key: str) -> None:
+        _check(0.01 <= self.memory_s <= 100.0, f"{key}.memory_s", "must be in [0.01, 100] s")
+        _check(0.0 <= self.switch_nats <= 1e4, f"{key}.switch_nats", "must be in [0, 1e4] nats")
+        _check(0.5 <= self.clip_sigma <= 100.0, f"{key}.clip_sigma",
+               "must be in [0.5, 100] sigmas")
+        _check(0.0 <= self.uncertainty <= 0.9, f"{key}.uncertainty",
+               "must be in [0, 0.9] (relative error of the model's entries)")
+        _check(0.0 <= self.bound_gain <= 10.0, f"{key}.bound_gain", "must be in [0, 10]")
+        _check(all(v >= 0 for v in self.process_psd), f"{key}.process_psd",
+               "must be >= 0 ((unit/s)^2 s per state derivative)")
+
+
+@dataclass(frozen=True)
 class IsolationConfig:
     window_s: float = 1.0
     min_samples: int = 3
@@ -312,6 +343,7 @@ class Config:
     zenoh: ZenohConfig
     observer: ObserverConfig
     sprt: SprtConfig
+    robust: RobustConfig
     isolation: IsolationConfig
     lqr: LqrConfig
     kalman: KalmanConfig
@@ -329,6 +361,8 @@ class Config:
         _check(len(self.observer.eigenvalues) == n, "observer.eigenvalues",
                f"must have {n} entries")
         _check(len(self.lqr.state_max) == n, "lqr.state_max", f"must have {n} entries")
+        _check(len(self.robust.process_psd) in (0, n), "robust.process_psd",
+               f"must have {n} entries (one per state) or none")
         for name, p in self.disturbance.presets.items():
             _check(len(p.psd) == len(self.model.E[0]), f"disturbance.presets.{name}.psd",
                    f"must have {len(self.model.E[0])} entries (columns of E)")

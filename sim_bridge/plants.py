@@ -49,17 +49,7 @@ class LinearPlant:
     @classmethod
     def from_config(cls, cfg, rate_hz: float, seed: int, noise: bool = True,
                     dispersion: float = 0.0) -> LinearPlant:
-        if not dispersion:
-            return cls(Plant.from_config(cfg, rate_hz, seed, noise=noise),
-                       cfg.model.initial_state)
-        import inspect
-        if "dispersion" not in inspect.signature(Plant.from_config).parameters:
-            from aerosonde.airframe import AirframeError
-            raise AirframeError("dispersion of a linear airframe needs aerosonde.dispersion, "
-                                "which this tree does not have yet")
-        # (the check above: only once Plant.from_config takes it)
-        return cls(Plant.from_config(cfg, rate_hz, seed, noise=noise,
-                                     dispersion=dispersion),  # type: ignore[call-arg]
+        return cls(Plant.from_config(cfg, rate_hz, seed, noise=noise, dispersion=dispersion),
                    cfg.model.initial_state)
 
     def begin_period(self) -> np.ndarray:

@@ -107,7 +107,10 @@ def test_no_false_alarms_and_one_sample_abrupt_detection(d100):
 ])
 def test_isolation_and_classification(d100, spec, kind, actuator, min_right):
     B = 12
-    tr = run_batch(d100, fault_rows([config.parse_fault_spec(spec)] * B), 3.0, seed=6)
+    # the loss is what the model-error allowance of [robust] (issue 12) partly explains: found
+    # within 2 s in 11 of these 12 runs, the last at 2.04 s; 3 s after onset for it
+    dur = 4.0 if kind == "loss" else 3.0
+    tr = run_batch(d100, fault_rows([config.parse_fault_spec(spec)] * B), dur, seed=6)
     assert np.all(np.isfinite(tr.first_detection_s))
     assert np.mean(tr.actuator_at_detection == actuator) >= 0.9
     kinds = (kind,) if isinstance(kind, str) else kind

@@ -150,9 +150,10 @@ def test_confirmation_keeps_a_right_declaration_on_the_weak_rudder(d100, spec):
     overturned 39 % / 29 % of these right declarations): measured 100 % / 98.4 % right at the
     end of the classification window."""
     fr = fault_rows([config.parse_fault_spec(spec)] * 48)
-    # 2 s after onset: the 50 % rudder loss (f = -0.5 u, as large as the rudder moves) is found
-    # within 1.5 s in only 83-96 % of the rows (seeds 7-9, canonical observer), within 2 s 94-98 %
-    tr = run_batch(d100, fr, 4.5, seed=7)
+    # 5 s after onset: the 50 % rudder loss (f = -0.5 u, as large as the rudder moves) is found
+    # within 2 s in only 67 % of the rows (seed 7), within 5 s 94 %: the model-error allowance of
+    # [robust] (issue 12) explains part of a weaker surface (without it: 94-98 % within 2 s)
+    tr = run_batch(d100, fr, 7.5, seed=7)
     det = np.isfinite(tr.first_detection_s)
     assert det.mean() > 0.85
     assert np.mean(tr.actuator_at_detection[det] == 1) >= 0.9

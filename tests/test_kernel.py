@@ -56,7 +56,7 @@ SPECS = [None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
     "loss@1:factor=0.3")]
 DECISIONS = ("fault", "actuator", "isolated", "kind", "channels", "controller", "switched_from",
              "events", "tested")
-NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate")
+NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound")
 SECONDS = 4.0
 
 
@@ -207,11 +207,16 @@ def test_state_record_and_reset():
     ker.reset(np.array([True, False, False]))
     assert ker.state.buffers[0] is sf                 # in place: the kernel keeps its buffers
     fresh = Core(d, 3, backend="numpy").state
+    kept = ("noise_ll", "noise_sel")       # the noise-model choice outlives a reset (robust)
     for name in FIELDS:
-        assert np.array_equal(getattr(ker.state, name)[0], getattr(fresh, name)[0]), name
+        if name not in kept:
+            assert np.array_equal(getattr(ker.state, name)[0], getattr(fresh, name)[0]), name
+    sel = ker.noise_sel.copy()
     ker.reset()
     for name in FIELDS:
-        assert np.array_equal(getattr(ker.state, name), getattr(fresh, name)), name
+        if name not in kept:
+            assert np.array_equal(getattr(ker.state, name), getattr(fresh, name)), name
+    assert np.array_equal(ker.noise_sel, sel)
 
 
 def test_no_compilation_after_start_up():

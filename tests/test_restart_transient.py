@@ -24,11 +24,17 @@ SUBSTEPS = 10
 DRIFTED = [-0.0721, -0.0175, -0.0580, -0.1332, -0.1752]
 
 
-def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=1):
+# the detector without its model-error allowance ([robust], issue 12), which (measured) already
+# absorbs this transient on its own: the mechanism is shown on the plain one
+PLAIN = {"robust": {"uncertainty": 0.0, "bound_gain": 0.0, "process_psd": [0.0] * 5}}
+
+
+def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=1,
+            overrides=PLAIN):
     """Fly from DRIFTED with a fresh core; its first command acts ``first_delay`` sub-steps
     (ms) late, later ones 1 ms late. Returns the sample indices where a detection is *acted on*
     (after the settle filter), the number of settle resets and the indices of the raw detections."""
-    cfg = config.load()
+    cfg = config.load(overrides=overrides)
     plant = Plant.from_config(cfg, RATE, seed)
     core = Core(design(cfg, RATE), batch=1)
     lim = np.asarray(cfg.actuators.limit_rad, float)
@@ -67,6 +73,15 @@ def test_late_first_command_after_a_drift_looks_like_a_fault_without_the_settle_
     assert hits == [[1]] * 4, hits          # the mechanism: every seed, at the second sample
     hits = [restart(0, None, seed=s)[0] for s in range(4)]
     assert hits == [[]] * 4, hits           # on time, nothing
+
+
+def test_default_robust_detector_takes_the_late_first_command_without_settling():
+    """The default detector's model-error bound grows with the 0.14 rad command step: no
+    detection even without the settle window (measured, 8 seeds); a real fault still is."""
+    hits = [restart(8, None, seed=s, overrides={})[0] for s in range(8)]
+    assert hits == [[]] * 8, hits
+    acted, _, _ = restart(8, None, onset=1.0, seed=0, overrides={})
+    assert acted and 1.0 * RATE < acted[0] <= 1.0 * RATE + 5, acted
 
 
 def test_settle_window_absorbs_the_transient_and_still_declares_real_faults():

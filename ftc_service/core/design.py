@@ -12,8 +12,7 @@ import numpy as np
 from control.exception import ControlArgument
 
 import config
-
-from . import isolation, lqg, mmst, observer, sprt, whitening
+from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS"]
@@ -32,6 +31,10 @@ class Design:
     z: np.ndarray                       # (p,) residual channel poles
     whitening: whitening.WhiteningParams
     sprt: sprt.SprtParams
+    bound: robust.BoundParams           # model-error bound on the innovations (adaptive threshold)
+    whitening_alt: whitening.WhiteningParams | None   # with the unmodelled process noise
+    bound_alt: robust.BoundParams | None
+    noise: robust.NoiseParams | None    # choice between the two (None: fixed)
     isolation: isolation.IsolationParams
     bank: tuple[lqg.BankModel, ...]
     mmst: mmst.MmstParams
@@ -89,9 +92,28 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
         raise config.ConfigError("config key observer.eigenvalues: sampled observer unstable")
     z = np.exp(np.asarray(cfg.observer.eigenvalues, float) * T)[:obs.p]
     square = model.C.shape[0] == model.C.shape[1]
+    rc = cfg.robust
+    Q_u = (robust.process_cov(model.A, rc.process_psd, T)
+           if len(rc.process_psd) and any(v > 0 for v in rc.process_psd) else None)
     wp = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square)
     sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
                          shift=np.tile(np.asarray(cfg.sprt.shift_sigma, float), (obs.p, 1)))
+
+    def bound_for(w):
+        K_ss, S_ss = robust.steady_gain(w.z, w.q, w.rm, w.g)
+        return robust.make_params(z, obs.H, model.A, model.B, T, K_ss, S_ss, rc.uncertainty,
+                                  rc.bound_gain)
+    bp = bound_for(wp)
+    wp_alt = bp_alt = noise = None
+    if Q_u is not None:
+        wp_alt = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square,
+                                       Q_extra=Q_u)
+        bp_alt = bound_for(wp_alt)
+        if rc.adaptive:
+            noise = robust.NoiseParams(decay=math.exp(-T / rc.memory_s),
+                                       switch_nats=rc.switch_nats, clip=rc.clip_sigma)
+        else:                       # fixed: the process-noise model only
+            wp, bp, wp_alt, bp_alt = wp_alt, bp_alt, None, None
     ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
                                cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
     try:
@@ -116,7 +138,8 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
     window = max(cfg.isolation.min_samples + 1, n_win // block)
     return Design(cfg=cfg, rate_hz=float(rate_hz), model=model, obs=obs, z=z, whitening=wp,
-                  sprt=sp, isolation=ip, bank=tuple(bank), mmst=mp,
+                  sprt=sp, bound=bp, whitening_alt=wp_alt, bound_alt=bp_alt, noise=noise,
+                  isolation=ip, bank=tuple(bank), mmst=mp,
                   C_pinv=np.linalg.pinv(model.C), clear_samples=cfg.sprt.clear_samples,
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,

@@ -39,7 +39,7 @@ from operator import attrgetter
 import numpy as np
 import scipy.linalg
 
-from . import isolation, mmst, sprt, whitening
+from . import isolation, mmst, robust, sprt, whitening
 from .design import Design
 from . import backend as _backend
 from .isolation import KINDS, UNKNOWN
@@ -81,6 +81,7 @@ class StepResult:
     switched_from: np.ndarray
     events: np.ndarray
     tested: np.ndarray        # (B,) the residual test ran on this sample (not a seed or a gap)
+    bound: np.ndarray         # (B, p) model-error bound on |innovation| the SPRT allowed for
 
 
 class Core:
@@ -149,7 +150,8 @@ class Core:
                 Ko = b.K[o]
                 M_ss = np.eye(d.model.n) - A + np.outer(Bd[:, o], Ko)
                 self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
-        self._dims = StateDims(n=d.model.n, m=m, p=d.p, S=d.sprt.n_shifts, W=d.window, N=N,
+        self._dims = StateDims(ne=d.bound.c.shape[1], n=d.model.n, m=m, p=d.p,
+                               S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add))
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
@@ -167,8 +169,10 @@ class Core:
     # ------------------------------------------------------------------------------ state
     def _initial(self) -> dict:
         """Initial values of the state fields that do not start at 0."""
-        return {"wh_P": self.design.whitening.p_start, "actuator": -1, "iso": -1,
-                "kind": UNKNOWN}
+        d = self.design
+        alt = d.whitening_alt if d.whitening_alt is not None else d.whitening
+        return {"wh_P": d.whitening.p_start, "actuator": -1, "iso": -1,
+                "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1}
 
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
@@ -176,7 +180,9 @@ class Core:
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
 
-        Rows are re-seeded from their next valid measurement.
+        Rows are re-seeded from their next valid measurement. Their noise-model choice
+        (``robust.select``: what the residuals have shown of the air, not an estimate of the
+        vehicle) is kept; a new Core starts on the cautious model.
         """
         flat = self._kernel is not None
         if self.state is None:
@@ -187,11 +193,13 @@ class Core:
             self.state = CoreState.allocate(
                 self._dims, self.batch, self._initial(), flat=flat, scratch=scratch)
             return
+        keep = self.noise_ll.copy(), self.noise_sel.copy()
         if rows is None and not flat:
             self.state = self._fresh_state(self.batch)
-            return
-        self.state.load(self._fresh_state(self.batch),
-                        None if rows is None else np.asarray(rows, bool))
+        else:
+            self.state.load(self._fresh_state(self.batch),
+                            None if rows is None else np.asarray(rows, bool))
+        self.noise_ll[...], self.noise_sel[...] = keep
 
     @property
     def y_pred(self) -> np.ndarray:
@@ -249,7 +257,7 @@ class Core:
             kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events,
-            tested=run)
+            tested=run, bound=self._bound_used)
 
     def _step_kernel(self, y, valid, u_applied, applied_valid) -> StepResult:
         """``step`` by the compiled kernel (``kernel.step``: same maths, one call)."""
@@ -322,18 +330,46 @@ class Core:
             self.wh_s[seed_now], self.wh_P[seed_now] = s0, P0
             self.r_prev[seed_now] = 0.0
             self.sprt_state[seed_now] = 0.0
+            self.bound[seed_now] = 0.0
+            self.phi[seed_now] = 0.0
+            if d.whitening_alt is not None:
+                s1, P1 = whitening.init(d.whitening_alt, int(seed_now.sum()))
+                self.wh1_s[seed_now], self.wh1_P[seed_now] = s1, P1
+                self.bound1[seed_now] = 0.0
+                self.phi1[seed_now] = 0.0
             self.seeded[seed_now] = True
         elif not run.all():
             r[~run] = 0.0
-        eta, s_next, P_next, _ = whitening.update(d.whitening, self.wh_s, self.wh_P, r)
-        if run.all():
-            self.wh_s, self.wh_P = s_next, P_next
-            self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta)
-        else:
+        every = run.all()
+        eta, s_next, P_next, S0 = whitening.update(d.whitening, self.wh_s, self.wh_P, r)
+        self.wh_s = s_next if every else np.where(run[:, None], s_next, self.wh_s)
+        self.wh_P = P_next if every else np.where(run[:, None], P_next, self.wh_P)
+        bound = None
+        if d.bound.active:       # model-error bound from the measured state and flown input
+            xm = y @ d.C_pinv.T
+            phi, b = robust.update(d.bound, self.phi, xm, self.u_flown)
+            self.phi = phi if every else np.where(run[:, None, None], phi, self.phi)
+            self.bound = b if every else np.where(run[:, None], b, self.bound)
+            bound = self.bound
+        if d.whitening_alt is not None:      # the noise model with unmodelled process noise
+            eta1, s1n, P1n, S1 = whitening.update(d.whitening_alt, self.wh1_s, self.wh1_P, r)
+            self.wh1_s = s1n if every else np.where(run[:, None], s1n, self.wh1_s)
+            self.wh1_P = P1n if every else np.where(run[:, None], P1n, self.wh1_P)
+            use1 = (self.noise_sel == 1)[:, None]
+            if bound is not None:
+                phi1, b1 = robust.update(d.bound_alt, self.phi1, xm, self.u_flown)
+                self.phi1 = phi1 if every else np.where(run[:, None, None], phi1, self.phi1)
+                self.bound1 = b1 if every else np.where(run[:, None], b1, self.bound1)
+                bound = np.where(use1, self.bound1, self.bound)
+            eta0 = eta
+            eta = np.where(use1, eta1, eta0)
+        if not every:
             eta = np.where(run[:, None], eta, 0.0)
-            self.wh_s = np.where(run[:, None], s_next, self.wh_s)
-            self.wh_P = np.where(run[:, None], P_next, self.wh_P)
-            self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta, run)
+        self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta,
+                                                     None if every else run, bound=bound)
+        if d.noise is not None:
+            self.noise_ll, self.noise_sel = robust.select(
+                d.noise, self.noise_ll, self.noise_sel, eta0, S0, eta1, S1, run & ~self.fault)
         # the evidence window of every SPRT test (channel, shift, side): the sum and count of
         # the residual increments since the test last restarted, this sample included
         rho = isolation.increment(d.isolation, r, self.r_prev)
@@ -343,6 +379,7 @@ class Core:
         restarted = self.sprt_state == 0.0
         self.ev_S = np.where(restarted[..., None], 0.0, ev_S)
         self.ev_n = np.where(restarted, 0, ev_n)
+        self._bound_used = np.zeros_like(r) if bound is None else bound
         return run, innov, r, eta, alarm, llr, ev_S, ev_n
 
     # -- 4: declare, isolate, classify, clear (only where something is happening)
@@ -390,6 +427,12 @@ class Core:
         renew = run & alarm_any
         if renew.any():
             self.wh_s[renew], self.wh_P[renew] = whitening.restart_from(d.whitening, r[renew])
+            if d.whitening_alt is not None:
+                self.wh1_s[renew], self.wh1_P[renew] = whitening.restart_from(d.whitening_alt,
+                                                                              r[renew])
+            # the model-error bound restarts with the filter (robust: eq. 2 from 0)
+            self.phi[renew] = 0.0
+            self.phi1[renew] = 0.0
             self.sprt_state[renew] = 0.0
             self.ev_S[renew] = 0.0
             self.ev_n[renew] = 0
@@ -592,9 +635,9 @@ def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray, p: int) -> StepResul
     return StepResult(
         u=of[:, :2], residual=of[:, 2:2 + p], innovation=of[:, 2 + p:2 + 2 * p],
         sprt=of[:, 2 + 2 * p:2 + 3 * p], fault=ob[:, 0], actuator=oi[:, 0],
-        isolated=ob[:, 2 + p], kind=oi[:, 1], fault_estimate=of[:, 2 + 3 * p:],
+        isolated=ob[:, 2 + p], kind=oi[:, 1], fault_estimate=of[:, 2 + 3 * p:4 + 3 * p],
         channels=ob[:, 1:1 + p], controller=oi[:, 2], switched_from=oi[:, 3], events=oi[:, 4],
-        tested=ob[:, 1 + p])
+        tested=ob[:, 1 + p], bound=of[:, 4 + 3 * p:4 + 4 * p])
 
 
 def _state_attribute(name: str) -> property:

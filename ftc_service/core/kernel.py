@@ -38,12 +38,15 @@ _jit = numba.njit(cache=True, nogil=True)
 F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_start",
            "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
-           "iso_Sigma", "iso_lag", "applied_res", "wp_restart")
+           "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
+           "rb_c1", "wq1", "wp_start1", "wp_restart1")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
- F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART) = range(len(F_SLOTS))
+ F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
+ F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
-(S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON) = range(10)
+(S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
+ S_NDECAY, S_NSWITCH, S_NCLIP) = range(15)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -56,7 +59,7 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
  I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
- D_UNKNOWN) = range(14)
+ D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT) = range(18)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -74,15 +77,18 @@ X_ACT, X_ISO, X_KIND, X_CLEAR, X_WINC, X_BLKN, X_OVER, X_ACTIVE, X_SINCE = (
                       "over_count", "active", "since_switch"))
 X_SEEDED, X_BSEEDED, X_FAULT, X_UNREC, X_CHAN = (
     _IDX[k] for k in ("seeded", "bank_seeded", "fault", "unrecoverable", "channels"))
+X_BOUND, X_PHI, X_WH1S, X_WH1P, X_BOUND1, X_PHI1, X_NLL, X_NSEL = (
+    _IDX[k] for k in ("bound", "phi", "wh1_s", "wh1_P", "bound1", "phi1", "noise_ll",
+                      "noise_sel"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
-# fault_estimate (2); ints actuator | kind | controller | switched_from | events; bools
+# fault_estimate (2) | bound (p); ints actuator | kind | controller | switched_from | events; bools
 # fault | channels (p) | tested | isolated
 N_OUT_I = 5
 
 
 def N_OUT_F(p: int) -> int:
-    return 4 + 3 * p
+    return 4 + 4 * p
 
 
 def N_OUT_B(p: int) -> int:
@@ -107,13 +113,25 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(10)
+    scal = np.zeros(15)
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
     scal[S_TWIN] = d.T_s * d.window_block
     scal[S_MA], scal[S_MB], scal[S_DECAY] = mp.a, mp.b, mp.decay
     scal[S_HYST], scal[S_BLEND] = mp.hysteresis, mp.blend_decay
     scal[S_HORIZON] = d.authority_horizon_s
+    # robustness (core.robust): model 1 = the whitening with the unmodelled process noise
+    alt = d.whitening_alt
+    b0 = d.bound
+    b1 = d.bound_alt if d.bound_alt is not None else d.bound
+    if alt is not None:       # the two noise models differ in q and the start variances only
+        for k in ("z", "rm", "g"):
+            if not np.array_equal(getattr(alt, k), getattr(wp, k)):
+                raise ValueError(f"kernel: the noise models differ in whitening {k}")
+    scal[S_RB0], scal[S_RB1] = b0.scale, b1.scale
+    if d.noise is not None:
+        scal[S_NDECAY], scal[S_NSWITCH] = d.noise.decay, d.noise.switch_nats
+        scal[S_NCLIP] = d.noise.clip
     mats = {"bC": core._C, "bLinv": core._Linv, "bM": core._M, "bG": core._G, "bA": core._A,
             "bBu": core._Bu, "bseed": core._seed}
     bank = {name: _coo(np.asarray(M, float)) for name, M in mats.items()}
@@ -123,10 +141,17 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "shift": shift, "iso_Z": ip.Z, "iso_SiG": ip.SiG, "iso_var": ip.var,
           "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
           "limit": d.model.limit_rad, "scal": scal, "iso_G": ip.G, "iso_Sigma": ip.Sigma,
-          "iso_lag": ip.lag, "applied_res": core.applied_resolution, "wp_restart": wp.p_restart}
+          "iso_lag": ip.lag, "applied_res": core.applied_resolution, "wp_restart": wp.p_restart,
+          "rb_a0": b0.a, "rb_c0": b0.c, "rb_a1": b1.a, "rb_c1": b1.c,
+          "wq1": (alt if alt is not None else wp).q,
+          "wp_start1": (alt if alt is not None else wp).p_start,
+          "wp_restart1": (alt if alt is not None else wp).p_restart}
     for name, (r, c, v) in bank.items():
         fl[name + "_v"] = v
-    dims = np.zeros(14, np.int64)
+    dims = np.zeros(18, np.int64)
+    dims[D_NE] = b0.c.shape[1]
+    dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
+    dims[D_ADAPT] = int(d.noise is not None)
     dims[D_N], dims[D_M], dims[D_P], dims[D_S] = d.model.n, d.model.m, d.p, sp.n_shifts
     dims[D_W], dims[D_NB], dims[D_NM] = d.window, int(core._offs[-1]), core._nm
     dims[D_BLOCK], dims[D_CLEAR], dims[D_MINS] = d.window_block, d.clear_samples, ip.min_samples
@@ -430,6 +455,7 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     n, m, p, NB, nm, W = dims.n, dims.m, dims.p, dims.N, dims.nm, dims.W
     ne = nm * m
     per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
+    per_f += n + 5 * p                 # robust: C^+ y, eta of both models, S of both, test bound
     return per_f * B + 2 * W, B, (5 + p) * B
 
 
@@ -491,6 +517,15 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     fault = _sv(sb, so, X_FAULT, 1, B)[0]
     unrec = _sv(sb, so, X_UNREC, 1, B)[0]
     channels = _sv(sb, so, X_CHAN, p, B)
+    NEr = dims[D_NE]
+    bound0 = _sv(sf, so, X_BOUND, p, B)
+    phi0 = _sv(sf, so, X_PHI, p * NEr, B)
+    wh1_s = _sv(sf, so, X_WH1S, p, B)
+    wh1_P = _sv(sf, so, X_WH1P, p, B)
+    bound1 = _sv(sf, so, X_BOUND1, p, B)
+    phi1 = _sv(sf, so, X_PHI1, p * NEr, B)
+    noise_ll = _sv(sf, so, X_NLL, 2, B)
+    noise_sel = _sv(si, so, X_NSEL, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[NFIELDS]
     yv = sf[o:o + m * B].reshape((m, B)); o += m * B
@@ -513,6 +548,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     acc3 = sf[o:o + B]; o += B
     wf = sf[o:o + W]; o += W
     wu = sf[o:o + W]; o += W
+    xm = sf[o:o + n * B].reshape((n, B)); o += n * B
+    eta1 = sf[o:o + p * B].reshape((p, B)); o += p * B
+    S0v = sf[o:o + p * B].reshape((p, B)); o += p * B
+    S1v = sf[o:o + p * B].reshape((p, B)); o += p * B
+    bnd = sf[o:o + p * B].reshape((p, B)); o += p * B
+    eta0 = sf[o:o + p * B].reshape((p, B)); o += p * B
     oi_ = so[NFIELDS + 1]
     new_active = si[oi_:oi_ + B]
     ob_ = so[NFIELDS + 2]
@@ -610,6 +651,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             r[i, b] = acc1[b] if run[b] else 0.0
     if any_seed:
         wps = _fv(pf, pi, F_WPSTART)
+        wps1 = _fv(pf, pi, F_WPSTART1)
         Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
         for b in range(B):
             if seed_now[b]:
@@ -629,6 +671,17 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     r_prev[i, b] = 0.0
                 for k in range(p * S * 2):
                     sprt[k, b] = 0.0
+                for i in range(p):
+                    bound0[i, b] = 0.0
+                for k in range(p * NEr):
+                    phi0[k, b] = 0.0
+                if dims[D_ALT]:
+                    for i in range(p):
+                        wh1_s[i, b] = 0.0
+                        wh1_P[i, b] = wps1[i]
+                        bound1[i, b] = 0.0
+                    for k in range(p * NEr):
+                        phi1[k, b] = 0.0
                 seeded[b] = True
 
     # -- 2: whitening (exact innovations filter of each channel)
@@ -643,12 +696,71 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             Sv = P + wrm[i]
             eps = r[i, b] - wh_s[i, b]
             K = (z * P + wg[i]) / Sv
+            S0v[i, b] = Sv
             if run[b]:
                 wh_s[i, b] = z * wh_s[i, b] + K * eps
                 wh_P[i, b] = z * z * P + wq[i] - K * K * Sv
                 eta[i, b] = eps / math.sqrt(Sv)
             else:
                 eta[i, b] = 0.0
+    # (robust) the second noise model's filter, the model-error bounds, the test's input
+    alt_on = dims[D_ALT] != 0
+    if alt_on:
+        wq1 = _fv(pf, pi, F_WQ1)
+        for i in range(p):
+            z = wz[i]
+            for b in range(B):
+                P = wh1_P[i, b]
+                Sv = P + wrm[i]
+                eps = r[i, b] - wh1_s[i, b]
+                K = (z * P + wg[i]) / Sv
+                S1v[i, b] = Sv
+                eta1[i, b] = eps / math.sqrt(Sv)
+                if run[b]:
+                    wh1_s[i, b] = z * wh1_s[i, b] + K * eps
+                    wh1_P[i, b] = z * z * P + wq1[i] - K * K * Sv
+    for i in range(p):
+        for b in range(B):
+            bnd[i, b] = 0.0
+    if dims[D_BOUND]:
+        Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
+        for b in range(B):
+            for i in range(n):
+                acc = 0.0
+                for j in range(m):
+                    acc += Cp[i, j] * yv[j, b]
+                xm[i, b] = acc
+        for model in range(2 if alt_on else 1):
+            ra = _fv(pf, pi, F_RBA0 if model == 0 else F_RBA1)
+            rc = _fv(pf, pi, F_RBC0 if model == 0 else F_RBC1).reshape((p, NEr, n + 2))
+            scale = scal[S_RB0] if model == 0 else scal[S_RB1]
+            ph = phi0 if model == 0 else phi1
+            bo = bound0 if model == 0 else bound1
+            for b in range(B):
+                if not run[b]:
+                    continue
+                for i in range(p):
+                    tot = 0.0
+                    for q in range(NEr):
+                        acc = 0.0
+                        for j in range(n):
+                            acc += rc[i, q, j] * xm[j, b]
+                        acc += rc[i, q, n] * u_flown[0, b] + rc[i, q, n + 1] * u_flown[1, b]
+                        v = ra[i] * ph[i * NEr + q, b] + acc
+                        ph[i * NEr + q, b] = v
+                        tot += abs(v)
+                    bo[i, b] = scale * tot
+        for b in range(B):
+            use1 = alt_on and noise_sel[b] == 1
+            for i in range(p):
+                bnd[i, b] = bound1[i, b] if use1 else bound0[i, b]
+    if alt_on:
+        for b in range(B):
+            for i in range(p):
+                eta0[i, b] = eta[i, b]
+            if noise_sel[b] == 1:
+                for i in range(p):
+                    eta[i, b] = eta1[i, b] if run[b] else 0.0
 
     # -- 3: SPRT on every channel, shift and side
     shift = _fv(pf, pi, F_SHIFT).reshape((p, S))
@@ -668,7 +780,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for b in range(B):
                     old = sprt[k, b]
                     if run[b]:
-                        new = old + M * (eta[i, b] * sd - M / 2)
+                        new = old + M * (eta[i, b] * sd - bnd[i, b] - M / 2)
                         best = llr[i, b]
                         if best == best and not new <= best:      # numpy max: NaN wins
                             llr[i, b] = new
@@ -683,6 +795,30 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                         best = llr[i, b]
                         if best == best and not old <= best:
                             llr[i, b] = old
+
+    # (robust) the noise-model choice, on rows tested without a declared fault (robust.select)
+    if dims[D_ADAPT]:
+        c2 = scal[S_NCLIP] * scal[S_NCLIP]
+        decay = scal[S_NDECAY]
+        sw = scal[S_NSWITCH]
+        for b in range(B):
+            if not run[b] or fault[b]:
+                continue
+            a0 = 0.0
+            a1 = 0.0
+            for i in range(p):
+                e0 = eta0[i, b]
+                a0 += math.log(S0v[i, b]) + min(e0 * e0, c2)
+                a1 += math.log(S1v[i, b]) + min(eta1[i, b] * eta1[i, b], c2)
+            l0 = decay * noise_ll[0, b] + (-0.5 * a0)
+            l1 = decay * noise_ll[1, b] + (-0.5 * a1)
+            noise_ll[0, b] = l0
+            noise_ll[1, b] = l1
+            diff = l1 - l0
+            if diff > sw:
+                noise_sel[b] = 1
+            elif -diff > sw:
+                noise_sel[b] = 0
 
     # the evidence window of every SPRT test: sum and count of the residual increments since
     # the test last restarted, this sample included (zeroed where it restarted, after step 4)
@@ -715,6 +851,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     is_stuck = _iv(pi, I_ISSTUCK)
     latched_k = _iv(pi, I_LATCHED)
     wpr = _fv(pf, pi, F_WPRESTART)
+    wpr1 = _fv(pf, pi, F_WPRESTART1)
     unknown = dims[D_UNKNOWN]
     block = dims[D_BLOCK]
     gap = 2 * scal[S_AMB]
@@ -773,6 +910,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for i in range(p):
                 wh_s[i, b] = wz[i] * r[i, b]
                 wh_P[i, b] = wpr[i]
+            if dims[D_ALT]:
+                for i in range(p):
+                    wh1_s[i, b] = wz[i] * r[i, b]
+                    wh1_P[i, b] = wpr1[i]
+            for k in range(p * NEr):       # the model-error bound restarts with the filter
+                phi0[k, b] = 0.0
+                phi1[k, b] = 0.0
             for k in range(p * S * 2):
                 sprt[k, b] = 0.0
         infault = run[b] and fault[b]
@@ -1025,6 +1169,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             of[b, 2 + i] = r[i, b]
             of[b, 2 + p + i] = eta[i, b]
             of[b, 2 + 2 * p + i] = llr[i, b]
+            of[b, 4 + 3 * p + i] = bnd[i, b]
             ob[b, 1 + i] = channels[i, b]
         oi[b, 0] = actuator[b]
         oi[b, 1] = kind[b]

@@ -69,9 +69,13 @@ def init(batch: int, channels: int, n_shifts: int = 1) -> np.ndarray:
 
 
 def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
-           active: np.ndarray | None = None
+           active: np.ndarray | None = None, bound: np.ndarray | None = None
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One SPRT step on normalised innovations ``eta`` (batch, channels), every shift and side.
+
+    ``bound`` (batch, channels) >= 0, optional: the model-error bound on |eta| (``robust``);
+    each side then tests against the least favourable mean it allows, increments
+    M (+eta - b - M/2) and M (-eta - b - M/2). None (or 0) is Wald's test above.
 
     Returns ``(state, alarm, accept_h0, llr)``: ``alarm`` (batch, channels) where either side
     (of any shift) reached the upper threshold, ``accept_h0`` (batch, channels) where both sides
@@ -82,7 +86,10 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
     """
     lo, hi = params.lower, params.upper
     M = params.shift[..., None]                    # (channels or 1, shifts, 1)
-    inc = M * (eta[..., None, None] * _SIDES - M / 2)
+    if bound is None:
+        inc = M * (eta[..., None, None] * _SIDES - M / 2)
+    else:
+        inc = M * (eta[..., None, None] * _SIDES - bound[..., None, None] - M / 2)
     new = state + inc
     llr = new.max(axis=(-2, -1))
     fire = new >= hi

@@ -32,9 +32,15 @@ run on contiguous memory; the fields still have the shapes below.
 | ``seeded``, ``bank_seeded`` | (B,) | bool | observer / bank initialised from a sample |
 | ``fault``, ``unrecoverable`` | (B,) | bool | fault declared; fault_unrecoverable raised |
 | ``channels`` | (B, p) | bool | channels that fired at the declaration |
+| ``bound``, ``bound1`` | (B, p) | float | model-error bound on the innovations (``robust``), noise model 0 / 1 |
+| ``phi``, ``phi1`` | (B, p, ne) | float | its per-entry filters (``robust`` eq. 2), noise model 0 / 1 |
+| ``wh1_s``, ``wh1_P`` | (B, p) | float | whitening filter of noise model 1 (with the unmodelled process noise) |
+| ``noise_ll`` | (B, 2) | float | discounted log-likelihoods of noise models 0 and 1 (``robust.select``) |
+| ``noise_sel`` | (B,) | int | the noise model the test reads (0 or 1) |
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
-states, nm bank models, n_add additive-fault models (:class:`StateDims`).
+states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
+(:class:`StateDims`).
 """
 from __future__ import annotations
 
@@ -56,6 +62,7 @@ class StateDims:
     N: int        # stacked bank states
     nm: int       # bank models
     n_add: int    # additive-fault (bias, drift, pulse) models
+    ne: int = 0   # nonzero (uncertain) entries of [A B] (robust bound filters)
 
 
 # name -> (dtype, shape after B as StateDims attribute names or ints). The order is the layout
@@ -96,6 +103,15 @@ FIELDS: dict[str, tuple[type, tuple]] = {
     "fault": (np.bool_, ()),
     "unrecoverable": (np.bool_, ()),
     "channels": (np.bool_, ("p",)),
+    # robustness (ftc_service.core.robust); after the others so their indices stay
+    "bound": (np.float64, ("p",)),
+    "phi": (np.float64, ("p", "ne")),
+    "wh1_s": (np.float64, ("p",)),
+    "wh1_P": (np.float64, ("p",)),
+    "bound1": (np.float64, ("p",)),
+    "phi1": (np.float64, ("p", "ne")),
+    "noise_ll": (np.float64, (2,)),
+    "noise_sel": (np.int64, ()),
 }
 _DTYPES = (np.float64, np.int64, np.bool_)
 
@@ -142,6 +158,14 @@ class CoreState:
     fault: np.ndarray
     unrecoverable: np.ndarray
     channels: np.ndarray
+    bound: np.ndarray
+    phi: np.ndarray
+    wh1_s: np.ndarray
+    wh1_P: np.ndarray
+    bound1: np.ndarray
+    phi1: np.ndarray
+    noise_ll: np.ndarray
+    noise_sel: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple | None = field(default=None, repr=False)
 

@@ -41,16 +41,23 @@ class WhiteningParams:
 
 
 def make_params(z: np.ndarray, H: np.ndarray, W: np.ndarray, L: np.ndarray, R: np.ndarray,
-                exact_start: bool = True) -> WhiteningParams:
-    """Filter parameters from the observer design (z, H, W, L) and the sensor-noise cov R."""
+                exact_start: bool = True, Q_extra: np.ndarray | None = None) -> WhiteningParams:
+    """Filter parameters from the observer design (z, H, W, L) and the sensor-noise cov R.
+
+    ``Q_extra`` (n, n): covariance per sample of process noise outside span(E) the residual
+    must expect (``robust.process_cov``): s_{k+1} = z s_k + c v_k + h w_k adds h Q h' to q
+    (and to the start variance). None or zeros: the sensor-noise-only model above.
+    """
     z = np.asarray(z, float)
     c = -(H @ L)                                  # (p, m)
     q = np.einsum("im,mn,in->i", c, R, c)
+    qx = np.zeros_like(q) if Q_extra is None else np.einsum("in,nk,ik->i", H, Q_extra, H)
+    q = q + qx
     rm = np.einsum("im,mn,in->i", W, R, W)
     g = np.einsum("im,mn,in->i", c, R, W)
     p_stat = q / (1.0 - z ** 2)
     d = c - z[:, None] * W
-    p_restart = np.einsum("im,mn,in->i", d, R, d)
+    p_restart = np.einsum("im,mn,in->i", d, R, d) + qx
     p_start = p_restart if exact_start else p_stat
     return WhiteningParams(z=z, q=q, rm=rm, g=g, p_start=p_start, p_stationary=p_stat,
                            p_restart=p_restart)

@@ -36,8 +36,8 @@ Detectors:
   sets at the first sample at least 0.3 s after the condition became true, clears when it is
   false). Levels are roll limits (deg).
 * :class:`MainSprt` -- a replica of the service's detector for ROC sweeps: the core's own
-  ``sprt.update`` (two-sided Wald SPRT, M = ``sprt.shift_sigma``) on the core's whitened
-  innovations, with the upper threshold swept (alpha = (1 - beta) exp(-upper), beta fixed); at
+  ``sprt.update`` (two-sided Wald SPRT, M = ``sprt.shift_sigma``, the core's model-error bound)
+  on the core's whitened innovations, with the upper threshold swept (alpha = (1 - beta) exp(-upper), beta fixed); at
   ``levels[0] = design.sprt.upper`` its events are the core's SPRT alarms.
 
 The fixed threshold and the CUSUM are "tuned to the same false-alarm rate as the main detector"
@@ -224,16 +224,18 @@ class MainSprt(_Detector):
                                         shift=design.sprt.shift) for u in self.levels]
         self.state = [_sprt.init(batch, design.p, design.sprt.n_shifts) for _ in self.levels]
 
-    def step(self, t: float, eta: np.ndarray, tested: np.ndarray | None = None) -> np.ndarray:
-        """``tested``: rows where the core ran its test this sample (it skips seeds and gaps)."""
+    def step(self, t: float, eta: np.ndarray, tested: np.ndarray | None = None,
+             bound: np.ndarray | None = None) -> np.ndarray:
+        """``tested``: rows where the core ran its test this sample (it skips seeds and gaps);
+        ``bound``: the model-error bound the core's SPRT allowed for (``robust``)."""
         ev = np.empty((self.batch, len(self.params)), bool)
         stat = None
         for i, p in enumerate(self.params):
-            self.state[i], alarm, _, llr = _sprt.update(p, self.state[i], eta, tested)
+            self.state[i], alarm, _, llr = _sprt.update(p, self.state[i], eta, tested, bound)
             ev[:, i] = alarm.any(axis=1)
             if i == 0:
                 stat = llr.max(axis=1)
         return self._book(t, stat, ev)
 
     def update(self, t, res, y, x):
-        return self.step(t, res.innovation, res.tested)
+        return self.step(t, res.innovation, res.tested, res.bound)

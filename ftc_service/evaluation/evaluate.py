@@ -17,6 +17,8 @@ airframe's (:func:`aerosonde.linearise.airframe_config`) and, for JSBSim airfram
 flies one JSBSim aircraft per run (``scenario.Flight``; ``--turbulence``, ``--wind``), its runs
 cut into chunks on ``--jobs N`` processes or a Dask cluster. ``ftc-eval linearise --airframe NAME
 [--airspeed V] [--out FILE]`` writes the ``[model]`` TOML of the trim linearisation.
+``ftc-eval robustness`` runs ``ftc_service.evaluation.robustness``: the detector on plants that
+are not its design model (dispersed A and B, unmodelled gusts), beside the baselines.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ import config
 
 from ..core.design import design
 from ..core.isolation import KINDS
-from . import campaign
+from . import campaign, robustness
 from .scenario import Flight, fault_rows, run_batch, run_chunked
 
 __all__ = ["THESIS_SCENARIOS", "thesis", "main"]
@@ -313,6 +315,11 @@ def main(argv: list[str] | None = None) -> int:
                         "baselines (detection, false alarms, isolation, ISE)")
     campaign.add_arguments(cp)
     add_airframe_argument(cp)
+    rb = sub.add_parser("robustness", help="the detector on plants that are not its design model "
+                        "(dispersion, unmodelled gusts): false alarms per hour, delays, "
+                        "isolation, beside the baselines")
+    robustness.add_arguments(rb)
+    add_airframe_argument(rb)
     args = ap.parse_args(argv)
     if args.cmd == "linearise":
         return linearise_cli(args)
@@ -335,6 +342,13 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             return 2
         return campaign.run_cli(args, cfg)
+    if args.cmd == "robustness":
+        if is_jsbsim:
+            print(f"ftc-eval: error: robustness --airframe {args.airframe}: its cases name their "
+                  "own airframes (the linear ones fly the linear airframe given here, the "
+                  "aerosonde-* ones the JSBSim Aerosonde)", file=sys.stderr)
+            return 2
+        return robustness.run_cli(args, cfg)
     if args.runs < 1:
         print("ftc-eval: --runs must be >= 1", file=sys.stderr)
         return 2

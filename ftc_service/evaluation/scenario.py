@@ -28,6 +28,11 @@ acts: :func:`static_periods`) are flown many at a time in one compiled call, pla
 bookkeeping included (``ftc_service.core.kernel.fly``); the others (a fault starting, a ramp or
 pulse train, a stuck surface being captured) period by period as before. Same noise stream,
 same results (to rounding).
+``plant`` (an :class:`aerosonde.dispersion.PlantVariant`) makes the flown plant differ from the
+design model the core is given: each row its own dispersed (A, B), and unmodelled gusts G n2
+outside span(E), held per sample with variance psd / T and drawn from their own stream
+(``aerosonde.dispersion.gust_rng(seed)``, after the modelled disturbance each sample), so a
+case with gusts flies the same sensor noise and modelled disturbance as its twin without.
 """
 from __future__ import annotations
 
@@ -39,6 +44,7 @@ import numpy as np
 
 import config
 from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
+from aerosonde.dispersion import PlantVariant, gust_rng
 from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 
 from ..core.design import Design
@@ -236,11 +242,19 @@ class Trace:
     monitors: list = field(default_factory=list)
 
 
-def vehicle(design: Design, faults: FaultRows, substeps: int = 10) -> Vehicle:
+def vehicle(design: Design, faults: FaultRows, substeps: int = 10,
+            plant: PlantVariant | None = None) -> Vehicle:
     """The noise-free batch of vehicles ``run_batch`` flies (B = rows of ``faults``), at the
-    design's sample period with ``substeps`` sub-steps, faults set, at the initial state."""
+    design's sample period with ``substeps`` sub-steps, faults set, at the initial state.
+    ``plant``: the flown plant's departure from the design model (rows' A, B; gust columns
+    appended to E)."""
     cfg = design.cfg
     A, Bc, C, D, E = cfg.model.arrays()
+    if plant is not None:
+        A = A if plant.A is None else plant.A
+        Bc = Bc if plant.B is None else plant.B
+        if plant.n_gusts:
+            E = np.hstack([E, plant.G])
     plant = Plant(A, Bc, C, D, E, 1.0 / design.model.T_s, substeps, np.zeros(E.shape[1]),
                   np.zeros(C.shape[0]))
     veh = Vehicle(plant, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
@@ -252,11 +266,14 @@ def vehicle(design: Design, faults: FaultRows, substeps: int = 10) -> Vehicle:
 def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 0,
               noise: bool = True, substeps: int = 10, record: bool = False,
               ftc: bool = True, progress=None, monitors=None, flight: Flight | None = None,
-              row0: int = 0, stretches: bool = True) -> Trace:
+              row0: int = 0, stretches: bool = True,
+              plant: PlantVariant | None = None) -> Trace:
     """Run B closed-loop runs for ``duration_s`` of simulated time.
 
     ``flight``: fly JSBSim aircraft (module docstring), rows seeded from (``seed``, ``row0`` +
     row index), so a chunk of a batch flies what those rows would fly in the whole batch.
+    ``plant``: the linear plants differ from the design model (module docstring; not with
+    ``flight``).
 
     ``ftc=False`` flies the nominal LQG only (no reconfiguration: the bank is held on model 0).
     ``progress(fraction)`` is called now and then on long batches.
@@ -275,14 +292,20 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     C = np.asarray(cfg.model.C, float)
     veh: Vehicle | JSBSimVehicles
     if flight is None:
-        veh = vehicle(design, faults, substeps)
+        veh = vehicle(design, faults, substeps, plant)
     else:
+        if plant is not None:
+            raise ValueError("plant (a linear PlantVariant) and flight (JSBSim) exclude each other")
         veh = JSBSimVehicles(flight, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
                              1.0 / T, substeps, faults, seed, row0)
     ne = model.E.shape[1]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
     std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
+    ng = 0 if plant is None else plant.n_gusts
+    if ng:
+        rng_g = gust_rng(seed)
+        std_g = np.sqrt(plant.gust_psd / T) if noise else np.zeros(ng)
     lim = model.limit_rad
     core = Core(design, B, reconfigure=ftc)
     steps = int(round(duration_s / T))
@@ -305,8 +328,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_first = [np.full(B, np.nan) for _ in mons]
     m_pre = [np.zeros(B, int) for _ in mons]
     m_all = [np.zeros(B, int) for _ in mons]
-    fly = _flight_kernel() if (stretches and flight is None and core.backend == "numba"
-                               and not mons and not record) else None
+    fly = _flight_kernel() if (stretches and flight is None and plant is None
+                               and core.backend == "numba" and not mons and not record) else None
 
     def one_period(k: int) -> None:
         nonlocal sat, ndet, fa, ise_phi, ise_beta, unrec
@@ -344,6 +367,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         ise_phi += np.where(after, x[:, 3] ** 2, 0.0) * T
         ise_beta += np.where(after, (x @ C.T)[:, 0] ** 2, 0.0) * T
         dist = rng.standard_normal((B, ne)) * std_d
+        if ng:
+            dist = np.hstack([dist, rng_g.standard_normal((B, ng)) * std_g])
         delta = veh.advance(k, u, dist)        # mean deflection over the period's sub-steps
         x = veh.x
         sat += (np.abs(delta) >= lim - 1e-9)

@@ -1,0 +1,203 @@
+"""Plant != model (issue 12): the dispersion and gusts of ``aerosonde.dispersion``, the default
+detector on dispersed plants, and the ``ftc-eval robustness`` JSON contract (INTERFACES.md)."""
+from __future__ import annotations
+
+import json
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+import pytest
+
+import config
+from aerosonde import Plant
+from aerosonde.dispersion import (GUSTS, disperse_linear, dispersion_rng, gust_matrix,
+                                  linear_variants)
+from ftc_service.core.design import design
+from ftc_service.evaluation import robustness as rb
+from ftc_service.evaluation.scenario import fault_rows, run_batch
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return config.load()
+
+
+# ----------------------------------------------------------------------------- dispersion
+@pytest.mark.parametrize("frac", [0.05, 0.1, 0.2, 0.5])
+def test_dispersion_is_seeded_and_bounded(cfg, frac):
+    A, B, *_ = cfg.model.arrays()
+    for seed in range(20):
+        A1, B1 = disperse_linear(A, B, frac, dispersion_rng(seed))
+        A2, B2 = disperse_linear(A, B, frac, dispersion_rng(seed))
+        np.testing.assert_array_equal(A1, A2)            # same seed, same plant
+        np.testing.assert_array_equal(B1, B2)
+        for M0, M1 in ((A, A1), (B, B1)):
+            nz = M0 != 0
+            assert np.all(M1[~nz] == 0.0)                # structure kept
+            ratio = M1[nz] / M0[nz]
+            assert np.all(ratio >= 1 - frac) and np.all(ratio <= 1 + frac)
+            assert np.any(ratio != 1.0)
+    A3, _ = disperse_linear(A, B, frac, dispersion_rng(1))
+    assert not np.array_equal(A1, A3)                    # another seed, another plant
+
+
+def test_dispersion_spreads_over_its_range(cfg):
+    """The factors are uniform on [1 - f, 1 + f]: over many draws they fill it."""
+    A, B, *_ = cfg.model.arrays()
+    r = np.concatenate([disperse_linear(A, B, 0.2, dispersion_rng(s))[0][A != 0] / A[A != 0]
+                        for s in range(400)])
+    assert r.min() < 0.81 and r.max() > 1.19
+    assert abs(r.mean() - 1.0) < 0.01
+
+
+def test_dispersion_refuses_bad_fractions(cfg):
+    A, B, *_ = cfg.model.arrays()
+    for frac in (-0.1, 1.0, 1.5, float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            disperse_linear(A, B, frac, dispersion_rng(0))
+
+
+def test_simulator_and_evaluator_fly_the_same_dispersed_plant(cfg):
+    """ftc-sim --dispersion f --seed s flies the plant row s - s0 of the evaluator's variants."""
+    from sim_bridge.cli import parse_options
+    A, B, *_ = cfg.model.arrays()
+    pv = linear_variants(A, B, 4, 0.1, 40)
+    for i in range(4):
+        _, opts, _ = parse_options(["--dispersion", "0.1", "--seed", str(40 + i)])
+        assert opts.dispersion == 0.1
+        p = Plant.from_config(cfg, 100.0, opts.seed, dispersion=opts.dispersion)
+        np.testing.assert_array_equal(p.A, pv.A[i])
+        np.testing.assert_array_equal(p.B, pv.B[i])
+
+
+def test_sim_refuses_a_bad_dispersion_naming_the_flag():
+    from sim_bridge.cli import UsageError, parse_options
+    for bad in ("-0.1", "1", "abc"):
+        with pytest.raises(UsageError, match="--dispersion"):
+            parse_options(["--dispersion", bad])
+
+
+def test_per_row_plants_step_each_row_with_its_own_matrices(cfg):
+    """A batch of dispersed plants is the same as each plant flown alone (exact ZOH)."""
+    A, B, C, D, E = cfg.model.arrays()
+    pv = linear_variants(A, B, 3, 0.2, 7)
+    batch = Plant(pv.A, pv.B, C, D, E, 100.0, 10, np.zeros(2), np.zeros(5))
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((3, 5))
+    u = rng.standard_normal((3, 2)) * 0.1
+    d = rng.standard_normal((3, 2)) * 0.01
+    seq = rng.standard_normal((3, 10, 2)) * 0.1
+    xb = batch.advance_period(x, u, d)
+    xs = batch.advance_period(x, seq, d)
+    for i in range(3):
+        one = Plant(pv.A[i], pv.B[i], C, D, E, 100.0, 10, np.zeros(2), np.zeros(5))
+        np.testing.assert_allclose(xb[i], one.advance_period(x[i:i + 1], u[i:i + 1],
+                                                             d[i:i + 1])[0], rtol=1e-12)
+        np.testing.assert_allclose(xs[i], one.advance_period(x[i:i + 1], seq[i:i + 1],
+                                                             d[i:i + 1])[0], rtol=1e-12)
+
+
+# --------------------------------------------------------------------------------- gusts
+def test_gusts_lie_outside_span_E_and_reach_the_residual(cfg):
+    """Each gust direction has a component outside span(E) (the decoupling cannot remove it)
+    and the decoupled residual sees it: H G != 0, so it really is an unmodelled disturbance."""
+    A, B, C, D, E = cfg.model.arrays()
+    G = gust_matrix(A, list(GUSTS))
+    Q, _ = np.linalg.qr(E)
+    Q = Q[:, :np.linalg.matrix_rank(E)]
+    for j in range(G.shape[1]):
+        g = G[:, j]
+        outside = g - Q @ (Q.T @ g)
+        assert np.linalg.norm(outside) > 0.5 * np.linalg.norm(g)
+    d = design(cfg, 100.0)
+    assert np.abs(d.obs.H @ d.model.E_d).max() < 1e-9 * np.abs(d.model.E_d).max()   # decoupled
+    for j in range(G.shape[1]):
+        assert np.abs(d.obs.H @ G[:, j]).max() > 0.1 * np.abs(G[:, j]).max()
+
+
+def test_gust_draws_are_their_own_stream(cfg):
+    """A case with gusts flies the same sensor noise and modelled disturbance as without."""
+    d = design(cfg, 100.0)
+    A, B, *_ = cfg.model.arrays()
+    fr = fault_rows([None] * 3)
+    quiet = linear_variants(A, B, 3, 0.0, 0, {"side": 0.0, "roll": 0.0})
+    a = run_batch(d, fr, 0.5, seed=5, record=True)
+    b = run_batch(d, fr, 0.5, seed=5, record=True, plant=quiet)
+    np.testing.assert_array_equal(a.rec["beta"], b.rec["beta"])
+
+
+# ----------------------------------------------------------------- the default detector
+# Measured (this file, seeds 0..): the default detector raised no alarm in HOURS of no-fault
+# flight on as many dispersed plants (+-10 %), one draw per row; an abrupt 0.1 rad aileron bias
+# on as many other draws was declared in every run, within 2 samples.
+ROWS = 240
+ROW_S = 15.0
+HOURS = ROWS * ROW_S / 3600          # 1 h
+
+
+def test_default_detector_holds_on_dispersed_plants_and_still_finds_a_fault(cfg):
+    d = design(cfg, 100.0)
+    A, B, *_ = cfg.model.arrays()
+    pv = linear_variants(A, B, ROWS, 0.1, 9000)
+    tr = run_batch(d, fault_rows([None] * ROWS), ROW_S, seed=91, plant=pv)
+    assert tr.detections.sum() == 0, f"{tr.detections.sum()} false alarms in {HOURS:g} h"
+    n = 60
+    spec = config.parse_fault_spec("aileron:abrupt@1.0:magnitude=0.1")
+    pv = linear_variants(A, B, n, 0.1, 19000)
+    tr = run_batch(d, fault_rows([spec] * n), 2.0, seed=92, plant=pv)
+    delay = tr.first_detection_s - 1.0
+    assert tr.false_alarms.sum() == 0
+    assert np.all(np.isfinite(delay)), f"missed {np.sum(~np.isfinite(delay))} of {n}"
+    assert np.all(delay <= 2 * d.T_s + 1e-9), np.max(delay)
+    assert np.mean(tr.actuator_at_detection == 0) >= 0.95
+
+
+# ------------------------------------------------------------------------- the evaluator
+TINY = rb.Budget(rates_hz=(100.0,), nofault={100.0: (2, 20, 3.0)},
+                 calibration={100.0: (10, 3.0)}, fault_runs={100.0: 2})
+
+
+def test_robustness_json_contract(cfg, tmp_path):
+    res = rb.robustness(cfg, budget=TINY, quiet=True,
+                        cases=["nominal", "linear-dispersion-0.1", "linear-gust",
+                               "aerosonde-calm"], report=str(tmp_path / "rep"))
+    json.dumps(res)                                    # JSON-ready
+    names = [c["name"] for c in res["cases"]]
+    assert names == ["nominal", "linear-dispersion-0.1", "linear-gust", "aerosonde-calm"]
+    keys = {"name", "airframe", "turbulence", "wind", "dispersion", "no_fault_hours",
+            "false_alarms", "false_alarms_per_hour", "faults"}
+    fkeys = {"scenario", "runs", "detected_frac", "delay_s_median", "delay_s_p95",
+             "isolation_right_frac"}
+    for c in res["cases"]:
+        assert keys <= set(c)
+        assert any(f["scenario"].startswith("aileron:abrupt") for f in c["faults"])
+        for f in c["faults"]:
+            assert fkeys <= set(f)
+            config.parse_fault_spec(f["scenario"])      # a fault SPEC
+    live = {c["name"]: c for c in res["cases"] if c["available"]}
+    assert set(live) == {"nominal", "linear-dispersion-0.1", "linear-gust"}
+    for c in live.values():
+        assert c["no_fault_hours"] == pytest.approx(2 * 20 * 3.0 / 3600)
+        assert c["false_alarms_per_hour"] == pytest.approx(c["false_alarms"]
+                                                           / c["no_fault_hours"])
+        assert set(c["baselines"]) == set(rb.BASELINES)
+        assert len(c["faults"]) == len(rb.FAULTS) and c["faults"][0]["runs"] == 2
+    assert live["linear-dispersion-0.1"]["dispersion"] == 0.1
+    assert set(live["linear-gust"]["gusts"]) == {"side", "roll"}
+    off = res["cases"][-1]
+    assert off["available"] is False and off["note"].startswith("not yet")
+    assert off["false_alarms"] is None
+    files = res["report"]
+    assert any(f.endswith("roc.png") for f in files) and any(f.endswith(".md") for f in files)
+    assert all(os.path.getsize(f) > 0 for f in files)
+
+
+def test_ftc_eval_robustness_refuses_bad_flags_in_one_line(capsys):
+    from ftc_service.evaluation.evaluate import main
+    assert main(["robustness", "--cases", "no-such-case"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cases" in err[0]
+    assert main(["robustness", "--rates", "123"]) == 2
+    assert "--rates" in capsys.readouterr().err
