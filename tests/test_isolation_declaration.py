@@ -4,12 +4,11 @@ The declaration names the hypothesis of the largest window-sum GLR over the evid
 the SPRT tests that fired (``ftc_service.core.isolation``); the GLRs over the episode then
 confirm it (``StepResult.isolated``: decisive beyond the ambiguity margin) or change it.
 Measured with the batch core, 100 Hz, default configuration, 200 seeds per scenario, onset 2.5 s
-(``run_batch(..., seed=7)``): right at declaration 100 % for drifts of 0.05 rad/s, steps of 0.05
-and 0.01 rad, stuck and pulses on either surface and the floating aileron, 99 % for the floating
-rudder, 99.5 % for 50 % losses; no declaration without a surface. The surface at the end of the 1 s
-classification window, after the confirming GLRs, is right in 98.4 % (rudder loss) to 100 %; with
-the per-sample chi2 GLR alone it was 61 % for the 0.01 rad rudder step and 71 % for the rudder
-loss.
+(``run_batch(..., seed=7)``, canonical observer): right at declaration 100 % for drifts of
+0.05 rad/s, steps of 0.05 and 0.01 rad, stuck, float, 50 % losses and pulses, on either surface;
+no declaration without a surface; the surface at the end of the 1 s classification window, after
+the confirming GLRs, also 100 %. With the per-sample chi2 GLR alone confirming, the final surface
+was right in only 61 % for the 0.01 rad rudder step and 71 % for the rudder loss.
 """
 from __future__ import annotations
 
@@ -147,7 +146,7 @@ def test_the_drift_of_the_issue_is_named_aileron_when_declared(d100):
 @pytest.mark.parametrize("spec", ["rudder:abrupt@2.5:magnitude=0.01", "rudder:loss@2.5:factor=0.5"])
 def test_confirmation_keeps_a_right_declaration_on_the_weak_rudder(d100, spec):
     """The episode-window GLR confirms small rudder faults (the per-sample chi2 GLR alone
-    overturned 39 % / 29 % of these right declarations): measured 100 % / 98.4 % right at the
+    overturned 39 % / 29 % of these right declarations): measured 100 % / 100 % right at the
     end of the classification window."""
     fr = fault_rows([config.parse_fault_spec(spec)] * 48)
     # 5 s after onset: the 50 % rudder loss (f = -0.5 u, as large as the rudder moves) is found

@@ -16,8 +16,8 @@ the batch core (one row per vehicle, a link of its own each) over a link that lo
 first physics sub-step after it arrived; it measures false alarms per hour over an hour or more
 of flight, with and without the report. Measured once over 10 h (``python
 tests/test_lossy_commands.py --hours 10``: 100 rows x 360 s, 20 % loss and U(0, 20 ms) delay both
-ways, 240 resyncs): 0 false alarms with the report, 288 (28.8 per hour) without; the 20 h of
-flight took 130-210 s with the compiled kernel on a loaded 2-core machine.
+ways, 240 resyncs): 0 false alarms with the report, 346 (34.6 per hour) without; the 20 h of
+flight took 40 s with the compiled kernel (130-210 s on the loaded 2-core machine).
 """
 from __future__ import annotations
 

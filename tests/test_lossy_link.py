@@ -12,7 +12,7 @@ first delivered sample after the onset, named aileron, and not called unrecovera
 The default configuration is used on both ends. Before the applied input was used, this link
 raised a false aileron fault at 8.6 s of a 20 s flight and then took the real bias for a float.
 One 20 s flight cannot measure a false-alarm rate: the same link without the applied input makes
-about 25 false alarms per hour (so this test passes without it in most runs too); the rate is
+about 30 false alarms per hour (so this test passes without it in most runs too); the rate is
 measured over hours, without sockets, in tests/test_lossy_commands.py (none with it in 10 h).
 Here the point is the real pipeline: the simulator's SERVO_OUTPUT_RAW reaches the detector for
 (nearly) every sample it takes, often reporting a command other than the last one sent.
