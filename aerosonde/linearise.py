@@ -425,7 +425,12 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     try:
         new = cfg.replace(model=model,
                           actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),
-                          disturbance=config.DisturbanceConfig(preset=preset, presets=presets))
+                          disturbance=config.DisturbanceConfig(preset=preset, presets=presets),
+                          # [robust]'s defaults are tuned on the thesis model's dispersions and
+                          # gusts; on a JSBSim airframe they are not validated yet (issue 12) and
+                          # measured, they hid an abrupt 0.1 rad aileron fault on the c172p: the
+                          # JSBSim design uses the plain detector until that case is studied.
+                          robust=config.RobustConfig())
     except config.ConfigError as exc:
         raise AirframeError(f"airframe {af.name}: {exc}") from None
     new = dataclasses.replace(new, source=f"{cfg.source} + airframe {af.name}")
