@@ -51,12 +51,14 @@ def _kernel_dumps(tmp_path) -> dict[str, dict]:
             arrays = {name: z[name] for name in z.files}
         cores = {n: str(arrays.pop(n)) for n in list(arrays) if n.startswith("corename:")}
         if not cores:
-            pytest.skip("numpy/scipy are not on OpenBLAS here: OPENBLAS_CORETYPE selects nothing")
+            pytest.fail("numpy/scipy are not on OpenBLAS here (the pinned wheels are): "
+                        "OPENBLAS_CORETYPE selects nothing, the kernels cannot be compared")
         ran[k] = sorted(set(cores.values()))
         if ran[k] == [k]:
             dumps[k] = arrays
     if len(dumps) < 2:
-        pytest.skip(f"fewer than two of {KERNELS} run on this CPU (OpenBLAS ran {ran})")
+        pytest.fail(f"fewer than two of {KERNELS} run on this CPU (OpenBLAS ran {ran}): "
+                    "the kernels cannot be compared here")
     return dumps
 
 
