@@ -9,9 +9,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from control.exception import ControlArgument
 
 import config
+
 from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
 
@@ -118,7 +118,7 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                                cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
     try:
         bank = lqg.design_bank(model, cfg)
-    except (np.linalg.LinAlgError, ValueError, ControlArgument) as exc:   # e.g. weights 1/max^2
+    except (np.linalg.LinAlgError, ValueError) as exc:   # e.g. weights 1/max^2
         raise config.ConfigError(f"config key lqr: bank design failed: {exc}") from None
     for bm in bank:
         true_B = model.B_d.copy()

@@ -14,12 +14,12 @@ and compensated:
 
 with f the additive fault on surface j (rad), ``x+ = A_d x + B_d (u + e_j f) + E_d n1``. The
 Kalman filter of each model is the steady-state discrete filter (DARE, scipy) in *current
-estimate* form; the LQR is ``control.dlqr`` on the sampled plant with Bryson weights
-(``[lqr]``), so every loop is designed at the rate it runs at. The thesis's weights (Q = 1e10 I,
-R = 0.2 I) in a continuous LQR put closed-loop poles out to ~2.5e7 rad/s, and that gain applied
-through a 100 Hz zero-order hold diverges (spectral radius ~2e5); the same weights designed with
-``dlqr`` at 100 Hz close a stable loop (spectral radius 0.9958). ``tests/test_lqg.py`` shows all
-three.
+estimate* form; the LQR is ``lti.dlqr`` (python-control's ``dlqr``) on the sampled plant with
+Bryson weights (``[lqr]``), so every loop is designed at the rate it runs at. The thesis's
+weights (Q = 1e10 I, R = 0.2 I) in a continuous LQR put closed-loop poles out to ~2.5e7 rad/s,
+and that gain applied through a 100 Hz zero-order hold diverges (spectral radius ~2e5); the
+same weights designed with ``dlqr`` at 100 Hz close a stable loop (spectral radius 0.9958).
+``tests/test_lqg.py`` shows all three.
 
 Stuck models regulate with the remaining surface only, commanding the stuck one to its
 estimated position (so nothing jumps if it frees).
@@ -28,12 +28,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 import scipy.linalg
 
 import config
 
+from .lti import dlqr
 from .model import DiscreteModel
 
 __all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix"]
@@ -67,11 +67,11 @@ class BankModel:
 
 
 def lqr_gain(A_d: np.ndarray, B_d: np.ndarray, state_max, input_max) -> np.ndarray:
-    """Discrete LQR gain (python-control ``dlqr``) with Bryson weights 1 / max^2."""
+    """Discrete LQR gain (``lti.dlqr``, python-control's ``dlqr``) with Bryson weights
+    1 / max^2."""
     Q = np.diag(1.0 / np.asarray(state_max, float) ** 2)
     R = np.diag(1.0 / np.asarray(input_max, float) ** 2)
-    K, _, _ = control.dlqr(A_d, B_d, Q, R)
-    return np.asarray(K)
+    return dlqr(A_d, B_d, Q, R)
 
 
 def _kalman(A, C, Qw, R):

@@ -10,7 +10,8 @@ sampled model is
 
     x[k+1] = A_d x[k] + B_d (u[k] + f[k]) + E_d n1[k],     y[k] = C x[k] + v[k]
 
-with [A_d | B_d | E_d] taken from one matrix exponential (python-control's ``c2d`` 'zoh').
+with [A_d | B_d | E_d] taken from one matrix exponential (``lti.c2d_zoh``: python-control's
+``c2d`` 'zoh').
 
 The disturbance is band-limited white noise: n1[k] ~ N(0, diag(psd) / T), so its continuous
 intensity is ``psd`` at every rate, and the sampled disturbance lies exactly in span(E_d).
@@ -19,11 +20,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import control
 import numpy as np
 from numpy.typing import ArrayLike
 
 import config
+
+from .lti import c2d_zoh
 
 __all__ = ["DiscreteModel", "discretise"]
 
@@ -69,18 +71,15 @@ def _frozen(a: ArrayLike) -> np.ndarray:
 
 
 def discretise(cfg: config.Config, rate_hz: float) -> DiscreteModel:
-    """Exact ZOH discretisation of ``[B E]`` at ``rate_hz`` (Hz) with python-control ``c2d``."""
+    """Exact ZOH discretisation of ``[B E]`` at ``rate_hz`` (Hz) (``lti.c2d_zoh``)."""
     if not (np.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"loop rate must be a positive number of Hz, got {rate_hz!r}")
     A, B, C, D, E = cfg.model.arrays()
     T = 1.0 / rate_hz
-    d = E.shape[1]
-    sys_d = control.c2d(control.ss(A, np.hstack([B, E]), C, np.zeros((C.shape[0], 2 + d))),
-                        T, method="zoh")
-    Bd_all = np.asarray(sys_d.B)
+    A_d, Bd_all = c2d_zoh(A, np.hstack([B, E]), T)
     return DiscreteModel(
         T_s=T, A=_frozen(A), B=_frozen(B), C=_frozen(C), E=_frozen(E),
-        A_d=_frozen(sys_d.A), B_d=_frozen(Bd_all[:, :2]), E_d=_frozen(Bd_all[:, 2:]),
+        A_d=_frozen(A_d), B_d=_frozen(Bd_all[:, :2]), E_d=_frozen(Bd_all[:, 2:]),
         limit_rad=_frozen(cfg.actuators.limit_rad),
         noise_std=_frozen(cfg.sensor_noise.design_std()),
         dist_cov=_frozen(np.diag(cfg.disturbance.psd / T)),
