@@ -45,7 +45,7 @@ from ftc_service.core import (
     backend,
 )
 from ftc_service.core.design import design
-from ftc_service.core.state import FIELDS, CoreState
+from ftc_service.core.state import FIELDS, CoreState, StateAttributes
 from ftc_service.evaluation.scenario import fault_rows, vehicle
 from harness import ROOT
 
@@ -195,6 +195,9 @@ def test_state_record_and_reset():
     ker = Core(d, 3)
     assert ker.state.buffers is not None and ref.state.buffers is None
     assert tuple(f for f in CoreState.__dataclass_fields__ if f != "buffers") == tuple(FIELDS)
+    descriptor = type(vars(StateAttributes)["xhat"])
+    assert tuple(k for k, v in vars(StateAttributes).items()
+                 if isinstance(v, descriptor)) == tuple(FIELDS)
     for name in FIELDS:
         a, b = getattr(ref.state, name), getattr(ker.state, name)
         assert a.shape == b.shape and a.dtype == b.dtype, name

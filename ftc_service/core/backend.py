@@ -20,6 +20,7 @@ import os
 import sys
 import tempfile
 from dataclasses import dataclass, field
+from types import ModuleType
 
 __all__ = ["ENV", "KernelStatus", "load", "loaded", "signatures"]
 
@@ -34,7 +35,7 @@ class KernelStatus:
     ``from_cache`` whether every signature loaded from the cache (no compilation)."""
     backend: str
     detail: str
-    kernel: object | None = field(default=None, repr=False)
+    kernel: ModuleType | None = field(default=None, repr=False)
     cache: str = ""
     from_cache: bool = False
 
@@ -43,7 +44,8 @@ class KernelStatus:
         """The one log line naming the implementation in use and why."""
         if self.backend == "numba":
             how = "loaded from the cache" if self.from_cache else "compiled, cache written"
-            return f"core kernel: compiled (numba {self.detail}), {how} ({self.cache or 'no cache'})"
+            where = self.cache or "no cache"
+            return f"core kernel: compiled (numba {self.detail}), {how} ({where})"
         return f"core kernel: numpy reference ({self.detail})"
 
 

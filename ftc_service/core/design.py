@@ -14,6 +14,7 @@ import config
 
 from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
+from .whitening import WhiteningParams
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS"]
 
@@ -29,10 +30,10 @@ class Design:
     model: DiscreteModel
     obs: observer.ObserverDesign
     z: np.ndarray                       # (p,) residual channel poles
-    whitening: whitening.WhiteningParams
+    whitening: WhiteningParams           # (the field's name hides the module here)
     sprt: sprt.SprtParams
     bound: robust.BoundParams           # model-error bound on the innovations (adaptive threshold)
-    whitening_alt: whitening.WhiteningParams | None   # with the unmodelled process noise
+    whitening_alt: WhiteningParams | None   # with the unmodelled process noise
     bound_alt: robust.BoundParams | None
     noise: robust.NoiseParams | None    # choice between the two (None: fixed)
     isolation: isolation.IsolationParams

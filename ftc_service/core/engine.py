@@ -34,16 +34,15 @@ used when it loads (``backend``: ``FTC_KERNEL``, the fallback to this reference)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from operator import attrgetter
 
 import numpy as np
 import scipy.linalg
 
+from . import backend as _backend
 from . import isolation, mmst, robust, sprt, whitening
 from .design import Design
-from . import backend as _backend
 from .isolation import KINDS, UNKNOWN
-from .state import FIELDS, CoreState, StateDims
+from .state import CoreState, StateAttributes, StateDims
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
            "EVENT_UNRECOVERABLE", "event_names", "kernel_status"]
@@ -84,8 +83,12 @@ class StepResult:
     bound: np.ndarray         # (B, p) model-error bound on |innovation| the SPRT allowed for
 
 
-class Core:
-    """Batch of B independent FTC supervisors sharing one :class:`Design`."""
+class Core(StateAttributes):
+    """Batch of B independent FTC supervisors sharing one :class:`Design`.
+
+    Its state is ``self.state`` (:class:`~.state.CoreState`); every field of it is also an
+    attribute of the Core (:class:`~.state.StateAttributes`), which the numpy reference reads
+    and replaces."""
 
     def __init__(self, design: Design, batch: int = 1, reconfigure: bool = True,
                  backend: str | None = None, applied_resolution_rad=0.0):
@@ -136,7 +139,7 @@ class Core:
         self._add_act = np.array([bank[i].actuator for i in add], dtype=int)
         # seed map: plant part of every model from C^+ y
         self._seed = np.zeros((N, m))
-        for i, b in enumerate(bank):
+        for i in range(self._nm):
             self._seed[self._offs[i]:self._offs[i] + d.model.n] = d.C_pinv
         # authority: fault-state index per model, and the stuck models' steady-state gain
         self._fidx = np.array([-1 if b.fault_index is None else self._offs[i] + b.fault_index
@@ -158,9 +161,9 @@ class Core:
         status = _backend.load() if backend is None else None
         self._kernel = status.kernel if status is not None else None
         self.backend = "numba" if self._kernel is not None else "numpy"
-        self.state: CoreState | None = None
-        self.reset()
+        self.state = self._allocate()
         if self._kernel is not None:
+            assert self.state.buffers is not None
             from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
             self._pf, self._pi = pack(self, self.state.buffers[3])
             self._nout = (N_OUT_F(d.p), N_OUT_I, N_OUT_B(d.p))
@@ -177,6 +180,14 @@ class Core:
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
 
+    def _allocate(self) -> CoreState:
+        """A fresh state, flat with the kernel's scratch space when the kernel steps it."""
+        if self._kernel is None:
+            return self._fresh_state(self.batch)
+        from .kernel import work_sizes
+        return CoreState.allocate(self._dims, self.batch, self._initial(), flat=True,
+                                  scratch=work_sizes(self._dims, self.batch))
+
     def reset(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise the estimators and decisions of ``rows`` (bool mask; default all).
 
@@ -185,14 +196,6 @@ class Core:
         vehicle) is kept; a new Core starts on the cautious model.
         """
         flat = self._kernel is not None
-        if self.state is None:
-            scratch = (0, 0, 0)
-            if flat:
-                from .kernel import work_sizes
-                scratch = work_sizes(self._dims, self.batch)
-            self.state = CoreState.allocate(
-                self._dims, self.batch, self._initial(), flat=flat, scratch=scratch)
-            return
         keep = self.noise_ll.copy(), self.noise_sel.copy()
         if rows is None and not flat:
             self.state = self._fresh_state(self.batch)
@@ -259,7 +262,9 @@ class Core:
             controller=self.active.copy(), switched_from=switched_from, events=events,
             tested=run, bound=self._bound_used)
 
-    def _step_kernel(self, y, valid, u_applied, applied_valid) -> StepResult:
+    def _step_kernel(self, y: np.ndarray, valid: np.ndarray | None,
+                     u_applied: np.ndarray | None, applied_valid: np.ndarray | None
+                     ) -> StepResult:
         """``step`` by the compiled kernel (``kernel.step``: same maths, one call)."""
         B = self.batch
         y = np.ascontiguousarray(y, dtype=float).reshape(B, self.design.model.m)
@@ -275,6 +280,7 @@ class Core:
         of = np.empty((B, nf))
         oi = np.empty((B, ni), np.int64)
         ob = np.empty((B, nb), bool)
+        assert self._kernel is not None and self.state.buffers is not None
         sf, si, sb, _ = self.state.buffers
         self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
         return _result(of, oi, ob, self.design.p)
@@ -385,7 +391,6 @@ class Core:
     # -- 4: declare, isolate, classify, clear (only where something is happening)
     def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:
         d = self.design
-        B = self.batch
         f_inst, chi2 = isolation.estimate(d.isolation, r, self.r_prev)
         f_inst[~run] = 0.0
         detect = run & alarm_any & ~self.fault
@@ -638,18 +643,6 @@ def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray, p: int) -> StepResul
         isolated=ob[:, 2 + p], kind=oi[:, 1], fault_estimate=of[:, 2 + 3 * p:4 + 3 * p],
         channels=ob[:, 1:1 + p], controller=oi[:, 2], switched_from=oi[:, 3], events=oi[:, 4],
         tested=ob[:, 1 + p], bound=of[:, 4 + 3 * p:4 + 4 * p])
-
-
-def _state_attribute(name: str) -> property:
-    def set_(self, value):
-        setattr(self.state, name, value)
-    return property(attrgetter("state." + name), set_, doc=f"``self.state.{name}``")
-
-
-# the numpy reference reads and replaces the state's arrays as attributes of the Core
-for _name in FIELDS:
-    setattr(Core, _name, _state_attribute(_name))
-del _name
 
 
 def kernel_status() -> _backend.KernelStatus:

@@ -28,8 +28,8 @@ import numpy as np
 
 from .state import FIELDS, StateDims
 
-__all__ = ["pack", "step", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F", "N_OUT_I",
-           "N_OUT_B"]
+__all__ = ["pack", "step", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F",
+           "N_OUT_I", "N_OUT_B"]
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -146,7 +146,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "wq1": (alt if alt is not None else wp).q,
           "wp_start1": (alt if alt is not None else wp).p_start,
           "wp_restart1": (alt if alt is not None else wp).p_restart}
-    for name, (r, c, v) in bank.items():
+    for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
     dims = np.zeros(18, np.int64)
     dims[D_NE] = b0.c.shape[1]
@@ -163,7 +163,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "add_models": core._add_models, "add_act": core._add_act,
           "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS}
     assert len(_NPARAM) == len(KINDS) - 1
-    for name, (r, c, v) in bank.items():
+    for name, (r, c, _v) in bank.items():
         it[name + "_r"], it[name + "_c"] = r, c
         # the first stored entry of each row assigns, the others add; rows without any are
         # set to 0 (``_spmv_set``: no separate zeroing pass)
@@ -201,6 +201,18 @@ def _sv(buf, so, k, size, B):
     """State field k of ``size`` entries per row: a (size, B) view."""
     o = so[k]
     return buf[o:o + size * B].reshape((size, B))
+
+
+@_jit
+def _take(buf, o, k, B):
+    """The next (k, B) block of scratch at offset ``o``, and the offset after it."""
+    return buf[o:o + k * B].reshape((k, B)), o + k * B
+
+
+@_jit
+def _take1(buf, o, size):
+    """The next ``size`` entries of scratch at offset ``o``, and the offset after it."""
+    return buf[o:o + size], o + size
 
 
 @_jit
@@ -528,40 +540,40 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     noise_sel = _sv(si, so, X_NSEL, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[NFIELDS]
-    yv = sf[o:o + m * B].reshape((m, B)); o += m * B
-    innov = sf[o:o + m * B].reshape((m, B)); o += m * B
-    r = sf[o:o + p * B].reshape((p, B)); o += p * B
-    eta = sf[o:o + p * B].reshape((p, B)); o += p * B
-    llr = sf[o:o + p * B].reshape((p, B)); o += p * B
-    rho = sf[o:o + p * B].reshape((p, B)); o += p * B
-    f_inst = sf[o:o + 2 * B].reshape((2, B)); o += 2 * B
-    e = sf[o:o + NE * B].reshape((NE, B)); o += NE * B
-    w = sf[o:o + NE * B].reshape((NE, B)); o += NE * B
-    J = sf[o:o + nm * B].reshape((nm, B)); o += nm * B
-    Xpost = sf[o:o + NB * B].reshape((NB, B)); o += NB * B
-    U = sf[o:o + 2 * nm * B].reshape((2 * nm, B)); o += 2 * nm * B
-    Ueff = sf[o:o + 2 * nm * B].reshape((2 * nm, B)); o += 2 * nm * B
-    Xn = sf[o:o + NB * B].reshape((NB, B)); o += NB * B
-    xn = sf[o:o + n * B].reshape((n, B)); o += n * B
-    acc1 = sf[o:o + B]; o += B
-    acc2 = sf[o:o + B]; o += B
-    acc3 = sf[o:o + B]; o += B
-    wf = sf[o:o + W]; o += W
-    wu = sf[o:o + W]; o += W
-    xm = sf[o:o + n * B].reshape((n, B)); o += n * B
-    eta1 = sf[o:o + p * B].reshape((p, B)); o += p * B
-    S0v = sf[o:o + p * B].reshape((p, B)); o += p * B
-    S1v = sf[o:o + p * B].reshape((p, B)); o += p * B
-    bnd = sf[o:o + p * B].reshape((p, B)); o += p * B
-    eta0 = sf[o:o + p * B].reshape((p, B)); o += p * B
+    yv, o = _take(sf, o, m, B)
+    innov, o = _take(sf, o, m, B)
+    r, o = _take(sf, o, p, B)
+    eta, o = _take(sf, o, p, B)
+    llr, o = _take(sf, o, p, B)
+    rho, o = _take(sf, o, p, B)
+    f_inst, o = _take(sf, o, 2, B)
+    e, o = _take(sf, o, NE, B)
+    w, o = _take(sf, o, NE, B)
+    J, o = _take(sf, o, nm, B)
+    Xpost, o = _take(sf, o, NB, B)
+    U, o = _take(sf, o, 2 * nm, B)
+    Ueff, o = _take(sf, o, 2 * nm, B)
+    Xn, o = _take(sf, o, NB, B)
+    xn, o = _take(sf, o, n, B)
+    acc1, o = _take1(sf, o, B)
+    acc2, o = _take1(sf, o, B)
+    acc3, o = _take1(sf, o, B)
+    wf, o = _take1(sf, o, W)
+    wu, o = _take1(sf, o, W)
+    xm, o = _take(sf, o, n, B)
+    eta1, o = _take(sf, o, p, B)
+    S0v, o = _take(sf, o, p, B)
+    S1v, o = _take(sf, o, p, B)
+    bnd, o = _take(sf, o, p, B)
+    eta0, o = _take(sf, o, p, B)
     oi_ = so[NFIELDS + 1]
     new_active = si[oi_:oi_ + B]
     ob_ = so[NFIELDS + 2]
-    valid = sb[ob_:ob_ + B]; ob_ += B
-    run = sb[ob_:ob_ + B]; ob_ += B
-    seed_now = sb[ob_:ob_ + B]; ob_ += B
-    alarm_any = sb[ob_:ob_ + B]; ob_ += B
-    change = sb[ob_:ob_ + B]; ob_ += B
+    valid, ob_ = _take1(sb, ob_, B)
+    run, ob_ = _take1(sb, ob_, B)
+    seed_now, ob_ = _take1(sb, ob_, B)
+    alarm_any, ob_ = _take1(sb, ob_, B)
+    change, ob_ = _take1(sb, ob_, B)
     alarm = sb[ob_:ob_ + p * B].reshape((p, B))
 
     # -- inputs: a row is valid when every value is finite; invalid rows read y = 0

@@ -46,13 +46,14 @@ robustness``):
    (``whitening.make_params``, argument ``Q_extra``), so a gust outside span(E) is noise the
    test expects instead of evidence of a fault. (The isolation keeps the sensor-noise
    covariance: Q_u lies mostly along the aileron's direction, and weighting the surfaces' GLR
-   with it turned aileron faults into rudder ones at 1 kHz.) That costs sensitivity wherever there is no such
-   noise, so with ``adaptive`` both noise models run side by side (two whitening filters per
-   channel, each with its own bound) and the test reads the innovations of the one that has
-   explained the recent residuals better (:func:`select`: discounted log-likelihoods over
-   ``memory_s``, a hysteresis of ``switch_nats``, each sample's |eta| clipped at ``clip_sigma``;
-   frozen while a fault is declared). A row starts on the process-noise model (the cautious one)
-   and keeps its choice across estimator re-seeds and ``Core.reset``.
+   with it turned aileron faults into rudder ones at 1 kHz.) That costs sensitivity wherever
+   there is no such noise, so with ``adaptive`` both noise models run side by side (two
+   whitening filters per channel, each with its own bound) and the test reads the innovations
+   of the one that has explained the recent residuals better (:func:`select`: discounted
+   log-likelihoods over ``memory_s``, a hysteresis of ``switch_nats``, each sample's |eta|
+   clipped at ``clip_sigma``; frozen while a fault is declared). A row starts on the
+   process-noise model (the cautious one) and keeps its choice across estimator re-seeds and
+   ``Core.reset``.
 
 What a step computes differently from a core without ``[robust]`` (``engine`` the reference,
 ``kernel`` mirrors it to 1e-12, ``tests/test_kernel.py``), per row:
@@ -79,8 +80,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-__all__ = ["BoundParams", "make_params", "init", "update", "steady_gain", "sensitivities", "process_cov",
-           "NoiseParams", "select"]
+__all__ = ["BoundParams", "make_params", "init", "update", "steady_gain", "sensitivities",
+           "process_cov", "NoiseParams", "select"]
 
 
 @dataclass(frozen=True)

@@ -8,35 +8,42 @@ them in place. For the kernel the arrays are views into three flat buffers (one 
 (a field of shape (B, k...) is a (k..., B) block of its buffer), so the kernel's loops over rows
 run on contiguous memory; the fields still have the shapes below.
 
-| field | shape | dtype | meaning |
-|---|---|---|---|
-| ``xhat`` | (B, n) | float | FDI observer estimate (prior of the next sample) |
-| ``r_prev`` | (B, p) | float | residual of the previous tested sample |
-| ``wh_s``, ``wh_P`` | (B, p) | float | whitening filter state and variance |
-| ``sprt_state`` | (B, p, S, 2) | float | SPRT log-likelihood ratios per channel, shift, side |
-| ``chi2_sum`` | (B, 2) | float | isolation misfits summed since the declaration |
-| ``win_f``, ``win_u`` | (B, W, 2) | float | classification window: fault estimate, command |
-| ``blk_f``, ``blk_u`` | (B, 2) | float | the window slot being accumulated |
-| ``X`` | (B, N) | float | every bank model's state estimate (prior), stacked |
-| ``mem`` | (B, nm) | float | MMST index memory per model |
-| ``blend`` | (B, 2) | float | bumpless-transfer offset, rad |
-| ``u_prev`` | (B, 2) | float | command of the previous step, rad |
-| ``u_flown`` | (B, 2) | float | input the plant flew over the last period (reported or assumed), rad |
-| ``ev_S``, ``ev_n`` | (B, p, S, 2, p), (B, p, S, 2) | float, int | each SPRT test's evidence window: sum and count of residual increments since its restart |
-| ``ep_S``, ``ep_n`` | (B, p), (B,) | float, int | the fault episode's window (the declaration's winning window grown since): sum and count of increments |
-| ``pred_fa``, ``pred_ueff`` | (B, n_add), (B, nm, 2) | float | fault estimates and effective inputs the last prediction used |
-| ``actuator``, ``iso``, ``kind`` | (B,) | int | surface named (-1 none), the GLR's decisive surface (-1 ambiguous), kind index |
-| ``clear_count``, ``win_count``, ``blk_n`` | (B,) | int | H0 run length, window slots, slot samples |
-| ``over_count`` | (B,) | int | samples the authority shortfall has lasted |
-| ``active``, ``since_switch`` | (B,) | int | active model, samples since the last switch |
-| ``seeded``, ``bank_seeded`` | (B,) | bool | observer / bank initialised from a sample |
-| ``fault``, ``unrecoverable`` | (B,) | bool | fault declared; fault_unrecoverable raised |
-| ``channels`` | (B, p) | bool | channels that fired at the declaration |
-| ``bound``, ``bound1`` | (B, p) | float | model-error bound on the innovations (``robust``), noise model 0 / 1 |
-| ``phi``, ``phi1`` | (B, p, ne) | float | its per-entry filters (``robust`` eq. 2), noise model 0 / 1 |
-| ``wh1_s``, ``wh1_P`` | (B, p) | float | whitening filter of noise model 1 (with the unmodelled process noise) |
-| ``noise_ll`` | (B, 2) | float | discounted log-likelihoods of noise models 0 and 1 (``robust.select``) |
-| ``noise_sel`` | (B,) | int | the noise model the test reads (0 or 1) |
+The fields (name: shape, dtype -- meaning):
+
+* ``xhat``: (B, n) float -- FDI observer estimate (prior of the next sample)
+* ``r_prev``: (B, p) float -- residual of the previous tested sample
+* ``wh_s``, ``wh_P``: (B, p) float -- whitening filter state and variance
+* ``sprt_state``: (B, p, S, 2) float -- SPRT log-likelihood ratios per channel, shift, side
+* ``chi2_sum``: (B, 2) float -- isolation misfits summed since the declaration
+* ``win_f``, ``win_u``: (B, W, 2) float -- classification window: fault estimate, command
+* ``blk_f``, ``blk_u``: (B, 2) float -- the window slot being accumulated
+* ``X``: (B, N) float -- every bank model's state estimate (prior), stacked
+* ``mem``: (B, nm) float -- MMST index memory per model
+* ``blend``: (B, 2) float -- bumpless-transfer offset, rad
+* ``u_prev``: (B, 2) float -- command of the previous step, rad
+* ``u_flown``: (B, 2) float -- input the plant flew over the last period (reported or assumed), rad
+* ``ev_S``, ``ev_n``: (B, p, S, 2, p), (B, p, S, 2) float, int -- each SPRT test's evidence window:
+  sum and count of residual increments since its restart
+* ``ep_S``, ``ep_n``: (B, p), (B,) float, int -- the fault episode's window (the declaration's
+  winning window grown since): sum and count of increments
+* ``pred_fa``, ``pred_ueff``: (B, n_add), (B, nm, 2) float -- fault estimates and effective inputs
+  the last prediction used
+* ``actuator``, ``iso``, ``kind``: (B,) int -- surface named (-1 none), the GLR's decisive surface
+  (-1 ambiguous), kind index
+* ``clear_count``, ``win_count``, ``blk_n``: (B,) int -- H0 run length, window slots, slot samples
+* ``over_count``: (B,) int -- samples the authority shortfall has lasted
+* ``active``, ``since_switch``: (B,) int -- active model, samples since the last switch
+* ``seeded``, ``bank_seeded``: (B,) bool -- observer / bank initialised from a sample
+* ``fault``, ``unrecoverable``: (B,) bool -- fault declared; fault_unrecoverable raised
+* ``channels``: (B, p) bool -- channels that fired at the declaration
+* ``bound``, ``bound1``: (B, p) float -- model-error bound on the innovations (``robust``), noise
+  model 0 / 1
+* ``phi``, ``phi1``: (B, p, ne) float -- its per-entry filters (``robust`` eq. 2), noise model 0 / 1
+* ``wh1_s``, ``wh1_P``: (B, p) float -- whitening filter of noise model 1 (with the unmodelled
+  process noise)
+* ``noise_ll``: (B, 2) float -- discounted log-likelihoods of noise models 0 and 1
+  (``robust.select``)
+* ``noise_sel``: (B,) int -- the noise model the test reads (0 or 1)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -45,10 +52,11 @@ states, nm bank models, n_add additive-fault models, ne uncertain entries of [A 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any, overload
 
 import numpy as np
 
-__all__ = ["StateDims", "CoreState", "FIELDS"]
+__all__ = ["StateDims", "CoreState", "FIELDS", "StateAttributes"]
 
 
 @dataclass(frozen=True)
@@ -67,7 +75,7 @@ class StateDims:
 
 # name -> (dtype, shape after B as StateDims attribute names or ints). The order is the layout
 # of the flat buffers (the kernel addresses the fields by their index in this table).
-FIELDS: dict[str, tuple[type, tuple]] = {
+FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "xhat": (np.float64, ("n",)),
     "r_prev": (np.float64, ("p",)),
     "wh_s": (np.float64, ("p",)),
@@ -113,10 +121,10 @@ FIELDS: dict[str, tuple[type, tuple]] = {
     "noise_ll": (np.float64, (2,)),
     "noise_sel": (np.int64, ()),
 }
-_DTYPES = (np.float64, np.int64, np.bool_)
+_DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
 
-def _shape(dims: StateDims, spec: tuple) -> tuple[int, ...]:
+def _shape(dims: StateDims, spec: tuple[str | int, ...]) -> tuple[int, ...]:
     return tuple(getattr(dims, s) if isinstance(s, str) else int(s) for s in spec)
 
 
@@ -167,7 +175,8 @@ class CoreState:
     noise_ll: np.ndarray
     noise_sel: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
-    buffers: tuple | None = field(default=None, repr=False)
+    buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, init=False, repr=False)
 
     @classmethod
     def allocate(cls, dims: StateDims, batch: int, initial: dict[str, object],
@@ -183,18 +192,18 @@ class CoreState:
         """
         B = int(batch)
         out: dict[str, np.ndarray] = {}
+        buffers = None
         if not flat:
             for name, (dt, spec) in FIELDS.items():
                 out[name] = np.zeros((B,) + _shape(dims, spec), dt)
-            buffers = None
         else:
             sizes = {dt: 0 for dt in _DTYPES}
             offsets = np.zeros(len(FIELDS), np.int64)
-            for i, (name, (dt, spec)) in enumerate(FIELDS.items()):
+            for i, (dt, spec) in enumerate(FIELDS.values()):
                 offsets[i] = sizes[dt]
                 sizes[dt] += B * int(np.prod(_shape(dims, spec), dtype=np.int64))
             bases = [sizes[dt] for dt in _DTYPES]
-            for dt, extra in zip(_DTYPES, scratch):
+            for dt, extra in zip(_DTYPES, scratch, strict=True):
                 sizes[dt] += int(extra)
             bufs = {dt: np.zeros(sizes[dt], dt) for dt in _DTYPES}
             for i, (name, (dt, spec)) in enumerate(FIELDS.items()):
@@ -206,7 +215,9 @@ class CoreState:
                        np.concatenate([offsets, np.asarray(bases, np.int64)]))
         for name, value in initial.items():
             out[name][...] = value
-        return cls(**out, buffers=buffers)
+        state = cls(**out)
+        state.buffers = buffers
+        return state
 
     @property
     def batch(self) -> int:
@@ -227,3 +238,75 @@ class CoreState:
         """An independent copy with separate (not flat) arrays."""
         return CoreState(**{name: np.array(getattr(self, name)) for name in FIELDS})
 
+
+class _StateField:
+    """The field of the same name of ``obj.state`` (:class:`StateAttributes`), read and
+    replaced as ``obj.<name>``."""
+    __slots__ = ("name",)
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, objtype: type | None = None) -> _StateField: ...
+    @overload
+    def __get__(self, obj: StateAttributes, objtype: type | None = None) -> np.ndarray: ...
+
+    def __get__(self, obj: StateAttributes | None, objtype: Any = None) -> Any:
+        if obj is None:
+            return self
+        return getattr(obj.state, self.name)
+
+    def __set__(self, obj: StateAttributes, value: np.ndarray) -> None:
+        setattr(obj.state, self.name, value)
+
+
+class StateAttributes:
+    """Every :class:`CoreState` field as a typed attribute of an object holding ``state``
+    (``core.xhat`` is ``core.state.xhat``; assigning one replaces the state's array). The
+    numpy reference of the step (``engine.Core``) reads and replaces its state this way.
+    tests/test_kernel.py checks the names here are ``FIELDS``."""
+    state: CoreState
+    xhat = _StateField()
+    r_prev = _StateField()
+    wh_s = _StateField()
+    wh_P = _StateField()
+    sprt_state = _StateField()
+    chi2_sum = _StateField()
+    win_f = _StateField()
+    win_u = _StateField()
+    blk_f = _StateField()
+    blk_u = _StateField()
+    X = _StateField()
+    mem = _StateField()
+    blend = _StateField()
+    u_prev = _StateField()
+    u_flown = _StateField()
+    ev_S = _StateField()
+    ep_S = _StateField()
+    pred_fa = _StateField()
+    pred_ueff = _StateField()
+    actuator = _StateField()
+    iso = _StateField()
+    kind = _StateField()
+    clear_count = _StateField()
+    win_count = _StateField()
+    blk_n = _StateField()
+    over_count = _StateField()
+    active = _StateField()
+    since_switch = _StateField()
+    ev_n = _StateField()
+    ep_n = _StateField()
+    seeded = _StateField()
+    bank_seeded = _StateField()
+    fault = _StateField()
+    unrecoverable = _StateField()
+    channels = _StateField()
+    bound = _StateField()
+    phi = _StateField()
+    wh1_s = _StateField()
+    wh1_P = _StateField()
+    bound1 = _StateField()
+    phi1 = _StateField()
+    noise_ll = _StateField()
+    noise_sel = _StateField()
