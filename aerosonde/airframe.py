@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from config.errors import FtcError
+
 __all__ = ["AirframeError", "Airframe", "Dispersion", "SurfaceMap", "resolve", "load_fdm",
            "command_limits_rad", "travel_from_trim_rad", "linear_airframe_config",
            "airframes_dir", "jsbsim_root", "CRUISE_CL", "DEFAULT_ALTITUDE_M"]
@@ -44,7 +46,7 @@ AEROSONDE_CRUISE_M_S = 25.0    # Beard & McLain's trim airspeed of the Aerosonde
 _DISPERSION_STREAM = 0xD15     # SeedSequence key of the dispersion draws (independent stream)
 
 
-class AirframeError(ValueError):
+class AirframeError(FtcError, ValueError):
     """An airframe that cannot be flown; the message is one line naming the airframe and cause."""
 
 

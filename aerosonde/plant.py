@@ -45,7 +45,8 @@ def zoh(A: np.ndarray, B: np.ndarray, E: np.ndarray, h: float
     E = np.asarray(E, float)
     if A.ndim == 3:
         parts = [zoh(A[i], B[i], E, h) for i in range(A.shape[0])]
-        return tuple(np.stack([p[j] for p in parts]) for j in range(3))
+        Ad, Bd, Ed = (np.stack([p[j] for p in parts]) for j in range(3))
+        return Ad, Bd, Ed
     n, m, q = A.shape[0], B.shape[1], E.shape[1]
     M = np.zeros((n + m + q, n + m + q))
     M[:n, :n] = A
@@ -155,7 +156,7 @@ class Plant:
         """True when every row flies its own (A, B) (shapes (R, n, n), (R, n, k))."""
         return self.A.ndim == 3
 
-    def rows(self, idx) -> "Plant":
+    def rows(self, idx) -> Plant:
         """A view of the plant restricted to rows ``idx`` (itself if shared)."""
         if not self.per_row:
             return self

@@ -21,13 +21,15 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ConfigError", "Config", "load", "load_dict", "default_path", "parse_fault_spec",
-           "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS"]
+from .errors import FtcError
+
+__all__ = ["FtcError", "ConfigError", "Config", "load", "load_dict", "default_path",
+           "parse_fault_spec", "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS"]
 
 ACTUATORS = ("aileron", "rudder")            # the surfaces, in input order (see config.faults)
 
 
-class ConfigError(ValueError):
+class ConfigError(FtcError, ValueError):
     """Bad configuration; the message starts with the dotted key at fault."""
 
 

@@ -6,6 +6,8 @@ import logging
 import math
 import sys
 
+from config.errors import FtcError
+
 __all__ = ["main", "build_parser", "parse_options"]
 
 DEFAULT_URL = "udpout:127.0.0.1:14540"
@@ -18,8 +20,8 @@ class _OneLineParser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-class UsageError(Exception):
-    pass
+class UsageError(FtcError):
+    """A bad command-line flag (the message names it); ``main`` prints it and exits 2."""
 
 
 def _positive_float(flag: str):

@@ -40,6 +40,7 @@ import numpy as np
 import pytest
 
 import config
+from config.errors import FtcError
 from ftc_service.core.design import Design, design
 
 # ================================================================================= fixtures
@@ -122,7 +123,7 @@ def pytest_configure(config: pytest.Config) -> None:
     _GUARD.install()
 
 
-class NotMarkedE2E(RuntimeError):
+class NotMarkedE2E(FtcError, RuntimeError):
     """A test not marked ``e2e`` started a process or opened a socket or Zenoh session."""
 
 

@@ -40,12 +40,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from config.errors import FtcError
+
 __all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
            "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
            "decoupling_gain"]
 
 
-class DesignError(ValueError):
+class DesignError(FtcError, ValueError):
     """The requested eigenstructure cannot be assigned (message says why)."""
 
 

@@ -44,6 +44,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from config.errors import FtcError
+
 __all__ = ["CONNECT_TIMEOUT_S", "PROGRESS_MODES", "WORKERS_TIMEOUT_S", "DaskCluster", "Executor",
            "ExecutorError", "InProcess", "LocalProcesses", "Progress", "add_arguments",
            "check_arguments", "open_executor", "scheduler_command", "worker_command"]
@@ -58,7 +60,7 @@ PROGRESS_MODES = ("auto", "bar", "lines", "off")
 _GONE = (OSError, TimeoutError, RuntimeError, asyncio.CancelledError)
 
 
-class ExecutorError(RuntimeError):
+class ExecutorError(FtcError, RuntimeError):
     """A campaign could not be run completely; the message is one line for the user."""
 
 
