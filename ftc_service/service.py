@@ -431,7 +431,7 @@ class Service:
                     log.warning("gap of %d samples at t=%.3fs (> service.max_predicted_periods="
                                 "%d): re-initialising the estimators", missing, s.t,
                                 self.scfg.max_predicted_periods)
-                    core.reset()
+                    core.resync()       # estimators only: a declared fault stays declared
                     self._settle.restart()
         applied = self._applied_input(s)
         valid = self._valid
@@ -447,7 +447,7 @@ class Service:
                     self.counters["resyncs"] += 1
                     log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
                                 "estimators", s.t)
-                    core.reset()
+                    core.resync()
                     self._settle.restart()
                 self._stall_blind = False
             elif applied is None:

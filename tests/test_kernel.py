@@ -3,9 +3,9 @@
 Closed-loop flights of the real plant (``scenario.vehicle``) with one row per fault kind on each
 surface and one without a fault, at 100, 250 and 1000 Hz, with missing samples (``valid``
 False, or a non-finite value), lost commands (the plant holds the previous one) reported by the
-vehicle for some rows (``u_applied`` / ``applied_valid``), a reset of some rows and of all rows
-in mid-flight, the nominal-only baseline (``reconfigure=False``) and a batch of one (the
-service's shape). Two properties:
+vehicle for some rows (``u_applied`` / ``applied_valid``), a resync (``Core.resync``: the
+estimators only, declared faults kept) and a reset of some rows and of all rows in mid-flight,
+the nominal-only baseline (``reconfigure=False``) and a batch of one (the service's shape). Two properties:
 
 * **one step** -- from the same state (the reference's, copied into the kernel's before every
   step), both produce the same result and the same next state: every decision (events, fault,
@@ -96,6 +96,13 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
             rows = np.arange(B) % 3 == 1
             ref.reset(rows)
             ker.reset(rows)
+        if k == int(0.6 * steps):              # a resync (estimators only) of other rows
+            rows = np.arange(B) % 3 == 2
+            ref.resync(rows)
+            ker.resync(rows)
+        if k == int(0.7 * steps):
+            ref.resync()
+            ker.resync()
         if k == int(0.8 * steps):
             ref.reset()
             ker.reset()
@@ -220,6 +227,46 @@ def test_state_record_and_reset():
         if name not in kept:
             assert np.array_equal(getattr(ker.state, name), getattr(fresh, name)), name
     assert np.array_equal(ker.noise_sel, sel)
+
+
+def test_resync_restarts_the_estimators_and_keeps_the_decisions():
+    """``Core.resync`` re-initialises exactly ``RESYNC_FIELDS`` of the rows asked (in place,
+    both implementations). A declared persistent fault then stays declared with no second
+    declaration, and the controller flying it stays active: the bank re-seeds only the plant
+    part of every model and keeps its fault estimates."""
+    from ftc_service.core.engine import RESYNC_FIELDS
+    _kernel_loaded()
+    rate = 100.0
+    d = design(config.load(), rate)
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@0.3:magnitude=0.3"), None])
+    fresh = Core(d, 2, backend="numpy").state
+    for backend_ in ("numpy", None):
+        core = Core(d, 2, backend=backend_)
+        veh = vehicle(d, fr)
+        rng = np.random.default_rng(4)
+        std_v = np.asarray(d.cfg.sensor_noise.std, float)
+        std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * rate)
+        detections = np.zeros(2, int)
+        for k in range(300):
+            if k == 150:
+                assert bool(core.fault[0]) and int(core.active[0]) != 0, core.backend
+                active = core.active.copy()
+                before = core.state.copy()
+                bufs = core.state.buffers
+                core.resync(np.array([True, False]))
+                assert core.state.buffers is bufs, core.backend
+                for name in FIELDS:
+                    now, was = getattr(core.state, name), getattr(before, name)
+                    assert np.array_equal(now[1], was[1]), name            # row 1 untouched
+                    want = getattr(fresh, name)[0] if name in RESYNC_FIELDS else was[0]
+                    assert np.array_equal(now[0], want), (core.backend, name)
+            res = core.step(veh.output() + rng.standard_normal((2, d.model.m)) * std_v)
+            detections += (res.events & EVENT_DETECTED) != 0
+            if k >= 150:
+                assert np.array_equal(res.controller, active), (core.backend, k)
+                assert bool(res.fault[0]) and not res.events[0] & EVENT_CLEARED, k
+            veh.advance(k, res.u, rng.standard_normal((2, 2)) * std_d)
+        assert detections.tolist() == [1, 0], (core.backend, detections)
 
 
 def test_no_compilation_after_start_up():

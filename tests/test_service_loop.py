@@ -297,3 +297,43 @@ def test_status_hands_out_copies_not_the_live_fault_record():
     svc.fault["kind"] = "abrupt"
     svc.fault["channels"].append(3)
     assert st["fault"]["kind"] == "unknown" and st["fault"]["channels"] == [0, 2]
+
+
+def test_resync_keeps_a_declared_fault_and_the_active_controller(running):
+    """A persistent fault declared, then a gap longer than service.max_predicted_periods (a
+    resync): only the estimators restart. The fault stays declared (one fault_detected, no
+    fault_cleared) and the controller flying the fault stays active. (Before, the resync reset
+    the whole core, which forgot both while the service's fault record stayed open: the same
+    fault was declared a second time.)"""
+    import numpy as np
+
+    from ftc_service.core.design import design
+    from ftc_service.evaluation.scenario import fault_rows, vehicle
+    r = running({"service": {"rate_hz": RATE, "max_predicted_periods": 5}}, lockstep=True)
+    d = design(r.cfg, RATE)
+    veh = vehicle(d, fault_rows([config.parse_fault_spec("aileron:abrupt@1:magnitude=0.3")]))
+    lim = d.model.limit_rad
+    rng = np.random.default_rng(2)
+    std_v = np.asarray(d.cfg.sensor_noise.std, float)
+    std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * RATE)
+    flown = np.zeros((1, 2))
+    controllers = {}
+    for k in range(600):
+        y = (veh.output() + rng.standard_normal((1, d.model.m)) * std_v)[0]
+        if not 300 <= k < 310:                       # 10 samples lost: a resync at k = 310
+            r.v.sample(k / RATE, beta=y[0], p=y[1], r=y[2], phi=y[3], psi=y[4])
+            want = round(k / RATE * 1e6)
+            cmd = r.v.wait_message("HIL_ACTUATOR_CONTROLS", 2.0,
+                                   lambda m, want=want: m.time_usec == want)
+            flown = np.array([[cmd.controls[0] * lim[0], cmd.controls[2] * lim[1]]])
+            wait_for(lambda k=k: r.svc.last_t_us == round(k / RATE * 1e6), 1.0, what="tick")
+            controllers[k] = int(r.svc.last_res.controller[0])
+        veh.advance(k, flown, rng.standard_normal((1, 2)) * std_d)
+    assert r.svc.counters["resyncs"] == 1
+    events = [a["event"] for a in r.svc.alerts]
+    assert events.count("fault_detected") == 1, r.svc.alerts
+    assert "fault_cleared" not in events, r.svc.alerts
+    assert r.svc.alerts[0]["actuator"] == "aileron"
+    assert controllers[299] != 0                     # a fault model flies the aircraft ...
+    assert all(controllers[k] == controllers[299] for k in range(310, 600)), controllers
+    assert bool(r.svc.last_res.fault[0]) and r.svc.fault["active"]

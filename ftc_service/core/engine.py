@@ -45,7 +45,7 @@ from .isolation import KINDS, UNKNOWN
 from .state import CoreState, StateAttributes, StateDims
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
-           "EVENT_UNRECOVERABLE", "event_names", "kernel_status"]
+           "EVENT_UNRECOVERABLE", "RESYNC_FIELDS", "event_names", "kernel_status"]
 
 EVENT_DETECTED = 1
 EVENT_CLEARED = 2
@@ -53,6 +53,9 @@ EVENT_SWITCHED = 4
 EVENT_UNRECOVERABLE = 8
 _GAVE_UP = np.array([k in ("stuck", "float") for k in KINDS])            # by kind index
 _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by kind index
+# the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
+RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
+                 "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -137,10 +140,13 @@ class Core(StateAttributes):
         add = [i for i, b in enumerate(bank) if b.kind in ("bias", "drift", "pulse")]
         self._add_models = np.array(add, dtype=int)
         self._add_act = np.array([bank[i].actuator for i in add], dtype=int)
-        # seed map: plant part of every model from C^+ y
+        # seed map: plant part of every model from C^+ y (its other states, the fault
+        # estimates, keep their values: 0 after a reset, the estimate after a resync)
         self._seed = np.zeros((N, m))
         for i in range(self._nm):
             self._seed[self._offs[i]:self._offs[i] + d.model.n] = d.C_pinv
+        self._plant_rows = np.concatenate(
+            [np.arange(self._offs[i], self._offs[i] + d.model.n) for i in range(self._nm)])
         # authority: fault-state index per model, and the stuck models' steady-state gain
         self._fidx = np.array([-1 if b.fault_index is None else self._offs[i] + b.fault_index
                                for i, b in enumerate(bank)])
@@ -203,6 +209,34 @@ class Core(StateAttributes):
             self.state.load(self._fresh_state(self.batch),
                             None if rows is None else np.asarray(rows, bool))
         self.noise_ll[...], self.noise_sel[...] = keep
+
+    def resync(self, rows: np.ndarray | None = None) -> None:
+        """Re-initialise only the estimators of ``rows`` (bool mask; default all): a resync.
+
+        After a gap too long to predict through, or a stall of the loop, the estimates no
+        longer match the samples, but nothing is known to have changed on the vehicle: the
+        FDI observer, both whitening filters, the SPRT and its evidence windows, the model-error
+        bound filters and every bank model's Kalman filter (``RESYNC_FIELDS``) restart from the
+        next valid sample, as after a short gap. The decisions stay: the declared fault and its
+        isolation episode (surface, GLR sums, classification window, clear and authority
+        counts), the active controller with its bumpless offset, switching memory and the
+        command the vehicle holds, and the noise-model choice. So a persistent fault is not
+        declared a second time, and the controller does not change, across a resync.
+        :meth:`reset` forgets everything (a new flight, a detection that was a transient).
+
+        Pure state surgery on the shared :class:`~.state.CoreState` (in place, so the compiled
+        kernel's flat buffers stay the ones it steps): the kernel then runs the same re-seeding
+        path as the reference (``tests/test_kernel.py`` holds both to 1e-12 across a resync).
+        """
+        fresh = self._fresh_state(self.batch)
+        mask = None if rows is None else np.asarray(rows, bool).reshape(self.batch)
+        for name in RESYNC_FIELDS:
+            dst = getattr(self.state, name)
+            src = getattr(fresh, name)
+            if mask is None:
+                dst[...] = src
+            else:
+                dst[mask] = src[mask]
 
     @property
     def y_pred(self) -> np.ndarray:
@@ -519,7 +553,10 @@ class Core(StateAttributes):
         B, m = self.batch, d.model.m
         seed_bank = valid & ~self.bank_seeded
         if seed_bank.any():
-            self.X[seed_bank] = y[seed_bank] @ self._seed.T
+            pr = self._plant_rows
+            Xs = self.X[seed_bank]
+            Xs[:, pr] = (y[seed_bank] @ self._seed.T)[:, pr]
+            self.X[seed_bank] = Xs
             self.bank_seeded[seed_bank] = True
         e = np.tile(y, (1, self._nm)) - self.X @ self._C.T                 # (B, nm m)
         if not valid.all():

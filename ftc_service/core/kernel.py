@@ -135,6 +135,11 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mats = {"bC": core._C, "bLinv": core._Linv, "bM": core._M, "bG": core._G, "bA": core._A,
             "bBu": core._Bu, "bseed": core._seed}
     bank = {name: _coo(np.asarray(M, float)) for name, M in mats.items()}
+    # the seed map stores every entry of the models' plant parts, zeros included: the bank
+    # seeding sets exactly those rows (the fault states keep their values, as in ``engine``)
+    pr = np.repeat(core._plant_rows, d.model.m).astype(np.int64)
+    pc = np.tile(np.arange(d.model.m), core._plant_rows.size).astype(np.int64)
+    bank["bseed"] = (pr, pc, np.ascontiguousarray(core._seed[pr, pc], float))
     shift = np.broadcast_to(sp.shift, (d.p, sp.n_shifts))
     fl = {"C": d.model.C, "W": obs.W, "C_pinv": d.C_pinv, "A_d": d.model.A_d, "B_d": d.model.B_d,
           "L": obs.L, "wz": wp.z, "wq": wp.q, "wrm": wp.rm, "wg": wp.g, "wp_start": wp.p_start,
@@ -1008,8 +1013,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     vv_ = _fv(pf, pi, F_BSEED)
     for b in range(B):
         if valid[b] and not bank_seeded[b]:
-            for i in range(NB):
-                X[i, b] = 0.0
+            # the plant part of every model from C^+ y (``pack`` stores all of its entries);
+            # the fault states keep their values (0 after a reset, the estimates after a resync)
+            for k in range(rr_.size):
+                X[rr_[k], b] = 0.0
             for k in range(rr_.size):
                 X[rr_[k], b] += vv_[k] * yv[cc_[k], b]
             bank_seeded[b] = True
