@@ -5,7 +5,8 @@ surface and one without a fault, at 100, 250 and 1000 Hz, with missing samples (
 False, or a non-finite value), lost commands (the plant holds the previous one) reported by the
 vehicle for some rows (``u_applied`` / ``applied_valid``), a resync (``Core.resync``: the
 estimators only, declared faults kept) and a reset of some rows and of all rows in mid-flight,
-the nominal-only baseline (``reconfigure=False``) and a batch of one (the service's shape). Two properties:
+the nominal-only baseline (``reconfigure=False``) and a batch of one (the service's shape).
+Two properties:
 
 * **one step** -- from the same state (the reference's, copied into the kernel's before every
   step), both produce the same result and the same next state: every decision (events, fault,
