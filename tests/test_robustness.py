@@ -12,8 +12,13 @@ import pytest
 
 import config
 from aerosonde import Plant
-from aerosonde.dispersion import (GUSTS, disperse_linear, dispersion_rng, gust_matrix,
-                                  linear_variants)
+from aerosonde.dispersion import (
+    GUSTS,
+    disperse_linear,
+    dispersion_rng,
+    gust_matrix,
+    linear_variants,
+)
 from ftc_service.core.design import design
 from ftc_service.evaluation import robustness as rb
 from ftc_service.evaluation.scenario import fault_rows, run_batch
@@ -156,48 +161,102 @@ def test_default_detector_holds_on_dispersed_plants_and_still_finds_a_fault(cfg)
 
 # ------------------------------------------------------------------------- the evaluator
 TINY = rb.Budget(rates_hz=(100.0,), nofault={100.0: (2, 20, 3.0)},
-                 calibration={100.0: (10, 3.0)}, fault_runs={100.0: 2})
+                 calibration={100.0: (10, 3.0)}, fault_runs={100.0: 2},
+                 jsbsim_nofault={100.0: (1, 3, 4.0)}, jsbsim_calibration={100.0: (2, 3.0)},
+                 jsbsim_fault_runs={100.0: 1}, jsbsim_fault_chunk=5)
+CASE_KEYS = {"name", "airframe", "turbulence", "wind", "dispersion", "no_fault_hours",
+             "false_alarms", "false_alarms_per_hour", "faults"}          # INTERFACES.md
+FAULT_KEYS = {"scenario", "runs", "detected_frac", "delay_s_median", "delay_s_p95",
+              "isolation_right_frac"}
 
 
-def test_robustness_json_contract(cfg, tmp_path):
-    res = rb.robustness(cfg, budget=TINY, quiet=True,
-                        cases=["nominal", "linear-dispersion-0.1", "linear-gust",
-                               "aerosonde-calm"], report=str(tmp_path / "rep"))
+def _check_contract(res: dict, budget: rb.Budget) -> None:
+    """The INTERFACES.md fields of ``ftc-eval robustness --json``, with their types."""
     json.dumps(res)                                    # JSON-ready
-    names = [c["name"] for c in res["cases"]]
-    assert names == ["nominal", "linear-dispersion-0.1", "linear-gust", "aerosonde-calm"]
-    keys = {"name", "airframe", "turbulence", "wind", "dispersion", "no_fault_hours",
-            "false_alarms", "false_alarms_per_hour", "faults"}
-    fkeys = {"scenario", "runs", "detected_frac", "delay_s_median", "delay_s_p95",
-             "isolation_right_frac"}
     for c in res["cases"]:
-        assert keys <= set(c)
-        assert any(f["scenario"].startswith("aileron:abrupt") for f in c["faults"])
-        for f in c["faults"]:
-            assert fkeys <= set(f)
-            config.parse_fault_spec(f["scenario"])      # a fault SPEC
-    live = {c["name"]: c for c in res["cases"] if c["available"]}
-    assert set(live) == {"nominal", "linear-dispersion-0.1", "linear-gust"}
-    for c in live.values():
-        assert c["no_fault_hours"] == pytest.approx(2 * 20 * 3.0 / 3600)
+        assert CASE_KEYS <= set(c)
+        case = [x for x in rb.CASES if x.name == c["name"]][0]
+        assert c["airframe"] == case.airframe and c["turbulence"] == case.turbulence
+        assert c["wind"] == list(case.wind) and c["dispersion"] == case.dispersion
+        nch, rows, dur = budget.part(case)[0][c["rate_hz"]]
+        assert c["no_fault_hours"] == pytest.approx(nch * rows * dur / 3600)
+        assert isinstance(c["false_alarms"], int)
         assert c["false_alarms_per_hour"] == pytest.approx(c["false_alarms"]
                                                            / c["no_fault_hours"])
+        assert [f["scenario"] for f in c["faults"]] == list(rb.FAULTS)
+        assert any(f["scenario"].startswith("aileron:abrupt") for f in c["faults"])
+        for f in c["faults"]:
+            assert FAULT_KEYS <= set(f)
+            config.parse_fault_spec(f["scenario"])      # a fault SPEC
+            assert f["runs"] == budget.part(case)[2][c["rate_hz"]]
+            assert 0.0 <= f["detected_frac"] <= 1.0
+            for k in ("delay_s_median", "delay_s_p95", "isolation_right_frac",
+                      "phi_within_limit_frac"):
+                assert f[k] is None or isinstance(f[k], float)
+            if f["delay_s_median"] is not None:
+                assert 0 < f["delay_s_median"] <= f["delay_s_p95"] <= rb.WINDOW_S
         assert set(c["baselines"]) == set(rb.BASELINES)
-        assert len(c["faults"]) == len(rb.FAULTS) and c["faults"][0]["runs"] == 2
+
+
+def test_robustness_json_contract_linear_cases(cfg, tmp_path):
+    res = rb.robustness(cfg, budget=TINY, quiet=True,
+                        cases=["nominal", "linear-dispersion-0.1", "linear-gust"],
+                        report=str(tmp_path / "rep"))
+    _check_contract(res, TINY)
+    names = [c["name"] for c in res["cases"]]
+    assert names == ["nominal", "linear-dispersion-0.1", "linear-gust"]
+    live = {c["name"]: c for c in res["cases"]}
     assert live["linear-dispersion-0.1"]["dispersion"] == 0.1
     assert set(live["linear-gust"]["gusts"]) == {"side", "roll"}
-    off = res["cases"][-1]
-    assert off["available"] is False and off["note"].startswith("not yet")
-    assert off["false_alarms"] is None
+    # the nominal plant is the design model: the bound of a 0.3 rad step is one sample
+    by = {f["scenario"]: f for f in live["nominal"]["faults"]}
+    assert by["aileron:abrupt@2:magnitude=0.3"]["bound_s_median"] == pytest.approx(0.01)
     files = res["report"]
     assert any(f.endswith("roc.png") for f in files) and any(f.endswith(".md") for f in files)
     assert all(os.path.getsize(f) > 0 for f in files)
 
 
+@pytest.mark.slow
+def test_robustness_json_contract_jsbsim_case(cfg):
+    """A JSBSim case flies (a few JSBSim Aerosondes, seconds each) and fills the contract; its
+    configuration is the airframe's and its bound the Dryden predictor's."""
+    res = rb.robustness(cfg, budget=TINY, quiet=True, cases=["aerosonde-moderate"])
+    _check_contract(res, TINY)
+    c = res["cases"][0]
+    assert c["airframe"] == "aerosonde" and c["turbulence"] == "moderate"
+    assert c["trim"]["airspeed_m_s"] > 0 and c["jsbsim_physics_hz"] == 1000.0
+    assert res["detector_config_by_case"]["aerosonde-moderate"] is not None
+
+
+def test_jsbsim_physics_rate_is_1khz_at_every_rate():
+    for r in (100.0, 250.0, 1000.0):
+        assert r * rb.jsbsim_substeps(r) == 1000.0
+    assert rb.jsbsim_substeps(2000.0) == 1
+
+
+def test_budgets_give_the_advertised_hours():
+    jsb = [c for c in rb.CASES if c.jsbsim][0]
+    lin = rb.CASES[0]
+    for case in (lin, jsb):
+        assert rb.QUICK.hours(100.0, case) >= 0.5
+        assert rb.FULL.hours(100.0, case) >= 10.0
+        for r in rb.QUICK.rates_hz:
+            assert rb.QUICK.hours(r, case) >= 0.5
+
+
 def test_ftc_eval_robustness_refuses_bad_flags_in_one_line(capsys):
     from ftc_service.evaluation.evaluate import main
-    assert main(["robustness", "--cases", "no-such-case"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--cases" in err[0]
-    assert main(["robustness", "--rates", "123"]) == 2
-    assert "--rates" in capsys.readouterr().err
+    for argv, flag in ((["robustness", "--cases", "no-such-case"], "--cases"),
+                       (["robustness", "--case", "nominal", "--case", "nope"], "--case"),
+                       (["robustness", "--rates", "123"], "--rates"),
+                       (["robustness", "--seed", "-1"], "--seed")):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and flag in err[0], (argv, err)
+
+
+def test_case_selector_runs_only_the_named_cases(cfg):
+    assert [c.name for c in rb.select_cases(["linear-gust", "nominal"])] == ["nominal",
+                                                                              "linear-gust"]
+    with pytest.raises(ValueError, match="no-such"):
+        rb.select_cases(["no-such"])

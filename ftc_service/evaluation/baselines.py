@@ -37,8 +37,9 @@ Detectors:
   false). Levels are roll limits (deg).
 * :class:`MainSprt` -- a replica of the service's detector for ROC sweeps: the core's own
   ``sprt.update`` (two-sided Wald SPRT, M = ``sprt.shift_sigma``, the core's model-error bound)
-  on the core's whitened innovations, with the upper threshold swept (alpha = (1 - beta) exp(-upper), beta fixed); at
-  ``levels[0] = design.sprt.upper`` its events are the core's SPRT alarms.
+  on the core's whitened innovations, with the upper threshold swept
+  (alpha = (1 - beta) exp(-upper), beta fixed); at ``levels[0] = design.sprt.upper`` its events
+  are the core's SPRT alarms.
 
 The fixed threshold and the CUSUM are "tuned to the same false-alarm rate as the main detector"
 by :func:`calibrated_threshold`: the main detector raises no alarm in the campaign's no-fault

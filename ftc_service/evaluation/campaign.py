@@ -108,9 +108,10 @@ import config
 from ..core.design import Design, design
 from ..core.isolation import KINDS
 from . import baselines as bl
-from . import executor
-from .executor import ExecutorError, Progress, open_executor
-from .scenario import FaultRows, fault_rows, run_batch, vehicle
+from . import cli_common as common
+from .bound import InfoBound
+from .executor import Progress, open_executor
+from .scenario import FaultRows, fault_rows, run_batch
 
 __all__ = ["Grid", "FULL", "QUICK", "InfoBound", "IseWindow", "Chunk", "chunks", "chunk_seed",
            "campaign", "print_table", "write_report", "add_arguments", "run_cli"]
@@ -140,6 +141,7 @@ SWEEP = {
     "px4_attitude": [15.0, 30.0, 45.0],
 }
 INTERMITTENT_PERIOD_S = 1.0
+JSBSIM_CHUNK_ROWS = 24         # rows per chunk when flying JSBSim (one aircraft per row)
 INTERMITTENT_WIDTH_S = 0.08
 
 
@@ -214,45 +216,6 @@ class IseWindow:
         return np.zeros(self.onset.shape[0], bool)
 
 
-class InfoBound:
-    """Full-information delay bound per row (see the module docstring), computed online."""
-
-    def __init__(self, design: Design, faults: FaultRows, substeps: int = 10,
-                 threshold: float | None = None):
-        b0 = design.bank[0]
-        n = design.model.n
-        self.Phi = b0.A[:n, :n] @ (np.eye(n) - b0.M[:n] @ b0.C[:, :n])
-        self.C = b0.C[:, :n]
-        self.Sinv = np.linalg.inv(b0.S)
-        self.Bd = design.model.B_d
-        self.T = design.T_s
-        self.h = design.sprt.upper if threshold is None else threshold
-        self.faults = faults
-        # the surfaces of the vehicle run_batch flies (same faults, same state as it goes)
-        self.vehicle = vehicle(design, faults, substeps)
-        B = faults.actuator.shape[0]
-        self.sig = np.zeros((B, n))
-        self.D = np.zeros(B)
-        self.bound_s = np.full(B, np.nan)
-
-    def update(self, t, res, y, x):
-        fr = self.faults
-        mu = self.sig @ self.C.T
-        self.D += 0.5 * np.einsum("bi,ij,bj->b", mu, self.Sinv, mu)
-        new = np.isnan(self.bound_s) & (self.D >= self.h) & (t > fr.onset_s)
-        self.bound_s[new] = t - fr.onset_s[new]
-        u = res.u
-        # the fault's effect on the input over the coming period: mean deflection minus command
-        # (rows with a ramp, a pulse train or an onset inside the period: over the sub-steps)
-        first, rows, seq = self.vehicle.surfaces.period(self.vehicle.times(int(round(t / self.T))),
-                                                        u)
-        f = first - u
-        if rows.size:
-            f[rows] = seq.mean(axis=0) - u[rows]
-        self.sig = self.sig @ self.Phi.T + f @ self.Bd.T
-        return np.zeros(fr.actuator.shape[0], bool)
-
-
 # ----------------------------------------------------------------------------- one rate
 def _levels(name: str, operating: float) -> list[float]:
     return [operating] + SWEEP[name]
@@ -264,14 +227,24 @@ def _sweep_arrays(det) -> dict:
                 count_pre=sw.count_pre, stat_max=sw.stat_max)
 
 
-def _phase_calibration(cfg, rate, grid: Grid, seed, rows):
+def _fly(d: Design, fr: FaultRows, dur: float, seed: int, flight, row0: int, **kw):
+    """``run_batch`` on the linear plant, or on JSBSim aircraft (``flight``; rows seeded from
+    (seed, row0 + i), JSBSim at ``robustness.JSBSIM_PHYSICS_HZ``)."""
+    if flight is None:
+        return run_batch(d, fr, dur, seed=seed, **kw)
+    from .robustness import jsbsim_substeps
+    return run_batch(d, fr, dur, seed=seed, flight=flight, row0=row0,
+                     substeps=jsbsim_substeps(d.rate_hz), **kw)
+
+
+def _phase_calibration(cfg, rate, grid: Grid, seed, rows, flight=None):
     d = design(cfg, rate)
     n = rows[1] - rows[0]
     dur = grid.nofault[rate][1]
     fixed = bl.FixedThreshold(bl.residual_sigma(d), n, [np.inf])
     cus = bl.Cusum(d.p, n, [np.inf])
     t0 = time.perf_counter()
-    tr = run_batch(d, fault_rows([None] * n), dur, seed=seed, monitors=[fixed, cus])
+    tr = _fly(d, fault_rows([None] * n), dur, seed, flight, rows[0], monitors=[fixed, cus])
     return dict(fixed_stat_max=fixed.sweep.stat_max, cusum_stat_max=cus.sweep.stat_max,
                 ftc_detections=int(tr.detections.sum()), wall=time.perf_counter() - t0)
 
@@ -303,13 +276,14 @@ def _detectors(d: Design, B: int, onset, calib: dict, which) -> dict:
     return out
 
 
-def _phase_nofault(cfg, rate, grid: Grid, seed, calib, rows):
+def _phase_nofault(cfg, rate, grid: Grid, seed, calib, rows, flight=None):
     d = design(cfg, rate)
     n = rows[1] - rows[0]
     dur = grid.nofault[rate][1]
     dets = _detectors(d, n, None, calib, DETECTORS)
     t0 = time.perf_counter()
-    tr = run_batch(d, fault_rows([None] * n), dur, seed=seed, monitors=list(dets.values()))
+    tr = _fly(d, fault_rows([None] * n), dur, seed, flight, rows[0],
+              monitors=list(dets.values()))
     return dict(ftc_core_detections=int(tr.detections.sum()),
                 sweeps={k: _sweep_arrays(v) for k, v in dets.items()},
                 wall=time.perf_counter() - t0)
@@ -331,7 +305,7 @@ def _rows_of(fr: FaultRows, rows) -> FaultRows:
     return FaultRows(**{k: v[sl] for k, v in vars(fr).items()})
 
 
-def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows):
+def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows, flight=None, pred=None):
     d = design(cfg, rate)
     fr = _rows_of(_fault_rows(grid)[0], rows)
     B = fr.actuator.shape[0]
@@ -343,11 +317,15 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows):
         # every detector, the service's SPRT replica included, on the nominal flight: a
         # threshold other than the service's must not see data reconfigured by the service
         dets = _detectors(d, B, fr.onset_s, calib, DETECTORS)
-        bound = InfoBound(d, fr)
+        if pred is None:
+            bound = InfoBound(d, fr)
+        else:
+            from .robustness import jsbsim_substeps
+            bound = InfoBound(d, fr, substeps=jsbsim_substeps(rate), predictor=pred)
         mons.append(bound)
     mons += list(dets.values())
     t0 = time.perf_counter()
-    tr = run_batch(d, fr, grid.duration_s, seed=seed, ftc=ftc, monitors=mons)
+    tr = _fly(d, fr, grid.duration_s, seed, flight, rows[0], ftc=ftc, monitors=mons)
     wall = time.perf_counter() - t0
     out = dict(ise_phi=ise.phi, ise_beta=ise.beta,
                sweeps={k: _sweep_arrays(v) for k, v in dets.items()}, wall=wall)
@@ -408,15 +386,16 @@ def _cost(c: Chunk, grid: Grid) -> float:
     return (c.stop - c.start) * dur * c.rate_hz * _COST[c.phase]
 
 
-def _run_chunk(c: Chunk, cfg, grid: Grid, seed: int, calib):
-    """One chunk: its phase's batch on its rows with its own seed (``chunk_seed``)."""
+def _run_chunk(c: Chunk, cfg, grid: Grid, seed: int, calib, flight=None, pred=None):
+    """One chunk: its phase's batch on its rows with its own seed (``chunk_seed``);
+    ``flight`` JSBSim aircraft (None: the linear plant), ``pred`` the bound's predictor."""
     s = chunk_seed(seed, c.rate_hz, c.phase, c.index)
     rows = (c.start, c.stop)
     if c.phase == "calibration":
-        return _phase_calibration(cfg, c.rate_hz, grid, s, rows)
+        return _phase_calibration(cfg, c.rate_hz, grid, s, rows, flight)
     if c.phase == "nofault":
-        return _phase_nofault(cfg, c.rate_hz, grid, s, calib, rows)
-    return _phase_faults(cfg, c.rate_hz, grid, s, calib, c.phase == "ftc", rows)
+        return _phase_nofault(cfg, c.rate_hz, grid, s, calib, rows, flight)
+    return _phase_faults(cfg, c.rate_hz, grid, s, calib, c.phase == "ftc", rows, flight, pred)
 
 
 def _merge(parts: list[dict]) -> dict:
@@ -440,11 +419,12 @@ def _merge(parts: list[dict]) -> dict:
 
 
 def _run_stage(ex, cs: list[Chunk], cfg, grid: Grid, seed: int, calib: dict,
-               progress) -> dict:
+               progress, flight=None, preds=None) -> dict:
     """Run the chunks ``cs`` on executor ``ex`` (the costliest submitted first); returns
     {(rate, phase): merged result}, the chunks merged in row order."""
     order = sorted(range(len(cs)), key=lambda i: -_cost(cs[i], grid))
-    args = [(cs[i], cfg, grid, seed, calib.get(cs[i].rate_hz)) for i in order]
+    args = [(cs[i], cfg, grid, seed, calib.get(cs[i].rate_hz), flight,
+             None if preds is None else preds[cs[i].rate_hz]) for i in order]
     res = ex.map(_run_chunk, args, what="campaign chunk", names=[cs[i].name for i in order],
                  progress=progress)
     by: dict = {}
@@ -590,7 +570,7 @@ def _summarise_rate(rate, grid: Grid, cal, nf, fa, nom) -> tuple:
 def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool = False,
              jobs: int = 1, rates=None, runs: int | None = None, report: str | None = None,
              keep_raw: bool = False, scheduler: str | None = None, progress: str = "auto",
-             chunk_rows: int | None = None, on_chunk=None) -> dict:
+             chunk_rows: int | None = None, on_chunk=None, flight=None) -> dict:
     """Run the whole campaign; return the JSON-ready result (see the module docstring).
 
     The batches are cut into chunks of ``grid.chunk_rows`` rows (``chunk_rows`` overrides it),
@@ -600,6 +580,11 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     a mode of :class:`~.executor.Progress` (``quiet`` turns it off); ``on_chunk(done, total)``
     is called after every finished chunk. Raises :class:`~.executor.ExecutorError` when the
     chunks could not all be run.
+
+    ``flight`` (a :class:`~.scenario.Flight`): every batch flies JSBSim aircraft, ``cfg`` then
+    being the airframe's (``aerosonde.linearise.airframe_config``, as the service designs);
+    chunks of ``JSBSIM_CHUNK_ROWS`` rows unless ``chunk_rows`` says, the bound on the trim
+    linearisation with the flight's Dryden gusts (:func:`.bound.lateral_predictor`).
     """
     if scheduler and jobs > 1:
         raise ValueError("jobs and scheduler exclude each other (the cluster sets the workers)")
@@ -612,6 +597,8 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
                            for r in rates}})
     if runs is not None:
         grid = Grid(**{**asdict(grid), "runs": int(runs)})
+    if chunk_rows is None and flight is not None:
+        chunk_rows = JSBSIM_CHUNK_ROWS
     if chunk_rows is not None:
         grid = Grid(**{**asdict(grid), "chunk_rows": int(chunk_rows)})
     if grid.chunk_rows < 1 or seed < 0:
@@ -619,6 +606,12 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     for r in grid.rates_hz:
         design(cfg, r)                    # refuse a bad design before any batch runs
     t_start = time.perf_counter()
+    preds = None
+    if flight is not None:
+        from .robustness import Case, case_setup
+        case = Case("campaign", flight.airframe, flight.turbulence, tuple(flight.wind_ne_m_s),
+                    flight.dispersion)
+        preds = case_setup(case, cfg, grid.rates_hz, jsbsim_cfg=cfg).predictors
     stage1 = chunks(grid, ("calibration", "ftc"))
     stage2 = chunks(grid, ("nofault", "nominal"))     # need the calibrated thresholds
     total = len(stage1) + len(stage2)
@@ -628,10 +621,12 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     try:
         with open_executor(scheduler, jobs) as ex:
             where = ex.describe()
-            for (r, ph), m in _run_stage(ex, stage1, cfg, grid, seed, {}, bar).items():
+            for (r, ph), m in _run_stage(ex, stage1, cfg, grid, seed, {}, bar, flight,
+                                         preds).items():
                 raw[r][ph] = _calibration(r, grid, m) if ph == "calibration" else m
             calib = {r: raw[r]["calibration"] for r in grid.rates_hz}
-            for (r, ph), m in _run_stage(ex, stage2, cfg, grid, seed, calib, bar).items():
+            for (r, ph), m in _run_stage(ex, stage2, cfg, grid, seed, calib, bar, flight,
+                                         preds).items():
                 raw[r][ph] = m
     finally:
         bar.close()
@@ -653,6 +648,10 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
     fr, cl, _ = _fault_rows(grid)
     result = {
         "quick": quick, "seed": seed, "config": cfg.source, "jobs": jobs,
+        "airframe": "thesis" if flight is None else flight.airframe,
+        "plant": "linear model" if flight is None else {
+            "jsbsim": flight.airframe, "turbulence": flight.turbulence,
+            "wind_ne_m_s": list(flight.wind_ne_m_s), "dispersion": flight.dispersion},
         "executor": {**where, "chunks": total},
         "grid": {"kinds": list(grid.kinds), "actuators": list(grid.actuators),
                  "magnitudes": {k: list(v) for k, v in grid.magnitudes.items()},
@@ -680,10 +679,7 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
 
 
 # ---------------------------------------------------------------------------------- table
-def _ms(v) -> str:
-    if v is None:
-        return "-"
-    return f"{1e3 * v:.0f}" if v >= 0.0995 else f"{1e3 * v:.1f}"
+_ms = common.ms
 
 
 def _mag(g) -> str:
@@ -804,8 +800,7 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     gr = res["grid"]
     rates = gr["rates_hz"]
     names = ("ftc",) + BASELINES
-    colors = {"ftc": "C0", "thesis_sprt": "C3", "fixed_threshold": "C2", "cusum": "C1",
-              "px4_attitude": "C4"}
+    colors = common.COLORS
 
     def save(fig, name, rect=(0, 0, 1, 1)):
         path = os.path.join(out_dir, name)
@@ -913,20 +908,10 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
     fig, axes = plt.subplots(1, len(rates), figsize=(5 * len(rates), 4.2), squeeze=False)
     for ax, rate in zip(axes[0], rates, strict=True):
         hours = [x["hours"] for x in res["no_fault"]["per_rate"] if x["rate_hz"] == rate][0]
-        floor = 0.5 / hours
-        for rc in (r for r in res["roc"] if r["rate_hz"] == rate):
-            fa = np.array(rc["fa_per_hour"])
-            dl = np.array([np.nan if v is None else 1e3 * v for v in rc["delay_s_median"]])
-            order = np.argsort(rc["levels"])
-            fa_p = np.where(fa > 0, fa, floor)
-            ax.plot(fa_p[order], dl[order], ".-", color=colors[rc["detector"]],
-                    label=rc["detector"])
-            ax.plot([fa_p[0]], [dl[0]], "*", ms=12, color=colors[rc["detector"]])
-        ax.axvline(floor, color="0.6", lw=0.6, ls=":")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel(f"false alarms per hour (no-fault, {hours:.2f} h; 0 drawn at {floor:.2g})")
-        ax.set_ylabel("median delay over all fault runs (ms)")
+        curves = [{"detector": rc["detector"], "fa_per_hour": rc["fa_per_hour"],
+                   "y": [None if v is None else 1e3 * v for v in rc["delay_s_median"]]}
+                  for rc in res["roc"] if rc["rate_hz"] == rate]
+        common.plot_roc(ax, curves, hours, "median delay over all fault runs (ms)", log_y=True)
         ax.set_title(f"ROC at {rate:g} Hz (* operating point)")
     axes[0, 0].legend(fontsize=7)
     save(fig, "roc.png")
@@ -963,51 +948,17 @@ def write_report(res: dict, out_dir: str, runs: dict) -> list[str]:
 
 # -------------------------------------------------------------------------------- the CLI
 def add_arguments(p) -> None:
-    p.add_argument("--quick", action="store_true",
-                   help="small grid and short no-fault batches (under a minute)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rates", type=float, nargs="+", default=None,
-                   help="telemetry rates, Hz (default 100 250 1000)")
+    common.add_arguments(p, "small grid and short no-fault batches (under a minute)",
+                         "write PNG figures into DIR")
     p.add_argument("--runs", type=int, default=None, help="seeds per grid cell")
-    executor.add_arguments(p)
-    p.add_argument("--json", action="store_true", help="print JSON instead of the table")
-    p.add_argument("--json-out", metavar="FILE", help="also write the JSON into FILE")
-    p.add_argument("--report", metavar="DIR", help="write PNG figures into DIR")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
-def run_cli(args, cfg: config.Config) -> int:
-    import json
+def run_cli(args, cfg: config.Config, flight=None) -> int:
+    """``ftc-eval campaign``; ``flight``: JSBSim aircraft (``--airframe`` a JSBSim one)."""
     if args.runs is not None and args.runs < 1:
-        print("ftc-eval: --runs must be >= 1", file=sys.stderr)
+        print("ftc-eval: error: --runs must be >= 1", file=sys.stderr)
         return 2
-    bad = executor.check_arguments(args)
-    if bad:
-        print(f"ftc-eval: {bad}", file=sys.stderr)
-        return 2
-    if args.seed < 0:
-        print("ftc-eval: --seed must be >= 0", file=sys.stderr)
-        return 2
-    if args.rates is not None and not all(r > 0 for r in args.rates):
-        print("ftc-eval: --rates must be > 0 Hz", file=sys.stderr)
-        return 2
-    try:
-        res = campaign(cfg, quick=args.quick, seed=args.seed, quiet=args.quiet, jobs=args.jobs,
-                       rates=args.rates, runs=args.runs, report=args.report,
-                       scheduler=args.scheduler, progress=args.progress)
-    except config.ConfigError as exc:
-        print(f"ftc-eval: {exc}", file=sys.stderr)
-        return 2
-    except ExecutorError as exc:
-        print(f"ftc-eval: {exc}", file=sys.stderr)
-        return 2
-    if args.json_out:
-        with open(args.json_out, "w") as fh:
-            json.dump(res, fh, indent=1)
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
-        print_table(res)
-        if "report" in res:
-            print(f"Figures: {len(res['report'])} PNG files in {args.report}")
-    return 0
+    return common.run(args, lambda: campaign(
+        cfg, quick=args.quick, seed=args.seed, quiet=args.quiet, jobs=args.jobs,
+        rates=args.rates, runs=args.runs, report=args.report, scheduler=args.scheduler,
+        progress=args.progress, flight=flight), print_table, "PNG files")

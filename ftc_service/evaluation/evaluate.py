@@ -284,6 +284,13 @@ def _wind(txt: str) -> tuple[float, float]:
     return n, e
 
 
+def _plant_arguments(p) -> None:
+    p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
+                   default="none", help="JSBSim airframes: MIL-F-8785C Dryden (default none)")
+    p.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
+                   help="JSBSim airframes: steady wind, m/s (default 0,0)")
+
+
 def main(argv: list[str] | None = None) -> int:
     from . import executor as executor_mod
     ap = argparse.ArgumentParser(prog="ftc-eval", description=__doc__.splitlines()[0])
@@ -298,10 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     ln.add_argument("--out", metavar="FILE", help="write here (default: stdout)")
     th = sub.add_parser("thesis", help="thesis section 10.4 scenarios vs Tables 10-1..10-3")
     add_airframe_argument(th)
-    th.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
-                    default="none", help="JSBSim airframes: MIL-F-8785C Dryden (default none)")
-    th.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
-                    help="JSBSim airframes: steady wind, m/s (default 0,0)")
+    _plant_arguments(th)
     executor_mod.add_arguments(th)
     th.add_argument("--rate", type=float, default=None, help="loop rate, Hz (default sim.rate_hz)")
     th.add_argument("--runs", type=int, default=100, help="Monte Carlo runs per scenario")
@@ -315,6 +319,7 @@ def main(argv: list[str] | None = None) -> int:
                         "baselines (detection, false alarms, isolation, ISE)")
     campaign.add_arguments(cp)
     add_airframe_argument(cp)
+    _plant_arguments(cp)
     rb = sub.add_parser("robustness", help="the detector on plants that are not its design model "
                         "(dispersion, unmodelled gusts): false alarms per hour, delays, "
                         "isolation, beside the baselines")
@@ -335,13 +340,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ftc-eval: error: --airframe: {exc}", file=sys.stderr)
         return 2
     if args.cmd == "campaign":
-        if is_jsbsim:
-            print(f"ftc-eval: error: campaign --airframe {args.airframe}: the campaign flies "
-                  "the linear design model (designed on the airframe's linearisation); a "
-                  "JSBSim campaign is not built yet: use ftc-eval thesis --airframe",
-                  file=sys.stderr)
+        if not is_jsbsim and (args.turbulence != "none" or args.wind != (0.0, 0.0)):
+            print(f"ftc-eval: error: --turbulence / --wind need a JSBSim airframe (--airframe "
+                  f"{args.airframe} is linear)", file=sys.stderr)
             return 2
-        return campaign.run_cli(args, cfg)
+        return campaign.run_cli(args, cfg, Flight(args.airframe, args.turbulence, args.wind)
+                                if is_jsbsim else None)
     if args.cmd == "robustness":
         if is_jsbsim:
             print(f"ftc-eval: error: robustness --airframe {args.airframe}: its cases name their "

@@ -11,10 +11,16 @@ told the case. Cases (:data:`CASES`, INTERFACES.md "Airframes"):
 * ``linear-gust`` -- gusts outside span(E), white, held per period: a side-velocity gust
   v_g of psd 1e-3 (m/s)^2 s and a rolling gust p_g of psd 2e-4 (rad/s)^2 s
   (``aerosonde.dispersion.GUSTS``);
-* ``aerosonde-calm``, ``aerosonde-moderate`` (Dryden moderate, 5 m/s crosswind),
-  ``aerosonde-moderate-dispersion-0.1`` -- the nonlinear JSBSim Aerosonde. **Not yet**: the
-  JSBSim plant is not on main; these cases are listed with ``available: false`` and a note, no
-  figures (:func:`case_available` is the one place to switch them on).
+* ``aerosonde-calm``, ``aerosonde-moderate`` (Dryden moderate, 5 m/s crosswind from the west),
+  ``aerosonde-moderate-dispersion-0.1`` (and every aerodynamic coefficient of each row's
+  aircraft x 1 + U(-0.1, 0.1)) -- the nonlinear JSBSim Aerosonde (``scenario.Flight``, one
+  aircraft per row, seeded per row), JSBSim at ``JSBSIM_PHYSICS_HZ`` (1 kHz) at every rate; the
+  service designs on the trim linearisation (``aerosonde.linearise.airframe_config``: its
+  ``[robust]`` and disturbance model, whatever the core then does), never told the case.
+
+Measure one case quickly: ``ftc-eval robustness --quick --case aerosonde-moderate --rates 100``
+(``--case`` repeatable), ``--jobs 2`` or ``--scheduler ADDR`` to spread the chunks.
+``--bound`` prints issue 12's bound table (:mod:`.bound`).
 
 Per case and rate (100 / 250 / 1000 Hz) three kinds of batches:
 
@@ -27,10 +33,13 @@ Per case and rate (100 / 250 / 1000 Hz) three kinds of batches:
    time a fault is declared;
 3. fault rows (:data:`FAULTS`, onset ``ONSET_S``, fresh draws), flown twice on the same noise:
    with FTC (the service: delay, isolation at the end of the classification window and at
-   declaration), and with the nominal LQG held (the baselines and the threshold sweeps: a
+   declaration; the largest |phi| over RECOVERY_S after onset, and whether it stays within
+   PHI_LIMIT_DEG (10 deg) in the runs the core did not call unrecoverable), and with the
+   nominal LQG held (the baselines and the threshold sweeps: a
    vehicle with only that detector flies the nominal LQG), with the full-information bound
-   (``campaign.InfoBound``: the steady-state Kalman predictor of the case's modelled plant, its
-   gusts as process noise, threshold ln 1e9).
+   (:class:`.bound.InfoBound`: the steady-state Kalman predictor of the case's modelled plant
+   -- linear cases the design model with their gusts as process noise, JSBSim cases the trim
+   linearisation with the MIL-F-8785C Dryden gust states -- threshold ln 1e9).
 
 Definitions as in ``campaign``: delay = first alarm after onset - onset (one sample T is a hard
 lower bound); missed = nothing within ``WINDOW_S``; false alarms per hour = alarm events in the
@@ -43,12 +52,17 @@ sensor-noise-only stationary std: its E, its SPRT), ``fixed_threshold``, ``cusum
 INTERFACES keys ``name``, ``airframe``, ``turbulence``, ``wind``, ``dispersion``,
 ``no_fault_hours``, ``false_alarms``, ``false_alarms_per_hour``, ``faults`` [{``scenario``,
 ``runs``, ``detected_frac``, ``delay_s_median``, ``delay_s_p95``, ``isolation_right_frac``}]
-(the service), plus ``rate_hz``, ``available``, ``note``, ``gusts``, ``declared_frac``, per
-fault ``isolation_right_at_declaration_frac``, ``pre_onset_alarms``, ``bound_s_median``;
+(the service), plus ``rate_hz``, ``available``, ``note``, ``gusts``, ``declared_frac``,
+``calibration_hours``, ``rows_with_false_alarm_frac``, JSBSim cases ``trim`` {``airspeed_m_s``,
+``altitude_m``, ``span_m``} and ``jsbsim_physics_hz``; per fault
+``isolation_right_at_declaration_frac``, ``pre_onset_alarms``, ``bound_s_median``,
+``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
+(the recoverable runs);
 ``baselines`` {detector: {``threshold``, ``false_alarms``, ``false_alarms_per_hour``,
 ``faults`` [{``scenario``, ``runs``, ``detected_frac``, ``delay_s_median``, ``delay_s_p95``}]}};
 ``roc`` {detector: {``levels``, ``level_unit``, ``fa_per_hour``, ``detected_frac``}}.
-Unavailable cases carry nulls and empty lists.
+Top level: ``detector_config`` (the given configuration's) and ``detector_config_by_case``
+(what each case's design ran: a JSBSim case the airframe's).
 """
 from __future__ import annotations
 
@@ -57,22 +71,24 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 import config
 from aerosonde.dispersion import GUSTS, PlantVariant, linear_variants
-from . import baselines as bl
-from . import executor
-from .campaign import InfoBound
-from .executor import ExecutorError, Progress, open_executor
-from .scenario import fault_rows, run_batch
-from ..core.design import Design, design
 
-__all__ = ["Case", "CASES", "FAULTS", "Budget", "FULL", "QUICK", "case_available",
-           "case_plant", "robustness", "print_table", "write_report", "add_arguments",
-           "run_cli", "ONSET_S", "WINDOW_S"]
+from ..core.design import Design, design
+from . import baselines as bl
+from . import cli_common as common
+from .bound import InfoBound, Predictor, design_predictor, lateral_predictor
+from .executor import Progress, open_executor
+from .scenario import Flight, fault_rows, run_batch
+
+__all__ = ["Case", "CASES", "FAULTS", "Budget", "FULL", "QUICK", "CaseSetup", "case_setup",
+           "select_cases", "jsbsim_substeps", "case_plant", "robustness", "print_table",
+           "summary_table", "fault_table", "key_table", "write_report", "add_arguments",
+           "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S", "PHI_LIMIT_DEG"]
 
 ONSET_S = 2.0                  # fault onset in the fault rows, s
 WINDOW_S = 2.5                 # detection window after onset, s
@@ -81,13 +97,26 @@ BOUND_THRESHOLD = math.log(1e9)   # the issue's full-information bound threshold
 
 @dataclass(frozen=True)
 class Case:
-    """A flown plant. ``gusts``: ((name, psd), ...) of ``aerosonde.dispersion.GUSTS``."""
+    """A flown plant. ``gusts``: ((name, psd), ...) of ``aerosonde.dispersion.GUSTS``;
+    ``airframe`` ``thesis`` (the linear model) or a JSBSim airframe (``turbulence``, ``wind``
+    N, E m/s, ``dispersion`` of every aerodynamic coefficient)."""
     name: str
     airframe: str = "thesis"
     turbulence: str = "none"
     wind: tuple = (0.0, 0.0)           # steady wind N, E, m/s
     dispersion: float = 0.0
     gusts: tuple = ()
+
+    @property
+    def jsbsim(self) -> bool:
+        return self.airframe != "thesis"
+
+    def flight(self) -> Flight | None:
+        """How a JSBSim case's rows fly (``scenario.Flight``); None for the linear cases."""
+        if not self.jsbsim:
+            return None
+        return Flight(self.airframe, self.turbulence,
+                      (float(self.wind[0]), float(self.wind[1])), float(self.dispersion))
 
 
 CASES = (
@@ -120,7 +149,8 @@ DETECTORS = {
 }
 BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
 LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
-               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h", "px4_attitude": "roll limit, deg"}
+               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h",
+               "px4_attitude": "roll limit, deg"}
 # threshold sweeps for the ROC curves (the operating point is prepended)
 # (kept short: every level of the service's SPRT is one more sprt.update per sample)
 SWEEP = {"ftc": [9.0, 45.0],
@@ -133,42 +163,103 @@ SWEEP = {"ftc": [9.0, 45.0],
 @dataclass(frozen=True)
 class Budget:
     """Per rate (Hz): ``nofault`` (chunks, rows, row duration s), ``calibration`` (rows, row
-    duration s), ``fault_runs`` runs per fault row."""
+    duration s), ``fault_runs`` runs per fault row; the ``jsbsim_*`` ones for the JSBSim
+    cases (None: the linear ones), whose fault rows run in chunks of ``jsbsim_fault_chunk``
+    rows (the linear cases' in one)."""
     rates_hz: tuple
     nofault: dict
     calibration: dict
     fault_runs: dict
+    jsbsim_nofault: dict | None = None
+    jsbsim_calibration: dict | None = None
+    jsbsim_fault_runs: dict | None = None
+    jsbsim_fault_chunk: int = 18
 
-    def hours(self, rate: float) -> float:
-        c, r, d = self.nofault[rate]
+    def part(self, case: Case) -> tuple[dict, dict, dict]:
+        """(nofault, calibration, fault_runs) of ``case``."""
+        if case.jsbsim:
+            return (self.jsbsim_nofault or self.nofault,
+                    self.jsbsim_calibration or self.calibration,
+                    self.jsbsim_fault_runs or self.fault_runs)
+        return self.nofault, self.calibration, self.fault_runs
+
+    def hours(self, rate: float, case: Case | None = None) -> float:
+        nf = self.nofault if case is None else self.part(case)[0]
+        c, r, d = nf[rate]
         return c * r * d / 3600.0
 
 
+# JSBSim: one aircraft per row in Python, ~100 simulated s per CPU-second at 1 kHz physics
+# (JSBSIM_PHYSICS_HZ at every rate), so fewer, longer rows than the linear cases.
 FULL = Budget(rates_hz=(100.0, 250.0, 1000.0),
               nofault={100.0: (4, 300, 30.0), 250.0: (4, 300, 12.0), 1000.0: (4, 300, 6.0)},
               calibration={100.0: (300, 24.0), 250.0: (300, 12.0), 1000.0: (300, 6.0)},
-              fault_runs={100.0: 200, 250.0: 100, 1000.0: 50})          # 10 / 4 / 2 h no-fault
+              fault_runs={100.0: 200, 250.0: 100, 1000.0: 50},          # 10 / 4 / 2 h no-fault
+              jsbsim_nofault={100.0: (20, 60, 30.0), 250.0: (8, 60, 30.0),
+                              1000.0: (4, 60, 30.0)},                      # 10 / 4 / 2 h
+              jsbsim_calibration={100.0: (60, 30.0), 250.0: (60, 15.0), 1000.0: (60, 10.0)},
+              jsbsim_fault_runs={100.0: 40, 250.0: 20, 1000.0: 10})
 QUICK = Budget(rates_hz=(100.0, 250.0, 1000.0),
                nofault={100.0: (1, 300, 6.0), 250.0: (1, 450, 4.0), 1000.0: (1, 600, 3.0)},
                calibration={100.0: (100, 6.0), 250.0: (100, 4.0), 1000.0: (100, 2.0)},
-               fault_runs={100.0: 8, 250.0: 6, 1000.0: 4})              # 0.5 h no-fault each
+               fault_runs={100.0: 8, 250.0: 6, 1000.0: 4},              # 0.5 h no-fault each
+               jsbsim_nofault={100.0: (2, 60, 15.0), 250.0: (2, 60, 15.0),
+                               1000.0: (2, 60, 15.0)},                     # 0.5 h each
+               jsbsim_calibration={100.0: (30, 10.0), 250.0: (30, 6.0), 1000.0: (30, 4.0)},
+               jsbsim_fault_runs={100.0: 4, 250.0: 4, 1000.0: 2})
+
+JSBSIM_PHYSICS_HZ = 1000.0      # JSBSim's integration rate in every JSBSim case (>= the rate)
+RECOVERY_S = 5.0                # the FTC fault flights run this long after onset (|phi| metric)
+PHI_LIMIT_DEG = 10.0            # issue 12: |phi| <= 10 deg after every recoverable fault
 
 
-def case_available(case: Case) -> tuple[bool, str]:
-    """(available, note). The linear cases fly ``aerosonde.Plant``; the JSBSim cases need the
-    nonlinear Aerosonde plant, which is not on main yet: add its batch flight here."""
-    if case.airframe == "thesis":
-        return True, ""
-    return False, ("not yet: the JSBSim Aerosonde plant (aerosonde/, branch jsbsim) has not "
-                   "landed; no figures are reported for this case")
+def jsbsim_substeps(rate_hz: float) -> int:
+    """Physics sub-steps per sample of a JSBSim case: JSBSim at ``JSBSIM_PHYSICS_HZ`` (the
+    ``thesis`` command's 10 sub-steps at 100 Hz), one sub-step at rates at or above it."""
+    return max(1, int(round(JSBSIM_PHYSICS_HZ / rate_hz)))
 
 
 def case_plant(case: Case, cfg: config.Config, rows: int, seed0: int) -> PlantVariant | None:
     """The flown plants of ``rows`` runs of a linear case: row i dispersed from seed0 + i."""
-    if case.dispersion <= 0 and not case.gusts:
+    if case.jsbsim or (case.dispersion <= 0 and not case.gusts):
         return None
     A, B, *_ = cfg.model.arrays()
     return linear_variants(A, B, rows, case.dispersion, seed0, dict(case.gusts) or None)
+
+
+@dataclass(frozen=True)
+class CaseSetup:
+    """What the chunks of one case need, computed once in the driver: ``cfg`` the design's
+    configuration (a JSBSim case: the airframe's trim linearisation, as the service designs),
+    ``predictors`` {rate: the full-information bound's predictor} (None: the linear cases
+    build theirs from the design, :func:`_bound_design`), ``trim`` (airspeed m/s, altitude m,
+    span m) of a JSBSim airframe."""
+    cfg: config.Config
+    predictors: dict | None = None
+    trim: tuple | None = None
+
+
+def case_setup(case: Case, cfg: config.Config, rates, cache: dict | None = None,
+               jsbsim_cfg: config.Config | None = None) -> CaseSetup:
+    """The :class:`CaseSetup` of ``case`` (``cache`` {airframe: AirframeConfig, span});
+    ``jsbsim_cfg``: the airframe's configuration already made (else from ``cfg``)."""
+    if not case.jsbsim:
+        return CaseSetup(cfg)
+    cache = {} if cache is None else cache
+    if case.airframe not in cache:
+        from aerosonde.airframe import load_fdm, resolve
+        from aerosonde.linearise import airframe_config
+        ac = airframe_config(cfg, case.airframe)
+        fdm, _ = load_fdm(resolve(case.airframe), 1.0 / 120.0)
+        cache[case.airframe] = (ac, float(fdm["metrics/bw-ft"]) * 0.3048)
+    ac, span = cache[case.airframe]
+    c = ac.cfg if jsbsim_cfg is None else jsbsim_cfg
+    A, B, C, _, _ = c.model.arrays()
+    tp = ac.model.trim
+    preds = {float(r): lateral_predictor(A, B, C, c.sensor_noise.std, float(r), case.turbulence,
+                                         tp.airspeed_m_s, tp.altitude_m, span)
+             for r in rates}
+    return CaseSetup(c, preds, (float(tp.airspeed_m_s), float(tp.altitude_m), span))
 
 
 def _bound_design(case: Case, cfg: config.Config, rate: float) -> Design:
@@ -253,26 +344,51 @@ class _Declared:
         return np.zeros(res.fault.shape[0], bool)
 
 
-def _chunk_calibration(cfg, case: Case, rate: float, rows: int, dur: float, seed: int,
-                       draw: int) -> dict:
+def _fly(d: Design, case: Case, cfg, fr, dur: float, seed: int, draw: int, row0: int = 0,
+         **kw):
+    """``run_batch`` of the rows ``fr`` of a case: JSBSim aircraft (row seeds from (seed,
+    row0 + i)) or the linear plants (row i dispersed from draw + row0 + i)."""
+    fl = case.flight()
+    if fl is not None:
+        return run_batch(d, fr, dur, seed=seed, flight=fl, row0=row0,
+                         substeps=jsbsim_substeps(d.rate_hz), **kw)
+    return run_batch(d, fr, dur, seed=seed, plant=case_plant(case, cfg, fr.actuator.shape[0],
+                                                              draw + row0), **kw)
+
+
+class PhiMax:
+    """Largest |phi| (true state, rad) per row at and after its fault onset."""
+
+    def __init__(self, onset_s):
+        self.onset = np.asarray(onset_s, float)
+        self.max = np.zeros(self.onset.shape[0])
+
+    def update(self, t, res, y, x):
+        a = np.where(t >= self.onset - 1e-9, np.abs(x[:, 3]), 0.0)
+        np.maximum(self.max, a, out=self.max)
+        return np.zeros(self.onset.shape[0], bool)
+
+
+def _chunk_calibration(setup: CaseSetup, case: Case, rate: float, rows: int, dur: float,
+                       seed: int, draw: int) -> dict:
+    cfg = setup.cfg
     d = design(cfg, rate)
     sig = bl.residual_sigma(_plain_design(cfg, rate))
     fixed = bl.FixedThreshold(sig, rows, [np.inf])
     cus = bl.Cusum(d.p, rows, [np.inf])
-    run_batch(d, fault_rows([None] * rows), dur, seed=seed, monitors=[fixed, cus],
-              plant=case_plant(case, cfg, rows, draw))
+    _fly(d, case, cfg, fault_rows([None] * rows), dur, seed, draw, monitors=[fixed, cus])
     return {"fixed_threshold": float(np.max(fixed.sweep.stat_max)),
             "cusum": float(np.max(cus.sweep.stat_max)), "hours": rows * dur / 3600}
 
 
-def _chunk_nofault(cfg, case: Case, rate: float, rows: int, dur: float, seed: int, draw: int,
-                   thresholds: dict) -> dict:
+def _chunk_nofault(setup: CaseSetup, case: Case, rate: float, rows: int, dur: float, seed: int,
+                   draw: int, thresholds: dict) -> dict:
+    cfg = setup.cfg
     d = design(cfg, rate)
     dets = _detectors(cfg, d, rows, None, thresholds)
     dec = _Declared()
-    tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
-                   monitors=list(dets.values()) + [dec],
-                   plant=case_plant(case, cfg, rows, draw))
+    tr = _fly(d, case, cfg, fault_rows([None] * rows), dur, seed, draw,
+              monitors=list(dets.values()) + [dec])
     return {"hours": rows * dur / 3600, "ftc_detections": int(tr.detections.sum()),
             "rows_with_alarm": int((tr.detections > 0).sum()), "rows": rows,
             "declared_frac": dec.n / max(dec.total, 1),
@@ -280,24 +396,36 @@ def _chunk_nofault(cfg, case: Case, rate: float, rows: int, dur: float, seed: in
             "levels": {k: v.levels.tolist() for k, v in dets.items()}}
 
 
-def _chunk_faults(cfg, case: Case, rate: float, runs: int, seed: int, draw: int,
-                  thresholds: dict, ftc: bool) -> dict:
+def _fault_specs(runs: int) -> list:
+    return [config.parse_fault_spec(s) for s in FAULTS for _ in range(runs)]
+
+
+def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tuple, seed: int,
+                  draw: int, thresholds: dict, ftc: bool) -> dict:
+    """Fault rows [rows[0], rows[1]) of FAULTS x runs; ``ftc``: the service's flight (delays,
+    isolation, |phi| over RECOVERY_S), else the nominal-LQG flight (baselines, bound)."""
+    cfg = setup.cfg
     d = design(cfg, rate)
-    specs = [config.parse_fault_spec(s) for s in FAULTS for _ in range(runs)]
-    fr = fault_rows(specs)
-    B = len(specs)
-    plant = case_plant(case, cfg, B, draw)
-    dur = ONSET_S + WINDOW_S
+    fr = fault_rows(_fault_specs(runs)[rows[0]:rows[1]])
+    B = fr.actuator.shape[0]
     if ftc:
-        tr = run_batch(d, fr, dur, seed=seed, plant=plant)
+        phi = PhiMax(fr.onset_s)
+        tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, rows[0], monitors=[phi])
         return {"first": tr.first_detection_s.tolist(), "pre": tr.false_alarms.tolist(),
                 "act_end": tr.actuator_at_detection.tolist(),
                 "act_decl": tr.actuator_at_declaration.tolist(),
-                "actuator": fr.actuator.tolist()}
+                "actuator": fr.actuator.tolist(), "unrecoverable": tr.unrecoverable.tolist(),
+                "phi_max": phi.max.tolist()}
     dets = _detectors(cfg, d, B, fr.onset_s, thresholds)
-    bound = InfoBound(_bound_design(case, cfg, rate), fr, threshold=BOUND_THRESHOLD)
-    run_batch(d, fr, dur, seed=seed, plant=plant, ftc=False,
-              monitors=list(dets.values()) + [bound])
+    if setup.predictors is not None:
+        pred: Predictor = setup.predictors[float(rate)]
+        bound = InfoBound(d, fr, substeps=jsbsim_substeps(rate), threshold=BOUND_THRESHOLD,
+                          predictor=pred)
+    else:
+        bd = _bound_design(case, cfg, rate)
+        bound = InfoBound(d, fr, threshold=BOUND_THRESHOLD, predictor=design_predictor(bd))
+    _fly(d, case, cfg, fr, ONSET_S + WINDOW_S, seed, draw, rows[0], ftc=False,
+         monitors=list(dets.values()) + [bound])
     return {"first": {k: v.sweep.first_s.tolist() for k, v in dets.items()},
             "pre": {k: v.sweep.count_pre[:, 0].tolist() for k, v in dets.items()},
             "bound": bound.bound_s.tolist()}
@@ -341,6 +469,8 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
     end = np.asarray(fa["act_end"])
     decl = np.asarray(fa["act_decl"])
     pre = np.asarray(fa["pre"])
+    unrec = np.asarray(fa["unrecoverable"], bool)
+    phimax = np.degrees(np.asarray(fa["phi_max"], float))
     bnd = np.asarray(nom["bound"], float)
     faults = []
     for i, spec in enumerate(FAULTS):
@@ -350,6 +480,8 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
         med, p95 = _stat(dl)
         b = bnd[sl]
         b = b[np.isfinite(b) & (b <= WINDOW_S)]
+        rec = ~unrec[sl]
+        ph = phimax[sl][rec]
         faults.append({
             "scenario": spec, "runs": runs, "detected_frac": float(found.mean()),
             "delay_s_median": med, "delay_s_p95": p95,
@@ -358,7 +490,11 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
             "isolation_right_at_declaration_frac": (
                 float(np.mean(decl[sl][found] == act[sl][found])) if found.any() else None),
             "pre_onset_alarms": int(pre[sl].sum()),
-            "bound_s_median": float(np.median(b)) if b.size * 2 > runs else None})
+            "bound_s_median": float(np.median(b)) if b.size * 2 > runs else None,
+            "unrecoverable_frac": float(unrec[sl].mean()),
+            "phi_max_deg_median": float(np.median(ph)) if ph.size else None,
+            "phi_max_deg_max": float(np.max(ph)) if ph.size else None,
+            "phi_within_limit_frac": float(np.mean(ph <= PHI_LIMIT_DEG)) if ph.size else None})
     out["faults"] = faults
     base = {}
     for name in BASELINES:
@@ -400,76 +536,102 @@ def _case_head(case: Case, rate: float) -> dict:
             "gusts": {g: {"psd": p, "unit": GUSTS[g].unit} for g, p in case.gusts}}
 
 
-def _unavailable(case: Case, rate: float, note: str) -> dict:
-    out = _case_head(case, rate)
-    out.update(available=False, note=note, no_fault_hours=0.0, false_alarms=None,
-               false_alarms_per_hour=None, declared_frac=None,
-               faults=[{"scenario": s, "runs": 0, "detected_frac": None, "delay_s_median": None,
-                        "delay_s_p95": None, "isolation_right_frac": None} for s in FAULTS],
-               baselines={}, roc={})
+# ----------------------------------------------------------------------------- driver
+def _merge_rows(parts: list[dict]) -> dict:
+    """The fault chunks of one flight in row order: per-row lists concatenated (nested dicts
+    per detector likewise)."""
+    out: dict = {}
+    for k, v in parts[0].items():
+        if isinstance(v, dict):
+            out[k] = _merge_rows([p[k] for p in parts])
+        else:
+            out[k] = [x for p in parts for x in p[k]]          # rows first
     return out
 
 
-# ----------------------------------------------------------------------------- driver
-def _stage2(live, rates, bud: Budget, seed: int, cfg, cal: list) -> tuple[list, list]:
+def _fault_chunks(case: Case, bud: Budget, rate: float) -> list[tuple[int, int]]:
+    runs = bud.part(case)[2][rate]
+    n = len(FAULTS) * runs
+    step = bud.jsbsim_fault_chunk if case.jsbsim else n
+    return [(a, min(n, a + step)) for a in range(0, n, step)]
+
+
+def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
+            ) -> tuple[list, list]:
     """The no-fault and fault-row chunks of every live case and rate, with the thresholds the
     calibration chunks ``cal`` (one per case and rate, in that order) gave."""
-    t2, keys = [], []
+    t2: list = []
+    keys: list = []
     k = 0
     for ci, c in live:
+        nofault, _, fault_runs = bud.part(c)
+        su = setups[c.name]
         for ri, r in enumerate(rates):
             thr = _thresholds([cal[k]])
             k += 1
-            nch, rows, dur = bud.nofault[r]
+            nch, rows, dur = nofault[r]
             for j in range(nch):
-                t2.append((_chunk_nofault, cfg, c, r, rows, dur, _seed(seed, ci, ri, 1, j),
+                t2.append((_chunk_nofault, su, c, r, rows, dur, _seed(seed, ci, ri, 1, j),
                            _draw_seed(seed, ci, 1, j), thr))
                 keys.append((c.name, r, "nofault"))
-            runs = bud.fault_runs[r]
-            for flight in ("ftc", "nominal"):
-                t2.append((_chunk_faults, cfg, c, r, runs, _seed(seed, ci, ri, 2, 0),
-                           _draw_seed(seed, ci, 2, 0), thr, flight == "ftc"))
-                keys.append((c.name, r, flight))
+            for j, rr in enumerate(_fault_chunks(c, bud, r)):
+                for flight in ("ftc", "nominal"):
+                    t2.append((_chunk_faults, su, c, r, fault_runs[r], rr,
+                               _seed(seed, ci, ri, 2, j), _draw_seed(seed, ci, 2, 0), thr,
+                               flight == "ftc"))
+                    keys.append((c.name, r, flight))
     return t2, keys
+
+
+def select_cases(names=None) -> list[Case]:
+    """The cases named (all when None), in CASES order; ValueError naming unknown ones."""
+    if names is None:
+        return list(CASES)
+    unknown = set(names) - {c.name for c in CASES}
+    if unknown:
+        raise ValueError(f"unknown case(s) {sorted(unknown)}; known: {[c.name for c in CASES]}")
+    return [c for c in CASES if c.name in names]
 
 
 def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int = 1,
                scheduler: str | None = None, quiet: bool = False, cases=None, rates=None,
                report: str | None = None, budget: Budget | None = None,
                progress: str = "auto") -> dict:
-    """Run every case at every rate; the JSON-ready result (module docstring).
+    """Run every case (``cases``: names, default all) at every rate; the JSON-ready result
+    (module docstring).
 
     The chunks (one batch each, seeded from their coordinates only) run in this process, on
     ``jobs`` local processes or on the Dask cluster at ``scheduler`` (``executor``), with the
     same result; ``progress`` a :class:`~.executor.Progress` mode (``quiet``: none)."""
     bud = budget or (QUICK if quick else FULL)
     rates = tuple(float(r) for r in (rates or bud.rates_hz))
+    chosen = select_cases(cases)
     for r in rates:
         if r not in bud.nofault:
             raise config.ConfigError(f"no budget for rate {r:g} Hz (have {sorted(bud.nofault)})")
         design(cfg, r)                      # refuse a bad design before anything runs
-    chosen = [c for c in CASES if cases is None or c.name in cases]
-    if cases is not None:
-        unknown = set(cases) - {c.name for c in CASES}
-        if unknown:
-            raise ValueError(f"unknown case(s) {sorted(unknown)}; known: "
-                             f"{[c.name for c in CASES]}")
     t0 = time.perf_counter()
-    live = [(ci, c) for ci, c in enumerate(CASES) if c in chosen and case_available(c)[0]]
+    live = [(ci, c) for ci, c in enumerate(CASES) if c in chosen]
+    cache: dict = {}
+    setups = {c.name: case_setup(c, cfg, rates, cache) for _, c in live}
+    for _, c in live:
+        for r in rates:
+            design(setups[c.name].cfg, r)
     # stage 1: calibration
     t1 = []
     for ci, c in live:
+        calibration = bud.part(c)[1]
         for ri, r in enumerate(rates):
-            rows, dur = bud.calibration[r]
-            t1.append((_chunk_calibration, cfg, c, r, rows, dur, _seed(seed, ci, ri, 0, 0),
-                       _draw_seed(seed, ci, 0, 0)))
+            rows, dur = calibration[r]
+            t1.append((_chunk_calibration, setups[c.name], c, r, rows, dur,
+                       _seed(seed, ci, ri, 0, 0), _draw_seed(seed, ci, 0, 0)))
     bar = None
     ex = open_executor(scheduler, jobs)
     try:
         bar = Progress(len(t1), "robustness calibration", "off" if quiet else progress)
         cal = ex.map(_call, t1, what="robustness chunk", progress=bar)
         bar.close()
-        t2, keys = _stage2(live, rates, bud, seed, cfg, cal)
+        t2, keys = _stage2(live, rates, bud, seed, setups, cal)
         bar = Progress(len(t2), "robustness flights", "off" if quiet else progress)
         res2 = ex.map(_call, t2, what="robustness chunk", progress=bar)
         where = ex.describe()
@@ -479,42 +641,58 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
         ex.close()
     calib = {}
     k = 0
-    for ci, c in live:
+    for _ci, c in live:
         for r in rates:
             calib[(c.name, r)] = [cal[k]]
             k += 1
     got: dict = {}
-    for key, v in zip(keys, res2):
+    for key, v in zip(keys, res2, strict=True):
         got.setdefault(key, []).append(v)
     out_cases = []
     for c in chosen:
-        ok, note = case_available(c)
         for r in rates:
-            if not ok:
-                out_cases.append(_unavailable(c, r, note))
-                continue
-            out_cases.append(_summarise(c, r, bud.fault_runs[r], calib[(c.name, r)],
-                                        got[(c.name, r, "nofault")], got[(c.name, r, "ftc")][0],
-                                        got[(c.name, r, "nominal")][0]))
+            summ = _summarise(c, r, bud.part(c)[2][r], calib[(c.name, r)],
+                              got[(c.name, r, "nofault")], _merge_rows(got[(c.name, r, "ftc")]),
+                              _merge_rows(got[(c.name, r, "nominal")]))
+            su = setups[c.name]
+            if su.trim is not None:
+                summ["trim"] = {"airspeed_m_s": su.trim[0], "altitude_m": su.trim[1],
+                                "span_m": su.trim[2]}
+                summ["jsbsim_physics_hz"] = r * jsbsim_substeps(r)
+            out_cases.append(summ)
     rc = cfg.robust
     result = {
         "quick": bool(quick), "seed": seed, "config": cfg.source, "rates_hz": list(rates),
         "executor": where,
-        "onset_s": ONSET_S, "window_s": WINDOW_S, "detectors": DETECTORS,
-        "bound": "full information: steady-state Kalman predictor of the case's modelled plant "
-                 f"(gusts as process noise), mean log-likelihood ratio >= ln 1e9 "
+        "onset_s": ONSET_S, "window_s": WINDOW_S, "recovery_s": RECOVERY_S,
+        "phi_limit_deg": PHI_LIMIT_DEG, "detectors": DETECTORS,
+        "bound": "full information (ftc_service.evaluation.bound): steady-state Kalman "
+                 "predictor of the case's modelled plant (linear cases: the design model, its "
+                 "disturbance and gusts as process noise; JSBSim cases: the trim linearisation "
+                 "+ MIL-F-8785C Dryden gust states at the trim airspeed and altitude), the "
+                 f"fault's realised input, mean log-likelihood ratio >= ln 1e9 "
                  f"({BOUND_THRESHOLD:.1f} nats)",
         "detector_config": {"sprt": {"alpha": cfg.sprt.alpha, "beta": cfg.sprt.beta,
                                      "shift_sigma": list(cfg.sprt.shift_sigma)},
                             "robust": {"uncertainty": rc.uncertainty,
                                        "bound_gain": rc.bound_gain,
                                        "process_psd": list(rc.process_psd)}},
+        "detector_config_by_case": {c.name: _detector_config(setups[c.name].cfg)
+                                    for c in chosen},
         "cases": out_cases,
         "wall_s": time.perf_counter() - t0,
     }
     if report:
         result["report"] = write_report(result, report)
     return result
+
+
+def _detector_config(cfg: config.Config) -> dict:
+    rc = cfg.robust
+    return {"sprt": {"alpha": cfg.sprt.alpha, "beta": cfg.sprt.beta,
+                     "shift_sigma": list(cfg.sprt.shift_sigma)},
+            "robust": {f.name: (list(v) if isinstance(v := getattr(rc, f.name), tuple) else v)
+                       for f in fields(rc)}}
 
 
 # ------------------------------------------------------------------------- the study
@@ -634,7 +812,7 @@ def study(cfg: config.Config, rate: float = 100.0, hours: float = 1.0, runs: int
     table = []
     for oi, (label, over) in enumerate(opts):
         row = {"option": label, "overrides": over, "cases": {}}
-        for (o, name), r in zip(keys, res):
+        for (o, name), r in zip(keys, res, strict=True):
             if o == oi:
                 row["cases"][name] = {"hours": r["hours"], "false_alarms": r["false_alarms"],
                                       "false_alarms_per_hour": r["false_alarms"] / r["hours"],
@@ -666,88 +844,101 @@ def study_table(st: dict) -> list[str]:
 
 
 # -------------------------------------------------------------------------------- output
-def _ms(v) -> str:
-    return "-" if v is None else (f"{1e3 * v:.0f}" if v >= 0.0995 else f"{1e3 * v:.1f}")
-
-
-def _pct(v) -> str:
-    return "-" if v is None else f"{100 * v:.0f}%"
+_ms, _pct = common.ms, common.pct
 
 
 def _short(spec: str) -> str:
     """'aileron:abrupt@2:magnitude=0.05' -> 'aileron abrupt 0.05'."""
     head, _, rest = spec.partition("@")
     val = rest.partition(":")[2].partition("=")[2]
-    return head.replace(":", " ") + (f" {val}" if val else "")
+    return head.replace(":", " ").replace("incipient", "drift") + (f" {val}" if val else "")
 
 
-def case_table(res: dict) -> list[str]:
-    """Markdown lines: one row per case and rate, the service's figures."""
-    names = [_short(s) for s in FAULTS]
-    lines = ["| case | rate Hz | no-fault h | false alarms (/h) | declared | "
-             + " | ".join(names) + " |",
-             "|---|---|---|---|---|" + "---|" * len(names)]
+def summary_table(res: dict) -> list[str]:
+    """Markdown: per case and rate, the no-fault hours flown and every detector's false alarms
+    per hour there (the service: count and rate), the time the service had a fault declared."""
+    lines = ["| case | rate Hz | no-fault h | ftc false alarms (/h) | "
+             + " | ".join(f"{b} /h" for b in BASELINES) + " | declared |",
+             "|---|---|---|---|" + "---|" * len(BASELINES) + "---|"]
     for c in res["cases"]:
-        if not c["available"]:
-            lines.append(f"| {c['name']} | {c['rate_hz']:g} | not yet | - | - | "
-                         + " | ".join("-" for _ in names) + " |")
-            continue
-        cells = []
-        for f in c["faults"]:
-            cells.append(f"{_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} ms, "
-                         f"{_pct(f['detected_frac'])}, iso {_pct(f['isolation_right_frac'])}"
-                         f" (decl {_pct(f.get('isolation_right_at_declaration_frac'))})"
-                         f", bound {_ms(f.get('bound_s_median'))}")
+        base = " | ".join(f"{c['baselines'][b]['false_alarms_per_hour']:.3g}" for b in BASELINES)
         lines.append(f"| {c['name']} | {c['rate_hz']:g} | {c['no_fault_hours']:.2f} | "
-                     f"{c['false_alarms']} ({c['false_alarms_per_hour']:.3g}) | "
-                     f"{_pct(c['declared_frac'])} | " + " | ".join(cells) + " |")
+                     f"{c['false_alarms']} ({c['false_alarms_per_hour']:.3g}) | {base} | "
+                     f"{_pct(c['declared_frac'])} |")
     return lines
 
 
-def baseline_table(res: dict) -> list[str]:
-    """Markdown lines: false alarms per hour and median delays of every detector per case."""
-    dets = ("ftc",) + BASELINES
-    sel = [s for s in FAULTS if "abrupt" in s or "incipient" in s]
-    lines = ["| case | rate Hz | detector | false alarms /h | "
-             + " | ".join(_short(s) for s in sel) + " |",
-             "|---|---|---|---|" + "---|" * len(sel)]
+def fault_table(c: dict) -> list[str]:
+    """Markdown: one case and rate, a row per fault: the service's delays, detection,
+    isolation, the bound, |phi| after the fault; the baselines' median delays (detected)."""
+    lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
+             "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
+             "bound ms | max abs(phi) deg median / max | within "
+             f"{PHI_LIMIT_DEG:g} deg | unrecoverable | "
+             + " | ".join(BASELINES) + " |",
+             "|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
+    by = {b: {f["scenario"]: f for f in c["baselines"][b]["faults"]} for b in BASELINES}
+    for f in c["faults"]:
+        s = f["scenario"]
+        ph = f.get("phi_max_deg_median")
+        phs = "-" if ph is None else f"{ph:.1f} / {f['phi_max_deg_max']:.1f}"
+        base = " | ".join(f"{_ms(by[b][s]['delay_s_median'])} ({_pct(by[b][s]['detected_frac'])})"
+                          for b in BASELINES)
+        lines.append(f"| {_short(s)} | {_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} | "
+                     f"{_pct(f['detected_frac'])} | {_pct(f['isolation_right_frac'])} "
+                     f"({_pct(f.get('isolation_right_at_declaration_frac'))}) | "
+                     f"{_ms(f.get('bound_s_median'))} | {phs} | "
+                     f"{_pct(f.get('phi_within_limit_frac'))} | "
+                     f"{_pct(f.get('unrecoverable_frac'))} | {base} |")
+    return lines
+
+
+KEY_FAULTS = tuple(s.format(t=ONSET_S) for s in (
+    "aileron:abrupt@{t:g}:magnitude=0.05", "aileron:abrupt@{t:g}:magnitude=0.1",
+    "aileron:incipient@{t:g}:rate=0.05", "rudder:abrupt@{t:g}:magnitude=0.1"))
+
+
+def key_table(res: dict) -> list[str]:
+    """Markdown: per case and rate, the issue's target faults: the service's median / p95 delay
+    (detected, isolation right) beside the bound, all ms."""
+    lines = ["| case | rate Hz | " + " | ".join(f"{_short(s)}: ftc median / p95 (det, iso); "
+                                                 "bound" for s in KEY_FAULTS) + " |",
+             "|---|---|" + "---|" * len(KEY_FAULTS)]
     for c in res["cases"]:
-        if not c["available"]:
-            continue
-        for dname in dets:
-            if dname == "ftc":
-                fah, rows = c["false_alarms_per_hour"], c["faults"]
-            else:
-                b = c["baselines"][dname]
-                fah, rows = b["false_alarms_per_hour"], b["faults"]
-            by = {f["scenario"]: f for f in rows}
-            cells = [f"{_ms(by[s]['delay_s_median'])} ({_pct(by[s]['detected_frac'])})"
-                     for s in sel]
-            lines.append(f"| {c['name']} | {c['rate_hz']:g} | {dname} | {fah:.3g} | "
-                         + " | ".join(cells) + " |")
+        by = {f["scenario"]: f for f in c["faults"]}
+        cells = []
+        for s in KEY_FAULTS:
+            f = by[s]
+            cells.append(f"{_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} "
+                         f"({_pct(f['detected_frac'])}, {_pct(f['isolation_right_frac'])}); "
+                         f"{_ms(f.get('bound_s_median'))}")
+        lines.append(f"| {c['name']} | {c['rate_hz']:g} | " + " | ".join(cells) + " |")
     return lines
 
 
 def print_table(res: dict, out=None) -> None:
     out = out or sys.stdout
-    p = lambda *a: print(*a, file=out)   # noqa: E731
+
+    def p(*a):
+        print(*a, file=out)
     dc = res["detector_config"]
     p(f"ftc-eval robustness{' --quick' if res['quick'] else ''}: the detector on plants that "
-      f"are not its model; fault onset {res['onset_s']:g} s, window {res['window_s']:g} s; "
+      f"are not its model; fault onset {res['onset_s']:g} s, detection window "
+      f"{res['window_s']:g} s, |phi| over {res['recovery_s']:g} s after onset; "
       f"[sprt] shifts {dc['sprt']['shift_sigma']}, [robust] {dc['robust']}")
-    p("Service: median / p95 delay, detected, isolation right at the end of the window "
-      "(at declaration), full-information bound (median).")
-    for line in case_table(res):
+    p("False alarms per hour of no-fault flight (baselines on the same rows, calibrated on the "
+      "case's own calibration rows):")
+    for line in summary_table(res):
         p(line)
     p("")
-    p("Beside it, on the same runs (baselines on the nominal-LQG flight): false alarms per hour, "
-      "median delay (detected)")
-    for line in baseline_table(res):
+    p("Target faults: the service's delay (ms) beside the full-information bound:")
+    for line in key_table(res):
         p(line)
-    notes = {c["name"]: c["note"] for c in res["cases"] if not c["available"]}
-    for name, note in notes.items():
-        p(f"{name}: {note}")
-    p(f"Wall time {res['wall_s']:.0f} s.")
+    for c in res["cases"]:
+        p("")
+        for line in fault_table(c):
+            p(line)
+    p(f"Wall time {res['wall_s']:.0f} s ({res['executor'].get('kind', '?')}).")
 
 
 def write_report(res: dict, out_dir: str) -> list[str]:
@@ -757,99 +948,84 @@ def write_report(res: dict, out_dir: str) -> list[str]:
     import matplotlib.pyplot as plt
     os.makedirs(out_dir, exist_ok=True)
     files = []
-    colors = {"ftc": "C0", "thesis_sprt": "C3", "fixed_threshold": "C2", "cusum": "C1",
-              "px4_attitude": "C4"}
-    live = [c for c in res["cases"] if c["available"]]
-    names = list(dict.fromkeys(c["name"] for c in live))
+    cs = res["cases"]
+    names = list(dict.fromkeys(c["name"] for c in cs))
     rates = res["rates_hz"]
-    if live:
-        fig, axes = plt.subplots(len(names), len(rates), figsize=(4.6 * len(rates),
-                                 3.6 * len(names)), squeeze=False)
-        for i, name in enumerate(names):
-            for j, rate in enumerate(rates):
-                ax = axes[i, j]
-                c = [x for x in live if x["name"] == name and x["rate_hz"] == rate]
-                if not c:
-                    ax.axis("off")
-                    continue
-                c = c[0]
-                floor = 0.5 / c["no_fault_hours"]
-                for dname, rc in c["roc"].items():
-                    fa = np.array(rc["fa_per_hour"])
-                    det = np.array(rc["detected_frac"])
-                    o = np.argsort(fa, kind="stable")
-                    fa_p = np.where(fa > 0, fa, floor)
-                    ax.plot(fa_p[o], det[o], ".-", color=colors[dname], label=dname)
-                    ax.plot([fa_p[0]], [det[0]], "*", ms=11, color=colors[dname])
-                ax.axvline(floor, color="0.6", lw=0.6, ls=":")
-                ax.set_xscale("log")
-                ax.set_ylim(-0.02, 1.02)
-                ax.set_title(f"{name}, {rate:g} Hz", fontsize=9)
-                ax.set_xlabel(f"false alarms / h ({c['no_fault_hours']:.1f} h; 0 at "
-                              f"{floor:.2g})", fontsize=8)
-                ax.set_ylabel("fault runs detected within window", fontsize=8)
-        axes[0, 0].legend(fontsize=7)
-        fig.suptitle("ROC per case: detection vs false alarms per hour along each detector's "
-                     "threshold (* operating point)", fontsize=10)
-        fig.tight_layout(rect=(0, 0, 1, 0.97))
-        path = os.path.join(out_dir, "roc.png")
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        files.append(path)
-        # delay bars: the service's median delay per fault row and case (100 Hz-first rate)
-        fig, axes = plt.subplots(1, len(rates), figsize=(6 * len(rates), 4.5), squeeze=False)
+    fig, axes = plt.subplots(len(names), len(rates), figsize=(4.6 * len(rates),
+                             3.6 * len(names)), squeeze=False)
+    for i, name in enumerate(names):
         for j, rate in enumerate(rates):
-            ax = axes[0, j]
-            cs = [x for x in live if x["rate_hz"] == rate]
-            w = 0.8 / max(len(cs), 1)
-            for k, c in enumerate(cs):
-                med = [np.nan if f["delay_s_median"] is None else 1e3 * f["delay_s_median"]
-                       for f in c["faults"]]
-                ax.bar(np.arange(len(FAULTS)) + k * w, med, w, label=c["name"])
-                bd = [np.nan if f.get("bound_s_median") is None else 1e3 * f["bound_s_median"]
-                      for f in c["faults"]]
-                ax.plot(np.arange(len(FAULTS)) + k * w, bd, "k_", ms=8)
-            ax.set_yscale("log")
-            ax.set_xticks(np.arange(len(FAULTS)) + 0.4 - w / 2)
-            ax.set_xticklabels([_short(s) for s in FAULTS], rotation=60, ha="right", fontsize=7)
-            ax.set_ylabel("median delay (ms); - = full-information bound")
-            ax.set_title(f"{rate:g} Hz")
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = os.path.join(out_dir, "delays.png")
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        files.append(path)
+            ax = axes[i, j]
+            c = [x for x in cs if x["name"] == name and x["rate_hz"] == rate]
+            if not c:
+                ax.axis("off")
+                continue
+            curves = [{"detector": k, "fa_per_hour": rc["fa_per_hour"],
+                       "y": rc["detected_frac"]} for k, rc in c[0]["roc"].items()]
+            common.plot_roc(ax, curves, c[0]["no_fault_hours"],
+                            "fault runs detected within window", log_y=False)
+            ax.set_ylim(-0.02, 1.02)
+            ax.set_title(f"{name}, {rate:g} Hz", fontsize=9)
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("ROC per case: detection vs false alarms per hour along each detector's "
+                 "threshold (* operating point)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.97))
+    path = os.path.join(out_dir, "roc.png")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    files.append(path)
+    # delay bars: the service's median delay per fault row and case, the bound as a tick
+    fig, axes = plt.subplots(1, len(rates), figsize=(6 * len(rates), 4.5), squeeze=False)
+    for j, rate in enumerate(rates):
+        ax = axes[0, j]
+        cr = [x for x in cs if x["rate_hz"] == rate]
+        w = 0.8 / max(len(cr), 1)
+        for k, c in enumerate(cr):
+            med = [np.nan if f["delay_s_median"] is None else 1e3 * f["delay_s_median"]
+                   for f in c["faults"]]
+            ax.bar(np.arange(len(FAULTS)) + k * w, med, w, label=c["name"])
+            bd = [np.nan if f.get("bound_s_median") is None else 1e3 * f["bound_s_median"]
+                  for f in c["faults"]]
+            ax.plot(np.arange(len(FAULTS)) + k * w, bd, "k_", ms=8)
+        ax.set_yscale("log")
+        ax.set_xticks(np.arange(len(FAULTS)) + 0.4 - w / 2)
+        ax.set_xticklabels([_short(s) for s in FAULTS], rotation=60, ha="right", fontsize=7)
+        ax.set_ylabel("median delay (ms); - = full-information bound")
+        ax.set_title(f"{rate:g} Hz")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = os.path.join(out_dir, "delays.png")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    files.append(path)
     path = os.path.join(out_dir, "robustness.md")
     with open(path, "w") as fh:
         fh.write("# ftc-eval robustness\n\n")
         fh.write(f"Detector: {json.dumps(res['detector_config'])}. Fault onset "
                  f"{res['onset_s']:g} s, window {res['window_s']:g} s. Bound: {res['bound']}.\n\n")
-        fh.write("## The service, per case\n\n" + "\n".join(case_table(res)) + "\n\n")
-        fh.write("## Beside it (same runs)\n\n" + "\n".join(baseline_table(res)) + "\n\n")
-        for c in res["cases"]:
-            if not c["available"]:
-                fh.write(f"- {c['name']} ({c['rate_hz']:g} Hz): {c['note']}\n")
-        fh.write("\n![ROC](roc.png)\n\n![delays](delays.png)\n")
+        fh.write("## False alarms per case\n\n" + "\n".join(summary_table(res)) + "\n\n")
+        fh.write("## Target faults beside the bound\n\n" + "\n".join(key_table(res)) + "\n\n")
+        fh.write("## Delay tables per case\n\n")
+        for c in cs:
+            fh.write("\n".join(fault_table(c)) + "\n\n")
+        fh.write("![ROC](roc.png)\n\n![delays](delays.png)\n")
     files.append(path)
     return files
 
 
 # -------------------------------------------------------------------------------- CLI
 def add_arguments(p) -> None:
-    p.add_argument("--quick", action="store_true",
-                   help="0.5 h of no-fault flight per case and rate, few fault runs (< 5 min)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--rates", type=float, nargs="+", default=None,
-                   help="telemetry rates, Hz (default 100 250 1000)")
+    common.add_arguments(p, "0.5 h of no-fault flight per case and rate, few fault runs "
+                            "(about 5 min on 2 quiet cores)",
+                         "ROC curves and delay tables (PNG + markdown) into DIR")
+    p.add_argument("--case", action="append", default=None, metavar="NAME", dest="case",
+                   help="a case to run (repeatable; default all: "
+                        f"{', '.join(c.name for c in CASES)})")
     p.add_argument("--cases", nargs="+", default=None, metavar="NAME",
-                   help=f"cases to run (default all: {', '.join(c.name for c in CASES)})")
-    executor.add_arguments(p)
-    p.add_argument("--json", action="store_true", help="print JSON instead of the tables")
-    p.add_argument("--json-out", metavar="FILE", help="also write the JSON into FILE")
-    p.add_argument("--report", metavar="DIR",
-                   help="ROC curves and delay tables (PNG + markdown) into DIR")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+                   help="cases to run (the same as repeating --case)")
+    p.add_argument("--bound", action="store_true",
+                   help="instead: print issue 12's full-information bound table (turbulence x "
+                        "target faults, ftc_service.evaluation.bound) and exit")
     p.add_argument("--study", action="store_true",
                    help="instead: the trade-off table of the detector options (false alarms "
                         "per hour vs delays; 100 Hz, --study-hours per case)")
@@ -857,63 +1033,54 @@ def add_arguments(p) -> None:
                    help="no-fault hours per case and option in --study (default 1)")
 
 
+def _study_print(st: dict) -> None:
+    print(f"Detector options at {st['rate_hz']:g} Hz: {st['hours_per_case']:g} h "
+          f"no-fault per case, {st['runs_per_fault']} runs per fault (median delay ms, "
+          "detected when < 100 %)")
+    for line in study_table(st):
+        print(line)
+
+
+def _bound_print(t: dict) -> None:
+    from .bound import issue_table_lines
+    print(f"Full-information bound, ms (issue 12's in brackets): JSBSim Aerosonde linearised "
+          f"at {t['airspeed_m_s']:g} m/s, Dryden at {t['altitude_m']:g} m, span "
+          f"{t['span_m']:.3f} m, {t['rate_hz']:g} Hz, sensor noise {t['sensor_noise_std']}, "
+          f"threshold {t['threshold_nats']:.1f} nats")
+    for line in issue_table_lines(t):
+        print(line)
+
+
 def run_cli(args, cfg: config.Config) -> int:
-    bad = executor.check_arguments(args)
-    if bad:
-        print(f"ftc-eval: {bad}", file=sys.stderr)
-        return 2
-    if args.rates is not None and not all(math.isfinite(r) and r > 0 for r in args.rates):
-        print("ftc-eval: --rates must be > 0 Hz", file=sys.stderr)
-        return 2
-    if args.cases is not None:
-        bad = [c for c in args.cases if c not in {x.name for x in CASES}]
+    names = None
+    if args.case or args.cases:
+        names = list(dict.fromkeys((args.case or []) + (args.cases or [])))
+        bad = [c for c in names if c not in {x.name for x in CASES}]
         if bad:
-            print(f"ftc-eval: --cases: unknown {bad}; known: {[c.name for c in CASES]}",
+            flag = "--case" if args.case and set(bad) & set(args.case) else "--cases"
+            print(f"ftc-eval: error: {flag}: unknown {bad}; known: {[c.name for c in CASES]}",
                   file=sys.stderr)
             return 2
+    if args.bound:
+        from .bound import issue_table
+        rate = float((args.rates or [100.0])[0])
+        return common.run(args, lambda: issue_table(cfg, rate), _bound_print)
     if args.study:
         if not (math.isfinite(args.study_hours) and 0 < args.study_hours <= 100):
-            print("ftc-eval: --study-hours must be in (0, 100]", file=sys.stderr)
+            print("ftc-eval: error: --study-hours must be in (0, 100]", file=sys.stderr)
             return 2
-        try:
-            st = study(cfg, rate=float((args.rates or [100.0])[0]), hours=args.study_hours,
-                       seed=args.seed, jobs=args.jobs, scheduler=args.scheduler,
-                       quiet=args.quiet, progress=args.progress)
-        except (config.ConfigError, ExecutorError) as exc:
-            print(f"ftc-eval: {exc}", file=sys.stderr)
-            return 2
-        if args.json_out:
-            with open(args.json_out, "w") as fh:
-                json.dump(st, fh, indent=1)
-        if args.json:
-            print(json.dumps(st, indent=1))
-        else:
-            print(f"Detector options at {st['rate_hz']:g} Hz: {st['hours_per_case']:g} h "
-                  f"no-fault per case, {st['runs_per_fault']} runs per fault (median delay ms, "
-                  "detected when < 100 %)")
-            for line in study_table(st):
-                print(line)
-        return 0
+        return common.run(args, lambda: study(
+            cfg, rate=float((args.rates or [100.0])[0]), hours=args.study_hours, seed=args.seed,
+            jobs=args.jobs, scheduler=args.scheduler, quiet=args.quiet,
+            progress=args.progress), _study_print)
     bud = QUICK if args.quick else FULL
     if args.rates is not None:
         bad = [r for r in args.rates if float(r) not in bud.nofault]
         if bad:
-            print(f"ftc-eval: --rates: {bad} not in {list(bud.rates_hz)}", file=sys.stderr)
+            print(f"ftc-eval: error: --rates: {bad} not in {list(bud.rates_hz)}",
+                  file=sys.stderr)
             return 2
-    try:
-        res = robustness(cfg, quick=args.quick, seed=args.seed, jobs=args.jobs,
-                         scheduler=args.scheduler, quiet=args.quiet, cases=args.cases,
-                         rates=args.rates, report=args.report, progress=args.progress)
-    except (config.ConfigError, ExecutorError) as exc:
-        print(f"ftc-eval: {exc}", file=sys.stderr)
-        return 2
-    if args.json_out:
-        with open(args.json_out, "w") as fh:
-            json.dump(res, fh, indent=1)
-    if args.json:
-        print(json.dumps(res, indent=1))
-    else:
-        print_table(res)
-        if "report" in res:
-            print(f"Report: {len(res['report'])} files in {args.report}")
-    return 0
+    return common.run(args, lambda: robustness(
+        cfg, quick=args.quick, seed=args.seed, jobs=args.jobs, scheduler=args.scheduler,
+        quiet=args.quiet, cases=names, rates=args.rates, report=args.report,
+        progress=args.progress), print_table)
