@@ -60,6 +60,7 @@ log = logging.getLogger("aerosonde.jsbsim")
 TURBULENCE = {"none": (0.0, 0), "light": (25.0, 3), "moderate": (50.0, 4), "severe": (75.0, 6)}
 TURB_TYPE_MILSPEC = 3
 EARTH_RADIUS_M = 6378137.0     # for north/east offsets from the home (local flat-Earth), m
+AUTOPILOT_RATE_HZ = 100.0      # target rate of the longitudinal autopilot, Hz (at_sample_rate)
 
 
 @dataclass(frozen=True)
@@ -93,6 +94,20 @@ class PlantOptions:
                                 f"the autopilot rate {self.autopilot_rate_hz:g} Hz")
         if len(self.wind_ne_m_s) != 2 or not all(math.isfinite(w) for w in self.wind_ne_m_s):
             raise AirframeError(f"wind {self.wind_ne_m_s}: expected two finite numbers N,E (m/s)")
+
+    @classmethod
+    def at_sample_rate(cls, sample_rate_hz: float, substeps: int, *, turbulence: str = "none",
+                       wind_ne_m_s: tuple[float, float] = (0.0, 0.0), dispersion: float = 0.0,
+                       seed: int = 0) -> PlantOptions:
+        """Options for a plant flown ``substeps`` physics steps per sample period: physics at
+        ``sample_rate_hz * substeps`` Hz, the autopilot every k-th physics step with k the whole
+        number nearest to giving :data:`AUTOPILOT_RATE_HZ` (at least 1). The simulator
+        (``sim_bridge.sim.build_vehicle``) and the evaluator (``JSBSimVehicles``) both use it."""
+        phys = float(sample_rate_hz) * int(substeps)
+        every = max(1, int(round(phys / AUTOPILOT_RATE_HZ)))
+        return cls(physics_rate_hz=phys, autopilot_rate_hz=phys / every, turbulence=turbulence,
+                   wind_ne_m_s=(float(wind_ne_m_s[0]), float(wind_ne_m_s[1])),
+                   dispersion=float(dispersion), seed=int(seed))
 
 
 @dataclass(frozen=True)

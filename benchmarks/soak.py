@@ -21,7 +21,6 @@ import argparse
 import json
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -29,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from harness import Proc, free_tcp_port, free_udp_port, processes, py  # noqa: E402
+from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_ready  # noqa: E402
+from harness.observer import ZenohObserver  # noqa: E402
 
 
 def rss_kib(pid: int) -> int | None:
@@ -41,57 +41,6 @@ def rss_kib(pid: int) -> int | None:
     except OSError:
         return None
     return None
-
-
-class Watch:
-    """Client session: every alert, the latest status."""
-
-    def __init__(self, endpoint: str, vehicle: str):
-        import zenoh
-
-        from ftc_service.bus import zenoh_config
-        deadline = time.monotonic() + 30
-        while True:
-            try:
-                self.session = zenoh.open(zenoh_config("client", connect=[endpoint]))
-                break
-            except zenoh.ZError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        self.lock = threading.Lock()
-        self.alerts: list[dict] = []
-        self.status: dict | None = None
-        self.n_status = 0
-        self.alive = False
-        self.subs = [
-            self.session.declare_subscriber(f"ftc/{vehicle}/alert", self._alert),
-            self.session.declare_subscriber(f"ftc/{vehicle}/status", self._status),
-            self.session.liveliness().declare_subscriber(f"ftc/{vehicle}/alive", self._alive,
-                                                         history=True),
-        ]
-        self.zenoh = zenoh
-
-    def _alert(self, s):
-        with self.lock:
-            self.alerts.append(json.loads(s.payload.to_string()))
-
-    def _status(self, s):
-        d = json.loads(s.payload.to_string())
-        with self.lock:
-            self.status = d
-            self.n_status += 1
-
-    def _alive(self, s):
-        self.alive = s.kind == self.zenoh.SampleKind.PUT
-
-    def close(self):
-        for x in self.subs:
-            try:
-                x.undeclare()
-            except Exception:
-                pass
-        self.session.close()
 
 
 def median(v: list[float]) -> float:
@@ -134,10 +83,8 @@ def main(argv: list[str] | None = None) -> int:
                           "--duration", f"{args.duration:g}", "--log-level", "WARNING"),
                        logs / "service.log", preexec_fn=rt)
             procs.append(svc)
-            watch = Watch(zep, "soak")
-            deadline = time.monotonic() + 30
-            while not watch.alive and time.monotonic() < deadline:
-                time.sleep(0.05)
+            watch = ZenohObserver(zep, "soak", proc=svc)
+            wait_ready(lambda: watch.is_alive("soak"), svc, "the service's liveliness")
             sim = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
                           "--lockstep", "--rate", f"{args.rate:g}",
                           "--duration", f"{args.duration + 5:g}", "--seed", str(args.seed),
@@ -149,8 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             while svc.poll() is None:
                 time.sleep(args.sample_s)
                 a, b = rss_kib(svc.pid), rss_kib(sim.pid)
-                with watch.lock:
-                    t_sim = (watch.status or {}).get("t", 0.0)
+                t_sim = (watch.last_status() or {}).get("t", 0.0)
                 if a and b:
                     samples.append((time.monotonic() - t_start, t_sim, a, b))
                 if time.monotonic() - last_print > 60:
@@ -165,9 +111,7 @@ def main(argv: list[str] | None = None) -> int:
             time.sleep(0.5)                      # the last status / alerts in flight
     finally:
         if watch is not None:
-            with watch.lock:
-                alerts = list(watch.alerts)
-                st = watch.status
+            alerts, st = watch.get_alerts(), watch.last_status()
             watch.close()
         else:
             alerts, st = [], None

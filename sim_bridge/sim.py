@@ -120,11 +120,10 @@ def build_vehicle(cfg, opts: SimOptions, truth=None) -> tuple[Vehicle, str]:
         return Vehicle(plant, vopts, specs, truth), f"airframe {af.name} (linear)"
     from aerosonde.jsbsim_plant import JSBSimPlant, PlantOptions
     N = int(cfg.sim.physics_substeps)
-    phys = rate * N
-    ap_every = max(1, int(round(phys / 100.0)))
-    popts = PlantOptions(physics_rate_hz=phys, autopilot_rate_hz=phys / ap_every,
-                         turbulence=opts.turbulence, wind_ne_m_s=tuple(opts.wind_ne_m_s),
-                         dispersion=float(opts.dispersion), seed=int(opts.seed))
+    popts = PlantOptions.at_sample_rate(rate, N, turbulence=opts.turbulence,
+                                        wind_ne_m_s=opts.wind_ne_m_s,
+                                        dispersion=opts.dispersion, seed=opts.seed)
+    phys = popts.physics_rate_hz
     jp = JSBSimPlant(af, popts)
     nominal = jp if not opts.dispersion else None
     limits = command_limits_rad(af, cfg.actuators.limit_rad,

@@ -33,6 +33,7 @@ import socket
 import subprocess
 import threading
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import fields, is_dataclass
 from typing import Any
 
@@ -215,37 +216,35 @@ def _is_e2e(item: pytest.Item) -> bool:
     return item.get_closest_marker("e2e") is not None
 
 
-@pytest.hookimpl(wrapper=True)
-def pytest_runtest_setup(item: pytest.Item) -> Iterator[None]:
+@contextmanager
+def _armed(item: pytest.Item) -> Iterator[None]:
+    """The guard armed around one phase (setup, call, teardown) of a test not marked e2e."""
     if _is_e2e(item):
-        return (yield)
+        yield
+        return
     _GUARD.arm(item)
     try:
-        return (yield)
+        yield
     finally:
         _GUARD.disarm()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item: pytest.Item) -> Iterator[None]:
+    with _armed(item):
+        return (yield)
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_call(item: pytest.Item) -> Iterator[None]:
-    if _is_e2e(item):
+    with _armed(item):
         return (yield)
-    _GUARD.arm(item)
-    try:
-        return (yield)
-    finally:
-        _GUARD.disarm()
 
 
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
-    if _is_e2e(item):
+    with _armed(item):
         return (yield)
-    _GUARD.arm(item)
-    try:
-        return (yield)
-    finally:
-        _GUARD.disarm()
 
 
 @pytest.hookimpl(wrapper=True)

@@ -37,7 +37,7 @@ case with gusts flies the same sensor noise and modelled disturbance as its twin
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -137,17 +137,14 @@ class JSBSimVehicles:
         self._times = substep_times
         af = resolve(flight.airframe)
         self.rate_hz, self.N = float(rate_hz), int(substeps)
-        phys = self.rate_hz * self.N
-        ap_every = max(1, int(round(phys / 100.0)))
         B = faults.actuator.shape[0]
         self.B = B
-        self.plants = [JSBSimPlant(af, PlantOptions(
-            physics_rate_hz=phys, autopilot_rate_hz=phys / ap_every,
-            turbulence=flight.turbulence,
-            wind_ne_m_s=(float(flight.wind_ne_m_s[0]), float(flight.wind_ne_m_s[1])),
-            dispersion=float(flight.dispersion), seed=_row_seed(seed, row0 + i)))
-            for i in range(B)]
-        self.surfaces = Surfaces(limits, rate_limits, 1.0 / phys, B)
+        popts = PlantOptions.at_sample_rate(self.rate_hz, self.N, turbulence=flight.turbulence,
+                                            wind_ne_m_s=flight.wind_ne_m_s,
+                                            dispersion=flight.dispersion)
+        self.plants = [JSBSimPlant(af, replace(popts, seed=_row_seed(seed, row0 + i)))
+                       for i in range(B)]
+        self.surfaces = Surfaces(limits, rate_limits, 1.0 / popts.physics_rate_hz, B)
         self.surfaces.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1,
                                faults.p2, faults.p3)
         self._ft = FT
@@ -253,11 +250,11 @@ def vehicle(design: Design, faults: FaultRows, substeps: int = 10,
     if plant is not None:
         A = A if plant.A is None else plant.A
         Bc = Bc if plant.B is None else plant.B
-        if plant.n_gusts:
+        if plant.G is not None:
             E = np.hstack([E, plant.G])
-    plant = Plant(A, Bc, C, D, E, 1.0 / design.model.T_s, substeps, np.zeros(E.shape[1]),
+    flown = Plant(A, Bc, C, D, E, 1.0 / design.model.T_s, substeps, np.zeros(E.shape[1]),
                   np.zeros(C.shape[0]))
-    veh = Vehicle(plant, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
+    veh = Vehicle(flown, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
                   faults.actuator.shape[0], cfg.model.initial_state)
     veh.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1, faults.p2, faults.p3)
     return veh
@@ -303,7 +300,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     std_v = np.asarray(cfg.sensor_noise.std, float) if noise else np.zeros(model.m)
     std_d = np.sqrt(cfg.disturbance.psd / T) if noise else np.zeros(ne)
     ng = 0 if plant is None else plant.n_gusts
-    if ng:
+    if plant is not None and plant.gust_psd is not None and ng:
         rng_g = gust_rng(seed)
         std_g = np.sqrt(plant.gust_psd / T) if noise else np.zeros(ng)
     lim = model.limit_rad
@@ -385,11 +382,13 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         if progress is not None and k % max(1, steps // 20) == 0:
             progress(k / steps)
 
+    lin = veh if isinstance(veh, Vehicle) else None   # the linear batch stretches can fly
     k = 0
     if fly is not None:
+        assert lin is not None and core.state.buffers is not None    # fly's condition above
         sf, si, sb, _ = core.state.buffers
-        p = veh.plant
-        surf = veh.surfaces
+        p = lin.plant
+        surf = lin.surfaces
         nf, ni, nb = core._nout
         of, oi, ob = np.empty((B, nf)), np.empty((B, ni), np.int64), np.empty((B, nb), bool)
         cap = max(1, min(steps, _CHUNK_ROW_PERIODS // B))
@@ -403,8 +402,10 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         wsteps = int(design.window * design.window_block)
         lim_w, std_vw, std_dw = (np.array(a, float) for a in (lim, std_v, std_d))  # writable
     while k < steps:
-        K = static_periods(veh, k, min(steps - k, cap)) if fly is not None else 0
-        if K == 0:
+        K = 0
+        if fly is not None and lin is not None:
+            K = static_periods(lin, k, min(steps - k, cap))
+        if K == 0 or fly is None:
             one_period(k)
             k += 1
             continue
