@@ -76,7 +76,7 @@ class JSBSimVehiclePlant:
     def __init__(self, jsbsim, substeps: int, sensor_std=None, seed: int = 0) -> None:
         self.jp = jsbsim
         self.substeps = int(substeps)
-        self.state_names = STATE_NAMES_5 + JSBSIM_EXTRA_STATES
+        self.state_names: tuple[str, ...] = STATE_NAMES_5 + JSBSIM_EXTRA_STATES
         self.disturbance_names: tuple[str, ...] = ()
         self._none = np.zeros(0)
         std = np.zeros(5) if sensor_std is None else np.asarray(sensor_std, float).reshape(-1)[:5]

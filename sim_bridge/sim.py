@@ -130,7 +130,7 @@ def build_vehicle(cfg, opts: SimOptions, truth=None) -> tuple[Vehicle, str]:
                                 trim=None if nominal is None else nominal.trim,
                                 maps=None if nominal is None else nominal.maps)
     std = cfg.sensor_noise.std if opts.noise else None
-    plant = JSBSimVehiclePlant(jp, N, std, opts.seed)
+    jplant = JSBSimVehiclePlant(jp, N, std, opts.seed)
     vopts = VehicleOptions.from_config(cfg, rate, opts.lockstep, limits_rad=limits)
     tp = jp.trim
     desc = (f"airframe {af.name} (JSBSim, trimmed at {tp.airspeed_m_s:g} m/s, "
@@ -138,7 +138,13 @@ def build_vehicle(cfg, opts: SimOptions, truth=None) -> tuple[Vehicle, str]:
             f"{tp.throttle_norm:.3f}; physics {phys:g} Hz; turbulence {opts.turbulence}, wind "
             f"N,E {opts.wind_ne_m_s[0]:g},{opts.wind_ne_m_s[1]:g} m/s, dispersion "
             f"{opts.dispersion:g}; command limits {limits[0]:.4f}, {limits[1]:.4f} rad)")
-    return Vehicle(plant, vopts, specs, truth), desc
+    return Vehicle(jplant, vopts, specs, truth), desc
+
+
+def _resolve(fut: asyncio.Future, value: object) -> None:
+    """Give ``fut`` its result unless it has one (a timer's callback)."""
+    if not fut.done():
+        fut.set_result(value)
 
 
 class _Port:
@@ -196,7 +202,8 @@ class Simulator:
                                       nav=isinstance(self.vehicle.plant, JSBSimVehiclePlant),
                                       on_answer=self._answer)
         self.stats: Stats = self.adapter.stats
-        self._crashable = isinstance(self.vehicle.plant, JSBSimVehiclePlant)
+        plant = self.vehicle.plant      # a JSBSim aircraft can crash (``_fly``)
+        self._crashable = plant if isinstance(plant, JSBSimVehiclePlant) else None
         self.crashed = False
         self.t0 = 0.0
         self.loop: asyncio.AbstractEventLoop | None = None
@@ -245,14 +252,15 @@ class Simulator:
     def _send_sample(self, k: int) -> None:
         """Send the vehicle's latest sample (sample k) and what it has to tell."""
         self.adapter.send_notices()
-        self.adapter.send_sample(self.vehicle.sample)
+        if self.vehicle.sample is not None:       # (set from the first period on)
+            self.adapter.send_sample(self.vehicle.sample)
 
     def _fly(self) -> int:
         """Integrate the pending period; returns the new sample's index. A JSBSim aircraft
         that has hit the terrain (or whose state is no longer finite) ends the run."""
         self.vehicle.fly_period()
         self._advances += 1
-        if self._crashable and self.vehicle.plant.crashed and not self._stop:
+        if self._crashable is not None and self._crashable.crashed and not self._stop:
             log.error("t=%.3f s: the aircraft is below the terrain (or its state is not "
                       "finite); stopping the simulation", self.vehicle.t_s)
             self.crashed = True
@@ -270,7 +278,7 @@ class Simulator:
             await asyncio.sleep(self.hb_period)
 
     async def _run_realtime(self) -> None:
-        loop = self.loop
+        loop = asyncio.get_running_loop()     # (self.loop, set by run)
         T = self.T
         self.t0 = loop.time()
         self.vehicle.start()
@@ -308,7 +316,7 @@ class Simulator:
         self.vehicle.finish()
 
     async def _run_lockstep(self) -> None:
-        loop = self.loop
+        loop = asyncio.get_running_loop()     # (self.loop, set by run)
         self.t0 = loop.time()
         k = 0
         self._answered = False
@@ -319,8 +327,7 @@ class Simulator:
             while not self._answered and not self._stop:
                 fut = loop.create_future()
                 self._answer_fut = fut
-                handle = loop.call_later(self.wait_log_s,
-                                         lambda f=fut: f.done() or f.set_result(False))
+                handle = loop.call_later(self.wait_log_s, _resolve, fut, False)
                 await fut
                 handle.cancel()
                 self._answer_fut = None
