@@ -87,7 +87,9 @@ def flight_measurements(d, seconds: float, fault: bool, seed: int = 3) -> np.nda
 def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backend=None
               ) -> tuple[np.ndarray, np.ndarray]:
     """Step a fresh core through ``ys`` (steps, B, 5); per-step (wall, thread CPU) time in
-    microseconds. Wall time includes preemption by other processes; CPU time does not.
+    microseconds, the step and the reading of ``u`` and ``events`` (what every caller reads each
+    tick: the kernel's result slices a field when it is first read). Wall time includes
+    preemption by other processes; CPU time does not.
     ``fault_only``: keep only the ticks that end with a fault declared (row 0).
     ``backend``: None the compiled kernel (the default), "numpy" the reference."""
     core = Core(d, batch, backend=backend)
@@ -100,6 +102,7 @@ def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backe
         c0 = tclock()
         t0 = clock()
         res = core.step(y)
+        res.u, res.events            # what every tick reads (the kernel's fields are lazy)
         t1 = clock()
         cpu[k] = (tclock() - c0) * 1e-3
         wall[k] = (t1 - t0) * 1e-3

@@ -173,6 +173,7 @@ class Core(StateAttributes):
             from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
             self._pf, self._pi = pack(self, self.state.buffers[3])
             self._nout = (N_OUT_F(d.p), N_OUT_I, N_OUT_B(d.p))
+            self._out_fields = _output_fields(d.p)
             self._no_report = np.full((batch, 2), np.nan)
 
     # ------------------------------------------------------------------------------ state
@@ -317,7 +318,7 @@ class Core(StateAttributes):
         assert self._kernel is not None and self.state.buffers is not None
         sf, si, sb, _ = self.state.buffers
         self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
-        return _result(of, oi, ob, self.design.p)
+        return _result(of, oi, ob, self._out_fields)
 
     # -- 0: the input that really drove the plant over the period just flown
     def _apply_input(self, u_applied, applied_valid) -> None:
@@ -672,14 +673,59 @@ class Core(StateAttributes):
         return y - xhat @ self.design.model.C.T
 
 
-def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray, p: int) -> StepResult:
-    """StepResult of views into the kernel's output rows (``kernel.N_OUT_*``)."""
-    return StepResult(
-        u=of[:, :2], residual=of[:, 2:2 + p], innovation=of[:, 2 + p:2 + 2 * p],
-        sprt=of[:, 2 + 2 * p:2 + 3 * p], fault=ob[:, 0], actuator=oi[:, 0],
-        isolated=ob[:, 2 + p], kind=oi[:, 1], fault_estimate=of[:, 2 + 3 * p:4 + 3 * p],
-        channels=ob[:, 1:1 + p], controller=oi[:, 2], switched_from=oi[:, 3], events=oi[:, 4],
-        tested=ob[:, 1 + p], bound=of[:, 4 + 3 * p:4 + 4 * p])
+class _KernelResult(StepResult):
+    """The :class:`StepResult` of the compiled kernel: every field is a view into the kernel's
+    output rows (``kernel.N_OUT_*``), sliced when first read and then kept (a field read is an
+    instance attribute from then on). A tick reads few of them (the service: ``u`` and
+    ``events``), and 15 views built up front cost more than the rest of the Python around the
+    kernel call (4 us of the 17 us of a step, ``benchmarks.bench_tick``). The arrays are the
+    step's own (fresh every step), as the numpy reference's are."""
+
+
+class _OutView:
+    """Non-data descriptor of one :class:`_KernelResult` field: ``out[b][index]``, with ``out``
+    the (float, int, bool) output rows and ``(b, index)`` from the result's field map."""
+    __slots__ = ("name",)
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        d = obj.__dict__
+        b, index = d["_fields"][self.name]
+        view = d["_out"][b][index]
+        d[self.name] = view
+        return view
+
+
+def _output_fields(p: int) -> dict[str, tuple[int, tuple[slice, object]]]:
+    """Field -> (output row: 0 float, 1 int, 2 bool; index) of the kernel's outputs."""
+    a = slice(None)
+    return {
+        "u": (0, (a, slice(0, 2))), "residual": (0, (a, slice(2, 2 + p))),
+        "innovation": (0, (a, slice(2 + p, 2 + 2 * p))),
+        "sprt": (0, (a, slice(2 + 2 * p, 2 + 3 * p))),
+        "fault_estimate": (0, (a, slice(2 + 3 * p, 4 + 3 * p))),
+        "bound": (0, (a, slice(4 + 3 * p, 4 + 4 * p))),
+        "actuator": (1, (a, 0)), "kind": (1, (a, 1)), "controller": (1, (a, 2)),
+        "switched_from": (1, (a, 3)), "events": (1, (a, 4)),
+        "fault": (2, (a, 0)), "channels": (2, (a, slice(1, 1 + p))), "tested": (2, (a, 1 + p)),
+        "isolated": (2, (a, 2 + p))}
+
+
+for _name in StepResult.__dataclass_fields__:
+    setattr(_KernelResult, _name, _OutView(_name))
+del _name
+
+
+def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray,
+            fields: dict[str, tuple[int, tuple[slice, object]]]) -> StepResult:
+    """StepResult of views into the kernel's output rows (``_output_fields``)."""
+    res = object.__new__(_KernelResult)
+    res.__dict__.update(_out=(of, oi, ob), _fields=fields)
+    return res
 
 
 def kernel_status() -> _backend.KernelStatus:
