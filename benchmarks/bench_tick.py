@@ -102,7 +102,7 @@ def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backe
         c0 = tclock()
         t0 = clock()
         res = core.step(y)
-        res.u, res.events            # what every tick reads (the kernel's fields are lazy)
+        _read = (res.u, res.events)  # what every tick reads (the kernel's fields are lazy)
         t1 = clock()
         cpu[k] = (tclock() - c0) * 1e-3
         wall[k] = (t1 - t0) * 1e-3
