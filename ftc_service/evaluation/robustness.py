@@ -755,11 +755,12 @@ def mismatch_directions(cfg: config.Config, rate: float, frac: float, k: int, ro
     col = Collect()
     run_batch(d, fault_rows([None] * rows), dur, seed=seed, plant=pv, monitors=[col])
     X, U = np.array(col.x), np.array(col.u)
-    M = []
+    assert pv.A is not None and pv.B is not None          # linear_variants disperses both
+    parts = []
     for i in range(rows):
         Ad, Bd, _ = zoh(pv.A[i], pv.B[i], E, d.T_s)
-        M.append(X[:, i] @ (Ad - d.model.A_d).T + U[:, i] @ (Bd - d.model.B_d).T)
-    M = np.concatenate(M)
+        parts.append(X[:, i] @ (Ad - d.model.A_d).T + U[:, i] @ (Bd - d.model.B_d).T)
+    M = np.concatenate(parts)
     Q, _ = np.linalg.qr(E)
     Q = Q[:, :np.linalg.matrix_rank(E)]
     M = M - (M @ Q) @ Q.T
@@ -772,7 +773,8 @@ def _chunk_study(cfg, case: Case, rate: float, rows: int, dur: float, runs: int,
     d = design(cfg, rate)
     tr = run_batch(d, fault_rows([None] * rows), dur, seed=seed,
                    plant=case_plant(case, cfg, rows, draw))
-    out = {"hours": rows * dur / 3600, "false_alarms": int(tr.detections.sum()), "delays": {}}
+    delays: dict[str, dict] = {}
+    out = {"hours": rows * dur / 3600, "false_alarms": int(tr.detections.sum()), "delays": delays}
     if runs:
         specs = [s.format(t=ONSET_S) for s in STUDY_FAULTS]
         fr = fault_rows([config.parse_fault_spec(s) for s in specs for _ in range(runs)])
@@ -782,8 +784,8 @@ def _chunk_study(cfg, case: Case, rate: float, rows: int, dur: float, runs: int,
         for i, s in enumerate(specs):
             v = dl[i * runs:(i + 1) * runs]
             ok = np.isfinite(v) & (v > 0) & (v <= WINDOW_S)
-            out["delays"][s] = {"median": float(np.median(v[ok])) if ok.any() else None,
-                                "detected_frac": float(ok.mean())}
+            delays[s] = {"median": float(np.median(v[ok])) if ok.any() else None,
+                         "detected_frac": float(ok.mean())}
     return out
 
 
@@ -811,12 +813,13 @@ def study(cfg: config.Config, rate: float = 100.0, hours: float = 1.0, runs: int
     bar.close()
     table = []
     for oi, (label, over) in enumerate(opts):
-        row = {"option": label, "overrides": over, "cases": {}}
+        cases: dict[str, dict] = {}
+        row = {"option": label, "overrides": over, "cases": cases}
         for (o, name), r in zip(keys, res, strict=True):
             if o == oi:
-                row["cases"][name] = {"hours": r["hours"], "false_alarms": r["false_alarms"],
-                                      "false_alarms_per_hour": r["false_alarms"] / r["hours"],
-                                      "delays": r["delays"]}
+                cases[name] = {"hours": r["hours"], "false_alarms": r["false_alarms"],
+                               "false_alarms_per_hour": r["false_alarms"] / r["hours"],
+                               "delays": r["delays"]}
         table.append(row)
     return {"rate_hz": rate, "hours_per_case": hours, "runs_per_fault": runs, "seed": seed,
             "faults": [s.format(t=ONSET_S) for s in STUDY_FAULTS], "options": table}
