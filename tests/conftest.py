@@ -24,7 +24,8 @@ creation; ``socket.socketpair`` (asyncio's self-pipe) and AF_UNIX sockets are al
 Fixtures: ``cfg`` (the packaged default configuration), ``design_at(rate_hz)`` and ``d100``,
 ``d250``, ``d1000`` (its designs, built once per session: the arrays are made read-only, so a
 test that wrote into a shared design would fail instead of leaking into the next), and
-``write_toml(name, text)`` (a config file under the test's ``tmp_path``).
+``write_toml(name, text)`` (a config file under the test's ``tmp_path``), ``stack`` (the service,
+simulator and monitor on free loopback ports, :class:`harness.stack.Stack`; e2e tests).
 """
 from __future__ import annotations
 
@@ -43,6 +44,8 @@ import pytest
 import config
 from config.errors import FtcError
 from ftc_service.core.design import Design, design
+from harness import processes
+from harness.stack import Stack
 
 # ================================================================================= fixtures
 
@@ -111,6 +114,18 @@ def write_toml(tmp_path) -> Callable[..., str]:
         p.write_text(text)
         return str(p)
     return write
+
+
+@pytest.fixture
+def stack(tmp_path) -> Iterator[Stack]:
+    """The service, simulator and monitor launchers of one e2e test on free loopback ports
+    (:class:`harness.stack.Stack`); every process started through it is stopped at the end."""
+    with processes() as procs:
+        st = Stack(tmp_path, procs)
+        try:
+            yield st
+        finally:
+            st.close()
 
 
 # =============================================================== the e2e marker, enforced

@@ -19,26 +19,13 @@ import time
 import numpy as np
 import pytest
 
-from harness import processes
-
 from simtools import read_truth
-from test_e2e_service import Stack
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 AIRFRAMES = ["aerosonde", "jsbsim:c172p"]
 PLANT = ("--turbulence", "moderate", "--wind", "0,5")
 PHI_BOUND_RAD = 0.5          # "controlled": well inside a bank a regulator would allow (~29 deg)
-
-
-@pytest.fixture
-def stack(tmp_path):
-    with processes() as procs:
-        st = Stack(tmp_path, procs)
-        try:
-            yield st
-        finally:
-            st.close()
 
 
 def _fly(stack, airframe: str, duration_s: float, *fault: str):

@@ -13,69 +13,14 @@ import time
 import numpy as np
 import pytest
 
-from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+from harness import wait_for, wait_ready
 
-from nettools import ZenohObserver, mavlink2, tlog_statustexts
+from nettools import mavlink2, tlog_statustexts
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
 T = 1.0 / RATE
-
-
-class Stack:
-    """Ports and process launchers of one test."""
-
-    def __init__(self, tmp_path, procs: list[Proc]):
-        self.tmp = tmp_path
-        self.procs = procs
-        self.udp = free_udp_port()
-        self.zport = free_tcp_port()
-        self.zep = f"tcp/127.0.0.1:{self.zport}"
-        self.obs: ZenohObserver | None = None
-        self.svc: Proc | None = None                 # the last service started
-
-    def service(self, *extra: str, name: str = "service") -> Proc:
-        p = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{self.udp}",
-                    "--zenoh-listen", self.zep, "--vehicle", "uav1", *extra),
-                 self.tmp / f"{name}.log")
-        self.procs.append(p)
-        self.svc = p
-        return p
-
-    def sim(self, *extra: str, name: str = "sim") -> Proc:
-        p = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{self.udp}", *extra),
-                 self.tmp / f"{name}.log")
-        self.procs.append(p)
-        return p
-
-    def monitor(self, *extra: str) -> Proc:
-        p = Proc(py("-m", "ftc_monitor.monitor", "--zenoh-connect", self.zep, *extra),
-                 self.tmp / "monitor.log")
-        self.procs.append(p)
-        return p
-
-    def observe(self) -> ZenohObserver:
-        """Connect a Zenoh subscriber to the service and wait until it is fully routed."""
-        obs = self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
-        wait_ready(lambda: obs.is_alive("uav1"), self.svc, "liveliness token")
-        wait_ready(lambda: (obs.query_state("uav1") or {}).get("config"), self.svc,
-                   "state queryable")
-        return obs
-
-    def close(self):
-        if self.obs is not None:
-            self.obs.close()
-
-
-@pytest.fixture
-def stack(tmp_path):
-    with processes() as procs:
-        st = Stack(tmp_path, procs)
-        try:
-            yield st
-        finally:
-            st.close()
 
 
 def read_truth(path):

@@ -33,7 +33,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+import harness.stack
+from harness import Proc, free_udp_port, processes, py, wait_for
 
 from fuzztools import write_key
 from nettools import ZenohObserver
@@ -119,54 +120,27 @@ class MavProxy:
             self._fh.close()
 
 
-class Stack:
+class Stack(harness.stack.Stack):
     """The service (udpin), MAVProxy (master udpin, out to the service) and the simulator
     (udpout to MAVProxy), with free loopback ports; started in that order."""
 
     def __init__(self, tmp: Path, procs: list):
-        self.tmp = tmp
-        self.procs = procs
-        self.svc_port = free_udp_port()
+        super().__init__(tmp, procs)
         self.mp_port = free_udp_port()
-        self.zep = f"tcp/127.0.0.1:{free_tcp_port()}"
-        self.obs: ZenohObserver | None = None
-        self.svc: Proc | None = None                 # the last service started
-
-    def service(self, *extra: str) -> Proc:
-        p = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{self.svc_port}",
-                    "--zenoh-listen", self.zep, "--vehicle", "uav1", *extra),
-                 self.tmp / "service.log")
-        self.procs.append(p)
-        self.svc = p
-        return p
-
-    def observe(self) -> ZenohObserver:
-        obs = self.obs = ZenohObserver(self.zep, vehicle="uav1", proc=self.svc)
-        wait_ready(lambda: obs.is_alive("uav1"), self.svc, "liveliness token")
-        wait_ready(lambda: (obs.query_state("uav1") or {}).get("config"), self.svc,
-                   "state queryable")
-        return obs
 
     def mavproxy(self, route: bool = True) -> MavProxy:
-        outs = (f"udpout:127.0.0.1:{self.svc_port}",) if route else ()
+        outs = (f"udpout:127.0.0.1:{self.udp}",) if route else ()
         mp = MavProxy(self.tmp, f"udpin:127.0.0.1:{self.mp_port}", outs)
         self.procs.append(mp)
         return mp
 
-    def sim(self, *extra: str) -> Proc:
-        p = Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{self.mp_port}",
-                    "--truth", str(self.tmp / "truth.csv"),
-                    "--summary-json", str(self.tmp / "sim.json"), *extra),
-                 self.tmp / "sim.log")
-        self.procs.append(p)
-        return p
+    def sim(self, *extra: str, name: str = "sim") -> Proc:
+        return self._start(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{self.mp_port}",
+                              "--truth", str(self.tmp / "truth.csv"),
+                              "--summary-json", str(self.tmp / "sim.json"), *extra), name)
 
     def sim_summary(self) -> dict:
         return json.loads((self.tmp / "sim.json").read_text())
-
-    def close(self) -> None:
-        if self.obs is not None:
-            self.obs.close()
 
 
 def _fly_until(obs: ZenohObserver, t_s: float, timeout: float) -> None:
