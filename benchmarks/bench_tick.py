@@ -19,7 +19,8 @@ For each design rate:
   answer (``hil_actuator_controls_encode(...).pack``). The ratio core / floor is printed.
 * **service tick in-process** -- the service's whole per-sample path without sockets or the
   event loop: ``MavlinkLink.datagram_received`` -> pairer -> ``Service._on_sample`` ->
-  ``core.step`` -> command encode -> transport (a no-op ``sendto``) -> loop statistics.
+  ``Supervisor.on_sample`` -> ``core.step`` -> command encode -> transport (a no-op
+  ``sendto``) -> loop statistics (``Supervisor.on_sent``).
 * **where the core's time goes** -- each method of the numpy reference and each stage function
   it calls (``whitening.update``, ``sprt.update``, ``isolation.*``, ``mmst.*``) timed by a
   wrapper, inclusive and exclusive, per tick; and the number of Python-level C calls per tick
@@ -33,6 +34,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import collections
+import dataclasses
 import functools
 import os
 import sys
@@ -51,7 +53,6 @@ import numpy as np  # noqa: E402
 
 import config  # noqa: E402
 from benchmarks._common import Figure, bench_main, bench_parser, header, load1, median, pct, spread  # noqa: E402
-from ftc_service import core as core_mod  # noqa: E402
 from ftc_service.core import Core  # noqa: E402
 from ftc_service.core.design import design  # noqa: E402
 from ftc_service.evaluation.scenario import fault_rows, run_batch  # noqa: E402
@@ -189,20 +190,14 @@ def offline_service(d, rate: float):
     cfg = d.cfg
     # lockstep: the replay runs at its own pace, so the vehicle-clock lateness (a real-time
     # stall detector) must not kick in; the tick path is otherwise the same
+    cfg = dataclasses.replace(cfg, service=dataclasses.replace(cfg.service, rate_hz=rate))
     svc = Service(cfg, LinkURL("udpin", "127.0.0.1", 9), "bench", lockstep=True)
     loop = asyncio.new_event_loop()          # only its clock is used
     svc.loop = loop
     svc._stop = asyncio.Event()
-    consts = {"KINDS": tuple(core_mod.KINDS), "EVENT_DETECTED": core_mod.EVENT_DETECTED,
-              "EVENT_CLEARED": core_mod.EVENT_CLEARED, "EVENT_SWITCHED": core_mod.EVENT_SWITCHED,
-              "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE}
-    svc.KINDS = consts["KINDS"]
-    svc.EV_DET, svc.EV_CLR = consts["EVENT_DETECTED"], consts["EVENT_CLEARED"]
-    svc.EV_SW, svc.EV_UNR = consts["EVENT_SWITCHED"], consts["EVENT_UNRECOVERABLE"]
-    svc.rate_hz = rate
-    svc.period_us = 1e6 / rate
-    svc._verifying = False
-    svc._install((d, Core(d, 1)))
+    # the supervisor's own start: a configured rate designs at once (here: this design)
+    assert [type(a).__name__ for a in svc.sup.start()] == ["StartDesign"]
+    svc.sup.on_design_ready(d, Core(d, 1), loop.time())
     mc = cfg.mavlink
     link = MavlinkLink(svc.url, system_id=mc.system_id, on_sample=svc._on_sample,
                        component_id=mc.service_component, vehicle_component=mc.vehicle_component)

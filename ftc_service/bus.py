@@ -9,10 +9,12 @@ Key space (INTERFACES.md), ``<p>`` the key prefix (default ``ftc``), ``<id>`` th
 - ``<p>/<id>/alive``   liveliness token held while the service runs
 
 Nothing here runs on the tick path. :meth:`Bus.publish_alert` and :meth:`Bus.publish_status`
-only hand the payload to a dedicated publisher thread (an O(1) queue append and an event set);
-the thread does the JSON encoding and the Zenoh calls, so a stalled network or subscriber can
-delay only that thread. Alerts go through a bounded but large FIFO drained by that single thread,
-so they leave in ``seq`` order and, with BLOCK congestion control, are never dropped by Zenoh.
+only hand the payload (a frozen record of ``records.py``, or a dict) to a dedicated publisher
+thread (an O(1) queue append and an event set); the thread serialises it (``to_dict``: the loop
+percentiles of a status are computed there, issue 13), encodes the JSON and makes the Zenoh
+calls, so a stalled network or subscriber can delay only that thread. Alerts go through a
+bounded but large FIFO drained by that single thread, so they leave in ``seq`` order and, with
+BLOCK congestion control, are never dropped by Zenoh.
 
 Open the session (:meth:`Bus.open`) in the process that uses it, after any fork; always
 :meth:`Bus.close` it (processes with a live session and callback subscribers can hang at exit).
@@ -39,6 +41,8 @@ from typing import Any
 
 import zenoh
 
+from config.errors import FtcError
+
 __all__ = ["Bus", "BusError", "Security", "zenoh_config", "check_endpoint", "json_default",
            "read_only_acl"]
 
@@ -47,7 +51,7 @@ log = logging.getLogger("ftc_service.bus")
 ALERT_QUEUE_MAX = 100_000
 
 
-class BusError(RuntimeError):
+class BusError(FtcError, RuntimeError):
     """The Zenoh session could not be opened (message names the flag or key)."""
 
 
@@ -133,7 +137,12 @@ def json_default(o: Any) -> Any:
 
 
 def _finite(o: Any) -> Any:
-    """Replace non-finite floats by None so the payload is strict JSON."""
+    """Replace non-finite floats by None so the payload is strict JSON; a record
+    (``records.Alert``, ``records.Status``: ``to_dict``) becomes its JSON object here, on the
+    bus thread (the loop thread only built it)."""
+    to_dict = getattr(o, "to_dict", None)
+    if callable(to_dict):
+        return _finite(to_dict())
     if isinstance(o, float):
         return o if math.isfinite(o) else None
     if isinstance(o, dict):
@@ -160,9 +169,9 @@ class Bus:
         self.connect = list(connect)
         self.base = f"{key_prefix}/{vehicle}"
         self.session: zenoh.Session | None = None
-        self._alerts: collections.deque[dict] = collections.deque()
-        self._history: collections.deque[dict] = collections.deque(maxlen=alert_history)
-        self._status: dict | None = None
+        self._alerts: collections.deque[Any] = collections.deque()     # records or dicts
+        self._history: collections.deque[Any] = collections.deque(maxlen=alert_history)
+        self._status: Any = None
         self._status_new = False
         self._summary: dict = {}
         self._lock = threading.Lock()
@@ -257,7 +266,7 @@ class Bus:
         self.close()
 
     # ------------------------------------------------------------------ tick-side API
-    def publish_alert(self, alert: dict) -> bool:
+    def publish_alert(self, alert: Any) -> bool:
         """Queue an alert (O(1), never blocks). False only if the huge queue is full."""
         with self._lock:
             self._history.append(alert)
@@ -268,7 +277,7 @@ class Bus:
         self._wake.set()
         return True
 
-    def publish_status(self, status: dict) -> None:
+    def publish_status(self, status: Any) -> None:
         """Offer the latest status; the thread publishes the newest one (older are superseded)."""
         with self._lock:
             self._status = status
@@ -328,8 +337,10 @@ class Bus:
     # ------------------------------------------------------------------ introspection
     @property
     def alert_history(self) -> list[dict]:
+        """The last ``alert_history`` alerts as JSON objects."""
         with self._lock:
-            return list(self._history)
+            hist = list(self._history)
+        return [_finite(a) for a in hist]
 
     def pending_alerts(self) -> int:
         return len(self._alerts)

@@ -43,13 +43,21 @@ import math
 import socket
 import time
 from collections import Counter, deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
-from ftc_mavlink import (Codec, Endpoint, SigningSettings, addressed_to, servo_norm, servo_us,
-                         stamp32, wrap_diff32)
+from ftc_mavlink import (
+    Codec,
+    Endpoint,
+    SigningSettings,
+    addressed_to,
+    servo_norm,
+    servo_us,
+    stamp32,
+    wrap_diff32,
+)
 from ftc_mavlink import mavlink as mavlink2
 from ftc_mavlink import parse_url as _parse_url
 
@@ -234,7 +242,7 @@ class Pairer:
         self._last_halves: tuple[str, ...] = ()
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
-        self.partial = Counter()                  # emitted without "att" / "aoa" / "applied"
+        self.partial: Counter[str] = Counter()    # emitted without "att" / "aoa" / "applied"
         self._ahead: deque = deque(maxlen=APPLIED_AHEAD)   # (time_us, applied, exact)
         self._last_had_applied = False
         self._applied_seen = False
@@ -470,8 +478,9 @@ class MavlinkLink(asyncio.DatagramProtocol):
     :attr:`Sample.applied` and reconciled with the commands sent by :meth:`send_command` (see
     :class:`Sample` for the exact semantics). Without it SERVO_OUTPUT_RAW is ``ignored``.
     Counters: ``applied_exact`` / ``applied_decoded`` (SERVO_OUTPUT_RAW from the vehicle that
-    matched a sent command / was decoded from µs, before pairing), ``applied_unmatched`` (kept for a sample that never came), ``partial_no_applied``
-    (samples emitted without one, once the vehicle has sent any).
+    matched a sent command / was decoded from µs, before pairing), ``applied_unmatched`` (kept
+    for a sample that never came), ``partial_no_applied`` (samples emitted without one, once the
+    vehicle has sent any).
     """
 
     def __init__(self, url: LinkURL, system_id: int, on_sample: Callable[[Sample], None],
@@ -554,15 +563,16 @@ class MavlinkLink(asyncio.DatagramProtocol):
         msgs, bad = self.codec.decode_datagram(data)
         first: str | None = None                    # the first drop reason
         soft: str | None = None                     # the first "ignored" / "other_heartbeat"
-        for why in bad:
-            name = _CODEC_REASONS.get(why, "bad_data")
-            self.dropped(name, f"{why}: {len(data)} bytes from {addr}")
+        for bad_why in bad:
+            name = _CODEC_REASONS.get(bad_why, "bad_data")
+            self.dropped(name, f"{bad_why}: {len(data)} bytes from {addr}")
             first = first or name
         used = False
         if len(msgs) > 1:   # the applied command first: it is attached when its sample completes
             msgs.sort(key=lambda m: m.get_type() != "SERVO_OUTPUT_RAW")
         for m in msgs:
             before = self.dropped.total
+            why: str | None = None
             try:
                 why = self._handle(m, addr)
             except Exception as exc:  # a bad field must never kill the endpoint
@@ -658,6 +668,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         for t32, ua, ur, a, r in reversed(self._sent):
             if ua == us[0] and ur == us[1] and wrap_diff32(t32, time_usec32) < 0:
                 return np.array([a, r]), True
+        assert self.limits_rad is not None      # only called with the applied command on
         la, lr = self.limits_rad
         return np.array([servo_norm(us[0]) * la, servo_norm(us[1]) * lr]), False
 

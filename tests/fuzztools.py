@@ -383,7 +383,7 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
     res = FuzzResult()
     try:
         t_end = time.monotonic() + 30
-        while not (svc.link is not None and svc.link.transport is not None and svc.core):
+        while not (svc.link is not None and svc.link.transport is not None and svc.sup.core):
             assert "exc" not in box, box.get("exc")
             assert time.monotonic() < t_end, "service did not start"
             time.sleep(0.01)
@@ -432,7 +432,7 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
                      "core_nonfinite": core.nonfinite if core else 0,
                      "core_rows": core.rows if core else [], "legit_samples": fz.legit_count,
                      "core_applied": core.applied if core else [],
-                     "service_counters": dict(svc.counters),
+                     "service_counters": dict(svc.sup.counters),
                      "last_heartbeat": svc.link.last_heartbeat,
                      "applied": applied, "expected_servo": fz.expected_servo,
                      "limits_rad": svc.link.limits_rad}

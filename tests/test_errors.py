@@ -64,9 +64,7 @@ def project_exceptions() -> dict[str, tuple[set[str], list[str]]]:
     return {name: classes[name] for name in sorted(exc)}
 
 
-# ftc_service/service.py and bus.py are being restructured (issue 10 item 1) in this session;
-# their errors join the hierarchy when that lands (until then they are reported here by name)
-PENDING = {"FatalError", "BusError"}
+PENDING: set[str] = set()       # exceptions allowed outside the hierarchy: none
 
 
 def test_every_project_exception_derives_from_ftc_error() -> None:
@@ -93,6 +91,8 @@ KNOWN = [("config", "ConfigError", ValueError),
          ("aerosonde.linearise", "LinearisationError", ValueError),
          ("ftc_service.core.observer", "DesignError", ValueError),
          ("ftc_service.evaluation.executor", "ExecutorError", RuntimeError),
+         ("ftc_service.service", "FatalError", RuntimeError),
+         ("ftc_service.bus", "BusError", RuntimeError),
          ("sim_bridge.cli", "UsageError", Exception)]
 
 

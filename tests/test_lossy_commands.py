@@ -8,16 +8,18 @@ u_k - u_(k-1) about 0.02 rad per sample at 100 Hz), so one lost command looked l
 roll-rate jump and the 8-sigma SPRT fired: tens of false alarms per minute at 20 % command loss
 (``[lqr] input_max`` 0.35 rad), none in 20 s with smoother commands (0.05 rad, the default since).
 
-Smooth commands only make the mismatch small. The cure is to know it: the vehicle reports with
-each sample the command it applied over the period just flown (SERVO_OUTPUT_RAW), and the core
-uses it in place of the one it assumed (``Core.step(..., u_applied=...)``). ``lossy_batch`` flies
-the batch core (one row per vehicle, a link of its own each) over a link that loses and delays
-(so reorders) datagrams both ways, the vehicle holding the newest command it received from the
-first physics sub-step after it arrived; it measures false alarms per hour over an hour or more
-of flight, with and without the report. Measured once over 10 h (``python
+Smooth commands only make the mismatch small. The cure is to know it: the vehicle reports with each
+sample the command it applied over the period just flown (SERVO_OUTPUT_RAW), and the core uses it in
+place of the one it assumed (``Core.step(..., u_applied=...)``). ``lossy_batch`` flies a batch of
+vehicles, each with the service's own supervisor (``ftc_service.supervisor``, sans-IO, on the real
+core: its gap policy, resyncs, settle window and alerts) and a link of its own that loses and delays
+(so reorders) datagrams both ways, the vehicle holding the newest command it received from the first
+physics sub-step after it arrived; it measures false alarms per hour over an hour or more of flight,
+with and without the report. Measured once over 10 h (``python
 tests/test_lossy_commands.py --hours 10``: 100 rows x 360 s, 20 % loss and U(0, 20 ms) delay both
 ways, 240 resyncs): 0 false alarms with the report, 346 (34.6 per hour) without; the 20 h of
-flight took 40 s with the compiled kernel (130-210 s on the loaded 2-core machine).
+flight took 40 s with the compiled kernel (130-210 s on the loaded 2-core machine), when the
+batch core stood in for the supervisor (one supervisor per vehicle now: see the report).
 """
 from __future__ import annotations
 
@@ -29,9 +31,12 @@ import pytest
 import config
 from aerosonde.plant import Plant
 from ftc_mavlink import SERVO_HALF_RANGE_US
-from ftc_service.core import EVENT_DETECTED, Core
+from ftc_service.core import Core
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, vehicle
+from ftc_service.link import Sample
+from ftc_service.records import FaultDetected
+from ftc_service.supervisor import Command, Stop, Supervisor, default_core
 
 RATE = 100.0
 SUBSTEPS = 10
@@ -39,39 +44,55 @@ SMOOTH = {"lqr": {"input_max": [0.05, 0.05]}}        # the default since the los
 AGGRESSIVE = {"lqr": {"input_max": [0.35, 0.35]}}   # the first default: noise-driven commands
 
 
+def supervisor(cfg, d, max_predicted: int, resolution_rad=None) -> Supervisor:
+    """The service's supervisor for one vehicle at RATE (real time), started on design ``d``
+    (as the service does once its worker has built it), with a core of its own."""
+    cfg = dataclasses.replace(cfg, service=dataclasses.replace(
+        cfg.service, rate_hz=RATE, max_predicted_periods=max_predicted))
+    _, factory, consts = default_core()
+    sup = Supervisor(cfg, "uavL", consts)
+    sup.start()
+    core = factory(d) if resolution_rad is None else Core(d, 1, applied_resolution_rad=
+                                                          resolution_rad)
+    sup.on_design_ready(d, core, 0.0)
+    return sup
+
+
+def answer(sup: Supervisor, s: Sample, now: float) -> tuple[Command, bool]:
+    """Hand one sample to the supervisor at loop time ``now`` (the command leaves at once);
+    its command and whether a fault_detected alert came with it."""
+    acts = sup.on_sample(s, now)
+    acts += sup.on_sent(now, now, 0.0)
+    assert not any(isinstance(a, Stop) for a in acts), acts
+    cmd = [a for a in acts if isinstance(a, Command)]
+    assert len(cmd) == 1, acts
+    return cmd[0], any(isinstance(a, FaultDetected) for a in acts)
+
+
 def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0.0,
                 onset=None, magnitude=0.3, seed=1, max_predicted=5):
-    """Plant + core at 100 Hz. Telemetry lost with ``tm_loss`` (the core predicts, no command is
-    sent); each command lost with ``cmd_loss`` or delayed by U{0..cmd_delay_max} physics
-    sub-steps (1 ms each); the plant holds the last command received. Returns (detection times,
-    sample times the core saw, du std)."""
+    """Plant + the service's supervisor at 100 Hz. Telemetry lost with ``tm_loss`` (the
+    supervisor sees nothing, so no command is sent); each command lost with ``cmd_loss`` or
+    delayed by U{0..cmd_delay_max} physics sub-steps (1 ms each); the plant holds the last
+    command received. Returns (fault_detected times, sample times the supervisor saw, du std)."""
     rng = np.random.default_rng(seed)
     plant = Plant.from_config(cfg, RATE, seed)
-    core = Core(design(cfg, RATE), batch=1)
+    sup = supervisor(cfg, design(cfg, RATE), max_predicted)
     lim = np.asarray(cfg.actuators.limit_rad, float)
     x = np.zeros(plant.n)
     applied = np.zeros(2)
     pending: list[tuple[int, int, np.ndarray]] = []         # (due sub-step, stamp k, u)
     last_stamp = -1
     detections, seen, us = [], [], []
-    last_valid = None
     for k in range(int(round(seconds * RATE))):
         t = k / RATE
         y = plant.measure(x, applied)
         if rng.random() >= tm_loss:
-            if last_valid is not None:
-                gap = k - last_valid - 1
-                if gap > max_predicted:
-                    core.reset()
-                else:
-                    for _ in range(gap):
-                        core.step(np.asarray(core.y_pred, float), np.zeros(1, bool))
-            last_valid = k
-            res = core.step(y[None, :], np.ones(1, bool))
-            u = np.asarray(res.u, float)[0].copy()
+            cmd, detected = answer(sup, Sample(round(t * 1e6), y, True, True, t), t)
+            u = np.array([cmd.aileron, cmd.rudder]) * lim
             us.append(u)
             seen.append(t)
-            if int(res.events[0]) & EVENT_DETECTED:
+            if detected:
                 detections.append(t)
             if rng.random() >= cmd_loss:
                 dl = int(rng.integers(0, cmd_delay_max + 1)) if cmd_delay_max else 0
@@ -133,30 +154,30 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     probability ``loss`` and delays it by U(0, ``delay_max_s``) s, both ways (a delay longer
     than the gap to the next datagram reorders them).
 
-    Link and service as the real ones behave: the service takes a sample only if it is newer
-    than every sample it has taken (the pairer drops a late older one), bridges up to
-    ``max_predicted`` missing samples by prediction and re-initialises after a longer gap, and
-    answers each sample it takes at once; the vehicle applies a command from the first physics
-    sub-step (1 ms) starting after it arrived, and only if it is newer than every command it
-    received before (stale stamps are dropped, as the simulator does), else holds. With
-    ``report`` each sample carries the mean command the vehicle applied over the period that
-    ended at it, handed to the core as ``u_applied``; with ``quantise`` as the service gets it
-    through SERVO_OUTPUT_RAW (ftc_mavlink.servo): exact when one command was held over the
-    whole period (the link matches it to a command it sent), else the sub-step mean decoded
-    from whole µs, and the core told the resolution (limit / 500 rad). ``fault``: a spec for
-    every row (onsets then staggered over one period so they fall on different sub-steps).
+    The link as the real one behaves: the service takes a sample only if it is newer than every
+    sample it has taken (the pairer drops a late older one); each vehicle's supervisor (the
+    service's, sans-IO) gets it at its arrival time and answers it at once (its gap policy: up to
+    ``max_predicted`` missing samples predicted, a resync after a longer gap); the vehicle applies a
+    command from the first physics sub-step (1 ms) starting after it arrived, and only if it is
+    newer than every command it received before (stale stamps are dropped, as the simulator does),
+    else holds. With ``report`` each sample carries the mean command the vehicle applied over the
+    period that ended at it (``Sample.applied``, the core's ``u_applied``); with ``quantise`` as the
+    service gets it through SERVO_OUTPUT_RAW (ftc_mavlink.servo): exact when one command was held
+    over the whole period (the link matches it to a command it sent), else the sub-step mean decoded
+    from whole µs, and the core told the resolution (limit / 500 rad). ``fault``: a spec for every
+    row (onsets then staggered over one period so they fall on different sub-steps).
 
-    Returns dict: ``detections`` (rows,) count, ``first`` (rows,) first detection time after
-    the onset (nan), ``actuator_at_first`` (rows,), ``taken`` (steps, rows) bool samples the
-    service took, ``hours`` flown, ``resyncs``.
+    Returns dict: ``detections`` (rows,) fault_detected alerts, ``first`` (rows,) the first
+    one's time after the onset (nan), ``actuator_at_first`` (rows,) its surface index,
+    ``taken`` (steps, rows) bool samples the service took, ``hours`` flown, ``resyncs``.
     """
     RATE_, N = 100.0, SUBSTEPS
     T, h = 1.0 / RATE_, 1.0 / (RATE_ * N)
     steps = int(round(seconds * RATE_))
     d = design(cfg, RATE_)
     lim = d.model.limit_rad
-    core = Core(d, batch=rows, applied_resolution_rad=lim / SERVO_HALF_RANGE_US if quantise
-                else 0.0)
+    sups = [supervisor(cfg, d, max_predicted, lim / SERVO_HALF_RANGE_US if quantise else 0.0)
+            for _ in range(rows)]
     if fault is None:
         fr = fault_rows([None] * rows)
     else:
@@ -190,32 +211,26 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     pend_stamp = np.full((ring, rows), -1)
     held = np.zeros((rows, 2))
     newest = np.full(rows, -1)                       # newest stamp the vehicle received
-    since = np.zeros(rows, int)                      # samples missed in a row
     assert 2 * delay_max_s + 2 * T < ring * T     # a command leaves the ring after it acted
     applied_mean = None
     detections = np.zeros(rows, int)
     first = np.full(rows, np.nan)
     act_first = np.full(rows, -2)
-    resyncs = 0
+    u_k = np.zeros((rows, 2))
     for k in range(steps):
         y = veh.output() + rng.standard_normal((rows, 5)) * std_v
-        valid = taken[k]
-        reset = valid & (since > max_predicted)
-        if reset.any():
-            core.reset(reset)
-            resyncs += int(reset.sum())
-        if report and applied_mean is not None:
-            res = core.step(y, valid, u_applied=applied_mean, applied_valid=valid)
-        else:
-            res = core.step(y, valid)
-        since = np.where(valid, 0, since + 1)
-        det = (res.events & EVENT_DETECTED) > 0
-        detections += det
-        newf = det & np.isnan(first) & (t_k[k] > fr.onset_s)
-        first[newf] = t_k[k]
-        act_first[newf] = res.actuator[newf]
+        for r in np.flatnonzero(taken[k]):
+            rep = applied_mean[r].copy() if report and applied_mean is not None else None
+            s = Sample(round(t_k[k] * 1e6), y[r], True, True, float(arrive[k, r]), rep)
+            cmd, detected = answer(sups[r], s, float(arrive[k, r]))
+            u_k[r] = np.array([cmd.aileron, cmd.rudder]) * lim
+            if detected:
+                detections[r] += 1
+                if np.isnan(first[r]) and t_k[k] > fr.onset_s[r]:
+                    first[r] = t_k[k]
+                    act_first[r] = ("aileron", "rudder").index(sups[r].fault.info.actuator)
         slot = k % ring
-        pend_u[slot] = res.u
+        pend_u[slot] = u_k
         pend_sub[slot] = cmd_sub[k]
         pend_stamp[slot] = k
         # fly period k: at each sub-step the newest command received by then (if newer than
@@ -236,6 +251,7 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
         deltas = veh.surfaces.deflect(veh.times(k), u_sub)            # (N, rows, 2)
         dist = rng.standard_normal((rows, 2)) * std_d
         veh.x = veh.plant.advance_period(veh.x, deltas.transpose(1, 0, 2), dist)
+    resyncs = sum(sup.counters["resyncs"] for sup in sups)
     return {"detections": detections, "first": first, "actuator_at_first": act_first,
             "taken": taken, "hours": rows * seconds / 3600.0, "resyncs": resyncs,
             "onset": fr.onset_s, "t": t_k}

@@ -1,5 +1,5 @@
-"""The start-up transient after a restart, deterministic (plant + core + the service's
-:class:`ftc_service.service.Settle`, no sockets).
+"""The start-up transient after a restart, deterministic (plant + the service's supervisor,
+:class:`ftc_service.supervisor.Supervisor` with the real core, sans-IO: no sockets, no clock).
 
 Found in the SIGKILL/restart test on a loaded machine: after ~5 s on neutral failsafe surfaces the
 aircraft has drifted (phi -0.13 rad), the restarted core's first command is a 0.14 rad step, and
@@ -14,9 +14,11 @@ import numpy as np
 
 import config
 from aerosonde.plant import Plant
-from ftc_service.core import EVENT_DETECTED, Core
+from ftc_service.core import EVENT_DETECTED
 from ftc_service.core.design import design
-from ftc_service.service import Settle
+from ftc_service.link import Sample
+from ftc_service.records import FaultDetected
+from ftc_service.supervisor import Command, Supervisor, default_core
 
 RATE = 100.0
 SUBSTEPS = 10
@@ -31,31 +33,36 @@ PLAIN = {"robust": {"uncertainty": 0.0, "bound_gain": 0.0, "process_psd": [0.0] 
 
 def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=1,
             overrides=PLAIN):
-    """Fly from DRIFTED with a fresh core; its first command acts ``first_delay`` sub-steps
-    (ms) late, later ones 1 ms late. Returns the sample indices where a detection is *acted on*
-    (after the settle filter), the number of settle resets and the indices of the raw detections."""
-    cfg = config.load(overrides=overrides)
+    """Fly from DRIFTED with a freshly started supervisor (``settle`` samples of settle window,
+    None: none); its first command acts ``first_delay`` sub-steps (ms) late, later ones 1 ms
+    late. Returns the sample indices of the ``fault_detected`` alerts (the detections acted
+    on, after the settle window), the number of settle resets and the indices of the core's
+    raw detections."""
+    over = dict(overrides, service={"rate_hz": RATE, "settle_s": (settle or 0) / RATE})
+    cfg = config.load(overrides=over)
     plant = Plant.from_config(cfg, RATE, seed)
-    core = Core(design(cfg, RATE), batch=1)
+    _, factory, consts = default_core()
+    sup = Supervisor(cfg, "uavR", consts)
+    sup.start()
+    d = design(cfg, RATE)
+    sup.on_design_ready(d, factory(d), 0.0)
     lim = np.asarray(cfg.actuators.limit_rad, float)
-    st = Settle(settle or 0)
-    st.restart()
     x = np.array(DRIFTED)
     applied = np.zeros(2)
     acted, raw = [], []
     for k in range(int(round(seconds * RATE))):
         t = k / RATE
-        res = core.step(plant.measure(x, applied)[None, :])
-        ev = int(res.events[0])
-        if ev & EVENT_DETECTED:
+        s = Sample(round(t * 1e6), plant.measure(x, applied), True, True, t)
+        acts = sup.on_sample(s, t)
+        sup.on_sent(t, t, 0.0)
+        if int(sup.last_res.events[0]) & EVENT_DETECTED:
             raw.append(k)
-        if settle is not None:
-            ev = st.filter(core, ev, EVENT_DETECTED)
-        if ev & EVENT_DETECTED:
+        if any(isinstance(a, FaultDetected) for a in acts):
             acted.append(k)
-        u = np.asarray(res.u, float)[0].copy()
+        cmd = [a for a in acts if isinstance(a, Command)][0]
+        u = np.array([cmd.aileron, cmd.rudder]) * lim
         delay = first_delay if k == 0 else 1
-        d = plant.draw_disturbance()
+        dist = plant.draw_disturbance()
         deltas = np.empty((SUBSTEPS, 2))
         for i in range(SUBSTEPS):
             if i == delay:
@@ -64,8 +71,8 @@ def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=
             if onset is not None and t + i / (RATE * SUBSTEPS) >= onset:
                 dd[0] = np.clip(dd[0] + 0.3, -lim[0], lim[0])
             deltas[i] = dd
-        x = plant.advance_period(x, deltas, d)
-    return acted, st.resets, raw
+        x = plant.advance_period(x, deltas, dist)
+    return acted, sup.counters["settle_resets"], raw
 
 
 def test_late_first_command_after_a_drift_looks_like_a_fault_without_the_settle_window():

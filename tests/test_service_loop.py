@@ -36,7 +36,7 @@ class Running:
         wait_for(lambda: self.svc.link is not None and self.svc.link.transport is not None
                  or self.exc, 20, what="service link open")
         if self.cfg.service.rate_hz:
-            wait_for(lambda: self.svc.core is not None or self.exc, 20, what="design")
+            wait_for(lambda: self.svc.sup.core is not None or self.exc, 20, what="design")
         self.v = Vehicle(("127.0.0.1", self.port))
 
     def _run(self):
@@ -87,9 +87,9 @@ def test_one_command_per_sample_with_its_time_and_lockstep_flag(running):
         assert cmd.flags & 1
         assert -1.0 <= cmd.controls[0] <= 1.0 and -1.0 <= cmd.controls[2] <= 1.0
     # the command leaves before the tick's bookkeeping ends: allow the service thread a moment
-    wait_for(lambda: r.svc._n_ticks == 30, 1.0, what="30 ticks")
-    assert r.svc.counters["predicted"] == 0 and r.svc.counters["resyncs"] == 0
-    assert not r.svc.alerts, r.svc.alerts            # the aircraft at trim is fault-free
+    wait_for(lambda: r.svc.sup.n_ticks == 30, 1.0, what="30 ticks")
+    assert r.svc.sup.counters["predicted"] == 0 and r.svc.sup.counters["resyncs"] == 0
+    assert not r.svc.sup.alerts, r.svc.sup.alerts            # the aircraft at trim is fault-free
 
 
 def test_short_gap_is_predicted_long_gap_resynchronises(running):
@@ -97,13 +97,13 @@ def test_short_gap_is_predicted_long_gap_resynchronises(running):
     for k in range(20):
         assert not r.step(k).flags & 1               # not lockstep: bit 0 clear
     r.step(23)                                       # samples 20..22 lost: 3 predicted
-    assert r.svc.counters["predicted"] == 3 and r.svc.counters["resyncs"] == 0
+    assert r.svc.sup.counters["predicted"] == 3 and r.svc.sup.counters["resyncs"] == 0
     r.step(24)
     r.step(40)                                       # 15 lost > 5: estimators re-initialised
-    assert r.svc.counters["resyncs"] == 1 and r.svc.counters["predicted"] == 3
+    assert r.svc.sup.counters["resyncs"] == 1 and r.svc.sup.counters["predicted"] == 3
     for k in range(41, 60):
         r.step(k)
-    assert not [a for a in r.svc.alerts if a["event"].startswith("fault")], r.svc.alerts
+    assert not [a for a in r.svc.sup.alerts if a.event.startswith("fault")], r.svc.sup.alerts
 
 
 def test_half_sample_is_filled_from_the_prediction_and_answered(running):
@@ -114,7 +114,7 @@ def test_half_sample_is_filled_from_the_prediction_and_answered(running):
     r.step(10, aoa=False)                            # AOA_SSA lost: answered after T/2
     assert time.monotonic() - t0 < 0.5
     r.step(11, attitude=False)
-    assert r.svc.counters["filled"] == 2
+    assert r.svc.sup.counters["filled"] == 2
     r.step(12)
     assert r.svc.link.counters["partial_no_aoa"] == 1
     assert r.svc.link.counters["partial_no_att"] == 1
@@ -124,10 +124,10 @@ def test_rate_is_inferred_from_the_telemetry(running):
     r = running({"service": {"rate_hz": 0.0}}, lockstep=True)
     for k in range(12):
         r.step(k)                                    # first samples answered with neutral
-    wait_for(lambda: r.svc.core is not None, 10, what="design")
-    assert r.svc.rate_hz == RATE and r.svc.rate_source == "telemetry"
+    wait_for(lambda: r.svc.sup.core is not None, 10, what="design")
+    assert r.svc.sup.rate_hz == RATE and r.svc.sup.rate_source == "telemetry"
     assert r.svc.summary()["models"][0] == "nominal"
-    assert r.svc._n_ticks >= 6
+    assert r.svc.sup.n_ticks >= 6
 
 
 def test_configured_rate_that_the_telemetry_contradicts_is_refused(running):
@@ -148,18 +148,18 @@ def test_link_loss_stops_commands_and_return_reinitialises(running):
     for k in range(20):
         r.step(k)
     t_silent = time.monotonic()
-    wait_for(lambda: any(a["event"] == "link_lost" for a in r.svc.alerts), 2.0,
+    wait_for(lambda: any(a.event == "link_lost" for a in r.svc.sup.alerts), 2.0,
              what="link_lost")
     assert time.monotonic() - t_silent < 1.0
     assert r.svc.mode() == "link_lost"
-    lost = [a for a in r.svc.alerts if a["event"] == "link_lost"][0]
-    assert lost["t"] == pytest.approx(19 / RATE) and lost["vehicle"] == "uavT"
+    lost = [a for a in r.svc.sup.alerts if a.event == "link_lost"][0]
+    assert lost.t == pytest.approx(19 / RATE) and lost.vehicle == "uavT"
     # the vehicle comes back with its clock restarted at 0: accepted, estimators re-initialised
     for k in range(0, 20):
         r.step(k)
-    ev = [a["event"] for a in r.svc.alerts]
+    ev = [a.event for a in r.svc.sup.alerts]
     assert ev == ["link_lost", "link_restored"], ev
-    assert [a["seq"] for a in r.svc.alerts] == [1, 2]
+    assert [a.seq for a in r.svc.sup.alerts] == [1, 2]
     assert r.svc.mode() == "nominal"
 
 
@@ -195,28 +195,28 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     assert time.monotonic() - t0 >= 0.5
     for k in range(6, 10):
         r.step(k)
-    assert r.svc.core is not None and not r.svc.alerts, r.svc.alerts
+    assert r.svc.sup.core is not None and not r.svc.sup.alerts, r.svc.sup.alerts
 
 
 def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
     r = running({"service": {"rate_hz": RATE}}, lockstep=True)
     for k in range(10):
         first = r.step(k)
-    wait_for(lambda: r.svc._n_ticks == 10, 1.0, what="10 ticks")
+    wait_for(lambda: r.svc.sup.n_ticks == 10, 1.0, what="10 ticks")
     again = r.step(9)                                # the vehicle re-sends the pending sample
     assert again.time_usec == first.time_usec and list(again.controls) == list(first.controls)
-    assert r.svc.counters["reanswered"] >= 1 and r.svc._n_ticks == 10
+    assert r.svc.sup.counters["reanswered"] >= 1 and r.svc.sup.n_ticks == 10
     r.step(10)
-    wait_for(lambda: r.svc._n_ticks == 11, 1.0, what="11 ticks")
+    wait_for(lambda: r.svc.sup.n_ticks == 11, 1.0, what="11 ticks")
 
 
 def test_vehicle_back_at_another_rate_is_redesigned_for(running):
     r = running({"service": {"rate_hz": 0.0, "link_loss_periods": 10}}, lockstep=True)
     for k in range(12):
         r.step(k)
-    wait_for(lambda: r.svc.core is not None, 10, what="design")
-    assert r.svc.rate_hz == RATE
-    wait_for(lambda: r.svc.lost, 2.0, what="link_lost")
+    wait_for(lambda: r.svc.sup.core is not None, 10, what="design")
+    assert r.svc.sup.rate_hz == RATE
+    wait_for(lambda: r.svc.sup.lost, 2.0, what="link_lost")
     # back at 50 Hz with a fresh clock: every sample is still answered, then the design follows
     for k in range(20):
         t = k / 50.0
@@ -224,9 +224,9 @@ def test_vehicle_back_at_another_rate_is_redesigned_for(running):
         r.v.aoa(t)
         want = round(t * 1e6)
         r.v.wait_message("HIL_ACTUATOR_CONTROLS", 3.0, lambda m, want=want: m.time_usec == want)
-    wait_for(lambda: r.svc.rate_hz == 50.0 and r.svc.core is not None, 5, what="re-design")
-    assert r.svc.counters["redesigns"] == 1
-    assert [a["event"] for a in r.svc.alerts] == ["link_lost", "link_restored"]
+    wait_for(lambda: r.svc.sup.rate_hz == 50.0 and r.svc.sup.core is not None, 5, what="re-design")
+    assert r.svc.sup.counters["redesigns"] == 1
+    assert [a.event for a in r.svc.sup.alerts] == ["link_lost", "link_restored"]
 
 
 def test_real_time_stall_counts_as_missed_ticks(running):
@@ -235,14 +235,14 @@ def test_real_time_stall_counts_as_missed_ticks(running):
     for k in range(20):                              # paced like the vehicle's clock
         time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
         r.step(k)
-    wait_for(lambda: r.svc._n_ticks == 20, 1.0, what="20 ticks")
-    assert r.svc.counters["missed"] == 0
+    wait_for(lambda: r.svc.sup.n_ticks == 20, 1.0, what="20 ticks")
+    assert r.svc.sup.counters["missed"] == 0
     time.sleep(0.15)                                 # 150 ms behind the vehicle clock...
     for k in range(20, 25):                          # ...these samples are answered late
         r.step(k)
-    wait_for(lambda: r.svc._n_ticks == 25, 1.0, what="25 ticks")
-    assert r.svc.counters["missed"] >= 5
-    assert r.svc.loop_stats()["late_us_max"] > 100_000
+    wait_for(lambda: r.svc.sup.n_ticks == 25, 1.0, what="25 ticks")
+    assert r.svc.sup.counters["missed"] >= 5
+    assert r.svc.sup.loop_stats(time.monotonic()).to_dict()["late_us_max"] > 100_000
 
 
 def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching_up(running):
@@ -258,9 +258,9 @@ def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching
     for k in range(30, 80):
         time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
         r.step(k)
-    c = r.svc.counters
+    c = r.svc.sup.counters
     assert c["stalls"] == 1 and c["resyncs"] == 1 and c["predicted_late"] >= 1
-    assert not r.svc.alerts, r.svc.alerts
+    assert not r.svc.sup.alerts, r.svc.sup.alerts
 
 
 def test_real_time_stall_with_the_applied_input_keeps_testing(running):
@@ -276,27 +276,11 @@ def test_real_time_stall_with_the_applied_input_keeps_testing(running):
     for k in range(30, 80):
         time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
         r.step(k, servo=True)
-    c = r.svc.counters
+    c = r.svc.sup.counters
     assert c["stalls"] >= 1 and c["late_reported"] >= 1, c
     assert c["predicted_late"] == 0 and c["resyncs"] == 0, c
     assert c["applied"] >= 70, c
-    assert not r.svc.alerts, r.svc.alerts
-
-
-def test_status_hands_out_copies_not_the_live_fault_record():
-    """status() is serialised on the bus thread while the loop thread updates the fault record:
-    it must hand out a copy (issue 10)."""
-    cfg = config.load()
-    svc = Service(cfg, LinkURL("udpin", "127.0.0.1", free_udp_port()), "uavT")
-    svc.fault = {"actuator": "aileron", "kind": "unknown", "channels": [0, 2],
-                 "estimate": [0.1, 0.0], "isolated": False, "t": 1.0, "active": True}
-    st = svc.status()
-    assert st["fault"] == svc.fault
-    assert st["fault"] is not svc.fault
-    assert st["fault"]["channels"] is not svc.fault["channels"]
-    svc.fault["kind"] = "abrupt"
-    svc.fault["channels"].append(3)
-    assert st["fault"]["kind"] == "unknown" and st["fault"]["channels"] == [0, 2]
+    assert not r.svc.sup.alerts, r.svc.sup.alerts
 
 
 def test_resync_keeps_a_declared_fault_and_the_active_controller(running):
@@ -326,14 +310,14 @@ def test_resync_keeps_a_declared_fault_and_the_active_controller(running):
             cmd = r.v.wait_message("HIL_ACTUATOR_CONTROLS", 2.0,
                                    lambda m, want=want: m.time_usec == want)
             flown = np.array([[cmd.controls[0] * lim[0], cmd.controls[2] * lim[1]]])
-            wait_for(lambda k=k: r.svc.last_t_us == round(k / RATE * 1e6), 1.0, what="tick")
-            controllers[k] = int(r.svc.last_res.controller[0])
+            wait_for(lambda k=k: r.svc.sup.last_t_us == round(k / RATE * 1e6), 1.0, what="tick")
+            controllers[k] = int(r.svc.sup.last_res.controller[0])
         veh.advance(k, flown, rng.standard_normal((1, 2)) * std_d)
-    assert r.svc.counters["resyncs"] == 1
-    events = [a["event"] for a in r.svc.alerts]
-    assert events.count("fault_detected") == 1, r.svc.alerts
-    assert "fault_cleared" not in events, r.svc.alerts
-    assert r.svc.alerts[0]["actuator"] == "aileron"
+    assert r.svc.sup.counters["resyncs"] == 1
+    events = [a.event for a in r.svc.sup.alerts]
+    assert events.count("fault_detected") == 1, r.svc.sup.alerts
+    assert "fault_cleared" not in events, r.svc.sup.alerts
+    assert r.svc.sup.alerts[0].fault.actuator == "aileron"
     assert controllers[299] != 0                     # a fault model flies the aircraft ...
     assert all(controllers[k] == controllers[299] for k in range(310, 600)), controllers
-    assert bool(r.svc.last_res.fault[0]) and r.svc.fault["active"]
+    assert bool(r.svc.sup.last_res.fault[0]) and r.svc.sup.fault.active

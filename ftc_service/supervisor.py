@@ -1,0 +1,747 @@
+"""The supervision logic of one vehicle, sans-IO: samples and times in, actions out.
+
+In the style of h11: no clock, no socket, no event loop. The caller (``service.py``'s asyncio
+glue, or a test) hands every telemetry sample with the loop time it is handled at, and gets back
+what to do, as typed actions::
+
+    sup = Supervisor(cfg, "uav1", core_api)
+    for act in sup.start():                    # StartDesign when the rate is configured
+        ...
+    acts = sup.on_sample(sample, now)          # [Command, alerts..., StatusText...]
+    sup.on_sent(sent_at, now, tick_us)         # the command left at sent_at: loop bookkeeping
+    sup.on_design_ready(design, core, now)     # the design asked for by StartDesign is built
+    sup.on_watchdog(due, now)                  # [LinkLost, ResetPairer] after a silence
+    sup.on_probe(due, now)                     # the loop-lag probe ran (woke at now, due at due)
+    sup.on_repeat(time_usec)                   # a lockstep vehicle re-sent the last sample
+    status = sup.status(now)                   # a frozen Status of copies (records.py)
+
+Actions: :class:`Command` (answer a sample: normalised aileron, rudder), alert records
+(``records.Alert``: publish), :class:`StatusText` (MAVLink STATUSTEXT), :class:`StartDesign`
+(design at a rate in a worker, then ``on_design_ready``), :class:`SetPeriod` (the pairer's
+period), :class:`ResetPairer` (forget the timeline), :class:`Stop` (``--duration`` reached, or
+a fatal error naming its flag or config key).
+
+What it owns (the service's module docstring explains each): rate inference and checking, the
+gap policy (``service.max_predicted_periods`` samples predicted, a longer gap resynchronises the
+estimators, ``Core.resync``), half-sample filling from ``core.y_pred``, the applied input, the
+settle window after every estimator restart (:class:`Settle`), lateness and stall handling
+(``JITTER_PERIODS``, the lag probe), the loop statistics, the events-to-alerts mapping and
+STATUSTEXT, link lost / restored. Logging goes through the process's ``QueueHandler``.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+import config
+from ftc_mavlink import SERVO_HALF_RANGE_US
+
+from .link import RateLimitedLog, Sample, mavlink2
+from .records import (
+    Alert,
+    ControllerSwitched,
+    FaultCleared,
+    FaultDetected,
+    FaultInfo,
+    FaultRecord,
+    FaultUnrecoverable,
+    LinkLost,
+    LinkRestored,
+    LoopStats,
+    Status,
+)
+
+__all__ = ["Supervisor", "Settle", "infer_rate", "Command", "StatusText", "StartDesign",
+           "SetPeriod", "ResetPairer", "Stop", "Action", "ACTUATOR_NAMES", "default_core"]
+
+log = logging.getLogger("ftc_service.service")
+
+ACTUATOR_NAMES = ("aileron", "rudder")
+INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
+TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
+LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
+LAG_PROBE_S = 0.005        # loop-lag probe interval (tells a stalled loop from network delay)
+JITTER_PERIODS = 4         # network lateness tolerated as jitter (beyond: handled as a stall)
+
+
+# ----------------------------------------------------------------------------------- actions
+@dataclass(frozen=True)
+class Command:
+    """Answer sample ``time_usec`` with these surface commands, normalised to [-1, 1] of the
+    limits (HIL_ACTUATOR_CONTROLS ``controls[0]``, ``controls[2]``)."""
+    time_usec: int
+    aileron: float
+    rudder: float
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """A MAVLink STATUSTEXT for ground stations (severity ``MAV_SEVERITY_*``)."""
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class StartDesign:
+    """Design the core at ``rate_hz`` (a worker thread), then call ``on_design_ready``."""
+    rate_hz: float
+
+
+@dataclass(frozen=True)
+class SetPeriod:
+    """The telemetry period is known (s): the pairer joins halves within half of it."""
+    period_s: float
+
+
+@dataclass(frozen=True)
+class ResetPairer:
+    """Forget the telemetry timeline (the vehicle's clock may restart)."""
+
+
+@dataclass(frozen=True)
+class Stop:
+    """Stop the service: ``fatal`` None at the end of ``--duration``, else the one-line cause
+    (exit 2)."""
+    fatal: str | None = None
+
+
+Action = Command | StatusText | StartDesign | SetPeriod | ResetPairer | Stop | Alert
+
+
+# ------------------------------------------------------------------------------------ helpers
+class Settle:
+    """The start-up window after every (re)start of the estimators (service module docstring):
+    a detection inside it re-initialises the core instead of becoming an alert."""
+
+    def __init__(self, samples: int):
+        self.samples = max(0, int(samples))
+        self.left = 0
+        self.resets = 0
+        self.blind = False
+
+    def restart(self) -> None:
+        self.left = self.samples
+        self.blind = False
+
+    def filter(self, core: Any, events: int, detected_bit: int, reported: bool = False) -> int:
+        """The events of this step to act on (0 if the detection was the transient).
+
+        ``reported``: this sample carried the vehicle's applied input. While every sample of the
+        window did, the core knew how the first command really acted, so a detection is not
+        that transient and stands."""
+        if self.left <= 0:
+            return events
+        self.left -= 1
+        self.blind = self.blind or not reported
+        if events & detected_bit and self.blind:
+            core.reset()
+            self.resets += 1
+            return 0
+        return events
+
+
+def infer_rate(times_us: list[int]) -> float:
+    """Telemetry rate (Hz) from consecutive sample timestamps (us), robust to a lost sample."""
+    dts = np.diff(np.asarray(times_us, dtype=float))
+    dts = dts[dts > 0]
+    if dts.size == 0:
+        raise ValueError("no increasing timestamps")
+    base = float(np.min(dts))
+    ok = dts[np.abs(dts / base - np.round(dts / base)) < 0.2]
+    periods = ok / np.round(ok / base)         # a lost sample shows as a double period
+    rate = 1e6 / float(np.median(periods))
+    for nice in (round(rate), round(rate, 1)):
+        if nice > 0 and abs(rate - nice) / nice < 2e-3:
+            return float(nice)
+    return rate
+
+
+CoreApi = tuple[Callable[..., Any], Callable[[Any], Any], dict]
+
+
+def default_core() -> CoreApi:
+    """The numerical core: (design_fn, core_factory, constants)."""
+    from . import core as core_mod
+    from .core.design import design
+    consts = {
+        "KINDS": tuple(core_mod.KINDS),
+        "EVENT_DETECTED": core_mod.EVENT_DETECTED,
+        "EVENT_CLEARED": core_mod.EVENT_CLEARED,
+        "EVENT_SWITCHED": core_mod.EVENT_SWITCHED,
+        "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE,
+    }
+    # the applied input comes in SERVO_OUTPUT_RAW µs: one µs is the report's resolution
+    return design, (lambda d: core_mod.Core(
+        d, batch=1, applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)), consts
+
+
+# --------------------------------------------------------------------------------- supervisor
+class Supervisor:
+    """One vehicle's supervision logic (module docstring). ``consts``: the core's ``KINDS`` and
+    event bits (``default_core()[2]``)."""
+
+    def __init__(self, cfg: config.Config, vehicle: str, consts: dict, *,
+                 lockstep: bool = False, duration_s: float | None = None):
+        self.cfg = cfg
+        self.vehicle = vehicle
+        self.lockstep = lockstep
+        self.duration_s = duration_s
+        self.scfg = cfg.service
+        self.limits = np.asarray(cfg.actuators.limit_rad, dtype=float)
+        self.KINDS: tuple[str, ...] = tuple(consts["KINDS"])
+        self.EV_DET = int(consts["EVENT_DETECTED"])
+        self.EV_CLR = int(consts["EVENT_CLEARED"])
+        self.EV_SW = int(consts["EVENT_SWITCHED"])
+        self.EV_UNR = int(consts["EVENT_UNRECOVERABLE"])
+        self._now = 0.0                         # loop time of the input being handled
+        self.errors = RateLimitedLog(log, 5.0, clock=lambda: self._now)
+
+        # core
+        self.design: Any = None
+        self.core: Any = None
+        self.model_names: tuple[str, ...] = ()
+        self.rate_hz: float | None = cfg.service.rate_hz or None
+        self.rate_source = "config" if self.rate_hz else "telemetry"
+        self.period_us: float | None = 1e6 / self.rate_hz if self.rate_hz else None
+        self._infer_times: list[int] = []
+        self._verify_times: list[int] = []
+        self._verifying = self.rate_source == "config"
+        self.designing = False
+        self.held: Sample | None = None         # lockstep: the sample waiting for the design
+        self._valid = np.ones(1, dtype=bool)
+        self._invalid = np.zeros(1, dtype=bool)
+
+        # loop state
+        self.last_t_us: int | None = None       # last sample flown by the core
+        self._last_seen_us: int | None = None   # last sample accepted at all
+        self.last_rx: float | None = None       # loop time of the last accepted sample
+        self.last_tx = 0.0                      # loop time of the last command sent
+        self._last_cmd: Command | None = None
+        self.lost = False
+        self.lost_at: float | None = None
+        self.last_res: Any = None
+        self.last_u = np.zeros(2)
+        self.vehicle_elapsed = 0.0
+        self.fault: FaultRecord | None = None
+        self.alert_seq = 0
+        self.status_seq = 0
+        self.alerts: collections.deque[Alert] = collections.deque(maxlen=10_000)  # bounded
+        self.counters: collections.Counter[str] = collections.Counter()
+        self._tick_us = np.zeros(TICK_WINDOW)
+        self._lat_us = np.zeros(TICK_WINDOW)
+        self._late_us = np.zeros(TICK_WINDOW)
+        self._off_base: float | None = None
+        self._late_run = 0
+        self._behind = False                    # real time: the loop stalled, catching up
+        self._stall_blind = False               # ... and met a sample without the applied input
+        self._probe_t: float | None = None      # loop time the lag probe last ran
+        self._stall_seen = -math.inf            # loop time a blocked loop was last noticed
+        self._settle = Settle(0)                # start-up window, sized once the rate is known
+        self.n_ticks = 0
+        self._rate_marks: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)
+        self._pending: Sample | None = None     # the sample whose command awaits on_sent
+        self.stopped: Stop | None = None
+
+    # ================================================================== inputs
+    def start(self) -> list[Action]:
+        """At start: a configured rate designs at once (the pairer learns the period only once
+        the telemetry has confirmed it: a wrong configured rate must not merge samples)."""
+        return self._start_design(self.rate_hz) if self.rate_hz else []
+
+    def set_limits(self, limits_rad: Any) -> None:
+        """The command limits (rad) of the airframe flown (its configuration, once trimmed)."""
+        self.limits = np.asarray(limits_rad, dtype=float)
+
+    def on_sample(self, s: Sample, now: float) -> list[Action]:
+        """One telemetry sample, handled at loop time ``now`` (s): the actions, a
+        :class:`Command` first when the sample is answered (then call :meth:`on_sent`)."""
+        self._now = now
+        out: list[Action] = []
+        if self.stopped is not None:
+            return out                  # stopping (e.g. --duration reached): answer nothing
+        if self.lost:
+            self._restored(s, now, out)
+        self.last_rx = now
+        if self._last_seen_us is not None and s.time_usec > self._last_seen_us:
+            self.vehicle_elapsed += (s.time_usec - self._last_seen_us) * 1e-6
+        self._last_seen_us = s.time_usec
+        if self.core is None:
+            self._startup_sample(s, now, out)
+            return out
+        if self._verifying:
+            self._verify_times.append(s.time_usec)
+            if len(self._verify_times) >= INFER_SAMPLES:
+                self._check_rate(out)
+                if self.core is None:           # re-designing at the vehicle's new rate
+                    self._startup_sample(s, now, out)
+                    return out
+        self._tick(s, now, out)
+        return out
+
+    def on_sent(self, sent_at: float, now: float, tick_us: float) -> list[Action]:
+        """The command of the last :meth:`on_sample` left at loop time ``sent_at``; the tick
+        took ``tick_us`` (µs of compute, measured by the caller) and ends at ``now``: latency,
+        lateness, missed ticks and stalls (service module docstring), ``--duration``."""
+        self._now = now
+        self.last_tx = sent_at
+        s, self._pending = self._pending, None
+        out: list[Action] = []
+        if s is None:
+            return out
+        assert self.period_us is not None
+        i = self.n_ticks % TICK_WINDOW
+        self._tick_us[i] = tick_us
+        lat = (now - s.arrived) * 1e6 if s.arrived else tick_us
+        self._lat_us[i] = lat
+        late = self._lateness_us(s)
+        self._late_us[i] = late
+        self.n_ticks += 1
+        if self.period_us < late <= JITTER_PERIODS * self.period_us \
+                and not self._loop_stalled(late, now):
+            self.counters["late_network"] += 1      # delayed on the way, not by us
+            late = 0.0
+        if lat > self.period_us or late > self.period_us:
+            self.counters["missed"] += 1
+            if late > self.period_us and not self._behind:
+                self._behind = True
+                self.counters["stalls"] += 1
+                log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): loop stalled",
+                            s.t, late * 1e-3)
+        self._check_duration(out)
+        return out
+
+    def on_repeat(self, time_usec: int) -> list[Action] | None:
+        """The vehicle sent the sample we last answered again: in lockstep it is still waiting
+        for that answer (lost on the way), so repeat it; the core is not stepped again.
+        The actions (the command again) if taken; also taken (no action) if it is the sample
+        held for the design under way (answered when the design is ready): the re-sent copy is
+        used, not a duplicate. None: not taken (a duplicate)."""
+        if self.lockstep and self.held is not None and self.held.time_usec == time_usec:
+            self.counters["repeat_while_designing"] += 1
+            return []
+        if self.lockstep and self._last_cmd is not None \
+                and self._last_cmd.time_usec == time_usec and not self.lost:
+            self.counters["reanswered"] += 1
+            return [self._last_cmd]
+        return None
+
+    def on_design_ready(self, design: Any, core: Any, now: float) -> list[Action]:
+        """The design asked for by :class:`StartDesign` is built: install it; a sample held
+        meanwhile (lockstep) is answered now."""
+        self._now = now
+        self.designing = False
+        self.design, self.core = design, core
+        names = getattr(design, "model_names", None)
+        self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
+        assert self.rate_hz is not None
+        log.info("design ready at %g Hz: %d models %s", self.rate_hz, len(self.model_names),
+                 ",".join(self.model_names))
+        self._settle = Settle(round(self.scfg.settle_s * self.rate_hz))
+        self._settle.restart()
+        self.last_tx = now                  # the vehicle may have waited on us: restart the clock
+        held, self.held = self.held, None
+        if held is None:
+            return []
+        # startup, not a loop overrun: measure its latency from now
+        held.arrived = 0.0
+        self.last_t_us = None
+        self._last_seen_us = None
+        return self.on_sample(held, now)
+
+    def on_design_failed(self, message: str) -> list[Action]:
+        """The design could not be built: stop with the cause."""
+        self.designing = False
+        return [self._fail(message)]
+
+    def on_probe(self, due: float, now: float) -> None:
+        """The loop-lag probe, due at ``due``, ran at ``now``: late by more than a period, the
+        loop was blocked."""
+        if self.period_us is not None and now - due > self.period_us * 1e-6:
+            self._stall_seen = now
+        self._probe_t = now
+
+    def loss_timeout_s(self) -> float:
+        """Silence (s) after which the link is lost (``service.link_loss_periods`` periods)."""
+        period = (self.period_us or 1e4) * 1e-6
+        return float(self.scfg.link_loss_periods * period)
+
+    def on_watchdog(self, due: float, now: float) -> list[Action]:
+        """The link watchdog, due at ``due``, runs at ``now``: link lost after a silence of
+        :meth:`loss_timeout_s` (not while we were stalled ourselves, nor while we hold a sample
+        or design: that silence is ours, not the link's)."""
+        self._now = now
+        timeout = self.loss_timeout_s()
+        if now - due > timeout / 2:
+            return []           # we were stalled ourselves: let the queued datagrams in first
+        if self.lost or self.last_rx is None or self.designing or self.held is not None:
+            return []
+        silence = now - max(self.last_rx, self.last_tx)
+        if silence <= timeout:
+            return []
+        return self._lost(silence)
+
+    # ================================================================== the tick
+    def _tick(self, s: Sample, now: float, out: list[Action]) -> None:
+        core = self.core
+        assert self.period_us is not None
+        if self.last_t_us is not None:
+            k = round((s.time_usec - self.last_t_us) / self.period_us)
+            if k <= 0:
+                # closer than half a period to the last one: answer it as the next sample
+                self.errors("off_grid", f"sample t={s.t:.6f}s only "
+                                        f"{(s.time_usec - self.last_t_us) * 1e-3:.3f} ms after "
+                                        f"the last", logging.INFO)
+                self.counters["off_grid"] += 1
+                k = 1
+            missing = k - 1
+            if missing:
+                if missing <= self.scfg.max_predicted_periods:
+                    try:
+                        for _ in range(missing):
+                            core.step(np.array(core.y_pred, dtype=float), self._invalid)
+                    except Exception as exc:
+                        self._core_error(exc)
+                        return
+                    self.counters["predicted"] += missing
+                else:
+                    self.counters["resyncs"] += 1
+                    log.warning("gap of %d samples at t=%.3fs (> service.max_predicted_periods="
+                                "%d): re-initialising the estimators", missing, s.t,
+                                self.scfg.max_predicted_periods)
+                    core.resync()       # estimators only: a declared fault stays declared
+                    self._settle.restart()
+        applied = self._applied_input(s)
+        valid = self._valid
+        if self._behind:
+            # the commands of a stalled stretch reached the vehicle late (it held the previous
+            # one meanwhile). A sample that reports what the vehicle applied is tested as usual
+            # (the core corrects its assumption); one that does not cannot be matched with the
+            # core's assumption: predict only until we are on time again, and then (only if
+            # such a sample was met) re-initialise the estimators
+            if self._pre_lateness_us(s, now) <= 0.5 * self.period_us:     # hysteresis
+                self._behind = False
+                if self._stall_blind:
+                    self.counters["resyncs"] += 1
+                    log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
+                                "estimators", s.t)
+                    core.resync()
+                    self._settle.restart()
+                self._stall_blind = False
+            elif applied is None:
+                valid = self._invalid
+                self._stall_blind = True
+                self.counters["predicted_late"] += 1
+            else:
+                self.counters["late_reported"] += 1
+        y = s.y
+        if not (s.have_att and s.have_aoa):
+            y = y.copy()
+            m = np.isnan(y)
+            y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
+            self.counters["filled"] += 1
+        try:
+            if applied is None:
+                res = core.step(y[None, :], valid)
+            else:
+                res = core.step(y[None, :], valid, u_applied=applied, applied_valid=self._valid)
+        except Exception as exc:
+            self._core_error(exc)
+            return
+        u = np.asarray(res.u, dtype=float)[0]
+        if not np.all(np.isfinite(u)):
+            self.errors("core_nonfinite", f"command {u} at t={s.t:.3f}s; sending neutral")
+            u = np.zeros(2)
+        norm = np.clip(u / self.limits, -1.0, 1.0)
+        out.append(self._command(s.time_usec, float(norm[0]), float(norm[1]), now))
+        self._pending = s
+        self.last_u = u
+        self.last_res = res
+        self.last_t_us = s.time_usec
+        ev = int(res.events[0])
+        if self._settle.left:
+            ev = self._settle.filter(core, ev, self.EV_DET, reported=applied is not None)
+            if self._settle.resets != self.counters["settle_resets"]:
+                self.counters["settle_resets"] = self._settle.resets
+                log.warning("detection at t=%.3fs within service.settle_s of an estimator "
+                            "restart: start-up transient, estimators re-initialised", s.t)
+        if ev:
+            self._events(res, s, ev, out)
+
+    def _command(self, time_usec: int, a: float, r: float, now: float) -> Command:
+        cmd = Command(time_usec, a, r)
+        self._last_cmd = cmd
+        self.last_tx = now
+        return cmd
+
+    def _applied_input(self, s: Sample) -> np.ndarray | None:
+        """(1, 2) rad: the input the vehicle reports it applied over the period that ended at
+        ``s`` (None when the sample does not carry one, or carries a bad one: the core then
+        keeps assuming the command it sent)."""
+        a = getattr(s, "applied", None)
+        if a is None:
+            return None
+        a = np.asarray(a, dtype=float).reshape(-1)
+        if a.shape != (2,) or not np.all(np.isfinite(a)) \
+                or np.any(np.abs(a) > self.limits * (1.0 + 1e-6) + 1e-9):
+            self.errors("bad_applied", f"applied input {a} at t={s.t:.3f}s ignored")
+            self.counters["bad_applied"] += 1
+            return None
+        self.counters["applied"] += 1
+        if np.any(np.abs(a - self.last_u) > self.limits / SERVO_HALF_RANGE_US):
+            self.counters["applied_held"] += 1      # not what we sent last: lost or late
+        return a[None, :]
+
+    def _loop_stalled(self, late_us: float, now: float) -> bool:
+        """Was our loop blocked recently enough to explain ``late_us`` of lateness? (Else the
+        sample came late through the network.)"""
+        assert self.period_us is not None
+        period = self.period_us * 1e-6
+        if self._probe_t is not None and now - self._probe_t > LAG_PROBE_S + period:
+            self._stall_seen = now              # the probe has not run: we are blocked right now
+        return now - self._stall_seen <= late_us * 1e-6 + 2 * period
+
+    def _pre_lateness_us(self, s: Sample, now: float) -> float:
+        """Lateness of a sample as it starts its tick (real time; see _lateness_us)."""
+        if self.lockstep or self._off_base is None:
+            return 0.0
+        return (now - s.t - self._off_base) * 1e6
+
+    def _lateness_us(self, s: Sample) -> float:
+        """Real time: how much later than the best seen this command left, against the vehicle
+        clock. A stalled loop reads its queued datagrams late, which the arrival-based latency
+        cannot see; this can. (Lockstep: 0, the vehicle clock waits for us.)"""
+        if self.lockstep:
+            return 0.0
+        assert self.period_us is not None
+        off = self.last_tx - s.t
+        if self._off_base is not None:
+            # follow a slow drift between the two clocks (up to 100 ppm) without forgetting a stall
+            self._off_base += 1e-4 * self.period_us * 1e-6
+        if self._off_base is None or off < self._off_base:
+            self._off_base = off
+            self._late_run = 0
+            return 0.0
+        late = (off - self._off_base) * 1e6
+        if late > self.period_us:
+            self._late_run += 1
+            if self._late_run > LATE_REANCHOR:   # the vehicle re-anchored its clock
+                self._off_base = off
+                self._late_run = 0
+        else:
+            self._late_run = 0
+        return late
+
+    def _check_duration(self, out: list[Action]) -> None:
+        if self.stopped is None and self.duration_s is not None \
+                and self.vehicle_elapsed >= self.duration_s - 1e-9:
+            self.stopped = Stop()
+            out.append(self.stopped)
+
+    def _fail(self, msg: str) -> Stop:
+        log.error("%s", msg)
+        if self.stopped is None or self.stopped.fatal is None:
+            self.stopped = Stop(msg)
+        return self.stopped
+
+    def _core_error(self, exc: Exception) -> None:
+        self.counters["core_errors"] += 1
+        self.errors("core_error", repr(exc), logging.ERROR)
+
+    # ================================================================== rate and design
+    def _startup_sample(self, s: Sample, now: float, out: list[Action]) -> None:
+        """Before the core exists: answer with neutral commands, infer the rate, design."""
+        if self.designing:
+            if self.lockstep:
+                self.held = s       # answered by the core once the design is ready
+            else:
+                out.append(self._command(s.time_usec, 0.0, 0.0, now))
+            return
+        out.append(self._command(s.time_usec, 0.0, 0.0, now))
+        self._check_duration(out)
+        self._infer_times.append(s.time_usec)
+        if len(self._infer_times) >= INFER_SAMPLES:
+            try:
+                rate = infer_rate(self._infer_times)
+            except ValueError:
+                self._infer_times = self._infer_times[-1:]
+                return
+            out.extend(self._start_design(rate))
+
+    def _start_design(self, rate_hz: float) -> list[Action]:
+        out: list[Action] = []
+        self.rate_hz = rate_hz
+        self.period_us = 1e6 / rate_hz
+        if self.rate_source == "telemetry":
+            out.append(SetPeriod(1.0 / rate_hz))
+        self.designing = True
+        if self.rate_source == "telemetry":
+            log.info("telemetry at %g Hz (from %d timestamps); designing", rate_hz,
+                     len(self._infer_times))
+        out.append(StartDesign(rate_hz))
+        return out
+
+    def _check_rate(self, out: list[Action]) -> None:
+        """Compare the telemetry's rate with the design's (at start with a configured rate, and
+        after every link return: the vehicle may have restarted at another rate)."""
+        times, self._verify_times = self._verify_times, []
+        self._verifying = False
+        assert self.rate_hz is not None
+        try:
+            seen = infer_rate(times)
+        except ValueError:
+            return
+        if abs(seen - self.rate_hz) <= 0.01 * self.rate_hz:
+            out.append(SetPeriod(1.0 / self.rate_hz))
+            return
+        if self.rate_source == "config":
+            out.append(self._fail(
+                f"config key service.rate_hz: configured {self.rate_hz:g} Hz but the "
+                f"telemetry arrives at {seen:g} Hz (set 0 to follow the telemetry)"))
+            return
+        log.warning("telemetry rate changed from %g Hz to %g Hz: re-designing", self.rate_hz,
+                    seen)
+        self.counters["redesigns"] += 1
+        self.core = None
+        self.design = None
+        self.last_res = None
+        self._infer_times = times
+        out.extend(self._start_design(seen))
+
+    # ================================================================== events -> alerts
+    def _alert(self, out: list[Action], cls: type[Alert], t: float, **fields: Any) -> Alert:
+        self.alert_seq += 1
+        a = cls(vehicle=self.vehicle, t=round(t, 6), seq=self.alert_seq, **fields)
+        self.alerts.append(a)
+        out.append(a)
+        return a
+
+    def _fault_info(self, res: Any) -> FaultInfo:
+        act = int(res.actuator[0])
+        kind = int(res.kind[0])
+        return FaultInfo(
+            actuator=ACTUATOR_NAMES[act] if 0 <= act < len(ACTUATOR_NAMES) else None,
+            kind=self.KINDS[kind] if 0 <= kind < len(self.KINDS) else "unknown",
+            isolated=bool(np.asarray(getattr(res, "isolated", res.actuator >= 0))[0]),
+            channels=tuple(int(i) for i in np.flatnonzero(np.asarray(res.channels)[0])),
+            estimate=tuple(float(v) for v in np.asarray(res.fault_estimate)[0]))
+
+    def _name(self, i: int) -> str | None:
+        return self.model_names[i] if 0 <= i < len(self.model_names) else None
+
+    def _events(self, res: Any, s: Sample, ev: int, out: list[Action]) -> None:
+        t = s.t
+        if ev & self.EV_CLR:
+            f = self.fault
+            self._alert(out, FaultCleared, t, actuator=f.info.actuator if f else None,
+                        kind=f.info.kind if f else None, channels=f.info.channels if f else ())
+            if f is not None:
+                self.fault = replace(f, active=False, cleared_t=round(t, 6))
+            out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC fault cleared t={t:.2f}"))
+        if ev & self.EV_DET:
+            info = self._fault_info(res)
+            self.fault = FaultRecord(info, t=round(t, 6))
+            self._alert(out, FaultDetected, t, fault=info)
+            out.append(StatusText(mavlink2.MAV_SEVERITY_CRITICAL,
+                                  f"FTC FAULT {info.actuator or '?'} {info.kind} t={t:.2f}"))
+        if ev & self.EV_SW:
+            a, b = self._name(int(res.switched_from[0])), self._name(int(res.controller[0]))
+            self._alert(out, ControllerSwitched, t, from_model=a, to_model=b)
+            out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC ctrl {a}->{b} t={t:.2f}"))
+        if ev & self.EV_UNR:
+            info = self._fault_info(res)
+            self._alert(out, FaultUnrecoverable, t, fault=info)
+            out.append(StatusText(
+                mavlink2.MAV_SEVERITY_CRITICAL,
+                f"FTC UNRECOVERABLE {info.actuator or '?'} {info.kind} t={t:.2f}"))
+
+    # ================================================================== link loss
+    def _lost(self, silence: float) -> list[Action]:
+        out: list[Action] = []
+        self.lost = True
+        self.lost_at = self.last_rx
+        self.counters["link_lost"] += 1
+        t = (self.last_t_us or 0) * 1e-6
+        log.warning("link lost: no telemetry for %.3f s (service.link_loss_periods=%d); "
+                    "commands stopped", silence, self.scfg.link_loss_periods)
+        self._alert(out, LinkLost, t, silence_s=round(silence, 4))
+        out.append(ResetPairer())           # the vehicle's clock may restart
+        if self.core is None:
+            self._infer_times = []
+        return out
+
+    def _restored(self, s: Sample, now: float, out: list[Action]) -> None:
+        self.lost = False
+        outage = now - (self.lost_at or now)
+        self._verifying = self.core is not None
+        self._verify_times = []
+        self._off_base = None
+        self._behind = False
+        self._stall_blind = False
+        self.last_t_us = None
+        self._last_seen_us = None
+        if self.core is not None:
+            self.core.reset()
+            self._settle.restart()
+        log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised", s.t,
+                    outage)
+        self._alert(out, LinkRestored, s.t, outage_s=round(outage, 4))
+
+    # ================================================================== status
+    def mode(self) -> str:
+        if self.lost:
+            return "link_lost"
+        r = self.last_res
+        if r is not None and bool(np.asarray(r.fault)[0]):
+            return "fault"
+        return "nominal"
+
+    def loop_stats(self, now: float) -> LoopStats:
+        """The loop figures as copies (percentiles: ``LoopStats.to_dict``, off the loop);
+        the tick rate over the last second up to ``now`` (loop time, s)."""
+        n = min(self.n_ticks, TICK_WINDOW)
+        self._rate_marks.append((now, self.n_ticks))
+        while len(self._rate_marks) > 2 and now - self._rate_marks[0][0] > 1.0:
+            self._rate_marks.popleft()
+        t_a, n_a = self._rate_marks[0]
+        rate = (self.n_ticks - n_a) / (now - t_a) if now > t_a else 0.0
+        counters = dict(self.counters)
+        counters["ticks"] = self.n_ticks
+        return LoopStats(rate_hz=rate, design_hz=self.rate_hz, tick_us=self._tick_us[:n].copy(),
+                         lat_us=self._lat_us[:n].copy(), late_us=self._late_us[:n].copy(),
+                         counters=counters)
+
+    def has_status(self) -> bool:
+        """Something to report (the core has stepped, or the link is lost)."""
+        return self.last_res is not None or self.lost
+
+    def status(self, now: float, link: dict | None = None) -> Status:
+        """A status snapshot of copies (``records.Status``) at loop time ``now``; ``link``: the
+        MAVLink link's counters (a copy)."""
+        r = self.last_res
+        self.status_seq += 1
+        f = self.fault
+        if r is not None and f is not None and f.active:
+            # classification firms up after the declaration: report the core's latest view
+            cur = self._fault_info(r)
+            info = replace(f.info, kind=cur.kind, estimate=cur.estimate, isolated=cur.isolated,
+                           actuator=cur.actuator if cur.actuator is not None
+                           else f.info.actuator)
+            self.fault = f = replace(f, info=info)
+        return Status(
+            vehicle=self.vehicle,
+            t=round((self.last_t_us or 0) * 1e-6, 6),
+            seq=self.status_seq,
+            mode=self.mode(),
+            controller=self._name(int(r.controller[0])) if r is not None else None,
+            residual=tuple(np.asarray(r.residual)[0].tolist()) if r is not None else (),
+            sprt=tuple(np.asarray(r.sprt)[0].tolist()) if r is not None else (),
+            fault=f,
+            loop=self.loop_stats(now),
+            commands=(float(self.last_u[0]), float(self.last_u[1])),
+            link=link)

@@ -1,0 +1,332 @@
+"""The supervisor sans-IO (``ftc_service.supervisor``): samples and loop times in, actions out.
+
+No sockets, no event loop, no clock: every test hands the real core's supervisor
+:class:`~ftc_service.link.Sample` records with the loop time they are handled at (chosen by the
+test) and checks the actions and counters. Covered: one command per sample, gaps predicted or
+resynchronised (a declared fault and its controller survive a resync), half samples filled,
+a stall of the loop (missed ticks, prediction through the unreported samples, re-initialisation
+once caught up), network jitter, link lost / restored, rate inference with a held lockstep
+sample, a repeated lockstep sample, --duration, the events-to-alerts mapping with its STATUSTEXT
+and JSON, status snapshots of copies.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import config
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import fault_rows, vehicle
+from ftc_service.link import Sample, mavlink2
+from ftc_service.records import (
+    ControllerSwitched,
+    FaultCleared,
+    FaultDetected,
+    LinkLost,
+    LinkRestored,
+    Status,
+)
+from ftc_service.supervisor import (
+    Command,
+    ResetPairer,
+    SetPeriod,
+    StartDesign,
+    StatusText,
+    Stop,
+    Supervisor,
+    default_core,
+)
+
+RATE = 100.0
+T = 1.0 / RATE
+
+
+@pytest.fixture(scope="module")
+def d100():
+    return design(config.load(), RATE)
+
+
+def make(d, lockstep=False, duration_s=None, **service) -> Supervisor:
+    """A supervisor with the real core at 100 Hz, designed (as the glue does on StartDesign)."""
+    cfg = config.load(overrides={"service": {"rate_hz": RATE, **service}})
+    _, factory, consts = default_core()
+    sup = Supervisor(cfg, "uavS", consts, lockstep=lockstep, duration_s=duration_s)
+    assert sup.start() == [StartDesign(RATE)]
+    assert sup.on_design_ready(d, factory(d), 0.0) == []
+    return sup
+
+
+def sample(k: int, y=None, att=True, aoa=True, applied=None, arrived=None) -> Sample:
+    """Sample k of a 100 Hz stream (y = [beta, p, r, phi, psi], zeros: the aircraft at trim);
+    ``att`` / ``aoa`` False: that half missing."""
+    y = np.zeros(5) if y is None else np.array(y, float)
+    if not att:
+        y[1:] = np.nan
+    if not aoa:
+        y[0] = np.nan
+    return Sample(round(k * T * 1e6), y, att, aoa, k * T if arrived is None else arrived,
+                  None if applied is None else np.asarray(applied, float))
+
+
+def tick(sup: Supervisor, s: Sample, now: float | None = None, late_s: float = 0.0) -> list:
+    """What the glue does with one sample: on_sample at ``now`` (default: on time), the command
+    leaving ``late_s`` later, on_sent. Returns every action."""
+    now = s.t if now is None else now
+    acts = sup.on_sample(s, now)
+    if any(isinstance(a, Command) for a in acts):
+        acts += sup.on_sent(now + late_s, now + late_s, 50.0)
+    return acts
+
+
+def commands(acts) -> list[Command]:
+    return [a for a in acts if isinstance(a, Command)]
+
+
+def test_one_command_per_sample_stamped_with_its_time(d100):
+    sup = make(d100)
+    for k in range(30):
+        acts = tick(sup, sample(k))
+        cmd = commands(acts)
+        assert len(cmd) == 1 and cmd[0].time_usec == round(k * T * 1e6)
+        assert abs(cmd[0].aileron) <= 1 and abs(cmd[0].rudder) <= 1
+        if k == 4:                                   # the telemetry confirmed the rate
+            assert SetPeriod(T) in acts
+    assert sup.n_ticks == 30 and not sup.alerts
+    assert sup.counters["predicted"] == 0 and sup.counters["missed"] == 0
+
+
+def test_short_gap_is_predicted_long_gap_resynchronises(d100):
+    sup = make(d100, max_predicted_periods=5)
+    for k in range(20):
+        tick(sup, sample(k))
+    assert commands(tick(sup, sample(23)))           # 20..22 lost: predicted, then answered
+    assert sup.counters["predicted"] == 3 and sup.counters["resyncs"] == 0
+    tick(sup, sample(24))
+    tick(sup, sample(40))                            # 15 lost > 5: resynchronised
+    assert sup.counters["resyncs"] == 1 and sup.counters["predicted"] == 3
+    for k in range(41, 60):
+        tick(sup, sample(k))
+    assert not sup.alerts, sup.alerts
+
+
+def test_half_sample_is_filled_from_the_prediction(d100):
+    sup = make(d100)
+    for k in range(10):
+        tick(sup, sample(k))
+    pred = np.asarray(sup.core.y_pred, float)[0].copy()
+    acts = tick(sup, sample(10, aoa=False))
+    assert commands(acts) and sup.counters["filled"] == 1
+    assert all(math.isfinite(c.aileron) and math.isfinite(c.rudder) for c in commands(acts))
+    assert np.isfinite(pred).all()
+    tick(sup, sample(11, att=False))
+    assert sup.counters["filled"] == 2 and sup.n_ticks == 12
+
+
+def test_stall_is_missed_predicted_through_and_reinitialised_once_caught_up(d100):
+    """Real time: samples 30..49 handled 200 ms late (queued while the loop was blocked),
+    without the applied input: missed, predicted through (not tested against commands the
+    vehicle did not fly), then the estimators re-initialised once on time again."""
+    sup = make(d100)
+    for k in range(30):
+        tick(sup, sample(k))
+    for k in range(30, 50):
+        tick(sup, sample(k), now=k * T + max(0.0, 0.2 - (k - 30) * 0.011))     # catching up
+    for k in range(50, 80):
+        tick(sup, sample(k))
+    c = sup.counters
+    assert c["stalls"] == 1 and c["missed"] >= 5, c
+    assert c["predicted_late"] >= 1 and c["resyncs"] == 1, c
+    assert not sup.alerts, sup.alerts
+
+
+def test_stall_with_the_applied_input_keeps_testing(d100):
+    sup = make(d100)
+    for k in range(30):
+        tick(sup, sample(k, applied=[0.0, 0.0]))
+    for k in range(30, 50):
+        tick(sup, sample(k, applied=[0.0, 0.0]), now=k * T + max(0.0, 0.2 - (k - 30) * 0.011))
+    for k in range(50, 80):
+        tick(sup, sample(k, applied=[0.0, 0.0]))
+    c = sup.counters
+    assert c["stalls"] == 1 and c["late_reported"] >= 1, c
+    assert c["predicted_late"] == 0 and c["resyncs"] == 0 and c["applied"] == 80, c
+
+
+def test_network_jitter_is_not_a_stall(d100):
+    """A sample up to JITTER_PERIODS late while the loop ran freely (the lag probe on time)
+    was delayed on the way: counted late_network, not missed."""
+    sup = make(d100)
+    for k in range(30):
+        sup.on_probe(k * T, k * T)
+        tick(sup, sample(k))
+    sup.on_probe(30 * T + 0.02, 30 * T + 0.02)
+    s = sample(30, arrived=30 * T + 0.025)
+    tick(sup, s, now=30 * T + 0.025)                 # 2.5 periods late, loop free
+    assert sup.counters["late_network"] == 1 and sup.counters["stalls"] == 0
+    assert sup.counters["missed"] == 0
+
+
+def test_link_lost_and_restored(d100):
+    sup = make(d100, link_loss_periods=10)
+    for k in range(20):
+        tick(sup, sample(k))
+    last = 19 * T
+    assert sup.on_watchdog(last + 0.05, last + 0.05) == []        # 5 periods: not yet
+    acts = sup.on_watchdog(last + 0.11, last + 0.11)
+    assert [type(a) for a in acts] == [LinkLost, ResetPairer]
+    lost = acts[0]
+    assert lost.t == pytest.approx(last) and lost.silence_s == pytest.approx(0.11)
+    assert sup.mode() == "link_lost"
+    assert sup.on_watchdog(last + 0.2, last + 0.2) == []           # once
+    # the vehicle comes back with its clock restarted at 0
+    acts = tick(sup, sample(0, arrived=5.0), now=5.0)
+    assert isinstance(acts[0], LinkRestored) and acts[0].outage_s == pytest.approx(5.0 - last)
+    assert commands(acts)
+    for k in range(1, 20):
+        tick(sup, sample(k, arrived=5.0 + k * T), now=5.0 + k * T)
+    assert [a.event for a in sup.alerts] == ["link_lost", "link_restored"]
+    assert [a.seq for a in sup.alerts] == [1, 2]
+    assert sup.mode() == "nominal"
+
+
+def test_watchdog_ignores_our_own_stall(d100):
+    sup = make(d100, link_loss_periods=10)
+    for k in range(20):
+        tick(sup, sample(k))
+    # the watchdog itself woke 1 s late: the loop was blocked, the datagrams are queued
+    assert sup.on_watchdog(19 * T + 0.02, 19 * T + 1.0) == []
+    assert not sup.lost
+
+
+def test_rate_inferred_with_the_lockstep_sample_held_during_the_design(d100):
+    cfg = config.load(overrides={"service": {"rate_hz": 0.0}})
+    _, factory, consts = default_core()
+    sup = Supervisor(cfg, "uavS", consts, lockstep=True)
+    assert sup.start() == []
+    acts = []
+    for k in range(5):                               # neutral answers while inferring
+        a = tick(sup, sample(k))
+        assert commands(a) == [Command(round(k * T * 1e6), 0.0, 0.0)]
+        acts += a
+    assert StartDesign(RATE) in acts and SetPeriod(T) in acts
+    assert sup.rate_hz == RATE and sup.rate_source == "telemetry"
+    assert tick(sup, sample(5)) == []                # held while the design is under way
+    assert sup.on_watchdog(1.0, 1.0) == []           # ... which is not a link loss
+    assert sup.on_repeat(round(5 * T * 1e6)) == []   # its re-sent copy: taken, still held
+    acts = sup.on_design_ready(d100, factory(d100), 0.06)
+    assert [c.time_usec for c in commands(acts)] == [round(5 * T * 1e6)]
+    sup.on_sent(0.06, 0.06, 50.0)
+    assert sup.n_ticks == 1 and sup.model_names[0] == "nominal"
+
+
+def test_configured_rate_the_telemetry_contradicts_stops_with_the_key(d100):
+    sup = make(d100)
+    acts = []
+    for k in range(5):
+        acts += tick(sup, sample(2 * k))             # 50 Hz on the wire
+    stops = [a for a in acts if isinstance(a, Stop)]
+    assert len(stops) == 1 and "service.rate_hz" in (stops[0].fatal or "")
+
+
+def test_lockstep_repeat_is_answered_again_without_stepping(d100):
+    sup = make(d100, lockstep=True)
+    for k in range(10):
+        last = commands(tick(sup, sample(k)))[0]
+    assert sup.on_repeat(last.time_usec) == [last]
+    assert sup.n_ticks == 10 and sup.counters["reanswered"] == 1
+    assert sup.on_repeat(last.time_usec - 10_000) is None            # an old one: a duplicate
+
+
+def test_duration_is_vehicle_time(d100):
+    sup = make(d100, duration_s=0.5)
+    stop_at = None
+    for k in range(60):
+        if any(isinstance(a, Stop) for a in tick(sup, sample(k))):
+            stop_at = k
+            break
+    assert stop_at == 50
+    assert sup.on_sample(sample(51), 0.51) == []     # stopping: nothing more
+
+
+def fly_fault(d, spec: str, seconds: float, gap: tuple[int, int] | None = None, seed=2):
+    """Closed loop through the supervisor (lockstep) with the scenario plant and a fault; the
+    samples of ``gap`` [start, stop) are lost (the plant holds the command). Returns the
+    supervisor and every action with its sample index."""
+    sup = make(d, lockstep=True)
+    veh = vehicle(d, fault_rows([config.parse_fault_spec(spec)]))
+    lim = d.model.limit_rad
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(d.cfg.sensor_noise.std, float)
+    std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * RATE)
+    flown = np.zeros((1, 2))
+    log: list[tuple[int, object, int]] = []
+    for k in range(int(seconds * RATE)):
+        y = (veh.output() + rng.standard_normal((1, 5)) * std_v)[0]
+        if gap is None or not gap[0] <= k < gap[1]:
+            acts = tick(sup, sample(k, y))
+            cmd = commands(acts)[0]
+            flown = np.array([[cmd.aileron * lim[0], cmd.rudder * lim[1]]])
+            log += [(k, a, int(sup.last_res.controller[0])) for a in acts]
+        veh.advance(k, flown, rng.standard_normal((1, 2)) * std_d)
+    return sup, log
+
+
+def test_events_become_typed_alerts_statustext_and_the_interfaces_json(d100):
+    sup, log = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 2.0)
+    alerts = [a for _, a, _ in log if isinstance(a, FaultDetected | ControllerSwitched)]
+    det = [a for a in alerts if isinstance(a, FaultDetected)]
+    assert len(det) == 1 and det[0].fault.actuator == "aileron"
+    j = det[0].to_dict()
+    assert list(j) == ["event", "vehicle", "t", "seq", "actuator", "kind", "isolated",
+                       "channels", "estimate"]
+    assert j["event"] == "fault_detected" and j["vehicle"] == "uavS" and 1.0 < j["t"] < 1.2
+    assert isinstance(j["channels"], list) and j["channels"] and len(j["estimate"]) == 2
+    texts = [a for _, a, _ in log if isinstance(a, StatusText)]
+    crit = [x for x in texts if x.severity == mavlink2.MAV_SEVERITY_CRITICAL]
+    assert crit and crit[0].text.startswith("FTC FAULT aileron ")
+    sw = [a for a in alerts if isinstance(a, ControllerSwitched)]
+    assert sw and sw[0].from_model == "nominal" and sw[0].to_model != "nominal"
+    assert sw[0].to_dict()["from"] == "nominal" and "to" in sw[0].to_dict()
+    assert any(x.text.startswith("FTC ctrl nominal->") for x in texts)
+    assert [a.seq for a in sup.alerts] == list(range(1, len(sup.alerts) + 1))
+    assert sup.mode() == "fault"
+
+
+def test_fault_cleared_alert_names_the_fault():
+    a = FaultCleared(vehicle="v", t=1.5, seq=3, actuator="rudder", kind="abrupt", channels=(1,))
+    assert a.to_dict() == {"event": "fault_cleared", "vehicle": "v", "t": 1.5, "seq": 3,
+                           "actuator": "rudder", "kind": "abrupt", "channels": [1]}
+
+
+def test_resync_keeps_the_declared_fault_and_the_controller(d100):
+    """A persistent fault declared, then 10 samples lost (> max_predicted_periods): one
+    fault_detected, no fault_cleared, the controller flying the fault unchanged."""
+    sup, log = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 6.0, gap=(300, 310))
+    assert sup.counters["resyncs"] == 1
+    events = [a.event for a in sup.alerts]
+    assert events.count("fault_detected") == 1 and "fault_cleared" not in events, events
+    ctrl = {k: c for k, _, c in log}
+    assert ctrl[299] != 0 and all(ctrl[k] == ctrl[299] for k in ctrl if k >= 310)
+    assert sup.fault is not None and sup.fault.active
+
+
+def test_status_is_a_snapshot_of_copies(d100):
+    sup, _ = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 1.5)
+    st = sup.status(2.0, link={"rx": 5})
+    assert isinstance(st, Status) and st.mode == "fault" and st.fault is not None
+    j = st.to_dict()
+    assert list(j) == ["vehicle", "t", "seq", "mode", "controller", "residual", "sprt",
+                       "fault", "loop", "commands", "link"]
+    assert j["fault"]["actuator"] == "aileron" and j["fault"]["active"] is True
+    assert {"rate_hz", "tick_us_p99", "missed", "ticks"} <= set(j["loop"])
+    assert j["loop"]["ticks"] == 150 and j["loop"]["tick_us_p99"] == 50.0
+    ticks_before = st.loop.tick_us.copy()
+    # the loop goes on: the snapshot does not move
+    for k in range(150, 160):
+        tick(sup, sample(k))
+    assert st.loop.counters["ticks"] == 150 and np.array_equal(st.loop.tick_us, ticks_before)
+    assert st.to_dict() == j
+    with pytest.raises(AttributeError):
+        st.fault.active = False                      # frozen
