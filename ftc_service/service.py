@@ -84,7 +84,7 @@ from typing import Any
 import config
 from config.errors import FtcError
 
-from .link import LinkURL, MavlinkLink, RateLimitedLog, Sample, open_link
+from .link import LinkURL, MavlinkLink, open_link
 from .records import Alert, Status
 from .supervisor import (
     ACTUATOR_NAMES,
@@ -101,6 +101,7 @@ from .supervisor import (
     default_core,
     infer_rate,
 )
+from .telemetry import RateLimitedLog, Sample
 
 __all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
 
@@ -129,7 +130,7 @@ class Service:
         self.sup = Supervisor(cfg, vehicle, consts, lockstep=lockstep, duration_s=duration_s)
         self.link: MavlinkLink | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
-        self.errors = RateLimitedLog(log, 5.0)
+        self.errors = RateLimitedLog(log, 5.0, clock=time.monotonic)
         self._stop: asyncio.Event | None = None
         self.fatal: str | None = None
 

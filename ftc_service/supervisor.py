@@ -41,8 +41,8 @@ import numpy as np
 
 import config
 from ftc_mavlink import SERVO_HALF_RANGE_US
+from ftc_mavlink import mavlink as mavlink2
 
-from .link import RateLimitedLog, Sample, mavlink2
 from .records import (
     Alert,
     ControllerSwitched,
@@ -56,6 +56,7 @@ from .records import (
     LoopStats,
     Status,
 )
+from .telemetry import RateLimitedLog, Sample
 
 __all__ = ["Supervisor", "Settle", "infer_rate", "Command", "StatusText", "StartDesign",
            "SetPeriod", "ResetPairer", "Stop", "Action", "ACTUATOR_NAMES", "default_core"]

@@ -78,3 +78,21 @@ def test_config_schema_imports_nothing_of_the_project():
     for path in sources("config"):
         bad = {m for m in imported_modules(path) if m.split(".")[0] in project}
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+SANS_IO = ("ftc_service/supervisor.py", "ftc_service/records.py", "ftc_service/telemetry.py")
+SANS_IO_FORBIDDEN = {"asyncio", "socket", "selectors", "zenoh", "threading", "time",
+                     "datetime"}
+
+
+@pytest.mark.parametrize("rel", SANS_IO)
+def test_supervisor_is_sans_io(rel):
+    """The supervisor and what it imports of the service (its records, the telemetry sample)
+    use no event loop, socket, Zenoh, thread or clock (the caller hands it the loop time), and
+    none of the I/O shell (link, bus, service)."""
+    path = ROOT / rel
+    mods = imported_modules(path)
+    bad = {m for m in mods if m.split(".")[0] in SANS_IO_FORBIDDEN}
+    bad |= {m for m in mods if m in ("ftc_service.link", "ftc_service.bus",
+                                     "ftc_service.service", "ftc_service.cli")}
+    assert not bad, f"{rel} imports {sorted(bad)}"

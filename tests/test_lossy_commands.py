@@ -34,9 +34,9 @@ from ftc_mavlink import SERVO_HALF_RANGE_US
 from ftc_service.core import Core
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, vehicle
-from ftc_service.link import Sample
 from ftc_service.records import FaultDetected
 from ftc_service.supervisor import Command, Stop, Supervisor, default_core
+from ftc_service.telemetry import Sample
 
 RATE = 100.0
 SUBSTEPS = 10

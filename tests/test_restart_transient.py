@@ -16,9 +16,9 @@ import config
 from aerosonde.plant import Plant
 from ftc_service.core import EVENT_DETECTED
 from ftc_service.core.design import design
-from ftc_service.link import Sample
 from ftc_service.records import FaultDetected
 from ftc_service.supervisor import Command, Supervisor, default_core
+from ftc_service.telemetry import Sample
 
 RATE = 100.0
 SUBSTEPS = 10

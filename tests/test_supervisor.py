@@ -1,7 +1,7 @@
 """The supervisor sans-IO (``ftc_service.supervisor``): samples and loop times in, actions out.
 
 No sockets, no event loop, no clock: every test hands the real core's supervisor
-:class:`~ftc_service.link.Sample` records with the loop time they are handled at (chosen by the
+:class:`~ftc_service.telemetry.Sample` records with the loop time they are handled at (chosen by the
 test) and checks the actions and counters. Covered: one command per sample, gaps predicted or
 resynchronised (a declared fault and its controller survive a resync), half samples filled,
 a stall of the loop (missed ticks, prediction through the unreported samples, re-initialisation
@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 import config
+from ftc_mavlink import mavlink as mavlink2
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import fault_rows, vehicle
-from ftc_service.link import Sample, mavlink2
 from ftc_service.records import (
     ControllerSwitched,
     FaultCleared,
@@ -38,6 +38,7 @@ from ftc_service.supervisor import (
     Supervisor,
     default_core,
 )
+from ftc_service.telemetry import Sample
 
 RATE = 100.0
 T = 1.0 / RATE
