@@ -389,7 +389,8 @@ def fuzz_service(n_datagrams: int, *, seed: int = 1, secret: bytes | None = None
             time.sleep(0.01)
         # the applied command on (until the service passes its limits to the link itself)
         if svc.link.limits_rad is None:
-            svc.link.limits_rad = tuple(cfg.actuators.limit_rad)
+            lim = cfg.actuators.limit_rad
+            svc.link.limits_rad = (float(lim[0]), float(lim[1]))
         applied: list = []
         emit = svc.link.on_sample
 

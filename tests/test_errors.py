@@ -64,9 +64,6 @@ def project_exceptions() -> dict[str, tuple[set[str], list[str]]]:
     return {name: classes[name] for name in sorted(exc)}
 
 
-PENDING: set[str] = set()       # exceptions allowed outside the hierarchy: none
-
-
 def test_every_project_exception_derives_from_ftc_error() -> None:
     found = project_exceptions()
     assert "FtcError" in found and "ConfigError" in found, sorted(found)   # the scan works
@@ -79,8 +76,7 @@ def test_every_project_exception_derives_from_ftc_error() -> None:
                               for b in bases)
         return reach[name]
 
-    bad = [f"{name} ({', '.join(found[name][1])})" for name in found
-           if not derives(name) and name not in PENDING]
+    bad = [f"{name} ({', '.join(found[name][1])})" for name in found if not derives(name)]
     assert not bad, "exceptions not deriving from config.errors.FtcError: " + "; ".join(bad)
 
 

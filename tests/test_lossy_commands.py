@@ -226,9 +226,11 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
             u_k[r] = np.array([cmd.aileron, cmd.rudder]) * lim
             if detected:
                 detections[r] += 1
+                declared = sups[r].fault
+                assert declared is not None               # (a detection declares one)
                 if np.isnan(first[r]) and t_k[k] > fr.onset_s[r]:
                     first[r] = t_k[k]
-                    act_first[r] = ("aileron", "rudder").index(sups[r].fault.info.actuator)
+                    act_first[r] = ("aileron", "rudder").index(declared.info.actuator)
         slot = k % ring
         pend_u[slot] = u_k
         pend_sub[slot] = cmd_sub[k]
