@@ -6,6 +6,8 @@ evaluator (``ftc_service.evaluation.scenario``) fly.
 * :mod:`aerosonde.surfaces` -- the two control surfaces of a batch of vehicles: fault kinds
   (abrupt, incipient, intermittent, stuck, float, loss), mechanical and rate limits. The one
   definition of the fault semantics.
+* :mod:`aerosonde.sensors` -- sensor faults of a batch of vehicles (bias, drift, stuck readings
+  of beta, p, r, phi, psi): the one definition of what a faulty sensor reports.
 * :mod:`aerosonde.vehicle` -- plant + surfaces flying a period with the command held, constant
   rows in one exact step, time-varying rows sub-stepped.
 * :mod:`aerosonde.dispersion` -- the flown plant is not the design model: seeded dispersion of

@@ -24,7 +24,8 @@ import numpy as np
 from .errors import FtcError
 
 __all__ = ["FtcError", "ConfigError", "Config", "load", "load_dict", "default_path",
-           "parse_fault_spec", "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS"]
+           "parse_fault_spec", "FaultSpec", "FAULT_KINDS", "FAULT_DEFAULTS", "ACTUATORS",
+           "SENSORS", "SENSOR_FAULT_KINDS", "SENSOR_FAULT_DEFAULTS"]
 
 ACTUATORS = ("aileron", "rudder")            # the surfaces, in input order (see config.faults)
 
@@ -478,4 +479,13 @@ def load(path: str | Path | None = None, overrides: dict | None = None) -> Confi
 
 
 # The fault grammar lives in config/faults.py; re-exported here for callers of config.*.
-from .faults import ACTUATORS, FAULT_DEFAULTS, FAULT_KINDS, FaultSpec, parse_fault_spec  # noqa: E402
+from .faults import (  # noqa: E402
+    ACTUATORS,
+    FAULT_DEFAULTS,
+    FAULT_KINDS,
+    SENSOR_FAULT_DEFAULTS,
+    SENSOR_FAULT_KINDS,
+    SENSORS,
+    FaultSpec,
+    parse_fault_spec,
+)

@@ -102,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "every nonzero entry of A and B times 1 + U(-FRAC, FRAC); JSBSim, every "
                         "aerodynamic coefficient likewise (default 0: none)")
     p.add_argument("--fault", metavar="SPEC", action="append", default=[],
-                   help="ACTUATOR:KIND@T[:key=value,...], repeatable")
+                   help="ACTUATOR:KIND@T[:key=value,...] (aileron, rudder) or "
+                        "SENSOR:KIND@T[:key=value] (beta, p, r, phi, psi: bias, drift, stuck); "
+                        "repeatable, may overlap")
     p.add_argument("--tlog", metavar="FILE", default=None,
                    help="record every MAVLink packet in and out (pymavlink tlog)")
     p.add_argument("--truth", metavar="FILE", default=None,

@@ -6,7 +6,10 @@ and ``mavlogdump.py`` read). Only well-formed packets are recorded (garbage is c
 
 truth CSV: one row per telemetry sample k, written when period [t_k, t_k+1) starts: the true
 state x(t_k), the command in effect (rad), the surface deflections at t_k (rad), the active fault
-kind per surface (empty = none), the failsafe flag and the disturbance n1 held over the period.
+kind per surface (``fault_aileron``, ``fault_rudder``) and per sensor (``fault_beta``,
+``fault_p``, ``fault_r``, ``fault_phi``, ``fault_psi``: the faults in sample k's readings; empty =
+none; the state columns are always the true, unfaulted state), the failsafe flag and the
+disturbance n1 held over the period.
 A JSBSim aircraft's state is v p r phi psi then theta q alpha beta (rad, rad/s), airspeed (m/s),
 altitude (m above sea level), north east (m from the home), throttle (0..1), elevator (rad); it
 has no n1 columns (its turbulence is in the air mass).
@@ -17,6 +20,8 @@ from __future__ import annotations
 import struct
 import time
 from typing import IO
+
+from config import SENSORS
 
 __all__ = ["TlogWriter", "TruthWriter", "truth_columns"]
 
@@ -52,7 +57,8 @@ def truth_columns(n, q) -> list[str]:
         states = list(n)
     dist = [f"n1_{i}" for i in range(q)] if isinstance(q, int) else list(q)
     return (["t"] + states + ["cmd_aileron", "cmd_rudder", "delta_aileron", "delta_rudder",
-                              "fault_aileron", "fault_rudder", "failsafe"] + dist)
+                              "fault_aileron", "fault_rudder"]
+            + [f"fault_{s}" for s in SENSORS] + ["failsafe"] + dist)
 
 
 class TruthWriter:
@@ -68,8 +74,9 @@ class TruthWriter:
         r = repr
         parts = [r(float(t))]
         parts += [r(float(v)) for v in x]
-        parts += [r(float(cmd[0])), r(float(cmd[1])), r(float(delta[0])), r(float(delta[1])),
-                  faults[0], faults[1], "1" if failsafe else "0"]
+        parts += [r(float(cmd[0])), r(float(cmd[1])), r(float(delta[0])), r(float(delta[1]))]
+        parts += list(faults)                   # kinds: [aileron, rudder] + SENSORS
+        parts.append("1" if failsafe else "0")
         parts += [r(float(v)) for v in d]
         self.fh.write(",".join(parts) + "\n")
         self.rows += 1

@@ -10,13 +10,20 @@ simulated time in and gets typed, frozen records back.
   it arrived) -> :class:`CommandResult`; the command takes effect from the first physics sub-step
   starting at or after its arrival, the previous one holding until then.
 * :meth:`Vehicle.inject` (MAV_CMD_INJECT_FAILURE's unit, type, instance, params) ->
-  :class:`InjectResult`; the fault starts at the first sub-step at or after its arrival.
+  :class:`InjectResult`; a surface fault starts at the first sub-step at or after its arrival,
+  a sensor fault at the first sample measured after it arrived (its onset: that sample's time).
 * :meth:`Vehicle.notices` drains what a ground station should be told (fault onsets and clears,
   failsafe engage / release) as :class:`Notice` records.
 
 Timing (docs/DESIGN.md): surface, fault and failsafe logic run at every physics sub-step start
 (h = T / substeps), the plant (:class:`VehiclePlant`: the linear ``thesis`` plant or a JSBSim
 aircraft, ``sim_bridge.plants``) integrates the period with the sub-step deflections.
+
+Sensor faults (``config.SENSORS``: bias, drift, stuck; ``aerosonde.sensors``) change the
+measurement the vehicle reports, never the plant's state: every sample's healthy reading (the
+plant's output plus its sensor noise) goes through ``sim_bridge.sensors.Sensors``. Faults may
+overlap in time, on both surfaces and on any sensors (one active fault per surface and per
+sensor; a new one replaces it).
 
 Command timeout: no fresh command for ``command_timeout_s`` of sim time -> failsafe (``neutral``:
 command 0; ``hold``: keep the last command), told at engage and release.
@@ -27,6 +34,7 @@ in effect throughout it, or the mean over its sub-steps when one took effect ins
 from __future__ import annotations
 
 import collections
+import dataclasses
 import logging
 import math
 from collections.abc import Sequence
@@ -35,12 +43,17 @@ from typing import Protocol
 
 import numpy as np
 
+import config
+
 from .actuators import EPS, Actuators, Fault, fault_from_spec
+from .sensors import SensorFault, Sensors, sensor_fault_from_spec
 
 __all__ = [
     "ACT_NAMES",
     "FAILURE_TYPES",
+    "FAILURE_UNIT_SENSORS",
     "FAILURE_UNIT_SYSTEM_SERVO",
+    "SENSOR_FAILURE_TYPES",
     "CommandResult",
     "InjectResult",
     "NavSample",
@@ -57,8 +70,27 @@ flog = logging.getLogger("sim_bridge.faults")
 
 ACT_NAMES = ("aileron", "rudder")
 FAILURE_UNIT_SYSTEM_SERVO = 102
-# FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums
-FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 7: "intermittent", 8: "incipient"}
+# servo FAILURE_TYPE -> fault kind (None = clear); DRIFT (8) is newer than some pymavlink enums;
+# SLOW (5): the servo moves its surface less than commanded, loss of effectiveness with
+# param5 = the factor in [0, 1]
+FAILURE_TYPES = {0: None, 1: "float", 2: "stuck", 4: "abrupt", 5: "loss", 7: "intermittent",
+                 8: "incipient"}
+# sensor FAILURE_UNIT -> {instance: the sensors (config.SENSORS) it names} (INTERFACES.md):
+# GYRO (0) by axis, 1 x = p, 3 z = r, 0 both (the y axis, q, is not a lateral sensor);
+# ACCEL (1) the gravity reference of the roll angle phi; MAG (2) the heading psi;
+# AIRSPEED (8) the air-data sideslip beta; instance 0 or 1 for the single-sensor units
+FAILURE_UNIT_SENSORS: dict[int, dict[int, tuple[str, ...]]] = {
+    0: {0: ("p", "r"), 1: ("p",), 3: ("r",)},
+    1: {0: ("phi",), 1: ("phi",)},
+    2: {0: ("psi",), 1: ("psi",)},
+    8: {0: ("beta",), 1: ("beta",)}}
+# sensor FAILURE_TYPE -> sensor fault kind (None = clear): WRONG (4) bias param5, DRIFT (8) param5
+SENSOR_FAILURE_TYPES = {0: None, 2: "stuck", 4: "bias", 8: "drift"}
+
+
+def _param(v: float, default: float) -> float:
+    """An injection parameter: ``v``, or ``default`` when not finite (NaN: not given)."""
+    return float(v) if math.isfinite(v) else default
 
 
 # ====================================================================== records
@@ -204,8 +236,14 @@ class Vehicle:
         self.timeout = float(opts.command_timeout_s)
         self.failsafe_mode = opts.failsafe
         self.truth = truth
+        self.sens = Sensors()
         self.schedule: list[tuple[float, int, int, Fault]] = []
+        self.sensor_schedule: list[tuple[float, int, int, SensorFault]] = []
         for i, sp in enumerate(faults):
+            if sp.is_sensor:
+                self.sensor_schedule.append((float(sp.onset_s), i, sp.sensor_index,
+                                             sensor_fault_from_spec(sp)))
+                continue
             f = fault_from_spec(sp)
             self.schedule.append((f.onset, i, sp.actuator_index, f))
             if f.kind == "intermittent" and f.params["width"] < self.h:
@@ -213,7 +251,10 @@ class Vehicle:
                             "pulses will be missed", sp.actuator, f.kind, f.params["width"],
                             self.h)
         self.schedule.sort(key=lambda e: (e[0], e[1]))
+        self.sensor_schedule.sort(key=lambda e: (e[0], e[1]))
         self.events: collections.deque = collections.deque()  # (t_arr, kind, payload)
+        # injected sensor faults (t_arr, sensor index, fault or None = clear), in arrival order
+        self.sensor_events: collections.deque = collections.deque()
         self.u_latest = [0.0, 0.0]       # latest command received (rad)
         self.u_applied = (0.0, 0.0)      # command in effect in the plant (rad)
         self.u_period = (0.0, 0.0)       # command applied over the last period (rad)
@@ -278,8 +319,11 @@ class Vehicle:
         (param5, param6, param7); NaN takes the default."""
         if not self.opts.allow_injection:
             return InjectResult("DENIED", "sim.allow_fault_injection is false")
+        if math.isfinite(unit) and unit == int(unit) and int(unit) in FAILURE_UNIT_SENSORS:
+            return self._inject_sensor(int(unit), ftype, instance, params, t)
         if not (math.isfinite(unit) and int(unit) == FAILURE_UNIT_SYSTEM_SERVO):
-            return InjectResult("UNSUPPORTED", "only FAILURE_UNIT_SYSTEM_SERVO")
+            return InjectResult("UNSUPPORTED", "only FAILURE_UNIT_SYSTEM_SERVO and the sensor "
+                                               "units GYRO, ACCEL, MAG, AIRSPEED")
         if not (math.isfinite(ftype) and int(ftype) in FAILURE_TYPES):
             return InjectResult("UNSUPPORTED", "failure type not simulated")
         if not (math.isfinite(instance) and int(instance) in (0, 1, 2)):
@@ -287,10 +331,7 @@ class Vehicle:
         kind = FAILURE_TYPES[int(ftype)]
         surfaces = (0, 1) if int(instance) == 0 else (int(instance) - 1,)
         p5, p6, p7 = (list(params) + [math.nan] * 3)[:3]
-
-        def p(v, default):
-            return float(v) if math.isfinite(v) else default
-
+        p = _param
         kp: dict = {}
         if kind == "abrupt":
             kp = {"magnitude": p(p5, 0.3)}
@@ -300,9 +341,35 @@ class Vehicle:
             kp = {"amplitude": p(p5, 1.0), "period": p(p6, 2.0), "width": p(p7, 0.08)}
             if not (0 < kp["width"] < kp["period"]):
                 return InjectResult("DENIED", "need 0 < width (param7) < period")
+        elif kind == "loss":
+            kp = {"factor": p(p5, config.FAULT_DEFAULTS["loss"]["factor"])}
+            if not 0.0 <= kp["factor"] <= 1.0:
+                return InjectResult("DENIED", "need 0 <= effectiveness factor (param5) <= 1")
         for j in surfaces:
             f = None if kind is None else Fault(kind, t, dict(kp), "inject")
             self.events.append((t, "fault", (j, f)))
+        return InjectResult("ACCEPTED")
+
+    def _inject_sensor(self, unit: int, ftype: float, instance: float,
+                       params: Sequence[float], t: float) -> InjectResult:
+        """A sensor unit of MAV_CMD_INJECT_FAILURE (:data:`FAILURE_UNIT_SENSORS`)."""
+        if not (math.isfinite(ftype) and int(ftype) in SENSOR_FAILURE_TYPES):
+            return InjectResult("UNSUPPORTED", "sensor failure type not simulated (OK, STUCK, "
+                                               "WRONG, DRIFT)")
+        names = FAILURE_UNIT_SENSORS[unit]
+        if not (math.isfinite(instance) and int(instance) in names):
+            return InjectResult("DENIED", f"instance must be one of {sorted(names)} for unit "
+                                          f"{unit}")
+        kind = SENSOR_FAILURE_TYPES[int(ftype)]
+        p5 = (list(params) + [math.nan])[0]
+        kp: dict = {}
+        if kind == "bias":
+            kp = {"magnitude": _param(p5, config.SENSOR_FAULT_DEFAULTS["bias"]["magnitude"])}
+        elif kind == "drift":
+            kp = {"rate": _param(p5, config.SENSOR_FAULT_DEFAULTS["drift"]["rate"])}
+        for name in names[int(instance)]:
+            f = None if kind is None else SensorFault(kind, t, dict(kp), "inject")
+            self.sensor_events.append((t, config.SENSORS.index(name), f))
         return InjectResult("ACCEPTED")
 
     def shift_pending(self, lag_s: float) -> None:
@@ -311,6 +378,8 @@ class Vehicle:
         t_k = self.t_of(self.k)
         self.events = collections.deque(
             (max(t - lag_s, t_k), kind, p) for t, kind, p in self.events)
+        self.sensor_events = collections.deque(
+            (max(t - lag_s, t_k), i, f) for t, i, f in self.sensor_events)
 
     def notices(self) -> list[Notice]:
         """Drain the notices raised since the last call, in order."""
@@ -335,15 +404,68 @@ class Vehicle:
         s = self.t_of(self.k)
         u = self._u_effective()
         self.truth.write(s, self.plant.truth_state(), u, self.act.peek(s, u),
-                         self.act.active_kinds(), self.failsafe,
+                         self.active_kinds(), self.failsafe,
                          np.zeros(len(self.plant.disturbance_names)))
+
+    def active_kinds(self) -> tuple[str, ...]:
+        """The active fault kind ("" none) of [aileron, rudder] then of the sensors
+        ``config.SENSORS`` (the truth CSV's fault columns)."""
+        return self.act.active_kinds() + self.sens.active_kinds()
 
     def _sample(self, k: int) -> TelemetrySample:
         meas = self.plant.measure(np.array(self.act.delta, float))
+        t = self.t_of(k)
+        if self.sensor_events or (self.sensor_schedule
+                                  and self.sensor_schedule[0][0] <= t + EPS):
+            self._sensor_due(t)
+        if self.sens.any:
+            y = self.sens.apply(t, (meas.beta_rad, meas.p_rad_s, meas.r_rad_s, meas.phi_rad,
+                                    meas.psi_rad))
+            meas = dataclasses.replace(meas, beta_rad=y[0], p_rad_s=y[1], r_rad_s=y[2],
+                                       phi_rad=y[3], psi_rad=y[4])
         s = TelemetrySample(k, self.t_of(k), self.stamp_usec(k), meas, self.u_period,
                             self.failsafe)
         self.sample = s
         return s
+
+    def _sensor_due(self, t: float) -> None:
+        """Activate the sensor faults due at the sample at t: scheduled ones whose onset has
+        come, injected ones that arrived by then (their onset: t), in time order."""
+        sc, ev = self.sensor_schedule, self.sensor_events
+        while True:
+            ts = sc[0][0] if sc else math.inf
+            te = ev[0][0] if ev else math.inf
+            if min(ts, te) > t + EPS:
+                return
+            if ts <= te:
+                _, _, i, f = sc.pop(0)
+                self._activate_sensor_fault(i, f, t)
+            else:
+                _, i, f = ev.popleft()
+                if f is not None:
+                    f.onset = t
+                self._activate_sensor_fault(i, f, t)
+
+    def _activate_sensor_fault(self, i: int, f: SensorFault | None, t: float) -> None:
+        name = config.SENSORS[i]
+        if f is None:
+            old = self.sens.clear_fault(i)
+            if old is None:
+                flog.info("t=%.4f s %s sensor: clear requested, no fault active", t, name)
+                return
+            self.fault_clears += 1
+            flog.warning("t=%.4f s %s sensor fault cleared (was %s)", t, name, old.describe())
+            self._notice("notice", t, f"t={t:.3f} {name} sensor fault cleared")
+            return
+        old = self.sens.set_fault(i, f)
+        if old is not None:
+            self.fault_clears += 1
+            flog.warning("t=%.4f s %s sensor fault cleared (replaced: was %s)", t, name,
+                         old.describe())
+        self.fault_onsets += 1
+        flog.warning("t=%.4f s %s sensor fault onset (%s): %s", t, name, f.source,
+                     f.describe())
+        self._notice("warning", t, f"t={t:.3f} {name} sensor {f.describe()}")
 
     def _notice(self, severity: str, s: float, text: str) -> None:
         self._notices.append(Notice(s, severity, text))
@@ -422,7 +544,7 @@ class Vehicle:
         u = self._u_effective()
         self.act.begin(s, u)
         if self.truth is not None:
-            self.truth.write(s, plant.truth_state(), u, self.act.delta, self.act.active_kinds(),
+            self.truth.write(s, plant.truth_state(), u, self.act.delta, self.active_kinds(),
                              self.failsafe, d)
         s_last = (base + N - 1) / denom
         quiet = (self.act.is_static()

@@ -1,0 +1,83 @@
+"""The simulator's lateral sensors: runtime fault management over the shared sensor-fault model.
+
+What a faulty sensor reports -- bias, drift, stuck -- is ``aerosonde.sensors.SensorFaults`` (a
+batch of one here), the model the offline evaluator flies too; its docstring is the definition.
+This module keeps what only a running simulator needs: the :class:`SensorFault` records
+(scheduled with ``--fault`` / ``sim.faults`` or injected with MAV_CMD_INJECT_FAILURE, replacing
+or clearing the active one) and their names for the log, the notices and the truth CSV.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+import config
+from aerosonde.sensors import SENSOR_KIND_CODE, SensorFaults, sensor_param
+
+__all__ = ["SensorFault", "Sensors", "sensor_fault_from_spec"]
+
+DEFAULTS = config.SENSOR_FAULT_DEFAULTS
+
+
+@dataclass
+class SensorFault:
+    """One active (or scheduled) fault on one sensor: ``kind`` of
+    ``config.SENSOR_FAULT_KINDS``, ``onset`` s, ``params`` (defaults filled)."""
+    kind: str
+    onset: float
+    params: dict = field(default_factory=dict)
+    source: str = "schedule"     # "schedule" (--fault / sim.faults) or "inject" (MAVLink)
+
+    def __post_init__(self) -> None:
+        if self.kind not in DEFAULTS:
+            raise ValueError(f"unknown sensor fault kind {self.kind!r}")
+        full = dict(DEFAULTS[self.kind])
+        full.update(self.params)
+        self.params = full
+
+    def describe(self) -> str:
+        ps = " ".join(f"{k}={v:g}" for k, v in sorted(self.params.items()))
+        return f"{self.kind} {ps}".strip()
+
+
+def sensor_fault_from_spec(spec) -> SensorFault:
+    """A :class:`SensorFault` from a sensor ``config.FaultSpec``."""
+    return SensorFault(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
+
+
+class Sensors:
+    """The five lateral sensors [beta, p, r, phi, psi] of one vehicle with their faults."""
+
+    def __init__(self) -> None:
+        self.model = SensorFaults(1, len(config.SENSORS))
+        self.faults: list[SensorFault | None] = [None] * len(config.SENSORS)
+
+    @property
+    def any(self) -> bool:
+        return self.model.any
+
+    def set_fault(self, i: int, fault: SensorFault) -> SensorFault | None:
+        """Activate ``fault`` on sensor i (replacing any active one); returns the old one."""
+        old = self.faults[i]
+        self.model.set_fault(i, SENSOR_KIND_CODE[fault.kind], fault.onset,
+                             sensor_param(fault.kind, fault.params))
+        self.faults[i] = fault
+        return old
+
+    def clear_fault(self, i: int) -> SensorFault | None:
+        old = self.faults[i]
+        self.faults[i] = None
+        self.model.clear_fault(i)
+        return old
+
+    def frozen(self, i: int) -> float:
+        """The value a stuck sensor i repeats (nan before its first active sample)."""
+        return float(self.model.frozen[0, i])
+
+    def apply(self, t: float, y) -> list[float]:
+        """The readings of a sample at t whose healthy readings are ``y`` (5 floats)."""
+        return self.model.apply(t, np.asarray(y, float).reshape(1, -1))[0].tolist()
+
+    def active_kinds(self) -> tuple[str, ...]:
+        return tuple(f.kind if f is not None else "" for f in self.faults)
