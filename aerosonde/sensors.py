@@ -53,7 +53,7 @@ class SensorFaults:
         self.frozen = np.full((B, m), np.nan)
         self.any = False
 
-    def set_fault(self, i: int, kind: int, onset, p1=0.0, rows=None) -> None:
+    def set_fault(self, i: int, kind, onset, p1=0.0, rows=None) -> None:
         """Put a fault of ``kind`` (code, NONE clears) on sensor i of ``rows`` (all if None),
         replacing any (a stuck replacing a stuck keeps its captured value)."""
         r = slice(None) if rows is None else rows
