@@ -54,6 +54,7 @@ from .trim import (
 __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives",
            "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
            "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
+           "dryden_bandwidths", "KINEMATIC_PSD",
            "AirframeConfig", "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
@@ -163,51 +164,72 @@ def check_design(m: LateralModel, C: np.ndarray | None = None) -> None:
 
 
 def disturbance_matrix(m: LateralModel) -> np.ndarray:
-    """E (5, 2) of the JSBSim airframes: where atmospheric turbulence enters the lateral model.
+    """E (5, 3) of the JSBSim airframes: where atmospheric turbulence enters the lateral model.
 
     JSBSim's aerodynamics see the air-relative velocities and rates: v_air = v - v_g,
-    p_air = p - p_g (MIL-F-8785C Dryden gusts, FGWinds). With the state's v air-relative (the
-    measured sideslip, beta = v / V) and p, r, phi, psi inertial:
+    p_air = p - p_g, r_air = r - r_g (MIL-F-8785C Dryden gusts, FGWinds). With the state's v
+    air-relative (the measured sideslip, beta = v / V) and p, r, phi, psi inertial:
 
     * column 0, the side gust: vdot_air = ... - vdot_g, so E[:, 0] = e_v with n1_0 = -vdot_g
       (m/s^2);
-    * column 1, the roll gust: the aerodynamic moments of p_air, E[:, 1] = [0, A_pp, A_rp, 0, 0]
-      (the roll-rate damping and cross derivatives of A) with n1_1 = -p_g (rad/s); the side
-      force of p (C_Y_p, zero for the Aerosonde) and the yaw gust r_g are left out.
+    * column 1, the roll gust: the aerodynamic moments of p_air, E[:, 1] = [A_vp - w*, A_pp,
+      A_rp, 0, 0] (the roll-rate derivatives of A without the kinematic w* of vdot) with
+      n1_1 = -p_g (rad/s);
+    * column 2, the yaw gust: E[:, 2] = [A_vr + u*, A_pr, A_rr, 0, 0] (the yaw-rate
+      derivatives without the kinematic -u* of vdot) with n1_2 = -r_g (rad/s).
 
-    The observer's residual is decoupled from span(E) (``W C E = 0``), so E must not contain a
-    surface direction: E = B would blind the residual to both surfaces' faults. The turbulence
-    components left out (yaw gust, the gusts' effect through the kinematics, nonlinearity)
-    reach the residual: the robust-FDI issue's work.
+    Measured on the JSBSim Aerosonde in moderate turbulence (one-step equation error of the
+    trim model, 0.67 h): outside span of the first two columns the turbulence's residue is
+    one direction, 0.999 e_r, the yaw gust.
+
+    The left-EA residual is decoupled from span(E) (``W C E = 0``), so E must not contain a
+    surface direction: E = B would blind it to both surfaces' faults; with three columns it
+    keeps two channels. The Kalman residual (``observer.residual = "kalman"``, the JSBSim
+    default) models the three gusts instead (``[disturbance] bandwidth_rad_s``,
+    :func:`dryden_bandwidths`).
     """
-    E = np.zeros((5, 2))
+    s = m.trim.state
+    E = np.zeros((5, 3))
     E[0, 0] = 1.0
+    E[0, 1] = m.A[0, 1] - s.w_m_s
     E[1, 1] = m.A[1, 1]
     E[2, 1] = m.A[2, 1]
+    E[0, 2] = m.A[0, 2] + s.u_m_s
+    E[1, 2] = m.A[1, 2]
+    E[2, 2] = m.A[2, 2]
     return E
 
 
 # MIL-F-8785C reference intensities, wind at 20 ft AGL in ft/s (as aerosonde.jsbsim_plant)
 _W20_FPS = {"none": 0.0, "light": 25.0, "moderate": 50.0, "severe": 75.0}
-DEFAULT_TURBULENCE = "light"
+# The turbulence a JSBSim design expects unless [disturbance] preset names another: the Kalman
+# residual holds in it (measured, Aerosonde and c172p moderate + 5 m/s crosswind, dispersed:
+# 0 false alarms where a design for "light" raised 95-1,500 / h); in calmer air it costs delay
+# on the smallest faults (a design for less turbulence finds them sooner).
+DEFAULT_TURBULENCE = "moderate"
 
 
 def dryden_psd(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
-               ) -> tuple[float, float]:
-    """Intensities (two-sided PSD, unit^2 s, as ``[disturbance] psd``) of the two columns of
-    :func:`disturbance_matrix` for MIL-F-8785C turbulence ``level`` at low altitude (JSBSim's
-    FGWinds formulas, h in ft clipped to [10, 1000]):
+               ) -> tuple[float, float, float]:
+    """Intensities q (white noise of autocorrelation q delta(tau), unit^2 s, as
+    ``[disturbance] psd``) of the three columns of :func:`disturbance_matrix` for MIL-F-8785C
+    turbulence ``level`` at low altitude (JSBSim's FGWinds formulas, h in ft clipped to
+    [10, 1000]). The milspec gives one-sided spectra Phi(omega) (integral over omega > 0 =
+    variance); white noise of intensity q has Phi = q / pi:
 
         sigma_w = 0.1 W20,   sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4,
         L_v = h / (0.177 + 0.000823 h)^1.2,   L_w = h
-        side gust  v_g = sigma_v sqrt(L_v / (pi V)) (1 + 2 sqrt(3) L_v s / V) / (1 + 2 L_v s / V)^2
-                   -> vdot_g is white above V / L_v with intensity 3 sigma_v^2 V / (4 pi L_v)
-        roll gust  p_g = sigma_w sqrt(0.8 / V) (pi / (4 b))^(1/6) / (L_w^(1/3) (1 + 4 b s / (pi V)))
-                   -> below pi V / (4 b) white with intensity
-                      sigma_w^2 0.8 / V (pi / 4 b)^(1/3) / L_w^(2/3)
+        side gust  Phi_v = sigma_v^2 L_v / (pi V) (1 + 3 (L_v w / V)^2) / (1 + (L_v w / V)^2)^2
+                   -> vdot_g: Phi = 3 sigma_v^2 V / (pi L_v) above V / L_v,
+                      q_v = 3 sigma_v^2 V / L_v
+        roll gust  Phi_p = sigma_w^2 0.8 / (V L_w) (pi L_w / (4 b))^(1/3) / (1 + (4 b w / (pi V))^2)
+                   -> q_p = pi Phi_p(0), low-passed at pi V / (4 b)
+        yaw gust   r_g = (s / V) v_g / (1 + 3 b s / (pi V)): vdot_g / V low-passed at pi V / (3 b),
+                   q_r = q_v / V^2
 
-    (unit-intensity white noise driving the filters). Estimates for the bank's Kalman filters
-    (the residual is decoupled from both columns): the gusts are coloured, not white."""
+    (a previous version took Phi for q, 4 pi and pi too small: measured on the JSBSim Aerosonde,
+    moderate, the side gust's one-step variance is 9-13 times and the roll gust's 2-3 times
+    those.) The bandwidths are :func:`dryden_bandwidths`."""
     w20 = _W20_FPS[level]
     V = airspeed_m_s / 0.3048
     h = min(max(altitude_m / 0.3048, 10.0), 1000.0)
@@ -216,9 +238,26 @@ def dryden_psd(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
     k = 0.177 + 0.000823 * h
     sv = sw / k ** 0.4
     Lv = h / k ** 1.2
-    q_v = 3.0 * sv ** 2 * V / (4.0 * math.pi * Lv) * 0.3048 ** 2        # (m/s^2)^2 s
-    q_p = sw ** 2 * 0.8 / V * (math.pi / (4.0 * b)) ** (1.0 / 3.0) / h ** (2.0 / 3.0)
-    return float(q_v), float(q_p)
+    q_v = 3.0 * sv ** 2 * V / Lv * 0.3048 ** 2                          # (m/s^2)^2 s
+    q_p = math.pi * sw ** 2 * 0.8 / (V * h) * (math.pi * h / (4.0 * b)) ** (1.0 / 3.0)
+    q_r = q_v / airspeed_m_s ** 2                                        # (rad/s)^2 s
+    return float(q_v), float(q_p), float(q_r)
+
+
+def dryden_bandwidths(airspeed_m_s: float, span_m: float) -> tuple[float, float, float]:
+    """Shaping-filter bandwidths (rad/s) of the three columns of :func:`disturbance_matrix`:
+    the side gust's vdot_g is white (0), the roll gust p_g is low-passed at pi V / (4 b), the
+    yaw gust r_g at pi V / (3 b) (MIL-F-8785C Dryden, :func:`dryden_psd`)."""
+    V, b = float(airspeed_m_s), float(span_m)
+    return 0.0, math.pi * V / (4.0 * b), math.pi * V / (3.0 * b)
+
+
+# White model error the Kalman residual of a JSBSim airframe expects on top of the gusts, per
+# state derivative ([robust] process_psd, (unit/s)^2 s): the Euler kinematics phi' and psi' of
+# the trim linearisation miss the nonlinear and pitch-coupled terms (q sin phi tan theta,
+# theta's excursions). Measured on the JSBSim Aerosonde, moderate + 5 m/s crosswind: without
+# them the phi and psi innovations had std 1.075 and 1.028 and raised the remaining alarms.
+KINEMATIC_PSD = (0.0, 0.0, 0.0, 1.0e-4, 1.0e-5)
 
 
 def _fmt_matrix(M: np.ndarray) -> str:
@@ -230,12 +269,14 @@ def model_toml(m: LateralModel) -> str:
     """The ``[model]`` section (A, B, C, E, initial_state) of ``m``, as TOML text with comments
     naming the airframe, trim point, method and poles. C = diag(1/V, 1, 1, 1, 1) measures
     beta = v / V (rad) as the service expects (config/default.toml: y = [beta, p, r, phi, psi]);
-    E the side and roll gusts (:func:`disturbance_matrix`)."""
+    E the side and roll gusts (the first two columns of :func:`disturbance_matrix`: a linear
+    airframe file designs the left-EA residual with the configuration's two-column presets)."""
     tp = m.trim
     V = tp.airspeed_m_s
     C = np.eye(5)
     C[0, 0] = 1.0 / V
-    E = disturbance_matrix(m)
+    E = disturbance_matrix(m)[:, :2]    # the left-EA design of a linear airframe file, with
+    #                                    the configuration's two-column [disturbance] presets
     poles = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" if abs(z.imag) > 1e-9 else f"{z.real:.4g}"
                       for z in sorted(m.poles, key=lambda z: (z.real, z.imag)))
     lines = [
@@ -250,8 +291,9 @@ def model_toml(m: LateralModel) -> str:
         "# state  x = [v (m/s), p (rad/s), r (rad/s), phi (rad), psi (rad)]",
         "# input  u = [delta_a, delta_r] (rad, from trim; positive aileron rolls right)",
         f"# output y = [beta (rad), p, r, phi, psi]   (beta = v / V, V = {V:g} m/s)",
-        "# E = [side gust e_v, roll gust (A_pp, A_rp)]: turbulence as JSBSim's aerodynamics see it",
-        "# (air-relative v and p); the residual is decoupled from it (aerosonde.linearise).",
+        "# E = [side gust e_v, roll gust (p derivatives)]: turbulence as JSBSim's aerodynamics see",
+        "# it (air-relative v and p); the left-EA residual is decoupled from it",
+        "# (aerosonde.linearise; the JSBSim design adds the yaw gust and models all three).",
         "[model]",
         f"A = {_fmt_matrix(m.A)}",
         f"B = {_fmt_matrix(m.B)}",
@@ -374,12 +416,15 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
       what depends on the aircraft:
 
       - ``[model]``: A, B of the linearisation, C = diag(1/V, 1, 1, 1, 1) (y = [beta, p, r, phi,
-        psi]), E the side and roll gusts (:func:`disturbance_matrix`), D none, x0 = 0;
+        psi]), E the side, roll and yaw gusts (:func:`disturbance_matrix`), D none, x0 = 0;
       - ``[actuators] limit_rad``: min(configured, the FCS travel from trim), the simulator's
         command normalisation (:func:`~aerosonde.airframe.command_limits_rad`);
       - ``[disturbance]``: presets ``none``, ``light``, ``moderate``, ``severe`` (Dryden,
         :func:`dryden_psd` at the trim airspeed, altitude and the aircraft's span) and
-        ``default`` = ``light``, in E's units; the configured preset must be one of them.
+        ``default`` = ``DEFAULT_TURBULENCE`` (moderate), in E's units; the configured preset
+        must be one of them; ``bandwidth_rad_s`` the gusts' (:func:`dryden_bandwidths`);
+      - ``[observer] residual = "kalman"`` and ``[robust]`` = ``process_psd`` =
+        :data:`KINEMATIC_PSD` only: the detector models the turbulence of the preset (issue 12).
 
       What stays: sensor noise (a property of the sensors, the simulator draws the same),
       observer poles, SPRT, isolation, LQR Bryson weights, Kalman fault-state intensities,
@@ -425,12 +470,15 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     try:
         new = cfg.replace(model=model,
                           actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),
-                          disturbance=config.DisturbanceConfig(preset=preset, presets=presets),
-                          # [robust]'s defaults are tuned on the thesis model's dispersions and
-                          # gusts; on a JSBSim airframe they are not validated yet (issue 12) and
-                          # measured, they hid an abrupt 0.1 rad aileron fault on the c172p: the
-                          # JSBSim design uses the plain detector until that case is studied.
-                          robust=config.RobustConfig())
+                          disturbance=config.DisturbanceConfig(
+                              preset=preset, presets=presets,
+                              bandwidth_rad_s=dryden_bandwidths(tp.airspeed_m_s, span_m)),
+                          # the detector models the turbulence (issue 12): the Kalman residual
+                          # on the model augmented with the Dryden gust states of the
+                          # configured preset, plus the kinematic model error; [robust]'s
+                          # bound and second noise model (tuned on the thesis model) are off
+                          observer=dataclasses.replace(cfg.observer, residual="kalman"),
+                          robust=config.RobustConfig(process_psd=KINEMATIC_PSD))
     except config.ConfigError as exc:
         raise AirframeError(f"airframe {af.name}: {exc}") from None
     new = dataclasses.replace(new, source=f"{cfg.source} + airframe {af.name}")

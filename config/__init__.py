@@ -95,9 +95,16 @@ class DisturbancePreset:
 
 @dataclass(frozen=True)
 class DisturbanceConfig:
-    """Band-limited white disturbance: held over each period T with variance psd / T."""
+    """Band-limited white disturbance: held over each period T with variance psd / T.
+
+    ``bandwidth_rad_s`` (one per column of E, or none): the detector's turbulence model when
+    ``observer.residual = "kalman"``: column j with bandwidth w_j > 0 is a first-order
+    shaping-filter state n1_j' = -w_j n1_j + w_j w (w white of intensity psd_j, i.e. n1_j is
+    psd_j low-passed at w_j: a Dryden rotary gust); 0 (or none) = white, as everywhere else.
+    """
     preset: str = "default"
     presets: dict[str, DisturbancePreset] = field(default_factory=dict)
+    bandwidth_rad_s: Vector = ()
 
     @property
     def psd(self) -> np.ndarray:
@@ -217,9 +224,17 @@ class ZenohConfig:
 
 @dataclass(frozen=True)
 class ObserverConfig:
+    """``residual``: "left-ea" (thesis ch. 5-6: the residual decoupled from span(E) by left
+    eigenstructure assignment, poles ``eigenvalues``) or "kalman" (``core.observer``
+    ``kalman_design``: the innovations of the steady-state Kalman predictor of the model
+    augmented with the turbulence's shaping filters, ``disturbance.bandwidth_rad_s``; the
+    disturbance is modelled, not decoupled; ``eigenvalues`` unused)."""
     eigenvalues: Vector = (-11.5397, -19.4274, -2.0692, -0.9755, -0.4240)
+    residual: str = "left-ea"
 
     def validate(self, key: str) -> None:
+        _check(self.residual in ("left-ea", "kalman"), f"{key}.residual",
+               f"must be \"left-ea\" or \"kalman\", got {self.residual!r}")
         _check(all(v < 0 for v in self.eigenvalues), f"{key}.eigenvalues",
                "must all be negative (stable observer, rad/s)")
         _check(len(set(self.eigenvalues)) == len(self.eigenvalues), f"{key}.eigenvalues",
@@ -369,6 +384,9 @@ class Config:
         for name, p in self.disturbance.presets.items():
             _check(len(p.psd) == len(self.model.E[0]), f"disturbance.presets.{name}.psd",
                    f"must have {len(self.model.E[0])} entries (columns of E)")
+        _check(len(self.disturbance.bandwidth_rad_s) in (0, len(self.model.E[0])),
+               "disturbance.bandwidth_rad_s",
+               f"must have {len(self.model.E[0])} entries (columns of E) or none")
 
     def replace(self, **sections: Any) -> Config:
         """A copy with some sections replaced, e.g. ``cfg.replace(sim=...)``; re-validated."""

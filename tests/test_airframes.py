@@ -5,6 +5,7 @@ airframes that do not trim or do not linearise into a controllable, observable m
 by ftc-service and ftc-eval at start-up in one line, exit 2. Real JSBSim, real processes."""
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import subprocess
 import sys
@@ -43,10 +44,18 @@ def test_jsbsim_airframe_config_is_its_linearisation(cfg, name):
     # what does not depend on the aircraft stays
     assert ac.cfg.sensor_noise == cfg.sensor_noise and ac.cfg.sprt == cfg.sprt
     d = design(ac.cfg, 100.0)
-    # the residual is decoupled from the gusts, not from the surfaces: both faults show
-    HB = d.obs.H @ d.model.B_d
+    # the JSBSim design models the turbulence (issue 12): the Kalman residual on the model
+    # augmented with the roll and yaw gusts' shaping-filter states, both faults show at once
+    assert ac.cfg.observer.residual == "kalman"
+    assert d.obs_A_d.shape == (7, 7) and d.p == 5
+    HB = d.obs.H @ d.obs_B_d
     assert np.all(np.abs(HB).max(axis=0) > 1e-3), HB
-    np.testing.assert_allclose(d.obs.H @ d.model.E_d, 0.0, atol=1e-9)
+    # the left-EA residual of the same model is decoupled from the three gusts (two channels
+    # left: the yaw gust's direction takes the one the rudder showed in most)
+    le = design(ac.cfg.replace(observer=dataclasses.replace(ac.cfg.observer,
+                                                            residual="left-ea")), 100.0)
+    assert le.p == 2
+    np.testing.assert_allclose(le.obs.H @ le.model.E_d, 0.0, atol=1e-9)
 
 
 def test_a_disturbance_preset_the_airframe_lacks_is_refused(cfg):

@@ -70,14 +70,14 @@ def _kernel_loaded() -> bool:
 
 
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
-           seed=3, quantised=False):
+           seed=3, quantised=False, cfg=None):
     """Fly the reference core in closed loop; step the kernel core beside it on the same data.
 
     Yields ``(k, ref_result, kernel_result, ref_core, kernel_core)`` after every step.
     ``synced``: the kernel core starts each step from the reference's state. ``quantised``: the
     reports come in whole µs of SERVO_OUTPUT_RAW and both cores are told that resolution.
     """
-    d = design(config.load(), rate)
+    d = design(config.load() if cfg is None else cfg, rate)
     fr = fault_rows([config.parse_fault_spec(s) if s else None for s in batch_specs])
     B = len(batch_specs)
     veh = vehicle(d, fr)
@@ -158,6 +158,37 @@ def test_one_step_agrees_with_reference(rate, quantised):
         untested += int((~ra.tested).sum())
     assert seen == EVENT_DETECTED | EVENT_CLEARED | EVENT_SWITCHED | EVENT_UNRECOVERABLE, seen
     assert untested > 0
+
+
+# the Kalman residual on the model augmented with one shaping-filter state (core.observer
+# kalman_design, augment_gusts: the observer has n + 1 states; the JSBSim airframes' default)
+KALMAN = {"observer": {"residual": "kalman"}, "disturbance": {"bandwidth_rad_s": [0.0, 5.0]},
+          "robust": {"uncertainty": 0.0, "bound_gain": 0.0,
+                     "process_psd": [0.0, 0.0, 0.0, 1e-4, 1e-5]}}
+
+
+def test_kalman_residual_step_agrees_with_reference():
+    """The Kalman residual (an observer with turbulence states) steps as the reference: every
+    step of the fault flight, from the same state, to 1e-12."""
+    _kernel_loaded()
+    cfg = config.load_dict(KALMAN)
+    seen = 0
+    for k, ra, rb, ref, ker in flight(100.0, cfg=cfg):
+        assert ref.design.obs_A_d.shape[0] == ref.design.model.n + 1
+        for f in DECISIONS:
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for f in NUMBERS:
+            assert _close(getattr(ra, f), getattr(rb, f), 1e-12), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for name in FIELDS:
+            a, b = getattr(ref.state, name), getattr(ker.state, name)
+            if a.dtype.kind == "f":
+                assert _close(a, b, 1e-12), (name, k)
+            else:
+                assert np.array_equal(a, b), (name, k, a, b)
+        seen |= int(np.bitwise_or.reduce(ra.events))
+    assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
 
 
 @pytest.mark.parametrize("rate", RATES)

@@ -39,7 +39,13 @@ class Design:
     isolation: isolation.IsolationParams
     bank: tuple[lqg.BankModel, ...]
     mmst: mmst.MmstParams
-    C_pinv: np.ndarray                  # (n, m) observer (re)initialisation xhat = C^+ y
+    C_pinv: np.ndarray                  # (n, m) plant state from a measurement, C^+ y
+    # the FDI observer's model: the plant's (left-EA) or augmented with the turbulence's
+    # shaping-filter states (Kalman residual): (n_o, n_o), (n_o, 2), (m, n_o), (n_o, m)
+    obs_A_d: np.ndarray
+    obs_B_d: np.ndarray
+    obs_C: np.ndarray
+    obs_C_pinv: np.ndarray              # observer (re)initialisation xhat = C_o^+ y
     clear_samples: int
     window: int                         # slots of the classification window
     window_block: int                   # samples averaged into one slot
@@ -60,12 +66,13 @@ class Design:
 
     def summary(self) -> dict:
         """JSON-ready summary of the active configuration (for the state queryable)."""
-        F = self.obs.F(self.model.A_d, self.model.C)
+        F = self.obs.F(self.obs_A_d, self.obs_C)
         return {
             "config": self.cfg.source,
             "rate_hz": self.rate_hz,
+            "residual": self.cfg.observer.residual,
             "residual_channels": self.p,
-            "observer_poles_z": [float(v) for v in np.sort(np.linalg.eigvals(F).real)],
+            "observer_poles_z": [float(v) for v in np.sort(np.abs(np.linalg.eigvals(F)))],
             "sprt": {"alpha": self.sprt.alpha, "beta": self.sprt.beta,
                      "shift_sigma": [float(v) for v in self.sprt.shift[0]],
                      "thresholds": list(sprt.thresholds(self.sprt.alpha, self.sprt.beta))},
@@ -79,9 +86,14 @@ def _spectral_radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def design(cfg: config.Config, rate_hz: float) -> Design:
-    """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
-    model = discretise(cfg, rate_hz)
+def _ro(a) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _left_ea(cfg: config.Config, model: DiscreteModel):
+    """Observer, whitening, bound and noise-model choice of the left-EA residual (thesis)."""
     T = model.T_s
     try:
         obs = observer.design_discrete(model.A_d, model.C, model.E_d, cfg.observer.eigenvalues, T,
@@ -97,8 +109,6 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     Q_u = (robust.process_cov(model.A, rc.process_psd, T)
            if len(rc.process_psd) and any(v > 0 for v in rc.process_psd) else None)
     wp = whitening.make_params(z, obs.H, obs.W, obs.L, model.R, exact_start=square)
-    sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
-                         shift=np.tile(np.asarray(cfg.sprt.shift_sigma, float), (obs.p, 1)))
 
     def bound_for(w):
         K_ss, S_ss = robust.steady_gain(w.z, w.q, w.rm, w.g)
@@ -115,8 +125,65 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                                        switch_nats=rc.switch_nats, clip=rc.clip_sigma)
         else:                       # fixed: the process-noise model only
             wp, bp, wp_alt, bp_alt = wp_alt, bp_alt, None, None
-    ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
-                               cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
+    return obs, z, wp, bp, wp_alt, bp_alt, noise
+
+
+def _kalman(cfg: config.Config, model: DiscreteModel):
+    """The Kalman residual (``observer.kalman_design``) on the model augmented with the
+    turbulence's shaping filters (``observer.augment_gusts``: ``[disturbance]`` psd of the
+    configured preset and ``bandwidth_rad_s``, ``[robust] process_psd`` as white model error).
+
+    Its residual is white with unit variance (whitening: ``whitening.white``), so the
+    isolation's increments are the residuals themselves (Z = 0, Sigma = I) and a surface fault
+    f enters the next one as G f with G = W C_o B_o (its first-sample signature: later the
+    predictor starts explaining it by the turbulence states). The model-error bound and the
+    second noise model of ``[robust]`` belong to the left-EA residual and are refused here."""
+    rc = cfg.robust
+    if rc.bound_gain > 0 and rc.uncertainty > 0:
+        raise config.ConfigError("config key robust.bound_gain: the model-error bound is not "
+                                 "built for observer.residual = \"kalman\" (set it to 0)")
+    T = model.T_s
+    A_o, B_o, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E, cfg.disturbance.psd,
+                                              cfg.disturbance.bandwidth_rad_s,
+                                              rc.process_psd, T)
+    # the plant part of the sampled model is the same ZOH as model.A_d, B_d (to round-off)
+    n = model.n
+    A_o[:n, :n] = model.A_d
+    B_o[:n] = model.B_d
+    C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))])
+    try:
+        obs = observer.kalman_design(A_o, C_o, Q_o, model.R)
+    except observer.DesignError as exc:
+        raise config.ConfigError(f"config key disturbance: {exc}") from None
+    p = obs.p
+    z = np.zeros(p)
+    wp = whitening.white(p)
+    K_ss, S_ss = robust.steady_gain(wp.z, wp.q, wp.rm, wp.g)
+    bp = robust.make_params(z, obs.H[:, :n], model.A, model.B, T, K_ss, S_ss, 0.0, 0.0)
+    G = obs.H @ B_o
+    eye = np.eye(p)
+    info = np.einsum("pj,pj->j", G, G)
+    ip = isolation.IsolationParams(Z=z, G=G, Sigma_inv=eye, var=1.0 / info, SiG=G.copy(),
+                                   min_samples=cfg.isolation.min_samples,
+                                   ambiguity_nats=cfg.isolation.ambiguity_nats,
+                                   Sigma=eye.copy(), lag=np.zeros((p, p)))
+    return obs, z, wp, bp, ip, (A_o, B_o, C_o)
+
+
+def design(cfg: config.Config, rate_hz: float) -> Design:
+    """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
+    model = discretise(cfg, rate_hz)
+    T = model.T_s
+    if cfg.observer.residual == "kalman":
+        obs, z, wp, bp, ip, (A_o, B_o, C_o) = _kalman(cfg, model)
+        wp_alt = bp_alt = noise = None
+    else:
+        obs, z, wp, bp, wp_alt, bp_alt, noise = _left_ea(cfg, model)
+        A_o, B_o, C_o = model.A_d, model.B_d, model.C
+        ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
+                                   cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
+    sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
+                         shift=np.tile(np.asarray(cfg.sprt.shift_sigma, float), (obs.p, 1)))
     try:
         bank = lqg.design_bank(model, cfg)
     except (np.linalg.LinAlgError, ValueError) as exc:   # e.g. weights 1/max^2
@@ -141,7 +208,9 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     return Design(cfg=cfg, rate_hz=float(rate_hz), model=model, obs=obs, z=z, whitening=wp,
                   sprt=sp, bound=bp, whitening_alt=wp_alt, bound_alt=bp_alt, noise=noise,
                   isolation=ip, bank=tuple(bank), mmst=mp,
-                  C_pinv=np.linalg.pinv(model.C), clear_samples=cfg.sprt.clear_samples,
+                  C_pinv=np.linalg.pinv(model.C), obs_A_d=_ro(A_o), obs_B_d=_ro(B_o),
+                  obs_C=_ro(C_o), obs_C_pinv=_ro(np.linalg.pinv(C_o)),
+                  clear_samples=cfg.sprt.clear_samples,
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))))

@@ -159,7 +159,7 @@ class Core(StateAttributes):
                 Ko = b.K[o]
                 M_ss = np.eye(d.model.n) - A + np.outer(Bd[:, o], Ko)
                 self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
-        self._dims = StateDims(ne=d.bound.c.shape[1], n=d.model.n, m=m, p=d.p,
+        self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add))
         if backend not in (None, "numpy"):
@@ -347,12 +347,12 @@ class Core(StateAttributes):
         ueff = self._effective_inputs(ua, self.pred_fa)
         dX = (ueff - self.pred_ueff).reshape(B, -1) @ self._Bu.T
         if change.all():
-            self.xhat = self.xhat + du @ d.model.B_d.T
+            self.xhat = self.xhat + du @ d.obs_B_d.T
             self.X = self.X + dX
             self.pred_ueff = ueff
         else:
             c = change[:, None]
-            self.xhat = np.where(c, self.xhat + du @ d.model.B_d.T, self.xhat)
+            self.xhat = np.where(c, self.xhat + du @ d.obs_B_d.T, self.xhat)
             self.X = np.where(c, self.X + dX, self.X)
             self.pred_ueff = np.where(c[:, :, None], ueff, self.pred_ueff)
 
@@ -365,7 +365,7 @@ class Core(StateAttributes):
         r = innov @ d.obs.W.T
         if seed_now.any():
             r[~run] = 0.0
-            self.xhat[seed_now] = y[seed_now] @ d.C_pinv.T
+            self.xhat[seed_now] = y[seed_now] @ d.obs_C_pinv.T
             innov[seed_now] = self.y_minus_C(y[seed_now], self.xhat[seed_now])
             s0, P0 = whitening.init(d.whitening, int(seed_now.sum()))
             self.wh_s[seed_now], self.wh_P[seed_now] = s0, P0
@@ -651,7 +651,7 @@ class Core(StateAttributes):
         U_eff = self._effective_inputs(u, fa)
         self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
         self.pred_fa, self.pred_ueff = fa, U_eff      # kept to correct by the applied input
-        x_next = self.xhat @ d.model.A_d.T + u @ d.model.B_d.T + innov @ d.obs.L.T
+        x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + innov @ d.obs.L.T
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample
         self.u_prev = u
@@ -670,7 +670,7 @@ class Core(StateAttributes):
 
     def y_minus_C(self, y: np.ndarray, xhat: np.ndarray) -> np.ndarray:
         """Output error y - C xhat of the FDI observer."""
-        return y - xhat @ self.design.model.C.T
+        return y - xhat @ self.design.obs_C.T
 
 
 class _KernelResult(StepResult):

@@ -141,7 +141,10 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pc = np.tile(np.arange(d.model.m), core._plant_rows.size).astype(np.int64)
     bank["bseed"] = (pr, pc, np.ascontiguousarray(core._seed[pr, pc], float))
     shift = np.broadcast_to(sp.shift, (d.p, sp.n_shifts))
-    fl = {"C": d.model.C, "W": obs.W, "C_pinv": d.C_pinv, "A_d": d.model.A_d, "B_d": d.model.B_d,
+    if d.bound.active and d.obs_A_d.shape[0] != d.model.n:
+        raise ValueError("kernel: the model-error bound needs the observer on the plant's state")
+    # the FDI observer's model (the plant's, or augmented with turbulence states: n = its size)
+    fl = {"C": d.obs_C, "W": obs.W, "C_pinv": d.obs_C_pinv, "A_d": d.obs_A_d, "B_d": d.obs_B_d,
           "L": obs.L, "wz": wp.z, "wq": wp.q, "wrm": wp.rm, "wg": wp.g, "wp_start": wp.p_start,
           "shift": shift, "iso_Z": ip.Z, "iso_SiG": ip.SiG, "iso_var": ip.var,
           "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
@@ -157,7 +160,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dims[D_NE] = b0.c.shape[1]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
     dims[D_ADAPT] = int(d.noise is not None)
-    dims[D_N], dims[D_M], dims[D_P], dims[D_S] = d.model.n, d.model.m, d.p, sp.n_shifts
+    dims[D_N], dims[D_M], dims[D_P], dims[D_S] = d.obs_A_d.shape[0], d.model.m, d.p, sp.n_shifts
     dims[D_W], dims[D_NB], dims[D_NM] = d.window, int(core._offs[-1]), core._nm
     dims[D_BLOCK], dims[D_CLEAR], dims[D_MINS] = d.window_block, d.clear_samples, ip.min_samples
     dims[D_DWELL], dims[D_PERSIST] = mp.dwell_samples, d.authority_persist

@@ -44,7 +44,7 @@ from config.errors import FtcError
 
 __all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
            "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
-           "decoupling_gain"]
+           "decoupling_gain", "kalman_design", "augment_gusts"]
 
 
 class DesignError(FtcError, ValueError):
@@ -266,6 +266,93 @@ def design_discrete(A_d: np.ndarray, C: np.ndarray, E_d: np.ndarray, eigenvalues
     (``noise_std``: see :func:`left_eigenstructure_gain`)."""
     z = np.exp(np.asarray(eigenvalues_ct, float) * T_s)
     return left_eigenstructure_gain(A_d, C, E_d, z, noise_std=noise_std)
+
+
+def augment_gusts(A: np.ndarray, B: np.ndarray, E: np.ndarray, psd, bandwidth_rad_s,
+                  process_psd, T: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The sampled model with the turbulence's shaping filters as states (exact, Van Loan).
+
+    Column j of E with bandwidth w_j > 0 gets a state g_j (a Dryden rotary gust: white noise of
+    intensity psd_j low-passed at w_j), the others stay white inputs; ``process_psd`` (n,) or
+    empty adds white noise on the plant's state derivatives (model error the Kalman predictor
+    must expect). Continuous, with x_a = [x; g]:
+
+        x'  = A x + B u + E_c g + E_w n_w + n_x,     g' = -Omega g + Omega n_g
+        A_a = [[A, E_c], [0, -Omega]],   B_a = [B; 0]
+        Q_c = diag(E_w psd_w E_w' + diag(process_psd),  Omega psd_c Omega)
+
+    and, held over each period T, A_d = expm(A_a T), B_d = [B_d; 0] from expm of [[A_a, B_a],
+    [0, 0]] T, Q_d = int_0^T expm(A_a s) Q_c expm(A_a s)' ds (Van Loan 1978: the lower right
+    and upper right blocks of expm([[-A_a, Q_c], [0, A_a']] T)).
+
+    Returns (A_d, B_d, Q_d, M) with M (n + g, n) = [I; 0], the plant part of the state.
+    """
+    import scipy.linalg
+    A, B, E = (np.atleast_2d(np.asarray(x, float)) for x in (A, B, E))
+    n, k = A.shape[0], B.shape[1]
+    psd = np.asarray(psd, float)
+    w = np.zeros(E.shape[1]) if len(bandwidth_rad_s) == 0 else np.asarray(bandwidth_rad_s, float)
+    col = np.flatnonzero(w > 0)
+    white = np.flatnonzero(w <= 0)
+    g = col.size
+    na = n + g
+    Aa = np.zeros((na, na))
+    Aa[:n, :n] = A
+    Aa[:n, n:] = E[:, col]
+    Aa[n:, n:] = -np.diag(w[col])
+    Qc = np.zeros((na, na))
+    Qc[:n, :n] = E[:, white] @ np.diag(psd[white]) @ E[:, white].T
+    if len(process_psd):
+        Qc[:n, :n] += np.diag(np.asarray(process_psd, float))
+    Qc[n:, n:] = np.diag(w[col] ** 2 * psd[col])
+    V = scipy.linalg.expm(np.block([[-Aa, Qc], [np.zeros((na, na)), Aa.T]]) * T)
+    Ad = V[na:, na:].T
+    Qd = Ad @ V[:na, na:]
+    Mb = np.zeros((na + k, na + k))
+    Mb[:na, :na] = Aa
+    Mb[:n, na:] = B
+    Bd = scipy.linalg.expm(Mb * T)[:na, na:]
+    return Ad, Bd, 0.5 * (Qd + Qd.T), np.eye(na, n)
+
+
+def kalman_design(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray
+                  ) -> ObserverDesign:
+    """Residual = normalised innovations of the steady-state Kalman predictor (``kalman``).
+
+    For x[k+1] = A_d x + B_d u + w (Cov w = Q_d), y = C x + v (Cov v = R), the predictor
+    xhat' = A_d xhat + B_d u + L (y - C xhat) with P the stabilising solution of the DARE
+    P = A_d P A_d' - A_d P C' S^-1 C P A_d' + Q_d, S = C P C' + R, L = A_d P C' S^-1 has
+    white innovations e = y - C xhat, Cov e = S. The residual r = W e with W = S^{-1/2} (the
+    symmetric root: unique, no basis chosen) is white with W S W' = I: every channel is its own
+    innovation (the whitening is the identity, ``whitening.white``). Nothing is decoupled:
+    the disturbance is in the model (``augment_gusts``), so a fault is evidence against it
+    wherever its signature differs from what the turbulence explains, not only outside span(E).
+
+    ``eigenvalues`` are those of F = A_d - L C; ``T`` is the identity (no eigenvector
+    structure). Raises :class:`DesignError` when the DARE has no stabilising solution.
+    """
+    import scipy.linalg
+    A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
+    try:
+        P = scipy.linalg.solve_discrete_are(A_d.T, C.T, Q_d, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError(f"the Kalman predictor's Riccati equation has no solution: {exc}"
+                          ) from None
+    P = 0.5 * (P + P.T)
+    S = C @ P @ C.T + R
+    S = 0.5 * (S + S.T)
+    L = A_d @ P @ C.T @ np.linalg.inv(S)
+    mu, U = np.linalg.eigh(S)
+    if not mu[0] > 0:
+        raise DesignError("the Kalman innovations' covariance is not positive definite")
+    W = (U / np.sqrt(mu)) @ U.T
+    W = 0.5 * (W + W.T)
+    F = A_d - L @ C
+    eig = np.linalg.eigvals(F)
+    if not np.max(np.abs(eig)) < 1.0:
+        raise DesignError("the Kalman predictor is not stable")
+    return ObserverDesign(L=L, W=W, H=W @ C, eigenvalues=eig, T=np.eye(A_d.shape[0]))
 
 
 def decoupling_gain(F: np.ndarray, H: np.ndarray, E: np.ndarray, discrete: bool = True,

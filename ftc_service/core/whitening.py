@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["WhiteningParams", "make_params", "init", "restart_from", "update"]
+__all__ = ["WhiteningParams", "make_params", "white", "init", "restart_from", "update"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,15 @@ def make_params(z: np.ndarray, H: np.ndarray, W: np.ndarray, L: np.ndarray, R: n
     p_start = p_restart if exact_start else p_stat
     return WhiteningParams(z=z, q=q, rm=rm, g=g, p_start=p_start, p_stationary=p_stat,
                            p_restart=p_restart)
+
+
+def white(p: int) -> WhiteningParams:
+    """Parameters of p channels that are already white with unit variance (the Kalman
+    residual, ``observer.kalman_design``): z = q = g = 0, rm = 1, so ``update`` returns
+    eta = r, S = 1 and :func:`restart_from` forgets nothing it needs."""
+    z = np.zeros(p)
+    return WhiteningParams(z=z, q=z.copy(), rm=np.ones(p), g=z.copy(), p_start=z.copy(),
+                           p_stationary=z.copy(), p_restart=z.copy())
 
 
 def init(params: WhiteningParams, batch: int) -> tuple[np.ndarray, np.ndarray]:
