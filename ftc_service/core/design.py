@@ -21,6 +21,8 @@ __all__ = ["Design", "design", "MAX_WINDOW_SLOTS"]
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
 MAX_WINDOW_SLOTS = 100
+# Kalman residual: the isolation's surface directions average a step's residual over this, s
+ISOLATION_SIGNATURE_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,10 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     isolation's increments are the residuals themselves (Z = 0, Sigma = I) and a surface fault
     f enters the next one as G f with G = W C_o B_o (its first-sample signature: later the
     predictor starts explaining it by the turbulence states). The model-error bound and the
-    second noise model of ``[robust]`` belong to the left-EA residual and are refused here."""
+    second noise model of ``[robust]`` belong to the left-EA residual and are refused here.
+    The isolation's surface directions G are the mean residual of a unit step over its first
+    ``ISOLATION_SIGNATURE_S`` (``H sum_k<K F^k B_o / K``, F = A_o - L C_o), not only its first
+    sample: the predictor soon explains part of a step by the gusts."""
     rc = cfg.robust
     if rc.bound_gain > 0 and rc.uncertainty > 0:
         raise config.ConfigError("config key robust.bound_gain: the model-error bound is not "
@@ -160,7 +165,17 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     wp = whitening.white(p)
     K_ss, S_ss = robust.steady_gain(wp.z, wp.q, wp.rm, wp.g)
     bp = robust.make_params(z, obs.H[:, :n], model.A, model.B, T, K_ss, S_ss, 0.0, 0.0)
-    G = obs.H @ B_o
+    # a surface's direction for the isolation: the mean residual of a unit step of it over
+    # its first ISOLATION_SIGNATURE_S (the predictor soon explains part of a step by the
+    # gusts, so the first sample's W C_o B_o alone named the rudder for most small aileron
+    # faults, found after ~1 s of evidence; measured on the JSBSim Aerosonde, moderate)
+    F = A_o - obs.L @ C_o
+    K = max(1, int(round(ISOLATION_SIGNATURE_S / T)))
+    Fk, acc = np.eye(F.shape[0]), np.zeros_like(B_o)
+    for _ in range(K):
+        acc += Fk @ B_o
+        Fk = F @ Fk
+    G = obs.H @ acc / K
     eye = np.eye(p)
     info = np.einsum("pj,pj->j", G, G)
     ip = isolation.IsolationParams(Z=z, G=G, Sigma_inv=eye, var=1.0 / info, SiG=G.copy(),
