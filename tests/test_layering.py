@@ -80,6 +80,20 @@ def test_config_schema_imports_nothing_of_the_project():
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
 
 
+PRODUCT = ("config", "aerosonde", "ftc_mavlink", "ftc_service", "sim_bridge")
+CHECKS = {"ftc_monitor", "ftc_demo", "harness", "benchmarks", "tests", "conftest", "nettools",
+          "simtools", "fuzztools", "udpproxy", "designtools"}
+
+
+@pytest.mark.parametrize("package", PRODUCT)
+def test_the_product_imports_no_program_and_no_test_code(package):
+    """The installed packages never import the two programs built on them (``ftc_monitor``,
+    ``ftc_demo``) nor the test, benchmark and harness code (not installed)."""
+    for path in sources(package):
+        bad = {m for m in imported_modules(path) if m.split(".")[0] in CHECKS}
+        assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
 SANS_IO = ("ftc_service/supervisor.py", "ftc_service/records.py", "ftc_service/telemetry.py")
 SANS_IO_FORBIDDEN = {"asyncio", "socket", "selectors", "zenoh", "threading", "time",
                      "datetime"}
