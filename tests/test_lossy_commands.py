@@ -58,15 +58,16 @@ def supervisor(cfg, d, max_predicted: int, resolution_rad=None) -> Supervisor:
     return sup
 
 
-def answer(sup: Supervisor, s: Sample, now: float) -> tuple[Command, bool]:
+def answer(sup: Supervisor, s: Sample, now: float) -> tuple[Command, FaultDetected | None]:
     """Hand one sample to the supervisor at loop time ``now`` (the command leaves at once);
-    its command and whether a fault_detected alert came with it."""
+    its command and the fault_detected alert that came with it, if any."""
     acts = sup.on_sample(s, now)
     acts += sup.on_sent(now, now, 0.0)
     assert not any(isinstance(a, Stop) for a in acts), acts
     cmd = [a for a in acts if isinstance(a, Command)]
     assert len(cmd) == 1, acts
-    return cmd[0], any(isinstance(a, FaultDetected) for a in acts)
+    det = [a for a in acts if isinstance(a, FaultDetected)]
+    return cmd[0], det[0] if det else None
 
 
 def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0.0,
@@ -226,11 +227,9 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
             u_k[r] = np.array([cmd.aileron, cmd.rudder]) * lim
             if detected:
                 detections[r] += 1
-                declared = sups[r].fault
-                assert declared is not None               # (a detection declares one)
                 if np.isnan(first[r]) and t_k[k] > fr.onset_s[r]:
                     first[r] = t_k[k]
-                    act_first[r] = ("aileron", "rudder").index(declared.info.actuator)
+                    act_first[r] = ("aileron", "rudder").index(detected.fault.actuator or "")
         slot = k % ring
         pend_u[slot] = u_k
         pend_sub[slot] = cmd_sub[k]
