@@ -244,12 +244,23 @@ def test_budgets_give_the_advertised_hours():
             assert rb.QUICK.hours(r, case) >= 0.5
 
 
+def test_hours_scales_the_no_fault_chunks_only():
+    b = rb.QUICK.with_hours(2.0)
+    jsb = [c for c in rb.CASES if c.jsbsim][0]
+    for case in (rb.CASES[0], jsb):
+        for r in b.rates_hz:
+            assert 2.0 <= b.hours(r, case) < 2.0 + rb.QUICK.hours(r, case)
+            assert b.part(case)[0][r][1:] == rb.QUICK.part(case)[0][r][1:]
+            assert b.part(case)[1:] == rb.QUICK.part(case)[1:]
+
+
 def test_ftc_eval_robustness_refuses_bad_flags_in_one_line(capsys):
     from ftc_service.evaluation.evaluate import main
     for argv, flag in ((["robustness", "--cases", "no-such-case"], "--cases"),
                        (["robustness", "--case", "nominal", "--case", "nope"], "--case"),
                        (["robustness", "--rates", "123"], "--rates"),
-                       (["robustness", "--seed", "-1"], "--seed")):
+                       (["robustness", "--seed", "-1"], "--seed"),
+                       (["robustness", "--hours", "0"], "--hours")):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and flag in err[0], (argv, err)

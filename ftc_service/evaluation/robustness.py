@@ -183,6 +183,16 @@ class Budget:
                     self.jsbsim_fault_runs or self.fault_runs)
         return self.nofault, self.calibration, self.fault_runs
 
+    def with_hours(self, hours: float) -> Budget:
+        """The same budget with at least ``hours`` of no-fault flight per case and rate (the
+        number of no-fault chunks changed, each chunk as it was)."""
+        def scale(nf):
+            return {r: (max(1, math.ceil(hours * 3600.0 / (rows * dur) - 1e-9)), rows, dur)
+                    for r, (_, rows, dur) in nf.items()}
+        return replace(self, nofault=scale(self.nofault),
+                       jsbsim_nofault=None if self.jsbsim_nofault is None
+                       else scale(self.jsbsim_nofault))
+
     def hours(self, rate: float, case: Case | None = None) -> float:
         nf = self.nofault if case is None else self.part(case)[0]
         c, r, d = nf[rate]
@@ -1026,6 +1036,9 @@ def add_arguments(p) -> None:
                         f"{', '.join(c.name for c in CASES)})")
     p.add_argument("--cases", nargs="+", default=None, metavar="NAME",
                    help="cases to run (the same as repeating --case)")
+    p.add_argument("--hours", type=float, default=None, metavar="H",
+                   help="no-fault hours per case and rate (default: 10 at 100 Hz in the full "
+                        "run, 0.5 with --quick)")
     p.add_argument("--bound", action="store_true",
                    help="instead: print issue 12's full-information bound table (turbulence x "
                         "target faults, ftc_service.evaluation.bound) and exit")
@@ -1077,6 +1090,11 @@ def run_cli(args, cfg: config.Config) -> int:
             jobs=args.jobs, scheduler=args.scheduler, quiet=args.quiet,
             progress=args.progress), _study_print)
     bud = QUICK if args.quick else FULL
+    if args.hours is not None:
+        if not (math.isfinite(args.hours) and 0 < args.hours <= 1000):
+            print("ftc-eval: error: --hours must be in (0, 1000]", file=sys.stderr)
+            return 2
+        bud = bud.with_hours(args.hours)
     if args.rates is not None:
         bad = [r for r in args.rates if float(r) not in bud.nofault]
         if bad:
@@ -1085,5 +1103,5 @@ def run_cli(args, cfg: config.Config) -> int:
             return 2
     return common.run(args, lambda: robustness(
         cfg, quick=args.quick, seed=args.seed, jobs=args.jobs, scheduler=args.scheduler,
-        quiet=args.quiet, cases=names, rates=args.rates, report=args.report,
+        quiet=args.quiet, cases=names, rates=args.rates, report=args.report, budget=bud,
         progress=args.progress), print_table)
