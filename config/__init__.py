@@ -311,6 +311,26 @@ class LqrConfig:
 
 
 @dataclass(frozen=True)
+class TrackingConfig:
+    """Reference tracking (``[tracking]``, ``ftc_service.core.lqg`` "Tracking"): heading and roll
+    setpoints followed by the bank's LQG laws with integral action."""
+    state_max: Vector = (0.2, 0.5, 0.5, 0.5, 0.1)
+    integral_time_s: float = 5.0
+    heading_error_limit_rad: float = 0.2618
+    integral_band_rad: float = 0.0873
+    max_roll_rad: float = 0.5236
+
+    def validate(self, key: str) -> None:
+        _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")
+        _check(self.integral_time_s > 0, f"{key}.integral_time_s", "must be > 0 s")
+        _check(self.heading_error_limit_rad > 0, f"{key}.heading_error_limit_rad",
+               "must be > 0 rad")
+        _check(self.integral_band_rad > 0, f"{key}.integral_band_rad", "must be > 0 rad")
+        _check(0 < self.max_roll_rad < math.pi / 2, f"{key}.max_roll_rad",
+               "must be in (0, pi/2) rad")
+
+
+@dataclass(frozen=True)
 class KalmanConfig:
     bias_psd: float = 1e-2
     drift_psd: float = 1.0
@@ -366,6 +386,7 @@ class Config:
     lqr: LqrConfig
     kalman: KalmanConfig
     mmst: MmstConfig
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
     source: str = "<default>"
 
     def validate(self) -> None:
@@ -379,6 +400,8 @@ class Config:
         _check(len(self.observer.eigenvalues) == n, "observer.eigenvalues",
                f"must have {n} entries")
         _check(len(self.lqr.state_max) == n, "lqr.state_max", f"must have {n} entries")
+        _check(len(self.tracking.state_max) == n, "tracking.state_max",
+               f"must have {n} entries")
         _check(len(self.robust.process_psd) in (0, n), "robust.process_psd",
                f"must have {n} entries (one per state) or none")
         for name, p in self.disturbance.presets.items():

@@ -57,7 +57,7 @@ SPECS = [None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
     "loss@1:factor=0.3")]
 DECISIONS = ("fault", "actuator", "isolated", "kind", "channels", "controller", "switched_from",
              "events", "tested")
-NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound")
+NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound", "tracking_error")
 SECONDS = 4.0
 
 
@@ -69,9 +69,28 @@ def _kernel_loaded() -> bool:
     return True
 
 
+def _setpoints(k: int, steps: int, B: int, cores) -> None:
+    """The setpoints of ``flight`` (``Core.set_setpoint``, lqg "Tracking"): from 10 % of the
+    flight rows 1, 5, ... track a 30 deg heading, rows 2, 6, ... a 20 deg roll; at 50 % the
+    headings step across the +-pi wrap (3.0 rad from ~0: the error is limited and wrapped) and
+    the rolls reverse; at 70 % rows 2, 10, ... return to regulation. Rows 0, 3, 4, 7 ...
+    regulate throughout."""
+    rows = np.arange(B)
+    for c in cores:
+        if k == int(0.1 * steps):
+            c.set_setpoint("heading", np.radians(30.0), rows % 4 == 1)
+            c.set_setpoint("roll", np.radians(20.0), rows % 4 == 2)
+        if k == int(0.5 * steps):
+            c.set_setpoint("heading", 3.0, rows % 4 == 1)
+            c.set_setpoint("roll", np.radians(-20.0), rows % 4 == 2)
+        if k == int(0.7 * steps):
+            c.set_setpoint(None, 0.0, rows % 8 == 2)
+
+
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
            seed=3, quantised=False, cfg=None):
-    """Fly the reference core in closed loop; step the kernel core beside it on the same data.
+    """Fly the reference core in closed loop; step the kernel core beside it on the same data,
+    with setpoints tracked in some rows (``_setpoints``).
 
     Yields ``(k, ref_result, kernel_result, ref_core, kernel_core)`` after every step.
     ``synced``: the kernel core starts each step from the reference's state. ``quantised``: the
@@ -107,6 +126,7 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
         if k == int(0.8 * steps):
             ref.reset()
             ker.reset()
+        _setpoints(k, steps, B, (ref, ker))
         y = veh.output() + rng.standard_normal((B, d.model.m)) * std_v
         valid = rng.random(B) > 0.03
         if k % 97 == 5:

@@ -212,6 +212,12 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
             raise config.ConfigError(
                 f"config key lqr: controller {bm.name!r} does not close a stable sampled loop "
                 f"at {rate_hz:g} Hz (spectral radius {rho:.4f})")
+        for mode, mname in enumerate(lqg.TRACK_MODES):
+            rho = lqg.tracking_spectral_radius(model, bm, mode, true_B)
+            if not rho < 1.0:
+                raise config.ConfigError(
+                    f"config key tracking: the {mname} law of controller {bm.name!r} does not "
+                    f"close a stable sampled loop at {rate_hz:g} Hz (spectral radius {rho:.4f})")
     mc = cfg.mmst
     mp = mmst.MmstParams(a=mc.a, b=mc.b, decay=math.exp(-mc.forgetting * T),
                          dwell_samples=int(round(mc.dwell_s / T)), hysteresis=mc.hysteresis,

@@ -13,6 +13,9 @@
    SPRT tests that fired); the GLRs over the episode then confirm or change it;
 5. the MMST bank (``lqg``, ``mmst``): every model's Kalman filter updates, the switching index
    picks among the models consistent with the FDI decision, and the active LQG gives u;
+5b. reference tracking (``lqg`` "Tracking"): with a setpoint (:meth:`Core.set_setpoint`) every
+   model's command is its tracking law's, with the integral of the active model's tracking
+   error; without one, the regulator's (regulation to zero);
 6. the authority check: ``fault_unrecoverable`` when the fault needs more deflection than the
    surface has (now, or within ``authority_horizon_s`` for a drift), for ``authority_persist_s``
    in a row (so an estimator transient is not taken for a verdict).
@@ -39,7 +42,7 @@ import numpy as np
 import scipy.linalg
 
 from . import backend as _backend
-from . import isolation, mmst, robust, sprt, whitening
+from . import isolation, lqg, mmst, robust, sprt, whitening
 from .design import Design
 from .isolation import KINDS, UNKNOWN
 from .state import CoreState, StateAttributes, StateDims
@@ -84,6 +87,8 @@ class StepResult:
     events: np.ndarray
     tested: np.ndarray        # (B,) the residual test ran on this sample (not a seed or a gap)
     bound: np.ndarray         # (B, p) model-error bound on |innovation| the SPRT allowed for
+    tracking_error: np.ndarray  # (B,) tracked state - setpoint, rad (heading wrapped to
+    #                             [-pi, pi)), by the active model's estimate; 0 without a setpoint
 
 
 class Core(StateAttributes):
@@ -159,6 +164,16 @@ class Core(StateAttributes):
                 Ko = b.K[o]
                 M_ss = np.eye(d.model.n) - A + np.outer(Bd[:, o], Ko)
                 self._ss_gain[i] = float(-Ko @ np.linalg.solve(M_ss, Bd[:, j]))
+        # tracking laws (lqg "Tracking"): per law, model: K_t - K on the plant states, F_t, k_z
+        n = d.model.n
+        self._trk_dK = np.array([[b.Kt[mo] - b.K for b in bank] for mo in range(2)])  # (2,nm,2,n)
+        self._trk_F = np.array([[b.Ft[mo] for b in bank] for mo in range(2)])          # (2,nm,2)
+        self._trk_kz = np.array([[b.kz[mo] for b in bank] for mo in range(2)])         # (2,nm,2)
+        self._plant_idx = self._offs[:-1, None] + np.arange(n)[None, :]               # (nm, n)
+        self._trk_state = np.array(lqg.TRACK_STATE)
+        self._trk_limit = float(d.cfg.tracking.heading_error_limit_rad)
+        self._max_roll = float(d.cfg.tracking.max_roll_rad)
+        self._trk_band = float(d.cfg.tracking.integral_band_rad)
         self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add))
@@ -200,16 +215,48 @@ class Core(StateAttributes):
 
         Rows are re-seeded from their next valid measurement. Their noise-model choice
         (``robust.select``: what the residuals have shown of the air, not an estimate of the
-        vehicle) is kept; a new Core starts on the cautious model.
+        vehicle) is kept; a new Core starts on the cautious model. Their setpoint (a command,
+        not an estimate) is kept; its integral restarts from 0.
         """
         flat = self._kernel is not None
-        keep = self.noise_ll.copy(), self.noise_sel.copy()
+        keep = (self.noise_ll.copy(), self.noise_sel.copy(), self.trk_mode.copy(),
+                self.trk_ref.copy())
         if rows is None and not flat:
             self.state = self._fresh_state(self.batch)
         else:
             self.state.load(self._fresh_state(self.batch),
                             None if rows is None else np.asarray(rows, bool))
-        self.noise_ll[...], self.noise_sel[...] = keep
+        self.noise_ll[...], self.noise_sel[...], self.trk_mode[...], self.trk_ref[...] = keep
+
+    def set_setpoint(self, mode: str | None, value_rad: float = 0.0,
+                     rows: np.ndarray | None = None) -> None:
+        """Track ``mode`` ("heading" or "roll", None: regulate to zero) at ``value_rad`` (rad)
+        from the next step on, in ``rows`` (bool mask; default all). A heading is any finite
+        angle (the error is wrapped); a roll must be within ``[tracking] max_roll_rad``. A
+        change of mode restarts the integral of the tracking error from 0; a new value of the
+        same mode keeps it (it holds the trim the loop needs). Raises ValueError on a bad mode
+        or value (the shell refuses those before they get here).
+        """
+        if mode is not None and mode not in lqg.TRACK_MODES:
+            raise ValueError(f"setpoint mode must be one of {lqg.TRACK_MODES} or None, "
+                             f"got {mode!r}")
+        value = float(value_rad)
+        if not np.isfinite(value):
+            raise ValueError(f"setpoint must be finite, got {value_rad!r}")
+        if mode == "roll" and abs(value) > self._max_roll:
+            raise ValueError(f"roll setpoint {value:.4f} rad beyond tracking.max_roll_rad "
+                             f"{self._max_roll:.4f}")
+        code = 0 if mode is None else lqg.TRACK_MODES.index(mode) + 1
+        sel = np.ones(self.batch, bool) if rows is None else np.asarray(rows, bool)
+        self.trk_z[sel & (self.trk_mode != code)] = 0.0
+        self.trk_mode[sel] = code
+        self.trk_ref[sel] = value if code else 0.0
+
+    def setpoint(self, row: int = 0) -> tuple[str | None, float]:
+        """(mode or None, value rad) the setpoint of ``row``."""
+        code = int(self.trk_mode[row])
+        return (None, 0.0) if code == 0 else (lqg.TRACK_MODES[code - 1],
+                                              float(self.trk_ref[row]))
 
     def resync(self, rows: np.ndarray | None = None) -> None:
         """Re-initialise only the estimators of ``rows`` (bool mask; default all): a resync.
@@ -285,7 +332,7 @@ class Core(StateAttributes):
         else:
             f_inst = np.zeros((B, 2))
         self.r_prev = np.where(run[:, None], r, self.r_prev)
-        u, Xpost, switched_from = self._bank(y, valid, events)
+        u, Xpost, switched_from, trk_err = self._bank(y, valid, events)
         fault_est = self._authority(Xpost, f_inst, events) if self.fault.any() \
             else np.zeros((B, 2))
         self._predict(y, valid, u, innov, Xpost)
@@ -295,7 +342,7 @@ class Core(StateAttributes):
             kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events,
-            tested=run, bound=self._bound_used)
+            tested=run, bound=self._bound_used, tracking_error=trk_err)
 
     def _step_kernel(self, y: np.ndarray, valid: np.ndarray | None,
                      u_applied: np.ndarray | None, applied_valid: np.ndarray | None
@@ -573,6 +620,10 @@ class Core(StateAttributes):
         Xpost = self.X + e @ self._M.T
         U = (Xpost @ self._G.T).reshape(B, self._nm, 2) * -1.0
         bidx = np.arange(B)
+        trk = self.trk_mode > 0
+        trk_err = np.zeros(B)
+        if trk.any():
+            trk_err, trk_used, integrate = self._track(U, Xpost, new_active, trk)
         u_raw = U[bidx, new_active]
         switched_from = np.where(switched, self.active, -1)
         if switched.any():
@@ -583,12 +634,43 @@ class Core(StateAttributes):
         self.active = new_active
         self.since_switch += 1
         lim = d.model.limit_rad
-        u = np.clip(u_raw + self.blend, -lim, lim)
+        u_want = u_raw + self.blend
+        u = np.clip(u_want, -lim, lim)
+        if trk.any():
+            # conditional integration: not while the error is limited or a surface saturates
+            integrate &= valid & (np.abs(u_want) <= lim).all(axis=1)
+            self.trk_z = np.where(integrate, self.trk_z + d.T_s * trk_used, self.trk_z)
         if not valid.all():
             # no sample, no command sent: the vehicle goes on with the one it has
             u = np.where(valid[:, None], u, self.u_prev)
         self.blend *= d.mmst.blend_decay
-        return u, Xpost, switched_from
+        return u, Xpost, switched_from, trk_err
+
+    def _track(self, U, Xpost, active, trk):
+        """Add the tracking laws to every model's command ``U`` (B, nm, 2) in the rows ``trk``
+        (lqg "Tracking"): ``-(K_t - K) x_hat + F_t x_ref - k_z z`` per model, with ``x_ref``
+        the setpoint (a heading moved by whole turns next to the estimate, and no further
+        than ``heading_error_limit_rad`` from it). Returns (error, error used, may integrate),
+        each (B,): the active model's tracking error (heading wrapped to [-pi, pi)), the error
+        the laws saw, and whether it is not limited."""
+        B = self.batch
+        bidx = np.arange(B)
+        mi = np.maximum(self.trk_mode - 1, 0)
+        xa = Xpost[bidx, self._offs[active] + self._trk_state[mi]]
+        err = xa - self.trk_ref
+        heading = self.trk_mode == 1
+        err = np.where(heading, err - 2.0 * np.pi * np.floor((err + np.pi) / (2.0 * np.pi)),
+                       err)
+        lim = self._trk_limit
+        used = np.where(heading, np.clip(err, -lim, lim), err)
+        x_ref = xa - used
+        Xp = Xpost[:, self._plant_idx]                                       # (B, nm, n)
+        add = (-np.einsum("bmn,bmjn->bmj", Xp, self._trk_dK[mi])
+               + self._trk_F[mi] * x_ref[:, None, None]
+               - self._trk_kz[mi] * self.trk_z[:, None, None])
+        U += np.where(trk[:, None, None], add, 0.0)
+        err = np.where(trk, err, 0.0)
+        return err, np.where(trk, used, 0.0), trk & (np.abs(err) <= self._trk_band)
 
     def _allowed(self) -> np.ndarray:
         """(B, models) which models may compete, from the FDI decision."""
@@ -709,6 +791,7 @@ def _output_fields(p: int) -> dict[str, tuple[int, tuple[slice, object]]]:
         "sprt": (0, (a, slice(2 + 2 * p, 2 + 3 * p))),
         "fault_estimate": (0, (a, slice(2 + 3 * p, 4 + 3 * p))),
         "bound": (0, (a, slice(4 + 3 * p, 4 + 4 * p))),
+        "tracking_error": (0, (a, 4 + 4 * p)),
         "actuator": (1, (a, 0)), "kind": (1, (a, 1)), "controller": (1, (a, 2)),
         "switched_from": (1, (a, 3)), "events": (1, (a, 4)),
         "fault": (2, (a, 0)), "channels": (2, (a, slice(1, 1 + p))), "tested": (2, (a, 1 + p)),

@@ -39,24 +39,24 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
-           "rb_c1", "wq1", "wp_start1", "wp_restart1")
+           "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
- F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1) = range(len(F_SLOTS))
+ F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
- S_NDECAY, S_NSWITCH, S_NCLIP) = range(15)
+ S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND) = range(18)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
            "bC_r", "bC_c", "bLinv_r", "bLinv_c", "bM_r", "bM_c", "bG_r", "bG_c", "bA_r", "bA_c",
            "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state", "bC_f", "bLinv_f", "bG_f", "bA_f",
-           "bC_e", "bLinv_e", "bG_e", "bA_e")
+           "bC_e", "bLinv_e", "bG_e", "bA_e", "trk_state", "offs")
 (I_DIMS, I_ACT, I_AMODEL, I_FIDX, I_ISSTUCK, I_ISDRIFT, I_ADD, I_ADDACT, I_LATCHED, I_GAVEUP,
  I_NPARAM, I_CONTAINS, I_BC_R, I_BC_C, I_BLINV_R, I_BLINV_C, I_BM_R, I_BM_C, I_BG_R, I_BG_C,
  I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE, I_BC_F, I_BLINV_F, I_BG_F,
- I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E) = range(len(I_SLOTS))
+ I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT) = range(18)
@@ -80,15 +80,16 @@ X_SEEDED, X_BSEEDED, X_FAULT, X_UNREC, X_CHAN = (
 X_BOUND, X_PHI, X_WH1S, X_WH1P, X_BOUND1, X_PHI1, X_NLL, X_NSEL = (
     _IDX[k] for k in ("bound", "phi", "wh1_s", "wh1_P", "bound1", "phi1", "noise_ll",
                       "noise_sel"))
+X_TRKMODE, X_TRKREF, X_TRKZ = (_IDX[k] for k in ("trk_mode", "trk_ref", "trk_z"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
-# fault_estimate (2) | bound (p); ints actuator | kind | controller | switched_from | events; bools
-# fault | channels (p) | tested | isolated
+# fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
+# switched_from | events; bools fault | channels (p) | tested | isolated
 N_OUT_I = 5
 
 
 def N_OUT_F(p: int) -> int:
-    return 4 + 4 * p
+    return 5 + 4 * p
 
 
 def N_OUT_B(p: int) -> int:
@@ -113,7 +114,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(15)
+    scal = np.zeros(18)
+    scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
     scal[S_TWIN] = d.T_s * d.window_block
@@ -153,7 +155,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "rb_a0": b0.a, "rb_c0": b0.c, "rb_a1": b1.a, "rb_c1": b1.c,
           "wq1": (alt if alt is not None else wp).q,
           "wp_start1": (alt if alt is not None else wp).p_start,
-          "wp_restart1": (alt if alt is not None else wp).p_restart}
+          "wp_restart1": (alt if alt is not None else wp).p_restart,
+          "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz}
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
     dims = np.zeros(18, np.int64)
@@ -169,7 +172,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     it = {"dims": dims, "act": core._act, "amodel": core._authority_model, "fidx": core._fidx,
           "is_stuck": core._is_stuck, "is_drift": np.array([k == "drift" for k in kinds]),
           "add_models": core._add_models, "add_act": core._add_act,
-          "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS}
+          "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS,
+          "trk_state": core._trk_state, "offs": core._offs}
     assert len(_NPARAM) == len(KINDS) - 1
     for name, (r, c, _v) in bank.items():
         it[name + "_r"], it[name + "_c"] = r, c
@@ -546,6 +550,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     phi1 = _sv(sf, so, X_PHI1, p * NEr, B)
     noise_ll = _sv(sf, so, X_NLL, 2, B)
     noise_sel = _sv(si, so, X_NSEL, 1, B)[0]
+    trk_mode = _sv(si, so, X_TRKMODE, 1, B)[0]
+    trk_ref = _sv(sf, so, X_TRKREF, 1, B)[0]
+    trk_z = _sv(sf, so, X_TRKZ, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[NFIELDS]
     yv, o = _take(sf, o, m, B)
@@ -1085,18 +1092,61 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     _spmv_set(_iv(pi, I_BG_R), _iv(pi, I_BG_C), _fv(pf, pi, F_BG), _iv(pi, I_BG_F),
               _iv(pi, I_BG_E), Xpost, U)
     bd = scal[S_BLEND]
+    # 5b: the tracking laws (lqg "Tracking"; engine ``_track``): U holds G x_hat (negated below)
+    trk_dK = _fv(pf, pi, F_TRKDK)
+    n_pl = trk_dK.size // (4 * nm)      # plant states of a bank model (the observer's n may differ)
+    trk_F = _fv(pf, pi, F_TRKF)
+    trk_kz = _fv(pf, pi, F_TRKKZ)
+    trk_st = _iv(pi, I_TRKSTATE)
+    offs = _iv(pi, I_OFFS)
+    tlim = scal[S_TRKLIM]
+    two_pi = 2.0 * np.pi
+    te = 4 + 4 * p
+    for b in range(B):
+        of[b, te] = 0.0
+        if trk_mode[b] <= 0:
+            continue
+        mi = trk_mode[b] - 1
+        xa = Xpost[offs[new_active[b]] + trk_st[mi], b]
+        err = xa - trk_ref[b]
+        heading = trk_mode[b] == 1
+        if heading:
+            err = err - two_pi * math.floor((err + np.pi) / two_pi)
+            used = _clip(err, -tlim, tlim)
+        else:
+            used = err
+        x_ref = xa - used
+        for i in range(nm):
+            o0 = offs[i]
+            for j in range(2):
+                acc = 0.0
+                base = ((mi * nm + i) * 2 + j) * n_pl
+                for c in range(n_pl):
+                    acc += Xpost[o0 + c, b] * trk_dK[base + c]
+                k2 = (mi * nm + i) * 2 + j
+                # U is negated when read: U -= (-dK x + F x_ref - kz z)
+                U[i * 2 + j, b] -= (-acc + trk_F[k2] * x_ref) - trk_kz[k2] * trk_z[b]
+        of[b, te] = err
+        # may integrate (the saturation test follows with the command)
+        acc1[b] = used if abs(err) <= scal[S_TRKBAND] else np.nan
     for b in range(B):
         na_ = new_active[b]
         old = active[b]
         sw = na_ != old
         oi[b, 3] = old if sw else -1
+        sat_ = False
         for j in range(2):
             u_raw = U[na_ * 2 + j, b] * -1.0
             if sw:
                 blend[j, b] = (U[old * 2 + j, b] * -1.0 + blend[j, b]) - u_raw
-            uj = _clip(u_raw + blend[j, b], -lim[j], lim[j])
+            uw = u_raw + blend[j, b]
+            if not (abs(uw) <= lim[j]):
+                sat_ = True
+            uj = _clip(uw, -lim[j], lim[j])
             of[b, j] = uj if valid[b] else u_prev[j, b]        # the command, u
             blend[j, b] *= bd
+        if trk_mode[b] > 0 and valid[b] and not sat_ and acc1[b] == acc1[b]:
+            trk_z[b] = trk_z[b] + scal[S_TS] * acc1[b]
         if sw:
             since[b] = 0
             oi[b, 4] |= 4

@@ -23,6 +23,36 @@ same weights designed with ``dlqr`` at 100 Hz close a stable loop (spectral radi
 
 Stuck models regulate with the remaining surface only, commanding the stuck one to its
 estimated position (so nothing jumps if it frees).
+
+Tracking
+--------
+A heading or roll setpoint (``Core.set_setpoint``) is followed by every bank model's law with
+integral action (regulation to zero is the setpoint absent: the law above, unchanged). With
+``c_t`` the tracked state (``x[3] = phi`` or ``x[4] = psi``), ``x_t^ref`` its reference (rad),
+the error ``e[k] = c_t x[k] - x_t^ref`` and its integral ``z[k+1] = z[k] + T e[k]`` (rad s),
+the augmented sampled plant
+
+    [x; z][k+1] = [[A_d, 0], [T c_t, 1]] [x; z][k] + [B_d; 0] u[k]
+
+is designed with ``control.dlqr`` at the loop rate with the Bryson weights of ``[tracking]``
+(``state_max`` on x; ``1 / (max_t * integral_time_s)^2`` on z; ``[lqr] input_max`` on u), which
+gives ``u = -K_t x - k_z z``. A heading mode uses all of x; a roll mode leaves the heading free
+(a steady bank is a steady turn: psi ramps), so its design drops psi (``K_t[:, 4] = 0``). About
+the reference equilibrium ``(N_x, N_u) x_t^ref`` of the continuous plant (``A x + B u = 0`` with
+``c_t x = x_t^ref``, p = 0; heading: N_x = e_psi, N_u = 0; roll: v, r and u of the steady turn
+with the least Bryson-weighted norm) each model's tracking law is
+
+    u = N_u x_t^ref - K_t (x_hat - N_x x_t^ref) - k_z z + (its fault term, as above)
+      = -G_t x_hat + F_t x_t^ref - k_z z,          F_t = K_t N_x + N_u,
+
+with ``G_t`` the regulator's G with K replaced by K_t. Stuck models track with the remaining
+surface (their own single-input design), the stuck one still commanded to where it is. The
+integral removes the steady error a fault estimate, a trim or a model error leaves. The engine
+(``Core._bank``) runs the integrator on the active model's estimate, flies heading errors
+larger than ``heading_error_limit_rad`` as that limit and stops integrating while the error is
+limited or a surface saturates (conditional integration: no wind-up). A controller switch is
+bumpless through the same blended offset as in regulation. ``tracking_closed_loop_matrix``
+gives each law's sampled loop for the stability test (``tests/test_lqg.py``).
 """
 from __future__ import annotations
 
@@ -36,7 +66,13 @@ import config
 from .lti import dlqr
 from .model import DiscreteModel
 
-__all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix"]
+__all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix", "tracking_gain",
+           "tracking_closed_loop_matrix", "tracking_spectral_radius", "TRACK_MODES",
+           "TRACK_STATE", "I_PHI", "I_PSI"]
+
+I_PHI, I_PSI = 3, 4                       # roll and heading in the state [v, p, r, phi, psi]
+TRACK_MODES = ("heading", "roll")         # tracking law index 0, 1 (``Core`` mode 1, 2)
+TRACK_STATE = (I_PSI, I_PHI)              # the state each mode tracks
 
 
 @dataclass(frozen=True)
@@ -54,6 +90,16 @@ class BankModel:
     S: np.ndarray            # (m, m) innovation covariance
     G: np.ndarray            # (2, na) control law u = -G x_hat
     K: np.ndarray            # (2, n) LQR gain on the plant states
+    # tracking laws, index 0 heading, 1 roll (module docstring "Tracking")
+    Kt: np.ndarray           # (2, 2, n) K_t on the plant states
+    kz: np.ndarray           # (2, 2) integral gain k_z, rad per (rad s)
+    Ft: np.ndarray           # (2, 2) reference feedforward F_t, rad per rad
+
+    def G_track(self, mode: int) -> np.ndarray:
+        """(2, na) ``G_t`` of tracking law ``mode`` (0 heading, 1 roll)."""
+        G = self.G.copy()
+        G[:, :self.K.shape[1]] = self.Kt[mode]
+        return G
 
     @property
     def na(self) -> int:
@@ -74,6 +120,52 @@ def lqr_gain(A_d: np.ndarray, B_d: np.ndarray, state_max, input_max) -> np.ndarr
     return dlqr(A_d, B_d, Q, R)
 
 
+def tracking_gain(A_d: np.ndarray, B_d: np.ndarray, T: float, mode: int, state_max,
+                  input_max, integral_time_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(K_t (k, n), k_z (k,)) of tracking law ``mode`` (0 heading, 1 roll) for the k inputs of
+    ``B_d`` (module docstring "Tracking"): ``dlqr`` on the plant augmented with the integral of
+    the tracked state's error, Bryson weights; the roll law's design leaves psi out (K_t column 0).
+    """
+    n = A_d.shape[0]
+    t = TRACK_STATE[mode]
+    keep = list(range(n)) if mode == 0 else [i for i in range(n) if i != I_PSI]
+    nk = len(keep)
+    sm = np.asarray(state_max, float)
+    Aa = np.zeros((nk + 1, nk + 1))
+    Aa[:nk, :nk] = A_d[np.ix_(keep, keep)]
+    Aa[nk, keep.index(t)] = T
+    Aa[nk, nk] = 1.0
+    Ba = np.vstack([B_d[keep], np.zeros((1, B_d.shape[1]))])
+    Q = np.diag(np.r_[1.0 / sm[keep] ** 2, 1.0 / (sm[t] * integral_time_s) ** 2])
+    R = np.diag(1.0 / np.asarray(input_max, float) ** 2)
+    Ka, _, _ = control.dlqr(Aa, Ba, Q, R)
+    Ka = np.asarray(Ka)
+    K = np.zeros((B_d.shape[1], n))
+    K[:, keep] = Ka[:, :nk]
+    return K, Ka[:, nk].copy()
+
+
+def _reference_equilibrium(A: np.ndarray, B: np.ndarray, mode: int, inputs: list[int],
+                           state_max, input_max) -> tuple[np.ndarray, np.ndarray]:
+    """(N_x (n,), N_u (2,)) the continuous equilibrium per unit reference of the tracked state
+    (module docstring "Tracking"), flown with ``inputs`` only."""
+    n = A.shape[0]
+    Nx = np.zeros(n)
+    Nu = np.zeros(B.shape[1])
+    if mode == 0:                       # a steady heading: everything else at rest
+        Nx[I_PSI] = 1.0
+        return Nx, Nu
+    Nx[I_PHI] = 1.0                     # a steady bank: p = 0, v and r of the steady turn
+    free = [i for i in range(n) if i not in (1, I_PHI, I_PSI)]
+    rows = [i for i in range(n) if i not in (I_PHI, I_PSI)]
+    scale = np.r_[np.asarray(state_max, float)[free], np.asarray(input_max, float)[inputs]]
+    Mx = np.hstack([A[np.ix_(rows, free)], B[np.ix_(rows, inputs)]]) * scale
+    w = np.linalg.lstsq(Mx, -A[rows, I_PHI], rcond=None)[0] * scale
+    Nx[free] = w[:len(free)]
+    Nu[inputs] = w[len(free):]
+    return Nx, Nu
+
+
 def _kalman(A, C, Qw, R):
     """Steady-state prior covariance P, innovation cov S and update gain M = P C' S^-1."""
     P = scipy.linalg.solve_discrete_are(A.T, C.T, Qw, R)
@@ -91,6 +183,26 @@ def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
     Qx = model.Q_d + 1e-12 * np.eye(n)
     lq = cfg.lqr
     K_full = lqr_gain(A_d, B_d, lq.state_max, lq.input_max)
+    tc = cfg.tracking
+    tracking: dict[tuple[int, ...], tuple] = {}
+
+    def track(inputs: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Kt, kz, Ft) of both modes flown with ``inputs`` (cached per surface set)."""
+        if inputs not in tracking:
+            Kt = np.zeros((2, 2, n))
+            kz = np.zeros((2, 2))
+            Ft = np.zeros((2, 2))
+            im = [lq.input_max[j] for j in inputs]
+            for mode in range(len(TRACK_MODES)):
+                K_m, kz_m = tracking_gain(A_d, B_d[:, list(inputs)], T, mode, tc.state_max, im,
+                                          tc.integral_time_s)
+                Kt[mode][list(inputs)] = K_m
+                kz[mode][list(inputs)] = kz_m
+                Nx, Nu = _reference_equilibrium(model.A, model.B, mode, list(inputs),
+                                                tc.state_max, lq.input_max)
+                Ft[mode] = Kt[mode] @ Nx + Nu
+            tracking[inputs] = (Kt, kz, Ft)
+        return tracking[inputs]
     kal = cfg.kalman
     out = []
     for name in cfg.mmst.models:
@@ -137,8 +249,9 @@ def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
         else:
             G[:, :n] = K
         P, S, M = _kalman(A, Ca, Qw, R)
+        Kt, kz, Ft = track((1 - act,) if kind == "stuck" else (0, 1))
         out.append(BankModel(name=name, actuator=act, kind=kind, A=A, Bu=Bu, C=Ca, Qw=Qw,
-                             M=M, P=P, S=S, G=G, K=K))
+                             M=M, P=P, S=S, G=G, K=K, Kt=Kt, kz=kz, Ft=Ft))
     return out
 
 
@@ -161,3 +274,46 @@ def closed_loop_matrix(model: DiscreteModel, bm: BankModel, true_B: np.ndarray |
     top = np.hstack([model.A_d + Bt @ Ux, Bt @ Uh])
     bot = np.hstack([bm.A @ bm.M @ Cp + bm.Bu @ Ux, bm.A @ I_MC + bm.Bu @ Uh])
     return np.vstack([top, bot])
+
+
+def tracking_closed_loop_matrix(model: DiscreteModel, bm: BankModel, mode: int,
+                                true_B: np.ndarray | None = None) -> np.ndarray:
+    """Linear closed loop [plant; estimator; integral] of tracking law ``mode`` (0 heading,
+    1 roll) of one bank controller on the sampled plant (reference 0, no limits): as
+    :func:`closed_loop_matrix` with ``u = -G_t x_hat_post - k_z z`` and
+    ``z+ = z + T c_t x_hat_post``. The roll law leaves the heading free: its loop has one
+    eigenvalue at exactly 1, the heading integrator (eigenvector: plant and estimate of psi 1,
+    all else 0); every other eigenvalue inside the unit circle means the loop is stable.
+    """
+    na = bm.na
+    Bt = model.B_d if true_B is None else true_B
+    Cp = np.asarray(model.C)
+    I_MC = np.eye(na) - bm.M @ bm.C
+    Gt = bm.G_track(mode)
+    t = TRACK_STATE[mode]
+    Ux = -Gt @ bm.M @ Cp                # u dependence on x
+    Uh = -Gt @ I_MC                     # ... on x_prior
+    Uz = -bm.kz[mode][:, None]          # ... on z
+    Zx = model.T_s * (bm.M @ Cp)[t][None, :]     # z+ - z: T x_hat_post[t]
+    Zh = model.T_s * I_MC[t][None, :]
+    top = np.hstack([model.A_d + Bt @ Ux, Bt @ Uh, Bt @ Uz])
+    mid = np.hstack([bm.A @ bm.M @ Cp + bm.Bu @ Ux, bm.A @ I_MC + bm.Bu @ Uh, bm.Bu @ Uz])
+    bot = np.hstack([Zx, Zh, np.ones((1, 1))])
+    return np.vstack([top, mid, bot])
+
+
+def tracking_spectral_radius(model: DiscreteModel, bm: BankModel, mode: int,
+                             true_B: np.ndarray | None = None) -> float:
+    """Spectral radius of :func:`tracking_closed_loop_matrix` without the roll law's free
+    heading: for ``mode`` 1 the eigenvalue at 1 of the heading integrator is checked to be one
+    (its eigenvector maps to itself to 1e-9) and left out; < 1 means a stable sampled loop."""
+    M = tracking_closed_loop_matrix(model, bm, mode, true_B)
+    lam = np.linalg.eigvals(M)
+    if mode == 1:
+        v = np.zeros(M.shape[0])
+        v[I_PSI] = 1.0
+        v[model.n + I_PSI] = 1.0
+        if np.abs(M @ v - v).max() > 1e-9:
+            return float("inf")                  # the heading is not free: not this law
+        lam = np.delete(lam, np.argmin(np.abs(lam - 1.0)))
+    return float(np.max(np.abs(lam)))

@@ -44,6 +44,10 @@ The fields (name: shape, dtype -- meaning):
 * ``noise_ll``: (B, 2) float -- discounted log-likelihoods of noise models 0 and 1
   (``robust.select``)
 * ``noise_sel``: (B,) int -- the noise model the test reads (0 or 1)
+* ``trk_mode``: (B,) int -- setpoint tracked: 0 none (regulation to zero), 1 heading, 2 roll
+  (``lqg`` "Tracking")
+* ``trk_ref``: (B,) float -- the setpoint, rad (a heading any value, wrapped in the error)
+* ``trk_z``: (B,) float -- integral of the tracking error, rad s
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -120,6 +124,10 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "phi1": (np.float64, ("p", "ne")),
     "noise_ll": (np.float64, (2,)),
     "noise_sel": (np.int64, ()),
+    # reference tracking (lqg "Tracking"); after the others so their indices stay
+    "trk_mode": (np.int64, ()),
+    "trk_ref": (np.float64, ()),
+    "trk_z": (np.float64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -174,6 +182,9 @@ class CoreState:
     phi1: np.ndarray
     noise_ll: np.ndarray
     noise_sel: np.ndarray
+    trk_mode: np.ndarray
+    trk_ref: np.ndarray
+    trk_z: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -310,3 +321,6 @@ class StateAttributes:
     phi1 = _StateField()
     noise_ll = _StateField()
     noise_sel = _StateField()
+    trk_mode = _StateField()
+    trk_ref = _StateField()
+    trk_z = _StateField()

@@ -264,7 +264,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
               noise: bool = True, substeps: int = 10, record: bool = False,
               ftc: bool = True, progress=None, monitors=None, flight: Flight | None = None,
               row0: int = 0, stretches: bool = True,
-              plant: PlantVariant | None = None) -> Trace:
+              plant: PlantVariant | None = None,
+              setpoints: Sequence[tuple[float, str | None, float]] = ()) -> Trace:
     """Run B closed-loop runs for ``duration_s`` of simulated time.
 
     ``flight``: fly JSBSim aircraft (module docstring), rows seeded from (``seed``, ``row0`` +
@@ -281,6 +282,9 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     ``Trace.monitors`` summarises them per monitor. They observe only (the loop is unchanged).
     ``stretches=False`` flies every period through Python (no compiled stretches; the reference
     the compiled path is tested against).
+    ``setpoints``: ``(t_s, mode, value_rad)`` entries, every row tracks ``mode`` ("heading",
+    "roll", None = regulate to zero) from the first sample at or after t_s
+    (``Core.set_setpoint``); the record then holds ``psi`` and ``tracking_error`` too.
     """
     cfg = design.cfg
     model = design.model
@@ -319,7 +323,10 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     det_times: list[list[float]] = [[] for _ in range(B)]
     window_end = np.full(B, -1)
     rec: dict[str, list] = {k: [] for k in ("phi", "beta", "u", "delta", "residual", "sprt",
-                                               "fault", "controller", "innovation")}
+                                               "fault", "controller", "innovation", "psi",
+                                               "tracking_error")}
+    sp_steps = sorted((max(0, int(np.ceil(ts / T - 1e-9))), mode, float(v))
+                      for ts, mode, v in setpoints)
     tt = np.arange(steps) * T
     mons = list(monitors or [])
     m_first = [np.full(B, np.nan) for _ in mons]
@@ -333,6 +340,9 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         t = k * T
         x = veh.x
         y = veh.output() + rng.standard_normal((B, model.m)) * std_v
+        for ks, mode, v in sp_steps:
+            if ks == k:
+                core.set_setpoint(mode, v)
         res = core.step(y)
         u = res.u
         for i, mon in enumerate(mons):
@@ -379,6 +389,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             rec["fault"].append(res.fault.copy())
             rec["controller"].append(res.controller.copy())
             rec["innovation"].append(res.innovation.copy())
+            rec["psi"].append(x[:, 4].copy())
+            rec["tracking_error"].append(res.tracking_error.copy())
         if progress is not None and k % max(1, steps // 20) == 0:
             progress(k / steps)
 
@@ -404,7 +416,11 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     while k < steps:
         K = 0
         if fly is not None and lin is not None:
-            K = static_periods(lin, k, min(steps - k, cap))
+            # a compiled stretch ends before the next setpoint change (set between periods)
+            nxt = min([ks for ks, _, _ in sp_steps if ks > k], default=steps)
+            K = static_periods(lin, k, min(steps - k, cap, nxt - k))
+            if K and any(ks == k for ks, _, _ in sp_steps):
+                K = 0
         if K == 0 or fly is None:
             one_period(k)
             k += 1
