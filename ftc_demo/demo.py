@@ -6,11 +6,16 @@ running), shows the detection and the controller switch as they happen, ends by 
 summary (detection delay, isolation, controller, ISE of phi after the fault, loop figures) and
 writes into the output directory:
 
-- ``report.png``   roll angle, surface commands and deflections, residuals, active controller
+- ``report.png``   roll angle, surface commands and deflections, residuals, active controller;
+  with ``--setpoint``, the heading (or roll) against its setpoint and the tracking error
 - ``demo.tlog``    every MAVLink packet in and out of the simulator (pymavlink tlog)
 - ``truth.csv``    the simulator's ground truth
 - ``summary.json`` the summary; ``status.jsonl`` / ``alerts.jsonl`` what the monitor received
 - ``sim.log``, ``service.log``, ``monitor.log`` the processes' logs
+
+``--setpoint KEY=VALUE@T`` (repeatable; ``heading_deg=30@8``, ``roll_deg=20@8``, ``clear@12``)
+puts ``{"heading_deg": 30}`` (etc.) on ``ftc/<id>/setpoint`` over Zenoh once the vehicle time in
+the status reaches T s (INTERFACES.md "Setpoints").
 """
 from __future__ import annotations
 
@@ -51,7 +56,27 @@ def build_parser() -> OneLineParser:
     p.add_argument("--seed", type=int, default=1, help="simulator seed (default 1)")
     p.add_argument("--lockstep", action="store_true",
                    help="lockstep instead of real time (faster than real time)")
+    p.add_argument("--setpoint", metavar="KEY=VALUE@T", action="append", default=[],
+                   type=setpoint_spec, help="put a setpoint on ftc/<id>/setpoint at vehicle "
+                   "time T s: heading_deg=30@8, roll_deg=20@8 or clear@12 (repeatable)")
     return p
+
+
+def setpoint_spec(text: str) -> tuple[float, dict]:
+    """``KEY=VALUE@T`` -> (T s, the JSON object put). ValueError on anything else."""
+    body, at, t = text.partition("@")
+    try:
+        when = float(t)
+    except ValueError:
+        when = math.nan
+    if not at or not math.isfinite(when) or when < 0:
+        raise ValueError(f"expected KEY=VALUE@T with T >= 0 s, got {text!r}")
+    if body == "clear":
+        return when, {"clear": True}
+    key, eq, value = body.partition("=")
+    if key not in ("heading_deg", "roll_deg") or not eq:
+        raise ValueError(f"expected heading_deg=X@T, roll_deg=X@T or clear@T, got {text!r}")
+    return when, {key: float(value)}
 
 
 SERVICE_STARTUP_S = 180.0    # bound on the service coming up (s)
@@ -100,14 +125,16 @@ def _ise(t: list[float], x: list[float], t0: float, t1: float | None = None) -> 
 
 
 def _plot(out: Path, truth: dict, statuses: list[dict], alerts: list[dict], onset: float,
-          models: list[str], title: str, t_end: float) -> Path:
+          models: list[str], title: str, t_end: float,
+          setpoints: list[tuple[float, dict]] | None = None) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
     t = np.asarray(truth.get("t", []))
-    fig, ax = plt.subplots(4, 1, figsize=(11, 11), sharex=True)
+    rows = 5 if setpoints else 4
+    fig, ax = plt.subplots(rows, 1, figsize=(11, 11 + 2.5 * (rows - 4)), sharex=True)
     ax[0].plot(t, np.degrees(truth.get("phi", [])), label="φ (truth)")
     ax[0].set_ylabel("roll φ (deg)")
     ax[1].plot(t, truth.get("cmd_aileron", []), label="aileron command")
@@ -144,7 +171,10 @@ def _plot(out: Path, truth: dict, statuses: list[dict], alerts: list[dict], onse
                           Line2D([], [], color="r", ls="--", label="fault_detected"),
                           Line2D([], [], color="g", ls="--", label="controller_switched")],
                  loc="upper right", fontsize=8)
-    ax[3].set_xlim(0, t_end)
+    if setpoints:
+        _plot_tracking(ax[4], t, truth, statuses, setpoints, t_end)
+        ax[3].set_xlabel("")
+    ax[-1].set_xlim(0, t_end)
     ax[1].legend(loc="upper right", fontsize=8)
     if ax[2].lines:
         ax[2].legend(loc="upper right", fontsize=8)
@@ -154,6 +184,51 @@ def _plot(out: Path, truth: dict, statuses: list[dict], alerts: list[dict], onse
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _plot_tracking(ax, t, truth: dict, statuses: list[dict],
+                   setpoints: list[tuple[float, dict]], t_end: float) -> None:
+    """The tracked angle (truth) against its setpoint (as put), and the service's tracking
+    error (status ``tracking_error_deg``)."""
+    import numpy as np
+    key = "roll_deg" if any("roll_deg" in o for _, o in setpoints) else "heading_deg"
+    state = "phi" if key == "roll_deg" else "psi"
+    ax.plot(t, np.degrees(truth.get(state, [])), label=f"{'φ' if state == 'phi' else 'ψ'} "
+            "(truth)")
+    tt, vv, cur = [0.0], [0.0], 0.0               # no setpoint: regulated to 0
+    for when, obj in sorted(setpoints, key=lambda x: x[0]):
+        cur = float(obj.get(key, 0.0)) if key in obj or "clear" in obj else cur
+        tt.append(when)
+        vv.append(cur)
+    tt.append(t_end)
+    vv.append(cur)
+    ax.step(tt, vv, where="post", color="k", ls="--", label="setpoint (put)")
+    if statuses:
+        ts = [s["t"] for s in statuses]
+        te = [s.get("tracking_error_deg") for s in statuses]
+        ax.plot(ts, [np.nan if e is None else e for e in te], color="C3",
+                label="tracking error (status)")
+    ax.set_ylabel(f"{key.split('_')[0]} (deg)")
+    ax.set_xlabel("vehicle time (s)")
+    ax.legend(loc="upper right", fontsize=8)
+
+
+def _setpoint_sender(zep: str, key: str, setpoints: list[tuple[float, dict]],
+                     statuses: list[dict], stop: threading.Event, sent: list[dict]) -> None:
+    """Put each setpoint on ``key`` once the latest status's vehicle time reaches its T."""
+    import zenoh
+
+    from ftc_service.bus import zenoh_config
+    pending = sorted(setpoints, key=lambda x: x[0])
+    with zenoh.open(zenoh_config("client", connect=[zep])) as s:
+        while pending and not stop.wait(0.02):
+            now = statuses[-1]["t"] if statuses else -1.0
+            while pending and now >= pending[0][0]:
+                when, obj = pending.pop(0)
+                s.put(key, json.dumps(obj))
+                sent.append({"t_due": when, "t_sent": now, "setpoint": obj})
+                print(f">> setpoint {json.dumps(obj)} put on {key} at t = {now:.2f} s",
+                      flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -189,6 +264,8 @@ def main(argv: list[str] | None = None) -> int:
     alerts: list[dict] = []
     alive = threading.Event()
     lost = threading.Event()
+    sp_stop = threading.Event()
+    sp_sent: list[dict] = []
     last_line = [0.0]
 
     def reader(pipe):
@@ -237,6 +314,11 @@ def main(argv: list[str] | None = None) -> int:
                       f"{svc.log_path})", file=sys.stderr)
                 return 1
         time.sleep(0.3)                      # let the subscriptions settle before flying
+        if args.setpoint:
+            sp_th = threading.Thread(target=_setpoint_sender, args=(
+                zep, f"{cfg.zenoh.key_prefix}/{vehicle}/setpoint", args.setpoint, statuses,
+                sp_stop, sp_sent), daemon=True)
+            sp_th.start()
         sim = _Child("sim", [sys.executable, "-m", "sim_bridge", *conf, "--mavlink",
                              f"udpout:127.0.0.1:{udp}", "--duration", f"{D + 1:g}",
                              "--seed", str(args.seed), "--fault", args.fault,
@@ -247,6 +329,7 @@ def main(argv: list[str] | None = None) -> int:
             if sim.p.poll() is not None and not args.lockstep:
                 break
             time.sleep(0.1)
+        sp_stop.set()
         try:
             svc.p.wait(10)
         except subprocess.TimeoutExpired:
@@ -296,6 +379,10 @@ def main(argv: list[str] | None = None) -> int:
         "max_abs_phi_after_fault_rad": max((abs(p) for t_, p in zip(tt, phi, strict=True)
                                             if onset <= t_ <= D), default=None),
         "loop": last.get("loop"),
+        "setpoints_sent": sp_sent,
+        "setpoint_final": last.get("setpoint"),
+        "tracking_error_deg_final": last.get("tracking_error_deg"),
+        "setpoints_refused": [a for a in alerts if a["event"] == "setpoint_refused"],
         "wall_s": round(wall, 2),
         "files": {"report": str(out / "report.png"), "tlog": str(tlog), "truth": str(truth_csv)},
     }
@@ -308,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
         title = (f"aerosonde-ftc demo: {args.fault}; detected "
                  + (f"t={det[0]['t']:.3f} s ({1e3 * (det[0]['t'] - onset):.0f} ms)" if det
                     else "never"))
-        _plot(out, truth, statuses, alerts, onset, models, title, D)
+        _plot(out, truth, statuses, alerts, onset, models, title, D, args.setpoint)
 
     lp = last.get("loop") or {}
     print("\n== summary")
@@ -330,6 +417,12 @@ def main(argv: list[str] | None = None) -> int:
           f"{len(early)} before onset")
     print(f"   loop               p99 tick {lp.get('tick_us_p99')} us, missed {lp.get('missed')}"
           f" of {lp.get('ticks')} ticks, {lp.get('rate_hz')} Hz")
+    if args.setpoint:
+        te = summary["tracking_error_deg_final"]
+        print(f"   setpoints          {len(sp_sent)} of {len(args.setpoint)} put; final "
+              f"{summary['setpoint_final']}, tracking error "
+              f"{'-' if te is None else f'{te:.2f} deg'}; "
+              f"{len(summary['setpoints_refused'])} refused")
     print(f"   files              {out / 'report.png'}, {tlog}, {truth_csv}, "
           f"{out / 'summary.json'}")
     ok = bool(det) and summary["isolated_actuator"] == spec.actuator and not early

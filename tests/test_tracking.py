@@ -43,7 +43,7 @@ def settle_time_s(t: np.ndarray, err_deg: np.ndarray, t0: float, tol: float = TO
 def test_every_tracking_law_closes_a_stable_sampled_loop(design_at, rate):
     """Each bank model's heading and roll law (with its integral state) on the sampled plant,
     a stuck model's on the plant with that surface's column gone: spectral radius < 1 (the
-    roll law's free heading integrator, eigenvalue 1, left out and checked to be that)."""
+    roll law's free heading integrator, eigenvalue 1 within 1e-6, left out)."""
     d = design_at(rate)
     for bm in d.bank:
         true_B = d.model.B_d.copy()

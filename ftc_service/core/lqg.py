@@ -34,7 +34,7 @@ the augmented sampled plant
 
     [x; z][k+1] = [[A_d, 0], [T c_t, 1]] [x; z][k] + [B_d; 0] u[k]
 
-is designed with ``control.dlqr`` at the loop rate with the Bryson weights of ``[tracking]``
+is designed with ``dlqr`` (``lti``) at the loop rate with the Bryson weights of ``[tracking]``
 (``state_max`` on x; ``1 / (max_t * integral_time_s)^2`` on z; ``[lqr] input_max`` on u), which
 gives ``u = -K_t x - k_z z``. A heading mode uses all of x; a roll mode leaves the heading free
 (a steady bank is a steady turn: psi ramps), so its design drops psi (``K_t[:, 4] = 0``). About
@@ -68,11 +68,12 @@ from .model import DiscreteModel
 
 __all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix", "tracking_gain",
            "tracking_closed_loop_matrix", "tracking_spectral_radius", "TRACK_MODES",
-           "TRACK_STATE", "I_PHI", "I_PSI"]
+           "TRACK_STATE", "I_PHI", "I_PSI", "HEADING_NEUTRAL"]
 
 I_PHI, I_PSI = 3, 4                       # roll and heading in the state [v, p, r, phi, psi]
 TRACK_MODES = ("heading", "roll")         # tracking law index 0, 1 (``Core`` mode 1, 2)
 TRACK_STATE = (I_PSI, I_PHI)              # the state each mode tracks
+HEADING_NEUTRAL = 1e-6                    # |lambda - 1| of the roll law's free heading, per sample
 
 
 @dataclass(frozen=True)
@@ -138,8 +139,7 @@ def tracking_gain(A_d: np.ndarray, B_d: np.ndarray, T: float, mode: int, state_m
     Ba = np.vstack([B_d[keep], np.zeros((1, B_d.shape[1]))])
     Q = np.diag(np.r_[1.0 / sm[keep] ** 2, 1.0 / (sm[t] * integral_time_s) ** 2])
     R = np.diag(1.0 / np.asarray(input_max, float) ** 2)
-    Ka, _, _ = control.dlqr(Aa, Ba, Q, R)
-    Ka = np.asarray(Ka)
+    Ka = np.asarray(dlqr(Aa, Ba, Q, R))
     K = np.zeros((B_d.shape[1], n))
     K[:, keep] = Ka[:, :nk]
     return K, Ka[:, nk].copy()
@@ -305,15 +305,15 @@ def tracking_closed_loop_matrix(model: DiscreteModel, bm: BankModel, mode: int,
 def tracking_spectral_radius(model: DiscreteModel, bm: BankModel, mode: int,
                              true_B: np.ndarray | None = None) -> float:
     """Spectral radius of :func:`tracking_closed_loop_matrix` without the roll law's free
-    heading: for ``mode`` 1 the eigenvalue at 1 of the heading integrator is checked to be one
-    (its eigenvector maps to itself to 1e-9) and left out; < 1 means a stable sampled loop."""
+    heading: for ``mode`` 1 the eigenvalue nearest 1, the heading integrator, is left out when
+    it is within ``HEADING_NEUTRAL`` of 1 (exactly 1 when psi feeds nothing back, as in the
+    thesis model; a JSBSim trim linearisation carries ~1e-5 of numerical psi coupling); < 1
+    means a stable sampled loop."""
     M = tracking_closed_loop_matrix(model, bm, mode, true_B)
     lam = np.linalg.eigvals(M)
     if mode == 1:
-        v = np.zeros(M.shape[0])
-        v[I_PSI] = 1.0
-        v[model.n + I_PSI] = 1.0
-        if np.abs(M @ v - v).max() > 1e-9:
+        i = int(np.argmin(np.abs(lam - 1.0)))
+        if abs(lam[i] - 1.0) > HEADING_NEUTRAL:
             return float("inf")                  # the heading is not free: not this law
-        lam = np.delete(lam, np.argmin(np.abs(lam - 1.0)))
+        lam = np.delete(lam, i)
     return float(np.max(np.abs(lam)))

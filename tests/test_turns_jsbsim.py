@@ -1,0 +1,165 @@
+"""Setpoint tracking on the nonlinear JSBSim Aerosonde (issue 14), and the detector during turns.
+
+The core designs on the Aerosonde's level-flight trim linearisation
+(``aerosonde.linearise.airframe_config``) and flies the JSBSim aircraft in-process
+(``scenario.run_batch(..., flight=Flight("aerosonde"))``, calm air), 100 Hz, no fault. Profiles
+(``PROFILES``):
+
+* ``heading`` -- a 30 deg heading step every ``STEP_EVERY_S`` s from 5 s: 0 -> 30 -> 0 -> -30 ->
+  0 ... deg (each a ~25-30 deg bank turn of ~3 s, then level flight on the new heading);
+* ``roll`` -- a 30 deg bank held, reversed every 12 s (+30 for 6 s, then -30, +30, ...):
+  continuous turning at 30 deg of bank (the heading swings ~+-80 deg, never near +-180).
+
+Settling: within 3 deg of the setpoint ``SETTLE_S`` after each heading step, and staying there
+until the next step (true heading of the aircraft). The detector is judged by its false alarms
+(``fault_detected`` with no fault flown) per hour of flight of each profile.
+
+Measured (``python tests/test_turns_jsbsim.py --hours 0.5``, 2026-12-15, default config, the
+JSBSim design's plain detector): see the lead's report; the heading steps settle in ~2.5 s, but
+the detector declares a fault in most turns (channels named in the output): the level-trim
+linear model does not hold at 25-30 deg of bank (the heading rate is r cos(phi) + q sin(phi),
+not r; gravity is g sin(phi), the longitudinal autopilot pitches up and pulls g in the turn).
+That is the robust detector's work (issue 12 / helper robudet);
+``test_no_false_alarm_in_a_30_deg_heading_turn`` is its acceptance test, an expected failure
+(strict) until it holds.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pytest
+
+import config
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import Flight, fault_rows, run_batch
+
+pytest.importorskip("jsbsim")          # a dependency (pyproject); absent means a broken install
+
+pytestmark = pytest.mark.slow
+
+RATE_HZ = 100.0
+STEP_EVERY_S = 20.0
+SETTLE_S = 5.0
+TOL_DEG = 3.0
+
+
+def aerosonde_design(robust: bool = False):
+    """The 100 Hz design on the Aerosonde's trim linearisation; ``robust``: with the packaged
+    ``[robust]`` defaults instead of the plain detector the JSBSim design uses."""
+    from aerosonde.linearise import airframe_config
+    cfg = airframe_config(config.load(), "aerosonde").cfg
+    if robust:
+        cfg = cfg.replace(robust=config.load().robust)
+    return design(cfg, RATE_HZ)
+
+
+def profile(name: str, seconds: float) -> list[tuple[float, str | None, float]]:
+    """The setpoints of profile ``name`` over ``seconds`` (module docstring)."""
+    out: list[tuple[float, str | None, float]] = []
+    if name == "heading":
+        cycle = (30.0, 0.0, -30.0, 0.0)
+        t, i = 5.0, 0
+        while t < seconds:
+            out.append((t, "heading", float(np.radians(cycle[i % 4]))))
+            t, i = t + STEP_EVERY_S, i + 1
+    elif name == "roll":
+        out.append((5.0, "roll", float(np.radians(30.0))))
+        t, sign = 11.0, -1.0
+        while t < seconds:
+            out.append((t, "roll", float(np.radians(30.0 * sign))))
+            t, sign = t + 12.0, -sign
+    else:
+        raise ValueError(f"unknown profile {name!r}")
+    return out
+
+
+class _Alarms:
+    """Monitor: the channels that fired at each declaration (``run_batch`` monitors)."""
+
+    def __init__(self):
+        self.channels: list[np.ndarray] = []
+        self.times: list[float] = []
+
+    def update(self, t, res, y, x):
+        det = (res.events & 1) > 0
+        for j in np.nonzero(det)[0]:
+            self.channels.append(res.channels[j].copy())
+            self.times.append(t)
+        return det
+
+
+def measure(name: str, rows: int, seconds: float, seed: int = 0, robust: bool = False) -> dict:
+    """Fly profile ``name`` on ``rows`` aircraft for ``seconds``: false alarms per hour, the
+    settling of each heading step, peak bank, channels that fired."""
+    d = aerosonde_design(robust)
+    sps = profile(name, seconds)
+    mon = _Alarms()
+    tr = run_batch(d, fault_rows([None] * rows), seconds, seed=seed, record=True,
+                   flight=Flight("aerosonde"), setpoints=sps, monitors=[mon])
+    t = tr.t
+    psi = np.degrees(tr.rec["psi"])
+    settle = []
+    if name == "heading":
+        for i, (ts, _, v) in enumerate(sps):
+            end = sps[i + 1][0] if i + 1 < len(sps) else seconds
+            win = (t >= ts) & (t < end)
+            err = (psi[win] - np.degrees(v) + 180.0) % 360.0 - 180.0
+            tw = t[win]
+            for j in range(rows):
+                bad = np.nonzero(np.abs(err[:, j]) > TOL_DEG)[0]
+                settle.append(0.0 if bad.size == 0 else
+                              (tw[bad[-1]] + 1.0 / RATE_HZ - ts if bad[-1] < tw.size - 1
+                               else np.inf))
+    hours = rows * seconds / 3600.0
+    det = int(tr.detections.sum())
+    ch = np.array(mon.channels) if mon.channels else np.zeros((0, d.p), bool)
+    return {"profile": name, "robust": robust, "hours": hours, "detections": det,
+            "per_hour": det / hours, "settle_s": np.array(settle),
+            "peak_bank_deg": float(np.degrees(np.abs(tr.rec["phi"])).max()),
+            "peak_abs_psi_deg": float(np.abs(psi).max()),
+            "channel_counts": ch.sum(axis=0).tolist(), "alarm_times": mon.times}
+
+
+def test_heading_step_on_jsbsim_aerosonde_settles_within_3_deg():
+    """A 30 deg heading step on the nonlinear Aerosonde: within 3 deg 5 s after the step and
+    staying (measured ~2.5 s), bank under 35 deg, through whatever the detector does."""
+    r = measure("heading", rows=1, seconds=5.0 + STEP_EVERY_S)
+    assert r["settle_s"].size == 1
+    assert r["settle_s"].max() <= SETTLE_S, r
+    assert r["peak_bank_deg"] < 35.0, r
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12/14: the detector false-alarms in 25-30 deg "
+                   "bank turns on the JSBSim Aerosonde (level-trim linear model); "
+                   "python tests/test_turns_jsbsim.py --hours 0.5 measures it")
+def test_no_false_alarm_in_a_30_deg_heading_turn():
+    r = measure("heading", rows=2, seconds=5.0 + STEP_EVERY_S)
+    assert r["detections"] == 0, r
+
+
+if __name__ == "__main__":             # the long measurement of the module docstring
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=0.5, help="flight hours per profile")
+    ap.add_argument("--rows", type=int, default=4)
+    ap.add_argument("--profiles", nargs="+", default=["heading", "roll"])
+    ap.add_argument("--robust", action="store_true",
+                    help="also with the packaged [robust] detector (not the JSBSim default)")
+    a = ap.parse_args()
+    secs = 3600.0 * a.hours / a.rows
+    for rob in ((False, True) if a.robust else (False,)):
+        for prof in a.profiles:
+            t0 = time.time()
+            o = measure(prof, a.rows, secs, seed=1, robust=rob)
+            st = o["settle_s"]
+            fin = st[np.isfinite(st)]
+            line = (f"{prof:8s} robust={'on ' if rob else 'off'} {o['hours']:.2f} h: "
+                    f"{o['detections']} false alarms ({o['per_hour']:.0f}/h), peak bank "
+                    f"{o['peak_bank_deg']:.1f} deg, |psi| <= {o['peak_abs_psi_deg']:.0f} deg, "
+                    f"channels fired {o['channel_counts']}")
+            if st.size:
+                line += (f"; heading steps {st.size}: within 3 deg after median "
+                         f"{np.median(fin):.2f} s, max {st.max():.2f} s, "
+                         f"{int((st <= SETTLE_S).sum())}/{st.size} within {SETTLE_S:g} s")
+            print(line + f" [{time.time() - t0:.0f} s wall]", flush=True)
