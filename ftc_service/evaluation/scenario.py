@@ -17,7 +17,8 @@ the airframe's cruise, its longitudinal autopilot on, turbulence, wind and dispe
 (``substeps`` per sample) with the deflection the surfaces model (``aerosonde.Surfaces``, the
 same fault semantics and limits) gives for that sub-step: the simulator's JSBSim vehicle. The
 measurement is [beta, p, r, phi, psi] of the aircraft (aero/beta-rad, body rates, Euler angles,
-psi wrapped to [-pi, pi)) plus the same sensor noise; the modelled disturbance is not drawn
+psi from [-pi, pi) at the start, then unwrapped as the service's link does) plus the same sensor
+noise; the modelled disturbance is not drawn
 into the plant (the atmosphere is JSBSim's), its random draws are still made so a row's sensor
 noise does not depend on the plant. The state ``x`` the summaries read is [v (air-relative), p,
 r, phi, psi]. Runs spread over processes by cutting the rows into chunks (:func:`run_chunked`).
@@ -160,7 +161,12 @@ class JSBSimVehicles:
         vals = np.array([[n.get_double_value() for n in ns] for ns in self._nodes]).reshape(
             self.B, 6)
         vals[:, 0] *= self._ft
-        vals[:, 4] = (vals[:, 4] + np.pi) % (2.0 * np.pi) - np.pi
+        psi = (vals[:, 4] + np.pi) % (2.0 * np.pi) - np.pi
+        prev = getattr(self, "_psi", None)
+        if prev is not None:       # unwrapped, as the service's link does (a turn past 180 deg)
+            psi = prev + ((psi - prev + np.pi) % (2.0 * np.pi) - np.pi)
+        self._psi = psi
+        vals[:, 4] = psi
         self.x = vals[:, :5].copy()
         self._y = vals[:, [5, 1, 2, 3, 4]]
 
