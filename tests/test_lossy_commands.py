@@ -18,8 +18,15 @@ physics sub-step after it arrived; it measures false alarms per hour over an hou
 with and without the report. Measured once over 10 h (``python
 tests/test_lossy_commands.py --hours 10``: 100 rows x 360 s, 20 % loss and U(0, 20 ms) delay both
 ways, 240 resyncs): 0 false alarms with the report, 346 (34.6 per hour) without; the 20 h of
-flight took 40 s with the compiled kernel (130-210 s on the loaded 2-core machine), when the
-batch core stood in for the supervisor (one supervisor per vehicle now: see the report).
+flight took 40 s with the compiled kernel (130-210 s on the loaded 2-core machine), when a
+batch core stood in for the service (no settle window; a long gap reset the whole core). Through
+the supervisor, one per vehicle (``pytest -m slow -s tests/test_lossy_commands.py``, 72 rows x
+60 s each way, 2026-12-15 at load 12-15): 1.2 h, 0 false alarms with the report, 5 (4.2 per
+hour) without, 28 resyncs; the 2.4 h of flight took 80 s of CPU (283 s wall). Without the report
+the supervisor raises fewer alerts than the batch core counted detections; two things differ (a
+resync keeps a declared fault declared instead of resetting the core, and the settle window
+takes a detection right after a resync for the restart transient); their shares were not
+measured.
 """
 from __future__ import annotations
 
