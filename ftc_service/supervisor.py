@@ -677,8 +677,13 @@ class Supervisor:
         return out
 
     def _restored(self, s: Sample, now: float, out: list[Action]) -> None:
+        """Telemetry is back. A vehicle whose clock went on flies the same flight: only the
+        estimators restart (``Core.resync``: a declared fault and its controller stay, so the
+        fault is not declared a second time); one whose clock went back restarted: the core
+        starts anew (``Core.reset``). Either way the rate is checked again."""
         self.lost = False
         outage = now - (self.lost_at or now)
+        same_flight = self.last_t_us is not None and s.time_usec > self.last_t_us
         self._verifying = self.core is not None
         self._verify_times = []
         self._off_base = None
@@ -687,10 +692,13 @@ class Supervisor:
         self.last_t_us = None
         self._last_seen_us = None
         if self.core is not None:
-            self.core.reset()
+            if same_flight:
+                self.core.resync()
+            else:
+                self.core.reset()
             self._settle.restart()
-        log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised", s.t,
-                    outage)
+        log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised%s", s.t,
+                    outage, "" if same_flight else " (the vehicle restarted: core reset)")
         self._alert(out, LinkRestored, s.t, outage_s=round(outage, 4))
 
     # ================================================================== status

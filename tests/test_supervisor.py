@@ -251,10 +251,12 @@ def test_duration_is_vehicle_time(d100):
     assert sup.on_sample(sample(51), 0.51) == []     # stopping: nothing more
 
 
-def fly_fault(d, spec: str, seconds: float, gap: tuple[int, int] | None = None, seed=2):
+def fly_fault(d, spec: str, seconds: float, gap: tuple[int, int] | None = None, seed=2,
+              watchdog: bool = False):
     """Closed loop through the supervisor (lockstep) with the scenario plant and a fault; the
-    samples of ``gap`` [start, stop) are lost (the plant holds the command). Returns the
-    supervisor and every action with its sample index."""
+    samples of ``gap`` [start, stop) are lost (the plant holds the command; ``watchdog``: the
+    link watchdog runs at the end of the gap). Returns the supervisor and every action with
+    its sample index."""
     sup = make(d, lockstep=True)
     veh = vehicle(d, fault_rows([config.parse_fault_spec(spec)]))
     lim = d.model.limit_rad
@@ -270,6 +272,8 @@ def fly_fault(d, spec: str, seconds: float, gap: tuple[int, int] | None = None, 
             cmd = commands(acts)[0]
             flown = np.array([[cmd.aileron * lim[0], cmd.rudder * lim[1]]])
             log += [(k, a, int(sup.last_res.controller[0])) for a in acts]
+        elif watchdog and k == gap[1] - 1:
+            log += [(k, a, -1) for a in sup.on_watchdog(k * T, k * T)]
         veh.advance(k, flown, rng.standard_normal((1, 2)) * std_d)
     return sup, log
 
@@ -311,6 +315,21 @@ def test_resync_keeps_the_declared_fault_and_the_controller(d100):
     ctrl = {k: c for k, _, c in log}
     assert ctrl[299] != 0 and all(ctrl[k] == ctrl[299] for k in ctrl if k >= 310)
     assert sup.fault is not None and sup.fault.active
+
+
+def test_link_outage_with_the_clock_going_on_keeps_the_declared_fault(d100):
+    """The same flight after a link outage (the vehicle's clock went on): link_lost, then
+    link_restored, and only the estimators restart; the declared fault is not declared a
+    second time and its controller stays. (A vehicle that restarted, clock back at 0, starts
+    the core anew: test_link_lost_and_restored.)"""
+    sup, log = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 6.0, gap=(300, 340),
+                         watchdog=True)
+    events = [a.event for a in sup.alerts]
+    assert events.count("link_lost") == 1 and events.count("link_restored") == 1, events
+    assert events.count("fault_detected") == 1 and "fault_cleared" not in events, events
+    ctrl = {k: c for k, _, c in log if c >= 0}
+    assert ctrl[299] != 0 and all(ctrl[k] == ctrl[299] for k in ctrl if k >= 340)
+    assert sup.fault is not None and sup.fault.active and sup.mode() == "fault"
 
 
 def test_status_is_a_snapshot_of_copies(d100):
