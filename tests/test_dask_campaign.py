@@ -31,7 +31,7 @@ from ftc_service.evaluation.executor import (
 from harness import Proc, free_tcp_port, processes, wait_for
 
 # 100 Hz only, one seed per cell, 25-row chunks: 4 calibration + 4 no-fault + 1 FTC + 1
-# nominal chunks (10), about 5 s of CPU in all
+# nominal + 1 compound (sensor and simultaneous faults) chunks (11), about 5 s of CPU in all
 SMALL = {"quick": True, "rates": [100.0], "runs": 1, "chunk_rows": 25}
 START_S = 120.0               # a process of the cluster up (generous: 2 loaded cores)
 
@@ -113,7 +113,7 @@ def test_cluster_runs_the_chunks_on_both_workers_with_the_local_result(cluster, 
     with get_task_stream(client=cluster.client) as ts:
         res = cp.campaign(config.load(), quiet=True, scheduler=cluster.address, **SMALL)
     assert res["executor"] == {"kind": "dask", "scheduler": cluster.address, "workers": 2,
-                               "chunks": 10}
+                               "chunks": 11}
     ran = {t["worker"] for t in ts.data if str(t["key"]).startswith("campaign-chunk")}
     assert len(ran) == 2, ran
     assert _comparable(res) == _comparable(local_result)

@@ -306,3 +306,165 @@ def test_slow_servo_is_a_loss_of_effectiveness(cfg):
     answer(veh, 2, (0.8, 0.4))
     assert veh.act.active_kinds() == ("loss", "loss")
     assert tuple(veh.act.delta) == pytest.approx((0.3 * 0.8 * LIM, 0.5 * 0.4 * LIM), abs=1e-15)
+
+
+@pytest.mark.e2e
+def test_sensor_and_loss_injection_over_udp(tmp_path):
+    """MAV_CMD_INJECT_FAILURE over loopback UDP from a ground station (system 255): a gyro
+    bias on p (unit GYRO 0, instance 1, WRONG 4, param5 0.05 rad/s), a stuck magnetometer
+    (MAG 2, STUCK 2) and a loss of effectiveness on the aileron (servo 102, SLOW 5, param5 0.4)
+    are ACCEPTED; an unmapped unit (BARO 3) and the gyro's y axis are refused. The telemetry a
+    ground station receives carries the sensor faults from the sample after their arrival; the
+    true state (truth CSV) is the twin's flown with the same loss but no sensor fault; the
+    aileron flies at 0.4 of its command from the sample the loss arrived on."""
+    from simtools import MavClient, mavlink
+    from test_sim_udp import lockstep
+
+    acks: list = []
+
+    def run(sensor: bool, name: str):
+        with MavClient() as c, MavClient(sysid=255, compid=190) as gcs:
+            def hooks(cl, t):
+                key = round(t, 4)
+                msgs = []
+                if key == 0.2:
+                    msgs.append(gcs.inject(5, 1, 0.4))                   # aileron LoE
+                if sensor and key == 0.3:
+                    msgs += [gcs.inject(4, 1, 0.05, unit=0), gcs.inject(2, 1, unit=2),
+                             gcs.inject(4, 1, 0.05, unit=3), gcs.inject(4, 2, 0.05, unit=0)]
+                for m in msgs:             # loopback: queued before the answer
+                    gcs.send_raw(m.pack(gcs.mav), cl.peer)
+                    gcs.mav.seq = (gcs.mav.seq + 1) % 256
+            tr, s, seen = lockstep(c, tmp_path, ["--no-noise"], duration=0.6,
+                                   policy=lambda t, a: (0.5, 0.25), hooks=hooks, name=name)
+            # the acks go to the telemetry peer, addressed to the ground station
+            acks.extend((a.result, a.target_system) for a in c.received
+                        if a.get_type() == "COMMAND_ACK")
+        att = {round(m.time_usec / 1e6, 4): a for m, a in seen.values()}
+        return tr, s, att
+
+    tr, s, att = run(True, "f.csv")
+    tb, sb, att_b = run(False, "b.csv")
+    A, U, D = (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_UNSUPPORTED,
+               mavlink.MAV_RESULT_DENIED)
+    assert sorted(acks) == sorted([(A, 255)] * 4 + [(U, 255), (D, 255)])
+    assert s["injections"] == {"ACCEPTED": 3, "UNSUPPORTED": 1, "DENIED": 1}
+    t = tr["t"]
+    np.testing.assert_allclose(tr["delta_aileron"], np.where(t >= 0.2 - 1e-9, 0.4, 1.0)
+                               * 0.5 * LIM, atol=1e-12)
+    assert set(tr["fault_aileron"][t >= 0.2 - 1e-9]) == {"loss"}
+    for col in ("v", "p", "r", "phi", "psi", "delta_aileron", "delta_rudder"):
+        np.testing.assert_array_equal(tr[col], tb[col], err_msg=col)
+    # the sensor faults arrived while sample 0.30 was pending: from sample 0.31 on
+    on = t >= 0.31 - 1e-9
+    assert set(tr["fault_p"][on]) == {"bias"} and set(tr["fault_p"][~on]) == {""}
+    assert set(tr["fault_psi"][on]) == {"stuck"} and set(tr["fault_r"]) == {""}
+    ts = sorted(att)
+    rs = np.array([att[k].rollspeed - att_b[k].rollspeed for k in ts])
+    yaw = np.array([att[k].yaw for k in ts])
+    tk = np.array(ts)
+    np.testing.assert_allclose(rs[tk >= 0.31 - 1e-9], 0.05, atol=1e-6)
+    assert np.all(rs[tk < 0.31 - 1e-9] == 0.0)
+    assert np.all(yaw[tk >= 0.31 - 1e-9] == att_b[0.31].yaw)          # frozen magnetometer
+    assert np.ptp([att_b[k].yaw for k in ts if k >= 0.31]) > 0         # the heading moved
+
+
+# ------------------------------------------------------------------------ the offline evaluator
+def test_fault_rows_hold_pairs_and_sensor_faults():
+    from ftc_service.evaluation.scenario import FaultRows, fault_rows, parse_scenario
+    pair = parse_scenario("aileron:abrupt@1:magnitude=0.1 + rudder:stuck@0.5")
+    fr = fault_rows([None, config.parse_fault_spec("aileron:loss@2:factor=0.3"), pair,
+                     parse_scenario("p:bias@0.7:magnitude=0.05"),
+                     parse_scenario("phi:drift@0.3:rate=0.1 + aileron:abrupt@0.4")])
+    # the first fault of each row: the earliest
+    assert fr.actuator.tolist() == [-1, 0, 1, -1, -1] and fr.sensor.tolist() == [-1, -1, -1, 1, 3]
+    assert fr.onset_s.tolist() == [np.inf, 2.0, 0.5, 0.7, 0.3]
+    assert fr.surface_kind.tolist() == [[-1, -1], [5, -1], [0, 3], [-1, -1], [0, -1]]
+    assert fr.surface_onset_s[2].tolist() == [1.0, 0.5] and fr.surface_p[2, 0, 0] == 0.1
+    assert fr.sensor_kind[3].tolist() == [-1, 0, -1, -1, -1] and fr.sensor_p1[3, 1] == 0.05
+    assert fr.sensor_kind[4, 3] == 1 and fr.sensor_p1[4, 3] == 0.1 and fr.has_sensor_faults
+    sub = fr.rows(slice(2, 4))
+    assert sub.surface_kind.tolist() == [[0, 3], [-1, -1]] and sub.sensor.tolist() == [-1, 1]
+    # six fields alone: the one fault per row they always meant
+    old = FaultRows(*(getattr(fr, f)[:3] for f in ("actuator", "kind", "onset_s", "p1", "p2",
+                                                    "p3")))
+    assert old.surface_kind.tolist() == [[-1, -1], [5, -1], [-1, 3]] and not old.has_sensor_faults
+    with pytest.raises(ValueError, match="two faults on the aileron"):
+        fault_rows([parse_scenario("aileron:abrupt@1 + aileron:stuck@2")])
+    with pytest.raises(ValueError, match="two faults on the p sensor"):
+        fault_rows([parse_scenario("p:bias@1 + p:stuck@2")])
+    with pytest.raises(ValueError, match="'x:bias@1'"):
+        parse_scenario("p:bias@1 + x:bias@1")
+
+
+class _Readings:
+    """A run_batch monitor keeping the readings the core got and the true state."""
+
+    def __init__(self):
+        self.y, self.x = [], []
+
+    def update(self, t, res, y, x):
+        self.y.append(np.array(y))
+        self.x.append(np.array(x))
+        return np.zeros(y.shape[0], bool)
+
+
+def test_the_evaluator_flies_sensor_faults_on_the_readings_and_both_faults_of_a_pair(d100):
+    """run_batch (noise off): the core's readings are C x plus the sensor fault exactly, the
+    state x the plant's; a pair row deflects both surfaces from their onsets; a pair batch
+    flown in compiled stretches equals the period-by-period reference."""
+    from ftc_service.evaluation.scenario import fault_rows, parse_scenario, run_batch
+    scen = [None, "p:bias@0.2:magnitude=0.05", "phi:drift@0.2:rate=0.1", "r:stuck@0.2",
+            "aileron:abrupt@0.2:magnitude=0.05 + rudder:abrupt@0.3:magnitude=0.05"]
+    fr = fault_rows([None if s is None else parse_scenario(s) for s in scen])
+    mon = _Readings()
+    tr = run_batch(d100, fr, 0.6, noise=False, monitors=[mon], record=True)
+    y, x = np.array(mon.y), np.array(mon.x)                      # (K, B, 5)
+    C = np.asarray(d100.cfg.model.C, float)
+    err = y - x @ C.T
+    t = tr.t
+    on = t >= 0.2 - 1e-9
+    assert np.all(err[:, [0, 4]] == 0.0)                          # healthy rows: exact
+    np.testing.assert_allclose(err[on, 1, 1], 0.05, atol=1e-15)
+    np.testing.assert_allclose(err[on, 2, 3], 0.1 * (t[on] - 0.2), atol=1e-15)
+    k0 = int(np.argmax(on))
+    assert np.all(y[on, 3, 2] == y[k0, 3, 2])                     # the stuck reading
+    assert np.all(err[~on] == 0.0)
+    off = np.delete(err, [1, 2, 3], axis=2)                      # the other sensors untouched
+    assert np.all(off[:, 1:4] == 0.0)
+    f = tr.rec["delta"][:, 4] - tr.rec["u"][:, 4]                # the pair's surface faults
+    np.testing.assert_allclose(f[:, 0], np.where(t >= 0.2 - 1e-9, 0.05, 0.0), atol=1e-12)
+    np.testing.assert_allclose(f[:, 1], np.where(t >= 0.3 - 1e-9, 0.05, 0.0), atol=1e-12)
+    pairs = fault_rows([parse_scenario(scen[4])] * 4)
+    a = run_batch(d100, pairs, 1.0, seed=5)
+    b = run_batch(d100, pairs, 1.0, seed=5, stretches=False)
+    np.testing.assert_array_equal(a.first_detection_s, b.first_detection_s)
+    np.testing.assert_allclose(a.ise_phi, b.ise_phi, rtol=1e-9, atol=1e-15)
+
+
+def test_compound_campaign_rows_measure_the_detector(cfg):
+    """The campaign's compound phase (quick scenarios, 100 Hz, 2 seeds), summarised: every
+    scenario a row with its delays and isolation fractions; the 0.1 rad aileron step of the
+    pair is declared and named within the window in every run."""
+    import ftc_service.evaluation.campaign as cp
+    from ftc_service.evaluation import compound
+    grid = cp.Grid(**{**cp.QUICK.__dict__, "rates_hz": (100.0,), "runs": 2})
+    n = len(grid.compound) * grid.runs
+    parts = [compound.phase(cfg, 100.0, grid, 7, (0, 5)), compound.phase(cfg, 100.0, grid, 8,
+                                                                         (5, n))]
+    rows = compound.summarise(grid, 100.0, cp._merge(parts))
+    assert [r["scenario"] for r in rows] == list(compound.QUICK_SCENARIOS)
+    for r in rows:
+        assert r["runs"] == 2 and 0.0 <= r["detected_frac"] <= 1.0
+        assert r["kind"] == ("pair" if "aileron" in r["scenario"] else "sensor")
+        if r["kind"] == "sensor":
+            assert {"named_sensor_frac", "named_surface_frac"} <= set(r)
+        med = r["delay_s"]["median"]
+        assert med is None or med >= 0.01 - 1e-9               # not before one sample
+    pair = rows[0]
+    assert pair["detected_frac"] == 1.0 and pair["first_named_right_frac"] == 1.0
+    assert pair["pre_onset_alarms"] == 0 and "second_detected_frac" in pair
+    import io
+    buf = io.StringIO()
+    compound.print_rows(rows, lambda *a: print(*a, file=buf))
+    assert len(buf.getvalue().strip().splitlines()) == 2 + len(rows)

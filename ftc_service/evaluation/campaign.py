@@ -86,6 +86,8 @@ Definitions:
   the operating point), ``level_unit``, ``fa_per_hour``, ``delay_s_median`` (over all fault
   rows of that rate, a miss counting as infinite; null when more than half are missed),
   ``detected_frac``}]
+* ``compound``: sensor faults and simultaneous surface faults, FTC on (:mod:`.compound`: its
+  rows, one per rate and scenario, and their fields)
 * ``checks``: {rate: {``ftc_replica_matches_core``: fraction of fault rows where the ROC replica
   of the main SPRT at the operating threshold (nominal flight) first fires at the core's first
   detection (FTC flight); 1.0 expected}}
@@ -109,6 +111,7 @@ from ..core.design import Design, design
 from ..core.isolation import KINDS
 from . import baselines as bl
 from . import cli_common as common
+from . import compound
 from .bound import InfoBound
 from .executor import Progress, open_executor
 from .scenario import FaultRows, fault_rows, run_batch
@@ -157,6 +160,7 @@ class Grid:
     nofault: dict                # rate -> (rows, row duration s); calibration batch the same
     chunk_rows: int = 240        # rows per chunk (a worker's unit of work, seeded alone): FULL
                                  # batches of 1200 and 960 rows in 5 and 4 chunks (54 in all)
+    compound: tuple = ()         # sensor and simultaneous-fault scenarios (.compound), FTC on
 
     @property
     def duration_s(self) -> float:
@@ -169,14 +173,16 @@ FULL = Grid(
                 "intermittent": (0.05, 0.2, 1.0), "stuck": (None,), "float": (None,),
                 "loss": (0.75, 0.5, 0.25)},
     onsets_s=(1.0, 2.0), runs=16, window_s=2.5, rates_hz=(100.0, 250.0, 1000.0),
-    nofault={100.0: (1200, 21.0), 250.0: (1200, 7.5), 1000.0: (1200, 2.4)})   # 7 + 2.5 + 0.8 h
+    nofault={100.0: (1200, 21.0), 250.0: (1200, 7.5), 1000.0: (1200, 2.4)},   # 7 + 2.5 + 0.8 h
+    compound=compound.SCENARIOS)
 
 QUICK = Grid(
     kinds=config.FAULT_KINDS, actuators=config.ACTUATORS,
     magnitudes={"abrupt": (0.1,), "incipient": (0.1,), "intermittent": (0.2,), "stuck": (None,),
                 "float": (None,), "loss": (0.5,)},
     onsets_s=(0.5,), runs=3, window_s=1.5, rates_hz=(100.0, 250.0, 1000.0),
-    nofault={100.0: (100, 6.0), 250.0: (100, 3.0), 1000.0: (100, 1.2)})
+    nofault={100.0: (100, 6.0), 250.0: (100, 3.0), 1000.0: (100, 1.2)},
+    compound=compound.QUICK_SCENARIOS)
 
 
 def _spec(kind: str, actuator: str, mag, onset: float) -> config.FaultSpec:
@@ -341,9 +347,9 @@ def _phase_faults(cfg, rate, grid: Grid, seed, calib, ftc: bool, rows, flight=No
 # ------------------------------------------------------------------------------- chunks
 PHASES = ("calibration", "nofault", "ftc", "nominal")
 # noise stream of each phase: the FTC and nominal-LQG fault flights share theirs (same noise)
-_STREAM = {"calibration": 1, "nofault": 2, "ftc": 3, "nominal": 3}
+_STREAM = {"calibration": 1, "nofault": 2, "ftc": 3, "nominal": 3, "compound": 4}
 # rough cost of a row-sample of each phase (its monitors), to start the longest chunks first
-_COST = {"calibration": 1.0, "nofault": 1.5, "ftc": 1.5, "nominal": 5.0}
+_COST = {"calibration": 1.0, "nofault": 1.5, "ftc": 1.5, "nominal": 5.0, "compound": 1.5}
 
 
 @dataclass(frozen=True)
@@ -375,6 +381,8 @@ def chunks(grid: Grid, phases=PHASES) -> list[Chunk]:
     for r in grid.rates_hz:
         for ph in phases:
             n = grid.nofault[r][0] if ph in ("calibration", "nofault") else n_fault
+            if ph == "compound":
+                n = len(grid.compound) * grid.runs
             for i, a in enumerate(range(0, n, grid.chunk_rows)):
                 out.append(Chunk(ph, r, i, a, min(n, a + grid.chunk_rows)))
     return out
@@ -383,6 +391,8 @@ def chunks(grid: Grid, phases=PHASES) -> list[Chunk]:
 def _cost(c: Chunk, grid: Grid) -> float:
     nofault = c.phase in ("calibration", "nofault")
     dur = grid.nofault[c.rate_hz][1] if nofault else grid.duration_s
+    if c.phase == "compound":
+        dur = compound.duration_s(grid)
     return (c.stop - c.start) * dur * c.rate_hz * _COST[c.phase]
 
 
@@ -395,6 +405,9 @@ def _run_chunk(c: Chunk, cfg, grid: Grid, seed: int, calib, flight=None, pred=No
         return _phase_calibration(cfg, c.rate_hz, grid, s, rows, flight)
     if c.phase == "nofault":
         return _phase_nofault(cfg, c.rate_hz, grid, s, calib, rows, flight)
+    if c.phase == "compound":
+        return compound.phase(cfg, c.rate_hz, grid, s, rows,
+                              lambda d, fr, dur, **kw: _fly(d, fr, dur, s, flight, rows[0], **kw))
     return _phase_faults(cfg, c.rate_hz, grid, s, calib, c.phase == "ftc", rows, flight, pred)
 
 
@@ -612,7 +625,7 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
         case = Case("campaign", flight.airframe, flight.turbulence, tuple(flight.wind_ne_m_s),
                     flight.dispersion)
         preds = case_setup(case, cfg, grid.rates_hz, jsbsim_cfg=cfg).predictors
-    stage1 = chunks(grid, ("calibration", "ftc"))
+    stage1 = chunks(grid, ("calibration", "ftc") + (("compound",) if grid.compound else ()))
     stage2 = chunks(grid, ("nofault", "nominal"))     # need the calibrated thresholds
     total = len(stage1) + len(stage2)
     bar = Progress(total, "campaign", "off" if quiet else progress, on_advance=on_chunk)
@@ -669,6 +682,8 @@ def campaign(cfg: config.Config, quick: bool = False, seed: int = 0, quiet: bool
                                                           for x in nofault)),
                      "per_rate": nofault},
         "groups": groups, "pre_onset": pre, "isolation": isol, "roc": roc, "checks": checks,
+        "compound": [row for r in grid.rates_hz if "compound" in raw[r]
+                     for row in compound.summarise(grid, r, raw[r]["compound"])],
         "wall_s": {"total": time.perf_counter() - t_start, "per_rate": walls},
     }
     if report:
@@ -779,6 +794,7 @@ def print_table(res: dict, out=None) -> None:
       "ROC replica of the main SPRT agrees with the core on "
       + ", ".join(f"{100 * v['ftc_replica_matches_core']:.1f} % ({k} Hz)" for k, v in ck.items())
       + " of fault runs.")
+    compound.print_rows(res.get("compound", []), p)
     w = res["wall_s"]
     p(f"Wall time {w['total']:.1f} s.")
 

@@ -38,7 +38,7 @@ case with gusts flies the same sensor noise and modelled disturbance as its twin
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -46,13 +46,14 @@ import numpy as np
 import config
 from aerosonde import KIND_CODE, Plant, Vehicle, fault_params
 from aerosonde.dispersion import PlantVariant, gust_rng
+from aerosonde.sensors import SENSOR_KIND_CODE, SensorFaults, sensor_param
 from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 
 from ..core.design import Design
 from ..core.engine import EVENT_DETECTED, Core
 
 __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
-           "merge_traces", "fault_rows", "vehicle", "static_periods"]
+           "merge_traces", "fault_rows", "parse_scenario", "vehicle", "static_periods"]
 
 # periods flown per compiled call at most: K * B rows of noise (7 doubles each) in memory
 _CHUNK_ROW_PERIODS = 200_000
@@ -146,8 +147,7 @@ class JSBSimVehicles:
         self.plants = [JSBSimPlant(af, replace(popts, seed=_row_seed(seed, row0 + i)))
                        for i in range(B)]
         self.surfaces = Surfaces(limits, rate_limits, 1.0 / popts.physics_rate_hz, B)
-        self.surfaces.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1,
-                               faults.p2, faults.p3)
+        faults.set_surfaces(self.surfaces)
         self._ft = FT
         self._nodes = []
         for jp in self.plants:
@@ -200,28 +200,128 @@ class JSBSimVehicles:
 
 @dataclass(frozen=True)
 class FaultRows:
-    """One fault per row (or none): arrays of shape (B,)."""
-    actuator: np.ndarray        # -1 none, 0 aileron, 1 rudder
+    """The faults of each row: arrays with B rows.
+
+    The first six fields are the row's *first* fault (earliest onset; the one its detection
+    delay, false alarms and isolation are counted against), shape (B,): on surface
+    ``actuator`` (0 aileron, 1 rudder) of ``kind`` (index into ``config.FAULT_KINDS``), or, when
+    ``sensor`` >= 0, on that sensor (``config.SENSORS`` index; ``actuator`` and ``kind`` -1), or
+    none (all -1, onset inf).
+
+    The tables hold every fault of the row (simultaneous faults): ``surface_kind`` /
+    ``surface_onset_s`` (B, 2) and ``surface_p`` (B, 2, 3) (p1, p2, p3 per surface,
+    ``aerosonde.surfaces``), ``sensor_kind`` (``config.SENSOR_FAULT_KINDS`` index, -1 none) /
+    ``sensor_onset_s`` / ``sensor_p1`` (B, 5) (``aerosonde.sensors``). Left out, they are the
+    first fault alone.
+    """
+    actuator: np.ndarray        # -1 none (or a sensor fault), 0 aileron, 1 rudder
     kind: np.ndarray            # index into config.FAULT_KINDS, -1 none
     onset_s: np.ndarray
     p1: np.ndarray              # magnitude | rate | amplitude | - | - | factor
     p2: np.ndarray              # period (intermittent)
     p3: np.ndarray              # width (intermittent)
+    sensor: np.ndarray | None = None          # (B,) the first fault's sensor, -1 none
+    surface_kind: np.ndarray | None = None    # (B, 2)
+    surface_onset_s: np.ndarray | None = None
+    surface_p: np.ndarray | None = None       # (B, 2, 3)
+    sensor_kind: np.ndarray | None = None     # (B, 5)
+    sensor_onset_s: np.ndarray | None = None
+    sensor_p1: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        B = self.actuator.shape[0]
+        put = object.__setattr__
+        if self.sensor is None:
+            put(self, "sensor", np.full(B, -1))
+        if self.surface_kind is None:
+            on = [(self.actuator == j) & (self.kind >= 0) for j in (0, 1)]
+            put(self, "surface_kind", np.stack([np.where(o, self.kind, -1) for o in on], 1))
+            put(self, "surface_onset_s",
+                np.stack([np.where(o, self.onset_s, np.inf) for o in on], 1))
+            ps = np.stack([self.p1, self.p2, self.p3], -1)                   # (B, 3)
+            put(self, "surface_p", np.stack([np.where(o[:, None], ps, [0.0, 1.0, 0.0])
+                                             for o in on], 1))
+        if self.sensor_kind is None:
+            m = len(config.SENSORS)
+            put(self, "sensor_kind", np.full((B, m), -1))
+            put(self, "sensor_onset_s", np.full((B, m), np.inf))
+            put(self, "sensor_p1", np.zeros((B, m)))
+
+    @property
+    def has_sensor_faults(self) -> bool:
+        return bool(np.any(np.asarray(self.sensor_kind) >= 0))
+
+    def rows(self, sl) -> FaultRows:
+        """The rows ``sl`` (a slice or an index array) of every field."""
+        return FaultRows(**{f.name: getattr(self, f.name)[sl] for f in fields(self)})
+
+    def set_surfaces(self, surfaces) -> None:
+        """Put every surface fault of the rows on ``surfaces`` (``aerosonde.Surfaces``)."""
+        sp = np.asarray(self.surface_p)
+        for j in (0, 1):
+            surfaces.set_fault(j, np.asarray(self.surface_kind)[:, j],
+                               np.asarray(self.surface_onset_s)[:, j], sp[:, j, 0], sp[:, j, 1],
+                               sp[:, j, 2])
+
+    def sensor_faults(self) -> SensorFaults | None:
+        """The rows' sensor faults (``aerosonde.sensors``), or None when no row has one."""
+        if not self.has_sensor_faults:
+            return None
+        kind = np.asarray(self.sensor_kind)
+        sf = SensorFaults(kind.shape[0], kind.shape[1])
+        for i in range(kind.shape[1]):
+            sf.set_fault(i, kind[:, i], np.asarray(self.sensor_onset_s)[:, i],
+                         np.asarray(self.sensor_p1)[:, i])
+        return sf
 
 
-def fault_rows(specs: Sequence[config.FaultSpec | None]) -> FaultRows:
-    """FaultRows from one parsed spec (or None) per row."""
+def parse_scenario(text: str) -> tuple[config.FaultSpec, ...]:
+    """The faults of one scenario: fault SPECs joined by ``+`` (e.g.
+    ``"aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@2:magnitude=0.1"``); ValueError names
+    the bad one."""
+    return tuple(config.parse_fault_spec(part.strip()) for part in text.split("+"))
+
+
+def fault_rows(specs: Sequence[config.FaultSpec | Sequence[config.FaultSpec] | None]
+               ) -> FaultRows:
+    """FaultRows from one parsed spec, a sequence of specs (simultaneous faults: at most one
+    per surface and per sensor, else ValueError) or None per row."""
     B = len(specs)
+    m = len(config.SENSORS)
     a = np.full(B, -1)
     k = np.full(B, -1)
+    sen = np.full(B, -1)
     t0 = np.full(B, np.inf)
     p1, p2, p3 = np.zeros(B), np.ones(B), np.zeros(B)
-    for i, s in enumerate(specs):
-        if s is None:
+    sk, so, sp = np.full((B, 2), -1), np.full((B, 2), np.inf), np.tile([0.0, 1.0, 0.0], (B, 2, 1))
+    nk, no, n1 = np.full((B, m), -1), np.full((B, m), np.inf), np.zeros((B, m))
+    for i, spec in enumerate(specs):
+        if spec is None:
             continue
-        a[i], k[i], t0[i] = s.actuator_index, KIND_CODE[s.kind], s.onset_s
-        p1[i], p2[i], p3[i] = fault_params(s.kind, dict(s.params))
-    return FaultRows(a, k, t0, p1, p2, p3)
+        row = (spec,) if isinstance(spec, config.FaultSpec) else tuple(spec)
+        for s in row:
+            if s.is_sensor:
+                j = s.sensor_index
+                if nk[i, j] >= 0:
+                    raise ValueError(f"row {i}: two faults on the {s.sensor} sensor")
+                nk[i, j], no[i, j] = SENSOR_KIND_CODE[s.kind], s.onset_s
+                n1[i, j] = sensor_param(s.kind, dict(s.params))
+            else:
+                j = s.actuator_index
+                if sk[i, j] >= 0:
+                    raise ValueError(f"row {i}: two faults on the {s.actuator}")
+                sk[i, j], so[i, j] = KIND_CODE[s.kind], s.onset_s
+                sp[i, j] = fault_params(s.kind, dict(s.params))
+        if not row:
+            continue
+        first = min(row, key=lambda s: s.onset_s)      # the earliest; ties: the first given
+        t0[i] = first.onset_s
+        if first.is_sensor:
+            sen[i] = first.sensor_index
+        else:
+            a[i], k[i] = first.actuator_index, KIND_CODE[first.kind]
+            p1[i], p2[i], p3[i] = fault_params(first.kind, dict(first.params))
+    return FaultRows(a, k, t0, p1, p2, p3, sen, sk, so, sp, nk, no, n1)
 
 
 @dataclass
@@ -262,7 +362,7 @@ def vehicle(design: Design, faults: FaultRows, substeps: int = 10,
                   np.zeros(C.shape[0]))
     veh = Vehicle(flown, design.model.limit_rad, cfg.actuators.rate_limit_rad_s,
                   faults.actuator.shape[0], cfg.model.initial_state)
-    veh.set_rows(faults.actuator, faults.kind, faults.onset_s, faults.p1, faults.p2, faults.p3)
+    faults.set_surfaces(veh.surfaces)
     return veh
 
 
@@ -338,7 +438,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_first = [np.full(B, np.nan) for _ in mons]
     m_pre = [np.zeros(B, int) for _ in mons]
     m_all = [np.zeros(B, int) for _ in mons]
-    fly = _flight_kernel() if (stretches and flight is None and plant is None
+    sens = faults.sensor_faults()     # faulty readings: period by period (not in the kernel)
+    fly = _flight_kernel() if (stretches and flight is None and plant is None and sens is None
                                and core.backend == "numba" and not mons and not record) else None
 
     def one_period(k: int) -> None:
@@ -346,6 +447,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         t = k * T
         x = veh.x
         y = veh.output() + rng.standard_normal((B, model.m)) * std_v
+        if sens is not None:
+            y = sens.apply(t, y)
         for ks, mode, v in sp_steps:
             if ks == k:
                 core.set_setpoint(mode, v)
@@ -495,8 +598,7 @@ def run_chunked(cfg, rate_hz: float, faults: FaultRows, duration_s: float, seed:
     args = []
     for c, r0 in enumerate(range(0, B, chunk_rows)):
         sl = slice(r0, min(B, r0 + chunk_rows))
-        part = FaultRows(*(getattr(faults, f)[sl] for f in ("actuator", "kind", "onset_s",
-                                                            "p1", "p2", "p3")))
+        part = faults.rows(sl)
         cseed = int(np.random.SeedSequence([int(seed), c]).generate_state(1)[0])
         args.append((cfg, rate_hz, part, duration_s, cseed, r0, flight, substeps))
     return merge_traces(executor.map(_chunk, args))
