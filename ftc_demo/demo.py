@@ -44,7 +44,8 @@ def _free_port(kind: int) -> int:
 
 def build_parser() -> OneLineParser:
     p = OneLineParser(prog=PROG, description="Run simulator + FTC service + monitor with an "
-                      "actuator fault; print a summary, write a PNG report and the tlog.")
+                      "actuator (or sensor) fault; print a summary, write a PNG report and the "
+                      "tlog.")
     p.add_argument("--out", metavar="DIR", default="out/demo", help="output directory "
                    "(default out/demo)")
     p.add_argument("--config", metavar="FILE", help="TOML laid over the packaged defaults "
@@ -367,9 +368,11 @@ def main(argv: list[str] | None = None) -> int:
         "detection_t_s": det[0]["t"] if det else None,
         "detection_delay_s": round(det[0]["t"] - onset, 6) if det else None,
         "isolated_actuator": (fault or {}).get("actuator"),
+        "isolated_sensor": (fault or {}).get("sensor"),
         "kind_at_declaration": det[0]["kind"] if det else None,
         "kind_latest": (fault or {}).get("kind"),
-        "expected": {"actuator": spec.actuator, "kind": spec.kind},
+        "expected": ({"sensor": spec.sensor, "kind": spec.kind} if spec.is_sensor
+                     else {"actuator": spec.actuator, "kind": spec.kind}),
         "switches": [{"t": a["t"], "from": a["from"], "to": a["to"]} for a in sw],
         "controller_final": last.get("controller"),
         "alerts_before_onset": len(early),
@@ -405,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e3 * (det[0]['t'] - onset):.1f} ms")
     else:
         print("   detection          NONE")
-    print(f"   isolation          actuator {summary['isolated_actuator']}, kind "
+    print(f"   isolation          actuator {summary['isolated_actuator']}"
+          + (f", sensor {summary['isolated_sensor']}" if spec.is_sensor else "") + ", kind "
           f"{summary['kind_latest']} (at declaration: {summary['kind_at_declaration']})")
     chain = " -> ".join(["nominal"] + [s["to"] for s in summary["switches"]])
     print(f"   controller         {chain} (final {summary['controller_final']})")
@@ -425,7 +429,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{len(summary['setpoints_refused'])} refused")
     print(f"   files              {out / 'report.png'}, {tlog}, {truth_csv}, "
           f"{out / 'summary.json'}")
-    ok = bool(det) and summary["isolated_actuator"] == spec.actuator and not early
+    if spec.is_sensor:          # a sensor fault: named as that sensor, never as a surface
+        named = summary["isolated_sensor"] == spec.sensor and not summary["isolated_actuator"]
+    else:
+        named = summary["isolated_actuator"] == spec.actuator
+    ok = bool(det) and named and not early
     return 0 if ok else 1
 
 
