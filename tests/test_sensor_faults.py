@@ -468,3 +468,33 @@ def test_compound_campaign_rows_measure_the_detector(cfg):
     buf = io.StringIO()
     compound.print_rows(rows, lambda *a: print(*a, file=buf))
     assert len(buf.getvalue().strip().splitlines()) == 2 + len(rows)
+
+
+def test_compound_summary_counts_declarations_as_defined():
+    """summarise on hand-made declaration logs (module docstring of .compound): delays from
+    the first onset, a simultaneous pair named in either order, a sensor fault blamed on a
+    surface counted as such, pre-onset alarms, the active-fault list."""
+    import ftc_service.evaluation.campaign as cp
+    from ftc_service.evaluation import compound
+    grid = cp.Grid(**{**cp.QUICK.__dict__, "runs": 2, "window_s": 1.0,
+                      "compound": ("aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@1:magnitude=0.1",
+                                   "p:bias@1:magnitude=0.05")})
+    W = compound.MAX_DECLARATIONS
+    t, a, s = np.full((4, W), np.nan), np.full((4, W), -2), np.full((4, W), -2)
+    t[0, :2], a[0, :2], s[0, :2] = (1.05, 1.2), (1, 0), (-1, -1)     # rudder, then aileron
+    t[1, :1], a[1, :1], s[1, :1] = (0.5,), (0,), (-1,)               # only before the onset
+    t[2, :1], a[2, :1], s[2, :1] = (1.1,), (-1,), (1,)               # p named: right
+    t[3, :1], a[3, :1], s[3, :1] = (1.3,), (0,), (-1,)               # blamed on the aileron
+    final = np.array([[1, 1, 0, 0, 0, 0, 0], [0] * 7, [0, 0, 0, 1, 0, 0, 0],
+                      [1, 0, 0, 0, 0, 0, 0]])
+    rows = compound.summarise(grid, 100.0, dict(decl_t=t, decl_act=a, decl_sen=s,
+                                                final_faults=final))
+    pair, sen = rows
+    assert pair["kind"] == "pair" and pair["detected_frac"] == 0.5
+    assert pair["delay_s"]["median"] == pytest.approx(0.05) and pair["pre_onset_alarms"] == 1
+    assert pair["first_named_right_frac"] == 1.0 and pair["second_detected_frac"] == 0.5
+    assert pair["second_delay_s"]["median"] == pytest.approx(0.2)
+    assert pair["final_faults_right_frac"] == 0.5
+    assert sen["kind"] == "sensor" and sen["detected_frac"] == 1.0
+    assert sen["named_sensor_frac"] == 0.5 and sen["named_surface_frac"] == 0.5
+    assert sen["delay_s"]["max"] == pytest.approx(0.3) and sen["final_faults_right_frac"] == 0.5

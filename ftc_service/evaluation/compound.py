@@ -12,9 +12,11 @@ surface and sensor the core named) so the detector can be measured on them:
 * sensor scenarios: ``named_sensor_frac`` (the first declaration names the faulty sensor) and
   ``named_surface_frac`` (it names a surface: a sensor fault blamed on a surface, 0 wanted),
   over the detected runs;
-* surface pairs: ``first_named_right_frac`` (the first declaration names the first surface),
+* surface pairs: ``first_named_right_frac`` (the first declaration names the first surface;
+  either, for a simultaneous pair),
   ``second_detected_frac`` / ``second_delay_s`` (a later declaration naming the other surface,
-  within ``window_s`` of the second onset, delay from that onset), over all runs;
+  within ``window_s`` of the second onset, delay from that onset; for a simultaneous pair the
+  surface the first declaration did not name), over all runs;
 * ``final_faults_right_frac``: the core's list of active faults at the end of the run
   (``StepResult.faults``, aileron, rudder, then the sensors) is exactly the injected set (null
   when the core does not report it).
@@ -152,6 +154,7 @@ def summarise(grid, rate, merged: dict) -> list[dict]:
         first = min(faults, key=lambda s: s.onset_s)
         # the surface faults in onset order (ties: as given): a pair's first and second
         surf = sorted((s for s in faults if not s.is_sensor), key=lambda s: s.onset_s)
+        together = len(surf) == 2 and surf[0].onset_s == surf[1].onset_s
         truth = np.zeros(2 + len(config.SENSORS), int)
         for s in faults:
             truth[2 + s.sensor_index if s.is_sensor else s.actuator_index] = 1
@@ -169,8 +172,10 @@ def summarise(grid, rate, merged: dict) -> list[dict]:
                 delay[n], named_act[n], named_sen[n] = t[j] - t0, A[r, j], S[r, j]
             if len(surf) == 2:
                 ts = surf[1].onset_s
-                hit = np.nonzero(ok & (t > ts) & (t <= ts + win)
-                                 & (A[r] == surf[1].actuator_index)
+                # the other surface than the first named (a simultaneous pair: either order)
+                want = (1 - named_act[n] if together and named_act[n] in (0, 1)
+                        else surf[1].actuator_index)
+                hit = np.nonzero(ok & (t > ts) & (t <= ts + win) & (A[r] == want)
                                  & (np.arange(t.size) > (post[0] if post.size else -1)))[0]
                 if hit.size:
                     second[n] = t[hit[0]] - ts
@@ -183,7 +188,9 @@ def summarise(grid, rate, merged: dict) -> list[dict]:
             row["named_sensor_frac"] = _frac(named_sen[det] == first.sensor_index)
             row["named_surface_frac"] = _frac(named_act[det] >= 0)
         else:
-            row["first_named_right_frac"] = _frac(named_act[det] == first.actuator_index)
+            right = (np.isin(named_act[det], (0, 1)) if together
+                     else named_act[det] == first.actuator_index)
+            row["first_named_right_frac"] = _frac(right)
             if len(surf) == 2:
                 row["second_detected_frac"] = float(np.mean(np.isfinite(second)))
                 row["second_delay_s"] = _delays(second)
