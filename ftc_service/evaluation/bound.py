@@ -323,7 +323,8 @@ def issue_table_lines(t: dict) -> list[str]:
     """Markdown: ours (the issue's) in ms per level and fault."""
     def ms(v):
         return "not reached" if v is None else f"{1e3 * v:.0f}"
-    names = [s.split("@")[0].replace(":", " ") + " " + s.split("=")[-1] for s in t["faults"]]
+    names = [s.split("@")[0].replace(":", " ").replace("incipient", "drift") + " "
+             + s.split("=")[-1] for s in t["faults"]]
     lines = ["| turbulence | " + " | ".join(names) + " |",
              "|---|" + "---|" * len(names)]
     for lvl, row in t["bound_s"].items():
