@@ -383,6 +383,8 @@ def test_fault_rows_hold_pairs_and_sensor_faults():
     assert fr.surface_onset_s[2].tolist() == [1.0, 0.5] and fr.surface_p[2, 0, 0] == 0.1
     assert fr.sensor_kind[3].tolist() == [-1, 0, -1, -1, -1] and fr.sensor_p1[3, 1] == 0.05
     assert fr.sensor_kind[4, 3] == 1 and fr.sensor_p1[4, 3] == 0.1 and fr.has_sensor_faults
+    # a sensor fault shows in the sample at its onset, a surface fault after it
+    np.testing.assert_array_equal(fr.shows_after_s, [np.inf, 2.0, 0.5, 0.7 - 1e-6, 0.3 - 1e-6])
     sub = fr.rows(slice(2, 4))
     assert sub.surface_kind.tolist() == [[0, 3], [-1, -1]] and sub.sensor.tolist() == [-1, 1]
     # six fields alone: the one fault per row they always meant
@@ -435,6 +437,11 @@ def test_the_evaluator_flies_sensor_faults_on_the_readings_and_both_faults_of_a_
     f = tr.rec["delta"][:, 4] - tr.rec["u"][:, 4]                # the pair's surface faults
     np.testing.assert_allclose(f[:, 0], np.where(t >= 0.2 - 1e-9, 0.05, 0.0), atol=1e-12)
     np.testing.assert_allclose(f[:, 1], np.where(t >= 0.3 - 1e-9, 0.05, 0.0), atol=1e-12)
+    # a gross sensor bias (100 sigma) is in the reading of the onset's sample: declared there,
+    # counted as a detection with delay 0, not as a false alarm
+    big = run_batch(d100, fault_rows([parse_scenario("p:bias@0.5:magnitude=0.5")] * 3), 0.8,
+                    seed=1)
+    assert big.first_detection_s.tolist() == [0.5] * 3 and big.false_alarms.tolist() == [0] * 3
     pairs = fault_rows([parse_scenario(scen[4])] * 4)
     a = run_batch(d100, pairs, 1.0, seed=5)
     b = run_batch(d100, pairs, 1.0, seed=5, stretches=False)
@@ -460,7 +467,8 @@ def test_compound_campaign_rows_measure_the_detector(cfg):
         if r["kind"] == "sensor":
             assert {"named_sensor_frac", "named_surface_frac"} <= set(r)
         med = r["delay_s"]["median"]
-        assert med is None or med >= 0.01 - 1e-9               # not before one sample
+        # a surface fault shows one sample after its onset, a sensor fault in that sample
+        assert med is None or med >= (0.0 if r["kind"] == "sensor" else 0.01 - 1e-9)
     pair = rows[0]
     assert pair["detected_frac"] == 1.0 and pair["first_named_right_frac"] == 1.0
     assert pair["pre_onset_alarms"] == 0 and "second_detected_frac" in pair
@@ -482,19 +490,21 @@ def test_compound_summary_counts_declarations_as_defined():
     W = compound.MAX_DECLARATIONS
     t, a, s = np.full((4, W), np.nan), np.full((4, W), -2), np.full((4, W), -2)
     t[0, :2], a[0, :2], s[0, :2] = (1.05, 1.2), (1, 0), (-1, -1)     # rudder, then aileron
-    t[1, :1], a[1, :1], s[1, :1] = (0.5,), (0,), (-1,)               # only before the onset
+    t[1, :2], a[1, :2], s[1, :2] = (0.5, 1.0), (0, 0), (-1, -1)      # before a surface shows
     t[2, :1], a[2, :1], s[2, :1] = (1.1,), (-1,), (1,)               # p named: right
-    t[3, :1], a[3, :1], s[3, :1] = (1.3,), (0,), (-1,)               # blamed on the aileron
+    t[3, :1], a[3, :1], s[3, :1] = (1.0,), (0,), (-1,)   # at the onset sample, on the aileron
     final = np.array([[1, 1, 0, 0, 0, 0, 0], [0] * 7, [0, 0, 0, 1, 0, 0, 0],
                       [1, 0, 0, 0, 0, 0, 0]])
     rows = compound.summarise(grid, 100.0, dict(decl_t=t, decl_act=a, decl_sen=s,
                                                 final_faults=final))
     pair, sen = rows
     assert pair["kind"] == "pair" and pair["detected_frac"] == 0.5
-    assert pair["delay_s"]["median"] == pytest.approx(0.05) and pair["pre_onset_alarms"] == 1
+    assert pair["delay_s"]["median"] == pytest.approx(0.05) and pair["pre_onset_alarms"] == 2
     assert pair["first_named_right_frac"] == 1.0 and pair["second_detected_frac"] == 0.5
     assert pair["second_delay_s"]["median"] == pytest.approx(0.2)
     assert pair["final_faults_right_frac"] == 0.5
     assert sen["kind"] == "sensor" and sen["detected_frac"] == 1.0
     assert sen["named_sensor_frac"] == 0.5 and sen["named_surface_frac"] == 0.5
-    assert sen["delay_s"]["max"] == pytest.approx(0.3) and sen["final_faults_right_frac"] == 0.5
+    assert sen["delay_s"]["max"] == pytest.approx(0.1) and sen["pre_onset_alarms"] == 0
+    assert sen["delay_s"]["median"] == pytest.approx(0.05)       # one of them 0: at the onset
+    assert sen["final_faults_right_frac"] == 0.5

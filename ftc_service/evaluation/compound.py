@@ -8,7 +8,9 @@ surface and sensor the core named) so the detector can be measured on them:
 
 * delay = first declaration after the first onset - that onset (missed: none within
   ``Grid.window_s`` of it), median / p95 over the detected runs; ``pre_onset_alarms``:
-  declarations at t <= the first onset;
+  declarations before the first sample that can show the first fault
+  (``FaultRows.shows_after_s``: a sensor fault is in the reading of the sample at its onset, so
+  its delay may be 0; a surface fault shows one sample after its onset at the earliest);
 * sensor scenarios: ``named_sensor_frac`` (the first declaration names the faulty sensor) and
   ``named_surface_frac`` (it names a surface: a sensor fault blamed on a surface, 0 wanted),
   over the detected runs;
@@ -143,6 +145,7 @@ def _delays(v: np.ndarray) -> dict:
 def summarise(grid, rate, merged: dict) -> list[dict]:
     """The JSON rows (module docstring) of one rate from its merged compound phase."""
     specs, idx = _specs(grid)
+    shows = fault_rows(specs).shows_after_s
     T, A, S = merged["decl_t"], merged["decl_act"], merged["decl_sen"]
     final = merged["final_faults"]
     out = []
@@ -165,8 +168,8 @@ def summarise(grid, rate, merged: dict) -> list[dict]:
         for n, r in enumerate(rows):
             t = T[r]
             ok = np.isfinite(t)
-            pre += int(np.sum(ok & (t <= t0)))
-            post = np.nonzero(ok & (t > t0) & (t <= t0 + win))[0]
+            pre += int(np.sum(ok & (t <= shows[r])))
+            post = np.nonzero(ok & (t > shows[r]) & (t <= t0 + win))[0]
             if post.size:
                 j = post[0]
                 delay[n], named_act[n], named_sen[n] = t[j] - t0, A[r, j], S[r, j]

@@ -198,6 +198,9 @@ class JSBSimVehicles:
         self._read()
         return mean
 
+SENSOR_SHOWS_EARLY_S = 1e-6   # FaultRows.shows_after_s: a sensor fault is in its onset's sample
+
+
 @dataclass(frozen=True)
 class FaultRows:
     """The faults of each row: arrays with B rows.
@@ -246,6 +249,16 @@ class FaultRows:
             put(self, "sensor_kind", np.full((B, m), -1))
             put(self, "sensor_onset_s", np.full((B, m), np.inf))
             put(self, "sensor_p1", np.zeros((B, m)))
+
+    @property
+    def shows_after_s(self) -> np.ndarray:
+        """(B,) the time after which a sample can show the row's first fault (detections at
+        t <= it are false alarms, later ones count for the delay): a surface fault's onset
+        (it first shows in the sample after it: the state must move), just before a sensor
+        fault's onset (it is in the reading of the sample at its onset; 1 us before, far below
+        any sample period)."""
+        return np.where(np.asarray(self.sensor) >= 0, self.onset_s - SENSOR_SHOWS_EARLY_S,
+                        self.onset_s)
 
     @property
     def has_sensor_faults(self) -> bool:
@@ -439,6 +452,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_pre = [np.zeros(B, int) for _ in mons]
     m_all = [np.zeros(B, int) for _ in mons]
     sens = faults.sensor_faults()     # faulty readings: period by period (not in the kernel)
+    shows = faults.shows_after_s      # a detection at t > shows is after the first fault
     fly = _flight_kernel() if (stretches and flight is None and plant is None and sens is None
                                and core.backend == "numba" and not mons and not record) else None
 
@@ -458,15 +472,15 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             al = np.asarray(mon.update(t, res, y, x), bool).reshape(B)
             if al.any():
                 m_all[i] += al
-                m_pre[i] += al & (t <= faults.onset_s)
-                newm = al & (t > faults.onset_s) & np.isnan(m_first[i])
+                m_pre[i] += al & (t <= shows)
+                newm = al & (t > shows) & np.isnan(m_first[i])
                 m_first[i][newm] = t
         det = (res.events & EVENT_DETECTED) > 0
         if det.any():
             ndet += det
-            pre = det & (t <= faults.onset_s)
+            pre = det & (t <= shows)
             fa += pre
-            post = det & (t > faults.onset_s)
+            post = det & (t > shows)
             newfirst = post & np.isnan(first_det)
             first_det[newfirst] = t
             act_decl[newfirst] = res.actuator[newfirst]
