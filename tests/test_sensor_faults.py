@@ -508,3 +508,22 @@ def test_compound_summary_counts_declarations_as_defined():
     assert sen["delay_s"]["max"] == pytest.approx(0.1) and sen["pre_onset_alarms"] == 0
     assert sen["delay_s"]["median"] == pytest.approx(0.05)       # one of them 0: at the onset
     assert sen["final_faults_right_frac"] == 0.5
+
+
+def test_real_time_sensor_injection_starts_at_the_next_sample(cfg):
+    """In real time an injection arriving 3.5 ms into period 0 is in sample 1 (t = 10 ms, its
+    onset), not in sample 0; a clock re-anchor moves a pending one with the other arrivals."""
+    veh, _ = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=False, noise=False))
+    twin, _ = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=False, noise=False))
+    s0, b0 = veh.start(), twin.start()
+    assert veh.inject(0, 4, 3, (0.02, 0, 0), 0.0035).result == "ACCEPTED"     # r bias
+    for v in (veh, twin):
+        v.apply_command((0.3, 0.2), 0, 0.0)
+    s1, b1 = veh.fly_period(), twin.fly_period()
+    assert s0.meas == b0.meas and s1.meas.r_rad_s == b1.meas.r_rad_s + 0.02
+    assert veh.sens.faults[2] is not None and veh.sens.faults[2].onset == 0.01
+    assert veh.inject(0, 0, 3, (math.nan,) * 3, 0.0305).result == "ACCEPTED"  # clear, pending
+    veh.shift_pending(0.02)                     # now due at 10.5 ms: in sample 2, not 4
+    s2, b2 = veh.fly_period(), twin.fly_period()
+    assert s2.meas.r_rad_s == b2.meas.r_rad_s and veh.fault_clears == 1
+    assert veh.sens.active_kinds() == ("",) * 5
