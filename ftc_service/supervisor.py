@@ -680,7 +680,9 @@ class Supervisor:
         """Telemetry is back. A vehicle whose clock went on flies the same flight: only the
         estimators restart (``Core.resync``: a declared fault and its controller stay, so the
         fault is not declared a second time); one whose clock went back restarted: the core
-        starts anew (``Core.reset``). Either way the rate is checked again."""
+        starts anew (``Core.reset``), and the service's record of a fault it had declared is
+        closed (status ``fault.active`` false, no ``cleared_t``: nothing was seen to clear it).
+        Either way the rate is checked again."""
         self.lost = False
         outage = now - (self.lost_at or now)
         same_flight = self.last_t_us is not None and s.time_usec > self.last_t_us
@@ -696,6 +698,10 @@ class Supervisor:
                 self.core.resync()
             else:
                 self.core.reset()
+                if self.fault is not None and self.fault.active:
+                    self.fault = replace(self.fault, active=False)
+                    log.warning("the vehicle restarted: the record of the fault declared at "
+                                "t=%.3f s is closed", self.fault.t)
             self._settle.restart()
         log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised%s", s.t,
                     outage, "" if same_flight else " (the vehicle restarted: core reset)")

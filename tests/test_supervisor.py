@@ -332,6 +332,21 @@ def test_link_outage_with_the_clock_going_on_keeps_the_declared_fault(d100):
     assert sup.fault is not None and sup.fault.active and sup.mode() == "fault"
 
 
+def test_vehicle_restarted_with_a_declared_fault_starts_anew_and_closes_the_record(d100):
+    """After a declared fault the vehicle restarts (link lost, its clock back at 0): the core
+    starts anew, the status no longer reports the old fault as active."""
+    sup, _ = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 1.5)
+    assert sup.fault is not None and sup.fault.active
+    last = 149 * T
+    assert LinkLost in [type(a) for a in sup.on_watchdog(last + 0.3, last + 0.3)]
+    for k in range(20):
+        tick(sup, sample(k, arrived=2.0 + k * T), now=2.0 + k * T)
+    assert sup.mode() == "nominal" and not sup.core.fault[0]
+    st = sup.status(2.5).to_dict()
+    assert st["fault"]["active"] is False and "cleared_t" not in st["fault"]
+    assert [a.event for a in sup.alerts].count("fault_detected") == 1
+
+
 def test_status_is_a_snapshot_of_copies(d100):
     sup, _ = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 1.5)
     st = sup.status(2.0, link={"rx": 5})
