@@ -5,9 +5,10 @@
 
 Bad input exits with status 2 and one line naming the flag or config key.
 
-Before the loop starts, the core's implementation is chosen and its compiled kernel loaded (from
-numba's cache; ``FTC_KERNEL``, ``ftc_service.core.backend``), in a thread beside the rest of the
-start-up: one log line says which, and no compilation happens once samples arrive.
+The core's implementation is chosen and its compiled kernel loaded (from numba's cache;
+``FTC_KERNEL``, ``ftc_service.core.backend``) in a thread -- with ``FTC_KERNEL`` auto once the
+first core is built, which flies on the numpy reference until the kernel is in: one log line says
+which, and no compilation happens in the loop.
 """
 from __future__ import annotations
 
@@ -22,8 +23,6 @@ import queue
 import re
 import signal
 import sys
-import threading
-import time
 
 import config
 
@@ -123,27 +122,30 @@ def setup_logging(level: str, prog: str) -> logging.handlers.QueueListener:
     return listener
 
 
-class _KernelWarmUp(threading.Thread):
-    """Loads the core's implementation (``ftc_service.core.backend``: the compiled kernel from
-    numba's cache) beside the rest of the start-up (the core is built only once the telemetry
-    has given the rate, and then waits for this load if it is still running), and logs the one
-    line saying which. With ``FTC_KERNEL=numba`` and no kernel, the error is logged here and the
-    design fails with it (the service stops, status 2)."""
+def _kernel_loaded(status, seconds: float, error: BaseException | None) -> None:
+    """Log the one line saying which implementation the core runs (from the loading thread).
+    With ``FTC_KERNEL=numba`` and no kernel, the error is logged here and the design fails
+    with it (the service stops, status 2)."""
+    log = logging.getLogger("ftc_service.cli")
+    if error is not None or status is None:
+        msg = str(error).splitlines()[0] if error is not None and str(error) else ""
+        log.error("core kernel: FTC_KERNEL=numba, and the compiled kernel does not load: %s: %s",
+                  type(error).__name__, msg)
+        return
+    log.info("%s, %.2f s", status.line, seconds)
 
-    def __init__(self):
-        super().__init__(name="kernel-warm-up", daemon=True)
 
-    def run(self) -> None:
-        t0 = time.monotonic()
-        log = logging.getLogger("ftc_service.cli")
-        try:
-            from .core import kernel_status
-            status = kernel_status()
-        except Exception as exc:
-            log.error("core kernel: FTC_KERNEL=numba, and the compiled kernel does not load: "
-                      "%s: %s", type(exc).__name__, str(exc).splitlines()[0] if str(exc) else "")
-            return
-        log.info("%s, %.2f s", status.line, time.monotonic() - t0)
+def _start_kernel_load() -> None:
+    """The core's implementation (``ftc_service.core.backend``): with ``FTC_KERNEL`` auto the
+    compiled kernel is loaded once the first core is built, in a thread, the core flying on
+    the numpy reference meanwhile (numba's import and cache load, ~0.5 s of CPU under the GIL,
+    would otherwise delay every other start-up step); ``numba`` (the kernel or an error) and
+    ``numpy`` decide now, in a thread beside the rest of the start-up."""
+    from .core import backend
+    if backend.choice() == "auto":
+        backend.load_when_needed(_kernel_loaded)
+    else:
+        backend.load_in_background(_kernel_loaded)
 
 
 def _sigterm(signum, frame):
@@ -164,8 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     # Until the loop installs its own handlers, SIGTERM unwinds through the finally blocks.
     signal.signal(signal.SIGTERM, _sigterm)
     listener = setup_logging(args.log_level, PROG)
-    warm = _KernelWarmUp()
-    warm.start()                 # meanwhile: the I/O shell's imports, the sockets, the bus
+    _start_kernel_load()
     from .bus import Bus, BusError
     from .service import FatalError, Service
     bus = Bus(vehicle, listen=listen, connect=connect, key_prefix=cfg.zenoh.key_prefix,

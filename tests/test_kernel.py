@@ -490,23 +490,37 @@ def test_read_only_install_caches_elsewhere():
 @pytest.mark.parametrize("choice,expect", [("", "core kernel: compiled (numba"),
                                            ("numpy", "core kernel: numpy reference")])
 def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
-    """``ftc-service`` loads the kernel at start-up (beside its other start-up work) and says so
-    in one log line (then it waits for telemetry: stopped with SIGTERM once its loop runs)."""
+    """``ftc-service`` loads the kernel in a thread (with ``FTC_KERNEL`` auto once its first core
+    is built, which flies on the numpy reference meanwhile: telemetry is sent until then) and
+    says so in one log line; stopped with SIGTERM."""
     from harness import free_tcp_port, free_udp_port, wait_for
+    from nettools import Vehicle
     env = {k: v for k, v in os.environ.items() if k != "FTC_KERNEL"}
     if choice:
         env["FTC_KERNEL"] = choice
     log = tmp_path / "service.log"
+    port = free_udp_port()
+    veh = Vehicle(target=("127.0.0.1", port))
+    sent = [0]
+
+    def kernel_line_or_exit() -> bool:
+        text = log.read_text()
+        if "rate from telemetry" in text and "core kernel:" not in text:
+            for _ in range(5):                       # 50 ms of 100 Hz telemetry per poll
+                veh.sample(sent[0] / 100.0, beta=1e-3 * ((sent[0] % 7) - 3))
+                sent[0] += 1
+            veh.poll(0.0)
+        return "core kernel:" in text or proc.poll() is not None
+
     with open(log, "wb") as fh:
         proc = subprocess.Popen([sys.executable, "-m", "ftc_service", "--mavlink",
-                                 f"udpin:127.0.0.1:{free_udp_port()}", "--zenoh-listen",
+                                 f"udpin:127.0.0.1:{port}", "--zenoh-listen",
                                  f"tcp/127.0.0.1:{free_tcp_port()}"],
                                 stdout=fh, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
         try:
-            wait_for(lambda: ("rate from telemetry" in log.read_text()
-                              and "core kernel:" in log.read_text()) or proc.poll() is not None,
-                     timeout=120)
+            wait_for(kernel_line_or_exit, timeout=120, interval=0.05)
         finally:
+            veh.close()
             proc.terminate()
             try:
                 proc.wait(timeout=20)

@@ -5,8 +5,19 @@ when it loads, else the numpy reference; ``numba`` the kernel or an error; ``num
 reference. :func:`load` decides once per process and compiles the kernel's signatures there
 (from numba's on-disk cache when it holds them), then forbids any further compilation, so a
 call with unexpected argument types is an error, never a compilation inside the loop. The
-service calls it at start-up and logs :attr:`KernelStatus.line` (the core itself does no I/O);
-:class:`Core` calls it when built.
+service has it done in a thread and logs :attr:`KernelStatus.line` (the core itself does no
+I/O); :class:`Core` calls it when built -- except while a load is under way in another thread
+with ``FTC_KERNEL`` ``auto`` (:func:`loading`): the Core then steps with the numpy reference and
+moves to the kernel, state and all, at its first step after the load.
+
+Start-up (issue 13: process start to the first core command). Importing numba and loading the
+kernel from the cache cost ~0.5 s of CPU, mostly under the GIL, so a load beside the service's
+start-up delays everything else in it. With ``FTC_KERNEL`` auto the service therefore asks for
+the load only once it needs it (:func:`load_when_needed`): the first :class:`Core` starts it in
+a thread after its first step (so the first core command is not delayed by it either) and flies
+on the numpy reference meanwhile; while it runs, the
+interpreter's switch interval is shortened (:data:`LOAD_SWITCH_INTERVAL_S`) so the loop thread
+waits little for the GIL.
 
 Cache. numba keeps compiled code next to the module (``__pycache__``), or where
 ``NUMBA_CACHE_DIR`` says, or in the user's cache directory; when none of these is writable
@@ -19,10 +30,13 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+import threading
+import time
 from dataclasses import dataclass, field
 from types import ModuleType
 
-__all__ = ["ENV", "KernelStatus", "load", "loaded", "signatures"]
+__all__ = ["ENV", "KernelStatus", "choice", "load", "load_in_background", "load_when_needed",
+           "loaded", "loading", "requested", "signatures", "start_if_needed"]
 
 ENV = "FTC_KERNEL"
 CHOICES = ("auto", "numba", "numpy")
@@ -50,11 +64,71 @@ class KernelStatus:
 
 
 _STATUS: KernelStatus | None = None
+_LOCK = threading.Lock()              # held by the one load() that decides
+_WHEN_NEEDED: list = []               # [on_done] once load_when_needed() was called
+_BACKGROUND: threading.Thread | None = None
+LOAD_SWITCH_INTERVAL_S = 0.0005       # sys.setswitchinterval during a background load
 
 
 def loaded() -> KernelStatus | None:
     """The decision already made in this process, or None."""
     return _STATUS
+
+
+def loading() -> bool:
+    """True while a :func:`load` is deciding (in some thread) and has not finished."""
+    bg = _BACKGROUND
+    return _STATUS is None and (_LOCK.locked() or (bg is not None and bg.is_alive()))
+
+
+def load_in_background(on_done=None) -> threading.Thread:
+    """Run :func:`load` in a daemon thread now; ``on_done(status, seconds, error)`` then (from
+    that thread; ``error`` the exception when ``FTC_KERNEL=numba`` and the kernel does not
+    load, ``status`` None then)."""
+    global _BACKGROUND
+
+    def run() -> None:
+        t0 = time.monotonic()
+        old = sys.getswitchinterval()
+        sys.setswitchinterval(min(old, LOAD_SWITCH_INTERVAL_S))
+        status: KernelStatus | None = None
+        error: BaseException | None = None
+        try:
+            status = load()
+        except Exception as exc:              # FTC_KERNEL=numba: the caller reports it
+            error = exc
+        finally:
+            sys.setswitchinterval(old)
+        if on_done is not None:
+            on_done(status, time.monotonic() - t0, error)
+
+    th = threading.Thread(target=run, name="kernel-load", daemon=True)
+    _BACKGROUND = th
+    th.start()
+    return th
+
+
+def load_when_needed(on_done=None) -> None:
+    """Have the first :func:`start_if_needed` (the first :class:`Core` built without an
+    explicit backend) start :func:`load_in_background` with ``on_done``."""
+    _WHEN_NEEDED[:] = [on_done]
+
+
+def requested() -> bool:
+    """A load asked for by :func:`load_when_needed` that has not started yet."""
+    return bool(_WHEN_NEEDED) and _STATUS is None and _BACKGROUND is None
+
+
+def start_if_needed() -> None:
+    """Start the load :func:`load_when_needed` asked for, once (no-op otherwise)."""
+    if _WHEN_NEEDED and _STATUS is None and _BACKGROUND is None:
+        on_done = _WHEN_NEEDED.pop()
+        load_in_background(on_done)
+
+
+def choice() -> str:
+    """``FTC_KERNEL`` as :func:`load` reads it: "auto", "numba", "numpy" (or the bad value)."""
+    return os.environ.get(ENV, "auto").strip().lower() or "auto"
 
 
 def signatures(kernel) -> dict:
@@ -109,16 +183,23 @@ def _compile(kernel) -> tuple[str, bool]:
 def load() -> KernelStatus:
     """Choose the implementation (module docstring) once per process; compile the kernel.
 
-    Callers in two threads at once (a warm-up and a first :class:`Core`) both get the kernel:
-    imports wait for each other, compilation is numba's, under its lock."""
-    global _STATUS
+    Callers in two threads at once (a warm-up and a first :class:`Core`): the second waits for
+    the first's decision."""
     if _STATUS is not None:
         return _STATUS
-    choice = os.environ.get(ENV, "auto").strip().lower() or "auto"
-    if choice not in CHOICES:
-        _STATUS = KernelStatus("numpy", f"{ENV}={choice!r} is not one of {', '.join(CHOICES)}")
+    with _LOCK:
+        if _STATUS is not None:
+            return _STATUS
+        return _decide()
+
+
+def _decide() -> KernelStatus:
+    global _STATUS
+    choice_ = choice()
+    if choice_ not in CHOICES:
+        _STATUS = KernelStatus("numpy", f"{ENV}={choice_!r} is not one of {', '.join(CHOICES)}")
         return _STATUS
-    if choice == "numpy":
+    if choice_ == "numpy":
         _STATUS = KernelStatus("numpy", f"{ENV}=numpy")
         return _STATUS
     try:
@@ -127,7 +208,7 @@ def load() -> KernelStatus:
         import numba
         _STATUS = KernelStatus("numba", numba.__version__, kernel, cache, from_cache)
     except Exception as exc:   # ImportError, no cache location, a compiler error
-        if choice == "numba":
+        if choice_ == "numba":
             raise
         msg = str(exc).strip().splitlines()
         _STATUS = KernelStatus("numpy", f"compiled kernel unavailable: {type(exc).__name__}"

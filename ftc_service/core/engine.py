@@ -104,6 +104,12 @@ class Core(StateAttributes):
 
         ``backend``: None the process's choice (``backend.load``: the compiled kernel when it
         loads, else numpy), "numpy" the reference whatever that choice (tests, benchmarks).
+        With None, while the process's kernel is still loading in another thread, or is to be
+        loaded when needed (the service's start-up, ``FTC_KERNEL`` auto,
+        ``backend.load_when_needed``: this core starts that load after its first step), the
+        core does not wait: it steps with the numpy reference
+        and moves to the kernel at its first step after the load, carrying its state over (the
+        two agree to rounding, ``tests/test_kernel.py``); ``self.backend`` says which runs.
 
         ``applied_resolution_rad`` (scalar or (2,), rad): the resolution of the reported applied
         input (e.g. one µs of SERVO_OUTPUT_RAW, limit / 500). A report within it of the input
@@ -179,17 +185,48 @@ class Core(StateAttributes):
                                nm=self._nm, n_add=len(add))
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
-        status = _backend.load() if backend is None else None
+        status = None
+        # the kernel still loading beside us, or asked for until needed (the service's
+        # start-up; FTC_KERNEL auto): numpy until it is ready; this core starts the load asked
+        # for after its first step (``backend.load_when_needed``)
+        self._awaiting_kernel = (backend is None and _backend.loaded() is None
+                                 and _backend.choice() == "auto"
+                                 and (_backend.loading() or _backend.requested()))
+        if backend is None and not self._awaiting_kernel:
+            status = _backend.load()
         self._kernel = status.kernel if status is not None else None
+        self._stepped = False
         self.backend = "numba" if self._kernel is not None else "numpy"
         self.state = self._allocate()
         if self._kernel is not None:
-            assert self.state.buffers is not None
-            from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
-            self._pf, self._pi = pack(self, self.state.buffers[3])
-            self._nout = (N_OUT_F(d.p), N_OUT_I, N_OUT_B(d.p))
-            self._out_fields = _output_fields(d.p)
-            self._no_report = np.full((batch, 2), np.nan)
+            self._bind_kernel()
+
+    def _bind_kernel(self) -> None:
+        """Pack the parameters for the kernel (its state is flat: ``_allocate``)."""
+        assert self.state.buffers is not None
+        from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
+        p = self.design.p
+        self._pf, self._pi = pack(self, self.state.buffers[3])
+        self._nout = (N_OUT_F(p), N_OUT_I, N_OUT_B(p))
+        self._out_fields = _output_fields(p)
+        self._no_report = np.full((self.batch, 2), np.nan)
+
+    def _take_kernel(self) -> None:
+        """The kernel has loaded since this core was built on the numpy reference: move to it,
+        the state copied into the kernel's flat one (``_awaiting_kernel``)."""
+        status = _backend.loaded()
+        if status is None:
+            _backend.start_if_needed()          # (after the first step: no-op once started)
+            return
+        self._awaiting_kernel = False
+        if status.kernel is None:               # it did not load: the reference stays
+            return
+        old = self.state
+        self._kernel = status.kernel
+        self.state = self._allocate()
+        self.state.load(old)
+        self._bind_kernel()
+        self.backend = "numba"
 
     # ------------------------------------------------------------------------------ state
     def _initial(self) -> dict:
@@ -316,6 +353,12 @@ class Core(StateAttributes):
         """
         if self._kernel is not None:
             return self._step_kernel(y, valid, u_applied, applied_valid)
+        if self._awaiting_kernel:
+            if self._stepped:
+                self._take_kernel()
+            self._stepped = True
+            if self._kernel is not None:
+                return self._step_kernel(y, valid, u_applied, applied_valid)
         d = self.design
         B, m = self.batch, d.model.m
         y = np.asarray(y, float).reshape(B, m)
