@@ -23,6 +23,8 @@ import queue
 import re
 import signal
 import sys
+import threading
+import time
 
 import config
 
@@ -122,30 +124,46 @@ def setup_logging(level: str, prog: str) -> logging.handlers.QueueListener:
     return listener
 
 
-def _kernel_loaded(status, seconds: float, error: BaseException | None) -> None:
-    """Log the one line saying which implementation the core runs (from the loading thread).
-    With ``FTC_KERNEL=numba`` and no kernel, the error is logged here and the design fails
-    with it (the service stops, status 2)."""
+KERNEL_LOAD_SWITCH_INTERVAL_S = 0.0005   # sys.setswitchinterval while the kernel loads
+
+
+def _load_kernel() -> None:
+    """Load the core's implementation (``ftc_service.core.backend.load``) and log the one line
+    saying which (in its own thread). While numba imports and loads the kernel (mostly under
+    the GIL) the interpreter's switch interval is shortened to
+    :data:`KERNEL_LOAD_SWITCH_INTERVAL_S`, so a loop thread already flying (on the numpy
+    reference) waits at most about that for the GIL. With ``FTC_KERNEL=numba`` and no kernel
+    the error is logged here and the design fails with it (the service stops, status 2)."""
+    from .core import backend
     log = logging.getLogger("ftc_service.cli")
-    if error is not None or status is None:
-        msg = str(error).splitlines()[0] if error is not None and str(error) else ""
+    t0 = time.monotonic()
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(min(old, KERNEL_LOAD_SWITCH_INTERVAL_S))
+    try:
+        status = backend.load()
+    except Exception as exc:
         log.error("core kernel: FTC_KERNEL=numba, and the compiled kernel does not load: %s: %s",
-                  type(error).__name__, msg)
+                  type(exc).__name__, str(exc).splitlines()[0] if str(exc) else "")
         return
-    log.info("%s, %.2f s", status.line, seconds)
+    finally:
+        sys.setswitchinterval(old)
+    log.info("%s, %.2f s", status.line, time.monotonic() - t0)
 
 
 def _start_kernel_load() -> None:
-    """The core's implementation (``ftc_service.core.backend``): with ``FTC_KERNEL`` auto the
-    compiled kernel is loaded once the first core is built, in a thread, the core flying on
-    the numpy reference meanwhile (numba's import and cache load, ~0.5 s of CPU under the GIL,
-    would otherwise delay every other start-up step); ``numba`` (the kernel or an error) and
-    ``numpy`` decide now, in a thread beside the rest of the start-up."""
+    """The core's implementation (``ftc_service.core.backend``), loaded in a thread: with
+    ``FTC_KERNEL`` auto once the first core has stepped (``backend.load_when_needed``), the core
+    flying on the numpy reference until then -- numba's import and cache load (~0.5 s of CPU
+    under the GIL) would otherwise delay every other start-up step; with ``numba`` (the kernel or
+    an error) or ``numpy`` now, beside the rest of the start-up."""
     from .core import backend
+
+    def start() -> None:
+        threading.Thread(target=_load_kernel, name="kernel-load", daemon=True).start()
     if backend.choice() == "auto":
-        backend.load_when_needed(_kernel_loaded)
+        backend.load_when_needed(start)
     else:
-        backend.load_in_background(_kernel_loaded)
+        start()
 
 
 def _sigterm(signum, frame):

@@ -3,7 +3,7 @@ start-up, ``FTC_KERNEL`` auto) steps with the numpy reference, then moves to the
 kernel at its first step after the load, its state carried over (``Core._take_kernel``;
 issue 13: start-up to the first core command).
 
-The load under way is the real one's lock held (``backend._LOCK``) with the decision not yet
+The load under way is the backend's flag set (``backend._LOADING``) with the decision not yet
 published; the kernel itself is the one this process loaded. From the hand-over on, the core
 must fly as the reference does: every decision identical, every number within 1e-8 of the
 signal's largest magnitude (the free-flight property of tests/test_kernel.py)."""
@@ -26,23 +26,19 @@ NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound")
 
 @pytest.fixture
 def loading(monkeypatch):
-    """The kernel "still loading": its lock held, no decision published; yields a function
-    that publishes the real decision (the load finishing)."""
+    """The kernel "still loading": no decision published; yields a function that publishes the
+    real decision (the load finishing)."""
     st = backend.load()
     if st.backend != "numba":
         pytest.fail(f"the compiled kernel did not load in the test process: {st.line}")
     monkeypatch.delenv(backend.ENV, raising=False)
     monkeypatch.setattr(backend, "_STATUS", None)
-    backend._LOCK.acquire()
-    done = []
+    monkeypatch.setattr(backend, "_LOADING", True)
 
     def finish():
         backend._STATUS = st
-        backend._LOCK.release()
-        done.append(1)
+        backend._LOADING = False
     yield finish
-    if not done:
-        finish()
 
 
 def test_a_core_built_during_the_load_flies_numpy_then_the_kernel(loading):
@@ -81,6 +77,34 @@ def test_a_core_built_during_the_load_flies_numpy_then_the_kernel(loading):
     for name in NUMBERS:
         assert worst[name] <= 1e-8 * max(peak[name], 1e-300), (name, worst[name], peak[name])
     assert declared[1:].all()                      # every faulted row declared its fault
+
+
+def test_a_load_asked_for_starts_after_the_first_step(monkeypatch):
+    """``backend.load_when_needed(start)``: the first core built calls ``start`` after its first
+    step (not before: the first command is not delayed by the load), once, and flies on the
+    numpy reference until the load has finished."""
+    st = backend.load()
+    if st.backend != "numba":
+        pytest.fail(f"the compiled kernel did not load in the test process: {st.line}")
+    monkeypatch.delenv(backend.ENV, raising=False)
+    monkeypatch.setattr(backend, "_STATUS", None)
+    monkeypatch.setattr(backend, "_WHEN_NEEDED", [])
+    started = []
+    backend.load_when_needed(lambda: started.append(1))
+    d = design(config.load(), 100.0)
+    core = Core(d, 1)
+    assert core.backend == "numpy" and not started
+    y = np.zeros((1, 5))
+    core.step(y)
+    assert not started
+    core.step(y)
+    assert started == [1] and backend.loading() and core.backend == "numpy"
+    core.step(y)
+    assert started == [1]
+    monkeypatch.setattr(backend, "_STATUS", st)         # the load finished
+    monkeypatch.setattr(backend, "_LOADING", False)
+    core.step(y)
+    assert core.backend == "numba"
 
 
 def test_without_a_load_under_way_the_core_waits_for_the_decision():

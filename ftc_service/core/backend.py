@@ -13,11 +13,9 @@ moves to the kernel, state and all, at its first step after the load.
 Start-up (issue 13: process start to the first core command). Importing numba and loading the
 kernel from the cache cost ~0.5 s of CPU, mostly under the GIL, so a load beside the service's
 start-up delays everything else in it. With ``FTC_KERNEL`` auto the service therefore asks for
-the load only once it needs it (:func:`load_when_needed`): the first :class:`Core` starts it in
-a thread after its first step (so the first core command is not delayed by it either) and flies
-on the numpy reference meanwhile; while it runs, the
-interpreter's switch interval is shortened (:data:`LOAD_SWITCH_INTERVAL_S`) so the loop thread
-waits little for the GIL.
+the load only once it needs it (:func:`load_when_needed`): the first :class:`Core` has it
+started (in the service's thread) after its first step, so the first core command is not delayed
+by it either, and flies on the numpy reference meanwhile.
 
 Cache. numba keeps compiled code next to the module (``__pycache__``), or where
 ``NUMBA_CACHE_DIR`` says, or in the user's cache directory; when none of these is writable
@@ -30,13 +28,11 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
-import threading
-import time
 from dataclasses import dataclass, field
 from types import ModuleType
 
-__all__ = ["ENV", "KernelStatus", "choice", "load", "load_in_background", "load_when_needed",
-           "loaded", "loading", "requested", "signatures", "start_if_needed"]
+__all__ = ["ENV", "KernelStatus", "choice", "load", "load_when_needed", "loaded", "loading",
+           "requested", "signatures", "start_if_needed"]
 
 ENV = "FTC_KERNEL"
 CHOICES = ("auto", "numba", "numpy")
@@ -64,10 +60,8 @@ class KernelStatus:
 
 
 _STATUS: KernelStatus | None = None
-_LOCK = threading.Lock()              # held by the one load() that decides
-_WHEN_NEEDED: list = []               # [on_done] once load_when_needed() was called
-_BACKGROUND: threading.Thread | None = None
-LOAD_SWITCH_INTERVAL_S = 0.0005       # sys.setswitchinterval during a background load
+_LOADING = False           # a load() under way, in some thread
+_WHEN_NEEDED: list = []    # [start] from load_when_needed(), until the first Core calls it
 
 
 def loaded() -> KernelStatus | None:
@@ -76,54 +70,36 @@ def loaded() -> KernelStatus | None:
 
 
 def loading() -> bool:
-    """True while a :func:`load` is deciding (in some thread) and has not finished."""
-    bg = _BACKGROUND
-    return _STATUS is None and (_LOCK.locked() or (bg is not None and bg.is_alive()))
+    """True while a :func:`load` is deciding (in some thread), or has been started by
+    :func:`start_if_needed`, and has not finished."""
+    return _STATUS is None and _LOADING
 
 
-def load_in_background(on_done=None) -> threading.Thread:
-    """Run :func:`load` in a daemon thread now; ``on_done(status, seconds, error)`` then (from
-    that thread; ``error`` the exception when ``FTC_KERNEL=numba`` and the kernel does not
-    load, ``status`` None then)."""
-    global _BACKGROUND
-
-    def run() -> None:
-        t0 = time.monotonic()
-        old = sys.getswitchinterval()
-        sys.setswitchinterval(min(old, LOAD_SWITCH_INTERVAL_S))
-        status: KernelStatus | None = None
-        error: BaseException | None = None
-        try:
-            status = load()
-        except Exception as exc:              # FTC_KERNEL=numba: the caller reports it
-            error = exc
-        finally:
-            sys.setswitchinterval(old)
-        if on_done is not None:
-            on_done(status, time.monotonic() - t0, error)
-
-    th = threading.Thread(target=run, name="kernel-load", daemon=True)
-    _BACKGROUND = th
-    th.start()
-    return th
-
-
-def load_when_needed(on_done=None) -> None:
-    """Have the first :func:`start_if_needed` (the first :class:`Core` built without an
-    explicit backend) start :func:`load_in_background` with ``on_done``."""
-    _WHEN_NEEDED[:] = [on_done]
+def load_when_needed(start) -> None:
+    """The caller (the service) loads the kernel itself, in a thread, once a core needs it:
+    ``start()`` starts that thread (which calls :func:`load`); the first :class:`Core` built
+    without an explicit backend calls it after its first step (:func:`start_if_needed`) and
+    flies on the numpy reference until the load has finished."""
+    _WHEN_NEEDED[:] = [start]
 
 
 def requested() -> bool:
-    """A load asked for by :func:`load_when_needed` that has not started yet."""
-    return bool(_WHEN_NEEDED) and _STATUS is None and _BACKGROUND is None
+    """A load asked for by :func:`load_when_needed` that has not been started yet."""
+    return bool(_WHEN_NEEDED) and _STATUS is None
 
 
 def start_if_needed() -> None:
     """Start the load :func:`load_when_needed` asked for, once (no-op otherwise)."""
-    if _WHEN_NEEDED and _STATUS is None and _BACKGROUND is None:
-        on_done = _WHEN_NEEDED.pop()
-        load_in_background(on_done)
+    global _LOADING
+    if not _WHEN_NEEDED or _STATUS is not None:
+        return
+    start = _WHEN_NEEDED.pop()
+    _LOADING = True
+    try:
+        start()
+    except BaseException:
+        _LOADING = False
+        raise
 
 
 def choice() -> str:
@@ -183,14 +159,16 @@ def _compile(kernel) -> tuple[str, bool]:
 def load() -> KernelStatus:
     """Choose the implementation (module docstring) once per process; compile the kernel.
 
-    Callers in two threads at once (a warm-up and a first :class:`Core`): the second waits for
-    the first's decision."""
+    Callers in two threads at once (a loading thread and a :class:`Core`) both get the kernel:
+    imports wait for each other, compilation is numba's, under its lock."""
+    global _LOADING
     if _STATUS is not None:
         return _STATUS
-    with _LOCK:
-        if _STATUS is not None:
-            return _STATUS
+    _LOADING = True
+    try:
         return _decide()
+    finally:
+        _LOADING = False
 
 
 def _decide() -> KernelStatus:
