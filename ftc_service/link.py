@@ -170,6 +170,11 @@ class Pairer:
         self.repeated: Counter[str] = Counter()   # parts of re-sent samples taken (not drops)
         self._repeat_parts: set[str] = set()      # parts of the last sample seen again so far
         self._repeat_taken = False
+        # inside one datagram (the link's begin_datagram / end_datagram) the partner-timeout
+        # timer of a new pending sample is armed only at the datagram's end, if the sample is
+        # still pending then: its two halves usually come in the same datagram, and a timer
+        # armed and cancelled every tick costs the loop (issue 13, service CPU per tick)
+        self._in_datagram = False
 
     def set_period(self, period_s: float) -> None:
         self.period_us = period_s * 1e6
@@ -274,8 +279,22 @@ class Pairer:
         p = _Pending(time_usec=time_us, arrived=self._now())
         self._fill(p, half, time_us, values)
         self.pending = p
-        if self.loop is not None:
+        if not self._in_datagram:
+            self._arm(p)
+
+    def _arm(self, p: _Pending) -> None:
+        if self.loop is not None and p.timer is None:
             p.timer = self.loop.call_later(self.timeout_s, self._timeout, p)
+
+    def begin_datagram(self) -> None:
+        """The halves added until :meth:`end_datagram` came in one datagram."""
+        self._in_datagram = True
+
+    def end_datagram(self) -> None:
+        """Arm the partner timeout of the sample left pending by this datagram, if any."""
+        self._in_datagram = False
+        if self.pending is not None:
+            self._arm(self.pending)
 
     def _fill(self, p: _Pending, half: str, time_us: int, values: dict[int, float]) -> None:
         for i, v in values.items():
@@ -486,21 +505,25 @@ class MavlinkLink(asyncio.DatagramProtocol):
         used = False
         if len(msgs) > 1:   # the applied command first: it is attached when its sample completes
             msgs.sort(key=lambda m: m.get_type() != "SERVO_OUTPUT_RAW")
-        for m in msgs:
-            before = self.dropped.total
-            why: str | None = None
-            try:
-                why = self._handle(m, addr)
-            except Exception as exc:  # a bad field must never kill the endpoint
-                self.dropped("bad_message", f"{m.get_type()} from {addr}: {exc!r}")
-                why = "bad_message"
-            if self.dropped.total != before:       # rejected further down (e.g. the pairer)
-                why = self.dropped.last_reason or why or "dropped"
-                first = first or why
-            elif why is None:
-                used = True
-            else:                                   # valid, of no use: named if nothing else
-                soft = soft or why
+        self.pairer.begin_datagram()
+        try:
+            for m in msgs:
+                before = self.dropped.total
+                why: str | None = None
+                try:
+                    why = self._handle(m, addr)
+                except Exception as exc:  # a bad field must never kill the endpoint
+                    self.dropped("bad_message", f"{m.get_type()} from {addr}: {exc!r}")
+                    why = "bad_message"
+                if self.dropped.total != before:   # rejected further down (e.g. the pairer)
+                    why = self.dropped.last_reason or why or "dropped"
+                    first = first or why
+                elif why is None:
+                    used = True
+                else:                               # valid, of no use: named if nothing else
+                    soft = soft or why
+        finally:
+            self.pairer.end_datagram()
         if used:
             self.traffic["datagrams_used"] += 1
         else:

@@ -194,7 +194,7 @@ class Supervisor:
         self.lockstep = lockstep
         self.duration_s = duration_s
         self.scfg = cfg.service
-        self.limits = np.asarray(cfg.actuators.limit_rad, dtype=float)
+        self.set_limits(cfg.actuators.limit_rad)
         self.KINDS: tuple[str, ...] = tuple(consts["KINDS"])
         self.EV_DET = int(consts["EVENT_DETECTED"])
         self.EV_CLR = int(consts["EVENT_CLEARED"])
@@ -228,6 +228,7 @@ class Supervisor:
         self.lost_at: float | None = None
         self.last_res: Any = None
         self.last_u = np.zeros(2)
+        self._last_uf = (0.0, 0.0)                # last_u as floats (the tick reads these)
         self.vehicle_elapsed = 0.0
         self.fault: FaultRecord | None = None
         self.alert_seq = 0
@@ -258,6 +259,7 @@ class Supervisor:
     def set_limits(self, limits_rad: Any) -> None:
         """The command limits (rad) of the airframe flown (its configuration, once trimmed)."""
         self.limits = np.asarray(limits_rad, dtype=float)
+        self._limits = (float(self.limits[0]), float(self.limits[1]))   # (the tick's floats)
 
     def on_sample(self, s: Sample, now: float) -> list[Action]:
         """One telemetry sample, handled at loop time ``now`` (s): the actions, a
@@ -454,14 +456,18 @@ class Supervisor:
         except Exception as exc:
             self._core_error(exc)
             return
-        u = np.asarray(res.u, dtype=float)[0]
-        if not np.all(np.isfinite(u)):
-            self.errors("core_nonfinite", f"command {u} at t={s.t:.3f}s; sending neutral")
-            u = np.zeros(2)
-        norm = np.clip(u / self.limits, -1.0, 1.0)
-        out.append(self._command(s.time_usec, float(norm[0]), float(norm[1]), now))
+        ru = res.u
+        u0, u1 = float(ru[0, 0]), float(ru[0, 1])
+        if not (math.isfinite(u0) and math.isfinite(u1)):
+            self.errors("core_nonfinite", f"command {[u0, u1]} at t={s.t:.3f}s; sending "
+                                          "neutral")
+            u0 = u1 = 0.0
+        la, lr = self._limits
+        out.append(self._command(s.time_usec, min(max(u0 / la, -1.0), 1.0),
+                                 min(max(u1 / lr, -1.0), 1.0), now))
         self._pending = s
-        self.last_u = u
+        self._last_uf = (u0, u1)
+        self.last_u = np.array([u0, u1])
         self.last_res = res
         self.last_t_us = s.time_usec
         ev = int(res.events[0])
@@ -483,18 +489,25 @@ class Supervisor:
     def _applied_input(self, s: Sample) -> np.ndarray | None:
         """(1, 2) rad: the input the vehicle reports it applied over the period that ended at
         ``s`` (None when the sample does not carry one, or carries a bad one: the core then
-        keeps assuming the command it sent)."""
+        keeps assuming the command it sent). (Checked on Python floats: numpy calls on two
+        values cost ~50 us a tick with the caches cold between ticks, issue 13.)"""
         a = getattr(s, "applied", None)
         if a is None:
             return None
         a = np.asarray(a, dtype=float).reshape(-1)
-        if a.shape != (2,) or not np.all(np.isfinite(a)) \
-                or np.any(np.abs(a) > self.limits * (1.0 + 1e-6) + 1e-9):
+        la, lr = self._limits
+        ok = a.shape == (2,)
+        if ok:
+            a0, a1 = float(a[0]), float(a[1])
+            ok = (math.isfinite(a0) and math.isfinite(a1)
+                  and abs(a0) <= la * (1.0 + 1e-6) + 1e-9 and abs(a1) <= lr * (1.0 + 1e-6) + 1e-9)
+        if not ok:
             self.errors("bad_applied", f"applied input {a} at t={s.t:.3f}s ignored")
             self.counters["bad_applied"] += 1
             return None
         self.counters["applied"] += 1
-        if np.any(np.abs(a - self.last_u) > self.limits / SERVO_HALF_RANGE_US):
+        u0, u1 = self._last_uf
+        if abs(a0 - u0) > la / SERVO_HALF_RANGE_US or abs(a1 - u1) > lr / SERVO_HALF_RANGE_US:
             self.counters["applied_held"] += 1      # not what we sent last: lost or late
         return a[None, :]
 
