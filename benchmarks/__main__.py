@@ -5,6 +5,8 @@
     .venv/bin/python -m benchmarks --only tick batch
     .venv/bin/python -m benchmarks --json-out out/bench.json --markdown
 
+Issue 13's targets beside their floors, in one table: ``python -m benchmarks.targets``.
+
 Run from the repository root (the ``benchmarks`` package is not installed). Each benchmark also
 runs alone: ``python -m benchmarks.bench_tick`` (or ``python benchmarks/bench_tick.py``) with
 its own flags (``--help``). The older scripts ``bench_core.py`` and ``bench_sim.py`` are not part
@@ -25,7 +27,7 @@ if __package__ in (None, ""):
 
 from benchmarks._common import Figure, git_state, loadavg, print_figures, write_json  # noqa: E402
 
-BENCHES = ("tick", "scaling", "batch", "startup", "zenoh", "loop")
+BENCHES = ("tick", "scaling", "batch", "startup", "lockstep", "zenoh", "loop")
 
 
 def _module(name: str):

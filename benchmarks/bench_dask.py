@@ -14,10 +14,12 @@ result (and the local one too): checked, a mismatch is an error.
 
 Workloads: ``campaign`` is ``ftc-eval campaign --quick`` (``--rates``, ``--runs`` and
 ``--chunk-rows`` resize it; the default 20-row chunks give 42 chunks, small enough to balance on
-two workers). Issue 13's target, two workers >= 1.8 x one, is set on the JSBSim robustness
-campaign (``ftc-eval robustness``), the workload that needs a cluster; on the FTC campaign the
-ratio is printed against it for reference only (no verdict). A run where the two workers
-together got under 170 % CPU (a shared, loaded machine) is marked CPU-starved, without verdict.
+two workers). ``robustness`` is ``ftc-eval robustness --quick`` on the JSBSim cases
+(``--cases``, default ``aerosonde-moderate``; ``--rates``, default 100 Hz): the workload that
+needs a cluster, on which issue 13's target is set (two workers >= 1.8 x one); on the FTC
+campaign the ratio is printed against it for reference only (no verdict). A run where the two
+workers together got under 170 % CPU (a shared, loaded machine) is marked CPU-starved, without
+verdict.
 """
 from __future__ import annotations
 
@@ -50,7 +52,13 @@ def _campaign(args, scheduler: str | None) -> dict:
     return cp.campaign(config.load(), quiet=True, scheduler=scheduler, **kw)
 
 
-WORKLOADS = {"campaign": _campaign}     # robustness: when `ftc-eval robustness` exists
+def _robustness(args, scheduler: str | None) -> dict:
+    from ftc_service.evaluation import robustness as rb
+    return rb.robustness(config.load(), quick=True, scheduler=scheduler, quiet=True,
+                         cases=args.cases, rates=args.rates)
+
+
+WORKLOADS = {"campaign": _campaign, "robustness": _robustness}
 
 
 def _comparable(res: dict) -> str:
@@ -62,6 +70,7 @@ def _warm() -> int:
     import os
 
     import ftc_service.evaluation.campaign  # noqa: F401
+    import ftc_service.evaluation.robustness  # noqa: F401
     return os.getpid()
 
 
@@ -81,7 +90,7 @@ def run(args) -> list[Figure]:
     from distributed import Client
     header(f"Dask: {args.workload} on 1 and 2 loopback workers")
     fn = WORKLOADS[args.workload]
-    if args.quick and args.rates is None:
+    if (args.quick or args.workload == "robustness") and args.rates is None:
         args.rates = [100.0]
     print(f"# workload {args.workload}: --quick grid, rates {args.rates or 'default'}, runs "
           f"{args.runs or 'default'}, {args.chunk_rows}-row chunks")
@@ -133,7 +142,7 @@ def run(args) -> list[Figure]:
                            f"{'same' if same else 'DIFFERENT'}; local vs cluster: "
                            f"{'same' if same_local else 'DIFFERENT'})")
     ratio = walls[1] / walls[2]
-    n_chunks = results[2]["executor"]["chunks"]
+    n_chunks = results[2]["executor"].get("chunks", "?")
     cpu2 = sum(cpus[2].values())
     starved = not cpu2 >= 170.0             # nan (no sample) counts as starved
     if starved:
@@ -155,7 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workload", choices=sorted(WORKLOADS), default="campaign")
     ap.add_argument("--rates", type=float, nargs="+", default=None,
                     help="campaign rates, Hz (default: the --quick grid's 100 250 1000)")
-    ap.add_argument("--runs", type=int, default=None, help="seeds per grid cell")
+    ap.add_argument("--runs", type=int, default=None, help="seeds per grid cell (campaign)")
+    ap.add_argument("--cases", nargs="+", default=["aerosonde-moderate"],
+                    help="robustness cases (default aerosonde-moderate, a JSBSim one)")
     ap.add_argument("--chunk-rows", type=int, default=20, help="rows per chunk")
     ap.add_argument("--no-local", action="store_true", help="skip the in-process reference")
     ap.add_argument("--logdir", default=str(Path(__file__).resolve().parents[1] / "out" /
