@@ -2,10 +2,12 @@
 
 One topic per module, in the order of the block diagram:
 
-* :mod:`.model` -- the lateral model and its exact sampling at the loop rate;
+* :mod:`.model` -- the lateral model and its exact sampling at the loop rate (:mod:`.lti`: ZOH
+  and the discrete LQR);
 * :mod:`.observer` -- Luenberger observer, residuals decoupled by left eigenstructure assignment;
 * :mod:`.whitening` -- innovations filter making each residual channel white, unit variance;
 * :mod:`.sprt` -- Wald's two-sided SPRT on every channel;
+* :mod:`.robust` -- the model-error bound and the unmodelled-process-noise model of the test;
 * :mod:`.isolation` -- which surface, which kind;
 * :mod:`.lqg`, :mod:`.mmst` -- the bank of discrete LQG regulators and the switching logic;
 * :mod:`.design` -- all of the above designed once per (configuration, rate);
