@@ -494,6 +494,7 @@ def test_service_logs_its_kernel_at_start(choice, expect, tmp_path):
     is built, which flies on the numpy reference meanwhile: telemetry is sent until then) and
     says so in one log line; stopped with SIGTERM."""
     from harness import free_tcp_port, free_udp_port, wait_for
+
     from nettools import Vehicle
     env = {k: v for k, v in os.environ.items() if k != "FTC_KERNEL"}
     if choice:
