@@ -211,8 +211,24 @@ class ZenohConfig:
     # access control of the service's session: "open" (none) or "read_only" (remote sessions
     # may subscribe to and query <key_prefix>/**, never put or delete into it)
     acl: str = "open"
+    # Zenoh user-password authentication (usrpwd): every session connecting to the service must
+    # log in as one of the users of this file ("user:password" lines; chmod 600); "" = none
+    credentials_file: str = ""
+    # with acl = "read_only": these users of credentials_file may put <key_prefix>/<id>/setpoint
+    commanders: tuple[str, ...] = ()
+    # our own login when we connect to a service that authenticates (monitor, demo, --connect)
+    user: str = ""
+    password_file: str = ""       # the file holding that user's password (one line; chmod 600)
 
     def validate(self, key: str) -> None:
+        _check(not self.commanders or (self.acl == "read_only" and bool(self.credentials_file)),
+               f"{key}.commanders", "needs acl = 'read_only' and credentials_file (a commander "
+               "is a user the service authenticates)")
+        _check(all(bool(c) and ":" not in c for c in self.commanders), f"{key}.commanders",
+               "must be user names (no ':')")
+        _check(bool(self.user) == bool(self.password_file),
+               f"{key}.password_file" if self.user else f"{key}.user",
+               "user and password_file go together (both or neither)")
         _check(bool(self.key_prefix) and "*" not in self.key_prefix, f"{key}.key_prefix",
                "must be a non-empty key without wildcards")
         _check(bool(self.tls_certificate) == bool(self.tls_private_key),

@@ -215,13 +215,17 @@ def _plot_tracking(ax, t, truth: dict, statuses: list[dict],
 
 
 def _setpoint_sender(zep: str, key: str, setpoints: list[tuple[float, dict]],
-                     statuses: list[dict], stop: threading.Event, sent: list[dict]) -> None:
-    """Put each setpoint on ``key`` once the latest status's vehicle time reaches its T."""
+                     statuses: list[dict], stop: threading.Event, sent: list[dict],
+                     zc=None) -> None:
+    """Put each setpoint on ``key`` once the latest status's vehicle time reaches its T
+    (logged in as ``[zenoh] user`` when the configuration ``zc`` names one)."""
     import zenoh
 
-    from ftc_service.bus import zenoh_config
+    from ftc_service.bus import Security, zenoh_config
+    sec = None if zc is None else Security(tls_root_ca=zc.tls_root_ca, user=zc.user,
+                                           password_file=zc.password_file)
     pending = sorted(setpoints, key=lambda x: x[0])
-    with zenoh.open(zenoh_config("client", connect=[zep])) as s:
+    with zenoh.open(zenoh_config("client", connect=[zep], security=sec)) as s:
         while pending and not stop.wait(0.02):
             now = statuses[-1]["t"] if statuses else -1.0
             while pending and now >= pending[0][0]:
@@ -318,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.setpoint:
             sp_th = threading.Thread(target=_setpoint_sender, args=(
                 zep, f"{cfg.zenoh.key_prefix}/{vehicle}/setpoint", args.setpoint, statuses,
-                sp_stop, sp_sent), daemon=True)
+                sp_stop, sp_sent, cfg.zenoh), daemon=True)
             sp_th.start()
         sim = _Child("sim", [sys.executable, "-m", "sim_bridge", *conf, "--mavlink",
                              f"udpout:127.0.0.1:{udp}", "--duration", f"{D + 1:g}",
@@ -398,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
         title = (f"aerosonde-ftc demo: {args.fault}; detected "
                  + (f"t={det[0]['t']:.3f} s ({1e3 * (det[0]['t'] - onset):.0f} ms)" if det
                     else "never"))
-        _plot(out, truth, statuses, alerts, onset, models, title, D, args.setpoint)
+        put = [(x["t_sent"], x["setpoint"]) for x in sp_sent]      # when they really went
+        _plot(out, truth, statuses, alerts, onset, models, title, D, put or args.setpoint)
 
     lp = last.get("loop") or {}
     print("\n== summary")

@@ -104,8 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     from ftc_service.bus import BusError, Security, zenoh_config
     connect = args.zenoh_connect or [DEFAULT_CONNECT]
     # a ground station verifies a tls/ service with zenoh.tls_root_ca (unset: the public web
-    # roots); access control is the service's business, not ours
-    sec = Security(tls_root_ca=cfg.zenoh.tls_root_ca, key_prefix=cfg.zenoh.key_prefix)
+    # roots); access control is the service's business, not ours; with a service that
+    # authenticates we log in as zenoh.user (password in zenoh.password_file)
+    sec = Security(tls_root_ca=cfg.zenoh.tls_root_ca, key_prefix=cfg.zenoh.key_prefix,
+                   user=cfg.zenoh.user, password_file=cfg.zenoh.password_file)
     try:
         sec.check()
     except BusError as exc:

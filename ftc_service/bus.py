@@ -7,6 +7,8 @@ Key space (INTERFACES.md), ``<p>`` the key prefix (default ``ftc``), ``<id>`` th
   priority, in ``seq`` order
 - ``<p>/<id>/state``   queryable: latest status + configuration summary + last N alerts
 - ``<p>/<id>/alive``   liveliness token held while the service runs
+- ``<p>/<id>/setpoint`` subscribed (with ``Bus(on_setpoint=...)``): each sample's payload bytes
+  are handed to that callback on Zenoh's thread (the service passes them to its loop)
 
 Nothing here runs on the tick path. :meth:`Bus.publish_alert` and :meth:`Bus.publish_status`
 only hand the payload (a frozen record of ``records.py``, or a dict) to a dedicated publisher
@@ -25,6 +27,14 @@ peer with ``tls_root_ca``. ``acl = "read_only"`` installs a Zenoh ``access_contr
 the service's session: remote sessions may subscribe to and query ``<prefix>/**`` but every
 put, delete, queryable or liveliness token they send into it is denied at ingress (the service's
 own publications are local, so they are not affected).
+
+Setpoints and commanders (INTERFACES.md "Setpoints"): ``credentials_file`` turns on Zenoh's
+user-password authentication (a session that does not log in as one of its users cannot connect
+at all); with ``acl = "read_only"`` the users named in ``commanders`` may put
+``<prefix>/<id>/setpoint`` (and nothing else of the service's: status, alert, state, alive stay
+denied to them), every other user keeps the read-only rules. Zenoh's access control evaluates
+only deny rules when the default is allow, so the read-only rule is given to the non-commander
+users by name (those of ``credentials_file``), not to "every remote".
 """
 from __future__ import annotations
 
@@ -36,7 +46,7 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import zenoh
@@ -44,7 +54,7 @@ import zenoh
 from config.errors import FtcError
 
 __all__ = ["Bus", "BusError", "Security", "zenoh_config", "check_endpoint", "json_default",
-           "read_only_acl"]
+           "read_only_acl", "credential_users"]
 
 log = logging.getLogger("ftc_service.bus")
 
@@ -71,26 +81,84 @@ class Security:
     tls_root_ca: str = ""
     acl: str = "open"
     key_prefix: str = "ftc"
+    credentials_file: str = ""          # usrpwd dictionary: sessions connecting must log in
+    commanders: tuple[str, ...] = ()    # its users that may put <prefix>/<id>/setpoint
+    user: str = ""                      # our own login (with password_file)
+    password_file: str = ""
 
     @classmethod
     def from_config(cls, zc) -> Security:
         """From an ``config.ZenohConfig``."""
-        return cls(zc.tls_certificate, zc.tls_private_key, zc.tls_root_ca, zc.acl, zc.key_prefix)
+        return cls(zc.tls_certificate, zc.tls_private_key, zc.tls_root_ca, zc.acl, zc.key_prefix,
+                   getattr(zc, "credentials_file", ""), tuple(getattr(zc, "commanders", ())),
+                   getattr(zc, "user", ""), getattr(zc, "password_file", ""))
 
     def check(self, listen: Iterable[str] = (), connect: Iterable[str] = ()) -> None:
         """BusError naming the config key when a file is missing or a tls/ endpoint lacks one."""
-        for name in ("tls_certificate", "tls_private_key", "tls_root_ca"):
+        for name in ("tls_certificate", "tls_private_key", "tls_root_ca", "credentials_file",
+                     "password_file"):
             path = getattr(self, name)
             if path and not os.path.isfile(path):
                 raise BusError(f"config key zenoh.{name}: cannot read {path!r}")
+        if self.credentials_file:
+            users = credential_users(self.credentials_file)
+            missing = [c for c in self.commanders if c not in users]
+            if missing:
+                raise BusError(f"config key zenoh.commanders: {missing} not users of "
+                               f"zenoh.credentials_file {self.credentials_file!r}")
         if any(ep.startswith("tls/") for ep in listen) and not self.tls_certificate:
             raise BusError("config key zenoh.tls_certificate: a tls/ listen endpoint needs a "
                            "certificate and zenoh.tls_private_key")
 
 
-def read_only_acl(key_prefix: str) -> dict:
+def credential_users(path: str) -> list[str]:
+    """The user names of a Zenoh usrpwd dictionary file (``user:password`` lines)."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            lines = fh.read().splitlines()
+    except OSError as exc:
+        raise BusError(f"config key zenoh.credentials_file: cannot read {path!r}: "
+                       f"{exc.strerror}") from None
+    users = [ln.split(":", 1)[0].strip() for ln in lines if ":" in ln and ln.strip()]
+    if not users:
+        raise BusError(f"config key zenoh.credentials_file: no 'user:password' line in {path!r}")
+    return users
+
+
+WRITES = ["put", "delete", "declare_queryable", "liveliness_token"]
+
+
+def read_only_acl(key_prefix: str, commanders: Iterable[str] = (),
+                  users: Iterable[str] = ()) -> dict:
     """Zenoh 1.x ``access_control`` block: remote sessions may subscribe to and query
-    ``<key_prefix>/**`` but cannot put, delete, declare a queryable or a liveliness token in it."""
+    ``<key_prefix>/**`` but cannot put, delete, declare a queryable or a liveliness token in it.
+
+    With ``commanders`` (user names; ``users`` every user of the credentials file): those may
+    also put ``<key_prefix>/<id>/setpoint``; the others (``users`` minus ``commanders``, named:
+    with authentication on no session is anonymous) keep the read-only rule (module docstring).
+    """
+    cmd = list(commanders)
+    if cmd:
+        readers = [u for u in users if u not in cmd]
+        p = key_prefix
+        rules = [{"id": "commander-writes", "permission": "deny", "flows": ["ingress"],
+                  "messages": WRITES,
+                  "key_exprs": [f"{p}/*/{leaf}" for leaf in ("status", "alert", "state",
+                                                             "alive")]
+                  + [p, f"{p}/*", f"{p}/*/*/*/**"]},         # all but <id>/setpoint
+                 {"id": "commander-no-declare", "permission": "deny", "flows": ["ingress"],
+                  "messages": ["delete", "declare_queryable", "liveliness_token"],
+                  "key_exprs": [f"{p}/**"]}]
+        subjects = [{"id": "commanders", "usernames": cmd}]
+        policies = [{"rules": ["commander-writes", "commander-no-declare"],
+                     "subjects": ["commanders"]}]
+        if readers:
+            rules.append({"id": "no-remote-writes", "permission": "deny", "flows": ["ingress"],
+                          "messages": WRITES, "key_exprs": [f"{p}/**"]})
+            subjects.append({"id": "readers", "usernames": readers})
+            policies.append({"rules": ["no-remote-writes"], "subjects": ["readers"]})
+        return {"enabled": True, "default_permission": "allow", "rules": rules,
+                "subjects": subjects, "policies": policies}
     return {
         "enabled": True,
         "default_permission": "allow",
@@ -122,9 +190,29 @@ def zenoh_config(mode: str, listen: Iterable[str] = (), connect: Iterable[str] =
         for k, v in tls.items():
             if v:
                 conf.insert_json5(f"transport/link/tls/{k}", json.dumps(os.path.abspath(v)))
+        usrpwd: dict[str, str] = {}
+        if security.credentials_file:
+            usrpwd["dictionary_file"] = os.path.abspath(security.credentials_file)
+        if security.user:
+            usrpwd["user"] = security.user
+            usrpwd["password"] = _read_password(security.password_file)
+        if usrpwd:
+            conf.insert_json5("transport/auth/usrpwd", json.dumps(usrpwd))
         if security.acl == "read_only":
-            conf.insert_json5("access_control", json.dumps(read_only_acl(security.key_prefix)))
+            users = (credential_users(security.credentials_file) if security.credentials_file
+                     else [])
+            conf.insert_json5("access_control", json.dumps(read_only_acl(
+                security.key_prefix, security.commanders, users)))
     return conf
+
+
+def _read_password(path: str) -> str:
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return fh.readline().rstrip("\r\n")
+    except OSError as exc:
+        raise BusError(f"config key zenoh.password_file: cannot read {path!r}: "
+                       f"{exc.strerror}") from None
 
 
 def json_default(o: Any) -> Any:
@@ -162,8 +250,10 @@ class Bus:
 
     def __init__(self, vehicle: str, listen: Iterable[str] = ("tcp/127.0.0.1:7447",),
                  connect: Iterable[str] = (), key_prefix: str = "ftc", alert_history: int = 50,
-                 security: Security | None = None):
+                 security: Security | None = None,
+                 on_setpoint: Callable[[bytes], None] | None = None):
         self.vehicle = vehicle
+        self.on_setpoint = on_setpoint
         self.security = security
         self.listen = list(listen)
         self.connect = list(connect)
@@ -217,6 +307,9 @@ class Bus:
             self._queryable = s.declare_queryable(f"{self.base}/state", self._on_query)
             self._token = s.liveliness().declare_token(f"{self.base}/alive")
             self._entities = [self._status_pub, self._alert_pub, self._queryable]
+            if self.on_setpoint is not None:
+                self._entities.append(s.declare_subscriber(f"{self.base}/setpoint",
+                                                           self._on_setpoint_sample))
         except Exception:
             self.close()
             raise
@@ -322,6 +415,18 @@ class Bus:
                     log.debug("status publish failed: %r", exc)
             if self._stop:
                 return
+
+    def _on_setpoint_sample(self, sample: zenoh.Sample) -> None:
+        """A put on ``<base>/setpoint`` (Zenoh's thread): its bytes to ``on_setpoint``."""
+        self.stats["setpoint_samples"] += 1
+        cb = self.on_setpoint
+        if cb is None:
+            return
+        try:
+            cb(sample.payload.to_bytes())
+        except Exception as exc:        # never let a bad sample kill Zenoh's callback thread
+            self.stats["setpoint_errors"] += 1
+            log.warning("setpoint sample not handed over: %r", exc)
 
     def _on_query(self, query: zenoh.Query) -> None:
         with self._lock:

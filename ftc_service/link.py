@@ -45,6 +45,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -422,6 +423,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
                  component_id: int = 191, vehicle_component: int = 1,
                  heartbeat_hz: float = 1.0, log_interval_s: float = 5.0,
                  on_statustext: Callable[[int, str], None] | None = None,
+                 on_command: Callable[[Any, tuple], None] | None = None,
                  signing: SigningSettings | None = None, mavlink_cfg=None,
                  limits_rad: tuple[float, float] | None = None):
         self.url = url
@@ -438,6 +440,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.heartbeat_hz = heartbeat_hz
         self.on_sample = on_sample
         self.on_statustext = on_statustext
+        self.on_command = on_command        # COMMAND_LONG addressed to us: (message, address)
         if signing is None and mavlink_cfg is not None:
             signing = SigningSettings.from_config(mavlink_cfg)
         self.codec = Codec(system_id, component_id, signing)
@@ -598,6 +601,10 @@ class MavlinkLink(asyncio.DatagramProtocol):
             if self.on_statustext is not None:
                 self.on_statustext(m.severity, text)
             return None
+        if mtype == "COMMAND_LONG" and self.on_command is not None:
+            self.traffic["command_long"] += 1
+            self.on_command(m, addr)
+            return None
         self.traffic[f"other_{mtype}"] += 1
         return "ignored"
 
@@ -634,6 +641,21 @@ class MavlinkLink(asyncio.DatagramProtocol):
                 self.transport.sendto(buf)
             else:
                 self.transport.sendto(buf, self.peer)
+        except OSError as exc:
+            self.dropped("send_error", repr(exc), logging.INFO)
+            return False
+        self.traffic["msgs_out"] += 1
+        return True
+
+    def send_ack(self, command: int, result: int, target_system: int, target_component: int,
+                 addr: tuple | None = None) -> bool:
+        """COMMAND_ACK of ``command`` to its sender, at ``addr`` (default: our peer)."""
+        msg = mavlink2.MAVLink_command_ack_message(command, result, 0, 0, target_system,
+                                                   target_component)
+        if addr is None or self.transport is None or self.url.mode == "udpout":
+            return self.send(msg)
+        try:
+            self.transport.sendto(self.codec.encode(msg), addr)
         except OSError as exc:
             self.dropped("send_error", repr(exc), logging.INFO)
             return False

@@ -11,7 +11,8 @@ i.e. off the loop (issue 13).
 JSON field names and values are those of the dicts the service published before (the
 Zenoh tests check them): alerts ``event``, ``vehicle``, ``t`` (vehicle time, s), ``seq``, then the
 event's fields; status ``vehicle``, ``t``, ``seq``, ``mode``, ``controller``, ``residual``,
-``sprt``, ``fault``, ``loop``, ``commands`` (rad) and ``link``.
+``sprt``, ``fault``, ``loop``, ``commands`` (rad), ``link``, ``setpoint`` and
+``tracking_error_deg``.
 """
 from __future__ import annotations
 
@@ -22,7 +23,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 __all__ = ["Alert", "FaultInfo", "FaultDetected", "FaultUnrecoverable", "FaultCleared",
-           "ControllerSwitched", "LinkLost", "LinkRestored", "FaultRecord", "LoopStats",
+           "ControllerSwitched", "LinkLost", "LinkRestored", "SetpointRefused", "FaultRecord",
+           "LoopStats",
            "Status", "as_json_dict"]
 
 
@@ -123,6 +125,18 @@ class LinkRestored(Alert):
         return {"outage_s": self.outage_s}
 
 
+@dataclass(frozen=True, kw_only=True)
+class SetpointRefused(Alert):
+    """A setpoint not acted on (``setpoint_refused``): ``reason`` (one line), ``source``
+    (``zenoh`` or ``mavlink``; INTERFACES.md "Setpoints")."""
+    event: ClassVar[str] = "setpoint_refused"
+    reason: str
+    source: str
+
+    def fields(self) -> dict[str, Any]:
+        return {"reason": self.reason, "source": self.source}
+
+
 # ------------------------------------------------------------------------------------ status
 @dataclass(frozen=True)
 class FaultRecord:
@@ -198,6 +212,10 @@ class Status:
     loop: LoopStats
     commands: tuple[float, float]          # aileron, rudder (rad)
     link: Mapping[str, int] | None = None  # the MAVLink link's counters (a copy)
+    # the setpoint tracked (``setpoint.Setpoint.as_status``: {"heading_deg" | "roll_deg": x,
+    # "source"}), None: regulation to zero; its tracking error (deg; None without a setpoint)
+    setpoint: Mapping[str, Any] | None = None
+    tracking_error_deg: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -210,6 +228,8 @@ class Status:
         }
         if self.link is not None:
             out["link"] = dict(self.link)
+        out["setpoint"] = None if self.setpoint is None else dict(self.setpoint)
+        out["tracking_error_deg"] = self.tracking_error_deg
         return out
 
 

@@ -60,6 +60,13 @@ Fault alerts. ``actuator`` always names a surface for a fault (the core names th
 one at the declaration); ``isolated`` says whether the residual evidence is decisive for it
 (false: the more likely surface, which status ``fault`` may still change).
 
+Setpoints (INTERFACES.md "Setpoints"). A put on ``<prefix>/<id>/setpoint`` (the bus hands its
+bytes over from Zenoh's thread; the loop runs :meth:`Supervisor.on_setpoint`) and a COMMAND_LONG
+``MAV_CMD_GUIDED_CHANGE_HEADING`` addressed to us (answered with COMMAND_ACK: ACCEPTED, or
+DENIED for a refused one) set the heading or roll the core tracks; a malformed or out-of-range
+one is refused (log line, ``setpoint_refused`` alert), never acted on. Who may put one over
+Zenoh is the bus's access control (``[zenoh] acl``, ``commanders``).
+
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
 samples are answered with neutral commands), then designs in a worker thread; in lockstep the
 sample that arrives meanwhile is held and answered by the core once the design is ready.
@@ -86,6 +93,7 @@ from config.errors import FtcError
 
 from .link import LinkURL, MavlinkLink, open_link
 from .records import Alert, Status
+from .setpoint import MAV_CMD_GUIDED_CHANGE_HEADING
 from .supervisor import (
     ACTUATOR_NAMES,
     LAG_PROBE_S,
@@ -152,11 +160,14 @@ class Service:
                                         component_id=mc.service_component,
                                         vehicle_component=mc.vehicle_component,
                                         heartbeat_hz=mc.heartbeat_hz, mavlink_cfg=mc,
-                                        limits_rad=tuple(self.sup.limits))
+                                        limits_rad=tuple(self.sup.limits),
+                                        on_command=self._on_command)
         except OSError as exc:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
         self.link.pairer.on_repeat = self._on_repeat
+        if self.bus is not None and hasattr(self.bus, "on_setpoint"):
+            self.bus.on_setpoint = self._on_setpoint_payload    # called on Zenoh's thread
         if self.bus is not None and not self.bus.is_open:
             if getattr(self.bus, "security", False) is None:
                 self.bus.configure(self.cfg.zenoh)      # TLS / access control from [zenoh]
@@ -256,6 +267,34 @@ class Service:
         if sent_at is not None:
             tick_us = (time.perf_counter_ns() - t0) * 1e-3
             self._dispatch(self.sup.on_sent(sent_at, self._now(), tick_us))
+
+    def _on_setpoint_payload(self, payload: bytes) -> None:
+        """A setpoint put (Zenoh's thread): to the loop thread."""
+        loop = self.loop
+        if loop is None or loop.is_closed():
+            return
+        try:
+            loop.call_soon_threadsafe(self._setpoint_payload, bytes(payload))
+        except RuntimeError:                # the loop closed meanwhile: we are stopping
+            pass
+
+    def _setpoint_payload(self, payload: bytes) -> None:
+        self._dispatch(self.sup.on_setpoint(payload, self._now()))
+
+    def _on_command(self, m: Any, addr: tuple) -> None:
+        """A COMMAND_LONG addressed to us: MAV_CMD_GUIDED_CHANGE_HEADING sets the heading
+        setpoint (ACK ACCEPTED / DENIED); any other command is UNSUPPORTED."""
+        from .link import mavlink2
+        if m.command == MAV_CMD_GUIDED_CHANGE_HEADING:
+            actions, ok = self.sup.on_heading_command(float(m.param1), float(m.param2),
+                                                      self._now())
+            self._dispatch(actions)
+            result = mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED
+        else:
+            result = mavlink2.MAV_RESULT_UNSUPPORTED
+        if self.link is not None:
+            self.link.send_ack(int(m.command), result, m.get_srcSystem(), m.get_srcComponent(),
+                               addr)
 
     def _on_repeat(self, time_usec: int) -> bool:
         """A re-sent copy of the last sample (link.Pairer.on_repeat): True if taken."""

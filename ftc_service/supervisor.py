@@ -13,6 +13,8 @@ what to do, as typed actions::
     sup.on_watchdog(due, now)                  # [LinkLost, ResetPairer] after a silence
     sup.on_probe(due, now)                     # the loop-lag probe ran (woke at now, due at due)
     sup.on_repeat(time_usec)                   # a lockstep vehicle re-sent the last sample
+    sup.on_setpoint(payload, now)              # a Zenoh setpoint put: [StatusText | refusal]
+    sup.on_heading_command(p1, p2, now)        # MAVLink MAV_CMD_GUIDED_CHANGE_HEADING
     status = sup.status(now)                   # a frozen Status of copies (records.py)
 
 Actions: :class:`Command` (answer a sample: normalised aileron, rudder), alert records
@@ -26,7 +28,9 @@ gap policy (``service.max_predicted_periods`` samples predicted, a longer gap re
 estimators, ``Core.resync``), half-sample filling from ``core.y_pred``, the applied input, the
 settle window after every estimator restart (:class:`Settle`), lateness and stall handling
 (``JITTER_PERIODS``, the lag probe), the loop statistics, the events-to-alerts mapping and
-STATUSTEXT, link lost / restored. Logging goes through the process's ``QueueHandler``.
+STATUSTEXT, link lost / restored, setpoints (``setpoint.py`` checks them; a refused one is a
+``setpoint_refused`` alert and a log line, never acted on; an accepted one goes to the core,
+and to every core designed later). Logging goes through the process's ``QueueHandler``.
 """
 from __future__ import annotations
 
@@ -54,8 +58,10 @@ from .records import (
     LinkLost,
     LinkRestored,
     LoopStats,
+    SetpointRefused,
     Status,
 )
+from .setpoint import Refusal, Setpoint, from_command, parse_json
 from .telemetry import RateLimitedLog, Sample
 
 __all__ = ["Supervisor", "Settle", "infer_rate", "Command", "StatusText", "StartDesign",
@@ -249,6 +255,7 @@ class Supervisor:
         self._rate_marks: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)
         self._pending: Sample | None = None     # the sample whose command awaits on_sent
         self.stopped: Stop | None = None
+        self.setpoint: Setpoint | None = None   # tracked (None: regulation to zero)
 
     # ================================================================== inputs
     def start(self) -> list[Action]:
@@ -334,12 +341,55 @@ class Supervisor:
             return [self._last_cmd]
         return None
 
+    def on_setpoint(self, payload: bytes, now: float) -> list[Action]:
+        """A put on ``<prefix>/<id>/setpoint`` (its payload bytes): acted on, or refused."""
+        return self._setpoint(parse_json(payload, self.cfg.tracking.max_roll_rad), now)
+
+    def on_heading_command(self, param1: float, param2: float, now: float
+                           ) -> tuple[list[Action], bool]:
+        """A COMMAND_LONG MAV_CMD_GUIDED_CHANGE_HEADING: (actions, accepted)."""
+        sp = from_command(param1, param2, self.cfg.tracking.max_roll_rad)
+        return self._setpoint(sp, now), isinstance(sp, Setpoint)
+
+    def _setpoint(self, sp: Setpoint | Refusal, now: float) -> list[Action]:
+        self._now = now
+        out: list[Action] = []
+        t = (self.last_t_us or 0) * 1e-6
+        if isinstance(sp, Refusal):
+            self.counters["setpoints_refused"] += 1
+            self.errors("setpoint_refused", f"setpoint refused ({sp.source}): {sp.reason}",
+                        logging.WARNING)
+            self._alert(out, SetpointRefused, t, reason=sp.reason, source=sp.source)
+            return out
+        self.counters["setpoints"] += 1
+        self.setpoint = sp if sp.mode is not None else None
+        st = sp.as_status()
+        what = ("none (regulation to zero)" if st is None else
+                f"{sp.mode} {st[f'{sp.mode}_deg']:.1f} deg")
+        log.info("setpoint from %s at t=%.3fs: %s", sp.source, t, what)
+        self._apply_setpoint()
+        out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC setpoint {what}"[:50]))
+        return out
+
+    def _apply_setpoint(self) -> None:
+        """Hand the setpoint to the core (kept across resets; a new core gets it too)."""
+        core = self.core
+        fn = getattr(core, "set_setpoint", None)
+        if fn is None:
+            return
+        sp = self.setpoint
+        try:
+            fn(None if sp is None else sp.mode, 0.0 if sp is None else sp.value_rad)
+        except ValueError as exc:       # setpoint.py checked it: the core's limits differ
+            self.errors("setpoint_core", f"setpoint not taken by the core: {exc}")
+
     def on_design_ready(self, design: Any, core: Any, now: float) -> list[Action]:
         """The design asked for by :class:`StartDesign` is built: install it; a sample held
         meanwhile (lockstep) is answered now."""
         self._now = now
         self.designing = False
         self.design, self.core = design, core
+        self._apply_setpoint()
         names = getattr(design, "model_names", None)
         self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
         assert self.rate_hz is not None
@@ -772,4 +822,12 @@ class Supervisor:
             fault=f,
             loop=self.loop_stats(now),
             commands=(float(self.last_u[0]), float(self.last_u[1])),
-            link=link)
+            link=link,
+            setpoint=None if self.setpoint is None else self.setpoint.as_status(),
+            tracking_error_deg=self._tracking_error_deg(r))
+
+    def _tracking_error_deg(self, r: Any) -> float | None:
+        if self.setpoint is None or r is None or not hasattr(r, "tracking_error"):
+            return None
+        v = float(np.asarray(r.tracking_error)[0])
+        return round(math.degrees(v), 4) if math.isfinite(v) else None

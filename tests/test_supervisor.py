@@ -353,7 +353,7 @@ def test_status_is_a_snapshot_of_copies(d100):
     assert isinstance(st, Status) and st.mode == "fault" and st.fault is not None
     j = st.to_dict()
     assert list(j) == ["vehicle", "t", "seq", "mode", "controller", "residual", "sprt",
-                       "fault", "loop", "commands", "link"]
+                       "fault", "loop", "commands", "link", "setpoint", "tracking_error_deg"]
     assert j["fault"]["actuator"] == "aileron" and j["fault"]["active"] is True
     assert {"rate_hz", "tick_us_p99", "missed", "ticks"} <= set(j["loop"])
     assert j["loop"]["ticks"] == 150 and j["loop"]["tick_us_p99"] == 50.0

@@ -45,14 +45,11 @@ SETTLE_S = 5.0
 TOL_DEG = 3.0
 
 
-def aerosonde_design(robust: bool = False):
-    """The 100 Hz design on the Aerosonde's trim linearisation; ``robust``: with the packaged
-    ``[robust]`` defaults instead of the plain detector the JSBSim design uses."""
+def aerosonde_design():
+    """The 100 Hz design on the Aerosonde's trim linearisation, with the detector the service
+    uses on a JSBSim airframe (``aerosonde.linearise.airframe_config``)."""
     from aerosonde.linearise import airframe_config
-    cfg = airframe_config(config.load(), "aerosonde").cfg
-    if robust:
-        cfg = cfg.replace(robust=config.load().robust)
-    return design(cfg, RATE_HZ)
+    return design(airframe_config(config.load(), "aerosonde").cfg, RATE_HZ)
 
 
 def profile(name: str, seconds: float) -> list[tuple[float, str | None, float]]:
@@ -90,10 +87,10 @@ class _Alarms:
         return det
 
 
-def measure(name: str, rows: int, seconds: float, seed: int = 0, robust: bool = False) -> dict:
+def measure(name: str, rows: int, seconds: float, seed: int = 0) -> dict:
     """Fly profile ``name`` on ``rows`` aircraft for ``seconds``: false alarms per hour, the
     settling of each heading step, peak bank, channels that fired."""
-    d = aerosonde_design(robust)
+    d = aerosonde_design()
     sps = profile(name, seconds)
     mon = _Alarms()
     tr = run_batch(d, fault_rows([None] * rows), seconds, seed=seed, record=True,
@@ -115,7 +112,7 @@ def measure(name: str, rows: int, seconds: float, seed: int = 0, robust: bool = 
     hours = rows * seconds / 3600.0
     det = int(tr.detections.sum())
     ch = np.array(mon.channels) if mon.channels else np.zeros((0, d.p), bool)
-    return {"profile": name, "robust": robust, "hours": hours, "detections": det,
+    return {"profile": name, "hours": hours, "detections": det,
             "per_hour": det / hours, "settle_s": np.array(settle),
             "peak_bank_deg": float(np.degrees(np.abs(tr.rec["phi"])).max()),
             "peak_abs_psi_deg": float(np.abs(psi).max()),
@@ -144,22 +141,19 @@ if __name__ == "__main__":             # the long measurement of the module docs
     ap.add_argument("--hours", type=float, default=0.5, help="flight hours per profile")
     ap.add_argument("--rows", type=int, default=4)
     ap.add_argument("--profiles", nargs="+", default=["heading", "roll"])
-    ap.add_argument("--robust", action="store_true",
-                    help="also with the packaged [robust] detector (not the JSBSim default)")
     a = ap.parse_args()
     secs = 3600.0 * a.hours / a.rows
-    for rob in ((False, True) if a.robust else (False,)):
-        for prof in a.profiles:
-            t0 = time.time()
-            o = measure(prof, a.rows, secs, seed=1, robust=rob)
-            st = o["settle_s"]
-            fin = st[np.isfinite(st)]
-            line = (f"{prof:8s} robust={'on ' if rob else 'off'} {o['hours']:.2f} h: "
-                    f"{o['detections']} false alarms ({o['per_hour']:.0f}/h), peak bank "
-                    f"{o['peak_bank_deg']:.1f} deg, |psi| <= {o['peak_abs_psi_deg']:.0f} deg, "
-                    f"channels fired {o['channel_counts']}")
-            if st.size:
-                line += (f"; heading steps {st.size}: within 3 deg after median "
-                         f"{np.median(fin):.2f} s, max {st.max():.2f} s, "
-                         f"{int((st <= SETTLE_S).sum())}/{st.size} within {SETTLE_S:g} s")
-            print(line + f" [{time.time() - t0:.0f} s wall]", flush=True)
+    for prof in a.profiles:
+        t0 = time.time()
+        o = measure(prof, a.rows, secs, seed=1)
+        st = o["settle_s"]
+        fin = st[np.isfinite(st)]
+        line = (f"{prof:8s} {o['hours']:.2f} h: "
+                f"{o['detections']} false alarms ({o['per_hour']:.0f}/h), peak bank "
+                f"{o['peak_bank_deg']:.1f} deg, |psi| <= {o['peak_abs_psi_deg']:.0f} deg, "
+                f"channels fired {o['channel_counts']}")
+        if st.size:
+            line += (f"; heading steps {st.size}: within 3 deg after median "
+                     f"{np.median(fin):.2f} s, max {st.max():.2f} s, "
+                     f"{int((st <= SETTLE_S).sum())}/{st.size} within {SETTLE_S:g} s")
+        print(line + f" [{time.time() - t0:.0f} s wall]", flush=True)

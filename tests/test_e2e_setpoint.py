@@ -1,0 +1,138 @@
+"""Setpoints end to end (issue 14, INTERFACES.md "Setpoints"): the real service, simulator
+(lockstep, the thesis airframe, ``--no-noise``) and Zenoh, and a ground station on MAVLink.
+
+One flight of 40 simulated seconds:
+
+1. malformed and out-of-range setpoints over Zenoh (not JSON, an unknown key, NaN, a 45 deg
+   roll) and a MAV_CMD_GUIDED_CHANGE_HEADING of course-over-ground type: each refused with a
+   ``setpoint_refused`` alert naming why (and a COMMAND_ACK DENIED on MAVLink); the status still
+   shows no setpoint, the aircraft is still regulated to 0;
+2. ``{"heading_deg": 30}`` over Zenoh: the status carries it and the tracking error; the true
+   heading is within 3 deg of 30 from 5 s after the put until the next setpoint;
+3. MAV_CMD_GUIDED_CHANGE_HEADING -20 deg from a GCS (system 255): COMMAND_ACK ACCEPTED, the
+   status shows it with source ``mavlink``; within 3 deg of -20 from 8 s after it to the end;
+4. no fault alert in the whole flight.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from ftc_mavlink import Codec
+from ftc_mavlink import mavlink as mavlink2
+from ftc_service.bus import zenoh_config
+from ftc_service.setpoint import MAV_CMD_GUIDED_CHANGE_HEADING
+from harness import wait_for
+
+pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
+
+DURATION_S = 40.0
+
+
+class Gcs:
+    """A MAVLink ground station (system 255) on its own UDP socket, talking to the service."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.1)
+        self.addr = ("127.0.0.1", port)
+        self.codec = Codec(255, 190)
+
+    def change_heading(self, heading_type: float, deg: float) -> None:
+        msg = mavlink2.MAVLink_command_long_message(
+            1, 191, MAV_CMD_GUIDED_CHANGE_HEADING, 0, heading_type, deg, 0, 0, 0, 0, 0)
+        self.sock.sendto(self.codec.encode(msg), self.addr)
+
+    def ack(self, timeout: float = 10.0) -> int:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                data, _ = self.sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            msgs, _ = self.codec.decode_datagram(data)
+            for m in msgs:
+                if m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_GUIDED_CHANGE_HEADING:
+                    assert m.target_system == 255
+                    return int(m.result)
+        raise AssertionError("no COMMAND_ACK")
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _truth(path) -> tuple[np.ndarray, np.ndarray]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return (np.array([float(r["t"]) for r in rows]),
+            np.degrees(np.array([float(r["psi"]) for r in rows])))
+
+
+def _wait_t(obs, t: float, svc) -> dict:
+    return wait_for(lambda: (lambda s: s if s and s["t"] >= t else None)(obs.last_status()),
+                    120, what=f"vehicle time {t} s")
+
+
+def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
+    svc = stack.service("--lockstep", "--duration", f"{DURATION_S:g}")
+    obs = stack.observe()
+    truth = stack.tmp / "truth.csv"
+    stack.sim("--lockstep", "--duration", f"{DURATION_S + 1:g}", "--seed", "3", "--no-noise",
+              "--truth", str(truth))
+    z = zenoh.open(zenoh_config("client", connect=[stack.zep]))
+    gcs = Gcs(stack.udp)
+    try:
+        key = "ftc/uav1/setpoint"
+        _wait_t(obs, 2.0, svc)
+        bad = ["heading 30", '{"yaw_deg": 3}', '{"heading_deg": NaN}', '{"roll_deg": 45}']
+        for b in bad:
+            z.put(key, b)
+        wait_for(lambda: len(obs.get_alerts("setpoint_refused")) >= len(bad), 20,
+                 what="the refusals")
+        gcs.change_heading(0, 30.0)                      # course over ground: not tracked
+        assert gcs.ack() == mavlink2.MAV_RESULT_DENIED
+        ref = wait_for(lambda: (lambda a: a if len(a) > len(bad) else None)(
+            obs.get_alerts("setpoint_refused")), 20, what="the MAVLink refusal")
+        reasons = [a["reason"] for a in ref]
+        assert "not JSON" in reasons[0] and "exactly one" in reasons[1]
+        assert "finite" in reasons[2] and "beyond the limit" in reasons[3]
+        assert ref[-1]["source"] == "mavlink" and "heading type" in ref[-1]["reason"]
+        assert obs.last_status()["setpoint"] is None
+
+        z.put(key, json.dumps({"heading_deg": 30}))
+        st = wait_for(lambda: (lambda s: s if s and s.get("setpoint") else None)(
+            obs.last_status()), 20, what="the setpoint in the status")
+        t_put = st["t"]
+        assert st["setpoint"] == {"heading_deg": 30.0, "source": "zenoh"}
+        assert isinstance(st["tracking_error_deg"], float)
+        _wait_t(obs, t_put + 15.0, svc)
+
+        gcs.change_heading(1, -20.0)
+        assert gcs.ack() == mavlink2.MAV_RESULT_ACCEPTED
+        st = wait_for(lambda: (lambda s: s if s and (s.get("setpoint") or {}).get(
+            "source") == "mavlink" else None)(obs.last_status()), 20, what="MAVLink setpoint")
+        t_cmd = st["t"]
+        assert st["setpoint"]["heading_deg"] == pytest.approx(-20.0)
+        assert svc.wait(120) == 0
+        last = obs.last_status()
+        assert abs(last["tracking_error_deg"]) < 1.0
+    finally:
+        gcs.close()
+        z.close()
+    assert not obs.get_alerts("fault_detected"), obs.get_alerts("fault_detected")
+    t, psi = _truth(truth)
+    assert t[-1] > t_cmd + 8.0
+    w1 = (t >= t_put + 5.0) & (t < t_cmd)
+    w2 = t >= t_cmd + 8.0
+    assert np.abs(psi[w1] - 30.0).max() <= 3.0, np.abs(psi[w1] - 30.0).max()
+    assert np.abs(psi[w2] + 20.0).max() <= 3.0, np.abs(psi[w2] + 20.0).max()
+    assert math.isfinite(psi[-1])
+    assert "setpoint refused" in svc.log() and "setpoint from zenoh" in svc.log()

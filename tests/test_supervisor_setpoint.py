@@ -1,0 +1,83 @@
+"""Setpoints in the supervisor, sans-IO (``Supervisor.on_setpoint``, ``on_heading_command``):
+a refused setpoint is an alert and a log line and changes nothing; an accepted one reaches the
+core (and a core designed later), the status carries it and the tracking error."""
+from __future__ import annotations
+
+import json
+import logging
+import math
+
+import numpy as np
+import pytest
+
+import config
+from ftc_mavlink import mavlink as mavlink2
+from ftc_service.core.design import design
+from ftc_service.records import SetpointRefused
+from ftc_service.supervisor import StartDesign, StatusText, Supervisor, default_core
+from ftc_service.telemetry import Sample
+
+RATE = 100.0
+
+
+@pytest.fixture(scope="module")
+def d100():
+    return design(config.load(), RATE)
+
+
+def make(d) -> tuple[Supervisor, object]:
+    cfg = config.load(overrides={"service": {"rate_hz": RATE}})
+    _, factory, consts = default_core()
+    sup = Supervisor(cfg, "uavS", consts)
+    assert sup.start() == [StartDesign(RATE)]
+    sup.on_design_ready(d, factory(d), 0.0)
+    return sup, factory
+
+
+def fly(sup: Supervisor, k0: int, n: int, psi: float = 0.0) -> None:
+    for k in range(k0, k0 + n):
+        y = np.array([0.0, 0.0, 0.0, 0.0, psi])
+        s = Sample(round(k * 1e6 / RATE), y, True, True, k / RATE, None)
+        sup.on_sample(s, k / RATE)
+        sup.on_sent(k / RATE, k / RATE, 50.0)
+
+
+def test_refused_setpoints_alert_and_change_nothing(d100, caplog):
+    sup, _ = make(d100)
+    fly(sup, 0, 20)
+    caplog.set_level(logging.WARNING, logger="ftc_service.service")
+    for payload in (b"nope", b'{"roll_deg": 31}', b'{"heading_deg": 1, "roll_deg": 2}'):
+        acts = sup.on_setpoint(payload, 1.0)
+        assert len(acts) == 1 and isinstance(acts[0], SetpointRefused), acts
+        j = acts[0].to_dict()
+        assert j["event"] == "setpoint_refused" and j["source"] == "zenoh" and j["reason"]
+        assert j["vehicle"] == "uavS" and j["t"] == pytest.approx(0.19)
+    acts, ok = sup.on_heading_command(0.0, 30.0, 1.0)          # course over ground
+    assert not ok and isinstance(acts[0], SetpointRefused) and acts[0].source == "mavlink"
+    assert sup.setpoint is None and sup.core.setpoint(0) == (None, 0.0)
+    assert sup.counters["setpoints_refused"] == 4
+    assert "setpoint refused" in caplog.text
+    st = sup.status(1.0).to_dict()
+    assert st["setpoint"] is None and st["tracking_error_deg"] is None
+
+
+def test_accepted_setpoint_reaches_the_core_and_the_status(d100):
+    sup, factory = make(d100)
+    fly(sup, 0, 10)
+    acts = sup.on_setpoint(json.dumps({"heading_deg": 390}).encode(), 0.1)
+    assert [type(a) for a in acts] == [StatusText]
+    assert acts[0].severity == mavlink2.MAV_SEVERITY_NOTICE and "heading 30.0" in acts[0].text
+    assert sup.core.setpoint(0) == ("heading", pytest.approx(math.radians(390)))
+    fly(sup, 10, 5, psi=math.radians(10.0))
+    st = sup.status(0.2).to_dict()
+    assert st["setpoint"] == {"heading_deg": pytest.approx(30.0), "source": "zenoh"}
+    assert -25.0 < st["tracking_error_deg"] < -15.0           # psi ~10 deg, setpoint 30
+    # a new core (a redesign) gets the setpoint too
+    sup.on_design_ready(d100, factory(d100), 0.3)
+    assert sup.core.setpoint(0)[0] == "heading"
+    acts, ok = sup.on_heading_command(1.0, -20.0, 0.4)
+    assert ok and sup.core.setpoint(0) == ("heading", pytest.approx(math.radians(-20.0)))
+    assert sup.status(0.4).setpoint == {"heading_deg": pytest.approx(-20.0), "source": "mavlink"}
+    sup.on_setpoint(b'{"clear": true}', 0.5)
+    assert sup.core.setpoint(0) == (None, 0.0) and sup.status(0.5).setpoint is None
+    assert sup.counters["setpoints"] == 3
