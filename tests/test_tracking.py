@@ -95,6 +95,21 @@ def test_heading_tracked_through_faults_and_reconfiguration(d100):
         assert tr.rec["controller"][-1, j] != 0, specs[j]
 
 
+def test_controller_switches_while_tracking_are_bumpless(d100):
+    """Faults 10 s into a 30 deg heading hold: at every controller switch the command moves by
+    no more than 0.01 rad in that sample (measured 0.0053 rad; the blended offset of the
+    switch carries the tracking terms too), against 0.019 rad elsewhere after the faults."""
+    specs = ["aileron:abrupt@12:magnitude=0.1", "rudder:abrupt@12:magnitude=0.1",
+             "rudder:incipient@12:rate=0.01"]
+    tr = run_batch(d100, fault_rows([config.parse_fault_spec(s) for s in specs]), 20.0, seed=2,
+                   record=True, noise=False, setpoints=[(2.0, "heading", np.radians(30.0))])
+    du = np.abs(np.diff(tr.rec["u"], axis=0)).max(axis=2)
+    c = tr.rec["controller"]
+    sw = c[1:] != c[:-1]
+    assert sw.sum() >= 3 and np.all(sw.any(axis=0))
+    assert du[sw].max() <= 0.01, du[sw]
+
+
 def test_heading_step_with_disturbance_no_false_alarm(d100):
     """Default (light) disturbance and sensor noise, 16 runs: no detection in 40 s with a 30 deg
     step; the error averages out (|mean| < 1 deg over the last 20 s of all runs) and wanders no
