@@ -73,7 +73,21 @@ def format_status(st: dict) -> str:
             f"ctrl={st.get('controller') or '-':<14} fault={fault:<18} "
             f"loop={rate if rate is not None else '-'}Hz p99={p99 if p99 is not None else '-'}us "
             f"missed={lp.get('missed', '-')} "
-            f"cmd=[{cmd.get('aileron', 0):+.3f},{cmd.get('rudder', 0):+.3f}]rad")
+            f"cmd=[{cmd.get('aileron', 0):+.3f},{cmd.get('rudder', 0):+.3f}]rad"
+            + _format_setpoint(st))
+
+
+def _format_setpoint(st: dict) -> str:
+    """`` sp=heading 30.0deg err=+0.21deg`` when the status carries a setpoint, else ''."""
+    sp = st.get("setpoint")
+    if not isinstance(sp, dict):
+        return ""
+    key = next((k for k in ("heading_deg", "roll_deg") if k in sp), None)
+    if key is None:
+        return ""
+    err = st.get("tracking_error_deg")
+    err_s = f"{err:+.2f}deg" if isinstance(err, (int, float)) else "-"
+    return f" sp={key[:-4]} {sp[key]:.1f}deg err={err_s}"
 
 
 def format_alert(a: dict) -> str:
