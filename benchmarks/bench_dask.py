@@ -88,6 +88,11 @@ def _timed(fn, args, address, sampler: Sampler, pids: dict) -> tuple[float, dict
 
 def run(args) -> list[Figure]:
     from distributed import Client
+    if __name__ != "__main__":
+        # run by benchmarks.targets / benchmarks: the workers cannot import this package (it
+        # is not installed), so _warm's code goes to them by value
+        import cloudpickle  # type: ignore[import-untyped]
+        cloudpickle.register_pickle_by_value(sys.modules[__name__])
     header(f"Dask: {args.workload} on 1 and 2 loopback workers")
     fn = WORKLOADS[args.workload]
     if (args.quick or args.workload == "robustness") and args.rates is None:
@@ -142,7 +147,8 @@ def run(args) -> list[Figure]:
                            f"{'same' if same else 'DIFFERENT'}; local vs cluster: "
                            f"{'same' if same_local else 'DIFFERENT'})")
     ratio = walls[1] / walls[2]
-    n_chunks = results[2]["executor"].get("chunks", "?")
+    n_chunks = results[2]["executor"].get("chunks")
+    chunks = "" if n_chunks is None else f"; {n_chunks} chunks"
     cpu2 = sum(cpus[2].values())
     starved = not cpu2 >= 170.0             # nan (no sample) counts as starved
     if starved:
@@ -150,11 +156,11 @@ def run(args) -> list[Figure]:
               "them two cores; the speed-up is the machine's, not the code's")
     robust = args.workload == "robustness"
     print(f"# speed-up 2 workers / 1 worker: {ratio:.2f} x (target >= {TARGET} on the robustness "
-          f"campaign); {n_chunks} chunks; results identical in every run")
+          f"campaign){chunks}; results identical in every run")
     figs.append(Figure(BENCH, f"{args.workload}: 2 dask workers vs 1 (speed-up)", round(ratio, 2),
                        "x", f">= {TARGET}" + ("" if robust else " (robustness)"),
                        bool(ratio >= TARGET) if robust and not starved else None,
-                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s; {n_chunks} chunks; workers "
+                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s{chunks}; workers "
                             f"{cpu2:.0f} % CPU" + ("; CPU-STARVED, not valid" if starved else "")))
     return figs
 
