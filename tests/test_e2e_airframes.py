@@ -3,14 +3,15 @@
 loopback UDP and Zenoh, for the Aerosonde and the c172p untouched (no tuning of any kind).
 
 The service designs on its own trim linearisation of the airframe (its log says so); the plant
-is JSBSim's nonlinear aircraft in Dryden turbulence, not the design model, so the detector
-raises false alerts (issue 11 asks them measured, not made good: the next issue's work). The
-tests assert what holds: both processes run to the end, the aircraft stays in the air and
-controlled (|phi| bound from the truth CSV), every command is finite and within the limits, an
-injected abrupt aileron fault makes the supervisor take up an aileron fault model within a
-second of its onset and stays declared; they print the alerts and the surface each named, for
-the report. The surface the declaration names is printed, not asserted: a declaration standing
-from a false alert before the onset can name the rudder.
+is JSBSim's nonlinear aircraft in Dryden turbulence, not the design model. Its detector models
+that turbulence (issue 12: the Kalman residual on the model augmented with the Dryden gust
+states, ``core.observer.kalman_design``; measured by ``ftc-eval thesis --airframe aerosonde
+--turbulence moderate --wind 0,5 --runs 4 --fa-hours 1``: 0 false alarms in 1 h, 2828 before).
+The tests assert: both processes run to the end, the aircraft stays in the air and controlled
+(|phi| bound from the truth CSV), every command is finite and within the limits, no
+``fault_detected`` alert in the no-fault flight nor before the onset of the fault, and an
+injected abrupt aileron fault is declared naming the aileron and makes the supervisor take up an
+aileron fault model within a second of its onset, declared at the end.
 """
 from __future__ import annotations
 
@@ -78,9 +79,10 @@ def test_abrupt_aileron_fault_on_a_jsbsim_airframe_is_detected(stack, airframe):
     faulted = np.asarray(tr["fault_aileron"] != "", bool) if tr["fault_aileron"].dtype == object \
         else np.ones(len(tr["t"]), bool)
     assert faulted[tr["t"] > onset + 0.05].all()                 # the fault was flown
+    assert not before, before                                    # no false alert
+    assert after and after[0]["actuator"] == "aileron", after[:1]
     # Detected and named aileron after the onset: the supervisor's bank takes up an aileron
-    # fault model within a second (a declaration standing from a false alert before the onset
-    # may name the other surface: printed above), and a fault is declared at the end.
+    # fault model within a second, and a fault is declared at the end.
     sw = [a for a in alerts if a["event"] == "controller_switched"
           and onset <= a["t"] <= onset + 1.0 and str(a.get("to", "")).startswith("aileron")]
     assert sw, [(a["event"], a["t"], a.get("to")) for a in alerts if a["t"] >= onset - 1]
@@ -89,7 +91,7 @@ def test_abrupt_aileron_fault_on_a_jsbsim_airframe_is_detected(stack, airframe):
 
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("airframe", AIRFRAMES)
-def test_no_fault_flight_on_a_jsbsim_airframe_stays_controlled_and_alerts_are_counted(
+def test_no_fault_flight_on_a_jsbsim_airframe_stays_controlled_without_false_alerts(
         stack, airframe):
     dur = 30.0
     alerts, tr, _st, _ = _fly(stack, airframe, dur)
@@ -100,4 +102,4 @@ def test_no_fault_flight_on_a_jsbsim_airframe_stays_controlled_and_alerts_are_co
           f"{len(det)} false fault_detected alerts ({len(det) / dur * 3600:.0f} per hour; "
           f"aileron {names.count('aileron')}, rudder {names.count('rudder')}), "
           f"max|phi| {np.max(np.abs(tr['phi'])):.3f} rad")
-    assert all(a["actuator"] in ("aileron", "rudder") for a in det)
+    assert not det, det                                          # no false alert
