@@ -308,11 +308,28 @@ class IsolationConfig:
     window_s: float = 1.0
     min_samples: int = 3
     ambiguity_nats: float = 3.0
+    sensors: bool = False            # name sensor faults (step GLRs, ftc_service.core.isolation)
+    sensor_nats: float = 30.0        # a sensor step must beat every surface step by this ...
+    sensor_margin: float = 0.0       # ... and by this fraction of its own GLR
+    sensor_wait_s: float = 0.2       # the alert waits at most this long for that decision
+    onset_window_s: float = 0.5      # onset candidates: the samples this far before detection
+    # each candidate's step GLR weighs this long after onset, per sensor [beta, p, r, phi, psi]
+    # (surfaces: the longest); phi and psi offsets are seen in their jump: what follows decays
+    # with the slowest observer poles, where the residual departs most from its noise model
+    sensor_window_s: Vector = (0.2, 0.2, 0.2, 0.02, 0.02)
+    second_fault: bool = False       # watch the other surface once one is isolated
 
     def validate(self, key: str) -> None:
         _check(self.window_s > 0, f"{key}.window_s", "must be > 0 s")
         _check(self.min_samples >= 1, f"{key}.min_samples", "must be >= 1")
         _check(self.ambiguity_nats >= 0, f"{key}.ambiguity_nats", "must be >= 0")
+        _check(self.sensor_nats >= 0, f"{key}.sensor_nats", "must be >= 0")
+        _check(0 <= self.sensor_margin < 1, f"{key}.sensor_margin", "must be in [0, 1)")
+        _check(self.sensor_wait_s >= 0, f"{key}.sensor_wait_s", "must be >= 0 s")
+        _check(self.onset_window_s >= 0, f"{key}.onset_window_s", "must be >= 0 s")
+        _check(len(self.sensor_window_s) == len(OUTPUT_NAMES)
+               and all(v > 0 for v in self.sensor_window_s), f"{key}.sensor_window_s",
+               f"must be {len(OUTPUT_NAMES)} values > 0 s (one per output)")
 
 
 @dataclass(frozen=True)
@@ -351,14 +368,18 @@ class KalmanConfig:
     bias_psd: float = 1e-2
     drift_psd: float = 1.0
     pulse_psd: float = 1e2
+    sensor_distrust: float = 1e6     # "<sensor>_sensor" models: that reading's variance x this
 
     def validate(self, key: str) -> None:
-        for name in ("bias_psd", "drift_psd", "pulse_psd"):
+        for name in ("bias_psd", "drift_psd", "pulse_psd", "sensor_distrust"):
             _check(getattr(self, name) > 0, f"{key}.{name}", "must be > 0")
 
 
+# the lateral outputs in measurement order (sensor-fault models "<sensor>_sensor")
+OUTPUT_NAMES = ("beta", "p", "r", "phi", "psi")
 MODEL_NAMES = ("nominal",) + tuple(f"{a}_{k}" for a in ACTUATORS
-                                   for k in ("bias", "drift", "pulse", "stuck"))
+                                   for k in ("bias", "drift", "pulse", "stuck")) \
+    + ("aileron_rudder_bias",) + tuple(f"{s}_sensor" for s in OUTPUT_NAMES)
 
 
 @dataclass(frozen=True)

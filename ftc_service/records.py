@@ -30,18 +30,27 @@ __all__ = ["Alert", "FaultInfo", "FaultDetected", "FaultUnrecoverable", "FaultCl
 
 @dataclass(frozen=True)
 class FaultInfo:
-    """What the core says of a fault at one step: the surface named (``None`` only without a
-    surface), its kind, whether the evidence is decisive for the surface, the residual channels
-    that fired at the declaration and the fault estimate per surface (rad)."""
+    """What the core says of a fault at one step: the surface named (``None`` only for a
+    sensor fault), the sensor named (``None`` for a surface fault: ``beta``, ``p``, ``r``,
+    ``phi``, ``psi``), its kind, whether the evidence is decisive for the surface or sensor,
+    the residual channels that fired at the declaration and the fault estimate per surface
+    (rad)."""
     actuator: str | None
     kind: str
     isolated: bool
     channels: tuple[int, ...]
     estimate: tuple[float, ...]
+    sensor: str | None = None
+
+    @property
+    def name(self) -> str:
+        """The faulty part: the surface or the sensor ("?" if neither is named)."""
+        return self.actuator or self.sensor or "?"
 
     def to_dict(self) -> dict[str, Any]:
-        return {"actuator": self.actuator, "kind": self.kind, "isolated": self.isolated,
-                "channels": list(self.channels), "estimate": list(self.estimate)}
+        return {"actuator": self.actuator, "sensor": self.sensor, "kind": self.kind,
+                "isolated": self.isolated, "channels": list(self.channels),
+                "estimate": list(self.estimate)}
 
 
 # ------------------------------------------------------------------------------------ alerts
@@ -89,9 +98,14 @@ class FaultCleared(Alert):
     actuator: str | None
     kind: str | None
     channels: tuple[int, ...] = ()
+    sensor: str | None = None
 
     def fields(self) -> dict[str, Any]:
-        return {"actuator": self.actuator, "kind": self.kind, "channels": list(self.channels)}
+        out: dict[str, Any] = {"actuator": self.actuator, "kind": self.kind,
+                               "channels": list(self.channels)}
+        if self.sensor is not None:
+            out["sensor"] = self.sensor
+        return out
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -216,6 +230,7 @@ class Status:
     # "source"}), None: regulation to zero; its tracking error (deg; None without a setpoint)
     setpoint: Mapping[str, Any] | None = None
     tracking_error_deg: float | None = None
+    faults: tuple[FaultRecord, ...] = ()   # every active fault, oldest first (issue 14)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -223,6 +238,7 @@ class Status:
             "controller": self.controller, "residual": list(self.residual),
             "sprt": list(self.sprt),
             "fault": None if self.fault is None else self.fault.to_dict(),
+            "faults": [f.to_dict() for f in self.faults],
             "loop": self.loop.to_dict(),
             "commands": {"aileron": self.commands[0], "rudder": self.commands[1]},
         }

@@ -184,8 +184,13 @@ def default_core() -> CoreApi:
         "EVENT_UNRECOVERABLE": core_mod.EVENT_UNRECOVERABLE,
     }
     # the applied input comes in SERVO_OUTPUT_RAW µs: one µs is the report's resolution
-    return design, (lambda d: core_mod.Core(
-        d, batch=1, applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)), consts
+    def make(d):
+        c = core_mod.Core(d, batch=1,
+                          applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)
+        if c.kernel_refused:        # a design the compiled kernel does not implement: say so
+            log.info("core kernel: %s", c.kernel_refused)
+        return c
+    return design, make, consts
 
 
 # --------------------------------------------------------------------------------- supervisor
@@ -237,6 +242,7 @@ class Supervisor:
         self._last_uf = (0.0, 0.0)                # last_u as floats (the tick reads these)
         self.vehicle_elapsed = 0.0
         self.fault: FaultRecord | None = None
+        self.faults: dict[str, FaultRecord] = {}    # every active fault by part, oldest first
         self.alert_seq = 0
         self.status_seq = 0
         self.alerts: collections.deque[Alert] = collections.deque(maxlen=10_000)  # bounded
@@ -688,8 +694,11 @@ class Supervisor:
     def _fault_info(self, res: Any) -> FaultInfo:
         act = int(res.actuator[0])
         kind = int(res.kind[0])
+        sens = getattr(res, "sensor", None)
+        si = -1 if sens is None else int(np.asarray(sens)[0])
         return FaultInfo(
             actuator=ACTUATOR_NAMES[act] if 0 <= act < len(ACTUATOR_NAMES) else None,
+            sensor=config.OUTPUT_NAMES[si] if 0 <= si < len(config.OUTPUT_NAMES) else None,
             kind=self.KINDS[kind] if 0 <= kind < len(self.KINDS) else "unknown",
             isolated=bool(np.asarray(getattr(res, "isolated", res.actuator >= 0))[0]),
             channels=tuple(int(i) for i in np.flatnonzero(np.asarray(res.channels)[0])),
@@ -703,16 +712,19 @@ class Supervisor:
         if ev & self.EV_CLR:
             f = self.fault
             self._alert(out, FaultCleared, t, actuator=f.info.actuator if f else None,
-                        kind=f.info.kind if f else None, channels=f.info.channels if f else ())
+                        kind=f.info.kind if f else None, channels=f.info.channels if f else (),
+                        sensor=f.info.sensor if f else None)
             if f is not None:
                 self.fault = replace(f, active=False, cleared_t=round(t, 6))
+            self.faults = {}                    # the core clears a fault episode as one
             out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC fault cleared t={t:.2f}"))
         if ev & self.EV_DET:
             info = self._fault_info(res)
             self.fault = FaultRecord(info, t=round(t, 6))
+            self.faults[info.name] = self.fault
             self._alert(out, FaultDetected, t, fault=info)
             out.append(StatusText(mavlink2.MAV_SEVERITY_CRITICAL,
-                                  f"FTC FAULT {info.actuator or '?'} {info.kind} t={t:.2f}"))
+                                  f"FTC FAULT {info.name} {info.kind} t={t:.2f}"))
         if ev & self.EV_SW:
             a, b = self._name(int(res.switched_from[0])), self._name(int(res.controller[0]))
             self._alert(out, ControllerSwitched, t, from_model=a, to_model=b)
@@ -722,7 +734,7 @@ class Supervisor:
             self._alert(out, FaultUnrecoverable, t, fault=info)
             out.append(StatusText(
                 mavlink2.MAV_SEVERITY_CRITICAL,
-                f"FTC UNRECOVERABLE {info.actuator or '?'} {info.kind} t={t:.2f}"))
+                f"FTC UNRECOVERABLE {info.name} {info.kind} t={t:.2f}"))
 
     # ================================================================== link loss
     def _lost(self, silence: float) -> list[Action]:
@@ -810,7 +822,11 @@ class Supervisor:
             info = replace(f.info, kind=cur.kind, estimate=cur.estimate, isolated=cur.isolated,
                            actuator=cur.actuator if cur.actuator is not None
                            else f.info.actuator)
+            old = f.info.name
             self.fault = f = replace(f, info=info)
+            if self.faults.get(old) is not None:      # the latest fault's view, under its part
+                self.faults.pop(old)
+                self.faults[info.name] = f
         return Status(
             vehicle=self.vehicle,
             t=round((self.last_t_us or 0) * 1e-6, 6),
@@ -820,6 +836,7 @@ class Supervisor:
             residual=tuple(np.asarray(r.residual)[0].tolist()) if r is not None else (),
             sprt=tuple(np.asarray(r.sprt)[0].tolist()) if r is not None else (),
             fault=f,
+            faults=tuple(self.faults.values()),
             loop=self.loop_stats(now),
             commands=(float(self.last_u[0]), float(self.last_u[1])),
             link=link,

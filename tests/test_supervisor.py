@@ -284,8 +284,9 @@ def test_events_become_typed_alerts_statustext_and_the_interfaces_json(d100):
     det = [a for a in alerts if isinstance(a, FaultDetected)]
     assert len(det) == 1 and det[0].fault.actuator == "aileron"
     j = det[0].to_dict()
-    assert list(j) == ["event", "vehicle", "t", "seq", "actuator", "kind", "isolated",
+    assert list(j) == ["event", "vehicle", "t", "seq", "actuator", "sensor", "kind", "isolated",
                        "channels", "estimate"]
+    assert j["sensor"] is None                       # a surface fault names no sensor
     assert j["event"] == "fault_detected" and j["vehicle"] == "uavS" and 1.0 < j["t"] < 1.2
     assert isinstance(j["channels"], list) and j["channels"] and len(j["estimate"]) == 2
     texts = [a for _, a, _ in log if isinstance(a, StatusText)]
@@ -353,8 +354,10 @@ def test_status_is_a_snapshot_of_copies(d100):
     assert isinstance(st, Status) and st.mode == "fault" and st.fault is not None
     j = st.to_dict()
     assert list(j) == ["vehicle", "t", "seq", "mode", "controller", "residual", "sprt",
-                       "fault", "loop", "commands", "link", "setpoint", "tracking_error_deg"]
+                       "fault", "faults", "loop", "commands", "link", "setpoint",
+                       "tracking_error_deg"]
     assert j["fault"]["actuator"] == "aileron" and j["fault"]["active"] is True
+    assert [f["actuator"] for f in j["faults"]] == ["aileron"]
     assert {"rate_hz", "tick_us_p99", "missed", "ticks"} <= set(j["loop"])
     assert j["loop"]["ticks"] == 150 and j["loop"]["tick_us_p99"] == 50.0
     ticks_before = st.loop.tick_us.copy()

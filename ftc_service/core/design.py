@@ -190,6 +190,9 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     model = discretise(cfg, rate_hz)
     T = model.T_s
     if cfg.observer.residual == "kalman":
+        if cfg.isolation.sensors:
+            raise config.ConfigError("config key isolation.sensors: the sensor signatures are "
+                                     "built for observer.residual = \"left-ea\" only")
         obs, z, wp, bp, ip, (A_o, B_o, C_o) = _kalman(cfg, model)
         wp_alt = bp_alt = noise = None
     else:

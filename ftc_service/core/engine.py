@@ -36,6 +36,7 @@ used when it loads (``backend``: ``FTC_KERNEL``, the fallback to this reference)
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +49,8 @@ from .isolation import KINDS, UNKNOWN
 from .state import CoreState, StateAttributes, StateDims
 
 __all__ = ["Core", "StepResult", "KINDS", "EVENT_DETECTED", "EVENT_CLEARED", "EVENT_SWITCHED",
-           "EVENT_UNRECOVERABLE", "RESYNC_FIELDS", "event_names", "kernel_status"]
+           "EVENT_UNRECOVERABLE", "RESYNC_FIELDS", "event_names", "kernel_status", "extensions"]
+
 
 EVENT_DETECTED = 1
 EVENT_CLEARED = 2
@@ -89,6 +91,27 @@ class StepResult:
     bound: np.ndarray         # (B, p) model-error bound on |innovation| the SPRT allowed for
     tracking_error: np.ndarray  # (B,) tracked state - setpoint, rad (heading wrapped to
     #                             [-pi, pi)), by the active model's estimate; 0 without a setpoint
+    sensor: np.ndarray | None = None   # (B,) sensor named (index in the outputs), -1 none
+    faults: np.ndarray | None = None   # (B, 2 + m) active faults: aileron, rudder, sensors
+
+
+def extensions(design: Design) -> list[str]:
+    """The features of ``design`` the compiled kernel does not implement (empty: it may run).
+
+    Sensor-fault naming (``isolation.sensors``), the second-surface watch
+    (``isolation.second_fault``) and the pair and sensor bank models are the numpy reference's
+    only; a Core of such a design steps in numpy, ``Core.kernel_refused`` says why (the
+    service logs it, one line)."""
+    out = []
+    ic = design.cfg.isolation
+    if ic.sensors:
+        out.append("isolation.sensors")
+    if ic.second_fault:
+        out.append("isolation.second_fault")
+    extra = [b.name for b in design.bank if b.kind in ("pair", "sensor")]
+    if extra:
+        out.append("mmst.models " + ", ".join(extra))
+    return out
 
 
 class Core(StateAttributes):
@@ -141,6 +164,8 @@ class Core(StateAttributes):
             *[np.linalg.inv(np.linalg.cholesky(b.S)) for b in bank])     # (nm m, nm m)
         self._logdet = np.array([np.linalg.slogdet(b.S)[1] for b in bank])
         self._act = np.array([b.actuator for b in bank])
+        self._sens = np.array([b.sensor for b in bank])
+        self._pair = np.array([b.kind == "pair" for b in bank])
         self._kindname = np.array([b.kind for b in bank])
         names = [b.name for b in bank]
         self._authority_model = np.array([
@@ -180,19 +205,45 @@ class Core(StateAttributes):
         self._trk_limit = float(d.cfg.tracking.heading_error_limit_rad)
         self._max_roll = float(d.cfg.tracking.max_roll_rad)
         self._trk_band = float(d.cfg.tracking.integral_band_rad)
+        # sensor and simultaneous faults (``extensions``)
+        ic = d.cfg.isolation
+        self._sensors = bool(ic.sensors)
+        self._second = bool(ic.second_fault)
+        self._ext = self._sensors or self._second
+        R = min(256, max(1, int(round(ic.onset_window_s * d.rate_hz)))) if self._sensors else 1
+        self._wait = int(round(ic.sensor_wait_s * d.rate_hz))
+        self._sens_gap = 2.0 * ic.sensor_nats
+        self._sens_margin = float(ic.sensor_margin)
+        pairs = [i for i, b in enumerate(bank) if b.kind == "pair"]
+        self._pair_fidx = (self._offs[pairs[0]] + d.model.n + np.arange(2)) if pairs else None
+        if self._sensors:
+            n_sig = np.maximum(1, np.round(np.asarray(ic.sensor_window_s) * d.rate_hz)).astype(int)
+            self._phi, self._den = isolation.onset_tables(
+                d.isolation, R + self._wait + 2, np.concatenate([[n_sig.max()] * 2, n_sig]))
+        if self._second:
+            dirs = [isolation.second_direction(d.isolation, j) for j in (0, 1)]
+            self._sec_a = np.array([a for a, _, _ in dirs])               # (2, p) by first surface
+            self._sec_l = np.array([lag for _, _, lag in dirs])
+            self._sec_h = 2.0 * math.log(1.0 / d.sprt.alpha)               # GLR, as the SPRT's
+            self._sec_len = max(2, int(round(2.0 * ic.window_s * d.rate_hz)))
         self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
-                               nm=self._nm, n_add=len(add))
+                               nm=self._nm, n_add=len(add), R=R, H=2 + m)
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
         status = None
+        # a design the kernel does not implement never loads it (no compilation for nothing);
+        # ``kernel_refused`` says why, the shell logs it (the core does no I/O)
+        ext = extensions(d)
+        self.kernel_refused = ("numpy reference: the compiled kernel lacks " + "; ".join(ext)
+                               if ext and backend is None else "")
         # the kernel still loading beside us, or asked for until needed (the service's
         # start-up; FTC_KERNEL auto): numpy until it is ready; this core starts the load asked
         # for after its first step (``backend.load_when_needed``)
-        self._awaiting_kernel = (backend is None and _backend.loaded() is None
+        self._awaiting_kernel = (backend is None and not ext and _backend.loaded() is None
                                  and _backend.choice() == "auto"
                                  and (_backend.loading() or _backend.requested()))
-        if backend is None and not self._awaiting_kernel:
+        if backend is None and not ext and not self._awaiting_kernel:
             status = _backend.load()
         self._kernel = status.kernel if status is not None else None
         self._stepped = False
@@ -234,7 +285,7 @@ class Core(StateAttributes):
         d = self.design
         alt = d.whitening_alt if d.whitening_alt is not None else d.whitening
         return {"wh_P": d.whitening.p_start, "actuator": -1, "iso": -1,
-                "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1}
+                "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1, "sens": -1}
 
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
@@ -379,13 +430,27 @@ class Core(StateAttributes):
         fault_est = self._authority(Xpost, f_inst, events) if self.fault.any() \
             else np.zeros((B, 2))
         self._predict(y, valid, u, innov, Xpost)
+        if self._ext:
+            # a declaration waiting for the sensor/surface decision is not out yet
+            shown = self.fault & self.announced
+            hyp = np.where(shown, self.actuator, -1)
+            return StepResult(
+                u=u, residual=r, innovation=eta, sprt=llr,
+                fault=shown, actuator=np.where(hyp < 2, hyp, -1),
+                isolated=shown & (self.iso >= 0), kind=np.where(shown, self.kind, UNKNOWN),
+                fault_estimate=fault_est, channels=self.channels.copy(),
+                controller=self.active.copy(), switched_from=switched_from, events=events,
+                tested=run, bound=self._bound_used, tracking_error=trk_err,
+                sensor=np.where(hyp >= 2, hyp - 2, -1),
+                faults=self.faults & shown[:, None])
         return StepResult(
             u=u, residual=r, innovation=eta, sprt=llr,
             fault=self.fault.copy(), actuator=self.actuator.copy(), isolated=self.iso >= 0,
             kind=self.kind.copy(),
             fault_estimate=fault_est, channels=self.channels.copy(),
             controller=self.active.copy(), switched_from=switched_from, events=events,
-            tested=run, bound=self._bound_used, tracking_error=trk_err)
+            tested=run, bound=self._bound_used, tracking_error=trk_err, sensor=np.full(B, -1),
+            faults=_one_hot(self.actuator, 2 + m))
 
     def _step_kernel(self, y: np.ndarray, valid: np.ndarray | None,
                      u_applied: np.ndarray | None, applied_valid: np.ndarray | None
@@ -408,7 +473,7 @@ class Core(StateAttributes):
         assert self._kernel is not None and self.state.buffers is not None
         sf, si, sb, _ = self.state.buffers
         self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
-        return _result(of, oi, ob, self._out_fields)
+        return _result(of, oi, ob, self._out_fields, 2 + self.design.model.m)
 
     # -- 0: the input that really drove the plant over the period just flown
     def _apply_input(self, u_applied, applied_valid) -> None:
@@ -504,6 +569,17 @@ class Core(StateAttributes):
         # the evidence window of every SPRT test (channel, shift, side): the sum and count of
         # the residual increments since the test last restarted, this sample included
         rho = isolation.increment(d.isolation, r, self.r_prev)
+        if self._sensors:   # innovations of all channels (isolation.onset_tables), last R kept
+            ip = d.isolation
+            if seed_now.any():
+                self.eps_hist[seed_now] = 0.0
+                self.wv_s[seed_now] = 0.0
+            eps = np.where(run[:, None], r - self.wv_s, 0.0)
+            self.wv_s = np.where(run[:, None], ip.Z * self.wv_s + eps @ ip.wK.T, self.wv_s)
+            hist = self.eps_hist
+            shifted = np.concatenate([hist[:, 1:], eps[:, None, :]], axis=1)
+            self.eps_hist = np.where(run[:, None, None], shifted, hist)
+            self._eps = eps
         runc = run[:, None, None, None]
         ev_S = self.ev_S + np.where(runc[..., None], rho[:, None, None, None, :], 0.0)
         ev_n = self.ev_n + runc
@@ -541,7 +617,10 @@ class Core(StateAttributes):
             self.ep_S[rows] = np.where(self.ep_n[rows, None] > 0,
                                        cS[np.arange(rows.size), win], 0.0)
             self.iso[rows] = -1
-            events[detect] |= EVENT_DETECTED
+            if not self._ext:
+                events[detect] |= EVENT_DETECTED
+            else:
+                self._declared(rows, events)
         infault = run & self.fault
         self.clear_count = np.where(infault & alarm_any, 0,
                                     np.where(infault, self.clear_count + 1, self.clear_count))
@@ -574,6 +653,12 @@ class Core(StateAttributes):
             rho = isolation.increment(d.isolation, r, self.r_prev)
             self.ep_S[conf] += rho[conf]
             self.ep_n[conf] += 1
+            if self._sensors:            # ... and so do the onset candidates' matched filters
+                rows = np.nonzero(conf & ~self.announced)[0]
+                n_c = np.minimum(self.cand_n[rows], self._phi.shape[0] - 1)     # (r, R)
+                self.cand_num[rows] += np.einsum("rp,rcph->rch", self._eps[rows],
+                                                 self._phi[n_c])
+                self.cand_n[rows] += 1
         # the classification window holds block means of `window_block` samples (at most ~100
         # slots whatever the rate): the fault estimate and the command applied with it
         acc = infault & (self.win_count < d.window)
@@ -607,12 +692,19 @@ class Core(StateAttributes):
             s_iso = np.where(sd > gap, 0, np.where(-sd > gap, 1, -1))
             iso[fr] = np.where(s_iso >= 0, s_iso, iso[fr])
         prev_iso = self.iso
+        prev_act = self.actuator
+        if self._ext:
+            iso = self._sensor_stage(iso, events)
         self.iso = np.where(self.fault, iso, -1)
         self.actuator = np.where(self.fault, np.where(self.iso >= 0, self.iso, self.actuator),
                                  -1)
+        if self._ext:
+            self._second_stage(run & ~detect, r, prev_iso, prev_act, events)
         # classify on the isolated surface's window, where it changed (a new sample, or a new
         # isolation); a full window keeps its verdict
         redo = self.fault & (self.iso >= 0) & (fill | (self.iso != prev_iso))
+        if self._ext:            # kinds are those of surface faults: not for a sensor or a pair
+            redo &= (self.iso < 2) & ~self.multi
         if redo.any():
             ri = np.nonzero(redo)[0]
             j = self.iso[ri]
@@ -621,12 +713,18 @@ class Core(StateAttributes):
                                                d.T_s * d.window_block,
                                                d.isolation.var[j] / d.window_block)
         self.kind[~self.fault | (self.iso < 0)] = UNKNOWN
+        if self._ext:
+            self.kind[(self.iso >= 2) | self.multi] = UNKNOWN
         # A quiet residual clears a fault only where quiet means healthy: a surface finally
         # classified stuck, floating or weakened is invisible whenever its command matches what
         # it does, so those stay latched until reset.
         final = self.win_count >= d.window           # the classification window is full
         latched = (_LATCHED[self.kind] & final) | self._is_stuck[self.active]
+        if self._ext:        # a reading found faulty stays distrusted (a jump is seen once)
+            latched = latched | (self.fault & (self.sens >= 0))
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
+        if self._ext:
+            self._faults_mask()
         if cleared.any():
             self.fault[cleared] = False
             self.actuator[cleared] = -1
@@ -636,7 +734,126 @@ class Core(StateAttributes):
             #                                  independent, whatever the others do)
             self.seeded[cleared] = False     # restart the residual generator clean: the
             events[cleared] |= EVENT_CLEARED  # whitening filter still carries the episode
+            if self._ext:                     # (a declaration never announced clears unseen)
+                quiet = cleared & ~self.announced
+                events[quiet] &= ~EVENT_CLEARED
+                self.announced[cleared] = False
+                self.multi[cleared] = False
+                self.sens[cleared] = -1
+                self.faults[cleared] = False
+        if self._ext:
+            self.pend_n[infault] += 1
         return f_inst
+
+    # -- 4b: sensor faults and a second surface fault (``extensions``; numpy reference only)
+    def _declared(self, rows: np.ndarray, events: np.ndarray) -> None:
+        """A declaration on ``rows``: its alert waits for the sensor/surface decision (with
+        ``isolation.sensors``; at most ``sensor_wait_s``), else goes out now. The onset
+        candidates are the last R samples (``eps_hist``): candidate c starts at the c-th."""
+        self.announced[rows] = not self._sensors
+        if not self._sensors:
+            events[rows] |= EVENT_DETECTED
+        self.pend_n[rows] = 0
+        self.multi[rows] = False
+        self.cus[rows] = 0.0
+        self.sens[rows] = -1
+        if self._sensors:
+            hist = self.eps_hist[rows]                                   # (r, R, p)
+            R = hist.shape[1]
+            num = np.zeros((rows.size, R, self._phi.shape[2]))
+            for c in range(R):                   # candidate c: onset at the c-th kept sample
+                num[:, c] = np.einsum("rtp,tph->rh", hist[:, c:], self._phi[:R - c])
+            self.cand_num[rows] = num
+            self.cand_n[rows] = R - np.arange(R)[None, :]
+
+    def _sensor_stage(self, iso: np.ndarray, events: np.ndarray) -> np.ndarray:
+        """Sensor or surface? The step GLRs over the onset candidates (``isolation.onset_tables``),
+        from the declaration until its alert: a sensor is named once its step (best onset) beats
+        every surface step (best onset) by ``2 sensor_nats`` and by ``sensor_margin`` of its own
+        GLR (a sensor named stays named: its reading is distrusted until reset); the alert goes
+        out then, or when a surface step beats every sensor step by ``2 sensor_nats``, or after
+        ``sensor_wait_s`` (a surface, the usual isolation). What the alert said, sensor or
+        surface, stands: a surface fault's later course (a loss, a float: not steps) is no
+        evidence of a sensor step. Returns ``iso`` with the sensor rows as 2 + sensor index; the
+        rows with two surface faults keep their isolation."""
+        iso = np.where(self.multi, self.iso, iso)
+        if not self._sensors:
+            return iso
+        B = self.batch
+        surf_dec = np.zeros(B, bool)
+        ev = self.fault & ~self.multi & (self.sens < 0) & ~self.announced
+        if ev.any():
+            rows = np.nonzero(ev)[0]
+            n_c = np.minimum(self.cand_n[rows], self._den.shape[0] - 1)
+            num = self.cand_num[rows]
+            lam = num * num / np.maximum(self._den[n_c], 1e-300)          # (r, R, H)
+            ls, lz = lam[..., :2], lam[..., 2:]
+            l_surf = ls.max(axis=(1, 2))                                # best onset, surface
+            l_sens_i = lz.max(axis=1)                                   # (r, m)
+            best = np.argmax(l_sens_i, axis=1)
+            l_sens = l_sens_i[np.arange(rows.size), best]
+            sd = l_sens - l_surf
+            sdec = sd > np.maximum(self._sens_gap, self._sens_margin * l_sens)
+            self.sens[rows[sdec]] = best[sdec]
+            surf_dec[rows] = -sd > self._sens_gap
+        sensed = self.fault & (self.sens >= 0)
+        ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))
+        if ann.any():
+            events[ann] |= EVENT_DETECTED
+            self.announced[ann] = True
+        return np.where(sensed, 2 + self.sens, iso)
+
+    def _second_stage(self, run, r, prev_iso, prev_act, events) -> None:
+        """Both surfaces: once one surface is isolated (``iso`` decisive), the window-sum GLR of
+        the increments' component that surface's fault cannot reach
+        (``isolation.second_direction``), ``S^2 / (n - a' lag a)`` over two staggered windows
+        of 2 ``window_s`` (each restarts when full, half a length apart), against
+        2 ln(1 / sprt.alpha) as the SPRT's threshold; it names the other surface (its own
+        ``fault_detected``, the latest fault) and the pair models take over. The isolation is
+        then frozen, and the fault clears as one."""
+        d = self.design
+        self.actuator = np.where(self.multi, prev_act, self.actuator)
+        if not self._second:
+            return
+        watch = run & self.fault & self.announced & ~self.multi & (self.sens < 0) & (
+            (self.iso == 0) | (self.iso == 1)) & (self.iso == prev_iso)
+        fresh = ~watch
+        self.cus[fresh] = 0.0
+        self.cus[fresh, 3] = -0.5 * self._sec_len      # the second window starts half later
+        if not watch.any():
+            return
+        rows = np.nonzero(watch)[0]
+        j = self.iso[rows]
+        rho = isolation.increment(d.isolation, r[rows], self.r_prev[rows])
+        x = (self._sec_a[j] * rho).sum(axis=1)
+        c = self.cus[rows]                     # [S_1, n_1, S_2, n_2]
+        for w in (0, 2):
+            on = c[:, w + 1] >= 0
+            c[:, w] = np.where(on, c[:, w] + x, 0.0)
+            c[:, w + 1] += 1
+        n1 = np.maximum(c[:, [1, 3]], 1.0)
+        lam = np.where(c[:, [1, 3]] >= 1, c[:, [0, 2]] ** 2 / (n1 - self._sec_l[j][:, None]),
+                       0.0)
+        full = c[:, [1, 3]] >= self._sec_len
+        c[:, 0] = np.where(full[:, 0], 0.0, c[:, 0])
+        c[:, 1] = np.where(full[:, 0], 0.0, c[:, 1])
+        c[:, 2] = np.where(full[:, 1], 0.0, c[:, 2])
+        c[:, 3] = np.where(full[:, 1], 0.0, c[:, 3])
+        self.cus[rows] = c
+        fire = lam.max(axis=1) > self._sec_h
+        if fire.any():
+            fr = rows[fire]
+            self.multi[fr] = True
+            self.actuator[fr] = 1 - j[fire]
+            self.cus[fr] = 0.0
+            events[fr] |= EVENT_DETECTED
+
+    def _faults_mask(self) -> None:
+        """``faults``: the declared hypothesis of each row, both surfaces for a pair."""
+        H = self.faults.shape[1]
+        fm = self.fault[:, None] & (self.actuator[:, None] == np.arange(H)[None, :])
+        fm[:, :2] |= self.multi[:, None]
+        self.faults = fm
 
     # -- 5: MMST bank: every model's filter, the switching index, the active LQG
     def _bank(self, y, valid, events):
@@ -720,14 +937,26 @@ class Core(StateAttributes):
         allowed = np.zeros((self.batch, self._nm), bool)
         allowed[:, 0] = ~self.fault
         fa = self.fault[:, None]
+        if self._ext:                       # sensor rows and pair rows have their own models
+            sensed = self.fault & (self.sens >= 0)
+            fa = (self.fault & ~sensed & ~self.multi)[:, None]
         act_rows = self.iso[:, None]        # ambiguous (-1): both surfaces' models compete
-        allowed |= fa & (self._act[None, :] >= 0) & (
+        allowed |= fa & (self._act[None, :] >= 0) & (self._act[None, :] <= 1) & (
             (act_rows < 0) | (self._act[None, :] == act_rows))
         # Giving up a surface needs positive evidence: stuck models compete only once the
         # fault is finally classified stuck or float (a full window: a saturating pulse looks
         # stuck while it lasts), and then they alone.
         gave_up = (_GAVE_UP[self.kind] & (self.win_count >= self.design.window))[:, None]
         allowed &= np.where(gave_up, self._is_stuck[None, :], ~self._is_stuck[None, :]) | ~fa
+        if self._ext:
+            own = (sensed[:, None] & (self._sens[None, :] == self.sens[:, None])) | (
+                self.multi[:, None] & self._pair[None, :])
+            # without a model of its own a row keeps the surface models (pair) or nominal
+            none = ~own.any(axis=1)
+            allowed |= own
+            allowed[:, 0] |= none & sensed
+            allowed |= (none & self.multi)[:, None] & (self._act[None, :] >= 0) & (
+                self._act[None, :] <= 1) & ~self._is_stuck[None, :]
         if not self.reconfigure:
             allowed[:] = False
             allowed[:, 0] = True
@@ -745,7 +974,7 @@ class Core(StateAttributes):
         has_f = fidx >= 0
         fval = np.where(has_f, Xpost[bidx, np.maximum(fidx, 0)], 0.0)
         kname = self._kindname[amodel]
-        aj = np.maximum(self._act[amodel], 0)
+        aj = np.clip(self._act[amodel], 0, 1)
         need = np.abs(fval)
         drift = kname == "drift"
         if drift.any():
@@ -762,9 +991,14 @@ class Core(StateAttributes):
         fault_est = np.zeros((B, 2))
         fidx_a = self._fidx[self.active]
         f_active = np.where(fidx_a >= 0, Xpost[bidx, np.maximum(fidx_a, 0)], 0.0)
-        aj = np.maximum(self._act[self.active], 0)
+        aj = np.clip(self._act[self.active], 0, 1)
         fault_est[bidx, aj] = np.where((fidx_a >= 0) & ~self._is_stuck[self.active], f_active,
                                        f_inst[bidx, aj])
+        if self._ext:
+            if self._pair_fidx is not None:          # both surfaces' estimated biases
+                pr = self._pair[self.active]
+                fault_est[pr] = Xpost[pr][:, self._pair_fidx]
+            fault_est[self.sens >= 0] = 0.0          # no surface fault estimated
         fault_est[~self.fault] = 0.0
         return fault_est
 
@@ -841,16 +1075,42 @@ def _output_fields(p: int) -> dict[str, tuple[int, tuple[slice, object]]]:
         "isolated": (2, (a, 2 + p))}
 
 
+class _Derived:
+    """Non-data descriptor of a :class:`_KernelResult` field the kernel does not output (it
+    runs no design with sensor faults or pairs: ``extensions``): derived once when read."""
+    __slots__ = ("name", "fn")
+
+    def __init__(self, name: str, fn):
+        self.name = name
+        self.fn = fn
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        value = self.fn(obj)
+        obj.__dict__[self.name] = value
+        return value
+
+
+def _one_hot(hyp: np.ndarray, H: int) -> np.ndarray:
+    """(B, H) bool: hypothesis ``hyp`` (B,) of each row set (-1: none)."""
+    return np.asarray(hyp)[:, None] == np.arange(H)[None, :]
+
+
 for _name in StepResult.__dataclass_fields__:
     setattr(_KernelResult, _name, _OutView(_name))
 del _name
+_KernelResult.sensor = _Derived(  # type: ignore[assignment]
+    "sensor", lambda r: np.full(r.actuator.shape[0], -1))
+_KernelResult.faults = _Derived(  # type: ignore[assignment]
+    "faults", lambda r: _one_hot(r.actuator, r.__dict__["_H"]))
 
 
 def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray,
-            fields: dict[str, tuple[int, tuple[slice, object]]]) -> StepResult:
+            fields: dict[str, tuple[int, tuple[slice, object]]], H: int = 7) -> StepResult:
     """StepResult of views into the kernel's output rows (``_output_fields``)."""
     res = object.__new__(_KernelResult)
-    res.__dict__.update(_out=(of, oi, ob), _fields=fields)
+    res.__dict__.update(_out=(of, oi, ob), _fields=fields, _H=H)
     return res
 
 

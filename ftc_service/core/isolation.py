@@ -58,9 +58,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
-           "declare", "classify"]
+           "declare", "classify", "onset_tables", "second_direction"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -83,6 +84,11 @@ class IsolationParams:
     ambiguity_nats: float
     Sigma: np.ndarray        # (p, p) Cov(n_k) of one increment
     lag: np.ndarray          # (p, p) D R W' + W R D': Cov(n_k, n_k+1) + its transpose
+    # sensor steps (``onset_tables``; the left-EA residual only, None otherwise)
+    S_jump: np.ndarray | None = None  # (p, m) W: a unit step on sensor i enters r as W e_i ...
+    S_b: np.ndarray | None = None     # (p, m) c = -H L: ... and the channel states s as c e_i
+    wK: np.ndarray | None = None      # (p, p) steady-state innovations filter of all channels
+    wS: np.ndarray | None = None      # (p, p) ... and its innovation covariance
 
 
 def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> IsolationParams:
@@ -93,9 +99,16 @@ def make_params(Z, H, W, L, B_d, R, min_samples: int, ambiguity_nats: float) -> 
     Si = np.linalg.inv(Sigma)
     info = np.einsum("pj,pq,qj->j", G, Si, G)          # g_j' Sigma^-1 g_j
     cross = D @ R @ W.T
+    c = -(H @ L)
+    Zm = np.diag(Z)
+    P = scipy.linalg.solve_discrete_are(Zm, np.eye(Z.size), c @ R @ c.T, W @ R @ W.T,
+                                        s=c @ R @ W.T)
+    wS = P + W @ R @ W.T
+    wK = np.linalg.solve(wS.T, (Zm @ P + c @ R @ W.T).T).T
     return IsolationParams(Z=Z, G=G, Sigma_inv=Si, var=1.0 / info, SiG=Si @ G,
                            min_samples=min_samples, ambiguity_nats=ambiguity_nats,
-                           Sigma=Sigma, lag=cross + cross.T)
+                           Sigma=Sigma, lag=cross + cross.T, S_jump=np.array(W, float),
+                           S_b=c, wK=wK, wS=0.5 * (wS + wS.T))
 
 
 def increment(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray) -> np.ndarray:
@@ -208,3 +221,69 @@ def classify(params: IsolationParams, f: np.ndarray, u: np.ndarray, count: np.nd
     gap = 0.5 * (rivals.min(axis=1) - bic[rows, best])
     kind = np.where((count >= params.min_samples) & (gap >= params.ambiguity_nats), best, UNKNOWN)
     return kind
+
+
+def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Matched filters of a step on each surface and each sensor, on the residual's innovations.
+
+    The residual channels together are, under H0, ``s_{k+1} = Z s_k + c v_k``, ``r_k = s_k +
+    W v_k`` (``whitening``, c = -H L), whose steady-state innovations filter (gain ``wK``,
+    ``s_hat_{k+1} = Z s_hat_k + wK eps_k``) gives white innovations eps (covariance ``wS``).
+    A step f whose first affected sample is k0 enters them with a known shape psi_h(k - k0) f:
+    a surface j feeds s (``s += g_j f``: error e_k0 = g_j, eps = e), a sensor i both r
+    directly (``W e_i f``, thesis eq. 3.10: y = C x + f_s) and s (``c e_i f``), so eps_k0 =
+    W e_i and e_(k0+1) = c e_i - wK W e_i; then e_(k+1) = (Z - wK) e_k + b_h - wK d_h.
+    The GLR of hypothesis h with onset k0 after n samples is ``(sum_t psi_h(t)' wS^-1
+    eps_(k0+t))^2 / sum_t psi_h(t)' wS^-1 psi_h(t)``, exact timing included: unlike a sum of
+    increments (``declare``), which holds almost no timing (the increments are nearly a
+    differenced white noise, so a sum over a window that holds a jump of the residual is
+    explained as well by a small bias over the whole window).
+
+    Hypothesis h's filter stops after ``n_sig[h]`` samples (psi_h(t) = 0 for t >= n_sig[h]):
+    the step shows in its first samples, and some signatures (a heading or roll-angle offset,
+    hardly observable once it has happened) decay so slowly that a longer filter mostly weighs
+    the residual's slowest content, where the plant departs most from the noise model
+    (measured on the thesis plant without a fault, 0.2 s filters: GLR mean 5.5 for phi and psi
+    where the model says 1, 1.0-1.4 for the others; ``tests/test_core_sensor_faults.py``).
+
+    Returns ``Phi`` (n_max, p, 2 + m) = wS^-1 psi_h(t) and ``den`` (n_max + 1, 2 + m) the
+    cumulative sum_(t < n) psi' wS^-1 psi (row n: after n samples).
+    """
+    if params.S_jump is None or params.S_b is None or params.wK is None or params.wS is None:
+        raise ValueError("onset_tables: the isolation has no sensor signatures (left-EA only)")
+    Z, K, Si = params.Z, params.wK, np.linalg.inv(params.wS)
+    p = Z.shape[0]
+    m = params.S_jump.shape[1]
+    b = np.concatenate([params.G, params.S_b], axis=1)                 # (p, H) into s
+    d = np.concatenate([np.zeros((p, 2)), params.S_jump], axis=1)      # (p, H) into r
+    F = np.diag(Z) - K
+    e = np.concatenate([params.G, np.zeros((p, m))], axis=1)           # error at the onset
+    Phi = np.zeros((n_max, p, 2 + m))
+    den = np.zeros((n_max + 1, 2 + m))
+    on = np.arange(n_max)[:, None] < np.asarray(n_sig)[None, :]         # (n_max, H)
+    for t in range(n_max):
+        psi = e + d
+        Phi[t] = np.where(on[t], Si @ psi, 0.0)
+        den[t + 1] = den[t] + np.where(on[t], np.einsum("ph,ph->h", psi, Si @ psi), 0.0)
+        e = F @ e + b - K @ d
+    return Phi, den
+
+
+def second_direction(params: IsolationParams, j: int) -> tuple[np.ndarray, float, float]:
+    """Test direction for a fault on the other surface while surface ``j`` is faulted.
+
+    ``a = Sigma^-1 (g_o - g_j (g_j' Sigma^-1 g_o) / (g_j' Sigma^-1 g_j))`` has a' g_j = 0, so
+    ``a' rho`` does not see surface j's fault whatever its shape (f_j enters rho only through
+    g_j), and sees the other surface's as ``(a' g_o) f_o``. Returns a scaled to unit long-run
+    variance (a' (Sigma + lag) a = 1: the increments are MA(1), nearly a differenced white
+    noise, so a sum of n of them has variance n - a' lag a, far less than n a' Sigma a), the
+    mean ``a' g_o`` per rad and ``a' lag a``.
+    """
+    G, Si = params.G, params.Sigma_inv
+    o = 1 - j
+    gj, go = G[:, j], G[:, o]
+    gt = go - gj * (gj @ Si @ go) / (gj @ Si @ gj)
+    a = Si @ gt
+    a = a / np.sqrt(a @ (params.Sigma + params.lag) @ a)
+    return a, float(a @ go), float(a @ params.lag @ a)

@@ -554,7 +554,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     trk_ref = _sv(sf, so, X_TRKREF, 1, B)[0]
     trk_z = _sv(sf, so, X_TRKZ, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
-    o = so[NFIELDS]
+    o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
     innov, o = _take(sf, o, m, B)
     r, o = _take(sf, o, p, B)
@@ -581,9 +581,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     S1v, o = _take(sf, o, p, B)
     bnd, o = _take(sf, o, p, B)
     eta0, o = _take(sf, o, p, B)
-    oi_ = so[NFIELDS + 1]
+    oi_ = so[so.size - 2]
     new_active = si[oi_:oi_ + B]
-    ob_ = so[NFIELDS + 2]
+    ob_ = so[so.size - 1]
     valid, ob_ = _take1(sb, ob_, B)
     run, ob_ = _take1(sb, ob_, B)
     seed_now, ob_ = _take1(sb, ob_, B)

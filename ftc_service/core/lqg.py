@@ -11,6 +11,8 @@ and compensated:
 | ``<act>_drift`` | f, fdot      | f+ = f + T fdot, fdot+ = fdot + w         | u = -K x - e_j f   |
 | ``<act>_pulse`` | f            | f+ = f + w,  var pulse_psd T (fast)       | u = -K x - e_j f   |
 | ``<act>_stuck`` | delta_s      | surface j frozen at delta_s (random walk) | other surface only |
+| ``aileron_rudder_bias`` | f_a, f_r | both surfaces biased (random walks)    | u = -K x - f       |
+| ``<sensor>_sensor`` | none | reading i distrusted (variance x ``sensor_distrust``) | u = -K x |
 
 with f the additive fault on surface j (rad), ``x+ = A_d x + B_d (u + e_j f) + E_d n1``. The
 Kalman filter of each model is the steady-state discrete filter (DARE, scipy) in *current
@@ -80,8 +82,8 @@ HEADING_NEUTRAL = 1e-6                    # |lambda - 1| of the roll law's free 
 class BankModel:
     """One hypothesis: augmented model, its filter and its control law ``u = -G x_hat``."""
     name: str
-    actuator: int            # -1 nominal, 0 aileron, 1 rudder
-    kind: str                # nominal | bias | drift | pulse | stuck
+    actuator: int            # -1 nominal or a sensor model, 0 aileron, 1 rudder, 2 both
+    kind: str                # nominal | bias | drift | pulse | stuck | pair | sensor
     A: np.ndarray            # (na, na) augmented transition
     Bu: np.ndarray           # (na, 2) effect of the applied command
     C: np.ndarray            # (m, na)
@@ -95,6 +97,7 @@ class BankModel:
     Kt: np.ndarray           # (2, 2, n) K_t on the plant states
     kz: np.ndarray           # (2, 2) integral gain k_z, rad per (rad s)
     Ft: np.ndarray           # (2, 2) reference feedforward F_t, rad per rad
+    sensor: int = -1         # the distrusted output of a sensor model, else -1
 
     def G_track(self, mode: int) -> np.ndarray:
         """(2, na) ``G_t`` of tracking law ``mode`` (0 heading, 1 roll)."""
@@ -108,9 +111,11 @@ class BankModel:
 
     @property
     def fault_index(self) -> int | None:
-        """Index in the augmented state of the fault (or stuck-position) estimate."""
-        return None if self.kind == "nominal" else self.A.shape[0] - (2 if self.kind == "drift"
-                                                                       else 1)
+        """Index in the augmented state of the fault (or stuck-position) estimate; None for the
+        models without one (nominal, sensor) and the pair (two: its last two states)."""
+        if self.kind in ("nominal", "sensor", "pair"):
+            return None
+        return self.A.shape[0] - (2 if self.kind == "drift" else 1)
 
 
 def lqr_gain(A_d: np.ndarray, B_d: np.ndarray, state_max, input_max) -> np.ndarray:
@@ -206,8 +211,14 @@ def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
     kal = cfg.kalman
     out = []
     for name in cfg.mmst.models:
+        sens = -1
         if name == "nominal":
             act, kind, extra = -1, "nominal", 0
+        elif name == "aileron_rudder_bias":
+            act, kind, extra = 2, "pair", 2
+        elif name.endswith("_sensor"):
+            act, kind, extra = -1, "sensor", 0
+            sens = config.OUTPUT_NAMES.index(name[:-len("_sensor")])
         else:
             act_name, kind = name.split("_")
             act = config.ACTUATORS.index(act_name)
@@ -223,7 +234,18 @@ def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
         Ca[:, :n] = C
         G = np.zeros((2, na))
         K = K_full
-        if kind in ("bias", "pulse", "drift"):
+        Rm = R
+        if kind == "pair":
+            A[:n, n:] = B_d
+            A[n:, n:] = np.eye(2)
+            Qw[n:, n:] = kal.bias_psd * T * np.eye(2)
+            G[:, :n] = K
+            G[:, n:] = np.eye(2)                 # cancel both estimated additive faults
+        elif kind == "sensor":
+            Rm = R.copy()
+            Rm[sens, sens] *= kal.sensor_distrust
+            G[:, :n] = K
+        elif kind in ("bias", "pulse", "drift"):
             A[:n, n] = B_d[:, act]
             A[n, n] = 1.0
             if kind == "drift":
@@ -248,10 +270,10 @@ def design_bank(model: DiscreteModel, cfg: config.Config) -> list[BankModel]:
             G[act, n] = -1.0                     # command the stuck surface to where it is
         else:
             G[:, :n] = K
-        P, S, M = _kalman(A, Ca, Qw, R)
+        P, S, M = _kalman(A, Ca, Qw, Rm)
         Kt, kz, Ft = track((1 - act,) if kind == "stuck" else (0, 1))
         out.append(BankModel(name=name, actuator=act, kind=kind, A=A, Bu=Bu, C=Ca, Qw=Qw,
-                             M=M, P=P, S=S, G=G, K=K, Kt=Kt, kz=kz, Ft=Ft))
+                             M=M, P=P, S=S, G=G, K=K, Kt=Kt, kz=kz, Ft=Ft, sensor=sens))
     return out
 
 

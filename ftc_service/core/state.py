@@ -48,6 +48,19 @@ The fields (name: shape, dtype -- meaning):
   (``lqg`` "Tracking")
 * ``trk_ref``: (B,) float -- the setpoint, rad (a heading any value, wrapped in the error)
 * ``trk_z``: (B,) float -- integral of the tracking error, rad s
+* ``wv_s``: (B, p) float -- the steady-state innovations filter of all residual channels
+  (``isolation.onset_tables``; never restarted by an alarm)
+* ``eps_hist``: (B, R, p) float -- its last R innovations (onset candidates;
+  ``isolation.sensors``)
+* ``cand_num``, ``cand_n``: (B, R, H), (B, R) float, int -- per onset candidate of the episode:
+  each hypothesis's matched-filter sum since, the samples in it
+* ``sens``: (B,) int -- the sensor the step GLRs name (-1 none)
+* ``announced``: (B,) bool -- the declaration's ``fault_detected`` went out (it waits for the
+  sensor/surface decision)
+* ``pend_n``: (B,) int -- samples since the declaration
+* ``multi``: (B,) bool -- a second surface fault declared (both surfaces faulted)
+* ``cus``: (B, 4) float -- the second-surface GLR's two staggered windows: sum, count, sum, count
+* ``faults``: (B, H) bool -- active faults by hypothesis (aileron, rudder, then the sensors)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -75,6 +88,8 @@ class StateDims:
     nm: int       # bank models
     n_add: int    # additive-fault (bias, drift, pulse) models
     ne: int = 0   # nonzero (uncertain) entries of [A B] (robust bound filters)
+    R: int = 1    # onset candidates kept (sensor-fault step GLRs)
+    H: int = 7    # fault hypotheses: 2 surfaces + m sensors
 
 
 # name -> (dtype, shape after B as StateDims attribute names or ints). The order is the layout
@@ -128,6 +143,17 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "trk_mode": (np.int64, ()),
     "trk_ref": (np.float64, ()),
     "trk_z": (np.float64, ()),
+    # sensor and simultaneous faults (numpy reference only: the kernel refuses designs using them)
+    "wv_s": (np.float64, ("p",)),
+    "eps_hist": (np.float64, ("R", "p")),
+    "cand_num": (np.float64, ("R", "H")),
+    "cand_n": (np.int64, ("R",)),
+    "sens": (np.int64, ()),
+    "announced": (np.bool_, ()),
+    "pend_n": (np.int64, ()),
+    "multi": (np.bool_, ()),
+    "cus": (np.float64, (4,)),
+    "faults": (np.bool_, ("H",)),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -185,6 +211,16 @@ class CoreState:
     trk_mode: np.ndarray
     trk_ref: np.ndarray
     trk_z: np.ndarray
+    wv_s: np.ndarray
+    eps_hist: np.ndarray
+    cand_num: np.ndarray
+    cand_n: np.ndarray
+    sens: np.ndarray
+    announced: np.ndarray
+    pend_n: np.ndarray
+    multi: np.ndarray
+    cus: np.ndarray
+    faults: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -324,3 +360,13 @@ class StateAttributes:
     trk_mode = _StateField()
     trk_ref = _StateField()
     trk_z = _StateField()
+    wv_s = _StateField()
+    eps_hist = _StateField()
+    cand_num = _StateField()
+    cand_n = _StateField()
+    sens = _StateField()
+    announced = _StateField()
+    pend_n = _StateField()
+    multi = _StateField()
+    cus = _StateField()
+    faults = _StateField()

@@ -1,0 +1,174 @@
+"""Sensor faults and simultaneous surface faults in the core (issue 14), closed loop.
+
+The core flies the linear plant (``scenario.vehicle``) with the extensions on
+(``[isolation] sensors`` and ``second_fault``, the pair and sensor bank models: ``EXTENDED``).
+A sensor fault is a measurement offset added to y (thesis eq. 3.10, y = C x + f_s); a second
+surface fault is an additive bias on the command the plant flies (f = delta - u). Properties:
+
+* a gyro (p) bias is reported as a sensor fault: its ``fault_detected`` names the sensor and no
+  surface, no event of the run names a surface, the controller distrusts that reading
+  (``p_sensor``) and the loop stays regulated;
+* the other sensors' biases likewise (beta, r, phi, psi);
+* an aileron bias followed by a rudder bias gives two ``fault_detected``, aileron then rudder,
+  both listed active (``faults``), the pair model flies and the loop stays regulated, at 100, 250
+  and 1000 Hz; the rudder first and then the aileron too;
+* surface faults are never named a sensor, and nothing is declared without a fault;
+* the compiled kernel does not implement the extensions: a Core of such a design runs the numpy
+  reference and says why; the default design is unchanged (no extension, the kernel).
+
+Figures (delay, isolation over seeds): ``python tests/test_core_sensor_faults.py --rows 10``.
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import pytest
+
+import config
+from ftc_service.core import EVENT_DETECTED, Core
+from ftc_service.core.design import design
+from ftc_service.core.engine import extensions
+from ftc_service.evaluation.scenario import fault_rows, vehicle
+
+EXTENDED = {"isolation": {"sensors": True, "second_fault": True},
+            "mmst": {"models": list(config.MODEL_NAMES)}}
+SENSORS = ("beta", "p", "r", "phi", "psi")
+
+
+def fly(rate: float, rows: list[dict], seconds: float, seed: int, over=EXTENDED):
+    """Closed-loop flight of one row per entry of ``rows``.
+
+    A row: ``spec`` (a surface fault SPEC the plant flies), ``sensor`` = (index, onset s,
+    offset rad or rad/s) added to y from onset, ``add`` = (surface, onset s, bias rad) added to
+    the command the plant flies from onset. Returns (alerts, final result, max |phi| rad, design)
+    with alerts[b] the (t, actuator, sensor) of every ``fault_detected`` of row b.
+    """
+    cfg = config.load(overrides=over)
+    d = design(cfg, rate)
+    B = len(rows)
+    fr = fault_rows([config.parse_fault_spec(r["spec"]) if r.get("spec") else None
+                     for r in rows])
+    veh = vehicle(d, fr)
+    core = Core(d, B)
+    rng = np.random.default_rng(seed)
+    std_v = np.asarray(cfg.sensor_noise.std, float)
+    std_d = np.sqrt(np.asarray(cfg.disturbance.psd, float) * rate)
+    alerts: list[list[tuple[float, int, int]]] = [[] for _ in range(B)]
+    max_phi = np.zeros(B)
+    res = None
+    for k in range(int(round(seconds * rate))):
+        t = k / rate
+        y = veh.output() + rng.standard_normal((B, d.model.m)) * std_v
+        for b, r in enumerate(rows):
+            if "sensor" in r and t >= r["sensor"][1]:
+                y[b, r["sensor"][0]] += r["sensor"][2]
+        res = core.step(y)
+        for b in np.nonzero(res.events & EVENT_DETECTED)[0]:
+            alerts[b].append((t, int(res.actuator[b]), int(res.sensor[b])))
+        u = res.u.copy()
+        for b, r in enumerate(rows):
+            if "add" in r and t >= r["add"][1]:
+                u[b, r["add"][0]] += r["add"][2]
+        max_phi = np.maximum(max_phi, np.abs(veh.x[:, 3]))
+        veh.advance(k, u, rng.standard_normal((B, 2)) * std_d)
+    return alerts, res, max_phi, d
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0])
+def test_gyro_bias_is_a_sensor_fault(rate):
+    rows = [{"sensor": (1, 2.0, 0.05)} for _ in range(4)]
+    alerts, res, max_phi, d = fly(rate, rows, 4.0, seed=11)
+    for b in range(len(rows)):
+        assert alerts[b], f"row {b}: the 0.05 rad/s gyro bias was not detected"
+        t, act, sens = alerts[b][0]
+        assert t >= 2.0 and sens == SENSORS.index("p") and act == -1, alerts[b]
+        assert all(a == -1 for _, a, _ in alerts[b]), f"row {b}: a surface named: {alerts[b]}"
+        assert res.sensor[b] == 1 and res.actuator[b] == -1 and res.fault[b]
+        assert res.faults[b].tolist() == [False, False, False, True, False, False, False]
+        assert d.bank[int(res.controller[b])].name == "p_sensor"
+    assert max_phi.max() < 0.1
+
+
+def test_every_sensor_bias_is_named():
+    rows = [{"sensor": (i, 2.0, 0.05)} for i in range(len(SENSORS)) for _ in range(2)]
+    alerts, res, max_phi, d = fly(100.0, rows, 3.5, seed=12)
+    for b, r in enumerate(rows):
+        i = r["sensor"][0]
+        assert alerts[b] and alerts[b][0][2] == i and alerts[b][0][1] == -1, (SENSORS[i], alerts[b])
+        assert d.bank[int(res.controller[b])].name == f"{SENSORS[i]}_sensor"
+    assert max_phi.max() < 0.1
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
+def test_aileron_then_rudder_isolated_in_order(rate):
+    rows = ([{"spec": "aileron:abrupt@3:magnitude=0.1", "add": (1, 5.0, 0.1)} for _ in range(3)]
+            + [{"spec": "rudder:abrupt@3:magnitude=0.1", "add": (0, 5.0, 0.1)}])
+    alerts, res, max_phi, d = fly(rate, rows, 7.0, seed=13)
+    for b, first in enumerate((0, 0, 0, 1)):
+        seen = [(round(t, 3), a) for t, a, _ in alerts[b]]
+        assert len(seen) == 2, f"row {b}: want one alert per surface, got {seen}"
+        (t1, a1), (t2, a2) = seen
+        assert 3.0 <= t1 < 3.2 and a1 == first, seen
+        assert 5.0 <= t2 < 5.5 and a2 == 1 - first, seen
+        assert res.faults[b, :2].all() and not res.faults[b, 2:].any()
+        assert d.bank[int(res.controller[b])].name == "aileron_rudder_bias"
+    assert max_phi.max() < 0.2, max_phi
+
+
+def test_surface_faults_never_named_a_sensor_and_no_false_alarm():
+    specs = ["aileron:abrupt@2:magnitude=0.3", "aileron:abrupt@2:magnitude=0.05",
+             "rudder:abrupt@2:magnitude=0.1", "aileron:incipient@2", "aileron:intermittent@2",
+             "aileron:stuck@2", "rudder:stuck@2", "aileron:float@2"]
+    rows = [{"spec": s} for s in specs for _ in range(2)] + [{} for _ in range(4)]
+    alerts, res, _, _ = fly(100.0, rows, 6.0, seed=14)
+    for b, r in enumerate(rows):
+        if not r:
+            assert not alerts[b], f"no fault, yet {alerts[b]}"
+            continue
+        want = config.ACTUATORS.index(r["spec"].split(":")[0])
+        assert alerts[b] and alerts[b][0][1] == want, (r["spec"], alerts[b])
+        assert all(s == -1 for _, _, s in alerts[b]), (r["spec"], alerts[b])
+        assert res.sensor[b] == -1
+
+
+def test_extensions_run_on_the_numpy_reference_and_default_is_unchanged():
+    d = design(config.load(overrides=EXTENDED), 100.0)
+    assert extensions(d) == ["isolation.sensors", "isolation.second_fault",
+                             "mmst.models aileron_rudder_bias, beta_sensor, p_sensor, r_sensor, "
+                             "phi_sensor, psi_sensor"]
+    core = Core(d, 1)
+    assert core.backend == "numpy" and "isolation.sensors" in core.kernel_refused
+    base = design(config.load(), 100.0)
+    assert extensions(base) == []
+    assert Core(base, 1).kernel_refused == ""
+
+
+def _figures(n: int) -> None:                                  # pragma: no cover (a command)
+    for rate in (100.0, 250.0, 1000.0):
+        rows = [{"sensor": (i, 2.0, 0.05)} for i in range(len(SENSORS)) for _ in range(n)]
+        rows += [{"spec": "aileron:abrupt@3:magnitude=0.1", "add": (1, 5.0, 0.1)}
+                 for _ in range(n)]
+        alerts, res, max_phi, _ = fly(rate, rows, 7.0, seed=21)
+        print(f"{rate:g} Hz")
+        for i, s in enumerate(SENSORS):
+            idx = range(i * n, (i + 1) * n)
+            first = [alerts[b][0] for b in idx if alerts[b]]
+            right = sum(1 for _, a, se in first if se == i and a == -1)
+            surf = sum(1 for b in idx if any(a >= 0 for _, a, _ in alerts[b]))
+            dl = [t - 2.0 for t, _, _ in first]
+            print(f"  {s}:bias 0.05: detected {len(first)}/{n}, alert names the sensor {right}, "
+                  f"a surface named in {surf}, delay median {np.median(dl):.3f} s "
+                  f"max {max(dl):.3f} s")
+        idx = range(len(SENSORS) * n, len(rows))
+        ok = [b for b in idx if [a for _, a, _ in alerts[b]] == [0, 1]]
+        dl = [alerts[b][1][0] - 5.0 for b in ok]
+        print(f"  aileron 0.1 @3 s then rudder 0.1 @5 s: in order {len(ok)}/{n}, second "
+              f"delay median {np.median(dl) if dl else float('nan'):.3f} s, "
+              f"max |phi| {max_phi[list(idx)].max():.3f} rad")
+
+
+if __name__ == "__main__":                                     # pragma: no cover
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rows", type=int, default=10, help="seeds per scenario")
+    _figures(ap.parse_args().rows)
