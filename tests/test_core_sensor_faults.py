@@ -64,8 +64,9 @@ def fly(rate: float, rows: list[dict], seconds: float, seed: int, over=EXTENDED)
             if "sensor" in r and t >= r["sensor"][1]:
                 y[b, r["sensor"][0]] += r["sensor"][2]
         res = core.step(y)
-        for b in np.nonzero(res.events & EVENT_DETECTED)[0]:
-            alerts[b].append((t, int(res.actuator[b]), int(res.sensor[b])))
+        sensor = np.asarray(res.sensor)
+        for bi in np.nonzero(res.events & EVENT_DETECTED)[0]:
+            alerts[bi].append((t, int(res.actuator[bi]), int(sensor[bi])))
         u = res.u.copy()
         for b, r in enumerate(rows):
             if "add" in r and t >= r["add"][1]:
@@ -146,7 +147,8 @@ def test_extensions_run_on_the_numpy_reference_and_default_is_unchanged():
 
 def _figures(n: int) -> None:                                  # pragma: no cover (a command)
     for rate in (100.0, 250.0, 1000.0):
-        rows = [{"sensor": (i, 2.0, 0.05)} for i in range(len(SENSORS)) for _ in range(n)]
+        rows: list[dict] = [{"sensor": (i, 2.0, 0.05)} for i in range(len(SENSORS))
+                            for _ in range(n)]
         rows += [{"spec": "aileron:abrupt@3:magnitude=0.1", "add": (1, 5.0, 0.1)}
                  for _ in range(n)]
         alerts, res, max_phi, _ = fly(rate, rows, 7.0, seed=21)
