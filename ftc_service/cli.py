@@ -131,9 +131,9 @@ def _load_kernel() -> None:
     """Load the core's implementation (``ftc_service.core.backend.load``) and log the one line
     saying which (in its own thread). While numba imports and loads the kernel (mostly under
     the GIL) the interpreter's switch interval is shortened to
-    :data:`KERNEL_LOAD_SWITCH_INTERVAL_S`, so a loop thread already flying (on the numpy
-    reference) waits at most about that for the GIL. With ``FTC_KERNEL=numba`` and no kernel
-    the error is logged here and the design fails with it (the service stops, status 2)."""
+    :data:`KERNEL_LOAD_SWITCH_INTERVAL_S`, so a loop thread already answering (neutral commands)
+    waits at most about that for the GIL. With ``FTC_KERNEL=numba`` and no kernel the error is
+    logged here and the design fails with it (the service stops, status 2)."""
     from .core import backend
     log = logging.getLogger("ftc_service.cli")
     t0 = time.monotonic()
@@ -151,19 +151,12 @@ def _load_kernel() -> None:
 
 
 def _start_kernel_load() -> None:
-    """The core's implementation (``ftc_service.core.backend``), loaded in a thread: with
-    ``FTC_KERNEL`` auto once the first core has stepped (``backend.load_when_needed``), the core
-    flying on the numpy reference until then -- numba's import and cache load (~0.5 s of CPU
-    under the GIL) would otherwise delay every other start-up step; with ``numba`` (the kernel or
-    an error) or ``numpy`` now, beside the rest of the start-up."""
-    from .core import backend
-
-    def start() -> None:
-        threading.Thread(target=_load_kernel, name="kernel-load", daemon=True).start()
-    if backend.choice() == "auto":
-        backend.load_when_needed(start)
-    else:
-        start()
+    """The core's implementation (``ftc_service.core.backend``), loaded in a thread beside the
+    rest of the start-up; the first core waits for it. (``backend.load_when_needed``, the load
+    deferred until the first core has stepped with the numpy reference flying meanwhile, cut
+    the start-up by the kernel's ~0.5 s of CPU but made a 100 Hz loop under load miss ticks
+    while the kernel loaded beside it: tests/test_zenoh_failures.py failed 3 runs in 4.)"""
+    threading.Thread(target=_load_kernel, name="kernel-load", daemon=True).start()
 
 
 def _sigterm(signum, frame):

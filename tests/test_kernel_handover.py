@@ -1,10 +1,10 @@
-"""A core built while the process's kernel is still loading in another thread (the service's
-start-up, ``FTC_KERNEL`` auto) steps with the numpy reference, then moves to the compiled
-kernel at its first step after the load, its state carried over (``Core._take_kernel``;
-issue 13: start-up to the first core command).
+"""A core built while the process's kernel is to be loaded when needed
+(``backend.load_when_needed``, ``FTC_KERNEL`` auto) steps with the numpy reference, has the load
+started after its first step, then moves to the compiled kernel at its first step after the
+load, its state carried over (``Core._take_kernel``).
 
-The load under way is the backend's flag set (``backend._LOADING``) with the decision not yet
-published; the kernel itself is the one this process loaded. From the hand-over on, the core
+The load under way is a starter that does nothing and the decision not yet published; the
+kernel itself is the one this process loaded. From the hand-over on, the core
 must fly as the reference does: every decision identical, every number within 1e-8 of the
 signal's largest magnitude (the free-flight property of tests/test_kernel.py)."""
 from __future__ import annotations
@@ -33,7 +33,9 @@ def loading(monkeypatch):
         pytest.fail(f"the compiled kernel did not load in the test process: {st.line}")
     monkeypatch.delenv(backend.ENV, raising=False)
     monkeypatch.setattr(backend, "_STATUS", None)
-    monkeypatch.setattr(backend, "_LOADING", True)
+    monkeypatch.setattr(backend, "_LOADING", False)
+    monkeypatch.setattr(backend, "_WHEN_NEEDED", [])
+    backend.load_when_needed(lambda: None)
 
     def finish():
         backend._STATUS = st
@@ -46,8 +48,8 @@ def test_a_core_built_during_the_load_flies_numpy_then_the_kernel(loading):
     d = design(config.load(), rate)
     B = len(SPECS)
     veh = vehicle(d, fault_rows([config.parse_fault_spec(s) if s else None for s in SPECS]))
-    assert backend.loading()
-    late = Core(d, B)                       # built while the kernel loads: does not wait
+    assert backend.requested()
+    late = Core(d, B)                       # built before the kernel loads: does not wait
     ref = Core(d, B, backend="numpy")
     assert late.backend == "numpy"
     rng = np.random.default_rng(5)

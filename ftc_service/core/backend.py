@@ -5,17 +5,17 @@ when it loads, else the numpy reference; ``numba`` the kernel or an error; ``num
 reference. :func:`load` decides once per process and compiles the kernel's signatures there
 (from numba's on-disk cache when it holds them), then forbids any further compilation, so a
 call with unexpected argument types is an error, never a compilation inside the loop. The
-service has it done in a thread and logs :attr:`KernelStatus.line` (the core itself does no
-I/O); :class:`Core` calls it when built -- except while a load is under way in another thread
-with ``FTC_KERNEL`` ``auto`` (:func:`loading`): the Core then steps with the numpy reference and
-moves to the kernel, state and all, at its first step after the load.
+service has it done in a thread beside its start-up and logs :attr:`KernelStatus.line` (the core
+itself does no I/O); :class:`Core` calls it when built (waiting for that load).
 
-Start-up (issue 13: process start to the first core command). Importing numba and loading the
-kernel from the cache cost ~0.5 s of CPU, mostly under the GIL, so a load beside the service's
-start-up delays everything else in it. With ``FTC_KERNEL`` auto the service therefore asks for
-the load only once it needs it (:func:`load_when_needed`): the first :class:`Core` has it
-started (in the service's thread) after its first step, so the first core command is not delayed
-by it either, and flies on the numpy reference meanwhile.
+Deferred load (:func:`load_when_needed`, ``FTC_KERNEL`` auto; not used by the service). Importing
+numba and loading the kernel from the cache cost ~0.5 s of CPU, mostly under the GIL. A caller
+may ask for the load only once a core needs it: the first :class:`Core` then has it started
+after its first step and flies on the numpy reference meanwhile, moving to the kernel, state and
+all, at its first step after the load. It takes the kernel off the path to the first core
+command (2.17 s vs 2.20 s for the numpy reference at load 15, ``benchmarks.bench_startup``), but
+a 100 Hz loop under load missed ticks while the kernel loaded beside it
+(``tests/test_zenoh_failures.py`` 3 failures in 4 runs), so the service does not use it.
 
 Cache. numba keeps compiled code next to the module (``__pycache__``), or where
 ``NUMBA_CACHE_DIR`` says, or in the user's cache directory; when none of these is writable

@@ -127,10 +127,9 @@ class Core(StateAttributes):
 
         ``backend``: None the process's choice (``backend.load``: the compiled kernel when it
         loads, else numpy), "numpy" the reference whatever that choice (tests, benchmarks).
-        With None, while the process's kernel is still loading in another thread, or is to be
-        loaded when needed (the service's start-up, ``FTC_KERNEL`` auto,
-        ``backend.load_when_needed``: this core starts that load after its first step), the
-        core does not wait: it steps with the numpy reference
+        With None, while the process's kernel is to be loaded when needed (``FTC_KERNEL`` auto,
+        ``backend.load_when_needed``: this core has that load started after its first step),
+        the core does not wait: it steps with the numpy reference
         and moves to the kernel at its first step after the load, carrying its state over (the
         two agree to rounding, ``tests/test_kernel.py``); ``self.backend`` says which runs.
 
@@ -241,8 +240,7 @@ class Core(StateAttributes):
         # start-up; FTC_KERNEL auto): numpy until it is ready; this core starts the load asked
         # for after its first step (``backend.load_when_needed``)
         self._awaiting_kernel = (backend is None and not ext and _backend.loaded() is None
-                                 and _backend.choice() == "auto"
-                                 and (_backend.loading() or _backend.requested()))
+                                 and _backend.choice() == "auto" and _backend.requested())
         if backend is None and not ext and not self._awaiting_kernel:
             status = _backend.load()
         self._kernel = status.kernel if status is not None else None
