@@ -11,9 +11,8 @@ HIL_ACTUATOR_CONTROLS that comes back. Figures per start: the first command (any
 command with a non-zero surface (the core's: the neutral ones are exact zeros; the telemetry
 carries a little noise) and the service's CPU time then (utime + stime of every thread: on a
 shared machine the wall time is mostly waiting for a core), and the moment its log says which
-implementation the core runs (with ``FTC_KERNEL`` auto the compiled kernel is loaded once the
-first core is built, which flies on the numpy reference meanwhile: ``core.backend``). Compared
-in the same run:
+implementation the core runs (the kernel loads in a thread beside the start-up; the first core
+waits for it). Compared in the same run:
 
 * **compiled kernel, warm cache** (the default; the cache written by ``scripts/setup.sh``);
 * **numpy reference** (``FTC_KERNEL=numpy``: numba not even imported);
@@ -64,9 +63,9 @@ def one_start(rate: float, env: dict, log_path: Path, timeout_s: float = 180.0,
               responder: bool = False) -> dict:
     """One start: seconds from the process start to the first command (``any``), to the first
     core command (``core``), to the kernel log line (``kernel``: the service goes on with
-    telemetry until it has logged which implementation its core runs, with ``FTC_KERNEL`` auto
-    after its first core commands); the process's CPU seconds (every thread, /proc) when the
-    first core command arrived (``cpu``); the kernel log line (``line``)."""
+    telemetry until it has logged which implementation its core runs); the process's CPU
+    seconds (every thread, /proc) when the first core command arrived (``cpu``); the kernel log
+    line (``line``)."""
     port, zport = free_udp_port(), free_tcp_port()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
@@ -199,7 +198,7 @@ def run(args) -> list[Figure]:
                        round(warm - ref, 2), "s", note=f"CPU {cpu_w - cpu_ref:+.2f} s"))
     figs.append(Figure(BENCH, "ftc-service start to the compiled kernel in use (its log line)",
                        round(median(res[warm_name]["kernel"]), 2), "s",
-                       note="the first core commands come from the numpy reference until then"))
+                       note="the kernel loads in a thread beside the start-up"))
     if args.cold:
         figs.append(Figure(BENCH, "ftc-service start to first core command, cold cache",
                            round(median(res[cold_name]["core"]), 2), "s",
