@@ -117,6 +117,8 @@ class _Pending:
     arrived: float = 0.0
     timer: asyncio.TimerHandle | None = None
     applied: tuple[np.ndarray, bool] | None = None
+    theta_rad: float = math.nan          # ATTITUDE pitch, pitchspeed (ftc_service.core.heading)
+    q_rad_s: float = math.nan
 
 
 class Pairer:
@@ -159,6 +161,7 @@ class Pairer:
         self._last_halves: tuple[str, ...] = ()
         self._psi_prev: float | None = None       # last wrapped psi
         self._psi_unwrapped: float = 0.0
+        self._pitch: tuple[float, float] = (0.0, 0.0)   # ATTITUDE theta, q being added
         self.partial: Counter[str] = Counter()    # emitted without "att" / "aoa" / "applied"
         self._ahead: deque = deque(maxlen=APPLIED_AHEAD)   # (time_us, applied, exact)
         self._last_had_applied = False
@@ -303,6 +306,7 @@ class Pairer:
         if half == "att":
             p.have_att = True
             p.y[I_PSI] = self._unwrap(values[I_PSI])
+            p.theta_rad, p.q_rad_s = self._pitch
         else:
             p.have_aoa = True
             p.time_usec = time_us           # AOA_SSA carries the finer (us) timestamp
@@ -350,7 +354,7 @@ class Pairer:
         self._repeat_parts.clear()
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived,
                          None if applied is None else applied[0],
-                         False if applied is None else applied[1]))
+                         False if applied is None else applied[1], p.theta_rad, p.q_rad_s))
 
     def add_applied(self, time_usec32: int, applied: np.ndarray, exact: bool) -> None:
         """The applied command (rad, shape (2,)) reported for the sample stamped
@@ -393,7 +397,12 @@ class Pairer:
             self.applied_unmatched += 1             # the oldest kept one goes
         self._ahead.append((time_us, applied, exact))
 
-    def add_attitude(self, time_boot_ms: int, phi: float, p: float, r: float, psi: float) -> None:
+    def add_attitude(self, time_boot_ms: int, phi: float, p: float, r: float, psi: float,
+                     theta: float = 0.0, q: float = 0.0) -> None:
+        """ATTITUDE's roll ``phi``, roll rate ``p``, yaw rate ``r``, yaw ``psi`` (rad, rad/s)
+        and pitch ``theta``, pitch rate ``q`` (for the heading kinematics; a non-finite one
+        only turns that correction off for the sample, ``ftc_service.core.heading``)."""
+        self._pitch = (float(theta), float(q))
         self._add("att", int(time_boot_ms) * 1000, {I_P: p, I_R: r, I_PHI: phi, I_PSI: psi})
 
     def add_aoa(self, time_usec: int, beta_rad: float) -> None:
@@ -558,7 +567,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
                     self.dropped("out_of_range", f"ATTITUDE {vals}")
                     return "out_of_range"
                 self._accept_peer(m, addr)
-                self.pairer.add_attitude(m.time_boot_ms, m.roll, m.rollspeed, m.yawspeed, m.yaw)
+                self.pairer.add_attitude(m.time_boot_ms, m.roll, m.rollspeed, m.yawspeed, m.yaw,
+                                         m.pitch, m.pitchspeed)
             else:
                 if not math.isfinite(m.SSA):
                     self.dropped("non_finite", f"AOA_SSA SSA={m.SSA}")

@@ -135,7 +135,8 @@ class Service:
         self.lockstep = lockstep
         self.bus = bus
         self._design_fn, self._core_factory, consts = core_api or default_core()
-        self.sup = Supervisor(cfg, vehicle, consts, lockstep=lockstep, duration_s=duration_s)
+        self.sup = Supervisor(cfg, vehicle, consts, lockstep=lockstep, duration_s=duration_s,
+                              heading_kinematics=airframe != "thesis")
         self.link: MavlinkLink | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self.errors = RateLimitedLog(log, 5.0, clock=time.monotonic)

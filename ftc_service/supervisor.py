@@ -39,7 +39,7 @@ import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -63,6 +63,9 @@ from .records import (
 )
 from .setpoint import Refusal, Setpoint, from_command, parse_json
 from .telemetry import RateLimitedLog, Sample
+
+if TYPE_CHECKING:
+    from .core.heading import HeadingKinematics
 
 __all__ = ["Supervisor", "Settle", "infer_rate", "Command", "StatusText", "StartDesign",
            "SetPeriod", "ResetPairer", "Stop", "Action", "ACTUATOR_NAMES", "default_core"]
@@ -199,7 +202,8 @@ class Supervisor:
     event bits (``default_core()[2]``)."""
 
     def __init__(self, cfg: config.Config, vehicle: str, consts: dict, *,
-                 lockstep: bool = False, duration_s: float | None = None):
+                 lockstep: bool = False, duration_s: float | None = None,
+                 heading_kinematics: bool = False):
         self.cfg = cfg
         self.vehicle = vehicle
         self.lockstep = lockstep
@@ -262,6 +266,10 @@ class Supervisor:
         self._pending: Sample | None = None     # the sample whose command awaits on_sent
         self.stopped: Stop | None = None
         self.setpoint: Setpoint | None = None   # tracked (None: regulation to zero)
+        # the heading kinematics taken out of psi (core/heading.py): on for a JSBSim airframe
+        self._hk_on = bool(heading_kinematics)
+        self._hk: HeadingKinematics | None = None   # the design's, once it is ready
+        self._hk_sent = 0.0                     # the offset the core's heading setpoint has
 
     # ================================================================== inputs
     def start(self) -> list[Action]:
@@ -384,8 +392,11 @@ class Supervisor:
         if fn is None:
             return
         sp = self.setpoint
+        c = 0.0 if self._hk is None else float(self._hk.offset_rad[0])
+        self._hk_sent = c
+        value = 0.0 if sp is None else sp.value_rad - (c if sp.mode == "heading" else 0.0)
         try:
-            fn(None if sp is None else sp.mode, 0.0 if sp is None else sp.value_rad)
+            fn(None if sp is None else sp.mode, value)
         except ValueError as exc:       # setpoint.py checked it: the core's limits differ
             self.errors("setpoint_core", f"setpoint not taken by the core: {exc}")
 
@@ -395,6 +406,10 @@ class Supervisor:
         self._now = now
         self.designing = False
         self.design, self.core = design, core
+        from .core.heading import HeadingKinematics  # the core is loaded by now
+        A = getattr(getattr(design, "model", None), "A", None)
+        self._hk = HeadingKinematics(1, float(np.asarray(A)[4, 2]) if A is not None else 1.0,
+                                     enabled=self._hk_on and A is not None)
         self._apply_setpoint()
         names = getattr(design, "model_names", None)
         self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
@@ -475,6 +490,7 @@ class Supervisor:
                                 self.scfg.max_predicted_periods)
                     core.resync()       # estimators only: a declared fault stays declared
                     self._settle.restart()
+                    self._heading_restart()
         applied = self._applied_input(s)
         valid = self._valid
         if self._behind:
@@ -491,6 +507,7 @@ class Supervisor:
                                 "estimators", s.t)
                     core.resync()
                     self._settle.restart()
+                    self._heading_restart()
                 self._stall_blind = False
             elif applied is None:
                 valid = self._invalid
@@ -504,6 +521,8 @@ class Supervisor:
             m = np.isnan(y)
             y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
             self.counters["filled"] += 1
+        if self._hk is not None and self._hk.enabled:
+            y = self._heading_transform(s, y)
         try:
             if applied is None:
                 res = core.step(y[None, :], valid)
@@ -531,10 +550,35 @@ class Supervisor:
             ev = self._settle.filter(core, ev, self.EV_DET, reported=applied is not None)
             if self._settle.resets != self.counters["settle_resets"]:
                 self.counters["settle_resets"] = self._settle.resets
+                self._heading_restart()
                 log.warning("detection at t=%.3fs within service.settle_s of an estimator "
                             "restart: start-up transient, estimators re-initialised", s.t)
         if ev:
             self._events(res, s, ev, out)
+
+    def _heading_transform(self, s: Sample, y: np.ndarray) -> np.ndarray:
+        """The psi the core sees and its heading setpoint: the measured psi minus the
+        integrated heading kinematics (``ftc_service.core.heading`` eq. 3), the setpoint shifted
+        by the same offset. A psi filled from the core's prediction is in the core's frame
+        already (not shifted again)."""
+        assert self.period_us is not None and self._hk is not None
+        dt = (self.period_us if self.last_t_us is None
+              else max(0.0, float(s.time_usec - self.last_t_us))) * 1e-6
+        c = float(self._hk.update(np.array([s.q_rad_s]), y[2:3], y[3:4],
+                                  np.array([s.theta_rad]), dt)[0])
+        if s.have_att and c != 0.0:
+            y = y.copy()
+            y[4] -= c
+        if c != self._hk_sent and self.setpoint is not None and self.setpoint.mode == "heading":
+            self._apply_setpoint()
+        return y
+
+    def _heading_restart(self) -> None:
+        """The estimators restarted: the heading offset restarts at 0 (and the setpoint)."""
+        if self._hk is not None:
+            self._hk.reset()
+        if self._hk_sent != 0.0:
+            self._apply_setpoint()
 
     def _command(self, time_usec: int, a: float, r: float, now: float) -> Command:
         cmd = Command(time_usec, a, r)
@@ -773,6 +817,8 @@ class Supervisor:
                 self.core.resync()
             else:
                 self.core.reset()
+            self._heading_restart()
+            if not same_flight:
                 if self.fault is not None and self.fault.active:
                     self.fault = replace(self.fault, active=False)
                     log.warning("the vehicle restarted: the record of the fault declared at "

@@ -86,6 +86,10 @@ class Sample:
     arrived: float = 0.0          # loop clock when its first half arrived (s)
     applied: np.ndarray | None = None
     applied_exact: bool = False
+    # ATTITUDE's pitch theta (rad) and pitch rate q (rad/s): the heading kinematics
+    # (``ftc_service.core.heading``); NaN when ATTITUDE is missing (0 on the thesis vehicle)
+    theta_rad: float = 0.0
+    q_rad_s: float = 0.0
 
     @property
     def t(self) -> float:

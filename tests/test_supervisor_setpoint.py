@@ -81,3 +81,49 @@ def test_accepted_setpoint_reaches_the_core_and_the_status(d100):
     sup.on_setpoint(b'{"clear": true}', 0.5)
     assert sup.core.setpoint(0) == (None, 0.0) and sup.status(0.5).setpoint is None
     assert sup.counters["setpoints"] == 3
+
+
+def test_heading_kinematics_shift_the_setpoint_and_restart_with_the_estimators(d100):
+    """On a JSBSim airframe (``heading_kinematics``) the psi the core sees is the measured psi
+    minus the integrated kinematic excess (``ftc_service.core.heading``) and the heading
+    setpoint is shifted by the same offset (the core holds the true heading); a resync
+    restarts the offset at 0. Off (the thesis airframe), nothing is shifted."""
+    from ftc_service.core.heading import heading_rate_excess
+    # no start-up window: a detection here (a turn the thesis model does not fly) is an alert,
+    # not an estimator restart
+    cfg = config.load(overrides={"service": {"rate_hz": RATE, "settle_s": 0.0}})
+    _, factory, consts = default_core()
+    phi, theta, omega = math.radians(30.0), math.radians(3.0), 0.05     # a steady turn
+    q = omega * math.sin(phi) * math.cos(theta)
+    r = omega * math.cos(phi) * math.cos(theta)
+    d = float(heading_rate_excess(q, r, phi, theta, float(d100.model.A[4, 2])))
+    ref = math.radians(30.0)
+    for on in (True, False):
+        sup = Supervisor(cfg, "uavK", consts, heading_kinematics=on)
+        assert sup.start() == [StartDesign(RATE)]
+        sup.on_design_ready(d100, factory(d100), 0.0)
+        sup.on_setpoint(json.dumps({"heading_deg": 30}).encode(), 0.0)
+        assert sup.core.setpoint(0)[1] == pytest.approx(ref, rel=0, abs=1e-12)
+        n = 51
+        for k in range(n):
+            y = np.array([0.0, 0.0, r, phi, math.radians(10.0)])
+            sup.on_sample(Sample(round(k * 1e6 / RATE), y, True, True, k / RATE, None, False,
+                                 theta, q), k / RATE)
+            sup.on_sent(k / RATE, k / RATE, 50.0)
+        c = d * (n - 1) / RATE if on else 0.0            # trapezoid of a constant d, 0.5 s
+        mode, value = sup.core.setpoint(0)
+        assert mode == "heading" and value == pytest.approx(ref - c, rel=0, abs=1e-12)
+        if on:
+            assert c > 1e-3
+    # a gap longer than the prediction allows: the estimators resync, the offset restarts
+    sup = Supervisor(cfg, "uavK", consts, heading_kinematics=True)
+    sup.start()
+    sup.on_design_ready(d100, factory(d100), 0.0)
+    sup.on_setpoint(json.dumps({"heading_deg": 30}).encode(), 0.0)
+    for k in list(range(20)) + [20 + cfg.service.max_predicted_periods + 5]:
+        y = np.array([0.0, 0.0, r, phi, 0.0])
+        sup.on_sample(Sample(round(k * 1e6 / RATE), y, True, True, k / RATE, None, False,
+                             theta, q), k / RATE)
+        sup.on_sent(k / RATE, k / RATE, 50.0)
+    assert sup.counters["resyncs"] == 1
+    assert sup.core.setpoint(0)[1] == pytest.approx(ref, rel=0, abs=1e-12)

@@ -14,20 +14,19 @@ Settling: within 3 deg of the setpoint ``SETTLE_S`` after each heading step, and
 until the next step (true heading of the aircraft). The detector is judged by its false alarms
 (``fault_detected`` with no fault flown) per hour of flight of each profile.
 
-Measured (``python tests/test_turns_jsbsim.py --hours 0.25 --rows 4``, 2026-12-15, default
-config: the JSBSim design's Kalman residual, calm air): ``heading`` 68 false alarms in 0.25 h
-(272/h, ~1.5 per turn), ``roll`` 876 in 0.25 h (3504/h); every one on the heading channel (4).
-The 44 heading steps: within 3 deg after median 2.71 s, max 2.74 s, peak bank 30.0 deg.
+Measured (``python tests/test_turns_jsbsim.py --hours 1 --rows 4``, 2026-12-15, default config:
+the JSBSim design's Kalman residual, calm air): ``heading`` 0 false alarms in 1 h, ``roll`` 0 in
+1 h. The 180 heading steps: within 3 deg after median 2.81 s, max 2.85 s, peak bank 29.4 deg.
 
-Why, and the fix (``--kinematic-heading``, a diagnostic): the linear model's heading row is
-kinematics, psi_dot = A[4, 2] r, while the aircraft flies psi_dot = (q sin(phi) + r cos(phi)) /
-cos(theta): at 30 deg of bank r is only cos(30) = 0.87 of the turn rate and q carries the rest.
-With the difference (known from the measured phi, theta, q: ATTITUDE carries pitch and
-pitchspeed) taken out of the heading the core sees -- what a known-input correction of the psi
-prediction in the observer and bank would do -- the same flights give 0 false alarms in 0.1 h
-of each profile (``--hours 0.1 --kinematic-heading``). That correction belongs in the detector
-(issue 12, helper robudet); ``test_no_false_alarm_in_a_30_deg_heading_turn`` is its acceptance
-test, an expected failure (strict) until it holds.
+Before (commit 33b5820, ``--hours 0.25``): ``heading`` 272/h, ``roll`` 3504/h, every one on the
+heading channel (4). Why: the linear model's heading row is kinematics, psi_dot = A[4, 2] r,
+while the aircraft flies psi_dot = (q sin(phi) + r cos(phi)) / cos(theta): at 30 deg of bank r is
+only cos(30) = 0.87 of the turn rate and q carries the rest. The fix
+(``ftc_service.core.heading``, used by the evaluator's JSBSim vehicles here and by the service
+on a JSBSim airframe): the heading the core sees is the measured psi minus the integral of the
+difference (known from the measured phi, theta, q: ATTITUDE carries pitch and pitchspeed), the
+heading setpoint shifted by the same offset. ``test_no_false_alarm_in_a_30_deg_heading_turn``
+is its acceptance test.
 """
 from __future__ import annotations
 
@@ -74,33 +73,6 @@ def profile(name: str, seconds: float) -> list[tuple[float, str | None, float]]:
     else:
         raise ValueError(f"unknown profile {name!r}")
     return out
-
-
-def kinematic_heading() -> None:
-    """Diagnostic only (``--kinematic-heading``): make the evaluator's JSBSim vehicles hand the
-    core a heading with the integral of (q sin(phi) + r cos(phi)) / cos(theta) - A[4, 2] r taken
-    out (module docstring), A[4, 2] of the Aerosonde design."""
-    from ftc_service.evaluation import scenario
-    a42 = float(aerosonde_design().model.A[4, 2])
-    read = scenario.JSBSimVehicles._read
-
-    def _read(self) -> None:
-        read(self)
-        if not hasattr(self, "_kin"):
-            self._kin = [[jp.fdm.get_property_manager().get_node(n) for n in (
-                "velocities/q-rad_sec", "attitude/theta-rad")] for jp in self.plants]
-            self._corr = np.zeros(self.B)
-            self._last = None
-        qt = np.array([[n.get_double_value() for n in ns] for ns in self._kin])
-        r, phi = self.x[:, 2], self.x[:, 3]
-        d = (qt[:, 0] * np.sin(phi) + r * np.cos(phi)) / np.cos(qt[:, 1]) - a42 * r
-        if self._last is not None:
-            self._corr += 0.5 * (d + self._last) / self.rate_hz
-        self._last = d
-        self._y = self._y.copy()
-        self._y[:, 4] -= self._corr
-
-    scenario.JSBSimVehicles._read = _read      # type: ignore[method-assign]  # diagnostic
 
 
 class _Alarms:
@@ -159,10 +131,9 @@ def test_heading_step_on_jsbsim_aerosonde_settles_within_3_deg():
     assert r["peak_bank_deg"] < 35.0, r
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12/14: the detector false-alarms in 25-30 deg "
-                   "bank turns on the JSBSim Aerosonde (the heading kinematics, module "
-                   "docstring); python tests/test_turns_jsbsim.py --hours 0.25 measures it")
 def test_no_false_alarm_in_a_30_deg_heading_turn():
+    """Two aircraft, a 30 deg heading step each: no false alarm (the heading kinematics taken
+    out of the heading, module docstring)."""
     r = measure("heading", rows=2, seconds=5.0 + STEP_EVERY_S)
     assert r["detections"] == 0, r
 
@@ -172,11 +143,7 @@ if __name__ == "__main__":             # the long measurement of the module docs
     ap.add_argument("--hours", type=float, default=0.5, help="flight hours per profile")
     ap.add_argument("--rows", type=int, default=4)
     ap.add_argument("--profiles", nargs="+", default=["heading", "roll"])
-    ap.add_argument("--kinematic-heading", action="store_true",
-                    help="diagnostic: the heading kinematics as a known input (docstring)")
     a = ap.parse_args()
-    if a.kinematic_heading:
-        kinematic_heading()
     secs = 3600.0 * a.hours / a.rows
     for prof in a.profiles:
         t0 = time.time()

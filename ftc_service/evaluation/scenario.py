@@ -18,7 +18,9 @@ the airframe's cruise, its longitudinal autopilot on, turbulence, wind and dispe
 same fault semantics and limits) gives for that sub-step: the simulator's JSBSim vehicle. The
 measurement is [beta, p, r, phi, psi] of the aircraft (aero/beta-rad, body rates, Euler angles,
 psi from [-pi, pi) at the start, then unwrapped as the service's link does) plus the same sensor
-noise; the modelled disturbance is not drawn
+noise, with the heading kinematics the linear model leaves out taken out of psi and a heading
+setpoint shifted by the same offset, as the service does (``ftc_service.core.heading``, from the
+aircraft's theta and q); the modelled disturbance is not drawn
 into the plant (the atmosphere is JSBSim's), its random draws are still made so a row's sensor
 noise does not depend on the plant. The state ``x`` the summaries read is [v (air-relative), p,
 r, phi, psi]. Runs spread over processes by cutting the rows into chunks (:func:`run_chunked`).
@@ -51,6 +53,7 @@ from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 
 from ..core.design import Design
 from ..core.engine import EVENT_DETECTED, Core
+from ..core.heading import HeadingKinematics
 
 __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
            "merge_traces", "fault_rows", "parse_scenario", "vehicle", "static_periods"]
@@ -154,12 +157,13 @@ class JSBSimVehicles:
             node = jp.fdm.get_property_manager().get_node
             self._nodes.append([node(n) for n in (
                 "velocities/v-aero-fps", "velocities/p-rad_sec", "velocities/r-rad_sec",
-                "attitude/phi-rad", "attitude/psi-rad", "aero/beta-rad")])
+                "attitude/phi-rad", "attitude/psi-rad", "aero/beta-rad",
+                "velocities/q-rad_sec", "attitude/theta-rad")])
         self._read()
 
     def _read(self) -> None:
         vals = np.array([[n.get_double_value() for n in ns] for ns in self._nodes]).reshape(
-            self.B, 6)
+            self.B, 8)
         vals[:, 0] *= self._ft
         psi = (vals[:, 4] + np.pi) % (2.0 * np.pi) - np.pi
         prev = getattr(self, "_psi", None)
@@ -169,6 +173,7 @@ class JSBSimVehicles:
         vals[:, 4] = psi
         self.x = vals[:, :5].copy()
         self._y = vals[:, [5, 1, 2, 3, 4]]
+        self.q_theta = vals[:, 6:8].copy()     # (B, 2): pitch rate q rad/s, pitch theta rad
 
     def output(self) -> np.ndarray:
         """Noise-free [beta, p, r, phi, psi] (B, 5) of the aircraft."""
@@ -453,6 +458,11 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     m_all = [np.zeros(B, int) for _ in mons]
     sens = faults.sensor_faults()     # faulty readings: period by period (not in the kernel)
     shows = faults.shows_after_s      # a detection at t > shows is after the first fault
+    # the heading kinematics the linear model leaves out, taken out of the measured heading
+    # (core/heading.py); the linear vehicles fly the model's psi_dot = a42 r: off there
+    hk = HeadingKinematics(B, float(model.A[4, 2]), enabled=isinstance(veh, JSBSimVehicles))
+    rows_1 = np.eye(B, dtype=bool)
+    flown_sp: list[Any] = [None, 0.0]     # setpoint flown (mode, rad): a heading shifted by c
     fly = _flight_kernel() if (stretches and flight is None and plant is None and sens is None
                                and core.backend == "numba" and not mons and not record) else None
 
@@ -466,6 +476,15 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         for ks, mode, v in sp_steps:
             if ks == k:
                 core.set_setpoint(mode, v)
+                flown_sp[:] = [mode, v]
+        if hk.enabled:
+            qt = veh.q_theta                  # type: ignore[union-attr]  # JSBSim only
+            c = hk.update(qt[:, 0], y[:, 2], y[:, 3], qt[:, 1], T)
+            y = y.copy()
+            y[:, 4] -= c
+            if flown_sp[0] == "heading":
+                for row in range(B):          # the core holds psi_core = ref - c: psi = ref
+                    core.set_setpoint("heading", float(flown_sp[1]) - float(c[row]), rows_1[row])
         res = core.step(y)
         u = res.u
         for i, mon in enumerate(mons):
