@@ -114,6 +114,10 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
         assert st["setpoint"] == {"heading_deg": 30.0, "source": "zenoh"}
         assert isinstance(st["tracking_error_deg"], float)
         _wait_t(obs, t_put + 15.0, svc)
+        # the last vehicle time seen before the MAVLink setpoint is sent: the heading is held on
+        # 30 deg until then (the status that shows the new setpoint arrives later, and in lockstep
+        # the vehicle may have flown seconds of the new turn by then)
+        t_before_cmd = obs.last_status()["t"]
 
         gcs.change_heading(1, -20.0)
         assert gcs.ack() == mavlink2.MAV_RESULT_ACCEPTED
@@ -130,7 +134,7 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
     assert not obs.get_alerts("fault_detected"), obs.get_alerts("fault_detected")
     t, psi = _truth(truth)
     assert t[-1] > t_cmd + 8.0
-    w1 = (t >= t_put + 5.0) & (t < t_cmd)
+    w1 = (t >= t_put + 5.0) & (t <= t_before_cmd)
     w2 = t >= t_cmd + 8.0
     assert np.abs(psi[w1] - 30.0).max() <= 3.0, np.abs(psi[w1] - 30.0).max()
     assert np.abs(psi[w2] + 20.0).max() <= 3.0, np.abs(psi[w2] + 20.0).max()
