@@ -14,6 +14,8 @@ One topic per module, in the order of the block diagram:
 * :mod:`.engine` -- :class:`Core`, one step of everything for B rows (the service uses B = 1,
   the evaluator one row per run), the numpy reference of the step;
 * :mod:`.state` -- :class:`~.state.CoreState`, the typed state the step carries;
+* :mod:`.heading` -- the heading kinematics the linear model leaves out, a measurement
+  transform in front of the core;
 * :mod:`.kernel` -- the same step compiled (numba), chosen by :mod:`.backend` (``FTC_KERNEL``,
   fallback to the reference).
 
