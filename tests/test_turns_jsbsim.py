@@ -14,9 +14,9 @@ Settling: within 3 deg of the setpoint ``SETTLE_S`` after each heading step, and
 until the next step (true heading of the aircraft). The detector is judged by its false alarms
 (``fault_detected`` with no fault flown) per hour of flight of each profile.
 
-Measured (``python tests/test_turns_jsbsim.py --hours 1 --rows 4``, 2026-12-15, default config:
-the JSBSim design's Kalman residual, calm air): ``heading`` 0 false alarms in 1 h, ``roll`` 0 in
-1 h. The 180 heading steps: within 3 deg after median 2.81 s, max 2.85 s, peak bank 29.4 deg.
+Measured (``python tests/test_turns_jsbsim.py --hours 3 --rows 6``, 2026-12-15, default config:
+the JSBSim design's Kalman residual, calm air): ``heading`` 0 false alarms in 3 h, ``roll`` 0 in
+3 h. The 540 heading steps: within 3 deg after median 2.82 s, max 2.85 s, peak bank 29.4 deg.
 
 Before (commit 33b5820, ``--hours 0.25``): ``heading`` 272/h, ``roll`` 3504/h, every one on the
 heading channel (4). Why: the linear model's heading row is kinematics, psi_dot = A[4, 2] r,
