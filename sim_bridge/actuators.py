@@ -11,30 +11,34 @@ evaluated together, in order, before anything reads or changes the surfaces).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar, Self
 
 import numpy as np
 
 import config
 from aerosonde.surfaces import EPS, KIND_CODE, TIME_VARYING, Surfaces, fault_params
 
-__all__ = ["Fault", "Actuators", "fault_from_spec", "EPS"]
+__all__ = ["Fault", "FaultRecord", "Actuators", "fault_from_spec", "EPS"]
 
 DEFAULTS = config.FAULT_DEFAULTS   # one table of kinds and default parameters
 
 
 @dataclass
-class Fault:
-    """One active (or scheduled) fault on one surface."""
+class FaultRecord:
+    """One active (or scheduled) fault of a part (a surface here, a sensor in ``sensors``):
+    ``kind`` of the class's ``DEFAULTS`` table, ``onset`` s, ``params`` (defaults filled)."""
     kind: str
     onset: float
     params: dict = field(default_factory=dict)
     source: str = "schedule"     # "schedule" (--fault / sim.faults) or "inject" (MAVLink)
-    frozen: float | None = None  # stuck: the deflection it freezes (for the log)
+
+    DEFAULTS: ClassVar[dict] = DEFAULTS
+    WHAT: ClassVar[str] = "fault"  # the error line's name of the record
 
     def __post_init__(self) -> None:
-        if self.kind not in DEFAULTS:
-            raise ValueError(f"unknown fault kind {self.kind!r}")
-        full = dict(DEFAULTS[self.kind])
+        if self.kind not in self.DEFAULTS:
+            raise ValueError(f"unknown {self.WHAT} kind {self.kind!r}")
+        full = dict(self.DEFAULTS[self.kind])
         full.update(self.params)
         self.params = full
 
@@ -42,10 +46,21 @@ class Fault:
         ps = " ".join(f"{k}={v:g}" for k, v in sorted(self.params.items()))
         return f"{self.kind} {ps}".strip()
 
+    @classmethod
+    def from_spec(cls, spec) -> Self:
+        """The record of a scheduled ``config.FaultSpec``."""
+        return cls(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
+
+
+@dataclass
+class Fault(FaultRecord):
+    """One active (or scheduled) fault on one surface."""
+    frozen: float | None = None  # stuck: the deflection it freezes (for the log)
+
 
 def fault_from_spec(spec) -> Fault:
     """A :class:`Fault` from an ``config.FaultSpec``."""
-    return Fault(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
+    return Fault.from_spec(spec)
 
 
 class Actuators:

@@ -8,12 +8,15 @@ or clearing the active one) and their names for the log, the notices and the tru
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 import config
 from aerosonde.sensors import SENSOR_KIND_CODE, SensorFaults, sensor_param
+
+from .actuators import FaultRecord
 
 __all__ = ["SensorFault", "Sensors", "sensor_fault_from_spec"]
 
@@ -21,29 +24,16 @@ DEFAULTS = config.SENSOR_FAULT_DEFAULTS
 
 
 @dataclass
-class SensorFault:
+class SensorFault(FaultRecord):
     """One active (or scheduled) fault on one sensor: ``kind`` of
     ``config.SENSOR_FAULT_KINDS``, ``onset`` s, ``params`` (defaults filled)."""
-    kind: str
-    onset: float
-    params: dict = field(default_factory=dict)
-    source: str = "schedule"     # "schedule" (--fault / sim.faults) or "inject" (MAVLink)
-
-    def __post_init__(self) -> None:
-        if self.kind not in DEFAULTS:
-            raise ValueError(f"unknown sensor fault kind {self.kind!r}")
-        full = dict(DEFAULTS[self.kind])
-        full.update(self.params)
-        self.params = full
-
-    def describe(self) -> str:
-        ps = " ".join(f"{k}={v:g}" for k, v in sorted(self.params.items()))
-        return f"{self.kind} {ps}".strip()
+    DEFAULTS: ClassVar[dict] = DEFAULTS
+    WHAT: ClassVar[str] = "sensor fault"
 
 
 def sensor_fault_from_spec(spec) -> SensorFault:
     """A :class:`SensorFault` from a sensor ``config.FaultSpec``."""
-    return SensorFault(spec.kind, float(spec.onset_s), dict(spec.params), "schedule")
+    return SensorFault.from_spec(spec)
 
 
 class Sensors:
