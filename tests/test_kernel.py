@@ -87,6 +87,23 @@ def _setpoints(k: int, steps: int, B: int, cores) -> None:
             c.set_setpoint(None, 0.0, rows % 8 == 2)
 
 
+def _assert_same_step(k, ra, rb, ref, ker) -> None:
+    """Step k of the reference (result ra, core ref) and the kernel (rb, ker) agree: decisions
+    exactly, numbers and every state field to 1e-12."""
+    for f in DECISIONS:
+        assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
+            (f, k, getattr(ra, f), getattr(rb, f))
+    for f in NUMBERS:
+        assert _close(getattr(ra, f), getattr(rb, f), 1e-12), \
+            (f, k, getattr(ra, f), getattr(rb, f))
+    for name in FIELDS:
+        a, b = getattr(ref.state, name), getattr(ker.state, name)
+        if a.dtype.kind == "f":
+            assert _close(a, b, 1e-12), (name, k)
+        else:
+            assert np.array_equal(a, b), (name, k, a, b)
+
+
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
            seed=3, quantised=False, cfg=None):
     """Fly the reference core in closed loop; step the kernel core beside it on the same data,
@@ -162,18 +179,7 @@ def test_one_step_agrees_with_reference(rate, quantised):
     seen = 0
     untested = 0
     for k, ra, rb, ref, ker in flight(rate, quantised=quantised):
-        for f in DECISIONS:
-            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
-                (f, k, getattr(ra, f), getattr(rb, f))
-        for f in NUMBERS:
-            assert _close(getattr(ra, f), getattr(rb, f), 1e-12), \
-                (f, k, getattr(ra, f), getattr(rb, f))
-        for name in FIELDS:
-            a, b = getattr(ref.state, name), getattr(ker.state, name)
-            if a.dtype.kind == "f":
-                assert _close(a, b, 1e-12), (name, k)
-            else:
-                assert np.array_equal(a, b), (name, k, a, b)
+        _assert_same_step(k, ra, rb, ref, ker)
         seen |= int(np.bitwise_or.reduce(ra.events))
         untested += int((~ra.tested).sum())
     assert seen == EVENT_DETECTED | EVENT_CLEARED | EVENT_SWITCHED | EVENT_UNRECOVERABLE, seen
@@ -195,18 +201,7 @@ def test_kalman_residual_step_agrees_with_reference():
     seen = 0
     for k, ra, rb, ref, ker in flight(100.0, cfg=cfg):
         assert ref.design.obs_A_d.shape[0] == ref.design.model.n + 1
-        for f in DECISIONS:
-            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
-                (f, k, getattr(ra, f), getattr(rb, f))
-        for f in NUMBERS:
-            assert _close(getattr(ra, f), getattr(rb, f), 1e-12), \
-                (f, k, getattr(ra, f), getattr(rb, f))
-        for name in FIELDS:
-            a, b = getattr(ref.state, name), getattr(ker.state, name)
-            if a.dtype.kind == "f":
-                assert _close(a, b, 1e-12), (name, k)
-            else:
-                assert np.array_equal(a, b), (name, k, a, b)
+        _assert_same_step(k, ra, rb, ref, ker)
         seen |= int(np.bitwise_or.reduce(ra.events))
     assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
 
