@@ -138,6 +138,36 @@ def test_no_false_alarm_in_a_30_deg_heading_turn():
     assert r["detections"] == 0, r
 
 
+def test_robustness_turn_cases_fly_the_heading_change_profile():
+    """``ftc-eval robustness`` cases ``aerosonde-turns-calm`` / ``-moderate``: every flight
+    tracks ``robustness.heading_changes`` (turns of ~30 deg bank both ways), the JSON names the
+    profile and the |phi| limit beyond the commanded bank; a short run fills the contract."""
+    from ftc_service.evaluation import robustness as rb
+    sps = rb.heading_changes(31.0)
+    assert [t for t, _, _ in sps] == [1.0, 11.0, 21.0]
+    assert [round(float(np.degrees(v))) for _, _, v in sps] == [60, -60, 0]
+    cases = {c.name: c for c in rb.CASES if c.profile}
+    assert set(cases) == {"aerosonde-turns-calm", "aerosonde-turns-moderate"}
+    assert cases["aerosonde-turns-moderate"].turbulence == "moderate"
+    case = cases["aerosonde-turns-calm"]
+    d = aerosonde_design()
+    phi = rb.PhiMax(np.zeros(2))
+    tr = rb._fly(d, case, d.cfg, fault_rows([None] * 2), 16.0, 0, 0, monitors=[phi],
+                 record=True)
+    assert np.all(np.degrees(phi.max) > 25.0), phi.max            # banked turns were flown
+    psi = np.degrees(tr.rec["psi"])
+    assert np.all(np.abs(psi[tr.t.searchsorted(10.9)] - 60.0) < 3.0)   # first turn done
+    tiny = rb.Budget(rates_hz=(100.0,), nofault={100.0: (1, 2, 3.0)},
+                     calibration={100.0: (2, 3.0)}, fault_runs={100.0: 1},
+                     jsbsim_fault_chunk=9)
+    res = rb.robustness(config.load(), budget=tiny, quiet=True, cases=[case.name])
+    c = res["cases"][0]
+    assert c["profile"] == "heading-changes"
+    assert c["phi_limit_deg"] == rb.PHI_LIMIT_DEG + rb.TURN_BANK_DEG
+    assert [f["scenario"] for f in c["faults"]] == list(rb.FAULTS)
+    assert isinstance(c["false_alarms"], int) and c["no_fault_hours"] > 0
+
+
 if __name__ == "__main__":             # the long measurement of the module docstring
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=0.5, help="flight hours per profile")

@@ -16,7 +16,14 @@ told the case. Cases (:data:`CASES`, INTERFACES.md "Airframes"):
   aircraft x 1 + U(-0.1, 0.1)) -- the nonlinear JSBSim Aerosonde (``scenario.Flight``, one
   aircraft per row, seeded per row), JSBSim at ``JSBSIM_PHYSICS_HZ`` (1 kHz) at every rate; the
   service designs on the trim linearisation (``aerosonde.linearise.airframe_config``: its
-  ``[robust]`` and disturbance model, whatever the core then does), never told the case.
+  ``[robust]`` and disturbance model, whatever the core then does), never told the case;
+* ``aerosonde-turns-calm``, ``aerosonde-turns-moderate`` (Dryden moderate, 5 m/s crosswind) --
+  the JSBSim Aerosonde flying the heading-change profile (:func:`heading_changes`, issue 14:
+  heading setpoints of +60, -60, 0 deg every ``TURN_EVERY_S`` s from ``TURN_FIRST_S`` s, so
+  every row banks ~30 deg in sustained turns both ways and reverses; the fault rows' onset falls
+  in the first turn) in every flight of the case: the false alarms per hour are those of a
+  turning aircraft, where the trim linearisation's mismatch is largest. Their |phi| after a
+  fault is judged against ``PHI_LIMIT_DEG`` beyond the commanded bank (``TURN_BANK_DEG``).
 
 Measure one case quickly: ``ftc-eval robustness --quick --case aerosonde-moderate --rates 100``
 (``--case`` repeatable), ``--jobs 2`` or ``--scheduler ADDR`` to spread the chunks.
@@ -88,11 +95,31 @@ from .scenario import Flight, fault_rows, run_batch
 __all__ = ["Case", "CASES", "FAULTS", "Budget", "FULL", "QUICK", "CaseSetup", "case_setup",
            "select_cases", "jsbsim_substeps", "case_plant", "robustness", "print_table",
            "summary_table", "fault_table", "key_table", "write_report", "add_arguments",
-           "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S", "PHI_LIMIT_DEG"]
+           "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S", "PHI_LIMIT_DEG", "heading_changes",
+           "TURN_FIRST_S", "TURN_EVERY_S", "TURN_HEADINGS_DEG", "TURN_BANK_DEG"]
 
 ONSET_S = 2.0                  # fault onset in the fault rows, s
 WINDOW_S = 2.5                 # detection window after onset, s
 BOUND_THRESHOLD = math.log(1e9)   # the issue's full-information bound threshold, nats
+# the heading-change profile of the turn cases (issue 14; ftc_service.core.lqg "Tracking")
+TURN_FIRST_S = 1.0             # first heading setpoint, s (before the fault rows' ONSET_S)
+TURN_EVERY_S = 10.0            # a new heading setpoint every ..., s
+TURN_HEADINGS_DEG = (60.0, -60.0, 0.0)   # cycled: right 60, left 120, right 60 deg, ...
+TURN_BANK_DEG = 30.0           # the bank the profile's turns fly (tracking.heading_error_limit_rad)
+
+
+def heading_changes(duration_s: float) -> list[tuple[float, str, float]]:
+    """The heading-change profile over ``duration_s`` s: ``(t_s, "heading", psi_rad)`` every
+    ``TURN_EVERY_S`` s from ``TURN_FIRST_S``, cycling ``TURN_HEADINGS_DEG`` (``run_batch``
+    setpoints). On the JSBSim Aerosonde (calm, 100 Hz) each change is a ~30 deg bank turn at
+    the tracking law's saturated heading error (~14 deg/s) that rolls out on the new heading."""
+    out = []
+    k = 0
+    while TURN_FIRST_S + k * TURN_EVERY_S < duration_s:
+        out.append((TURN_FIRST_S + k * TURN_EVERY_S, "heading",
+                    math.radians(TURN_HEADINGS_DEG[k % len(TURN_HEADINGS_DEG)])))
+        k += 1
+    return out
 
 
 @dataclass(frozen=True)
@@ -106,10 +133,26 @@ class Case:
     wind: tuple = (0.0, 0.0)           # steady wind N, E, m/s
     dispersion: float = 0.0
     gusts: tuple = ()
+    profile: str = ""                  # "" regulation to zero; "heading-changes" (turn cases)
 
     @property
     def jsbsim(self) -> bool:
         return self.airframe != "thesis"
+
+    @property
+    def phi_limit_deg(self) -> float:
+        """The largest |phi| after a recoverable fault (deg): ``PHI_LIMIT_DEG``, beyond the
+        commanded bank ``TURN_BANK_DEG`` in a turn case."""
+        return PHI_LIMIT_DEG + (TURN_BANK_DEG if self.profile else 0.0)
+
+    def setpoints(self, duration_s: float) -> list:
+        """The setpoints every flight of the case tracks (``run_batch``): none, or the
+        heading-change profile."""
+        if not self.profile:
+            return []
+        if self.profile != "heading-changes":
+            raise ValueError(f"unknown profile {self.profile!r}")
+        return heading_changes(duration_s)
 
     def flight(self) -> Flight | None:
         """How a JSBSim case's rows fly (``scenario.Flight``); None for the linear cases."""
@@ -128,6 +171,9 @@ CASES = (
     Case("aerosonde-moderate", airframe="aerosonde", turbulence="moderate", wind=(0.0, 5.0)),
     Case("aerosonde-moderate-dispersion-0.1", airframe="aerosonde", turbulence="moderate",
          wind=(0.0, 5.0), dispersion=0.1),
+    Case("aerosonde-turns-calm", airframe="aerosonde", profile="heading-changes"),
+    Case("aerosonde-turns-moderate", airframe="aerosonde", turbulence="moderate",
+         wind=(0.0, 5.0), profile="heading-changes"),
 )
 
 # Fault rows (INTERFACES fault SPECs; "drift" is the grammar's `incipient`), onset ONSET_S.
@@ -359,6 +405,8 @@ def _fly(d: Design, case: Case, cfg, fr, dur: float, seed: int, draw: int, row0:
     """``run_batch`` of the rows ``fr`` of a case: JSBSim aircraft (row seeds from (seed,
     row0 + i)) or the linear plants (row i dispersed from draw + row0 + i)."""
     fl = case.flight()
+    if case.profile:
+        kw["setpoints"] = case.setpoints(dur)
     if fl is not None:
         return run_batch(d, fr, dur, seed=seed, flight=fl, row0=row0,
                          substeps=jsbsim_substeps(d.rate_hz), **kw)
@@ -504,7 +552,8 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
             "unrecoverable_frac": float(unrec[sl].mean()),
             "phi_max_deg_median": float(np.median(ph)) if ph.size else None,
             "phi_max_deg_max": float(np.max(ph)) if ph.size else None,
-            "phi_within_limit_frac": float(np.mean(ph <= PHI_LIMIT_DEG)) if ph.size else None})
+            "phi_within_limit_frac": (float(np.mean(ph <= case.phi_limit_deg)) if ph.size
+                                      else None)})
     out["faults"] = faults
     base = {}
     for name in BASELINES:
@@ -542,7 +591,8 @@ def _thresholds(calib: list) -> dict:
 def _case_head(case: Case, rate: float) -> dict:
     return {"name": case.name, "rate_hz": rate, "airframe": case.airframe,
             "turbulence": case.turbulence, "wind": list(case.wind),
-            "dispersion": case.dispersion,
+            "dispersion": case.dispersion, "profile": case.profile or None,
+            "phi_limit_deg": case.phi_limit_deg,
             "gusts": {g: {"psd": p, "unit": GUSTS[g].unit} for g, p in case.gusts}}
 
 
@@ -887,7 +937,7 @@ def fault_table(c: dict) -> list[str]:
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
              "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
              "bound ms | max abs(phi) deg median / max | within "
-             f"{PHI_LIMIT_DEG:g} deg | unrecoverable | "
+             f"{c.get('phi_limit_deg', PHI_LIMIT_DEG):g} deg | unrecoverable | "
              + " | ".join(BASELINES) + " |",
              "|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
     by = {b: {f["scenario"]: f for f in c["baselines"][b]["faults"]} for b in BASELINES}
