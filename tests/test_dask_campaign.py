@@ -266,7 +266,7 @@ def test_chunk_seeds_come_from_seed_rate_phase_and_index_only():
         assert rows[0][0] == 0 and all(a[1] == b[0] for a, b in itertools.pairwise(rows))
         assert [c.index for c in cs if c.phase == ph] == list(range(len(rows)))
     assert cs[-1].stop == len(cp.cells(grid)) * grid.runs
-    m = cp._merge([{"x": np.arange(2), "n": 1, "sweeps": {"a": {"levels": np.ones(3),
+    m = cp.merge([{"x": np.arange(2), "n": 1, "sweeps": {"a": {"levels": np.ones(3),
                                                                  "count": np.zeros((2, 3))}}},
                    {"x": np.arange(2, 5), "n": 2, "sweeps": {"a": {"levels": np.ones(3),
                                                                     "count": np.ones((3, 3))}}}])

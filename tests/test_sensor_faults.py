@@ -459,7 +459,7 @@ def test_compound_campaign_rows_measure_the_detector(cfg):
     n = len(grid.compound) * grid.runs
     parts = [compound.phase(cfg, 100.0, grid, 7, (0, 5)), compound.phase(cfg, 100.0, grid, 8,
                                                                          (5, n))]
-    rows = compound.summarise(grid, 100.0, cp._merge(parts))
+    rows = compound.summarise(grid, 100.0, cp.merge(parts))
     assert [r["scenario"] for r in rows] == list(compound.QUICK_SCENARIOS)
     for r in rows:
         assert r["runs"] == 2 and 0.0 <= r["detected_frac"] <= 1.0
