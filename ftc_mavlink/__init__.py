@@ -5,6 +5,7 @@ Neither of those packages imports the other; both import this one (and ``config`
 * :data:`mavlink` -- the pymavlink ``ardupilotmega`` dialect, imported with ``MAVLINK20`` set;
 * :class:`Codec` -- the sans-IO codec: encode with our own sequence numbers, decode one UDP
   datagram at a time robustly, every rejected part named by a drop reason (:data:`DROP_REASONS`);
+  :mod:`ftc_mavlink.fast` its fast path for the few messages of a tick (same verdicts, same bytes);
 * :func:`parse_url` / :class:`Endpoint` -- the ``udpin:`` / ``udpout:`` URL forms;
 * :func:`addressed_to` -- who a message is for (any system may address us; 0 = broadcast);
 * :mod:`ftc_mavlink.servo` -- SERVO_OUTPUT_RAW as the applied command: µs <-> normalised;

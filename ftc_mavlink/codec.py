@@ -8,6 +8,12 @@ each datagram, so a truncated frame in one datagram can never swallow the start 
 one, and one parser serves every peer (the signing state -- the streams' timestamps -- must be
 one for all source addresses, or a replay from a new address would look like a new stream).
 
+The tick's fast path (:mod:`ftc_mavlink.fast`, issue 13): a datagram made only of frames of the
+message types named in ``fast`` (the service: ATTITUDE, AOA_SSA, SERVO_OUTPUT_RAW) is decoded
+with precompiled ``struct`` formats, with exactly pymavlink's verdicts (tests/test_mavlink_fast.py);
+any other datagram goes to pymavlink's parser untouched. :meth:`Codec.encode_fast` packs one
+message from its field values, byte for byte what :meth:`Codec.encode` makes of it.
+
 Every rejected part of a datagram is named by a drop reason (:data:`DROP_REASONS`). A datagram
 from which nothing decodes yields exactly **one** reason (its first failure), so an endpoint
 that counts reasons accounts for every datagram it could not use; junk next to good frames
@@ -18,9 +24,10 @@ from __future__ import annotations
 import logging
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 
 from .dialect import mavlink
+from .fast import FastDecoder, FastEncoder
 from .signing import (
     RESERVE_10US,
     SIGNING_REASONS,
@@ -74,8 +81,11 @@ class Codec:
     def __init__(self, system_id: int, component_id: int,
                  signing: SigningSettings | None = None, *,
                  clock: Callable[[], float] = time.time,
-                 monotonic: Callable[[], float] = time.monotonic) -> None:
+                 monotonic: Callable[[], float] = time.monotonic,
+                 fast: Iterable[str] = ()) -> None:
         self.mav = SignedMAVLink(system_id, component_id, signing)
+        # datagrams made only of these message types skip pymavlink's parser (ftc_mavlink.fast)
+        self._fast = FastDecoder(self.mav, fast) if fast else None
         self.signing = signing
         self.clock = clock
         self.monotonic = monotonic
@@ -120,6 +130,22 @@ class Codec:
 
     # ------------------------------------------------------------------ encoding
     def encode(self, msg) -> bytes:
+        """One frame of a pymavlink message (signed when signing is on)."""
+        self._before_packet()
+        buf = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def encode_fast(self, encoder: FastEncoder, values: Sequence) -> bytes:
+        """The frame :meth:`encode` makes of ``encoder``'s message with these field values
+        (wire order, arrays flattened; ``ftc_mavlink.fast``), without a message object."""
+        self._before_packet()
+        buf = encoder.pack(self.mav, values)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def _before_packet(self) -> None:
+        """Signing: our timestamp at least the wall clock, and kept in the file in time."""
         if self.signing is not None:
             s = self.mav.signing
             now = mavlink_time_now(self.clock)
@@ -133,9 +159,6 @@ class Codec:
                 elif self.monotonic() >= self._next_save:
                     st.submit(self._own_to_store(), dict(s.stream_timestamps))
                     self._next_save = self.monotonic() + self.signing.save_interval_s
-        buf = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return buf
 
     @property
     def timestamp(self) -> int:
@@ -201,6 +224,23 @@ class Codec:
         ids and signature failures all come back as drop reasons; a datagram without any good
         message gives exactly one reason.
         """
+        fast = self._fast.decode(data) if self._fast is not None else None
+        if fast is not None:
+            good, bad = fast
+        else:
+            good, bad = self._parse(data)
+        if self.signing is not None:
+            for m in good:
+                if m._signed:
+                    self._counters["signed_in"] += 1
+                else:
+                    self._counters["unsigned_heartbeat_in"] += 1
+        if not good and len(bad) > 1:
+            del bad[1:]
+        return good, bad
+
+    def _parse(self, data: bytes) -> tuple[list, list[str]]:
+        """pymavlink's parser on one datagram (its buffer reset before and after)."""
         self._reset()
         good: list = []
         bad: list[str] = []
@@ -217,14 +257,7 @@ class Codec:
                 bad.append("unknown_msgid")
             else:
                 good.append(m)
-                if self.signing is not None:
-                    if getattr(m, "_signed", False):
-                        self._counters["signed_in"] += 1
-                    else:
-                        self._counters["unsigned_heartbeat_in"] += 1
         if self.mav.buf_len() > 0:
             bad.append("truncated")
         self._reset()
-        if not good and len(bad) > 1:
-            del bad[1:]
         return good, bad

@@ -41,6 +41,7 @@ import asyncio
 import logging
 import math
 import socket
+import struct
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -61,6 +62,7 @@ from ftc_mavlink import (
 )
 from ftc_mavlink import mavlink as mavlink2
 from ftc_mavlink import parse_url as _parse_url
+from ftc_mavlink.fast import TICK_TELEMETRY, FastEncoder
 
 from .telemetry import Y_NAMES, RateLimitedLog, Sample
 
@@ -88,6 +90,7 @@ TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA", "SERVO_OUTPUT_RAW"})
 APPLIED_AHEAD = 4
 SENT_HISTORY = 64
 SERVO_MIN_US, SERVO_MAX_US = 1000, 2000
+_HIL_CONTROLS = FastEncoder(mavlink2.MAVLink_hil_actuator_controls_message)
 # codec reasons -> the service's counter names (framing errors are all "bad_data")
 _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
                   "unknown_msgid": "unknown_msgid", "unsigned": "unsigned",
@@ -452,7 +455,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.on_command = on_command        # COMMAND_LONG addressed to us: (message, address)
         if signing is None and mavlink_cfg is not None:
             signing = SigningSettings.from_config(mavlink_cfg)
-        self.codec = Codec(system_id, component_id, signing)
+        # the telemetry of a sample skips pymavlink's parser (ftc_mavlink.fast; same verdicts)
+        self.codec = Codec(system_id, component_id, signing, fast=TICK_TELEMETRY)
         self.transport: asyncio.DatagramTransport | None = None
         self.peer: tuple | None = (url.host, url.port) if url.mode == "udpout" else None
         self.dropped = RateLimitedLog(log, log_interval_s, clock=time.monotonic)
@@ -645,12 +649,15 @@ class MavlinkLink(asyncio.DatagramProtocol):
     def send(self, msg) -> bool:
         if self.transport is None or self.peer is None:
             return False
+        return self._sendto(self.codec.encode(msg))
+
+    def _sendto(self, buf: bytes) -> bool:
+        """Hand one encoded frame to the transport, to our peer."""
         try:
-            buf = self.codec.encode(msg)
             if self.url.mode == "udpout":
-                self.transport.sendto(buf)
+                self.transport.sendto(buf)              # type: ignore[union-attr]
             else:
-                self.transport.sendto(buf, self.peer)
+                self.transport.sendto(buf, self.peer)   # type: ignore[union-attr]
         except OSError as exc:
             self.dropped("send_error", repr(exc), logging.INFO)
             return False
@@ -674,11 +681,6 @@ class MavlinkLink(asyncio.DatagramProtocol):
 
     def send_command(self, time_usec: int, aileron_norm: float, rudder_norm: float,
                      lockstep: bool) -> bool:
-        controls = [0.0] * 16
-        controls[0] = aileron_norm
-        controls[2] = rudder_norm
-        msg = mavlink2.MAVLink_hil_actuator_controls_message(int(time_usec), controls, 0,
-                                                             1 if lockstep else 0)
         if self.limits_rad is not None:
             # what the vehicle makes of it (float32 on the wire, clipped, times the limit) and
             # the µs it will report if it applies it unchanged (ftc_mavlink.servo)
@@ -687,7 +689,20 @@ class MavlinkLink(asyncio.DatagramProtocol):
             r = min(max(float(np.float32(rudder_norm)), -1.0), 1.0) * lr
             if math.isfinite(a) and math.isfinite(r):
                 self._sent.append((stamp32(time_usec), servo_us(a / la), servo_us(r / lr), a, r))
-        return self.send(msg)
+        if self.transport is None or self.peer is None:
+            return False
+        # HIL_ACTUATOR_CONTROLS packed directly (ftc_mavlink.fast: the bytes pymavlink makes of
+        # MAVLink_hil_actuator_controls_message(time_usec, controls, 0, flags)); wire order
+        # time_usec, flags, controls[0..15], mode
+        try:
+            buf = self.codec.encode_fast(_HIL_CONTROLS, (
+                int(time_usec), 1 if lockstep else 0, aileron_norm, 0.0, rudder_norm, 0.0, 0.0,
+                0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0))
+        except struct.error as exc:
+            self.dropped("send_error", f"HIL_ACTUATOR_CONTROLS t={time_usec}: {exc}",
+                         logging.INFO)
+            return False
+        return self._sendto(buf)
 
     def send_statustext(self, severity: int, text: str) -> bool:
         data = text.encode("ascii", "replace")[:50]
