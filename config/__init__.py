@@ -352,9 +352,13 @@ class TrackingConfig:
     heading_error_limit_rad: float = 0.2618
     integral_band_rad: float = 0.0873
     max_roll_rad: float = 0.5236
+    refusal_alert_interval_s: float = 1.0
 
     def validate(self, key: str) -> None:
         _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")
+        _check(math.isfinite(self.refusal_alert_interval_s)
+               and self.refusal_alert_interval_s >= 0, f"{key}.refusal_alert_interval_s",
+               "must be >= 0 s")
         _check(self.integral_time_s > 0, f"{key}.integral_time_s", "must be > 0 s")
         _check(self.heading_error_limit_rad > 0, f"{key}.heading_error_limit_rad",
                "must be > 0 rad")

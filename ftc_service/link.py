@@ -86,6 +86,8 @@ MAX_TIME_JUMP_S = 1.0
 # messages taken only from the vehicle (system_id, vehicle_component), whatever address they
 # come from (directly, or through a ground station routing for us)
 TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA", "SERVO_OUTPUT_RAW"})
+# messages handed to on_command (the service: setpoints), with their traffic counter
+COMMANDS = {"COMMAND_LONG": "command_long", "SET_ATTITUDE_TARGET": "set_attitude_target"}
 # applied commands kept for samples not begun yet; commands we sent kept for matching them
 APPLIED_AHEAD = 4
 SENT_HISTORY = 64
@@ -452,7 +454,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.heartbeat_hz = heartbeat_hz
         self.on_sample = on_sample
         self.on_statustext = on_statustext
-        self.on_command = on_command        # COMMAND_LONG addressed to us: (message, address)
+        # COMMAND_LONG or SET_ATTITUDE_TARGET addressed to us: (message, address)
+        self.on_command = on_command
         if signing is None and mavlink_cfg is not None:
             signing = SigningSettings.from_config(mavlink_cfg)
         # the telemetry of a sample skips pymavlink's parser (ftc_mavlink.fast; same verdicts)
@@ -615,8 +618,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
             if self.on_statustext is not None:
                 self.on_statustext(m.severity, text)
             return None
-        if mtype == "COMMAND_LONG" and self.on_command is not None:
-            self.traffic["command_long"] += 1
+        if mtype in COMMANDS and self.on_command is not None:
+            self.traffic[COMMANDS[mtype]] += 1
             self.on_command(m, addr)
             return None
         self.traffic[f"other_{mtype}"] += 1

@@ -141,14 +141,19 @@ class LinkRestored(Alert):
 
 @dataclass(frozen=True, kw_only=True)
 class SetpointRefused(Alert):
-    """A setpoint not acted on (``setpoint_refused``): ``reason`` (one line), ``source``
-    (``zenoh`` or ``mavlink``; INTERFACES.md "Setpoints")."""
+    """Setpoints not acted on (``setpoint_refused``): ``reason`` (one line, the latest),
+    ``source`` (``zenoh`` or ``mavlink``; INTERFACES.md "Setpoints"), ``code`` (why, one of
+    ``setpoint.REFUSAL_CODES``), ``count`` (the refusals of that source and code this alert
+    stands for: at most one alert per ``tracking.refusal_alert_interval_s``)."""
     event: ClassVar[str] = "setpoint_refused"
     reason: str
     source: str
+    code: str
+    count: int = 1
 
     def fields(self) -> dict[str, Any]:
-        return {"reason": self.reason, "source": self.source}
+        return {"reason": self.reason, "source": self.source, "code": self.code,
+                "count": self.count}
 
 
 # ------------------------------------------------------------------------------------ status

@@ -63,8 +63,10 @@ one at the declaration); ``isolated`` says whether the residual evidence is deci
 Setpoints (INTERFACES.md "Setpoints"). A put on ``<prefix>/<id>/setpoint`` (the bus hands its
 bytes over from Zenoh's thread; the loop runs :meth:`Supervisor.on_setpoint`) and a COMMAND_LONG
 ``MAV_CMD_GUIDED_CHANGE_HEADING`` addressed to us (answered with COMMAND_ACK: ACCEPTED, or
-DENIED for a refused one) set the heading or roll the core tracks; a malformed or out-of-range
-one is refused (log line, ``setpoint_refused`` alert), never acted on. Who may put one over
+DENIED for a refused one) and a SET_ATTITUDE_TARGET addressed to us (its roll; no ACK) set the
+heading or roll the core tracks; a malformed or out-of-range one is refused (log line,
+``setpoint_refused`` alert, at most one per source and reason per
+``tracking.refusal_alert_interval_s`` with the count), never acted on. Who may put one over
 Zenoh is the bus's access control (``[zenoh] acl``, ``commanders``).
 
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
@@ -284,8 +286,14 @@ class Service:
 
     def _on_command(self, m: Any, addr: tuple) -> None:
         """A COMMAND_LONG addressed to us: MAV_CMD_GUIDED_CHANGE_HEADING sets the heading
-        setpoint (ACK ACCEPTED / DENIED); any other command is UNSUPPORTED."""
+        setpoint (ACK ACCEPTED / DENIED); any other command is UNSUPPORTED. A
+        SET_ATTITUDE_TARGET sets the roll setpoint (no ACK in MAVLink: a refusal is an alert
+        and a STATUSTEXT)."""
         from .link import mavlink2
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            self._dispatch(self.sup.on_attitude_target(int(m.type_mask), list(m.q),
+                                                       self._now()))
+            return
         if m.command == MAV_CMD_GUIDED_CHANGE_HEADING:
             actions, ok = self.sup.on_heading_command(float(m.param1), float(m.param2),
                                                       self._now())

@@ -15,6 +15,7 @@ what to do, as typed actions::
     sup.on_repeat(time_usec)                   # a lockstep vehicle re-sent the last sample
     sup.on_setpoint(payload, now)              # a Zenoh setpoint put: [StatusText | refusal]
     sup.on_heading_command(p1, p2, now)        # MAVLink MAV_CMD_GUIDED_CHANGE_HEADING
+    sup.on_attitude_target(mask, q, now)       # MAVLink SET_ATTITUDE_TARGET: a roll setpoint
     status = sup.status(now)                   # a frozen Status of copies (records.py)
 
 Actions: :class:`Command` (answer a sample: normalised aileron, rudder), alert records
@@ -29,8 +30,11 @@ estimators, ``Core.resync``), half-sample filling from ``core.y_pred``, the appl
 settle window after every estimator restart (:class:`Settle`), lateness and stall handling
 (``JITTER_PERIODS``, the lag probe), the loop statistics, the events-to-alerts mapping and
 STATUSTEXT, link lost / restored, setpoints (``setpoint.py`` checks them; a refused one is a
-``setpoint_refused`` alert and a log line, never acted on; an accepted one goes to the core,
-and to every core designed later). Logging goes through the process's ``QueueHandler``.
+``setpoint_refused`` alert and a log line, never acted on, the alerts at most one per source and
+reason per ``tracking.refusal_alert_interval_s`` with their count (``setpoint.RefusalAlerts``;
+the watchdog sends what a flood left over); an accepted one goes to the core, and to every core
+designed later; the same setpoint again (a ground station streaming it) changes nothing).
+Logging goes through the process's ``QueueHandler``.
 """
 from __future__ import annotations
 
@@ -61,7 +65,14 @@ from .records import (
     SetpointRefused,
     Status,
 )
-from .setpoint import Refusal, Setpoint, from_command, parse_json
+from .setpoint import (
+    Refusal,
+    RefusalAlerts,
+    Setpoint,
+    from_attitude_target,
+    from_command,
+    parse_json,
+)
 from .telemetry import RateLimitedLog, Sample
 
 if TYPE_CHECKING:
@@ -266,6 +277,7 @@ class Supervisor:
         self._pending: Sample | None = None     # the sample whose command awaits on_sent
         self.stopped: Stop | None = None
         self.setpoint: Setpoint | None = None   # tracked (None: regulation to zero)
+        self._refusals = RefusalAlerts(cfg.tracking.refusal_alert_interval_s)
         # the heading kinematics taken out of psi (core/heading.py): on for a JSBSim airframe
         self._hk_on = bool(heading_kinematics)
         self._hk: HeadingKinematics | None = None   # the design's, once it is ready
@@ -365,24 +377,55 @@ class Supervisor:
         sp = from_command(param1, param2, self.cfg.tracking.max_roll_rad)
         return self._setpoint(sp, now), isinstance(sp, Setpoint)
 
+    def on_attitude_target(self, type_mask: int, q: Any, now: float) -> list[Action]:
+        """A SET_ATTITUDE_TARGET (``type_mask``, ``q`` = w, x, y, z): a roll setpoint, or
+        refused (``setpoint.from_attitude_target``)."""
+        return self._setpoint(from_attitude_target(type_mask, q, self.cfg.tracking.max_roll_rad),
+                              now)
+
     def _setpoint(self, sp: Setpoint | Refusal, now: float) -> list[Action]:
         self._now = now
         out: list[Action] = []
         t = (self.last_t_us or 0) * 1e-6
         if isinstance(sp, Refusal):
             self.counters["setpoints_refused"] += 1
-            self.errors("setpoint_refused", f"setpoint refused ({sp.source}): {sp.reason}",
-                        logging.WARNING)
-            self._alert(out, SetpointRefused, t, reason=sp.reason, source=sp.source)
+            self.errors(f"setpoint_refused_{sp.code}",
+                        f"setpoint refused ({sp.source}): {sp.reason}", logging.WARNING)
+            n = self._refusals.refuse(sp, now)
+            if n:
+                self._refusal_alert(out, sp, n, t)
             return out
         self.counters["setpoints"] += 1
-        self.setpoint = sp if sp.mode is not None else None
+        new = sp if sp.mode is not None else None
+        if new == self.setpoint:        # the same again (a GCS streaming it): nothing changes
+            self.counters["setpoints_repeated"] += 1
+            return out
+        self.setpoint = new
         st = sp.as_status()
         what = ("none (regulation to zero)" if st is None else
                 f"{sp.mode} {st[f'{sp.mode}_deg']:.1f} deg")
         log.info("setpoint from %s at t=%.3fs: %s", sp.source, t, what)
         self._apply_setpoint()
         out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC setpoint {what}"[:50]))
+        return out
+
+    def _refusal_alert(self, out: list[Action], r: Refusal, count: int, t: float) -> None:
+        """The ``setpoint_refused`` alert of ``count`` refusals (the latest ``r``); a MAVLink
+        one also as STATUSTEXT (SET_ATTITUDE_TARGET has no ACK)."""
+        self._alert(out, SetpointRefused, t, reason=r.reason, source=r.source, code=r.code,
+                    count=count)
+        if r.source == "mavlink":
+            more = f" x{count}" if count > 1 else ""
+            out.append(StatusText(mavlink2.MAV_SEVERITY_WARNING,
+                                  f"FTC setpoint refused{more}: {r.code}"[:50]))
+
+    def _refusals_due(self, now: float) -> list[Action]:
+        """The refusal alerts a flood left held once their interval has passed."""
+        out: list[Action] = []
+        if self._refusals.pending:
+            t = (self.last_t_us or 0) * 1e-6
+            for r, n in self._refusals.due(now):
+                self._refusal_alert(out, r, n, t)
         return out
 
     def _apply_setpoint(self) -> None:
@@ -450,15 +493,16 @@ class Supervisor:
         :meth:`loss_timeout_s` (not while we were stalled ourselves, nor while we hold a sample
         or design: that silence is ours, not the link's)."""
         self._now = now
+        out = self._refusals_due(now)       # (setpoint refusal alerts held by a flood)
         timeout = self.loss_timeout_s()
         if now - due > timeout / 2:
-            return []           # we were stalled ourselves: let the queued datagrams in first
+            return out          # we were stalled ourselves: let the queued datagrams in first
         if self.lost or self.last_rx is None or self.designing or self.held is not None:
-            return []
+            return out
         silence = now - max(self.last_rx, self.last_tx)
         if silence <= timeout:
-            return []
-        return self._lost(silence)
+            return out
+        return out + self._lost(silence)
 
     # ================================================================== the tick
     def _tick(self, s: Sample, now: float, out: list[Action]) -> None:

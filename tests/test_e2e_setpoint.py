@@ -12,6 +12,12 @@ One flight of 40 simulated seconds:
 3. MAV_CMD_GUIDED_CHANGE_HEADING -20 deg from a GCS (system 255): COMMAND_ACK ACCEPTED, the
    status shows it with source ``mavlink``; within 3 deg of -20 from 8 s after it to the end;
 4. no fault alert in the whole flight.
+
+A second flight (``test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood``, 25 s): a GCS
+streams SET_ATTITUDE_TARGET with a 20 deg roll (MAVProxy's ``attitude`` message, mask 7) and the
+true roll is within 3 deg of 20 from 5 s after it to the end; a flood of 2 x 300 bad ones
+(attitude ignored, 45 deg beyond the limit) changes nothing and raises at most a few
+``setpoint_refused`` alerts, per reason, whose counts add up to the 300 each.
 """
 from __future__ import annotations
 
@@ -65,15 +71,23 @@ class Gcs:
                     return int(m.result)
         raise AssertionError("no COMMAND_ACK")
 
+    def attitude(self, type_mask: int, roll_deg: float) -> None:
+        """SET_ATTITUDE_TARGET of a wings-tilted attitude (roll only), as MAVProxy sends it."""
+        h = math.radians(roll_deg) / 2
+        msg = mavlink2.MAVLink_set_attitude_target_message(
+            0, 1, 191, type_mask, [math.cos(h), math.sin(h), 0.0, 0.0], 0.0, 0.0, 0.0, 0.5)
+        self.sock.sendto(self.codec.encode(msg), self.addr)
+
     def close(self) -> None:
         self.sock.close()
 
 
-def _truth(path) -> tuple[np.ndarray, np.ndarray]:
+def _truth(path, col: str = "psi") -> tuple[np.ndarray, np.ndarray]:
+    """(t s, the true ``col`` in deg) of the simulator's truth CSV."""
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     return (np.array([float(r["t"]) for r in rows]),
-            np.degrees(np.array([float(r["psi"]) for r in rows])))
+            np.degrees(np.array([float(r[col]) for r in rows])))
 
 
 def _wait_t(obs, t: float, svc) -> dict:
@@ -140,3 +154,51 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
     assert np.abs(psi[w2] + 20.0).max() <= 3.0, np.abs(psi[w2] + 20.0).max()
     assert math.isfinite(psi[-1])
     assert "setpoint refused" in svc.log() and "setpoint from zenoh" in svc.log()
+
+
+def test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood(stack):
+    duration = 25.0
+    svc = stack.service("--lockstep", "--duration", f"{duration:g}")
+    obs = stack.observe()
+    truth = stack.tmp / "truth.csv"
+    stack.sim("--lockstep", "--duration", f"{duration + 1:g}", "--seed", "3", "--no-noise",
+              "--truth", str(truth))
+    gcs = Gcs(stack.udp)
+    try:
+        _wait_t(obs, 2.0, svc)
+        gcs.attitude(7, 20.0)
+        st = wait_for(lambda: (lambda s: s if s and s.get("setpoint") else None)(
+            obs.last_status()), 20, what="the roll setpoint in the status")
+        t_cmd = st["t"]
+        assert st["setpoint"] == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
+        t0 = time.monotonic()
+        for _ in range(300):                       # a flood of bad ones, two reasons
+            gcs.attitude(128, 20.0)                 # attitude ignored (rates only)
+            gcs.attitude(7, 45.0)                   # beyond the 30 deg limit
+        flood_s = time.monotonic() - t0
+
+        def counted():
+            by: dict = {}
+            for a in obs.get_alerts("setpoint_refused"):
+                by.setdefault(a["code"], []).append(a["count"])
+            return by if all(sum(by.get(c, [])) >= 300 for c in ("attitude_ignored",
+                                                                  "roll_limit")) else None
+        by = wait_for(counted, 30, what="every refusal counted in the alerts")
+        for code in ("attitude_ignored", "roll_limit"):
+            assert sum(by[code]) == 300, by
+            # one at once, then at most one per interval (1 s) while it lasts, and the rest
+            assert len(by[code]) <= 2 + math.ceil(flood_s), (by, flood_s)
+        for _ in range(5):                          # the GCS keeps streaming the good one
+            gcs.attitude(7, 20.0)
+        assert svc.wait(120) == 0
+        last = obs.last_status()
+        assert last["setpoint"] == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
+    finally:
+        gcs.close()
+    assert not obs.get_alerts("fault_detected"), obs.get_alerts("fault_detected")
+    t, phi = _truth(truth, "phi")
+    assert t[-1] > t_cmd + 15.0
+    w = t >= t_cmd + 5.0
+    assert np.abs(phi[w] - 20.0).max() <= 3.0, np.abs(phi[w] - 20.0).max()
+    log = svc.log()
+    assert "setpoint from mavlink" in log and "setpoint refused (mavlink)" in log

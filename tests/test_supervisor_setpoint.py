@@ -127,3 +127,52 @@ def test_heading_kinematics_shift_the_setpoint_and_restart_with_the_estimators(d
         sup.on_sent(k / RATE, k / RATE, 50.0)
     assert sup.counters["resyncs"] == 1
     assert sup.core.setpoint(0)[1] == pytest.approx(ref, rel=0, abs=1e-12)
+
+
+def test_a_flood_of_bad_setpoints_is_refused_every_time_alerted_once_per_interval(d100):
+    """1000 bad setpoints in 0.5 s of loop time: every one refused and counted, one alert per
+    source and reason (the first at once, count 1); the watchdog after the interval alerts the
+    count left (``tracking.refusal_alert_interval_s``, 1 s); a good setpoint still goes in."""
+    sup, _ = make(d100)
+    fly(sup, 0, 10)
+    alerts = []
+    for k in range(1000):
+        payload = b"nope" if k % 2 else f'{{"roll_deg": {40 + k}}}'.encode()
+        alerts += [a for a in sup.on_setpoint(payload, 1.0 + k * 5e-4)
+                   if isinstance(a, SetpointRefused)]
+    assert sup.counters["setpoints_refused"] == 1000 and sup.setpoint is None
+    assert [(a.code, a.count) for a in alerts] == [("roll_limit", 1), ("not_json", 1)]
+
+    def refusals(acts):
+        return [a for a in acts if isinstance(a, SetpointRefused)]
+    assert refusals(sup.on_watchdog(1.9, 1.9)) == []    # interval not over
+    late = refusals(sup.on_watchdog(2.01, 2.01))
+    assert sorted((a.code, a.count) for a in late) == [("not_json", 499), ("roll_limit", 499)]
+    assert all(a.to_dict()["count"] == a.count and a.source == "zenoh" for a in late)
+    assert refusals(sup.on_watchdog(3.5, 3.5)) == []
+    acts = sup.on_setpoint(b'{"roll_deg": 10}', 3.6)
+    assert [type(a) for a in acts] == [StatusText] and sup.setpoint is not None
+
+
+def test_mavlink_attitude_target_sets_the_roll_and_a_stream_changes_nothing(d100):
+    """SET_ATTITUDE_TARGET (``on_attitude_target``): the quaternion's roll is tracked; the same
+    target streamed again is taken silently; a refused one is an alert and a STATUSTEXT (no
+    ACK in MAVLink), rate-limited like every refusal."""
+    sup, _ = make(d100)
+    fly(sup, 0, 10)
+    half = math.radians(20.0) / 2
+    q = [math.cos(half), math.sin(half), 0.0, 0.0]
+    acts = sup.on_attitude_target(7, q, 0.1)
+    assert [type(a) for a in acts] == [StatusText] and "roll 20.0" in acts[0].text
+    assert sup.core.setpoint(0) == ("roll", pytest.approx(math.radians(20.0)))
+    assert sup.status(0.1).setpoint == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
+    for k in range(50):                                 # a GCS streaming it at 50 Hz
+        assert sup.on_attitude_target(7, q, 0.12 + k * 0.02) == []
+    assert sup.counters["setpoints_repeated"] == 50
+    acts = sup.on_attitude_target(128, q, 1.2)          # attitude ignored: refused
+    assert [type(a) for a in acts] == [SetpointRefused, StatusText], acts
+    assert acts[0].code == "attitude_ignored" and acts[0].source == "mavlink"
+    assert acts[1].severity == mavlink2.MAV_SEVERITY_WARNING
+    assert sup.on_attitude_target(128, q, 1.3) == []    # within the interval: counted only
+    assert sup.core.setpoint(0) == ("roll", pytest.approx(math.radians(20.0)))
+    assert sup.counters["setpoints_refused"] == 2
