@@ -48,9 +48,11 @@ def main(argv=None) -> int:
                 if source == "hil" and stamp is not None:
                     k = int(round(stamp * self.rate / 1e6))
                     if k not in self.tap_recv:
+                        assert self.loop is not None       # set by run() before any datagram
                         self.tap_recv[k] = self.loop.time()   # still inside datagram_received
                 return command(source, norm, stamp, t_sim)
-            self.adapter.command = tapped
+            # this one instance's handler is wrapped (the adapter is built by Simulator)
+            self.adapter.command = tapped  # type: ignore[method-assign]
 
         def _send_sample(self, k: int) -> None:
             super()._send_sample(k)

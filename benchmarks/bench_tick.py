@@ -234,9 +234,9 @@ class _Prof:
     """Inclusive / exclusive wall time of wrapped functions, with a call stack."""
 
     def __init__(self):
-        self.incl = collections.Counter()
-        self.excl = collections.Counter()
-        self.calls = collections.Counter()
+        self.incl: collections.Counter[str] = collections.Counter()
+        self.excl: collections.Counter[str] = collections.Counter()
+        self.calls: collections.Counter[str] = collections.Counter()
         self.parent: dict[str, str] = {}
         self.stack: list[list] = []       # [name, child time]
 

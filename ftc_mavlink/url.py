@@ -25,8 +25,9 @@ class Endpoint:
         return f"{self.mode}:{host}:{self.port}"
 
 
-def parse_url(url: str) -> Endpoint:
-    """Parse ``udpout:HOST:PORT`` / ``udpin:HOST:PORT``; ValueError with a one-line message."""
+def parse_url(url: object) -> Endpoint:
+    """Parse ``udpout:HOST:PORT`` / ``udpin:HOST:PORT``; ValueError with a one-line message
+    (also for a value that is not a string: a configuration may hold anything)."""
     if not isinstance(url, str):
         raise ValueError(f"expected udpin:HOST:PORT or udpout:HOST:PORT, got {url!r}")
     scheme, sep, rest = url.partition(":")

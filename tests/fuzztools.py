@@ -563,10 +563,13 @@ def fuzz_sim(n_datagrams: int, *, seed: int = 2, secret: bytes | None = None, bu
     box: dict = {}
     started = threading.Event()
 
+    def on_started(sim) -> None:
+        box["sim"] = sim
+        started.set()
+
     def run():
         try:
-            box["summary"] = run_simulator(cfg, opts, started=lambda s: (box.update(sim=s),
-                                                                         started.set()),
+            box["summary"] = run_simulator(cfg, opts, started=on_started,
                                            stopper=lambda fn: box.update(stop=fn))
         except BaseException as exc:  # noqa: BLE001
             box["exc"] = exc

@@ -114,3 +114,9 @@ def tlog_statustexts(path, component: int) -> list[tuple[int, str]]:
     finally:
         mlog.close()
     return out
+
+
+def link_port(link) -> int:
+    """The local UDP port of an open service link (``ftc_service.link.open_link``)."""
+    assert link.transport is not None, "the link is open"
+    return int(link.transport.get_extra_info("sockname")[1])

@@ -44,7 +44,7 @@ def test_thesis_sprt_divides_by_sigma_and_matches_core_sprt_positive_side():
     rng = np.random.default_rng(0)
     sigma = np.array([0.5, 2.0, 1.0])
     det = bl.ThesisSprt(sigma, batch=40)
-    p = sprt.SprtParams(alpha=0.2, beta=0.2, shift=1.0)
+    p = sprt.SprtParams(alpha=0.2, beta=0.2, shift=np.array(1.0))
     st = sprt.init(40, 3)
     n_alarms = 0
     for k in range(200):

@@ -84,5 +84,8 @@ def test_online_bound_equals_the_closed_form_for_a_step(cfg):
     fr = fault_rows([spec] * 2)
     mon = bd.InfoBound(d, fr, threshold=bd.THRESHOLD_NATS, predictor=p)
     run_batch(d, fr, 2.0, seed=3, ftc=False, monitors=[mon])
-    expect = bd.delay_bound(p, bd.fault_input(spec, 0.01, 150))
+    f = bd.fault_input(spec, 0.01, 150)
+    assert f is not None                        # an abrupt fault's input is known ahead
+    expect = bd.delay_bound(p, f)
+    assert expect is not None
     assert np.allclose(mon.bound_s, expect, atol=1e-9)

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 import pytest
@@ -30,9 +31,17 @@ from ftc_service.evaluation.executor import (
 )
 from harness import Proc, free_tcp_port, processes, wait_for
 
+
+class _Small(TypedDict):
+    quick: bool
+    rates: list[float]
+    runs: int
+    chunk_rows: int
+
+
 # 100 Hz only, one seed per cell, 25-row chunks: 4 calibration + 4 no-fault + 1 FTC + 1
 # nominal + 1 compound (sensor and simultaneous faults) chunks (11), about 5 s of CPU in all
-SMALL = {"quick": True, "rates": [100.0], "runs": 1, "chunk_rows": 25}
+SMALL: _Small = {"quick": True, "rates": [100.0], "runs": 1, "chunk_rows": 25}
 START_S = 120.0               # a process of the cluster up (generous: 2 loaded cores)
 
 

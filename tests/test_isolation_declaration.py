@@ -129,7 +129,7 @@ def test_the_drift_of_the_issue_is_named_aileron_when_declared(d100):
     """The drift of the issue (0.05 rad/s aileron at 2.5 s, declared after ~0.24 s, once with
     ``actuator: null``): the step that declares it names the aileron."""
     fr = fault_rows([config.parse_fault_spec("aileron:incipient@2.5:rate=0.05")] * 16)
-    at_decl = []
+    at_decl: list[tuple[int, bool]] = []
 
     class Grab:
         def update(self, t, res, y, x):

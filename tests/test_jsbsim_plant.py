@@ -328,6 +328,7 @@ def test_c172p_flies_level_under_its_autopilot():
 def test_user_airframe_file(tmp_path):
     """FILE.toml: [airframe] jsbsim = an aircraft file (relative to the TOML) or a JSBSim model."""
     src = resolve("aerosonde").xml
+    assert src is not None                     # a JSBSim airframe has its aircraft file
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "mine.xml").write_text(src.read_text())
     f = tmp_path / "mine.toml"

@@ -320,19 +320,22 @@ def test_no_compilation_after_start_up():
     """Inputs of any layout or dtype reach the one compiled signature; nothing compiles."""
     _kernel_loaded()
     kern = backend.load().kernel
+    assert kern is not None
     d = design(config.load(), 100.0)
     core = Core(d, 2)
     n_sigs = len(kern.step.signatures)
     y = np.random.default_rng(1).standard_normal((5, 2)).T * 0.01      # F-ordered
     core.step(y)
-    core.step(y.astype(np.float32), valid=[True, False])
+    core.step(y.astype(np.float32), valid=np.array([True, False]))
     core.step(y.tolist(), valid=np.array([1, 1], np.int8))
-    core.step(np.ascontiguousarray(y), valid=(True, True))
+    core.step(np.ascontiguousarray(y), valid=np.ones(2, bool))
     assert len(kern.step.signatures) == n_sigs == 1
     # compilation is switched off after start: a float32 y finds no signature (with every
     # argument given: a missing one would raise a TypeError of its own)
+    bufs = core.state.buffers
+    assert bufs is not None                     # the kernel's flat state
     with pytest.raises(TypeError, match="No matching definition"):
-        kern.step(core._pf, core._pi, *core.state.buffers[:3], y.astype(np.float32),
+        kern.step(core._pf, core._pi, *bufs[:3], y.astype(np.float32),
                   np.full((2, 2), np.nan), np.empty((2, 16)), np.empty((2, 5), np.int64),
                   np.empty((2, 6), bool))
 
@@ -548,6 +551,21 @@ def _same_trace(a, b):
     assert a.pulse_flags == b.pulse_flags
 
 
+def _count_compiled_flights(monkeypatch) -> list[int]:
+    """Wrap the evaluator's compiled flight (``scenario._FLY``): the list returned grows by one
+    per compiled call."""
+    from ftc_service.evaluation import scenario
+    calls: list[int] = []
+    fly = scenario._flight_kernel()
+    assert fly is not None
+
+    def counted(*a):
+        calls.append(1)
+        return fly(*a)
+    monkeypatch.setattr(scenario, "_FLY", [counted])
+    return calls
+
+
 @pytest.mark.parametrize("rate", RATES)
 def test_batch_stretches_equal_period_by_period(rate, monkeypatch):
     """``run_batch`` flying static stretches in one compiled call gives the per-period result:
@@ -557,10 +575,7 @@ def test_batch_stretches_equal_period_by_period(rate, monkeypatch):
     from ftc_service.evaluation import scenario
     d = design(config.load(), rate)
     fr = fault_rows([config.parse_fault_spec(s) if s else None for s in BATCH_SPECS])
-    calls = []
-    fly = scenario._flight_kernel()
-    assert fly is not None
-    monkeypatch.setattr(scenario, "_FLY", [lambda *a: calls.append(1) or fly(*a)])
+    calls = _count_compiled_flights(monkeypatch)
     ref = scenario.run_batch(d, fr, 2.5, seed=4, stretches=False)
     assert not calls
     got = scenario.run_batch(d, fr, 2.5, seed=4)
@@ -585,9 +600,7 @@ def test_batch_with_rate_limits_or_monitors_goes_period_by_period(monkeypatch):
     from ftc_service.evaluation import scenario
     d = design(config.load(overrides={"actuators": {"rate_limit_rad_s": [2.0, 2.0]}}), 100.0)
     fr = fault_rows([config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.2"), None])
-    calls = []
-    fly = scenario._flight_kernel()
-    monkeypatch.setattr(scenario, "_FLY", [lambda *a: calls.append(1) or fly(*a)])
+    calls = _count_compiled_flights(monkeypatch)
 
     class Count:
         n = 0

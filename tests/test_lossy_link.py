@@ -121,6 +121,7 @@ def test_real_time_20pct_loss_20ms_jitter_both_ways_no_false_alarm_fault_still_c
             sim_log = sim.log()
             time.sleep(0.3)
             st = obs.last_status()
+            assert st is not None
             svc.stop()
             alerts = obs.get_alerts()
         finally:

@@ -10,12 +10,15 @@ import pytest
 
 from ftc_mavlink import SigningSettings, mavlink
 from ftc_service.link import MAX_TIME_JUMP_S, LinkURL, Pairer, open_link
+from ftc_service.telemetry import Sample
 
 from fuzztools import SECRET, Frames
+from nettools import link_port
 
 
 def _pairer():
-    out, drops = [], []
+    out: list[Sample] = []
+    drops: list[str] = []
     p = Pairer(out.append, lambda reason, *a: drops.append(reason))
     p.set_period(0.01)
     return p, out, drops
@@ -51,11 +54,11 @@ def test_a_stamp_far_ahead_is_a_time_jump_even_after_a_reset():
 @pytest.mark.e2e
 def test_every_datagram_is_accounted_once_and_only_signed_messages_pick_the_peer():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=samples.append,
                                signing=SigningSettings(SECRET, accept_unsigned_heartbeat=True))
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         veh = Frames(1, 1, SECRET)
         plain = Frames(1, 1)
         socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
@@ -116,10 +119,10 @@ def test_a_ground_station_is_another_system_and_may_route_the_vehicle():
     HEARTBEAT (255, MAV_TYPE_GCS) is not the vehicle's; the vehicle's COMMAND_ACK to the GCS is
     not for us; a command addressed to us (or broadcast) is a valid message we do not use."""
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=samples.append)
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         veh, gcs = Frames(1, 1), Frames(255, 190)
         router = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         router.bind(("127.0.0.1", 0))
@@ -211,10 +214,10 @@ def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent()
     """µs pair of a command we sent -> that command exactly; any other pair (a blend, a GCS's RC
     override, a failsafe) -> decoded at limit/500 rad per µs; garbage is dropped by reason."""
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=samples.append, limits_rad=LIM)
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         veh = Frames(1, 1)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
@@ -246,9 +249,12 @@ def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent()
             np.testing.assert_array_equal(got[1].applied, [0.0, 0.0])
             assert not got[1].applied_exact
             for k in (2, 3):
-                assert got[k].applied_exact and list(got[k].applied) == a1
+                ak = got[k].applied
+                assert got[k].applied_exact and ak is not None and list(ak) == a1
             assert not got[4].applied_exact
-            np.testing.assert_allclose(got[4].applied, [0.8 * LIM[0], -0.8 * LIM[1]], rtol=1e-12)
+            a4 = got[4].applied
+            assert a4 is not None
+            np.testing.assert_allclose(a4, [0.8 * LIM[0], -0.8 * LIM[1]], rtol=1e-12)
             assert got[5].applied is None and got[6].applied is None
             c = link.counters
             assert c["applied_exact"] == 2 and c["applied_decoded"] == 2
@@ -263,10 +269,10 @@ def test_the_link_decodes_servo_output_raw_and_reconciles_it_with_what_it_sent()
 @pytest.mark.e2e
 def test_without_limits_the_link_ignores_servo_output_raw():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=samples.append)
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         veh = Frames(1, 1)
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
             sock.sendto(veh.enc(_servo(1500, 1500, 10_000))

@@ -13,6 +13,7 @@ import subprocess
 import sys
 import threading
 import time
+from typing import IO
 
 import pymavlink
 import pytest
@@ -20,9 +21,11 @@ import pytest
 import config
 from ftc_mavlink import Codec, SigningSettings, TimestampStore, mavlink, mavlink_time_now
 from ftc_mavlink.signing import NEW_STREAM_WINDOW_10US, SignedMAVLink, read_signing_key
+from ftc_service.telemetry import Sample
 from harness import ROOT, free_udp_port, wait_for
 
 from fuzztools import OTHER_SECRET, SECRET, Frames, write_key
+from nettools import link_port
 
 HOUR_10US = 3600 * 100_000
 
@@ -63,6 +66,7 @@ def test_key_file_hex_or_raw_and_off_by_default(tmp_path):
     rawkey = write_key(tmp_path / "raw.key", SECRET, hex_form=False)
     for path in (hexkey, rawkey):
         s = SigningSettings.from_config(mav_cfg(signing_key_file=path, signing_link_id=7))
+        assert s is not None
         assert s.secret == SECRET and s.link_id == 7 and not s.accept_unsigned_heartbeat
         assert SECRET.hex() not in repr(s)            # never printed
     # a raw key that happens to contain whitespace and newline bytes is still raw
@@ -179,7 +183,8 @@ def test_forged_future_timestamp_does_not_block_the_legitimate_stream():
 
     legit = [veh.enc(att(k)) for k in range(1, 12)]
     forged = forger.enc(att(99, phi=2.5), ts=ts_of(legit[0]) + HOUR_10US)
-    stock_ok, ours_ok = [], []
+    stock_ok: list[bool] = []
+    ours_ok: list[bool] = []
     for mav, out in ((stock, stock_ok), (ours, ours_ok)):
         out.append(accepted(mav, legit[0]))
         out.append(accepted(mav, forged))
@@ -197,10 +202,10 @@ def test_forged_future_timestamp_over_udp_against_the_service_link():
     from ftc_service.link import LinkURL, open_link
 
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=samples.append, signing=SigningSettings(SECRET))
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind(("127.0.0.1", 0))
         s.setblocking(False)
@@ -289,6 +294,7 @@ def test_a_crash_between_saves_never_makes_our_timestamps_go_back(tmp_path):
         assert decode1(a, f)[1] is None
     mono.t = 0.2
     a.encode(att(0))                                   # a periodic snapshot is taken here...
+    assert a.store is not None
     assert a.store.flush()                             # ...and written by the writer thread
     saves = a.counters["timestamp_saves"]
     assert saves == 2                                  # (the first at start-up)
@@ -348,7 +354,7 @@ def _run_service_thread(cfg, port, lockstep=True):
     from ftc_service.link import LinkURL
     from ftc_service.service import Service
     svc = Service(cfg, LinkURL("udpin", "127.0.0.1", port), "uavS", lockstep=lockstep)
-    box = {}
+    box: dict[str, int | BaseException] = {}     # "rc" or "exc"
 
     def run():
         try:
@@ -430,7 +436,7 @@ def test_ftc_sim_restarted_keeps_its_timestamps_and_refuses_old_commands(tmp_pat
     url = f"udpout:127.0.0.1:{sock.getsockname()[1]}"
     rxc = Codec(1, 191, SigningSettings(SECRET))
     svc = Frames(1, 191, SECRET)
-    procs = []
+    procs: list[tuple[subprocess.Popen, IO[bytes]]] = []
 
     def fly(extra, seconds, answer=True, replay=(), until_stamps=None):
         """Run ftc-sim; answer its samples (or replay given frames); stamps of what it sent.
@@ -438,7 +444,8 @@ def test_ftc_sim_restarted_keeps_its_timestamps_and_refuses_old_commands(tmp_pat
         log = open(tmp_path / f"sim{len(procs)}.log", "wb")
         p = _sim_proc(["--config", cfgfile, "--mavlink", url, *extra], log)
         procs.append((p, log))
-        stamps, sent = [], []
+        stamps: list[int] = []
+        sent: list[bytes] = []
         end = time.monotonic() + seconds
         replay = list(replay)
         while time.monotonic() < end and p.poll() is None and (

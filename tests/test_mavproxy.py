@@ -174,6 +174,7 @@ def test_mavproxy_routes_the_flight_and_a_fault_injected_at_its_prompt_is_isolat
             t_det = det["t"]
             _fly_until(obs, t_det + 1.0, 60)            # a second of flight on the new controller
             status = obs.last_status()
+            assert status is not None
             assert svc.poll() is None and sim.poll() is None
             svc.stop()
             sim.stop()                  # in lockstep the simulator waits for the next command
@@ -261,7 +262,9 @@ def test_signed_link_through_mavproxy_refuses_its_unsigned_traffic(tmp_path):
                      60, interval=0.2, what="10 RC overrides sent by MAVProxy")
             # ... and the simulator has taken later commands from the same MAVProxy socket
             # (one FIFO path), so it has received all of them
-            _fly_until(obs, obs.last_status()["t"] + 0.5, 60)
+            now = obs.last_status()
+            assert now is not None
+            _fly_until(obs, now["t"] + 0.5, 60)
             assert svc.poll() is None and sim.poll() is None
             svc.stop()
             sim.stop()
@@ -301,7 +304,7 @@ def test_mavproxy_sees_a_flying_jsbsim_aerosonde(tmp_path):
         assert sim.stop() == 0, sim.log()[-3000:]
         mp.stop()
         msgs = [m for m in mp.tlog() if m.get_srcSystem() == 1]
-    by = {}
+    by: dict[str, list] = {}
     for m in msgs:
         by.setdefault(m.get_type(), []).append(m)
     hb = by["HEARTBEAT"]

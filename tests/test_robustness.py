@@ -69,6 +69,7 @@ def test_simulator_and_evaluator_fly_the_same_dispersed_plant(cfg):
     from sim_bridge.cli import parse_options
     A, B, *_ = cfg.model.arrays()
     pv = linear_variants(A, B, 4, 0.1, 40)
+    assert pv.A is not None and pv.B is not None           # dispersed: one plant per row
     for i in range(4):
         _, opts, _ = parse_options(["--dispersion", "0.1", "--seed", str(40 + i)])
         assert opts.dispersion == 0.1
@@ -88,6 +89,7 @@ def test_per_row_plants_step_each_row_with_its_own_matrices(cfg):
     """A batch of dispersed plants is the same as each plant flown alone (exact ZOH)."""
     A, B, C, D, E = cfg.model.arrays()
     pv = linear_variants(A, B, 3, 0.2, 7)
+    assert pv.A is not None and pv.B is not None
     batch = Plant(pv.A, pv.B, C, D, E, 100.0, 10, np.zeros(2), np.zeros(5))
     rng = np.random.default_rng(0)
     x = rng.standard_normal((3, 5))

@@ -376,6 +376,10 @@ def test_fault_rows_hold_pairs_and_sensor_faults():
     fr = fault_rows([None, config.parse_fault_spec("aileron:loss@2:factor=0.3"), pair,
                      parse_scenario("p:bias@0.7:magnitude=0.05"),
                      parse_scenario("phi:drift@0.3:rate=0.1 + aileron:abrupt@0.4")])
+    # (the per-part fields are filled at construction)
+    assert fr.sensor is not None and fr.surface_kind is not None and fr.sensor_kind is not None
+    assert fr.surface_onset_s is not None and fr.surface_p is not None
+    assert fr.sensor_p1 is not None
     # the first fault of each row: the earliest
     assert fr.actuator.tolist() == [-1, 0, 1, -1, -1] and fr.sensor.tolist() == [-1, -1, -1, 1, 3]
     assert fr.onset_s.tolist() == [np.inf, 2.0, 0.5, 0.7, 0.3]
@@ -386,10 +390,12 @@ def test_fault_rows_hold_pairs_and_sensor_faults():
     # a sensor fault shows in the sample at its onset, a surface fault after it
     np.testing.assert_array_equal(fr.shows_after_s, [np.inf, 2.0, 0.5, 0.7 - 1e-6, 0.3 - 1e-6])
     sub = fr.rows(slice(2, 4))
+    assert sub.surface_kind is not None and sub.sensor is not None
     assert sub.surface_kind.tolist() == [[0, 3], [-1, -1]] and sub.sensor.tolist() == [-1, 1]
     # six fields alone: the one fault per row they always meant
     old = FaultRows(*(getattr(fr, f)[:3] for f in ("actuator", "kind", "onset_s", "p1", "p2",
                                                     "p3")))
+    assert old.surface_kind is not None
     assert old.surface_kind.tolist() == [[-1, -1], [5, -1], [-1, 3]] and not old.has_sensor_faults
     with pytest.raises(ValueError, match="two faults on the aileron"):
         fault_rows([parse_scenario("aileron:abrupt@1 + aileron:stuck@2")])
@@ -442,7 +448,9 @@ def test_the_evaluator_flies_sensor_faults_on_the_readings_and_both_faults_of_a_
     big = run_batch(d100, fault_rows([parse_scenario("p:bias@0.5:magnitude=0.5")] * 3), 0.8,
                     seed=1)
     assert big.first_detection_s.tolist() == [0.5] * 3 and big.false_alarms.tolist() == [0] * 3
-    pairs = fault_rows([parse_scenario(scen[4])] * 4)
+    pair = scen[4]
+    assert pair is not None
+    pairs = fault_rows([parse_scenario(pair)] * 4)
     a = run_batch(d100, pairs, 1.0, seed=5)
     b = run_batch(d100, pairs, 1.0, seed=5, stretches=False)
     np.testing.assert_array_equal(a.first_detection_s, b.first_detection_s)

@@ -6,14 +6,23 @@ import asyncio
 import logging
 import math
 import time
+from typing import Any
 
 import numpy as np
 import pytest
 
-from ftc_service.link import LinkURL, Pairer, RateLimitedLog, open_link, parse_url
+from ftc_service.link import (
+    LinkURL,
+    MavlinkLink,
+    Pairer,
+    RateLimitedLog,
+    open_link,
+    parse_url,
+)
 from ftc_service.service import infer_rate
+from ftc_service.telemetry import Sample
 
-from nettools import Vehicle, mavlink2
+from nettools import Vehicle, link_port, mavlink2
 
 
 async def _until(pred, timeout=2.0):
@@ -27,7 +36,7 @@ async def _until(pred, timeout=2.0):
 async def _open(samples, **kw):
     kw.setdefault("system_id", 1)
     link = await open_link(LinkURL("udpin", "127.0.0.1", 0), on_sample=samples.append, **kw)
-    port = link.transport.get_extra_info("sockname")[1]
+    port = link_port(link)
     return link, Vehicle(("127.0.0.1", port))
 
 
@@ -38,7 +47,7 @@ def run(coro):
 @pytest.mark.e2e
 def test_pairs_attitude_and_aoa_into_one_sample_with_units():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples)
         try:
             v.attitude(0.01, phi=0.1, p=0.2, r=-0.3, psi=0.5)
@@ -64,7 +73,7 @@ def test_pairs_attitude_and_aoa_into_one_sample_with_units():
 @pytest.mark.e2e
 def test_psi_is_unwrapped_across_pi():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples)
         try:
             psis = [3.0, 3.1, -3.1, -3.0, 3.1]       # +pi crossing forwards then back
@@ -84,7 +93,7 @@ def test_psi_is_unwrapped_across_pi():
 @pytest.mark.e2e
 def test_missing_half_is_emitted_alone_not_stalled():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples)
         link.pairer.set_period(0.01)
         try:
@@ -117,7 +126,7 @@ def test_missing_half_is_emitted_alone_not_stalled():
 @pytest.mark.e2e
 def test_rejects_bad_input_with_a_counter_per_reason():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples)
         try:
             v.sample(0.01)
@@ -163,14 +172,14 @@ def test_rejects_bad_input_with_a_counter_per_reason():
 @pytest.mark.e2e
 def test_heartbeat_and_commands_reach_the_sender():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples, component_id=191, heartbeat_hz=20.0)
         try:
             v.sample(0.01)                    # the link learns its peer from telemetry
             await _until(lambda: len(samples) == 1)
             link.send_command(10_000, 0.5, -0.25, lockstep=True)
             link.send_statustext(mavlink2.MAV_SEVERITY_CRITICAL, "FTC test")
-            got = {}
+            got: dict[str, Any] = {}
             deadline = time.monotonic() + 2
             while len(got) < 3 and time.monotonic() < deadline:
                 for m in await asyncio.to_thread(v.poll, 0.05):
@@ -191,7 +200,7 @@ def test_heartbeat_and_commands_reach_the_sender():
 @pytest.mark.e2e
 def test_udpout_sends_to_the_configured_address():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         v = Vehicle(None)
         host, port = v.address
         link = await open_link(LinkURL("udpout", host, port), system_id=1,
@@ -228,7 +237,8 @@ def test_parse_url():
 
 
 def test_pairer_snaps_attitude_only_samples_onto_the_grid():
-    out, drops = [], []
+    out: list[Sample] = []
+    drops: list[tuple] = []
     p = Pairer(out.append, lambda *a: drops.append(a))
     p.set_period(1 / 300)
     p.add_attitude(3, 0, 0, 0, 0)              # t_1 = 3333 us, ATTITUDE says 3 ms
@@ -250,7 +260,7 @@ def test_infer_rate():
 @pytest.mark.e2e
 def test_random_and_mangled_datagrams_never_make_samples_or_kill_the_link():
     async def body():
-        samples = []
+        samples: list[Sample] = []
         link, v = await _open(samples)
         rng = np.random.default_rng(1)
         codec = mavlink2.MAVLink(None, 1, 1)
@@ -298,18 +308,20 @@ def _fly_sim(tmp_path, argv, policy, skip=lambda k: False, timeout=30.0):
     lockstep = "--lockstep" in argv
 
     async def body():
-        samples, sent = [], {}
-        link = None
+        samples: list[Sample] = []
+        sent: dict[int, tuple[float, float]] = {}
+        link: MavlinkLink | None = None
 
         def on_sample(s):
             samples.append(s)
             k = round(s.time_usec * 100 / 1e6)
             if not skip(k):
                 sent[k] = policy(k)
+                assert link is not None          # samples come once the link is open
                 link.send_command(s.time_usec, *sent[k], lockstep=lockstep)
         link = await open_link(LinkURL("udpin", "127.0.0.1", 0), system_id=1,
                                on_sample=on_sample, limits_rad=LIMITS)
-        port = link.transport.get_extra_info("sockname")[1]
+        port = link_port(link)
         st = SimThread(["--mavlink", f"udpout:127.0.0.1:{port}", "--rate", "100",
                         "--truth", str(truth), "--no-noise", *argv])
         try:

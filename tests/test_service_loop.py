@@ -29,7 +29,7 @@ class Running:
         self.cfg = config.load(overrides=overrides or {})
         self.port = free_udp_port()
         self.svc = Service(self.cfg, LinkURL("udpin", "127.0.0.1", self.port), "uavT", **kw)
-        self.rc = None
+        self.rc: int | None = None
         self.exc: BaseException | None = None
         self.thread = threading.Thread(target=self._run, daemon=True)
         self.thread.start()
@@ -310,7 +310,10 @@ def test_resync_keeps_a_declared_fault_and_the_active_controller(running):
             cmd = r.v.wait_message("HIL_ACTUATOR_CONTROLS", 2.0,
                                    lambda m, want=want: m.time_usec == want)
             flown = np.array([[cmd.controls[0] * lim[0], cmd.controls[2] * lim[1]]])
-            wait_for(lambda k=k: r.svc.sup.last_t_us == round(k / RATE * 1e6), 1.0, what="tick")
+
+            def ticked(want: int = want) -> bool:
+                return r.svc.sup.last_t_us == want
+            wait_for(ticked, 1.0, what="tick")
             controllers[k] = int(r.svc.sup.last_res.controller[0])
         veh.advance(k, flown, rng.standard_normal((1, 2)) * std_d)
     assert r.svc.sup.counters["resyncs"] == 1

@@ -108,8 +108,9 @@ def test_only_a_commander_may_put_a_setpoint(creds):
         cmdr.put("ftc/uav1/setpoint", json.dumps({"heading_deg": 30}))
         wait_for(lambda: got, 5, what="the commander's setpoint")
         # the commander may do nothing else of the service's
-        ents = [cmdr.declare_queryable("ftc/uav1/state", lambda q: q.reply(
-            "ftc/uav1/state", json.dumps({"forged": True}))),
+        ents: list[zenoh.Queryable | zenoh.LivelinessToken] = [
+            cmdr.declare_queryable("ftc/uav1/state", lambda q: q.reply(
+                "ftc/uav1/state", json.dumps({"forged": True}))),
             cmdr.liveliness().declare_token("ftc/uav9/alive")]
         for who in (cmdr, gcs):
             who.put("ftc/uav1/alert", json.dumps({"event": "fault_detected", "forged": True}))

@@ -99,7 +99,8 @@ def test_realtime_1khz_stamps_and_pacing(tmp_path):
     with MavClient() as c:
         argv = ["--mavlink", c.url, "--rate", "1000", "--duration", "0.5"]
         with SimThread(argv) as st:
-            us, arrivals = [], []
+            us: list[int] = []
+            arrivals: list[float] = []
             end = time.monotonic() + 5.0
             while time.monotonic() < end and len(us) < 501:
                 for m in c.recv(0.5):
@@ -498,7 +499,7 @@ def test_lockstep_jsbsim_aerosonde_over_udp_with_fault_truth_and_tlog(tmp_path):
     e = np.array([m.SSA for m in ssa]) - np.degrees(tr["beta"])
     assert abs(e.mean()) < 0.15 and 0.15 < e.std() < 0.45, (e.mean(), e.std())
     conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
-    n = {}
+    n: dict[str, int] = {}
     try:
         for _ in range(100_000):
             m = conn.recv_match()

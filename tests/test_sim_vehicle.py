@@ -16,6 +16,7 @@ import config
 from aerosonde.airframe import AirframeError, command_limits_rad, resolve
 from sim_bridge.adapter import MavlinkAdapter
 from sim_bridge.mav import Codec, mavlink
+from sim_bridge.plants import JSBSimVehiclePlant
 from sim_bridge.sim import SimOptions, build_vehicle
 from sim_bridge.vehicle import CommandResult, InjectResult, TelemetrySample
 
@@ -278,6 +279,7 @@ def test_c172p_flies_in_the_vehicle_untouched(cfg):
     autopilot, commands normalised over its own (smaller) surface travel."""
     veh, desc = build_vehicle(cfg, SimOptions(rate_hz=RATE, lockstep=True, noise=False,
                                               airframe="jsbsim:c172p", seed=1))
+    assert isinstance(veh.plant, JSBSimVehiclePlant)
     tp = veh.plant.jp.trim
     assert veh.limits == command_limits_rad("jsbsim:c172p", cfg.actuators.limit_rad)
     assert veh.limits[0] < LIM and veh.limits[1] < LIM and "c172p" in desc

@@ -97,8 +97,8 @@ def test_update_matches_pure_formula_per_side():
 
 def test_several_shifts_run_side_by_side():
     """A small shift accumulates a small mean change the large one never sees."""
-    p = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=[8.0, 1.0])
-    big_only = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=[8.0])
+    p = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=np.array([8.0, 1.0]))
+    big_only = sprt.SprtParams(alpha=1e-9, beta=1e-3, shift=np.array([8.0]))
     assert p.n_shifts == 2
     st = sprt.init(1, 1, 2)
     st1 = sprt.init(1, 1, 1)

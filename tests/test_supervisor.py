@@ -178,6 +178,7 @@ def test_link_lost_and_restored(d100):
     acts = sup.on_watchdog(last + 0.11, last + 0.11)
     assert [type(a) for a in acts] == [LinkLost, ResetPairer]
     lost = acts[0]
+    assert isinstance(lost, LinkLost)
     assert lost.t == pytest.approx(last) and lost.silence_s == pytest.approx(0.11)
     assert sup.mode() == "link_lost"
     assert sup.on_watchdog(last + 0.2, last + 0.2) == []           # once
@@ -367,4 +368,4 @@ def test_status_is_a_snapshot_of_copies(d100):
     assert st.loop.counters["ticks"] == 150 and np.array_equal(st.loop.tick_us, ticks_before)
     assert st.to_dict() == j
     with pytest.raises(AttributeError):
-        st.fault.active = False                      # frozen
+        st.fault.active = False  # type: ignore[misc]  # the test: a frozen record refuses it

@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import logging
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -25,7 +27,7 @@ def d100():
     return design(config.load(), RATE)
 
 
-def make(d) -> tuple[Supervisor, object]:
+def make(d) -> tuple[Supervisor, Callable[[Any], Any]]:
     cfg = config.load(overrides={"service": {"rate_hz": RATE}})
     _, factory, consts = default_core()
     sup = Supervisor(cfg, "uavS", consts)
@@ -66,7 +68,9 @@ def test_accepted_setpoint_reaches_the_core_and_the_status(d100):
     fly(sup, 0, 10)
     acts = sup.on_setpoint(json.dumps({"heading_deg": 390}).encode(), 0.1)
     assert [type(a) for a in acts] == [StatusText]
-    assert acts[0].severity == mavlink2.MAV_SEVERITY_NOTICE and "heading 30.0" in acts[0].text
+    text = acts[0]
+    assert isinstance(text, StatusText)
+    assert text.severity == mavlink2.MAV_SEVERITY_NOTICE and "heading 30.0" in text.text
     assert sup.core.setpoint(0) == ("heading", pytest.approx(math.radians(390)))
     fly(sup, 10, 5, psi=math.radians(10.0))
     st = sup.status(0.2).to_dict()

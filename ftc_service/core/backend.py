@@ -30,6 +30,7 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from types import ModuleType
+from typing import Any
 
 __all__ = ["ENV", "KernelStatus", "choice", "load", "load_when_needed", "loaded", "loading",
            "requested", "signatures", "start_if_needed"]
@@ -131,7 +132,8 @@ def _import_kernel():
             raise
         sys.modules.pop(name, None)
         import numba
-        numba.config.CACHE_DIR = _fallback_cache_dir()
+        numba_config: Any = numba.config      # its settings are set at import, untyped
+        numba_config.CACHE_DIR = _fallback_cache_dir()
         from . import kernel
         return kernel
 

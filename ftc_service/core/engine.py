@@ -551,6 +551,7 @@ class Core(StateAttributes):
             self.wh1_P = P1n if every else np.where(run[:, None], P1n, self.wh1_P)
             use1 = (self.noise_sel == 1)[:, None]
             if bound is not None:
+                assert d.bound_alt is not None, "a robust bound designs one per noise model"
                 phi1, b1 = robust.update(d.bound_alt, self.phi1, xm, self.u_flown)
                 self.phi1 = phi1 if every else np.where(run[:, None, None], phi1, self.phi1)
                 self.bound1 = b1 if every else np.where(run[:, None], b1, self.bound1)
@@ -569,6 +570,7 @@ class Core(StateAttributes):
         rho = isolation.increment(d.isolation, r, self.r_prev)
         if self._sensors:   # innovations of all channels (isolation.onset_tables), last R kept
             ip = d.isolation
+            assert ip.wK is not None, "sensor isolation designs the innovation filter wK"
             if seed_now.any():
                 self.eps_hist[seed_now] = 0.0
                 self.wv_s[seed_now] = 0.0

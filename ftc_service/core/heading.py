@@ -34,6 +34,7 @@ Only for airframes that fly (1): the thesis airframe's linear plant flies psi_do
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["MIN_COS_THETA", "MAX_D_RAD_S", "heading_rate_excess", "heading_offset_step",
            "HeadingKinematics"]
@@ -42,21 +43,21 @@ MIN_COS_THETA = 0.1       # cos(84.3 deg): (1) is singular at theta = +-90 deg
 MAX_D_RAD_S = 5.0         # |d| bound (rad/s); a real excess is a fraction of the turn rate
 
 
-def heading_rate_excess(q: np.ndarray, r: np.ndarray, phi: np.ndarray, theta: np.ndarray,
-                        a42: float = 1.0) -> np.ndarray:
+def heading_rate_excess(q: npt.ArrayLike, r: npt.ArrayLike, phi: npt.ArrayLike,
+                        theta: npt.ArrayLike, a42: float = 1.0) -> np.ndarray:
     """d of (2) (rad/s): the heading rate of (1) minus the design model's ``a42 * r``.
     ``q``, ``r`` (rad/s), ``phi``, ``theta`` (rad), broadcast together. Non-finite entries give
     0; cos(theta) is bounded below by :data:`MIN_COS_THETA`, |d| by :data:`MAX_D_RAD_S`."""
-    q, r, phi, theta = (np.asarray(a, float) for a in (q, r, phi, theta))
-    c = np.maximum(np.cos(theta), MIN_COS_THETA)
+    qa, ra, pa, ta = (np.asarray(a, float) for a in (q, r, phi, theta))
+    c = np.maximum(np.cos(ta), MIN_COS_THETA)
     with np.errstate(invalid="ignore", over="ignore"):
-        d = (q * np.sin(phi) + r * np.cos(phi)) / c - a42 * r
+        d = (qa * np.sin(pa) + ra * np.cos(pa)) / c - a42 * ra
     d = np.where(np.isfinite(d), d, 0.0)
     return np.clip(d, -MAX_D_RAD_S, MAX_D_RAD_S)
 
 
-def heading_offset_step(offset_rad: np.ndarray, d_prev: np.ndarray, q: np.ndarray,
-                        r: np.ndarray, phi: np.ndarray, theta: np.ndarray, dt_s: float,
+def heading_offset_step(offset_rad: npt.ArrayLike, d_prev: npt.ArrayLike, q: npt.ArrayLike,
+                        r: npt.ArrayLike, phi: npt.ArrayLike, theta: npt.ArrayLike, dt_s: float,
                         a42: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """One sample of (3): ``(c_k, d_k)`` from ``c_(k-1)`` (``offset_rad``), ``d_(k-1)``
     (``d_prev``; NaN at the first sample after a restart: c_k = c_(k-1) then) and the sample's
