@@ -167,7 +167,9 @@ def test_mavlink_attitude_target_sets_the_roll_and_a_stream_changes_nothing(d100
     half = math.radians(20.0) / 2
     q = [math.cos(half), math.sin(half), 0.0, 0.0]
     acts = sup.on_attitude_target(7, q, 0.1)
-    assert [type(a) for a in acts] == [StatusText] and "roll 20.0" in acts[0].text
+    assert [type(a) for a in acts] == [StatusText]
+    text = acts[0]
+    assert isinstance(text, StatusText) and "roll 20.0" in text.text
     assert sup.core.setpoint(0) == ("roll", pytest.approx(math.radians(20.0)))
     assert sup.status(0.1).setpoint == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
     for k in range(50):                                 # a GCS streaming it at 50 Hz
@@ -175,8 +177,10 @@ def test_mavlink_attitude_target_sets_the_roll_and_a_stream_changes_nothing(d100
     assert sup.counters["setpoints_repeated"] == 50
     acts = sup.on_attitude_target(128, q, 1.2)          # attitude ignored: refused
     assert [type(a) for a in acts] == [SetpointRefused, StatusText], acts
-    assert acts[0].code == "attitude_ignored" and acts[0].source == "mavlink"
-    assert acts[1].severity == mavlink2.MAV_SEVERITY_WARNING
+    refused, text = acts
+    assert isinstance(refused, SetpointRefused) and isinstance(text, StatusText)
+    assert refused.code == "attitude_ignored" and refused.source == "mavlink"
+    assert text.severity == mavlink2.MAV_SEVERITY_WARNING
     assert sup.on_attitude_target(128, q, 1.3) == []    # within the interval: counted only
     assert sup.core.setpoint(0) == ("roll", pytest.approx(math.radians(20.0)))
     assert sup.counters["setpoints_refused"] == 2
