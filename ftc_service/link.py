@@ -45,7 +45,6 @@ import struct
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -92,12 +91,21 @@ COMMANDS = {"COMMAND_LONG": "command_long", "SET_ATTITUDE_TARGET": "set_attitude
 APPLIED_AHEAD = 4
 SENT_HISTORY = 64
 SERVO_MIN_US, SERVO_MAX_US = 1000, 2000
+_ANGLE_MAX = math.pi + ANGLE_SLACK
+isfinite = math.isfinite
+# the telemetry has no target fields: addressed to nobody in particular (addressed_to: None)
+assert not any("target_system" in getattr(mavlink2, f"MAVLink_{t.lower()}_message").fieldnames
+               for t in TELEMETRY)
 _HIL_CONTROLS = FastEncoder(mavlink2.MAVLink_hil_actuator_controls_message)
 # codec reasons -> the service's counter names (framing errors are all "bad_data")
 _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
                   "unknown_msgid": "unknown_msgid", "unsigned": "unsigned",
                   "bad_signature": "bad_signature", "replayed": "replayed",
                   "stale_timestamp": "stale_timestamp"}
+
+
+def _not_servo(m) -> bool:
+    return m.get_type() != "SERVO_OUTPUT_RAW"
 
 
 # ------------------------------------------------------------------------------------- URLs
@@ -113,17 +121,28 @@ def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@dataclass
+_NAN5 = np.full(5, np.nan)
+# the halves a sample was emitted with, by (have_att, have_aoa)
+_HALVES = {(False, False): (), (True, False): ("att",), (False, True): ("aoa",),
+           (True, True): ("att", "aoa")}
+
+
 class _Pending:
-    time_usec: int
-    y: np.ndarray = field(default_factory=lambda: np.full(5, np.nan))
-    have_att: bool = False
-    have_aoa: bool = False
-    arrived: float = 0.0
-    timer: asyncio.TimerHandle | None = None
-    applied: tuple[np.ndarray, bool] | None = None
-    theta_rad: float = math.nan          # ATTITUDE pitch, pitchspeed (ftc_service.core.heading)
-    q_rad_s: float = math.nan
+    """A sample being paired: its stamp, y so far (NaN: not yet), which halves it has."""
+
+    __slots__ = ("time_usec", "y", "have_att", "have_aoa", "arrived", "timer", "applied",
+                 "theta_rad", "q_rad_s")
+
+    def __init__(self, time_usec: int, arrived: float = 0.0) -> None:
+        self.time_usec = time_usec
+        self.y: np.ndarray = _NAN5.copy()
+        self.have_att = False
+        self.have_aoa = False
+        self.arrived = arrived
+        self.timer: asyncio.TimerHandle | None = None
+        self.applied: tuple[np.ndarray, bool] | None = None
+        self.theta_rad = math.nan       # ATTITUDE pitch, pitchspeed (ftc_service.core.heading)
+        self.q_rad_s = math.nan
 
 
 class Pairer:
@@ -246,14 +265,17 @@ class Pairer:
         if ref is None:
             return False
         ahead = (time_us - ref[0]) * 1e-6
+        if ahead <= MAX_TIME_JUMP_S:        # within the bound whatever the wall time since
+            return False
         if ahead > MAX_TIME_JUMP_S + 2.0 * max(0.0, self._now() - ref[1]):
             self.drop("time_jump", f"{what} t={time_us * 1e-6:.6f}s is {ahead:.3f} s after "
                                    f"the last sample t={ref[0] * 1e-6:.6f}s")
             return True
         return False
 
-    # half: "att" or "aoa"; time_us the half's own timestamp (ATTITUDE ms converted to us)
-    def _add(self, half: str, time_us: int, values: dict[int, float]) -> None:
+    # half: "att" or "aoa"; time_us the half's own timestamp (ATTITUDE ms converted to us);
+    # values: the half's entries of y in the order of ATT_IDX / AOA_IDX
+    def _add(self, half: str, time_us: int, values: tuple[float, ...]) -> None:
         if self.last_emitted_us is not None and time_us <= self.last_emitted_us + self.tolerance_us:
             if abs(time_us - self.last_emitted_us) > self.tolerance_us:
                 reason = "stale"
@@ -272,7 +294,7 @@ class Pairer:
         if p is not None:
             dt = time_us - p.time_usec
             if abs(dt) <= self.tolerance_us:
-                if getattr(p, "have_" + half):
+                if p.have_att if half == "att" else p.have_aoa:
                     self.drop("duplicate", f"{half} t={time_us * 1e-6:.6f}s twice")
                     return
                 self._fill(p, half, time_us, values)
@@ -305,14 +327,15 @@ class Pairer:
         if self.pending is not None:
             self._arm(self.pending)
 
-    def _fill(self, p: _Pending, half: str, time_us: int, values: dict[int, float]) -> None:
-        for i, v in values.items():
-            p.y[i] = v
+    def _fill(self, p: _Pending, half: str, time_us: int, values: tuple[float, ...]) -> None:
+        y = p.y
         if half == "att":
+            y[I_P], y[I_R], y[I_PHI], psi = values
+            y[I_PSI] = self._unwrap(psi)
             p.have_att = True
-            p.y[I_PSI] = self._unwrap(values[I_PSI])
             p.theta_rad, p.q_rad_s = self._pitch
         else:
+            y[I_BETA] = values[0]
             p.have_aoa = True
             p.time_usec = time_us           # AOA_SSA carries the finer (us) timestamp
 
@@ -354,7 +377,7 @@ class Pairer:
         self.last_emitted_us = t
         self._last_emit_wall = self._now()
         self._ref = None
-        self._last_halves = (("att",) if p.have_att else ()) + (("aoa",) if p.have_aoa else ())
+        self._last_halves = _HALVES[(p.have_att, p.have_aoa)]
         self._last_had_applied = applied is not None
         self._repeat_parts.clear()
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived,
@@ -408,10 +431,10 @@ class Pairer:
         and pitch ``theta``, pitch rate ``q`` (for the heading kinematics; a non-finite one
         only turns that correction off for the sample, ``ftc_service.core.heading``)."""
         self._pitch = (float(theta), float(q))
-        self._add("att", int(time_boot_ms) * 1000, {I_P: p, I_R: r, I_PHI: phi, I_PSI: psi})
+        self._add("att", int(time_boot_ms) * 1000, (p, r, phi, psi))     # order of ATT_IDX
 
     def add_aoa(self, time_usec: int, beta_rad: float) -> None:
-        self._add("aoa", int(time_usec), {I_BETA: beta_rad})
+        self._add("aoa", int(time_usec), (beta_rad,))
 
 
 # ------------------------------------------------------------------------------------ the link
@@ -448,6 +471,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.limits_rad = limits_rad
         # commands sent: (time_usec mod 2^32, us aileron, us rudder, rad aileron, rad rudder)
         self._sent: deque = deque(maxlen=SENT_HISTORY)
+        self._sent_us: Counter[tuple[int, int]] = Counter()   # (us aileron, us rudder) in _sent
         self.system_id = system_id
         self.component_id = component_id
         self.vehicle_component = vehicle_component
@@ -523,7 +547,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
             first = first or name
         used = False
         if len(msgs) > 1:   # the applied command first: it is attached when its sample completes
-            msgs.sort(key=lambda m: m.get_type() != "SERVO_OUTPUT_RAW")
+            msgs.sort(key=_not_servo)
         self.pairer.begin_datagram()
         try:
             for m in msgs:
@@ -554,51 +578,21 @@ class MavlinkLink(asyncio.DatagramProtocol):
         mtype = m.get_type()
         self.traffic["msgs_in"] += 1
         src, comp = m.get_srcSystem(), m.get_srcComponent()
+        if mtype in TELEMETRY:      # no target fields (_TELEMETRY_UNTARGETED): for nobody
+            if src != self.system_id or comp != self.vehicle_component:
+                why = "foreign_system" if src != self.system_id else "foreign_component"
+                self.dropped(why, f"{mtype} from {src}/{comp} at {addr}")
+                return why
+            if mtype == "ATTITUDE":
+                return self._attitude(m, addr)
+            if mtype == "AOA_SSA":
+                return self._aoa_ssa(m, addr)
+            return self._servo_output_raw(m, addr)
         if addressed_to(m, self.system_id, self.component_id) is False:
             self.dropped("not_for_us", f"{mtype} from {src}/{comp} at {addr} for "
                          f"{m.target_system}/{getattr(m, 'target_component', 0)}", logging.INFO)
             return "not_for_us"
         from_vehicle = src == self.system_id and comp == self.vehicle_component
-        if mtype in TELEMETRY and not from_vehicle:
-            why = "foreign_system" if src != self.system_id else "foreign_component"
-            self.dropped(why, f"{mtype} from {src}/{comp} at {addr}")
-            return why
-        if mtype == "ATTITUDE" or mtype == "AOA_SSA":
-            if mtype == "ATTITUDE":
-                vals = (m.roll, m.rollspeed, m.yawspeed, m.yaw)
-                if not all(math.isfinite(v) for v in vals):
-                    self.dropped("non_finite", f"ATTITUDE {vals}")
-                    return "non_finite"
-                if (abs(m.roll) > math.pi + ANGLE_SLACK or abs(m.yaw) > math.pi + ANGLE_SLACK
-                        or abs(m.rollspeed) > MAX_RATE_RAD_S or abs(m.yawspeed) > MAX_RATE_RAD_S):
-                    self.dropped("out_of_range", f"ATTITUDE {vals}")
-                    return "out_of_range"
-                self._accept_peer(m, addr)
-                self.pairer.add_attitude(m.time_boot_ms, m.roll, m.rollspeed, m.yawspeed, m.yaw,
-                                         m.pitch, m.pitchspeed)
-            else:
-                if not math.isfinite(m.SSA):
-                    self.dropped("non_finite", f"AOA_SSA SSA={m.SSA}")
-                    return "non_finite"
-                if abs(m.SSA) > MAX_SSA_DEG:
-                    self.dropped("out_of_range", f"AOA_SSA SSA={m.SSA}")
-                    return "out_of_range"
-                self._accept_peer(m, addr)
-                self.pairer.add_aoa(m.time_usec, math.radians(m.SSA))
-            return None
-        if mtype == "SERVO_OUTPUT_RAW":
-            if self.limits_rad is None or m.port != 0:
-                self.traffic["other_SERVO_OUTPUT_RAW"] += 1
-                return "ignored"
-            us = (m.servo1_raw, m.servo4_raw)
-            if not all(SERVO_MIN_US <= v <= SERVO_MAX_US for v in us):
-                self.dropped("out_of_range", f"SERVO_OUTPUT_RAW servo1/4 {us} us")
-                return "out_of_range"
-            applied, exact = self._applied_of(m.time_usec, us)
-            self.traffic["applied_exact" if exact else "applied_decoded"] += 1
-            self._accept_peer(m, addr)
-            self.pairer.add_applied(m.time_usec, applied, exact)
-            return None
         if mtype == "HEARTBEAT":
             if src == self.system_id and comp == self.component_id:
                 self.traffic["own_heartbeat"] += 1
@@ -625,12 +619,57 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.traffic[f"other_{mtype}"] += 1
         return "ignored"
 
+    # the vehicle's telemetry (from the vehicle: checked by _handle)
+    def _attitude(self, m, addr: tuple) -> str | None:
+        roll, p, r, yaw = m.roll, m.rollspeed, m.yawspeed, m.yaw
+        if not (isfinite(roll) and isfinite(p) and isfinite(r) and isfinite(yaw)):
+            self.dropped("non_finite", f"ATTITUDE {(roll, p, r, yaw)}")
+            return "non_finite"
+        if (abs(roll) > _ANGLE_MAX or abs(yaw) > _ANGLE_MAX or abs(p) > MAX_RATE_RAD_S
+                or abs(r) > MAX_RATE_RAD_S):
+            self.dropped("out_of_range", f"ATTITUDE {(roll, p, r, yaw)}")
+            return "out_of_range"
+        if self.peer != addr:
+            self._accept_peer(m, addr)
+        self.pairer.add_attitude(m.time_boot_ms, roll, p, r, yaw, m.pitch, m.pitchspeed)
+        return None
+
+    def _aoa_ssa(self, m, addr: tuple) -> str | None:
+        ssa = m.SSA
+        if not isfinite(ssa):
+            self.dropped("non_finite", f"AOA_SSA SSA={ssa}")
+            return "non_finite"
+        if abs(ssa) > MAX_SSA_DEG:
+            self.dropped("out_of_range", f"AOA_SSA SSA={ssa}")
+            return "out_of_range"
+        if self.peer != addr:
+            self._accept_peer(m, addr)
+        self.pairer.add_aoa(m.time_usec, math.radians(ssa))
+        return None
+
+    def _servo_output_raw(self, m, addr: tuple) -> str | None:
+        if self.limits_rad is None or m.port != 0:
+            self.traffic["other_SERVO_OUTPUT_RAW"] += 1
+            return "ignored"
+        us = (m.servo1_raw, m.servo4_raw)
+        if not (SERVO_MIN_US <= us[0] <= SERVO_MAX_US and SERVO_MIN_US <= us[1] <= SERVO_MAX_US):
+            self.dropped("out_of_range", f"SERVO_OUTPUT_RAW servo1/4 {us} us")
+            return "out_of_range"
+        applied, exact = self._applied_of(m.time_usec, us)
+        self.traffic["applied_exact" if exact else "applied_decoded"] += 1
+        if self.peer != addr:
+            self._accept_peer(m, addr)
+        self.pairer.add_applied(m.time_usec, applied, exact)
+        return None
+
     def _applied_of(self, time_usec32: int, us: tuple[int, int]) -> tuple[np.ndarray, bool]:
         """The applied command (rad) of a SERVO_OUTPUT_RAW µs pair: exactly the newest command
-        we sent for an earlier sample whose µs pair it is, else decoded from the µs."""
-        for t32, ua, ur, a, r in reversed(self._sent):
-            if ua == us[0] and ur == us[1] and wrap_diff32(t32, time_usec32) < 0:
-                return np.array([a, r]), True
+        we sent for an earlier sample whose µs pair it is, else decoded from the µs. (The µs
+        pairs sent are counted, so a pair we never sent is decoded without a search.)"""
+        if us in self._sent_us:
+            for t32, ua, ur, a, r in reversed(self._sent):
+                if ua == us[0] and ur == us[1] and wrap_diff32(t32, time_usec32) < 0:
+                    return np.array([a, r]), True
         assert self.limits_rad is not None      # only called with the applied command on
         la, lr = self.limits_rad
         return np.array([servo_norm(us[0]) * la, servo_norm(us[1]) * lr]), False
@@ -691,7 +730,17 @@ class MavlinkLink(asyncio.DatagramProtocol):
             a = min(max(float(np.float32(aileron_norm)), -1.0), 1.0) * la
             r = min(max(float(np.float32(rudder_norm)), -1.0), 1.0) * lr
             if math.isfinite(a) and math.isfinite(r):
-                self._sent.append((stamp32(time_usec), servo_us(a / la), servo_us(r / lr), a, r))
+                sent = self._sent
+                if len(sent) == SENT_HISTORY:           # the oldest goes
+                    old = sent[0]
+                    pair = (old[1], old[2])
+                    if self._sent_us[pair] <= 1:
+                        del self._sent_us[pair]
+                    else:
+                        self._sent_us[pair] -= 1
+                ua, ur = servo_us(a / la), servo_us(r / lr)
+                sent.append((stamp32(time_usec), ua, ur, a, r))
+                self._sent_us[(ua, ur)] += 1
         if self.transport is None or self.peer is None:
             return False
         # HIL_ACTUATOR_CONTROLS packed directly (ftc_mavlink.fast: the bytes pymavlink makes of

@@ -3,14 +3,14 @@
     telemetry sample --(link.Pairer)--> Supervisor.on_sample --> core.step --> HIL_ACTUATOR_CONTROLS
                                                          |--> alerts (bus queue), STATUSTEXT
     status task (status_hz) -- Supervisor.status (copies) --> bus thread (percentiles, JSON)
-    watchdog task -- Supervisor.on_watchdog ---------------> link_lost (link_restored: a sample)
+    watchdog timer -- Supervisor.on_watchdog --------------> link_lost (link_restored: a sample)
 
 The supervision logic is :class:`~ftc_service.supervisor.Supervisor`, sans-IO (no clock, no
 socket: samples and loop times in, typed actions out); :class:`Service` is the glue: it opens the
 MAVLink link and the Zenoh bus, feeds the supervisor the samples and the loop time, sends the
 commands and STATUSTEXTs it returns, hands its alert and status records to the bus, runs the
-designs it asks for in a worker thread, and runs the status, watchdog and lag-probe tasks. What
-follows describes the behaviour, which lives in the supervisor.
+designs it asks for in a worker thread, and runs the status task, the watchdog and the lag
+probe. What follows describes the behaviour, which lives in the supervisor.
 
 The tick runs synchronously inside the datagram callback that completes the sample, so the
 command leaves as soon as the maths is done. The tick never waits on Zenoh, logging or disk: the
@@ -144,6 +144,8 @@ class Service:
         self.errors = RateLimitedLog(log, 5.0, clock=time.monotonic)
         self._stop: asyncio.Event | None = None
         self.fatal: str | None = None
+        self._timer_handle: asyncio.TimerHandle | None = None    # lag probe + watchdog
+        self._timer_on = False
 
     # ================================================================== life cycle
     async def run(self) -> int:
@@ -185,12 +187,15 @@ class Service:
         log.info("service %s: MAVLink %s (system %d), %s, rate %s", self.vehicle, self.url,
                  mc.system_id, "lockstep" if self.lockstep else "real time",
                  f"{rate:g} Hz (config)" if rate else "from telemetry")
-        tasks = [self.loop.create_task(self._status_task(), name="status"),
-                 self.loop.create_task(self._watchdog_task(), name="watchdog"),
-                 self.loop.create_task(self._lag_probe_task(), name="lag_probe")]
+        tasks = [self.loop.create_task(self._status_task(), name="status")]
+        self._timer_on = True
+        self._timer()                           # first wake-up one probe interval from now
         try:
             await self._stop.wait()
         finally:
+            self._timer_on = False
+            if self._timer_handle is not None:
+                self._timer_handle.cancel()
             for t in tasks:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
@@ -313,18 +318,27 @@ class Service:
         self._dispatch(actions)
         return True
 
-    async def _lag_probe_task(self) -> None:
-        while True:
-            due = self._now() + LAG_PROBE_S
-            await asyncio.sleep(LAG_PROBE_S)
-            self.sup.on_probe(due, self._now())
-
-    async def _watchdog_task(self) -> None:
-        while True:
-            interval = min(0.02, self.sup.loss_timeout_s() / 5)
-            due = self._now() + interval
-            await asyncio.sleep(interval)
-            self._dispatch(self.sup.on_watchdog(due, self._now()))
+    # The lag probe and the link watchdog wake every few ms: one timer callback (loop.call_at)
+    # serves both, rather than two tasks sleeping in a loop, which cost a future, a timer and a
+    # task step per wake-up, 400 of them a second at 1 kHz (issue 13: the service's CPU per
+    # tick). It runs every LAG_PROBE_S; the watchdog every ``m``-th time, ``m`` = the watchdog
+    # interval min(20 ms, link loss / 5) in probe intervals, rounded (1 at 1 kHz, 4 at 100 and
+    # 250 Hz: the same cadences as before). ``due``: the loop time it was meant to run at.
+    def _timer(self, due: float | None = None, n: int = 0) -> None:
+        """The loop-lag probe (Supervisor.on_probe) and the link watchdog
+        (Supervisor.on_watchdog); schedules the next wake-up even if the supervisor raised."""
+        m = max(1, round(min(0.02, self.sup.loss_timeout_s() / 5) / LAG_PROBE_S))
+        try:
+            if due is not None:
+                now = self._now()
+                self.sup.on_probe(due, now)
+                if n % m == 0:
+                    self._dispatch(self.sup.on_watchdog(due, now))
+        finally:
+            loop = self.loop
+            if self._timer_on and loop is not None and not loop.is_closed():
+                nxt = loop.time() + LAG_PROBE_S
+                self._timer_handle = loop.call_at(nxt, self._timer, nxt, (n + 1) % m)
 
     # ================================================================== design
     def _start_airframe(self) -> None:
