@@ -49,6 +49,9 @@ class Design:
     obs_C: np.ndarray
     obs_C_pinv: np.ndarray              # observer (re)initialisation xhat = C_o^+ y
     clear_samples: int
+    # the Kalman residual: a declared fault clears only once the bank's nominal model explains
+    # the recent samples better than the model in use (``engine._decide``)
+    clear_on_nominal: bool
     window: int                         # slots of the classification window
     window_block: int                   # samples averaged into one slot
     authority_horizon_s: float
@@ -235,6 +238,7 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                   C_pinv=np.linalg.pinv(model.C), obs_A_d=_ro(A_o), obs_B_d=_ro(B_o),
                   obs_C=_ro(C_o), obs_C_pinv=_ro(np.linalg.pinv(C_o)),
                   clear_samples=cfg.sprt.clear_samples,
+                  clear_on_nominal=cfg.observer.residual == "kalman",
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))))

@@ -723,6 +723,17 @@ class Core(StateAttributes):
         if self._ext:        # a reading found faulty stays distrusted (a jump is seen once)
             latched = latched | (self.fault & (self.sens >= 0))
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
+        if d.clear_on_nominal and cleared.any():
+            # The Kalman residual's quiet is no sign of health: its predictor explains a
+            # persistent fault by the gust states within a few tenths of a second, and the
+            # restart at a clear shows it afresh (measured: a 0.05 rad aileron step cleared and
+            # was declared again every ~0.3 s). So a fault clears there only once the bank's
+            # nominal model also explains the recent samples better than the model in use (the
+            # MMST memories, minus twice the discounted log-likelihoods: lower is better;
+            # JSBSim Aerosonde, no fault: aileron_bias 0.05-0.11 above nominal, with a 0.05 rad
+            # aileron step 0.1-0.2 below it).
+            rows = np.arange(self.batch)
+            cleared &= self.mem[:, 0] < self.mem[rows, self.active]
         if self._ext:
             self._faults_mask()
         if cleared.any():

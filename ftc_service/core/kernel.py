@@ -59,7 +59,7 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
  I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
- D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT) = range(18)
+ D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM) = range(19)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -159,7 +159,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz}
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
-    dims = np.zeros(18, np.int64)
+    dims = np.zeros(19, np.int64)
+    dims[D_CLEARNOM] = int(d.clear_on_nominal)
     dims[D_NE] = b0.c.shape[1]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
     dims[D_ADAPT] = int(d.noise is not None)
@@ -997,7 +998,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             kind[b] = unknown
         final = win_count[b] >= W
         latched = (latched_k[kind[b]] != 0 and final) or is_stuck[active[b]] != 0
-        if infault and clear_count[b] >= dims[D_CLEAR] and not latched:
+        if infault and clear_count[b] >= dims[D_CLEAR] and not latched and (
+                dims[D_CLEARNOM] == 0 or mem[0, b] < mem[active[b], b]):
             fault[b] = False
             actuator[b] = -1
             iso_s[b] = -1

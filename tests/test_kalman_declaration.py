@@ -1,0 +1,54 @@
+"""A fault declared on the Kalman residual (the JSBSim airframes' detector) stays declared while
+it lasts: one ``fault_detected`` per fault episode, no clear and re-declaration while the fault
+is still there (``Design.clear_on_nominal``, ``engine.Core._decide``). Real JSBSim Aerosonde,
+calm air, closed loop through the core (the service's reconfiguration on)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import config
+from aerosonde.linearise import airframe_config
+from ftc_service.core.design import design
+from ftc_service.evaluation.scenario import Flight, fault_rows, run_batch
+
+ROWS = 6
+ONSET_S = 1.0
+SECONDS = 6.5      # a 0.05 rad aileron step is found ~2 s after onset in calm air
+
+
+@pytest.fixture(scope="module")
+def jsbsim_design(cfg):
+    return design(airframe_config(cfg, "aerosonde").cfg, 100.0)
+
+
+def _fly(d, spec):
+    fr = fault_rows([config.parse_fault_spec(spec)] * ROWS)
+    return run_batch(d, fr, SECONDS, seed=11, flight=Flight("aerosonde", "none"))
+
+
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("spec", ["aileron:abrupt@1.0:magnitude=0.05",
+                                  "aileron:abrupt@1.0:magnitude=0.1"])
+def test_a_persistent_fault_is_declared_once(jsbsim_design, spec):
+    d = jsbsim_design
+    assert d.clear_on_nominal and d.cfg.observer.residual == "kalman"
+    tr = _fly(d, spec)
+    found = np.isfinite(tr.first_detection_s)
+    assert found.all(), tr.first_detection_s
+    assert (tr.false_alarms == 0).all()
+    # every row: one declaration, still standing at the end (each detection after the first
+    # would be a clear and a re-declaration of the same fault)
+    assert (tr.detections == 1).all(), tr.detections
+    assert (tr.actuator_at_declaration == 0).all()
+
+
+@pytest.mark.timeout(900)
+def test_without_the_rule_the_fault_flaps(jsbsim_design):
+    """The test above can fail: the quiet-residual clear alone (the left-EA rule) clears the
+    0.05 rad step and declares it again (measured: 2 declarations per run within 3 s)."""
+    d = dataclasses.replace(jsbsim_design, clear_on_nominal=False)
+    tr = _fly(d, "aileron:abrupt@1.0:magnitude=0.05")
+    assert (tr.detections >= 2).sum() >= ROWS // 2, tr.detections
