@@ -117,6 +117,8 @@ __all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
 
 log = logging.getLogger("ftc_service.service")
 
+LOCKSTEP_WATCH_S = 0.025    # lockstep: the longest the watchdog sleeps while telemetry flows
+
 
 class FatalError(FtcError, RuntimeError):
     """Stops the service with a one-line message naming the flag or config key."""
@@ -318,26 +320,39 @@ class Service:
         self._dispatch(actions)
         return True
 
-    # The lag probe and the link watchdog wake every few ms: one timer callback (loop.call_at)
-    # serves both, rather than two tasks sleeping in a loop, which cost a future, a timer and a
-    # task step per wake-up, 400 of them a second at 1 kHz (issue 13: the service's CPU per
-    # tick). It runs every LAG_PROBE_S; the watchdog every ``m``-th time, ``m`` = the watchdog
-    # interval min(20 ms, link loss / 5) in probe intervals, rounded (1 at 1 kHz, 4 at 100 and
-    # 250 Hz: the same cadences as before). ``due``: the loop time it was meant to run at.
+    # The lag probe and the link watchdog: one timer callback (loop.call_at) serves both,
+    # rather than two tasks sleeping in a loop, which cost a future, a timer and a task step per
+    # wake-up, and every wake-up costs (issue 13: the service's CPU per tick; ~100 us of CPU
+    # each on a loaded machine). Real time: it runs every LAG_PROBE_S, the watchdog every
+    # ``m``-th time, ``m`` = the watchdog interval min(20 ms, link loss / 5) in probe intervals,
+    # rounded (1 at 1 kHz, 4 at 100 and 250 Hz). Lockstep: the lag probe is not needed (the
+    # vehicle's clock waits for us: no sample is late, Supervisor._lateness_us), and while
+    # telemetry flows the watchdog sleeps until the link could first be found lost
+    # (Supervisor.watchdog_quiet_until) plus at most 1 ms, at most LOCKSTEP_WATCH_S, rather
+    # than one interval: the link is found lost within [timeout, timeout + interval] of the
+    # last sample, as before (at 1 kHz: 40 wake-ups/s instead of 200).
+    # ``due``: the loop time it was meant to run at.
     def _timer(self, due: float | None = None, n: int = 0) -> None:
         """The loop-lag probe (Supervisor.on_probe) and the link watchdog
         (Supervisor.on_watchdog); schedules the next wake-up even if the supervisor raised."""
-        m = max(1, round(min(0.02, self.sup.loss_timeout_s() / 5) / LAG_PROBE_S))
+        interval = min(0.02, self.sup.loss_timeout_s() / 5)
+        m = 1 if self.lockstep else max(1, round(interval / LAG_PROBE_S))
         try:
             if due is not None:
                 now = self._now()
-                self.sup.on_probe(due, now)
+                if not self.lockstep:
+                    self.sup.on_probe(due, now)
                 if n % m == 0:
                     self._dispatch(self.sup.on_watchdog(due, now))
         finally:
             loop = self.loop
             if self._timer_on and loop is not None and not loop.is_closed():
-                nxt = loop.time() + LAG_PROBE_S
+                nxt = loop.time() + (interval if self.lockstep else LAG_PROBE_S)
+                if self.lockstep:
+                    quiet = self.sup.watchdog_quiet_until()
+                    if quiet is not None:
+                        nxt = max(nxt, min(quiet + min(1e-3, interval),
+                                           loop.time() + LOCKSTEP_WATCH_S))
                 self._timer_handle = loop.call_at(nxt, self._timer, nxt, (n + 1) % m)
 
     # ================================================================== design

@@ -488,6 +488,16 @@ class Supervisor:
         period = (self.period_us or 1e4) * 1e-6
         return float(self.scfg.link_loss_periods * period)
 
+    def watchdog_quiet_until(self) -> float | None:
+        """The loop time before which :meth:`on_watchdog` cannot find the link lost: the last
+        telemetry or command plus :meth:`loss_timeout_s`. None when it may at any time, is
+        not watching now (no telemetry yet, lost, designing, a sample held) or holds setpoint
+        refusal alerts to send once their interval has passed."""
+        if self.lost or self.last_rx is None or self.designing or self.held is not None \
+                or self._refusals.pending:
+            return None
+        return max(self.last_rx, self.last_tx) + self.loss_timeout_s()
+
     def on_watchdog(self, due: float, now: float) -> list[Action]:
         """The link watchdog, due at ``due``, runs at ``now``: link lost after a silence of
         :meth:`loss_timeout_s` (not while we were stalled ourselves, nor while we hold a sample
