@@ -186,7 +186,9 @@ class FastDecoder:
         unpack_hdr = _HDR.unpack_from
         crc = crc_mcrf4xx
         view = memoryview(data)
+        checking = self.mav.signing.secret_key is not None
         frames = []
+        good: list = []
         i = 0
         while i < n:
             if n - i < 12:
@@ -203,29 +205,32 @@ class FastDecoder:
                 return None
             if crc(spec.extra, crc(view[i + 1:pend])) != data[pend] | data[pend + 1] << 8:
                 return None
-            frames.append((i, pend, end, inc, seq, sysid, comp, spec))
-            i = end
-        good: list = []
-        bad: list[str] = []
-        mav = self.mav
-        signing = mav.signing
-        checking = signing.secret_key is not None
-        for i, pend, end, inc, seq, sysid, comp, spec in frames:
-            signed = False
             if checking:
-                why = self._check(data[i:end], inc, sysid, comp, spec.id)
-                if why is not None:
-                    bad.append(why)
-                    continue
-                signed = bool(inc)
-            mlen = pend - i - 10
-            if mlen >= spec.size:            # longer than the message: the rest is ignored
-                values = spec.unpacker.unpack_from(data, i + 10)
-            else:                            # trailing zeros trimmed by the sender
-                values = spec.unpacker.unpack(data[i + 10:pend] + spec.zeros[mlen:])
+                frames.append((i, pend, end, inc, seq, sysid, comp, spec))
+            else:                       # no state to move: decode in the same pass
+                good.append(spec.cls((sysid, comp, False, None, seq)
+                                     + self._values(spec, data, i, pend)))
+            i = end
+        if not checking:
+            return good, []
+        bad: list[str] = []
+        for i, pend, end, inc, seq, sysid, comp, spec in frames:
+            why = self._check(data[i:end], inc, sysid, comp, spec.id)
+            if why is not None:
+                bad.append(why)
+                continue
+            signed = bool(inc)
             good.append(spec.cls((sysid, comp, signed, data[end - _SIG_BLOCK] if signed else None,
-                                  seq) + values))
+                                  seq) + self._values(spec, data, i, pend)))
         return good, bad
+
+    @staticmethod
+    def _values(spec: _Spec, data: bytes, i: int, pend: int) -> tuple:
+        """The fields (wire order) of the frame at ``data[i:]`` whose payload ends at pend."""
+        mlen = pend - i - 10
+        if mlen >= spec.size:                # longer than the message: the rest is ignored
+            return spec.unpacker.unpack_from(data, i + 10)
+        return spec.unpacker.unpack(data[i + 10:pend] + spec.zeros[mlen:])  # zeros trimmed
 
     def _check(self, frame: bytes, inc: int, sysid: int, comp: int, msgid: int) -> str | None:
         """pymavlink ``MAVLink.decode``'s signature decision on one frame (with a key): None if

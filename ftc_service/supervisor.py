@@ -253,8 +253,7 @@ class Supervisor:
         self.lost = False
         self.lost_at: float | None = None
         self.last_res: Any = None
-        self.last_u = np.zeros(2)
-        self._last_uf = (0.0, 0.0)                # last_u as floats (the tick reads these)
+        self._last_uf = (0.0, 0.0)                # the last command (rad): see last_u
         self.vehicle_elapsed = 0.0
         self.fault: FaultRecord | None = None
         self.faults: dict[str, FaultRecord] = {}    # every active fault by part, oldest first
@@ -282,6 +281,11 @@ class Supervisor:
         self._hk_on = bool(heading_kinematics)
         self._hk: HeadingKinematics | None = None   # the design's, once it is ready
         self._hk_sent = 0.0                     # the offset the core's heading setpoint has
+
+    @property
+    def last_u(self) -> np.ndarray:
+        """The last command computed, [aileron, rudder] (rad; a new array)."""
+        return np.array(self._last_uf)
 
     # ================================================================== inputs
     def start(self) -> list[Action]:
@@ -596,7 +600,6 @@ class Supervisor:
                                  min(max(u1 / lr, -1.0), 1.0), now))
         self._pending = s
         self._last_uf = (u0, u1)
-        self.last_u = np.array([u0, u1])
         self.last_res = res
         self.last_t_us = s.time_usec
         ev = int(res.events[0])
@@ -648,11 +651,12 @@ class Supervisor:
         a = getattr(s, "applied", None)
         if a is None:
             return None
-        a = np.asarray(a, dtype=float).reshape(-1)
+        if type(a) is not np.ndarray or a.dtype != np.float64 or a.ndim != 1:
+            a = np.asarray(a, dtype=float).reshape(-1)     # (the link's is already this)
         la, lr = self._limits
         ok = a.shape == (2,)
         if ok:
-            a0, a1 = float(a[0]), float(a[1])
+            a0, a1 = a.tolist()
             ok = (math.isfinite(a0) and math.isfinite(a1)
                   and abs(a0) <= la * (1.0 + 1e-6) + 1e-9 and abs(a1) <= lr * (1.0 + 1e-6) + 1e-9)
         if not ok:
