@@ -16,6 +16,7 @@ import subprocess
 import sys
 import threading
 import time
+import traceback
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -119,6 +120,59 @@ def write_json(path: str | Path, figs: list[Figure], extra: dict | None = None) 
         out.update(extra)
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     Path(path).write_text(json.dumps(out, indent=1, default=float))
+
+
+def markdown(figs: list[Figure]) -> str:
+    """The figures as a Markdown table."""
+    out = ["| figure | value | target | met? | load (1 min) | note |",
+           "|---|---|---|---|---|---|"]
+    for f in figs:
+        v = f"{f.value:.4g}" if isinstance(f.value, float) else str(f.value)
+        verdict = "" if f.met is None else ("**met**" if f.met else "**missed**")
+        out.append(f"| {f.name} | {v} {f.unit} | {f.target} | {verdict} | {f.load:.2f} | "
+                   f"{f.note} |")
+    return "\n".join(out)
+
+
+# ------------------------------------------------------------------------------ runners
+def run_benchmarks(plan: list[tuple[str, list[str]]]) -> tuple[list[Figure], list[str]]:
+    """Run ``benchmarks.bench_<name>`` with its arguments for every (name, argv) of ``plan``,
+    in order, each timed on stdout; returns the figures and the names of the benchmarks that
+    raised (their traceback printed: one broken benchmark must not hide the others')."""
+    import importlib
+    figs: list[Figure] = []
+    failed: list[str] = []
+    for name, argv in plan:
+        mod = importlib.import_module(f"benchmarks.bench_{name}")
+        args = mod.build_parser().parse_args(argv)
+        t0 = time.monotonic()
+        try:
+            figs += mod.run(args)
+        except Exception:
+            failed.append(name)
+            traceback.print_exc()
+        print(f"# {name}: {time.monotonic() - t0:.0f} s, load average {loadavg()}", flush=True)
+    return figs, failed
+
+
+def finish(figs: list[Figure], failed: list[str], as_markdown: bool, json_out: str | None,
+           stem: str, extra: dict) -> int:
+    """A runner's tail: targets met and missed, failed benchmarks, the Markdown table (if
+    asked), the JSON file (``json_out``, default ``out/<stem>-<date>.json``, with ``extra``).
+    Returns the exit status: 1 if a benchmark failed."""
+    missed = [f.name for f in figs if f.met is False]
+    print(f"# targets: {sum(f.met is True for f in figs)} met, {len(missed)} missed"
+          + (": " + "; ".join(missed) if missed else ""))
+    if failed:
+        print(f"# FAILED benchmarks: {', '.join(failed)}")
+    if as_markdown:
+        print()
+        print(markdown(figs))
+    path = json_out or str(Path(__file__).resolve().parents[1] / "out" /
+                           f"{stem}-{_dt.datetime.now():%Y%m%d-%H%M%S}.json")
+    write_json(path, figs, {**extra, "failed": failed})
+    print(f"# figures written to {path}")
+    return 1 if failed else 0
 
 
 # ------------------------------------------------------------------------------ entry points

@@ -33,13 +33,19 @@ import datetime as dt
 import os
 import sys
 import time
-import traceback
 from pathlib import Path
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from benchmarks._common import Figure, git_state, loadavg, print_figures, write_json  # noqa: E402
+from benchmarks._common import (  # noqa: E402
+    Figure,
+    finish,
+    git_state,
+    loadavg,
+    print_figures,
+    run_benchmarks,
+)
 
 QUIET_LOAD = 1.0
 # bench -> (argv of its parser, full run; argv, --quick), chosen for issue 13's targets
@@ -89,46 +95,21 @@ def main(argv=None) -> int:
     ap.add_argument("--json-out", metavar="FILE", default=None,
                     help="write the figures as JSON (default out/targets-<date>.json)")
     a = ap.parse_args(argv)
-    import importlib
     t_start = time.monotonic()
     load_start = loadavg()
     print(f"# issue 13 targets{' (quick)' if a.quick else ''}; tree {git_state()}; "
           f"{os.cpu_count()} CPUs; load average {load_start}", flush=True)
-    figs: list[Figure] = []
-    failed: list[str] = []
-    for name, (full, quick) in PLAN.items():
-        if name in a.skip:
-            continue
-        mod = importlib.import_module(f"benchmarks.bench_{name}")
-        args = mod.build_parser().parse_args(quick if a.quick else full)
-        t0 = time.monotonic()
-        try:
-            figs += mod.run(args)
-        except Exception:          # one broken benchmark must not hide the others' figures
-            failed.append(name)
-            traceback.print_exc()
-        print(f"# {name}: {time.monotonic() - t0:.0f} s, load average {loadavg()}", flush=True)
+    figs, failed = run_benchmarks([(name, quick if a.quick else full)
+                                   for name, (full, quick) in PLAN.items() if name not in a.skip])
     print(f"\n== all figures ({dt.datetime.now().isoformat(timespec='seconds')}, "
           f"{time.monotonic() - t_start:.0f} s; load average at the start {load_start}, "
           f"at the end {loadavg()})")
     print_figures(figs)
     print("\n== issue 13 targets")
     print(table(figs))
-    missed = [f.name for f in figs if f.met is False]
-    print(f"# targets: {sum(f.met is True for f in figs)} met, {len(missed)} missed"
-          + (": " + "; ".join(missed) if missed else ""))
-    if failed:
-        print(f"# FAILED benchmarks: {', '.join(failed)}")
-    if a.markdown:
-        from benchmarks.__main__ import markdown
-        print()
-        print(markdown(figs))
-    path = a.json_out or str(Path(__file__).resolve().parents[1] / "out" /
-                             f"targets-{dt.datetime.now():%Y%m%d-%H%M%S}.json")
-    write_json(path, figs, {"quick": a.quick, "skip": a.skip, "failed": failed,
-                            "load_start": load_start, "load_end": loadavg()})
-    print(f"# figures written to {path}")
-    return 1 if failed else 0
+    return finish(figs, failed, a.markdown, a.json_out, "targets",
+                  {"quick": a.quick, "skip": a.skip, "load_start": load_start,
+                   "load_end": loadavg()})
 
 
 if __name__ == "__main__":

@@ -30,8 +30,9 @@ import threading
 import time
 from pathlib import Path
 
+from config.arguments import positive_seconds
 from ftc_monitor.monitor import format_alert, format_status
-from ftc_service.cli import OneLineParser, positive_seconds
+from ftc_service.cli import OneLineParser
 
 PROG = "ftc-demo"
 

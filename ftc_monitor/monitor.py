@@ -20,7 +20,8 @@ import sys
 import time
 
 import config
-from ftc_service.cli import OneLineParser, check_vehicle, positive_seconds
+from config.arguments import positive_seconds
+from ftc_service.cli import OneLineParser, check_vehicle
 
 __all__ = ["main", "format_status", "format_alert"]
 
@@ -95,7 +96,8 @@ def format_alert(a: dict) -> str:
     head = f"[{a.get('vehicle')} t={a.get('t', 0):.3f}s #{a.get('seq')}] {str(ev).upper()}"
     if ev in ("fault_detected", "fault_cleared", "fault_unrecoverable"):
         return (f"{head} actuator={a.get('actuator')} kind={a.get('kind')} "
-                f"channels={a.get('channels')}")
+                f"channels={a.get('channels')}"
+                + (f" reason={a['reason']}" if a.get("reason") else ""))
     if ev == "controller_switched":
         return f"{head} {a.get('from')} -> {a.get('to')}"
     extra = {k: v for k, v in a.items() if k not in ("event", "vehicle", "t", "seq")}

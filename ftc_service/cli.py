@@ -18,7 +18,6 @@ import argparse
 import asyncio
 import logging
 import logging.handlers
-import math
 import queue
 import re
 import signal
@@ -27,6 +26,7 @@ import threading
 import time
 
 import config
+from config.arguments import positive_seconds
 
 __all__ = ["main", "build_parser", "setup_logging", "OneLineParser", "check_vehicle"]
 
@@ -39,16 +39,6 @@ class OneLineParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
-
-
-def positive_seconds(txt: str) -> float:
-    try:
-        v = float(txt)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{txt!r} is not a number of seconds") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {txt!r}")
-    return v
 
 
 def check_vehicle(txt: str) -> str:

@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import math
 import sys
 
+from config.arguments import fraction, non_negative_int, positive, positive_seconds, wind_ne
 from config.errors import FtcError
 
 __all__ = ["main", "build_parser", "parse_options"]
@@ -24,52 +24,6 @@ class UsageError(FtcError):
     """A bad command-line flag (the message names it); ``main`` prints it and exits 2."""
 
 
-def _positive_float(flag: str):
-    def conv(txt: str) -> float:
-        try:
-            v = float(txt)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{txt!r} is not a number") from None
-        if not math.isfinite(v) or v <= 0:
-            raise argparse.ArgumentTypeError(f"{txt!r}: must be a finite number > 0")
-        return v
-    conv.__name__ = flag
-    return conv
-
-
-def _seed(txt: str) -> int:
-    try:
-        v = int(txt)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{txt!r} is not an integer") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{txt!r}: must be >= 0")
-    return v
-
-
-def _fraction(txt: str) -> float:
-    try:
-        v = float(txt)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{txt!r} is not a number") from None
-    if not (math.isfinite(v) and 0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"{txt!r}: must be in [0, 1)")
-    return v
-
-
-def _wind(txt: str) -> tuple[float, float]:
-    parts = txt.split(",")
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{txt!r}: expected N,E in m/s (e.g. 0,5)") from None
-    if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"{txt!r}: expected two finite numbers N,E in m/s")
-    if math.hypot(*vals) > 50.0:
-        raise argparse.ArgumentTypeError(f"{txt!r}: wind above 50 m/s")
-    return vals
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = _OneLineParser(
         prog="ftc-sim",
@@ -78,11 +32,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="TOML configuration laid over the packaged default.toml")
     p.add_argument("--mavlink", metavar="URL", default=DEFAULT_URL,
                    help=f"udpout:HOST:PORT or udpin:HOST:PORT (default {DEFAULT_URL})")
-    p.add_argument("--rate", metavar="HZ", type=_positive_float("rate"), default=None,
+    p.add_argument("--rate", metavar="HZ", type=positive("Hz"), default=None,
                    help="telemetry rate in Hz (default: config sim.rate_hz, 100)")
-    p.add_argument("--duration", metavar="S", type=_positive_float("duration"), default=None,
+    p.add_argument("--duration", metavar="S", type=positive_seconds, default=None,
                    help="stop after S seconds of simulated time (default: run until signalled)")
-    p.add_argument("--seed", metavar="N", type=_seed, default=None,
+    p.add_argument("--seed", metavar="N", type=non_negative_int, default=None,
                    help="random seed (default: config sim.seed)")
     p.add_argument("--lockstep", action="store_true",
                    help="advance one period per command answering the last sample")
@@ -94,10 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--turbulence", default="none",
                    choices=["none", "light", "moderate", "severe"],
                    help="MIL-F-8785C Dryden turbulence, seeded by --seed (JSBSim airframes)")
-    p.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
+    p.add_argument("--wind", metavar="N,E", type=wind_ne, default=(0.0, 0.0),
                    help="steady wind, north and east components in m/s of the air's motion "
                         "(JSBSim airframes; default 0,0)")
-    p.add_argument("--dispersion", metavar="FRAC", type=_fraction, default=0.0,
+    p.add_argument("--dispersion", metavar="FRAC", type=fraction, default=0.0,
                    help="fly a plant that is not the design model, drawn from --seed: thesis, "
                         "every nonzero entry of A and B times 1 + U(-FRAC, FRAC); JSBSim, every "
                         "aerodynamic coefficient likewise (default 0: none)")

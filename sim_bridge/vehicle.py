@@ -37,15 +37,15 @@ import collections
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import numpy as np
 
 import config
 
-from .actuators import EPS, Actuators, Fault, fault_from_spec
+from .actuators import EPS, Actuators, Fault, FaultRecord, fault_from_spec
 from .sensors import SensorFault, Sensors, sensor_fault_from_spec
 
 __all__ = [
@@ -163,6 +163,36 @@ class InjectResult:
     """``result`` ``"ACCEPTED"``, ``"DENIED"`` or ``"UNSUPPORTED"``; ``why`` for the log."""
     result: str
     why: str = ""
+
+
+_R = TypeVar("_R", bound=FaultRecord)
+
+
+def _next_due(schedule: list, events: collections.deque, t: float) -> tuple[bool, tuple] | None:
+    """Pop the earliest of a time-sorted schedule and an arrival queue (both of tuples whose
+    first item is a time, s) if it is due at t: (True, scheduled item) or (False, arrival); a
+    tie goes to the schedule. None when neither is due."""
+    ts = schedule[0][0] if schedule else math.inf
+    te = events[0][0] if events else math.inf
+    if min(ts, te) > t + EPS:
+        return None
+    if ts <= te:
+        return True, schedule.pop(0)
+    return False, events.popleft()
+
+
+def _frozen_note(f: Fault) -> str:
+    """A surface fault's onset log: where a stuck surface froze (set when it took effect)."""
+    return f" frozen at {f.frozen:.4f} rad" if f.kind == "stuck" else ""
+
+
+class _FaultTable(Protocol[_R]):
+    """The faults of a set of parts (:class:`~.actuators.Actuators`, :class:`~.sensors.Sensors`):
+    each set or clear returns the record it replaced."""
+
+    def set_fault(self, i: int, fault: _R, /) -> _R | None: ...
+
+    def clear_fault(self, i: int, /) -> _R | None: ...
 
 
 class VehiclePlant(Protocol):
@@ -431,81 +461,59 @@ class Vehicle:
     def _sensor_due(self, t: float) -> None:
         """Activate the sensor faults due at the sample at t: scheduled ones whose onset has
         come, injected ones that arrived by then (their onset: t), in time order."""
-        sc, ev = self.sensor_schedule, self.sensor_events
-        while True:
-            ts = sc[0][0] if sc else math.inf
-            te = ev[0][0] if ev else math.inf
-            if min(ts, te) > t + EPS:
-                return
-            if ts <= te:
-                _, _, i, f = sc.pop(0)
-                self._activate_sensor_fault(i, f, t)
+        while (due := _next_due(self.sensor_schedule, self.sensor_events, t)) is not None:
+            scheduled, item = due
+            if scheduled:
+                _, _, i, f = item
             else:
-                _, i, f = ev.popleft()
+                _, i, f = item
                 if f is not None:
                     f.onset = t
-                self._activate_sensor_fault(i, f, t)
+            self._activate_sensor_fault(i, f, t)
 
     def _activate_sensor_fault(self, i: int, f: SensorFault | None, t: float) -> None:
-        name = config.SENSORS[i]
+        self._activate(f"{config.SENSORS[i]} sensor", self.sens, i, f, t)
+
+    def _activate(self, part: str, faults: _FaultTable[_R], i: int, f: _R | None,
+                  t: float, note: Callable[[_R], str] | None = None) -> None:
+        """Set fault ``f`` (None: clear) on part ``i`` of ``faults`` at t (s), logged and
+        announced (STATUSTEXT) under the name ``part``; ``note(f)``, once set, ends the onset's
+        log line."""
         if f is None:
-            old = self.sens.clear_fault(i)
+            old = faults.clear_fault(i)
             if old is None:
-                flog.info("t=%.4f s %s sensor: clear requested, no fault active", t, name)
+                flog.info("t=%.4f s %s: clear requested, no fault active", t, part)
                 return
             self.fault_clears += 1
-            flog.warning("t=%.4f s %s sensor fault cleared (was %s)", t, name, old.describe())
-            self._notice("notice", t, f"t={t:.3f} {name} sensor fault cleared")
+            flog.warning("t=%.4f s %s fault cleared (was %s)", t, part, old.describe())
+            self._notice("notice", t, f"t={t:.3f} {part} fault cleared")
             return
-        old = self.sens.set_fault(i, f)
+        old = faults.set_fault(i, f)
         if old is not None:
             self.fault_clears += 1
-            flog.warning("t=%.4f s %s sensor fault cleared (replaced: was %s)", t, name,
+            flog.warning("t=%.4f s %s fault cleared (replaced: was %s)", t, part,
                          old.describe())
         self.fault_onsets += 1
-        flog.warning("t=%.4f s %s sensor fault onset (%s): %s", t, name, f.source,
-                     f.describe())
-        self._notice("warning", t, f"t={t:.3f} {name} sensor {f.describe()}")
+        flog.warning("t=%.4f s %s fault onset (%s): %s%s", t, part, f.source, f.describe(),
+                     "" if note is None else note(f))
+        self._notice("warning", t, f"t={t:.3f} {part} {f.describe()}")
 
     def _notice(self, severity: str, s: float, text: str) -> None:
         self._notices.append(Notice(s, severity, text))
 
     def _activate_fault(self, j: int, f: Fault | None, s: float) -> None:
-        name = ACT_NAMES[j]
-        if f is None:
-            old = self.act.clear_fault(j)
-            if old is None:
-                flog.info("t=%.4f s %s: clear requested, no fault active", s, name)
-                return
-            self.fault_clears += 1
-            flog.warning("t=%.4f s %s fault cleared (was %s)", s, name, old.describe())
-            self._notice("notice", s, f"t={s:.3f} {name} fault cleared")
-            return
-        if f.source == "inject":
+        if f is not None and f.source == "inject":
             f.onset = s
-        old = self.act.set_fault(j, f)
-        if old is not None:
-            self.fault_clears += 1
-            flog.warning("t=%.4f s %s fault cleared (replaced: was %s)", s, name, old.describe())
-        self.fault_onsets += 1
-        extra = f" frozen at {f.frozen:.4f} rad" if f.kind == "stuck" else ""
-        flog.warning("t=%.4f s %s fault onset (%s): %s%s", s, name, f.source, f.describe(),
-                     extra)
-        self._notice("warning", s, f"t={s:.3f} {name} {f.describe()}")
+        self._activate(ACT_NAMES[j], self.act, j, f, s, _frozen_note)
 
     def _process_due(self, s: float) -> None:
-        ev = self.events
-        sc = self.schedule
-        while True:
-            te = ev[0][0] if ev else math.inf
-            ts = sc[0][0] if sc else math.inf
-            if min(te, ts) > s + EPS:
-                return
-            if ts <= te:
-                _, _, j, f = sc.pop(0)
+        while (due := _next_due(self.schedule, self.events, s)) is not None:
+            scheduled, item = due
+            if scheduled:
+                _, _, j, f = item
                 self._activate_fault(j, f, s)
                 continue
-            t_arr, kind, payload = ev.popleft()
+            t_arr, kind, payload = item
             if kind == "cmd":
                 self.u_applied = payload
                 self.t_last_cmd = t_arr

@@ -15,7 +15,8 @@ import config
 from . import executor
 from .executor import ExecutorError
 
-__all__ = ["COLORS", "ms", "pct", "add_arguments", "check_arguments", "run", "plot_roc"]
+__all__ = ["COLORS", "ms", "pct", "add_arguments", "check_arguments", "run", "computed", "output",
+           "plot_roc"]
 
 COLORS = {"ftc": "C0", "thesis_sprt": "C3", "fixed_threshold": "C2", "cusum": "C1",
           "px4_attitude": "C4", "bound": "k"}
@@ -62,15 +63,12 @@ def run(args, compute: Callable[[], dict], print_table: Callable[[dict], None],
     """Check the common flags, ``compute()`` the result (a bad configuration, airframe or
     cluster: one line, exit 2), then the output tail: ``--json-out``, ``--json`` or the table,
     the report line. Returns the exit code."""
-    from aerosonde.airframe import AirframeError
     bad = check_arguments(args)
     if bad:
         print(f"ftc-eval: error: {bad}", file=sys.stderr)
         return 2
-    try:
-        res = compute()
-    except (config.ConfigError, ExecutorError, AirframeError, ValueError) as exc:
-        print(f"ftc-eval: error: {exc}", file=sys.stderr)
+    res = computed(compute)
+    if res is None:
         return 2
     if args.json_out:
         try:
@@ -80,12 +78,30 @@ def run(args, compute: Callable[[], dict], print_table: Callable[[dict], None],
             print(f"ftc-eval: error: --json-out {args.json_out}: {exc.strerror or exc}",
                   file=sys.stderr)
             return 2
-    if args.json:
-        print(json.dumps(res, indent=1))
+    return output(res, args.json, print_table, "report", "Report", report_what, args.report)
+
+
+def computed(compute: Callable[[], dict]) -> dict | None:
+    """``compute()``; None after one line on stderr if the configuration, the airframe or the
+    cluster is bad (``ConfigError``, ``AirframeError``, ``ExecutorError``, ``ValueError``)."""
+    from aerosonde.airframe import AirframeError
+    try:
+        return compute()
+    except (config.ConfigError, ExecutorError, AirframeError, ValueError) as exc:
+        print(f"ftc-eval: error: {exc}", file=sys.stderr)
+        return None
+
+
+def output(res: dict, as_json: bool, print_table: Callable[[dict], None], files_key: str,
+           files_title: str, files_what: str, files_dir: str | None, indent: int = 1) -> int:
+    """The result on stdout: JSON (``as_json``) or the table, then, if ``res`` lists files
+    under ``files_key``, the line ``{files_title}: N {files_what} in {files_dir}``. Returns 0."""
+    if as_json:
+        print(json.dumps(res, indent=indent))
     else:
         print_table(res)
-        if "report" in res:
-            print(f"Report: {len(res['report'])} {report_what} in {args.report}")
+        if files_key in res:
+            print(f"{files_title}: {len(res[files_key])} {files_what} in {files_dir}")
     return 0
 
 

@@ -23,17 +23,18 @@ are not its design model (dispersed A and B, unmodelled gusts), beside the basel
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
 import numpy as np
 
 import config
+from config.arguments import wind_ne
 
 from ..core.design import design
 from ..core.isolation import KINDS
 from . import campaign, robustness
+from . import cli_common as common
 from .scenario import Flight, fault_rows, run_batch, run_chunked
 
 __all__ = ["THESIS_SCENARIOS", "thesis", "main"]
@@ -274,20 +275,10 @@ def linearise_cli(args) -> int:
     return 0
 
 
-def _wind(txt: str) -> tuple[float, float]:
-    try:
-        n, e = (float(v) for v in txt.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{txt!r}: expected N,E in m/s") from None
-    if not (np.isfinite(n) and np.isfinite(e)):
-        raise argparse.ArgumentTypeError(f"{txt!r}: expected finite N,E in m/s")
-    return n, e
-
-
 def _plant_arguments(p) -> None:
     p.add_argument("--turbulence", choices=("none", "light", "moderate", "severe"),
                    default="none", help="JSBSim airframes: MIL-F-8785C Dryden (default none)")
-    p.add_argument("--wind", metavar="N,E", type=_wind, default=(0.0, 0.0),
+    p.add_argument("--wind", metavar="N,E", type=wind_ne, default=(0.0, 0.0),
                    help="JSBSim airframes: steady wind, m/s (default 0,0)")
 
 
@@ -372,23 +363,16 @@ def main(argv: list[str] | None = None) -> int:
               f"{args.airframe} is linear)", file=sys.stderr)
         return 2
     flight = Flight(args.airframe, args.turbulence, args.wind) if is_jsbsim else None
-    try:
+
+    def compute() -> dict:
         with executor_mod.open_executor(args.scheduler, args.jobs) as ex:
-            res = thesis(cfg, rate, args.runs, args.seed, args.fa_hours, quiet=args.quiet,
-                         plots=args.plots, flight=flight, executor=ex)
-    except config.ConfigError as exc:
-        print(f"ftc-eval: {exc}", file=sys.stderr)
+            return thesis(cfg, rate, args.runs, args.seed, args.fa_hours, quiet=args.quiet,
+                          plots=args.plots, flight=flight, executor=ex)
+    res = common.computed(compute)
+    if res is None:
         return 2
-    except executor_mod.ExecutorError as exc:
-        print(f"ftc-eval: error: {exc}", file=sys.stderr)
-        return 2
-    if args.json:
-        print(json.dumps(res, indent=2))
-    else:
-        _print_table(res)
-        if "plots" in res:
-            print(f"Figures: {len(res['plots'])} PNG files in {args.plots}")
-    return 0
+    return common.output(res, args.json, _print_table, "plots", "Figures", "PNG files",
+                         args.plots, indent=2)
 
 
 if __name__ == "__main__":
