@@ -93,18 +93,23 @@ class FaultUnrecoverable(FaultDetected):
 
 @dataclass(frozen=True, kw_only=True)
 class FaultCleared(Alert):
-    """The declared fault cleared (``fault_cleared``): what it was."""
+    """The declared fault cleared (``fault_cleared``): what it was. ``reason`` (JSON only when
+    set): why the service stopped tracking it without the detector seeing it clear
+    (``vehicle_restarted``: the vehicle came back with its clock restarted, the core anew)."""
     event: ClassVar[str] = "fault_cleared"
     actuator: str | None
     kind: str | None
     channels: tuple[int, ...] = ()
     sensor: str | None = None
+    reason: str | None = None
 
     def fields(self) -> dict[str, Any]:
         out: dict[str, Any] = {"actuator": self.actuator, "kind": self.kind,
                                "channels": list(self.channels)}
         if self.sensor is not None:
             out["sensor"] = self.sensor
+        if self.reason is not None:
+            out["reason"] = self.reason
         return out
 
 

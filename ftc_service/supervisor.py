@@ -858,8 +858,10 @@ class Supervisor:
         estimators restart (``Core.resync``: a declared fault and its controller stay, so the
         fault is not declared a second time); one whose clock went back restarted: the core
         starts anew (``Core.reset``), and the service's record of a fault it had declared is
-        closed (status ``fault.active`` false, no ``cleared_t``: nothing was seen to clear it).
-        Either way the rate is checked again."""
+        closed (status ``fault.active`` false, no ``cleared_t``: nothing was seen to clear it;
+        ``faults`` empty) and said so after ``link_restored``: a ``fault_cleared`` alert naming
+        it with ``reason: vehicle_restarted`` and a STATUSTEXT, so a ground station that keeps
+        faults from the alerts does not keep this one. Either way the rate is checked again."""
         self.lost = False
         outage = now - (self.lost_at or now)
         same_flight = self.last_t_us is not None and s.time_usec > self.last_t_us
@@ -876,15 +878,21 @@ class Supervisor:
             else:
                 self.core.reset()
             self._heading_restart()
-            if not same_flight:
-                if self.fault is not None and self.fault.active:
-                    self.fault = replace(self.fault, active=False)
-                    log.warning("the vehicle restarted: the record of the fault declared at "
-                                "t=%.3f s is closed", self.fault.t)
             self._settle.restart()
         log.warning("link restored at t=%.3f s after %.3f s; estimators re-initialised%s", s.t,
                     outage, "" if same_flight else " (the vehicle restarted: core reset)")
         self._alert(out, LinkRestored, s.t, outage_s=round(outage, 4))
+        f = self.fault
+        if self.core is not None and not same_flight and f is not None and f.active:
+            self.fault = replace(f, active=False)
+            self.faults = {}
+            log.warning("the vehicle restarted: the record of the fault declared at t=%.3f s "
+                        "(%s %s) is closed", f.t, f.info.name, f.info.kind)
+            self._alert(out, FaultCleared, s.t, actuator=f.info.actuator, kind=f.info.kind,
+                        channels=f.info.channels, sensor=f.info.sensor,
+                        reason="vehicle_restarted")
+            out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE,
+                                  f"FTC fault record closed: vehicle restarted t={s.t:.2f}"))
 
     # ================================================================== status
     def mode(self) -> str:

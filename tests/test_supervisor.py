@@ -336,17 +336,32 @@ def test_link_outage_with_the_clock_going_on_keeps_the_declared_fault(d100):
 
 def test_vehicle_restarted_with_a_declared_fault_starts_anew_and_closes_the_record(d100):
     """After a declared fault the vehicle restarts (link lost, its clock back at 0): the core
-    starts anew, the status no longer reports the old fault as active."""
+    starts anew, the status no longer reports the old fault as active, and the ground hears
+    that its record is closed: after link_restored a fault_cleared naming the fault, with
+    reason vehicle_restarted (once), and a STATUSTEXT."""
     sup, _ = fly_fault(d100, "aileron:abrupt@1:magnitude=0.3", 1.5)
     assert sup.fault is not None and sup.fault.active
+    declared = [a for a in sup.alerts if a.event == "fault_detected"]
+    assert len(declared) == 1
     last = 149 * T
     assert LinkLost in [type(a) for a in sup.on_watchdog(last + 0.3, last + 0.3)]
-    for k in range(20):
+    acts = tick(sup, sample(0, arrived=2.0), now=2.0)
+    kinds = [type(a) for a in acts]
+    assert kinds.index(LinkRestored) < kinds.index(FaultCleared), kinds
+    cleared = [a for a in acts if isinstance(a, FaultCleared)]
+    assert len(cleared) == 1
+    c = cleared[0].to_dict()
+    assert c["reason"] == "vehicle_restarted" and c["t"] == 0.0 and c["actuator"] == "aileron"
+    assert c["kind"] == sup.fault.info.kind and c["channels"] == list(sup.fault.info.channels)
+    assert any(isinstance(a, StatusText) and "vehicle restarted" in a.text for a in acts)
+    for k in range(1, 20):
         tick(sup, sample(k, arrived=2.0 + k * T), now=2.0 + k * T)
     assert sup.mode() == "nominal" and not sup.core.fault[0]
     st = sup.status(2.5).to_dict()
     assert st["fault"]["active"] is False and "cleared_t" not in st["fault"]
-    assert [a.event for a in sup.alerts].count("fault_detected") == 1
+    assert st["faults"] == []
+    events = [a.event for a in sup.alerts]
+    assert events.count("fault_detected") == 1 and events.count("fault_cleared") == 1, events
 
 
 def test_status_is_a_snapshot_of_copies(d100):
