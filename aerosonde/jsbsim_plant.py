@@ -381,6 +381,23 @@ class JSBSimPlant:
         self._run()
         self.steps += 1
 
+    def hold(self, aileron_rad: float, rudder_rad: float, n: int) -> None:
+        """Fly ``n`` physics sub-steps with the deflections (rad, from trim) held: the same
+        as ``n`` calls of :meth:`step` with them (same JSBSim calls in the same order), with
+        the per-call Python work done once (the evaluator's hot loop)."""
+        if aileron_rad != self._last_a or rudder_rad != self._last_r:
+            self._set_lateral(aileron_rad, rudder_rad)
+        run, every, ap = self._run, self._ap_every, self._autopilot_update
+        k = self._ap_countdown
+        for _ in range(n):
+            if k == 0:
+                ap()
+                k = every
+            k -= 1
+            run()
+        self._ap_countdown = k
+        self.steps += n
+
     def _set_lateral(self, aileron_rad: float, rudder_rad: float) -> None:
         self._last_a, self._last_r = aileron_rad, rudder_rad     # NaN != NaN: re-checked
         if not (math.isfinite(aileron_rad) and math.isfinite(rudder_rad)):

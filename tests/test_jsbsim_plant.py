@@ -362,3 +362,21 @@ def test_surfaces_model_sits_in_front_of_the_plant():
             assert abs(pl.lateral()[1]) < 1e-3           # before onset: level
     assert pl.t_s == pytest.approx(0.5)
     assert pl.lateral()[1] > 0.05 and pl.lateral()[3] > 0.005
+
+
+def test_hold_flies_exactly_what_the_same_steps_fly():
+    """``JSBSimPlant.hold(a, r, n)`` (the evaluator's loop) is ``n`` calls of ``step(a, r)``:
+    bit for bit the same aircraft, autopilot phase and step count, across periods whose
+    deflection changes, with turbulence on and a period length the autopilot's does not
+    divide."""
+    opts = PlantOptions.at_sample_rate(100.0, 10, turbulence="moderate", wind_ne_m_s=(0.0, 5.0),
+                                       seed=5)
+    a, b = JSBSimPlant("aerosonde", opts), JSBSimPlant("aerosonde", opts)
+    for k, n in enumerate((10, 10, 7, 3, 13, 10, 1, 10)):
+        ail, rud = 0.02 * math.sin(0.7 * k), -0.01 * (k % 3)
+        for _ in range(n):
+            a.step(ail, rud)
+        b.hold(ail, rud, n)
+        assert np.array_equal(a.lateral(), b.lateral())
+        assert a.telemetry() == b.telemetry()
+        assert (a.steps, a._ap_countdown) == (b.steps, b._ap_countdown)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import replace
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -273,3 +274,27 @@ def test_case_selector_runs_only_the_named_cases(cfg):
                                                                               "linear-gust"]
     with pytest.raises(ValueError, match="no-such"):
         rb.select_cases(["no-such"])
+
+
+def test_time_limit_flies_the_first_chunks_and_says_so(cfg):
+    """``--time-limit``: a run stopped after the first no-fault chunk of each case reports the
+    hours it flew, and the numbers of a run asked for those hours (the chunks are seeded from
+    their coordinates); without a cut the result is the unlimited run's."""
+    bud = rb.Budget(rates_hz=(100.0,), nofault={100.0: (3, 10, 2.0)},
+                    calibration={100.0: (5, 2.0)}, fault_runs={100.0: 1})
+    kw = dict(budget=bud, quiet=True, cases=["nominal", "linear-dispersion-0.1"], jobs=1)
+    cut = rb.robustness(cfg, time_limit_s=1e-9, **kw)
+    one = rb.robustness(cfg, **{**kw, "budget": replace(bud, nofault={100.0: (1, 10, 2.0)})})
+    full = rb.robustness(cfg, time_limit_s=1e6, **kw)
+    ref = rb.robustness(cfg, **kw)
+    for c, o in zip(cut["cases"], one["cases"], strict=True):
+        assert c["no_fault_hours"] == pytest.approx(10 * 2.0 / 3600)
+        assert c["no_fault_hours_asked"] == pytest.approx(3 * 10 * 2.0 / 3600)
+        assert "--time-limit" in c["note"]
+        for k in ("false_alarms", "declared_frac", "faults", "baselines", "roc"):
+            assert c[k] == o[k], k
+    for c, r in zip(full["cases"], ref["cases"], strict=True):
+        assert c["note"] == "" and c["no_fault_hours"] == c["no_fault_hours_asked"]
+        for k in ("no_fault_hours", "false_alarms", "declared_frac", "faults", "baselines",
+                  "roc"):
+            assert c[k] == r[k], k

@@ -60,7 +60,9 @@ INTERFACES keys ``name``, ``airframe``, ``turbulence``, ``wind``, ``dispersion``
 ``no_fault_hours``, ``false_alarms``, ``false_alarms_per_hour``, ``faults`` [{``scenario``,
 ``runs``, ``detected_frac``, ``delay_s_median``, ``delay_s_p95``, ``isolation_right_frac``}]
 (the service), plus ``rate_hz``, ``available``, ``note``, ``gusts``, ``declared_frac``,
-``calibration_hours``, ``rows_with_false_alarm_frac``, JSBSim cases ``trim`` {``airspeed_m_s``,
+``calibration_hours``, ``rows_with_false_alarm_frac``, ``no_fault_hours_asked`` (the budget's;
+more than ``no_fault_hours`` only when ``--time-limit`` stopped the run: ``note`` says so),
+JSBSim cases ``trim`` {``airspeed_m_s``,
 ``altitude_m``, ``span_m``} and ``jsbsim_physics_hz``; per fault
 ``isolation_right_at_declaration_frac``, ``pre_onset_alarms``, ``bound_s_median``,
 ``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
@@ -643,6 +645,46 @@ def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
     return t2, keys
 
 
+def _run_stage2(ex, t2: list, keys: list, bar, t0: float, time_limit_s: float | None
+                ) -> tuple[list, list, list, bool]:
+    """Run the stage-2 chunks on ``ex``: (chunks, keys, results, cut) of those flown.
+
+    Without ``time_limit_s`` all in one map. With it, the fault-row chunks and the first
+    no-fault chunk of every case and rate first, then the other no-fault chunks in waves of
+    twice the workers, round-robin over the cases and rates by chunk index (so each flies its
+    first chunks); no wave starts once the elapsed wall time (from ``t0``, perf_counter s) plus
+    the last wave's duration would pass the limit. ``cut``: some no-fault chunks not flown."""
+    if time_limit_s is None:
+        return t2, keys, ex.map(_call, t2, what="robustness chunk", progress=bar), False
+    seen: dict = {}
+    first: list[tuple[int, int]] = []
+    rest: list[tuple[int, int]] = []
+    for i, k in enumerate(keys):
+        if k[2] == "nofault":
+            j = seen[k] = seen.get(k, -1) + 1
+            (first if j == 0 else rest).append((j, i))
+        else:
+            first.append((0, i))
+    order = [i for _, i in first] + [i for _, i in sorted(rest)]
+    res = ex.map(_call, [t2[i] for i in order[:len(first)]], what="robustness chunk",
+                 progress=bar)
+    flown = order[:len(first)]
+    wave = max(2, 2 * int(ex.workers or 1))
+    last = 0.0
+    todo = order[len(first):]
+    while todo:
+        if time.perf_counter() - t0 + last > time_limit_s:
+            break
+        w0 = time.perf_counter()
+        batch, todo = todo[:wave], todo[wave:]
+        res += ex.map(_call, [t2[i] for i in batch], what="robustness chunk", progress=bar)
+        flown += batch
+        last = time.perf_counter() - w0
+    back = sorted(range(len(flown)), key=lambda n: flown[n])      # chunk order again
+    return ([t2[flown[n]] for n in back], [keys[flown[n]] for n in back],
+            [res[n] for n in back], bool(todo))
+
+
 def select_cases(names=None) -> list[Case]:
     """The cases named (all when None), in CASES order; ValueError naming unknown ones."""
     if names is None:
@@ -656,13 +698,17 @@ def select_cases(names=None) -> list[Case]:
 def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int = 1,
                scheduler: str | None = None, quiet: bool = False, cases=None, rates=None,
                report: str | None = None, budget: Budget | None = None,
-               progress: str = "auto") -> dict:
+               progress: str = "auto", time_limit_s: float | None = None) -> dict:
     """Run every case (``cases``: names, default all) at every rate; the JSON-ready result
     (module docstring).
 
     The chunks (one batch each, seeded from their coordinates only) run in this process, on
     ``jobs`` local processes or on the Dask cluster at ``scheduler`` (``executor``), with the
-    same result; ``progress`` a :class:`~.executor.Progress` mode (``quiet``: none)."""
+    same result; ``progress`` a :class:`~.executor.Progress` mode (``quiet``: none).
+    ``time_limit_s``: no new no-fault chunk starts once the run would pass this wall time
+    (:func:`_run_stage2`); every case and rate then reports the hours it flew (the first
+    chunks of each, as a shorter ``--hours`` run flies them), ``no_fault_hours_asked`` and a
+    ``note`` saying so."""
     bud = budget or (QUICK if quick else FULL)
     rates = tuple(float(r) for r in (rates or bud.rates_hz))
     chosen = select_cases(cases)
@@ -693,7 +739,7 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
         bar.close()
         t2, keys = _stage2(live, rates, bud, seed, setups, cal)
         bar = Progress(len(t2), "robustness flights", "off" if quiet else progress)
-        res2 = ex.map(_call, t2, what="robustness chunk", progress=bar)
+        t2, keys, res2, cut = _run_stage2(ex, t2, keys, bar, t0, time_limit_s)
         where = ex.describe()
     finally:
         if bar is not None:
@@ -714,6 +760,11 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
             summ = _summarise(c, r, bud.part(c)[2][r], calib[(c.name, r)],
                               got[(c.name, r, "nofault")], _merge_rows(got[(c.name, r, "ftc")]),
                               _merge_rows(got[(c.name, r, "nominal")]))
+            summ["no_fault_hours_asked"] = bud.hours(r, c)
+            if cut:
+                summ["note"] = (f"--time-limit {time_limit_s:g} s: {summ['no_fault_hours']:.2f} "
+                                f"of the {summ['no_fault_hours_asked']:.2f} no-fault hours "
+                                "asked flown (the first chunks)")
             su = setups[c.name]
             if su.trim is not None:
                 summ["trim"] = {"airspeed_m_s": su.trim[0], "altitude_m": su.trim[1],
@@ -1001,6 +1052,9 @@ def print_table(res: dict, out=None) -> None:
         p("")
         for line in fault_table(c):
             p(line)
+    for c in res["cases"]:
+        if c.get("note"):
+            p(f"{c['name']} at {c['rate_hz']:g} Hz: {c['note']}")
     p(f"Wall time {res['wall_s']:.0f} s ({res['executor'].get('kind', '?')}).")
 
 
@@ -1089,6 +1143,10 @@ def add_arguments(p) -> None:
     p.add_argument("--hours", type=float, default=None, metavar="H",
                    help="no-fault hours per case and rate (default: 10 at 100 Hz in the full "
                         "run, 0.5 with --quick)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S", dest="time_limit",
+                   help="start no no-fault chunk once the run would pass S s of wall time; "
+                        "each case then reports the hours it flew (no_fault_hours, beside "
+                        "no_fault_hours_asked, and a note)")
     p.add_argument("--bound", action="store_true",
                    help="instead: print issue 12's full-information bound table (turbulence x "
                         "target faults, ftc_service.evaluation.bound) and exit")
@@ -1145,6 +1203,10 @@ def run_cli(args, cfg: config.Config) -> int:
             print("ftc-eval: error: --hours must be in (0, 1000]", file=sys.stderr)
             return 2
         bud = bud.with_hours(args.hours)
+    if args.time_limit is not None and not (math.isfinite(args.time_limit)
+                                            and args.time_limit > 0):
+        print("ftc-eval: error: --time-limit must be > 0 s", file=sys.stderr)
+        return 2
     if args.rates is not None:
         bad = [r for r in args.rates if float(r) not in bud.nofault]
         if bad:
@@ -1154,4 +1216,4 @@ def run_cli(args, cfg: config.Config) -> int:
     return common.run(args, lambda: robustness(
         cfg, quick=args.quick, seed=args.seed, jobs=args.jobs, scheduler=args.scheduler,
         quiet=args.quiet, cases=names, rates=args.rates, report=args.report, budget=bud,
-        progress=args.progress), print_table)
+        progress=args.progress, time_limit_s=args.time_limit), print_table)

@@ -189,14 +189,13 @@ class JSBSimVehicles:
         first, rows, seq = self.surfaces.period(self._times(k, self.rate_hz, self.N), u)
         mean = first.copy()
         varying = {int(r): j for j, r in enumerate(rows)}
-        for i, jp in enumerate(self.plants):
-            step = jp.step
+        N = self.N
+        for i, (jp, (a, r)) in enumerate(zip(self.plants, first.tolist(), strict=True)):
             j = varying.get(i)
             if j is None:
-                a, r = float(first[i, 0]), float(first[i, 1])
-                for _ in range(self.N):
-                    step(a, r)
+                jp.hold(a, r, N)              # the deflection held over the period
             else:
+                step = jp.step
                 for a, r in seq[:, j].tolist():
                     step(a, r)
                 mean[i] = seq[:, j].mean(axis=0)
