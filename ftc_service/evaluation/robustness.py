@@ -649,37 +649,41 @@ def _run_stage2(ex, t2: list, keys: list, bar, t0: float, time_limit_s: float | 
                 ) -> tuple[list, list, list, bool]:
     """Run the stage-2 chunks on ``ex``: (chunks, keys, results, cut) of those flown.
 
-    Without ``time_limit_s`` all in one map. With it, the fault-row chunks and the first
-    no-fault chunk of every case and rate first, then the other no-fault chunks in waves of
-    twice the workers, round-robin over the cases and rates by chunk index (so each flies its
-    first chunks); no wave starts once the elapsed wall time (from ``t0``, perf_counter s) plus
-    the last wave's duration would pass the limit. ``cut``: some no-fault chunks not flown."""
+    Without ``time_limit_s`` all in one map. With it: first the first W no-fault chunks of
+    every case and rate (W the workers; timed), then the fault-row chunks, then the other
+    no-fault chunks in waves of W, round-robin over the cases and rates by chunk index (so each
+    flies its first chunks). No wave starts once the elapsed wall time (from ``t0``,
+    perf_counter s) plus the expected wave time (the last wave's, before any: the first
+    stage's per round of W) would pass the limit. ``cut``: some no-fault chunks not flown."""
     if time_limit_s is None:
         return t2, keys, ex.map(_call, t2, what="robustness chunk", progress=bar), False
+    W = max(1, int(ex.workers or 1))
     seen: dict = {}
-    first: list[tuple[int, int]] = []
+    head: list[tuple[int, int]] = []
+    faults: list[int] = []
     rest: list[tuple[int, int]] = []
     for i, k in enumerate(keys):
         if k[2] == "nofault":
             j = seen[k] = seen.get(k, -1) + 1
-            (first if j == 0 else rest).append((j, i))
+            (head if j < W else rest).append((j, i))
         else:
-            first.append((0, i))
-    order = [i for _, i in first] + [i for _, i in sorted(rest)]
-    res = ex.map(_call, [t2[i] for i in order[:len(first)]], what="robustness chunk",
-                 progress=bar)
-    flown = order[:len(first)]
-    wave = max(2, 2 * int(ex.workers or 1))
-    last = 0.0
-    todo = order[len(first):]
-    while todo:
-        if time.perf_counter() - t0 + last > time_limit_s:
-            break
+            faults.append(i)
+    flown: list[int] = []
+    res: list = []
+
+    def run(idx: list[int]) -> float:
         w0 = time.perf_counter()
-        batch, todo = todo[:wave], todo[wave:]
-        res += ex.map(_call, [t2[i] for i in batch], what="robustness chunk", progress=bar)
-        flown += batch
-        last = time.perf_counter() - w0
+        res.extend(ex.map(_call, [t2[i] for i in idx], what="robustness chunk", progress=bar))
+        flown.extend(idx)
+        return time.perf_counter() - w0
+
+    first = [i for _, i in head]
+    est = run(first) / max(1, math.ceil(len(first) / W))
+    run(faults)
+    todo = [i for _, i in sorted(rest)]
+    while todo and time.perf_counter() - t0 + est <= time_limit_s:
+        batch, todo = todo[:W], todo[W:]
+        est = run(batch)
     back = sorted(range(len(flown)), key=lambda n: flown[n])      # chunk order again
     return ([t2[flown[n]] for n in back], [keys[flown[n]] for n in back],
             [res[n] for n in back], bool(todo))
