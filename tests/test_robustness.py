@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import replace
+from typing import Any
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -282,7 +283,8 @@ def test_time_limit_flies_the_first_chunks_and_says_so(cfg):
     their coordinates); without a cut the result is the unlimited run's."""
     bud = rb.Budget(rates_hz=(100.0,), nofault={100.0: (3, 10, 2.0)},
                     calibration={100.0: (5, 2.0)}, fault_runs={100.0: 1})
-    kw = dict(budget=bud, quiet=True, cases=["nominal", "linear-dispersion-0.1"], jobs=1)
+    kw: dict[str, Any] = dict(budget=bud, quiet=True, cases=["nominal", "linear-dispersion-0.1"],
+                              jobs=1)
     cut = rb.robustness(cfg, time_limit_s=1e-9, **kw)
     one = rb.robustness(cfg, **{**kw, "budget": replace(bud, nofault={100.0: (1, 10, 2.0)})})
     full = rb.robustness(cfg, time_limit_s=1e6, **kw)
