@@ -264,7 +264,8 @@ def test_signed_link_through_mavproxy_refuses_its_unsigned_traffic(tmp_path):
             # (one FIFO path), so it has received all of them
             now = obs.last_status()
             assert now is not None
-            _fly_until(obs, now["t"] + 0.5, 60)
+            t_end = now["t"] + 0.5                # vehicle time (lockstep: simulated)
+            _fly_until(obs, t_end, 60)
             assert svc.poll() is None and sim.poll() is None
             svc.stop()
             sim.stop()
@@ -279,7 +280,13 @@ def test_signed_link_through_mavproxy_refuses_its_unsigned_traffic(tmp_path):
     assert {"HEARTBEAT", "RC_CHANNELS_OVERRIDE", "COMMAND_LONG"} <= types, types
     assert not alerts, alerts
     assert not any(tr["fault_aileron"]) and s["injections"] == {} and s["commands"]["rc"] == 0
-    assert s["commands"]["hil"] >= 300                  # the signed flight went on through it
+    # the signed flight went on through it, past the overrides and the injection: in lockstep
+    # every sample but the one the stopped service left is answered (counted in simulated
+    # time: how many samples a wall-clock wait holds depends on the machine's load)
+    assert s["samples_sent"] > t_end * 100, (s["samples_sent"], t_end)
+    assert s["commands"]["hil"] >= s["samples_sent"] - 2, (s["commands"], s["samples_sent"])
+    print(f"\nsigned through MAVProxy: {s['commands']['hil']} commands for {s['samples_sent']} "
+          f"samples (to t = {t_end:.2f} s); unsigned refused {s['dropped']['unsigned']}")
     assert set(s["dropped"]) == {"unsigned"}, s["dropped"]
     assert s["dropped"]["unsigned"] >= 10 + 1           # the 10 overrides and the injection
     assert _accounted(s) == s["rx_datagrams"]

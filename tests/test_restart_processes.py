@@ -100,7 +100,10 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
     delta = np.array([[float(r["delta_aileron"]), float(r["delta_rudder"])] for r in rows])
     assert fs.sum() > 0.8 * (t_released - t_engaged) * RATE, fs.sum()      # ~one row / period
     assert np.all(delta[fs] == 0.0), delta[fs][:5]
-    after = t > t_released + 1.0
+    # a second after the restarted core flies (vehicle time of its first status with a
+    # controller: the neutral commands of its start-up, as long as the machine makes them,
+    # fly like the failsafe), the roll is back within the nominal flight's band
+    after = t > t_restart_sim + 1.0
     assert after.sum() > 200 and np.max(np.abs(phi[after])) < 0.1, np.max(np.abs(phi[after]))
     print(f"\nservice SIGKILL: failsafe {1e3 * (t_fs - t_kill):.0f} ms after the kill (sim "
           f"t={t_engaged:.3f}..{t_released:.3f} s on neutral surfaces); restarted service "

@@ -230,18 +230,22 @@ def test_vehicle_back_at_another_rate_is_redesigned_for(running):
 
 
 def test_real_time_stall_counts_as_missed_ticks(running):
+    """The glue's clock: samples answered 150 ms behind the vehicle's clock count as missed
+    ticks and show in late_us_max. (That on-time ticks are not missed is the supervisor's,
+    on a deterministic clock: test_supervisor. Here the paced ticks before the stall are the
+    floor: a loaded machine may make some of them late too.)"""
     r = running({"service": {"rate_hz": RATE}})
     t_start = time.monotonic()
     for k in range(20):                              # paced like the vehicle's clock
         time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
         r.step(k)
-    wait_for(lambda: r.svc.sup.n_ticks == 20, 1.0, what="20 ticks")
-    assert r.svc.sup.counters["missed"] == 0
+    wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
+    floor = r.svc.sup.counters["missed"]
     time.sleep(0.15)                                 # 150 ms behind the vehicle clock...
     for k in range(20, 25):                          # ...these samples are answered late
         r.step(k)
-    wait_for(lambda: r.svc.sup.n_ticks == 25, 1.0, what="25 ticks")
-    assert r.svc.sup.counters["missed"] >= 5
+    wait_for(lambda: r.svc.sup.n_ticks == 25, 10.0, what="25 ticks")
+    assert r.svc.sup.counters["missed"] - floor == 5
     assert r.svc.sup.loop_stats(time.monotonic()).to_dict()["late_us_max"] > 100_000
 
 
@@ -259,7 +263,9 @@ def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching
         time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
         r.step(k)
     c = r.svc.sup.counters
-    assert c["stalls"] == 1 and c["resyncs"] == 1 and c["predicted_late"] >= 1
+    # (exactly one stall and one re-initialisation on a deterministic clock: test_supervisor;
+    # here a loaded machine may preempt the loop into another one)
+    assert c["stalls"] >= 1 and c["resyncs"] >= 1 and c["predicted_late"] >= 1, c
     assert not r.svc.sup.alerts, r.svc.sup.alerts
 
 

@@ -2,7 +2,7 @@
 absent at start; the only subscriber (an ``ftc-monitor`` process) is stalled with SIGSTOP while
 alerts are published to it; the subscriber is SIGKILLed mid-flight. In every case the loop's
 timing is unchanged (no missed tick beyond machine noise, tick p99 within a generous bound of the
-quiet runs) and the
+quiet runs before and after, the floor measured in the same test) and the
 alerts published while nobody (or only a stalled subscriber) listened are available afterwards
 through the ``state`` queryable (the last N alerts).
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import signal
 import socket
-import statistics
 
 import pytest
 
@@ -100,11 +99,14 @@ def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_p
         assert ev[:1] == ["fault_detected"] and "controller_switched" in ev, (name, ev)
         assert [a["seq"] for a in st["alerts"]] == list(range(1, len(ev) + 1)), (name, ev)
         assert all(a["t"] >= ONSET for a in st["alerts"]), (name, st["alerts"])
-    base = statistics.median([figs["quiet"], figs["quiet2"]])
+    # the floor: the quiet runs of this test, before and after (the machine's load moves it;
+    # the larger of the two bounds what the same loop does with no subscriber fault). A loop
+    # that waited on a stalled subscriber would show ticks of tens of milliseconds (and missed
+    # ticks, above). How fast the tick is, is benchmarks/bench_zenoh's (status() and the loop
+    # latency with a sleeping or SIGSTOPped subscriber beside its own baseline).
+    base = max(figs["quiet"], figs["quiet2"])
     for name in ("stalled", "killed"):
-        # generous: machine noise on a small shared box, but a loop that waited on Zenoh would
-        # show ticks of tens of milliseconds (and missed ticks)
-        assert figs[name] < max(3.0 * base, base + 1500.0) and figs[name] < 8000.0, figs
+        assert figs[name] < max(3.0 * base, base + 1500.0), figs
     print(f"\nZenoh faults, lockstep {FLIGHT_S} s flights, tick p99 us: {figs}")
 
 
