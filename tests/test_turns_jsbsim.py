@@ -8,7 +8,12 @@ The core designs on the Aerosonde's level-flight trim linearisation
 * ``heading`` -- a 30 deg heading step every ``STEP_EVERY_S`` s from 5 s: 0 -> 30 -> 0 -> -30 ->
   0 ... deg (each a ~25-30 deg bank turn of ~3 s, then level flight on the new heading);
 * ``roll`` -- a 30 deg bank held, reversed every 12 s (+30 for 6 s, then -30, +30, ...):
-  continuous turning at 30 deg of bank (the heading swings ~+-80 deg, never near +-180).
+  continuous turning at 30 deg of bank (the heading swings ~+-80 deg, never near +-180);
+* ``changes`` -- the heading-change profile of ``ftc-eval robustness``'s turn cases
+  (``robustness.heading_changes``: +60, -60, 0 deg every 10 s from 1 s).
+
+``--turbulence moderate`` flies them in Dryden moderate turbulence with the 5 m/s crosswind of
+the ``aerosonde-moderate`` cases (default calm); the alarms' bank angles are printed.
 
 Settling: within 3 deg of the setpoint ``SETTLE_S`` after each heading step, and staying there
 until the next step (true heading of the aircraft). The detector is judged by its false alarms
@@ -17,6 +22,11 @@ until the next step (true heading of the aircraft). The detector is judged by it
 Measured (``python tests/test_turns_jsbsim.py --hours 3 --rows 6``, 2026-12-15, default config:
 the JSBSim design's Kalman residual, calm air): ``heading`` 0 false alarms in 3 h, ``roll`` 0 in
 3 h. The 540 heading steps: within 3 deg after median 2.82 s, max 2.85 s, peak bank 29.4 deg.
+
+In moderate turbulence (``--profiles changes roll --turbulence moderate --hours 1 --rows 10``,
+2026-12-15): ``changes`` 25 false alarms in 1 h (channels r 11, phi 14; 20 of 25 at a bank of
+20 deg or more), ``roll`` 49 in 1 h (phi 41, r 8; median bank 36 deg): turning in gusts is where
+the detector still false-alarms (README "Reference tracking").
 
 Before (commit 33b5820, ``--hours 0.25``): ``heading`` 272/h, ``roll`` 3504/h, every one on the
 heading channel (4). Why: the linear model's heading row is kinematics, psi_dot = A[4, 2] r,
@@ -64,6 +74,9 @@ def profile(name: str, seconds: float) -> list[tuple[float, str | None, float]]:
         while t < seconds:
             out.append((t, "heading", float(np.radians(cycle[i % 4]))))
             t, i = t + STEP_EVERY_S, i + 1
+    elif name == "changes":
+        from ftc_service.evaluation.robustness import heading_changes
+        out.extend(heading_changes(seconds))
     elif name == "roll":
         out.append((5.0, "roll", float(np.radians(30.0))))
         t, sign = 11.0, -1.0
@@ -82,22 +95,28 @@ class _Alarms:
         self.channels: list[np.ndarray] = []
         self.times: list[float] = []
 
+        self.bank_deg: list[float] = []
+
     def update(self, t, res, y, x):
         det = (res.events & 1) > 0
         for j in np.nonzero(det)[0]:
             self.channels.append(res.channels[j].copy())
             self.times.append(t)
+            self.bank_deg.append(float(np.degrees(x[j, 3])))
         return det
 
 
-def measure(name: str, rows: int, seconds: float, seed: int = 0) -> dict:
+def measure(name: str, rows: int, seconds: float, seed: int = 0,
+            turbulence: str = "none") -> dict:
     """Fly profile ``name`` on ``rows`` aircraft for ``seconds``: false alarms per hour, the
     settling of each heading step, peak bank, channels that fired."""
     d = aerosonde_design()
     sps = profile(name, seconds)
     mon = _Alarms()
     tr = run_batch(d, fault_rows([None] * rows), seconds, seed=seed, record=True,
-                   flight=Flight("aerosonde"), setpoints=sps, monitors=[mon])
+                   flight=Flight("aerosonde", turbulence,
+                                 (0.0, 5.0) if turbulence != "none" else (0.0, 0.0)),
+                   setpoints=sps, monitors=[mon])
     t = tr.t
     psi = np.degrees(tr.rec["psi"])
     settle = []
@@ -119,7 +138,8 @@ def measure(name: str, rows: int, seconds: float, seed: int = 0) -> dict:
             "per_hour": det / hours, "settle_s": np.array(settle),
             "peak_bank_deg": float(np.degrees(np.abs(tr.rec["phi"])).max()),
             "peak_abs_psi_deg": float(np.abs(psi).max()),
-            "channel_counts": ch.sum(axis=0).tolist(), "alarm_times": mon.times}
+            "channel_counts": ch.sum(axis=0).tolist(), "alarm_times": mon.times,
+            "alarm_bank_deg": mon.bank_deg}
 
 
 def test_heading_step_on_jsbsim_aerosonde_settles_within_3_deg():
@@ -172,12 +192,14 @@ if __name__ == "__main__":             # the long measurement of the module docs
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=0.5, help="flight hours per profile")
     ap.add_argument("--rows", type=int, default=4)
-    ap.add_argument("--profiles", nargs="+", default=["heading", "roll"])
+    ap.add_argument("--profiles", nargs="+", default=["heading", "roll"],
+                    choices=["heading", "roll", "changes"])
+    ap.add_argument("--turbulence", default="none", choices=["none", "light", "moderate"])
     a = ap.parse_args()
     secs = 3600.0 * a.hours / a.rows
     for prof in a.profiles:
         t0 = time.time()
-        o = measure(prof, a.rows, secs, seed=1)
+        o = measure(prof, a.rows, secs, seed=1, turbulence=a.turbulence)
         st = o["settle_s"]
         fin = st[np.isfinite(st)]
         line = (f"{prof:8s} {o['hours']:.2f} h: "
@@ -188,4 +210,8 @@ if __name__ == "__main__":             # the long measurement of the module docs
             line += (f"; heading steps {st.size}: within 3 deg after median "
                      f"{np.median(fin):.2f} s, max {st.max():.2f} s, "
                      f"{int((st <= SETTLE_S).sum())}/{st.size} within {SETTLE_S:g} s")
+        if o["alarm_bank_deg"]:
+            bank = np.abs(o["alarm_bank_deg"])
+            line += (f"; alarms at |bank| median {np.median(bank):.0f} deg (min "
+                     f"{bank.min():.0f}, {int((bank >= 20).sum())}/{bank.size} at >= 20 deg)")
         print(line + f" [{time.time() - t0:.0f} s wall]", flush=True)
