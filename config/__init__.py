@@ -263,8 +263,12 @@ class SprtConfig:
     beta: float = 1e-3
     shift_sigma: tuple[float, ...] = (8.0, 2.0, 0.5)
     clear_samples: int = 25
+    glr_window_s: float = 1.0
+    glr_nats: float = 20.0
 
     def validate(self, key: str) -> None:
+        _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
+        _check(self.glr_nats > 0, f"{key}.glr_nats", "must be > 0")
         _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
         _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")
         _check(len(self.shift_sigma) >= 1 and all(v > 0 for v in self.shift_sigma),

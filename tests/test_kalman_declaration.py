@@ -52,3 +52,24 @@ def test_without_the_rule_the_fault_flaps(jsbsim_design):
     d = dataclasses.replace(jsbsim_design, clear_on_nominal=False)
     tr = _fly(d, "aileron:abrupt@1.0:magnitude=0.05")
     assert (tr.detections >= 2).sum() >= ROWS // 2, tr.detections
+
+
+@pytest.mark.timeout(900)
+def test_the_step_glr_finds_a_small_aileron_step_sooner(cfg, jsbsim_design):
+    """The step GLR beside the SPRT (``[sprt] glr_window_s``, on by default for the Kalman
+    residual) finds a 0.05 rad aileron step in calm air well before the SPRT alone (measured on
+    16 replayed flights: median 540 ms against 1990 ms), and names the aileron."""
+    d = jsbsim_design
+    assert d.glr_psi is not None
+    with_glr = _fly(d, "aileron:abrupt@1.0:magnitude=0.05")
+    off = airframe_config(cfg, "aerosonde").cfg
+    off = off.replace(sprt=dataclasses.replace(off.sprt, glr_window_s=0.0))
+    d_off = design(off, 100.0)
+    assert d_off.glr_psi is None
+    sprt_only = _fly(d_off, "aileron:abrupt@1.0:magnitude=0.05")
+    a = with_glr.first_detection_s - ONSET_S
+    b = sprt_only.first_detection_s - ONSET_S
+    print("delays with the GLR", a, "SPRT alone", b)
+    assert np.isfinite(a).all() and np.isfinite(b).all()
+    assert (with_glr.false_alarms == 0).all() and (with_glr.actuator_at_declaration == 0).all()
+    assert np.median(a) < 0.5 * np.median(b), (a, b)

@@ -206,6 +206,23 @@ def test_kalman_residual_step_agrees_with_reference():
     assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
 
 
+@pytest.mark.parametrize("rate", [100.0, 1000.0])
+def test_kalman_residual_step_glr_agrees_with_reference(rate):
+    """The step GLR beside the SPRT on the Kalman residual (``[sprt] glr_window_s``; at 1 kHz
+    a candidate every 3 samples) steps as the reference, to 1e-12, and raises alarms."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0}})
+    seen = 0
+    glr_alone = 0
+    for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0):
+        assert ref.design.glr_psi is not None and ker.backend == "numba"
+        _assert_same_step(k, ra, rb, ref, ker)
+        seen |= int(np.bitwise_or.reduce(ra.events))
+        glr_alone += int((ref._glr_alarm & ~(ra.sprt >= ref.design.sprt.upper).any(axis=1)).sum())
+    assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
+    assert glr_alone > 0
+
+
 @pytest.mark.parametrize("rate", RATES)
 def test_free_flight_makes_the_same_decisions(rate):
     _kernel_loaded()

@@ -16,7 +16,7 @@ from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
-__all__ = ["Design", "design", "MAX_WINDOW_SLOTS"]
+__all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "glr_signatures"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -56,6 +56,12 @@ class Design:
     window_block: int                   # samples averaged into one slot
     authority_horizon_s: float
     authority_persist: int              # samples the authority shortfall must last
+    # the step GLR on the Kalman residual's innovations (``glr_signatures``; None = off):
+    # signatures (N, 2, p), their cumulative energy (N, 2), threshold nats, candidate stride
+    glr_psi: np.ndarray | None = None
+    glr_den: np.ndarray | None = None
+    glr_nats: float = 0.0
+    glr_stride: int = 1
 
     @property
     def T_s(self) -> float:
@@ -188,6 +194,29 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     return obs, z, wp, bp, ip, (A_o, B_o, C_o)
 
 
+# the step GLR keeps at most this many onset candidates (one opened every stride samples)
+GLR_MAX_CANDIDATES = 100
+
+
+def glr_signatures(F: np.ndarray, H: np.ndarray, B_o: np.ndarray, n: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The innovations' response to a unit step on each surface, and its cumulative energy.
+
+    A step f on surface j held from period k0 on enters the predictor's error e_(k+1) =
+    F e_k + B_o[:, j] f (F = A_o - L C_o), hence its normalised innovations eta = H e
+    (H = W C_o): psi_j(t) = H sum_(i <= t) F^i B_o[:, j] for the t-th innovation after the
+    onset. Returns psi (n, 2, p) and den (n, 2) = sum_(s <= t) |psi_j(s)|^2. The GLR of "a step
+    on j since k0" after t + 1 innovations is (sum_s psi_j(s)' eta_(k0+s))^2 / den_j(t), twice
+    the log-likelihood ratio of the best step size (Willsky & Jones 1976); the innovations are
+    white with unit covariance (``observer.kalman_design``), so no weighting."""
+    psi = np.zeros((n, 2, H.shape[0]))
+    e = np.zeros((F.shape[0], 2))
+    for t in range(n):
+        e = F @ e + B_o
+        psi[t] = (H @ e).T
+    return psi, np.cumsum((psi ** 2).sum(axis=-1), axis=0)
+
+
 def design(cfg: config.Config, rate_hz: float) -> Design:
     """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
     model = discretise(cfg, rate_hz)
@@ -229,6 +258,17 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                          dwell_samples=int(round(mc.dwell_s / T)), hysteresis=mc.hysteresis,
                          blend_decay=math.exp(-T / mc.bumpless_tau_s) if mc.bumpless_tau_s > 0
                          else 0.0)
+    glr: dict = {}
+    if cfg.observer.residual == "kalman" and cfg.sprt.glr_window_s > 0:
+        n_glr = max(1, int(round(cfg.sprt.glr_window_s * rate_hz)))
+        psi, den = glr_signatures(A_o - obs.L @ C_o, obs.H, B_o, n_glr)
+        # per rate: at 250 / 1000 Hz the innovations are more coloured by what the model
+        # leaves out (lag-1 correlation of beta's -0.12 at 1 kHz on the JSBSim Aerosonde), and
+        # the largest no-fault GLR higher (moderate + 5 m/s: 13.0 nats in 0.5 h at 100 Hz,
+        # 18.1 in 0.25 h at 1 kHz): the threshold grows by ln(rate / 100 Hz)
+        h_glr = float(cfg.sprt.glr_nats) + max(0.0, math.log(rate_hz / 100.0))
+        glr = dict(glr_psi=_ro(psi), glr_den=_ro(den), glr_nats=h_glr,
+                   glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)))
     n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))
     block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
     window = max(cfg.isolation.min_samples + 1, n_win // block)
@@ -238,7 +278,7 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                   C_pinv=np.linalg.pinv(model.C), obs_A_d=_ro(A_o), obs_B_d=_ro(B_o),
                   obs_C=_ro(C_o), obs_C_pinv=_ro(np.linalg.pinv(C_o)),
                   clear_samples=cfg.sprt.clear_samples,
-                  clear_on_nominal=cfg.observer.residual == "kalman",
+                  clear_on_nominal=cfg.observer.residual == "kalman", **glr,
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))))

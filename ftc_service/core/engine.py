@@ -60,7 +60,8 @@ _GAVE_UP = np.array([k in ("stuck", "float") for k in KINDS])            # by ki
 _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by kind index
 # the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
 RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
-                 "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded")
+                 "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded", "glr_num",
+                 "glr_age", "glr_k")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -227,7 +228,9 @@ class Core(StateAttributes):
             self._sec_len = max(2, int(round(2.0 * ic.window_s * d.rate_hz)))
         self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
-                               nm=self._nm, n_add=len(add), R=R, H=2 + m)
+                               nm=self._nm, n_add=len(add), R=R, H=2 + m,
+                               G=1 if d.glr_psi is None else
+                               -(-d.glr_psi.shape[0] // d.glr_stride))
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
         status = None
@@ -283,7 +286,8 @@ class Core(StateAttributes):
         d = self.design
         alt = d.whitening_alt if d.whitening_alt is not None else d.whitening
         return {"wh_P": d.whitening.p_start, "actuator": -1, "iso": -1,
-                "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1, "sens": -1}
+                "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1, "sens": -1,
+                "glr_age": -1}
 
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
@@ -419,6 +423,8 @@ class Core(StateAttributes):
         events = np.zeros(B, int)
         run, innov, r, eta, alarm, llr, ev_S, ev_n = self._residual_test(y, valid)
         alarm_any = alarm.any(axis=1)
+        if d.glr_psi is not None:
+            alarm_any = alarm_any | self._glr_alarm
         if alarm_any.any() or self.fault.any():
             f_inst = self._decide(run, r, alarm, alarm_any, events, ev_S, ev_n)
         else:
@@ -587,7 +593,40 @@ class Core(StateAttributes):
         self.ev_S = np.where(restarted[..., None], 0.0, ev_S)
         self.ev_n = np.where(restarted, 0, ev_n)
         self._bound_used = np.zeros_like(r) if bound is None else bound
+        if d.glr_psi is not None:
+            self._glr(eta, run, seed_now)
         return run, innov, r, eta, alarm, llr, ev_S, ev_n
+
+    def _glr(self, eta: np.ndarray, run: np.ndarray, seed_now: np.ndarray) -> None:
+        """The step GLR of the Kalman residual (``design.glr_signatures``): a candidate onset
+        opens every ``glr_stride`` tested samples (at most ``GLR_MAX_CANDIDATES`` alive), each
+        sums psi_j(age)' eta per surface j for ``glr_window_s``; ``_glr_alarm`` (B,) where the
+        largest (sum^2 / den_j(age)) / 2 over candidates and surfaces exceeds ``glr_nats``,
+        ``_glr_surface`` (B,) the surface of it. Restarted with the estimators (seed, resync,
+        after every alarm: ``_decide``)."""
+        d = self.design
+        assert d.glr_psi is not None and d.glr_den is not None
+        N = d.glr_psi.shape[0]
+        G = self.glr_age.shape[1]
+        if seed_now.any():
+            self.glr_num[seed_now] = 0.0
+            self.glr_age[seed_now] = -1
+            self.glr_k[seed_now] = 0
+        rows = np.nonzero(run & (self.glr_k % d.glr_stride == 0))[0]
+        slot = (self.glr_k[rows] // d.glr_stride) % G
+        self.glr_num[rows, slot] = 0.0
+        self.glr_age[rows, slot] = 0
+        live = (self.glr_age >= 0) & run[:, None]                          # (B, G)
+        a = np.clip(self.glr_age, 0, N - 1)
+        num = self.glr_num + np.einsum("bgjp,bp->bgj", d.glr_psi[a], eta)
+        self.glr_num = np.where(live[..., None], num, self.glr_num)
+        lam = np.where(live[..., None], 0.5 * self.glr_num ** 2 / d.glr_den[a], 0.0)
+        age = np.where(live, self.glr_age + 1, self.glr_age)
+        self.glr_age = np.where(age >= N, -1, age)
+        self.glr_k = np.where(run, self.glr_k + 1, self.glr_k)
+        best = lam.max(axis=1)                                             # (B, 2)
+        self._glr_alarm = run & (best.max(axis=1) > d.glr_nats)
+        self._glr_surface = np.argmax(best, axis=1)
 
     # -- 4: declare, isolate, classify, clear (only where something is happening)
     def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:
@@ -612,6 +651,9 @@ class Core(StateAttributes):
             cS = ev_S[rows].reshape(rows.size, -1, d.p)
             cn = cand_n.reshape(rows.size, -1)
             best, _, win = isolation.declare(d.isolation, cS, cn)
+            if d.glr_psi is not None:    # an alarm of the step GLR alone: its surface
+                by_glr = ~alarm[rows].any(axis=1)
+                best = np.where(by_glr, self._glr_surface[rows], best)
             self.actuator[rows] = best
             self.ep_n[rows] = cn[np.arange(rows.size), win]
             self.ep_S[rows] = np.where(self.ep_n[rows, None] > 0,
@@ -645,6 +687,10 @@ class Core(StateAttributes):
             self.sprt_state[renew] = 0.0
             self.ev_S[renew] = 0.0
             self.ev_n[renew] = 0
+            if d.glr_psi is not None:    # the step GLR restarts with the tests
+                self.glr_num[renew] = 0.0
+                self.glr_age[renew] = -1
+                self.glr_k[renew] = 0
         # the free-shape GLR that confirms the declared surface starts with the sample after the
         # declaring one (that sample's evidence is the declaration's own, on its whole window)
         conf = infault & ~detect
@@ -688,7 +734,8 @@ class Core(StateAttributes):
         fr = np.nonzero(self.fault)[0]
         if fr.size:
             _, glr, _ = isolation.declare(d.isolation, self.ep_S[fr, None, :], self.ep_n[fr, None])
-            sd = glr[:, 0] - glr[:, 1]                             # > 0 favours aileron
+            with np.errstate(invalid="ignore"):  # an empty episode window (a declaration by
+                sd = glr[:, 0] - glr[:, 1]       # the step GLR): -inf both, no decision yet
             s_iso = np.where(sd > gap, 0, np.where(-sd > gap, 1, -1))
             iso[fr] = np.where(s_iso >= 0, s_iso, iso[fr])
         prev_iso = self.iso

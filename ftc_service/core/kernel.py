@@ -39,14 +39,16 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "shift", "iso_Z", "iso_SiG", "iso_var", "iso_Si", "logdet", "ss_gain", "limit",
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
-           "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz")
+           "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
+           "glr_psi", "glr_den")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
- F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ) = range(len(F_SLOTS))
+ F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
+ F_GLRDEN) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
- S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND) = range(18)
+ S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_GLRH) = range(19)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -59,7 +61,8 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
  I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
- D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM) = range(19)
+ D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
+ D_GLRG) = range(22)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -81,6 +84,7 @@ X_BOUND, X_PHI, X_WH1S, X_WH1P, X_BOUND1, X_PHI1, X_NLL, X_NSEL = (
     _IDX[k] for k in ("bound", "phi", "wh1_s", "wh1_P", "bound1", "phi1", "noise_ll",
                       "noise_sel"))
 X_TRKMODE, X_TRKREF, X_TRKZ = (_IDX[k] for k in ("trk_mode", "trk_ref", "trk_z"))
+X_GLRNUM, X_GLRAGE, X_GLRK = (_IDX[k] for k in ("glr_num", "glr_age", "glr_k"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -114,7 +118,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(18)
+    scal = np.zeros(19)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -156,11 +160,17 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "wq1": (alt if alt is not None else wp).q,
           "wp_start1": (alt if alt is not None else wp).p_start,
           "wp_restart1": (alt if alt is not None else wp).p_restart,
-          "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz}
+          "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz,
+          "glr_psi": d.glr_psi if d.glr_psi is not None else np.zeros(0),
+          "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0)}
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
-    dims = np.zeros(19, np.int64)
+    dims = np.zeros(22, np.int64)
     dims[D_CLEARNOM] = int(d.clear_on_nominal)
+    if d.glr_psi is not None:        # the step GLR of the Kalman residual (engine._glr)
+        dims[D_GLRN], dims[D_GLRSTRIDE] = d.glr_psi.shape[0], d.glr_stride
+        dims[D_GLRG] = core._dims.G
+        scal[S_GLRH] = d.glr_nats
     dims[D_NE] = b0.c.shape[1]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
     dims[D_ADAPT] = int(d.noise is not None)
@@ -554,6 +564,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     trk_mode = _sv(si, so, X_TRKMODE, 1, B)[0]
     trk_ref = _sv(sf, so, X_TRKREF, 1, B)[0]
     trk_z = _sv(sf, so, X_TRKZ, 1, B)[0]
+    NG = dims[D_GLRG] if dims[D_GLRN] else 1
+    glr_num = _sv(sf, so, X_GLRNUM, NG * 2, B)
+    glr_age = _sv(si, so, X_GLRAGE, NG, B)
+    glr_k = _sv(si, so, X_GLRK, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -848,6 +862,55 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             elif -diff > sw:
                 noise_sel[b] = 0
 
+    # -- 3b: the step GLR of the Kalman residual (engine._glr): candidate onsets, per surface
+    # the matched-filter sum of the innovations, alarm above glr_nats; ``glr_hit`` marks the
+    # rows whose alarm is the GLR's alone (the SPRT quiet), ``glr_surf`` its surface
+    Ng = dims[D_GLRN]
+    glr_hit = np.zeros(B, np.bool_)
+    glr_surf = np.zeros(B, np.int64)
+    if Ng:
+        stride = dims[D_GLRSTRIDE]
+        gpsi = _fv(pf, pi, F_GLRPSI).reshape((Ng, 2, p))
+        gden = _fv(pf, pi, F_GLRDEN).reshape((Ng, 2))
+        hg = scal[S_GLRH]
+        for b in range(B):
+            if seed_now[b]:
+                for g in range(NG):
+                    glr_num[g * 2, b] = 0.0
+                    glr_num[g * 2 + 1, b] = 0.0
+                    glr_age[g, b] = -1
+                glr_k[b] = 0
+            if not run[b]:
+                continue
+            if glr_k[b] % stride == 0:
+                g = (glr_k[b] // stride) % NG
+                glr_num[g * 2, b] = 0.0
+                glr_num[g * 2 + 1, b] = 0.0
+                glr_age[g, b] = 0
+            b0 = 0.0
+            b1 = 0.0
+            for g in range(NG):
+                a = glr_age[g, b]
+                if a < 0:
+                    continue
+                for j in range(2):
+                    acc = 0.0
+                    for q in range(p):
+                        acc += gpsi[a, j, q] * eta[q, b]
+                    v = glr_num[g * 2 + j, b] + acc
+                    glr_num[g * 2 + j, b] = v
+                    lam = 0.5 * v ** 2 / gden[a, j]
+                    if j == 0:
+                        b0 = max(b0, lam)
+                    else:
+                        b1 = max(b1, lam)
+                glr_age[g, b] = -1 if a + 1 >= Ng else a + 1
+            glr_k[b] += 1
+            if max(b0, b1) > hg:
+                glr_surf[b] = 1 if b1 > b0 else 0
+                glr_hit[b] = not alarm_any[b]
+                alarm_any[b] = True
+
     # the evidence window of every SPRT test: sum and count of the residual increments since
     # the test last restarted, this sample included (zeroed where it restarted, after step 4)
     Zi = _fv(pf, pi, F_ISOZ)
@@ -926,7 +989,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             # name the more likely surface now, on the windows of the tests of the channels
             # that fired (isolation.declare); the GLR below confirms or changes it later
             best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg)
-            actuator[b] = best
+            actuator[b] = glr_surf[b] if glr_hit[b] else best
             ep_n[b] = ev_n[kw, b] if kw >= 0 else 0
             for q in range(p):
                 ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
@@ -945,6 +1008,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for k in range(p * NEr):       # the model-error bound restarts with the filter
                 phi0[k, b] = 0.0
                 phi1[k, b] = 0.0
+            if Ng:                         # the step GLR restarts with the tests
+                for g in range(NG):
+                    glr_num[g * 2, b] = 0.0
+                    glr_num[g * 2 + 1, b] = 0.0
+                    glr_age[g, b] = -1
+                glr_k[b] = 0
             for k in range(p * S * 2):
                 sprt[k, b] = 0.0
         infault = run[b] and fault[b]
