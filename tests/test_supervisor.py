@@ -193,6 +193,24 @@ def test_link_lost_and_restored(d100):
     assert sup.mode() == "nominal"
 
 
+def test_watchdog_quiet_until_is_the_first_moment_the_link_can_be_found_lost(d100):
+    """What the service's lockstep watchdog sleeps until (Service._timer): before it the
+    watchdog cannot find the link lost, just after it (silence beyond the timeout) it does;
+    None while it cannot say (no telemetry yet, lost, a sample held)."""
+    sup = make(d100, lockstep=True, link_loss_periods=10)
+    assert sup.watchdog_quiet_until() is None                     # no telemetry yet
+    for k in range(20):
+        tick(sup, sample(k))
+    quiet = sup.watchdog_quiet_until()
+    assert quiet is not None and sup.last_rx is not None
+    assert quiet == pytest.approx(max(sup.last_rx, sup.last_tx) + 10 * T)
+    assert sup.on_watchdog(quiet - 1e-3, quiet - 1e-3) == []
+    assert sup.watchdog_quiet_until() == quiet                    # nothing moved it
+    acts = sup.on_watchdog(quiet + 1e-3, quiet + 1e-3)
+    assert [type(a) for a in acts] == [LinkLost, ResetPairer]
+    assert sup.watchdog_quiet_until() is None                     # lost
+
+
 def test_watchdog_ignores_our_own_stall(d100):
     sup = make(d100, link_loss_periods=10)
     for k in range(20):
