@@ -56,7 +56,14 @@ from ..core import sprt as _sprt
 from ..core.design import Design
 
 __all__ = ["Sweep", "ThesisSprt", "FixedThreshold", "Cusum", "Px4Attitude", "MainSprt",
-           "residual_sigma", "calibrated_threshold"]
+           "residual_sigma", "calibrated_threshold", "BASELINES", "LEVEL_UNITS"]
+
+# the baselines the evaluations compare the service's detector with, and the unit of each
+# detector's threshold (what its ROC sweeps)
+BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
+LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
+               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h",
+               "px4_attitude": "roll limit, deg"}
 
 
 def residual_sigma(design: Design) -> np.ndarray:

@@ -195,10 +195,7 @@ DETECTORS = {
              "the case's calibration rows",
     "px4_attitude": "PX4 FailureDetector roll check |phi| > 60 deg for 0.3 s",
 }
-BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
-LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
-               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h",
-               "px4_attitude": "roll limit, deg"}
+BASELINES, LEVEL_UNITS = bl.BASELINES, bl.LEVEL_UNITS
 # threshold sweeps for the ROC curves (the operating point is prepended)
 # (kept short: every level of the service's SPRT is one more sprt.update per sample)
 SWEEP = {"ftc": [9.0, 45.0],

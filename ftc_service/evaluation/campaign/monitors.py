@@ -24,10 +24,7 @@ DETECTORS = {
              "on a separate no-fault batch",
     "px4_attitude": "PX4 FailureDetector roll check |phi| > 60 deg for 0.3 s (nominal LQG)",
 }
-BASELINES = ("thesis_sprt", "fixed_threshold", "cusum", "px4_attitude")
-LEVEL_UNITS = {"ftc": "SPRT upper threshold, nats", "thesis_sprt": "SPRT upper threshold, nats",
-               "fixed_threshold": "|r|/sigma", "cusum": "CUSUM h",
-               "px4_attitude": "roll limit, deg"}
+BASELINES, LEVEL_UNITS = bl.BASELINES, bl.LEVEL_UNITS
 # ROC threshold grids (the operating point is prepended)
 SWEEP = {
     "ftc": [4.0, 7.0, 10.0, 14.0, 30.0, 45.0],          # one sprt.update per level: keep short
