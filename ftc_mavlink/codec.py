@@ -86,6 +86,7 @@ class Codec:
         self.mav = SignedMAVLink(system_id, component_id, signing)
         # datagrams made only of these message types skip pymavlink's parser (ftc_mavlink.fast)
         self._fast = FastDecoder(self.mav, fast) if fast else None
+        self.fast_errors = 0                # datagrams the fast path failed on (a defect)
         self.signing = signing
         self.clock = clock
         self.monotonic = monotonic
@@ -224,7 +225,15 @@ class Codec:
         ids and signature failures all come back as drop reasons; a datagram without any good
         message gives exactly one reason.
         """
-        fast = self._fast.decode(data) if self._fast is not None else None
+        fast = None
+        if self._fast is not None:
+            try:
+                fast = self._fast.decode(data)
+            except Exception:  # a defect of the fast path: say so, let pymavlink decode it
+                self.fast_errors += 1
+                if self.fast_errors in (1, 100, 10_000):
+                    log.exception("fast MAVLink decode failed (%d times); pymavlink decodes",
+                                  self.fast_errors)
         if fast is not None:
             good, bad = fast
         else:

@@ -235,3 +235,17 @@ def test_fast_encode_is_byte_for_byte_pymavlinks(signing):
     # out of range for the wire: the same error pymavlink raises
     with pytest.raises(struct.error):
         fast.encode_fast(hil, (-1, 0) + (0.0,) * 16 + (0,))
+
+
+def test_a_defect_of_the_fast_path_falls_back_to_pymavlink(caplog):
+    c = Codec(1, 191, fast=TICK_TELEMETRY)
+    fd = c._fast
+    assert fd is not None
+
+    def broken(data):
+        raise RuntimeError("defect")
+    fd.decode = broken                          # type: ignore[method-assign]
+    d = Codec(1, 1).encode(mavlink.MAVLink_aoa_ssa_message(5, 0.0, 1.0))
+    (m,), bad = c.decode_datagram(d)
+    assert bad == [] and m.get_type() == "AOA_SSA" and m.time_usec == 5
+    assert c.fast_errors == 1 and "fast MAVLink decode failed" in caplog.text
