@@ -765,33 +765,48 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         for b in range(B):
             bnd[i, b] = 0.0
     if dims[D_BOUND]:
+        # rows innermost (contiguous, vectorised), each entry summed in the same order as a
+        # row-by-row loop; a zero coefficient's term is skipped (it adds an exact zero)
         Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
-        for b in range(B):
-            for i in range(n):
-                acc = 0.0
-                for j in range(m):
-                    acc += Cp[i, j] * yv[j, b]
-                xm[i, b] = acc
+        for i in range(n):
+            for b in range(B):
+                acc1[b] = 0.0
+            for j in range(m):
+                c = Cp[i, j]
+                for b in range(B):
+                    acc1[b] += c * yv[j, b]
+            for b in range(B):
+                xm[i, b] = acc1[b]
         for model in range(2 if alt_on else 1):
             ra = _fv(pf, pi, F_RBA0 if model == 0 else F_RBA1)
             rc = _fv(pf, pi, F_RBC0 if model == 0 else F_RBC1).reshape((p, NEr, n + 2))
             scale = scal[S_RB0] if model == 0 else scal[S_RB1]
             ph = phi0 if model == 0 else phi1
             bo = bound0 if model == 0 else bound1
-            for b in range(B):
-                if not run[b]:
-                    continue
-                for i in range(p):
-                    tot = 0.0
-                    for q in range(NEr):
-                        acc = 0.0
-                        for j in range(n):
-                            acc += rc[i, q, j] * xm[j, b]
-                        acc += rc[i, q, n] * u_flown[0, b] + rc[i, q, n + 1] * u_flown[1, b]
-                        v = ra[i] * ph[i * NEr + q, b] + acc
-                        ph[i * NEr + q, b] = v
-                        tot += abs(v)
-                    bo[i, b] = scale * tot
+            for i in range(p):
+                a_i = ra[i]
+                for b in range(B):
+                    acc2[b] = 0.0
+                for q in range(NEr):
+                    for b in range(B):
+                        acc1[b] = 0.0
+                    for j in range(n):
+                        c = rc[i, q, j]
+                        if c != 0.0:
+                            for b in range(B):
+                                acc1[b] += c * xm[j, b]
+                    c0 = rc[i, q, n]
+                    c1 = rc[i, q, n + 1]
+                    row = i * NEr + q
+                    for b in range(B):
+                        if run[b]:
+                            v = a_i * ph[row, b] + (acc1[b] + (c0 * u_flown[0, b]
+                                                              + c1 * u_flown[1, b]))
+                            ph[row, b] = v
+                            acc2[b] += abs(v)
+                for b in range(B):
+                    if run[b]:
+                        bo[i, b] = scale * acc2[b]
         for b in range(B):
             use1 = alt_on and noise_sel[b] == 1
             for i in range(p):
