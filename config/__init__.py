@@ -315,7 +315,11 @@ class IsolationConfig:
     sensors: bool = False            # name sensor faults (step GLRs, ftc_service.core.isolation)
     sensor_nats: float = 30.0        # a sensor step must beat every surface step by this ...
     sensor_margin: float = 0.0       # ... and by this fraction of its own GLR
-    sensor_wait_s: float = 0.2       # the alert waits at most this long for that decision
+    sensor_wait_s: float = 0.4       # the alert waits at most this long for that decision
+    # a sensor is named only on evidence no surface fault of any shape can make (the window's
+    # increments off span(G), ``isolation.off_surface``: chi-square, p - 2 dof, under any
+    # surface fault) beyond 2 x this
+    sensor_off_nats: float = 10.0
     onset_window_s: float = 0.5      # onset candidates: the samples this far before detection
     # each candidate's step GLR weighs this long after onset, per sensor [beta, p, r, phi, psi]
     # (surfaces: the longest); phi and psi offsets are seen in their jump: what follows decays
@@ -330,6 +334,7 @@ class IsolationConfig:
         _check(self.sensor_nats >= 0, f"{key}.sensor_nats", "must be >= 0")
         _check(0 <= self.sensor_margin < 1, f"{key}.sensor_margin", "must be in [0, 1)")
         _check(self.sensor_wait_s >= 0, f"{key}.sensor_wait_s", "must be >= 0 s")
+        _check(self.sensor_off_nats >= 0, f"{key}.sensor_off_nats", "must be >= 0")
         _check(self.onset_window_s >= 0, f"{key}.onset_window_s", "must be >= 0 s")
         _check(len(self.sensor_window_s) == len(OUTPUT_NAMES)
                and all(v > 0 for v in self.sensor_window_s), f"{key}.sensor_window_s",

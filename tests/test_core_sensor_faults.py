@@ -13,8 +13,7 @@ surface fault is an additive bias on the command the plant flies (f = delta - u)
   both listed active (``faults``), the pair model flies and the loop stays regulated, at 100, 250
   and 1000 Hz; the rudder first and then the aileron too;
 * surface faults are never named a sensor, and nothing is declared without a fault;
-* the compiled kernel does not implement the extensions: a Core of such a design runs the numpy
-  reference and says why; the default design is unchanged (no extension, the kernel).
+* the compiled kernel implements the extensions: a Core of such a design is not refused it.
 
 Figures (delay, isolation over seeds): ``python tests/test_core_sensor_faults.py --rows 10``.
 """
@@ -26,7 +25,7 @@ import numpy as np
 import pytest
 
 import config
-from ftc_service.core import EVENT_DETECTED, Core
+from ftc_service.core import EVENT_DETECTED, Core, backend
 from ftc_service.core.design import design
 from ftc_service.core.engine import extensions
 from ftc_service.evaluation.scenario import fault_rows, vehicle
@@ -133,16 +132,82 @@ def test_surface_faults_never_named_a_sensor_and_no_false_alarm():
         assert res.sensor[b] == -1
 
 
-def test_extensions_run_on_the_numpy_reference_and_default_is_unchanged():
+SURFACE_KINDS = ("abrupt@1:magnitude=0.1", "incipient@1:rate=0.1",
+                 "intermittent@1:amplitude=0.2,period=1.0,width=0.08", "stuck@1", "float@1",
+                 "loss@1:factor=0.5", "loss@1:factor=0.25")
+
+
+def _declarations(rate: float, specs: list[str], runs: int, seed: int):
+    """Every declaration (t, surface, sensor) of ``runs`` closed-loop rows per scenario
+    (``run_batch`` on the linear plant, sensor faults in the readings), 4 s each."""
+    from ftc_service.evaluation.compound import DeclarationLog
+    from ftc_service.evaluation.scenario import parse_scenario, run_batch
+    d = design(config.load(overrides=EXTENDED), rate)
+    rows = [parse_scenario(s) for s in specs for _ in range(runs)]
+    mon = DeclarationLog(len(rows))
+    run_batch(d, fault_rows(rows), 4.0, seed=seed, monitors=[mon])
+    return {s: mon.log[i * runs:(i + 1) * runs] for i, s in enumerate(specs)}
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0])
+def test_surface_faults_of_every_kind_never_named_a_sensor(rate):
+    """The isolation matrix, surface side, over 8 seeds per fault: no declaration of a run
+    with a surface fault of any kind on either surface names a sensor (re-declarations of a
+    loss or a stuck surface included: the sensor needs evidence off span(G)), and every fault
+    that is detected is first named on its own surface."""
+    specs = [f"{s}:{k}" for s in ("aileron", "rudder") for k in SURFACE_KINDS]
+    out = _declarations(rate, specs, 8, seed=31)
+    for spec, logs in out.items():
+        want = config.ACTUATORS.index(spec.split(":")[0])
+        for log in logs:
+            assert all(se == -1 for _, _, se in log), (spec, log)
+            assert not log or log[0][1] == want, (spec, log)
+        if "loss" not in spec and "intermittent" not in spec:
+            assert all(logs), (spec, logs)                    # detected in every run
+
+
+def test_sensor_biases_never_named_a_surface():
+    """The isolation matrix, sensor side, 100 Hz, 8 seeds per sensor: a 0.05 bias of every
+    reading is detected, first named as that sensor, and no declaration names a surface."""
+    specs = [f"{s}:bias@1:magnitude=0.05" for s in SENSORS]
+    out = _declarations(100.0, specs, 8, seed=32)
+    for i, (spec, logs) in enumerate(out.items()):
+        for log in logs:
+            assert log and log[0][2] == i, (spec, log)
+            assert all(a == -1 for _, a, _ in log), (spec, log)
+
+
+@pytest.mark.parametrize("rate", [100.0, 250.0])
+def test_pair_beyond_authority_is_unrecoverable(rate):
+    """Both surfaces biased: the pair model trims only with u_j = -f_j on each surface, within
+    its limit (0.35 rad). An aileron 0.1 rad then a rudder 0.5 rad bias (beyond the rudder's
+    travel): both declared, and ``fault_unrecoverable`` raised once the pair model flies (the
+    single-surface check cannot see it: the aileron's 0.1 is within reach); 0.1 + 0.1 rad, or
+    the 0.1 rad aileron alone: never."""
+    from ftc_service.evaluation.compound import DeclarationLog
+    from ftc_service.evaluation.scenario import parse_scenario, run_batch
+    d = design(config.load(overrides=EXTENDED), rate)
+    specs = (["aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@2:magnitude=0.5"] * 4
+             + ["aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@2:magnitude=0.1"] * 4
+             + ["aileron:abrupt@1:magnitude=0.1"] * 2)
+    mon = DeclarationLog(len(specs))
+    tr = run_batch(d, fault_rows([parse_scenario(s) for s in specs]), 4.0, seed=33,
+                   monitors=[mon])
+    for b, log in enumerate(mon.log):
+        surfaces = [a for _, a, _ in log]
+        if b < 8:
+            assert surfaces[:2] == [0, 1], (specs[b], log)
+        assert bool(tr.unrecoverable[b]) == (b < 4), (specs[b], log)
+
+
+def test_extensions_run_in_the_compiled_kernel():
+    """The kernel implements the extensions (``tests/test_kernel.py`` holds it to the
+    reference): a Core of such a design is not refused it."""
     d = design(config.load(overrides=EXTENDED), 100.0)
-    assert extensions(d) == ["isolation.sensors", "isolation.second_fault",
-                             "mmst.models aileron_rudder_bias, beta_sensor, p_sensor, r_sensor, "
-                             "phi_sensor, psi_sensor"]
+    assert extensions(d) == []
     core = Core(d, 1)
-    assert core.backend == "numpy" and "isolation.sensors" in core.kernel_refused
-    base = design(config.load(), 100.0)
-    assert extensions(base) == []
-    assert Core(base, 1).kernel_refused == ""
+    assert core.kernel_refused == ""
+    assert core.backend == backend.load().backend
 
 
 def _figures(n: int) -> None:                                  # pragma: no cover (a command)

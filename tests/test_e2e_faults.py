@@ -3,7 +3,7 @@
 Real processes (``python -m sim_bridge``, ``python -m ftc_service``), real UDP and a real Zenoh
 subscriber, loopback only, lockstep; the service runs with the core's extensions on
 (``EXTENDED``: ``[isolation] sensors`` and ``second_fault``, the pair and sensor bank models;
-the numpy reference steps them, the service says so in one log line). Properties:
+the compiled kernel steps them, as the numpy reference does). Properties:
 
 * a 0.05 rad/s bias of the roll-rate gyro (``--fault p:bias@T``) gives one ``fault_detected``
   naming the sensor ``p`` and no surface, the controller that distrusts that reading, and the
@@ -43,7 +43,7 @@ def _fly(stack, write_toml, seconds: float, *faults: str):
     assert svc.wait(timeout=300) == 0, svc.log()[-3000:]
     sim.stop()             # a lockstep sim waits for the next command forever: SIGTERM it
     time.sleep(0.3)
-    assert "compiled kernel lacks isolation.sensors" in svc.log(), svc.log()[-2000:]
+    assert "compiled kernel lacks" not in svc.log(), svc.log()[-2000:]   # the kernel runs them
     return obs.get_alerts(), obs.last_status(), _phi(stack.tmp / "truth.csv")
 
 

@@ -47,7 +47,7 @@ from ftc_service.core import (
 )
 from ftc_service.core.design import design
 from ftc_service.core.state import FIELDS, CoreState, StateAttributes
-from ftc_service.evaluation.scenario import fault_rows, vehicle
+from ftc_service.evaluation.scenario import fault_rows, parse_scenario, vehicle
 from harness import ROOT
 
 RATES = (100.0, 250.0, 1000.0)
@@ -56,7 +56,18 @@ SPECS = [None] + [f"{s}:{k}" for s in ("aileron", "rudder") for k in (
     "intermittent@1:amplitude=0.2,period=0.6,width=0.25", "stuck@1", "float@1",
     "loss@1:factor=0.3")]
 DECISIONS = ("fault", "actuator", "isolated", "kind", "channels", "controller", "switched_from",
-             "events", "tested")
+             "events", "tested", "sensor", "faults")
+# sensor faults and a second surface fault (issue 14: ``[isolation] sensors``, ``second_fault``,
+# the pair and sensor bank models), in the kernel as in the reference
+EXTENDED = {"isolation": {"sensors": True, "second_fault": True},
+            "mmst": {"models": list(config.MODEL_NAMES)}}
+EXT_SPECS = SPECS + [
+    "p:bias@1:magnitude=0.05", "p:drift@1:rate=0.05", "p:stuck@1", "r:bias@1:magnitude=0.05",
+    "phi:bias@1:magnitude=0.05", "phi:drift@1:rate=0.05", "beta:bias@1:magnitude=0.05",
+    "psi:stuck@1", "aileron:abrupt@0.8:magnitude=0.1 + rudder:abrupt@1.4:magnitude=0.1",
+    "rudder:abrupt@0.8:magnitude=0.1 + aileron:abrupt@1.4:magnitude=0.1",
+    "aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@1:magnitude=0.1",
+    "p:bias@0.8:magnitude=0.05 + aileron:abrupt@1.4:magnitude=0.1"]
 NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound", "tracking_error")
 SECONDS = 4.0
 
@@ -98,7 +109,19 @@ def _assert_same_step(k, ra, rb, ref, ker) -> None:
             (f, k, getattr(ra, f), getattr(rb, f))
     for name in FIELDS:
         a, b = getattr(ref.state, name), getattr(ker.state, name)
-        if a.dtype.kind == "f":
+        if name == "cand_num":
+            # each entry a sum of up to R p products (einsum against a loop: another order),
+            # terms as large as the row's largest entry: 1e-12 of that scale
+            scale = 1.0 + np.abs(a).reshape(a.shape[0], -1).max(axis=1)
+            assert np.all(np.abs(a - b).reshape(a.shape[0], -1).max(axis=1)
+                          <= 1e-12 * scale), (name, k)
+        elif name == "cus":
+            # sums of a' rho, rho = r - Z r_prev a difference of residuals up to ~1e3 (the
+            # 1 kHz channels): 1e-12 of the terms' scale |a| |r|
+            sec_a = getattr(ref, "_sec_a", np.zeros(1))
+            scale = 1.0 + np.abs(sec_a).max() * np.abs(ref.state.r_prev).max(axis=1)
+            assert np.all(np.abs(a - b).max(axis=1) <= 1e-12 * scale), (name, k)
+        elif a.dtype.kind == "f":
             assert _close(a, b, 1e-12), (name, k)
         else:
             assert np.array_equal(a, b), (name, k, a, b)
@@ -114,7 +137,8 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
     reports come in whole µs of SERVO_OUTPUT_RAW and both cores are told that resolution.
     """
     d = design(config.load() if cfg is None else cfg, rate)
-    fr = fault_rows([config.parse_fault_spec(s) if s else None for s in batch_specs])
+    fr = fault_rows([parse_scenario(s) if s else None for s in batch_specs])
+    sensors = fr.sensor_faults()             # faulty readings (sensor SPECs), None without
     B = len(batch_specs)
     veh = vehicle(d, fr)
     lim = d.model.limit_rad
@@ -145,6 +169,8 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
             ker.reset()
         _setpoints(k, steps, B, (ref, ker))
         y = veh.output() + rng.standard_normal((B, d.model.m)) * std_v
+        if sensors is not None:
+            y = sensors.apply(k / rate, y)
         valid = rng.random(B) > 0.03
         if k % 97 == 5:
             y[k % B, 2] = np.nan                       # a non-finite value: a missing sample
@@ -221,6 +247,47 @@ def test_kalman_residual_step_glr_agrees_with_reference(rate):
         glr_alone += int((ref._glr_alarm & ~(ra.sprt >= ref.design.sprt.upper).any(axis=1)).sum())
     assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
     assert glr_alone > 0
+
+
+def _ext_seen(ra, seen: dict) -> None:
+    """Tally what the extensions decided in a step (so a test knows they ran)."""
+    det = (ra.events & EVENT_DETECTED) > 0
+    seen["sensor"] |= set(ra.sensor[det & (ra.sensor >= 0)].tolist())
+    seen["pair"] += int((ra.faults[:, :2].all(axis=1) & det).sum())
+
+
+@pytest.mark.parametrize("rate", RATES)
+@pytest.mark.parametrize("seed", (3, 11))
+def test_extensions_step_agrees_with_reference(rate, seed):
+    """Sensor faults (bias, drift, stuck of several readings), pairs of surface faults (one
+    after the other either way, simultaneous) and a sensor then a surface, beside every surface
+    fault kind and a fault-free row: every step, from the same state, the same decisions
+    (sensor named, active faults included) and numbers and state to 1e-12 (the onset
+    candidates' matched filters, the second-surface windows, the pair and sensor models)."""
+    _kernel_loaded()
+    cfg = config.load(overrides=EXTENDED)
+    seen: dict = {"sensor": set(), "pair": 0}
+    for k, ra, rb, ref, ker in flight(rate, batch_specs=EXT_SPECS, cfg=cfg, seed=seed):
+        assert ker.backend == "numba" and not ker.kernel_refused
+        _assert_same_step(k, ra, rb, ref, ker)
+        _ext_seen(ra, seen)
+    assert len(seen["sensor"]) >= 3 and seen["pair"] >= 1, seen
+
+
+@pytest.mark.parametrize("rate", (100.0, 1000.0))
+def test_extensions_free_flight_makes_the_same_decisions(rate):
+    """Each core on its own state, the extensions on: the same decisions at every step."""
+    _kernel_loaded()
+    cfg = config.load(overrides=EXTENDED)
+    seen: dict = {"sensor": set(), "pair": 0}
+    for k, ra, rb, _ref, _ker in flight(rate, batch_specs=EXT_SPECS, cfg=cfg, synced=False):
+        for f in DECISIONS:
+            assert np.array_equal(getattr(ra, f), getattr(rb, f)), \
+                (f, k, getattr(ra, f), getattr(rb, f))
+        for f in NUMBERS:
+            assert _close(getattr(ra, f), getattr(rb, f), 1e-6), f
+        _ext_seen(ra, seen)
+    assert len(seen["sensor"]) >= 3 and seen["pair"] >= 1, seen
 
 
 @pytest.mark.parametrize("rate", RATES)

@@ -471,13 +471,16 @@ def test_compound_campaign_rows_measure_the_detector(cfg):
     assert [r["scenario"] for r in rows] == list(compound.QUICK_SCENARIOS)
     for r in rows:
         assert r["runs"] == 2 and 0.0 <= r["detected_frac"] <= 1.0
-        assert r["kind"] == ("pair" if "aileron" in r["scenario"] else "sensor")
+        assert r["kind"] == ("pair" if "+" in r["scenario"] else
+                             "surface" if "rudder" in r["scenario"] else "sensor")
         if r["kind"] == "sensor":
             assert {"named_sensor_frac", "named_surface_frac"} <= set(r)
+        else:                   # the isolation matrix: a surface fault never blamed on a sensor
+            assert r["any_sensor_named_frac"] == 0.0, r
         med = r["delay_s"]["median"]
         # a surface fault shows one sample after its onset, a sensor fault in that sample
         assert med is None or med >= (0.0 if r["kind"] == "sensor" else 0.01 - 1e-9)
-    pair = rows[0]
+    pair = rows[1]
     assert pair["detected_frac"] == 1.0 and pair["first_named_right_frac"] == 1.0
     assert pair["pre_onset_alarms"] == 0 and "second_detected_frac" in pair
     import io
@@ -511,6 +514,8 @@ def test_compound_summary_counts_declarations_as_defined():
     assert pair["first_named_right_frac"] == 1.0 and pair["second_detected_frac"] == 0.5
     assert pair["second_delay_s"]["median"] == pytest.approx(0.2)
     assert pair["final_faults_right_frac"] == 0.5
+    assert pair["any_sensor_named_frac"] == 0.0 and pair["any_surface_named_frac"] == 0.5
+    assert sen["any_surface_named_frac"] == 0.5 and sen["any_sensor_named_frac"] == 0.5
     assert sen["kind"] == "sensor" and sen["detected_frac"] == 1.0
     assert sen["named_sensor_frac"] == 0.5 and sen["named_surface_frac"] == 0.5
     assert sen["delay_s"]["max"] == pytest.approx(0.1) and sen["pre_onset_alarms"] == 0

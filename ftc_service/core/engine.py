@@ -99,20 +99,13 @@ class StepResult:
 def extensions(design: Design) -> list[str]:
     """The features of ``design`` the compiled kernel does not implement (empty: it may run).
 
-    Sensor-fault naming (``isolation.sensors``), the second-surface watch
-    (``isolation.second_fault``) and the pair and sensor bank models are the numpy reference's
-    only; a Core of such a design steps in numpy, ``Core.kernel_refused`` says why (the
-    service logs it, one line)."""
-    out = []
-    ic = design.cfg.isolation
-    if ic.sensors:
-        out.append("isolation.sensors")
-    if ic.second_fault:
-        out.append("isolation.second_fault")
-    extra = [b.name for b in design.bank if b.kind in ("pair", "sensor")]
-    if extra:
-        out.append("mmst.models " + ", ".join(extra))
-    return out
+    Today none: sensor-fault naming (``isolation.sensors``), the second-surface watch
+    (``isolation.second_fault``) and the pair and sensor bank models are in the kernel too
+    (``tests/test_kernel.py`` holds them to the reference). A feature added to the reference
+    only is listed here: a Core of such a design steps in numpy, ``Core.kernel_refused`` says
+    why (the service logs it, one line)."""
+    del design
+    return []
 
 
 class Core(StateAttributes):
@@ -214,12 +207,14 @@ class Core(StateAttributes):
         self._wait = int(round(ic.sensor_wait_s * d.rate_hz))
         self._sens_gap = 2.0 * ic.sensor_nats
         self._sens_margin = float(ic.sensor_margin)
+        self._off_gap = 2.0 * ic.sensor_off_nats
         pairs = [i for i, b in enumerate(bank) if b.kind == "pair"]
         self._pair_fidx = (self._offs[pairs[0]] + d.model.n + np.arange(2)) if pairs else None
         if self._sensors:
             n_sig = np.maximum(1, np.round(np.asarray(ic.sensor_window_s) * d.rate_hz)).astype(int)
             self._phi, self._den = isolation.onset_tables(
                 d.isolation, R + self._wait + 2, np.concatenate([[n_sig.max()] * 2, n_sig]))
+            self._off_Q = isolation.off_surface_basis(d.isolation)
         if self._second:
             dirs = [isolation.second_direction(d.isolation, j) for j in (0, 1)]
             self._sec_a = np.array([a for a, _, _ in dirs])               # (2, p) by first surface
@@ -259,8 +254,9 @@ class Core(StateAttributes):
         from .kernel import N_OUT_B, N_OUT_F, N_OUT_I, pack
         p = self.design.p
         self._pf, self._pi = pack(self, self.state.buffers[3])
-        self._nout = (N_OUT_F(p), N_OUT_I, N_OUT_B(p))
-        self._out_fields = _output_fields(p)
+        H = self._dims.H
+        self._nout = (N_OUT_F(p), N_OUT_I, N_OUT_B(p, H))
+        self._out_fields = _output_fields(p, H)
         self._no_report = np.full((self.batch, 2), np.nan)
 
     def _take_kernel(self) -> None:
@@ -477,7 +473,7 @@ class Core(StateAttributes):
         assert self._kernel is not None and self.state.buffers is not None
         sf, si, sb, _ = self.state.buffers
         self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
-        return _result(of, oi, ob, self._out_fields, 2 + self.design.model.m)
+        return _result(of, oi, ob, self._out_fields)
 
     # -- 0: the input that really drove the plant over the period just flown
     def _apply_input(self, u_applied, applied_valid) -> None:
@@ -803,7 +799,8 @@ class Core(StateAttributes):
             self.pend_n[infault] += 1
         return f_inst
 
-    # -- 4b: sensor faults and a second surface fault (``extensions``; numpy reference only)
+    # -- 4b: sensor faults and a second surface fault (the kernel: ``kernel._declared``,
+    # ``_sensor_stage``, ``_second_stage``)
     def _declared(self, rows: np.ndarray, events: np.ndarray) -> None:
         """A declaration on ``rows``: its alert waits for the sensor/surface decision (with
         ``isolation.sensors``; at most ``sensor_wait_s``), else goes out now. The onset
@@ -825,12 +822,18 @@ class Core(StateAttributes):
             self.cand_n[rows] = R - np.arange(R)[None, :]
 
     def _sensor_stage(self, iso: np.ndarray, events: np.ndarray) -> np.ndarray:
-        """Sensor or surface? The step GLRs over the onset candidates (``isolation.onset_tables``),
-        from the declaration until its alert: a sensor is named once its step (best onset) beats
-        every surface step (best onset) by ``2 sensor_nats`` and by ``sensor_margin`` of its own
-        GLR (a sensor named stays named: its reading is distrusted until reset); the alert goes
-        out then, or when a surface step beats every sensor step by ``2 sensor_nats``, or after
-        ``sensor_wait_s`` (a surface, the usual isolation). What the alert said, sensor or
+        """Sensor or surface? The step GLRs over the onset candidates (``isolation.onset_tables``)
+        and the evidence off span(G) (``isolation.off_surface`` on the episode window: what no
+        surface fault of any shape makes; chi-square with p - 2 dof under any surface fault),
+        from the declaration until its alert. A sensor is named only with that evidence beyond
+        ``2 sensor_off_nats``, and then once its step (best onset) beats every surface step
+        (best onset) by ``2 sensor_nats`` and by ``sensor_margin`` of its own GLR, or at
+        ``sensor_wait_s`` (the sensor of the best step; a sensor named stays named: its reading
+        is distrusted until reset). The alert goes out then, or when a surface step beats every
+        sensor step by ``2 sensor_nats`` without that evidence, or at ``sensor_wait_s`` without
+        it (a surface, the usual isolation). The step GLRs alone named a gyro for losses of
+        effectiveness and stuck surfaces (not steps: a gyro step can fit them better than a
+        surface step), and a surface for slow gyro faults. What the alert said, sensor or
         surface, stands: a surface fault's later course (a loss, a float: not steps) is no
         evidence of a sensor step. Returns ``iso`` with the sensor rows as 2 + sensor index; the
         rows with two surface faults keep their isolation."""
@@ -851,9 +854,14 @@ class Core(StateAttributes):
             best = np.argmax(l_sens_i, axis=1)
             l_sens = l_sens_i[np.arange(rows.size), best]
             sd = l_sens - l_surf
-            sdec = sd > np.maximum(self._sens_gap, self._sens_margin * l_sens)
+            # what no surface fault can make: the episode window's increments off span(G)
+            E = isolation.off_surface(self.design.isolation, self._off_Q, self.ep_S[rows],
+                                      self.ep_n[rows])
+            off = E > self._off_gap
+            sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
+                          | (self.pend_n[rows] >= self._wait))
             self.sens[rows[sdec]] = best[sdec]
-            surf_dec[rows] = -sd > self._sens_gap
+            surf_dec[rows] = (-sd > self._sens_gap) & ~off
         sensed = self.fault & (self.sens >= 0)
         ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))
         if ann.any():
@@ -875,7 +883,7 @@ class Core(StateAttributes):
             return
         watch = run & self.fault & self.announced & ~self.multi & (self.sens < 0) & (
             (self.iso == 0) | (self.iso == 1)) & (self.iso == prev_iso)
-        fresh = ~watch
+        fresh = ~watch & self.fault           # (the rows being decided: row by row, as the kernel)
         self.cus[fresh] = 0.0
         self.cus[fresh, 3] = -0.5 * self._sec_len      # the second window starts half later
         if not watch.any():
@@ -1117,7 +1125,7 @@ class _OutView:
         return view
 
 
-def _output_fields(p: int) -> dict[str, tuple[int, tuple[slice, object]]]:
+def _output_fields(p: int, H: int) -> dict[str, tuple[int, tuple[slice, object]]]:
     """Field -> (output row: 0 float, 1 int, 2 bool; index) of the kernel's outputs."""
     a = slice(None)
     return {
@@ -1128,26 +1136,9 @@ def _output_fields(p: int) -> dict[str, tuple[int, tuple[slice, object]]]:
         "bound": (0, (a, slice(4 + 3 * p, 4 + 4 * p))),
         "tracking_error": (0, (a, 4 + 4 * p)),
         "actuator": (1, (a, 0)), "kind": (1, (a, 1)), "controller": (1, (a, 2)),
-        "switched_from": (1, (a, 3)), "events": (1, (a, 4)),
+        "switched_from": (1, (a, 3)), "events": (1, (a, 4)), "sensor": (1, (a, 5)),
         "fault": (2, (a, 0)), "channels": (2, (a, slice(1, 1 + p))), "tested": (2, (a, 1 + p)),
-        "isolated": (2, (a, 2 + p))}
-
-
-class _Derived:
-    """Non-data descriptor of a :class:`_KernelResult` field the kernel does not output (it
-    runs no design with sensor faults or pairs: ``extensions``): derived once when read."""
-    __slots__ = ("name", "fn")
-
-    def __init__(self, name: str, fn):
-        self.name = name
-        self.fn = fn
-
-    def __get__(self, obj, owner=None):
-        if obj is None:
-            return self
-        value = self.fn(obj)
-        obj.__dict__[self.name] = value
-        return value
+        "isolated": (2, (a, 2 + p)), "faults": (2, (a, slice(3 + p, 3 + p + H)))}
 
 
 def _one_hot(hyp: np.ndarray, H: int) -> np.ndarray:
@@ -1158,17 +1149,13 @@ def _one_hot(hyp: np.ndarray, H: int) -> np.ndarray:
 for _name in StepResult.__dataclass_fields__:
     setattr(_KernelResult, _name, _OutView(_name))
 del _name
-_KernelResult.sensor = _Derived(  # type: ignore[assignment]
-    "sensor", lambda r: np.full(r.actuator.shape[0], -1))
-_KernelResult.faults = _Derived(  # type: ignore[assignment]
-    "faults", lambda r: _one_hot(r.actuator, r.__dict__["_H"]))
 
 
 def _result(of: np.ndarray, oi: np.ndarray, ob: np.ndarray,
-            fields: dict[str, tuple[int, tuple[slice, object]]], H: int = 7) -> StepResult:
+            fields: dict[str, tuple[int, tuple[slice, object]]]) -> StepResult:
     """StepResult of views into the kernel's output rows (``_output_fields``)."""
     res = object.__new__(_KernelResult)
-    res.__dict__.update(_out=(of, oi, ob), _fields=fields, _H=H)
+    res.__dict__.update(_out=(of, oi, ob), _fields=fields)
     return res
 
 

@@ -61,7 +61,8 @@ import numpy as np
 import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
-           "declare", "classify", "onset_tables", "second_direction"]
+           "declare", "classify", "onset_tables", "second_direction", "off_surface_basis",
+           "off_surface"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -287,3 +288,32 @@ def second_direction(params: IsolationParams, j: int) -> tuple[np.ndarray, float
     a = Si @ gt
     a = a / np.sqrt(a @ (params.Sigma + params.lag) @ a)
     return a, float(a @ go), float(a @ params.lag @ a)
+
+
+def off_surface_basis(params: IsolationParams) -> np.ndarray:
+    """(p, p - 2) orthonormal basis Q of the increments' directions no surface fault reaches:
+    ``Q' G = 0`` (the left null space of G)."""
+    return scipy.linalg.null_space(params.G.T)
+
+
+def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.ndarray
+                ) -> np.ndarray:
+    """Evidence that a window holds something no surface fault can make: (batch,) the GLR
+
+        E = z' (Q' Omega_n Q)^-1 z,   z = Q' S,
+
+    of the window sum S (batch, p) of n (batch,) increments (``declare``'s Omega_n). A fault on
+    either surface or both, of any shape (a step, a loss of effectiveness, a stuck or floating
+    surface), enters every increment as G f, so Q' S has zero mean and E is chi-square with
+    p - 2 degrees of freedom whatever the surface fault; a sensor fault enters as W e_i f at its
+    onset and (W + D) e_i f after (a bias: ``onset_tables``; D = -H L - Z W), mostly outside
+    span(G) for the rate gyros, partly for beta and phi, for psi only at its onset (a heading
+    offset has W + D = 0). 0 for an empty window."""
+    S = np.asarray(S, float)
+    n = np.asarray(n)
+    nn = np.maximum(n, 1).astype(float)[:, None, None]
+    Omega = nn * params.Sigma + (nn - 1.0) * params.lag                 # (batch, p, p)
+    M = np.einsum("pk,bpq,ql->bkl", Q, Omega, Q)
+    z = S @ Q
+    E = np.einsum("bk,bk->b", z, np.linalg.solve(M, z[..., None])[..., 0])
+    return np.where(n > 0, E, 0.0)

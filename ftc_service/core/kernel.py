@@ -3,11 +3,13 @@ for B rows in one numba call (``njit(cache=True)``), on the flat :class:`~.state
 
 The numpy implementation in ``engine`` is the reference; this module computes the same
 quantities in the same order of operations per row (every stage of ``engine``: observer
-residual, whitening, SPRT, declaration / isolation / classification / clearing, the MMST bank
-with its Kalman filters and switching, the authority check, the predictions), so both agree to
-rounding (``tests/test_kernel.py`` holds them to 1e-12 on every fault kind and rate). Why: a
-tick of the reference is ~70 numpy calls on (1, 5)-sized arrays, i.e. interpreter overhead;
-here it is one call.
+residual, whitening, SPRT, declaration / isolation / classification / clearing, the sensor
+faults' onset candidates and sensor/surface decision and the second-surface watch
+(``isolation.sensors``, ``second_fault``), the MMST bank with its Kalman filters, pair and sensor
+models and switching, the authority check, the predictions), so both agree to rounding
+(``tests/test_kernel.py`` holds them to 1e-12 on every fault kind, sensor fault, pair and
+rate). Why: a tick of the reference is ~70 numpy calls on (1, 5)-sized arrays, i.e. interpreter
+overhead; here it is one call.
 
 Layout. Parameters are packed once per :class:`Core` into a float and an int vector
 (:func:`pack`; a field is addressed by its slot constant ``F_*`` / ``I_*``), the state lives in
@@ -40,29 +42,33 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
-           "glr_psi", "glr_den")
+           "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
- F_GLRDEN) = range(len(F_SLOTS))
+ F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
- S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_GLRH) = range(19)
+ S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_GLRH, S_SENSGAP, S_SENSMARGIN,
+ S_SECH, S_OFFGAP) = range(23)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
            "bC_r", "bC_c", "bLinv_r", "bLinv_c", "bM_r", "bM_c", "bG_r", "bG_c", "bA_r", "bA_c",
            "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state", "bC_f", "bLinv_f", "bG_f", "bA_f",
-           "bC_e", "bLinv_e", "bG_e", "bA_e", "trk_state", "offs")
+           "bC_e", "bLinv_e", "bG_e", "bA_e", "trk_state", "offs", "sens_model", "is_pair",
+           "pair_fidx")
 (I_DIMS, I_ACT, I_AMODEL, I_FIDX, I_ISSTUCK, I_ISDRIFT, I_ADD, I_ADDACT, I_LATCHED, I_GAVEUP,
  I_NPARAM, I_CONTAINS, I_BC_R, I_BC_C, I_BLINV_R, I_BLINV_C, I_BM_R, I_BM_C, I_BG_R, I_BG_C,
  I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE, I_BC_F, I_BLINV_F, I_BG_F,
- I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS) = range(len(I_SLOTS))
+ I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS, I_SENSMODEL, I_ISPAIR,
+ I_PAIRFIDX) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
- D_GLRG) = range(22)
+ D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
+ D_KOFF) = range(32)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -85,19 +91,22 @@ X_BOUND, X_PHI, X_WH1S, X_WH1P, X_BOUND1, X_PHI1, X_NLL, X_NSEL = (
                       "noise_sel"))
 X_TRKMODE, X_TRKREF, X_TRKZ = (_IDX[k] for k in ("trk_mode", "trk_ref", "trk_z"))
 X_GLRNUM, X_GLRAGE, X_GLRK = (_IDX[k] for k in ("glr_num", "glr_age", "glr_k"))
+X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
+    _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
+                      "multi", "cus", "faults"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
-# switched_from | events; bools fault | channels (p) | tested | isolated
-N_OUT_I = 5
+# switched_from | events | sensor; bools fault | channels (p) | tested | isolated | faults (H)
+N_OUT_I = 6
 
 
 def N_OUT_F(p: int) -> int:
     return 5 + 4 * p
 
 
-def N_OUT_B(p: int) -> int:
-    return 3 + p
+def N_OUT_B(p: int, H: int) -> int:
+    return 3 + p + H
 
 
 # ---------------------------------------------------------------------------------- packing
@@ -118,7 +127,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(19)
+    scal = np.zeros(23)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -162,10 +171,28 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "wp_restart1": (alt if alt is not None else wp).p_restart,
           "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz,
           "glr_psi": d.glr_psi if d.glr_psi is not None else np.zeros(0),
-          "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0)}
+          "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0),
+          "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
+          "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0)}
+    # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
+    # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
+    # directions
+    dims = np.zeros(32, np.int64)
+    dims[D_EXT] = int(core._ext)
+    dims[D_R], dims[D_H] = core._dims.R, core._dims.H
+    if core._sensors:
+        fl["sen_phi"], fl["sen_den"], fl["iso_wK"] = core._phi, core._den, ip.wK
+        dims[D_SENS], dims[D_WAIT], dims[D_NPHI] = 1, core._wait, core._phi.shape[0]
+        scal[S_SENSGAP], scal[S_SENSMARGIN] = core._sens_gap, core._sens_margin
+        fl["off_Q"], dims[D_KOFF], scal[S_OFFGAP] = core._off_Q, core._off_Q.shape[1], \
+            core._off_gap
+    if core._second:
+        fl["sec_a"], fl["sec_l"] = core._sec_a, core._sec_l
+        dims[D_SECOND], dims[D_SECLEN] = 1, core._sec_len
+        scal[S_SECH] = core._sec_h
+    dims[D_PAIR] = int(core._pair_fidx is not None)
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
-    dims = np.zeros(22, np.int64)
     dims[D_CLEARNOM] = int(d.clear_on_nominal)
     if d.glr_psi is not None:        # the step GLR of the Kalman residual (engine._glr)
         dims[D_GLRN], dims[D_GLRSTRIDE] = d.glr_psi.shape[0], d.glr_stride
@@ -184,7 +211,9 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "is_stuck": core._is_stuck, "is_drift": np.array([k == "drift" for k in kinds]),
           "add_models": core._add_models, "add_act": core._add_act,
           "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS,
-          "trk_state": core._trk_state, "offs": core._offs}
+          "trk_state": core._trk_state, "offs": core._offs, "sens_model": core._sens,
+          "is_pair": core._pair,
+          "pair_fidx": core._pair_fidx if core._pair_fidx is not None else np.zeros(0, int)}
     assert len(_NPARAM) == len(KINDS) - 1
     for name, (r, c, _v) in bank.items():
         it[name + "_r"], it[name + "_c"] = r, c
@@ -483,6 +512,215 @@ def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, Om, rhs, dg):
     return 0 if sd > gap else (1 if -sd > gap else -1)
 
 
+# ------------------------------------------------------- sensor faults and a second surface fault
+@_jit
+def _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps, p, R, B):
+    """engine ``_residual_test`` with ``isolation.sensors``: the innovations ``eps`` of all
+    residual channels (``isolation.onset_tables``: their steady-state filter ``wv_s``, never
+    restarted by an alarm), the last R of them kept in ``eps_hist``; (re)seeded rows start
+    from 0, rows not tested keep theirs (and read eps = 0)."""
+    Z = _fv(pf, pi, F_ISOZ)
+    wK = _fv(pf, pi, F_ISOWK).reshape((p, p))
+    for b in range(B):
+        if seed_now[b]:
+            for k in range(R * p):
+                eps_hist[k, b] = 0.0
+            for q in range(p):
+                wv_s[q, b] = 0.0
+        if not run[b]:
+            for q in range(p):
+                eps[q, b] = 0.0
+            continue
+        for q in range(p):
+            eps[q, b] = r[q, b] - wv_s[q, b]
+        for q in range(p):
+            acc = 0.0
+            for j in range(p):
+                acc += eps[j, b] * wK[q, j]
+            wv_s[q, b] = Z[q] * wv_s[q, b] + acc
+        for k in range((R - 1) * p):
+            eps_hist[k, b] = eps_hist[k + p, b]
+        for q in range(p):
+            eps_hist[(R - 1) * p + q, b] = eps[q, b]
+
+
+@_jit
+def _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n, multi, cus,
+              sens):
+    """engine ``_declared`` for row b: the alert waits for the sensor/surface decision (with
+    ``isolation.sensors``), the onset candidates' matched filters over the kept innovations
+    (candidate c: onset at the c-th kept sample). Returns whether the alert goes out now."""
+    sensors = dims[D_SENS] != 0
+    announced[b] = not sensors
+    pend_n[b] = 0
+    multi[b] = False
+    for k in range(4):
+        cus[k, b] = 0.0
+    sens[b] = -1
+    if sensors:
+        R = dims[D_R]
+        H = dims[D_H]
+        phi = _fv(pf, pi, F_SENPHI).reshape((dims[D_NPHI], p, H))
+        for c in range(R):
+            for h in range(H):
+                acc = 0.0
+                for t in range(R - c):
+                    for q in range(p):
+                        acc += eps_hist[(c + t) * p + q, b] * phi[t, q, h]
+                cand_num[c * H + h, b] = acc
+            cand_n[c, b] = R - c
+    return not sensors
+
+
+@_jit
+def _candidates_grow(pf, pi, dims, b, p, eps, cand_num, cand_n):
+    """engine ``_decide``: every onset candidate's matched filters take this sample."""
+    R = dims[D_R]
+    H = dims[D_H]
+    nphi = dims[D_NPHI]
+    phi = _fv(pf, pi, F_SENPHI).reshape((nphi, p, H))
+    for c in range(R):
+        nc = min(cand_n[c, b], nphi - 1)
+        for h in range(H):
+            acc = 0.0
+            for q in range(p):
+                acc += eps[q, b] * phi[nc, q, h]
+            cand_num[c * H + h, b] += acc
+        cand_n[c, b] += 1
+
+
+@_jit
+def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
+    """``isolation.off_surface`` of row b's episode window: z' (Q' Omega_n Q)^-1 z, z = Q' S."""
+    cnt = ep_n[b]
+    if cnt <= 0:
+        return 0.0
+    k = dims[D_KOFF]
+    Q = _fv(pf, pi, F_OFFQ).reshape((p, k))
+    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
+    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    nn = float(max(cnt, 1))
+    Om = np.empty((p, p))
+    for i in range(p):
+        for j in range(p):
+            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
+    M = np.empty((k, k))
+    z = np.empty((k, 1))
+    for a in range(k):
+        acc = 0.0
+        for q in range(p):
+            acc += Q[q, a] * ep_S[q, b]
+        z[a, 0] = acc
+        for c in range(k):
+            acc = 0.0
+            for i in range(p):
+                v = 0.0
+                for j in range(p):
+                    v += Om[i, j] * Q[j, c]
+                acc += Q[i, a] * v
+            M[a, c] = acc
+    zz = z.copy()
+    sol = _solve_spd(M, zz, np.empty(k), k)
+    E = 0.0
+    for a in range(k):
+        E += z[a, 0] * sol[a, 0]
+    return E
+
+
+@_jit
+def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
+                  cand_num, cand_n, ep_S, ep_n):
+    """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
+    if multi[b]:
+        iso = iso_old
+    if dims[D_SENS] == 0:
+        return iso, False
+    surf_dec = False
+    if fault[b] and not multi[b] and sens[b] < 0 and not announced[b]:
+        R = dims[D_R]
+        H = dims[D_H]
+        nphi = dims[D_NPHI]
+        den = _fv(pf, pi, F_SENDEN).reshape((nphi + 1, H))
+        l_surf = -np.inf
+        l_sens = np.full(H - 2, -np.inf)
+        for c in range(R):
+            nc = min(cand_n[c, b], nphi)
+            for h in range(H):
+                v = cand_num[c * H + h, b]
+                dd = den[nc, h]
+                lam = v * v / (dd if dd > 1e-300 else 1e-300)
+                if h < 2:
+                    if lam > l_surf:
+                        l_surf = lam
+                elif lam > l_sens[h - 2]:
+                    l_sens[h - 2] = lam
+        best = 0
+        for i in range(1, H - 2):
+            if l_sens[i] > l_sens[best]:
+                best = i
+        ls = l_sens[best]
+        sd = ls - l_surf
+        gap = scal[S_SENSGAP]
+        thr = scal[S_SENSMARGIN] * ls
+        off = _off_surface(pf, pi, dims, b, p, ep_S, ep_n) > scal[S_OFFGAP]
+        if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
+            sens[b] = best
+        surf_dec = -sd > gap and not off
+    sensed = fault[b] and sens[b] >= 0
+    out = False
+    if fault[b] and not announced[b] and (sensed or surf_dec or pend_n[b] >= dims[D_WAIT]):
+        out = True
+        announced[b] = True
+    return (2 + sens[b] if sensed else iso), out
+
+
+@_jit
+def _second_stage(pf, pi, dims, scal, b, p, run2, prev_iso, prev_act, iso_s, actuator, fault,
+                  announced, multi, sens, cus, rho):
+    """engine ``_second_stage`` for row b: the other surface's window-sum GLR once one surface
+    is isolated. Returns whether it names the other surface (a declaration)."""
+    if multi[b]:
+        actuator[b] = prev_act
+    if dims[D_SECOND] == 0:
+        return False
+    L = dims[D_SECLEN]
+    j = iso_s[b]
+    watch = (run2 and fault[b] and announced[b] and not multi[b] and sens[b] < 0
+             and (j == 0 or j == 1) and j == prev_iso)
+    if not watch:
+        if fault[b]:
+            for k in range(4):
+                cus[k, b] = 0.0
+            cus[3, b] = -0.5 * L         # the second window starts half a length later
+        return False
+    a = _fv(pf, pi, F_SECA).reshape((2, p))
+    lagv = _fv(pf, pi, F_SECL)
+    x = 0.0
+    for q in range(p):
+        x += a[j, q] * rho[q, b]
+    lam_max = -np.inf
+    for w in (0, 2):
+        on = cus[w + 1, b] >= 0
+        cus[w, b] = cus[w, b] + x if on else 0.0
+        cus[w + 1, b] += 1
+        cnt = cus[w + 1, b]
+        n1 = cnt if cnt >= 1.0 else 1.0
+        lam = cus[w, b] * cus[w, b] / (n1 - lagv[j]) if cnt >= 1 else 0.0
+        if lam > lam_max:
+            lam_max = lam
+    for w in (0, 2):
+        if cus[w + 1, b] >= L:
+            cus[w, b] = 0.0
+            cus[w + 1, b] = 0.0
+    if lam_max > scal[S_SECH]:
+        multi[b] = True
+        actuator[b] = 1 - j
+        for k in range(4):
+            cus[k, b] = 0.0
+        return True
+    return False
+
+
 # ---------------------------------------------------------------------------------- workspace
 def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     """(float, int, bool) scratch entries the step needs for B rows (carved at the top of
@@ -491,6 +729,7 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     ne = nm * m
     per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
     per_f += n + 5 * p                 # robust: C^+ y, eta of both models, S of both, test bound
+    per_f += p                         # sensors: the innovations of all channels
     return per_f * B + 2 * W, B, (5 + p) * B
 
 
@@ -568,6 +807,20 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     glr_num = _sv(sf, so, X_GLRNUM, NG * 2, B)
     glr_age = _sv(si, so, X_GLRAGE, NG, B)
     glr_k = _sv(si, so, X_GLRK, 1, B)[0]
+    ext = dims[D_EXT] != 0
+    sensors = dims[D_SENS] != 0
+    Rc = dims[D_R]
+    H = dims[D_H]
+    wv_s = _sv(sf, so, X_WVS, p, B)
+    eps_hist = _sv(sf, so, X_EPSH, Rc * p, B)
+    cand_num = _sv(sf, so, X_CNUM, Rc * H, B)
+    cand_n = _sv(si, so, X_CN, Rc, B)
+    sens = _sv(si, so, X_SENS, 1, B)[0]
+    announced = _sv(sb, so, X_ANN, 1, B)[0]
+    pend_n = _sv(si, so, X_PEND, 1, B)[0]
+    multi = _sv(sb, so, X_MULTI, 1, B)[0]
+    cus = _sv(sf, so, X_CUS, 4, B)
+    faults = _sv(sb, so, X_FAULTS, H, B)
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -596,6 +849,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     S1v, o = _take(sf, o, p, B)
     bnd, o = _take(sf, o, p, B)
     eta0, o = _take(sf, o, p, B)
+    eps_s, o = _take(sf, o, p, B)
     oi_ = so[so.size - 2]
     new_active = si[oi_:oi_ + B]
     ob_ = so[so.size - 1]
@@ -925,6 +1179,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 glr_surf[b] = 1 if b1 > b0 else 0
                 glr_hit[b] = not alarm_any[b]
                 alarm_any[b] = True
+    if sensors:     # innovations of all channels (isolation.onset_tables), last R kept
+        _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps_s, p, Rc, B)
 
     # the evidence window of every SPRT test: sum and count of the residual increments since
     # the test last restarted, this sample included (zeroed where it restarted, after step 4)
@@ -1009,7 +1265,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for q in range(p):
                 ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
             iso_s[b] = -1
-            oi[b, 4] |= 1
+            if not ext:
+                oi[b, 4] |= 1
+            elif _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n,
+                           multi, cus, sens):
+                oi[b, 4] |= 1
         if run[b] and alarm_any[b]:
             # after an alarm the whitening restarts from this residual (whitening.restart_from)
             # with every SPRT test of the row (their evidence windows are zeroed below)
@@ -1041,6 +1301,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for q in range(p):          # the episode window grows
                     ep_S[q, b] += rho[q, b]
                 ep_n[b] += 1
+                if sensors and not announced[b]:   # ... and the onset candidates' filters
+                    _candidates_grow(pf, pi, dims, b, p, eps_s, cand_num, cand_n)
             if win_count[b] < W:
                 blk_f[0, b] += f_inst[0, b]
                 blk_f[1, b] += f_inst[1, b]
@@ -1065,12 +1327,24 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             if s_iso >= 0:
                 iso = s_iso
         prev_iso = iso_s[b]
+        prev_act = actuator[b]
+        if ext:
+            iso, out = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi, sens,
+                                     announced, pend_n, cand_num, cand_n, ep_S, ep_n)
+            if out:
+                oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1
         if not fault[b]:
             actuator[b] = -1
         elif iso_s[b] >= 0:
             actuator[b] = iso_s[b]
-        if fault[b] and iso_s[b] >= 0 and (fill or iso_s[b] != prev_iso):
+        if ext and _second_stage(pf, pi, dims, scal, b, p, run[b] and not detect, prev_iso,
+                                 prev_act, iso_s, actuator, fault, announced, multi, sens,
+                                 cus, rho):
+            oi[b, 4] |= 1
+        # kinds are those of surface faults: not for a sensor or a pair
+        surf_kind = not ext or (iso_s[b] < 2 and not multi[b])
+        if fault[b] and iso_s[b] >= 0 and surf_kind and (fill or iso_s[b] != prev_iso):
             j = iso_s[b]
             for i in range(W):
                 wf[i] = win_f[i * 2 + j, b]
@@ -1078,10 +1352,14 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             kind[b] = _classify(wf, wu, win_count[b], scal[S_TWIN], ivar[j] / block,
                                 dims[D_MINS], scal[S_AMB], _iv(pi, I_NPARAM),
                                 _iv(pi, I_CONTAINS), unknown)
-        if (not fault[b]) or iso_s[b] < 0:
+        if (not fault[b]) or iso_s[b] < 0 or not surf_kind:
             kind[b] = unknown
         final = win_count[b] >= W
         latched = (latched_k[kind[b]] != 0 and final) or is_stuck[active[b]] != 0
+        if ext:         # a reading found faulty stays distrusted (a jump is seen once)
+            latched = latched or (fault[b] and sens[b] >= 0)
+            for h in range(H):      # the declared hypothesis, both surfaces for a pair
+                faults[h, b] = fault[b] and (actuator[b] == h or (h < 2 and multi[b]))
         if infault and clear_count[b] >= dims[D_CLEAR] and not latched and (
                 dims[D_CLEARNOM] == 0 or mem[0, b] < mem[active[b], b]):
             fault[b] = False
@@ -1090,7 +1368,17 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             kind[b] = unknown
             over_count[b] = 0
             seeded[b] = False
-            oi[b, 4] |= 2
+            # (a declaration never announced clears unseen)
+            if not ext or announced[b]:
+                oi[b, 4] |= 2
+            if ext:
+                announced[b] = False
+                multi[b] = False
+                sens[b] = -1
+                for h in range(H):
+                    faults[h, b] = False
+        if ext and infault:
+            pend_n[b] += 1
     for i in range(p):
         for b in range(B):
             if run[b]:
@@ -1144,12 +1432,22 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     reconf = dims[D_RECONF] != 0
     hyst = scal[S_HYST]
     dwell = dims[D_DWELL]
+    sens_model = _iv(pi, I_SENSMODEL)
+    is_pair = _iv(pi, I_ISPAIR)
     for b in range(B):
         cur = active[b]
         new_active[b] = cur
         if not (fault[b] or cur != 0):
             continue
         fa = fault[b]
+        sensed = False
+        own_any = False
+        if ext:                     # sensor rows and pair rows have their own models
+            sensed = fault[b] and sens[b] >= 0
+            fa = fault[b] and not sensed and not multi[b]
+            for i in range(nm):
+                if (sensed and sens_model[i] == sens[b]) or (multi[b] and is_pair[i] != 0):
+                    own_any = True
         ab = iso_s[b]               # ambiguous (-1): both surfaces' models compete
         gave_up = gave_up_k[kind[b]] != 0 and win_count[b] >= W
         best = 0
@@ -1157,11 +1455,20 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         vcur = np.inf
         cur_ok = False
         for i in range(nm):
-            al = (i == 0) and not fa
-            if fa and act[i] >= 0 and (ab < 0 or act[i] == ab):
+            surf = act[i] >= 0 and act[i] <= 1
+            al = (i == 0) and not fault[b]
+            if fa and surf and (ab < 0 or act[i] == ab):
                 al = True
             if fa:
                 al = al and ((is_stuck[i] != 0) if gave_up else (is_stuck[i] == 0))
+            if ext:
+                if (sensed and sens_model[i] == sens[b]) or (multi[b] and is_pair[i] != 0):
+                    al = True
+                if not own_any:     # without a model of its own: nominal, or the surfaces'
+                    if i == 0 and sensed:
+                        al = True
+                    if multi[b] and surf and is_stuck[i] == 0:
+                        al = True
             if not reconf:
                 al = i == 0
             v = J[i, b] if al else np.inf
@@ -1253,7 +1560,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         fi = fidx_k[am]
         has_f = fi >= 0
         fval = Xpost[fi, b] if has_f else 0.0
-        aj = max(act[am], 0)
+        aj = min(max(act[am], 0), 1)
         need = abs(fval)
         if is_drift[am] != 0:
             ri = min(max(fi, 0) + 1, NB - 1)
@@ -1268,11 +1575,19 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             oi[b, 4] |= 8
         ac = active[b]
         fa_i = fidx_k[ac]
-        aj = max(act[ac], 0)
+        aj = min(max(act[ac], 0), 1)
         if fa_i >= 0 and is_stuck[ac] == 0:
             of[b, fe + aj] = Xpost[fa_i, b]
         else:
             of[b, fe + aj] = f_inst[aj, b]
+        if ext:
+            if dims[D_PAIR] != 0 and is_pair[ac] != 0:     # both surfaces' estimated biases
+                pfi = _iv(pi, I_PAIRFIDX)
+                of[b, fe] = Xpost[pfi[0], b]
+                of[b, fe + 1] = Xpost[pfi[1], b]
+            if sens[b] >= 0:                               # no surface fault estimated
+                of[b, fe] = 0.0
+                of[b, fe + 1] = 0.0
 
     # -- 7: predictions for the next sample
     for i in range(nm):
@@ -1329,12 +1644,26 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             of[b, 2 + 2 * p + i] = llr[i, b]
             of[b, 4 + 3 * p + i] = bnd[i, b]
             ob[b, 1 + i] = channels[i, b]
-        oi[b, 0] = actuator[b]
-        oi[b, 1] = kind[b]
         oi[b, 2] = active[b]
-        ob[b, 0] = fault[b]
         ob[b, 1 + p] = run[b]
-        ob[b, 2 + p] = iso_s[b] >= 0
+        if not ext:
+            oi[b, 0] = actuator[b]
+            oi[b, 1] = kind[b]
+            oi[b, 5] = -1
+            ob[b, 0] = fault[b]
+            ob[b, 2 + p] = iso_s[b] >= 0
+            for h in range(H):
+                ob[b, 3 + p + h] = actuator[b] == h
+        else:   # a declaration waiting for the sensor/surface decision is not out yet
+            shown = fault[b] and announced[b]
+            hyp = actuator[b] if shown else -1
+            oi[b, 0] = hyp if hyp < 2 else -1
+            oi[b, 1] = kind[b] if shown else unknown
+            oi[b, 5] = hyp - 2 if hyp >= 2 else -1
+            ob[b, 0] = shown
+            ob[b, 2 + p] = shown and iso_s[b] >= 0
+            for h in range(H):
+                ob[b, 3 + p + h] = faults[h, b] and shown
 
 
 # ---------------------------------------------------------------------------------- flights

@@ -149,7 +149,7 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "trk_mode": (np.int64, ()),
     "trk_ref": (np.float64, ()),
     "trk_z": (np.float64, ()),
-    # sensor and simultaneous faults (numpy reference only: the kernel refuses designs using them)
+    # sensor and simultaneous faults (``isolation.sensors``, ``second_fault``)
     "wv_s": (np.float64, ("p",)),
     "eps_hist": (np.float64, ("R", "p")),
     "cand_num": (np.float64, ("R", "H")),

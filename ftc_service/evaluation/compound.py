@@ -14,6 +14,12 @@ surface and sensor the core named) so the detector can be measured on them:
 * sensor scenarios: ``named_sensor_frac`` (the first declaration names the faulty sensor) and
   ``named_surface_frac`` (it names a surface: a sensor fault blamed on a surface, 0 wanted),
   over the detected runs;
+* the isolation matrix, over all runs: ``any_sensor_named_frac`` (some declaration of the run
+  names a sensor: a surface fault blamed on a sensor in a surface or pair scenario, re-declarations
+  included) and ``any_surface_named_frac`` (some declaration names a surface: a sensor fault
+  blamed on a surface in a sensor scenario);
+* single surface faults (``kind`` ``surface``: every kind on each surface, so that the matrix
+  covers them): ``first_named_right_frac`` as for a pair;
 * surface pairs: ``first_named_right_frac`` (the first declaration names the first surface;
   either, for a simultaneous pair),
   ``second_detected_frac`` / ``second_delay_s`` (a later declaration naming the other surface,
@@ -43,21 +49,30 @@ from .scenario import fault_rows, parse_scenario, run_batch
 __all__ = ["SCENARIOS", "QUICK_SCENARIOS", "MAX_DECLARATIONS", "DeclarationLog", "duration_s",
            "phase", "summarise", "print_rows"]
 
-# aileron then rudder, both at once, and bias / drift / stuck of the roll-rate and roll sensors
-# (rad, rad/s; sensor noise std 0.005 rad/s on p, 0.002 rad on phi by default) and of r
-SCENARIOS = (
+# every surface fault kind on each surface (the isolation matrix: never named a sensor), aileron
+# then rudder, both at once, and bias / drift / stuck of the roll-rate and roll sensors (rad,
+# rad/s; sensor noise std 0.005 rad/s on p, 0.002 rad on phi by default), of r, beta and psi
+_SURFACE_KINDS = ("abrupt@1.0:magnitude=0.1", "incipient@1.0:rate=0.1",
+                  "intermittent@1.0:amplitude=0.2,period=1.0,width=0.08", "stuck@1.0",
+                  "float@1.0", "loss@1.0:factor=0.5")
+SCENARIOS = tuple(f"{s}:{k}" for s in ("aileron", "rudder") for k in _SURFACE_KINDS) + (
     "aileron:abrupt@1.0:magnitude=0.1 + rudder:abrupt@2.0:magnitude=0.1",
     "aileron:abrupt@1.0:magnitude=0.1 + rudder:abrupt@1.0:magnitude=0.1",
     "p:bias@1.0:magnitude=0.05",
+    "p:bias@1.0:magnitude=0.02",
     "p:drift@1.0:rate=0.05",
     "p:stuck@1.0",
     "phi:bias@1.0:magnitude=0.05",
     "phi:drift@1.0:rate=0.05",
     "phi:stuck@1.0",
     "r:bias@1.0:magnitude=0.05",
+    "r:stuck@1.0",
+    "beta:bias@1.0:magnitude=0.05",
+    "psi:bias@1.0:magnitude=0.05",
 )
 MAX_DECLARATIONS = 16      # declarations kept per row (the first ones)
 QUICK_SCENARIOS = (
+    "rudder:loss@0.5:factor=0.5",
     "aileron:abrupt@0.5:magnitude=0.1 + rudder:abrupt@1.0:magnitude=0.1",
     "p:bias@0.5:magnitude=0.05",
     "phi:drift@0.5:rate=0.05",
@@ -183,10 +198,15 @@ def summarise(grid, rate, merged: dict) -> list[dict]:
                 if hit.size:
                     second[n] = t[hit[0]] - ts
         det = np.isfinite(delay)
+        ok = np.isfinite(T[rows])
         row = {"rate_hz": float(rate), "scenario": sc,
-               "kind": "sensor" if first.is_sensor else "pair", "runs": int(rows.size),
+               "kind": "sensor" if first.is_sensor else ("pair" if len(surf) == 2
+                                                         else "surface"),
+               "runs": int(rows.size),
                "detected_frac": float(np.mean(det)), "delay_s": _delays(delay),
-               "pre_onset_alarms": pre}
+               "pre_onset_alarms": pre,
+               "any_sensor_named_frac": float(np.mean((ok & (S[rows] >= 0)).any(axis=1))),
+               "any_surface_named_frac": float(np.mean((ok & (A[rows] >= 0)).any(axis=1)))}
         if first.is_sensor:
             row["named_sensor_frac"] = _frac(named_sen[det] == first.sensor_index)
             row["named_surface_frac"] = _frac(named_act[det] >= 0)
@@ -217,10 +237,12 @@ def print_rows(rows: list[dict], p) -> None:
     if not rows:
         return
     p("\nCompound faults (issue 14): delay median/p95 ms from the first onset; sensor rows: "
-      "first declaration names the sensor / a surface; pairs: first named right, second "
-      "surface declared (median ms from its onset); final: the active-fault list exact")
+      "first declaration names the sensor / a surface; surface and pair rows: first named "
+      "right, second surface declared (median ms from its onset); blamed: runs in which any "
+      "declaration named the wrong family (a sensor for a surface fault, a surface for a "
+      "sensor fault); final: the active-fault list exact")
     p(f"{'rate':>6} {'scenario':<62} {'det':>5} {'delay':>11} {'pre':>4} {'named':>13} "
-      f"{'second':>12} {'final':>6}")
+      f"{'second':>12} {'blamed':>6} {'final':>6}")
     for r in rows:
         if r["kind"] == "sensor":
             named = f"{_f(r['named_sensor_frac'])}/{_f(r['named_surface_frac'])}"
@@ -231,6 +253,8 @@ def print_rows(rows: list[dict], p) -> None:
             sec = "-" if sd is None else (f"{_f(r['second_detected_frac'])} "
                                           + ("-" if sd["median"] is None
                                              else f"{1e3 * sd['median']:.0f}"))
+        blamed = r["any_surface_named_frac" if r["kind"] == "sensor"
+                   else "any_sensor_named_frac"]
         p(f"{r['rate_hz']:>6g} {r['scenario']:<62} {_f(r['detected_frac']):>5} "
           f"{_ms(r['delay_s']):>11} {r['pre_onset_alarms']:>4} {named:>13} {sec:>12} "
-          f"{_f(r['final_faults_right_frac']):>6}")
+          f"{_f(blamed):>6} {_f(r['final_faults_right_frac']):>6}")
