@@ -124,7 +124,11 @@ def test_px4_attitude_needs_0_3_s_of_persistence():
 
 
 # ------------------------------------------------------------------ on the real closed loop
-def test_run_batch_unchanged_by_monitors_and_main_replica_matches_core(d100):
+def test_run_batch_unchanged_by_monitors_and_main_replica_matches_core():
+    # the replica is of the SPRT's declaration: without the sensor/surface decision, which
+    # holds the alert back a sample or more ([isolation] sensors, on by default)
+    from ftc_service.core.design import design
+    d100 = design(config.load(overrides={"isolation": {"sensors": False}}), 100.0)
     specs = ([config.parse_fault_spec("aileron:abrupt@0.5:magnitude=0.05")] * 4
              + [config.parse_fault_spec("rudder:incipient@0.5:rate=0.1")] * 4 + [None] * 4)
     fr = fault_rows(specs)

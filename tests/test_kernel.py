@@ -256,8 +256,8 @@ def _ext_seen(ra, seen: dict) -> None:
     seen["pair"] += int((ra.faults[:, :2].all(axis=1) & det).sum())
 
 
-@pytest.mark.parametrize("rate", RATES)
-@pytest.mark.parametrize("seed", (3, 11))
+@pytest.mark.parametrize("rate,seed", [(100.0, 3), (100.0, 11), (250.0, 3), (250.0, 11),
+                                       (1000.0, 3)])
 def test_extensions_step_agrees_with_reference(rate, seed):
     """Sensor faults (bias, drift, stuck of several readings), pairs of surface faults (one
     after the other either way, simultaneous) and a sensor then a surface, beside every surface

@@ -1049,6 +1049,12 @@ class Core(StateAttributes):
         over = np.where(kname == "stuck",
                         np.abs(self._ss_gain[amodel] * fval) > lim[1 - aj],
                         need > lim[aj])
+        if self._pair_fidx is not None:
+            # both surfaces biased: trimming needs u_j = -f_j on each (B has full column rank,
+            # so the only equilibrium at x = 0 has zero net deflections), within its limit
+            pr = self._pair[amodel]
+            over = over | (pr & (np.abs(Xpost[:, self._pair_fidx]) > lim).any(axis=1))
+            has_f = has_f | pr
         self.over_count = np.where(self.fault & has_f & over, self.over_count + 1, 0)
         unrec = (self.over_count >= d.authority_persist) & ~self.unrecoverable
         if unrec.any():

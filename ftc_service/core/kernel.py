@@ -1569,6 +1569,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             over = abs(ss_gain[am] * fval) > lim[1 - aj]
         else:
             over = need > lim[aj]
+        if dims[D_PAIR] != 0 and is_pair[am] != 0:     # both surfaces: u_j = -f_j, each
+            pfi = _iv(pi, I_PAIRFIDX)
+            if abs(Xpost[pfi[0], b]) > lim[0] or abs(Xpost[pfi[1], b]) > lim[1]:
+                over = True
+            has_f = True
         over_count[b] = over_count[b] + 1 if (has_f and over) else 0
         if over_count[b] >= dims[D_PERSIST] and not unrec[b]:
             unrec[b] = True
