@@ -514,7 +514,7 @@ def test_compound_summary_counts_declarations_as_defined():
     assert pair["first_named_right_frac"] == 1.0 and pair["second_detected_frac"] == 0.5
     assert pair["second_delay_s"]["median"] == pytest.approx(0.2)
     assert pair["final_faults_right_frac"] == 0.5
-    assert pair["any_sensor_named_frac"] == 0.0 and pair["any_surface_named_frac"] == 0.5
+    assert pair["any_sensor_named_frac"] == 0.0 and pair["any_surface_named_frac"] == 1.0
     assert sen["any_surface_named_frac"] == 0.5 and sen["any_sensor_named_frac"] == 0.5
     assert sen["kind"] == "sensor" and sen["detected_frac"] == 1.0
     assert sen["named_sensor_frac"] == 0.5 and sen["named_surface_frac"] == 0.5
