@@ -84,7 +84,7 @@ ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
 MAX_TIME_JUMP_S = 1.0
 # messages taken only from the vehicle (system_id, vehicle_component), whatever address they
 # come from (directly, or through a ground station routing for us)
-TELEMETRY = frozenset({"ATTITUDE", "AOA_SSA", "SERVO_OUTPUT_RAW"})
+TELEMETRY = frozenset(TICK_TELEMETRY)   # the messages the fast path decodes (ftc_mavlink.fast)
 # messages handed to on_command (the service: setpoints), with their traffic counter
 COMMANDS = {"COMMAND_LONG": "command_long", "SET_ATTITUDE_TARGET": "set_attitude_target"}
 # applied commands kept for samples not begun yet; commands we sent kept for matching them
