@@ -66,7 +66,8 @@ bytes over from Zenoh's thread; the loop runs :meth:`Supervisor.on_setpoint`) an
 DENIED for a refused one) and a SET_ATTITUDE_TARGET addressed to us (its roll; no ACK) set the
 heading or roll the core tracks; a malformed or out-of-range one is refused (log line,
 ``setpoint_refused`` alert, at most one per source and reason per
-``tracking.refusal_alert_interval_s`` with the count), never acted on. Who may put one over
+``tracking.refusal_alert_interval_s`` with the count; the counts still held when the service
+stops are alerted before the bus closes), never acted on. Who may put one over
 Zenoh is the bus's access control (``[zenoh] acl``, ``commanders``).
 
 Rate. ``service.rate_hz = 0`` infers the period from the first telemetry timestamps (those first
@@ -201,6 +202,10 @@ class Service:
             for t in tasks:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
+            try:        # no await from here to the link's close: nothing is handled after it
+                self._dispatch(self.sup.on_stop(self._now()))   # the alerts still held
+            except Exception as exc:    # stopping must go on
+                log.error("last alerts at stop: %r", exc)
             self.link.close()
             self._publish_status()              # last word on the bus
             log.info("service %s stopped: %s", self.vehicle, self.summary_line())

@@ -156,9 +156,10 @@ class RefusalAlerts:
 
     The first refusal of a key alerts at once (count 1); later ones within the interval are
     counted, not alerted; the next refusal after the interval alerts with the count since the
-    last alert, and :meth:`due` (called periodically) alerts the count left over when a flood
-    stops. Every refusal is still refused and counted by the caller: only the alerts are
-    limited. ``interval_s`` 0 alerts every refusal."""
+    last alert, :meth:`due` (called periodically) alerts the count left over when a flood
+    stops, and :meth:`flush` (when the caller stops) every count still held, so that no
+    refusal goes uncounted in the alerts. Every refusal is still refused and counted by the
+    caller: only the alerts are limited. ``interval_s`` 0 alerts every refusal."""
 
     def __init__(self, interval_s: float):
         self.interval_s = float(interval_s)
@@ -189,4 +190,11 @@ class RefusalAlerts:
                 del self._held[key]
                 self._last[key] = now
                 out.append((r, n))
+        return out
+
+    def flush(self) -> list[tuple[Refusal, int]]:
+        """(latest refusal, count) of every key with refusals held, whatever its interval: the
+        last alerts, when the caller stops. Nothing is held afterwards."""
+        out = [(r, n) for n, r in self._held.values()]
+        self._held.clear()
         return out

@@ -16,6 +16,7 @@ what to do, as typed actions::
     sup.on_setpoint(payload, now)              # a Zenoh setpoint put: [StatusText | refusal]
     sup.on_heading_command(p1, p2, now)        # MAVLink MAV_CMD_GUIDED_CHANGE_HEADING
     sup.on_attitude_target(mask, q, now)       # MAVLink SET_ATTITUDE_TARGET: a roll setpoint
+    sup.on_stop(now)                           # the service stops: the last alerts held
     status = sup.status(now)                   # a frozen Status of copies (records.py)
 
 Actions: :class:`Command` (answer a sample: normalised aileron, rudder), alert records
@@ -32,7 +33,8 @@ settle window after every estimator restart (:class:`Settle`), lateness and stal
 STATUSTEXT, link lost / restored, setpoints (``setpoint.py`` checks them; a refused one is a
 ``setpoint_refused`` alert and a log line, never acted on, the alerts at most one per source and
 reason per ``tracking.refusal_alert_interval_s`` with their count (``setpoint.RefusalAlerts``;
-the watchdog sends what a flood left over); an accepted one goes to the core, and to every core
+the watchdog sends what a flood left over, ``on_stop`` what is still held when the service
+stops); an accepted one goes to the core, and to every core
 designed later; the same setpoint again (a ground station streaming it) changes nothing).
 Logging goes through the process's ``QueueHandler``.
 """
@@ -429,6 +431,18 @@ class Supervisor:
         if self._refusals.pending:
             t = (self.last_t_us or 0) * 1e-6
             for r, n in self._refusals.due(now):
+                self._refusal_alert(out, r, n, t)
+        return out
+
+    def on_stop(self, now: float) -> list[Action]:
+        """The service stops (``--duration`` reached, a signal, a fatal error): the alerts still
+        held (the refusal counts of a flood whose interval has not passed), so that every
+        refusal is counted in an alert; call it while the bus and the link are still open."""
+        self._now = now
+        out: list[Action] = []
+        if self._refusals.pending:
+            t = (self.last_t_us or 0) * 1e-6
+            for r, n in self._refusals.flush():
                 self._refusal_alert(out, r, n, t)
         return out
 

@@ -17,7 +17,9 @@ A second flight (``test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood``, 
 streams SET_ATTITUDE_TARGET with a 20 deg roll (MAVProxy's ``attitude`` message, mask 7) and the
 true roll is within 3 deg of 20 from 5 s after it to the end; a flood of 2 x 300 bad ones
 (attitude ignored, 45 deg beyond the limit) changes nothing and raises at most a few
-``setpoint_refused`` alerts, per reason, whose counts add up to the 300 each.
+``setpoint_refused`` alerts, per reason, whose counts add up to the 300 each (those still
+held when the service stops, ``--duration`` reached within the interval of the flood's end on a
+fast box, are alerted at its stop).
 """
 from __future__ import annotations
 
@@ -40,6 +42,12 @@ from harness import wait_for
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 DURATION_S = 40.0
+# The refusal flood is sent in windows of this many pairs, each read by the service before the
+# next is sent (Gcs.sync): 2 x 50 datagrams of 51 bytes take ~83 kB of the service's receive
+# buffer (~830 B each on loopback), well within the ~416 kB a box whose net.core.rmem_max is
+# the 212992 default grants (the kernel drops what does not fit: 512 of these at most). Back to
+# back, 600 of them could be dropped in part while the lockstep loop was busy or descheduled.
+FLOOD_WINDOW_PAIRS = 50
 
 
 class Gcs:
@@ -57,7 +65,7 @@ class Gcs:
             1, 191, MAV_CMD_GUIDED_CHANGE_HEADING, 0, heading_type, deg, 0, 0, 0, 0, 0)
         self.sock.sendto(self.codec.encode(msg), self.addr)
 
-    def ack(self, timeout: float = 10.0) -> int:
+    def ack(self, timeout: float = 10.0, command: int = MAV_CMD_GUIDED_CHANGE_HEADING) -> int:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             try:
@@ -66,10 +74,19 @@ class Gcs:
                 continue
             msgs, _ = self.codec.decode_datagram(data)
             for m in msgs:
-                if m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_GUIDED_CHANGE_HEADING:
+                if m.get_type() == "COMMAND_ACK" and m.command == command:
                     assert m.target_system == 255
                     return int(m.result)
-        raise AssertionError("no COMMAND_ACK")
+        raise AssertionError(f"no COMMAND_ACK of command {command}")
+
+    def sync(self) -> None:
+        """Wait until the service has read every datagram sent before: a command it does not
+        support (MAV_CMD_REQUEST_MESSAGE), answered UNSUPPORTED in the order it reads them."""
+        msg = mavlink2.MAVLink_command_long_message(
+            1, 191, mavlink2.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0, 0, 0, 0)
+        self.sock.sendto(self.codec.encode(msg), self.addr)
+        assert self.ack(command=mavlink2.MAV_CMD_REQUEST_MESSAGE) == \
+            mavlink2.MAV_RESULT_UNSUPPORTED
 
     def attitude(self, type_mask: int, roll_deg: float) -> None:
         """SET_ATTITUDE_TARGET of a wings-tilted attitude (roll only), as MAVProxy sends it."""
@@ -172,10 +189,12 @@ def test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood(stack):
         t_cmd = st["t"]
         assert st["setpoint"] == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
         t0 = time.monotonic()
-        for _ in range(300):                       # a flood of bad ones, two reasons
+        for k in range(300):                       # a flood of bad ones, two reasons
             gcs.attitude(128, 20.0)                 # attitude ignored (rates only)
             gcs.attitude(7, 45.0)                   # beyond the 30 deg limit
-        flood_s = time.monotonic() - t0
+            if k % FLOOD_WINDOW_PAIRS == FLOOD_WINDOW_PAIRS - 1:
+                gcs.sync()      # at most 2 x FLOOD_WINDOW_PAIRS datagrams unread at a time
+        flood_s = time.monotonic() - t0             # until the service read the last one
 
         def counted():
             by: dict = {}

@@ -158,6 +158,34 @@ def test_a_flood_of_bad_setpoints_is_refused_every_time_alerted_once_per_interva
     assert [type(a) for a in acts] == [StatusText] and sup.setpoint is not None
 
 
+def test_refusals_held_when_the_service_stops_are_alerted_at_stop(d100):
+    """A flood that the service's stop cuts short (``--duration`` reached within the interval,
+    in lockstep on a fast box): ``on_stop`` alerts every count still held, so the alerts' counts
+    add up to every refusal; a MAVLink one also as STATUSTEXT; nothing is left after it."""
+    sup, _ = make(d100)
+    fly(sup, 0, 10)
+    half = math.radians(45.0) / 2
+    q = [math.cos(half), math.sin(half), 0.0, 0.0]
+    alerts = []
+    for k in range(300):                            # 0.3 s of loop time: within the interval
+        alerts += sup.on_attitude_target(128, q, 1.0 + k * 1e-3)
+        alerts += sup.on_attitude_target(7, q, 1.0 + k * 1e-3)
+        alerts += sup.on_setpoint(b"nope", 1.0 + k * 1e-3)
+    assert sup.counters["setpoints_refused"] == 900
+    acts = sup.on_stop(1.4)                         # well before the interval's end
+    refused = [a for a in alerts + acts if isinstance(a, SetpointRefused)]
+    by: dict = {}
+    for a in refused:
+        by.setdefault((a.source, a.code), []).append(a.count)
+    assert by == {("mavlink", "attitude_ignored"): [1, 299], ("mavlink", "roll_limit"): [1, 299],
+                  ("zenoh", "not_json"): [1, 299]}, by
+    texts = [a.text for a in acts if isinstance(a, StatusText)]
+    assert sorted(texts) == ["FTC setpoint refused x299: attitude_ignored",
+                             "FTC setpoint refused x299: roll_limit"], texts
+    assert sup.on_stop(1.5) == [] and not sup._refusals.pending
+    assert not [a for a in sup.on_watchdog(3.0, 3.0) if isinstance(a, SetpointRefused)]
+
+
 def test_mavlink_attitude_target_sets_the_roll_and_a_stream_changes_nothing(d100):
     """SET_ATTITUDE_TARGET (``on_attitude_target``): the quaternion's roll is tracked; the same
     target streamed again is taken silently; a refused one is an alert and a STATUSTEXT (no
