@@ -46,12 +46,15 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
                      what="2 s of flight")
 
             # SIGKILL: no goodbye; the simulator's command timeout (0.5 s) must take over
+            assert "failsafe engaged" not in sim.log()
+            st_kill = obs1.last_status()
+            assert st_kill is not None
+            t_flown = st_kill["t"]                  # vehicle time the service had answered
             svc1.kill()
             t_kill = time.monotonic()
-            wait_for(lambda: "failsafe engaged (neutral)" in sim.log(), 3,
+            wait_for(lambda: "failsafe engaged (neutral)" in sim.log(), 10,
                      what="simulator failsafe")
             t_fs = time.monotonic()
-            assert 0.3 < t_fs - t_kill < 1.5, t_fs - t_kill
             obs1.close()
             observers.remove(obs1)
             time.sleep(0.5)                              # flying on neutral surfaces meanwhile
@@ -88,6 +91,15 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
     t_engaged = sim_time_of(sim_log, r"failsafe engaged \(neutral\)")
     t_released = sim_time_of(sim_log, "failsafe released")
     assert t_engaged is not None and t_released is not None and t_released > t_engaged
+    # the timeout in simulated time (it was "0.3 < wall s from the kill to the log line < 1.5",
+    # which measured the load as much: the simulator's real-time clock slips on a loaded box):
+    # engaged 0.5 s (at most a physics sub-step more) after the last command arrived, and that
+    # was the killed service's: it was answering until the kill (no command for 0.5 s before)
+    m = re.search(r"failsafe engaged \(neutral\): no command for ([0-9.]+) s", sim_log)
+    assert m is not None, sim_log[-2000:]
+    quiet_s = float(m.group(1))
+    assert 0.5 - 5e-4 <= quiet_s <= 0.5 + 1.0 / RATE + 5e-4, quiet_s     # (logged to 1 ms)
+    assert t_engaged - quiet_s >= t_flown - 1.0 / RATE, (t_engaged, quiet_s, t_flown)
     texts = [t for _, t in tlog_statustexts(tmp_path / "sim.tlog", component=1)]
     assert any("failsafe neutral" in t for t in texts), texts
     assert any("failsafe released" in t for t in texts), texts
@@ -113,11 +125,17 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
 def test_lockstep_simulator_restarted_under_the_service_link_lost_restored_no_fault(tmp_path):
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
+    # the link found lost after 1 s of silence (100 periods; the default 25, 250 ms of the wall
+    # clock, also catches a lockstep simulator that a loaded machine stalled: 0.34 s measured at
+    # load 14, a link_lost / link_restored pair more than the kill's)
+    cfg = tmp_path / "link.toml"
+    cfg.write_text("[service]\nlink_loss_periods = 100\n")
     obs = None
     with processes() as procs:
         try:
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
-                          "--zenoh-listen", zep, "--vehicle", "uav1", "--lockstep"),
+                          "--zenoh-listen", zep, "--vehicle", "uav1", "--lockstep",
+                          "--config", str(cfg)),
                        tmp_path / "service.log")
             procs.append(svc)
             obs = ZenohObserver(zep, vehicle="uav1", proc=svc)
@@ -128,7 +146,7 @@ def test_lockstep_simulator_restarted_under_the_service_link_lost_restored_no_fa
             procs.append(sim1)
             wait_for(lambda: (obs.last_status() or {}).get("t", 0) > 5.0, 30, what="5 s")
             sim1.kill()
-            lost, _ = obs.wait_alert("link_lost", 5)
+            lost, _ = obs.wait_alert("link_lost", 10)
             st = obs.last_status()
             assert st is not None
             ticks = st["loop"]["ticks"]

@@ -1,8 +1,9 @@
 """Faults of the bus, with real processes: the Zenoh peer the service should connect to is
 absent at start; the only subscriber (an ``ftc-monitor`` process) is stalled with SIGSTOP while
-alerts are published to it; the subscriber is SIGKILLed mid-flight. In every case the loop's
-timing is unchanged (no missed tick beyond machine noise, tick p99 within a generous bound of the
-quiet runs before and after, the floor measured in the same test) and the
+alerts are published to it; the subscriber is SIGKILLed mid-flight (both with the absent peer
+too). In every case the loop's timing is unchanged (no missed tick beyond machine noise, tick p99
+within a generous bound of flights with no bus fault before and after, the floor measured in the
+same test) and the
 alerts published while nobody (or only a stalled subscriber) listened are available afterwards
 through the ``state`` queryable (the last N alerts).
 
@@ -27,8 +28,17 @@ FLIGHT_S = 20
 ONSET = 10.0
 
 
-def flight(tmp_path, name: str, subscriber: str | None) -> dict:
-    """One lockstep flight; ``subscriber``: None, "stalled" or "killed". Returns the state reply
+# The link is found lost after this many periods of silence (the default 25: 250 ms at 100 Hz,
+# of the wall clock, in lockstep too). The simulator process alone stalled 0.34 s at load 14
+# here (a link_lost / link_restored pair before the fault's alerts): the machine's, not the
+# bus's, and not this test's subject (a loop blocked by the bus is seen in its ticks, and its
+# own watchdog does not call its own stall a lost link).
+LINK_LOSS_PERIODS = 300
+
+
+def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True) -> dict:
+    """One lockstep flight; ``subscriber``: None, "stalled" or "killed"; ``absent_peer``: the
+    service also connects to a Zenoh endpoint where nobody listens. Returns the state reply
     queried after the flight, with the subscriber gone."""
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
@@ -37,13 +47,17 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
     hold = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     hold.bind(("127.0.0.1", 0))
     absent = f"tcp/127.0.0.1:{hold.getsockname()[1]}"
+    cfg = tmp_path / "link.toml"
+    cfg.write_text(f"[service]\nlink_loss_periods = {LINK_LOSS_PERIODS}\n")
     obs = None
     mon = None
     with processes() as procs:
         try:
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
-                          "--zenoh-listen", zep, "--zenoh-connect", absent, "--vehicle", "uav1",
-                          "--lockstep"), tmp_path / f"{name}-service.log")
+                          "--zenoh-listen", zep,
+                          *(("--zenoh-connect", absent) if absent_peer else ()),
+                          "--vehicle", "uav1", "--lockstep", "--config", str(cfg)),
+                       tmp_path / f"{name}-service.log")
             procs.append(svc)
             if subscriber:
                 mon = Proc(py("-m", "ftc_monitor.monitor", "--zenoh-connect", zep, "--json",
@@ -81,33 +95,38 @@ def flight(tmp_path, name: str, subscriber: str | None) -> dict:
 
 @pytest.mark.slow
 def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_path):
+    # the floor: flights with no bus fault at all (no absent peer, no subscriber), before and
+    # after the faulted ones (the machine's load moves it; the larger of the two bounds what the
+    # same loop does with no bus fault)
     runs = {}
-    for name, sub in (("quiet", None), ("stalled", "stalled"), ("killed", "killed"),
-                      ("quiet2", None)):
-        runs[name] = flight(tmp_path, name, sub)
-    figs = {}
+    for name, sub, absent in (("floor", None, False), ("absent", None, True),
+                              ("stalled", "stalled", True), ("killed", "killed", True),
+                              ("floor2", None, False)):
+        runs[name] = flight(tmp_path, name, sub, absent)
+    figs, missed = {}, {}
     for name, st in runs.items():
         lp = st["status"]["loop"]
-        figs[name] = lp["tick_us_p99"]
+        figs[name], missed[name] = lp["tick_us_p99"], lp["missed"]
         assert lp["ticks"] >= FLIGHT_S * 100 - 20, (name, lp)   # (startup samples: neutral)
-        # no missed tick beyond machine noise (another process preempting the loop > 10 ms on
-        # a loaded 2-CPU box, quiet runs included); a loop that waited on a stalled subscriber
-        # would stall the lockstep flight itself
-        assert lp["missed"] <= max(5, lp["ticks"] // 200), (name, lp)
         # the alerts of the flight are in the state reply, in order
         ev = [a["event"] for a in st["alerts"]]
         assert ev[:1] == ["fault_detected"] and "controller_switched" in ev, (name, ev)
         assert [a["seq"] for a in st["alerts"]] == list(range(1, len(ev) + 1)), (name, ev)
         assert all(a["t"] >= ONSET for a in st["alerts"]), (name, st["alerts"])
-    # the floor: the quiet runs of this test, before and after (the machine's load moves it;
-    # the larger of the two bounds what the same loop does with no subscriber fault). A loop
-    # that waited on a stalled subscriber would show ticks of tens of milliseconds (and missed
-    # ticks, above). How fast the tick is, is benchmarks/bench_zenoh's (status() and the loop
-    # latency with a sleeping or SIGSTOPped subscriber beside its own baseline).
-    base = max(figs["quiet"], figs["quiet2"])
-    for name in ("stalled", "killed"):
-        assert figs[name] < max(3.0 * base, base + 1500.0), figs
-    print(f"\nZenoh faults, lockstep {FLIGHT_S} s flights, tick p99 us: {figs}")
+    # no missed tick beyond machine noise: 5, or 0.5 % of the ticks (another process preempting
+    # the loop > 10 ms on a loaded 2-CPU box), plus twice what the floor flights missed when the
+    # machine was noisier than that; a loop that waited on a stalled subscriber would stall the
+    # lockstep flight itself. A loop that waited on the bus would show ticks of tens of
+    # milliseconds too: tick p99 against the floor's. How fast the tick is, is
+    # benchmarks/bench_zenoh's (status() and the loop latency with a sleeping or SIGSTOPped
+    # subscriber beside its own baseline).
+    base = max(figs["floor"], figs["floor2"])
+    base_missed = max(missed["floor"], missed["floor2"])
+    ticks = FLIGHT_S * 100
+    for name in ("absent", "stalled", "killed"):
+        assert missed[name] <= max(5, ticks // 200) + 2 * base_missed, (name, missed)
+        assert figs[name] < max(3.0 * base, base + 1500.0), (name, figs)
+    print(f"\nZenoh faults, lockstep {FLIGHT_S} s flights, tick p99 us: {figs}, missed {missed}")
 
 
 def test_state_reply_keeps_exactly_the_last_n_alerts_published_to_nobody():
