@@ -1,7 +1,7 @@
 """Setpoints end to end (issue 14, INTERFACES.md "Setpoints"): the real service, simulator
 (lockstep, the thesis airframe, ``--no-noise``) and Zenoh, and a ground station on MAVLink.
 
-One flight of 40 simulated seconds:
+One flight (ended by the test once the last setpoint has been flown for 16 s):
 
 1. malformed and out-of-range setpoints over Zenoh (not JSON, an unknown key, NaN, a 45 deg
    roll) and a MAV_CMD_GUIDED_CHANGE_HEADING of course-over-ground type: each refused with a
@@ -13,13 +13,14 @@ One flight of 40 simulated seconds:
    status shows it with source ``mavlink``; within 3 deg of -20 from 8 s after it to the end;
 4. no fault alert in the whole flight.
 
-A second flight (``test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood``, 25 s): a GCS
+A second flight (``test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood``, to 16 s after the
+setpoint): a GCS
 streams SET_ATTITUDE_TARGET with a 20 deg roll (MAVProxy's ``attitude`` message, mask 7) and the
 true roll is within 3 deg of 20 from 5 s after it to the end; a flood of 2 x 300 bad ones
 (attitude ignored, 45 deg beyond the limit) changes nothing and raises at most a few
-``setpoint_refused`` alerts, per reason, whose counts add up to the 300 each (those still
-held when the service stops, ``--duration`` reached within the interval of the flood's end on a
-fast box, are alerted at its stop).
+``setpoint_refused`` alerts, per reason, whose counts add up to the 300 each (the counts held
+when the flood ends are alerted after the interval, or when the service stops: see
+tests/test_supervisor_setpoint.py).
 """
 from __future__ import annotations
 
@@ -41,7 +42,11 @@ from harness import wait_for
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
-DURATION_S = 40.0
+# The flights are ended by the test (SIGTERM) once the vehicle time it needs has been flown; a
+# fixed --duration raced the test's own wall-clock steps (a status every 0.1 s wall, ACK round
+# trips): a fast box flies lockstep at tens of times real time, so a setpoint sent at a given
+# wall moment could land too late in a 40 s flight to be checked. This only bounds them.
+FLIGHT_CAP_S = 600.0
 # The refusal flood is sent in windows of this many pairs, each read by the service before the
 # next is sent (Gcs.sync): 2 x 50 datagrams of 51 bytes take ~83 kB of the service's receive
 # buffer (~830 B each on loopback), well within the ~416 kB a box whose net.core.rmem_max is
@@ -113,11 +118,11 @@ def _wait_t(obs, t: float, svc) -> dict:
 
 
 def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
-    svc = stack.service("--lockstep", "--duration", f"{DURATION_S:g}")
+    svc = stack.service("--lockstep", "--duration", f"{FLIGHT_CAP_S:g}")
     obs = stack.observe()
     truth = stack.tmp / "truth.csv"
-    stack.sim("--lockstep", "--duration", f"{DURATION_S + 1:g}", "--seed", "3", "--no-noise",
-              "--truth", str(truth))
+    sim = stack.sim("--lockstep", "--duration", f"{FLIGHT_CAP_S + 1:g}", "--seed", "3",
+                    "--no-noise", "--truth", str(truth))
     z = zenoh.open(zenoh_config("client", connect=[stack.zep]))
     gcs = Gcs(stack.udp)
     try:
@@ -156,7 +161,9 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
             "source") == "mavlink" else None)(obs.last_status()), 20, what="MAVLink setpoint")
         t_cmd = st["t"]
         assert st["setpoint"]["heading_deg"] == pytest.approx(-20.0)
-        assert svc.wait(120) == 0
+        _wait_t(obs, t_cmd + 16.0, svc)
+        assert svc.stop() == 0                  # SIGTERM: a clean stop
+        sim.stop()                              # (its truth CSV complete)
         last = obs.last_status()
         assert abs(last["tracking_error_deg"]) < 1.0
     finally:
@@ -164,7 +171,7 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
         z.close()
     assert not obs.get_alerts("fault_detected"), obs.get_alerts("fault_detected")
     t, psi = _truth(truth)
-    assert t[-1] > t_cmd + 8.0
+    assert t[-1] > t_cmd + 15.0
     w1 = (t >= t_put + 5.0) & (t <= t_before_cmd)
     w2 = t >= t_cmd + 8.0
     assert np.abs(psi[w1] - 30.0).max() <= 3.0, np.abs(psi[w1] - 30.0).max()
@@ -174,12 +181,11 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
 
 
 def test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood(stack):
-    duration = 25.0
-    svc = stack.service("--lockstep", "--duration", f"{duration:g}")
+    svc = stack.service("--lockstep", "--duration", f"{FLIGHT_CAP_S:g}")
     obs = stack.observe()
     truth = stack.tmp / "truth.csv"
-    stack.sim("--lockstep", "--duration", f"{duration + 1:g}", "--seed", "3", "--no-noise",
-              "--truth", str(truth))
+    sim = stack.sim("--lockstep", "--duration", f"{FLIGHT_CAP_S + 1:g}", "--seed", "3",
+                    "--no-noise", "--truth", str(truth))
     gcs = Gcs(stack.udp)
     try:
         _wait_t(obs, 2.0, svc)
@@ -209,7 +215,10 @@ def test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood(stack):
             assert len(by[code]) <= 2 + math.ceil(flood_s), (by, flood_s)
         for _ in range(5):                          # the GCS keeps streaming the good one
             gcs.attitude(7, 20.0)
-        assert svc.wait(120) == 0
+        gcs.sync()
+        _wait_t(obs, t_cmd + 16.0, svc)
+        assert svc.stop() == 0                      # SIGTERM: a clean stop
+        sim.stop()                                  # (its truth CSV complete)
         last = obs.last_status()
         assert last["setpoint"] == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
     finally:
