@@ -205,6 +205,8 @@ def default_core() -> CoreApi:
                           applied_resolution_rad=d.model.limit_rad / SERVO_HALF_RANGE_US)
         if c.kernel_refused:        # a design the compiled kernel does not implement: say so
             log.info("core kernel: %s", c.kernel_refused)
+        for note in d.notes:        # what the design left out of the configuration
+            log.warning("core design at %g Hz: %s", d.rate_hz, note)
         return c
     return design, make, consts
 

@@ -205,6 +205,33 @@ def test_pair_beyond_authority_is_unrecoverable(rate):
         assert bool(tr.unrecoverable[b]) == (b < 4), (specs[b], log)
 
 
+def test_kalman_design_turns_sensor_naming_off_with_a_log_line(caplog):
+    """The Kalman residual (the JSBSim airframes') has no sensor-step signatures: a design of
+    it with ``[isolation] sensors`` on names surface faults only (the second-surface watch
+    stays), says so in ``Design.notes``, and the service logs that note once (a warning), never
+    a ConfigError; the core then steps (numpy reference) with the sensor stage off."""
+    import logging
+
+    from ftc_service.supervisor import default_core
+    over = {"observer": {"residual": "kalman"}, "robust": {"bound_gain": 0.0}, **EXTENDED}
+    cfg = config.load(overrides=over)
+    make_design, make_core, _ = default_core()
+    d = make_design(cfg, 100.0)
+    assert not d.cfg.isolation.sensors and d.cfg.isolation.second_fault
+    assert len(d.notes) == 1 and "isolation.sensors turned off" in d.notes[0], d.notes
+    with caplog.at_level(logging.WARNING, logger="ftc_service.service"):
+        make_core(d)
+    assert [r.getMessage() for r in caplog.records].count(
+        f"core design at 100 Hz: {d.notes[0]}") == 1, caplog.records
+    core = Core(d, 2, backend="numpy")
+    assert not core._sensors and core._second
+    for _ in range(5):
+        res = core.step(np.zeros((2, d.model.m)))
+    assert not res.fault.any() and np.all(res.sensor == -1)
+    # the left-EA design (the thesis's) keeps it, with no note
+    assert design(config.load(overrides=EXTENDED), 100.0).notes == ()
+
+
 def test_extensions_run_in_the_compiled_kernel():
     """The kernel implements the extensions (``tests/test_kernel.py`` holds it to the
     reference): a Core of such a design is not refused it."""

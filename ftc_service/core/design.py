@@ -5,6 +5,7 @@ sampled loop raises :class:`config.ConfigError` naming the configuration key to 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -62,6 +63,9 @@ class Design:
     glr_den: np.ndarray | None = None
     glr_nats: float = 0.0
     glr_stride: int = 1
+    # what the design left out of the configuration it was given, and why: one line each,
+    # for the shell to log (the core does no I/O); ``cfg`` is the configuration as designed
+    notes: tuple[str, ...] = ()
 
     @property
     def T_s(self) -> float:
@@ -221,10 +225,17 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     """Design observer, whitening, SPRT, isolation and the MMST-LQG bank at ``rate_hz``."""
     model = discretise(cfg, rate_hz)
     T = model.T_s
+    notes: tuple[str, ...] = ()
     if cfg.observer.residual == "kalman":
         if cfg.isolation.sensors:
-            raise config.ConfigError("config key isolation.sensors: the sensor signatures are "
-                                     "built for observer.residual = \"left-ea\" only")
+            # the sensor steps' signatures (isolation.onset_tables) are those of the left-EA
+            # residual's channels: the Kalman residual names surface faults only (the second-
+            # surface watch and the pair model work on it)
+            cfg = dataclasses.replace(cfg, isolation=dataclasses.replace(cfg.isolation,
+                                                                         sensors=False))
+            notes += ("isolation.sensors turned off: the sensor-fault signatures are built for "
+                      "observer.residual = \"left-ea\" only; this design (\"kalman\") names "
+                      "surface faults only",)
         obs, z, wp, bp, ip, (A_o, B_o, C_o) = _kalman(cfg, model)
         wp_alt = bp_alt = noise = None
     else:
@@ -281,4 +292,5 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                   clear_on_nominal=cfg.observer.residual == "kalman", **glr,
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
-                  authority_persist=max(1, int(round(mc.authority_persist_s / T))))
+                  authority_persist=max(1, int(round(mc.authority_persist_s / T))),
+                  notes=notes)
