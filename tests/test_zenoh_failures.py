@@ -19,6 +19,7 @@ import socket
 import pytest
 
 from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
+from harness.stack import lockstep_link_config
 
 from nettools import ZenohObserver
 
@@ -26,14 +27,6 @@ pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py
 
 FLIGHT_S = 20
 ONSET = 10.0
-
-
-# The link is found lost after this many periods of silence (the default 25: 250 ms at 100 Hz,
-# of the wall clock, in lockstep too). The simulator process alone stalled 0.34 s at load 14
-# here (a link_lost / link_restored pair before the fault's alerts): the machine's, not the
-# bus's, and not this test's subject (a loop blocked by the bus is seen in its ticks, and its
-# own watchdog does not call its own stall a lost link).
-LINK_LOSS_PERIODS = 300
 
 
 def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True) -> dict:
@@ -47,8 +40,11 @@ def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True
     hold = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     hold.bind(("127.0.0.1", 0))
     absent = f"tcp/127.0.0.1:{hold.getsockname()[1]}"
-    cfg = tmp_path / "link.toml"
-    cfg.write_text(f"[service]\nlink_loss_periods = {LINK_LOSS_PERIODS}\n")
+    # the link found lost after 3 s: a stalled simulator process (0.34 s at load 14 here put a
+    # link_lost / link_restored pair before the fault's alerts) is the machine's, not the bus's;
+    # a loop blocked by the bus is seen in its ticks (its own watchdog does not call its own
+    # stall a lost link)
+    cfg = lockstep_link_config(tmp_path / "link.toml")
     obs = None
     mon = None
     with processes() as procs:
@@ -56,7 +52,7 @@ def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
                           "--zenoh-listen", zep,
                           *(("--zenoh-connect", absent) if absent_peer else ()),
-                          "--vehicle", "uav1", "--lockstep", "--config", str(cfg)),
+                          "--vehicle", "uav1", "--lockstep", "--config", cfg),
                        tmp_path / f"{name}-service.log")
             procs.append(svc)
             if subscriber:
