@@ -20,6 +20,7 @@ import zenoh
 
 from ftc_service.bus import Bus, Security, zenoh_config
 from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for
+from harness.stack import lockstep_link_config
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
@@ -122,22 +123,25 @@ def forge(gs: zenoh.Session) -> list:
 def test_tls_listener_and_read_only_acl_with_the_real_service(tmp_path, write_toml, pki):
     port = free_tcp_port()
     ep = f"tls/127.0.0.1:{port}"
-    cfg = write_toml("secure.toml",
-                     f'[zenoh]\nlisten = ["{ep}"]\ntls_certificate = "{pki["cert"]}"\n'
-                     f'tls_private_key = "{pki["key"]}"\ntls_root_ca = "{pki["ca"]}"\n'
-                     'acl = "read_only"\n')
+    secure = (f'[zenoh]\nlisten = ["{ep}"]\ntls_certificate = "{pki["cert"]}"\n'
+              f'tls_private_key = "{pki["key"]}"\ntls_root_ca = "{pki["ca"]}"\n'
+              'acl = "read_only"\n')
+    cfg = write_toml("secure.toml", secure)
+    # (the service's: the link found lost after 3 s, not 250 ms: "no alert" below is about the
+    # forgery, not a simulator a loaded machine stalled; harness.stack.lockstep_link_config)
+    svc_cfg = lockstep_link_config(tmp_path / "secure-service.toml", secure)
     udp = free_udp_port()
     good = hostile = None
     with processes() as procs:
         try:
-            svc = Proc(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
+            svc = Proc(py("-m", "ftc_service", "--config", svc_cfg, "--mavlink",
                           f"udpin:127.0.0.1:{udp}", "--vehicle", "uav1", "--lockstep"),
                        tmp_path / "service.log")
             procs.append(svc)
             good = Ground(ep, pki["ca"])
             wait_for(lambda: "ftc/uav1/alive" in good.alive, 20, what="service liveliness")
             procs.append(Proc(py("-m", "sim_bridge", "--mavlink", f"udpout:127.0.0.1:{udp}",
-                                 "--lockstep", "--duration", "600", "--seed", "1"),
+                                 "--lockstep", "--duration", "3600", "--seed", "1"),
                               tmp_path / "sim.log"))
             wait_for(lambda: good.payloads("ftc/uav1/status"), 30, what="status over TLS")
             st = json.loads(good.payloads("ftc/uav1/status")[-1])
