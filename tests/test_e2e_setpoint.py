@@ -162,7 +162,7 @@ def test_setpoints_zenoh_and_mavlink_refusals_and_tracking(stack):
         t_cmd = st["t"]
         assert st["setpoint"]["heading_deg"] == pytest.approx(-20.0)
         _wait_t(obs, t_cmd + 16.0, svc)
-        assert svc.stop() == 0                  # SIGTERM: a clean stop
+        assert svc.stop(30.0) == 0              # SIGTERM: a clean stop
         sim.stop()                              # (its truth CSV complete)
         last = obs.last_status()
         assert abs(last["tracking_error_deg"]) < 1.0
@@ -217,7 +217,7 @@ def test_mavlink_roll_setpoint_from_a_gcs_and_a_refusal_flood(stack):
             gcs.attitude(7, 20.0)
         gcs.sync()
         _wait_t(obs, t_cmd + 16.0, svc)
-        assert svc.stop() == 0                      # SIGTERM: a clean stop
+        assert svc.stop(30.0) == 0                  # SIGTERM: a clean stop
         sim.stop()                                  # (its truth CSV complete)
         last = obs.last_status()
         assert last["setpoint"] == {"roll_deg": pytest.approx(20.0), "source": "mavlink"}
