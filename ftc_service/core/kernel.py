@@ -27,6 +27,11 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.core.imputils import impl_ret_borrowed
+from numba.extending import intrinsic
+from numba.np.arrayobj import make_array, populate_array
 
 from .state import FIELDS, StateDims
 
@@ -237,9 +242,53 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------- helpers
+@intrinsic
+def _as_view(typingctx, arr, shape):
+    """The first prod(shape) entries of a 1-D C-contiguous ``arr`` as a C-contiguous array of
+    ``shape`` (a tuple of ints), sharing its memory; no checks (:func:`_shaped` checks)."""
+    if not (isinstance(arr, types.Array) and arr.ndim == 1 and arr.layout == "C"
+            and isinstance(shape, types.UniTuple) and isinstance(shape.dtype, types.Integer)):
+        return None
+    nd = shape.count
+    retty = types.Array(arr.dtype, nd, "C")
+
+    def codegen(context, builder, sig, args):
+        src = make_array(sig.args[0])(context, builder, value=args[0])
+        dims = [context.cast(builder, v, shape.dtype, types.intp)
+                for v in cgutils.unpack_tuple(builder, args[1], nd)]
+        strides = [src.itemsize]
+        for d in reversed(dims[1:]):
+            strides.insert(0, builder.mul(strides[0], d))
+        dst = make_array(retty)(context, builder)
+        populate_array(dst, data=src.data, shape=cgutils.pack_array(builder, dims),
+                       strides=cgutils.pack_array(builder, strides), itemsize=src.itemsize,
+                       meminfo=src.meminfo, parent=src.parent)
+        return impl_ret_borrowed(context, builder, retty, dst._getvalue())
+    return retty(arr, shape), codegen
+
+
+@_jit
+def _shaped(a, shape):
+    """``a.reshape(shape)`` of a 1-D C-contiguous ``a`` (same check, same view) without numba's
+    general reshape, which costs ~70 ns a call: with ~100 state, scratch and parameter views a
+    step, that was a third of a batch-1 step (``benchmarks.bench_tick``)."""
+    size = 1
+    for d in shape:
+        size *= d
+    if size != a.size:
+        raise ValueError("total size of new array must be unchanged")
+    return _as_view(a, shape)  # type: ignore[call-arg]  # numba supplies typingctx
+
+
 @_jit
 def _fv(pf, pi, k):
     return pf[pi[k]:pi[k + 1]]
+
+
+@_jit
+def _fm(pf, pi, k, shape):
+    """Float parameter slot k as an array of ``shape``."""
+    return _shaped(pf[pi[k]:pi[k + 1]], shape)
 
 
 @_jit
@@ -252,13 +301,13 @@ def _iv(pi, k):
 def _sv(buf, so, k, size, B):
     """State field k of ``size`` entries per row: a (size, B) view."""
     o = so[k]
-    return buf[o:o + size * B].reshape((size, B))
+    return _shaped(buf[o:o + size * B], (size, B))
 
 
 @_jit
 def _take(buf, o, k, B):
     """The next (k, B) block of scratch at offset ``o``, and the offset after it."""
-    return buf[o:o + k * B].reshape((k, B)), o + k * B
+    return _shaped(buf[o:o + k * B], (k, B)), o + k * B
 
 
 @_jit
@@ -468,9 +517,9 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
     """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
     (the surface (column of G) of the largest GLR over the windows, the test whose window that
     is, -1 if none)."""
-    G = _fv(pf, pi, F_ISOG).reshape((p, 2))
-    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
-    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    G = _fm(pf, pi, F_ISOG, (p, 2))
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
     glr0 = -np.inf
     glr1 = -np.inf
     k0 = -1
@@ -504,9 +553,9 @@ def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, Om, rhs, dg):
     cnt = ep_n[b]
     if cnt <= 0:
         return -1
-    G = _fv(pf, pi, F_ISOG).reshape((p, 2))
-    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
-    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    G = _fm(pf, pi, F_ISOG, (p, 2))
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
     lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p)
     sd = lam0 - lam1
     return 0 if sd > gap else (1 if -sd > gap else -1)
@@ -520,7 +569,7 @@ def _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps, p, R, B):
     restarted by an alarm), the last R of them kept in ``eps_hist``; (re)seeded rows start
     from 0, rows not tested keep theirs (and read eps = 0)."""
     Z = _fv(pf, pi, F_ISOZ)
-    wK = _fv(pf, pi, F_ISOWK).reshape((p, p))
+    wK = _fm(pf, pi, F_ISOWK, (p, p))
     for b in range(B):
         if seed_now[b]:
             for k in range(R * p):
@@ -560,7 +609,7 @@ def _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n,
     if sensors:
         R = dims[D_R]
         H = dims[D_H]
-        phi = _fv(pf, pi, F_SENPHI).reshape((dims[D_NPHI], p, H))
+        phi = _fm(pf, pi, F_SENPHI, (dims[D_NPHI], p, H))
         for c in range(R):
             for h in range(H):
                 acc = 0.0
@@ -578,7 +627,7 @@ def _candidates_grow(pf, pi, dims, b, p, eps, cand_num, cand_n):
     R = dims[D_R]
     H = dims[D_H]
     nphi = dims[D_NPHI]
-    phi = _fv(pf, pi, F_SENPHI).reshape((nphi, p, H))
+    phi = _fm(pf, pi, F_SENPHI, (nphi, p, H))
     for c in range(R):
         nc = min(cand_n[c, b], nphi - 1)
         for h in range(H):
@@ -596,9 +645,9 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
     if cnt <= 0:
         return 0.0
     k = dims[D_KOFF]
-    Q = _fv(pf, pi, F_OFFQ).reshape((p, k))
-    Sigma = _fv(pf, pi, F_ISOSIGMA).reshape((p, p))
-    lag = _fv(pf, pi, F_ISOLAG).reshape((p, p))
+    Q = _fm(pf, pi, F_OFFQ, (p, k))
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
     nn = float(max(cnt, 1))
     Om = np.empty((p, p))
     for i in range(p):
@@ -640,7 +689,7 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         R = dims[D_R]
         H = dims[D_H]
         nphi = dims[D_NPHI]
-        den = _fv(pf, pi, F_SENDEN).reshape((nphi + 1, H))
+        den = _fm(pf, pi, F_SENDEN, (nphi + 1, H))
         l_surf = -np.inf
         l_sens = np.full(H - 2, -np.inf)
         for c in range(R):
@@ -693,7 +742,7 @@ def _second_stage(pf, pi, dims, scal, b, p, run2, prev_iso, prev_act, iso_s, act
                 cus[k, b] = 0.0
             cus[3, b] = -0.5 * L         # the second window starts half a length later
         return False
-    a = _fv(pf, pi, F_SECA).reshape((2, p))
+    a = _fm(pf, pi, F_SECA, (2, p))
     lagv = _fv(pf, pi, F_SECL)
     x = 0.0
     for q in range(p):
@@ -858,7 +907,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     seed_now, ob_ = _take1(sb, ob_, B)
     alarm_any, ob_ = _take1(sb, ob_, B)
     change, ob_ = _take1(sb, ob_, B)
-    alarm = sb[ob_:ob_ + p * B].reshape((p, B))
+    alarm = _shaped(sb[ob_:ob_ + p * B], (p, B))
 
     # -- inputs: a row is valid when every value is finite; invalid rows read y = 0
     for b in range(B):
@@ -888,7 +937,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     add = _iv(pi, I_ADD)
     add_act = _iv(pi, I_ADDACT)
     if any_change:
-        Bd = _fv(pf, pi, F_BD).reshape((n, 2))
+        Bd = _fm(pf, pi, F_BD, (n, 2))
         for b in range(B):
             if not change[b]:
                 continue
@@ -924,8 +973,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         run[b] = valid[b] and seeded[b]
         any_seed = any_seed or seed_now[b]
         all_run = all_run and run[b]
-    C = _fv(pf, pi, F_C).reshape((m, n))
-    Wm = _fv(pf, pi, F_W).reshape((p, m))
+    C = _fm(pf, pi, F_C, (m, n))
+    Wm = _fm(pf, pi, F_W, (p, m))
     for i in range(m):
         for b in range(B):
             acc1[b] = 0.0
@@ -948,7 +997,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     if any_seed:
         wps = _fv(pf, pi, F_WPSTART)
         wps1 = _fv(pf, pi, F_WPSTART1)
-        Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
+        Cp = _fm(pf, pi, F_CPINV, (n, m))
         for b in range(B):
             if seed_now[b]:
                 for i in range(n):
@@ -1021,7 +1070,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     if dims[D_BOUND]:
         # rows innermost (contiguous, vectorised), each entry summed in the same order as a
         # row-by-row loop; a zero coefficient's term is skipped (it adds an exact zero)
-        Cp = _fv(pf, pi, F_CPINV).reshape((n, m))
+        Cp = _fm(pf, pi, F_CPINV, (n, m))
         for i in range(n):
             for b in range(B):
                 acc1[b] = 0.0
@@ -1033,7 +1082,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 xm[i, b] = acc1[b]
         for model in range(2 if alt_on else 1):
             ra = _fv(pf, pi, F_RBA0 if model == 0 else F_RBA1)
-            rc = _fv(pf, pi, F_RBC0 if model == 0 else F_RBC1).reshape((p, NEr, n + 2))
+            rc = _fm(pf, pi, F_RBC0 if model == 0 else F_RBC1, (p, NEr, n + 2))
             scale = scal[S_RB0] if model == 0 else scal[S_RB1]
             ph = phi0 if model == 0 else phi1
             bo = bound0 if model == 0 else bound1
@@ -1074,7 +1123,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     eta[i, b] = eta1[i, b] if run[b] else 0.0
 
     # -- 3: SPRT on every channel, shift and side
-    shift = _fv(pf, pi, F_SHIFT).reshape((p, S))
+    shift = _fm(pf, pi, F_SHIFT, (p, S))
     lo = scal[S_LO]
     hi = scal[S_HI]
     for b in range(B):
@@ -1139,8 +1188,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     glr_surf = np.zeros(B, np.int64)
     if Ng:
         stride = dims[D_GLRSTRIDE]
-        gpsi = _fv(pf, pi, F_GLRPSI).reshape((Ng, 2, p))
-        gden = _fv(pf, pi, F_GLRDEN).reshape((Ng, 2))
+        gpsi = _fm(pf, pi, F_GLRPSI, (Ng, 2, p))
+        gden = _fm(pf, pi, F_GLRDEN, (Ng, 2))
         hg = scal[S_GLRH]
         for b in range(B):
             if seed_now[b]:
@@ -1207,9 +1256,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     g_Om = np.empty((p, p))          # the GLRs' small solves (once per step, not per row)
     g_rhs = np.empty((p, 3))
     g_dg = np.empty(p)
-    SiG = _fv(pf, pi, F_ISOSIG).reshape((p, 2))
+    SiG = _fm(pf, pi, F_ISOSIG, (p, 2))
     ivar = _fv(pf, pi, F_ISOVAR)
-    Si = _fv(pf, pi, F_ISOSI).reshape((p, p))
+    Si = _fm(pf, pi, F_ISOSI, (p, p))
     is_stuck = _iv(pi, I_ISSTUCK)
     latched_k = _iv(pi, I_LATCHED)
     wpr = _fv(pf, pi, F_WPRESTART)
@@ -1613,9 +1662,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     for k in range(2 * nm):
         for b in range(B):
             pred_ueff[k, b] = Ueff[k, b]
-    Ad = _fv(pf, pi, F_AD).reshape((n, n))
-    Bd = _fv(pf, pi, F_BD).reshape((n, 2))
-    Lm = _fv(pf, pi, F_L).reshape((n, m))
+    Ad = _fm(pf, pi, F_AD, (n, n))
+    Bd = _fm(pf, pi, F_BD, (n, 2))
+    Lm = _fm(pf, pi, F_L, (n, m))
     for i in range(n):
         for b in range(B):
             acc1[b] = 0.0
