@@ -104,6 +104,18 @@ _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
                   "stale_timestamp": "stale_timestamp"}
 
 
+_F32 = struct.Struct("<f")
+
+
+def _float32(x: float) -> float:
+    """``float(np.float32(x))``: x rounded to float32 as the wire carries it (a struct round
+    trip, a third of the numpy scalar's cost; beyond float32's range numpy's +/-inf)."""
+    try:
+        return _F32.unpack(_F32.pack(x))[0]
+    except OverflowError:
+        return math.copysign(math.inf, x)
+
+
 def _not_servo(m) -> bool:
     return m.get_type() != "SERVO_OUTPUT_RAW"
 
@@ -727,8 +739,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
             # what the vehicle makes of it (float32 on the wire, clipped, times the limit) and
             # the µs it will report if it applies it unchanged (ftc_mavlink.servo)
             la, lr = self.limits_rad
-            a = min(max(float(np.float32(aileron_norm)), -1.0), 1.0) * la
-            r = min(max(float(np.float32(rudder_norm)), -1.0), 1.0) * lr
+            a = min(max(_float32(aileron_norm), -1.0), 1.0) * la
+            r = min(max(_float32(rudder_norm), -1.0), 1.0) * lr
             if math.isfinite(a) and math.isfinite(r):
                 sent = self._sent
                 if len(sent) == SENT_HISTORY:           # the oldest goes

@@ -16,6 +16,7 @@ event's fields; status ``vehicle``, ``t``, ``seq``, ``mode``, ``controller``, ``
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -181,8 +182,31 @@ class FaultRecord:
         return out
 
 
+def p99_max(a: np.ndarray) -> tuple[float, float]:
+    """(99th percentile, maximum) of a 1-d float array (n >= 1): the percentile exactly as
+    ``np.percentile(a, 99)`` (method "linear": virtual index v = 0.99 (n - 1), numpy's
+    ``_lerp`` between the order statistics floor(v) and floor(v) + 1; NaN if any entry is),
+    from one ``np.partition`` of a copy rather than ``np.percentile`` and ``max`` (~10x
+    cheaper for the 2000-tick windows: the bus thread holds the GIL meanwhile, issue 13)."""
+    n = a.size
+    v = (n - 1) * 0.99
+    lo = math.floor(v)
+    hi = lo + 1
+    if v >= n - 1:                      # at the top: the maximum (numpy's above-bounds rule)
+        lo = hi = n - 1
+    part = np.partition(a, sorted({lo, hi, n - 1}))
+    mx = float(part[n - 1])             # NaN sorts last: NaN here iff a has one
+    if math.isnan(mx):
+        return math.nan, math.nan
+    prev, nxt = float(part[lo]), float(part[hi])
+    g = v - lo
+    diff = nxt - prev
+    p = nxt - diff * (1.0 - g) if g >= 0.5 else prev + diff * g
+    return p, mx
+
+
 def _p99(a: np.ndarray) -> float | None:
-    return round(float(np.percentile(a, 99)), 1) if a.size else None
+    return round(p99_max(a)[0], 1) if a.size else None
 
 
 def _max(a: np.ndarray) -> float | None:
@@ -209,11 +233,14 @@ class LoopStats:
 
     def to_dict(self) -> dict[str, Any]:
         c = self.counters
+        tick_p99 = tick_max = None
+        if self.tick_us.size:
+            tick_p99, tick_max = (round(v, 1) for v in p99_max(self.tick_us))
         out: dict[str, Any] = {
             "rate_hz": round(self.rate_hz, 2),
             "design_hz": self.design_hz,
-            "tick_us_p99": _p99(self.tick_us),
-            "tick_us_max": _max(self.tick_us),
+            "tick_us_p99": tick_p99,
+            "tick_us_max": tick_max,
             "latency_us_p99": _p99(self.lat_us),
             "late_us_max": _max(self.late_us),
         }

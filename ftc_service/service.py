@@ -86,6 +86,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import dataclasses
+import gc
 import logging
 import signal
 import time
@@ -422,6 +423,12 @@ class Service:
         assert self._stop is not None
         if self._stop.is_set():
             return
+        # everything alive now (modules, the kernel, the design: ~126 000 objects) lives as
+        # long as the process: out of the collector's sight, a full collection in flight walks
+        # only what was allocated since (a full walk took 82-101 ms at start-up at load 5-8,
+        # i.e. ~100 missed ticks at 1 kHz when one falls in flight; issue 13). gc.freeze is
+        # O(1): nothing is collected here.
+        gc.freeze()
         t0 = time.perf_counter_ns()
         design, core = built
         actions = self.sup.on_design_ready(design, core, self._now())

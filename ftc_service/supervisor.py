@@ -40,6 +40,7 @@ Logging goes through the process's ``QueueHandler``.
 """
 from __future__ import annotations
 
+import array
 import collections
 import logging
 import math
@@ -245,7 +246,6 @@ class Supervisor:
         self._verifying = self.rate_source == "config"
         self.designing = False
         self.held: Sample | None = None         # lockstep: the sample waiting for the design
-        self._valid = np.ones(1, dtype=bool)
         self._invalid = np.zeros(1, dtype=bool)
 
         # loop state
@@ -265,9 +265,11 @@ class Supervisor:
         self.status_seq = 0
         self.alerts: collections.deque[Alert] = collections.deque(maxlen=10_000)  # bounded
         self.counters: collections.Counter[str] = collections.Counter()
-        self._tick_us = np.zeros(TICK_WINDOW)
-        self._lat_us = np.zeros(TICK_WINDOW)
-        self._late_us = np.zeros(TICK_WINDOW)
+        # sliding windows (µs): array.array, whose item store is a C store of a Python float
+        # (a numpy item store is several times dearer; loop_stats copies them into arrays)
+        self._tick_us = array.array("d", bytes(8 * TICK_WINDOW))
+        self._lat_us = array.array("d", bytes(8 * TICK_WINDOW))
+        self._late_us = array.array("d", bytes(8 * TICK_WINDOW))
         self._off_base: float | None = None
         self._late_run = 0
         self._behind = False                    # real time: the loop stalled, catching up
@@ -566,7 +568,8 @@ class Supervisor:
                     self._settle.restart()
                     self._heading_restart()
         applied = self._applied_input(s)
-        valid = self._valid
+        # None: every row valid (Core.step's default; the kernel path then skips a mask)
+        valid: np.ndarray | None = None
         if self._behind:
             # the commands of a stalled stretch reached the vehicle late (it held the previous
             # one meanwhile). A sample that reports what the vehicle applied is tested as usual
@@ -598,10 +601,11 @@ class Supervisor:
         if self._hk is not None and self._hk.enabled:
             y = self._heading_transform(s, y)
         try:
+            # applied_valid: by default its finite rows (_applied_input checked it is finite)
             if applied is None:
                 res = core.step(y[None, :], valid)
             else:
-                res = core.step(y[None, :], valid, u_applied=applied, applied_valid=self._valid)
+                res = core.step(y[None, :], valid, u_applied=applied)
         except Exception as exc:
             self._core_error(exc)
             return
@@ -930,8 +934,10 @@ class Supervisor:
         rate = (self.n_ticks - n_a) / (now - t_a) if now > t_a else 0.0
         counters = dict(self.counters)
         counters["ticks"] = self.n_ticks
-        return LoopStats(rate_hz=rate, design_hz=self.rate_hz, tick_us=self._tick_us[:n].copy(),
-                         lat_us=self._lat_us[:n].copy(), late_us=self._late_us[:n].copy(),
+        def window(a: array.array) -> np.ndarray:
+            return np.frombuffer(a, dtype=float, count=n).copy()
+        return LoopStats(rate_hz=rate, design_hz=self.rate_hz, tick_us=window(self._tick_us),
+                         lat_us=window(self._lat_us), late_us=window(self._late_us),
                          counters=counters)
 
     def has_status(self) -> bool:
