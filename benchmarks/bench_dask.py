@@ -2,24 +2,31 @@
 
     .venv/bin/python -m benchmarks.bench_dask [--quick] [--workload campaign] [--rates 100 ...]
                                               [--runs N] [--chunk-rows N] [--no-local]
+                                              [--hours H]
 
 Starts a ``dask scheduler`` and one ``dask worker`` (one thread; the nanny gives it one BLAS
 thread) on 127.0.0.1, runs the workload through ``--scheduler`` (the Python API,
 ``campaign(..., scheduler=ADDR)``), starts a second worker and runs it again. Before each timed
-run every worker has imported the package (no import in the figure). Figures: wall time with one
-and with two workers, the speed-up (one / two), the workers' CPU during each run (a loaded
-machine cannot give two workers two cores: the CPU says whether it did), and for reference the
-same workload in this process (``--no-local`` skips it). Both cluster runs must give the same
-result (and the local one too): checked, a mismatch is an error.
+run every worker has imported the package and loaded the core's compiled kernel (no import or
+kernel load in the figure; each worker still makes its own designs, as in any run). Figures:
+wall time with one and with two workers, the speed-up (one / two), the workers' CPU during each
+run (a loaded machine cannot give two workers two cores: the CPU says whether it did), and for
+reference the same workload in this process (``--no-local`` skips it). Both cluster runs must
+give the same result (and the local one too): checked, a mismatch is an error.
 
 Workloads: ``campaign`` is ``ftc-eval campaign --quick`` (``--rates``, ``--runs`` and
 ``--chunk-rows`` resize it; the default 20-row chunks give 42 chunks, small enough to balance on
 two workers). ``robustness`` is ``ftc-eval robustness --quick`` on the JSBSim cases
 (``--cases``, default ``aerosonde-moderate``; ``--rates``, default 100 Hz): the workload that
 needs a cluster, on which issue 13's target is set (two workers >= 1.8 x one); on the FTC
-campaign the ratio is printed against it for reference only (no verdict). A run where the two
-workers together got under 170 % CPU (a shared, loaded machine) is marked CPU-starved, without
-verdict.
+campaign the ratio is printed against it for reference only (no verdict). ``--hours H``
+(robustness; default 1) flies at least H no-fault hours per case and rate (``Budget.with_hours``
+of the ``--quick`` budget: 4 no-fault chunks of 60 aircraft x 15 s at 100 Hz, beside the
+calibration chunk and 4 fault-row chunks), enough chunks to keep two workers busy; the
+``--quick`` budget's 0.5 h (2 no-fault chunks) leaves the second worker idle part of the run
+(``--hours 0.5``). The run claims nothing when the CPU was shared: the speed-up gets a verdict
+only if the one worker got >= 90 % of a core over its run and the two workers together
+>= 170 % over theirs (otherwise another process took the cores: "CPU-starved", no verdict).
 """
 from __future__ import annotations
 
@@ -55,7 +62,8 @@ def _campaign(args, scheduler: str | None) -> dict:
 def _robustness(args, scheduler: str | None) -> dict:
     from ftc_service.evaluation import robustness as rb
     return rb.robustness(config.load(), quick=True, scheduler=scheduler, quiet=True,
-                         cases=args.cases, rates=args.rates)
+                         cases=args.cases, rates=args.rates,
+                         budget=rb.QUICK.with_hours(args.hours))
 
 
 WORKLOADS = {"campaign": _campaign, "robustness": _robustness}
@@ -71,6 +79,8 @@ def _warm() -> int:
 
     import ftc_service.evaluation.campaign  # noqa: F401
     import ftc_service.evaluation.robustness  # noqa: F401
+    from ftc_service.core import backend
+    backend.load()                          # the compiled kernel (from its cache)
     return os.getpid()
 
 
@@ -97,8 +107,10 @@ def run(args) -> list[Figure]:
     fn = WORKLOADS[args.workload]
     if (args.quick or args.workload == "robustness") and args.rates is None:
         args.rates = [100.0]
-    print(f"# workload {args.workload}: --quick grid, rates {args.rates or 'default'}, runs "
-          f"{args.runs or 'default'}, {args.chunk_rows}-row chunks")
+    what = (f"--quick budget with >= {args.hours:g} no-fault h per case and rate, cases "
+            f"{' '.join(args.cases)}" if args.workload == "robustness" else
+            f"--quick grid, runs {args.runs or 'default'}, {args.chunk_rows}-row chunks")
+    print(f"# workload {args.workload}: {what}, rates {args.rates or 'default'}")
     figs: list[Figure] = []
     local = None
     if not args.no_local:
@@ -149,19 +161,22 @@ def run(args) -> list[Figure]:
     ratio = walls[1] / walls[2]
     n_chunks = results[2]["executor"].get("chunks")
     chunks = "" if n_chunks is None else f"; {n_chunks} chunks"
+    cpu1 = sum(cpus[1].values())
     cpu2 = sum(cpus[2].values())
-    starved = not cpu2 >= 170.0             # nan (no sample) counts as starved
+    starved = not (cpu1 >= 90.0 and cpu2 >= 170.0)     # nan (no sample) counts as starved
     if starved:
-        print(f"# the two workers got {cpu2:.0f} % CPU in all (< 170 %): the machine did not give "
-              "them two cores; the speed-up is the machine's, not the code's")
+        print(f"# the one worker got {cpu1:.0f} % CPU (< 90 %?), the two {cpu2:.0f} % in all "
+              "(< 170 %?): the machine did not give them a core each; the speed-up is the "
+              "machine's, not the code's: no verdict")
     robust = args.workload == "robustness"
     print(f"# speed-up 2 workers / 1 worker: {ratio:.2f} x (target >= {TARGET} on the robustness "
           f"campaign){chunks}; results identical in every run")
     figs.append(Figure(BENCH, f"{args.workload}: 2 dask workers vs 1 (speed-up)", round(ratio, 2),
                        "x", f">= {TARGET}" + ("" if robust else " (robustness)"),
                        bool(ratio >= TARGET) if robust and not starved else None,
-                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s{chunks}; workers "
-                            f"{cpu2:.0f} % CPU" + ("; CPU-STARVED, not valid" if starved else "")))
+                       note=f"{walls[1]:.1f} s / {walls[2]:.1f} s{chunks}; worker CPU "
+                            f"{cpu1:.0f} % alone, {cpu2:.0f} % the two"
+                            + ("; CPU-STARVED, not valid" if starved else "")))
     return figs
 
 
@@ -173,7 +188,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--runs", type=int, default=None, help="seeds per grid cell (campaign)")
     ap.add_argument("--cases", nargs="+", default=["aerosonde-moderate"],
                     help="robustness cases (default aerosonde-moderate, a JSBSim one)")
-    ap.add_argument("--chunk-rows", type=int, default=20, help="rows per chunk")
+    ap.add_argument("--chunk-rows", type=int, default=20, help="rows per chunk (campaign)")
+    ap.add_argument("--hours", type=float, default=1.0,
+                    help="robustness: no-fault hours per case and rate, at least (default 1; "
+                         "the --quick budget's is 0.5)")
     ap.add_argument("--no-local", action="store_true", help="skip the in-process reference")
     ap.add_argument("--logdir", default=str(Path(__file__).resolve().parents[1] / "out" /
                                           "bench_dask"),

@@ -48,6 +48,10 @@ Per case and rate (100 / 250 / 1000 Hz) three kinds of batches:
    -- linear cases the design model with their gusts as process noise, JSBSim cases the trim
    linearisation with the MIL-F-8785C Dryden gust states -- threshold ln 1e9).
 
+The chunks run in two stages: the calibration chunks and the FTC fault flights (which use no
+calibrated threshold) first, then the no-fault chunks and the nominal fault flights with the
+thresholds the calibration gave.
+
 Definitions as in ``campaign``: delay = first alarm after onset - onset (one sample T is a hard
 lower bound); missed = nothing within ``WINDOW_S``; false alarms per hour = alarm events in the
 no-fault rows / their simulated hours. Detectors: ``ftc`` (the service), ``thesis_sprt``
@@ -615,10 +619,30 @@ def _fault_chunks(case: Case, bud: Budget, rate: float) -> list[tuple[int, int]]
     return [(a, min(n, a + step)) for a in range(0, n, step)]
 
 
+def _ftc_fault_chunks(live, rates, bud: Budget, seed: int, setups: dict
+                      ) -> tuple[list, list]:
+    """The FTC flights of the fault rows of every live case and rate (keys ``(case, rate,
+    "ftc")``): they need no calibrated threshold (only the baselines of the nominal flights
+    and no-fault chunks do), so they run beside the calibration chunks, in stage 1 (with one
+    calibration chunk per case and rate a second worker would otherwise wait; issue 13)."""
+    t: list = []
+    keys: list = []
+    for ci, c in live:
+        fault_runs = bud.part(c)[2]
+        su = setups[c.name]
+        for ri, r in enumerate(rates):
+            for j, rr in enumerate(_fault_chunks(c, bud, r)):
+                t.append((_chunk_faults, su, c, r, fault_runs[r], rr, _seed(seed, ci, ri, 2, j),
+                          _draw_seed(seed, ci, 2, 0), {}, True))
+                keys.append((c.name, r, "ftc"))
+    return t, keys
+
+
 def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
             ) -> tuple[list, list]:
-    """The no-fault and fault-row chunks of every live case and rate, with the thresholds the
-    calibration chunks ``cal`` (one per case and rate, in that order) gave."""
+    """The no-fault chunks and the nominal flights of the fault rows of every live case and
+    rate, with the thresholds the calibration chunks ``cal`` (one per case and rate, in that
+    order) gave (the FTC flights: :func:`_ftc_fault_chunks`)."""
     t2: list = []
     keys: list = []
     k = 0
@@ -634,11 +658,9 @@ def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
                            _draw_seed(seed, ci, 1, j), thr))
                 keys.append((c.name, r, "nofault"))
             for j, rr in enumerate(_fault_chunks(c, bud, r)):
-                for flight in ("ftc", "nominal"):
-                    t2.append((_chunk_faults, su, c, r, fault_runs[r], rr,
-                               _seed(seed, ci, ri, 2, j), _draw_seed(seed, ci, 2, 0), thr,
-                               flight == "ftc"))
-                    keys.append((c.name, r, flight))
+                t2.append((_chunk_faults, su, c, r, fault_runs[r], rr, _seed(seed, ci, ri, 2, j),
+                           _draw_seed(seed, ci, 2, 0), thr, False))
+                keys.append((c.name, r, "nominal"))
     return t2, keys
 
 
@@ -732,11 +754,15 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
             rows, dur = calibration[r]
             t1.append((_chunk_calibration, setups[c.name], c, r, rows, dur,
                        _seed(seed, ci, ri, 0, 0), _draw_seed(seed, ci, 0, 0)))
+    n_cal = len(t1)
+    t_ftc, keys_ftc = _ftc_fault_chunks(live, rates, bud, seed, setups)
     bar = None
     ex = open_executor(scheduler, jobs)
     try:
-        bar = Progress(len(t1), "robustness calibration", "off" if quiet else progress)
-        cal = ex.map(_call, t1, what="robustness chunk", progress=bar)
+        bar = Progress(len(t1) + len(t_ftc), "robustness calibration + FTC fault flights",
+                       "off" if quiet else progress)
+        res1 = ex.map(_call, t1 + t_ftc, what="robustness chunk", progress=bar)
+        cal, res_ftc = res1[:n_cal], res1[n_cal:]
         bar.close()
         t2, keys = _stage2(live, rates, bud, seed, setups, cal)
         bar = Progress(len(t2), "robustness flights", "off" if quiet else progress)
@@ -753,7 +779,7 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
             calib[(c.name, r)] = [cal[k]]
             k += 1
     got: dict = {}
-    for key, v in zip(keys, res2, strict=True):
+    for key, v in zip(keys_ftc + keys, res_ftc + res2, strict=True):
         got.setdefault(key, []).append(v)
     out_cases = []
     for c in chosen:
