@@ -88,6 +88,7 @@ log = logging.getLogger("ftc_service.service")
 
 ACTUATOR_NAMES = ("aileron", "rudder")
 INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
+_F64 = np.dtype(np.float64)   # the builtin descriptor (an identity test, not a dtype comparison)
 TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
 LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
 LAG_PROBE_S = 0.005        # loop-lag probe interval (tells a stalled loop from network delay)
@@ -609,8 +610,7 @@ class Supervisor:
         except Exception as exc:
             self._core_error(exc)
             return
-        ru = res.u
-        u0, u1 = float(ru[0, 0]), float(ru[0, 1])
+        u0, u1 = res.u[0].tolist()      # (Python floats: one call rather than four)
         if not (math.isfinite(u0) and math.isfinite(u1)):
             self.errors("core_nonfinite", f"command {[u0, u1]} at t={s.t:.3f}s; sending "
                                           "neutral")
@@ -671,7 +671,7 @@ class Supervisor:
         a = getattr(s, "applied", None)
         if a is None:
             return None
-        if type(a) is not np.ndarray or a.dtype != np.float64 or a.ndim != 1:
+        if type(a) is not np.ndarray or a.dtype is not _F64 or a.ndim != 1:
             a = np.asarray(a, dtype=float).reshape(-1)     # (the link's is already this)
         la, lr = self._limits
         ok = a.shape == (2,)
