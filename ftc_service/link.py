@@ -82,6 +82,7 @@ ANGLE_SLACK = 1e-3                           # float32 rounding of +/-pi
 # its last sample (real time: 1x; lockstep advances one period per answer): a half stamped
 # further ahead is dropped as ``time_jump`` (it would make every genuine sample after it stale).
 MAX_TIME_JUMP_S = 1.0
+_MAX_TIME_JUMP_US = MAX_TIME_JUMP_S * 1e6
 # messages taken only from the vehicle (system_id, vehicle_component), whatever address they
 # come from (directly, or through a ground station routing for us)
 TELEMETRY = frozenset(TICK_TELEMETRY)   # the messages the fast path decodes (ftc_mavlink.fast)
@@ -116,8 +117,9 @@ def _float32(x: float) -> float:
         return math.copysign(math.inf, x)
 
 
-def _not_servo(m) -> bool:
-    return m.get_type() != "SERVO_OUTPUT_RAW"
+def _not_servo(typed: tuple[str, Any]) -> bool:
+    """Sort key of a (type, message) pair: SERVO_OUTPUT_RAW first."""
+    return typed[0] != "SERVO_OUTPUT_RAW"
 
 
 # ------------------------------------------------------------------------------------- URLs
@@ -300,7 +302,8 @@ class Pairer:
             self.drop(reason, f"{half} t={time_us * 1e-6:.6f}s, last sample "
                               f"t={self.last_emitted_us * 1e-6:.6f}s")
             return
-        if self._time_jump(half, time_us):
+        last = self.last_emitted_us     # (the usual case, within the bound, without a call)
+        if (last is None or time_us - last > _MAX_TIME_JUMP_US) and self._time_jump(half, time_us):
             return
         p = self.pending
         if p is not None:
@@ -419,7 +422,8 @@ class Pairer:
             self.drop(reason, f"applied t={time_us * 1e-6:.6f}s, last sample "
                               f"t={last * 1e-6:.6f}s")
             return
-        if self._time_jump("applied", time_us):
+        if (last is None or time_us - last > _MAX_TIME_JUMP_US) \
+                and self._time_jump("applied", time_us):
             return
         if p is not None:
             dt = time_us - p.time_usec
@@ -558,15 +562,19 @@ class MavlinkLink(asyncio.DatagramProtocol):
             self.dropped(name, f"{bad_why}: {len(data)} bytes from {addr}")
             first = first or name
         used = False
-        if len(msgs) > 1:   # the applied command first: it is attached when its sample completes
-            msgs.sort(key=_not_servo)
+        types = [m.get_type() for m in msgs]
+        if "SERVO_OUTPUT_RAW" in types[1:]:
+            # the applied command first: it is attached when its sample completes (a stable
+            # sort; the vehicle's bundle has it first already, and is not sorted)
+            ordered = sorted(zip(types, msgs, strict=True), key=_not_servo)
+            types, msgs = [t for t, _ in ordered], [m for _, m in ordered]
         self.pairer.begin_datagram()
         try:
-            for m in msgs:
+            for m, mtype in zip(msgs, types, strict=True):
                 before = self.dropped.total
                 why: str | None = None
                 try:
-                    why = self._handle(m, addr)
+                    why = self._handle(m, addr, mtype)
                 except Exception as exc:  # a bad field must never kill the endpoint
                     self.dropped("bad_message", f"{m.get_type()} from {addr}: {exc!r}")
                     why = "bad_message"
@@ -584,10 +592,10 @@ class MavlinkLink(asyncio.DatagramProtocol):
         else:
             self.unused[first or soft or "empty"] += 1
 
-    def _handle(self, m, addr: tuple) -> str | None:
-        """Act on one decoded message; None if it was used, else why not (a drop reason, or
-        "ignored" / "own_heartbeat" for valid messages we have no use for)."""
-        mtype = m.get_type()
+    def _handle(self, m, addr: tuple, mtype: str) -> str | None:
+        """Act on one decoded message (of type ``mtype``, its ``get_type()``); None if it was
+        used, else why not (a drop reason, or "ignored" / "own_heartbeat" for valid messages
+        we have no use for)."""
         self.traffic["msgs_in"] += 1
         src, comp = m.get_srcSystem(), m.get_srcComponent()
         if mtype in TELEMETRY:      # no target fields (_TELEMETRY_UNTARGETED): for nobody
