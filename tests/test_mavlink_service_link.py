@@ -287,3 +287,23 @@ def test_without_limits_the_link_ignores_servo_output_raw():
         finally:
             link.close()
     asyncio.run(asyncio.wait_for(body(), 20))
+
+
+def test_commands_are_rounded_to_float32_as_numpy_does():
+    """link._float32 (the wire's float32, applied-command bookkeeping) is float(np.float32(x)),
+    over the range, at float32's limits, beyond them (+/-inf), for NaN and signed zeros."""
+    import math
+    import warnings
+
+    from ftc_service.link import _float32
+    rng = np.random.default_rng(7)
+    xs = [*rng.normal(0.0, 1.0, 20_000), *rng.normal(0.0, 1e39, 200), 3.4028235e38,
+          3.4028236e38, 3.40282357e38, -3.4028236e38, 1e-46, -1e-46, 0.0, -0.0, math.inf,
+          -math.inf, 1.0, -1.0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)         # numpy's overflow to inf
+        want = [float(np.float32(x)) for x in xs]
+    got = [_float32(float(x)) for x in xs]
+    assert all(g == w and math.copysign(1.0, g) == math.copysign(1.0, w)
+               for g, w in zip(got, want, strict=True))
+    assert math.isnan(_float32(math.nan))
