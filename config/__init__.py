@@ -320,6 +320,9 @@ class IsolationConfig:
     # increments off span(G), ``isolation.off_surface``: chi-square, p - 2 dof, under any
     # surface fault) beyond 2 x this
     sensor_off_nats: float = 10.0
+    # a surface is named at once (no wait) when no bias or drift of any sensor explains the
+    # episode window within 2 x this of the surface faults (``isolation.sensor_misfit``)
+    surface_nats: float = 10.0
     onset_window_s: float = 0.5      # onset candidates: the samples this far before detection
     # each candidate's step GLR weighs this long after onset, per sensor [beta, p, r, phi, psi]
     # (surfaces: the longest); phi and psi offsets are seen in their jump: what follows decays
@@ -335,6 +338,7 @@ class IsolationConfig:
         _check(0 <= self.sensor_margin < 1, f"{key}.sensor_margin", "must be in [0, 1)")
         _check(self.sensor_wait_s >= 0, f"{key}.sensor_wait_s", "must be >= 0 s")
         _check(self.sensor_off_nats >= 0, f"{key}.sensor_off_nats", "must be >= 0")
+        _check(self.surface_nats >= 0, f"{key}.surface_nats", "must be >= 0")
         _check(self.onset_window_s >= 0, f"{key}.onset_window_s", "must be >= 0 s")
         _check(len(self.sensor_window_s) == len(OUTPUT_NAMES)
                and all(v > 0 for v in self.sensor_window_s), f"{key}.sensor_window_s",

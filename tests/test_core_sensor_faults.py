@@ -28,6 +28,7 @@ import config
 from ftc_service.core import EVENT_DETECTED, Core, backend
 from ftc_service.core.design import design
 from ftc_service.core.engine import extensions
+from ftc_service.core.isolation import KINDS
 from ftc_service.evaluation.scenario import fault_rows, vehicle
 
 EXTENDED = {"isolation": {"sensors": True, "second_fault": True},
@@ -116,7 +117,35 @@ def test_aileron_then_rudder_isolated_in_order(rate):
         assert 5.0 <= t2 < 5.5 and a2 == 1 - first, seen
         assert res.faults[b, :2].all() and not res.faults[b, 2:].any()
         assert d.bank[int(res.controller[b])].name == "aileron_rudder_bias"
+        # the second (latest) fault's kind, classified on its own window since its
+        # declaration with both surfaces' joint estimate (isolation.pair_estimator): measured
+        # abrupt in 4/4 at 100 Hz; at 250 / 1000 Hz often unknown (never another kind)
+        kinds = ("abrupt",) if rate == 100.0 else ("abrupt", "unknown")
+        assert KINDS[int(res.kind[b])] in kinds, (b, KINDS[int(res.kind[b])])
     assert max_phi.max() < 0.2, max_phi
+
+
+def test_sensor_misfit_is_zero_on_a_sensor_shape_and_grows_off_it():
+    """``isolation.sensor_misfit``: a window sum that is exactly a bias or a drift of one
+    sensor misfits by 0; a surface fault's (G F) by far more, growing as |F|^2, unless it lies
+    along a sensor's shape; an empty window 0. ``sensor_shapes``: W and W + D."""
+    from ftc_service.core import isolation
+    ip = design(config.load(overrides=EXTENDED), 100.0).isolation
+    shapes = isolation.sensor_shapes(ip)
+    W, V = shapes
+    n = np.array([40, 40, 0])
+    for i in range(W.shape[1]):
+        bias = W[:, i] + 39 * V[:, i]
+        drift = 40 * W[:, i] + 0.5 * 40 * 39 * V[:, i]
+        S = np.stack([0.3 * bias, -2.0 * drift, bias])
+        M = isolation.sensor_misfit(ip, shapes, S, n)
+        assert np.allclose(M, 0.0, atol=1e-9), (i, M)
+    # a 0.01 rad then a 0.05 rad step of either surface over the 40 increments (F = 40 f):
+    # measured misfits 25 and 631 nats x 2 (rudder), 21 and 516 (aileron)
+    for j in (0, 1):
+        small, large = (isolation.sensor_misfit(ip, shapes, np.stack([ip.G[:, j] * F] * 3), n)
+                        for F in (0.4, 2.0))
+        assert small[0] > 20.0 and np.isclose(large[0], 25.0 * small[0]) and large[2] == 0.0
 
 
 def test_surface_faults_never_named_a_sensor_and_no_false_alarm():
@@ -140,12 +169,12 @@ SURFACE_KINDS = ("abrupt@1:magnitude=0.1", "incipient@1:rate=0.1",
                  "loss@1:factor=0.5", "loss@1:factor=0.25")
 
 
-def _declarations(rate: float, specs: list[str], runs: int, seed: int):
+def _declarations(rate: float, specs: list[str], runs: int, seed: int, over=EXTENDED):
     """Every declaration (t, surface, sensor) of ``runs`` closed-loop rows per scenario
     (``run_batch`` on the linear plant, sensor faults in the readings), 4 s each."""
     from ftc_service.evaluation.compound import DeclarationLog
     from ftc_service.evaluation.scenario import parse_scenario, run_batch
-    d = design(config.load(overrides=EXTENDED), rate)
+    d = design(config.load(overrides=over), rate)
     rows = [parse_scenario(s) for s in specs for _ in range(runs)]
     mon = DeclarationLog(len(rows))
     run_batch(d, fault_rows(rows), 4.0, seed=seed, monitors=[mon])
@@ -218,11 +247,16 @@ def test_kalman_design_turns_sensor_naming_off_with_a_log_line(caplog):
     make_design, make_core, _ = default_core()
     d = make_design(cfg, 100.0)
     assert not d.cfg.isolation.sensors and d.cfg.isolation.second_fault
-    assert len(d.notes) == 1 and "isolation.sensors turned off" in d.notes[0], d.notes
+    assert "isolation.sensors turned off" in d.notes[0], d.notes
+    # ... and its sensor models, never selectable now, are left out of the bank (the pair's
+    # stays)
+    assert len(d.notes) == 2 and "p_sensor" in d.notes[1], d.notes
+    assert "aileron_rudder_bias" in d.model_names
+    assert not [m for m in d.model_names if m.endswith("_sensor")], d.model_names
     with caplog.at_level(logging.WARNING, logger="ftc_service.service"):
         make_core(d)
-    assert [r.getMessage() for r in caplog.records].count(
-        f"core design at 100 Hz: {d.notes[0]}") == 1, caplog.records
+    msgs = [r.getMessage() for r in caplog.records]
+    assert all(msgs.count(f"core design at 100 Hz: {n}") == 1 for n in d.notes), msgs
     core = Core(d, 2, backend="numpy")
     assert not core._sensors and core._second
     for _ in range(5):
@@ -267,7 +301,40 @@ def _figures(n: int) -> None:                                  # pragma: no cove
               f"max |phi| {max_phi[list(idx)].max():.3f} rad")
 
 
+MATRIX_SPECS = ("p:bias@1:magnitude=0.05", "p:bias@1:magnitude=0.02", "p:drift@1:rate=0.05",
+                "p:stuck@1", "r:bias@1:magnitude=0.05", "r:stuck@1", "phi:bias@1:magnitude=0.05",
+                "phi:drift@1:rate=0.05", "phi:stuck@1", "beta:bias@1:magnitude=0.05",
+                "psi:bias@1:magnitude=0.05")
+
+
+def _matrix(n: int, surface_nats: float | None) -> None:        # pragma: no cover (a command)
+    """The sensor side of the isolation matrix: per sensor fault and rate, the runs (of n, 4 s,
+    onset 1 s) in which any declaration names a surface, and those whose first names the
+    sensor. ``surface_nats``: that setting instead of the default (1e9: the rule off)."""
+    over = EXTENDED if surface_nats is None else {
+        **EXTENDED, "isolation": {**EXTENDED["isolation"], "surface_nats": surface_nats}}
+    rates = (100.0, 250.0, 1000.0)
+    out = {r: _declarations(r, list(MATRIX_SPECS), n, seed=33, over=over) for r in rates}
+    print("| sensor fault | a surface named (100 / 250 / 1000 Hz) | first names the sensor |")
+    print("|---|---|---|")
+    for spec in MATRIX_SPECS:
+        i = SENSORS.index(spec.split(":")[0])
+        blamed = [sum(any(a >= 0 for _, a, _ in lg) for lg in out[r][spec]) for r in rates]
+        right = [sum(bool(lg) and lg[0][2] == i and lg[0][1] == -1 for lg in out[r][spec])
+                 for r in rates]
+        print(f"| {spec} | " + " / ".join(f"{b}/{n}" for b in blamed) + " | "
+              + " / ".join(f"{g}/{n}" for g in right) + " |")
+
+
 if __name__ == "__main__":                                     # pragma: no cover
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=10, help="seeds per scenario")
-    _figures(ap.parse_args().rows)
+    ap.add_argument("--matrix", action="store_true",
+                    help="the sensor faults' isolation matrix at 100 / 250 / 1000 Hz instead")
+    ap.add_argument("--surface-nats", type=float, default=None,
+                    help="with --matrix: [isolation] surface_nats (1e9: that rule off)")
+    a = ap.parse_args()
+    if a.matrix:
+        _matrix(a.rows, a.surface_nats)
+    else:
+        _figures(a.rows)

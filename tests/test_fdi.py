@@ -4,6 +4,7 @@ import pytest
 
 import config
 from ftc_service.core import EVENT_CLEARED, sprt, whitening
+from ftc_service.core.design import design
 from ftc_service.core.isolation import KINDS
 from ftc_service.evaluation.scenario import fault_rows, run_batch
 
@@ -84,13 +85,25 @@ def test_unwhitened_sprt_false_alarms_whitened_does_not(d100):
     assert white_alarms == 0
 
 
-def test_no_false_alarms_and_one_sample_abrupt_detection(d100):
+@pytest.mark.parametrize("sensors,samples", [(False, 1), (True, 2)])
+def test_no_false_alarms_and_one_sample_abrupt_detection(d100, sensors, samples):
+    """The thesis's abrupt fault, 0.3 rad on the aileron: no false alarm, declared and named
+    the aileron at the first sample with the thesis's hypotheses (surface faults only,
+    ``[isolation] sensors = false``). With sensor faults among them, at the second: the first
+    sample of an aileron step is that of a roll-rate gyro step to 6.5e-4 (their step GLRs 3523
+    and 3521 on the onset sample here; the innovations' signatures ``isolation.onset_tables``),
+    so no alert naming one family can go out before the second sample tells them apart (a
+    gyro bias stays, the aileron's roll rate grows); the declaration, isolation and kind are
+    the thesis's."""
+    d = d100
+    if d.cfg.isolation.sensors != sensors:
+        d = design(config.load(overrides={"isolation": {"sensors": sensors}}), 100.0)
     specs = [None] * 20 + [config.parse_fault_spec("aileron:abrupt@2.0:magnitude=0.3")] * 20
-    tr = run_batch(d100, fault_rows(specs), duration_s=3.5, seed=5)
+    tr = run_batch(d, fault_rows(specs), duration_s=3.5, seed=5)
     assert tr.false_alarms.sum() == 0
     assert tr.detections[:20].sum() == 0
     delay = tr.first_detection_s[20:] - 2.0
-    assert np.allclose(delay, d100.T_s, atol=1e-9)              # one sample
+    assert np.allclose(delay, samples * d.T_s, atol=1e-9)
     assert np.all(tr.actuator_at_detection[20:] == 0)           # aileron
     assert all(KINDS[k] == "abrupt" for k in tr.kind_final[20:])
 

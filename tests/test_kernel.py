@@ -67,7 +67,8 @@ EXT_SPECS = SPECS + [
     "psi:stuck@1", "aileron:abrupt@0.8:magnitude=0.1 + rudder:abrupt@1.4:magnitude=0.1",
     "rudder:abrupt@0.8:magnitude=0.1 + aileron:abrupt@1.4:magnitude=0.1",
     "aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@1:magnitude=0.1",
-    "p:bias@0.8:magnitude=0.05 + aileron:abrupt@1.4:magnitude=0.1"]
+    "p:bias@0.8:magnitude=0.05 + aileron:abrupt@1.4:magnitude=0.1",
+    "aileron:abrupt@0.8:magnitude=0.1 + rudder:stuck@1.4"]
 NUMBERS = ("u", "residual", "innovation", "sprt", "fault_estimate", "bound", "tracking_error")
 SECONDS = 4.0
 

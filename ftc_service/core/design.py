@@ -243,6 +243,18 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
         A_o, B_o, C_o = model.A_d, model.B_d, model.C
         ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
                                    cfg.isolation.min_samples, cfg.isolation.ambiguity_nats)
+    # bank models no decision can ever pick: a sensor's without sensor naming, the pair's
+    # without the second-surface watch (each a Kalman filter run at every sample for nothing)
+    ic = cfg.isolation
+    idle = tuple(m for m in cfg.mmst.models
+                 if (m.endswith("_sensor") and not ic.sensors)
+                 or (m == "aileron_rudder_bias" and not ic.second_fault))
+    if idle:
+        cfg = dataclasses.replace(cfg, mmst=dataclasses.replace(
+            cfg.mmst, models=tuple(m for m in cfg.mmst.models if m not in idle)))
+        notes += (f"mmst.models: {', '.join(idle)} left out of the bank (isolation.sensors = "
+                  f"{str(ic.sensors).lower()}, second_fault = {str(ic.second_fault).lower()}: "
+                  "never selectable)",)
     sp = sprt.SprtParams(alpha=cfg.sprt.alpha, beta=cfg.sprt.beta,
                          shift=np.tile(np.asarray(cfg.sprt.shift_sigma, float), (obs.p, 1)))
     try:

@@ -215,12 +215,17 @@ class Core(StateAttributes):
             self._phi, self._den = isolation.onset_tables(
                 d.isolation, R + self._wait + 2, np.concatenate([[n_sig.max()] * 2, n_sig]))
             self._off_Q = isolation.off_surface_basis(d.isolation)
+            self._shapes = isolation.sensor_shapes(d.isolation)
+            self._surf_gap = 2.0 * ic.surface_nats
         if self._second:
             dirs = [isolation.second_direction(d.isolation, j) for j in (0, 1)]
             self._sec_a = np.array([a for a, _, _ in dirs])               # (2, p) by first surface
             self._sec_l = np.array([lag for _, _, lag in dirs])
             self._sec_h = 2.0 * math.log(1.0 / d.sprt.alpha)               # GLR, as the SPRT's
             self._sec_len = max(2, int(round(2.0 * ic.window_s * d.rate_hz)))
+            # both surfaces faulted: their joint least-squares estimate from one increment,
+            # f = (G' S^-1 G)^-1 G' S^-1 rho (``isolation.pair_estimator``), and its variances
+            self._pair_est, self._pair_var = isolation.pair_estimator(d.isolation)
         self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add), R=R, H=2 + m,
@@ -628,6 +633,10 @@ class Core(StateAttributes):
     def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:
         d = self.design
         f_inst, chi2 = isolation.estimate(d.isolation, r, self.r_prev)
+        if self._second and self.multi.any():    # both surfaces: their joint estimate
+            two = self.multi
+            f_inst[two] = isolation.increment(d.isolation, r[two], self.r_prev[two]) \
+                @ self._pair_est.T
         f_inst[~run] = 0.0
         detect = run & alarm_any & ~self.fault
         if detect.any():
@@ -746,18 +755,23 @@ class Core(StateAttributes):
         # classify on the isolated surface's window, where it changed (a new sample, or a new
         # isolation); a full window keeps its verdict
         redo = self.fault & (self.iso >= 0) & (fill | (self.iso != prev_iso))
-        if self._ext:            # kinds are those of surface faults: not for a sensor or a pair
+        var = np.broadcast_to(d.isolation.var, (self.batch, 2))
+        if self._ext:            # kinds are those of surface faults: not for a sensor; for a
+            # pair, the second (latest) surface's, on the window since it was declared
             redo &= (self.iso < 2) & ~self.multi
+            if self._second:
+                redo |= self.fault & self.multi & fill
+                var = np.where(self.multi[:, None], self._pair_var, var)
         if redo.any():
             ri = np.nonzero(redo)[0]
-            j = self.iso[ri]
+            j = np.where(self.multi[ri], self.actuator[ri], self.iso[ri])
             self.kind[ri] = isolation.classify(d.isolation, self.win_f[ri, :, j],
                                                self.win_u[ri, :, j], self.win_count[ri],
                                                d.T_s * d.window_block,
-                                               d.isolation.var[j] / d.window_block)
+                                               var[ri, j] / d.window_block)
         self.kind[~self.fault | (self.iso < 0)] = UNKNOWN
         if self._ext:
-            self.kind[(self.iso >= 2) | self.multi] = UNKNOWN
+            self.kind[self.iso >= 2] = UNKNOWN
         # A quiet residual clears a fault only where quiet means healthy: a surface finally
         # classified stuck, floating or weakened is invisible whenever its command matches what
         # it does, so those stay latched until reset.
@@ -766,6 +780,8 @@ class Core(StateAttributes):
         if self._ext:        # a reading found faulty stays distrusted (a jump is seen once)
             latched = latched | (self.fault & (self.sens >= 0))
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
+        if self._sensors:    # an alert that goes out now is not cleared in the same step
+            cleared &= ~self._ann_now
         if d.clear_on_nominal and cleared.any():
             # The Kalman residual's quiet is no sign of health: its predictor explains a
             # persistent fault by the gust states within a few tenths of a second, and the
@@ -861,9 +877,14 @@ class Core(StateAttributes):
             sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
                           | (self.pend_n[rows] >= self._wait))
             self.sens[rows[sdec]] = best[sdec]
-            surf_dec[rows] = (-sd > self._sens_gap) & ~off
+            # a surface: its step beats every sensor's, or no sensor bias or drift explains
+            # the episode window as well as a surface fault does (isolation.sensor_misfit)
+            M = isolation.sensor_misfit(self.design.isolation, self._shapes, self.ep_S[rows],
+                                        self.ep_n[rows])
+            surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap)) & ~off
         sensed = self.fault & (self.sens >= 0)
         ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))
+        self._ann_now = ann
         if ann.any():
             events[ann] |= EVENT_DETECTED
             self.announced[ann] = True
@@ -913,6 +934,12 @@ class Core(StateAttributes):
             self.actuator[fr] = 1 - j[fire]
             self.cus[fr] = 0.0
             events[fr] |= EVENT_DETECTED
+            # the second surface's kind: a classification window of its own, from now
+            self.win_count[fr] = 0
+            self.blk_n[fr] = 0
+            self.blk_f[fr] = 0.0
+            self.blk_u[fr] = 0.0
+            self.kind[fr] = UNKNOWN
 
     def _faults_mask(self) -> None:
         """``faults``: the declared hypothesis of each row, both surfaces for a pair."""

@@ -61,8 +61,8 @@ import numpy as np
 import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
-           "declare", "classify", "onset_tables", "second_direction", "off_surface_basis",
-           "off_surface"]
+           "declare", "classify", "onset_tables", "second_direction", "pair_estimator",
+           "off_surface_basis", "off_surface", "sensor_shapes", "sensor_misfit"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -290,6 +290,17 @@ def second_direction(params: IsolationParams, j: int) -> tuple[np.ndarray, float
     return a, float(a @ go), float(a @ params.lag @ a)
 
 
+def pair_estimator(params: IsolationParams) -> tuple[np.ndarray, np.ndarray]:
+    """Both surfaces faulted: the joint weighted least-squares estimate of (f_a, f_r) from one
+    increment, ``f = (G' Sigma^-1 G)^-1 G' Sigma^-1 rho``, as (2, p) rows to apply to rho, and
+    the variance of each entry, diag((G' Sigma^-1 G)^-1) (rad^2). Unlike the single-surface
+    ``estimate`` it is not biased by the other surface's fault: the second fault of a pair is
+    classified on it (``classify``)."""
+    G, Si = params.G, params.Sigma_inv
+    info = G.T @ Si @ G
+    return np.linalg.solve(info, G.T @ Si), np.diag(np.linalg.inv(info)).copy()
+
+
 def off_surface_basis(params: IsolationParams) -> np.ndarray:
     """(p, p - 2) orthonormal basis Q of the increments' directions no surface fault reaches:
     ``Q' G = 0`` (the left null space of G)."""
@@ -317,3 +328,45 @@ def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.nda
     z = S @ Q
     E = np.einsum("bk,bk->b", z, np.linalg.solve(M, z[..., None])[..., 0])
     return np.where(n > 0, E, 0.0)
+
+
+def sensor_shapes(params: IsolationParams) -> tuple[np.ndarray, np.ndarray]:
+    """(W, W + D), each (p, m): a fault ``f_k`` on sensor i enters the increments as
+    ``W e_i f_k + D e_i f_(k-1)`` (``off_surface``: D = -H L - Z W), so the sum of n of them
+    from its first affected sample is ``(W + D) e_i sum_(k < n - 1) f_k + W e_i f_(n-1)``."""
+    if params.S_jump is None or params.S_b is None:
+        raise ValueError("sensor_shapes: the isolation has no sensor signatures (left-EA only)")
+    W = np.asarray(params.S_jump, float)
+    return W, (1.0 - params.Z)[:, None] * W + params.S_b
+
+
+def sensor_misfit(params: IsolationParams, shapes: tuple[np.ndarray, np.ndarray],
+                  S: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """How badly the best sensor bias or drift explains a window: (batch,) the least misfit
+
+        S' Omega_n^-1 S - (a' Omega_n^-1 S)^2 / (a' Omega_n^-1 a)
+
+    over the sensors i and the window sums ``a`` of a bias (``W e_i + (n - 1) (W + D) e_i``:
+    a step from the window's first sample) and of a drift (``n W e_i + n (n - 1) / 2 (W + D)
+    e_i``: a ramp from it) of S (batch, p), the sum of n (batch,) increments (``declare``'s
+    Omega_n; ``shapes`` from ``sensor_shapes``). Chi-square with p - 1 degrees of freedom under
+    that sensor fault; under a surface fault (any shape: S = G F) it grows with |F|^2 unless G F
+    lies along some sensor's shape. Beside ``off_surface`` (the surface faults' misfit, p - 2
+    dof) it tells a surface fault from a sensor bias or drift on the same window. 0 for an
+    empty window."""
+    W, V = shapes
+    S = np.asarray(S, float)
+    n = np.asarray(n)
+    nn = np.maximum(n, 1).astype(float)
+    Omega = nn[:, None, None] * params.Sigma + (nn - 1.0)[:, None, None] * params.lag
+    OiS = np.linalg.solve(Omega, S[..., None])[..., 0]                     # (batch, p)
+    full = np.einsum("bp,bp->b", S, OiS)
+    best = full.copy()
+    for alpha, beta in ((np.ones_like(nn), nn - 1.0), (nn, 0.5 * nn * (nn - 1.0))):
+        A = alpha[:, None, None] * W + beta[:, None, None] * V               # (batch, p, m)
+        OiA = np.linalg.solve(Omega, A)
+        num = np.einsum("bpm,bp->bm", A, OiS)
+        den = np.einsum("bpm,bpm->bm", A, OiA)
+        fit = np.where(den > 1e-12, num * num / np.where(den > 1e-12, den, 1.0), 0.0)
+        best = np.minimum(best, full - fit.max(axis=1))
+    return np.where(n > 0, best, 0.0)

@@ -47,16 +47,18 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "scal", "bC_v", "bLinv_v", "bM_v", "bG_v", "bA_v", "bBu_v", "bseed_v", "iso_G",
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
-           "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q")
+           "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
+           "pair_est", "pair_var", "sen_w", "sen_wd")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
- F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ) = range(len(F_SLOTS))
+ F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
+ F_PAIRVAR, F_SENW, F_SENWD) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_GLRH, S_SENSGAP, S_SENSMARGIN,
- S_SECH, S_OFFGAP) = range(23)
+ S_SECH, S_OFFGAP, S_SURFGAP) = range(24)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -132,7 +134,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(23)
+    scal = np.zeros(24)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -178,7 +180,9 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "glr_psi": d.glr_psi if d.glr_psi is not None else np.zeros(0),
           "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0),
           "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
-          "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0)}
+          "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0),
+          "pair_est": np.zeros(0), "pair_var": np.zeros(0), "sen_w": np.zeros(0),
+          "sen_wd": np.zeros(0)}
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
@@ -191,8 +195,11 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         scal[S_SENSGAP], scal[S_SENSMARGIN] = core._sens_gap, core._sens_margin
         fl["off_Q"], dims[D_KOFF], scal[S_OFFGAP] = core._off_Q, core._off_Q.shape[1], \
             core._off_gap
+        fl["sen_w"], fl["sen_wd"] = core._shapes
+        scal[S_SURFGAP] = core._surf_gap
     if core._second:
         fl["sec_a"], fl["sec_l"] = core._sec_a, core._sec_l
+        fl["pair_est"], fl["pair_var"] = core._pair_est, core._pair_var
         dims[D_SECOND], dims[D_SECLEN] = 1, core._sec_len
         scal[S_SECH] = core._sec_h
     dims[D_PAIR] = int(core._pair_fidx is not None)
@@ -677,6 +684,46 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
 
 
 @_jit
+def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
+    """``isolation.sensor_misfit`` of row b's episode window: the least misfit of a bias or a
+    drift of any sensor, S' Omega_n^-1 S - (a' Omega_n^-1 S)^2 / (a' Omega_n^-1 a)."""
+    cnt = ep_n[b]
+    if cnt <= 0:
+        return 0.0
+    m = dims[D_M]
+    Wm = _fm(pf, pi, F_SENW, (p, m))
+    Vm = _fm(pf, pi, F_SENWD, (p, m))
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
+    nn = float(max(cnt, 1))
+    Om = np.empty((p, p))
+    rhs = np.empty((p, 1 + 2 * m))
+    for i in range(p):
+        for j in range(p):
+            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
+        rhs[i, 0] = ep_S[i, b]
+        for h in range(m):
+            rhs[i, 1 + h] = Wm[i, h] + (nn - 1.0) * Vm[i, h]                 # a bias
+            rhs[i, 1 + m + h] = nn * Wm[i, h] + 0.5 * nn * (nn - 1.0) * Vm[i, h]   # a drift
+    A = rhs.copy()
+    sol = _solve_spd(Om, rhs, np.empty(p), p)
+    full = 0.0
+    for i in range(p):
+        full += ep_S[i, b] * sol[i, 0]
+    best = full
+    for c in range(1, 1 + 2 * m):
+        num = 0.0
+        den = 0.0
+        for i in range(p):
+            num += A[i, c] * sol[i, 0]
+            den += A[i, c] * sol[i, c]
+        fit = num * num / den if den > 1e-12 else 0.0
+        if full - fit < best:
+            best = full - fit
+    return best
+
+
+@_jit
 def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
                   cand_num, cand_n, ep_S, ep_n):
     """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
@@ -711,10 +758,14 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         sd = ls - l_surf
         gap = scal[S_SENSGAP]
         thr = scal[S_SENSMARGIN] * ls
-        off = _off_surface(pf, pi, dims, b, p, ep_S, ep_n) > scal[S_OFFGAP]
+        E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n)
+        off = E > scal[S_OFFGAP]
         if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
             sens[b] = best
-        surf_dec = -sd > gap and not off
+        # a surface: its step beats every sensor's, or no sensor bias or drift explains the
+        # episode window as well as a surface fault does
+        M = _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n)
+        surf_dec = (-sd > gap or M - E > scal[S_SURFGAP]) and not off
     sensed = fault[b] and sens[b] >= 0
     out = False
     if fault[b] and not announced[b] and (sensed or surf_dec or pend_n[b] >= dims[D_WAIT]):
@@ -1258,6 +1309,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     g_dg = np.empty(p)
     SiG = _fm(pf, pi, F_ISOSIG, (p, 2))
     ivar = _fv(pf, pi, F_ISOVAR)
+    second = dims[D_SECOND] != 0
+    pair_est = _fv(pf, pi, F_PAIREST)
+    pair_var = _fv(pf, pi, F_PAIRVAR)
     Si = _fm(pf, pi, F_ISOSI, (p, p))
     is_stuck = _iv(pi, I_ISSTUCK)
     latched_k = _iv(pi, I_LATCHED)
@@ -1291,6 +1345,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 chi2_1 = rr - gs * fj
             if run[b]:
                 f_inst[j, b] = fj
+        if second and multi[b] and run[b]:     # both surfaces: their joint estimate
+            for j in range(2):
+                acc = 0.0
+                for q in range(p):
+                    acc += pair_est[j * p + q] * rho[q, b]
+                f_inst[j, b] = acc
         detect = run[b] and alarm_any[b] and not fault[b]
         if detect:
             fault[b] = True
@@ -1377,10 +1437,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 iso = s_iso
         prev_iso = iso_s[b]
         prev_act = actuator[b]
+        ann_now = False
         if ext:
-            iso, out = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi, sens,
-                                     announced, pend_n, cand_num, cand_n, ep_S, ep_n)
-            if out:
+            iso, ann_now = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi,
+                                         sens, announced, pend_n, cand_num, cand_n, ep_S, ep_n)
+            if ann_now:
                 oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1
         if not fault[b]:
@@ -1391,17 +1452,28 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                                  prev_act, iso_s, actuator, fault, announced, multi, sens,
                                  cus, rho):
             oi[b, 4] |= 1
-        # kinds are those of surface faults: not for a sensor or a pair
+            # the second surface's kind: a classification window of its own, from now
+            win_count[b] = 0
+            blk_n[b] = 0
+            for j in range(2):
+                blk_f[j, b] = 0.0
+                blk_u[j, b] = 0.0
+            kind[b] = unknown
+        # kinds are those of surface faults: not for a sensor; for a pair, the second
+        # (latest) surface's, on the window since it was declared
+        two = ext and multi[b]
         surf_kind = not ext or (iso_s[b] < 2 and not multi[b])
-        if fault[b] and iso_s[b] >= 0 and surf_kind and (fill or iso_s[b] != prev_iso):
-            j = iso_s[b]
+        if fault[b] and iso_s[b] >= 0 and ((surf_kind and (fill or iso_s[b] != prev_iso))
+                                           or (two and second and fill)):
+            j = actuator[b] if two else iso_s[b]
             for i in range(W):
                 wf[i] = win_f[i * 2 + j, b]
                 wu[i] = win_u[i * 2 + j, b]
-            kind[b] = _classify(wf, wu, win_count[b], scal[S_TWIN], ivar[j] / block,
+            vj = pair_var[j] if two else ivar[j]
+            kind[b] = _classify(wf, wu, win_count[b], scal[S_TWIN], vj / block,
                                 dims[D_MINS], scal[S_AMB], _iv(pi, I_NPARAM),
                                 _iv(pi, I_CONTAINS), unknown)
-        if (not fault[b]) or iso_s[b] < 0 or not surf_kind:
+        if (not fault[b]) or iso_s[b] < 0 or (ext and iso_s[b] >= 2):
             kind[b] = unknown
         final = win_count[b] >= W
         latched = (latched_k[kind[b]] != 0 and final) or is_stuck[active[b]] != 0
@@ -1409,7 +1481,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             latched = latched or (fault[b] and sens[b] >= 0)
             for h in range(H):      # the declared hypothesis, both surfaces for a pair
                 faults[h, b] = fault[b] and (actuator[b] == h or (h < 2 and multi[b]))
-        if infault and clear_count[b] >= dims[D_CLEAR] and not latched and (
+        # (an alert that goes out now is not cleared in the same step)
+        if infault and clear_count[b] >= dims[D_CLEAR] and not latched and not ann_now and (
                 dims[D_CLEARNOM] == 0 or mem[0, b] < mem[active[b], b]):
             fault[b] = False
             actuator[b] = -1
