@@ -360,15 +360,21 @@ class LqrConfig:
 class TrackingConfig:
     """Reference tracking (``[tracking]``, ``ftc_service.core.lqg`` "Tracking"): heading and roll
     setpoints followed by the bank's LQG laws with integral action."""
-    state_max: Vector = (0.2, 0.5, 0.5, 0.5, 0.1)
+    state_max: Vector = (2.0, 0.5, 0.5, 0.5, 0.1)
     integral_time_s: float = 5.0
     heading_error_limit_rad: float = 0.2618
     integral_band_rad: float = 0.0873
     max_roll_rad: float = 0.5236
     refusal_alert_interval_s: float = 1.0
+    heading_slew_rad_s: float = 0.2618      # setpoint prefilter rates (core.heading.SetpointSlew)
+    roll_slew_rad_s: float = 0.5236
 
     def validate(self, key: str) -> None:
         _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")
+        for name in ("heading_slew_rad_s", "roll_slew_rad_s"):
+            v = getattr(self, name)
+            _check(math.isfinite(v) and 0 <= v <= 100, f"{key}.{name}",
+                   "must be in [0, 100] rad/s (0 = no slew)")
         _check(math.isfinite(self.refusal_alert_interval_s)
                and self.refusal_alert_interval_s >= 0, f"{key}.refusal_alert_interval_s",
                "must be >= 0 s")

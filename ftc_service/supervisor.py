@@ -79,7 +79,7 @@ from .setpoint import (
 from .telemetry import RateLimitedLog, Sample
 
 if TYPE_CHECKING:
-    from .core.heading import HeadingKinematics
+    from .core.heading import HeadingKinematics, SetpointSlew, TurnKinematics
 
 __all__ = ["Supervisor", "Settle", "infer_rate", "Command", "StatusText", "StartDesign",
            "SetPeriod", "ResetPairer", "Stop", "Action", "ACTUATOR_NAMES", "default_core"]
@@ -288,6 +288,12 @@ class Supervisor:
         self._hk_on = bool(heading_kinematics)
         self._hk: HeadingKinematics | None = None   # the design's, once it is ready
         self._hk_sent = 0.0                     # the offset the core's heading setpoint has
+        # ... the turn kinematics fed to the core's predictions (heading.TurnKinematics), and
+        # the setpoint prefilter (heading.SetpointSlew), built with the design
+        self._tk: TurnKinematics | None = None
+        self._slew: SetpointSlew | None = None
+        self._slewing = False                   # the core's setpoint is the slewed reference
+        self._last_y: np.ndarray | None = None  # the last measured y (before the transform)
 
     @property
     def last_u(self) -> np.ndarray:
@@ -416,7 +422,7 @@ class Supervisor:
         what = ("none (regulation to zero)" if st is None else
                 f"{sp.mode} {st[f'{sp.mode}_deg']:.1f} deg")
         log.info("setpoint from %s at t=%.3fs: %s", sp.source, t, what)
-        self._apply_setpoint()
+        self._apply_setpoint(start=True)
         out.append(StatusText(mavlink2.MAV_SEVERITY_NOTICE, f"FTC setpoint {what}"[:50]))
         return out
 
@@ -451,16 +457,27 @@ class Supervisor:
                 self._refusal_alert(out, r, n, t)
         return out
 
-    def _apply_setpoint(self) -> None:
-        """Hand the setpoint to the core (kept across resets; a new core gets it too)."""
+    def _apply_setpoint(self, start: bool = False) -> None:
+        """Hand the setpoint to the core (kept across resets; a new core gets it too); with
+        ``start`` (a new setpoint, a new design) through the prefilter from the last measured
+        heading / roll (``heading.SetpointSlew``; the tick moves it on)."""
         core = self.core
         fn = getattr(core, "set_setpoint", None)
         if fn is None:
             return
         sp = self.setpoint
+        if start:
+            y = self._last_y
+            self._slewing = False
+            if sp is not None and self._slew is not None and y is not None:
+                cur = float(y[4] if sp.mode == "heading" else y[3])
+                self._slew.start(sp.mode, sp.value_rad, np.array([cur]))
+                self._slewing = bool(self._slew.active[0])
         c = 0.0 if self._hk is None else float(self._hk.offset_rad[0])
         self._hk_sent = c
-        value = 0.0 if sp is None else sp.value_rad - (c if sp.mode == "heading" else 0.0)
+        ref = 0.0 if sp is None else (float(self._slew.ref[0]) if self._slewing and
+                                      self._slew is not None else sp.value_rad)
+        value = 0.0 if sp is None else ref - (c if sp.mode == "heading" else 0.0)
         try:
             fn(None if sp is None else sp.mode, value)
         except ValueError as exc:       # setpoint.py checked it: the core's limits differ
@@ -472,11 +489,16 @@ class Supervisor:
         self._now = now
         self.designing = False
         self.design, self.core = design, core
-        from .core.heading import HeadingKinematics  # the core is loaded by now
+        from .core.heading import HeadingKinematics, SetpointSlew, TurnKinematics
         A = getattr(getattr(design, "model", None), "A", None)
         self._hk = HeadingKinematics(1, float(np.asarray(A)[4, 2]) if A is not None else 1.0,
                                      enabled=self._hk_on and A is not None)
-        self._apply_setpoint()
+        T_s = getattr(getattr(design, "model", None), "T_s", None)
+        self._tk = (TurnKinematics(np.asarray(A, float), float(T_s))
+                    if self._hk_on and A is not None and T_s is not None else None)
+        tc = self.cfg.tracking
+        self._slew = SetpointSlew(1, tc.heading_slew_rad_s, tc.roll_slew_rad_s, tc.max_roll_rad)
+        self._apply_setpoint(start=True)
         names = getattr(design, "model_names", None)
         self.model_names = tuple(names) if names is not None else tuple(self.cfg.mmst.models)
         assert self.rate_hz is not None
@@ -599,6 +621,11 @@ class Supervisor:
             m = np.isnan(y)
             y[m] = np.asarray(core.y_pred, dtype=float)[0, m]
             self.counters["filled"] += 1
+        self._last_y = y
+        if self._slewing and self._slew is not None:      # the prefiltered setpoint moves on
+            self._slew.update(self.period_us * 1e-6)
+            self._slewing = bool(self._slew.active[0])
+            self._apply_setpoint()
         if self._hk is not None and self._hk.enabled:
             y = self._heading_transform(s, y)
         try:
@@ -607,6 +634,10 @@ class Supervisor:
                 res = core.step(y[None, :], valid)
             else:
                 res = core.step(y[None, :], valid, u_applied=applied)
+            shift = getattr(core, "shift_prediction", None)
+            if self._tk is not None and shift is not None and s.have_att:
+                shift(self._tk.increment(np.array([s.q_rad_s]), y[2:3], y[3:4],
+                                         np.array([s.theta_rad])), valid)
         except Exception as exc:
             self._core_error(exc)
             return

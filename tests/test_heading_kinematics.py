@@ -4,6 +4,7 @@ non-finite or extreme inputs stay bounded, and a restart starts from 0."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from ftc_service.core.heading import (
     MAX_D_RAD_S,
@@ -61,3 +62,59 @@ def test_trapezoid_and_bounds():
                               np.array([0.0, 0.0, 0.0, np.pi / 2]))
     assert np.all(np.isfinite(bad)) and np.all(np.abs(bad) <= MAX_D_RAD_S)
     assert bad[0] == 0.0 and bad[1] == 0.0
+
+
+# --- the turn kinematics as a known input (heading.TurnKinematics, Core.shift_prediction)
+
+def test_turn_rate_excess_is_zero_level_and_the_gravity_and_roll_terms_in_a_bank():
+    """w of eqs. (4)-(5): 0 at phi = 0 (q = r = 0 too: the trim); in a 30 deg bank at
+    theta0 the v row gets g cos(theta) sin(phi) - A[0, 3] phi and the phi row the roll
+    kinematics; non-finite rows are 0."""
+    from ftc_service.core.heading import G0_M_S2, turn_rate_excess
+    th0 = 0.054
+    A = np.zeros((5, 5))
+    A[0, 3], A[3, 1], A[3, 2], A[4, 2] = G0_M_S2 * np.cos(th0), 1.0, np.tan(th0), 1 / np.cos(th0)
+    assert np.all(turn_rate_excess(0.0, 0.0, 0.0, th0, A) == 0.0)
+    phi = np.radians(30.0)
+    q, r = coordinated_turn(0.246, phi, th0)
+    w = turn_rate_excess(q, r, phi, th0, A)[0]
+    assert w[0] == pytest.approx(G0_M_S2 * np.cos(th0) * (np.sin(phi) - phi), rel=1e-12)
+    assert -0.25 < w[0] < -0.2                         # m/s^2: the measured v-row error
+    assert w[3] == pytest.approx(np.tan(th0) * (q * np.sin(phi) + r * np.cos(phi) - r))
+    assert w[1] == w[2] == w[4] == 0.0
+    assert np.all(turn_rate_excess([np.nan], [0.1], [0.5], [0.0], A) == 0.0)
+    assert np.all(np.isfinite(turn_rate_excess(1e300, 1e300, 1.0, 1.5707963, A)))
+
+
+def test_shift_prediction_moves_every_plant_prediction_alike_in_both_backends():
+    """``Core.shift_prediction`` adds dx to the first n states of the observer's and every
+    bank model's prediction, the numpy reference and the compiled kernel alike (one state);
+    the next step's innovation shows it; non-finite or deselected rows are untouched."""
+    import config
+    from aerosonde.linearise import airframe_config
+    from ftc_service.core import Core, backend
+    from ftc_service.core.design import design
+    from ftc_service.core.heading import TurnKinematics
+    d = design(airframe_config(config.load(), "aerosonde").cfg, 100.0)
+    tk = TurnKinematics(np.asarray(d.cfg.model.A, float), d.model.T_s)
+    dx = tk.increment(np.full(3, 0.12), np.full(3, 0.21), np.full(3, 0.52), np.full(3, 0.06))
+    assert np.abs(dx[:, 0]).max() > 1e-3 and np.all(dx[0] == dx[1])
+    dx[2] = np.nan
+    outs = []
+    kernel = backend.load().backend == "numba"
+    for be in ["numpy"] + (["numba"] if kernel else []):
+        core = Core(d, 3, backend="numpy" if be == "numpy" else None)
+        assert core.backend == be
+        y = np.zeros((3, 5))
+        for _ in range(3):
+            core.step(y)
+        x0, X0 = core.xhat.copy(), core.X.copy()
+        core.shift_prediction(dx, rows=np.array([True, False, True]))
+        n = d.model.n
+        assert np.allclose(core.xhat[0, :n] - x0[0, :n], dx[0], rtol=0, atol=1e-15)
+        assert np.all(core.xhat[1:] == x0[1:]) and np.all(core.X[1:] == X0[1:])
+        assert np.all(core.xhat[0, n:] == x0[0, n:])         # the gust states: not moved
+        outs.append(core.step(y).innovation.copy())
+    for o in outs[1:]:
+        assert np.allclose(o, outs[0], rtol=0, atol=1e-12)
+    assert np.abs(outs[0][0] - outs[0][1]).max() > 1e-3         # the shifted row saw it

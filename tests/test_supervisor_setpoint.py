@@ -20,6 +20,7 @@ from ftc_service.supervisor import StartDesign, StatusText, Supervisor, default_
 from ftc_service.telemetry import Sample
 
 RATE = 100.0
+NO_SLEW = {"heading_slew_rad_s": 0.0, "roll_slew_rad_s": 0.0}   # the setpoint at once
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +28,11 @@ def d100():
     return design(config.load(), RATE)
 
 
-def make(d) -> tuple[Supervisor, Callable[[Any], Any]]:
-    cfg = config.load(overrides={"service": {"rate_hz": RATE}})
+def make(d, slew: bool = False) -> tuple[Supervisor, Callable[[Any], Any]]:
+    """A supervisor on design ``d``; without ``slew`` the setpoint reaches the core at once
+    (the prefilter is :func:`test_a_new_setpoint_reaches_the_core_through_the_prefilter`'s)."""
+    cfg = config.load(overrides={"service": {"rate_hz": RATE},
+                                 **({} if slew else {"tracking": NO_SLEW})})
     _, factory, consts = default_core()
     sup = Supervisor(cfg, "uavS", consts)
     assert sup.start() == [StartDesign(RATE)]
@@ -87,6 +91,30 @@ def test_accepted_setpoint_reaches_the_core_and_the_status(d100):
     assert sup.counters["setpoints"] == 3
 
 
+def test_a_new_setpoint_reaches_the_core_through_the_prefilter(d100):
+    """Default ``[tracking]`` slews (``core.heading.SetpointSlew``): a heading setpoint starts
+    from the measured heading and moves toward the setpoint by ``heading_slew_rad_s`` per
+    second of samples (the shorter way), then holds it; a roll one likewise from the measured
+    roll; the status shows the setpoint asked for throughout."""
+    sup, _ = make(d100, slew=True)
+    rate = sup.cfg.tracking.heading_slew_rad_s
+    fly(sup, 0, 10, psi=math.radians(350.0))            # unwrapped heading 350 deg
+    sup.on_setpoint(json.dumps({"heading_deg": 20}).encode(), 0.1)
+    assert sup.core.setpoint(0) == ("heading", pytest.approx(math.radians(350.0)))
+    fly(sup, 10, 50, psi=math.radians(350.0))
+    assert sup.core.setpoint(0)[1] == pytest.approx(math.radians(350.0) + 50 * rate / RATE)
+    assert sup.status(0.6).setpoint == {"heading_deg": pytest.approx(20.0), "source": "zenoh"}
+    fly(sup, 60, 300, psi=math.radians(350.0))          # 30 deg at 15 deg/s: reached, held
+    assert sup.core.setpoint(0)[1] == pytest.approx(math.radians(20.0))    # (error wrapped)
+    fly(sup, 360, 5)                                    # roll: from the measured 0
+    sup.on_setpoint(json.dumps({"roll_deg": 20}).encode(), 3.7)
+    assert sup.core.setpoint(0) == ("roll", pytest.approx(0.0))
+    fly(sup, 365, 10)
+    assert sup.core.setpoint(0)[1] == pytest.approx(10 * sup.cfg.tracking.roll_slew_rad_s / RATE)
+    fly(sup, 375, 100)
+    assert sup.core.setpoint(0) == ("roll", pytest.approx(math.radians(20.0)))
+
+
 def test_heading_kinematics_shift_the_setpoint_and_restart_with_the_estimators(d100):
     """On a JSBSim airframe (``heading_kinematics``) the psi the core sees is the measured psi
     minus the integrated kinematic excess (``ftc_service.core.heading``) and the heading
@@ -95,7 +123,8 @@ def test_heading_kinematics_shift_the_setpoint_and_restart_with_the_estimators(d
     from ftc_service.core.heading import heading_rate_excess
     # no start-up window: a detection here (a turn the thesis model does not fly) is an alert,
     # not an estimator restart
-    cfg = config.load(overrides={"service": {"rate_hz": RATE, "settle_s": 0.0}})
+    cfg = config.load(overrides={"service": {"rate_hz": RATE, "settle_s": 0.0},
+                                 "tracking": NO_SLEW})
     _, factory, consts = default_core()
     phi, theta, omega = math.radians(30.0), math.radians(3.0), 0.05     # a steady turn
     q = omega * math.sin(phi) * math.cos(theta)

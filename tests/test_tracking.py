@@ -5,8 +5,10 @@ Settling, as asserted here: the tracking error (tracked state - setpoint, the ac
 estimate; ``StepResult.tracking_error``) and the true heading error of the plant are within 3 deg
 from ``SETTLE_S`` after the step to the end of the run. Figures (``python tests/test_tracking.py``
 prints them): on the linear plant without disturbance or sensor noise, a 30 deg heading step
-at 100 Hz is within 3 deg 3.26 s after the step and stays there, peak bank 25.6 deg, peak
-sideslip 0.27 deg (a coordinated turn), no detection; the same through a 0.1 rad aileron or
+at 100 Hz is within 3 deg 3.70 s after the step and stays there, peak bank 26.0 deg, peak
+sideslip 2.26 deg, no detection (before the setpoint prefilter and the looser sideslip weight
+of ``[tracking]``: 3.26 s, 0.27 deg; the tighter weight made the rudder chase the sideslip
+reading's noise, README "Reference tracking"); the same through a 0.1 rad aileron or
 rudder bias, an aileron stuck or floating, a halved aileron or a rudder drift at 12 s. With the
 default (light) disturbance the heading wanders by ~2 deg rms about its setpoint, as it does
 about 0 in regulation (the thesis's E puts the disturbance into psi itself): there the test
@@ -24,7 +26,8 @@ from ftc_service.evaluation.scenario import fault_rows, run_batch
 
 STEP_DEG = 30.0
 STEP_AT_S = 5.0
-SETTLE_S = 5.0          # asserted; measured 3.26 s at 100 Hz (module docstring)
+SETTLE_S = 5.0          # asserted; measured 3.70 s at 100 Hz (module docstring)
+BETA_MAX_DEG = 3.0      # asserted peak sideslip of the turn; measured 2.26 deg
 TOL_DEG = 3.0
 
 
@@ -74,7 +77,7 @@ def test_heading_step_settles_within_3_deg_linear_plant(design_at, rate):
     assert settle_time_s(tr.t, true_err, STEP_AT_S).max() <= SETTLE_S
     assert np.abs(true_err[-1]).max() < 0.5                       # the integral takes it home
     assert np.degrees(np.abs(tr.rec["phi"])).max() < 30.0         # banks no further than 30 deg
-    assert np.degrees(np.abs(tr.rec["beta"][after])).max() < 1.0  # coordinated
+    assert np.degrees(np.abs(tr.rec["beta"][after])).max() < BETA_MAX_DEG
     assert tr.detections.sum() == 0 and not tr.rec["fault"].any()
 
 

@@ -142,6 +142,55 @@ def measure(name: str, rows: int, seconds: float, seed: int = 0,
             "alarm_bank_deg": mon.bank_deg}
 
 
+def measure_mismatch(rows: int = 4, seconds: float = 30.0) -> dict:
+    """The one-step prediction error of the design's linear model on the true JSBSim states
+    (calm air, the ``changes`` profile, the deflections flown), (x_(k+1) - A_d x_k - B_d
+    delta_k) / T per state row (rate units), sign-folded by the bank at 25-35 deg of bank, and
+    the fit of each row's error on its known turn term (``core.heading.turn_rate_excess``
+    eqs. 4-5: coefficient 1 = the term explains it). q and theta are read where the heading
+    transform reads them (``scenario.HeadingKinematics.update``)."""
+    from ftc_service.core.heading import turn_rate_excess
+    from ftc_service.evaluation import scenario as sc
+    d = aerosonde_design()
+    qt: list[np.ndarray] = []
+    base = sc.HeadingKinematics
+
+    class Recording(base):                     # type: ignore[misc,valid-type]
+        def update(self, q, r, phi, theta, dt_s):
+            qt.append(np.stack([q, theta], -1).copy())
+            return super().update(q, r, phi, theta, dt_s)
+
+    class States:
+        def __init__(self):
+            self.x: list[np.ndarray] = []
+
+        def update(self, t, res, y, x):
+            self.x.append(x.copy())
+            return np.zeros(x.shape[0], bool)
+    mon = States()
+    sc.HeadingKinematics = Recording           # type: ignore[misc]
+    try:
+        tr = run_batch(d, fault_rows([None] * rows), seconds, seed=1, record=True,
+                       flight=Flight("aerosonde"), setpoints=profile("changes", seconds),
+                       monitors=[mon])
+    finally:
+        sc.HeadingKinematics = base            # type: ignore[misc]
+    x, q_th, dl = np.array(mon.x), np.array(qt), tr.rec["delta"]
+    T = d.model.T_s
+    err = (x[1:] - (x[:-1] @ d.model.A_d.T + dl[:-1] @ d.model.B_d.T)) / T
+    phi = x[:-1, :, 3]
+    w = turn_rate_excess(q_th[:-1, :, 0], x[:-1, :, 2], phi, q_th[:-1, :, 1],
+                         np.asarray(d.cfg.model.A, float))
+    sel = (np.degrees(np.abs(phi)) >= 25) & (np.degrees(np.abs(phi)) < 35)
+    sel[:20] = False
+    sg = np.sign(phi[sel])[:, None]
+    out = {"bank_mean_error": (err[sel] * sg).mean(axis=0), "fit": {}}
+    for i in (0, 3):
+        f, e = w[..., i][20:].ravel(), err[20:, :, i].ravel()
+        out["fit"][i] = float(f @ e / (f @ f))
+    return out
+
+
 def test_heading_step_on_jsbsim_aerosonde_settles_within_3_deg():
     """A 30 deg heading step on the nonlinear Aerosonde: within 3 deg 5 s after the step and
     staying (measured ~2.5 s), bank under 35 deg, through whatever the detector does."""
@@ -195,7 +244,19 @@ if __name__ == "__main__":             # the long measurement of the module docs
     ap.add_argument("--profiles", nargs="+", default=["heading", "roll"],
                     choices=["heading", "roll", "changes"])
     ap.add_argument("--turbulence", default="none", choices=["none", "light", "moderate"])
+    ap.add_argument("--mismatch", action="store_true",
+                    help="print the linear model's one-step error in calm banked turns")
     a = ap.parse_args()
+    if a.mismatch:
+        mm = measure_mismatch()
+        e = mm["bank_mean_error"]
+        print("one-step error of the linear model at 25-35 deg of bank (x sign(phi)): "
+              + ", ".join(f"{n} {v:+.4f}" for n, v in zip(("v m/s^2", "p rad/s^2",
+                                                             "r rad/s^2", "phi rad/s",
+                                                             "psi rad/s"), e, strict=True))
+              + f"; fitted coefficient of eq. (4) on the v row {mm['fit'][0]:.3f}, of eq. (5)"
+              f" on the phi row {mm['fit'][3]:.3f}")
+        raise SystemExit(0)
     secs = 3600.0 * a.hours / a.rows
     for prof in a.profiles:
         t0 = time.time()

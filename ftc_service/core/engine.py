@@ -343,6 +343,26 @@ class Core(StateAttributes):
         self.trk_mode[sel] = code
         self.trk_ref[sel] = value if code else 0.0
 
+    def shift_prediction(self, dx: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Add ``dx`` (B, n) to the predicted plant state (the first n states) of the FDI
+        observer and of every bank model, in ``rows`` (bool mask; default all; non-finite
+        rows skipped): the response over the period just predicted to an input the design
+        model does not have but the shell knows (``core.heading.TurnKinematics``: the turn
+        kinematics of a banked aircraft). Call it after :meth:`step`. Both backends: it
+        changes the shared state in place, outside the step (no kernel code)."""
+        n = self.design.model.n
+        dx = np.asarray(dx, float).reshape(self.batch, n)
+        sel = np.isfinite(dx).all(axis=1)
+        if rows is not None:
+            sel &= np.asarray(rows, bool).reshape(self.batch)
+        if not sel.any():
+            return
+        dx = np.where(sel[:, None], dx, 0.0)
+        self.xhat[:, :n] += dx
+        X = self.X
+        for i in range(self._nm):
+            X[:, self._offs[i]:self._offs[i] + n] += dx
+
     def setpoint(self, row: int = 0) -> tuple[str | None, float]:
         """(mode or None, value rad) the setpoint of ``row``."""
         code = int(self.trk_mode[row])

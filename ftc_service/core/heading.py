@@ -30,17 +30,48 @@ integrated c grows by at most sin^2(phi) of the heading turned; the heading itse
 
 Only for airframes that fly (1): the thesis airframe's linear plant flies psi_dot = r exactly
 (theta = q = 0 but r cos(phi) != r), so there the transform is off (``enabled=False``).
+
+Turn kinematics as a modelled input (:class:`TurnKinematics`, issue 14)
+------------------------------------------------------------------------
+Two more rows of the trim linearisation are kinematics a bank breaks. The side-velocity row
+carries gravity as ``A[0, 3] phi`` (= g cos(theta0) phi) where the aircraft flies
+g cos(theta) sin(phi), and the roll row carries ``A[3, 2] r`` (= tan(theta0) r) where it flies
+tan(theta) (q sin(phi) + r cos(phi)) (Stevens & Lewis eqs. 2.4-4 and 1.3-22). Their
+differences, known from the measured attitude and rates,
+
+    w_v   = g cos(theta) sin(phi) - A[0, 3] phi                         (m/s^2)       (4)
+    w_phi = tan(theta) (q sin(phi) + r cos(phi)) - A[3, 2] r             (rad/s)       (5)
+
+are a known input on the state derivatives, ``x' = A x + B u + w``. Over a sample period,
+held like the command (zero-order hold), it moves the state by
+
+    dx = G w,   G = int_0^T expm(A s) ds                                                (6)
+
+(exact for the held w, one matrix exponential), which :class:`TurnKinematics` adds to the
+predictions of the FDI observer and of every bank model after each step
+(``Core.shift_prediction``). Measured on the JSBSim Aerosonde (calm air, the one-step
+prediction error of the linear model on the true states at 25-35 deg of bank in the turn
+profile, ``python tests/test_turns_jsbsim.py --mismatch``): the v row is off by
+-0.28 m/s^2 x sign(phi) and (4) explains it with a fitted coefficient of 0.97, the phi row by
+1.4e-3 rad/s and (5) with 0.99 (the p and r rows by -0.014 and -0.004 rad/s^2: the inertial
+q r coupling, under 1e-4 rad of aileron or rudder, left out); without them the roll channel's innovation is biased by
+~0.03-0.05 sigma in the direction of the bank, and the 0.5 sigma SPRT accumulates that into
+false alarms in turns in turbulence. The heading row's own term is (2), taken out of the
+measurement above. Non-finite inputs give w = 0; |w| is bounded like d.
 """
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["MIN_COS_THETA", "MAX_D_RAD_S", "heading_rate_excess", "heading_offset_step",
-           "HeadingKinematics"]
+__all__ = ["MIN_COS_THETA", "MAX_D_RAD_S", "G0_M_S2", "heading_rate_excess",
+           "heading_offset_step", "HeadingKinematics", "turn_rate_excess", "TurnKinematics",
+           "SetpointSlew"]
 
 MIN_COS_THETA = 0.1       # cos(84.3 deg): (1) is singular at theta = +-90 deg
 MAX_D_RAD_S = 5.0         # |d| bound (rad/s); a real excess is a fraction of the turn rate
+G0_M_S2 = 9.80665         # standard gravity, m/s^2 (as aerosonde.linearise)
+MAX_W_V_M_S2 = 20.0       # |w_v| bound of (4), m/s^2 (2 g: beyond it the reading is wrong)
 
 
 def heading_rate_excess(q: npt.ArrayLike, r: npt.ArrayLike, phi: npt.ArrayLike,
@@ -92,3 +123,104 @@ class HeadingKinematics:
             self.offset_rad, self._d_prev = heading_offset_step(
                 self.offset_rad, self._d_prev, q, r, phi, theta, dt_s, self.a42)
         return self.offset_rad
+
+
+def turn_rate_excess(q: npt.ArrayLike, r: npt.ArrayLike, phi: npt.ArrayLike,
+                     theta: npt.ArrayLike, A: np.ndarray) -> np.ndarray:
+    """w (B, n) of (4)-(5): the state-derivative terms of a banked turn the trim linearisation
+    ``A`` (n, n; state [v, p, r, phi, psi]) leaves out, from the measured q, r (rad/s), phi,
+    theta (rad), broadcast over rows. Only the v and phi entries are nonzero (the heading's is
+    (2), taken out of the measurement). Non-finite rows give 0; cos(theta) is bounded below by
+    :data:`MIN_COS_THETA`, |w_v| by :data:`MAX_W_V_M_S2`, |w_phi| by :data:`MAX_D_RAD_S`."""
+    A = np.asarray(A, float)
+    qa, ra, pa, ta = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float))
+                                           for a in (q, r, phi, theta)))
+    ct = np.maximum(np.cos(ta), MIN_COS_THETA)
+    w = np.zeros(pa.shape + (A.shape[0],))
+    with np.errstate(invalid="ignore", over="ignore"):
+        wv = G0_M_S2 * np.cos(ta) * np.sin(pa) - A[0, 3] * pa
+        wphi = np.sin(ta) / ct * (qa * np.sin(pa) + ra * np.cos(pa)) - A[3, 2] * ra
+    w[..., 0] = np.clip(np.where(np.isfinite(wv), wv, 0.0), -MAX_W_V_M_S2, MAX_W_V_M_S2)
+    w[..., 3] = np.clip(np.where(np.isfinite(wphi), wphi, 0.0), -MAX_D_RAD_S, MAX_D_RAD_S)
+    ok = np.isfinite(qa) & np.isfinite(ra) & np.isfinite(pa) & np.isfinite(ta)
+    w[~ok] = 0.0                   # a row with a non-finite reading: no known input
+    return w
+
+
+class TurnKinematics:
+    """The known input (4)-(5) over one sample period, (6): :meth:`increment` gives dx (B, n)
+    for ``Core.shift_prediction``. ``A`` (n, n) the design's continuous model, ``T_s`` the
+    period (s); ``enabled=False`` (the thesis airframe, whose linear plant flies the model):
+    dx = 0."""
+
+    def __init__(self, A: np.ndarray, T_s: float, enabled: bool = True) -> None:
+        import scipy.linalg
+        self.A = np.asarray(A, float)
+        n = self.A.shape[0]
+        M = np.zeros((2 * n, 2 * n))
+        M[:n, :n] = self.A * float(T_s)
+        M[:n, n:] = np.eye(n) * float(T_s)
+        self.G = scipy.linalg.expm(M)[:n, n:]          # int_0^T expm(A s) ds
+        self.enabled = bool(enabled)
+
+    def increment(self, q, r, phi, theta) -> np.ndarray:
+        """dx = G w (B, n) of the sample's measured q, r, phi, theta (rad/s, rad)."""
+        w = turn_rate_excess(q, r, phi, theta, self.A)
+        if not self.enabled:
+            return np.zeros_like(w)
+        return w @ self.G.T
+
+
+class SetpointSlew:
+    """Reference prefilter for ``batch`` rows: the setpoint handed to the core moves from where
+    the aircraft is toward the commanded one at a bounded rate, instead of jumping.
+
+    A setpoint step makes the tracking law step its commands in one sample (a 30 deg heading
+    step: aileron and rudder by ~0.1 rad), and through any error of the model's B the
+    innovations then step too, the signature the step GLR hunts (measured: most of the false
+    alarms left in turns in turbulence fell within 0.1 s of a heading step). Slewed, the
+    reference is ``ref_k = ref_(k-1) + clip(wrap(target - ref_(k-1)), -rate dt, rate dt)``
+    from ``ref = `` the measured heading (or roll) when the setpoint arrives; the heading's
+    difference wrapped to [-pi, pi) (the shorter way, as the core's error). ``rate`` (rad/s)
+    per mode: ``heading_rad_s``, ``roll_rad_s``; 0 = no slew (the setpoint at once). A roll
+    reference starts within +-``max_roll_rad`` (the core refuses a roll beyond it).
+    """
+
+    def __init__(self, batch: int, heading_rad_s: float, roll_rad_s: float,
+                 max_roll_rad: float = np.pi / 2) -> None:
+        self.rates = {"heading": float(heading_rad_s), "roll": float(roll_rad_s)}
+        self.max_roll = float(max_roll_rad)
+        self.mode: str | None = None
+        self.target = np.zeros(batch)
+        self.ref = np.zeros(batch)
+        self.active = np.zeros(batch, bool)
+
+    def start(self, mode: str | None, target_rad: float, current: np.ndarray) -> None:
+        """A new setpoint ``mode`` at ``target_rad``, from the measured ``current`` (B,) angle
+        of that mode (rad; heading in the measured, unwrapped frame)."""
+        self.mode = mode
+        self.target[:] = float(target_rad)
+        cur = np.asarray(current, float)
+        ok = np.isfinite(cur)
+        rate = self.rates.get(mode or "", 0.0)
+        self.ref = np.where(ok, cur, self.target) if rate > 0 else self.target.copy()
+        if mode == "roll":
+            self.ref = np.clip(self.ref, -self.max_roll, self.max_roll)
+        if mode == "heading" and rate > 0:      # the target in the frame of the reference
+            self.target = self.ref + _wrap(self.target - self.ref)
+        self.active = (self.ref != self.target) & (rate > 0)
+
+    def update(self, dt_s: float) -> np.ndarray:
+        """One sample of ``dt_s`` s: the reference (B,) rad to hand the core."""
+        rate = self.rates.get(self.mode or "", 0.0)
+        if self.active.any() and rate > 0:
+            step = rate * max(0.0, float(dt_s))
+            self.ref = np.where(self.active,
+                                self.ref + np.clip(self.target - self.ref, -step, step),
+                                self.ref)
+            self.active &= self.ref != self.target
+        return self.ref
+
+
+def _wrap(a: np.ndarray) -> np.ndarray:
+    return (np.asarray(a, float) + np.pi) % (2.0 * np.pi) - np.pi

@@ -53,7 +53,7 @@ from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 
 from ..core.design import Design
 from ..core.engine import EVENT_DETECTED, Core
-from ..core.heading import HeadingKinematics
+from ..core.heading import HeadingKinematics, SetpointSlew, TurnKinematics
 
 __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_chunked",
            "merge_traces", "fault_rows", "parse_scenario", "vehicle", "static_periods"]
@@ -460,6 +460,11 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     # the heading kinematics the linear model leaves out, taken out of the measured heading
     # (core/heading.py); the linear vehicles fly the model's psi_dot = a42 r: off there
     hk = HeadingKinematics(B, float(model.A[4, 2]), enabled=isinstance(veh, JSBSimVehicles))
+    # ... and the turn kinematics of the v and phi rows, a known input to the predictions
+    tk = TurnKinematics(np.asarray(cfg.model.A, float), T, enabled=hk.enabled)
+    # a new setpoint reaches the tracking law through the prefilter (heading.SetpointSlew)
+    slew = SetpointSlew(B, cfg.tracking.heading_slew_rad_s, cfg.tracking.roll_slew_rad_s,
+                         cfg.tracking.max_roll_rad)
     rows_1 = np.eye(B, dtype=bool)
     flown_sp: list[Any] = [None, 0.0]     # setpoint flown (mode, rad): a heading shifted by c
     fly = _flight_kernel() if (stretches and flight is None and plant is None and sens is None
@@ -472,19 +477,32 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         y = veh.output() + rng.standard_normal((B, model.m)) * std_v
         if sens is not None:
             y = sens.apply(t, y)
+        new_sp = False
         for ks, mode, v in sp_steps:
             if ks == k:
-                core.set_setpoint(mode, v)
+                if mode is None:
+                    core.set_setpoint(None)
+                else:                         # from the measured heading (roll) on
+                    slew.start(mode, v, y[:, 4] if mode == "heading" else y[:, 3])
                 flown_sp[:] = [mode, v]
+                new_sp = True
+        moving = slew.active.any()
+        ref = slew.update(T)
+        c = None
         if hk.enabled:
             qt = veh.q_theta                  # type: ignore[union-attr]  # JSBSim only
             c = hk.update(qt[:, 0], y[:, 2], y[:, 3], qt[:, 1], T)
             y = y.copy()
             y[:, 4] -= c
-            if flown_sp[0] == "heading":
-                for row in range(B):          # the core holds psi_core = ref - c: psi = ref
-                    core.set_setpoint("heading", float(flown_sp[1]) - float(c[row]), rows_1[row])
+        if flown_sp[0] is not None and (new_sp or moving or
+                                         (c is not None and flown_sp[0] == "heading")):
+            off = c if (c is not None and flown_sp[0] == "heading") else np.zeros(B)
+            for row in range(B):              # the core holds psi_core = ref - c: psi = ref
+                core.set_setpoint(flown_sp[0], float(ref[row]) - float(off[row]), rows_1[row])
         res = core.step(y)
+        if tk.enabled:
+            qt = veh.q_theta                  # type: ignore[union-attr]  # JSBSim only
+            core.shift_prediction(tk.increment(qt[:, 0], y[:, 2], y[:, 3], qt[:, 1]))
         u = res.u
         for i, mon in enumerate(mons):
             al = np.asarray(mon.update(t, res, y, x), bool).reshape(B)
@@ -560,8 +578,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             # a compiled stretch ends before the next setpoint change (set between periods)
             nxt = min([ks for ks, _, _ in sp_steps if ks > k], default=steps)
             K = static_periods(lin, k, min(steps - k, cap, nxt - k))
-            if K and any(ks == k for ks, _, _ in sp_steps):
-                K = 0
+            if K and (any(ks == k for ks, _, _ in sp_steps) or slew.active.any()):
+                K = 0                          # a setpoint is set, or still slewing
         if K == 0 or fly is None:
             one_period(k)
             k += 1
