@@ -53,7 +53,10 @@ integral removes the steady error a fault estimate, a trim or a model error leav
 (``Core._bank``) runs the integrator on the active model's estimate, flies heading errors
 larger than ``heading_error_limit_rad`` as that limit and stops integrating while the error is
 limited or a surface saturates (conditional integration: no wind-up). A controller switch is
-bumpless through the same blended offset as in regulation. ``tracking_closed_loop_matrix``
+bumpless through the same blended offset as in regulation. The shell (service and
+evaluator) hands a new setpoint to the core through a prefilter that moves the reference from
+the measured heading / roll toward it at ``[tracking] heading_slew_rad_s`` / ``roll_slew_rad_s``
+(``core.heading.SetpointSlew``): no step in the commands. ``tracking_closed_loop_matrix``
 gives each law's sampled loop for the stability test (``tests/test_lqg.py``).
 """
 from __future__ import annotations
