@@ -54,10 +54,11 @@ prediction error of the linear model on the true states at 25-35 deg of bank in 
 profile, ``python tests/test_turns_jsbsim.py --mismatch``): the v row is off by
 -0.28 m/s^2 x sign(phi) and (4) explains it with a fitted coefficient of 0.97, the phi row by
 1.4e-3 rad/s and (5) with 0.99 (the p and r rows by -0.014 and -0.004 rad/s^2: the inertial
-q r coupling, under 1e-4 rad of aileron or rudder, left out); without them the roll channel's innovation is biased by
-~0.03-0.05 sigma in the direction of the bank, and the 0.5 sigma SPRT accumulates that into
-false alarms in turns in turbulence. The heading row's own term is (2), taken out of the
-measurement above. Non-finite inputs give w = 0; |w| is bounded like d.
+q r coupling, under 1e-4 rad of aileron or rudder, left out); without them the roll
+channel's innovation is biased by ~0.03-0.05 sigma in the direction of the bank, and the
+0.5 sigma SPRT accumulates that into false alarms in turns in turbulence. The heading row's
+own term is (2), taken out of the measurement above. Non-finite inputs give w = 0; |w| is
+bounded like d.
 """
 from __future__ import annotations
 
