@@ -26,7 +26,10 @@ the JSBSim design's Kalman residual, calm air): ``heading`` 0 false alarms in 3 
 In moderate turbulence (``--profiles changes roll --turbulence moderate --hours 1 --rows 10``,
 2026-12-15): ``changes`` 25 false alarms in 1 h (channels r 11, phi 14; 20 of 25 at a bank of
 20 deg or more), ``roll`` 49 in 1 h (phi 41, r 8; median bank 36 deg): turning in gusts is where
-the detector still false-alarms (README "Reference tracking").
+the detector still false-alarmed. Those figures are of the service before the turn kinematics
+as a known input (``core.heading.TurnKinematics``), the setpoint prefilter and the looser
+sideslip weight of ``[tracking]`` (README "Reference tracking": 18.5 -> 1.5 per hour in
+``ftc-eval robustness``'s moderate turn case).
 
 Before (commit 33b5820, ``--hours 0.25``): ``heading`` 272/h, ``roll`` 3504/h, every one on the
 heading channel (4). Why: the linear model's heading row is kinematics, psi_dot = A[4, 2] r,
