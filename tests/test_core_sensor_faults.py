@@ -31,8 +31,9 @@ from ftc_service.core.engine import extensions
 from ftc_service.core.isolation import KINDS
 from ftc_service.evaluation.scenario import fault_rows, vehicle
 
-EXTENDED = {"isolation": {"sensors": True, "second_fault": True},
-            "mmst": {"models": list(config.MODEL_NAMES)}}
+ISOLATION_ON: dict[str, object] = {"sensors": True, "second_fault": True}
+EXTENDED: dict[str, object] = {"isolation": ISOLATION_ON,
+                               "mmst": {"models": list(config.MODEL_NAMES)}}
 SENSORS = ("beta", "p", "r", "phi", "psi")
 
 
@@ -312,7 +313,7 @@ def _matrix(n: int, surface_nats: float | None) -> None:        # pragma: no cov
     onset 1 s) in which any declaration names a surface, and those whose first names the
     sensor. ``surface_nats``: that setting instead of the default (1e9: the rule off)."""
     over = EXTENDED if surface_nats is None else {
-        **EXTENDED, "isolation": {**EXTENDED["isolation"], "surface_nats": surface_nats}}
+        **EXTENDED, "isolation": {**ISOLATION_ON, "surface_nats": surface_nats}}
     rates = (100.0, 250.0, 1000.0)
     out = {r: _declarations(r, list(MATRIX_SPECS), n, seed=33, over=over) for r in rates}
     print("| sensor fault | a surface named (100 / 250 / 1000 Hz) | first names the sensor |")
