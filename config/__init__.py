@@ -265,9 +265,15 @@ class SprtConfig:
     clear_samples: int = 25
     glr_window_s: float = 1.0
     glr_nats: float = 20.0
+    # the Kalman residual only: the innovations' assumed standard deviation per measured channel
+    # (a scalar: every channel), in units of the design's; the tests read eta / margin
+    innovation_margin: tuple[float, ...] = (1.0,)
 
     def validate(self, key: str) -> None:
         _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
+        _check(len(self.innovation_margin) >= 1
+               and all(v >= 1.0 and math.isfinite(v) for v in self.innovation_margin),
+               f"{key}.innovation_margin", "must be a non-empty list of factors >= 1")
         _check(self.glr_nats > 0, f"{key}.glr_nats", "must be > 0")
         _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
         _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")

@@ -17,7 +17,8 @@ from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
-__all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "glr_signatures"]
+__all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "glr_signatures",
+           "innovation_margin"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -175,7 +176,7 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
         raise config.ConfigError(f"config key disturbance: {exc}") from None
     p = obs.p
     z = np.zeros(p)
-    wp = whitening.white(p)
+    wp = whitening.white(p, innovation_margin(cfg, p))
     K_ss, S_ss = robust.steady_gain(wp.z, wp.q, wp.rm, wp.g)
     bp = robust.make_params(z, obs.H[:, :n], model.A, model.B, T, K_ss, S_ss, 0.0, 0.0)
     # a surface's direction for the isolation: the mean residual of a unit step of it over
@@ -196,6 +197,24 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
                                    ambiguity_nats=cfg.isolation.ambiguity_nats,
                                    Sigma=eye.copy(), lag=np.zeros((p, p)))
     return obs, z, wp, bp, ip, (A_o, B_o, C_o)
+
+
+def innovation_margin(cfg: config.Config, p: int) -> np.ndarray:
+    """``[sprt] innovation_margin`` per channel (p,): the Kalman innovations' assumed standard
+    deviation in units of the design's (a dispersion margin, >= 1; one value: every channel).
+
+    The predictor's innovations are white with unit variance on its design model; on a plant
+    whose coefficients differ (``ftc-eval robustness``, ``aerosonde-moderate-dispersion-0.1``)
+    the model error times the gust-driven motion adds to them. The SPRT and the step GLR then
+    read eta_i / margin_i (``whitening.white``: S_i = margin_i^2), the isolation the residual
+    itself (unchanged)."""
+    v = np.asarray(cfg.sprt.innovation_margin, float).reshape(-1)
+    if v.size == 1:
+        return np.full(p, float(v[0]))
+    if v.size != p:
+        raise config.ConfigError(f"config key sprt.innovation_margin: {v.size} values for "
+                                 f"{p} residual channels (give 1 or {p})")
+    return v
 
 
 # the step GLR keeps at most this many onset candidates (one opened every stride samples)

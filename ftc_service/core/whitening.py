@@ -63,12 +63,14 @@ def make_params(z: np.ndarray, H: np.ndarray, W: np.ndarray, L: np.ndarray, R: n
                            p_restart=p_restart)
 
 
-def white(p: int) -> WhiteningParams:
+def white(p: int, std=None) -> WhiteningParams:
     """Parameters of p channels that are already white with unit variance (the Kalman
-    residual, ``observer.kalman_design``): z = q = g = 0, rm = 1, so ``update`` returns
-    eta = r, S = 1 and :func:`restart_from` forgets nothing it needs."""
+    residual, ``observer.kalman_design``): z = q = g = 0, rm = std^2 (``std`` (p,), default
+    1: ``design.innovation_margin``), so ``update`` returns eta = r / std, S = std^2 and
+    :func:`restart_from` forgets nothing it needs."""
     z = np.zeros(p)
-    return WhiteningParams(z=z, q=z.copy(), rm=np.ones(p), g=z.copy(), p_start=z.copy(),
+    rm = np.ones(p) if std is None else np.asarray(std, float).reshape(p) ** 2
+    return WhiteningParams(z=z, q=z.copy(), rm=rm, g=z.copy(), p_start=z.copy(),
                            p_stationary=z.copy(), p_restart=z.copy())
 
 

@@ -359,9 +359,11 @@ def _as_dict(cfg: config.Config) -> dict:
 
 
 def _plain_design(cfg: config.Config, rate: float) -> Design:
-    """The design with ``[robust]`` off: the thesis scheme's sensor-noise-only residual sigma."""
+    """The design with ``[robust]`` and ``[sprt] innovation_margin`` off: the thesis scheme's
+    sensor-noise-only residual sigma."""
     c2 = cfg.replace(robust=replace(cfg.robust, uncertainty=0.0, bound_gain=0.0,
-                                    process_psd=tuple(0.0 for _ in cfg.robust.process_psd)))
+                                    process_psd=tuple(0.0 for _ in cfg.robust.process_psd)),
+                     sprt=replace(cfg.sprt, innovation_margin=(1.0,)))
     return design(c2, rate)
 
 
