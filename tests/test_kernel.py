@@ -129,13 +129,16 @@ def _assert_same_step(k, ra, rb, ref, ker) -> None:
 
 
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
-           seed=3, quantised=False, cfg=None):
+           seed=3, quantised=False, cfg=None, ones: list | None = None):
     """Fly the reference core in closed loop; step the kernel core beside it on the same data,
     with setpoints tracked in some rows (``_setpoints``).
 
     Yields ``(k, ref_result, kernel_result, ref_core, kernel_core)`` after every step.
     ``synced``: the kernel core starts each step from the reference's state. ``quantised``: the
     reports come in whole µs of SERVO_OUTPUT_RAW and both cores are told that resolution.
+    ``ones`` (with ``synced``): a kernel core of batch 1 per row (the kernel's batch-1 copy)
+    steps that row from the same state too; ``ones`` holds ``(result, core)`` of each row for
+    the step just yielded.
     """
     d = design(config.load() if cfg is None else cfg, rate)
     fr = fault_rows([parse_scenario(s) if s else None for s in batch_specs])
@@ -147,6 +150,8 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
     ref = Core(d, B, reconfigure=reconfigure, backend="numpy", applied_resolution_rad=res)
     ker = Core(d, B, reconfigure=reconfigure, applied_resolution_rad=res)
     assert ref.backend == "numpy" and ker.backend == "numba"
+    singles = [] if ones is None else [
+        Core(d, 1, reconfigure=reconfigure, applied_resolution_rad=res) for _ in range(B)]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(d.cfg.sensor_noise.std, float)
     std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * rate)
@@ -178,18 +183,33 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
         if synced:
             assert ker.state is not None and ref.state is not None
             ker.state.load(ref.state)
+            for b, one in enumerate(singles):
+                one.state.load(_row_state(ref.state, b))
         if report is None:
             ra = ref.step(y, valid)
             rb = ker.step(y, valid)
         else:
             ra = ref.step(y, valid, u_applied=report[0], applied_valid=report[1])
             rb = ker.step(y, valid, u_applied=report[0], applied_valid=report[1])
+        if singles:
+            assert ones is not None and synced
+            ones.clear()
+            for b, one in enumerate(singles):
+                rows = slice(b, b + 1)
+                ones.append((one.step(y[rows], valid[rows]) if report is None else
+                             one.step(y[rows], valid[rows], u_applied=report[0][rows],
+                                      applied_valid=report[1][rows]), one))
         yield k, ra, rb, ref, ker
         lost = rng.random(B) < 0.1                 # the command of this sample does not arrive
         flown = np.where(lost[:, None], flown, ra.u)
         rep = np.floor(500.0 * flown / lim + 0.5) / 500.0 * lim if quantised else flown.copy()
         report = (rep, rng.random(B) < 0.7) if k % 5 else None
         veh.advance(k, flown, rng.standard_normal((B, 2)) * std_d)
+
+
+def _row_state(state: CoreState, b: int) -> CoreState:
+    """Row b of ``state`` as a state of batch 1 (separate arrays)."""
+    return CoreState(**{name: np.array(getattr(state, name)[b:b + 1]) for name in FIELDS})
 
 
 def _close(a, b, tol):
@@ -314,6 +334,36 @@ def test_free_flight_makes_the_same_decisions(rate):
     assert len(kinds - {KINDS.index("unknown")}) >= 3, kinds      # the classifier ran
 
 
+def _assert_row_identical(k: int, b: int, r1, rb, one, ker) -> None:
+    """Row b of a B-row kernel step and the batch-1 kernel step of that row: bit for bit the
+    same results and next state."""
+    for f in DECISIONS + NUMBERS:
+        assert np.array_equal(getattr(r1, f)[0], getattr(rb, f)[b], equal_nan=f in NUMBERS), \
+            (f, k, b, getattr(r1, f)[0], getattr(rb, f)[b])
+    for name in FIELDS:
+        a, c = getattr(one.state, name)[0], getattr(ker.state, name)[b]
+        assert np.array_equal(a, c, equal_nan=a.dtype.kind == "f"), (name, k, b)
+
+
+@pytest.mark.parametrize("rate,extended", [(r, False) for r in RATES] + [(100.0, True),
+                                                                        (1000.0, True)])
+def test_batch_of_one_copy_is_the_batch_copy(rate, extended):
+    """The kernel's batch-1 copy (a 1-D measurement, B = 1 a constant to the compiler: the
+    service's shape) steps each row exactly as its B-row copy does, from the same state, on
+    every fault kind (with the extensions: sensor faults and pairs too), at every rate."""
+    _kernel_loaded()
+    ones: list = []
+    seen = 0
+    specs, cfg = (EXT_SPECS, config.load(overrides=EXTENDED)) if extended else (SPECS, None)
+    for k, _ra, rb, _ref, ker in flight(rate, batch_specs=specs, cfg=cfg, ones=ones,
+                                        seconds=SECONDS if rate < 500 else 2.0):
+        assert len(ones) == len(specs)
+        for b, (r1, one) in enumerate(ones):
+            _assert_row_identical(k, b, r1, rb, one, ker)
+        seen |= int(np.bitwise_or.reduce(rb.events))
+    assert seen & EVENT_DETECTED and seen & EVENT_CLEARED and seen & EVENT_SWITCHED, seen
+
+
 @pytest.mark.parametrize("rate", (100.0, 1000.0))
 def test_baseline_and_batch_of_one(rate):
     """The nominal-only baseline, and one row at a time as the service steps it."""
@@ -405,7 +455,8 @@ def test_resync_restarts_the_estimators_and_keeps_the_decisions():
 
 
 def test_no_compilation_after_start_up():
-    """Inputs of any layout or dtype reach the one compiled signature; nothing compiles."""
+    """Inputs of any layout or dtype reach the compiled signatures (B rows, batch 1); nothing
+    compiles."""
     _kernel_loaded()
     kern = backend.load().kernel
     assert kern is not None
@@ -417,7 +468,11 @@ def test_no_compilation_after_start_up():
     core.step(y.astype(np.float32), valid=np.array([True, False]))
     core.step(y.tolist(), valid=np.array([1, 1], np.int8))
     core.step(np.ascontiguousarray(y), valid=np.ones(2, bool))
-    assert len(kern.step.signatures) == n_sigs == 1
+    one = Core(d, 1)                        # batch 1: the kernel's batch-1 copy
+    one.step(y[:1])
+    one.step(y[0].astype(np.float32), valid=np.array([False]))
+    one.step(y[:1].T.tolist(), valid=np.array([1], np.int8))
+    assert len(kern.step.signatures) == n_sigs == 2
     # compilation is switched off after start: a float32 y finds no signature (with every
     # argument given: a missing one would raise a TypeError of its own)
     bufs = core.state.buffers

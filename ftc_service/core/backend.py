@@ -114,7 +114,8 @@ def signatures(kernel) -> dict:
     f1, i1, b1 = types.float64[::1], types.int64[::1], types.boolean[::1]
     f2, i2, b2 = types.float64[:, ::1], types.int64[:, ::1], types.boolean[:, ::1]
     state = (f1, i1, f1, i1, b1)
-    return {kernel.step: [state + (f2, f2, f2, i2, b2)]}
+    # B rows, and batch 1 (a 1-D measurement: the copy compiled with B = 1 a constant)
+    return {kernel.step: [state + (f2, f2, f2, i2, b2), state + (f1, f2, f2, i2, b2)]}
 
 
 def _fallback_cache_dir() -> str:

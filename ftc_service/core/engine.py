@@ -497,6 +497,8 @@ class Core(StateAttributes):
         ob = np.empty((B, nb), bool)
         assert self._kernel is not None and self.state.buffers is not None
         sf, si, sb, _ = self.state.buffers
+        if B == 1:                      # the kernel's batch-1 copy (``kernel.step``)
+            y = y.reshape(-1)
         self._kernel.step(self._pf, self._pi, sf, si, sb, y, ua, of, oi, ob)
         return _result(of, oi, ob, self._out_fields)
 

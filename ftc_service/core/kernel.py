@@ -30,7 +30,7 @@ import numpy as np
 from numba import types
 from numba.core import cgutils
 from numba.core.imputils import impl_ret_borrowed
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 from numba.np.arrayobj import make_array, populate_array
 
 from .state import FIELDS, StateDims
@@ -285,6 +285,31 @@ def _shaped(a, shape):
     if size != a.size:
         raise ValueError("total size of new array must be unchanged")
     return _as_view(a, shape)  # type: ignore[call-arg]  # numba supplies typingctx
+
+
+def _batch(y):
+    """The rows of the step's measurement array: 1 for a 1-D ``y`` (batch 1), else its first
+    dimension (numba only: :func:`step`)."""
+    raise NotImplementedError
+
+
+def _rows(y):
+    """``y`` as (B, m) rows: a 1-D ``y`` (batch 1) as one row (numba only: :func:`step`)."""
+    raise NotImplementedError
+
+
+@overload(_batch, inline="always")
+def _batch_nb(y):
+    if y.ndim == 1:                     # a constant: the batch-1 copy of the step knows B = 1
+        return lambda y: 1
+    return lambda y: y.shape[0]
+
+
+@overload(_rows, inline="always")
+def _rows_nb(y):
+    if y.ndim == 1:
+        return lambda y: _shaped(y, (1, y.shape[0]))
+    return lambda y: y
 
 
 @_jit
@@ -837,10 +862,12 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
 @_jit
 def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     """One :meth:`Core.step` of every row. ``y`` (B, m): a row with a non-finite value is a
-    missing sample (``valid`` False); ``ua`` (B, 2) the applied input reported over the period
-    just flown, a non-finite row for none (``u_applied``, ``applied_valid``). Results go to
-    ``of`` (B, N_OUT_F), ``oi`` (B, N_OUT_I), ``ob`` (B, N_OUT_B); the state (and the scratch
-    after it) is updated in place."""
+    missing sample (``valid`` False); a 1-D ``y`` (m,) is batch 1 (the service's), compiled as
+    a signature of its own where B = 1 is a constant, so its loops over rows are straight code
+    (tests/test_kernel.py: bit for bit the rows of the general copy). ``ua`` (B, 2) the applied
+    input reported over the period just flown, a non-finite row for none (``u_applied``,
+    ``applied_valid``). Results go to ``of`` (B, N_OUT_F), ``oi`` (B, N_OUT_I), ``ob``
+    (B, N_OUT_B); the state (and the scratch after it) is updated in place."""
     dims = _iv(pi, I_DIMS)
     so = _iv(pi, I_STATE)
     n = dims[D_N]
@@ -850,7 +877,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     W = dims[D_W]
     NB = dims[D_NB]
     nm = dims[D_NM]
-    B = y.shape[0]
+    B = _batch(y)           # 1 in the batch-1 copy (a 1-D y): its row loops are straight code
+    y = _rows(y)
     NE = nm * m
     scal = _fv(pf, pi, F_SCAL)
     lim = _fv(pf, pi, F_LIMIT)
