@@ -268,12 +268,16 @@ class SprtConfig:
     # the Kalman residual only: the innovations' assumed standard deviation per measured channel
     # (a scalar: every channel), in units of the design's; the tests read eta / margin
     innovation_margin: tuple[float, ...] = (1.0,)
+    glr_shapes: tuple[str, ...] = ("step", "ramp")
 
     def validate(self, key: str) -> None:
         _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
         _check(len(self.innovation_margin) >= 1
                and all(v >= 1.0 and math.isfinite(v) for v in self.innovation_margin),
                f"{key}.innovation_margin", "must be a non-empty list of factors >= 1")
+        _check(len(self.glr_shapes) >= 1 and len(set(self.glr_shapes)) == len(self.glr_shapes)
+               and all(s in ("step", "ramp") for s in self.glr_shapes),
+               f"{key}.glr_shapes", 'must be distinct shapes among "step", "ramp"')
         _check(self.glr_nats > 0, f"{key}.glr_nats", "must be > 0")
         _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
         _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")

@@ -17,8 +17,8 @@ from . import isolation, lqg, mmst, observer, robust, sprt, whitening
 from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
-__all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "glr_signatures",
-           "innovation_margin"]
+__all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "GLR_SHAPE_KINDS",
+           "glr_signatures", "innovation_margin"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -58,12 +58,15 @@ class Design:
     window_block: int                   # samples averaged into one slot
     authority_horizon_s: float
     authority_persist: int              # samples the authority shortfall must last
-    # the step GLR on the Kalman residual's innovations (``glr_signatures``; None = off):
-    # signatures (N, 2, p), their cumulative energy (N, 2), threshold nats, candidate stride
+    # the GLR on the Kalman residual's innovations (``glr_signatures``; None = off):
+    # signatures (N, J, p), their cumulative energy (N, J), threshold nats, candidate stride;
+    # signature s is a fault of shape ``[sprt] glr_shapes[s // 2]`` on surface s % 2, and
+    # glr_kind[s] the index in ``isolation.KINDS`` of that shape (step: abrupt, ramp: incipient)
     glr_psi: np.ndarray | None = None
     glr_den: np.ndarray | None = None
     glr_nats: float = 0.0
     glr_stride: int = 1
+    glr_kind: np.ndarray | None = None
     # what the design left out of the configuration it was given, and why: one line each,
     # for the shell to log (the core does no I/O); ``cfg`` is the configuration as designed
     notes: tuple[str, ...] = ()
@@ -104,6 +107,12 @@ def _spectral_radius(M: np.ndarray) -> float:
 
 def _ro(a) -> np.ndarray:
     a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _ro_int(a) -> np.ndarray:
+    a = np.array(a, dtype=np.int64)
     a.setflags(write=False)
     return a
 
@@ -217,26 +226,45 @@ def innovation_margin(cfg: config.Config, p: int) -> np.ndarray:
     return v
 
 
-# the step GLR keeps at most this many onset candidates (one opened every stride samples)
+# the GLR keeps at most this many onset candidates (one opened every stride samples)
 GLR_MAX_CANDIDATES = 100
+# the fault shapes the GLR matches ([sprt] glr_shapes) and the kind each names at declaration
+GLR_SHAPE_KINDS = {"step": isolation.KINDS.index("abrupt"),
+                   "ramp": isolation.KINDS.index("incipient")}
 
 
-def glr_signatures(F: np.ndarray, H: np.ndarray, B_o: np.ndarray, n: int
-                   ) -> tuple[np.ndarray, np.ndarray]:
-    """The innovations' response to a unit step on each surface, and its cumulative energy.
+def glr_signatures(F: np.ndarray, H: np.ndarray, B_o: np.ndarray, n: int,
+                   shapes: tuple[str, ...] = ("step",)) -> tuple[np.ndarray, np.ndarray]:
+    """The innovations' response to a unit fault of each shape on each surface, and its
+    cumulative energy.
 
     A step f on surface j held from period k0 on enters the predictor's error e_(k+1) =
     F e_k + B_o[:, j] f (F = A_o - L C_o), hence its normalised innovations eta = H e
     (H = W C_o): psi_j(t) = H sum_(i <= t) F^i B_o[:, j] for the t-th innovation after the
-    onset. Returns psi (n, 2, p) and den (n, 2) = sum_(s <= t) |psi_j(s)|^2. The GLR of "a step
-    on j since k0" after t + 1 innovations is (sum_s psi_j(s)' eta_(k0+s))^2 / den_j(t), twice
-    the log-likelihood ratio of the best step size (Willsky & Jones 1976); the innovations are
-    white with unit covariance (``observer.kalman_design``), so no weighting."""
-    psi = np.zeros((n, 2, H.shape[0]))
+    onset. A ramp of unit rate per period, f = i + 1/2 over the i-th period after the onset
+    (the mean of a ramp starting at the onset over each period), is the sum of unit steps
+    starting at every period after the onset less half the first: psi_ramp(t) =
+    sum_(s <= t) psi_step(s) - psi_step(t) / 2. Returns psi (n, J, p), J = 2 len(shapes) with
+    signature J = 2 i + j shape i on surface j, and den (n, J) = sum_(s <= t) |psi_J(s)|^2.
+    The GLR of "that fault on j since k0" after t + 1 innovations is
+    (sum_s psi_J(s)' eta_(k0+s))^2 / den_J(t), twice the log-likelihood ratio of the best
+    fault size (Willsky & Jones 1976: a known signature of unknown amplitude and onset); the
+    innovations are white with unit covariance (``observer.kalman_design``), so no
+    weighting."""
+    step = np.zeros((n, 2, H.shape[0]))
     e = np.zeros((F.shape[0], 2))
     for t in range(n):
         e = F @ e + B_o
-        psi[t] = (H @ e).T
+        step[t] = (H @ e).T
+    parts = []
+    for shape in shapes:
+        if shape == "step":
+            parts.append(step)
+        elif shape == "ramp":
+            parts.append(np.cumsum(step, axis=0) - 0.5 * step)
+        else:
+            raise ValueError(f"unknown GLR shape {shape!r} (one of {sorted(GLR_SHAPE_KINDS)})")
+    psi = np.concatenate(parts, axis=1)
     return psi, np.cumsum((psi ** 2).sum(axis=-1), axis=0)
 
 
@@ -303,14 +331,16 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     glr: dict = {}
     if cfg.observer.residual == "kalman" and cfg.sprt.glr_window_s > 0:
         n_glr = max(1, int(round(cfg.sprt.glr_window_s * rate_hz)))
-        psi, den = glr_signatures(A_o - obs.L @ C_o, obs.H, B_o, n_glr)
+        shapes = tuple(cfg.sprt.glr_shapes)
+        psi, den = glr_signatures(A_o - obs.L @ C_o, obs.H, B_o, n_glr, shapes)
         # per rate: at 250 / 1000 Hz the innovations are more coloured by what the model
         # leaves out (lag-1 correlation of beta's -0.12 at 1 kHz on the JSBSim Aerosonde), and
         # the largest no-fault GLR higher (moderate + 5 m/s: 13.0 nats in 0.5 h at 100 Hz,
         # 18.1 in 0.25 h at 1 kHz): the threshold grows by ln(rate / 100 Hz)
         h_glr = float(cfg.sprt.glr_nats) + max(0.0, math.log(rate_hz / 100.0))
         glr = dict(glr_psi=_ro(psi), glr_den=_ro(den), glr_nats=h_glr,
-                   glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)))
+                   glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)),
+                   glr_kind=_ro_int(np.repeat([GLR_SHAPE_KINDS[k] for k in shapes], 2)))
     n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))
     block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
     window = max(cfg.isolation.min_samples + 1, n_win // block)

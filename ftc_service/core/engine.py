@@ -230,7 +230,8 @@ class Core(StateAttributes):
                                S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add), R=R, H=2 + m,
                                G=1 if d.glr_psi is None else
-                               -(-d.glr_psi.shape[0] // d.glr_stride))
+                               -(-d.glr_psi.shape[0] // d.glr_stride),
+                               J=2 if d.glr_psi is None else d.glr_psi.shape[1])
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
         status = None
@@ -288,7 +289,7 @@ class Core(StateAttributes):
         alt = d.whitening_alt if d.whitening_alt is not None else d.whitening
         return {"wh_P": d.whitening.p_start, "actuator": -1, "iso": -1,
                 "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1, "sens": -1,
-                "glr_age": -1}
+                "glr_age": -1, "decl_kind": UNKNOWN}
 
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
@@ -621,12 +622,14 @@ class Core(StateAttributes):
         return run, innov, r, eta, alarm, llr, ev_S, ev_n
 
     def _glr(self, eta: np.ndarray, run: np.ndarray, seed_now: np.ndarray) -> None:
-        """The step GLR of the Kalman residual (``design.glr_signatures``): a candidate onset
+        """The GLR of the Kalman residual (``design.glr_signatures``): a candidate onset
         opens every ``glr_stride`` tested samples (at most ``GLR_MAX_CANDIDATES`` alive), each
-        sums psi_j(age)' eta per surface j for ``glr_window_s``; ``_glr_alarm`` (B,) where the
-        largest (sum^2 / den_j(age)) / 2 over candidates and surfaces exceeds ``glr_nats``,
-        ``_glr_surface`` (B,) the surface of it. Restarted with the estimators (seed, resync,
-        after every alarm: ``_decide``)."""
+        sums psi_s(age)' eta per signature s (a fault shape on a surface) for
+        ``glr_window_s``; ``_glr_alarm`` (B,) where the largest (sum^2 / den_s(age)) / 2 over
+        candidates and signatures exceeds ``glr_nats``, ``_glr_surface`` (B,) the surface of
+        that signature, ``_glr_kind`` (B,) its shape's kind (``Design.glr_kind``: the kind
+        named at a declaration, whichever test fired). Restarted with the estimators (seed,
+        resync, after every alarm: ``_decide``)."""
         d = self.design
         assert d.glr_psi is not None and d.glr_den is not None
         N = d.glr_psi.shape[0]
@@ -647,9 +650,12 @@ class Core(StateAttributes):
         age = np.where(live, self.glr_age + 1, self.glr_age)
         self.glr_age = np.where(age >= N, -1, age)
         self.glr_k = np.where(run, self.glr_k + 1, self.glr_k)
-        best = lam.max(axis=1)                                             # (B, 2)
+        best = lam.max(axis=1)                                             # (B, J)
         self._glr_alarm = run & (best.max(axis=1) > d.glr_nats)
-        self._glr_surface = np.argmax(best, axis=1)
+        sig = np.argmax(best, axis=1)
+        self._glr_surface = sig % 2
+        assert d.glr_kind is not None
+        self._glr_kind = d.glr_kind[sig]
 
     # -- 4: declare, isolate, classify, clear (only where something is happening)
     def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:
@@ -678,9 +684,11 @@ class Core(StateAttributes):
             cS = ev_S[rows].reshape(rows.size, -1, d.p)
             cn = cand_n.reshape(rows.size, -1)
             best, _, win = isolation.declare(d.isolation, cS, cn)
-            if d.glr_psi is not None:    # an alarm of the step GLR alone: its surface
+            if d.glr_psi is not None:    # an alarm of the GLR alone: its surface
                 by_glr = ~alarm[rows].any(axis=1)
                 best = np.where(by_glr, self._glr_surface[rows], best)
+                # the kind named now: the shape of the GLR's best signature
+                self.decl_kind[rows] = self._glr_kind[rows]
             self.actuator[rows] = best
             self.ep_n[rows] = cn[np.arange(rows.size), win]
             self.ep_S[rows] = np.where(self.ep_n[rows, None] > 0,
@@ -792,6 +800,12 @@ class Core(StateAttributes):
                                                d.T_s * d.window_block,
                                                var[ri, j] / d.window_block)
         self.kind[~self.fault | (self.iso < 0)] = UNKNOWN
+        if d.glr_psi is not None:
+            # until the classification window is full, the kind named at the declaration (the
+            # GLR's best fault shape): the window's fault estimate on the Kalman residual is
+            # 4-7x the fault and noisy over its first samples (README, robustness)
+            early = self.fault & (self.win_count < d.window) & (self.decl_kind != UNKNOWN)
+            self.kind = np.where(early, self.decl_kind, self.kind)
         if self._ext:
             self.kind[self.iso >= 2] = UNKNOWN
         # A quiet residual clears a fault only where quiet means healthy: a surface finally

@@ -65,17 +65,17 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
            "bC_r", "bC_c", "bLinv_r", "bLinv_c", "bM_r", "bM_c", "bG_r", "bG_c", "bA_r", "bA_c",
            "bBu_r", "bBu_c", "bseed_r", "bseed_c", "state", "bC_f", "bLinv_f", "bG_f", "bA_f",
            "bC_e", "bLinv_e", "bG_e", "bA_e", "trk_state", "offs", "sens_model", "is_pair",
-           "pair_fidx")
+           "pair_fidx", "glr_kind")
 (I_DIMS, I_ACT, I_AMODEL, I_FIDX, I_ISSTUCK, I_ISDRIFT, I_ADD, I_ADDACT, I_LATCHED, I_GAVEUP,
  I_NPARAM, I_CONTAINS, I_BC_R, I_BC_C, I_BLINV_R, I_BLINV_C, I_BM_R, I_BM_C, I_BG_R, I_BG_C,
  I_BA_R, I_BA_C, I_BBU_R, I_BBU_C, I_BSEED_R, I_BSEED_C, I_STATE, I_BC_F, I_BLINV_F, I_BG_F,
  I_BA_F, I_BC_E, I_BLINV_E, I_BG_E, I_BA_E, I_TRKSTATE, I_OFFS, I_SENSMODEL, I_ISPAIR,
- I_PAIRFIDX) = range(len(I_SLOTS))
+ I_PAIRFIDX, I_GLRKIND) = range(len(I_SLOTS))
 # int scalars (slot I_DIMS)
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
  D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
- D_KOFF) = range(32)
+ D_KOFF, D_GLRJ) = range(33)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -97,7 +97,8 @@ X_BOUND, X_PHI, X_WH1S, X_WH1P, X_BOUND1, X_PHI1, X_NLL, X_NSEL = (
     _IDX[k] for k in ("bound", "phi", "wh1_s", "wh1_P", "bound1", "phi1", "noise_ll",
                       "noise_sel"))
 X_TRKMODE, X_TRKREF, X_TRKZ = (_IDX[k] for k in ("trk_mode", "trk_ref", "trk_z"))
-X_GLRNUM, X_GLRAGE, X_GLRK = (_IDX[k] for k in ("glr_num", "glr_age", "glr_k"))
+X_GLRNUM, X_GLRAGE, X_GLRK, X_DECLKIND = (
+    _IDX[k] for k in ("glr_num", "glr_age", "glr_k", "decl_kind"))
 X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
     _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
                       "multi", "cus", "faults"))
@@ -186,7 +187,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
-    dims = np.zeros(32, np.int64)
+    dims = np.zeros(33, np.int64)
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
     if core._sensors:
@@ -208,7 +209,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dims[D_CLEARNOM] = int(d.clear_on_nominal)
     if d.glr_psi is not None:        # the step GLR of the Kalman residual (engine._glr)
         dims[D_GLRN], dims[D_GLRSTRIDE] = d.glr_psi.shape[0], d.glr_stride
-        dims[D_GLRG] = core._dims.G
+        dims[D_GLRG], dims[D_GLRJ] = core._dims.G, d.glr_psi.shape[1]
         scal[S_GLRH] = d.glr_nats
     dims[D_NE] = b0.c.shape[1]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
@@ -225,7 +226,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "latched": _LATCHED, "gave_up": _GAVE_UP, "nparam": _NPARAM, "contains": _CONTAINS,
           "trk_state": core._trk_state, "offs": core._offs, "sens_model": core._sens,
           "is_pair": core._pair,
-          "pair_fidx": core._pair_fidx if core._pair_fidx is not None else np.zeros(0, int)}
+          "pair_fidx": core._pair_fidx if core._pair_fidx is not None else np.zeros(0, int),
+          "glr_kind": d.glr_kind if d.glr_kind is not None else np.zeros(0, int)}
     assert len(_NPARAM) == len(KINDS) - 1
     for name, (r, c, _v) in bank.items():
         it[name + "_r"], it[name + "_c"] = r, c
@@ -932,9 +934,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     trk_ref = _sv(sf, so, X_TRKREF, 1, B)[0]
     trk_z = _sv(sf, so, X_TRKZ, 1, B)[0]
     NG = dims[D_GLRG] if dims[D_GLRN] else 1
-    glr_num = _sv(sf, so, X_GLRNUM, NG * 2, B)
+    NJ = dims[D_GLRJ] if dims[D_GLRN] else 2
+    glr_num = _sv(sf, so, X_GLRNUM, NG * NJ, B)
     glr_age = _sv(si, so, X_GLRAGE, NG, B)
     glr_k = _sv(si, so, X_GLRK, 1, B)[0]
+    decl_kind = _sv(si, so, X_DECLKIND, 1, B)[0]
     ext = dims[D_EXT] != 0
     sensors = dims[D_SENS] != 0
     Rc = dims[D_R]
@@ -1259,52 +1263,58 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             elif -diff > sw:
                 noise_sel[b] = 0
 
-    # -- 3b: the step GLR of the Kalman residual (engine._glr): candidate onsets, per surface
-    # the matched-filter sum of the innovations, alarm above glr_nats; ``glr_hit`` marks the
-    # rows whose alarm is the GLR's alone (the SPRT quiet), ``glr_surf`` its surface
+    # -- 3b: the GLR of the Kalman residual (engine._glr): candidate onsets, per signature (a
+    # fault shape on a surface) the matched-filter sum of the innovations, alarm above
+    # glr_nats; ``glr_hit`` marks the rows whose alarm is the GLR's alone (the SPRT quiet),
+    # ``glr_surf`` the surface of the best signature, ``glr_kd`` the kind of its shape
     Ng = dims[D_GLRN]
     glr_hit = np.zeros(B, np.bool_)
     glr_surf = np.zeros(B, np.int64)
+    glr_kd = np.zeros(B, np.int64)
     if Ng:
         stride = dims[D_GLRSTRIDE]
-        gpsi = _fm(pf, pi, F_GLRPSI, (Ng, 2, p))
-        gden = _fm(pf, pi, F_GLRDEN, (Ng, 2))
+        gpsi = _fm(pf, pi, F_GLRPSI, (Ng, NJ, p))
+        gden = _fm(pf, pi, F_GLRDEN, (Ng, NJ))
+        gkind = _iv(pi, I_GLRKIND)
+        gbest = np.empty(NJ)
         hg = scal[S_GLRH]
         for b in range(B):
             if seed_now[b]:
+                for g in range(NG * NJ):
+                    glr_num[g, b] = 0.0
                 for g in range(NG):
-                    glr_num[g * 2, b] = 0.0
-                    glr_num[g * 2 + 1, b] = 0.0
                     glr_age[g, b] = -1
                 glr_k[b] = 0
             if not run[b]:
                 continue
             if glr_k[b] % stride == 0:
                 g = (glr_k[b] // stride) % NG
-                glr_num[g * 2, b] = 0.0
-                glr_num[g * 2 + 1, b] = 0.0
+                for j in range(NJ):
+                    glr_num[g * NJ + j, b] = 0.0
                 glr_age[g, b] = 0
-            b0 = 0.0
-            b1 = 0.0
+            for j in range(NJ):
+                gbest[j] = 0.0
             for g in range(NG):
                 a = glr_age[g, b]
                 if a < 0:
                     continue
-                for j in range(2):
+                for j in range(NJ):
                     acc = 0.0
                     for q in range(p):
                         acc += gpsi[a, j, q] * eta[q, b]
-                    v = glr_num[g * 2 + j, b] + acc
-                    glr_num[g * 2 + j, b] = v
+                    v = glr_num[g * NJ + j, b] + acc
+                    glr_num[g * NJ + j, b] = v
                     lam = 0.5 * v ** 2 / gden[a, j]
-                    if j == 0:
-                        b0 = max(b0, lam)
-                    else:
-                        b1 = max(b1, lam)
+                    gbest[j] = max(gbest[j], lam)
                 glr_age[g, b] = -1 if a + 1 >= Ng else a + 1
             glr_k[b] += 1
-            if max(b0, b1) > hg:
-                glr_surf[b] = 1 if b1 > b0 else 0
+            sig = 0                     # the first largest (numpy's argmax)
+            for j in range(1, NJ):
+                if gbest[j] > gbest[sig]:
+                    sig = j
+            glr_surf[b] = sig % 2
+            glr_kd[b] = gkind[sig]
+            if gbest[sig] > hg:
                 glr_hit[b] = not alarm_any[b]
                 alarm_any[b] = True
     if sensors:     # innovations of all channels (isolation.onset_tables), last R kept
@@ -1398,6 +1408,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             # that fired (isolation.declare); the GLR below confirms or changes it later
             best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg)
             actuator[b] = glr_surf[b] if glr_hit[b] else best
+            if Ng:                  # the kind named now: the GLR's best fault shape
+                decl_kind[b] = glr_kd[b]
             ep_n[b] = ev_n[kw, b] if kw >= 0 else 0
             for q in range(p):
                 ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
@@ -1420,10 +1432,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for k in range(p * NEr):       # the model-error bound restarts with the filter
                 phi0[k, b] = 0.0
                 phi1[k, b] = 0.0
-            if Ng:                         # the step GLR restarts with the tests
+            if Ng:                         # the GLR restarts with the tests
+                for g in range(NG * NJ):
+                    glr_num[g, b] = 0.0
                 for g in range(NG):
-                    glr_num[g * 2, b] = 0.0
-                    glr_num[g * 2 + 1, b] = 0.0
                     glr_age[g, b] = -1
                 glr_k[b] = 0
             for k in range(p * S * 2):
@@ -1503,6 +1515,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                                 _iv(pi, I_CONTAINS), unknown)
         if (not fault[b]) or iso_s[b] < 0 or (ext and iso_s[b] >= 2):
             kind[b] = unknown
+        # until the window is full, the kind named at the declaration (engine._decide)
+        if Ng and fault[b] and surf_kind and win_count[b] < W and decl_kind[b] != unknown:
+            kind[b] = decl_kind[b]
         final = win_count[b] >= W
         latched = (latched_k[kind[b]] != 0 and final) or is_stuck[active[b]] != 0
         if ext:         # a reading found faulty stays distrusted (a jump is seen once)
@@ -1828,8 +1843,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
 @_jit
 def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim, x, delta,
         noise, std_v, std_d, k0, T, onset, window_steps, Cb, ua_none, of, oi, ob,
-        first_det, fa, ndet, kind_final, act_final, act_decl, window_end, ise_phi, ise_beta,
-        sat, unrec, det_rows, det_t, counts):
+        first_det, fa, ndet, kind_final, act_final, act_decl, kind_decl, window_end, ise_phi,
+        ise_beta, sat, unrec, det_rows, det_t, counts):
     """Fly ``noise.shape[0]`` periods of ``run_batch`` from period ``k0``: plant, noise, the
     core step and the per-row bookkeeping, in one call.
 
@@ -1883,6 +1898,7 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
                     if first_det[b] != first_det[b]:
                         first_det[b] = t
                         act_decl[b] = oi[b, 0]
+                        kind_decl[b] = oi[b, 1]
                         window_end[b] = kk + window_steps
                     det_rows[counts[0]] = b
                     det_t[counts[0]] = t
@@ -1938,4 +1954,4 @@ def fly_signature():
     f2, b2, i2 = types.float64[:, ::1], types.boolean[:, ::1], types.int64[:, ::1]
     return (f1, i1, f1, i1, b1, f2, f2, f2, f2, f2, f2, f2, b2, f2, f1, f2, f2, f2, f1, f1,
             types.int64, types.float64, f1, types.int64, f2, f2, f2, i2, b2,
-            f1, i1, i1, i1, i1, i1, i1, f1, f1, f2, b1, i1, f1, i1)
+            f1, i1, i1, i1, i1, i1, i1, i1, f1, f1, f2, b1, i1, f1, i1)

@@ -61,11 +61,15 @@ The fields (name: shape, dtype -- meaning):
 * ``multi``: (B,) bool -- a second surface fault declared (both surfaces faulted)
 * ``cus``: (B, 4) float -- the second-surface GLR's two staggered windows: sum, count, sum, count
 * ``faults``: (B, H) bool -- active faults by hypothesis (aileron, rudder, then the sensors)
-* ``glr_num``, ``glr_age``: (B, G, 2), (B, G) float, int -- per onset candidate of the step GLR
-  (``[sprt] glr_window_s``): each surface's matched-filter sum since its onset, the innovations
-  in it (-1: no candidate)
+* ``glr_num``, ``glr_age``: (B, G, J), (B, G) float, int -- per onset candidate of the GLR
+  (``[sprt] glr_window_s``): each signature's matched-filter sum since its onset (J: the fault
+  shapes ``[sprt] glr_shapes`` on each surface, ``Design.glr_psi``), the innovations in it
+  (-1: no candidate)
 * ``glr_k``: (B,) int -- samples tested since the GLR last restarted (a candidate opens every
   ``Design.glr_stride``)
+* ``decl_kind``: (B,) int -- the kind the GLR's best signature named at the declaration
+  (``Design.glr_kind``; unknown without the GLR): the kind reported until the classification
+  window is full
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -95,7 +99,8 @@ class StateDims:
     ne: int = 0   # nonzero (uncertain) entries of [A B] (robust bound filters)
     R: int = 1    # onset candidates kept (sensor-fault step GLRs)
     H: int = 7    # fault hypotheses: 2 surfaces + m sensors
-    G: int = 1    # onset candidates of the step GLR (Kalman residual)
+    G: int = 1    # onset candidates of the GLR (Kalman residual)
+    J: int = 2    # GLR signatures (fault shapes x 2 surfaces)
 
 
 # name -> (dtype, shape after B as StateDims attribute names or ints). The order is the layout
@@ -161,9 +166,10 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "cus": (np.float64, (4,)),
     "faults": (np.bool_, ("H",)),
     # the step GLR on the Kalman residual (numpy reference only, as above)
-    "glr_num": (np.float64, ("G", 2)),
+    "glr_num": (np.float64, ("G", "J")),
     "glr_age": (np.int64, ("G",)),
     "glr_k": (np.int64, ()),
+    "decl_kind": (np.int64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -234,6 +240,7 @@ class CoreState:
     glr_num: np.ndarray
     glr_age: np.ndarray
     glr_k: np.ndarray
+    decl_kind: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -386,3 +393,4 @@ class StateAttributes:
     glr_num = _StateField()
     glr_age = _StateField()
     glr_k = _StateField()
+    decl_kind = _StateField()

@@ -68,7 +68,9 @@ INTERFACES keys ``name``, ``airframe``, ``turbulence``, ``wind``, ``dispersion``
 more than ``no_fault_hours`` only when ``--time-limit`` stopped the run: ``note`` says so),
 JSBSim cases ``trim`` {``airspeed_m_s``,
 ``altitude_m``, ``span_m``} and ``jsbsim_physics_hz``; per fault
-``isolation_right_at_declaration_frac``, ``pre_onset_alarms``, ``bound_s_median``,
+``isolation_right_at_declaration_frac``, ``kind_right_at_declaration_frac`` (the kind the
+first declaration named is the fault's: abrupt, incipient, stuck, loss), ``pre_onset_alarms``,
+``bound_s_median``,
 ``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
 (the recoverable runs);
 ``baselines`` {detector: {``threshold``, ``false_alarms``, ``false_alarms_per_hour``,
@@ -92,6 +94,7 @@ import config
 from aerosonde.dispersion import GUSTS, PlantVariant, linear_variants
 
 from ..core.design import Design, design
+from ..core.isolation import KINDS
 from . import baselines as bl
 from . import cli_common as common
 from .bound import InfoBound, Predictor, design_predictor, lateral_predictor
@@ -459,6 +462,11 @@ def _chunk_nofault(setup: CaseSetup, case: Case, rate: float, rows: int, dur: fl
             "levels": {k: v.levels.tolist() for k, v in dets.items()}}
 
 
+def _fault_kind(spec: str) -> str:
+    """The kind of a fault SPEC (``SURFACE:KIND@T...``), in ``core.KINDS``."""
+    return spec.split(":", 1)[1].split("@", 1)[0]
+
+
 def _fault_specs(runs: int) -> list:
     return [config.parse_fault_spec(s) for s in FAULTS for _ in range(runs)]
 
@@ -477,6 +485,7 @@ def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tu
         return {"first": tr.first_detection_s.tolist(), "pre": tr.false_alarms.tolist(),
                 "act_end": tr.actuator_at_detection.tolist(),
                 "act_decl": tr.actuator_at_declaration.tolist(),
+                "kind_decl": tr.kind_at_declaration.tolist(),
                 "actuator": fr.actuator.tolist(), "unrecoverable": tr.unrecoverable.tolist(),
                 "phi_max": phi.max.tolist()}
     dets = _detectors(cfg, d, B, fr.onset_s, thresholds)
@@ -531,6 +540,7 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
     delays = _fault_rows_summary(fa["first"], runs)
     end = np.asarray(fa["act_end"])
     decl = np.asarray(fa["act_decl"])
+    kdecl = np.asarray(fa.get("kind_decl", np.full(decl.shape, -1)))
     pre = np.asarray(fa["pre"])
     unrec = np.asarray(fa["unrecoverable"], bool)
     phimax = np.degrees(np.asarray(fa["phi_max"], float))
@@ -552,6 +562,9 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
                                      if found.any() else None),
             "isolation_right_at_declaration_frac": (
                 float(np.mean(decl[sl][found] == act[sl][found])) if found.any() else None),
+            "kind_right_at_declaration_frac": (
+                float(np.mean(kdecl[sl][found] == KINDS.index(_fault_kind(spec))))
+                if found.any() else None),
             "pre_onset_alarms": int(pre[sl].sum()),
             "bound_s_median": float(np.median(b)) if b.size * 2 > runs else None,
             "unrecoverable_frac": float(unrec[sl].mean()),
@@ -1016,10 +1029,10 @@ def fault_table(c: dict) -> list[str]:
     isolation, the bound, |phi| after the fault; the baselines' median delays (detected)."""
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
              "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
-             "bound ms | max abs(phi) deg median / max | within "
+             "kind right at declaration | bound ms | max abs(phi) deg median / max | within "
              f"{c.get('phi_limit_deg', PHI_LIMIT_DEG):g} deg | unrecoverable | "
              + " | ".join(BASELINES) + " |",
-             "|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
+             "|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
     by = {b: {f["scenario"]: f for f in c["baselines"][b]["faults"]} for b in BASELINES}
     for f in c["faults"]:
         s = f["scenario"]
@@ -1030,6 +1043,7 @@ def fault_table(c: dict) -> list[str]:
         lines.append(f"| {_short(s)} | {_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} | "
                      f"{_pct(f['detected_frac'])} | {_pct(f['isolation_right_frac'])} "
                      f"({_pct(f.get('isolation_right_at_declaration_frac'))}) | "
+                     f"{_pct(f.get('kind_right_at_declaration_frac'))} | "
                      f"{_ms(f.get('bound_s_median'))} | {phs} | "
                      f"{_pct(f.get('phi_within_limit_frac'))} | "
                      f"{_pct(f.get('unrecoverable_frac'))} | {base} |")

@@ -350,6 +350,7 @@ class Trace:
     detections: np.ndarray               # (B,) all detections
     actuator_at_detection: np.ndarray    # (B,) isolation at the end of the detection window
     actuator_at_declaration: np.ndarray  # (B,) surface named by the first detection (-2 none)
+    kind_at_declaration: np.ndarray      # (B,) kind index named by the first detection (-1 none)
     kind_final: np.ndarray               # (B,) kind at the end of the first window
     ise_phi: np.ndarray                  # (B,) integral of phi^2 after onset, rad^2 s
     ise_beta: np.ndarray                 # (B,) integral of beta^2 after onset
@@ -439,6 +440,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     kind_final = np.full(B, -1)
     act_final = np.full(B, -2)
     act_decl = np.full(B, -2)
+    kind_decl = np.full(B, -1)
     ise_phi = np.zeros(B)
     ise_beta = np.zeros(B)
     sat = np.zeros((B, 2))
@@ -520,6 +522,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             newfirst = post & np.isnan(first_det)
             first_det[newfirst] = t
             act_decl[newfirst] = res.actuator[newfirst]
+            kind_decl[newfirst] = res.kind[newfirst]
             window_end[newfirst] = k + design.window * design.window_block
             for j in np.nonzero(post)[0]:
                 det_times[j].append(t)
@@ -597,8 +600,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         done = fly(core._pf, core._pi, sf, si, sb, *mats[:5], gain, bias, fixed, hold,
                    lim_w, x, surf.delta, noise_k, std_vw, std_dw,
                    k, float(T), onset, wsteps, mats[5], core._no_report, of, oi, ob,
-                   first_det, fa, ndet, kind_final, act_final, act_decl, window_end, ise_phi,
-                   ise_beta, sat, unrec, log_rows, log_t, counts)
+                   first_det, fa, ndet, kind_final, act_final, act_decl, kind_decl, window_end,
+                   ise_phi, ise_beta, sat, unrec, log_rows, log_t, counts)
         if done < K:                      # the detection log filled: give back unused draws
             rng.bit_generator.state = saved
             rng.standard_normal((done, B * (model.m + ne)))
@@ -610,6 +613,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
             progress(k / steps)
     return Trace(t=tt, first_detection_s=first_det, false_alarms=fa, detections=ndet,
                  actuator_at_detection=act_final, actuator_at_declaration=act_decl,
+                 kind_at_declaration=kind_decl,
                  kind_final=kind_final, ise_phi=ise_phi,
                  ise_beta=ise_beta, saturated_frac=sat / max(steps, 1), unrecoverable=unrec,
                  pulse_flags=det_times,
@@ -619,8 +623,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
 
 
 _ROW_FIELDS = ("first_detection_s", "false_alarms", "detections", "actuator_at_detection",
-               "actuator_at_declaration", "kind_final", "ise_phi", "ise_beta", "saturated_frac",
-               "unrecoverable")
+               "actuator_at_declaration", "kind_at_declaration", "kind_final", "ise_phi",
+               "ise_beta", "saturated_frac", "unrecoverable")
 
 
 def merge_traces(parts: list[Trace]) -> Trace:
