@@ -11,6 +11,7 @@ import pytest
 
 import config
 from aerosonde.linearise import airframe_config
+from ftc_service.core import KINDS
 from ftc_service.core.design import design
 from ftc_service.evaluation.scenario import Flight, fault_rows, run_batch
 
@@ -43,6 +44,21 @@ def test_a_persistent_fault_is_declared_once(jsbsim_design, spec):
     # would be a clear and a re-declaration of the same fault)
     assert (tr.detections == 1).all(), tr.detections
     assert (tr.actuator_at_declaration == 0).all()
+    # the kind named by the declaration: the GLR's best shape, a step (design.glr_kind)
+    assert (tr.kind_at_declaration == KINDS.index("abrupt")).all(), tr.kind_at_declaration
+
+
+@pytest.mark.timeout(900)
+def test_a_drift_is_named_a_drift_at_declaration(jsbsim_design):
+    """A slow aileron drift (0.05 rad/s) is declared with the kind of the GLR's ramp signature
+    (``[sprt] glr_shapes``): ``incipient`` in the ``fault_detected`` alert itself, where the
+    classification window's verdict needs a second more."""
+    d = jsbsim_design
+    assert d.glr_kind is not None and KINDS.index("incipient") in d.glr_kind
+    tr = _fly(d, "aileron:incipient@1.0:rate=0.05")
+    assert np.isfinite(tr.first_detection_s).all(), tr.first_detection_s
+    assert (tr.false_alarms == 0).all() and (tr.actuator_at_declaration == 0).all()
+    assert (tr.kind_at_declaration == KINDS.index("incipient")).all(), tr.kind_at_declaration
 
 
 @pytest.mark.timeout(900)

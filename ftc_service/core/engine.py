@@ -627,8 +627,9 @@ class Core(StateAttributes):
         sums psi_s(age)' eta per signature s (a fault shape on a surface) for
         ``glr_window_s``; ``_glr_alarm`` (B,) where the largest (sum^2 / den_s(age)) / 2 over
         candidates and signatures exceeds ``glr_nats``, ``_glr_surface`` (B,) the surface of
-        that signature, ``_glr_kind`` (B,) its shape's kind (``Design.glr_kind``: the kind
-        named at a declaration, whichever test fired). Restarted with the estimators (seed,
+        that signature, ``_glr_kind`` (B,) the kind named at a declaration, whichever test fired
+        (``Design.glr_kind``: the step's, unless another shape's best beats the step's best by
+        ``isolation.ambiguity_nats``). Restarted with the estimators (seed,
         resync, after every alarm: ``_decide``)."""
         d = self.design
         assert d.glr_psi is not None and d.glr_den is not None
@@ -654,8 +655,14 @@ class Core(StateAttributes):
         self._glr_alarm = run & (best.max(axis=1) > d.glr_nats)
         sig = np.argmax(best, axis=1)
         self._glr_surface = sig % 2
+        # the kind: the first shape's (a step), unless another beats it by the isolation's
+        # ambiguity margin (over a sample or two every shape fits a jump: a 0.1 rad step
+        # found by the SPRT in one sample was named a ramp in half the runs)
+        first = np.argmax(best[:, :2], axis=1)
+        bidx = np.arange(best.shape[0])
+        plain = best[bidx, sig] - best[bidx, first] <= d.isolation.ambiguity_nats
         assert d.glr_kind is not None
-        self._glr_kind = d.glr_kind[sig]
+        self._glr_kind = d.glr_kind[np.where(plain, first, sig)]
 
     # -- 4: declare, isolate, classify, clear (only where something is happening)
     def _decide(self, run, r, alarm, alarm_any, events, ev_S, ev_n) -> np.ndarray:

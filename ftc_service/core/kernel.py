@@ -1313,7 +1313,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 if gbest[j] > gbest[sig]:
                     sig = j
             glr_surf[b] = sig % 2
-            glr_kd[b] = gkind[sig]
+            s0 = 1 if gbest[1] > gbest[0] else 0    # the first shape's best (engine._glr)
+            glr_kd[b] = gkind[s0] if gbest[sig] - gbest[s0] <= scal[S_AMB] else gkind[sig]
             if gbest[sig] > hg:
                 glr_hit[b] = not alarm_any[b]
                 alarm_any[b] = True
