@@ -35,6 +35,7 @@ def test_step_and_ramp_tables_are_the_responses_to_those_faults(d100):
     assert d.cfg.sprt.glr_shapes == ("step", "ramp")
     psi, den = d.glr_psi, d.glr_den
     assert psi is not None and den is not None and psi.shape[1] == 4
+    assert d.glr_kind is not None
     n = psi.shape[0]
     i = np.arange(n)
     for j in (0, 1):
@@ -50,7 +51,7 @@ def test_shapes_are_configurable_and_checked(cfg):
     base = airframe_config(cfg, "aerosonde").cfg
     step = base.replace(sprt=dataclasses.replace(base.sprt, glr_shapes=("step",)))
     d = design(step, 100.0)
-    assert d.glr_psi is not None and d.glr_psi.shape[1] == 2
+    assert d.glr_psi is not None and d.glr_psi.shape[1] == 2 and d.glr_kind is not None
     assert [KINDS[k] for k in d.glr_kind] == ["abrupt", "abrupt"]
     with pytest.raises(config.ConfigError, match="glr_shapes"):
         config.load_dict({"sprt": {"glr_shapes": ["step", "sine"]}})
