@@ -673,6 +673,19 @@ def _candidates_grow(pf, pi, dims, b, p, eps, cand_num, cand_n):
 
 
 @_jit
+def _window_cov(pf, pi, p, nn):
+    """``isolation``'s Omega_n = n Sigma + (n - 1) lag: the covariance of a sum of ``nn``
+    consecutive MA(1) innovation increments, (p, p)."""
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
+    Om = np.empty((p, p))
+    for i in range(p):
+        for j in range(p):
+            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
+    return Om
+
+
+@_jit
 def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
     """``isolation.off_surface`` of row b's episode window: z' (Q' Omega_n Q)^-1 z, z = Q' S."""
     cnt = ep_n[b]
@@ -680,13 +693,7 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
         return 0.0
     k = dims[D_KOFF]
     Q = _fm(pf, pi, F_OFFQ, (p, k))
-    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
-    lag = _fm(pf, pi, F_ISOLAG, (p, p))
-    nn = float(max(cnt, 1))
-    Om = np.empty((p, p))
-    for i in range(p):
-        for j in range(p):
-            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
+    Om = _window_cov(pf, pi, p, float(max(cnt, 1)))
     M = np.empty((k, k))
     z = np.empty((k, 1))
     for a in range(k):
@@ -720,14 +727,10 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
     m = dims[D_M]
     Wm = _fm(pf, pi, F_SENW, (p, m))
     Vm = _fm(pf, pi, F_SENWD, (p, m))
-    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
-    lag = _fm(pf, pi, F_ISOLAG, (p, p))
     nn = float(max(cnt, 1))
-    Om = np.empty((p, p))
+    Om = _window_cov(pf, pi, p, nn)
     rhs = np.empty((p, 1 + 2 * m))
     for i in range(p):
-        for j in range(p):
-            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
         rhs[i, 0] = ep_S[i, b]
         for h in range(m):
             rhs[i, 1 + h] = Wm[i, h] + (nn - 1.0) * Vm[i, h]                 # a bias
