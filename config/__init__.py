@@ -185,6 +185,7 @@ class SimConfig:
 class ServiceConfig:
     rate_hz: float = 0.0
     link_loss_periods: int = 25
+    lockstep_link_loss_s: float = 3.0   # lockstep: wall-clock silence of the vehicle -> lost
     max_predicted_periods: int = 5
     status_hz: float = 10.0
     alert_history: int = 50
@@ -193,6 +194,8 @@ class ServiceConfig:
     def validate(self, key: str) -> None:
         _check(self.rate_hz >= 0, f"{key}.rate_hz", "must be >= 0 (0 = from telemetry)")
         _check(self.link_loss_periods >= 2, f"{key}.link_loss_periods", "must be >= 2")
+        _check(0 < self.lockstep_link_loss_s <= 3600, f"{key}.lockstep_link_loss_s",
+               "must be in (0, 3600] s")
         _check(self.max_predicted_periods >= 0, f"{key}.max_predicted_periods", "must be >= 0")
         _check(self.status_hz > 0, f"{key}.status_hz", "must be > 0")
         _check(self.alert_history >= 1, f"{key}.alert_history", "must be >= 1")

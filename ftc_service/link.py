@@ -508,6 +508,9 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.loop: asyncio.AbstractEventLoop | None = None
         self.pairer = Pairer(self._emit, self.dropped)
         self.last_heartbeat: float | None = None     # loop time of the vehicle's last HEARTBEAT
+        # called with that loop time on each of the vehicle's HEARTBEATs (the service's
+        # lockstep link watchdog: Supervisor.on_heartbeat)
+        self.on_heartbeat: Callable[[float], None] | None = None
         self._hb_task: asyncio.Task | None = None
         if signing is not None:
             log.info("MAVLink signing on (key %s, link id %d, unsigned HEARTBEAT %s, "
@@ -622,6 +625,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
                 return "other_heartbeat"
             self.last_heartbeat = self.loop.time() if self.loop else time.monotonic()
             self.traffic["heartbeat_in"] += 1
+            if self.on_heartbeat is not None:
+                self.on_heartbeat(self.last_heartbeat)
             if self.peer is None:
                 self._accept_peer(m, addr)
             return None

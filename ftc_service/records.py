@@ -127,7 +127,9 @@ class ControllerSwitched(Alert):
 
 @dataclass(frozen=True, kw_only=True)
 class LinkLost(Alert):
-    """No telemetry for ``silence_s`` (s) > ``service.link_loss_periods`` periods."""
+    """No telemetry for ``silence_s`` (wall clock, s) > ``service.link_loss_periods`` periods
+    (real time), or nothing from the vehicle, telemetry or HEARTBEAT, for ``silence_s`` >
+    ``service.lockstep_link_loss_s`` (lockstep; ``Supervisor.loss_timeout_s``)."""
     event: ClassVar[str] = "link_lost"
     silence_s: float
 

@@ -4,6 +4,7 @@
                                                          |--> alerts (bus queue), STATUSTEXT
     status task (status_hz) -- Supervisor.status (copies) --> bus thread (percentiles, JSON)
     watchdog timer -- Supervisor.on_watchdog --------------> link_lost (link_restored: a sample)
+    the vehicle's HEARTBEAT -- Supervisor.on_heartbeat (lockstep: the vehicle lives)
 
 The supervision logic is :class:`~ftc_service.supervisor.Supervisor`, sans-IO (no clock, no
 socket: samples and loop times in, typed actions out); :class:`Service` is the glue: it opens the
@@ -175,6 +176,7 @@ class Service:
             raise FatalError(f"--mavlink {self.url}: cannot open the UDP endpoint: "
                              f"{exc.strerror or exc}") from None
         self.link.pairer.on_repeat = self._on_repeat
+        self.link.on_heartbeat = self.sup.on_heartbeat      # lockstep: the vehicle lives
         if self.bus is not None and hasattr(self.bus, "on_setpoint"):
             self.bus.on_setpoint = self._on_setpoint_payload    # called on Zenoh's thread
         if self.bus is not None and not self.bus.is_open:

@@ -11,6 +11,7 @@ what to do, as typed actions::
     sup.on_sent(sent_at, now, tick_us)         # the command left at sent_at: loop bookkeeping
     sup.on_design_ready(design, core, now)     # the design asked for by StartDesign is built
     sup.on_watchdog(due, now)                  # [LinkLost, ResetPairer] after a silence
+    sup.on_heartbeat(now)                      # the vehicle's HEARTBEAT (lockstep: it lives)
     sup.on_probe(due, now)                     # the loop-lag probe ran (woke at now, due at due)
     sup.on_repeat(time_usec)                   # a lockstep vehicle re-sent the last sample
     sup.on_setpoint(payload, now)              # a Zenoh setpoint put: [StatusText | refusal]
@@ -254,6 +255,7 @@ class Supervisor:
         self._last_seen_us: int | None = None   # last sample accepted at all
         self.last_rx: float | None = None       # loop time of the last accepted sample
         self.last_tx = 0.0                      # loop time of the last command sent
+        self.last_hb: float | None = None       # loop time of the vehicle's last HEARTBEAT
         self._last_cmd: Command | None = None
         self.lost = False
         self.lost_at: float | None = None
@@ -528,20 +530,48 @@ class Supervisor:
             self._stall_seen = now
         self._probe_t = now
 
+    def on_heartbeat(self, now: float) -> None:
+        """The vehicle's HEARTBEAT was received at loop time ``now`` (s). In lockstep it shows
+        the vehicle alive while its clock stands still (:meth:`loss_timeout_s`)."""
+        self.last_hb = now
+
     def loss_timeout_s(self) -> float:
-        """Silence (s) after which the link is lost (``service.link_loss_periods`` periods)."""
+        """Silence (wall clock, s) after which the link is lost.
+
+        Real time: ``service.link_loss_periods`` telemetry periods (the vehicle's clock is the
+        wall clock). Lockstep: ``service.lockstep_link_loss_s``, of silence from the vehicle
+        -- no telemetry and no HEARTBEAT (:meth:`on_heartbeat`). A lockstep vehicle's period
+        is of its own time, which stands still while it waits for us or is itself slow (a
+        loaded machine stalls a simulator for a third of a second), so periods of wall-clock
+        silence say nothing about the link; what a live vehicle does say on the wall clock
+        is its HEARTBEAT, 1 Hz (INTERFACES.md), which a lockstep simulator keeps sending, and
+        re-sends its pending sample with, while it waits. The default 3 s is 3 heartbeat
+        periods (MAVLink's heartbeat protocol: a peer is disconnected after a few missed
+        heartbeats; 4-5 on RF links). Vehicle time cannot time it: none passes in a silence."""
+        if self.lockstep:
+            return float(self.scfg.lockstep_link_loss_s)
         period = (self.period_us or 1e4) * 1e-6
         return float(self.scfg.link_loss_periods * period)
 
+    def _last_heard(self) -> float:
+        """Loop time of the last sign of the link: telemetry, our command, and in lockstep the
+        vehicle's HEARTBEAT (:meth:`loss_timeout_s`). Only with ``last_rx`` set."""
+        assert self.last_rx is not None
+        t = max(self.last_rx, self.last_tx)
+        if self.lockstep and self.last_hb is not None and self.last_hb > t:
+            t = self.last_hb
+        return t
+
     def watchdog_quiet_until(self) -> float | None:
         """The loop time before which :meth:`on_watchdog` cannot find the link lost: the last
-        telemetry or command plus :meth:`loss_timeout_s`. None when it may at any time, is
-        not watching now (no telemetry yet, lost, designing, a sample held) or holds setpoint
-        refusal alerts to send once their interval has passed."""
+        sign of the link (telemetry, command, lockstep: HEARTBEAT) plus :meth:`loss_timeout_s`.
+        None when it may at any time, is not watching now (no telemetry yet, lost, designing,
+        a sample held) or holds setpoint refusal alerts to send once their interval has
+        passed."""
         if self.lost or self.last_rx is None or self.designing or self.held is not None \
                 or self._refusals.pending:
             return None
-        return max(self.last_rx, self.last_tx) + self.loss_timeout_s()
+        return self._last_heard() + self.loss_timeout_s()
 
     def on_watchdog(self, due: float, now: float) -> list[Action]:
         """The link watchdog, due at ``due``, runs at ``now``: link lost after a silence of
@@ -554,7 +584,7 @@ class Supervisor:
             return out          # we were stalled ourselves: let the queued datagrams in first
         if self.lost or self.last_rx is None or self.designing or self.held is not None:
             return out
-        silence = now - max(self.last_rx, self.last_tx)
+        silence = now - self._last_heard()
         if silence <= timeout:
             return out
         return out + self._lost(silence)
@@ -896,8 +926,13 @@ class Supervisor:
         self.lost_at = self.last_rx
         self.counters["link_lost"] += 1
         t = (self.last_t_us or 0) * 1e-6
-        log.warning("link lost: no telemetry for %.3f s (service.link_loss_periods=%d); "
-                    "commands stopped", silence, self.scfg.link_loss_periods)
+        if self.lockstep:
+            log.warning("link lost: nothing from the lockstep vehicle (telemetry, HEARTBEAT) "
+                        "for %.3f s (service.lockstep_link_loss_s=%g); commands stopped",
+                        silence, self.scfg.lockstep_link_loss_s)
+        else:
+            log.warning("link lost: no telemetry for %.3f s (service.link_loss_periods=%d); "
+                        "commands stopped", silence, self.scfg.link_loss_periods)
         self._alert(out, LinkLost, t, silence_s=round(silence, 4))
         out.append(ResetPairer())           # the vehicle's clock may restart
         if self.core is None:

@@ -14,26 +14,9 @@ from pathlib import Path
 from . import Proc, free_tcp_port, free_udp_port, py, wait_ready
 from .observer import ZenohObserver
 
-__all__ = ["LOCKSTEP_LINK_LOSS_PERIODS", "Stack", "VEHICLE", "lockstep_link_config"]
+__all__ = ["Stack", "VEHICLE"]
 
 VEHICLE = "uav1"
-
-# The service finds the MAVLink link lost after ``service.link_loss_periods`` periods of silence
-# (default 25: 250 ms at 100 Hz of the wall clock, in lockstep too). A loaded machine stalls a
-# lockstep simulator (or MAVProxy between them) that long now and then: 0.34 s at load 14 here,
-# a link_lost / link_restored pair in a flight asserting no alert but its fault's. Flights whose
-# subject is not the link use this (3 s at 100 Hz); tests of the link keep their own value.
-LOCKSTEP_LINK_LOSS_PERIODS = 300
-
-
-def lockstep_link_config(path: Path, toml: str = "",
-                         periods: int = LOCKSTEP_LINK_LOSS_PERIODS) -> str:
-    """Write ``toml`` (a service configuration without a ``[service]`` table) and
-    ``[service] link_loss_periods = periods`` to ``path``; returns the path, for ``--config``."""
-    if "[service]" in toml:
-        raise ValueError("toml has a [service] table: put link_loss_periods in it instead")
-    Path(path).write_text(f"{toml.rstrip()}\n[service]\nlink_loss_periods = {int(periods)}\n")
-    return str(path)
 
 
 class Stack:

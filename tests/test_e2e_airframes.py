@@ -20,8 +20,6 @@ import time
 import numpy as np
 import pytest
 
-from harness.stack import lockstep_link_config
-
 from simtools import read_truth
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
@@ -32,8 +30,7 @@ PHI_BOUND_RAD = 0.5          # "controlled": well inside a bank a regulator woul
 
 
 def _fly(stack, airframe: str, duration_s: float, *fault: str):
-    svc = stack.service("--lockstep", "--airframe", airframe, "--duration", str(duration_s),
-                        "--config", lockstep_link_config(stack.tmp / "link.toml"))
+    svc = stack.service("--lockstep", "--airframe", airframe, "--duration", str(duration_s))
     obs = stack.observe()
     truth = stack.tmp / "truth.csv"
     sim = stack.sim("--lockstep", "--airframe", airframe, *PLANT, "--seed", "5",

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 import config
-from harness.stack import lockstep_link_config
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
@@ -36,8 +35,7 @@ def _phi(path):
 
 def _fly(stack, write_toml, seconds: float, *faults: str):
     cfg = write_toml("extended.toml", EXTENDED)
-    svc = stack.service("--config", lockstep_link_config(stack.tmp / "service.toml", EXTENDED),
-                        "--lockstep", "--duration", str(seconds))
+    svc = stack.service("--config", cfg, "--lockstep", "--duration", str(seconds))
     obs = stack.observe()
     args = [a for f in faults for a in ("--fault", f)]
     sim = stack.sim("--config", cfg, "--lockstep", "--duration", str(seconds + 1), "--seed", "5",

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 from harness import wait_for, wait_ready
-from harness.stack import lockstep_link_config
 
 from nettools import mavlink2, tlog_statustexts
 
@@ -34,8 +33,7 @@ def read_truth(path):
 
 def test_abrupt_aileron_fault_detected_isolated_switched_and_regulated(stack):
     onset = 4.373                                    # picked by the test, off the sample grid
-    svc = stack.service("--lockstep", "--duration", "8",
-                        "--config", lockstep_link_config(stack.tmp / "link.toml"))
+    svc = stack.service("--lockstep", "--duration", "8")
     obs = stack.observe()
     mon = stack.monitor("--json", "--alerts-only", "--duration", "120")
     wait_for(lambda: '"service_alive"' in mon.log(), 20, what="monitor connected")
@@ -90,8 +88,7 @@ def test_abrupt_aileron_fault_detected_isolated_switched_and_regulated(stack):
 
 
 def test_no_fault_lockstep_run_of_60_simulated_seconds_raises_no_fault_alert(stack):
-    svc = stack.service("--lockstep", "--duration", "60",
-                        "--config", lockstep_link_config(stack.tmp / "link.toml"))
+    svc = stack.service("--lockstep", "--duration", "60")
     obs = stack.observe()
     sim = stack.sim("--lockstep", "--duration", "61", "--seed", "3")
     assert svc.wait(timeout=280) == 0, svc.log()[-3000:]

@@ -158,8 +158,7 @@ def test_mavproxy_routes_the_flight_and_a_fault_injected_at_its_prompt_is_isolat
     with processes() as procs:
         st = Stack(tmp_path, procs)
         try:
-            svc = st.service("--lockstep", "--duration", "60",
-                             "--config", harness.stack.lockstep_link_config(tmp_path / "link.toml"))
+            svc = st.service("--lockstep", "--duration", "60")
             obs = st.observe()
             mp = st.mavproxy()
             sim = st.sim("--lockstep", "--duration", "61", "--seed", "5")

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
-from harness.stack import lockstep_link_config
 
 from nettools import ZenohObserver, tlog_statustexts
 
@@ -126,16 +125,16 @@ def test_service_sigkilled_failsafe_then_restarted_resumes_control_without_fault
 def test_lockstep_simulator_restarted_under_the_service_link_lost_restored_no_fault(tmp_path):
     udp, zport = free_udp_port(), free_tcp_port()
     zep = f"tcp/127.0.0.1:{zport}"
-    # the link found lost after 1 s of silence (100 periods; the default 25, 250 ms of the wall
-    # clock, also catches a lockstep simulator that a loaded machine stalled: 0.34 s measured at
-    # load 14, a link_lost / link_restored pair more than the kill's)
-    cfg = lockstep_link_config(tmp_path / "link.toml", periods=100)
+    # the link found lost after 1 s of the vehicle's silence (the default 3 s: three of its
+    # heartbeats; a loaded machine stalls a simulator for a third of a second)
+    cfg = tmp_path / "link.toml"
+    cfg.write_text("[service]\nlockstep_link_loss_s = 1.0\n")
     obs = None
     with processes() as procs:
         try:
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
                           "--zenoh-listen", zep, "--vehicle", "uav1", "--lockstep",
-                          "--config", cfg),
+                          "--config", str(cfg)),
                        tmp_path / "service.log")
             procs.append(svc)
             obs = ZenohObserver(zep, vehicle="uav1", proc=svc)

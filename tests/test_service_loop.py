@@ -163,6 +163,33 @@ def test_link_loss_stops_commands_and_return_reinitialises(running):
     assert r.svc.mode() == "nominal"
 
 
+def test_lockstep_slow_or_paused_vehicle_is_not_lost_a_silent_one_is(running):
+    """Lockstep link loss is the vehicle's silence on the wall clock, not periods of it
+    (Supervisor.loss_timeout_s): a vehicle slowed to one sample per 0.6 s (as a loaded machine
+    stalls a lockstep simulator) and one paused 4 s that heartbeats raise no link_lost (the
+    rule before, 25 periods = 250 ms of wall-clock silence, raised one at the first slow
+    sample); one that falls silent raises it after service.lockstep_link_loss_s (3 s)."""
+    r = running({"service": {"rate_hz": RATE}}, lockstep=True)      # the defaults otherwise
+    for k in range(10):
+        r.step(k)
+    for k in range(10, 14):                          # slowed: 0.6 s of wall clock per sample
+        time.sleep(0.6)
+        r.step(k)
+    for _ in range(4):                               # paused 4 s, heartbeating at 1 Hz
+        r.v.heartbeat()
+        time.sleep(1.0)
+    r.step(14)
+    wait_for(lambda: r.svc.sup.n_ticks == 15, 2.0, what="15 ticks")
+    assert not r.svc.sup.alerts, r.svc.sup.alerts
+    assert r.svc.link.counters["heartbeat_in"] >= 4
+    # silent for good: found lost once 3 s have passed since its last sample, within a bound
+    wait_for(lambda: r.svc.sup.lost, 10.0, what="link_lost")
+    lost = [a for a in r.svc.sup.alerts if a.event == "link_lost"]
+    assert len(lost) == 1 and lost[0].silence_s >= 3.0, lost
+    assert lost[0].t == pytest.approx(14 / RATE)
+    assert r.svc.mode() == "link_lost"
+
+
 def test_duration_is_vehicle_time(running):
     r = running({"service": {"rate_hz": RATE}}, duration_s=0.5)
     k = 0
@@ -211,7 +238,7 @@ def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
 
 
 def test_vehicle_back_at_another_rate_is_redesigned_for(running):
-    r = running({"service": {"rate_hz": 0.0, "link_loss_periods": 10}}, lockstep=True)
+    r = running({"service": {"rate_hz": 0.0, "lockstep_link_loss_s": 0.1}}, lockstep=True)
     for k in range(12):
         r.step(k)
     wait_for(lambda: r.svc.sup.core is not None, 10, what="design")

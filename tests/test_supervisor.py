@@ -197,18 +197,44 @@ def test_watchdog_quiet_until_is_the_first_moment_the_link_can_be_found_lost(d10
     """What the service's lockstep watchdog sleeps until (Service._timer): before it the
     watchdog cannot find the link lost, just after it (silence beyond the timeout) it does;
     None while it cannot say (no telemetry yet, lost, a sample held)."""
-    sup = make(d100, lockstep=True, link_loss_periods=10)
+    sup = make(d100, lockstep=True, lockstep_link_loss_s=0.1)
     assert sup.watchdog_quiet_until() is None                     # no telemetry yet
     for k in range(20):
         tick(sup, sample(k))
     quiet = sup.watchdog_quiet_until()
     assert quiet is not None and sup.last_rx is not None
-    assert quiet == pytest.approx(max(sup.last_rx, sup.last_tx) + 10 * T)
+    assert quiet == pytest.approx(max(sup.last_rx, sup.last_tx) + 0.1)
     assert sup.on_watchdog(quiet - 1e-3, quiet - 1e-3) == []
     assert sup.watchdog_quiet_until() == quiet                    # nothing moved it
     acts = sup.on_watchdog(quiet + 1e-3, quiet + 1e-3)
     assert [type(a) for a in acts] == [LinkLost, ResetPairer]
     assert sup.watchdog_quiet_until() is None                     # lost
+
+
+def test_lockstep_link_loss_is_timed_by_the_vehicle_s_silence_not_its_periods(d100):
+    """Lockstep: periods of wall-clock silence are not a loss (the vehicle's clock stands
+    still while it is slow); service.lockstep_link_loss_s of silence from it, telemetry and
+    HEARTBEAT, is. Real time keeps link_loss_periods."""
+    sup = make(d100, lockstep=True, link_loss_periods=10, lockstep_link_loss_s=3.0)
+    assert sup.loss_timeout_s() == 3.0
+    for k in range(20):
+        tick(sup, sample(k))
+    last = 19 * T
+    assert sup.on_watchdog(last + 1.0, last + 1.0) == []          # 100 periods: slow, not lost
+    sup.on_heartbeat(last + 2.5)                                  # paused, alive
+    assert sup.watchdog_quiet_until() == pytest.approx(last + 5.5)
+    assert sup.on_watchdog(last + 5.4, last + 5.4) == []
+    acts = sup.on_watchdog(last + 5.6, last + 5.6)                # 3.1 s since its heartbeat
+    assert [type(a) for a in acts] == [LinkLost, ResetPairer]
+    lost = acts[0]
+    assert isinstance(lost, LinkLost) and lost.silence_s == pytest.approx(3.1)
+    rt = make(d100, link_loss_periods=10, lockstep_link_loss_s=3.0)
+    assert rt.loss_timeout_s() == pytest.approx(10 * T)
+    for k in range(20):
+        tick(rt, sample(k))
+    rt.on_heartbeat(last + 0.1)                     # real time: a heartbeat is no telemetry
+    assert [type(a) for a in rt.on_watchdog(last + 0.12, last + 0.12)] == [LinkLost,
+                                                                           ResetPairer]
 
 
 def test_watchdog_ignores_our_own_stall(d100):
@@ -276,7 +302,8 @@ def fly_fault(d, spec: str, seconds: float, gap: tuple[int, int] | None = None, 
     samples of ``gap`` [start, stop) are lost (the plant holds the command; ``watchdog``: the
     link watchdog runs at the end of the gap). Returns the supervisor and every action with
     its sample index."""
-    sup = make(d, lockstep=True)
+    # (loop time is vehicle time here: a 250 ms silence is an outage)
+    sup = make(d, lockstep=True, lockstep_link_loss_s=0.25)
     veh = vehicle(d, fault_rows([config.parse_fault_spec(spec)]))
     lim = d.model.limit_rad
     rng = np.random.default_rng(seed)

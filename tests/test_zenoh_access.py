@@ -20,7 +20,6 @@ import zenoh
 
 from ftc_service.bus import Bus, Security, zenoh_config
 from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for
-from harness.stack import lockstep_link_config
 
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
@@ -127,9 +126,10 @@ def test_tls_listener_and_read_only_acl_with_the_real_service(tmp_path, write_to
               f'tls_private_key = "{pki["key"]}"\ntls_root_ca = "{pki["ca"]}"\n'
               'acl = "read_only"\n')
     cfg = write_toml("secure.toml", secure)
-    # (the service's: the link found lost after 3 s, not 250 ms: "no alert" below is about the
-    # forgery, not a simulator a loaded machine stalled; harness.stack.lockstep_link_config)
-    svc_cfg = lockstep_link_config(tmp_path / "secure-service.toml", secure)
+    # (the service's too: in lockstep the link is found lost after 3 s of the vehicle's
+    # silence, so "no alert" below is about the forgery, not a simulator a loaded machine
+    # stalled; Supervisor.loss_timeout_s)
+    svc_cfg = cfg
     udp = free_udp_port()
     good = hostile = None
     with processes() as procs:

@@ -19,7 +19,6 @@ import socket
 import pytest
 
 from harness import Proc, free_tcp_port, free_udp_port, processes, py, wait_for, wait_ready
-from harness.stack import lockstep_link_config
 
 from nettools import ZenohObserver
 
@@ -40,11 +39,10 @@ def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True
     hold = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     hold.bind(("127.0.0.1", 0))
     absent = f"tcp/127.0.0.1:{hold.getsockname()[1]}"
-    # the link found lost after 3 s: a stalled simulator process (0.34 s at load 14 here put a
-    # link_lost / link_restored pair before the fault's alerts) is the machine's, not the bus's;
-    # a loop blocked by the bus is seen in its ticks (its own watchdog does not call its own
-    # stall a lost link)
-    cfg = lockstep_link_config(tmp_path / "link.toml")
+    # in lockstep the link is found lost after 3 s of the vehicle's silence
+    # (Supervisor.loss_timeout_s): a stalled simulator process (0.34 s at load 14 here) is the
+    # machine's, not the bus's; a loop blocked by the bus is seen in its ticks (its own
+    # watchdog does not call its own stall a lost link)
     obs = None
     mon = None
     with processes() as procs:
@@ -52,7 +50,7 @@ def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True
             svc = Proc(py("-m", "ftc_service", "--mavlink", f"udpin:127.0.0.1:{udp}",
                           "--zenoh-listen", zep,
                           *(("--zenoh-connect", absent) if absent_peer else ()),
-                          "--vehicle", "uav1", "--lockstep", "--config", cfg),
+                          "--vehicle", "uav1", "--lockstep"),
                        tmp_path / f"{name}-service.log")
             procs.append(svc)
             if subscriber:
