@@ -272,6 +272,9 @@ class SprtConfig:
     # (a scalar: every channel), in units of the design's; the tests read eta / margin
     innovation_margin: tuple[float, ...] = (1.0,)
     glr_shapes: tuple[str, ...] = ("step", "ramp")
+    # the Kalman residual's GLR: nats added to glr_nats per signature (one value: every
+    # signature; two: per surface [aileron, rudder]; 2 len(glr_shapes): per shape and surface)
+    glr_extra_nats: tuple[float, ...] = (0.0,)
 
     def validate(self, key: str) -> None:
         _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
@@ -282,6 +285,10 @@ class SprtConfig:
                and all(s in ("step", "ramp") for s in self.glr_shapes),
                f"{key}.glr_shapes", 'must be distinct shapes among "step", "ramp"')
         _check(self.glr_nats > 0, f"{key}.glr_nats", "must be > 0")
+        _check(len(self.glr_extra_nats) in (1, 2, 2 * len(self.glr_shapes))
+               and all(v >= 0.0 and math.isfinite(v) for v in self.glr_extra_nats),
+               f"{key}.glr_extra_nats", "must be 1, 2 (per surface) or 2 len(glr_shapes) (per "
+               "shape and surface) values >= 0, nats")
         _check(0 < self.alpha < 0.5, f"{key}.alpha", "must be in (0, 0.5)")
         _check(0 < self.beta < 0.5, f"{key}.beta", "must be in (0, 0.5)")
         _check(len(self.shift_sigma) >= 1 and all(v > 0 for v in self.shift_sigma),

@@ -58,3 +58,55 @@ def test_shapes_are_configurable_and_checked(cfg):
     with pytest.raises(ValueError, match="unknown GLR shape"):
         glr_signatures(np.eye(2), np.eye(2), np.ones((2, 2)), 3, ("sine",))
     assert set(GLR_SHAPE_KINDS) == {"step", "ramp"}
+
+
+def test_thresholds_per_surface_and_signature(cfg):
+    """``[sprt] glr_extra_nats``: one value for every signature, two per surface (every shape),
+    or one per signature, added to ``glr_nats`` (+ ln(rate / 100 Hz)); anything else refused."""
+    base = airframe_config(cfg, "aerosonde").cfg
+
+    def nats(extra, rate=100.0):
+        c = base.replace(sprt=dataclasses.replace(base.sprt, glr_extra_nats=tuple(extra)))
+        return design(c, rate).glr_nats
+
+    h = base.sprt.glr_nats
+    np.testing.assert_array_equal(nats([0.0]), [h] * 4)
+    np.testing.assert_array_equal(nats([2.0]), [h + 2] * 4)
+    np.testing.assert_array_equal(nats([0.0, 5.0]), [h, h + 5, h, h + 5])
+    np.testing.assert_array_equal(nats([0.0, 1.0, 2.0, 3.0]), [h, h + 1, h + 2, h + 3])
+    np.testing.assert_allclose(nats([0.0, 5.0], 1000.0), np.array([h, h + 5, h, h + 5])
+                               + np.log(10.0), rtol=1e-15)
+    for bad in ([0.0, 1.0, 2.0], [-1.0], [0.0, float("inf")]):
+        with pytest.raises(config.ConfigError, match="glr_extra_nats"):
+            config.load_dict({"sprt": {"glr_extra_nats": bad}})
+
+
+@pytest.mark.parametrize("surface", [0, 1])
+def test_each_signature_is_tested_against_its_own_threshold(cfg, surface):
+    """A noise-free step of surface ``surface`` whose GLR reaches glr_nats + 2.5 nats by the end
+    of the window alarms (naming that surface) with one threshold for all; with the rudder's
+    5 nats higher (``glr_extra_nats = [0, 5]``) the rudder's step no longer alarms, the
+    aileron's still does: the thresholds are applied per signature, not to the largest GLR."""
+    from ftc_service.core import Core
+    base = airframe_config(cfg, "aerosonde").cfg
+    fired = {}
+    for extra in ((0.0,), (0.0, 5.0)):
+        d = design(base.replace(sprt=dataclasses.replace(base.sprt, glr_extra_nats=extra)),
+                   100.0)
+        assert d.glr_psi is not None and d.glr_den is not None and d.glr_stride == 1
+        n = d.glr_psi.shape[0]
+        amp = np.sqrt(2.0 * (d.cfg.sprt.glr_nats + 2.5) / d.glr_den[n - 1, surface])
+        core = Core(d, 1, backend="numpy")      # the reference (the kernel: test_kernel)
+        run, seed = np.ones(1, bool), np.zeros(1, bool)
+        alarms, names = 0, set()
+        for t in range(n):
+            core._glr(amp * d.glr_psi[t, surface][None, :], run, seed)
+            if core._glr_alarm[0]:
+                alarms += 1
+                names.add(int(core._glr_surface[0]))
+        fired[extra] = (alarms, names)
+    assert fired[(0.0,)][0] > 0 and fired[(0.0,)][1] == {surface}
+    if surface == 0:
+        assert fired[(0.0, 5.0)][0] > 0 and fired[(0.0, 5.0)][1] == {0}
+    else:
+        assert fired[(0.0, 5.0)][0] == 0

@@ -253,15 +253,19 @@ def test_kalman_residual_step_agrees_with_reference():
     assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
 
 
-@pytest.mark.parametrize("rate,margin", [(100.0, [1.0]), (1000.0, [1.0]),
-                                         (100.0, [1.0, 1.1, 1.3, 1.0, 1.05])])
-def test_kalman_residual_step_glr_agrees_with_reference(rate, margin):
+@pytest.mark.parametrize("rate,margin,extra", [(100.0, [1.0], [0.0]), (1000.0, [1.0], [0.0]),
+                                               (100.0, [1.0, 1.1, 1.3, 1.0, 1.05], [0.0]),
+                                               (100.0, [1.0], [0.0, 6.0]),
+                                               (250.0, [1.0], [3.0, 0.0, 0.5, 8.0])])
+def test_kalman_residual_step_glr_agrees_with_reference(rate, margin, extra):
     """The step GLR beside the SPRT on the Kalman residual (``[sprt] glr_window_s``; at 1 kHz
-    a candidate every 3 samples; with and without ``innovation_margin``) steps as the
-    reference, to 1e-12, and raises alarms."""
+    a candidate every 3 samples; with and without ``innovation_margin``; one threshold, one
+    per surface or one per signature, ``glr_extra_nats``) steps as the reference, to 1e-12,
+    and raises alarms."""
     _kernel_loaded()
     cfg = config.load_dict({**KALMAN, "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0,
-                                               "innovation_margin": margin}})
+                                               "innovation_margin": margin,
+                                               "glr_extra_nats": extra}})
     seen = 0
     glr_alone = 0
     for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0):

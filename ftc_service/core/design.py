@@ -18,7 +18,7 @@ from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "GLR_SHAPE_KINDS",
-           "glr_signatures", "innovation_margin"]
+           "glr_signatures", "glr_extra_nats", "innovation_margin"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -59,12 +59,13 @@ class Design:
     authority_horizon_s: float
     authority_persist: int              # samples the authority shortfall must last
     # the GLR on the Kalman residual's innovations (``glr_signatures``; None = off):
-    # signatures (N, J, p), their cumulative energy (N, J), threshold nats, candidate stride;
+    # signatures (N, J, p), their cumulative energy (N, J), threshold nats per signature (J,),
+    # candidate stride;
     # signature s is a fault of shape ``[sprt] glr_shapes[s // 2]`` on surface s % 2, and
     # glr_kind[s] the index in ``isolation.KINDS`` of that shape (step: abrupt, ramp: incipient)
     glr_psi: np.ndarray | None = None
     glr_den: np.ndarray | None = None
-    glr_nats: float = 0.0
+    glr_nats: np.ndarray | None = None
     glr_stride: int = 1
     glr_kind: np.ndarray | None = None
     # what the design left out of the configuration it was given, and why: one line each,
@@ -226,6 +227,26 @@ def innovation_margin(cfg: config.Config, p: int) -> np.ndarray:
     return v
 
 
+def glr_extra_nats(cfg: config.Config, J: int) -> np.ndarray:
+    """``[sprt] glr_extra_nats`` per GLR signature (J,), J = 2 len(glr_shapes) in the order of
+    :func:`glr_signatures` (shape-major: signature 2 i + j is shape i on surface j): one value
+    for every signature, two per surface [aileron, rudder] (every shape), or one per signature.
+
+    A surface whose signature the model error of the flown plant imitates gets a higher
+    threshold: the rudder's step and ramp are 97 % the yaw-rate innovation, which a dispersed
+    plant's yaw-moment error times the gust-driven sideslip inflates (README "Plants that are
+    not the model"), while the 8-sigma SPRT still finds a 0.1 rad rudder step in 2-3 samples."""
+    v = np.asarray(cfg.sprt.glr_extra_nats, float).reshape(-1)
+    if v.size == 1:
+        return np.full(J, float(v[0]))
+    if v.size == 2:
+        return np.tile(v, J // 2)
+    if v.size != J:
+        raise config.ConfigError(f"config key sprt.glr_extra_nats: {v.size} values for {J} "
+                                 f"GLR signatures (give 1, 2 or {J})")
+    return v.copy()
+
+
 # the GLR keeps at most this many onset candidates (one opened every stride samples)
 GLR_MAX_CANDIDATES = 100
 # the fault shapes the GLR matches ([sprt] glr_shapes) and the kind each names at declaration
@@ -338,7 +359,8 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
         # the largest no-fault GLR higher (moderate + 5 m/s: 13.0 nats in 0.5 h at 100 Hz,
         # 18.1 in 0.25 h at 1 kHz): the threshold grows by ln(rate / 100 Hz)
         h_glr = float(cfg.sprt.glr_nats) + max(0.0, math.log(rate_hz / 100.0))
-        glr = dict(glr_psi=_ro(psi), glr_den=_ro(den), glr_nats=h_glr,
+        glr = dict(glr_psi=_ro(psi), glr_den=_ro(den),
+                   glr_nats=_ro(h_glr + glr_extra_nats(cfg, psi.shape[1])),
                    glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)),
                    glr_kind=_ro_int(np.repeat([GLR_SHAPE_KINDS[k] for k in shapes], 2)))
     n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))

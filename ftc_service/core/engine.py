@@ -626,9 +626,10 @@ class Core(StateAttributes):
         opens every ``glr_stride`` tested samples (at most ``GLR_MAX_CANDIDATES`` alive), each
         sums psi_s(age)' eta per signature s (a fault shape on a surface) for
         ``glr_window_s``; ``_glr_alarm`` (B,) where the largest (sum^2 / den_s(age)) / 2 over
-        candidates and signatures exceeds ``glr_nats``, ``_glr_surface`` (B,) the surface of
-        that signature, ``_glr_kind`` (B,) the kind named at a declaration, whichever test fired
-        (``Design.glr_kind``: the step's, unless another shape's best beats the step's best by
+        candidates of a signature s exceeds its threshold ``glr_nats[s]``, ``_glr_surface``
+        (B,) the surface of the signature with the largest margin over its threshold,
+        ``_glr_kind`` (B,) the kind named at a declaration, whichever test fired
+        (``Design.glr_kind``: the step's, unless another shape's margin beats the step's by
         ``isolation.ambiguity_nats``). Restarted with the estimators (seed,
         resync, after every alarm: ``_decide``)."""
         d = self.design
@@ -651,8 +652,10 @@ class Core(StateAttributes):
         age = np.where(live, self.glr_age + 1, self.glr_age)
         self.glr_age = np.where(age >= N, -1, age)
         self.glr_k = np.where(run, self.glr_k + 1, self.glr_k)
-        best = lam.max(axis=1)                                             # (B, J)
-        self._glr_alarm = run & (best.max(axis=1) > d.glr_nats)
+        # each signature against its own threshold (``design.glr_extra_nats``): the margin
+        # over it ranks the signatures (with equal thresholds: the largest GLR)
+        best = lam.max(axis=1) - d.glr_nats                                # (B, J)
+        self._glr_alarm = run & (best.max(axis=1) > 0.0)
         sig = np.argmax(best, axis=1)
         self._glr_surface = sig % 2
         # the kind: the first shape's (a step), unless another beats it by the isolation's

@@ -48,17 +48,17 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
-           "pair_est", "pair_var", "sen_w", "sen_wd")
+           "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
- F_PAIRVAR, F_SENW, F_SENWD) = range(len(F_SLOTS))
+ F_PAIRVAR, F_SENW, F_SENWD, F_GLRH) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
- S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_GLRH, S_SENSGAP, S_SENSMARGIN,
- S_SECH, S_OFFGAP, S_SURFGAP) = range(24)
+ S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
+ S_SECH, S_OFFGAP, S_SURFGAP) = range(23)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -135,7 +135,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(24)
+    scal = np.zeros(23)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -180,6 +180,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "trk_dK": core._trk_dK, "trk_F": core._trk_F, "trk_kz": core._trk_kz,
           "glr_psi": d.glr_psi if d.glr_psi is not None else np.zeros(0),
           "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0),
+          "glr_h": d.glr_nats if d.glr_nats is not None else np.zeros(0),
           "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
           "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0),
           "pair_est": np.zeros(0), "pair_var": np.zeros(0), "sen_w": np.zeros(0),
@@ -210,7 +211,6 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if d.glr_psi is not None:        # the step GLR of the Kalman residual (engine._glr)
         dims[D_GLRN], dims[D_GLRSTRIDE] = d.glr_psi.shape[0], d.glr_stride
         dims[D_GLRG], dims[D_GLRJ] = core._dims.G, d.glr_psi.shape[1]
-        scal[S_GLRH] = d.glr_nats
     dims[D_NE] = b0.c.shape[1]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
     dims[D_ADAPT] = int(d.noise is not None)
@@ -1267,8 +1267,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 noise_sel[b] = 0
 
     # -- 3b: the GLR of the Kalman residual (engine._glr): candidate onsets, per signature (a
-    # fault shape on a surface) the matched-filter sum of the innovations, alarm above
-    # glr_nats; ``glr_hit`` marks the rows whose alarm is the GLR's alone (the SPRT quiet),
+    # fault shape on a surface) the matched-filter sum of the innovations, alarm where one
+    # signature's exceeds its threshold glr_nats[j] (signatures ranked by that margin);
+    # ``glr_hit`` marks the rows whose alarm is the GLR's alone (the SPRT quiet),
     # ``glr_surf`` the surface of the best signature, ``glr_kd`` the kind of its shape
     Ng = dims[D_GLRN]
     glr_hit = np.zeros(B, np.bool_)
@@ -1280,7 +1281,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         gden = _fm(pf, pi, F_GLRDEN, (Ng, NJ))
         gkind = _iv(pi, I_GLRKIND)
         gbest = np.empty(NJ)
-        hg = scal[S_GLRH]
+        hg = _fv(pf, pi, F_GLRH)
         for b in range(B):
             if seed_now[b]:
                 for g in range(NG * NJ):
@@ -1311,6 +1312,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     gbest[j] = max(gbest[j], lam)
                 glr_age[g, b] = -1 if a + 1 >= Ng else a + 1
             glr_k[b] += 1
+            for j in range(NJ):         # the margin over each signature's threshold
+                gbest[j] -= hg[j]
             sig = 0                     # the first largest (numpy's argmax)
             for j in range(1, NJ):
                 if gbest[j] > gbest[sig]:
@@ -1318,7 +1321,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             glr_surf[b] = sig % 2
             s0 = 1 if gbest[1] > gbest[0] else 0    # the first shape's best (engine._glr)
             glr_kd[b] = gkind[s0] if gbest[sig] - gbest[s0] <= scal[S_AMB] else gkind[sig]
-            if gbest[sig] > hg:
+            if gbest[sig] > 0.0:
                 glr_hit[b] = not alarm_any[b]
                 alarm_any[b] = True
     if sensors:     # innovations of all channels (isolation.onset_tables), last R kept
