@@ -15,8 +15,13 @@ Measured, over the samples after ``--warmup`` seconds:
   HIL_ACTUATOR_CONTROLS stamped with that sample (p50 / p99 / max). It therefore also contains
   the simulator's own delay in reading the answer when it is busy integrating the next period.
 * **missed ticks**, counted two ways: by the vehicle (a sample whose command came more than one
-  telemetry period after the sample left, or never), and by the service itself (its ``missed``
-  counter, from its exit summary line; the same counter its status ``loop.missed`` carries).
+  telemetry period after the sample left, or never: the service's latency plus the simulator's
+  own delay in reading the answer), and by the service itself (its ``missed`` counter, from its
+  exit summary line; the same counter its status ``loop.missed`` carries: a command that left
+  more than a period after its sample's datagram reached the host, by the kernel's receive
+  time). Beside them: the samples the simulator itself sent more than a period after their
+  deadline (``sim_ovr``, its pacing), and the service's ``late_network`` (samples more than a
+  period late on the vehicle's clock that it answered within a period).
 * **service CPU %** of one core: utime + stime of the service process (all its threads: loop,
   Zenoh, logging) from /proc/<pid>/stat over the measured window; the simulator's too.
 
@@ -87,10 +92,12 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                     subscriber: str | None = None, sleep_s: float = 5.0,
                     rt_priority: int | None = None, status_hz: float | None = None,
                     idle_s: float = 3.0, keep_dir: str | None = None,
-                    responder: bool = False, rt_all_threads: bool = False) -> dict:
+                    responder: bool = False, rt_all_threads: bool = False,
+                    responder_asyncio: bool = False) -> dict:
     """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
     or "sigstop" (a live subscriber SIGSTOPped once it has received its first status).
-    ``responder``: the trivial pymavlink responder (``_responder``) in place of the service."""
+    ``responder``: the trivial pymavlink responder (``_responder``) in place of the service
+    (``responder_asyncio``: its asyncio DatagramProtocol variant, ``_responder --asyncio``)."""
     tmp_ctx = tempfile.TemporaryDirectory(prefix="ftc-bench-")
     tmp = Path(keep_dir) if keep_dir else Path(tmp_ctx.name)
     tmp.mkdir(parents=True, exist_ok=True)
@@ -103,13 +110,15 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     tap = tmp / "tap.json"
     out: dict = {"rate_hz": rate, "seconds": seconds, "subscriber": subscriber or "none",
                  "load_start": load1(), "status_hz": status_hz or 10.0,
-                 "peer": "responder" if responder else "ftc-service"}
+                 "peer": ("responder-aio" if responder_asyncio else "responder") if responder
+                 else "ftc-service"}
     sampler = Sampler(interval=0.25, tcp_port=zport)
     try:
         with processes(stop_timeout=10.0) as procs:
             if responder:
-                svc = Proc(py("-m", "benchmarks._responder", "--port", str(udp)),
-                            tmp / "responder.log")
+                svc = Proc(py("-m", "benchmarks._responder", "--port", str(udp),
+                              *(["--asyncio"] if responder_asyncio else [])),
+                           tmp / "responder.log")
                 ready = "ready"
             else:
                 svc = Proc(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
@@ -175,6 +184,9 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                 out["svc_ticks"], out["svc_missed"] = int(m.group(1)), int(m.group(4))
                 out["svc_tick_p99_us"] = float(m.group(3)) if m.group(3) != "None" else None
                 out["svc_predicted"] = int(m.group(5))
+                mn = re.search(r"late_network (\d+), stalls (\d+)", svc.log())
+                if mn:          # (a service from before these two were in its exit line)
+                    out["svc_late_network"], out["svc_stalls"] = int(mn.group(1)), int(mn.group(2))
             else:
                 out["svc_missed"] = None
                 out["svc_log_tail"] = svc.log()[-1500:]
@@ -229,6 +241,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
 
 ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} "
             f"{'lat_p99_ms':>10} {'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} "
+            f"{'svc_latenet':>11} "
             f"{'svc_cpu_%':>9} {'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11} "
             f"{'late@phase':>10}  load")
 
@@ -236,7 +249,8 @@ ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p
 def row(r: dict) -> str:
     return (f"{r['rate_hz']:6g} {r['peer']:>11} {r['subscriber']:>10} {r['samples']:8d} "
             f"{r['lat_p50_ms']:10.3f} {r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} "
-            f"{r['veh_missed']:10d} {str(r.get('svc_missed')):>10} {r['svc_cpu_pct']:9.1f} "
+            f"{r['veh_missed']:10d} {str(r.get('svc_missed')):>10} "
+            f"{str(r.get('svc_late_network', '-')):>11} {r['svc_cpu_pct']:9.1f} "
             f"{r['sim_cpu_pct']:9.1f} {str(r['sim_overruns']):>7} "
             f"{r['svc_cpu_us_per_tick']:11.0f} {r['late_phase_peak']:10.2f}  "
             f"{r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
@@ -289,10 +303,18 @@ def run(args) -> list[Figure]:
                    "0" if is_target else "", bool(vm == 0) if is_target else None, load=load,
                    note=f"of {int(n)} samples ({100 * vm / max(n, 1):.2f} %); "
                         f"{100 * median([r['late_phase_peak'] for r in runs]):.0f} % of them in "
-                        f"one tenth of the status period (10 % if unrelated)"),
+                        f"one tenth of the status period (10 % if unrelated); the simulator "
+                        f"itself sent {median([r['sim_overruns'] or 0 for r in runs]):.0f} "
+                        f"samples > 1 period late"
+                        + (f"; responder beside it: {floor['veh_missed']} missed by the "
+                           f"vehicle, simulator {floor['sim_overruns']} late" if floor else "")),
             Figure(BENCH, f"closed loop {tag}: missed ticks (service counter)",
                    int(sm) if np.isfinite(sm) else float("nan"), "ticks",
-                   "0" if is_target else "", bool(sm == 0) if is_target else None, load=load),
+                   "0" if is_target else "", bool(sm == 0) if is_target else None, load=load,
+                   note="answered > 1 period after the sample reached the host (kernel "
+                        "receive time); samples late on the vehicle's clock but answered in "
+                        f"time (late_network): "
+                        f"{median([r.get('svc_late_network', np.nan) for r in runs]):.0f}"),
             Figure(BENCH, f"closed loop {tag}: service CPU", round(cpu, 1), "% core",
                    load=load,
                    note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "

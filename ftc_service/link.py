@@ -38,6 +38,7 @@ on (``[mavlink] signing_key_file``) the reasons include ``unsigned``, ``bad_sign
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import logging
 import math
 import socket
@@ -106,6 +107,12 @@ _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
 
 
 _F32 = struct.Struct("<f")
+# the kernel's receive time of a socket's last datagram (Linux, <linux/sockios.h>: a struct
+# timespec of CLOCK_REALTIME); the first call turns the socket's receive timestamps on
+SIOCGSTAMPNS = 0x8907
+_TIMESPEC = struct.Struct("@ll")
+_TIMESPEC_ZERO = bytes(_TIMESPEC.size)
+MAX_RX_AGE_NS = 60_000_000_000      # a kernel stamp older than this (a clock step) is not used
 
 
 def _float32(x: float) -> float:
@@ -145,7 +152,7 @@ class _Pending:
     """A sample being paired: its stamp, y so far (NaN: not yet), which halves it has."""
 
     __slots__ = ("time_usec", "y", "have_att", "have_aoa", "arrived", "timer", "applied",
-                 "theta_rad", "q_rad_s")
+                 "theta_rad", "q_rad_s", "arrived_kernel")
 
     def __init__(self, time_usec: int, arrived: float = 0.0) -> None:
         self.time_usec = time_usec
@@ -153,6 +160,7 @@ class _Pending:
         self.have_att = False
         self.have_aoa = False
         self.arrived = arrived
+        self.arrived_kernel = False     # arrived: the kernel's receive time (link._arrival)
         self.timer: asyncio.TimerHandle | None = None
         self.applied: tuple[np.ndarray, bool] | None = None
         self.theta_rad = math.nan       # ATTITUDE pitch, pitchspeed (ftc_service.core.heading)
@@ -217,6 +225,7 @@ class Pairer:
         # still pending then: its two halves usually come in the same datagram, and a timer
         # armed and cancelled every tick costs the loop (issue 13, service CPU per tick)
         self._in_datagram = False
+        self._rx_at: float | None = None          # the datagram's arrival (begin_datagram)
 
     def set_period(self, period_s: float) -> None:
         self.period_us = period_s * 1e6
@@ -322,7 +331,11 @@ class Pairer:
                                   f"t={p.time_usec * 1e-6:.6f}s")
                 return
             self._emit_pending()        # partner never came: emit the half we have
-        p = _Pending(time_usec=time_us, arrived=self._now())
+        if self._rx_at is None:
+            p = _Pending(time_usec=time_us, arrived=self._now())
+        else:
+            p = _Pending(time_usec=time_us, arrived=self._rx_at)
+            p.arrived_kernel = True
         self._fill(p, half, time_us, values)
         self.pending = p
         if not self._in_datagram:
@@ -332,13 +345,17 @@ class Pairer:
         if self.loop is not None and p.timer is None:
             p.timer = self.loop.call_later(self.timeout_s, self._timeout, p)
 
-    def begin_datagram(self) -> None:
-        """The halves added until :meth:`end_datagram` came in one datagram."""
+    def begin_datagram(self, arrived: float | None = None) -> None:
+        """The halves added until :meth:`end_datagram` came in one datagram, which reached
+        this host at loop time ``arrived`` (the kernel's receive time; None: not known, the
+        samples begun in it arrived when they are read)."""
         self._in_datagram = True
+        self._rx_at = arrived
 
     def end_datagram(self) -> None:
         """Arm the partner timeout of the sample left pending by this datagram, if any."""
         self._in_datagram = False
+        self._rx_at = None
         if self.pending is not None:
             self._arm(self.pending)
 
@@ -397,7 +414,8 @@ class Pairer:
         self._repeat_parts.clear()
         self.emit(Sample(t, p.y, p.have_att, p.have_aoa, p.arrived,
                          None if applied is None else applied[0],
-                         False if applied is None else applied[1], p.theta_rad, p.q_rad_s))
+                         False if applied is None else applied[1], p.theta_rad, p.q_rad_s,
+                         p.arrived_kernel))
 
     def add_applied(self, time_usec32: int, applied: np.ndarray, exact: bool) -> None:
         """The applied command (rad, shape (2,)) reported for the sample stamped
@@ -508,6 +526,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.loop: asyncio.AbstractEventLoop | None = None
         self.pairer = Pairer(self._emit, self.dropped)
         self.last_heartbeat: float | None = None     # loop time of the vehicle's last HEARTBEAT
+        self._rx_fd = -1                             # the socket (kernel receive timestamps)
         # called with that loop time on each of the vehicle's HEARTBEATs (the service's
         # lockstep link watchdog: Supervisor.on_heartbeat)
         self.on_heartbeat: Callable[[float], None] | None = None
@@ -537,6 +556,9 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.loop = asyncio.get_running_loop()
         self.pairer.loop = self.loop
         self._hb_task = self.loop.create_task(self._heartbeat())
+        sock = transport.get_extra_info("socket")
+        self._rx_fd = sock.fileno() if sock is not None else -1
+        self._arrival()                 # (turns the kernel's receive timestamps on)
 
     def connection_lost(self, exc: Exception | None) -> None:
         if self._hb_task is not None:
@@ -555,8 +577,28 @@ class MavlinkLink(asyncio.DatagramProtocol):
             self.transport.close()
         self.codec.close()
 
+    def _arrival(self) -> float | None:
+        """Loop time at which the datagram just read reached this host: the kernel's receive
+        timestamp of the socket's last datagram (``SIOCGSTAMPNS``), moved onto the loop's
+        clock by its age on the wall clock. None where the kernel gives none (not Linux, the
+        first datagram, a clock step): the sample's arrival is then the time it is read. A
+        loop that was blocked reads queued datagrams late; their arrival is still when they
+        came, so the tick's latency (``Sample.arrived`` to the command) shows the block."""
+        if self._rx_fd < 0 or self.loop is None:
+            return None
+        try:
+            sec, nsec = _TIMESPEC.unpack(fcntl.ioctl(self._rx_fd, SIOCGSTAMPNS, _TIMESPEC_ZERO))
+        except OSError:                 # ENOENT: no stamp yet; not supported
+            return None
+        now = self.loop.time()
+        age_ns = time.time_ns() - (sec * 1_000_000_000 + nsec)
+        if not -1_000_000 <= age_ns <= MAX_RX_AGE_NS:   # (1 ms: the two clocks read apart)
+            return None
+        return now - max(age_ns, 0) * 1e-9
+
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.traffic["datagrams_in"] += 1
+        arrived = self._arrival()
         msgs, bad = self.codec.decode_datagram(data)
         first: str | None = None                    # the first drop reason
         soft: str | None = None                     # the first "ignored" / "other_heartbeat"
@@ -571,7 +613,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
             # sort; the vehicle's bundle has it first already, and is not sorted)
             ordered = sorted(zip(types, msgs, strict=True), key=_not_servo)
             types, msgs = [t for t, _ in ordered], [m for _, m in ordered]
-        self.pairer.begin_datagram()
+        self.pairer.begin_datagram(arrived)
         try:
             for m, mtype in zip(msgs, types, strict=True):
                 before = self.dropped.total

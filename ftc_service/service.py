@@ -28,14 +28,19 @@ a declared fault, its isolation episode and the active controller stay). A half-
 
 Loop figures (status ``loop``): ``tick_us_p99`` is the compute time of a tick (sample in to
 command out) over a sliding window; a tick is ``missed`` when its command left more than one
-period after its sample arrived or, in real time, more than one period later than the best offset
-seen between our clock and the vehicle's (a stalled loop reads queued datagrams late, which the
-arrival time alone would hide). Lateness counts as a stall when the loop itself was blocked (a
-probe task wakes every ``LAG_PROBE_S``; if it has not run for a while, or woke late, the loop was
-stalled) or when it exceeds ``JITTER_PERIODS`` periods whatever the cause (the vehicle then held
-one command that long). A sample up to ``JITTER_PERIODS`` late while the loop ran freely was
-delayed by the network (jitter): it is counted as ``late_network``, not missed, and does not
-trigger the stall handling.
+period after its sample reached this host -- the kernel's receive time of its datagram
+(``MavlinkLink._arrival``), so a loop that was blocked or woke late and read it late counts it,
+and a sample the vehicle sent late or the network delayed does not. Lateness is measured on
+the vehicle's clock, against the best offset seen between our clock and the vehicle's: a
+sample more than a period late that we answered within a period is counted ``late_network``
+(late before it reached us); beyond ``JITTER_PERIODS`` periods (the vehicle then held one
+command that long), or more than a period by our doing, it triggers the stall handling below.
+Without a kernel receive time (a system that gives none) the arrival is the time the loop read
+the datagram, which hides a blocked loop; a tick is then also missed when its command left more
+than one period late on the vehicle's clock, unless a probe task (it wakes every
+``LAG_PROBE_S``; if it has not run for a while, or woke late, the loop was stalled) says that
+the loop ran freely and it is at most ``JITTER_PERIODS`` late (network jitter,
+``late_network``).
 
 Start-up transient. When the estimators (re)start -- first design, a resync, a link return, the
 end of a stall -- the core's first command is a step from the one the vehicle holds (after a
@@ -498,4 +503,5 @@ class Service:
         ls = sup.loop_stats(self._now() if self.loop is not None else 0.0).to_dict()
         return (f"{ls['ticks']} ticks, vehicle time {sup.vehicle_elapsed:.2f} s, tick p99 "
                 f"{ls['tick_us_p99']} us, missed {ls['missed']}, predicted {ls['predicted']}, "
-                f"alerts {sup.alert_seq}")
+                f"alerts {sup.alert_seq}, late_network {sup.counters['late_network']}, "
+                f"stalls {sup.counters['stalls']}")

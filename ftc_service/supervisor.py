@@ -357,17 +357,27 @@ class Supervisor:
         late = self._lateness_us(s)
         self._late_us[i] = late
         self.n_ticks += 1
-        if self.period_us < late <= JITTER_PERIODS * self.period_us \
-                and not self._loop_stalled(late, now):
-            self.counters["late_network"] += 1      # delayed on the way, not by us
-            late = 0.0
-        if lat > self.period_us or late > self.period_us:
+        period = self.period_us
+        # ours: we answered more than a period after the sample reached this host (its kernel
+        # receive time: a blocked loop that read it late shows here); else it came late
+        ours = lat > period
+        if period < late:
+            if s.arrived_kernel and not ours:
+                self.counters["late_network"] += 1      # late before it reached us
+                if late <= JITTER_PERIODS * period:
+                    late = 0.0                          # jitter: no stall handling
+            elif late <= JITTER_PERIODS * period and not s.arrived_kernel \
+                    and not self._loop_stalled(late, now):
+                self.counters["late_network"] += 1      # (no kernel time: the lag probe says)
+                late = 0.0
+        if ours or (late > period and not s.arrived_kernel):
             self.counters["missed"] += 1
-            if late > self.period_us and not self._behind:
-                self._behind = True
-                self.counters["stalls"] += 1
-                log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): loop stalled",
-                            s.t, late * 1e-3)
+        if late > period and not self._behind:
+            self._behind = True
+            self.counters["stalls"] += 1
+            log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): %s", s.t,
+                        late * 1e-3, "loop stalled" if ours or not s.arrived_kernel else
+                        "the sample came late")
         self._check_duration(out)
         return out
 

@@ -83,13 +83,17 @@ class Sample:
     y: np.ndarray
     have_att: bool
     have_aoa: bool
-    arrived: float = 0.0          # loop clock when its first half arrived (s)
+    arrived: float = 0.0          # loop clock when its first half reached this host (s; the
+    #                               kernel's receive time where it gives one: link._arrival)
     applied: np.ndarray | None = None
     applied_exact: bool = False
     # ATTITUDE's pitch theta (rad) and pitch rate q (rad/s): the heading kinematics
     # (``ftc_service.core.heading``); NaN when ATTITUDE is missing (0 on the thesis vehicle)
     theta_rad: float = 0.0
     q_rad_s: float = 0.0
+    # ``arrived`` is the kernel's receive time (a blocked loop read it late: the tick's latency
+    # from it shows the block); False: the time the loop read it
+    arrived_kernel: bool = False
 
     @property
     def t(self) -> float:

@@ -257,9 +257,12 @@ def test_vehicle_back_at_another_rate_is_redesigned_for(running):
 
 
 def test_real_time_stall_counts_as_missed_ticks(running):
-    """The glue's clock: samples answered 150 ms behind the vehicle's clock count as missed
-    ticks and show in late_us_max. (That on-time ticks are not missed is the supervisor's,
-    on a deterministic clock: test_supervisor. Here the paced ticks before the stall are the
+    """The glue's clock: a loop blocked for 150 ms reads the samples that came meanwhile late;
+    their ticks count as missed (latency from each datagram's kernel receive time) and show in
+    late_us_max. Samples the vehicle itself sends 150 ms late are answered on time: counted
+    late_network, not missed (before, they were missed too: the service's counter charged the
+    vehicle's lateness to the loop). (That on-time ticks are not missed is the supervisor's, on
+    a deterministic clock: test_supervisor. Here the paced ticks before the stall are the
     floor: a loaded machine may make some of them late too.)"""
     r = running({"service": {"rate_hz": RATE}})
     t_start = time.monotonic()
@@ -268,12 +271,30 @@ def test_real_time_stall_counts_as_missed_ticks(running):
         r.step(k)
     wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
     floor = r.svc.sup.counters["missed"]
-    time.sleep(0.15)                                 # 150 ms behind the vehicle clock...
-    for k in range(20, 25):                          # ...these samples are answered late
-        r.step(k)
+    blocked = threading.Event()
+
+    def block():
+        blocked.set()
+        time.sleep(0.15)                             # the service's loop blocked 150 ms
+    assert r.svc.loop is not None
+    r.svc.loop.call_soon_threadsafe(block)
+    assert blocked.wait(5.0)
+    for k in range(20, 25):                          # on the vehicle's clock, read late
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.v.sample(k / RATE)
+    r.v.wait_message("HIL_ACTUATOR_CONTROLS", 5.0, lambda m: m.time_usec == round(24e6 / RATE))
     wait_for(lambda: r.svc.sup.n_ticks == 25, 10.0, what="25 ticks")
     assert r.svc.sup.counters["missed"] - floor == 5
     assert r.svc.sup.loop_stats(time.monotonic()).to_dict()["late_us_max"] > 100_000
+    missed, network = r.svc.sup.counters["missed"], r.svc.sup.counters["late_network"]
+    time.sleep(0.15)                                 # the vehicle 150 ms behind its clock...
+    for k in range(25, 30):                          # ...its late samples answered at once
+        r.step(k)
+    wait_for(lambda: r.svc.sup.n_ticks == 30, 10.0, what="30 ticks")
+    d_missed = r.svc.sup.counters["missed"] - missed
+    d_network = r.svc.sup.counters["late_network"] - network
+    # each came late; unless a loaded machine delayed the tick itself too, not by us
+    assert d_missed + d_network == 5 and d_network >= 1, (d_missed, d_network)
 
 
 def test_real_time_stall_does_not_raise_a_fault_and_reinitialises_after_catching_up(running):
