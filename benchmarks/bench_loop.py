@@ -278,11 +278,16 @@ def run(args) -> list[Figure]:
             tag += f", FIFO {args.rt_priority}" + (" all threads" if args.rt_all_threads else "")
         if args.status_hz:
             tag += f", status {args.status_hz:g} Hz"
-        floor = None
+        floor = aio = None
         if args.floor_seconds > 0:
             floor = run_closed_loop(rate, min(seconds, args.floor_seconds), warmup=args.warmup,
                                     rt_priority=args.rt_priority, responder=True, idle_s=0.5)
             print(row(floor), flush=True)
+            if args.floor_asyncio:
+                aio = run_closed_loop(rate, min(seconds, args.floor_seconds),
+                                      warmup=args.warmup, rt_priority=args.rt_priority,
+                                      responder=True, responder_asyncio=True, idle_s=0.5)
+                print(row(aio), flush=True)
         p50 = median([r["lat_p50_ms"] for r in runs])
         p99 = median([r["lat_p99_ms"] for r in runs])
         vm = median([r["veh_missed"] for r in runs])
@@ -315,6 +320,16 @@ def run(args) -> list[Figure]:
                         "receive time); samples late on the vehicle's clock but answered in "
                         f"time (late_network): "
                         f"{median([r.get('svc_late_network', np.nan) for r in runs]):.0f}"),
+            *([Figure(BENCH, f"closed loop {tag}: asyncio responder CPU per tick over the "
+                          f"blocking one", round(aio["svc_cpu_us_per_tick"]
+                                                 - floor["svc_cpu_us_per_tick"]), "us",
+                          load=load,
+                          note=f"the event loop's cost: {aio['svc_cpu_us_per_tick']:.0f} vs "
+                               f"{floor['svc_cpu_us_per_tick']:.0f} us; latency p50 / p99 "
+                               f"{aio['lat_p50_ms']:.3f} / {aio['lat_p99_ms']:.3f} ms vs "
+                               f"{floor['lat_p50_ms']:.3f} / {floor['lat_p99_ms']:.3f}, missed "
+                               f"{aio['veh_missed']} vs {floor['veh_missed']}")]
+              if aio is not None and floor is not None else []),
             Figure(BENCH, f"closed loop {tag}: service CPU", round(cpu, 1), "% core",
                    load=load,
                    note=f"sim {median([r['sim_cpu_pct'] for r in runs]):.0f} %; "
@@ -335,6 +350,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--floor-seconds", type=float, default=20.0,
                     help="also run the trivial pymavlink responder in place of the service for "
                          "min(--seconds, this) per rate (0: skip)")
+    ap.add_argument("--floor-asyncio", action="store_true",
+                    help="also run the responder as an asyncio DatagramProtocol on the default "
+                         "event loop (_responder --asyncio): the event loop's cost per tick")
     ap.add_argument("--rt-all-threads", action="store_true",
                     help="with --rt-priority: every thread of the service (bus, Zenoh, logging) "
                          "SCHED_FIFO, not only its main thread")

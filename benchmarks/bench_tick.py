@@ -208,8 +208,14 @@ def offline_service(d, rate: float):
     return svc, loop
 
 
-def time_service(d, rate: float, ys: np.ndarray) -> np.ndarray:
-    """Per-sample wall time of the service's in-process path, microseconds."""
+COLD_BYTES = 16 << 20      # what time_service(cold=True) touches between samples
+
+
+def time_service(d, rate: float, ys: np.ndarray, cold: bool = False) -> np.ndarray:
+    """Per-sample wall time of the service's in-process path, microseconds. ``cold``: a
+    :data:`COLD_BYTES` array is written between samples (outside the timing), so each tick
+    starts with its caches flushed, as in the real loop, where the simulator and other
+    processes run between two ticks."""
     import logging
     logging.getLogger("ftc_service").setLevel(logging.ERROR)
     svc, loop = offline_service(d, rate)
@@ -218,8 +224,11 @@ def time_service(d, rate: float, ys: np.ndarray) -> np.ndarray:
     addr = ("127.0.0.1", 14555)
     out = np.empty(len(grams))
     clock = time.perf_counter_ns
+    junk = np.ones(COLD_BYTES // 8) if cold else None
     try:
         for k, g in enumerate(grams):
+            if junk is not None:
+                junk += 1.0
             t0 = clock()
             svc.link.datagram_received(g, addr)
             out[k] = (clock() - t0) * 1e-3
@@ -370,6 +379,13 @@ def run(args) -> list[Figure]:
             sp99.append(pct(t, 99))
             smx.append(float(t.max()))
         show("service tick in-process (no fault)", sp50, sp99, smx)
+        cp50, cp99, cmx2 = [], [], []
+        for _ in range(repeat):
+            t = time_service(d, rate, flights["no fault"], cold=True)
+            cp50.append(pct(t, 50))
+            cp99.append(pct(t, 99))
+            cmx2.append(float(t.max()))
+        show(f"  same, {COLD_BYTES >> 20} MB written between ticks (cold)", cp50, cp99, cmx2)
 
         c50 = median(res["core.step, no fault"][0])
         c99 = median(res["core.step, no fault"][1])
@@ -411,7 +427,9 @@ def run(args) -> list[Figure]:
                    f"{f50:.0f} / {f99:.0f}", "us"),
             Figure(BENCH, f"ratio core / pymavlink floor, p50 ({tag})", round(c50 / f50, 2), "x"),
             Figure(BENCH, f"service tick in-process p50 / p99 ({tag})",
-                   f"{s50:.0f} / {s99:.0f}", "us"),
+                   f"{s50:.0f} / {s99:.0f}", "us",
+                   note=f"caches flushed between ticks ({COLD_BYTES >> 20} MB written): "
+                        f"{median(cp50):.0f} / {median(cp99):.0f} us"),
         ]
 
     # where the time goes (at the last rate; the cost does not depend on the rate)
