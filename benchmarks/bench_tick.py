@@ -85,21 +85,28 @@ def flight_measurements(d, seconds: float, fault: bool, seed: int = 3) -> np.nda
     return np.stack(rec.ys)
 
 
-def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backend=None
-              ) -> tuple[np.ndarray, np.ndarray]:
+COLD_BYTES = 16 << 20      # what time_core / time_service(cold=True) write between ticks
+
+
+def time_core(d, ys: np.ndarray, batch: int = 1, fault_only: bool = False, backend=None,
+              cold: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Step a fresh core through ``ys`` (steps, B, 5); per-step (wall, thread CPU) time in
     microseconds, the step and the reading of ``u`` and ``events`` (what every caller reads each
     tick: the kernel's result slices a field when it is first read). Wall time includes
     preemption by other processes; CPU time does not.
     ``fault_only``: keep only the ticks that end with a fault declared (row 0).
-    ``backend``: None the compiled kernel (the default), "numpy" the reference."""
+    ``backend``: None the compiled kernel (the default), "numpy" the reference.
+    ``cold``: the caches flushed before each step, as in :func:`time_service`."""
     core = Core(d, batch, backend=backend)
+    junk = np.ones(COLD_BYTES // 8) if cold else None
     wall = np.empty(len(ys))
     cpu = np.empty(len(ys))
     keep = np.ones(len(ys), bool)
     clock = time.perf_counter_ns
     tclock = time.thread_time_ns
     for k, y in enumerate(ys):
+        if junk is not None:
+            junk += 1.0
         c0 = tclock()
         t0 = clock()
         res = core.step(y)
@@ -206,9 +213,6 @@ def offline_service(d, rate: float):
     link.pairer.set_period(1.0 / rate)
     svc.link = link
     return svc, loop
-
-
-COLD_BYTES = 16 << 20      # what time_service(cold=True) touches between samples
 
 
 def time_service(d, rate: float, ys: np.ndarray, cold: bool = False) -> np.ndarray:
@@ -359,6 +363,12 @@ def run(args) -> list[Figure]:
                 show(f"core.step{what}, {fname}", p50s, p99s, mx)
                 show("  (thread CPU time of the same ticks)", c50s, c99s, cmx)
                 res[f"cpu{what} {fname}"] = (c50s, c99s)
+                if backend is None and fname == "no fault":
+                    cold = [time_core(d, ys, backend=backend, cold=True)[0]
+                            for _ in range(repeat)]
+                    show(f"  same, {COLD_BYTES >> 20} MB written between ticks (cold)",
+                         [pct(t, 50) for t in cold], [pct(t, 99) for t in cold],
+                         [float(t.max()) for t in cold])
         m50: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
         m99: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
         mmx: dict[str, list[float]] = {k: [] for k in ("decode", "encode", "both")}
