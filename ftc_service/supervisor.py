@@ -235,6 +235,9 @@ class Supervisor:
         self.EV_UNR = int(consts["EVENT_UNRECOVERABLE"])
         self._now = 0.0                         # loop time of the input being handled
         self.errors = RateLimitedLog(log, 5.0, clock=lambda: self._now)
+        # stalls, gaps and catch-ups: a loaded host meets them many times a second (one line
+        # per reason per 5 s of loop time, with the count; the counters keep every one)
+        self.timing = RateLimitedLog(log, 5.0, clock=lambda: self._now, what="timing")
 
         # core
         self.design: Any = None
@@ -375,9 +378,9 @@ class Supervisor:
         if late > period and not self._behind:
             self._behind = True
             self.counters["stalls"] += 1
-            log.warning("tick at t=%.3fs left %.1f ms late (vehicle clock): %s", s.t,
-                        late * 1e-3, "loop stalled" if ours or not s.arrived_kernel else
-                        "the sample came late")
+            stalled = ours or not s.arrived_kernel
+            self.timing("loop_stalled" if stalled else "sample_late",
+                        f"tick at t={s.t:.3f}s left {late * 1e-3:.1f} ms late (vehicle clock)")
         self._check_duration(out)
         return out
 
@@ -624,9 +627,9 @@ class Supervisor:
                     self.counters["predicted"] += missing
                 else:
                     self.counters["resyncs"] += 1
-                    log.warning("gap of %d samples at t=%.3fs (> service.max_predicted_periods="
-                                "%d): re-initialising the estimators", missing, s.t,
-                                self.scfg.max_predicted_periods)
+                    self.timing("gap", f"gap of {missing} samples at t={s.t:.3f}s (> service."
+                                f"max_predicted_periods={self.scfg.max_predicted_periods}): "
+                                "re-initialising the estimators")
                     core.resync()       # estimators only: a declared fault stays declared
                     self._settle.restart()
                     self._heading_restart()
@@ -643,8 +646,8 @@ class Supervisor:
                 self._behind = False
                 if self._stall_blind:
                     self.counters["resyncs"] += 1
-                    log.warning("loop caught up at t=%.3fs after a stall: re-initialising the "
-                                "estimators", s.t)
+                    self.timing("caught_up", f"loop caught up at t={s.t:.3f}s after a stall: "
+                                "re-initialising the estimators")
                     core.resync()
                     self._settle.restart()
                     self._heading_restart()

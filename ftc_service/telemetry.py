@@ -20,11 +20,13 @@ Y_NAMES = ("beta", "p", "r", "phi", "psi")
 class RateLimitedLog:
     """Counts events by reason; logs the first of each reason, then at most one line per
     ``interval_s`` (s of ``clock``, the caller's: e.g. ``time.monotonic``, or the loop time it
-    hands the supervisor) with the number suppressed meanwhile."""
+    hands the supervisor) with the number suppressed meanwhile. ``what`` opens each line
+    ("dropped" for input refused; "timing" for the loop's stalls and gaps)."""
 
     def __init__(self, logger: logging.Logger, interval_s: float = 5.0, *,
-                 clock: Callable[[], float]):
+                 clock: Callable[[], float], what: str = "dropped"):
         self.logger = logger
+        self.what = what
         self.interval_s = interval_s
         self.clock = clock
         self.counts: Counter[str] = Counter()
@@ -45,7 +47,7 @@ class RateLimitedLog:
         self._last[reason] = now
         extra = self._suppressed.pop(reason, 0)
         more = f" (+{extra} more since last report)" if extra else ""
-        self.logger.log(level, "dropped [%s] %s; total %d%s", reason, detail,
+        self.logger.log(level, "%s [%s] %s; total %d%s", self.what, reason, detail,
                         self.counts[reason], more)
 
 

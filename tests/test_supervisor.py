@@ -11,6 +11,7 @@ and JSON, status snapshots of copies.
 """
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -153,6 +154,30 @@ def test_stall_with_the_applied_input_keeps_testing(d100):
     c = sup.counters
     assert c["stalls"] == 1 and c["late_reported"] >= 1, c
     assert c["predicted_late"] == 0 and c["resyncs"] == 0 and c["applied"] == 80, c
+
+
+def test_repeated_stalls_log_one_line_per_reason_and_period_but_count_every_one(d100, caplog):
+    """A loaded host stalls the loop many times a second: every stall is counted, but the log
+    gets one line per reason per 5 s of loop time (with the count), not one per stall."""
+    sup = make(d100)
+    k = 0
+    for _ in range(30):
+        tick(sup, sample(k))
+        k += 1
+    with caplog.at_level(logging.WARNING, logger="ftc_service.service"):
+        for _ in range(8):                              # 8 stalls of 5 samples in 1.6 s
+            for j in range(5):
+                tick(sup, sample(k), now=k * T + 0.05 - j * 0.011)
+                k += 1
+            for _ in range(15):
+                tick(sup, sample(k))
+                k += 1
+    c = sup.counters
+    assert c["stalls"] == 8 and c["resyncs"] == 8, c
+    stalled = [r for r in caplog.records if "loop_stalled" in r.getMessage()]
+    caught = [r for r in caplog.records if "caught_up" in r.getMessage()]
+    assert len(stalled) == 1 and len(caught) == 1, [r.getMessage() for r in caplog.records]
+    assert "left 50.0 ms late" in stalled[0].getMessage()
 
 
 def test_network_jitter_is_not_a_stall(d100):
