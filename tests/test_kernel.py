@@ -717,7 +717,9 @@ def _count_compiled_flights(monkeypatch) -> list[int]:
 def test_batch_stretches_equal_period_by_period(rate, monkeypatch):
     """``run_batch`` flying static stretches in one compiled call gives the per-period result:
     every fault kind on both surfaces, onsets on and off the sample grid, a stuck surface
-    captured inside a period, no-fault rows."""
+    captured inside a period, no-fault rows. The rows fly in chunks (``scenario._ROW_CHUNK``,
+    ``kernel.fly``): 5 rows (three chunks and a partial one) and all 18 in one chunk give
+    the same result bit for bit."""
     _kernel_loaded()
     from ftc_service.evaluation import scenario
     d = design(config.load(), rate)
@@ -725,21 +727,30 @@ def test_batch_stretches_equal_period_by_period(rate, monkeypatch):
     calls = _count_compiled_flights(monkeypatch)
     ref = scenario.run_batch(d, fr, 2.5, seed=4, stretches=False)
     assert not calls
-    got = scenario.run_batch(d, fr, 2.5, seed=4)
-    assert calls                                      # stretches were flown compiled
-    _same_trace(ref, got)
+    traces = []
+    for rows in (5, len(BATCH_SPECS)):
+        monkeypatch.setattr(scenario, "_ROW_CHUNK", rows)
+        traces.append(scenario.run_batch(d, fr, 2.5, seed=4))
+        assert calls                                  # stretches were flown compiled
+        _same_trace(ref, traces[-1])
+    for f in TRACE_EXACT + TRACE_NUMBERS:
+        assert np.array_equal(getattr(traces[0], f), getattr(traces[1], f), equal_nan=True), f
+    assert traces[0].pulse_flags == traces[1].pulse_flags
 
 
-def test_batch_stretches_detection_log_refills(monkeypatch):
-    """A compiled call stops when its detection log is full; the noise stream goes on exactly."""
+def test_batch_stretches_log_every_detection(monkeypatch):
+    """Detections after onset inside compiled stretches are logged per row in time order (the
+    log has room for one per row and period), one row per chunk included."""
     _kernel_loaded()
     from ftc_service.evaluation import scenario
     d = design(config.load(), 100.0)
     specs = ["aileron:abrupt@0.5:magnitude=0.3", "rudder:abrupt@0.5:magnitude=0.3", None]
     fr = fault_rows([config.parse_fault_spec(s) if s else None for s in specs])
     ref = scenario.run_batch(d, fr, 3.0, seed=2, noise=True, stretches=False)
-    monkeypatch.setattr(scenario, "_DET_LOG_ROWS", 1)
-    _same_trace(ref, scenario.run_batch(d, fr, 3.0, seed=2))
+    assert any(ref.pulse_flags)
+    for rows in (1, 3):
+        monkeypatch.setattr(scenario, "_ROW_CHUNK", rows)
+        _same_trace(ref, scenario.run_batch(d, fr, 3.0, seed=2))
 
 
 def test_batch_with_rate_limits_or_monitors_goes_period_by_period(monkeypatch):

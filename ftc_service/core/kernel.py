@@ -35,8 +35,8 @@ from numba.np.arrayobj import make_array, populate_array
 
 from .state import FIELDS, StateDims
 
-__all__ = ["pack", "step", "fly", "fly_signature", "work_sizes", "F_SLOTS", "I_SLOTS", "N_OUT_F",
-           "N_OUT_I", "N_OUT_B"]
+__all__ = ["pack", "step", "fly", "fly_signature", "chunk_buffers", "work_sizes", "F_SLOTS",
+           "I_SLOTS", "N_OUT_F", "N_OUT_I", "N_OUT_B"]
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -1848,10 +1848,21 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
 # lives here, with the step it calls, because numba's cache tracks the source file of each
 # function only: a cached flight must be recompiled whenever the step changes.
 @_jit
+def _rows_copy(src, Bs, s0, dst, Bd, d0, nrows, base):
+    """Rows ``s0..s0+nrows`` of the fields of a flat buffer of ``Bs`` rows (its first ``base``
+    entries: a (base / Bs, Bs) block, batch fastest) to rows ``d0..`` of one of ``Bd`` rows."""
+    for q in range(base // Bs):
+        a = q * Bs + s0
+        c = q * Bd + d0
+        for b in range(nrows):
+            dst[c + b] = src[a + b]
+
+
+@_jit
 def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim, x, delta,
-        noise, std_v, std_d, k0, T, onset, window_steps, Cb, ua_none, of, oi, ob,
-        first_det, fa, ndet, kind_final, act_final, act_decl, kind_decl, window_end, ise_phi,
-        ise_beta, sat, unrec, det_rows, det_t, counts):
+        noise, std_v, std_d, k0, T, onset, window_steps, Cb, first_det, fa, ndet, kind_final,
+        act_final, act_decl, kind_decl, window_end, ise_phi, ise_beta, sat, unrec, det_rows,
+        det_t, counts, pic, cf, ci, cb, Bc, nout):
     """Fly ``noise.shape[0]`` periods of ``run_batch`` from period ``k0``: plant, noise, the
     core step and the per-row bookkeeping, in one call.
 
@@ -1864,101 +1875,140 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
     in its per-period order (sensor noise, then disturbance), scaled here by ``std_v``,
     ``std_d``, so the result is the per-period path's, to rounding.
 
+    Row chunks: the rows are flown ``Bc`` at a time, each chunk through all K periods before
+    the next (the rows are independent). A chunk's state is gathered from the flat buffers
+    ``sf``, ``si``, ``sb`` of the B rows into ``cf``, ``ci``, ``cb`` (laid out for ``Bc`` rows,
+    :func:`chunk_buffers`; ``pic`` a copy of ``pi`` whose state offsets are rewritten for the
+    chunk's rows; ``nout`` the step's output widths), stepped there by :func:`step` itself
+    (the one implementation of the step) and scattered back, so its state stays in the caches
+    over the K periods, where a step of all B rows each period streams the whole state.
+
     ``x`` (B, n), ``delta`` (B, 2) the plant state and held deflection, updated in place, as
     are ``run_batch``'s per-row summaries; detections after onset are logged to ``det_rows`` /
-    ``det_t`` from ``counts[0]``. Stops early when that log is full; returns the number of
-    periods flown.
+    ``det_t`` from ``counts[0]`` (room for one per row and period: K B entries). Returns K.
     """
     B = x.shape[0]
     n = x.shape[1]
     m = Cp.shape[0]
     ne = EdN.shape[1]
     K = noise.shape[0]
-    y = np.empty((B, m))
+    if det_rows.shape[0] - counts[0] < K * B:
+        raise ValueError("fly: the detection log needs room for K * B entries")
+    so = _iv(pi, I_STATE)
+    s0 = pi[NF + 1 + I_STATE]          # the state offsets' place in pi (pic the same)
+    nfld = so.size - 3
     d = np.empty(ne)
     dl = np.empty(2)
     xn = np.empty(n)
-    cap = det_rows.shape[0]
-    for j in range(K):
-        if counts[0] + B > cap:
-            return j
-        kk = k0 + j
-        t = kk * T
-        for b in range(B):
-            for i in range(m):
-                a1 = 0.0
-                for q in range(n):
-                    a1 += x[b, q] * Cp[i, q]
-                a2 = 0.0
-                for q in range(2):
-                    a2 += delta[b, q] * Dp[i, q]
-                y[b, i] = (a1 + a2) + noise[j, b * m + i] * std_v[i]
-        step(pf, pi, sf, si, sb, y, ua_none, of, oi, ob)
-        base = B * m
-        for b in range(B):
-            ev = oi[b, 4]
-            if ev & 1:
-                ndet[b] += 1
-                if t <= onset[b]:
-                    fa[b] += 1
-                else:
-                    if first_det[b] != first_det[b]:
-                        first_det[b] = t
-                        act_decl[b] = oi[b, 0]
-                        kind_decl[b] = oi[b, 1]
-                        window_end[b] = kk + window_steps
-                    det_rows[counts[0]] = b
-                    det_t[counts[0]] = t
-                    counts[0] += 1
-            if window_end[b] >= kk and ob[b, 0]:
-                kind_final[b] = oi[b, 1]
-                act_final[b] = oi[b, 0]
-            if ev & 8:
-                unrec[b] = True
-            if t >= onset[b]:
-                v = x[b, 3] * x[b, 3]
-                ise_phi[b] += v * T
-                beta = 0.0
-                for q in range(n):
-                    beta += x[b, q] * Cb[0, q]
-                ise_beta[b] += (beta * beta) * T
-            # the period: static surface map, then the exact ZOH period map
-            for q in range(ne):
-                d[q] = noise[j, base + b * ne + q] * std_d[q]
-            for s in range(2):
-                if fixed[b, s]:
-                    v = hold[b, s]
-                else:
-                    v = of[b, s] * gain[b, s] + bias[b, s]
-                    if v < -lim[s]:
-                        v = -lim[s]
-                    elif v > lim[s]:
-                        v = lim[s]
-                dl[s] = v
-                delta[b, s] = v
-                if abs(v) >= lim[s] - 1e-9:
-                    sat[b, s] += 1.0
-            for i in range(n):
-                a1 = 0.0
-                for q in range(n):
-                    a1 += x[b, q] * AdN[i, q]
-                a2 = 0.0
-                for q in range(2):
-                    a2 += dl[q] * BdN[i, q]
-                a3 = 0.0
+    base = B * m
+    for r0 in range(0, B, Bc):
+        R = min(Bc, B - r0)
+        for i in range(so.size):       # every offset is B times a field size: now R times
+            pic[s0 + i] = so[i] // B * R
+        _rows_copy(sf, B, r0, cf, R, 0, R, so[nfld])
+        _rows_copy(si, B, r0, ci, R, 0, R, so[nfld + 1])
+        _rows_copy(sb, B, r0, cb, R, 0, R, so[nfld + 2])
+        y = np.empty((R, m))
+        ua_none = np.full((R, 2), np.nan)
+        of = np.empty((R, nout[0]))
+        oi = np.empty((R, nout[1]), np.int64)
+        ob = np.empty((R, nout[2]), np.bool_)
+        for j in range(K):
+            kk = k0 + j
+            t = kk * T
+            for c in range(R):
+                b = r0 + c
+                for i in range(m):
+                    a1 = 0.0
+                    for q in range(n):
+                        a1 += x[b, q] * Cp[i, q]
+                    a2 = 0.0
+                    for q in range(2):
+                        a2 += delta[b, q] * Dp[i, q]
+                    y[c, i] = (a1 + a2) + noise[j, b * m + i] * std_v[i]
+            step(pf, pic, cf, ci, cb, y, ua_none, of, oi, ob)
+            for c in range(R):
+                b = r0 + c
+                ev = oi[c, 4]
+                if ev & 1:
+                    ndet[b] += 1
+                    if t <= onset[b]:
+                        fa[b] += 1
+                    else:
+                        if first_det[b] != first_det[b]:
+                            first_det[b] = t
+                            act_decl[b] = oi[c, 0]
+                            kind_decl[b] = oi[c, 1]
+                            window_end[b] = kk + window_steps
+                        det_rows[counts[0]] = b
+                        det_t[counts[0]] = t
+                        counts[0] += 1
+                if window_end[b] >= kk and ob[c, 0]:
+                    kind_final[b] = oi[c, 1]
+                    act_final[b] = oi[c, 0]
+                if ev & 8:
+                    unrec[b] = True
+                if t >= onset[b]:
+                    v = x[b, 3] * x[b, 3]
+                    ise_phi[b] += v * T
+                    beta = 0.0
+                    for q in range(n):
+                        beta += x[b, q] * Cb[0, q]
+                    ise_beta[b] += (beta * beta) * T
+                # the period: static surface map, then the exact ZOH period map
                 for q in range(ne):
-                    a3 += d[q] * EdN[i, q]
-                xn[i] = (a1 + a2) + a3
-            for i in range(n):
-                x[b, i] = xn[i]
+                    d[q] = noise[j, base + b * ne + q] * std_d[q]
+                for s in range(2):
+                    if fixed[b, s]:
+                        v = hold[b, s]
+                    else:
+                        v = of[c, s] * gain[b, s] + bias[b, s]
+                        if v < -lim[s]:
+                            v = -lim[s]
+                        elif v > lim[s]:
+                            v = lim[s]
+                    dl[s] = v
+                    delta[b, s] = v
+                    if abs(v) >= lim[s] - 1e-9:
+                        sat[b, s] += 1.0
+                for i in range(n):
+                    a1 = 0.0
+                    for q in range(n):
+                        a1 += x[b, q] * AdN[i, q]
+                    a2 = 0.0
+                    for q in range(2):
+                        a2 += dl[q] * BdN[i, q]
+                    a3 = 0.0
+                    for q in range(ne):
+                        a3 += d[q] * EdN[i, q]
+                    xn[i] = (a1 + a2) + a3
+                for i in range(n):
+                    x[b, i] = xn[i]
+        _rows_copy(cf, R, 0, sf, B, r0, R, so[nfld] // B * R)
+        _rows_copy(ci, R, 0, si, B, r0, R, so[nfld + 1] // B * R)
+        _rows_copy(cb, R, 0, sb, B, r0, R, so[nfld + 2] // B * R)
+    for i in range(so.size):
+        pic[s0 + i] = so[i]
     return K
+
+
+def chunk_buffers(offsets: np.ndarray, dims: StateDims, B: int, Bc: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Flat (float, int, bool) buffers for a chunk of ``Bc`` of the ``B`` rows of a state
+    whose offsets are ``offsets`` (``CoreState.buffers[3]``): the fields, then the step's
+    scratch (:func:`work_sizes`), as :func:`fly` lays a chunk out."""
+    bases = np.asarray(offsets[-3:], np.int64) // B * Bc
+    work = work_sizes(dims, Bc)
+    return (np.zeros(int(bases[0]) + work[0]), np.zeros(int(bases[1]) + work[1], np.int64),
+            np.zeros(int(bases[2]) + work[2], np.bool_))
 
 
 def fly_signature():
     """The one argument signature ``fly`` is compiled for."""
     from numba import types
     f1, i1, b1 = types.float64[::1], types.int64[::1], types.boolean[::1]
-    f2, b2, i2 = types.float64[:, ::1], types.boolean[:, ::1], types.int64[:, ::1]
+    f2, b2 = types.float64[:, ::1], types.boolean[:, ::1]
     return (f1, i1, f1, i1, b1, f2, f2, f2, f2, f2, f2, f2, b2, f2, f1, f2, f2, f2, f1, f1,
-            types.int64, types.float64, f1, types.int64, f2, f2, f2, i2, b2,
-            f1, i1, i1, i1, i1, i1, i1, i1, f1, f1, f2, b1, i1, f1, i1)
+            types.int64, types.float64, f1, types.int64, f2,
+            f1, i1, i1, i1, i1, i1, i1, i1, f1, f1, f2, b1, i1, f1, i1,
+            i1, f1, i1, b1, types.int64, i1)

@@ -28,9 +28,11 @@ r, phi, psi]. Runs spread over processes by cutting the rows into chunks (:func:
 With the linear plant, the compiled core, no monitors and no recording, the periods where the
 plant allows it (every surface keeps one static command-to-deflection map and no rate limit
 acts: :func:`static_periods`) are flown many at a time in one compiled call, plant and
-bookkeeping included (``ftc_service.core.kernel.fly``); the others (a fault starting, a ramp or
-pulse train, a stuck surface being captured) period by period as before. Same noise stream,
-same results (to rounding).
+bookkeeping included (``ftc_service.core.kernel.fly``: ``_ROW_CHUNK`` rows at a time through
+the whole stretch, each chunk's state gathered into buffers of its own so it stays in the
+caches); the others (a fault starting, a ramp or pulse train, a stuck surface being captured)
+period by period as before. Same noise stream, same results (to rounding; any chunk size
+gives the same bits).
 ``plant`` (an :class:`aerosonde.dispersion.PlantVariant`) makes the flown plant differ from the
 design model the core is given: each row its own dispersed (A, B), and unmodelled gusts G n2
 outside span(E), held per sample with variance psd / T and drawn from their own stream
@@ -51,6 +53,7 @@ from aerosonde.dispersion import PlantVariant, gust_rng
 from aerosonde.sensors import SENSOR_KIND_CODE, SensorFaults, sensor_param
 from aerosonde.surfaces import NONE, STUCK, TIME_VARYING
 
+from ..core import kernel_status
 from ..core.design import Design
 from ..core.engine import EVENT_DETECTED, Core
 from ..core.heading import HeadingKinematics, SetpointSlew, TurnKinematics
@@ -61,7 +64,7 @@ __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_c
 # periods flown per compiled call at most: K * B rows of noise (7 doubles each) in memory
 _CHUNK_ROW_PERIODS = 200_000
 _FLY: list = []             # the loaded flight kernel (or None once it failed to load)
-_DET_LOG_ROWS = 4           # detections logged per compiled call: this many times B
+_ROW_CHUNK = 32             # rows flown together through a compiled stretch (kernel.fly)
 
 
 def _flight_kernel():
@@ -563,14 +566,18 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         sf, si, sb, _ = core.state.buffers
         p = lin.plant
         surf = lin.surfaces
-        nf, ni, nb = core._nout
-        of, oi, ob = np.empty((B, nf)), np.empty((B, ni), np.int64), np.empty((B, nb), bool)
+        nout = np.array(core._nout, np.int64)
         cap = max(1, min(steps, _CHUNK_ROW_PERIODS // B))
         if progress is not None:
             cap = min(cap, max(1, steps // 20))
-        log_rows = np.empty(_DET_LOG_ROWS * B, np.int64)
-        log_t = np.empty(_DET_LOG_ROWS * B)
+        log_rows = np.empty(cap * B, np.int64)   # room for a detection per row and period
+        log_t = np.empty(cap * B)
         counts = np.zeros(1, np.int64)
+        Bc = min(B, _ROW_CHUNK)
+        pic = core._pi.copy()                     # fly rewrites its state offsets per chunk
+        kmod = kernel_status().kernel
+        assert kmod is not None                   # fly loaded: the compiled core
+        cbufs = kmod.chunk_buffers(core.state.buffers[3], core._dims, B, Bc)
         mats = [np.ascontiguousarray(a, float) for a in (p.AdN, p.BdN, p.EdN, p.C, p.D, C)]
         onset = np.ascontiguousarray(faults.onset_s, float)
         wsteps = int(design.window * design.window_block)
@@ -594,17 +601,14 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         fixed = np.ascontiguousarray(act & surf._fixed)
         hold = np.ascontiguousarray(surf._hold, float)
         x = np.ascontiguousarray(veh.x, float)
-        saved = rng.bit_generator.state
         noise_k = rng.standard_normal((K, B * (model.m + ne)))   # the per-period draws, in order
         counts[0] = 0
         done = fly(core._pf, core._pi, sf, si, sb, *mats[:5], gain, bias, fixed, hold,
                    lim_w, x, surf.delta, noise_k, std_vw, std_dw,
-                   k, float(T), onset, wsteps, mats[5], core._no_report, of, oi, ob,
+                   k, float(T), onset, wsteps, mats[5],
                    first_det, fa, ndet, kind_final, act_final, act_decl, kind_decl, window_end,
-                   ise_phi, ise_beta, sat, unrec, log_rows, log_t, counts)
-        if done < K:                      # the detection log filled: give back unused draws
-            rng.bit_generator.state = saved
-            rng.standard_normal((done, B * (model.m + ne)))
+                   ise_phi, ise_beta, sat, unrec, log_rows, log_t, counts, pic, *cbufs, Bc,
+                   nout)
         veh.x = x
         for i in range(int(counts[0])):
             det_times[int(log_rows[i])].append(float(log_t[i]))
