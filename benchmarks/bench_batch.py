@@ -7,14 +7,20 @@
 (half of them with an abrupt aileron fault at 5 s, the others fault-free), ``--duration``
 simulated seconds each at ``--rate`` Hz: plant (exact ZOH, noise, surfaces), the batch core
 (observer, whitening, SPRT, isolation, MMST bank of 9 models, LQG) and the bookkeeping.
-Throughput = runs x duration / wall time. Measured in the same run:
+Throughput = runs x duration / wall time. Both sides fly the same plant work: the same
+``scenario.vehicle`` plant and surfaces, the same noise draws in the same order (the compiled
+side flies the static periods' exact ZOH map inside ``kernel.fly``, the reference through
+``Vehicle.advance``, which takes the same one closed-form step for such rows). Measured in
+the same run:
 
 * **reference** (the floor, issue 13): the same plant and noise with a plain numpy observer +
   whitening + SPRT (the core's own stage functions, vectorised over the rows) and the nominal
   LQR on the observer's estimate -- no isolation, no bank, no bookkeeping. Target: the full
   detector and bank at >= 1x its throughput;
 * **compiled** (the default): the compiled core, the static stretches of periods flown in one
-  compiled call each (``scenario.static_periods``, ``flight_kernel``);
+  compiled call each (``scenario.static_periods``, ``kernel.fly``: the rows 32 at a time,
+  ``scenario._ROW_CHUNK``, each chunk through the whole stretch with its state in buffers of
+  its own, stepped by the same ``kernel.step``);
 * **compiled, period by period** (``stretches=False``): one compiled core step per period, the
   plant and bookkeeping in numpy;
 * **numpy reference core** (``--no-numpy`` skips it; one repetition): what the batch cost before

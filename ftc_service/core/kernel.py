@@ -38,7 +38,10 @@ from .state import FIELDS, StateDims
 __all__ = ["pack", "step", "fly", "fly_signature", "chunk_buffers", "work_sizes", "F_SLOTS",
            "I_SLOTS", "N_OUT_F", "N_OUT_I", "N_OUT_B"]
 
-_jit = numba.njit(cache=True, nogil=True)
+# error_model="numpy": a division by zero gives inf / nan as in the numpy reference (numba's
+# default, "python", raises ZeroDivisionError and checks every divisor, which keeps loops with
+# a division from being vectorised)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 # ---------------------------------------------------------------------------------- slots
 # float parameter vectors
@@ -860,7 +863,7 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
     per_f += n + 5 * p                 # robust: C^+ y, eta of both models, S of both, test bound
     per_f += p                         # sensors: the innovations of all channels
-    return per_f * B + 2 * W, B, (5 + p) * B
+    return per_f * B + 2 * W, B, (6 + p) * B
 
 
 # ---------------------------------------------------------------------------------- the step
@@ -993,6 +996,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     seed_now, ob_ = _take1(sb, ob_, B)
     alarm_any, ob_ = _take1(sb, ob_, B)
     change, ob_ = _take1(sb, ob_, B)
+    restart, ob_ = _take1(sb, ob_, B)
     alarm = _shaped(sb[ob_:ob_ + p * B], (p, B))
 
     # -- inputs: a row is valid when every value is finite; invalid rows read y = 0
@@ -1223,24 +1227,19 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             for side in range(2):
                 k = (i * S + s) * 2 + side
                 sd = 1.0 if side == 0 else -1.0
+                # selects, no branches (the loop over rows vectorises); a row not tested
+                # keeps its statistic, which still takes part in the max
                 for b in range(B):
                     old = sprt[k, b]
-                    if run[b]:
-                        new = old + M * (eta[i, b] * sd - bnd[i, b] - M / 2)
-                        best = llr[i, b]
-                        if best == best and not new <= best:      # numpy max: NaN wins
-                            llr[i, b] = new
-                        if new >= hi:
-                            alarm[i, b] = True
-                            alarm_any[b] = True
-                            new = 0.0
-                        elif new <= lo:
-                            new = 0.0
-                        sprt[k, b] = new
-                    else:
-                        best = llr[i, b]
-                        if best == best and not old <= best:
-                            llr[i, b] = old
+                    new = old + M * (eta[i, b] * sd - bnd[i, b] - M / 2)
+                    rb = run[b]
+                    cand = new if rb else old
+                    best = llr[i, b]
+                    llr[i, b] = cand if (best == best and not cand <= best) else best  # NaN wins
+                    hit = rb and new >= hi
+                    alarm[i, b] = alarm[i, b] or hit
+                    alarm_any[b] = alarm_any[b] or hit
+                    sprt[k, b] = (0.0 if (new >= hi or new <= lo) else new) if rb else old
 
     # (robust) the noise-model choice, on rows tested without a declared fault (robust.select)
     if dims[D_ADAPT]:
@@ -1336,17 +1335,15 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     # (a test that restarted on a row without an alarm is zeroed at once; the windows of a
     # row with an alarm are kept for its declaration and zeroed after step 4)
     for k in range(p * S * 2):
-        for b in range(B):
-            if sprt[k, b] == 0.0 and not alarm_any[b]:
-                ev_n[k, b] = 0
-            elif run[b]:
-                ev_n[k, b] += 1
+        for b in range(B):          # (selects: the loops over rows vectorise)
+            zero = sprt[k, b] == 0.0 and not alarm_any[b]
+            c = ev_n[k, b]
+            ev_n[k, b] = 0 if zero else (c + 1 if run[b] else c)
+            restart[b] = zero
         for q in range(p):
             for b in range(B):
-                if sprt[k, b] == 0.0 and not alarm_any[b]:
-                    ev_S[k * p + q, b] = 0.0
-                elif run[b]:
-                    ev_S[k * p + q, b] = ev_S[k * p + q, b] + rho[q, b]
+                c = ev_S[k * p + q, b]
+                ev_S[k * p + q, b] = 0.0 if restart[b] else (c + rho[q, b] if run[b] else c)
 
     # -- 4: declare, isolate, classify, clear (rows with an alarm or a declared fault)
     g_Om = np.empty((p, p))          # the GLRs' small solves (once per step, not per row)
