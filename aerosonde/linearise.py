@@ -54,7 +54,7 @@ from .trim import (
 __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives",
            "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
            "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
-           "dryden_bandwidths", "KINEMATIC_PSD",
+           "dryden_bandwidths", "KINEMATIC_PSD", "rate_gusts",
            "AirframeConfig", "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
@@ -250,6 +250,50 @@ def dryden_bandwidths(airspeed_m_s: float, span_m: float) -> tuple[float, float,
     yaw gust r_g at pi V / (3 b) (MIL-F-8785C Dryden, :func:`dryden_psd`)."""
     V, b = float(airspeed_m_s), float(span_m)
     return 0.0, math.pi * V / (4.0 * b), math.pi * V / (3.0 * b)
+
+
+def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
+               ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """(psd, highpass_rad_s) of the three columns of :func:`disturbance_matrix` as JSBSim's
+    turbulence moves the aircraft flown by the ``ftc-eval robustness`` cases: the roll and yaw
+    gusts as *rate* gusts (``[disturbance] highpass_rad_s``, ``observer.augment_gusts``).
+
+    JSBSim's MIL-F-8785C model (FGWinds, ttMilspec: the MIL-STD-1797A discrete forms of Yeager
+    1998) draws first-order velocity gusts xi_u (corner V / L_u), xi_v (2 V / L_u), xi_w
+    (2 V / L_w) in axes along the steady wind's azimuth psi_w, the roll gust xi_p (its own,
+    low-pass), and the rates xi_q = (s / V) xi_w / (1 + 4 b s / (pi V)), xi_r = (s / V) xi_v
+    / (1 + 3 b s / (pi V)); then it rotates (xi_p, xi_q) by psi_w as a horizontal vector. So
+    the rotary gusts an aircraft feels depend on its heading against the wind. The cases fly
+    north in a wind from the west (psi_w = 90 deg): body p_g = xi_q, the rate of the vertical
+    gust, and r_g = xi_r, the rate of the gust along the body x axis (xi_v) -- measured on the
+    Aerosonde, 55 s each: corr(r_g, d xi_v / dt) 0.40, corr(r_g, d v_g / dt) 0.005 (with the
+    wind along the heading: 0.38 with the side gust's rate, and p_g = xi_p, std 0.16 instead
+    of 0.11 rad/s). Neither rotary gust is then seen in the lateral measurements (unlike the
+    milspec's r_g from the side gust, which sideslip measures), and neither has power at zero
+    frequency (unlike :func:`dryden_psd`'s low-passed white roll and yaw gusts, which explain
+    a slow aileron drift):
+
+        roll: psd_p = 2 sigma_w^2 (2 V / L_w) / V^2, high-pass at V / L_w, low-pass pi V / (4 b)
+        yaw:  psd_r = 2 sigma_u^2 (2 V / L_u) / V^2, high-pass at V / L_u, low-pass pi V / (3 b)
+
+    (psd: the flat band of the rate of a first-order gust of variance sigma^2 and corner
+    2 V / L; the high-pass corner V / L, half JSBSim's, leaves room for the slow part of the
+    flown gusts: with 2 V / L the roll innovations' 3 s means had 1.6 times the white std on
+    0.5 h of moderate flight, with V / L 1.1). The side gust is :func:`dryden_psd`'s (white
+    vdot_g). Flying along the wind the roll gust is stronger and low-pass (xi_p): a design for
+    that heading must model it (not done: every case flies across the wind)."""
+    w20 = _W20_FPS[level]
+    V = airspeed_m_s / 0.3048
+    h = min(max(altitude_m / 0.3048, 10.0), 1000.0)
+    sw = 0.1 * w20
+    k = 0.177 + 0.000823 * h
+    su = sw / k ** 0.4
+    Lu = h / k ** 1.2
+    Lw = h
+    q_v = dryden_psd(level, airspeed_m_s, altitude_m, span_m)[0]
+    q_p = 2.0 * sw ** 2 * (2.0 * V / Lw) / V ** 2
+    q_r = 2.0 * su ** 2 * (2.0 * V / Lu) / V ** 2
+    return (float(q_v), float(q_p), float(q_r)), (0.0, float(V / Lw), float(V / Lu))
 
 
 # White model error the Kalman residual of a JSBSim airframe expects on top of the gusts, per
@@ -453,9 +497,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     lim = command_limits_rad(af, cfg.actuators.limit_rad, trim=m.trim, maps=maps)
     tp = m.trim
     span_m = float(fdm["metrics/bw-ft"]) * 0.3048
-    presets = {lvl: config.DisturbancePreset(psd=dryden_psd(lvl, tp.airspeed_m_s,
-                                                            tp.altitude_m, span_m))
-               for lvl in _W20_FPS}
+    gusts = {lvl: rate_gusts(lvl, tp.airspeed_m_s, tp.altitude_m, span_m) for lvl in _W20_FPS}
+    presets = {lvl: config.DisturbancePreset(psd=g[0]) for lvl, g in gusts.items()}
     presets["default"] = presets[DEFAULT_TURBULENCE]
     preset = cfg.disturbance.preset
     if preset not in presets:
@@ -472,7 +515,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
                           actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),
                           disturbance=config.DisturbanceConfig(
                               preset=preset, presets=presets,
-                              bandwidth_rad_s=dryden_bandwidths(tp.airspeed_m_s, span_m)),
+                              bandwidth_rad_s=dryden_bandwidths(tp.airspeed_m_s, span_m),
+                              highpass_rad_s=gusts["moderate"][1]),
                           # the detector models the turbulence (issue 12): the Kalman residual
                           # on the model augmented with the Dryden gust states of the
                           # configured preset, plus the kinematic model error; [robust]'s

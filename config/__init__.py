@@ -101,10 +101,15 @@ class DisturbanceConfig:
     ``observer.residual = "kalman"``: column j with bandwidth w_j > 0 is a first-order
     shaping-filter state n1_j' = -w_j n1_j + w_j w (w white of intensity psd_j, i.e. n1_j is
     psd_j low-passed at w_j: a Dryden rotary gust); 0 (or none) = white, as everywhere else.
+    ``highpass_rad_s`` (one per column, or none): column j with h_j > 0 (and w_j > 0) is a
+    *rate* gust instead, n1_j = (s / (s + h_j)) (w_j / (s + w_j)) w: psd_j in the band
+    h_j << omega << w_j, no power at zero frequency (a rotary gust that is the rate of a
+    first-order velocity gust, as MIL-F-8785C's q_g and r_g; ``observer.augment_gusts``).
     """
     preset: str = "default"
     presets: dict[str, DisturbancePreset] = field(default_factory=dict)
     bandwidth_rad_s: Vector = ()
+    highpass_rad_s: Vector = ()
 
     @property
     def psd(self) -> np.ndarray:
@@ -490,6 +495,13 @@ class Config:
         _check(len(self.disturbance.bandwidth_rad_s) in (0, len(self.model.E[0])),
                "disturbance.bandwidth_rad_s",
                f"must have {len(self.model.E[0])} entries (columns of E) or none")
+        hp, bw = self.disturbance.highpass_rad_s, self.disturbance.bandwidth_rad_s
+        _check(len(hp) in (0, len(self.model.E[0])), "disturbance.highpass_rad_s",
+               f"must have {len(self.model.E[0])} entries (columns of E) or none")
+        _check(all(v >= 0 for v in hp), "disturbance.highpass_rad_s", "must be >= 0")
+        _check(all(h <= 0 or (len(bw) == len(hp) and bw[j] > 0) for j, h in enumerate(hp)),
+               "disturbance.highpass_rad_s",
+               "a column with a high-pass corner needs its bandwidth_rad_s > 0")
 
     def replace(self, **sections: Any) -> Config:
         """A copy with some sections replaced, e.g. ``cfg.replace(sim=...)``; re-validated."""

@@ -277,6 +277,24 @@ def test_kalman_residual_step_glr_agrees_with_reference(rate, margin, extra):
     assert glr_alone > 0
 
 
+def test_kalman_rate_gust_step_glr_agrees_with_reference():
+    """A rate gust in the turbulence model (``[disturbance] highpass_rad_s``: two shaping
+    states, ``observer.augment_gusts``; the JSBSim airframes' roll and yaw gusts) with the GLR:
+    the kernel steps as the reference, to 1e-12 (a design change only: the kernel takes the
+    observer's matrices whatever their size)."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "disturbance": {"bandwidth_rad_s": [0.0, 5.0],
+                                                      "highpass_rad_s": [0.0, 0.5]},
+                            "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0}})
+    seen = 0
+    for k, ra, rb, ref, ker in flight(100.0, cfg=cfg):
+        assert ref.design.obs_A_d.shape[0] == ref.design.model.n + 2
+        assert ker.backend == "numba" and not ker.kernel_refused
+        _assert_same_step(k, ra, rb, ref, ker)
+        seen |= int(np.bitwise_or.reduce(ra.events))
+    assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
+
+
 def _ext_seen(ra, seen: dict) -> None:
     """Tally what the extensions decided in a step (so a test knows they ran)."""
     det = (ra.events & EVENT_DETECTED) > 0

@@ -174,7 +174,8 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     T = model.T_s
     A_o, B_o, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E, cfg.disturbance.psd,
                                               cfg.disturbance.bandwidth_rad_s,
-                                              rc.process_psd, T)
+                                              rc.process_psd, T,
+                                              cfg.disturbance.highpass_rad_s)
     # the plant part of the sampled model is the same ZOH as model.A_d, B_d (to round-off)
     n = model.n
     A_o[:n, :n] = model.A_d

@@ -269,7 +269,7 @@ def design_discrete(A_d: np.ndarray, C: np.ndarray, E_d: np.ndarray, eigenvalues
 
 
 def augment_gusts(A: np.ndarray, B: np.ndarray, E: np.ndarray, psd, bandwidth_rad_s,
-                  process_psd, T: float
+                  process_psd, T: float, highpass_rad_s=()
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The sampled model with the turbulence's shaping filters as states (exact, Van Loan).
 
@@ -282,7 +282,16 @@ def augment_gusts(A: np.ndarray, B: np.ndarray, E: np.ndarray, psd, bandwidth_ra
         A_a = [[A, E_c], [0, -Omega]],   B_a = [B; 0]
         Q_c = diag(E_w psd_w E_w' + diag(process_psd),  Omega psd_c Omega)
 
-    and, held over each period T, A_d = expm(A_a T), B_d = [B_d; 0] from expm of [[A_a, B_a],
+    A column with a high-pass corner h_j > 0 (``highpass_rad_s``, needs w_j > 0) is a *rate*
+    gust instead: two states, a first-order "velocity" a_j' = -h_j a_j + n_j (n_j of intensity
+    psd_j) and its low-passed copy b_j' = w_j (a_j - b_j), and the column's input
+    n1_j = w_j (a_j - b_j) = (s / (s + h_j)) (w_j / (s + w_j)) n_j: psd_j in the band
+    h_j << omega << w_j, none at zero frequency. It is MIL-F-8785C's form of the pitch and yaw
+    gusts, q_g = (s / V) w_g / (1 + 4 b s / (pi V)), r_g = (s / V) v_g / (1 + 3 b s / (pi V)),
+    for a first-order velocity gust of corner h_j (a_j = velocity / V, psd_j = 2 sigma^2 h_j /
+    V^2). With h_j = 0 the same column is the one-state low-pass above (unchanged).
+
+    Held over each period T: A_d = expm(A_a T), B_d = [B_d; 0] from expm of [[A_a, B_a],
     [0, 0]] T, Q_d = int_0^T expm(A_a s) Q_c expm(A_a s)' ds (Van Loan 1978: the lower right
     and upper right blocks of expm([[-A_a, Q_c], [0, A_a']] T)).
 
@@ -292,20 +301,35 @@ def augment_gusts(A: np.ndarray, B: np.ndarray, E: np.ndarray, psd, bandwidth_ra
     A, B, E = (np.atleast_2d(np.asarray(x, float)) for x in (A, B, E))
     n, k = A.shape[0], B.shape[1]
     psd = np.asarray(psd, float)
-    w = np.zeros(E.shape[1]) if len(bandwidth_rad_s) == 0 else np.asarray(bandwidth_rad_s, float)
+    ncol = E.shape[1]
+    w = np.zeros(ncol) if len(bandwidth_rad_s) == 0 else np.asarray(bandwidth_rad_s, float)
+    h = np.zeros(ncol) if len(highpass_rad_s) == 0 else np.asarray(highpass_rad_s, float)
     col = np.flatnonzero(w > 0)
     white = np.flatnonzero(w <= 0)
-    g = col.size
-    na = n + g
+    rate = col[h[col] > 0]
+    low = col[h[col] <= 0]
+    na = n + low.size + 2 * rate.size
     Aa = np.zeros((na, na))
     Aa[:n, :n] = A
-    Aa[:n, n:] = E[:, col]
-    Aa[n:, n:] = -np.diag(w[col])
     Qc = np.zeros((na, na))
     Qc[:n, :n] = E[:, white] @ np.diag(psd[white]) @ E[:, white].T
     if len(process_psd):
         Qc[:n, :n] += np.diag(np.asarray(process_psd, float))
-    Qc[n:, n:] = np.diag(w[col] ** 2 * psd[col])
+    i = n
+    for j in col:                         # in column order: the low-pass and rate states
+        if h[j] > 0:
+            a, b = i, i + 1
+            Aa[a, a] = -h[j]
+            Aa[b, a], Aa[b, b] = w[j], -w[j]
+            Aa[:n, a] += w[j] * E[:, j]
+            Aa[:n, b] -= w[j] * E[:, j]
+            Qc[a, a] = psd[j]
+            i += 2
+        else:
+            Aa[:n, i] = E[:, j]
+            Aa[i, i] = -w[j]
+            Qc[i, i] = w[j] ** 2 * psd[j]
+            i += 1
     V = scipy.linalg.expm(np.block([[-Aa, Qc], [np.zeros((na, na)), Aa.T]]) * T)
     Ad = V[na:, na:].T
     Qd = Ad @ V[:na, na:]
