@@ -55,6 +55,7 @@ __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivativ
            "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
            "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
            "dryden_bandwidths", "KINEMATIC_PSD", "rate_gusts",
+           "RATE_GUST_HIGHPASS",
            "AirframeConfig", "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
@@ -252,6 +253,10 @@ def dryden_bandwidths(airspeed_m_s: float, span_m: float) -> tuple[float, float,
     return 0.0, math.pi * V / (4.0 * b), math.pi * V / (3.0 * b)
 
 
+# the rate gusts' high-pass corner in units of the Dryden corner V / L (``rate_gusts``)
+RATE_GUST_HIGHPASS = 0.4
+
+
 def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
                ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """(psd, highpass_rad_s) of the three columns of :func:`disturbance_matrix` as JSBSim's
@@ -266,22 +271,27 @@ def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
     the rotary gusts an aircraft feels depend on its heading against the wind. The cases fly
     north in a wind from the west (psi_w = 90 deg): body p_g = xi_q, the rate of the vertical
     gust, and r_g = xi_r, the rate of the gust along the body x axis (xi_v) -- measured on the
-    Aerosonde, 55 s each: corr(r_g, d xi_v / dt) 0.40, corr(r_g, d v_g / dt) 0.005 (with the
-    wind along the heading: 0.38 with the side gust's rate, and p_g = xi_p, std 0.16 instead
-    of 0.11 rad/s). Neither rotary gust is then seen in the lateral measurements (unlike the
-    milspec's r_g from the side gust, which sideslip measures), and neither has power at zero
+    Aerosonde, 55 s each (``python -m aerosonde.gust_axes``): corr(r_g, d xi_v / dt) 0.40,
+    corr(r_g, d v_g / dt) 0.005 (with the wind along the heading: 0.38 with the side gust's
+    rate, and p_g = xi_p, std 0.16 instead of 0.11 rad/s). Neither rotary gust is then seen in
+    the lateral measurements (unlike the milspec's r_g from the side gust, which sideslip
+    measures), and neither has power at zero
     frequency (unlike :func:`dryden_psd`'s low-passed white roll and yaw gusts, which explain
     a slow aileron drift):
 
-        roll: psd_p = 2 sigma_w^2 (2 V / L_w) / V^2, high-pass at V / L_w, low-pass pi V / (4 b)
-        yaw:  psd_r = 2 sigma_u^2 (2 V / L_u) / V^2, high-pass at V / L_u, low-pass pi V / (3 b)
+        roll: psd_p = 2 sigma_w^2 (2 V / L_w) / V^2, high-pass at h_p, low-pass pi V / (4 b)
+        yaw:  psd_r = 2 sigma_u^2 (2 V / L_u) / V^2, high-pass at h_r, low-pass pi V / (3 b)
 
-    (psd: the flat band of the rate of a first-order gust of variance sigma^2 and corner
-    2 V / L; the high-pass corner V / L, half JSBSim's, leaves room for the slow part of the
-    flown gusts: with 2 V / L the roll innovations' 3 s means had 1.6 times the white std on
-    0.5 h of moderate flight, with V / L 1.1). The side gust is :func:`dryden_psd`'s (white
-    vdot_g). Flying along the wind the roll gust is stronger and low-pass (xi_p): a design for
-    that heading must model it (not done: every case flies across the wind)."""
+    psd: the flat band of the rate of a first-order gust of variance sigma^2 and corner
+    2 V / L. The high-pass corners h = :data:`RATE_GUST_HIGHPASS` V / L, a fifth of JSBSim's
+    2 V / L, leave room for the slow part of what the model misses (measured by replaying
+    recorded no-fault flights, 4 rows x 450 s, seed 11, through the designs: at 2 V / L the
+    roll innovations' 3 s means had 1.6 times the white std in moderate air and the step GLR
+    and SPRT alarmed 8 + 13 times on the dispersed plant; at 0.4 V / L 0.86 and 1.24 times,
+    1 GLR alarm on the dispersed plant as the low-pass model's 1, 0 in moderate air; the
+    design's own delays 120 / 1180 -> 130 / 1220 ms). The side gust is :func:`dryden_psd`'s
+    (white vdot_g). Flying along the wind the roll gust is stronger and low-pass (xi_p): a
+    design for that heading must model it (not done: every case flies across the wind)."""
     w20 = _W20_FPS[level]
     V = airspeed_m_s / 0.3048
     h = min(max(altitude_m / 0.3048, 10.0), 1000.0)
@@ -293,7 +303,8 @@ def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
     q_v = dryden_psd(level, airspeed_m_s, altitude_m, span_m)[0]
     q_p = 2.0 * sw ** 2 * (2.0 * V / Lw) / V ** 2
     q_r = 2.0 * su ** 2 * (2.0 * V / Lu) / V ** 2
-    return (float(q_v), float(q_p), float(q_r)), (0.0, float(V / Lw), float(V / Lu))
+    hp = RATE_GUST_HIGHPASS
+    return (float(q_v), float(q_p), float(q_r)), (0.0, float(hp * V / Lw), float(hp * V / Lu))
 
 
 # White model error the Kalman residual of a JSBSim airframe expects on top of the gusts, per
