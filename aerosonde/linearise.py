@@ -255,6 +255,15 @@ def dryden_bandwidths(airspeed_m_s: float, span_m: float) -> tuple[float, float,
 
 # the rate gusts' high-pass corner in units of the Dryden corner V / L (``rate_gusts``)
 RATE_GUST_HIGHPASS = 0.4
+# with rate gusts, the low-passed white roll gust kept beside them at this fraction of
+# dryden_psd's intensity (airframe_config: a fourth column of E, the roll gust's direction):
+# without it the dispersed plant's slow model error shows in the roll-rate innovations --
+# measured, ftc-eval robustness --quick --rates 100 --hours 0.5 --jobs 1 --case
+# aerosonde-moderate-dispersion-0.1: 5 false alarms in 0.5 h without, 1 with 0.1, as the
+# low-pass model's 1 on the same rows; it costs the design's own delays in moderate air
+# 130 / 1220 -> 230 / 1300 ms (0.05 rad step / 0.05 rad/s drift; README "The JSBSim
+# design's gust model")
+ROLL_GUST_DC = 0.1
 
 
 def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
@@ -508,8 +517,25 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     lim = command_limits_rad(af, cfg.actuators.limit_rad, trim=m.trim, maps=maps)
     tp = m.trim
     span_m = float(fdm["metrics/bw-ft"]) * 0.3048
-    gusts = {lvl: rate_gusts(lvl, tp.airspeed_m_s, tp.altitude_m, span_m) for lvl in _W20_FPS}
-    presets = {lvl: config.DisturbancePreset(psd=g[0]) for lvl, g in gusts.items()}
+    # the roll and yaw gusts: low-passed white noise, or rate gusts (README "The JSBSim
+    # design's gust model"); with rate gusts and ROLL_GUST_DC > 0 a fourth column, the roll
+    # gust's direction again, low-passed white at that fraction of dryden_psd's intensity
+    rate = cfg.disturbance.rotary_gusts == "rate"
+    E_gust = disturbance_matrix(m)
+    bw: tuple[float, ...] = dryden_bandwidths(tp.airspeed_m_s, span_m)
+    hpass: tuple[float, ...] = ()
+    psds: dict[str, tuple[float, ...]] = {}
+    for lvl in _W20_FPS:
+        low = dryden_psd(lvl, tp.airspeed_m_s, tp.altitude_m, span_m)
+        if rate:
+            psd_r, hpass = rate_gusts(lvl, tp.airspeed_m_s, tp.altitude_m, span_m)
+            psds[lvl] = psd_r + ((ROLL_GUST_DC * low[1],) if ROLL_GUST_DC > 0 else ())
+        else:
+            psds[lvl] = low
+    if rate and ROLL_GUST_DC > 0:
+        E_gust = np.hstack([E_gust, E_gust[:, 1:2]])
+        bw, hpass = bw + (bw[1],), hpass + (0.0,)
+    presets = {lvl: config.DisturbancePreset(psd=v) for lvl, v in psds.items()}
     presets["default"] = presets[DEFAULT_TURBULENCE]
     preset = cfg.disturbance.preset
     if preset not in presets:
@@ -519,15 +545,15 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     C[0, 0] = 1.0 / tp.airspeed_m_s
     def tup(M):
         return tuple(tuple(float(v) for v in row) for row in np.asarray(M))
-    model = config.ModelConfig(A=tup(m.A), B=tup(m.B), C=tup(C), E=tup(disturbance_matrix(m)),
+    model = config.ModelConfig(A=tup(m.A), B=tup(m.B), C=tup(C), E=tup(E_gust),
                                D=None, initial_state=(0.0,) * 5)
     try:
         new = cfg.replace(model=model,
                           actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),
                           disturbance=config.DisturbanceConfig(
                               preset=preset, presets=presets,
-                              bandwidth_rad_s=dryden_bandwidths(tp.airspeed_m_s, span_m),
-                              highpass_rad_s=gusts["moderate"][1]),
+                              bandwidth_rad_s=bw, highpass_rad_s=hpass,
+                              rotary_gusts=cfg.disturbance.rotary_gusts),
                           # the detector models the turbulence (issue 12): the Kalman residual
                           # on the model augmented with the Dryden gust states of the
                           # configured preset, plus the kinematic model error; [robust]'s

@@ -105,11 +105,15 @@ class DisturbanceConfig:
     *rate* gust instead, n1_j = (s / (s + h_j)) (w_j / (s + w_j)) w: psd_j in the band
     h_j << omega << w_j, no power at zero frequency (a rotary gust that is the rate of a
     first-order velocity gust, as MIL-F-8785C's q_g and r_g; ``observer.augment_gusts``).
+    ``rotary_gusts``: how a JSBSim airframe's design models the roll and yaw gusts
+    (``aerosonde.linearise.airframe_config``): "lowpass" (low-passed white noise,
+    ``dryden_psd``) or "rate" (rate gusts, ``rate_gusts``); ignored by the linear models.
     """
     preset: str = "default"
     presets: dict[str, DisturbancePreset] = field(default_factory=dict)
     bandwidth_rad_s: Vector = ()
     highpass_rad_s: Vector = ()
+    rotary_gusts: str = "lowpass"
 
     @property
     def psd(self) -> np.ndarray:
@@ -119,6 +123,8 @@ class DisturbanceConfig:
     def validate(self, key: str) -> None:
         _check(self.preset in self.presets, f"{key}.preset",
                f"unknown preset {self.preset!r}; known: {sorted(self.presets)}")
+        _check(self.rotary_gusts in ("lowpass", "rate"), f"{key}.rotary_gusts",
+               f"{self.rotary_gusts!r}: expected \"lowpass\" or \"rate\"")
         for name, p in self.presets.items():
             _check(all(v >= 0 for v in p.psd), f"{key}.presets.{name}.psd", "must be >= 0")
 

@@ -46,9 +46,10 @@ def test_jsbsim_airframe_config_is_its_linearisation(cfg, name):
     d = design(ac.cfg, 100.0)
     # the JSBSim design models the turbulence (issue 12): the Kalman residual on the model
     # augmented with the roll and yaw gusts' shaping-filter states (two each: rate gusts,
-    # aerosonde.linearise.rate_gusts), both faults show at once
+    # aerosonde.linearise.rate_gusts; one more: the roll gust's low-passed part,
+    # ROLL_GUST_DC), both faults show at once
     assert ac.cfg.observer.residual == "kalman"
-    assert d.obs_A_d.shape == (9, 9) and d.p == 5
+    assert d.obs_A_d.shape == (10, 10) and d.p == 5
     HB = d.obs.H @ d.obs_B_d
     assert np.all(np.abs(HB).max(axis=0) > 1e-3), HB
     # the left-EA residual of the same model is decoupled from the three gusts (two channels

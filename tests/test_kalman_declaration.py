@@ -58,7 +58,7 @@ def test_a_drift_is_named_a_drift_at_declaration(jsbsim_design):
     tr = _fly(d, "aileron:incipient@1.0:rate=0.05")
     assert np.isfinite(tr.first_detection_s).all(), tr.first_detection_s
     assert (tr.false_alarms == 0).all() and (tr.actuator_at_declaration == 0).all()
-    # declared ~1.2 s after onset since the rate-gust model (aerosonde.linearise.rate_gusts;
+    # declared ~1.3 s after onset since the rate-gust model (aerosonde.linearise.rate_gusts;
     # ~1.5 s before, all 6 rows named incipient): 5 of these 6 rows named incipient, one abrupt
     # (less of the ramp seen when declared)
     named = tr.kind_at_declaration == KINDS.index("incipient")

@@ -89,29 +89,26 @@ def _crossings(cfg, rate_hz=100.0):
 
 
 def test_jsbsim_rotary_gusts_as_rates_shorten_the_designs_own_delays():
-    """The JSBSim design models the roll and yaw gusts as rate gusts (what JSBSim flies across
-    the wind, ``aerosonde.linearise.rate_gusts``): its own mean-GLR crossing for a 0.05 rad
-    aileron step and a 0.05 rad/s drift in moderate turbulence is shorter than the same
-    design's with the rotary gusts as low-passed white noise (``dryden_psd``, no high-pass),
-    which explains a slow drift as a roll gust; and with no turbulence both are the calm
-    design (the same crossings)."""
-    from aerosonde.linearise import airframe_config, dryden_psd
-    a = airframe_config(config.load(), "aerosonde")
-    cfg = a.cfg.replace(sprt=dataclasses.replace(a.cfg.sprt, glr_window_s=3.0))
-    dist = cfg.disturbance
-    assert len(dist.highpass_rad_s) == 3 and dist.highpass_rad_s[0] == 0.0
-    assert all(v > 0 for v in dist.highpass_rad_s[1:])
-    assert a.model is not None
-    tp = a.model.trim
-    from aerosonde.airframe import load_fdm, resolve
-    span = float(load_fdm(resolve("aerosonde"), 1.0 / 120.0)[0]["metrics/bw-ft"]) * 0.3048
-    old = dataclasses.replace(dist, highpass_rad_s=(), presets={
-        lvl: config.DisturbancePreset(psd=dryden_psd(lvl, tp.airspeed_m_s, tp.altitude_m, span))
-        for lvl in ("none", "moderate")})
+    """The JSBSim design models the roll and yaw gusts as rate gusts by default (what JSBSim
+    flies across the wind, ``aerosonde.linearise.rate_gusts``; ``[disturbance] rotary_gusts =
+    "rate"``): its own mean-GLR crossing for a 0.05 rad aileron step and a 0.05 rad/s drift in
+    moderate turbulence is shorter than the same design's with the rotary gusts as low-passed
+    white noise (``rotary_gusts = "lowpass"``, ``dryden_psd``), which explains a slow drift as
+    a roll gust; with no turbulence both are the calm design (the same crossings)."""
+    from aerosonde.linearise import airframe_config
+    base = config.load()
+    assert base.disturbance.rotary_gusts == "rate"
+    low_base = base.replace(disturbance=dataclasses.replace(base.disturbance,
+                                                            rotary_gusts="lowpass"))
+    new = airframe_config(base, "aerosonde").cfg
+    old = airframe_config(low_base, "aerosonde").cfg
+    hp = new.disturbance.highpass_rad_s
+    assert hp[0] == 0.0 and hp[1] > 0 and hp[2] > 0 and old.disturbance.highpass_rad_s == ()
     for lvl, shorter in (("moderate", True), ("none", False)):
-        new_s = _crossings(cfg.replace(disturbance=dataclasses.replace(dist, preset=lvl)))
-        old_s = _crossings(cfg.replace(disturbance=dataclasses.replace(old, preset=lvl)))
+        s_new, s_old = (_crossings(c.replace(
+            disturbance=dataclasses.replace(c.disturbance, preset=lvl),
+            sprt=dataclasses.replace(c.sprt, glr_window_s=3.0))) for c in (new, old))
         if shorter:
-            assert (new_s < old_s).all(), (lvl, new_s, old_s)
+            assert (s_new < s_old).all(), (lvl, s_new, s_old)
         else:
-            np.testing.assert_allclose(new_s, old_s)
+            np.testing.assert_allclose(s_new, s_old)
