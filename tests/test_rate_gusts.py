@@ -83,7 +83,8 @@ def _crossings(cfg, rate_hz=100.0):
     assert d.glr_den is not None
     T = 1.0 / rate_hz
     lam = 0.5 * np.array([0.05, 0.05 * T]) ** 2 * d.glr_den[:, [0, 2]]
-    hit = lam > d.glr_nats
+    h = np.asarray(d.glr_nats, float).reshape(-1)       # one threshold, or one per signature
+    hit = lam > (h[[0, 2]] if h.size > 1 else h)
     assert hit.any(axis=0).all(), "not reached within the window"
     return T * (1 + np.argmax(hit, axis=0))
 
