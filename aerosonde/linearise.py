@@ -51,7 +51,7 @@ from .trim import (
     trim,
 )
 
-__all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives",
+__all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivatives", "body_inertia",
            "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
            "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
            "dryden_bandwidths", "KINEMATIC_PSD", "rate_gusts",
@@ -72,12 +72,14 @@ class LinearisationError(AirframeError):
 @dataclass(frozen=True)
 class LateralModel:
     """xdot = A x + B u (+ E n1) about a trim; state order [v, p, r, phi, psi] (m/s, rad/s, rad),
-    inputs [aileron, rudder] (rad, from trim). ``method``: how A, B were obtained."""
+    inputs [aileron, rudder] (rad, from trim). ``method``: how A, B were obtained;
+    ``inertia_kg_m2`` the aircraft's (Jx, Jy, Jz, Jxz) (:func:`body_inertia`; () unknown)."""
     airframe: str
     trim: TrimPoint
     A: np.ndarray
     B: np.ndarray
     method: str
+    inertia_kg_m2: tuple = ()
 
     @property
     def poles(self) -> np.ndarray:
@@ -128,6 +130,18 @@ def lateral_derivatives(fdm, tp: TrimPoint, maps) -> tuple[np.ndarray, np.ndarra
     return A, B
 
 
+def body_inertia(fdm) -> tuple[float, float, float, float]:
+    """(Jx, Jy, Jz, Jxz) kg m^2 of the loaded aircraft (JSBSim's mass balance, after its
+    initial conditions ran), in Beard & McLain's signs: the inertia tensor
+    [[Jx, 0, -Jxz], [0, Jy, 0], [-Jxz, 0, Jz]]. JSBSim's ``inertia/ixz-slugs_ft2`` is the
+    tensor's J_13 itself (FGMassBalance), so Jxz = -ixz. The Aerosonde: 0.824, 1.135, 1.759,
+    0.120 (its aircraft file, from Beard & McLain 2012)."""
+    from .airframe import SLUG_FT2
+    ixx, iyy, izz, ixz = (float(fdm[f"inertia/{k}-slugs_ft2"]) * SLUG_FT2
+                          for k in ("ixx", "iyy", "izz", "ixz"))
+    return ixx, iyy, izz, -ixz
+
+
 def linearise(af: Airframe, airspeed_m_s: float | None = None, altitude_m: float | None = None,
               fdm=None, check: bool = True) -> LateralModel:
     """Trim ``af`` level at ``airspeed_m_s`` (default: cruise) and linearise its lateral axis
@@ -141,7 +155,9 @@ def linearise(af: Airframe, airspeed_m_s: float | None = None, altitude_m: float
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise LinearisationError(f"airframe {af.name}: the lateral linearisation at "
                                  f"{tp.airspeed_m_s:g} m/s is not finite")
-    model = LateralModel(af.name, tp, A, B, "finite-differences")
+    J = body_inertia(fdm)
+    ok = min(J[:3]) > 0 and J[0] * J[2] > J[3] ** 2 and all(map(math.isfinite, J))
+    model = LateralModel(af.name, tp, A, B, "finite-differences", J if ok else ())
     if check:
         check_design(model)
     return model
@@ -364,6 +380,8 @@ def model_toml(m: LateralModel) -> str:
         f"C = {_fmt_matrix(C)}",
         f"E = {_fmt_matrix(E)}",
         "initial_state = [0.0, 0.0, 0.0, 0.0, 0.0]",
+        "# body inertias [Jx, Jy, Jz, Jxz] kg m^2 (aerosonde.linearise.body_inertia)",
+        "inertia_kg_m2 = [" + ", ".join(f"{v:.6g}" for v in m.inertia_kg_m2) + "]",
         "",
     ]
     return "\n".join(lines)
@@ -546,7 +564,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     def tup(M):
         return tuple(tuple(float(v) for v in row) for row in np.asarray(M))
     model = config.ModelConfig(A=tup(m.A), B=tup(m.B), C=tup(C), E=tup(E_gust),
-                               D=None, initial_state=(0.0,) * 5)
+                               D=None, initial_state=(0.0,) * 5,
+                               inertia_kg_m2=tuple(float(v) for v in m.inertia_kg_m2))
     try:
         new = cfg.replace(model=model,
                           actuators=dataclasses.replace(cfg.actuators, limit_rad=tuple(lim)),

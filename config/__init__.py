@@ -53,6 +53,10 @@ class ModelConfig:
     E: Matrix
     D: Matrix | None = None
     initial_state: Vector = ()
+    # body inertias (Jx, Jy, Jz, Jxz) kg m^2 of a JSBSim airframe (Beard & McLain's signs:
+    # tensor [[Jx, 0, -Jxz], [0, Jy, 0], [-Jxz, 0, Jz]]); () unknown (the thesis airframe):
+    # the inertial coupling of a turn is then not modelled (ftc_service.core.heading)
+    inertia_kg_m2: Vector = ()
 
     @property
     def n(self) -> int:
@@ -74,6 +78,11 @@ class ModelConfig:
         _check(E.shape[0] == n, f"{key}.E", f"must have {n} rows, got {E.shape}")
         _check(D.shape == (C.shape[0], B.shape[1]), f"{key}.D", f"must be {C.shape[0]}x2")
         _check(len(self.initial_state) in (0, n), f"{key}.initial_state", f"must have {n} entries")
+        J = self.inertia_kg_m2
+        _check(len(J) in (0, 4), f"{key}.inertia_kg_m2", "must be [] or [Jx, Jy, Jz, Jxz]")
+        if J:
+            _check(min(J[:3]) > 0 and J[0] * J[2] > J[3] ** 2, f"{key}.inertia_kg_m2",
+                   f"must have Jx, Jy, Jz > 0 and Jx Jz > Jxz^2, got {list(J)}")
 
 
 @dataclass(frozen=True)

@@ -509,7 +509,8 @@ class Supervisor:
         self._hk = HeadingKinematics(1, float(np.asarray(A)[4, 2]) if A is not None else 1.0,
                                      enabled=self._hk_on and A is not None)
         T_s = getattr(getattr(design, "model", None), "T_s", None)
-        self._tk = (TurnKinematics(np.asarray(A, float), float(T_s))
+        J = getattr(getattr(getattr(design, "cfg", None), "model", None), "inertia_kg_m2", ())
+        self._tk = (TurnKinematics(np.asarray(A, float), float(T_s), inertia_kg_m2=J)
                     if self._hk_on and A is not None and T_s is not None else None)
         tc = self.cfg.tracking
         self._slew = SetpointSlew(1, tc.heading_slew_rad_s, tc.roll_slew_rad_s, tc.max_roll_rad)
@@ -680,7 +681,7 @@ class Supervisor:
             shift = getattr(core, "shift_prediction", None)
             if self._tk is not None and shift is not None and s.have_att:
                 shift(self._tk.increment(np.array([s.q_rad_s]), y[2:3], y[3:4],
-                                         np.array([s.theta_rad])), valid)
+                                         np.array([s.theta_rad]), y[1:2]), valid)
         except Exception as exc:
             self._core_error(exc)
             return

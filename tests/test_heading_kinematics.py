@@ -118,3 +118,49 @@ def test_shift_prediction_moves_every_plant_prediction_alike_in_both_backends():
     for o in outs[1:]:
         assert np.allclose(o, outs[0], rtol=0, atol=1e-12)
     assert np.abs(outs[0][0] - outs[0][1]).max() > 1e-3         # the shifted row saw it
+
+
+def test_inertial_coupling_of_a_steady_turn_from_the_aircraft_inertias():
+    """w_p, w_r of eq. (7) (``inertial_coupling``): 0 without rates, the Beard & McLain
+    Gamma terms with them (the Aerosonde's inertias: in a 30 deg bank turn at 23 m/s, w_p
+    ~ -0.02 rad/s^2), 0 for non-finite readings; ``TurnKinematics`` puts them on the p and r
+    rows only with inertias and a roll rate, and not at all when disabled."""
+    from ftc_service.core.heading import TurnKinematics, inertial_coupling
+    J = (0.8244, 1.135, 1.759, 0.1204)
+    assert np.all(inertial_coupling(0.0, 0.0, 0.0, J) == 0.0)
+    gam = J[0] * J[2] - J[3] ** 2
+    g1 = J[3] * (J[0] - J[1] + J[2]) / gam
+    g2 = (J[2] * (J[2] - J[1]) + J[3] ** 2) / gam
+    g7 = ((J[0] - J[1]) * J[0] + J[3] ** 2) / gam
+    p, q, r = 0.05, *coordinated_turn(9.80665 * np.tan(np.radians(30)) / 23.0,
+                                      np.radians(30), 0.0)
+    w = inertial_coupling(p, q, r, J)[0]
+    assert w[0] == pytest.approx(g1 * p * q - g2 * q * r, rel=1e-12)
+    assert w[1] == pytest.approx(g7 * p * q - g1 * q * r, rel=1e-12)
+    assert -0.025 < inertial_coupling(0.0, q, r, J)[0, 0] < -0.015
+    assert np.all(inertial_coupling([np.nan], [0.1], [0.2], J) == 0.0)
+    A = -np.eye(5)
+    with_j = TurnKinematics(A, 0.01, inertia_kg_m2=J)
+    dx = with_j.increment(q, r, np.radians(30), 0.0, p)
+    dx0 = TurnKinematics(A, 0.01).increment(q, r, np.radians(30), 0.0, p)
+    G = with_j.G
+    assert np.allclose(dx - dx0, np.array([0.0, w[0], w[1], 0.0, 0.0]) @ G.T, rtol=0,
+                       atol=1e-15)
+    assert np.all(with_j.increment(q, r, np.radians(30), 0.0) == dx0)    # no p: left out
+    assert np.all(TurnKinematics(A, 0.01, enabled=False, inertia_kg_m2=J).increment(
+        q, r, 0.5, 0.0, p) == 0.0)
+
+
+def test_the_jsbsim_design_carries_the_aircraft_inertias():
+    """``aerosonde.linearise`` exports the Aerosonde's body inertias (its aircraft file:
+    Jx 0.8244, Jy 1.135, Jz 1.759, Jxz 0.1204 kg m^2 in Beard & McLain's signs) into the
+    design's ``[model] inertia_kg_m2``; the thesis configuration has none; a bad tensor is
+    refused naming the key."""
+    import config
+    from aerosonde.linearise import airframe_config
+    J = airframe_config(config.load(), "aerosonde").cfg.model.inertia_kg_m2
+    assert np.allclose(J, (0.8244, 1.135, 1.759, 0.1204), rtol=2e-3, atol=0)
+    assert config.load().model.inertia_kg_m2 == ()
+    with pytest.raises(config.ConfigError, match="inertia_kg_m2"):
+        config.load(overrides={"model": {"inertia_kg_m2": [1.0, 1.0, 1.0, 2.0]}})
+

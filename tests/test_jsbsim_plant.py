@@ -144,6 +144,8 @@ def test_model_toml_is_a_valid_model_section(aerosonde_25):
     for j in range(2):                                              # no surface in span(E)
         assert np.linalg.matrix_rank(np.hstack([E, B[:, j:j + 1]])) == 3
     assert "aerosonde" in text.splitlines()[0]
+    assert len(m.inertia_kg_m2) == 4                                # body inertias exported
+    assert cfg.model.inertia_kg_m2 == pytest.approx(m.inertia_kg_m2, rel=1e-5)
 
 
 def test_uncontrollable_or_unobservable_models_are_refused(aerosonde_25):

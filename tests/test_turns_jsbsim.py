@@ -152,7 +152,7 @@ def measure_mismatch(rows: int = 4, seconds: float = 30.0) -> dict:
     the fit of each row's error on its known turn term (``core.heading.turn_rate_excess``
     eqs. 4-5: coefficient 1 = the term explains it). q and theta are read where the heading
     transform reads them (``scenario.HeadingKinematics.update``)."""
-    from ftc_service.core.heading import turn_rate_excess
+    from ftc_service.core.heading import inertial_coupling, turn_rate_excess
     from ftc_service.evaluation import scenario as sc
     d = aerosonde_design()
     qt: list[np.ndarray] = []
@@ -184,14 +184,117 @@ def measure_mismatch(rows: int = 4, seconds: float = 30.0) -> dict:
     phi = x[:-1, :, 3]
     w = turn_rate_excess(q_th[:-1, :, 0], x[:-1, :, 2], phi, q_th[:-1, :, 1],
                          np.asarray(d.cfg.model.A, float))
+    w[..., 1:3] = inertial_coupling(x[:-1, :, 1], q_th[:-1, :, 0], x[:-1, :, 2],
+                                    d.cfg.model.inertia_kg_m2)
     sel = (np.degrees(np.abs(phi)) >= 25) & (np.degrees(np.abs(phi)) < 35)
     sel[:20] = False
     sg = np.sign(phi[sel])[:, None]
-    out = {"bank_mean_error": (err[sel] * sg).mean(axis=0), "fit": {}}
-    for i in (0, 3):
+    out = {"bank_mean_error": (err[sel] * sg).mean(axis=0), "fit": {},
+           "bank_mean_left": ((err - w)[sel] * sg).mean(axis=0)}
+    for i in (0, 1, 2, 3):
         f, e = w[..., i][20:].ravel(), err[20:, :, i].ravel()
         out["fit"][i] = float(f @ e / (f @ f))
     return out
+
+
+PHASES = ("level", "entry", "steady", "exit")
+
+
+def turn_phase(phi_rad: np.ndarray, p_rad_s: np.ndarray) -> np.ndarray:
+    """Index in :data:`PHASES` per row: level |phi| < 5 deg, steady |phi| >= 22 deg, between
+    them entry (rolling into the bank, phi p > 0) or exit."""
+    ph = np.degrees(np.abs(phi_rad))
+    return np.where(ph < 5.0, 0, np.where(ph >= 22.0, 2, np.where(phi_rad * p_rad_s > 0, 1, 3)))
+
+
+class GlrStats:
+    """Monitor: the service's GLR (``Core._glr``: ``design.glr_signatures`` on the whitened
+    innovations, candidate onsets every ``glr_stride`` samples over ``glr_window_s``) shadowed
+    on ``res.innovation``, per turn phase (:func:`turn_phase`, true state): per signature the
+    whitened statistic z = sum / sqrt(den) of its oldest candidate once at least half a window
+    old (N(0, 1) on the design's own noise model: its mean x sign(phi) and std), and per row
+    the largest GLR (nats) reached in each phase. The alarms of the flight: (t, row, phase,
+    phi deg, SPRT channels that fired, the kind and surface named)."""
+
+    def __init__(self, d, rows: int):
+        self.d = d
+        N, J = d.glr_psi.shape[0], d.glr_psi.shape[1]
+        G = -(-N // d.glr_stride)
+        self.N, self.G, self.J = N, G, J
+        self.num = np.zeros((rows, G, J))
+        self.age = np.full((rows, G), -1)
+        self.k = np.zeros(rows, int)
+        self.zs, self.zz = np.zeros((4, J)), np.zeros((4, J))
+        self.zn = np.zeros(4)
+        self.glr_max = np.zeros((rows, 4, J))
+        self.alarms: list[tuple] = []
+
+    def update(self, t, res, y, x):
+        d = self.d
+        eta, run = np.asarray(res.innovation), np.asarray(res.tested)
+        B = eta.shape[0]
+        rows = np.nonzero(run & (self.k % d.glr_stride == 0))[0]
+        slot = (self.k[rows] // d.glr_stride) % self.G
+        self.num[rows, slot] = 0.0
+        self.age[rows, slot] = 0
+        live = (self.age >= 0) & run[:, None]
+        a = np.clip(self.age, 0, self.N - 1)
+        num = self.num + np.einsum("bgjp,bp->bgj", d.glr_psi[a], eta)
+        self.num = np.where(live[..., None], num, self.num)
+        lam = np.where(live[..., None], 0.5 * self.num ** 2 / d.glr_den[a], 0.0)
+        ag = np.where(live, self.age, -1)
+        age = np.where(live, self.age + 1, self.age)
+        self.age = np.where(age >= self.N, -1, age)
+        self.k = np.where(run, self.k + 1, self.k)
+        ph = turn_phase(x[:, 3], x[:, 1])
+        bi = np.arange(B)
+        g = np.argmax(ag, axis=1)
+        z = self.num[bi, g] / np.sqrt(d.glr_den[np.clip(ag[bi, g], 0, self.N - 1)])
+        full = ag[bi, g] >= self.N // 2
+        sg = np.sign(x[:, 3])
+        for k in range(4):
+            m = (ph == k) & full
+            self.zs[k] += (z[m] * sg[m, None]).sum(0)
+            self.zz[k] += (z[m] ** 2).sum(0)
+            self.zn[k] += m.sum()
+        self.glr_max[bi, ph] = np.maximum(self.glr_max[bi, ph], lam.max(axis=1))
+        for j in np.nonzero(res.events & 1)[0]:
+            self.alarms.append((round(float(t), 2), int(j), PHASES[ph[j]],
+                                round(float(np.degrees(x[j, 3])), 1),
+                                np.nonzero(res.channels[j])[0].tolist(), int(res.kind[j]),
+                                int(res.actuator[j])))
+        return np.zeros(B, bool)
+
+
+def glr_stats(case_name: str = "aerosonde-turns-moderate", chunks: int = 2) -> dict:
+    """Fly the first ``chunks`` no-fault chunks of ``ftc-eval robustness --quick``'s case
+    ``case_name`` at 100 Hz (their rows, duration and seeds: 60 rows x 15 s each) with
+    :class:`GlrStats`: detections, the z statistics per phase and signature, the rows whose
+    GLR passed 10 / 14 nats per phase, the alarms."""
+    from ftc_service.evaluation import robustness as rb
+    ci = [i for i, c in enumerate(rb.CASES) if c.name == case_name][0]
+    case = rb.CASES[ci]
+    su = rb.case_setup(case, config.load(), [RATE_HZ])
+    d = design(su.cfg, RATE_HZ)
+    assert d.glr_psi is not None, "the JSBSim designs run the GLR ([sprt] glr_nats)"
+    _, rows, dur = rb.QUICK.part(case)[0][RATE_HZ]
+    det, mons = 0, []
+    for j in range(chunks):
+        mon = GlrStats(d, rows)
+        tr = rb._fly(d, case, su.cfg, fault_rows([None] * rows), dur,
+                     rb._seed(0, ci, 0, 1, j), rb._draw_seed(0, ci, 1, j), monitors=[mon])
+        det += int(tr.detections.sum())
+        mons.append(mon)
+    zn = sum(m.zn for m in mons)
+    mu = sum(m.zs for m in mons) / np.maximum(zn, 1)[:, None]
+    sd = np.sqrt(sum(m.zz for m in mons) / np.maximum(zn, 1)[:, None] - mu ** 2)
+    gm = np.concatenate([m.glr_max for m in mons])
+    names = [f"{d.cfg.sprt.glr_shapes[s // 2]}-{('aileron', 'rudder')[s % 2]}"
+             for s in range(d.glr_psi.shape[1])]
+    return {"case": case_name, "hours": chunks * rows * dur / 3600.0, "detections": det,
+            "names": names, "z_mean_x_sign": mu, "z_std": sd, "samples": zn,
+            "rows_over_10": (gm > 10).sum(axis=0), "rows_over_14": (gm > 14).sum(axis=0),
+            "alarms": [(j,) + al for j, m in enumerate(mons) for al in m.alarms]}
 
 
 def test_heading_step_on_jsbsim_aerosonde_settles_within_3_deg():
@@ -249,7 +352,36 @@ if __name__ == "__main__":             # the long measurement of the module docs
     ap.add_argument("--turbulence", default="none", choices=["none", "light", "moderate"])
     ap.add_argument("--mismatch", action="store_true",
                     help="print the linear model's one-step error in calm banked turns")
+    ap.add_argument("--glr-stats", action="store_true",
+                    help="the GLR's whitened statistics per turn phase on ftc-eval robustness's "
+                         "no-fault chunks of --case (GlrStats)")
+    ap.add_argument("--case", default="aerosonde-turns-moderate")
+    ap.add_argument("--chunks", type=int, default=2, help="with --glr-stats: 0.25 h each")
+    ap.add_argument("--turn-bank-deg", type=float, default=None,
+                    help="with --glr-stats: the bank the design's yaw gust is sized for "
+                         "(aerosonde.linearise.TURN_BANK_DEG; 0 = the level design's)")
     a = ap.parse_args()
+    if a.turn_bank_deg is not None:
+        import aerosonde.linearise
+        aerosonde.linearise.TURN_BANK_DEG = a.turn_bank_deg
+    if a.glr_stats:
+        t0 = time.time()
+        gs = glr_stats(a.case, a.chunks)
+        print(f"{gs['case']} {gs['hours']:.2f} h (ftc-eval robustness --quick's first "
+              f"{a.chunks} no-fault chunks at 100 Hz): {gs['detections']} false alarms "
+              f"[{time.time() - t0:.0f} s wall]")
+        for k, ph in enumerate(PHASES):
+            print(f"  {ph:6s} ({int(gs['samples'][k])} samples) z mean x sign(phi) / std: "
+                  + ", ".join(f"{nm} {m:+.3f} / {v:.3f}" for nm, m, v in
+                              zip(gs["names"], gs["z_mean_x_sign"][k], gs["z_std"][k],
+                                  strict=True))
+                  + "; rows with GLR > 10 / 14 nats: "
+                  + ", ".join(f"{nm} {int(o10)} / {int(o14)}" for nm, o10, o14 in
+                              zip(gs["names"], gs["rows_over_10"][k], gs["rows_over_14"][k],
+                                  strict=True)))
+        for al in gs["alarms"]:
+            print("  alarm (chunk, t s, row, phase, phi deg, SPRT channels, kind, surface):", al)
+        raise SystemExit(0)
     if a.mismatch:
         mm = measure_mismatch()
         e = mm["bank_mean_error"]
@@ -258,7 +390,9 @@ if __name__ == "__main__":             # the long measurement of the module docs
                                                              "r rad/s^2", "phi rad/s",
                                                              "psi rad/s"), e, strict=True))
               + f"; fitted coefficient of eq. (4) on the v row {mm['fit'][0]:.3f}, of eq. (5)"
-              f" on the phi row {mm['fit'][3]:.3f}")
+              f" on the phi row {mm['fit'][3]:.3f}, of eq. (7) on the p row "
+              f"{mm['fit'][1]:.3f} and the r row {mm['fit'][2]:.3f}; left with them: "
+              + ", ".join(f"{v:+.4f}" for v in mm["bank_mean_left"]))
         raise SystemExit(0)
     secs = 3600.0 * a.hours / a.rows
     for prof in a.profiles:

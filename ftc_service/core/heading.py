@@ -53,12 +53,27 @@ predictions of the FDI observer and of every bank model after each step
 prediction error of the linear model on the true states at 25-35 deg of bank in the turn
 profile, ``python tests/test_turns_jsbsim.py --mismatch``): the v row is off by
 -0.28 m/s^2 x sign(phi) and (4) explains it with a fitted coefficient of 0.97, the phi row by
-1.4e-3 rad/s and (5) with 0.99 (the p and r rows by -0.014 and -0.004 rad/s^2: the inertial
-q r coupling, under 1e-4 rad of aileron or rudder, left out); without them the roll
-channel's innovation is biased by ~0.03-0.05 sigma in the direction of the bank, and the
-0.5 sigma SPRT accumulates that into false alarms in turns in turbulence. The heading row's
-own term is (2), taken out of the measurement above. Non-finite inputs give w = 0; |w| is
-bounded like d.
+1.4e-3 rad/s and (5) with 0.99; without them the roll channel's innovation is biased by
+~0.03-0.05 sigma in the direction of the bank, and the 0.5 sigma SPRT accumulates that into
+false alarms in turns in turbulence. The heading row's own term is (2), taken out of the
+measurement above. Non-finite inputs give w = 0; |w| is bounded like d.
+
+The p and r rows carry the inertial coupling of the moment equations, which the trim
+linearisation (p = q = r = 0) cannot see: with the body inertias (Jx, Jy, Jz, Jxz) of the
+airframe (``[model] inertia_kg_m2``, from a JSBSim airframe's mass balance:
+``aerosonde.linearise.body_inertia``) and Gamma = Jx Jz - Jxz^2 (Beard & McLain 2012 eq. 3.13),
+
+    w_p = G1 p q - G2 q r,   w_r = G7 p q - G1 q r                       (rad/s^2)      (7)
+    G1 = Jxz (Jx - Jy + Jz) / Gamma,  G2 = (Jz (Jz - Jy) + Jxz^2) / Gamma,
+    G7 = ((Jx - Jy) Jx + Jxz^2) / Gamma
+
+from the measured p, q, r (:func:`inertial_coupling`; the Aerosonde: G1 0.122, G2 0.775,
+G7 -0.168; in a 30 deg bank turn at 23 m/s, q r ~ 0.026 rad^2/s^2: w_p ~ -0.020 rad/s^2).
+Measured as (4)-(5) above (``--mismatch``): the r row's error at 25-35 deg of bank,
+-0.0039 rad/s^2, is explained with a fitted coefficient of 1.02 (-0.0004 left), the p row's,
+-0.0139, with 0.68 (+0.0087 left: the turn's higher lift coefficient raises the roll due to
+yaw rate, aerodynamics the trim model does not have). Without inertias (the thesis airframe)
+(7) is 0.
 """
 from __future__ import annotations
 
@@ -67,12 +82,13 @@ import numpy.typing as npt
 
 __all__ = ["MIN_COS_THETA", "MAX_D_RAD_S", "G0_M_S2", "heading_rate_excess",
            "heading_offset_step", "HeadingKinematics", "turn_rate_excess", "TurnKinematics",
-           "SetpointSlew"]
+           "SetpointSlew", "inertial_coupling"]
 
 MIN_COS_THETA = 0.1       # cos(84.3 deg): (1) is singular at theta = +-90 deg
 MAX_D_RAD_S = 5.0         # |d| bound (rad/s); a real excess is a fraction of the turn rate
 G0_M_S2 = 9.80665         # standard gravity, m/s^2 (as aerosonde.linearise)
 MAX_W_V_M_S2 = 20.0       # |w_v| bound of (4), m/s^2 (2 g: beyond it the reading is wrong)
+MAX_W_RATE_RAD_S2 = 20.0  # |w_p|, |w_r| bound of (7), rad/s^2 (beyond any rate a reading holds)
 
 
 def heading_rate_excess(q: npt.ArrayLike, r: npt.ArrayLike, phi: npt.ArrayLike,
@@ -148,13 +164,33 @@ def turn_rate_excess(q: npt.ArrayLike, r: npt.ArrayLike, phi: npt.ArrayLike,
     return w
 
 
-class TurnKinematics:
-    """The known input (4)-(5) over one sample period, (6): :meth:`increment` gives dx (B, n)
-    for ``Core.shift_prediction``. ``A`` (n, n) the design's continuous model, ``T_s`` the
-    period (s); ``enabled=False`` (the thesis airframe, whose linear plant flies the model):
-    dx = 0."""
+def inertial_coupling(p: npt.ArrayLike, q: npt.ArrayLike, r: npt.ArrayLike,
+                      inertia_kg_m2) -> np.ndarray:
+    """(w_p, w_r) (B, 2) rad/s^2 of (7): the inertial coupling of the roll and yaw moment
+    equations from the measured p, q, r (rad/s, broadcast over rows) and the body inertias
+    ``(Jx, Jy, Jz, Jxz)`` kg m^2 (Beard & McLain's signs). Non-finite rows give 0; each term is
+    bounded by :data:`MAX_W_RATE_RAD_S2`."""
+    Jx, Jy, Jz, Jxz = (float(v) for v in inertia_kg_m2)
+    gam = Jx * Jz - Jxz ** 2
+    g1 = Jxz * (Jx - Jy + Jz) / gam
+    g2 = (Jz * (Jz - Jy) + Jxz ** 2) / gam
+    g7 = ((Jx - Jy) * Jx + Jxz ** 2) / gam
+    pa, qa, ra = np.broadcast_arrays(*(np.atleast_1d(np.asarray(a, float)) for a in (p, q, r)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        w = np.stack([g1 * pa * qa - g2 * qa * ra, g7 * pa * qa - g1 * qa * ra], axis=-1)
+    w = np.where(np.isfinite(w), w, 0.0)
+    return np.clip(w, -MAX_W_RATE_RAD_S2, MAX_W_RATE_RAD_S2)
 
-    def __init__(self, A: np.ndarray, T_s: float, enabled: bool = True) -> None:
+
+class TurnKinematics:
+    """The known input (4)-(5) and (7) over one sample period, (6): :meth:`increment` gives dx
+    (B, n) for ``Core.shift_prediction``. ``A`` (n, n) the design's continuous model, ``T_s``
+    the period (s), ``inertia_kg_m2`` the airframe's (Jx, Jy, Jz, Jxz) (``[model]
+    inertia_kg_m2``; empty: (7) left out); ``enabled=False`` (the thesis airframe, whose
+    linear plant flies the model): dx = 0."""
+
+    def __init__(self, A: np.ndarray, T_s: float, enabled: bool = True,
+                 inertia_kg_m2=()) -> None:
         import scipy.linalg
         self.A = np.asarray(A, float)
         n = self.A.shape[0]
@@ -163,12 +199,21 @@ class TurnKinematics:
         M[:n, n:] = np.eye(n) * float(T_s)
         self.G = scipy.linalg.expm(M)[:n, n:]          # int_0^T expm(A s) ds
         self.enabled = bool(enabled)
+        J = tuple(float(v) for v in inertia_kg_m2)
+        self.inertia_kg_m2 = J if len(J) == 4 else ()
 
-    def increment(self, q, r, phi, theta) -> np.ndarray:
-        """dx = G w (B, n) of the sample's measured q, r, phi, theta (rad/s, rad)."""
+    def increment(self, q, r, phi, theta, p=None) -> np.ndarray:
+        """dx = G w (B, n) of the sample's measured q, r, phi, theta (rad/s, rad) and roll
+        rate ``p`` (rad/s; None: (7) left out)."""
         w = turn_rate_excess(q, r, phi, theta, self.A)
         if not self.enabled:
             return np.zeros_like(w)
+        if self.inertia_kg_m2 and p is not None:
+            wi = inertial_coupling(p, q, r, self.inertia_kg_m2)
+            ok = np.isfinite(np.broadcast_to(np.asarray(phi, float), w.shape[:-1])) & \
+                np.isfinite(np.broadcast_to(np.asarray(theta, float), w.shape[:-1]))
+            w[..., 1] = np.where(ok, wi[..., 0], 0.0)
+            w[..., 2] = np.where(ok, wi[..., 1], 0.0)
         return w @ self.G.T
 
 

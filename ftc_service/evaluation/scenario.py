@@ -466,7 +466,8 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
     # (core/heading.py); the linear vehicles fly the model's psi_dot = a42 r: off there
     hk = HeadingKinematics(B, float(model.A[4, 2]), enabled=isinstance(veh, JSBSimVehicles))
     # ... and the turn kinematics of the v and phi rows, a known input to the predictions
-    tk = TurnKinematics(np.asarray(cfg.model.A, float), T, enabled=hk.enabled)
+    tk = TurnKinematics(np.asarray(cfg.model.A, float), T, enabled=hk.enabled,
+                        inertia_kg_m2=cfg.model.inertia_kg_m2)
     # a new setpoint reaches the tracking law through the prefilter (heading.SetpointSlew)
     slew = SetpointSlew(B, cfg.tracking.heading_slew_rad_s, cfg.tracking.roll_slew_rad_s,
                          cfg.tracking.max_roll_rad)
@@ -507,7 +508,7 @@ def run_batch(design: Design, faults: FaultRows, duration_s: float, seed: int = 
         res = core.step(y)
         if tk.enabled:
             qt = veh.q_theta                  # type: ignore[union-attr]  # JSBSim only
-            core.shift_prediction(tk.increment(qt[:, 0], y[:, 2], y[:, 3], qt[:, 1]))
+            core.shift_prediction(tk.increment(qt[:, 0], y[:, 2], y[:, 3], qt[:, 1], y[:, 1]))
         u = res.u
         for i, mon in enumerate(mons):
             al = np.asarray(mon.update(t, res, y, x), bool).reshape(B)
