@@ -826,8 +826,13 @@ class Core(StateAttributes):
         if self._ext:        # a reading found faulty stays distrusted (a jump is seen once)
             latched = latched | (self.fault & (self.sens >= 0))
         cleared = infault & (self.clear_count >= d.clear_samples) & ~latched
-        if self._sensors:    # an alert that goes out now is not cleared in the same step
-            cleared &= ~self._ann_now
+        if self._sensors:    # an alert that goes out now is not cleared in the same step,
+            # nor a declaration whose alert waits for the sensor/surface decision: a quiet
+            # residual there is no sign of health (a reading's step is seen at its onset, then
+            # the observer absorbs it), and the restart at a clear would lose the onset the
+            # decision is made on (a 0.05 rad/s p bias at 250 Hz: declared at its onset,
+            # cleared unseen, re-declared without its onset and named the aileron)
+            cleared &= ~self._ann_now & self.announced
         if d.clear_on_nominal and cleared.any():
             # The Kalman residual's quiet is no sign of health: its predictor explains a
             # persistent fault by the gust states within a few tenths of a second, and the

@@ -1528,8 +1528,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             latched = latched or (fault[b] and sens[b] >= 0)
             for h in range(H):      # the declared hypothesis, both surfaces for a pair
                 faults[h, b] = fault[b] and (actuator[b] == h or (h < 2 and multi[b]))
-        # (an alert that goes out now is not cleared in the same step)
+        # (an alert that goes out now is not cleared in the same step, nor a declaration
+        # whose alert waits for the sensor/surface decision: engine._decide)
         if infault and clear_count[b] >= dims[D_CLEAR] and not latched and not ann_now and (
+                dims[D_SENS] == 0 or announced[b]) and (
                 dims[D_CLEARNOM] == 0 or mem[0, b] < mem[active[b], b]):
             fault[b] = False
             actuator[b] = -1
