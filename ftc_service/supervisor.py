@@ -165,7 +165,11 @@ class Settle:
             return events
         self.left -= 1
         self.blind = self.blind or not reported
-        if events & detected_bit and self.blind:
+        # a declaration whose alert still waits for the sensor/surface decision
+        # (``[isolation] sensors``) is one too: it would go out after the window
+        state = getattr(core, "state", None)
+        pending = state is not None and bool(state.fault[0]) and not bool(state.announced[0])
+        if (events & detected_bit or pending) and self.blind:
             core.reset()
             self.resets += 1
             return 0

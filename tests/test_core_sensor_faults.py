@@ -212,6 +212,46 @@ def test_sensor_biases_never_named_a_surface():
         assert sum(log[0][2] == i for log in logs) >= 6, (spec, logs)
 
 
+@pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
+def test_stuck_readings_named_the_sensor(rate):
+    """A frozen reading (``p:stuck``, ``r:stuck``: the sensor repeats its value) is named that
+    sensor and never a surface, 4 seeds per sensor: white measurement noise never repeats a
+    value (``[isolation] stuck_repeats``), a surface fault leaves it on every reading. Before
+    that rule the step GLRs named a surface for a stuck p gyro in 7 / 8 / 8 runs of 8 at 100 /
+    250 / 1000 Hz (``python tests/test_core_sensor_faults.py --matrix --rows 8``)."""
+    specs = ["p:stuck@1", "r:stuck@1"]
+    out = _declarations(rate, specs, 4, seed=34)
+    for spec, logs in out.items():
+        i = SENSORS.index(spec.split(":")[0])
+        for log in logs:
+            assert all(a == -1 and se == i for _, a, se in log), (spec, log)
+        # a frozen reading is detected only once the vehicle has moved off it (a stuck r not
+        # within the 3 s in 1 of 8 runs at 100 Hz): most, not all
+        assert sum(bool(log) for log in logs) >= 2, (spec, logs)
+
+
+def test_repeated_readings_counted_only_where_noise_is_expected():
+    """``same_n`` counts the valid samples in a row that repeat the last valid reading exactly;
+    a missing sample neither counts nor breaks the run; an output designed noise-free (std 0)
+    is never taken for stuck (``Core._stuck_ok``)."""
+    d = design(config.load(overrides=EXTENDED), 100.0)
+    core = Core(d, 2, backend="numpy")
+    y = np.full((2, d.model.m), 0.01)
+    core.step(y)
+    for _ in range(3):
+        core.step(y)
+    core.step(np.full((2, d.model.m), np.nan))         # a missing sample
+    core.step(y)
+    assert core.same_n.tolist() == [[4] * d.model.m] * 2
+    y2 = y.copy()
+    y2[:, 1] += 1e-9
+    core.step(y2)
+    assert core.same_n[:, 1].tolist() == [0, 0] and core.same_n[0, 0] == 5
+    over = {**EXTENDED, "sensor_noise": {"std": [0.005, 0.0, 0.005, 0.002, 0.002]}}
+    assert Core(design(config.load(overrides=over), 100.0), 1, backend="numpy"
+                )._stuck_ok.tolist() == [True, False, True, True, True]
+
+
 @pytest.mark.parametrize("rate", [100.0, 250.0])
 def test_pair_beyond_authority_is_unrecoverable(rate):
     """Both surfaces biased: the pair model trims only with u_j = -f_j on each surface, within

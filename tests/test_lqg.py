@@ -13,7 +13,10 @@ from ftc_service.evaluation.scenario import fault_rows, run_batch
 @pytest.mark.parametrize("rate", [100.0, 250.0, 1000.0])
 def test_every_bank_controller_is_stable_sampled(design_at, rate):
     d = design_at(rate)
-    assert len(d.bank) == 9
+    # the surface models, and with sensor naming and the second-surface watch (issue 14) the
+    # pair's and one per sensor
+    ic = d.cfg.isolation
+    assert len(d.bank) == 9 + (1 if ic.second_fault else 0) + (5 if ic.sensors else 0)
     for bm in d.bank:
         true_B = d.model.B_d.copy()
         if bm.kind == "stuck":

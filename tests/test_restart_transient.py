@@ -76,8 +76,13 @@ def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=
 
 
 def test_late_first_command_after_a_drift_looks_like_a_fault_without_the_settle_window():
+    # the mechanism: every seed, declared at the second sample; its alert then, or with sensor
+    # naming on ([isolation] sensors) once the sensor/surface decision is made (at most
+    # sensor_wait_s later: measured at the wait, 41)
+    wait = round(config.load().isolation.sensor_wait_s * RATE) if config.load(
+    ).isolation.sensors else 0
     hits = [restart(8, None, seed=s)[0][:1] for s in range(4)]
-    assert hits == [[1]] * 4, hits          # the mechanism: every seed, at the second sample
+    assert all(len(h) == 1 and 1 <= h[0] <= 1 + wait for h in hits), hits
     hits = [restart(0, None, seed=s)[0] for s in range(4)]
     assert hits == [[]] * 4, hits           # on time, nothing
 

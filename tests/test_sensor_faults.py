@@ -444,10 +444,15 @@ def test_the_evaluator_flies_sensor_faults_on_the_readings_and_both_faults_of_a_
     np.testing.assert_allclose(f[:, 0], np.where(t >= 0.2 - 1e-9, 0.05, 0.0), atol=1e-12)
     np.testing.assert_allclose(f[:, 1], np.where(t >= 0.3 - 1e-9, 0.05, 0.0), atol=1e-12)
     # a gross sensor bias (100 sigma) is in the reading of the onset's sample: declared there,
-    # counted as a detection with delay 0, not as a false alarm
+    # not counted as a false alarm; with sensor naming on (the default) its alert, the
+    # detection counted, waits for the sensor/surface decision (at most sensor_wait_s;
+    # measured 20-40 ms here), and names the gyro
     big = run_batch(d100, fault_rows([parse_scenario("p:bias@0.5:magnitude=0.5")] * 3), 0.8,
                     seed=1)
-    assert big.first_detection_s.tolist() == [0.5] * 3 and big.false_alarms.tolist() == [0] * 3
+    assert big.false_alarms.tolist() == [0] * 3
+    wait = d100.cfg.isolation.sensor_wait_s if d100.cfg.isolation.sensors else 0.0
+    assert np.all((big.first_detection_s >= 0.5 - 1e-9)
+                  & (big.first_detection_s <= 0.5 + wait + 1e-9)), big.first_detection_s
     pair = scen[4]
     assert pair is not None
     pairs = fault_rows([parse_scenario(pair)] * 4)

@@ -208,6 +208,10 @@ class Core(StateAttributes):
         self._sens_gap = 2.0 * ic.sensor_nats
         self._sens_margin = float(ic.sensor_margin)
         self._off_gap = 2.0 * ic.sensor_off_nats
+        # a reading repeated exactly ``stuck_repeats`` samples in a row is stuck (only where
+        # the design expects white noise on it: a noise-free reading may repeat)
+        self._stuck_n = int(ic.stuck_repeats) if self._sensors else 0
+        self._stuck_ok = np.asarray(d.cfg.sensor_noise.std, float) > 0
         pairs = [i for i, b in enumerate(bank) if b.kind == "pair"]
         self._pair_fidx = (self._offs[pairs[0]] + d.model.n + np.arange(2)) if pairs else None
         if self._sensors:
@@ -442,6 +446,8 @@ class Core(StateAttributes):
         if not valid.all():
             y = np.where(valid[:, None], y, 0.0)
         self._apply_input(u_applied, applied_valid)
+        if self._stuck_n:
+            self._repeats(y, valid)
         events = np.zeros(B, int)
         run, innov, r, eta, alarm, llr, ev_S, ev_n = self._residual_test(y, valid)
         alarm_any = alarm.any(axis=1)
@@ -539,6 +545,13 @@ class Core(StateAttributes):
             self.X = np.where(c, self.X + dX, self.X)
             self.pred_ueff = np.where(c[:, :, None], ueff, self.pred_ueff)
 
+    def _repeats(self, y: np.ndarray, valid: np.ndarray) -> None:
+        """Count, per output, the valid samples in a row whose reading repeats the last valid
+        one exactly (``same_n``; a stuck reading, ``_sensor_stage``)."""
+        v = valid[:, None]
+        self.same_n = np.where(v, np.where(y == self.y_last, self.same_n + 1, 0), self.same_n)
+        self.y_last = np.where(v, y, self.y_last)
+
     # -- 1-3: observer residual, whitening, SPRT
     def _residual_test(self, y, valid):
         d = self.design
@@ -599,6 +612,7 @@ class Core(StateAttributes):
         # the residual increments since the test last restarted, this sample included
         rho = isolation.increment(d.isolation, r, self.r_prev)
         if self._sensors:   # innovations of all channels (isolation.onset_tables), last R kept
+            self.run_n = np.where(run, self.run_n + 1, 0)
             ip = d.isolation
             assert ip.wK is not None, "sensor isolation designs the innovation filter wK"
             if seed_now.any():
@@ -815,6 +829,8 @@ class Core(StateAttributes):
             # GLR's best fault shape): the window's fault estimate on the Kalman residual is
             # 4-7x the fault and noisy over its first samples (README, robustness)
             early = self.fault & (self.win_count < d.window) & (self.decl_kind != UNKNOWN)
+            if self._ext:    # not a pair's second fault: that kind is its own window's
+                early &= ~self.multi
             self.kind = np.where(early, self.decl_kind, self.kind)
         if self._ext:
             self.kind[self.iso >= 2] = UNKNOWN
@@ -902,8 +918,12 @@ class Core(StateAttributes):
         effectiveness and stuck surfaces (not steps: a gyro step can fit them better than a
         surface step), and a surface for slow gyro faults. What the alert said, sensor or
         surface, stands: a surface fault's later course (a loss, a float: not steps) is no
-        evidence of a sensor step. Returns ``iso`` with the sensor rows as 2 + sensor index; the
-        rows with two surface faults keep their isolation."""
+        evidence of a sensor step. A reading repeated exactly ``stuck_repeats`` samples in a row
+        (``_repeats``; white measurement noise never repeats a value, a surface fault leaves the
+        noise on every reading) is stuck: that sensor is named at once, the longest repeated
+        one (a stuck gyro was named a surface in 7-8 of 8 runs by the step GLRs: a frozen
+        reading is no step). Returns ``iso`` with the sensor rows as 2 + sensor index; the rows
+        with two surface faults keep their isolation."""
         iso = np.where(self.multi, self.iso, iso)
         if not self._sensors:
             return iso
@@ -924,15 +944,26 @@ class Core(StateAttributes):
             # what no surface fault can make: the episode window's increments off span(G)
             E = isolation.off_surface(self.design.isolation, self._off_Q, self.ep_S[rows],
                                       self.ep_n[rows])
-            off = E > self._off_gap
+            # a missing sample or a re-seed among the onset candidates or since the
+            # declaration breaks the signatures' timing and the increments' model: no step
+            # or off-span evidence then (an aileron step through a 20 %-loss link was named
+            # the p gyro on it), the surface as without sensor naming
+            gap = self.run_n[rows] < self._dims.R + self.pend_n[rows]
+            off = (E > self._off_gap) & ~gap
             sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
                           | (self.pend_n[rows] >= self._wait))
             self.sens[rows[sdec]] = best[sdec]
+            if self._stuck_n:        # a stuck reading (the longest repeated one) is named
+                same = np.where(self._stuck_ok[None, :], self.same_n[rows], -1)
+                st = np.argmax(same, axis=1)
+                stuck = same[np.arange(rows.size), st] >= self._stuck_n
+                self.sens[rows[stuck]] = st[stuck]
+                off = off | stuck
             # a surface: its step beats every sensor's, or no sensor bias or drift explains
             # the episode window as well as a surface fault does (isolation.sensor_misfit)
             M = isolation.sensor_misfit(self.design.isolation, self._shapes, self.ep_S[rows],
                                         self.ep_n[rows])
-            surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap)) & ~off
+            surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap) | gap) & ~off
         sensed = self.fault & (self.sens >= 0)
         ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))
         self._ann_now = ann

@@ -78,7 +78,7 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
  D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
- D_KOFF, D_GLRJ) = range(33)
+ D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK) = range(35)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -105,6 +105,7 @@ X_GLRNUM, X_GLRAGE, X_GLRK, X_DECLKIND = (
 X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
     _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
                       "multi", "cus", "faults"))
+X_YLAST, X_SAMEN, X_RUNN = (_IDX[k] for k in ("y_last", "same_n", "run_n"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -191,7 +192,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
-    dims = np.zeros(33, np.int64)
+    dims = np.zeros(35, np.int64)
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
     if core._sensors:
@@ -202,6 +203,10 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             core._off_gap
         fl["sen_w"], fl["sen_wd"] = core._shapes
         scal[S_SURFGAP] = core._surf_gap
+        # stuck readings (engine ``_repeats``): the repeats that make one, the outputs whose
+        # design noise is white (bit i: output i)
+        dims[D_STUCK] = core._stuck_n
+        dims[D_STUCKOK] = sum(1 << i for i, ok in enumerate(core._stuck_ok) if ok)
     if core._second:
         fl["sec_a"], fl["sec_l"] = core._sec_a, core._sec_l
         fl["pair_est"], fl["pair_var"] = core._pair_est, core._pair_var
@@ -758,7 +763,7 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
 
 @_jit
 def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
-                  cand_num, cand_n, ep_S, ep_n):
+                  cand_num, cand_n, ep_S, ep_n, same_n, run_n):
     """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
     if multi[b]:
         iso = iso_old
@@ -792,13 +797,25 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         gap = scal[S_SENSGAP]
         thr = scal[S_SENSMARGIN] * ls
         E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n)
-        off = E > scal[S_OFFGAP]
+        # a missing sample or a re-seed in the evidence: no step or off-span evidence
+        gapped = run_n[b] < R + pend_n[b]
+        off = E > scal[S_OFFGAP] and not gapped
         if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
             sens[b] = best
+        if dims[D_STUCK] > 0:       # a stuck reading (the longest repeated one) is named
+            st = -1
+            longest = -1
+            for i in range(H - 2):
+                if (dims[D_STUCKOK] >> i) & 1 and same_n[i, b] > longest:
+                    longest = same_n[i, b]
+                    st = i
+            if st >= 0 and longest >= dims[D_STUCK]:
+                sens[b] = st
+                off = True
         # a surface: its step beats every sensor's, or no sensor bias or drift explains the
         # episode window as well as a surface fault does
         M = _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n)
-        surf_dec = (-sd > gap or M - E > scal[S_SURFGAP]) and not off
+        surf_dec = (-sd > gap or M - E > scal[S_SURFGAP] or gapped) and not off
     sensed = fault[b] and sens[b] >= 0
     out = False
     if fault[b] and not announced[b] and (sensed or surf_dec or pend_n[b] >= dims[D_WAIT]):
@@ -959,6 +976,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     multi = _sv(sb, so, X_MULTI, 1, B)[0]
     cus = _sv(sf, so, X_CUS, 4, B)
     faults = _sv(sb, so, X_FAULTS, H, B)
+    y_last = _sv(sf, so, X_YLAST, m, B)
+    same_n = _sv(si, so, X_SAMEN, m, B)
+    run_n = _sv(si, so, X_RUNN, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1009,6 +1029,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         for i in range(m):
             yv[i, b] = y[b, i] if ok else 0.0
         oi[b, 4] = 0
+        if ok and dims[D_STUCK] > 0:     # repeated readings (engine ``_repeats``)
+            for i in range(m):
+                same_n[i, b] = same_n[i, b] + 1 if y[b, i] == y_last[i, b] else 0
+                y_last[i, b] = y[b, i]
 
     # -- 0: the input that really drove the plant over the period just flown (reported rows;
     # a report within the resolution of the assumption confirms it, which is kept)
@@ -1061,6 +1085,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     for b in range(B):
         seed_now[b] = valid[b] and not seeded[b]
         run[b] = valid[b] and seeded[b]
+        if sensors:
+            run_n[b] = run_n[b] + 1 if run[b] else 0
         any_seed = any_seed or seed_now[b]
         all_run = all_run and run[b]
     C = _fm(pf, pi, F_C, (m, n))
@@ -1484,7 +1510,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         ann_now = False
         if ext:
             iso, ann_now = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi,
-                                         sens, announced, pend_n, cand_num, cand_n, ep_S, ep_n)
+                                         sens, announced, pend_n, cand_num, cand_n, ep_S, ep_n,
+                                         same_n, run_n)
             if ann_now:
                 oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1
