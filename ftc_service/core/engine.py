@@ -612,7 +612,6 @@ class Core(StateAttributes):
         # the residual increments since the test last restarted, this sample included
         rho = isolation.increment(d.isolation, r, self.r_prev)
         if self._sensors:   # innovations of all channels (isolation.onset_tables), last R kept
-            self.run_n = np.where(run, self.run_n + 1, 0)
             ip = d.isolation
             assert ip.wK is not None, "sensor isolation designs the innovation filter wK"
             if seed_now.any():
@@ -944,12 +943,7 @@ class Core(StateAttributes):
             # what no surface fault can make: the episode window's increments off span(G)
             E = isolation.off_surface(self.design.isolation, self._off_Q, self.ep_S[rows],
                                       self.ep_n[rows])
-            # a missing sample or a re-seed among the onset candidates or since the
-            # declaration breaks the signatures' timing and the increments' model: no step
-            # or off-span evidence then (an aileron step through a 20 %-loss link was named
-            # the p gyro on it), the surface as without sensor naming
-            gap = self.run_n[rows] < self._dims.R + self.pend_n[rows]
-            off = (E > self._off_gap) & ~gap
+            off = E > self._off_gap
             sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
                           | (self.pend_n[rows] >= self._wait))
             self.sens[rows[sdec]] = best[sdec]
@@ -963,7 +957,7 @@ class Core(StateAttributes):
             # the episode window as well as a surface fault does (isolation.sensor_misfit)
             M = isolation.sensor_misfit(self.design.isolation, self._shapes, self.ep_S[rows],
                                         self.ep_n[rows])
-            surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap) | gap) & ~off
+            surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap)) & ~off
         sensed = self.fault & (self.sens >= 0)
         ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))
         self._ann_now = ann

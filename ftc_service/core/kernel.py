@@ -105,7 +105,7 @@ X_GLRNUM, X_GLRAGE, X_GLRK, X_DECLKIND = (
 X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
     _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
                       "multi", "cus", "faults"))
-X_YLAST, X_SAMEN, X_RUNN = (_IDX[k] for k in ("y_last", "same_n", "run_n"))
+X_YLAST, X_SAMEN = (_IDX[k] for k in ("y_last", "same_n"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -763,7 +763,7 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
 
 @_jit
 def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
-                  cand_num, cand_n, ep_S, ep_n, same_n, run_n):
+                  cand_num, cand_n, ep_S, ep_n, same_n):
     """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
     if multi[b]:
         iso = iso_old
@@ -797,9 +797,7 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         gap = scal[S_SENSGAP]
         thr = scal[S_SENSMARGIN] * ls
         E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n)
-        # a missing sample or a re-seed in the evidence: no step or off-span evidence
-        gapped = run_n[b] < R + pend_n[b]
-        off = E > scal[S_OFFGAP] and not gapped
+        off = E > scal[S_OFFGAP]
         if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
             sens[b] = best
         if dims[D_STUCK] > 0:       # a stuck reading (the longest repeated one) is named
@@ -815,7 +813,7 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         # a surface: its step beats every sensor's, or no sensor bias or drift explains the
         # episode window as well as a surface fault does
         M = _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n)
-        surf_dec = (-sd > gap or M - E > scal[S_SURFGAP] or gapped) and not off
+        surf_dec = (-sd > gap or M - E > scal[S_SURFGAP]) and not off
     sensed = fault[b] and sens[b] >= 0
     out = False
     if fault[b] and not announced[b] and (sensed or surf_dec or pend_n[b] >= dims[D_WAIT]):
@@ -978,7 +976,6 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     faults = _sv(sb, so, X_FAULTS, H, B)
     y_last = _sv(sf, so, X_YLAST, m, B)
     same_n = _sv(si, so, X_SAMEN, m, B)
-    run_n = _sv(si, so, X_RUNN, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1085,8 +1082,6 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     for b in range(B):
         seed_now[b] = valid[b] and not seeded[b]
         run[b] = valid[b] and seeded[b]
-        if sensors:
-            run_n[b] = run_n[b] + 1 if run[b] else 0
         any_seed = any_seed or seed_now[b]
         all_run = all_run and run[b]
     C = _fm(pf, pi, F_C, (m, n))
@@ -1511,7 +1506,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         if ext:
             iso, ann_now = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi,
                                          sens, announced, pend_n, cand_num, cand_n, ep_S, ep_n,
-                                         same_n, run_n)
+                                         same_n)
             if ann_now:
                 oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1

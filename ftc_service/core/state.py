@@ -73,8 +73,6 @@ The fields (name: shape, dtype -- meaning):
 * ``y_last``: (B, m) float -- the last valid reading of each output, and ``same_n``: (B, m) int
   -- how many valid samples in a row repeated it exactly (a stuck reading: white measurement
   noise never repeats a value; ``isolation.sensors``, ``[isolation] stuck_repeats``)
-* ``run_n``: (B,) int -- tested samples in a row (0 after a missing sample or a re-seed): the
-  sensor stage's step and off-span evidence hold only for gap-free data
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -178,7 +176,6 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     # stuck readings (``isolation.sensors``); after the others so their indices stay
     "y_last": (np.float64, ("m",)),
     "same_n": (np.int64, ("m",)),
-    "run_n": (np.int64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -252,7 +249,6 @@ class CoreState:
     decl_kind: np.ndarray
     y_last: np.ndarray
     same_n: np.ndarray
-    run_n: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -408,4 +404,3 @@ class StateAttributes:
     decl_kind = _StateField()
     y_last = _StateField()
     same_n = _StateField()
-    run_n = _StateField()
