@@ -167,8 +167,7 @@ class Settle:
         self.blind = self.blind or not reported
         # a declaration whose alert still waits for the sensor/surface decision
         # (``[isolation] sensors``) is one too: it would go out after the window
-        state = getattr(core, "state", None)
-        pending = state is not None and bool(state.fault[0]) and not bool(state.announced[0])
+        pending = bool(core.alert_pending[0])
         if (events & detected_bit or pending) and self.blind:
             core.reset()
             self.resets += 1

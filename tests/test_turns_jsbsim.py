@@ -357,13 +357,7 @@ if __name__ == "__main__":             # the long measurement of the module docs
                          "no-fault chunks of --case (GlrStats)")
     ap.add_argument("--case", default="aerosonde-turns-moderate")
     ap.add_argument("--chunks", type=int, default=2, help="with --glr-stats: 0.25 h each")
-    ap.add_argument("--turn-bank-deg", type=float, default=None,
-                    help="with --glr-stats: the bank the design's yaw gust is sized for "
-                         "(aerosonde.linearise.TURN_BANK_DEG; 0 = the level design's)")
     a = ap.parse_args()
-    if a.turn_bank_deg is not None:
-        import aerosonde.linearise
-        aerosonde.linearise.TURN_BANK_DEG = a.turn_bank_deg
     if a.glr_stats:
         t0 = time.time()
         gs = glr_stats(a.case, a.chunks)

@@ -403,6 +403,15 @@ class Core(StateAttributes):
                 dst[mask] = src[mask]
 
     @property
+    def alert_pending(self) -> np.ndarray:
+        """(B,) bool: a declared fault whose alert still waits for the sensor / surface decision
+        (``[isolation] sensors``); all False without sensor naming, where every declaration is
+        alerted at once (``announced`` is then not kept: a resync does not set it again)."""
+        if not self._sensors:
+            return np.zeros(self.batch, bool)
+        return self.fault & ~self.announced
+
+    @property
     def y_pred(self) -> np.ndarray:
         """(B, m) the active model's predicted output for the next sample."""
         d = self.design
