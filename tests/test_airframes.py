@@ -49,7 +49,9 @@ def test_jsbsim_airframe_config_is_its_linearisation(cfg, name):
     # aerosonde.linearise.rate_gusts; one more: the roll gust's low-passed part,
     # ROLL_GUST_DC), both faults show at once
     assert ac.cfg.observer.residual == "kalman"
-    assert d.obs_A_d.shape == (10, 10) and d.p == 5
+    # (default [disturbance] rotary_gusts = "lowpass": one low-pass state each, 5 + 2; with
+    # "rate", 10: tests/test_rate_gusts.py)
+    assert d.obs_A_d.shape == (7, 7) and d.p == 5
     HB = d.obs.H @ d.obs_B_d
     assert np.all(np.abs(HB).max(axis=0) > 1e-3), HB
     # the left-EA residual of the same model is decoupled from the three gusts (two channels

@@ -90,17 +90,18 @@ def _crossings(cfg, rate_hz=100.0):
 
 
 def test_jsbsim_rotary_gusts_as_rates_shorten_the_designs_own_delays():
-    """The JSBSim design models the roll and yaw gusts as rate gusts by default (what JSBSim
-    flies across the wind, ``aerosonde.linearise.rate_gusts``; ``[disturbance] rotary_gusts =
-    "rate"``): its own mean-GLR crossing for a 0.05 rad aileron step and a 0.05 rad/s drift in
+    """The JSBSim design with the roll and yaw gusts as rate gusts (what JSBSim flies across
+    the wind, ``aerosonde.linearise.rate_gusts``; ``[disturbance] rotary_gusts = "rate"``, not
+    the default: more false alarms on the dispersed plant, README): its own mean-GLR crossing
+    for a 0.05 rad aileron step and a 0.05 rad/s drift in
     moderate turbulence is shorter than the same design's with the rotary gusts as low-passed
     white noise (``rotary_gusts = "lowpass"``, ``dryden_psd``), which explains a slow drift as
     a roll gust; with no turbulence both are the calm design (the same crossings)."""
     from aerosonde.linearise import airframe_config
-    base = config.load()
-    assert base.disturbance.rotary_gusts == "rate"
-    low_base = base.replace(disturbance=dataclasses.replace(base.disturbance,
-                                                            rotary_gusts="lowpass"))
+    cfg = config.load()
+    assert cfg.disturbance.rotary_gusts == "lowpass"          # the default
+    base = cfg.replace(disturbance=dataclasses.replace(cfg.disturbance, rotary_gusts="rate"))
+    low_base = cfg
     new = airframe_config(base, "aerosonde").cfg
     old = airframe_config(low_base, "aerosonde").cfg
     hp = new.disturbance.highpass_rad_s
