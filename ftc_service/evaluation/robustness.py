@@ -1192,7 +1192,9 @@ def add_arguments(p) -> None:
                         "no_fault_hours_asked, and a note)")
     p.add_argument("--bound", action="store_true",
                    help="instead: print issue 12's full-information bound table (turbulence x "
-                        "target faults, ftc_service.evaluation.bound) and exit")
+                        "target faults, per gust model: MIL-F-8785C as written, JSBSim's across "
+                        "and along the wind, with air data; at each of --rates; "
+                        "ftc_service.evaluation.bound) and exit")
     p.add_argument("--study", action="store_true",
                    help="instead: the trade-off table of the detector options (false alarms "
                         "per hour vs delays; 100 Hz, --study-hours per case)")
@@ -1209,13 +1211,8 @@ def _study_print(st: dict) -> None:
 
 
 def _bound_print(t: dict) -> None:
-    from .bound import issue_table_lines
-    print(f"Full-information bound, ms (issue 12's in brackets): JSBSim Aerosonde linearised "
-          f"at {t['airspeed_m_s']:g} m/s, Dryden at {t['altitude_m']:g} m, span "
-          f"{t['span_m']:.3f} m, {t['rate_hz']:g} Hz, sensor noise {t['sensor_noise_std']}, "
-          f"threshold {t['threshold_nats']:.1f} nats")
-    for line in issue_table_lines(t):
-        print(line)
+    from .bound import print_issue_table
+    print_issue_table(t)
 
 
 def run_cli(args, cfg: config.Config) -> int:
@@ -1230,8 +1227,8 @@ def run_cli(args, cfg: config.Config) -> int:
             return 2
     if args.bound:
         from .bound import issue_table
-        rate = float((args.rates or [100.0])[0])
-        return common.run(args, lambda: issue_table(cfg, rate), _bound_print)
+        rates = [float(r) for r in (args.rates or [100.0])]
+        return common.run(args, lambda: issue_table(cfg, rates_hz=rates), _bound_print)
     if args.study:
         if not (math.isfinite(args.study_hours) and 0 < args.study_hours <= 100):
             print("ftc-eval: error: --study-hours must be in (0, 100]", file=sys.stderr)
