@@ -46,7 +46,11 @@ Per case and rate (100 / 250 / 1000 Hz) three kinds of batches:
    vehicle with only that detector flies the nominal LQG), with the full-information bound
    (:class:`.bound.InfoBound`: the steady-state Kalman predictor of the case's modelled plant
    -- linear cases the design model with their gusts as process noise, JSBSim cases the trim
-   linearisation with the MIL-F-8785C Dryden gust states -- threshold ln 1e9).
+   linearisation with the gust states JSBSim flies (``Case.gust_axes``: its MIL-F-8785C forms
+   rotated by the wind's azimuth; across the wind the roll and yaw gusts are the vertical and
+   longitudinal gusts' rates) and, beside it, with MIL-F-8785C's gusts as written --
+   threshold ln 1e9); issue 12's target: the median delay within ``BOUND_FACTOR`` (1.5) x
+   the bound.
 
 The chunks run in two stages: the calibration chunks and the FTC fault flights (which use no
 calibrated threshold) first, then the no-fault chunks and the nominal fault flights with the
@@ -66,11 +70,14 @@ INTERFACES keys ``name``, ``airframe``, ``turbulence``, ``wind``, ``dispersion``
 (the service), plus ``rate_hz``, ``available``, ``note``, ``gusts``, ``declared_frac``,
 ``calibration_hours``, ``rows_with_false_alarm_frac``, ``no_fault_hours_asked`` (the budget's;
 more than ``no_fault_hours`` only when ``--time-limit`` stopped the run: ``note`` says so),
-JSBSim cases ``trim`` {``airspeed_m_s``,
+``bound_model`` (what the case's bound models), JSBSim cases ``trim`` {``airspeed_m_s``,
 ``altitude_m``, ``span_m``} and ``jsbsim_physics_hz``; per fault
 ``isolation_right_at_declaration_frac``, ``kind_right_at_declaration_frac`` (the kind the
 first declaration named is the fault's: abrupt, incipient, stuck, loss), ``pre_onset_alarms``,
-``bound_s_median``,
+``bound_s_median`` (the case's plant's bound, median over the runs),
+``bound_s_median_milspec`` (JSBSim cases: with MIL-F-8785C's gusts as written),
+``bound_target_s`` (``BOUND_FACTOR`` 1.5 x the bound), ``within_bound_target``,
+``issue_target_s`` and ``issue_target_met`` (issue 12's absolute targets of ``KEY_FAULTS``),
 ``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
 (the recoverable runs);
 ``baselines`` {detector: {``threshold``, ``false_alarms``, ``false_alarms_per_hour``,
@@ -97,14 +104,23 @@ from ..core.design import Design, design
 from ..core.isolation import KINDS
 from . import baselines as bl
 from . import cli_common as common
-from .bound import InfoBound, Predictor, design_predictor, lateral_predictor
+from .bound import (
+    ISSUE_TARGETS_S,
+    MILSPEC,
+    GustAxes,
+    InfoBound,
+    Predictor,
+    design_predictor,
+    lateral_predictor,
+)
 from .executor import Progress, open_executor
 from .scenario import Flight, fault_rows, run_batch
 
 __all__ = ["Case", "CASES", "FAULTS", "Budget", "FULL", "QUICK", "CaseSetup", "case_setup",
            "select_cases", "jsbsim_substeps", "case_plant", "robustness", "print_table",
-           "summary_table", "fault_table", "key_table", "write_report", "add_arguments",
-           "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S", "PHI_LIMIT_DEG", "heading_changes",
+           "summary_table", "fault_table", "key_table", "target_table", "BOUND_FACTOR",
+           "write_report", "add_arguments", "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S",
+           "PHI_LIMIT_DEG", "heading_changes",
            "TURN_FIRST_S", "TURN_EVERY_S", "TURN_HEADINGS_DEG", "TURN_BANK_DEG"]
 
 ONSET_S = 2.0                  # fault onset in the fault rows, s
@@ -147,6 +163,16 @@ class Case:
     @property
     def jsbsim(self) -> bool:
         return self.airframe != "thesis"
+
+    @property
+    def gust_axes(self) -> GustAxes:
+        """The gusts a JSBSim case's aircraft feels (:class:`.bound.GustAxes`): JSBSim's,
+        rotated by chi = the wind's azimuth (the direction it blows to; FGWinds' psiw) + the
+        heading, 0 at the start (every case starts north; the turn cases' heading then
+        changes, so theirs is the start's). No wind: chi = 0 (JSBSim's psiw is then not
+        defined; 0 and 180 deg give the same bound)."""
+        wn, we = (float(w) for w in self.wind)
+        return GustAxes("jsbsim", math.atan2(we, wn) if (wn or we) else 0.0)
 
     @property
     def phi_limit_deg(self) -> float:
@@ -293,12 +319,17 @@ def case_plant(case: Case, cfg: config.Config, rows: int, seed0: int) -> PlantVa
 class CaseSetup:
     """What the chunks of one case need, computed once in the driver: ``cfg`` the design's
     configuration (a JSBSim case: the airframe's trim linearisation, as the service designs),
-    ``predictors`` {rate: the full-information bound's predictor} (None: the linear cases
-    build theirs from the design, :func:`_bound_design`), ``trim`` (airspeed m/s, altitude m,
-    span m) of a JSBSim airframe."""
+    ``predictors`` {rate: the full-information bound's predictor for the case's plant} (a
+    JSBSim case: the trim linearisation with the gusts JSBSim flies, ``Case.gust_axes``;
+    None: the linear cases build theirs from the design, :func:`_bound_design`),
+    ``milspec`` {rate: the same with MIL-F-8785C's gusts as written} (JSBSim cases, shown
+    beside), ``trim`` (airspeed m/s, altitude m, span m) of a JSBSim airframe, ``bound_model``
+    what the case's bound models (one line)."""
     cfg: config.Config
     predictors: dict | None = None
     trim: tuple | None = None
+    milspec: dict | None = None
+    bound_model: str = "the design model, its disturbance as process noise"
 
 
 def case_setup(case: Case, cfg: config.Config, rates, cache: dict | None = None,
@@ -306,7 +337,9 @@ def case_setup(case: Case, cfg: config.Config, rates, cache: dict | None = None,
     """The :class:`CaseSetup` of ``case`` (``cache`` {airframe: AirframeConfig, span});
     ``jsbsim_cfg``: the airframe's configuration already made (else from ``cfg``)."""
     if not case.jsbsim:
-        return CaseSetup(cfg)
+        return CaseSetup(cfg) if not case.gusts else CaseSetup(
+            cfg, bound_model="the design model, its disturbance and the case's gusts as "
+                             "process noise")
     cache = {} if cache is None else cache
     if case.airframe not in cache:
         from aerosonde.airframe import load_fdm, resolve
@@ -318,10 +351,16 @@ def case_setup(case: Case, cfg: config.Config, rates, cache: dict | None = None,
     c = ac.cfg if jsbsim_cfg is None else jsbsim_cfg
     A, B, C, _, _ = c.model.arrays()
     tp = ac.model.trim
-    preds = {float(r): lateral_predictor(A, B, C, c.sensor_noise.std, float(r), case.turbulence,
-                                         tp.airspeed_m_s, tp.altitude_m, span)
-             for r in rates}
-    return CaseSetup(c, preds, (float(tp.airspeed_m_s), float(tp.altitude_m), span))
+    def preds(axes):
+        return {float(r): lateral_predictor(A, B, C, c.sensor_noise.std, float(r),
+                                            case.turbulence, tp.airspeed_m_s, tp.altitude_m,
+                                            span, axes=axes) for r in rates}
+    ax = case.gust_axes
+    what = (f"the trim linearisation at {tp.airspeed_m_s:.3g} m/s + {case.turbulence} gusts, "
+            f"{ax.label}" if case.turbulence != "none" else
+            f"the trim linearisation at {tp.airspeed_m_s:.3g} m/s, no gusts")
+    return CaseSetup(c, preds(ax), (float(tp.airspeed_m_s), float(tp.altitude_m), span),
+                     milspec=preds(MILSPEC), bound_model=what)
 
 
 def _bound_design(case: Case, cfg: config.Config, rate: float) -> Design:
@@ -491,8 +530,9 @@ def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tu
     dets = _detectors(cfg, d, B, fr.onset_s, thresholds)
     if setup.predictors is not None:
         pred: Predictor = setup.predictors[float(rate)]
+        others = None if setup.milspec is None else {"milspec": setup.milspec[float(rate)]}
         bound = InfoBound(d, fr, substeps=jsbsim_substeps(rate), threshold=BOUND_THRESHOLD,
-                          predictor=pred)
+                          predictor=pred, others=others)
     else:
         bd = _bound_design(case, cfg, rate)
         bound = InfoBound(d, fr, threshold=BOUND_THRESHOLD, predictor=design_predictor(bd))
@@ -500,7 +540,9 @@ def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tu
          monitors=list(dets.values()) + [bound])
     return {"first": {k: v.sweep.first_s.tolist() for k, v in dets.items()},
             "pre": {k: v.sweep.count_pre[:, 0].tolist() for k, v in dets.items()},
-            "bound": bound.bound_s.tolist()}
+            "bound": bound.bound_s.tolist(),
+            **({"bound_milspec": bound.bounds_s["milspec"].tolist()}
+               if "milspec" in bound.bounds_s else {})}
 
 
 def _call(fn, *args):
@@ -545,14 +587,14 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
     unrec = np.asarray(fa["unrecoverable"], bool)
     phimax = np.degrees(np.asarray(fa["phi_max"], float))
     bnd = np.asarray(nom["bound"], float)
+    bnd_ms = np.asarray(nom["bound_milspec"], float) if "bound_milspec" in nom else None
     faults = []
     for i, spec in enumerate(FAULTS):
         sl = slice(i * runs, (i + 1) * runs)
         dl = delays[i]
         found = np.isfinite(dl)
         med, p95 = _stat(dl)
-        b = bnd[sl]
-        b = b[np.isfinite(b) & (b <= WINDOW_S)]
+        b_med = _bound_median(bnd[sl], runs)
         rec = ~unrec[sl]
         ph = phimax[sl][rec]
         faults.append({
@@ -566,7 +608,10 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
                 float(np.mean(kdecl[sl][found] == KINDS.index(_fault_kind(spec))))
                 if found.any() else None),
             "pre_onset_alarms": int(pre[sl].sum()),
-            "bound_s_median": float(np.median(b)) if b.size * 2 > runs else None,
+            "bound_s_median": b_med,
+            "bound_s_median_milspec": (None if bnd_ms is None
+                                       else _bound_median(bnd_ms[sl], runs)),
+            **_targets(spec, float(found.mean()), med, p95, b_med),
             "unrecoverable_frac": float(unrec[sl].mean()),
             "phi_max_deg_median": float(np.median(ph)) if ph.size else None,
             "phi_max_deg_max": float(np.max(ph)) if ph.size else None,
@@ -598,6 +643,37 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
                      "fa_per_hour": (counts / hours).tolist(),
                      "detected_frac": det.tolist()}
     out["roc"] = roc
+    return out
+
+
+BOUND_FACTOR = 1.5       # issue 12: the median delay within 1.5x the bound of its case
+
+
+def _bound_median(b, runs: int) -> float | None:
+    """The median bound (s) over a fault row's runs; None unless more than half reach it
+    within the window."""
+    b = np.asarray(b, float)
+    b = b[np.isfinite(b) & (b <= WINDOW_S)]
+    return float(np.median(b)) if b.size * 2 > runs else None
+
+
+def _targets(spec: str, detected: float, med, p95, bound) -> dict:
+    """Issue 12's targets of one fault row: ``bound_target_s`` = BOUND_FACTOR x the bound,
+    ``within_bound_target`` (median delay of the detected runs at or below it, more than half
+    detected; None without a bound); for the issue's target faults (``KEY_FAULTS``)
+    ``issue_target_s`` and ``issue_target_met`` (median at or below it; the 0.05 rad aileron
+    step also detected >= 99 % and p95 <= 150 ms), else None."""
+    out: dict = {"bound_target_s": None if bound is None else BOUND_FACTOR * bound,
+                 "within_bound_target": None, "issue_target_s": None, "issue_target_met": None}
+    ok = med is not None and detected > 0.5
+    if bound is not None:
+        out["within_bound_target"] = bool(ok and med <= BOUND_FACTOR * bound + 1e-9)
+    if spec in KEY_FAULTS:
+        tgt = ISSUE_TARGETS_S[KEY_FAULTS.index(spec)]
+        met = ok and med <= tgt + 1e-9
+        if spec == KEY_FAULTS[0]:
+            met = met and detected >= 0.99 and p95 is not None and p95 <= 0.150 + 1e-9
+        out["issue_target_s"], out["issue_target_met"] = tgt, bool(met)
     return out
 
 
@@ -808,6 +884,7 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
                                 f"of the {summ['no_fault_hours_asked']:.2f} no-fault hours "
                                 "asked flown (the first chunks)")
             su = setups[c.name]
+            summ["bound_model"] = su.bound_model
             if su.trim is not None:
                 summ["trim"] = {"airspeed_m_s": su.trim[0], "altitude_m": su.trim[1],
                                 "span_m": su.trim[2]}
@@ -822,9 +899,12 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
         "bound": "full information (ftc_service.evaluation.bound): steady-state Kalman "
                  "predictor of the case's modelled plant (linear cases: the design model, its "
                  "disturbance and gusts as process noise; JSBSim cases: the trim linearisation "
-                 "+ MIL-F-8785C Dryden gust states at the trim airspeed and altitude), the "
+                 "+ the gust states JSBSim flies, its MIL-F-8785C forms rotated into the body "
+                 "by the wind azimuth, at the trim airspeed and altitude; "
+                 "bound_s_median_milspec: the same with MIL-F-8785C's gusts as written), the "
                  f"fault's realised input, mean log-likelihood ratio >= ln 1e9 "
-                 f"({BOUND_THRESHOLD:.1f} nats)",
+                 f"({BOUND_THRESHOLD:.1f} nats); target: median delay within "
+                 f"{BOUND_FACTOR:g}x the bound",
         "detector_config": {"sprt": {"alpha": cfg.sprt.alpha, "beta": cfg.sprt.beta,
                                      "shift_sigma": list(cfg.sprt.shift_sigma)},
                             "robust": {"uncertainty": rc.uncertainty,
@@ -1029,10 +1109,11 @@ def fault_table(c: dict) -> list[str]:
     isolation, the bound, |phi| after the fault; the baselines' median delays (detected)."""
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
              "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
-             "kind right at declaration | bound ms | max abs(phi) deg median / max | within "
+             "kind right at declaration | bound ms (MIL-F-8785C's gusts) | median within "
+             f"{BOUND_FACTOR:g}x bound | max abs(phi) deg median / max | within "
              f"{c.get('phi_limit_deg', PHI_LIMIT_DEG):g} deg | unrecoverable | "
              + " | ".join(BASELINES) + " |",
-             "|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
+             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
     by = {b: {f["scenario"]: f for f in c["baselines"][b]["faults"]} for b in BASELINES}
     for f in c["faults"]:
         s = f["scenario"]
@@ -1044,9 +1125,41 @@ def fault_table(c: dict) -> list[str]:
                      f"{_pct(f['detected_frac'])} | {_pct(f['isolation_right_frac'])} "
                      f"({_pct(f.get('isolation_right_at_declaration_frac'))}) | "
                      f"{_pct(f.get('kind_right_at_declaration_frac'))} | "
-                     f"{_ms(f.get('bound_s_median'))} | {phs} | "
+                     f"{_bound_cell(f)} | {_yes(f.get('within_bound_target'))} | {phs} | "
                      f"{_pct(f.get('phi_within_limit_frac'))} | "
                      f"{_pct(f.get('unrecoverable_frac'))} | {base} |")
+    return lines
+
+
+def _yes(v) -> str:
+    return "-" if v is None else ("yes" if v else "no")
+
+
+def _bound_cell(f: dict) -> str:
+    """The case's bound (ms), the milspec gusts' in brackets where the case has one."""
+    b = _ms(f.get("bound_s_median"))
+    if f.get("bound_s_median_milspec") is None:
+        return b
+    return f"{b} ({_ms(f['bound_s_median_milspec'])})"
+
+
+def target_table(res: dict) -> list[str]:
+    """Markdown: per case and rate, the issue's target faults: the service's median delay, the
+    target BOUND_FACTOR x the case's bound and whether the median is within it, the issue's
+    absolute target and whether it is met (ms)."""
+    lines = ["| case | rate Hz | bound of | " + " | ".join(
+        f"{_short(s)}: median; {BOUND_FACTOR:g}x bound (within); issue target (met)"
+        for s in KEY_FAULTS) + " |", "|---|---|---|" + "---|" * len(KEY_FAULTS)]
+    for c in res["cases"]:
+        by = {f["scenario"]: f for f in c["faults"]}
+        cells = []
+        for s in KEY_FAULTS:
+            f = by[s]
+            cells.append(f"{_ms(f['delay_s_median'])}; {_ms(f.get('bound_target_s'))} "
+                         f"({_yes(f.get('within_bound_target'))}); "
+                         f"{_ms(f.get('issue_target_s'))} ({_yes(f.get('issue_target_met'))})")
+        lines.append(f"| {c['name']} | {c['rate_hz']:g} | {c.get('bound_model', '-')} | "
+                     + " | ".join(cells) + " |")
     return lines
 
 
@@ -1057,7 +1170,8 @@ KEY_FAULTS = tuple(s.format(t=ONSET_S) for s in (
 
 def key_table(res: dict) -> list[str]:
     """Markdown: per case and rate, the issue's target faults: the service's median / p95 delay
-    (detected, isolation right) beside the bound, all ms."""
+    (detected, isolation right) beside the bound of the case's plant (a JSBSim case: the
+    gusts JSBSim flies; MIL-F-8785C's as written in brackets), all ms."""
     lines = ["| case | rate Hz | " + " | ".join(f"{_short(s)}: ftc median / p95 (det, iso); "
                                                  "bound" for s in KEY_FAULTS) + " |",
              "|---|---|" + "---|" * len(KEY_FAULTS)]
@@ -1068,7 +1182,7 @@ def key_table(res: dict) -> list[str]:
             f = by[s]
             cells.append(f"{_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} "
                          f"({_pct(f['detected_frac'])}, {_pct(f['isolation_right_frac'])}); "
-                         f"{_ms(f.get('bound_s_median'))}")
+                         f"{_bound_cell(f)}")
         lines.append(f"| {c['name']} | {c['rate_hz']:g} | " + " | ".join(cells) + " |")
     return lines
 
@@ -1088,8 +1202,14 @@ def print_table(res: dict, out=None) -> None:
     for line in summary_table(res):
         p(line)
     p("")
-    p("Target faults: the service's delay (ms) beside the full-information bound:")
+    p("Target faults: the service's delay (ms) beside the full-information bound of the case's "
+      "plant (JSBSim cases: JSBSim's gusts; MIL-F-8785C's as written in brackets):")
     for line in key_table(res):
+        p(line)
+    p("")
+    p(f"Issue 12's targets: median delay within {BOUND_FACTOR:g}x the case's bound, and the "
+      "absolute targets (0.05 rad step also detected >= 99 %, p95 <= 150 ms):")
+    for line in target_table(res):
         p(line)
     for c in res["cases"]:
         p("")
@@ -1165,6 +1285,8 @@ def write_report(res: dict, out_dir: str) -> list[str]:
                  f"{res['onset_s']:g} s, window {res['window_s']:g} s. Bound: {res['bound']}.\n\n")
         fh.write("## False alarms per case\n\n" + "\n".join(summary_table(res)) + "\n\n")
         fh.write("## Target faults beside the bound\n\n" + "\n".join(key_table(res)) + "\n\n")
+        fh.write(f"## Issue 12's targets ({BOUND_FACTOR:g}x the bound; absolute)\n\n"
+                 + "\n".join(target_table(res)) + "\n\n")
         fh.write("## Delay tables per case\n\n")
         for c in cs:
             fh.write("\n".join(fault_table(c)) + "\n\n")
