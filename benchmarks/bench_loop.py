@@ -1,7 +1,8 @@
 """Closed loop over loopback UDP: simulator in real time + ``ftc-service`` in real time.
 
     .venv/bin/python -m benchmarks.bench_loop [--quick] [--rates 100 400 1000] [--seconds 60]
-                                              [--repeat 1] [--rt-priority N]
+                                              [--repeat 1] [--rt-priority N] [--floor-asyncio]
+                                              [--variant 'KEY = VALUE'] [--trace-dir DIR]
 
 For each rate: ``ftc-service`` is started as its own process (``python -m ftc_service``, a config
 with ``service.rate_hz`` set so it designs before the first sample, Zenoh on a free port, no
@@ -30,7 +31,17 @@ Measured, over the samples after ``--warmup`` seconds:
   simulator starts: Zenoh runtime, watchdog and heartbeat timers).
 * **floor** -- the same run with ``benchmarks._responder`` (pymavlink decode + encode in a
   blocking socket loop, no maths, no asyncio, no Zenoh) in place of the service
-  (``--floor-seconds``): the latency any Python MAVLink loop pays here.
+  (``--floor-seconds``; ``--floor-asyncio``: also its asyncio ``DatagramProtocol`` variant, the
+  service's event loop with no work): the latency any Python MAVLink loop pays here. The
+  responders count their misses **on the service's counter** (``_responder --rate``: an answer
+  sent more than a period after the kernel's receive time of its datagram), so the
+  ``svc_missed`` column and ``host_p99_ms`` (kernel receive -> answer sent, p99 over the run,
+  from each peer's exit line) compare the service with both floors on one counter.
+* ``--variant 'KEY = VALUE; ...'``: the service also with these ``[service]`` keys, the runs
+  interleaved with the default's (A B A B ...) so a change of load hits them alike;
+  ``--trace-dir DIR``: each service run traced (``FTC_LOOP_TRACE``) and its missed ticks
+  attributed (``benchmarks.loop_trace``: gc, the bus thread, the loop's status / timer work,
+  backlog, own CPU, a late wake-up).
 
 Target (issue 5): 1 kHz with 0 missed ticks and p99 <= 1 ms.
 """
@@ -65,9 +76,16 @@ from benchmarks._common import (  # noqa: E402
     pct,
     proc_cpu_s,
 )
+from benchmarks.loop_trace import attribute  # noqa: E402
+from benchmarks.loop_trace import line as trace_line  # noqa: E402
 from harness import Proc, free_tcp_port, free_udp_port, processes, py  # noqa: E402
 
 BENCH = "loop"
+# the floor responders' exit line (benchmarks._responder: the service's missed-tick counter)
+RESPONDER_RE = re.compile(r"answered (\d+), missed (\d+), latency p50 ([\d.None]+) p99 "
+                          r"([\d.None]+)")
+# the service's and the responders' host-side latency over the run (us)
+RUN_LATENCY_RE = re.compile(r"latency p50 ([\d.None]+) p99 ([\d.None]+)")
 SUMMARY_RE = re.compile(r"stopped: (\d+) ticks, vehicle time ([\d.]+) s, tick p99 ([\d.None]+) us, "
                         r"missed (\d+), predicted (\d+)")
 
@@ -93,17 +111,22 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
                     rt_priority: int | None = None, status_hz: float | None = None,
                     idle_s: float = 3.0, keep_dir: str | None = None,
                     responder: bool = False, rt_all_threads: bool = False,
-                    responder_asyncio: bool = False) -> dict:
+                    responder_asyncio: bool = False, trace: str | Path | None = None,
+                    service_env: dict[str, str] | None = None,
+                    service_lines: tuple[str, ...] | list[str] = ()) -> dict:
     """One closed-loop run; ``subscriber`` None, "live", "sleep" (callback sleeps ``sleep_s``)
     or "sigstop" (a live subscriber SIGSTOPped once it has received its first status).
     ``responder``: the trivial pymavlink responder (``_responder``) in place of the service
-    (``responder_asyncio``: its asyncio DatagramProtocol variant, ``_responder --asyncio``)."""
+    (``responder_asyncio``: its asyncio DatagramProtocol variant, ``_responder --asyncio``).
+    ``trace``: the service's per-tick trace to this file (``FTC_LOOP_TRACE``, see
+    ``benchmarks.loop_trace``); ``service_env``: more environment for the service;
+    ``service_lines``: more lines for its config's ``[service]`` table (``key = value``)."""
     tmp_ctx = tempfile.TemporaryDirectory(prefix="ftc-bench-")
     tmp = Path(keep_dir) if keep_dir else Path(tmp_ctx.name)
     tmp.mkdir(parents=True, exist_ok=True)
     udp, zport = free_udp_port(), free_tcp_port()
     cfg = tmp / "bench.toml"
-    lines = ["[service]", f"rate_hz = {float(rate)!r}"]
+    lines = ["[service]", f"rate_hz = {float(rate)!r}", *service_lines]
     if status_hz:
         lines.append(f"status_hz = {float(status_hz)!r}")
     cfg.write_text("\n".join(lines) + "\n")
@@ -111,20 +134,22 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
     out: dict = {"rate_hz": rate, "seconds": seconds, "subscriber": subscriber or "none",
                  "load_start": load1(), "status_hz": status_hz or 10.0,
                  "peer": ("responder-aio" if responder_asyncio else "responder") if responder
-                 else "ftc-service"}
+                 else "ftc-service", "service_lines": list(service_lines)}
     sampler = Sampler(interval=0.25, tcp_port=zport)
     try:
         with processes(stop_timeout=10.0) as procs:
             if responder:
-                svc = Proc(py("-m", "benchmarks._responder", "--port", str(udp),
-                              *(["--asyncio"] if responder_asyncio else [])),
+                svc = Proc(py("-m", "benchmarks._responder", "--port", str(udp), "--rate",
+                              f"{rate:g}", *(["--asyncio"] if responder_asyncio else [])),
                            tmp / "responder.log")
                 ready = "ready"
             else:
                 svc = Proc(py("-m", "ftc_service", "--config", str(cfg), "--mavlink",
                                f"udpin:127.0.0.1:{udp}", "--vehicle", "bench", "--zenoh-listen",
                                f"tcp/127.0.0.1:{zport}", "--log-level", "INFO"),
-                            tmp / "service.log")
+                            tmp / "service.log",
+                            env={**(service_env or {}),
+                                 **({"FTC_LOOP_TRACE": str(trace)} if trace else {})})
                 ready = "design ready"
             procs.append(svc)
             if not svc.wait_log(ready, 180):
@@ -177,9 +202,15 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
             if sub is not None:
                 sub.stop(timeout=3.0)
             m = SUMMARY_RE.search(svc.log())
-            ma = re.search(r"answered (\d+)", svc.log())
+            ma = RESPONDER_RE.search(svc.log())
+            ml = RUN_LATENCY_RE.search(svc.log())
+            if ml:      # kernel receive -> command sent, over the run (the service's counter)
+                out["host_p50_ms"] = float(ml.group(1)) * 1e-3 if ml.group(1) != "None" \
+                    else float("nan")
+                out["host_p99_ms"] = float(ml.group(2)) * 1e-3 if ml.group(2) != "None" \
+                    else float("nan")
             if responder and ma:
-                out["svc_ticks"], out["svc_missed"] = int(ma.group(1)), None
+                out["svc_ticks"], out["svc_missed"] = int(ma.group(1)), int(ma.group(2))
             elif m:
                 out["svc_ticks"], out["svc_missed"] = int(m.group(1)), int(m.group(4))
                 out["svc_tick_p99_us"] = float(m.group(3)) if m.group(3) != "None" else None
@@ -241,7 +272,7 @@ def run_closed_loop(rate: float, seconds: float, *, warmup: float = 1.0,
 
 ROW_HEAD = (f"{'rate':>6} {'peer':>11} {'subscriber':>10} {'samples':>8} {'lat_p50_ms':>10} "
             f"{'lat_p99_ms':>10} {'lat_max_ms':>10} {'veh_missed':>10} {'svc_missed':>10} "
-            f"{'svc_latenet':>11} "
+            f"{'svc_latenet':>11} {'host_p99_ms':>11} "
             f"{'svc_cpu_%':>9} {'sim_cpu_%':>9} {'sim_ovr':>7} {'cpu_us/tick':>11} "
             f"{'late@phase':>10}  load")
 
@@ -250,7 +281,8 @@ def row(r: dict) -> str:
     return (f"{r['rate_hz']:6g} {r['peer']:>11} {r['subscriber']:>10} {r['samples']:8d} "
             f"{r['lat_p50_ms']:10.3f} {r['lat_p99_ms']:10.3f} {r['lat_max_ms']:10.2f} "
             f"{r['veh_missed']:10d} {str(r.get('svc_missed')):>10} "
-            f"{str(r.get('svc_late_network', '-')):>11} {r['svc_cpu_pct']:9.1f} "
+            f"{str(r.get('svc_late_network', '-')):>11} "
+            f"{r.get('host_p99_ms', float('nan')):11.3f} {r['svc_cpu_pct']:9.1f} "
             f"{r['sim_cpu_pct']:9.1f} {str(r['sim_overruns']):>7} "
             f"{r['svc_cpu_us_per_tick']:11.0f} {r['late_phase_peak']:10.2f}  "
             f"{r['load_start']:.2f}->{r.get('load_end', float('nan')):.2f}")
@@ -266,13 +298,27 @@ def run(args) -> list[Figure]:
                                   if args.rt_priority is not None else ""))
     print(ROW_HEAD)
     figs: list[Figure] = []
+    variants = [[]] + [[ln.strip() for ln in v.split(";") if ln.strip()]
+                       for v in (args.variant or [])]
+    tdir = Path(args.trace_dir) if args.trace_dir else None
+    if tdir is not None:
+        tdir.mkdir(parents=True, exist_ok=True)
     for rate in args.rates:
-        runs = []
-        for _ in range(repeat):
-            r = run_closed_loop(rate, seconds, warmup=args.warmup, rt_priority=args.rt_priority,
-                                status_hz=args.status_hz, rt_all_threads=args.rt_all_threads)
-            runs.append(r)
-            print(row(r), flush=True)
+        runs: list[dict] = []
+        others: list[list[dict]] = [[] for _ in variants[1:]]
+        for i in range(repeat):
+            # the variants interleaved (A B A B ...): a change of load hits them alike
+            for j, lines in enumerate(variants):
+                trace = tdir / f"trace-{rate:g}-{j}-{i}.json" if tdir is not None else None
+                r = run_closed_loop(rate, seconds, warmup=args.warmup,
+                                    rt_priority=args.rt_priority, status_hz=args.status_hz,
+                                    rt_all_threads=args.rt_all_threads, trace=trace,
+                                    service_lines=lines)
+                (runs if j == 0 else others[j - 1]).append(r)
+                print(row(r) + (f"  [{'; '.join(lines)}]" if lines else ""), flush=True)
+                if trace is not None and trace.exists():
+                    att = attribute(json.loads(trace.read_text()), rate)
+                    print(f"#   attribution: {trace_line(att)}", flush=True)
         tag = f"{rate:g} Hz"
         if args.rt_priority is not None:
             tag += f", FIFO {args.rt_priority}" + (" all threads" if args.rt_all_threads else "")
@@ -293,6 +339,17 @@ def run(args) -> list[Figure]:
         vm = median([r["veh_missed"] for r in runs])
         sm = median([r["svc_missed"] for r in runs if r.get("svc_missed") is not None])
         n = median([r["samples"] for r in runs])
+        hp99 = [r.get("host_p99_ms", float("nan")) for r in runs]
+        for lines, vr in zip(variants[1:], others, strict=True):
+            print(f"# variant [{'; '.join(lines)}] vs default, medians of {len(vr)} interleaved "
+                  f"run(s): service-counter missed {median([r['svc_missed'] for r in vr])} vs "
+                  f"{median([r['svc_missed'] for r in runs])}, host p99 "
+                  f"{median([r.get('host_p99_ms', float('nan')) for r in vr]):.3f} vs "
+                  f"{median(hp99):.3f} ms, vehicle-side p99 "
+                  f"{median([r['lat_p99_ms'] for r in vr]):.3f} vs "
+                  f"{median([r['lat_p99_ms'] for r in runs]):.3f} ms, CPU/tick "
+                  f"{median([r['svc_cpu_us_per_tick'] for r in vr]):.0f} vs "
+                  f"{median([r['svc_cpu_us_per_tick'] for r in runs]):.0f} us", flush=True)
         cpu = median([r["svc_cpu_pct"] for r in runs])
         load = median([r["load_start"] for r in runs])
         is_target = abs(rate - 1000.0) < 1e-9
@@ -319,7 +376,22 @@ def run(args) -> list[Figure]:
                    note="answered > 1 period after the sample reached the host (kernel "
                         "receive time); samples late on the vehicle's clock but answered in "
                         f"time (late_network): "
-                        f"{median([r.get('svc_late_network', np.nan) for r in runs]):.0f}"),
+                        f"{median([r.get('svc_late_network', np.nan) for r in runs]):.0f}; "
+                        f"kernel receive -> command sent p99 {median(hp99):.3f} ms"
+                        + "".join(f"; {f['peer']} on the same counter: {f.get('svc_missed')} "
+                                  f"missed of {f.get('svc_ticks')}, p99 "
+                                  f"{f.get('host_p99_ms', float('nan')):.3f} ms"
+                                  for f in (floor, aio) if f is not None)),
+            *([Figure(BENCH, f"closed loop {tag}: missed ticks, floor on the service's counter",
+                      int(floor["svc_missed"]), "ticks", load=floor["load_start"],
+                      note=f"the blocking pymavlink responder, {floor['seconds']:g} s: answered "
+                           f"> 1 period after the kernel's receive time; p99 "
+                           f"{floor.get('host_p99_ms', float('nan')):.3f} ms"
+                           + (f"; asyncio responder {aio['svc_missed']} missed, p99 "
+                              f"{aio.get('host_p99_ms', float('nan')):.3f} ms"
+                              if aio is not None and aio.get("svc_missed") is not None
+                              else ""))]
+              if floor is not None and floor.get("svc_missed") is not None else []),
             *([Figure(BENCH, f"closed loop {tag}: asyncio responder CPU per tick over the "
                           f"blocking one", round(aio["svc_cpu_us_per_tick"]
                                                  - floor["svc_cpu_us_per_tick"]), "us",
@@ -356,6 +428,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rt-all-threads", action="store_true",
                     help="with --rt-priority: every thread of the service (bus, Zenoh, logging) "
                          "SCHED_FIFO, not only its main thread")
+    ap.add_argument("--variant", action="append", metavar="'KEY = VALUE; ...'",
+                    help="also run the service with these [service] keys (repeatable; the "
+                         "runs interleaved with the default's; figures: the default's)")
+    ap.add_argument("--trace-dir", default=None,
+                    help="trace the service's ticks (FTC_LOOP_TRACE) into this directory and "
+                         "print the missed ticks' attribution (benchmarks.loop_trace); a traced "
+                         "run costs a few array appends per tick")
     ap.add_argument("--status-hz", type=float, default=None,
                     help="service.status_hz for the service (default: the config's, 10)")
     ap.add_argument("--rt-priority", type=int, default=None,

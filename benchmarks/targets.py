@@ -54,8 +54,8 @@ PLAN: dict[str, tuple[list[str], list[str]]] = {
     "startup": (["--repeat", "5"], ["--repeat", "3"]),
     "lockstep": ([], ["--quick"]),
     "batch": (["--no-numpy"], ["--quick", "--no-numpy"]),
-    "loop": (["--rates", "1000", "--seconds", "60", "--floor-seconds", "60"],
-             ["--rates", "1000", "--seconds", "20", "--floor-seconds", "20"]),
+    "loop": (["--rates", "1000", "--seconds", "60", "--floor-seconds", "60", "--floor-asyncio"],
+             ["--rates", "1000", "--seconds", "20", "--floor-seconds", "20", "--floor-asyncio"]),
     "dask": (["--workload", "robustness", "--no-local"],
              ["--workload", "robustness", "--no-local", "--quick"]),
 }

@@ -271,6 +271,8 @@ class Bus:
         self._entities: list[Any] = []
         self._token: zenoh.LivelinessToken | None = None
         self.stats: collections.Counter[str] = collections.Counter()
+        # a ftc_service.looptrace.LoopTrace (FTC_LOOP_TRACE): the publisher thread's puts in it
+        self.trace: Any = None
 
     # ------------------------------------------------------------------ life cycle
     @property
@@ -407,12 +409,15 @@ class Bus:
                 status = self._status if self._status_new else None
                 self._status_new = False
             if status is not None:
+                t0 = time.monotonic()
                 try:
                     self._status_pub.put(dumps(status))
                     self.stats["status_sent"] += 1
                 except Exception as exc:
                     self.stats["status_errors"] += 1
                     log.debug("status publish failed: %r", exc)
+                if self.trace is not None:
+                    self.trace.event("bus_status", t0, time.monotonic())
             if self._stop:
                 return
 

@@ -38,7 +38,6 @@ on (``[mavlink] signing_key_file``) the reasons include ``unsigned``, ``bad_sign
 from __future__ import annotations
 
 import asyncio
-import fcntl
 import logging
 import math
 import socket
@@ -63,6 +62,7 @@ from ftc_mavlink import (
 from ftc_mavlink import mavlink as mavlink2
 from ftc_mavlink import parse_url as _parse_url
 from ftc_mavlink.fast import TICK_TELEMETRY, FastEncoder
+from ftc_mavlink.rxtime import rx_age_ns
 
 from .telemetry import Y_NAMES, RateLimitedLog, Sample
 
@@ -107,12 +107,6 @@ _CODEC_REASONS = {"truncated": "truncated", "malformed": "bad_frame",
 
 
 _F32 = struct.Struct("<f")
-# the kernel's receive time of a socket's last datagram (Linux, <linux/sockios.h>: a struct
-# timespec of CLOCK_REALTIME); the first call turns the socket's receive timestamps on
-SIOCGSTAMPNS = 0x8907
-_TIMESPEC = struct.Struct("@ll")
-_TIMESPEC_ZERO = bytes(_TIMESPEC.size)
-MAX_RX_AGE_NS = 60_000_000_000      # a kernel stamp older than this (a clock step) is not used
 
 
 def _float32(x: float) -> float:
@@ -586,15 +580,8 @@ class MavlinkLink(asyncio.DatagramProtocol):
         came, so the tick's latency (``Sample.arrived`` to the command) shows the block."""
         if self._rx_fd < 0 or self.loop is None:
             return None
-        try:
-            sec, nsec = _TIMESPEC.unpack(fcntl.ioctl(self._rx_fd, SIOCGSTAMPNS, _TIMESPEC_ZERO))
-        except OSError:                 # ENOENT: no stamp yet; not supported
-            return None
-        now = self.loop.time()
-        age_ns = time.time_ns() - (sec * 1_000_000_000 + nsec)
-        if not -1_000_000 <= age_ns <= MAX_RX_AGE_NS:   # (1 ms: the two clocks read apart)
-            return None
-        return now - max(age_ns, 0) * 1e-9
+        age_ns = rx_age_ns(self._rx_fd)
+        return None if age_ns is None else self.loop.time() - age_ns * 1e-9
 
     def datagram_received(self, data: bytes, addr: tuple) -> None:
         self.traffic["datagrams_in"] += 1

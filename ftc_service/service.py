@@ -102,6 +102,7 @@ import config
 from config.errors import FtcError
 
 from .link import LinkURL, MavlinkLink, open_link
+from .looptrace import from_env as _loop_trace
 from .records import Alert, Status
 from .setpoint import MAV_CMD_GUIDED_CHANGE_HEADING
 from .supervisor import (
@@ -156,6 +157,8 @@ class Service:
         self.fatal: str | None = None
         self._timer_handle: asyncio.TimerHandle | None = None    # lag probe + watchdog
         self._timer_on = False
+        self.trace = _loop_trace()          # FTC_LOOP_TRACE (looptrace.py): off by default
+        self._began = 0.0                   # loop time the tick being answered began
 
     # ================================================================== life cycle
     async def run(self) -> int:
@@ -182,6 +185,8 @@ class Service:
                              f"{exc.strerror or exc}") from None
         self.link.pairer.on_repeat = self._on_repeat
         self.link.on_heartbeat = self.sup.on_heartbeat      # lockstep: the vehicle lives
+        if self.bus is not None and self.trace is not None:
+            self.bus.trace = self.trace
         if self.bus is not None and hasattr(self.bus, "on_setpoint"):
             self.bus.on_setpoint = self._on_setpoint_payload    # called on Zenoh's thread
         if self.bus is not None and not self.bus.is_open:
@@ -217,6 +222,8 @@ class Service:
             self.link.close()
             self._publish_status()              # last word on the bus
             log.info("service %s stopped: %s", self.vehicle, self.summary_line())
+            if self.trace is not None:
+                self.trace.close(rate_hz=self.sup.rate_hz, summary=self.summary_line())
         if self.fatal:
             raise FatalError(self.fatal)
         return 0
@@ -275,7 +282,8 @@ class Service:
         if self._stop.is_set():
             return                  # stopping (e.g. --duration reached): answer nothing more
         t0 = time.perf_counter_ns()
-        self._answer(self.sup.on_sample(s, self._now()), t0)
+        self._began = now = self._now()
+        self._answer(self.sup.on_sample(s, now), t0)
 
     def _answer(self, actions: list[Action], t0: int) -> None:
         """Carry out a sample's actions; once its command has left, tell the supervisor when
@@ -289,6 +297,10 @@ class Service:
                 self._dispatch([a])
         if sent_at is not None:
             tick_us = (time.perf_counter_ns() - t0) * 1e-3
+            if self.trace is not None:
+                s = self.sup._pending
+                if s is not None:
+                    self.trace.tick(s.arrived, self._began, sent_at, tick_us)
             self._dispatch(self.sup.on_sent(sent_at, self._now(), tick_us))
 
     def _on_setpoint_payload(self, payload: bytes) -> None:
@@ -358,6 +370,8 @@ class Service:
                 if n % m == 0:
                     self._dispatch(self.sup.on_watchdog(due, now))
         finally:
+            if self.trace is not None and due is not None:
+                self.trace.event("timer", now, self._now())
             loop = self.loop
             if self._timer_on and loop is not None and not loop.is_closed():
                 nxt = loop.time() + (interval if self.lockstep else LAG_PROBE_S)
@@ -462,10 +476,13 @@ class Service:
         while True:
             next_t += period
             await asyncio.sleep(max(0.0, next_t - self._now()))
+            t_s = self._now()
             try:
                 self._publish_status()
             except Exception as exc:
                 self.errors("status_error", repr(exc), logging.ERROR)
+            if self.trace is not None:
+                self.trace.event("status", t_s, self._now())
 
     def summary(self) -> dict:
         c = self.cfg
@@ -504,4 +521,5 @@ class Service:
         return (f"{ls['ticks']} ticks, vehicle time {sup.vehicle_elapsed:.2f} s, tick p99 "
                 f"{ls['tick_us_p99']} us, missed {ls['missed']}, predicted {ls['predicted']}, "
                 f"alerts {sup.alert_seq}, late_network {sup.counters['late_network']}, "
-                f"stalls {sup.counters['stalls']}")
+                f"stalls {sup.counters['stalls']}, latency p50 {sup.run_latency_us(50)} p99 "
+                f"{sup.run_latency_us(99)} us (run)")

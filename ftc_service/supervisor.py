@@ -91,6 +91,8 @@ ACTUATOR_NAMES = ("aileron", "rudder")
 INFER_SAMPLES = 5          # telemetry samples used to infer the rate when service.rate_hz = 0
 _F64 = np.dtype(np.float64)   # the builtin descriptor (an identity test, not a dtype comparison)
 TICK_WINDOW = 2000         # ticks in the sliding window of the loop statistics
+LAT_BIN_US = 5.0           # the run's sample-to-command latency histogram: bin width (us) ...
+LAT_BINS = 20_000          # ... and bins (the last one holds every latency beyond 100 ms)
 LATE_REANCHOR = 100        # consecutive late ticks after which the vehicle clock is re-anchored
 LAG_PROBE_S = 0.005        # loop-lag probe interval (tells a stalled loop from network delay)
 JITTER_PERIODS = 4         # network lateness tolerated as jitter (beyond: handled as a stall)
@@ -279,6 +281,7 @@ class Supervisor:
         self._tick_us = array.array("d", bytes(8 * TICK_WINDOW))
         self._lat_us = array.array("d", bytes(8 * TICK_WINDOW))
         self._late_us = array.array("d", bytes(8 * TICK_WINDOW))
+        self._lat_hist = array.array("q", bytes(8 * LAT_BINS))     # over the whole run
         self._off_base: float | None = None
         self._late_run = 0
         self._behind = False                    # real time: the loop stalled, catching up
@@ -360,6 +363,8 @@ class Supervisor:
         self._tick_us[i] = tick_us
         lat = (now - s.arrived) * 1e6 if s.arrived else tick_us
         self._lat_us[i] = lat
+        j = int(lat * (1.0 / LAT_BIN_US))
+        self._lat_hist[j if j < LAT_BINS else LAT_BINS - 1] += 1
         late = self._lateness_us(s)
         self._late_us[i] = late
         self.n_ticks += 1
@@ -1022,6 +1027,20 @@ class Supervisor:
         return LoopStats(rate_hz=rate, design_hz=self.rate_hz, tick_us=window(self._tick_us),
                          lat_us=window(self._lat_us), late_us=window(self._late_us),
                          counters=counters)
+
+    def run_latency_us(self, q: float) -> float | None:
+        """The ``q``-th percentile (0-100) of the sample-to-command latency (us: kernel receive
+        time to command sent, as ``missed`` counts it) over every tick of the run, to
+        :data:`LAT_BIN_US` (the upper edge of its bin); None before the first tick."""
+        n = sum(self._lat_hist)
+        if not n:
+            return None
+        want, acc = q / 100.0 * n, 0
+        for j, c in enumerate(self._lat_hist):
+            acc += c
+            if acc >= want and c:
+                return (j + 1) * LAT_BIN_US
+        return LAT_BINS * LAT_BIN_US
 
     def has_status(self) -> bool:
         """Something to report (the core has stepped, or the link is lost)."""

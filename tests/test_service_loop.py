@@ -378,3 +378,25 @@ def test_resync_keeps_a_declared_fault_and_the_active_controller(running):
     assert controllers[299] != 0                     # a fault model flies the aircraft ...
     assert all(controllers[k] == controllers[299] for k in range(310, 600)), controllers
     assert bool(r.svc.sup.last_res.fault[0]) and r.svc.sup.fault.active
+
+
+def test_loop_trace_records_every_tick_and_the_loop_s_other_work(running, monkeypatch, tmp_path):
+    """FTC_LOOP_TRACE (ftc_service.looptrace): each tick's kernel receive, start and send on the
+    loop's clock in that order, its compute time, and the status snapshots beside them; the
+    service's exit line gives the run's latency percentiles (benchmarks.bench_loop reads them)."""
+    path = tmp_path / "trace.json"
+    monkeypatch.setenv("FTC_LOOP_TRACE", str(path))
+    r = running({"service": {"rate_hz": RATE, "status_hz": 50.0}})
+    for k in range(20):
+        r.step(k)
+    wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
+    time.sleep(0.1)                                  # a few status snapshots meanwhile
+    r.close()
+    import json
+    tr = json.loads(path.read_text())
+    assert tr["meta"]["rate_hz"] == RATE and len(tr["sent"]) == 20
+    for a, b, s in zip(tr["arrived"], tr["began"], tr["sent"], strict=True):
+        assert 0 < a <= b <= s
+    assert all(t > 0 for t in tr["tick_us"])
+    assert any(kind == "status" for kind, _, _ in tr["events"])
+    assert "latency p50 " in tr["meta"]["summary"] and " us (run)" in tr["meta"]["summary"]
