@@ -1109,8 +1109,8 @@ def fault_table(c: dict) -> list[str]:
     isolation, the bound, |phi| after the fault; the baselines' median delays (detected)."""
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
              "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
-             "kind right at declaration | bound ms (MIL-F-8785C's gusts) | median within "
-             f"{BOUND_FACTOR:g}x bound | max abs(phi) deg median / max | within "
+             "kind right at declaration | bound ms (MIL-F-8785C's gusts in brackets) | "
+             f"median within {BOUND_FACTOR:g}x bound | max abs(phi) deg median / max | within "
              f"{c.get('phi_limit_deg', PHI_LIMIT_DEG):g} deg | unrecoverable | "
              + " | ".join(BASELINES) + " |",
              "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
