@@ -1267,10 +1267,13 @@ def write_report(res: dict, out_dir: str) -> list[str]:
             bd = [np.nan if f.get("bound_s_median") is None else 1e3 * f["bound_s_median"]
                   for f in c["faults"]]
             ax.plot(np.arange(len(FAULTS)) + k * w, bd, "k_", ms=8)
+            ax.plot(np.arange(len(FAULTS)) + k * w, [BOUND_FACTOR * v for v in bd], "r_",
+                    ms=6)
         ax.set_yscale("log")
         ax.set_xticks(np.arange(len(FAULTS)) + 0.4 - w / 2)
         ax.set_xticklabels([_short(s) for s in FAULTS], rotation=60, ha="right", fontsize=7)
-        ax.set_ylabel("median delay (ms); - = full-information bound")
+        ax.set_ylabel(f"median delay (ms); black - = the case's bound, red - = "
+                      f"{BOUND_FACTOR:g}x it", fontsize=7)
         ax.set_title(f"{rate:g} Hz")
         ax.legend(fontsize=7)
     fig.tight_layout()
