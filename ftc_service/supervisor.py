@@ -517,7 +517,7 @@ class Supervisor:
         self._hk = HeadingKinematics(1, float(np.asarray(A)[4, 2]) if A is not None else 1.0,
                                      enabled=self._hk_on and A is not None)
         T_s = getattr(getattr(design, "model", None), "T_s", None)
-        J = getattr(getattr(getattr(design, "cfg", None), "model", None), "inertia_kg_m2", ())
+        J = design.cfg.model.inertia_kg_m2      # () on an airframe without them: coupling off
         self._tk = (TurnKinematics(np.asarray(A, float), float(T_s), inertia_kg_m2=J)
                     if self._hk_on and A is not None and T_s is not None else None)
         tc = self.cfg.tracking

@@ -13,6 +13,7 @@ fault_detected, controller_switched, ...); the tick figures come from the servic
 """
 from __future__ import annotations
 
+import json
 import signal
 import socket
 
@@ -101,7 +102,9 @@ def test_absent_peer_stalled_and_killed_subscribers_do_not_change_the_loop(tmp_p
     for name, st in runs.items():
         lp = st["status"]["loop"]
         figs[name], missed[name] = lp["tick_us_p99"], lp["missed"]
-        assert lp["ticks"] >= FLIGHT_S * 100 - 20, (name, lp)   # (startup samples: neutral)
+        # (startup samples: neutral); the whole loop dict in the message, not pytest's
+        # shortened repr: a short count says which counter took the samples
+        assert lp["ticks"] >= FLIGHT_S * 100 - 20, f"{name}: {json.dumps(lp)}"
         # the alerts of the flight are in the state reply, in order
         ev = [a["event"] for a in st["alerts"]]
         assert ev[:1] == ["fault_detected"] and "controller_switched" in ev, (name, ev)
