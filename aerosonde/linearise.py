@@ -55,7 +55,7 @@ __all__ = ["LinearisationError", "LateralModel", "linearise", "lateral_derivativ
            "check_design", "model_toml", "beard_mclain_lateral", "BMAircraft", "STEPS",
            "STATE_NAMES", "INPUT_NAMES", "disturbance_matrix", "dryden_psd", "DEFAULT_TURBULENCE",
            "dryden_bandwidths", "KINEMATIC_PSD", "rate_gusts",
-           "RATE_GUST_HIGHPASS",
+           "RATE_GUST_HIGHPASS", "turn_yaw_gust",
            "AirframeConfig", "airframe_config"]
 
 STATE_NAMES = ("v", "p", "r", "phi", "psi")
@@ -332,6 +332,37 @@ def rate_gusts(level: str, airspeed_m_s: float, altitude_m: float, span_m: float
     return (float(q_v), float(q_p), float(q_r)), (0.0, float(hp * V / Lw), float(hp * V / Lu))
 
 
+def turn_yaw_gust(roll_psd: float, bank_rad: float) -> float:
+    """Intensity ((rad/s)^2 s) of the yaw gust a turn at ``bank_rad`` adds to the level one
+    (``[tracking] turn_gust_bank_rad``; 0 = the level design):
+
+        q_rt = sin^2(bank) q_p                                                ((rad/s)^2 s)
+
+    with ``roll_psd`` = q_p, :func:`dryden_psd`'s low-passed white roll gust. JSBSim's rotary
+    turbulence (FGWinds, ttMilspec) is a vector in the local frame: the roll and pitch gusts
+    (xi_p, xi_q) a horizontal vector along the wind's azimuth, the yaw gust xi_r about the
+    vertical, turned into body axes by the attitude (Tl2b). With theta ~ 0 the body yaw rate
+    then sees
+
+        r_g = cos(phi) xi_r + sin(phi) (sin(psi - psi_w) xi_p - cos(psi - psi_w) xi_q)
+
+    level xi_r only; banked, sin(phi) of the horizontal rotary gust across the heading, which
+    the level design does not expect: across the wind (the ``ftc-eval robustness`` cases,
+    psi - psi_w = -+90 deg) that is xi_p, the milspec's own low-pass roll gust (q_p, corner
+    pi V / (4 b)). The design is time-invariant, so this share is expected at every attitude:
+    :func:`airframe_config` adds it in the yaw gust's direction of E as low-passed white noise
+    (folded into the low-pass yaw gust with ``[disturbance] rotary_gusts = "lowpass"``, a
+    column of its own at the roll gust's corner with ``"rate"``, whose yaw gust has no power
+    at zero frequency). Measured on the branch that first had it (replayed turns-moderate
+    flights, ``python tests/test_turns_jsbsim.py --glr-stats``): the rudder step GLR's
+    whitened statistic had std 1.34 in sustained turns (1.10 level; N(0, 1) if the model
+    held) and raised most false alarms left in the turn cases; with the term at 30 deg, 1.00
+    (0.87 level). The price: the larger yaw gust also explains part of an aileron fault's roll
+    (its column carries the roll due to yaw rate), so small aileron faults are found later in
+    level flight (README "Reference tracking (measured)")."""
+    return float(math.sin(float(bank_rad)) ** 2 * float(roll_psd))
+
+
 # White model error the Kalman residual of a JSBSim airframe expects on top of the gusts, per
 # state derivative ([robust] process_psd, (unit/s)^2 s): the Euler kinematics phi' and psi' of
 # the trim linearisation miss the nonlinear and pitch-coupled terms (q sin phi tan theta,
@@ -505,6 +536,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
         :func:`dryden_psd` at the trim airspeed, altitude and the aircraft's span) and
         ``default`` = ``DEFAULT_TURBULENCE`` (moderate), in E's units; the configured preset
         must be one of them; ``bandwidth_rad_s`` the gusts' (:func:`dryden_bandwidths`);
+        the yaw gust grown by a turn's share at ``[tracking] turn_gust_bank_rad``
+        (:func:`turn_yaw_gust`; 0 = the level design);
       - ``[observer] residual = "kalman"`` and ``[robust]`` = ``process_psd`` =
         :data:`KINEMATIC_PSD` only: the detector models the turbulence of the preset (issue 12).
 
@@ -537,21 +570,31 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     span_m = float(fdm["metrics/bw-ft"]) * 0.3048
     # the roll and yaw gusts: low-passed white noise, or rate gusts (README "The JSBSim
     # design's gust model"); with rate gusts and ROLL_GUST_DC > 0 a fourth column, the roll
-    # gust's direction again, low-passed white at that fraction of dryden_psd's intensity
+    # gust's direction again, low-passed white at that fraction of dryden_psd's intensity.
+    # A turn's yaw gust (turn_yaw_gust, [tracking] turn_gust_bank_rad > 0): low-passed white
+    # in the yaw gust's direction, folded into the low-pass yaw gust, or with rate gusts a
+    # last column of its own at the roll gust's corner
     rate = cfg.disturbance.rotary_gusts == "rate"
-    E_gust = disturbance_matrix(m)
+    bank = float(cfg.tracking.turn_gust_bank_rad)
+    E0 = disturbance_matrix(m)
+    E_gust = E0
     bw: tuple[float, ...] = dryden_bandwidths(tp.airspeed_m_s, span_m)
     hpass: tuple[float, ...] = ()
     psds: dict[str, tuple[float, ...]] = {}
     for lvl in _W20_FPS:
         low = dryden_psd(lvl, tp.airspeed_m_s, tp.altitude_m, span_m)
+        turn = turn_yaw_gust(low[1], bank)
         if rate:
             psd_r, hpass = rate_gusts(lvl, tp.airspeed_m_s, tp.altitude_m, span_m)
-            psds[lvl] = psd_r + ((ROLL_GUST_DC * low[1],) if ROLL_GUST_DC > 0 else ())
+            psds[lvl] = (psd_r + ((ROLL_GUST_DC * low[1],) if ROLL_GUST_DC > 0 else ())
+                         + ((turn,) if bank > 0 else ()))
         else:
-            psds[lvl] = low
+            psds[lvl] = (low[0], low[1], low[2] + turn)
     if rate and ROLL_GUST_DC > 0:
-        E_gust = np.hstack([E_gust, E_gust[:, 1:2]])
+        E_gust = np.hstack([E_gust, E0[:, 1:2]])
+        bw, hpass = bw + (bw[1],), hpass + (0.0,)
+    if rate and bank > 0:
+        E_gust = np.hstack([E_gust, E0[:, 2:3]])
         bw, hpass = bw + (bw[1],), hpass + (0.0,)
     presets = {lvl: config.DisturbancePreset(psd=v) for lvl, v in psds.items()}
     presets["default"] = presets[DEFAULT_TURBULENCE]

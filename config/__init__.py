@@ -413,9 +413,13 @@ class TrackingConfig:
     refusal_alert_interval_s: float = 1.0
     heading_slew_rad_s: float = 0.2618      # setpoint prefilter rates (core.heading.SetpointSlew)
     roll_slew_rad_s: float = 0.5236
+    turn_gust_bank_rad: float = 0.5236      # aerosonde.linearise.turn_yaw_gust (0: level design)
 
     def validate(self, key: str) -> None:
         _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")
+        _check(math.isfinite(self.turn_gust_bank_rad)
+               and 0 <= self.turn_gust_bank_rad < math.pi / 2, f"{key}.turn_gust_bank_rad",
+               "must be in [0, pi/2) rad (0 = the level design)")
         for name in ("heading_slew_rad_s", "roll_slew_rad_s"):
             v = getattr(self, name)
             _check(math.isfinite(v) and 0 <= v <= 100, f"{key}.{name}",
