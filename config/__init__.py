@@ -413,7 +413,7 @@ class TrackingConfig:
     refusal_alert_interval_s: float = 1.0
     heading_slew_rad_s: float = 0.2618      # setpoint prefilter rates (core.heading.SetpointSlew)
     roll_slew_rad_s: float = 0.5236
-    turn_gust_bank_rad: float = 0.5236      # aerosonde.linearise.turn_yaw_gust (0: level design)
+    turn_gust_bank_rad: float = 0.0         # aerosonde.linearise.turn_yaw_gust (0: level design)
 
     def validate(self, key: str) -> None:
         _check(all(v > 0 for v in self.state_max), f"{key}.state_max", "must be > 0")

@@ -37,8 +37,10 @@ def test_turn_yaw_gust_is_sin_squared_of_the_bank_times_the_roll_gust():
     assert np.all(np.diff(grows) > 0), grows
 
 
-def test_default_is_a_30_deg_turn_and_out_of_range_is_refused():
-    assert config.load().tracking.turn_gust_bank_rad == pytest.approx(BANK, rel=1e-4)
+def test_the_bank_is_a_config_key_and_out_of_range_is_refused():
+    assert config.load().tracking.turn_gust_bank_rad == config.TrackingConfig().turn_gust_bank_rad
+    c = config.load(overrides={"tracking": {"turn_gust_bank_rad": 0.5236}})
+    assert c.tracking.turn_gust_bank_rad == 0.5236
     for bad in (-0.1, math.pi / 2, 2.0, float("nan")):
         with pytest.raises(config.ConfigError, match="turn_gust_bank_rad"):
             config.load(overrides={"tracking": {"turn_gust_bank_rad": bad}})
@@ -136,3 +138,18 @@ def test_the_level_design_underpredicts_a_banked_yaw_gust_the_turn_design_does_n
     assert v_ll == pytest.approx(1.0, abs=1e-3) and v_tt == pytest.approx(1.0, abs=1e-3)
     assert v_lt > 1.02, v_lt
     assert v_tl < 1.0, v_tl
+
+
+def test_a_robustness_case_flies_along_the_wind():
+    """``aerosonde-moderate-headwind``: ``aerosonde-moderate``'s turbulence with the 5 m/s wind
+    along the heading the rows hold (north, into it) instead of across it; appended last, so
+    every other case keeps its index and so its seeds."""
+    from ftc_service.evaluation import robustness as rb
+    cases = {c.name: c for c in rb.CASES}
+    head, across = cases["aerosonde-moderate-headwind"], cases["aerosonde-moderate"]
+    assert rb.CASES[-1] is head and not head.profile and head.dispersion == 0.0
+    assert head.turbulence == across.turbulence == "moderate"
+    assert head.wind[1] == 0.0 and head.wind[0] < 0.0             # from the north
+    assert across.wind[0] == 0.0 and np.hypot(*head.wind) == np.hypot(*across.wind)
+    assert [c.name for c in rb.CASES[:9]][-2:] == ["aerosonde-turns-calm",
+                                                   "aerosonde-turns-moderate"]

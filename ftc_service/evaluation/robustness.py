@@ -23,7 +23,13 @@ told the case. Cases (:data:`CASES`, INTERFACES.md "Airframes"):
   every row banks ~30 deg in sustained turns both ways and reverses; the fault rows' onset falls
   in the first turn) in every flight of the case: the false alarms per hour are those of a
   turning aircraft, where the trim linearisation's mismatch is largest. Their |phi| after a
-  fault is judged against ``PHI_LIMIT_DEG`` beyond the commanded bank (``TURN_BANK_DEG``).
+  fault is judged against ``PHI_LIMIT_DEG`` beyond the commanded bank (``TURN_BANK_DEG``);
+* ``aerosonde-moderate-headwind`` -- ``aerosonde-moderate`` flown into a 5 m/s wind from the
+  north (the heading the rows hold): JSBSim rotates its rotary gusts by the wind's azimuth
+  (``python -m aerosonde.gust_axes``), so along the wind the body roll gust is the milspec's
+  low-pass xi_p and the yaw gust the side gust's rate, across it (the other cases) the
+  vertical and longitudinal gusts' rates; the design is the same for both (the heading-vs-wind
+  dependence of the gust model measured as a case).
 
 Measure one case quickly: ``ftc-eval robustness --quick --case aerosonde-moderate --rates 100``
 (``--case`` repeatable), ``--jobs 2`` or ``--scheduler ADDR`` to spread the chunks.
@@ -209,6 +215,9 @@ CASES = (
     Case("aerosonde-turns-calm", airframe="aerosonde", profile="heading-changes"),
     Case("aerosonde-turns-moderate", airframe="aerosonde", turbulence="moderate",
          wind=(0.0, 5.0), profile="heading-changes"),
+    # last: a case's seeds follow its index here, so the cases above keep theirs
+    Case("aerosonde-moderate-headwind", airframe="aerosonde", turbulence="moderate",
+         wind=(-5.0, 0.0)),
 )
 
 # Fault rows (INTERFACES fault SPECs; "drift" is the grammar's `incipient`), onset ONSET_S.
