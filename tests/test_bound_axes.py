@@ -234,3 +234,17 @@ def test_bound_is_the_same_under_three_openblas_kernels():
             D0, D1 = np.asarray(D0), np.asarray(D1)
             rel = np.max(np.abs(D0 - D1) / np.maximum(np.abs(D0), 1e-300))
             assert rel <= RTOL, (ref_k, k, rel)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("wind,chi", [((0.0, 5.0), math.pi / 2), ((5.0, 0.0), 0.0)])
+def test_jsbsim_gust_model_matches_jsbsims_rotary_gusts(wind, chi):
+    """The model's stationary std of the body roll and yaw gusts is what JSBSim's
+    atmosphere/p-turb-rad_sec and r-turb-rad_sec show (moderate, 25 m/s trim, 100 m; 115 s of
+    flight per wind, seed 3: measured within 4 %; allowed 15 %, the sampling error of a std
+    over ~300 correlation times being ~5 %)."""
+    from aerosonde.gust_axes import probe
+    s = probe(wind, 120.0, seed=3)
+    S = _var(bd.jsbsim_gusts(bd.JSBSIM_W20_FPS["moderate"] * bd.FT, 25.0, H, SPAN, chi))
+    assert s["std_p_g"] == pytest.approx(math.sqrt(S[1, 1]), rel=0.15)
+    assert s["std_r_g"] == pytest.approx(math.sqrt(S[2, 2]), rel=0.15)
