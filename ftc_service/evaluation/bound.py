@@ -73,8 +73,15 @@ per sample with variance psd / T as the simulator draws it). The steady-state pr
 (:func:`kalman_predictor`, DARE) has gain K = F_d P C_z' S^-1, S = C_z P C_z' + R. An additive
 surface fault f_k (rad, held over period k) leaves the innovations white with covariance S and
 mean mu_k = C_z s_k, where the signature obeys s_{k+1} = (F_d - K C_z) s_k + G_u f_k,
-s_0 = 0 (G_u = [B_d; 0]). The log-likelihood ratio of the known signature,
-sum_j (mu_j' S^-1 e_j - mu_j' S^-1 mu_j / 2), has mean
+s_0 = 0 (G_u = [B_d; 0]). In the whitened innovations nu_j = S^-1/2 e_j (white, unit
+covariance; the fault shifts their mean by m_j = S^-1/2 mu_j) the log-likelihood ratio of the
+known signature (Neyman-Pearson; Basseville & Nikiforov 1993, ch. 7 for the known-signature
+GLR/SPRT on innovations) is
+
+    Lambda_k = sum_{j <= k} (m_j' nu_j - |m_j|^2 / 2)
+             = sum_{j <= k} (mu_j' S^-1 e_j - mu_j' S^-1 mu_j / 2),
+
+with mean under the fault (nats)
 
     D_k = 1/2 sum_{j <= k} mu_j' S^-1 mu_j
 
@@ -249,7 +256,23 @@ def jsbsim_gusts(w20_m_s: float, airspeed_m_s: float, altitude_m: float, span_m:
                  chi_rad: float) -> Gusts:
     """JSBSim's ttMilspec gusts in the body at mixing angle ``chi_rad`` (module docstring
     "Gust axes"), states [xi_u, xi_v, xi_w, xi_p, m_q, m_r] with the rate filters
-    m' = (xi - m) / tau, rate = (xi - m) / (V tau); ``w20_m_s`` the wind at 20 ft (m/s)."""
+    m' = (xi - m) / tau, rate = (xi - m) / (V tau).
+
+    Parameters
+    ----------
+    w20_m_s : float
+        Wind at 20 ft AGL, m/s (JSBSim's ``windspeed_at_20ft_AGL-fps`` x 0.3048).
+    airspeed_m_s, altitude_m, span_m : float
+        True airspeed V (m/s), altitude h (m, clipped to [10, 1000] ft as FGWinds), span b (m).
+    chi_rad : float
+        Wind azimuth (the direction it blows to) + heading, rad.
+
+    Returns
+    -------
+    Gusts
+        Cg maps the six states to body [v_g, p_g, r_g, u_g, w_g] (m/s, rad/s, rad/s, m/s, m/s);
+        white inputs [w_u, w_v, w_w, w_p] of intensity pi.
+    """
     V, b = float(airspeed_m_s), float(span_m)
     su, sw, Lu, Lw = _low_altitude(w20_m_s, altitude_m)
     tu, tw = Lu / V, Lw / V
@@ -338,12 +361,33 @@ def lateral_predictor(A, B, C, sensor_std, rate_hz: float, turbulence: str = "no
                       airspeed_m_s: float = 23.0, altitude_m: float = 100.0,
                       span_m: float = 2.8956, E=None, psd=None, axes: GustAxes = MILSPEC,
                       air_data: AirData | None = None) -> Predictor:
-    """The full-information predictor of the lateral model (A, B, C) with the gusts of
-    ``turbulence`` (a key of :data:`TURBULENCE_W20_KT`) in ``axes`` (:class:`GustAxes`) at
-    ``airspeed_m_s``, ``altitude_m`` and wing span ``span_m``, sensor noise std per output
-    ``sensor_std`` (per sample), optionally the modelled disturbance E (n, q) with two-sided
-    psd (q,) held per sample, and optionally ``air_data`` measured as well (its outputs
-    appended after C's)."""
+    """The full-information predictor of the lateral model with gusts (module docstring).
+
+    Parameters
+    ----------
+    A, B, C : array_like
+        Lateral model, state [v, p, r, phi, psi] (m/s, rad/s, rad), inputs [aileron, rudder]
+        (rad), outputs as C maps them (the JSBSim airframes: [beta, p, r, phi, psi]).
+    sensor_std : array_like
+        White sensor noise std per output, per sample (output units).
+    rate_hz : float
+        Sample rate 1 / T.
+    turbulence : str
+        A key of :data:`TURBULENCE_W20_KT` (none, light, moderate, severe).
+    airspeed_m_s, altitude_m, span_m : float
+        V, h and b of the gust model.
+    E, psd : array_like, optional
+        A modelled disturbance (n, q) of two-sided intensity psd (q,), held per sample.
+    axes : GustAxes
+        Which gusts (MIL-F-8785C as written, or JSBSim's at a mixing angle).
+    air_data : AirData, optional
+        Airspeed and / or angle of attack measured too (outputs appended after C's).
+
+    Returns
+    -------
+    Predictor
+        Phi = F_d - K C_z, G_u, C_z, S^-1 of the steady-state predictor.
+    """
     A, B, C = (np.asarray(M, float) for M in (A, B, C))
     n = A.shape[0]
     T = 1.0 / float(rate_hz)
