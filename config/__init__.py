@@ -210,9 +210,15 @@ class ServiceConfig:
     status_hz: float = 10.0
     alert_history: int = 50
     settle_s: float = 0.2         # start-up window after an estimator restart (ftc_service.service)
+    # the control path (receive -> core.step -> send) on a dedicated thread with a blocking
+    # socket read, asyncio keeping the rest (ftc_service.service "Control thread")
+    control_thread: bool = False
+    switch_interval_us: float = 200.0  # the process's sys.setswitchinterval; 0 = Python's 5 ms
 
     def validate(self, key: str) -> None:
         _check(self.rate_hz >= 0, f"{key}.rate_hz", "must be >= 0 (0 = from telemetry)")
+        _check(self.switch_interval_us == 0 or 1 <= self.switch_interval_us <= 100_000,
+               f"{key}.switch_interval_us", "must be 0 (Python's) or in [1, 100000] us")
         _check(self.link_loss_periods >= 2, f"{key}.link_loss_periods", "must be >= 2")
         _check(0 < self.lockstep_link_loss_s <= 3600, f"{key}.lockstep_link_loss_s",
                "must be in (0, 3600] s")

@@ -149,6 +149,20 @@ def _start_kernel_load() -> None:
     threading.Thread(target=_load_kernel, name="kernel-load", daemon=True).start()
 
 
+def _switch_interval(us: float) -> None:
+    """``[service] switch_interval_us``: the interpreter's switch interval for the process (0:
+    Python's, 5 ms), set before any thread starts (the kernel load shortens it further while
+    it runs and then restores this one). It bounds how long a thread that wants the GIL waits
+    for one that holds it: the loop's tick waits on the bus thread serialising a status
+    (~0.3 ms of the GIL, 10 times a second) for up to this, or until that work is done
+    (issue 13: ``python -m benchmarks.bench_loop --trace-dir DIR`` attributes such misses to
+    ``bus_thread``)."""
+    if us:
+        sys.setswitchinterval(us * 1e-6)
+        logging.getLogger("ftc_service.cli").info(
+            "interpreter switch interval %g us ([service] switch_interval_us)", us)
+
+
 def _sigterm(signum, frame):
     raise SystemExit(128 + signum)
 
@@ -167,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     # Until the loop installs its own handlers, SIGTERM unwinds through the finally blocks.
     signal.signal(signal.SIGTERM, _sigterm)
     listener = setup_logging(args.log_level, PROG)
+    _switch_interval(cfg.service.switch_interval_us)
     _start_kernel_load()
     from .bus import Bus, BusError
     from .service import FatalError, Service

@@ -26,6 +26,20 @@ means ``k - 1`` samples were lost. Up to ``service.max_predicted_periods`` of th
 a declared fault, its isolation episode and the active controller stay). A half-sample
 (ATTITUDE or AOA_SSA missing) is completed from ``core.y_pred``.
 
+Control thread (``[service] control_thread``, off by default). On, the control path -- receive,
+pair, ``core.step``, send -- runs on a thread of its own that waits for each datagram in a
+blocking ``poll`` (``MavlinkLink.start_reader_thread``), while the event loop keeps Zenoh, the
+status task, the lag probe and watchdog, heartbeats, designs and setpoints; every entry of the
+loop into the supervisor or the link takes the lock the control thread holds for each datagram,
+so the behaviour is the same either way (tests/test_service_loop.py runs its loop tests both
+ways). Measured against the control path on the event loop, runs interleaved, it missed more
+ticks, not fewer (``python -m benchmarks.bench_loop --rates 1000 --seconds 20 --repeat 3
+--variant 'control_thread = true'``, README "Performance"): the GIL hand-over between the two
+threads costs what the event loop's wake-up saved. The interpreter's switch interval
+(``[service] switch_interval_us``, 200 us by default, set by ``ftc-service`` for its process:
+``cli._switch_interval``) bounds how long the tick waits for the GIL the bus thread holds while
+it serialises a status.
+
 Loop figures (status ``loop``): ``tick_us_p99`` is the compute time of a tick (sample in to
 command out) over a sliding window; a tick is ``missed`` when its command left more than one
 period after its sample reached this host -- the kernel's receive time of its datagram
@@ -91,10 +105,12 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
 import dataclasses
 import gc
 import logging
 import signal
+import threading
 import time
 from typing import Any
 
@@ -159,10 +175,16 @@ class Service:
         self._timer_on = False
         self.trace = _loop_trace()          # FTC_LOOP_TRACE (looptrace.py): off by default
         self._began = 0.0                   # loop time the tick being answered began
+        # [service] control_thread: the lock the control thread and the loop's entries into
+        # the supervisor and the link take (a no-op context without it); the loop's thread
+        self._guard: Any = contextlib.nullcontext()
+        self._threaded = False
+        self._loop_thread: int | None = None
 
     # ================================================================== life cycle
     async def run(self) -> int:
         self.loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
         self._stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -206,12 +228,21 @@ class Service:
         tasks = [self.loop.create_task(self._status_task(), name="status")]
         self._timer_on = True
         self._timer()                           # first wake-up one probe interval from now
+        if self.sup.scfg.control_thread:
+            lock = threading.Lock()
+            if self.link.start_reader_thread(lock):
+                self._guard, self._threaded = lock, True
+                log.info("control path (receive -> core.step -> send) on its own thread "
+                         "([service] control_thread)")
         try:
             await self._stop.wait()
         finally:
             self._timer_on = False
             if self._timer_handle is not None:
                 self._timer_handle.cancel()
+            if self._threaded:
+                self.link.stop_reader_thread()  # nothing is handled on it after this
+                self._guard, self._threaded = contextlib.nullcontext(), False
             for t in tasks:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
@@ -259,7 +290,7 @@ class Service:
                 if self.link is not None:
                     self.link.send_statustext(a.severity, a.text)
             elif isinstance(a, StartDesign):
-                self._start_design(a.rate_hz)
+                self._on_loop(self._start_design, a.rate_hz)
             elif isinstance(a, SetPeriod):
                 if self.link is not None:
                     self.link.pairer.set_period(a.period_s)
@@ -268,9 +299,21 @@ class Service:
                     self.link.pairer.reset()
             elif isinstance(a, Stop):
                 if a.fatal is not None:
-                    self._fail(a.fatal)
+                    self._on_loop(self._fail, a.fatal)
                 else:
-                    self.stop()
+                    self._on_loop(self.stop)
+
+    def _on_loop(self, fn: Any, *args: Any) -> None:
+        """``fn(*args)`` now if on the event loop's thread, else soon on it (the control
+        thread: the executor, the stop event and timers are the loop's)."""
+        if not self._threaded or threading.get_ident() == self._loop_thread:
+            fn(*args)
+            return
+        assert self.loop is not None
+        try:
+            self.loop.call_soon_threadsafe(fn, *args)
+        except RuntimeError:                # the loop closed meanwhile: we are stopping
+            pass
 
     def _send(self, cmd: Command) -> None:
         if self.link is not None:
@@ -314,7 +357,8 @@ class Service:
             pass
 
     def _setpoint_payload(self, payload: bytes) -> None:
-        self._dispatch(self.sup.on_setpoint(payload, self._now()))
+        with self._guard:
+            self._dispatch(self.sup.on_setpoint(payload, self._now()))
 
     def _on_command(self, m: Any, addr: tuple) -> None:
         """A COMMAND_LONG addressed to us: MAV_CMD_GUIDED_CHANGE_HEADING sets the heading
@@ -365,10 +409,11 @@ class Service:
         try:
             if due is not None:
                 now = self._now()
-                if not self.lockstep:
-                    self.sup.on_probe(due, now)
-                if n % m == 0:
-                    self._dispatch(self.sup.on_watchdog(due, now))
+                with self._guard:
+                    if not self.lockstep:
+                        self.sup.on_probe(due, now)
+                    if n % m == 0:
+                        self._dispatch(self.sup.on_watchdog(due, now))
         finally:
             if self.trace is not None and due is not None:
                 self.trace.event("timer", now, self._now())
@@ -404,6 +449,10 @@ class Service:
             raise FatalError(str(exc)) from None
 
     def _airframe_done(self, fut: asyncio.Future) -> None:
+        with self._guard:
+            self._airframe_done_guarded()
+
+    def _airframe_done_guarded(self) -> None:
         assert self._af_job is not None
         try:
             ac = self._af_job.result()
@@ -432,6 +481,10 @@ class Service:
         fut.add_done_callback(self._design_done)
 
     def _design_done(self, fut: asyncio.Future) -> None:
+        with self._guard:
+            self._design_done_guarded(fut)
+
+    def _design_done_guarded(self, fut: asyncio.Future) -> None:
         try:
             built = fut.result()
         except (config.ConfigError, FatalError) as exc:
@@ -468,7 +521,9 @@ class Service:
 
     def _publish_status(self) -> None:
         if self.bus is not None and self.sup.has_status():
-            self.bus.publish_status(self.status())
+            with self._guard:
+                st = self.status()
+            self.bus.publish_status(st)
 
     async def _status_task(self) -> None:
         period = 1.0 / self.sup.scfg.status_hz

@@ -20,6 +20,14 @@ from nettools import Vehicle
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
+# the tests of the loop's behaviour run with the control path on the event loop and on its own
+# thread ([service] control_thread): the same behaviour either way
+THREADED = pytest.mark.parametrize("control_thread", [False, True], ids=["asyncio", "thread"])
+
+
+def service(control_thread: bool, **keys) -> dict:
+    """Config overrides: these [service] keys and control_thread."""
+    return {"service": {"control_thread": control_thread, **keys}}
 
 
 class Running:
@@ -80,8 +88,9 @@ def running():
         r.close()
 
 
-def test_one_command_per_sample_with_its_time_and_lockstep_flag(running):
-    r = running({"service": {"rate_hz": RATE}}, lockstep=True)
+@THREADED
+def test_one_command_per_sample_with_its_time_and_lockstep_flag(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE), lockstep=True)
     for k in range(30):
         cmd = r.step(k)
         assert cmd.flags & 1
@@ -92,8 +101,9 @@ def test_one_command_per_sample_with_its_time_and_lockstep_flag(running):
     assert not r.svc.sup.alerts, r.svc.sup.alerts            # the aircraft at trim is fault-free
 
 
-def test_short_gap_is_predicted_long_gap_resynchronises(running):
-    r = running({"service": {"rate_hz": RATE, "max_predicted_periods": 5}})
+@THREADED
+def test_short_gap_is_predicted_long_gap_resynchronises(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE, max_predicted_periods=5))
     for k in range(20):
         assert not r.step(k).flags & 1               # not lockstep: bit 0 clear
     r.step(23)                                       # samples 20..22 lost: 3 predicted
@@ -106,8 +116,9 @@ def test_short_gap_is_predicted_long_gap_resynchronises(running):
     assert not [a for a in r.svc.sup.alerts if a.event.startswith("fault")], r.svc.sup.alerts
 
 
-def test_half_sample_is_filled_from_the_prediction_and_answered(running):
-    r = running({"service": {"rate_hz": RATE}})
+@THREADED
+def test_half_sample_is_filled_from_the_prediction_and_answered(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE))
     for k in range(10):
         r.step(k)
     t0 = time.monotonic()
@@ -120,8 +131,9 @@ def test_half_sample_is_filled_from_the_prediction_and_answered(running):
     assert r.svc.link.counters["partial_no_att"] == 1
 
 
-def test_rate_is_inferred_from_the_telemetry(running):
-    r = running({"service": {"rate_hz": 0.0}}, lockstep=True)
+@THREADED
+def test_rate_is_inferred_from_the_telemetry(running, control_thread):
+    r = running(service(control_thread, rate_hz=0.0), lockstep=True)
     for k in range(12):
         r.step(k)                                    # first samples answered with neutral
     wait_for(lambda: r.svc.sup.core is not None, 10, what="design")
@@ -130,8 +142,9 @@ def test_rate_is_inferred_from_the_telemetry(running):
     assert r.svc.sup.n_ticks >= 6
 
 
-def test_configured_rate_that_the_telemetry_contradicts_is_refused(running):
-    r = running({"service": {"rate_hz": 50.0}})
+@THREADED
+def test_configured_rate_that_the_telemetry_contradicts_is_refused(running, control_thread):
+    r = running(service(control_thread, rate_hz=50.0))
     for k in range(8):
         try:
             r.v.sample(k / RATE)
@@ -143,8 +156,9 @@ def test_configured_rate_that_the_telemetry_contradicts_is_refused(running):
     assert "service.rate_hz" in str(r.exc)
 
 
-def test_link_loss_stops_commands_and_return_reinitialises(running):
-    r = running({"service": {"rate_hz": RATE, "link_loss_periods": 10}})
+@THREADED
+def test_link_loss_stops_commands_and_return_reinitialises(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE, link_loss_periods=10))
     for k in range(20):
         r.step(k)
     t_silent = time.monotonic()
@@ -190,8 +204,9 @@ def test_lockstep_slow_or_paused_vehicle_is_not_lost_a_silent_one_is(running):
     assert r.svc.mode() == "link_lost"
 
 
-def test_duration_is_vehicle_time(running):
-    r = running({"service": {"rate_hz": RATE}}, duration_s=0.5)
+@THREADED
+def test_duration_is_vehicle_time(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE), duration_s=0.5)
     k = 0
     while r.thread.is_alive() and k < 200:
         try:
@@ -204,7 +219,9 @@ def test_duration_is_vehicle_time(running):
     assert 50 <= k <= 52, k                          # stopped at t = 0.5 s of vehicle time
 
 
-def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running):
+@THREADED
+def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running,
+                                                                                 control_thread):
     from ftc_service import core as core_mod
     from ftc_service.core.design import design
 
@@ -214,7 +231,7 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     consts = {k: getattr(core_mod, k) for k in ("KINDS", "EVENT_DETECTED", "EVENT_CLEARED",
                                                  "EVENT_SWITCHED", "EVENT_UNRECOVERABLE")}
     api = (slow_design, lambda d: core_mod.Core(d, batch=1), consts)
-    r = running({"service": {"rate_hz": 0.0}}, lockstep=True, core_api=api)
+    r = running(service(control_thread, rate_hz=0.0), lockstep=True, core_api=api)
     for k in range(5):
         r.step(k)                                    # neutral answers while inferring
     t0 = time.monotonic()
@@ -225,8 +242,9 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     assert r.svc.sup.core is not None and not r.svc.sup.alerts, r.svc.sup.alerts
 
 
-def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
-    r = running({"service": {"rate_hz": RATE}}, lockstep=True)
+@THREADED
+def test_lockstep_resent_sample_is_answered_again_without_stepping(running, control_thread):
+    r = running(service(control_thread, rate_hz=RATE), lockstep=True)
     for k in range(10):
         first = r.step(k)
     wait_for(lambda: r.svc.sup.n_ticks == 10, 1.0, what="10 ticks")
@@ -400,3 +418,63 @@ def test_loop_trace_records_every_tick_and_the_loop_s_other_work(running, monkey
     assert all(t > 0 for t in tr["tick_us"])
     assert any(kind == "status" for kind, _, _ in tr["events"])
     assert "latency p50 " in tr["meta"]["summary"] and " us (run)" in tr["meta"]["summary"]
+
+
+def _control_threads() -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == "ftc-control"]
+
+
+def test_control_thread_answers_while_the_event_loop_is_blocked(running):
+    """[service] control_thread: the ticks run on their own thread, so a blocked event loop
+    (a status snapshot, a slow callback) does not hold the commands. The loop is kept blocked
+    until the test has the five answers (no clock in the assertion: with the control path on
+    the loop they could not come before the block ends, and the test would fail on its
+    timeout). The thread stops with the service."""
+    r = running(service(True, rate_hz=RATE))
+    assert len(_control_threads()) == 1
+    for k in range(10):
+        r.step(k)
+    release, blocked = threading.Event(), threading.Event()
+
+    def block():
+        blocked.set()
+        release.wait(10.0)                           # the loop blocked until released
+    assert r.svc.loop is not None
+    r.svc.loop.call_soon_threadsafe(block)
+    assert blocked.wait(5.0)
+    try:
+        for k in range(10, 15):
+            r.step(k, timeout=5.0)                   # answered meanwhile, by the thread
+    finally:
+        release.set()
+    wait_for(lambda: r.svc.sup.n_ticks == 15, 5.0, what="15 ticks")
+    r.close()
+    assert not _control_threads()
+
+
+def test_control_thread_held_out_counts_missed_ticks(running):
+    """The control thread is held out of the supervisor (its lock taken, as a long status
+    snapshot would) for 150 ms: the samples that came meanwhile are answered late, counted
+    missed by the kernel's receive time, as a blocked event loop's are in asyncio mode."""
+    r = running(service(True, rate_hz=RATE))
+    t_start = time.monotonic()
+    for k in range(20):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k)
+    wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
+    floor = r.svc.sup.counters["missed"]
+    held = threading.Event()
+
+    def hold():
+        with r.svc._guard:
+            held.set()
+            time.sleep(0.15)
+    assert r.svc.loop is not None
+    r.svc.loop.call_soon_threadsafe(hold)
+    assert held.wait(5.0)
+    for k in range(20, 25):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.v.sample(k / RATE)
+    r.v.wait_message("HIL_ACTUATOR_CONTROLS", 5.0, lambda m: m.time_usec == round(24e6 / RATE))
+    wait_for(lambda: r.svc.sup.n_ticks == 25, 10.0, what="25 ticks")
+    assert r.svc.sup.counters["missed"] - floor == 5
