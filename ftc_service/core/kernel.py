@@ -1879,6 +1879,20 @@ def _rows_copy(src, Bs, s0, dst, Bd, d0, nrows, base):
             dst[c + b] = src[a + b]
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _row_affine(M, N, i, x, u, b):
+    """Row i of ``M x_b + N u_b`` for row b of ``x`` and ``u``: ``(sum_q x[b, q] M[i, q]) +
+    (sum_q u[b, q] N[i, q])``, each sum in column order (:func:`fly`'s output and period maps:
+    the order the per-period path's numpy products give, to the bit in ``tests/test_kernel``)."""
+    a1 = 0.0
+    for q in range(M.shape[1]):
+        a1 += x[b, q] * M[i, q]
+    a2 = 0.0
+    for q in range(N.shape[1]):
+        a2 += u[b, q] * N[i, q]
+    return a1 + a2
+
+
 @_jit
 def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim, x, delta,
         noise, std_v, std_d, k0, T, onset, window_steps, Cb, first_det, fa, ndet, kind_final,
@@ -1919,7 +1933,6 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
     s0 = pi[NF + 1 + I_STATE]          # the state offsets' place in pi (pic the same)
     nfld = so.size - 3
     d = np.empty(ne)
-    dl = np.empty(2)
     xn = np.empty(n)
     base = B * m
     for r0 in range(0, B, Bc):
@@ -1940,13 +1953,7 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
             for c in range(R):
                 b = r0 + c
                 for i in range(m):
-                    a1 = 0.0
-                    for q in range(n):
-                        a1 += x[b, q] * Cp[i, q]
-                    a2 = 0.0
-                    for q in range(2):
-                        a2 += delta[b, q] * Dp[i, q]
-                    y[c, i] = (a1 + a2) + noise[j, b * m + i] * std_v[i]
+                    y[c, i] = _row_affine(Cp, Dp, i, x, delta, b) + noise[j, b * m + i] * std_v[i]
             step(pf, pic, cf, ci, cb, y, ua_none, of, oi, ob)
             for c in range(R):
                 b = r0 + c
@@ -1988,21 +1995,14 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
                             v = -lim[s]
                         elif v > lim[s]:
                             v = lim[s]
-                    dl[s] = v
                     delta[b, s] = v
                     if abs(v) >= lim[s] - 1e-9:
                         sat[b, s] += 1.0
-                for i in range(n):
-                    a1 = 0.0
-                    for q in range(n):
-                        a1 += x[b, q] * AdN[i, q]
-                    a2 = 0.0
-                    for q in range(2):
-                        a2 += dl[q] * BdN[i, q]
+                for i in range(n):          # (delta[b] holds the deflections just set)
                     a3 = 0.0
                     for q in range(ne):
                         a3 += d[q] * EdN[i, q]
-                    xn[i] = (a1 + a2) + a3
+                    xn[i] = _row_affine(AdN, BdN, i, x, delta, b) + a3
                 for i in range(n):
                     x[b, i] = xn[i]
         _rows_copy(cf, R, 0, sf, B, r0, R, so[nfld] // B * R)
