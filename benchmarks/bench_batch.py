@@ -18,13 +18,15 @@ the same run:
   LQR on the observer's estimate -- no isolation, no bank, no bookkeeping. Target: the full
   detector and bank at >= 1x its throughput;
 * **compiled** (the default): the compiled core, the static stretches of periods flown in one
-  compiled call each (``scenario.static_periods``, ``kernel.fly``: the rows 32 at a time,
+  compiled call each (``scenario.static_periods``, ``kernel.fly``: the rows 128 at a time,
   ``scenario._ROW_CHUNK``, each chunk through the whole stretch with its state in buffers of
   its own, stepped by the same ``kernel.step``);
 * **compiled, period by period** (``stretches=False``): one compiled core step per period, the
   plant and bookkeeping in numpy;
 * **numpy reference core** (``--no-numpy`` skips it; one repetition): what the batch cost before
   the compiled kernel.
+
+Where the compiled path's time goes, stage by stage: ``python -m benchmarks.bench_batch_stages``.
 """
 from __future__ import annotations
 

@@ -64,7 +64,7 @@ __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_c
 # periods flown per compiled call at most: K * B rows of noise (7 doubles each) in memory
 _CHUNK_ROW_PERIODS = 200_000
 _FLY: list = []             # the loaded flight kernel (or None once it failed to load)
-_ROW_CHUNK = 32             # rows flown together through a compiled stretch (kernel.fly)
+_ROW_CHUNK = 128            # rows flown together through a compiled stretch (kernel.fly)
 
 
 def _flight_kernel():
