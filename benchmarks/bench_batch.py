@@ -24,7 +24,8 @@ the same run:
 * **compiled, period by period** (``stretches=False``): one compiled core step per period, the
   plant and bookkeeping in numpy;
 * **numpy reference core** (``--no-numpy`` skips it; one repetition): what the batch cost before
-  the compiled kernel.
+  the compiled kernel;
+* ``--chunks 32 64``: the compiled path again with those row-chunk sizes (same bits).
 
 Where the compiled path's time goes, stage by stage: ``python -m benchmarks.bench_batch_stages``.
 """
@@ -104,6 +105,16 @@ def timed(fn) -> tuple[float, float]:
     return time.perf_counter() - t0, time.process_time() - c0
 
 
+def _chunked(rows: int, d, fr, duration_s: float, i: int):
+    """``run_batch`` with ``scenario._ROW_CHUNK`` = ``rows`` (restored after)."""
+    orig = scenario._ROW_CHUNK
+    scenario._ROW_CHUNK = rows
+    try:
+        return run_batch(d, fr, duration_s, seed=1 + i)
+    finally:
+        scenario._ROW_CHUNK = orig
+
+
 def run(args) -> list[Figure]:
     header("batch campaign throughput through ftc_service.evaluation.scenario.run_batch")
     repeat = args.repeat or (1 if args.quick else 3)
@@ -121,6 +132,9 @@ def run(args) -> list[Figure]:
         "compiled core, period by period": lambda i: run_batch(
             d, fr, args.duration, seed=1 + i, stretches=False),
     }
+    for bc in args.chunks:           # the same compiled path at other row-chunk sizes
+        paths[f"compiled core, chunks of {bc} rows"] = functools.partial(
+            _chunked, bc, d, fr, args.duration)
     scenario._flight_kernel()        # loaded (from numba's cache) before any timing
     run_batch(d, batch_rows(2), 0.1)
     walls: dict[str, list[float]] = {k: [] for k in paths}
@@ -188,6 +202,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--repeat", type=int, default=0, help="repetitions (default 3, quick 1)")
+    ap.add_argument("--chunks", type=int, nargs="*", default=[], metavar="ROWS",
+                    help="also time the compiled path with these row-chunk sizes "
+                         "(scenario._ROW_CHUNK; the default path uses its own)")
     ap.add_argument("--no-numpy", dest="numpy", action="store_false",
                     help="skip the (slow) run with the numpy reference core")
     return ap
