@@ -539,7 +539,8 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
         the yaw gust grown by a turn's share at ``[tracking] turn_gust_bank_rad``
         (:func:`turn_yaw_gust`; 0 = the level design);
       - ``[observer] residual = "kalman"`` and ``[robust]`` = ``process_psd`` =
-        :data:`KINEMATIC_PSD` only: the detector models the turbulence of the preset (issue 12).
+        :data:`KINEMATIC_PSD` and the configured ``kalman_bound[_glr]`` only: the detector
+        models the turbulence of the preset (issue 12).
 
       What stays: sensor noise (a property of the sensors, the simulator draws the same),
       observer poles, SPRT, isolation, LQR Bryson weights, Kalman fault-state intensities,
@@ -621,7 +622,10 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
                           # configured preset, plus the kinematic model error; [robust]'s
                           # bound and second noise model (tuned on the thesis model) are off
                           observer=dataclasses.replace(cfg.observer, residual="kalman"),
-                          robust=config.RobustConfig(process_psd=KINEMATIC_PSD))
+                          robust=config.RobustConfig(
+                              process_psd=KINEMATIC_PSD,
+                              kalman_bound=cfg.robust.kalman_bound,
+                              kalman_bound_glr=cfg.robust.kalman_bound_glr))
     except config.ConfigError as exc:
         raise AirframeError(f"airframe {af.name}: {exc}") from None
     new = dataclasses.replace(new, source=f"{cfg.source} + airframe {af.name}")

@@ -332,6 +332,12 @@ class RobustConfig:
     state derivative, (unit/s)^2 s, added to the residual's noise model (0 = none);
     ``adaptive``: with process_psd, run both noise models and test on the likelier one
     (``memory_s``, ``switch_nats``, ``clip_sigma``), else always the process-noise one.
+    ``kalman_bound``: the Kalman residual's model-error bound (the JSBSim airframes; the keys
+    above are the left-EA residual's): relative error of the aerodynamic entries of A and B
+    allowed for, carried through the predictor's error dynamics onto the SPRT and the GLR
+    (``robust.make_predictor_params``; 0 = off); ``kalman_bound_glr``: the same for the GLR's
+    numerator (``robust.glr_allowance``; 0 = the GLR does not allow for it; needs
+    ``kalman_bound`` > 0).
     """
     uncertainty: float = 0.0
     bound_gain: float = 0.0
@@ -340,6 +346,8 @@ class RobustConfig:
     memory_s: float = 1.0          # memory of that choice's log-likelihoods, s
     switch_nats: float = 30.0      # its hysteresis, nats
     clip_sigma: float = 3.0        # largest |innovation| one sample contributes to it, sigmas
+    kalman_bound: float = 0.0      # Kalman residual: model-error bound scale (fraction, 0 = off)
+    kalman_bound_glr: float = 0.0  # ... and the GLR's allowance (fraction, 0 = off)
 
     def validate(self, key: str) -> None:
         _check(0.01 <= self.memory_s <= 100.0, f"{key}.memory_s", "must be in [0.01, 100] s")
@@ -349,6 +357,12 @@ class RobustConfig:
         _check(0.0 <= self.uncertainty <= 0.9, f"{key}.uncertainty",
                "must be in [0, 0.9] (relative error of the model's entries)")
         _check(0.0 <= self.bound_gain <= 10.0, f"{key}.bound_gain", "must be in [0, 10]")
+        _check(0.0 <= self.kalman_bound <= 1.0, f"{key}.kalman_bound",
+               "must be in [0, 1] (relative error of the aerodynamic entries)")
+        _check(0.0 <= self.kalman_bound_glr <= 1.0, f"{key}.kalman_bound_glr",
+               "must be in [0, 1] (relative error of the aerodynamic entries)")
+        _check(self.kalman_bound_glr == 0.0 or self.kalman_bound > 0.0,
+               f"{key}.kalman_bound_glr", "needs robust.kalman_bound > 0")
         _check(all(v >= 0 for v in self.process_psd), f"{key}.process_psd",
                "must be >= 0 ((unit/s)^2 s per state derivative)")
 

@@ -277,6 +277,27 @@ def test_kalman_residual_step_glr_agrees_with_reference(rate, margin, extra):
     assert glr_alone > 0
 
 
+@pytest.mark.parametrize("rate,kb,kb_glr", [(100.0, 0.1, 0.0), (100.0, 0.1, 0.05),
+                                            (1000.0, 0.05, 0.05)])
+def test_kalman_bound_step_agrees_with_reference(rate, kb, kb_glr):
+    """The model-error bound through the predictor's error dynamics (``[robust] kalman_bound``,
+    ``robust.make_predictor_params``) on the SPRT, and its allowance in the GLR's numerator
+    (``kalman_bound_glr``), step as the reference, to 1e-12, with a nonzero bound."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "robust": {**KALMAN["robust"], "kalman_bound": kb,
+                                                 "kalman_bound_glr": kb_glr},
+                            "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0}})
+    seen = 0
+    bound = 0.0
+    for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0):
+        assert ref.design.bound.F is not None and ker.backend == "numba"
+        _assert_same_step(k, ra, rb, ref, ker)
+        seen |= int(np.bitwise_or.reduce(ra.events))
+        bound = max(bound, float(np.max(ra.bound)))
+    assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
+    assert bound > 0.0
+
+
 def test_kalman_rate_gust_step_glr_agrees_with_reference():
     """A rate gust in the turbulence model (``[disturbance] highpass_rad_s``: two shaping
     states, ``observer.augment_gusts``; the JSBSim airframes' roll and yaw gusts) with the GLR:

@@ -18,7 +18,7 @@ from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "GLR_SHAPE_KINDS",
-           "glr_signatures", "glr_extra_nats", "innovation_margin"]
+           "glr_signatures", "glr_extra_nats", "innovation_margin", "aero_entries"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -166,7 +166,9 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     second noise model of ``[robust]`` belong to the left-EA residual and are refused here.
     The isolation's surface directions G are the mean residual of a unit step over its first
     ``ISOLATION_SIGNATURE_S`` (``H sum_k<K F^k B_o / K``, F = A_o - L C_o), not only its first
-    sample: the predictor soon explains part of a step by the gusts."""
+    sample: the predictor soon explains part of a step by the gusts. ``[robust] kalman_bound``
+    (> 0) builds the model-error bound of this residual instead (``robust.make_predictor_params``
+    on :func:`aero_entries`, through the predictor's error transition F = A_o - L C_o)."""
     rc = cfg.robust
     if rc.bound_gain > 0 and rc.uncertainty > 0:
         raise config.ConfigError("config key robust.bound_gain: the model-error bound is not "
@@ -187,14 +189,20 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
         raise config.ConfigError(f"config key disturbance: {exc}") from None
     p = obs.p
     z = np.zeros(p)
-    wp = whitening.white(p, innovation_margin(cfg, p))
-    K_ss, S_ss = robust.steady_gain(wp.z, wp.q, wp.rm, wp.g)
-    bp = robust.make_params(z, obs.H[:, :n], model.A, model.B, T, K_ss, S_ss, 0.0, 0.0)
+    margin = innovation_margin(cfg, p)
+    wp = whitening.white(p, margin)
+    F = A_o - obs.L @ C_o
+    if rc.kalman_bound > 0:
+        bp = robust.make_predictor_params(F, obs.H, model.A, model.B, T, margin,
+                                          rc.kalman_bound, aero_entries(model.A, model.B),
+                                          rc.kalman_bound_glr)
+    else:
+        K_ss, S_ss = robust.steady_gain(wp.z, wp.q, wp.rm, wp.g)
+        bp = robust.make_params(z, obs.H[:, :n], model.A, model.B, T, K_ss, S_ss, 0.0, 0.0)
     # a surface's direction for the isolation: the mean residual of a unit step of it over
     # its first ISOLATION_SIGNATURE_S (the predictor soon explains part of a step by the
     # gusts, so the first sample's W C_o B_o alone named the rudder for most small aileron
     # faults, found after ~1 s of evidence; measured on the JSBSim Aerosonde, moderate)
-    F = A_o - obs.L @ C_o
     K = max(1, int(round(ISOLATION_SIGNATURE_S / T)))
     Fk, acc = np.eye(F.shape[0]), np.zeros_like(B_o)
     for _ in range(K):
@@ -208,6 +216,20 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
                                    ambiguity_nats=cfg.isolation.ambiguity_nats,
                                    Sigma=eye.copy(), lag=np.zeros((p, p)))
     return obs, z, wp, bp, ip, (A_o, B_o, C_o)
+
+
+def aero_entries(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The entries of [A B] (n, n + k) of the lateral model [v, p, r, phi, psi] an aerodynamic
+    coefficient sets (``[robust] kalman_bound``): every entry of the moment rows p and r, and of
+    the side-force row v the side-velocity derivative Y_v and the control derivatives; not
+    v's p, r and phi columns (w0, -u0 and g cos(theta0) of the trim: kinematics, not
+    aerodynamics, up to Y_p and Y_r, which are small), nor the kinematic rows phi and psi."""
+    n, k = np.shape(A)[0], np.shape(B)[1]
+    use = np.zeros((n, n + k), bool)
+    use[1:3] = True
+    use[0, 0] = True
+    use[0, n:] = True
+    return use
 
 
 def innovation_margin(cfg: config.Config, p: int) -> np.ndarray:

@@ -61,7 +61,7 @@ _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by k
 # the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
 RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
                  "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded", "glr_num",
-                 "glr_age", "glr_k")
+                 "glr_age", "glr_k", "glr_bnum")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -103,7 +103,8 @@ def extensions(design: Design) -> list[str]:
     (``isolation.second_fault``) and the pair and sensor bank models are in the kernel too
     (``tests/test_kernel.py`` holds them to the reference). A feature added to the reference
     only is listed here: a Core of such a design steps in numpy, ``Core.kernel_refused`` says
-    why (the service logs it, one line)."""
+    why (the service logs it, one line). (The Kalman residual's model-error bound, ``[robust]
+    kalman_bound``, is in the kernel too.)"""
     del design
     return []
 
@@ -230,7 +231,8 @@ class Core(StateAttributes):
             # both surfaces faulted: their joint least-squares estimate from one increment,
             # f = (G' S^-1 G)^-1 G' S^-1 rho (``isolation.pair_estimator``), and its variances
             self._pair_est, self._pair_var = isolation.pair_estimator(d.isolation)
-        self._dims = StateDims(ne=d.bound.c.shape[1], n=d.obs_A_d.shape[0], m=m, p=d.p,
+        self._dims = StateDims(ne=d.bound.c.shape[1], nb=d.bound.c.shape[0],
+                               n=d.obs_A_d.shape[0], m=m, p=d.p,
                                S=d.sprt.n_shifts, W=d.window, N=N,
                                nm=self._nm, n_add=len(add), R=R, H=2 + m,
                                G=1 if d.glr_psi is None else
@@ -660,17 +662,29 @@ class Core(StateAttributes):
         G = self.glr_age.shape[1]
         if seed_now.any():
             self.glr_num[seed_now] = 0.0
+            self.glr_bnum[seed_now] = 0.0
             self.glr_age[seed_now] = -1
             self.glr_k[seed_now] = 0
         rows = np.nonzero(run & (self.glr_k % d.glr_stride == 0))[0]
         slot = (self.glr_k[rows] // d.glr_stride) % G
         self.glr_num[rows, slot] = 0.0
+        self.glr_bnum[rows, slot] = 0.0
         self.glr_age[rows, slot] = 0
         live = (self.glr_age >= 0) & run[:, None]                          # (B, G)
         a = np.clip(self.glr_age, 0, N - 1)
-        num = self.glr_num + np.einsum("bgjp,bp->bgj", d.glr_psi[a], eta)
+        psi = d.glr_psi[a]                                                 # (B, G, J, p)
+        num = self.glr_num + np.einsum("bgjp,bp->bgj", psi, eta)
         self.glr_num = np.where(live[..., None], num, self.glr_num)
-        lam = np.where(live[..., None], 0.5 * self.glr_num ** 2 / d.glr_den[a], 0.0)
+        if d.bound.active and d.bound.glr_ratio > 0:
+            # the least favourable model error within the bound (robust.glr_allowance):
+            # the numerator's magnitude less what it allows
+            bnum = self.glr_bnum + robust.glr_allowance(psi,
+                                                        self._bound_used * d.bound.glr_ratio)
+            self.glr_bnum = np.where(live[..., None], bnum, self.glr_bnum)
+            mag = np.maximum(np.abs(self.glr_num) - self.glr_bnum, 0.0)
+        else:
+            mag = self.glr_num
+        lam = np.where(live[..., None], 0.5 * mag ** 2 / d.glr_den[a], 0.0)
         age = np.where(live, self.glr_age + 1, self.glr_age)
         self.glr_age = np.where(age >= N, -1, age)
         self.glr_k = np.where(run, self.glr_k + 1, self.glr_k)
@@ -756,6 +770,7 @@ class Core(StateAttributes):
             self.ev_n[renew] = 0
             if d.glr_psi is not None:    # the step GLR restarts with the tests
                 self.glr_num[renew] = 0.0
+                self.glr_bnum[renew] = 0.0
                 self.glr_age[renew] = -1
                 self.glr_k[renew] = 0
         # the free-shape GLR that confirms the declared surface starts with the sample after the

@@ -51,17 +51,17 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
-           "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h")
+           "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
- F_PAIRVAR, F_SENW, F_SENWD, F_GLRH) = range(len(F_SLOTS))
+ F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
- S_SECH, S_OFFGAP, S_SURFGAP) = range(23)
+ S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB) = range(24)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -78,7 +78,7 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
  D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
- D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK) = range(35)
+ D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK, D_KB, D_NBF) = range(37)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -105,7 +105,7 @@ X_GLRNUM, X_GLRAGE, X_GLRK, X_DECLKIND = (
 X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
     _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
                       "multi", "cus", "faults"))
-X_YLAST, X_SAMEN = (_IDX[k] for k in ("y_last", "same_n"))
+X_YLAST, X_SAMEN, X_GLRBNUM = (_IDX[k] for k in ("y_last", "same_n", "glr_bnum"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -139,7 +139,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(23)
+    scal = np.zeros(24)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -168,8 +168,15 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pc = np.tile(np.arange(d.model.m), core._plant_rows.size).astype(np.int64)
     bank["bseed"] = (pr, pc, np.ascontiguousarray(core._seed[pr, pc], float))
     shift = np.broadcast_to(sp.shift, (d.p, sp.n_shifts))
-    if d.bound.active and d.obs_A_d.shape[0] != d.model.n:
+    kb = b0.F is not None          # the predictor form (robust eq. 4, the Kalman residual)
+    if d.bound.active and d.obs_A_d.shape[0] != d.model.n and not kb:
         raise ValueError("kernel: the model-error bound needs the observer on the plant's state")
+    rb_c0 = b0.c
+    if kb:     # x from C_o^+ y over the observer's n_o states: zero coefficients on the others
+        n_o, nx = d.obs_A_d.shape[0], d.model.n
+        rb_c0 = np.zeros(b0.c.shape[:2] + (n_o + 2,))
+        rb_c0[..., :nx], rb_c0[..., n_o:] = b0.c[..., :nx], b0.c[..., nx:]
+        scal[S_GLRB] = b0.glr_ratio
     # the FDI observer's model (the plant's, or augmented with turbulence states: n = its size)
     fl = {"C": d.obs_C, "W": obs.W, "C_pinv": d.obs_C_pinv, "A_d": d.obs_A_d, "B_d": d.obs_B_d,
           "L": obs.L, "wz": wp.z, "wq": wp.q, "wrm": wp.rm, "wg": wp.g, "wp_start": wp.p_start,
@@ -177,7 +184,8 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "iso_Si": ip.Sigma_inv, "logdet": core._logdet, "ss_gain": core._ss_gain,
           "limit": d.model.limit_rad, "scal": scal, "iso_G": ip.G, "iso_Sigma": ip.Sigma,
           "iso_lag": ip.lag, "applied_res": core.applied_resolution, "wp_restart": wp.p_restart,
-          "rb_a0": b0.a, "rb_c0": b0.c, "rb_a1": b1.a, "rb_c1": b1.c,
+          "rb_a0": b0.a, "rb_c0": rb_c0, "rb_a1": b1.a, "rb_c1": b1.c if not kb else rb_c0,
+          "rb_F": b0.F if kb else np.zeros(0), "rb_out": b0.out if kb else np.zeros(0),
           "wq1": (alt if alt is not None else wp).q,
           "wp_start1": (alt if alt is not None else wp).p_start,
           "wp_restart1": (alt if alt is not None else wp).p_restart,
@@ -192,7 +200,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
-    dims = np.zeros(35, np.int64)
+    dims = np.zeros(37, np.int64)
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
     if core._sensors:
@@ -220,6 +228,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dims[D_GLRN], dims[D_GLRSTRIDE] = d.glr_psi.shape[0], d.glr_stride
         dims[D_GLRG], dims[D_GLRJ] = core._dims.G, d.glr_psi.shape[1]
     dims[D_NE] = b0.c.shape[1]
+    dims[D_KB], dims[D_NBF] = int(kb and b0.active), b0.c.shape[0]
     dims[D_BOUND], dims[D_ALT] = int(b0.active), int(alt is not None)
     dims[D_ADAPT] = int(d.noise is not None)
     dims[D_N], dims[D_M], dims[D_P], dims[D_S] = d.obs_A_d.shape[0], d.model.m, d.p, sp.n_shifts
@@ -944,11 +953,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     channels = _sv(sb, so, X_CHAN, p, B)
     NEr = dims[D_NE]
     bound0 = _sv(sf, so, X_BOUND, p, B)
-    phi0 = _sv(sf, so, X_PHI, p * NEr, B)
+    NBF = dims[D_NBF]               # states per bound filter (p; the predictor's with D_KB)
+    phi0 = _sv(sf, so, X_PHI, NBF * NEr, B)
     wh1_s = _sv(sf, so, X_WH1S, p, B)
     wh1_P = _sv(sf, so, X_WH1P, p, B)
     bound1 = _sv(sf, so, X_BOUND1, p, B)
-    phi1 = _sv(sf, so, X_PHI1, p * NEr, B)
+    phi1 = _sv(sf, so, X_PHI1, NBF * NEr, B)
     noise_ll = _sv(sf, so, X_NLL, 2, B)
     noise_sel = _sv(si, so, X_NSEL, 1, B)[0]
     trk_mode = _sv(si, so, X_TRKMODE, 1, B)[0]
@@ -957,6 +967,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     NG = dims[D_GLRG] if dims[D_GLRN] else 1
     NJ = dims[D_GLRJ] if dims[D_GLRN] else 2
     glr_num = _sv(sf, so, X_GLRNUM, NG * NJ, B)
+    glr_bnum = _sv(sf, so, X_GLRBNUM, NG * NJ, B)
     glr_age = _sv(si, so, X_GLRAGE, NG, B)
     glr_k = _sv(si, so, X_GLRK, 1, B)[0]
     decl_kind = _sv(si, so, X_DECLKIND, 1, B)[0]
@@ -1129,7 +1140,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     sprt[k, b] = 0.0
                 for i in range(p):
                     bound0[i, b] = 0.0
-                for k in range(p * NEr):
+                for k in range(NBF * NEr):
                     phi0[k, b] = 0.0
                 if dims[D_ALT]:
                     for i in range(p):
@@ -1191,7 +1202,52 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     acc1[b] += c * yv[j, b]
             for b in range(B):
                 xm[i, b] = acc1[b]
-        for model in range(2 if alt_on else 1):
+        if dims[D_KB]:
+            # the predictor form (robust eq. 4): phi_e <- F phi_e + c_e [x; u] per entry e,
+            # b_i = scale sum_e |out_i phi_e| (one noise model: the Kalman residual's)
+            rF = _fm(pf, pi, F_RBF, (NBF, NBF))
+            rO = _fm(pf, pi, F_RBO, (p, NBF))
+            rc = _fm(pf, pi, F_RBC0, (NBF, NEr, n + 2))
+            scale = scal[S_RB0]
+            tmp = np.empty((NBF, B))
+            bacc = np.zeros((p, B))
+            for q in range(NEr):
+                for s_ in range(NBF):
+                    for b in range(B):
+                        acc1[b] = 0.0
+                    for t_ in range(NBF):
+                        f_ = rF[s_, t_]
+                        if f_ != 0.0:
+                            for b in range(B):
+                                acc1[b] += f_ * phi0[t_ * NEr + q, b]
+                    for j in range(n):
+                        c = rc[s_, q, j]
+                        if c != 0.0:
+                            for b in range(B):
+                                acc1[b] += c * xm[j, b]
+                    c0 = rc[s_, q, n]
+                    c1 = rc[s_, q, n + 1]
+                    for b in range(B):
+                        tmp[s_, b] = acc1[b] + (c0 * u_flown[0, b] + c1 * u_flown[1, b])
+                for s_ in range(NBF):
+                    for b in range(B):
+                        if run[b]:
+                            phi0[s_ * NEr + q, b] = tmp[s_, b]
+                for i in range(p):
+                    for b in range(B):
+                        acc1[b] = 0.0
+                    for s_ in range(NBF):
+                        o_ = rO[i, s_]
+                        if o_ != 0.0:
+                            for b in range(B):
+                                acc1[b] += o_ * phi0[s_ * NEr + q, b]
+                    for b in range(B):
+                        bacc[i, b] += abs(acc1[b])
+            for i in range(p):
+                for b in range(B):
+                    if run[b]:
+                        bound0[i, b] = scale * bacc[i, b]
+        for model in range(0 if dims[D_KB] else (2 if alt_on else 1)):
             ra = _fv(pf, pi, F_RBA0 if model == 0 else F_RBA1)
             rc = _fm(pf, pi, F_RBC0 if model == 0 else F_RBC1, (p, NEr, n + 2))
             scale = scal[S_RB0] if model == 0 else scal[S_RB1]
@@ -1302,10 +1358,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         gkind = _iv(pi, I_GLRKIND)
         gbest = np.empty(NJ)
         hg = _fv(pf, pi, F_GLRH)
+        gratio = scal[S_GLRB] if dims[D_BOUND] else 0.0
         for b in range(B):
             if seed_now[b]:
                 for g in range(NG * NJ):
                     glr_num[g, b] = 0.0
+                    glr_bnum[g, b] = 0.0
                 for g in range(NG):
                     glr_age[g, b] = -1
                 glr_k[b] = 0
@@ -1315,6 +1373,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 g = (glr_k[b] // stride) % NG
                 for j in range(NJ):
                     glr_num[g * NJ + j, b] = 0.0
+                    glr_bnum[g * NJ + j, b] = 0.0
                 glr_age[g, b] = 0
             for j in range(NJ):
                 gbest[j] = 0.0
@@ -1328,6 +1387,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                         acc += gpsi[a, j, q] * eta[q, b]
                     v = glr_num[g * NJ + j, b] + acc
                     glr_num[g * NJ + j, b] = v
+                    if gratio > 0.0:    # the model error's allowance (robust.glr_allowance)
+                        acc = 0.0
+                        for q in range(p):
+                            acc += abs(gpsi[a, j, q]) * (bnd[q, b] * gratio)
+                        w_ = glr_bnum[g * NJ + j, b] + acc
+                        glr_bnum[g * NJ + j, b] = w_
+                        v = max(abs(v) - w_, 0.0)
                     lam = 0.5 * v ** 2 / gden[a, j]
                     gbest[j] = max(gbest[j], lam)
                 glr_age[g, b] = -1 if a + 1 >= Ng else a + 1
@@ -1454,12 +1520,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for i in range(p):
                     wh1_s[i, b] = wz[i] * r[i, b]
                     wh1_P[i, b] = wpr1[i]
-            for k in range(p * NEr):       # the model-error bound restarts with the filter
+            for k in range(NBF * NEr):     # the model-error bound restarts with the filter
                 phi0[k, b] = 0.0
                 phi1[k, b] = 0.0
             if Ng:                         # the GLR restarts with the tests
                 for g in range(NG * NJ):
                     glr_num[g, b] = 0.0
+                    glr_bnum[g, b] = 0.0
                 for g in range(NG):
                     glr_age[g, b] = -1
                 glr_k[b] = 0

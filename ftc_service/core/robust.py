@@ -80,19 +80,29 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-__all__ = ["BoundParams", "make_params", "init", "update", "steady_gain", "sensitivities",
-           "process_cov", "NoiseParams", "select"]
+__all__ = ["BoundParams", "make_params", "make_predictor_params", "init", "update",
+           "steady_gain", "sensitivities", "process_cov", "NoiseParams", "select",
+           "glr_allowance"]
 
 
 @dataclass(frozen=True)
 class BoundParams:
     """Per channel (p,): ``a`` = z_i - K_i; ``c`` (p, e, n + k) the coefficients c_{i,e} of
     eq. (2) over 1/sqrt(S_i), one per nonzero entry e of [A B]; ``scale`` = gain * uncertainty;
-    ``active`` False when the bound is identically zero."""
+    ``active`` False when the bound is identically zero.
+
+    The predictor form (:func:`make_predictor_params`, the Kalman residual) carries the model
+    error through the predictor's error dynamics instead: ``F`` (ns, ns) the error transition,
+    ``c`` (ns, e, n + k) the padded D_e, ``out`` (p, ns) the normalised innovation's map of the
+    error (H / margin); ``a`` is then unused (zeros); ``glr_ratio`` the GLR's allowance over
+    the SPRT's bound (:func:`glr_allowance`; 0: the GLR does not allow for it)."""
     a: np.ndarray
     c: np.ndarray
     scale: float
     active: bool
+    F: np.ndarray | None = None
+    out: np.ndarray | None = None
+    glr_ratio: float = 0.0
 
 
 def steady_gain(z, q, rm, g, iters: int = 100000, tol: float = 1e-15
@@ -113,19 +123,22 @@ def steady_gain(z, q, rm, g, iters: int = 100000, tol: float = 1e-15
     return (z * P + g) / S, S
 
 
-def sensitivities(A: np.ndarray, B: np.ndarray, T: float) -> np.ndarray:
+def sensitivities(A: np.ndarray, B: np.ndarray, T: float,
+                  entries: np.ndarray | None = None) -> np.ndarray:
     """D_e (e, n, n + k) of eq. (1): the first-order change of [A_d B_d] per unit relative error
-    of each nonzero entry of [A B] (row-major order)."""
+    of each nonzero entry of [A B] (row-major order); ``entries`` (n, n + k) bool, optional: only
+    those entries are uncertain (default every nonzero one)."""
     A = np.asarray(A, float)
     B = np.asarray(B, float)
     n, k = A.shape[0], B.shape[1]
     M = np.zeros((n + k, n + k))
     M[:n, :n] = A
     M[:n, n:] = B
+    use = np.ones((n, n + k), bool) if entries is None else np.asarray(entries, bool)
     out = []
     for r in range(n):
         for j in range(n + k):
-            if M[r, j] == 0.0:
+            if M[r, j] == 0.0 or not use[r, j]:
                 continue
             Ee = np.zeros_like(M)
             Ee[r, j] = M[r, j] * T
@@ -143,18 +156,73 @@ def make_params(z, H, A, B, T: float, K, S, uncertainty: float, gain: float) -> 
                        active=bool(gain > 0 and uncertainty > 0))
 
 
+def make_predictor_params(F: np.ndarray, H: np.ndarray, A: np.ndarray, B: np.ndarray,
+                          T: float, margin, uncertainty: float,
+                          entries: np.ndarray | None = None,
+                          glr_uncertainty: float = 0.0) -> BoundParams:
+    """Bound parameters of the Kalman residual: the model error carried through the predictor's
+    error dynamics (eq. 4).
+
+    On the flown plant x_(k+1) = (A_d + dA_d) x_k + (B_d + dB_d) u_k the predictor's error
+    e = x_o - xhat (augmented state, F = A_o - L C_o) obeys e_(k+1) = F e_k + P [dA_d dB_d]
+    [x_k; u_k] + noise terms, P (n_o, n) the plant rows of the augmented state; its normalised
+    innovations eta = H e / margin (H = W C_o) then carry, per uncertain entry e of [A B]
+    (eq. 1),
+
+        eta^m_k = sum_e delta_e out phi_(e,k),
+        phi_(e,k) = F phi_(e,k-1) + P D_e [x_k; u_k],      out = diag(1/margin) H        (4)
+
+    so |eta^m_(i,k)| <= uncertainty * sum_e |out_i phi_(e,k)| (first order in delta): what
+    the model error actually leaks into each innovation channel at each frequency, the part
+    the predictor explains by its gust states included (a slow error is mostly absorbed by
+    them; the raw D_e [x; u] is not what reaches the innovations). ``H`` (p, n_o), ``A``,
+    ``B`` the continuous plant model, ``margin`` (p,) the innovations' assumed std
+    (``design.innovation_margin``), ``entries`` the uncertain ones (``sensitivities``).
+    ``uncertainty`` is the scale of eq. (3) (gain * relative error) on the SPRT;
+    ``glr_uncertainty`` the GLR's (:func:`glr_allowance`; 0: none; needs ``uncertainty`` > 0)."""
+    F = np.asarray(F, float)
+    n_o = F.shape[0]
+    D = sensitivities(A, B, T, entries)                              # (e, n, n + k)
+    n = D.shape[1]
+    c = np.zeros((n_o, D.shape[0], D.shape[2]))
+    c[:n] = D.transpose(1, 0, 2)
+    out = np.asarray(H, float) / np.asarray(margin, float).reshape(-1, 1)
+    if glr_uncertainty > 0 and not uncertainty > 0:
+        raise ValueError("the GLR's model-error allowance needs the SPRT's bound (uncertainty > 0)")
+    return BoundParams(a=np.zeros(n_o), c=c, scale=float(uncertainty),
+                       active=bool(uncertainty > 0 and D.shape[0] > 0), F=F.copy(), out=out,
+                       glr_ratio=float(glr_uncertainty) / float(uncertainty)
+                       if uncertainty > 0 else 0.0)
+
+
 def init(batch: int, params: BoundParams) -> np.ndarray:
-    """Filter state phi (batch, p, e) of eq. (2): 0."""
+    """Filter state phi (batch, p, e) of eq. (2) ((batch, ns, e) of eq. 4): 0."""
     return np.zeros((batch,) + params.c.shape[:2])
 
 
 def update(params: BoundParams, phi: np.ndarray, x: np.ndarray, u: np.ndarray
            ) -> tuple[np.ndarray, np.ndarray]:
-    """One step of eqs. (2)-(3): ``phi`` (B, p, e), state ``x`` (B, n) (C^+ y), input ``u``
-    (B, k) -> (new phi, bound b (B, p) in innovation standard deviations)."""
+    """One step of eqs. (2)-(3) (or 4): ``phi`` (B, p, e) (or (B, ns, e)), state ``x`` (B, n)
+    (C^+ y), input ``u`` (B, k) -> (new phi, bound b (B, p) in innovation standard
+    deviations)."""
     zu = np.concatenate([x, u], axis=1)
-    phi = params.a[:, None] * phi + np.einsum("pem,bm->bpe", params.c, zu)
-    return phi, params.scale * np.abs(phi).sum(axis=-1)
+    if params.F is None:
+        phi = params.a[:, None] * phi + np.einsum("pem,bm->bpe", params.c, zu)
+        return phi, params.scale * np.abs(phi).sum(axis=-1)
+    assert params.out is not None, "the predictor form has its output map"
+    phi = np.einsum("st,bte->bse", params.F, phi) + np.einsum("sem,bm->bse", params.c, zu)
+    return phi, params.scale * np.abs(np.einsum("ps,bse->bpe", params.out, phi)).sum(axis=-1)
+
+
+def glr_allowance(psi: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """What the model-error bound allows a GLR numerator per sample: sum_i |psi_i| b_i.
+
+    The GLR of a signature psi sums psi(s)' eta over the samples since its onset candidate;
+    a model-error mean |m_i| <= b_i moves that sum by at most sum_s sum_i |psi_i(s)| b_i,
+    so the test reads max(0, |sum| - allowance) (the least favourable model error, as the
+    SPRT's eq. 3). ``psi`` (B, G, J, p) the signatures at each candidate's age, ``bound``
+    (B, p) (the SPRT's bound times ``BoundParams.glr_ratio``) -> (B, G, J)."""
+    return np.einsum("bgjp,bp->bgj", np.abs(psi), bound)
 
 
 def process_cov(A: np.ndarray, psd, T: float) -> np.ndarray:

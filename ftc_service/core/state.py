@@ -38,7 +38,8 @@ The fields (name: shape, dtype -- meaning):
 * ``channels``: (B, p) bool -- channels that fired at the declaration
 * ``bound``, ``bound1``: (B, p) float -- model-error bound on the innovations (``robust``), noise
   model 0 / 1
-* ``phi``, ``phi1``: (B, p, ne) float -- its per-entry filters (``robust`` eq. 2), noise model 0 / 1
+* ``phi``, ``phi1``: (B, nb, ne) float -- its per-entry filters (``robust`` eq. 2, nb = p; on
+  the Kalman residual eq. 4, nb = the predictor's states), noise model 0 / 1
 * ``wh1_s``, ``wh1_P``: (B, p) float -- whitening filter of noise model 1 (with the unmodelled
   process noise)
 * ``noise_ll``: (B, 2) float -- discounted log-likelihoods of noise models 0 and 1
@@ -73,6 +74,8 @@ The fields (name: shape, dtype -- meaning):
 * ``y_last``: (B, m) float -- the last valid reading of each output, and ``same_n``: (B, m) int
   -- how many valid samples in a row repeated it exactly (a stuck reading: white measurement
   noise never repeats a value; ``isolation.sensors``, ``[isolation] stuck_repeats``)
+* ``glr_bnum``: (B, G, J) float -- per GLR candidate and signature, the model-error bound's
+  allowance sum_s |psi(s)|' b (``robust.glr_allowance``; 0 without ``[robust] kalman_bound``)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -100,6 +103,7 @@ class StateDims:
     nm: int       # bank models
     n_add: int    # additive-fault (bias, drift, pulse) models
     ne: int = 0   # nonzero (uncertain) entries of [A B] (robust bound filters)
+    nb: int = 0   # states of each bound filter: p (eq. 2), n_o on the Kalman residual (eq. 4)
     R: int = 1    # onset candidates kept (sensor-fault step GLRs)
     H: int = 7    # fault hypotheses: 2 surfaces + m sensors
     G: int = 1    # onset candidates of the GLR (Kalman residual)
@@ -146,11 +150,11 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "channels": (np.bool_, ("p",)),
     # robustness (ftc_service.core.robust); after the others so their indices stay
     "bound": (np.float64, ("p",)),
-    "phi": (np.float64, ("p", "ne")),
+    "phi": (np.float64, ("nb", "ne")),
     "wh1_s": (np.float64, ("p",)),
     "wh1_P": (np.float64, ("p",)),
     "bound1": (np.float64, ("p",)),
-    "phi1": (np.float64, ("p", "ne")),
+    "phi1": (np.float64, ("nb", "ne")),
     "noise_ll": (np.float64, (2,)),
     "noise_sel": (np.int64, ()),
     # reference tracking (lqg "Tracking"); after the others so their indices stay
@@ -176,6 +180,9 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     # stuck readings (``isolation.sensors``); after the others so their indices stay
     "y_last": (np.float64, ("m",)),
     "same_n": (np.int64, ("m",)),
+    # the model-error bound's allowance in each GLR candidate's numerator (Kalman residual,
+    # ``robust.glr_allowance``; numpy reference only: the kernel refuses such a design)
+    "glr_bnum": (np.float64, ("G", "J")),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -249,6 +256,7 @@ class CoreState:
     decl_kind: np.ndarray
     y_last: np.ndarray
     same_n: np.ndarray
+    glr_bnum: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -404,3 +412,4 @@ class StateAttributes:
     decl_kind = _StateField()
     y_last = _StateField()
     same_n = _StateField()
+    glr_bnum = _StateField()
