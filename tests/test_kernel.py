@@ -284,8 +284,9 @@ def test_kalman_bound_step_agrees_with_reference(rate, kb, kb_glr):
     ``robust.make_predictor_params``) on the SPRT, and its allowance in the GLR's numerator
     (``kalman_bound_glr``), step as the reference, to 1e-12, with a nonzero bound."""
     _kernel_loaded()
-    cfg = config.load_dict({**KALMAN, "robust": {**KALMAN["robust"], "kalman_bound": kb,
-                                                 "kalman_bound_glr": kb_glr},
+    robust = {"uncertainty": 0.0, "bound_gain": 0.0, "process_psd": [0.0, 0.0, 0.0, 1e-4, 1e-5],
+              "kalman_bound": kb, "kalman_bound_glr": kb_glr}
+    cfg = config.load_dict({**KALMAN, "robust": robust,
                             "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0}})
     seen = 0
     bound = 0.0
