@@ -177,7 +177,9 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
 
     Returns dict: ``detections`` (rows,) fault_detected alerts, ``first`` (rows,) the first
     one's time after the onset (nan), ``actuator_at_first`` (rows,) its surface index,
-    ``taken`` (steps, rows) bool samples the service took, ``hours`` flown, ``resyncs``.
+    ``taken`` (steps, rows) bool samples the service took, ``tested`` (steps, rows) those its core
+    tested (a sample right after a gap re-seeds the observer: not tested), ``hours`` flown,
+    ``resyncs``.
     """
     RATE_, N = 100.0, SUBSTEPS
     T, h = 1.0 / RATE_, 1.0 / (RATE_ * N)
@@ -225,18 +227,21 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
     first = np.full(rows, np.nan)
     act_first = np.full(rows, -2)
     u_k = np.zeros((rows, 2))
+    tested = np.zeros((steps, rows), bool)
     for k in range(steps):
         y = veh.output() + rng.standard_normal((rows, 5)) * std_v
         for r in np.flatnonzero(taken[k]):
             rep = applied_mean[r].copy() if report and applied_mean is not None else None
             s = Sample(round(t_k[k] * 1e6), y[r], True, True, float(arrive[k, r]), rep)
             cmd, detected = answer(sups[r], s, float(arrive[k, r]))
+            tested[k, r] = bool(sups[r].last_res.tested[0])
             u_k[r] = np.array([cmd.aileron, cmd.rudder]) * lim
             if detected:
                 detections[r] += 1
                 if np.isnan(first[r]) and t_k[k] > fr.onset_s[r]:
                     first[r] = t_k[k]
-                    act_first[r] = ("aileron", "rudder").index(detected.fault.actuator or "")
+                    act = detected.fault.actuator       # None: a sensor named, no surface
+                    act_first[r] = -1 if act is None else ("aileron", "rudder").index(act)
         slot = k % ring
         pend_u[slot] = u_k
         pend_sub[slot] = cmd_sub[k]
@@ -261,7 +266,8 @@ def lossy_batch(cfg, rows: int, seconds: float, *, loss=0.2, delay_max_s=0.020, 
         veh.x = veh.plant.advance_period(veh.x, deltas.transpose(1, 0, 2), dist)
     resyncs = sum(sup.counters["resyncs"] for sup in sups)
     return {"detections": detections, "first": first, "actuator_at_first": act_first,
-            "taken": taken, "hours": rows * seconds / 3600.0, "resyncs": resyncs,
+            "taken": taken, "tested": tested, "hours": rows * seconds / 3600.0,
+            "resyncs": resyncs,
             "onset": fr.onset_s, "t": t_k}
 
 

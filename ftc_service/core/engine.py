@@ -217,8 +217,13 @@ class Core(StateAttributes):
         self._pair_fidx = (self._offs[pairs[0]] + d.model.n + np.arange(2)) if pairs else None
         if self._sensors:
             n_sig = np.maximum(1, np.round(np.asarray(ic.sensor_window_s) * d.rate_hz)).astype(int)
-            self._phi, self._den = isolation.onset_tables(
-                d.isolation, R + self._wait + 2, np.concatenate([[n_sig.max()] * 2, n_sig]))
+            n_sig = np.concatenate([[n_sig.max()] * 2, n_sig])
+            # the steps' signatures from their onset [0] and after a seed [1] (a gap), and
+            # each sample's energy psi' wS^-1 psi (isolation.onset_tables)
+            tabs = [isolation.onset_tables(d.isolation, R + self._wait + 2, n_sig, after)
+                    for after in (False, True)]
+            self._phi = np.stack([t[0] for t in tabs])                   # (2, n, p, H)
+            self._dinc = np.stack([t[1] for t in tabs])                  # (2, n, H)
             self._off_Q = isolation.off_surface_basis(d.isolation)
             self._shapes = isolation.sensor_shapes(d.isolation)
             self._surf_gap = 2.0 * ic.surface_nats
@@ -622,17 +627,22 @@ class Core(StateAttributes):
         # the evidence window of every SPRT test (channel, shift, side): the sum and count of
         # the residual increments since the test last restarted, this sample included
         rho = isolation.increment(d.isolation, r, self.r_prev)
+        # a tested sample right after a (re)seed opens a segment: its increment does not follow
+        # the one before the gap (isolation.window_cov), a step's signature restarts there
+        self._first = run & self.new_seg
+        self.new_seg = seed_now | (self.new_seg & ~run)
         if self._sensors:   # innovations of all channels (isolation.onset_tables), last R kept
             ip = d.isolation
             assert ip.wK is not None, "sensor isolation designs the innovation filter wK"
-            if seed_now.any():
-                self.eps_hist[seed_now] = 0.0
+            if seed_now.any():      # the filter restarts with the observer; the kept ones stay
                 self.wv_s[seed_now] = 0.0
             eps = np.where(run[:, None], r - self.wv_s, 0.0)
             self.wv_s = np.where(run[:, None], ip.Z * self.wv_s + eps @ ip.wK.T, self.wv_s)
             hist = self.eps_hist
             shifted = np.concatenate([hist[:, 1:], eps[:, None, :]], axis=1)
             self.eps_hist = np.where(run[:, None, None], shifted, hist)
+            marks = np.concatenate([self.eps_new[:, 1:], self._first[:, None]], axis=1)
+            self.eps_new = np.where(run[:, None], marks, self.eps_new)
             self._eps = eps
         runc = run[:, None, None, None]
         ev_S = self.ev_S + np.where(runc[..., None], rho[:, None, None, None, :], 0.0)
@@ -739,6 +749,11 @@ class Core(StateAttributes):
             self.ep_n[rows] = cn[np.arange(rows.size), win]
             self.ep_S[rows] = np.where(self.ep_n[rows, None] > 0,
                                        cS[np.arange(rows.size), win], 0.0)
+            # (a test's window restarts at a seed: its increments are consecutive)
+            n0 = self.ep_n[rows]
+            self.ep_g[rows] = 0
+            self.ep_age[rows] = n0 - 1
+            self.ep_T[rows] = 0.5 * n0 * (n0 - 1.0)
             self.iso[rows] = -1
             if not self._ext:
                 events[detect] |= EVENT_DETECTED
@@ -777,16 +792,19 @@ class Core(StateAttributes):
         # declaring one (that sample's evidence is the declaration's own, on its whole window)
         conf = infault & ~detect
         self.chi2_sum[conf] += chi2[conf]
+        # the episode window's clock: vehicle samples, tested or not, from its first increment
+        started = self.fault & ~detect & ((self.ep_n > 0) | conf)
+        self.ep_age = np.where(started, self.ep_age + 1, self.ep_age)
         if conf.any():                   # the episode window of the window-sum GLR grows
             rho = isolation.increment(d.isolation, r, self.r_prev)
             self.ep_S[conf] += rho[conf]
+            brk = conf & self._first & (self.ep_n > 0)
+            self.ep_g[brk] += 1
+            self.ep_T[conf] += self.ep_age[conf]
             self.ep_n[conf] += 1
             if self._sensors:            # ... and so do the onset candidates' matched filters
                 rows = np.nonzero(conf & ~self.announced)[0]
-                n_c = np.minimum(self.cand_n[rows], self._phi.shape[0] - 1)     # (r, R)
-                self.cand_num[rows] += np.einsum("rp,rcph->rch", self._eps[rows],
-                                                 self._phi[n_c])
-                self.cand_n[rows] += 1
+                self._candidates_grow(rows)
         # the classification window holds block means of `window_block` samples (at most ~100
         # slots whatever the rate): the fault estimate and the command applied with it
         acc = infault & (self.win_count < d.window)
@@ -815,7 +833,8 @@ class Core(StateAttributes):
         # grown by every sample since): decisive first, the free-shape GLR where it is not
         fr = np.nonzero(self.fault)[0]
         if fr.size:
-            _, glr, _ = isolation.declare(d.isolation, self.ep_S[fr, None, :], self.ep_n[fr, None])
+            _, glr, _ = isolation.declare(d.isolation, self.ep_S[fr, None, :],
+                                          self.ep_n[fr, None], self.ep_g[fr, None])
             with np.errstate(invalid="ignore"):  # an empty episode window (a declaration by
                 sd = glr[:, 0] - glr[:, 1]       # the step GLR): -inf both, no decision yet
             s_iso = np.where(sd > gap, 0, np.where(-sd > gap, 1, -1))
@@ -901,6 +920,10 @@ class Core(StateAttributes):
                 self.multi[cleared] = False
                 self.sens[cleared] = -1
                 self.faults[cleared] = False
+                # the kept innovations were the episode's: the next one's candidates start
+                # after it (the observer re-seeds: its first sample opens a segment)
+                self.eps_hist[cleared] = 0.0
+                self.eps_new[cleared] = False
         if self._ext:
             self.pend_n[infault] += 1
         return f_inst
@@ -910,7 +933,10 @@ class Core(StateAttributes):
     def _declared(self, rows: np.ndarray, events: np.ndarray) -> None:
         """A declaration on ``rows``: its alert waits for the sensor/surface decision (with
         ``isolation.sensors``; at most ``sensor_wait_s``), else goes out now. The onset
-        candidates are the last R samples (``eps_hist``): candidate c starts at the c-th."""
+        candidates are the last R tested samples (``eps_hist``): candidate c starts at the
+        c-th; its signature is the onset's (``isolation.onset_tables``) until the next sample
+        that opened a segment (``eps_new``: the first after a gap, where the observer was
+        re-seeded), and restarts as after a seed there (``after_seed``), at each such sample."""
         self.announced[rows] = not self._sensors
         if not self._sensors:
             events[rows] |= EVENT_DETECTED
@@ -921,11 +947,40 @@ class Core(StateAttributes):
         if self._sensors:
             hist = self.eps_hist[rows]                                   # (r, R, p)
             R = hist.shape[1]
-            num = np.zeros((rows.size, R, self._phi.shape[2]))
+            H = self._phi.shape[3]
+            top = self._phi.shape[1] - 1
+            pos = np.arange(R)
+            # the last segment start at or before each kept sample (-1: none)
+            last = np.maximum.accumulate(np.where(self.eps_new[rows], pos[None, :], -1), axis=1)
+            num = np.zeros((rows.size, R, H))
+            den = np.zeros((rows.size, R, H))
             for c in range(R):                   # candidate c: onset at the c-th kept sample
-                num[:, c] = np.einsum("rtp,tph->rh", hist[:, c:], self._phi[:R - c])
+                lt = last[:, c:]                                           # (r, R - c)
+                post = lt > c                    # restarted at a seed since the onset
+                age = np.minimum(np.where(post, pos[None, c:] - lt, pos[None, c:] - c), top)
+                ph = post.astype(int)
+                num[:, c] = np.einsum("rtp,rtph->rh", hist[:, c:], self._phi[ph, age])
+                den[:, c] = self._dinc[ph, age].sum(axis=1)
             self.cand_num[rows] = num
-            self.cand_n[rows] = R - np.arange(R)[None, :]
+            self.cand_den[rows] = den
+            post = last[:, -1:] > pos[None, :]
+            self.cand_post[rows] = post
+            self.cand_n[rows] = np.where(post, R - last[:, -1:], R - pos[None, :])
+
+    def _candidates_grow(self, rows: np.ndarray) -> None:
+        """Every onset candidate's matched filters of ``rows`` take this tested sample (its
+        innovations ``_eps``); a sample that opened a segment (the first after a gap) restarts
+        every candidate's signature as after a seed (``_declared``)."""
+        top = self._phi.shape[1] - 1
+        first = self._first[rows][:, None]
+        post = self.cand_post[rows] | first
+        n_c = np.where(first, 0, self.cand_n[rows])
+        age = np.minimum(n_c, top)
+        ph = post.astype(int)
+        self.cand_num[rows] += np.einsum("rp,rcph->rch", self._eps[rows], self._phi[ph, age])
+        self.cand_den[rows] += self._dinc[ph, age]
+        self.cand_n[rows] = n_c + 1
+        self.cand_post[rows] = post
 
     def _sensor_stage(self, iso: np.ndarray, events: np.ndarray) -> np.ndarray:
         """Sensor or surface? The step GLRs over the onset candidates (``isolation.onset_tables``)
@@ -955,9 +1010,8 @@ class Core(StateAttributes):
         ev = self.fault & ~self.multi & (self.sens < 0) & ~self.announced
         if ev.any():
             rows = np.nonzero(ev)[0]
-            n_c = np.minimum(self.cand_n[rows], self._den.shape[0] - 1)
             num = self.cand_num[rows]
-            lam = num * num / np.maximum(self._den[n_c], 1e-300)          # (r, R, H)
+            lam = num * num / np.maximum(self.cand_den[rows], 1e-300)     # (r, R, H)
             ls, lz = lam[..., :2], lam[..., 2:]
             l_surf = ls.max(axis=(1, 2))                                # best onset, surface
             l_sens_i = lz.max(axis=1)                                   # (r, m)
@@ -966,7 +1020,7 @@ class Core(StateAttributes):
             sd = l_sens - l_surf
             # what no surface fault can make: the episode window's increments off span(G)
             E = isolation.off_surface(self.design.isolation, self._off_Q, self.ep_S[rows],
-                                      self.ep_n[rows])
+                                      self.ep_n[rows], self.ep_g[rows])
             off = E > self._off_gap
             sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
                           | (self.pend_n[rows] >= self._wait))
@@ -980,7 +1034,7 @@ class Core(StateAttributes):
             # a surface: its step beats every sensor's, or no sensor bias or drift explains
             # the episode window as well as a surface fault does (isolation.sensor_misfit)
             M = isolation.sensor_misfit(self.design.isolation, self._shapes, self.ep_S[rows],
-                                        self.ep_n[rows])
+                                        self.ep_n[rows], self.ep_g[rows], self.ep_T[rows])
             surf_dec[rows] = ((-sd > self._sens_gap) | (M - E > self._surf_gap)) & ~off
         sensed = self.fault & (self.sens >= 0)
         ann = self.fault & ~self.announced & (sensed | surf_dec | (self.pend_n >= self._wait))

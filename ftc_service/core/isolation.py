@@ -61,8 +61,8 @@ import numpy as np
 import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
-           "declare", "classify", "onset_tables", "second_direction", "pair_estimator",
-           "off_surface_basis", "off_surface", "sensor_shapes", "sensor_misfit"]
+           "window_cov", "declare", "classify", "onset_tables", "second_direction",
+           "pair_estimator", "off_surface_basis", "off_surface", "sensor_shapes", "sensor_misfit"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -130,14 +130,37 @@ def estimate(params: IsolationParams, r: np.ndarray, r_prev: np.ndarray
     return f, chi2
 
 
-def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def window_cov(params: IsolationParams, n: np.ndarray, g: np.ndarray | None = None
+               ) -> np.ndarray:
+    """Covariance (..., p, p) of the sum of ``n`` increments with ``g`` breaks among them:
+
+        Omega_(n,g) = n Sigma + (n - 1 - g) lag
+
+    (module docstring: the increments are MA(1), each correlated with the next by ``lag``). A
+    break is an increment that does not follow the one before it in the window: the first
+    tested sample after a gap, where the observer was re-seeded from the measurement
+    (``engine``: a missing sample re-seeds it; ``r_prev`` = 0 then). That increment is
+    ``D v_(k-1) + W v_k`` again (the seed error is -C^+ v, and W C C^+ = W for the left-EA
+    observer), so Sigma holds, but it shares no noise with the increment before the gap. The
+    increments are nearly a differenced white noise (lag ~ -Sigma), so a window across g gaps
+    has ~ (1 + g) times the variance the consecutive formula says: without the breaks, every
+    window-sum GLR across gaps was inflated by that factor (through a 20 %-loss link, a 0.3 rad
+    aileron step had evidence off span(G) beyond ``sensor_off_nats`` and was named the p gyro).
+    ``n`` (...) counts, ``g`` (...) breaks (default 0: consecutive increments)."""
+    nn = np.maximum(np.asarray(n), 1).astype(float)
+    k = nn - 1.0 if g is None else nn - 1.0 - np.asarray(g, float)
+    return nn[..., None, None] * params.Sigma + k[..., None, None] * params.lag
+
+
+def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray,
+            g: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The hypothesis to name with a declaration, from candidate evidence windows.
 
     Parameters
     ----------
     S : (batch, c, p) sums of the increments ``rho`` over each of c candidate windows.
     n : (batch, c) number of increments in each window; 0 = no candidate (ignored).
+    g : (batch, c) breaks (gaps) among them (``window_cov``); default none.
 
     Returns
     -------
@@ -151,8 +174,7 @@ def declare(params: IsolationParams, S: np.ndarray, n: np.ndarray
     n = np.asarray(n)
     Bn, c, p = S.shape
     h = params.G.shape[1]
-    nn = np.maximum(n, 1).astype(float)[..., None, None]
-    Omega = nn * params.Sigma + (nn - 1.0) * params.lag                  # (batch, c, p, p)
+    Omega = window_cov(params, n, g)                                     # (batch, c, p, p)
     rhs = np.concatenate([S[..., None], np.broadcast_to(params.G, (Bn, c, p, h))], axis=-1)
     sol = np.linalg.solve(Omega, rhs)                                    # Omega^-1 [S, G]
     num = np.einsum("pj,bcp->bcj", params.G, sol[..., 0])                # g_j' Omega^-1 S
@@ -224,8 +246,8 @@ def classify(params: IsolationParams, f: np.ndarray, u: np.ndarray, count: np.nd
     return kind
 
 
-def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray,
+                 after_seed: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Matched filters of a step on each surface and each sensor, on the residual's innovations.
 
     The residual channels together are, under H0, ``s_{k+1} = Z s_k + c v_k``, ``r_k = s_k +
@@ -248,8 +270,17 @@ def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray
     (measured on the thesis plant without a fault, 0.2 s filters: GLR mean 5.5 for phi and psi
     where the model says 1, 1.0-1.4 for the others; ``tests/test_core_sensor_faults.py``).
 
-    Returns ``Phi`` (n_max, p, 2 + m) = wS^-1 psi_h(t) and ``den`` (n_max + 1, 2 + m) the
-    cumulative sum_(t < n) psi' wS^-1 psi (row n: after n samples).
+    ``after_seed``: the signatures of a step that began before the observer was re-seeded
+    (``engine``: after any missing sample the next valid one re-seeds it, xhat = C^+ y, and
+    restarts the innovations filter from 0), from the first tested sample after the seed. The
+    seed measures the plant's state, so a surface fault shows afresh (e = g_j, as at an onset),
+    while a sensor's offset is absorbed in the seed (s = -W e_i f there, W C C^+ = W) and shows
+    only through the dynamics: e = Z s + c e_i = D e_i, psi = (W + D) e_i, no jump W e_i. After
+    every seed a candidate's signature restarts so, whenever its onset was (a step's effect
+    after a seed does not depend on when the step began).
+
+    Returns ``Phi`` (n_max, p, 2 + m) = wS^-1 psi_h(t) and ``dinc`` (n_max, 2 + m) each
+    sample's psi' wS^-1 psi (the GLR's denominator is their sum over a candidate's samples).
     """
     if params.S_jump is None or params.S_b is None or params.wK is None or params.wS is None:
         raise ValueError("onset_tables: the isolation has no sensor signatures (left-EA only)")
@@ -259,16 +290,18 @@ def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray
     b = np.concatenate([params.G, params.S_b], axis=1)                 # (p, H) into s
     d = np.concatenate([np.zeros((p, 2)), params.S_jump], axis=1)      # (p, H) into r
     F = np.diag(Z) - K
-    e = np.concatenate([params.G, np.zeros((p, m))], axis=1)           # error at the onset
+    # error at the onset (a surface: g_j; a sensor: none, its jump is in r), or after a seed
+    e0 = params.S_b - Z[:, None] * params.S_jump if after_seed else np.zeros((p, m))
+    e = np.concatenate([params.G, e0], axis=1)
     Phi = np.zeros((n_max, p, 2 + m))
-    den = np.zeros((n_max + 1, 2 + m))
+    dinc = np.zeros((n_max, 2 + m))
     on = np.arange(n_max)[:, None] < np.asarray(n_sig)[None, :]         # (n_max, H)
     for t in range(n_max):
         psi = e + d
         Phi[t] = np.where(on[t], Si @ psi, 0.0)
-        den[t + 1] = den[t] + np.where(on[t], np.einsum("ph,ph->h", psi, Si @ psi), 0.0)
+        dinc[t] = np.where(on[t], np.einsum("ph,ph->h", psi, Si @ psi), 0.0)
         e = F @ e + b - K @ d
-    return Phi, den
+    return Phi, dinc
 
 
 def second_direction(params: IsolationParams, j: int) -> tuple[np.ndarray, float, float]:
@@ -307,8 +340,8 @@ def off_surface_basis(params: IsolationParams) -> np.ndarray:
     return scipy.linalg.null_space(params.G.T)
 
 
-def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.ndarray
-                ) -> np.ndarray:
+def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.ndarray,
+                g: np.ndarray | None = None) -> np.ndarray:
     """Evidence that a window holds something no surface fault can make: (batch,) the GLR
 
         E = z' (Q' Omega_n Q)^-1 z,   z = Q' S,
@@ -319,11 +352,11 @@ def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.nda
     p - 2 degrees of freedom whatever the surface fault; a sensor fault enters as W e_i f at its
     onset and (W + D) e_i f after (a bias: ``onset_tables``; D = -H L - Z W), mostly outside
     span(G) for the rate gyros, partly for beta and phi, for psi only at its onset (a heading
-    offset has W + D = 0). 0 for an empty window."""
+    offset has W + D = 0). ``g`` (batch,) breaks among the increments (``window_cov``).
+    0 for an empty window."""
     S = np.asarray(S, float)
     n = np.asarray(n)
-    nn = np.maximum(n, 1).astype(float)[:, None, None]
-    Omega = nn * params.Sigma + (nn - 1.0) * params.lag                 # (batch, p, p)
+    Omega = window_cov(params, n, g)                                    # (batch, p, p)
     M = np.einsum("pk,bpq,ql->bkl", Q, Omega, Q)
     z = S @ Q
     E = np.einsum("bk,bk->b", z, np.linalg.solve(M, z[..., None])[..., 0])
@@ -341,7 +374,8 @@ def sensor_shapes(params: IsolationParams) -> tuple[np.ndarray, np.ndarray]:
 
 
 def sensor_misfit(params: IsolationParams, shapes: tuple[np.ndarray, np.ndarray],
-                  S: np.ndarray, n: np.ndarray) -> np.ndarray:
+                  S: np.ndarray, n: np.ndarray, g: np.ndarray | None = None,
+                  T: np.ndarray | None = None) -> np.ndarray:
     """How badly the best sensor bias or drift explains a window: (batch,) the least misfit
 
         S' Omega_n^-1 S - (a' Omega_n^-1 S)^2 / (a' Omega_n^-1 a)
@@ -353,16 +387,23 @@ def sensor_misfit(params: IsolationParams, shapes: tuple[np.ndarray, np.ndarray]
     that sensor fault; under a surface fault (any shape: S = G F) it grows with |F|^2 unless G F
     lies along some sensor's shape. Beside ``off_surface`` (the surface faults' misfit, p - 2
     dof) it tells a surface fault from a sensor bias or drift on the same window. 0 for an
-    empty window."""
+    empty window.
+
+    Across gaps (``g`` (batch,) breaks, ``window_cov``): a bias's sum is the same (after a
+    re-seed its increments are (W + D) e_i f again: ``onset_tables`` ``after_seed``); a
+    drift's is ``n W e_i + T (W + D) e_i`` with ``T`` (batch,) the sum of the increments'
+    offsets in vehicle samples from the window's first (``n (n - 1) / 2``, the default, when
+    no sample is missing): a ramp goes on through a gap."""
     W, V = shapes
     S = np.asarray(S, float)
     n = np.asarray(n)
     nn = np.maximum(n, 1).astype(float)
-    Omega = nn[:, None, None] * params.Sigma + (nn - 1.0)[:, None, None] * params.lag
+    Omega = window_cov(params, n, g)
     OiS = np.linalg.solve(Omega, S[..., None])[..., 0]                     # (batch, p)
     full = np.einsum("bp,bp->b", S, OiS)
     best = full.copy()
-    for alpha, beta in ((np.ones_like(nn), nn - 1.0), (nn, 0.5 * nn * (nn - 1.0))):
+    tt = 0.5 * nn * (nn - 1.0) if T is None else np.asarray(T, float)
+    for alpha, beta in ((np.ones_like(nn), nn - 1.0), (nn, tt)):
         A = alpha[:, None, None] * W + beta[:, None, None] * V               # (batch, p, m)
         OiA = np.linalg.solve(Omega, A)
         num = np.einsum("bpm,bp->bm", A, OiS)

@@ -106,6 +106,8 @@ X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
     _IDX[k] for k in ("wv_s", "eps_hist", "cand_num", "cand_n", "sens", "announced", "pend_n",
                       "multi", "cus", "faults"))
 X_YLAST, X_SAMEN, X_GLRBNUM = (_IDX[k] for k in ("y_last", "same_n", "glr_bnum"))
+X_NEWSEG, X_EPSNEW, X_CDEN, X_CPOST, X_EPG, X_EPAGE, X_EPT = (
+    _IDX[k] for k in ("new_seg", "eps_new", "cand_den", "cand_post", "ep_g", "ep_age", "ep_T"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -204,8 +206,10 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
     if core._sensors:
-        fl["sen_phi"], fl["sen_den"], fl["iso_wK"] = core._phi, core._den, ip.wK
-        dims[D_SENS], dims[D_WAIT], dims[D_NPHI] = 1, core._wait, core._phi.shape[0]
+        # the steps' signatures from the onset and after a seed (engine: (2, n, p, H)) and
+        # each sample's energy (2, n, H)
+        fl["sen_phi"], fl["sen_den"], fl["iso_wK"] = core._phi, core._dinc, ip.wK
+        dims[D_SENS], dims[D_WAIT], dims[D_NPHI] = 1, core._wait, core._phi.shape[1]
         scal[S_SENSGAP], scal[S_SENSMARGIN] = core._sens_gap, core._sens_margin
         fl["off_Q"], dims[D_KOFF], scal[S_OFFGAP] = core._off_Q, core._off_Q.shape[1], \
             core._off_gap
@@ -537,13 +541,15 @@ def _solve_spd(Om, rhs, dg, p):
 
 
 @_jit
-def _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p):
+def _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk=0):
     """(lambda_0, lambda_1) of ``isolation.declare`` for one window: increment sum
-    ``src[off:off + p, b]`` over ``cnt`` > 0 increments."""
+    ``src[off:off + p, b]`` over ``cnt`` > 0 increments with ``brk`` breaks (gaps) among them
+    (``isolation.window_cov``)."""
     nn = float(max(cnt, 1))
+    k = nn - 1.0 - brk
     for q in range(p):
         for c in range(p):
-            Om[q, c] = nn * Sigma[q, c] + (nn - 1.0) * lag[q, c]
+            Om[q, c] = nn * Sigma[q, c] + k * lag[q, c]
         rhs[q, 0] = src[off + q, b]
         rhs[q, 1] = G[q, 0]
         rhs[q, 2] = G[q, 1]
@@ -599,7 +605,7 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
 
 
 @_jit
-def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, Om, rhs, dg):
+def _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, Om, rhs, dg):
     """The window-sum GLR's decisive surface over the episode window of row b (-1: not)."""
     cnt = ep_n[b]
     if cnt <= 0:
@@ -607,24 +613,24 @@ def _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, Om, rhs, dg):
     G = _fm(pf, pi, F_ISOG, (p, 2))
     Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
     lag = _fm(pf, pi, F_ISOLAG, (p, p))
-    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p)
+    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p, ep_g[b])
     sd = lam0 - lam1
     return 0 if sd > gap else (1 if -sd > gap else -1)
 
 
 # ------------------------------------------------------- sensor faults and a second surface fault
 @_jit
-def _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps, p, R, B):
+def _sensor_innovations(pf, pi, r, run, seed_now, first, wv_s, eps_hist, eps_new, eps, p, R,
+                        B):
     """engine ``_residual_test`` with ``isolation.sensors``: the innovations ``eps`` of all
     residual channels (``isolation.onset_tables``: their steady-state filter ``wv_s``, never
-    restarted by an alarm), the last R of them kept in ``eps_hist``; (re)seeded rows start
-    from 0, rows not tested keep theirs (and read eps = 0)."""
+    restarted by an alarm), the last R of them kept in ``eps_hist`` with whether each opened a
+    segment (``eps_new``); (re)seeded rows restart the filter from 0, rows not tested keep
+    theirs (and read eps = 0)."""
     Z = _fv(pf, pi, F_ISOZ)
     wK = _fm(pf, pi, F_ISOWK, (p, p))
     for b in range(B):
         if seed_now[b]:
-            for k in range(R * p):
-                eps_hist[k, b] = 0.0
             for q in range(p):
                 wv_s[q, b] = 0.0
         if not run[b]:
@@ -642,14 +648,18 @@ def _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps, p, R, B):
             eps_hist[k, b] = eps_hist[k + p, b]
         for q in range(p):
             eps_hist[(R - 1) * p + q, b] = eps[q, b]
+        for k in range(R - 1):
+            eps_new[k, b] = eps_new[k + 1, b]
+        eps_new[R - 1, b] = first[b]
 
 
 @_jit
-def _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n, multi, cus,
-              sens):
+def _declared(pf, pi, dims, b, p, eps_hist, eps_new, cand_num, cand_den, cand_n, cand_post,
+              announced, pend_n, multi, cus, sens):
     """engine ``_declared`` for row b: the alert waits for the sensor/surface decision (with
     ``isolation.sensors``), the onset candidates' matched filters over the kept innovations
-    (candidate c: onset at the c-th kept sample). Returns whether the alert goes out now."""
+    (candidate c: onset at the c-th kept sample; its signature restarts as after a seed at
+    every later kept sample that opened a segment). Returns whether the alert goes out now."""
     sensors = dims[D_SENS] != 0
     announced[b] = not sensors
     pend_n[b] = 0
@@ -660,57 +670,78 @@ def _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n,
     if sensors:
         R = dims[D_R]
         H = dims[D_H]
-        phi = _fm(pf, pi, F_SENPHI, (dims[D_NPHI], p, H))
+        nphi = dims[D_NPHI]
+        phi = _fm(pf, pi, F_SENPHI, (2, nphi, p, H))
+        dinc = _fm(pf, pi, F_SENDEN, (2, nphi, H))
         for c in range(R):
             for h in range(H):
-                acc = 0.0
-                for t in range(R - c):
+                cand_num[c * H + h, b] = 0.0
+                cand_den[c * H + h, b] = 0.0
+            ph = 0
+            start = c                   # the sample the candidate's signature (re)started at
+            for t in range(c, R):
+                if t > c and eps_new[t, b]:
+                    ph = 1
+                    start = t
+                a = min(t - start, nphi - 1)
+                for h in range(H):
+                    acc = 0.0
                     for q in range(p):
-                        acc += eps_hist[(c + t) * p + q, b] * phi[t, q, h]
-                cand_num[c * H + h, b] = acc
-            cand_n[c, b] = R - c
+                        acc += eps_hist[t * p + q, b] * phi[ph, a, q, h]
+                    cand_num[c * H + h, b] += acc
+                    cand_den[c * H + h, b] += dinc[ph, a, h]
+            cand_post[c, b] = ph == 1
+            cand_n[c, b] = R - start
     return not sensors
 
 
 @_jit
-def _candidates_grow(pf, pi, dims, b, p, eps, cand_num, cand_n):
-    """engine ``_decide``: every onset candidate's matched filters take this sample."""
+def _candidates_grow(pf, pi, dims, b, p, eps, first, cand_num, cand_den, cand_n, cand_post):
+    """engine ``_candidates_grow``: every onset candidate's matched filters take this sample
+    (a sample that opened a segment restarts their signatures as after a seed)."""
     R = dims[D_R]
     H = dims[D_H]
     nphi = dims[D_NPHI]
-    phi = _fm(pf, pi, F_SENPHI, (nphi, p, H))
+    phi = _fm(pf, pi, F_SENPHI, (2, nphi, p, H))
+    dinc = _fm(pf, pi, F_SENDEN, (2, nphi, H))
     for c in range(R):
+        if first:
+            cand_post[c, b] = True
+            cand_n[c, b] = 0
+        ph = 1 if cand_post[c, b] else 0
         nc = min(cand_n[c, b], nphi - 1)
         for h in range(H):
             acc = 0.0
             for q in range(p):
-                acc += eps[q, b] * phi[nc, q, h]
+                acc += eps[q, b] * phi[ph, nc, q, h]
             cand_num[c * H + h, b] += acc
+            cand_den[c * H + h, b] += dinc[ph, nc, h]
         cand_n[c, b] += 1
 
 
 @_jit
-def _window_cov(pf, pi, p, nn):
-    """``isolation``'s Omega_n = n Sigma + (n - 1) lag: the covariance of a sum of ``nn``
-    consecutive MA(1) innovation increments, (p, p)."""
+def _window_cov(pf, pi, p, nn, brk):
+    """``isolation.window_cov``: Omega = n Sigma + (n - 1 - g) lag, the covariance of a sum of
+    ``nn`` MA(1) innovation increments with ``brk`` breaks (gaps) among them, (p, p)."""
     Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
     lag = _fm(pf, pi, F_ISOLAG, (p, p))
     Om = np.empty((p, p))
+    k = nn - 1.0 - brk
     for i in range(p):
         for j in range(p):
-            Om[i, j] = nn * Sigma[i, j] + (nn - 1.0) * lag[i, j]
+            Om[i, j] = nn * Sigma[i, j] + k * lag[i, j]
     return Om
 
 
 @_jit
-def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
-    """``isolation.off_surface`` of row b's episode window: z' (Q' Omega_n Q)^-1 z, z = Q' S."""
+def _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g):
+    """``isolation.off_surface`` of row b's episode window: z' (Q' Omega Q)^-1 z, z = Q' S."""
     cnt = ep_n[b]
     if cnt <= 0:
         return 0.0
     k = dims[D_KOFF]
     Q = _fm(pf, pi, F_OFFQ, (p, k))
-    Om = _window_cov(pf, pi, p, float(max(cnt, 1)))
+    Om = _window_cov(pf, pi, p, float(max(cnt, 1)), ep_g[b])
     M = np.empty((k, k))
     z = np.empty((k, 1))
     for a in range(k):
@@ -735,9 +766,10 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n):
 
 
 @_jit
-def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
+def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n, ep_g, ep_T):
     """``isolation.sensor_misfit`` of row b's episode window: the least misfit of a bias or a
-    drift of any sensor, S' Omega_n^-1 S - (a' Omega_n^-1 S)^2 / (a' Omega_n^-1 a)."""
+    drift of any sensor, S' Omega^-1 S - (a' Omega^-1 S)^2 / (a' Omega^-1 a) (a drift's sum
+    ``n W + T (W + D)``, T the increments' offsets in vehicle samples)."""
     cnt = ep_n[b]
     if cnt <= 0:
         return 0.0
@@ -745,13 +777,14 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
     Wm = _fm(pf, pi, F_SENW, (p, m))
     Vm = _fm(pf, pi, F_SENWD, (p, m))
     nn = float(max(cnt, 1))
-    Om = _window_cov(pf, pi, p, nn)
+    Om = _window_cov(pf, pi, p, nn, ep_g[b])
+    tt = ep_T[b]
     rhs = np.empty((p, 1 + 2 * m))
     for i in range(p):
         rhs[i, 0] = ep_S[i, b]
         for h in range(m):
             rhs[i, 1 + h] = Wm[i, h] + (nn - 1.0) * Vm[i, h]                 # a bias
-            rhs[i, 1 + m + h] = nn * Wm[i, h] + 0.5 * nn * (nn - 1.0) * Vm[i, h]   # a drift
+            rhs[i, 1 + m + h] = nn * Wm[i, h] + tt * Vm[i, h]                 # a drift
     A = rhs.copy()
     sol = _solve_spd(Om, rhs, np.empty(p), p)
     full = 0.0
@@ -772,7 +805,7 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n):
 
 @_jit
 def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
-                  cand_num, cand_n, ep_S, ep_n, same_n):
+                  cand_num, cand_den, ep_S, ep_n, ep_g, ep_T, same_n):
     """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
     if multi[b]:
         iso = iso_old
@@ -782,15 +815,12 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
     if fault[b] and not multi[b] and sens[b] < 0 and not announced[b]:
         R = dims[D_R]
         H = dims[D_H]
-        nphi = dims[D_NPHI]
-        den = _fm(pf, pi, F_SENDEN, (nphi + 1, H))
         l_surf = -np.inf
         l_sens = np.full(H - 2, -np.inf)
         for c in range(R):
-            nc = min(cand_n[c, b], nphi)
             for h in range(H):
                 v = cand_num[c * H + h, b]
-                dd = den[nc, h]
+                dd = cand_den[c * H + h, b]
                 lam = v * v / (dd if dd > 1e-300 else 1e-300)
                 if h < 2:
                     if lam > l_surf:
@@ -805,7 +835,7 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         sd = ls - l_surf
         gap = scal[S_SENSGAP]
         thr = scal[S_SENSMARGIN] * ls
-        E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n)
+        E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g)
         off = E > scal[S_OFFGAP]
         if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
             sens[b] = best
@@ -821,7 +851,7 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
                 off = True
         # a surface: its step beats every sensor's, or no sensor bias or drift explains the
         # episode window as well as a surface fault does
-        M = _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n)
+        M = _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n, ep_g, ep_T)
         surf_dec = (-sd > gap or M - E > scal[S_SURFGAP]) and not off
     sensed = fault[b] and sens[b] >= 0
     out = False
@@ -887,7 +917,7 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
     per_f += n + 5 * p                 # robust: C^+ y, eta of both models, S of both, test bound
     per_f += p                         # sensors: the innovations of all channels
-    return per_f * B + 2 * W, B, (6 + p) * B
+    return per_f * B + 2 * W, B, (7 + p) * B
 
 
 # ---------------------------------------------------------------------------------- the step
@@ -987,6 +1017,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     faults = _sv(sb, so, X_FAULTS, H, B)
     y_last = _sv(sf, so, X_YLAST, m, B)
     same_n = _sv(si, so, X_SAMEN, m, B)
+    new_seg = _sv(sb, so, X_NEWSEG, 1, B)[0]
+    eps_new = _sv(sb, so, X_EPSNEW, Rc, B)
+    cand_den = _sv(sf, so, X_CDEN, Rc * H, B)
+    cand_post = _sv(sb, so, X_CPOST, Rc, B)
+    ep_g = _sv(si, so, X_EPG, 1, B)[0]
+    ep_age = _sv(si, so, X_EPAGE, 1, B)[0]
+    ep_T = _sv(sf, so, X_EPT, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1025,6 +1062,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     alarm_any, ob_ = _take1(sb, ob_, B)
     change, ob_ = _take1(sb, ob_, B)
     restart, ob_ = _take1(sb, ob_, B)
+    first, ob_ = _take1(sb, ob_, B)
     alarm = _shaped(sb[ob_:ob_ + p * B], (p, B))
 
     # -- inputs: a row is valid when every value is finite; invalid rows read y = 0
@@ -1093,6 +1131,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     for b in range(B):
         seed_now[b] = valid[b] and not seeded[b]
         run[b] = valid[b] and seeded[b]
+        # a tested sample right after a (re)seed opens a segment (engine ``_residual_test``)
+        first[b] = run[b] and new_seg[b]
+        new_seg[b] = seed_now[b] or (new_seg[b] and not run[b])
         any_seed = any_seed or seed_now[b]
         all_run = all_run and run[b]
     C = _fm(pf, pi, F_C, (m, n))
@@ -1411,7 +1452,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 glr_hit[b] = not alarm_any[b]
                 alarm_any[b] = True
     if sensors:     # innovations of all channels (isolation.onset_tables), last R kept
-        _sensor_innovations(pf, pi, r, run, seed_now, wv_s, eps_hist, eps_s, p, Rc, B)
+        _sensor_innovations(pf, pi, r, run, seed_now, first, wv_s, eps_hist, eps_new, eps_s, p,
+                            Rc, B)
 
     # the evidence window of every SPRT test: sum and count of the residual increments since
     # the test last restarted, this sample included (zeroed where it restarted, after step 4)
@@ -1504,11 +1546,15 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             ep_n[b] = ev_n[kw, b] if kw >= 0 else 0
             for q in range(p):
                 ep_S[q, b] = ev_S[kw * p + q, b] if kw >= 0 and ep_n[b] > 0 else 0.0
+            n0 = ep_n[b]        # (a test's window restarts at a seed: consecutive increments)
+            ep_g[b] = 0
+            ep_age[b] = n0 - 1
+            ep_T[b] = 0.5 * n0 * (n0 - 1.0)
             iso_s[b] = -1
             if not ext:
                 oi[b, 4] |= 1
-            elif _declared(pf, pi, dims, b, p, eps_hist, cand_num, cand_n, announced, pend_n,
-                           multi, cus, sens):
+            elif _declared(pf, pi, dims, b, p, eps_hist, eps_new, cand_num, cand_den, cand_n,
+                           cand_post, announced, pend_n, multi, cus, sens):
                 oi[b, 4] |= 1
         if run[b] and alarm_any[b]:
             # after an alarm the whitening restarts from this residual (whitening.restart_from)
@@ -1534,6 +1580,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 sprt[k, b] = 0.0
         infault = run[b] and fault[b]
         fill = False
+        # the episode window's clock: vehicle samples, tested or not, from its first increment
+        if fault[b] and not detect and (ep_n[b] > 0 or infault):
+            ep_age[b] += 1
         if infault:
             clear_count[b] = 0 if alarm_any[b] else clear_count[b] + 1
             if not detect:      # the declaring sample's evidence is the declaration's own
@@ -1541,9 +1590,13 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 chi2_sum[1, b] += chi2_1
                 for q in range(p):          # the episode window grows
                     ep_S[q, b] += rho[q, b]
+                if first[b] and ep_n[b] > 0:
+                    ep_g[b] += 1
+                ep_T[b] += ep_age[b]
                 ep_n[b] += 1
                 if sensors and not announced[b]:   # ... and the onset candidates' filters
-                    _candidates_grow(pf, pi, dims, b, p, eps_s, cand_num, cand_n)
+                    _candidates_grow(pf, pi, dims, b, p, eps_s, first[b], cand_num, cand_den,
+                                     cand_n, cand_post)
             if win_count[b] < W:
                 blk_f[0, b] += f_inst[0, b]
                 blk_f[1, b] += f_inst[1, b]
@@ -1564,7 +1617,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         diff = chi2_sum[1, b] - chi2_sum[0, b]
         iso = 0 if diff > gap else (1 if -diff > gap else -1)
         if fault[b]:            # the episode's window-sum GLR decides first where decisive
-            s_iso = _episode_iso(pf, pi, ep_S, ep_n, b, p, gap, g_Om, g_rhs, g_dg)
+            s_iso = _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, g_Om, g_rhs, g_dg)
             if s_iso >= 0:
                 iso = s_iso
         prev_iso = iso_s[b]
@@ -1572,8 +1625,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         ann_now = False
         if ext:
             iso, ann_now = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi,
-                                         sens, announced, pend_n, cand_num, cand_n, ep_S, ep_n,
-                                         same_n)
+                                         sens, announced, pend_n, cand_num, cand_den, ep_S,
+                                         ep_n, ep_g, ep_T, same_n)
             if ann_now:
                 oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1
@@ -1637,6 +1690,11 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 sens[b] = -1
                 for h in range(H):
                     faults[h, b] = False
+                # the kept innovations were the episode's (engine._decide)
+                for k in range(Rc * p):
+                    eps_hist[k, b] = 0.0
+                for k in range(Rc):
+                    eps_new[k, b] = False
         if ext and infault:
             pend_n[b] += 1
     for i in range(p):

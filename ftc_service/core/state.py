@@ -76,6 +76,19 @@ The fields (name: shape, dtype -- meaning):
   noise never repeats a value; ``isolation.sensors``, ``[isolation] stuck_repeats``)
 * ``glr_bnum``: (B, G, J) float -- per GLR candidate and signature, the model-error bound's
   allowance sum_s |psi(s)|' b (``robust.glr_allowance``; 0 without ``[robust] kalman_bound``)
+* ``new_seg``: (B,) bool -- the observer was (re)seeded: the next tested sample opens a new
+  segment of the residual (its increment shares no noise with the one before the gap,
+  ``isolation.window_cov``; a step's signature restarts, ``isolation.onset_tables``
+  ``after_seed``)
+* ``eps_new``: (B, R) bool -- which kept innovations (``eps_hist``) opened a segment
+* ``cand_den``: (B, R, H) float -- per onset candidate, each hypothesis's matched-filter
+  energy sum psi' wS^-1 psi over its samples (the GLR's denominator), and ``cand_post``: (B, R)
+  bool -- its signature restarted at a seed since its onset (``cand_n`` then counts the samples
+  since that seed)
+* ``ep_g``: (B,) int -- breaks (gaps) among the episode window's increments; ``ep_age``: (B,)
+  int -- vehicle samples (tested or not) from the window's first increment to the last;
+  ``ep_T``: (B,) float -- the sum of its increments' offsets in vehicle samples (a drift's
+  window sum, ``isolation.sensor_misfit``)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -183,6 +196,14 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     # the model-error bound's allowance in each GLR candidate's numerator (Kalman residual,
     # ``robust.glr_allowance``; numpy reference only: the kernel refuses such a design)
     "glr_bnum": (np.float64, ("G", "J")),
+    # gaps in the isolation's evidence; after the others so their indices stay
+    "new_seg": (np.bool_, ()),
+    "eps_new": (np.bool_, ("R",)),
+    "cand_den": (np.float64, ("R", "H")),
+    "cand_post": (np.bool_, ("R",)),
+    "ep_g": (np.int64, ()),
+    "ep_age": (np.int64, ()),
+    "ep_T": (np.float64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -257,6 +278,13 @@ class CoreState:
     y_last: np.ndarray
     same_n: np.ndarray
     glr_bnum: np.ndarray
+    new_seg: np.ndarray
+    eps_new: np.ndarray
+    cand_den: np.ndarray
+    cand_post: np.ndarray
+    ep_g: np.ndarray
+    ep_age: np.ndarray
+    ep_T: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -413,3 +441,10 @@ class StateAttributes:
     y_last = _StateField()
     same_n = _StateField()
     glr_bnum = _StateField()
+    new_seg = _StateField()
+    eps_new = _StateField()
+    cand_den = _StateField()
+    cand_post = _StateField()
+    ep_g = _StateField()
+    ep_age = _StateField()
+    ep_T = _StateField()
