@@ -1204,6 +1204,13 @@ class Core(StateAttributes):
             allowed[:, 0] |= none & sensed
             allowed |= (none & self.multi)[:, None] & (self._act[None, :] >= 0) & (
                 self._act[None, :] <= 1) & ~self._is_stuck[None, :]
+        if self._sensors:    # a declaration whose alert waits for the sensor / surface
+            # decision reconfigures nothing yet: the controller follows the alert (else a
+            # surface model flew on a gyro bias, and controller_switched came before its
+            # fault_detected: tests/test_e2e_service.py)
+            pend = self.fault & ~self.announced
+            allowed[pend] = False
+            allowed[pend, 0] = True
         if not self.reconfigure:
             allowed[:] = False
             allowed[:, 0] = True

@@ -1768,6 +1768,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     own_any = True
         ab = iso_s[b]               # ambiguous (-1): both surfaces' models compete
         gave_up = gave_up_k[kind[b]] != 0 and win_count[b] >= W
+        pending = dims[D_SENS] != 0 and fault[b] and not announced[b]
         best = 0
         bv = np.inf
         vcur = np.inf
@@ -1787,7 +1788,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                         al = True
                     if multi[b] and surf and is_stuck[i] == 0:
                         al = True
-            if not reconf:
+            if not reconf or pending:   # (a pending alert: the controller follows it)
                 al = i == 0
             v = J[i, b] if al else np.inf
             if i == 0 or v < bv:
