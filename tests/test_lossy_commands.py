@@ -82,7 +82,9 @@ def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0
     """Plant + the service's supervisor at 100 Hz. Telemetry lost with ``tm_loss`` (the
     supervisor sees nothing, so no command is sent); each command lost with ``cmd_loss`` or
     delayed by U{0..cmd_delay_max} physics sub-steps (1 ms each); the plant holds the last
-    command received. Returns (fault_detected times, sample times the supervisor saw, du std)."""
+    command received. Returns (fault_detected times, (time, tested) of every sample the
+    supervisor saw (tested: its core tested it; a sample right after a gap re-seeds the
+    observer), du std)."""
     rng = np.random.default_rng(seed)
     plant = Plant.from_config(cfg, RATE, seed)
     sup = supervisor(cfg, design(cfg, RATE), max_predicted)
@@ -99,7 +101,7 @@ def closed_loop(cfg, seconds: float, *, cmd_loss=0.0, cmd_delay_max=0, tm_loss=0
             cmd, detected = answer(sup, Sample(round(t * 1e6), y, True, True, t), t)
             u = np.array([cmd.aileron, cmd.rudder]) * lim
             us.append(u)
-            seen.append(t)
+            seen.append((t, bool(sup.last_res.tested[0])))
             if detected:
                 detections.append(t)
             if rng.random() >= cmd_loss:
@@ -131,7 +133,9 @@ def test_lossless_closed_loop_has_no_false_alarm_with_either_tuning():
 
 def test_smooth_commands_tolerate_20pct_command_loss_and_2_period_delays():
     """No false alarm with 20 % telemetry loss, 20 % command loss and commands delayed up to two
-    periods; an abrupt aileron fault is still caught within three delivered samples."""
+    periods; an abrupt aileron fault is still caught within three delivered samples (with
+    ``[isolation] sensors``, the default: three the core tested, as in
+    ``test_abrupt_aileron_fault_through_the_lossy_link_found_within_three_samples``)."""
     cfg = config.load(overrides=SMOOTH)
     det, _, du_std = closed_loop(cfg, 30.0, cmd_loss=0.2, cmd_delay_max=20, tm_loss=0.2, seed=4)
     assert det == [], det
@@ -141,7 +145,8 @@ def test_smooth_commands_tolerate_20pct_command_loss_and_2_period_delays():
         det, seen, _ = closed_loop(cfg, 7.0, cmd_loss=0.2, cmd_delay_max=20, tm_loss=0.2,
                                    onset=onset, seed=seed)
         assert det and det[0] > onset, (seed, det)
-        delivered = [t for t in seen if t > onset]
+        delivered = [t for t, tested in seen
+                     if t > onset and (tested or not cfg.isolation.sensors)]
         assert det[0] <= delivered[2] + 1e-9, (seed, det[0], delivered[:4])
 
 
@@ -292,16 +297,25 @@ def test_reported_applied_input_no_false_alarm_in_an_hour_of_lossy_reordered_lin
     assert without["detections"].sum() > 0           # the mechanism is real
 
 
+@pytest.mark.parametrize("sensors", [True, False])
 @pytest.mark.parametrize("magnitude", [0.1, 0.3])
-def test_abrupt_aileron_fault_through_the_lossy_link_found_within_three_samples(magnitude):
+def test_abrupt_aileron_fault_through_the_lossy_link_found_within_three_samples(magnitude,
+                                                                                sensors):
     """The same link with the report: an aileron step at 5 s (+ one period of sub-step
-    offsets) is declared within three samples the service took after it, named aileron."""
-    cfg = config.load()
+    offsets) is alerted named aileron (never a sensor: the isolation's evidence across the
+    link's gaps, ``tests/test_isolation_gaps.py``) within three samples the service's core
+    tested after it; without sensor naming (``[isolation] sensors = false``) within three
+    samples the service took. A sample right after a gap re-seeds the observer and is not
+    tested, and with sensor naming the alert waits for a second tested sample (the first of
+    a 0.3 rad aileron step is that of a roll-gyro step, ``tests/test_fdi.py``): through this
+    link the alert came at the 2nd of the tested samples after the onset in 40 / 40 runs
+    (numpy reference, seed 5), the 2nd to 6th of the samples taken."""
+    cfg = config.load(overrides={"isolation": {"sensors": sensors}})
     out = lossy_batch(cfg, 40, 6.0, report=True, seed=5,
                       fault=f"aileron:abrupt@5.0:magnitude={magnitude}")
-    taken, t = out["taken"], out["t"]
+    seen, t = out["tested" if sensors else "taken"], out["t"]
     for r in range(40):
-        after = t[taken[:, r] & (t > out["onset"][r])]
+        after = t[seen[:, r] & (t > out["onset"][r])]
         assert np.isfinite(out["first"][r]), r
         assert out["first"][r] <= after[2] + 1e-9, (r, out["first"][r], after[:4])
         assert out["actuator_at_first"][r] == 0, r
