@@ -37,7 +37,9 @@ def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=
     None: none); its first command acts ``first_delay`` sub-steps (ms) late, later ones 1 ms
     late. Returns the sample indices of the ``fault_detected`` alerts (the detections acted
     on, after the settle window), the number of settle resets and the indices of the core's
-    raw detections."""
+    raw detections (its ``fault_detected`` events, and the declarations the settle window
+    absorbed: with sensor naming, ``[isolation] sensors``, a declaration still waiting for the
+    sensor / surface decision raises no event, the window resets the core on it)."""
     over = dict(overrides, service={"rate_hz": RATE, "settle_s": (settle or 0) / RATE})
     cfg = config.load(overrides=over)
     plant = Plant.from_config(cfg, RATE, seed)
@@ -53,9 +55,10 @@ def restart(first_delay: int, settle: int | None, onset=None, seconds=2.0, seed=
     for k in range(int(round(seconds * RATE))):
         t = k / RATE
         s = Sample(round(t * 1e6), plant.measure(x, applied), True, True, t)
+        resets = sup.counters["settle_resets"]
         acts = sup.on_sample(s, t)
         sup.on_sent(t, t, 0.0)
-        if int(sup.last_res.events[0]) & EVENT_DETECTED:
+        if int(sup.last_res.events[0]) & EVENT_DETECTED or sup.counters["settle_resets"] > resets:
             raw.append(k)
         if any(isinstance(a, FaultDetected) for a in acts):
             acted.append(k)
