@@ -101,6 +101,18 @@ def test_one_command_per_sample_with_its_time_and_lockstep_flag(running, control
     assert not r.svc.sup.alerts, r.svc.sup.alerts            # the aircraft at trim is fault-free
 
 
+def paced_ticks(r, n: int = 20) -> tuple[int, float]:
+    """Samples 0 .. n-1 sent paced like the vehicle's clock (RATE) from now, all answered;
+    returns the service's missed counter then (the floor: a loaded machine may make some of
+    them late) and the clock's start (time.monotonic, s: sample k is due at t_start + k / RATE)."""
+    t_start = time.monotonic()
+    for k in range(n):
+        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+        r.step(k)
+    wait_for(lambda: r.svc.sup.n_ticks == n, 10.0, what=f"{n} ticks")
+    return int(r.svc.sup.counters["missed"]), t_start
+
+
 @THREADED
 def test_short_gap_is_predicted_long_gap_resynchronises(running, control_thread):
     r = running(service(control_thread, rate_hz=RATE, max_predicted_periods=5))
@@ -283,12 +295,7 @@ def test_real_time_stall_counts_as_missed_ticks(running):
     a deterministic clock: test_supervisor. Here the paced ticks before the stall are the
     floor: a loaded machine may make some of them late too.)"""
     r = running({"service": {"rate_hz": RATE}})
-    t_start = time.monotonic()
-    for k in range(20):                              # paced like the vehicle's clock
-        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
-        r.step(k)
-    wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
-    floor = r.svc.sup.counters["missed"]
+    floor, t_start = paced_ticks(r)
     blocked = threading.Event()
 
     def block():
@@ -457,12 +464,7 @@ def test_control_thread_held_out_counts_missed_ticks(running):
     snapshot would) for 150 ms: the samples that came meanwhile are answered late, counted
     missed by the kernel's receive time, as a blocked event loop's are in asyncio mode."""
     r = running(service(True, rate_hz=RATE))
-    t_start = time.monotonic()
-    for k in range(20):
-        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
-        r.step(k)
-    wait_for(lambda: r.svc.sup.n_ticks == 20, 10.0, what="20 ticks")
-    floor = r.svc.sup.counters["missed"]
+    floor, t_start = paced_ticks(r)
     held = threading.Event()
 
     def hold():

@@ -99,6 +99,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -1159,17 +1160,20 @@ def target_table(res: dict) -> list[str]:
     lines = ["| case | rate Hz | bound of | " + " | ".join(
         f"{_short(s)}: median; {BOUND_FACTOR:g}x bound (within); issue target (met)"
         for s in KEY_FAULTS) + " |", "|---|---|---|" + "---|" * len(KEY_FAULTS)]
-    for c in res["cases"]:
-        by = {f["scenario"]: f for f in c["faults"]}
-        cells = []
-        for s in KEY_FAULTS:
-            f = by[s]
-            cells.append(f"{_ms(f['delay_s_median'])}; {_ms(f.get('bound_target_s'))} "
-                         f"({_yes(f.get('within_bound_target'))}); "
-                         f"{_ms(f.get('issue_target_s'))} ({_yes(f.get('issue_target_met'))})")
+    for c, cells in _key_fault_cells(res, lambda f: (
+            f"{_ms(f['delay_s_median'])}; {_ms(f.get('bound_target_s'))} "
+            f"({_yes(f.get('within_bound_target'))}); "
+            f"{_ms(f.get('issue_target_s'))} ({_yes(f.get('issue_target_met'))})")):
         lines.append(f"| {c['name']} | {c['rate_hz']:g} | {c.get('bound_model', '-')} | "
                      + " | ".join(cells) + " |")
     return lines
+
+
+def _key_fault_cells(res: dict, cell: Callable[[dict], str]) -> Iterator[tuple[dict, list[str]]]:
+    """Per case of ``res``: the case and one ``cell(fault row)`` per :data:`KEY_FAULTS`."""
+    for c in res["cases"]:
+        by = {f["scenario"]: f for f in c["faults"]}
+        yield c, [cell(by[s]) for s in KEY_FAULTS]
 
 
 KEY_FAULTS = tuple(s.format(t=ONSET_S) for s in (
@@ -1184,14 +1188,10 @@ def key_table(res: dict) -> list[str]:
     lines = ["| case | rate Hz | " + " | ".join(f"{_short(s)}: ftc median / p95 (det, iso); "
                                                  "bound" for s in KEY_FAULTS) + " |",
              "|---|---|" + "---|" * len(KEY_FAULTS)]
-    for c in res["cases"]:
-        by = {f["scenario"]: f for f in c["faults"]}
-        cells = []
-        for s in KEY_FAULTS:
-            f = by[s]
-            cells.append(f"{_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} "
-                         f"({_pct(f['detected_frac'])}, {_pct(f['isolation_right_frac'])}); "
-                         f"{_bound_cell(f)}")
+    for c, cells in _key_fault_cells(res, lambda f: (
+            f"{_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} "
+            f"({_pct(f['detected_frac'])}, {_pct(f['isolation_right_frac'])}); "
+            f"{_bound_cell(f)}")):
         lines.append(f"| {c['name']} | {c['rate_hz']:g} | " + " | ".join(cells) + " |")
     return lines
 
