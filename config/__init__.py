@@ -372,7 +372,7 @@ class IsolationConfig:
     window_s: float = 1.0
     min_samples: int = 3
     ambiguity_nats: float = 3.0
-    sensors: bool = True             # name sensor faults (step GLRs, ftc_service.core.isolation)
+    sensors: bool = False            # name sensor faults (step GLRs, ftc_service.core.isolation)
     sensor_nats: float = 30.0        # a sensor step must beat every surface step by this ...
     sensor_margin: float = 0.0       # ... and by this fraction of its own GLR
     sensor_wait_s: float = 0.4       # the alert waits at most this long for that decision

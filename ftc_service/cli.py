@@ -159,7 +159,9 @@ def _switch_interval(us: float) -> None:
     ``bus_thread``)."""
     if us:
         sys.setswitchinterval(us * 1e-6)
-        logging.getLogger("ftc_service.cli").info(
+        # debug: set before the config's other keys are checked, so an info line here would
+        # precede every one-line config error (tests/test_zenoh_access.py)
+        logging.getLogger("ftc_service.cli").debug(
             "interpreter switch interval %g us ([service] switch_interval_us)", us)
 
 

@@ -78,7 +78,9 @@ def test_without_the_rule_the_fault_flaps(jsbsim_design):
 def test_the_step_glr_finds_a_small_aileron_step_sooner(cfg, jsbsim_design):
     """The step GLR beside the SPRT (``[sprt] glr_window_s``, on by default for the Kalman
     residual) finds a 0.05 rad aileron step in calm air well before the SPRT alone (measured on
-    16 replayed flights: median 540 ms against 1990 ms), and names the aileron."""
+    16 replayed flights before ``[robust] kalman_bound``: median 540 ms against 1990 ms; with
+    the bound's default 0.1 the SPRT alone finds it in 1 of these 6 flights within the 5.5 s
+    after onset: a row it misses counts as those 5.5 s), and names the aileron."""
     d = jsbsim_design
     assert d.glr_psi is not None
     with_glr = _fly(d, "aileron:abrupt@1.0:magnitude=0.05")
@@ -90,6 +92,7 @@ def test_the_step_glr_finds_a_small_aileron_step_sooner(cfg, jsbsim_design):
     a = with_glr.first_detection_s - ONSET_S
     b = sprt_only.first_detection_s - ONSET_S
     print("delays with the GLR", a, "SPRT alone", b)
-    assert np.isfinite(a).all() and np.isfinite(b).all()
+    assert np.isfinite(a).all()
+    b = np.where(np.isfinite(b), b, SECONDS - ONSET_S)     # not found in the flight: its end
     assert (with_glr.false_alarms == 0).all() and (with_glr.actuator_at_declaration == 0).all()
     assert np.median(a) < 0.5 * np.median(b), (a, b)
