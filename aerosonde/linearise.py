@@ -277,8 +277,8 @@ RATE_GUST_HIGHPASS = 0.4
 # measured, ftc-eval robustness --quick --rates 100 --hours 0.5 --jobs 1 --case
 # aerosonde-moderate-dispersion-0.1: 5 false alarms in 0.5 h without, 1 with 0.1, as the
 # low-pass model's 1 on the same rows; it costs the design's own delays in moderate air
-# 130 / 1220 -> 230 / 1300 ms (0.05 rad step / 0.05 rad/s drift; README "The JSBSim
-# design's gust model")
+# 130 / 1220 -> 230 / 1300 ms (0.05 rad step / 0.05 rad/s drift;
+# docs/results/detection.md "The JSBSim design's gust model")
 ROLL_GUST_DC = 0.1
 
 
@@ -569,8 +569,9 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
     lim = command_limits_rad(af, cfg.actuators.limit_rad, trim=m.trim, maps=maps)
     tp = m.trim
     span_m = float(fdm["metrics/bw-ft"]) * 0.3048
-    # the roll and yaw gusts: low-passed white noise, or rate gusts (README "The JSBSim
-    # design's gust model"); with rate gusts and ROLL_GUST_DC > 0 a fourth column, the roll
+    # the roll and yaw gusts: low-passed white noise, or rate gusts
+    # (docs/results/detection.md "The JSBSim design's gust model"); with rate gusts and
+    # ROLL_GUST_DC > 0 a fourth column, the roll
     # gust's direction again, low-passed white at that fraction of dryden_psd's intensity.
     # A turn's yaw gust (turn_yaw_gust, [tracking] turn_gust_bank_rad > 0): low-passed white
     # in the yaw gust's direction, folded into the low-pass yaw gust, or with rate gusts a
