@@ -83,6 +83,12 @@ def design_arrays(rates=RATES_HZ) -> dict[str, np.ndarray]:
         core = Core(d, 1)
         for name in ("_Linv", "_logdet", "_ss_gain"):
             out[f"{key}.core.{name}"] = np.asarray(getattr(core, name), float)
+    # the extensions' bank models too (the sensor models: the worst-conditioned DAREs, whose
+    # solutions differed by 1.1e-9 relative between kernels at 1 kHz before lti.dare_filter)
+    ext = config.load(overrides={"isolation": {"sensors": True, "second_fault": True},
+                                 "mmst": {"models": list(config.MODEL_NAMES)}})
+    for rate in (100.0, 1000.0):
+        flatten(design(ext, rate), f"ext.{rate:g}Hz", out)
     d = design(cfg, 100.0)
     specs = [None, config.parse_fault_spec("aileron:abrupt@1.0:magnitude=0.05"),
              config.parse_fault_spec("rudder:incipient@1.0:rate=0.1"),

@@ -15,9 +15,9 @@ and compensated:
 | ``<sensor>_sensor`` | none | reading i distrusted (variance x ``sensor_distrust``) | u = -K x |
 
 with f the additive fault on surface j (rad), ``x+ = A_d x + B_d (u + e_j f) + E_d n1``. The
-Kalman filter of each model is the steady-state discrete filter (DARE, scipy) in *current
-estimate* form; the LQR is ``lti.dlqr`` (python-control's ``dlqr``) on the sampled plant with
-Bryson weights (``[lqr]``), so every loop is designed at the rate it runs at. The thesis's
+Kalman filter of each model is the steady-state discrete filter (DARE, ``lti.dare_filter``) in
+*current estimate* form; the LQR is ``lti.dlqr`` (python-control's ``dlqr``) on the sampled plant
+with Bryson weights (``[lqr]``), so every loop is designed at the rate it runs at. The thesis's
 weights (Q = 1e10 I, R = 0.2 I) in a continuous LQR put closed-loop poles out to ~2.5e7 rad/s,
 and that gain applied through a 100 Hz zero-order hold diverges (spectral radius ~2e5); the
 same weights designed with ``dlqr`` at 100 Hz close a stable loop (spectral radius 0.9958).
@@ -64,11 +64,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 import config
 
-from .lti import dlqr
+from .lti import dare_filter, dlqr
 from .model import DiscreteModel
 
 __all__ = ["BankModel", "design_bank", "lqr_gain", "closed_loop_matrix", "tracking_gain",
@@ -175,9 +174,9 @@ def _reference_equilibrium(A: np.ndarray, B: np.ndarray, mode: int, inputs: list
 
 
 def _kalman(A, C, Qw, R):
-    """Steady-state prior covariance P, innovation cov S and update gain M = P C' S^-1."""
-    P = scipy.linalg.solve_discrete_are(A.T, C.T, Qw, R)
-    P = 0.5 * (P + P.T)
+    """Steady-state prior covariance P (``lti.dare_filter``: the same under every BLAS
+    kernel), innovation cov S and update gain M = P C' S^-1."""
+    P = dare_filter(A, C, Qw, R)
     S = C @ P @ C.T + R
     M = np.linalg.solve(S, C @ P).T
     return P, S, M
