@@ -51,10 +51,10 @@ sample more than a period late that we answered within a period is counted ``lat
 command that long), or more than a period by our doing, it triggers the stall handling below.
 Without a kernel receive time (a system that gives none) the arrival is the time the loop read
 the datagram, which hides a blocked loop; a tick is then also missed when its command left more
-than one period late on the vehicle's clock, unless a probe task (it wakes every
-``LAG_PROBE_S``; if it has not run for a while, or woke late, the loop was stalled) says that
-the loop ran freely and it is at most ``JITTER_PERIODS`` late (network jitter,
-``late_network``).
+than one period late on the vehicle's clock, unless the lag probe (it wakes every
+``LAG_PROBE_S`` while samples come without a kernel receive time, and only then; if it has not
+run for a while, or woke late, the loop was stalled) says that the loop ran freely and it is at
+most ``JITTER_PERIODS`` late (network jitter, ``late_network``).
 
 Start-up transient. When the estimators (re)start -- first design, a resync, a link return, the
 end of a stall -- the core's first command is a step from the one the vehicle holds (after a
@@ -104,11 +104,13 @@ stops the service with the one-line cause (``FatalError``, exit 2).
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import contextlib
 import dataclasses
 import gc
 import logging
+import math
 import signal
 import threading
 import time
@@ -142,7 +144,7 @@ __all__ = ["Service", "FatalError", "ACTUATOR_NAMES", "infer_rate"]
 
 log = logging.getLogger("ftc_service.service")
 
-LOCKSTEP_WATCH_S = 0.025    # lockstep: the longest the watchdog sleeps while telemetry flows
+WATCH_S = 0.025             # the longest the watchdog alone sleeps while telemetry flows
 
 
 class FatalError(FtcError, RuntimeError):
@@ -175,6 +177,9 @@ class Service:
         self._timer_on = False
         self.trace = _loop_trace()          # FTC_LOOP_TRACE (looptrace.py): off by default
         self._began = 0.0                   # loop time the tick being answered began
+        self._status_due = math.inf         # loop time the next status snapshot is due
+        # the status snapshots taken by a tick (after its command) and by the status task
+        self.status_taken: collections.Counter[str] = collections.Counter()
         # [service] control_thread: the lock the control thread and the loop's entries into
         # the supervisor and the link take (a no-op context without it); the loop's thread
         self._guard: Any = contextlib.nullcontext()
@@ -341,10 +346,12 @@ class Service:
         if sent_at is not None:
             tick_us = (time.perf_counter_ns() - t0) * 1e-3
             if self.trace is not None:
-                s = self.sup._pending
+                s = self.sup.pending
                 if s is not None:
                     self.trace.tick(s.arrived, self._began, sent_at, tick_us)
             self._dispatch(self.sup.on_sent(sent_at, self._now(), tick_us))
+            if sent_at >= self._status_due and not self._threaded:
+                self._status_now("tick")    # in the idle gap after the command (status task)
 
     def _on_setpoint_payload(self, payload: bytes) -> None:
         """A setpoint put (Zenoh's thread): to the loop thread."""
@@ -392,25 +399,28 @@ class Service:
     # The lag probe and the link watchdog: one timer callback (loop.call_at) serves both,
     # rather than two tasks sleeping in a loop, which cost a future, a timer and a task step per
     # wake-up, and every wake-up costs (issue 13: the service's CPU per tick; ~100 us of CPU
-    # each on a loaded machine). Real time: it runs every LAG_PROBE_S, the watchdog every
-    # ``m``-th time, ``m`` = the watchdog interval min(20 ms, link loss / 5) in probe intervals,
-    # rounded (1 at 1 kHz, 4 at 100 and 250 Hz). Lockstep: the lag probe is not needed (the
-    # vehicle's clock waits for us: no sample is late, Supervisor._lateness_us), and while
-    # telemetry flows the watchdog sleeps until the link could first be found lost
-    # (Supervisor.watchdog_quiet_until) plus at most 1 ms, at most LOCKSTEP_WATCH_S, rather
-    # than one interval: the link is found lost within [timeout, timeout + interval] of the
-    # last sample, as before (at 1 kHz: 40 wake-ups/s instead of 200).
+    # each on a loaded machine, and the loop thread busy with it when a sample comes). The lag
+    # probe runs only when it tells something (Supervisor.probe_wanted: real time, samples
+    # without the kernel's receive time): then every LAG_PROBE_S, the watchdog every ``m``-th
+    # time, ``m`` = the watchdog interval min(20 ms, link loss / 5) in probe intervals, rounded
+    # (1 at 1 kHz, 4 at 100 and 250 Hz). Otherwise (lockstep, or the kernel's receive times:
+    # the usual case) the watchdog alone, which while telemetry flows sleeps until the link
+    # could first be found lost (Supervisor.watchdog_quiet_until) plus at most 1 ms, at most
+    # WATCH_S, rather than one interval: the link is found lost within [timeout, timeout +
+    # interval] of the last sample, as before (at 1 kHz: ~40 wake-ups/s instead of 200).
     # ``due``: the loop time it was meant to run at.
     def _timer(self, due: float | None = None, n: int = 0) -> None:
         """The loop-lag probe (Supervisor.on_probe) and the link watchdog
         (Supervisor.on_watchdog); schedules the next wake-up even if the supervisor raised."""
         interval = min(0.02, self.sup.loss_timeout_s() / 5)
-        m = 1 if self.lockstep else max(1, round(interval / LAG_PROBE_S))
+        probe = self.sup.probe_wanted()
+        m = max(1, round(interval / LAG_PROBE_S)) if probe else 1
+        now = 0.0
         try:
             if due is not None:
                 now = self._now()
                 with self._guard:
-                    if not self.lockstep:
+                    if probe:
                         self.sup.on_probe(due, now)
                     if n % m == 0:
                         self._dispatch(self.sup.on_watchdog(due, now))
@@ -419,12 +429,13 @@ class Service:
                 self.trace.event("timer", now, self._now())
             loop = self.loop
             if self._timer_on and loop is not None and not loop.is_closed():
-                nxt = loop.time() + (interval if self.lockstep else LAG_PROBE_S)
-                if self.lockstep:
+                if probe:
+                    nxt = loop.time() + LAG_PROBE_S
+                else:
+                    nxt = loop.time() + interval
                     quiet = self.sup.watchdog_quiet_until()
                     if quiet is not None:
-                        nxt = max(nxt, min(quiet + min(1e-3, interval),
-                                           loop.time() + LOCKSTEP_WATCH_S))
+                        nxt = max(nxt, min(quiet + min(1e-3, interval), loop.time() + WATCH_S))
                 self._timer_handle = loop.call_at(nxt, self._timer, nxt, (n + 1) % m)
 
     # ================================================================== design
@@ -525,19 +536,35 @@ class Service:
                 st = self.status()
             self.bus.publish_status(st)
 
+    # The status snapshot, every 1 / status_hz: taken by the first tick past its due time, in
+    # the idle gap right after that tick's command has left (_answer), so it never stands
+    # between a sample and its command; by the status task only when no tick took it within
+    # half a status period (no telemetry: before the design, the link lost, lockstep waiting).
+    def _status_now(self, by: str) -> None:
+        """Take and publish the status snapshot that is due (``by``: "tick" or "task", counted
+        in :attr:`status_taken`); the next one is due a status period later (a period from now
+        after a longer gap)."""
+        self.status_taken[by] += 1
+        t_s = self._now()
+        period = 1.0 / self.sup.scfg.status_hz
+        self._status_due += period
+        if self._status_due <= t_s:
+            self._status_due = t_s + period
+        try:
+            self._publish_status()
+        except Exception as exc:
+            self.errors("status_error", repr(exc), logging.ERROR)
+        if self.trace is not None:
+            self.trace.event("status", t_s, self._now())
+
     async def _status_task(self) -> None:
         period = 1.0 / self.sup.scfg.status_hz
-        next_t = self._now()
+        self._status_due = self._now() + period
         while True:
-            next_t += period
-            await asyncio.sleep(max(0.0, next_t - self._now()))
-            t_s = self._now()
-            try:
-                self._publish_status()
-            except Exception as exc:
-                self.errors("status_error", repr(exc), logging.ERROR)
-            if self.trace is not None:
-                self.trace.event("status", t_s, self._now())
+            late = self._status_due + 0.5 * period      # no tick took it by then
+            await asyncio.sleep(max(0.0, late - self._now()))
+            if self._now() >= self._status_due + 0.5 * period:
+                self._status_now("task")
 
     def summary(self) -> dict:
         c = self.cfg

@@ -287,6 +287,7 @@ class Supervisor:
         self._behind = False                    # real time: the loop stalled, catching up
         self._stall_blind = False               # ... and met a sample without the applied input
         self._probe_t: float | None = None      # loop time the lag probe last ran
+        self._kernel_rx: bool | None = None     # the last tick's sample had a kernel receive time
         self._stall_seen = -math.inf            # loop time a blocked loop was last noticed
         self._settle = Settle(0)                # start-up window, sized once the rate is known
         self.n_ticks = 0
@@ -305,6 +306,12 @@ class Supervisor:
         self._slew: SetpointSlew | None = None
         self._slewing = False                   # the core's setpoint is the slewed reference
         self._last_y: np.ndarray | None = None  # the last measured y (before the transform)
+
+    @property
+    def pending(self) -> Sample | None:
+        """The sample whose command :meth:`on_sample` returned and :meth:`on_sent` has not yet
+        been told of (read-only; None between ticks)."""
+        return self._pending
 
     @property
     def last_u(self) -> np.ndarray:
@@ -367,6 +374,9 @@ class Supervisor:
         self._lat_hist[j if j < LAT_BINS else LAT_BINS - 1] += 1
         late = self._lateness_us(s)
         self._late_us[i] = late
+        if s.arrived_kernel is not self._kernel_rx:
+            self._kernel_rx = s.arrived_kernel
+            self._probe_t = None                # (the probe ran while wanted: probe_wanted)
         self.n_ticks += 1
         period = self.period_us
         # ours: we answered more than a period after the sample reached this host (its kernel
@@ -551,6 +561,13 @@ class Supervisor:
         if self.period_us is not None and now - due > self.period_us * 1e-6:
             self._stall_seen = now
         self._probe_t = now
+
+    def probe_wanted(self) -> bool:
+        """Does the loop-lag probe (:meth:`on_probe`) tell anything now? Only in real time
+        when the last sample came without the kernel's receive time: with it a blocked loop
+        shows in the sample's own latency, and in lockstep no sample is late (the vehicle's
+        clock waits for us); nor before the first tick."""
+        return not self.lockstep and self._kernel_rx is False
 
     def on_heartbeat(self, now: float) -> None:
         """The vehicle's HEARTBEAT was received at loop time ``now`` (s). In lockstep it shows

@@ -427,6 +427,45 @@ def test_loop_trace_records_every_tick_and_the_loop_s_other_work(running, monkey
     assert "latency p50 " in tr["meta"]["summary"] and " us (run)" in tr["meta"]["summary"]
 
 
+def test_status_snapshot_is_taken_after_a_command_while_telemetry_flows(running):
+    """Every 1 / status_hz the status snapshot is taken by the first tick past its due time,
+    once that tick's command has left (never between a sample and its command); the status
+    task takes it only when no tick came for half a status period (here once the vehicle has
+    gone silent, and in any gap that long of the test's own pacing). The bus is real and
+    publishes each one (to nobody)."""
+    from ftc_service.bus import Bus
+    from harness import free_tcp_port
+    bus = Bus("uavT", listen=[f"tcp/127.0.0.1:{free_tcp_port()}"])
+    status_hz = 20.0
+    try:
+        r = running({"service": {"rate_hz": RATE, "status_hz": status_hz}}, bus=bus)
+        r.step(0)
+        wait_for(lambda: r.svc.sup.n_ticks == 1, 10.0, what="first tick")
+        before = dict(r.svc.status_taken)
+        sent, t_start = [], time.monotonic()
+        for k in range(1, 61):                       # 0.6 s at 100 Hz: ~12 status periods
+            time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
+            sent.append(time.monotonic())
+            r.step(k)
+        wait_for(lambda: r.svc.sup.n_ticks == 61, 10.0, what="61 ticks")
+        flowing = dict(r.svc.status_taken)
+        # (a send gap that long: the test's pacing or the service stalled; one more at the end)
+        gaps = sum(b - a >= 0.5 / status_hz for a, b in zip(sent, sent[1:], strict=False))
+        assert flowing.get("tick", 0) - before.get("tick", 0) >= 4, (before, flowing)
+        assert flowing.get("task", 0) - before.get("task", 0) <= gaps + 1, (before, flowing,
+                                                                            gaps)
+        # silence: the link is lost, the status task keeps the status going
+        wait_for(lambda: r.svc.mode() == "link_lost", 10.0, what="link lost")
+        task = r.svc.status_taken["task"]
+        wait_for(lambda: r.svc.status_taken["task"] >= task + 3, 10.0,
+                 what="status snapshots by the status task")
+        assert r.svc.status_taken["tick"] == flowing.get("tick", 0)
+        wait_for(lambda: bus.stats["status_sent"] >= 5, 10.0, what="status published")
+        r.close()
+    finally:
+        bus.close()
+
+
 def _control_threads() -> list[threading.Thread]:
     return [t for t in threading.enumerate() if t.name == "ftc-control"]
 

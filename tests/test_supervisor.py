@@ -99,6 +99,38 @@ def test_one_command_per_sample_stamped_with_its_time(d100):
     assert sup.counters["predicted"] == 0 and sup.counters["missed"] == 0
 
 
+def test_pending_is_the_sample_awaiting_on_sent(d100):
+    """``Supervisor.pending`` (the glue's loop trace reads it): the answered sample from
+    on_sample until on_sent, None otherwise; read-only."""
+    sup = make(d100)
+    assert sup.pending is None
+    s = sample(0)
+    assert commands(sup.on_sample(s, 0.0))
+    assert sup.pending is s
+    sup.on_sent(0.001, 0.001, 50.0)
+    assert sup.pending is None
+    with pytest.raises(AttributeError):
+        sup.pending = s                              # type: ignore[misc]
+
+
+def test_lag_probe_is_wanted_only_for_samples_without_a_kernel_receive_time(d100):
+    """``probe_wanted`` (the glue's timer runs the lag probe only then): real time, once a
+    sample came without the kernel's receive time, until one comes with it; never before the
+    first tick nor in lockstep."""
+    from dataclasses import replace
+    sup = make(d100)
+    assert not sup.probe_wanted()
+    tick(sup, sample(0))                             # no kernel receive time
+    assert sup.probe_wanted()
+    tick(sup, replace(sample(1), arrived_kernel=True))
+    assert not sup.probe_wanted()
+    tick(sup, sample(2))
+    assert sup.probe_wanted()
+    lock = make(d100, lockstep=True)
+    tick(lock, sample(0))
+    assert not lock.probe_wanted()
+
+
 def test_short_gap_is_predicted_long_gap_resynchronises(d100):
     sup = make(d100, max_predicted_periods=5)
     for k in range(20):
