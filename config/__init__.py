@@ -210,9 +210,6 @@ class ServiceConfig:
     status_hz: float = 10.0
     alert_history: int = 50
     settle_s: float = 0.2         # start-up window after an estimator restart (ftc_service.service)
-    # the control path (receive -> core.step -> send) on a dedicated thread with a blocking
-    # socket read, asyncio keeping the rest (ftc_service.service "Control thread")
-    control_thread: bool = False
     switch_interval_us: float = 200.0  # the process's sys.setswitchinterval; 0 = Python's 5 ms
 
     def validate(self, key: str) -> None:

@@ -38,13 +38,10 @@ on (``[mavlink] signing_key_file``) the reasons include ``unsigned``, ``bad_sign
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
-import select
 import socket
 import struct
-import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
@@ -373,19 +370,6 @@ class Pairer:
             p.timer = None
             self._emit_pending()
 
-    def deadline(self) -> float | None:
-        """Without an event loop (the link's control thread): the clock time (``_now``) at
-        which the half pending now is emitted alone (:meth:`expire`); None if none is."""
-        p = self.pending
-        return None if p is None else p.arrived + self.timeout_s
-
-    def expire(self, now: float) -> None:
-        """Emit the pending half alone if its partner's time is up at ``now`` (the control
-        thread's partner timeout; with an event loop a timer does it)."""
-        p = self.pending
-        if p is not None and now >= p.arrived + self.timeout_s:
-            self._timeout(p)
-
     def _emit_pending(self) -> None:
         p = self.pending
         if p is None:
@@ -541,12 +525,6 @@ class MavlinkLink(asyncio.DatagramProtocol):
         # lockstep link watchdog: Supervisor.on_heartbeat)
         self.on_heartbeat: Callable[[float], None] | None = None
         self._hb_task: asyncio.Task | None = None
-        # the control thread (start_reader_thread): its socket, the lock every other entry
-        # into the link takes while it runs (a no-op context without it), its stop flag
-        self._rsock: socket.socket | None = None
-        self._reader: threading.Thread | None = None
-        self._reader_stop = False
-        self.lock: Any = contextlib.nullcontext()
         if signing is not None:
             log.info("MAVLink signing on (key %s, link id %d, unsigned HEARTBEAT %s, "
                      "timestamps %s)", signing.key_id, signing.link_id,
@@ -586,95 +564,12 @@ class MavlinkLink(asyncio.DatagramProtocol):
         self.dropped("socket_error", repr(exc), logging.INFO)
 
     def close(self) -> None:
-        self.stop_reader_thread()
         self.pairer.reset()
         if self._hb_task is not None:
             self._hb_task.cancel()
         if self.transport is not None:
             self.transport.close()
         self.codec.close()
-
-    # -------------------------------------------------------------- the control thread
-    def start_reader_thread(self, lock: Any) -> bool:
-        """Read the socket on a dedicated thread from now on (``[service] control_thread``):
-        a blocking wait (``poll``) for each datagram, then :meth:`datagram_received` on that
-        thread, holding ``lock`` (a ``threading.Lock``), which the event loop's entries into
-        the link (heartbeats) take too; the pairer's partner timeout is kept by that thread.
-        The event loop stops reading the socket; every frame is sent by ``sendto`` on it from
-        either thread. False (log line; the event loop keeps reading) when the transport
-        cannot hand its socket over."""
-        t = self.transport
-        pause = getattr(t, "pause_reading", None)
-        sock = t.get_extra_info("socket") if t is not None else None
-        if pause is None or sock is None or self._reader is not None:
-            log.warning("[service] control_thread: the transport cannot hand its socket to a "
-                        "thread; the event loop keeps reading it")
-            return False
-        rsock = sock.dup()                  # the same UDP socket (shared file description)
-        rsock.setblocking(False)
-        pause()
-        self._rsock = rsock
-        self.lock = lock
-        self.pairer.loop = None             # no timers: the thread expires pending halves
-        self._reader_stop = False
-        self._reader = threading.Thread(target=self._read_loop, name="ftc-control",
-                                        daemon=True)
-        self._reader.start()
-        return True
-
-    def stop_reader_thread(self, timeout_s: float = 2.0) -> None:
-        """Stop the control thread (it wakes at least every 100 ms) and wait for it."""
-        th, self._reader = self._reader, None
-        if th is None:
-            return
-        self._reader_stop = True
-        th.join(timeout_s)
-        if th.is_alive():
-            log.error("the MAVLink control thread did not stop within %.1f s", timeout_s)
-            return                      # (its socket stays open: it may still read it)
-        rsock, self._rsock = self._rsock, None
-        self.lock = contextlib.nullcontext()
-        if rsock is not None:
-            rsock.close()               # (the dup: the transport closes its own)
-
-    def _read_loop(self) -> None:
-        """The control thread: wait for a datagram (or the pending half's partner timeout),
-        then handle every datagram queued, each under the lock."""
-        rsock = self._rsock
-        assert rsock is not None
-        poller = select.poll()
-        poller.register(rsock.fileno(), select.POLLIN)
-        recv = rsock.recvfrom
-        pairer = self.pairer
-        while not self._reader_stop:
-            due = pairer.deadline()
-            wait_ms = 100 if due is None else max(0, math.ceil((due - time.monotonic()) * 1e3))
-            try:
-                ready = poller.poll(wait_ms)
-            except InterruptedError:
-                continue
-            if not ready:
-                if due is not None:
-                    with self.lock:
-                        pairer.expire(time.monotonic())
-                continue
-            if ready[0][1] & select.POLLNVAL:
-                log.error("the MAVLink socket was closed under the control thread")
-                return
-            while not self._reader_stop:
-                try:
-                    data, addr = recv(65536)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError as exc:
-                    with self.lock:
-                        self.error_received(exc)
-                    break
-                with self.lock:
-                    try:
-                        self.datagram_received(data, addr)
-                    except Exception as exc:    # the thread must live on (asyncio logs and
-                        self.dropped("handler_error", repr(exc), logging.ERROR)  # goes on)
 
     def _arrival(self) -> float | None:
         """Loop time at which the datagram just read reached this host: the kernel's receive
@@ -853,16 +748,9 @@ class MavlinkLink(asyncio.DatagramProtocol):
         return self._sendto(self.codec.encode(msg))
 
     def _sendto(self, buf: bytes) -> bool:
-        """Hand one encoded frame to the transport (with the control thread: the socket), to
-        our peer."""
-        rsock = self._rsock
+        """Hand one encoded frame to the transport, to our peer."""
         try:
-            if rsock is not None:                       # (a full buffer: BlockingIOError)
-                if self.url.mode == "udpout":
-                    rsock.send(buf)
-                else:
-                    rsock.sendto(buf, self.peer)        # type: ignore[arg-type]
-            elif self.url.mode == "udpout":
+            if self.url.mode == "udpout":
                 self.transport.sendto(buf)              # type: ignore[union-attr]
             else:
                 self.transport.sendto(buf, self.peer)   # type: ignore[union-attr]
@@ -880,10 +768,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
         if addr is None or self.transport is None or self.url.mode == "udpout":
             return self.send(msg)
         try:
-            if self._rsock is not None:
-                self._rsock.sendto(self.codec.encode(msg), addr)
-            else:
-                self.transport.sendto(self.codec.encode(msg), addr)
+            self.transport.sendto(self.codec.encode(msg), addr)
         except OSError as exc:
             self.dropped("send_error", repr(exc), logging.INFO)
             return False
@@ -937,8 +822,7 @@ class MavlinkLink(asyncio.DatagramProtocol):
     async def _heartbeat(self) -> None:
         period = 1.0 / self.heartbeat_hz
         while True:
-            with self.lock:             # (the control thread's, if it runs)
-                self.send_heartbeat()
+            self.send_heartbeat()
             await asyncio.sleep(period)
 
 

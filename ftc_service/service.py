@@ -26,16 +26,12 @@ means ``k - 1`` samples were lost. Up to ``service.max_predicted_periods`` of th
 a declared fault, its isolation episode and the active controller stay). A half-sample
 (ATTITUDE or AOA_SSA missing) is completed from ``core.y_pred``.
 
-Control thread (``[service] control_thread``, off by default). On, the control path -- receive,
-pair, ``core.step``, send -- runs on a thread of its own that waits for each datagram in a
-blocking ``poll`` (``MavlinkLink.start_reader_thread``), while the event loop keeps Zenoh, the
-status task, the lag probe and watchdog, heartbeats, designs and setpoints; every entry of the
-loop into the supervisor or the link takes the lock the control thread holds for each datagram,
-so the behaviour is the same either way (tests/test_service_loop.py runs its loop tests both
-ways). Measured against the control path on the event loop, runs interleaved, it missed more
-ticks, not fewer (``python -m benchmarks.bench_loop --rates 1000 --seconds 20 --repeat 3
---variant 'control_thread = true'``, README "Performance"): the GIL hand-over between the two
-threads costs what the event loop's wake-up saved. The interpreter's switch interval
+Threads. The control path -- receive, pair, ``core.step``, send -- runs on the event loop's
+thread, as do Zenoh's hand-offs, the status task, the timer, heartbeats and setpoints; the bus
+thread serialises and publishes (``bus.py``), designs run in a worker thread. (A control path on
+a thread of its own, waiting in a blocking ``poll``, was measured against this, runs
+interleaved, and missed more ticks: the GIL hand-over between the two threads costs what the
+event loop's wake-up saves; README "Performance".) The interpreter's switch interval
 (``[service] switch_interval_us``, 200 us by default, set by ``ftc-service`` for its process:
 ``cli._switch_interval``) bounds how long the tick waits for the GIL the bus thread holds while
 it serialises a status.
@@ -106,13 +102,11 @@ from __future__ import annotations
 import asyncio
 import collections
 import concurrent.futures
-import contextlib
 import dataclasses
 import gc
 import logging
 import math
 import signal
-import threading
 import time
 from typing import Any
 
@@ -180,16 +174,10 @@ class Service:
         self._status_due = math.inf         # loop time the next status snapshot is due
         # the status snapshots taken by a tick (after its command) and by the status task
         self.status_taken: collections.Counter[str] = collections.Counter()
-        # [service] control_thread: the lock the control thread and the loop's entries into
-        # the supervisor and the link take (a no-op context without it); the loop's thread
-        self._guard: Any = contextlib.nullcontext()
-        self._threaded = False
-        self._loop_thread: int | None = None
 
     # ================================================================== life cycle
     async def run(self) -> int:
         self.loop = asyncio.get_running_loop()
-        self._loop_thread = threading.get_ident()
         self._stop = asyncio.Event()
         for sig in (signal.SIGINT, signal.SIGTERM):
             try:
@@ -233,21 +221,12 @@ class Service:
         tasks = [self.loop.create_task(self._status_task(), name="status")]
         self._timer_on = True
         self._timer()                           # first wake-up one probe interval from now
-        if self.sup.scfg.control_thread:
-            lock = threading.Lock()
-            if self.link.start_reader_thread(lock):
-                self._guard, self._threaded = lock, True
-                log.info("control path (receive -> core.step -> send) on its own thread "
-                         "([service] control_thread)")
         try:
             await self._stop.wait()
         finally:
             self._timer_on = False
             if self._timer_handle is not None:
                 self._timer_handle.cancel()
-            if self._threaded:
-                self.link.stop_reader_thread()  # nothing is handled on it after this
-                self._guard, self._threaded = contextlib.nullcontext(), False
             for t in tasks:
                 t.cancel()
             await asyncio.gather(*tasks, return_exceptions=True)
@@ -295,7 +274,7 @@ class Service:
                 if self.link is not None:
                     self.link.send_statustext(a.severity, a.text)
             elif isinstance(a, StartDesign):
-                self._on_loop(self._start_design, a.rate_hz)
+                self._start_design(a.rate_hz)
             elif isinstance(a, SetPeriod):
                 if self.link is not None:
                     self.link.pairer.set_period(a.period_s)
@@ -304,21 +283,9 @@ class Service:
                     self.link.pairer.reset()
             elif isinstance(a, Stop):
                 if a.fatal is not None:
-                    self._on_loop(self._fail, a.fatal)
+                    self._fail(a.fatal)
                 else:
-                    self._on_loop(self.stop)
-
-    def _on_loop(self, fn: Any, *args: Any) -> None:
-        """``fn(*args)`` now if on the event loop's thread, else soon on it (the control
-        thread: the executor, the stop event and timers are the loop's)."""
-        if not self._threaded or threading.get_ident() == self._loop_thread:
-            fn(*args)
-            return
-        assert self.loop is not None
-        try:
-            self.loop.call_soon_threadsafe(fn, *args)
-        except RuntimeError:                # the loop closed meanwhile: we are stopping
-            pass
+                    self.stop()
 
     def _send(self, cmd: Command) -> None:
         if self.link is not None:
@@ -350,7 +317,7 @@ class Service:
                 if s is not None:
                     self.trace.tick(s.arrived, self._began, sent_at, tick_us)
             self._dispatch(self.sup.on_sent(sent_at, self._now(), tick_us))
-            if sent_at >= self._status_due and not self._threaded:
+            if sent_at >= self._status_due:
                 self._status_now("tick")    # in the idle gap after the command (status task)
 
     def _on_setpoint_payload(self, payload: bytes) -> None:
@@ -364,8 +331,7 @@ class Service:
             pass
 
     def _setpoint_payload(self, payload: bytes) -> None:
-        with self._guard:
-            self._dispatch(self.sup.on_setpoint(payload, self._now()))
+        self._dispatch(self.sup.on_setpoint(payload, self._now()))
 
     def _on_command(self, m: Any, addr: tuple) -> None:
         """A COMMAND_LONG addressed to us: MAV_CMD_GUIDED_CHANGE_HEADING sets the heading
@@ -419,11 +385,10 @@ class Service:
         try:
             if due is not None:
                 now = self._now()
-                with self._guard:
-                    if probe:
-                        self.sup.on_probe(due, now)
-                    if n % m == 0:
-                        self._dispatch(self.sup.on_watchdog(due, now))
+                if probe:
+                    self.sup.on_probe(due, now)
+                if n % m == 0:
+                    self._dispatch(self.sup.on_watchdog(due, now))
         finally:
             if self.trace is not None and due is not None:
                 self.trace.event("timer", now, self._now())
@@ -460,10 +425,6 @@ class Service:
             raise FatalError(str(exc)) from None
 
     def _airframe_done(self, fut: asyncio.Future) -> None:
-        with self._guard:
-            self._airframe_done_guarded()
-
-    def _airframe_done_guarded(self) -> None:
         assert self._af_job is not None
         try:
             ac = self._af_job.result()
@@ -492,10 +453,6 @@ class Service:
         fut.add_done_callback(self._design_done)
 
     def _design_done(self, fut: asyncio.Future) -> None:
-        with self._guard:
-            self._design_done_guarded(fut)
-
-    def _design_done_guarded(self, fut: asyncio.Future) -> None:
         try:
             built = fut.result()
         except (config.ConfigError, FatalError) as exc:
@@ -532,9 +489,7 @@ class Service:
 
     def _publish_status(self) -> None:
         if self.bus is not None and self.sup.has_status():
-            with self._guard:
-                st = self.status()
-            self.bus.publish_status(st)
+            self.bus.publish_status(self.status())
 
     # The status snapshot, every 1 / status_hz: taken by the first tick past its due time, in
     # the idle gap right after that tick's command has left (_answer), so it never stands

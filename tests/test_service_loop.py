@@ -20,14 +20,11 @@ from nettools import Vehicle
 pytestmark = pytest.mark.e2e      # processes, sockets, Zenoh (tests/conftest.py)
 
 RATE = 100.0
-# the tests of the loop's behaviour run with the control path on the event loop and on its own
-# thread ([service] control_thread): the same behaviour either way
-THREADED = pytest.mark.parametrize("control_thread", [False, True], ids=["asyncio", "thread"])
 
 
-def service(control_thread: bool, **keys) -> dict:
-    """Config overrides: these [service] keys and control_thread."""
-    return {"service": {"control_thread": control_thread, **keys}}
+def service(**keys) -> dict:
+    """Config overrides: these [service] keys."""
+    return {"service": keys}
 
 
 class Running:
@@ -88,9 +85,8 @@ def running():
         r.close()
 
 
-@THREADED
-def test_one_command_per_sample_with_its_time_and_lockstep_flag(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE), lockstep=True)
+def test_one_command_per_sample_with_its_time_and_lockstep_flag(running):
+    r = running(service(rate_hz=RATE), lockstep=True)
     for k in range(30):
         cmd = r.step(k)
         assert cmd.flags & 1
@@ -113,9 +109,8 @@ def paced_ticks(r, n: int = 20) -> tuple[int, float]:
     return int(r.svc.sup.counters["missed"]), t_start
 
 
-@THREADED
-def test_short_gap_is_predicted_long_gap_resynchronises(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE, max_predicted_periods=5))
+def test_short_gap_is_predicted_long_gap_resynchronises(running):
+    r = running(service(rate_hz=RATE, max_predicted_periods=5))
     for k in range(20):
         assert not r.step(k).flags & 1               # not lockstep: bit 0 clear
     r.step(23)                                       # samples 20..22 lost: 3 predicted
@@ -128,9 +123,8 @@ def test_short_gap_is_predicted_long_gap_resynchronises(running, control_thread)
     assert not [a for a in r.svc.sup.alerts if a.event.startswith("fault")], r.svc.sup.alerts
 
 
-@THREADED
-def test_half_sample_is_filled_from_the_prediction_and_answered(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE))
+def test_half_sample_is_filled_from_the_prediction_and_answered(running):
+    r = running(service(rate_hz=RATE))
     for k in range(10):
         r.step(k)
     t0 = time.monotonic()
@@ -143,9 +137,8 @@ def test_half_sample_is_filled_from_the_prediction_and_answered(running, control
     assert r.svc.link.counters["partial_no_att"] == 1
 
 
-@THREADED
-def test_rate_is_inferred_from_the_telemetry(running, control_thread):
-    r = running(service(control_thread, rate_hz=0.0), lockstep=True)
+def test_rate_is_inferred_from_the_telemetry(running):
+    r = running(service(rate_hz=0.0), lockstep=True)
     for k in range(12):
         r.step(k)                                    # first samples answered with neutral
     wait_for(lambda: r.svc.sup.core is not None, 10, what="design")
@@ -154,9 +147,8 @@ def test_rate_is_inferred_from_the_telemetry(running, control_thread):
     assert r.svc.sup.n_ticks >= 6
 
 
-@THREADED
-def test_configured_rate_that_the_telemetry_contradicts_is_refused(running, control_thread):
-    r = running(service(control_thread, rate_hz=50.0))
+def test_configured_rate_that_the_telemetry_contradicts_is_refused(running):
+    r = running(service(rate_hz=50.0))
     for k in range(8):
         try:
             r.v.sample(k / RATE)
@@ -168,9 +160,8 @@ def test_configured_rate_that_the_telemetry_contradicts_is_refused(running, cont
     assert "service.rate_hz" in str(r.exc)
 
 
-@THREADED
-def test_link_loss_stops_commands_and_return_reinitialises(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE, link_loss_periods=10))
+def test_link_loss_stops_commands_and_return_reinitialises(running):
+    r = running(service(rate_hz=RATE, link_loss_periods=10))
     for k in range(20):
         r.step(k)
     t_silent = time.monotonic()
@@ -216,9 +207,8 @@ def test_lockstep_slow_or_paused_vehicle_is_not_lost_a_silent_one_is(running):
     assert r.svc.mode() == "link_lost"
 
 
-@THREADED
-def test_duration_is_vehicle_time(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE), duration_s=0.5)
+def test_duration_is_vehicle_time(running):
+    r = running(service(rate_hz=RATE), duration_s=0.5)
     k = 0
     while r.thread.is_alive() and k < 200:
         try:
@@ -231,9 +221,7 @@ def test_duration_is_vehicle_time(running, control_thread):
     assert 50 <= k <= 52, k                          # stopped at t = 0.5 s of vehicle time
 
 
-@THREADED
-def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running,
-                                                                                 control_thread):
+def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss(running):
     from ftc_service import core as core_mod
     from ftc_service.core.design import design
 
@@ -243,7 +231,7 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     consts = {k: getattr(core_mod, k) for k in ("KINDS", "EVENT_DETECTED", "EVENT_CLEARED",
                                                  "EVENT_SWITCHED", "EVENT_UNRECOVERABLE")}
     api = (slow_design, lambda d: core_mod.Core(d, batch=1), consts)
-    r = running(service(control_thread, rate_hz=0.0), lockstep=True, core_api=api)
+    r = running(service(rate_hz=0.0), lockstep=True, core_api=api)
     for k in range(5):
         r.step(k)                                    # neutral answers while inferring
     t0 = time.monotonic()
@@ -254,9 +242,8 @@ def test_lockstep_sample_held_during_a_slow_design_is_answered_without_link_loss
     assert r.svc.sup.core is not None and not r.svc.sup.alerts, r.svc.sup.alerts
 
 
-@THREADED
-def test_lockstep_resent_sample_is_answered_again_without_stepping(running, control_thread):
-    r = running(service(control_thread, rate_hz=RATE), lockstep=True)
+def test_lockstep_resent_sample_is_answered_again_without_stepping(running):
+    r = running(service(rate_hz=RATE), lockstep=True)
     for k in range(10):
         first = r.step(k)
     wait_for(lambda: r.svc.sup.n_ticks == 10, 1.0, what="10 ticks")
@@ -464,58 +451,3 @@ def test_status_snapshot_is_taken_after_a_command_while_telemetry_flows(running)
         r.close()
     finally:
         bus.close()
-
-
-def _control_threads() -> list[threading.Thread]:
-    return [t for t in threading.enumerate() if t.name == "ftc-control"]
-
-
-def test_control_thread_answers_while_the_event_loop_is_blocked(running):
-    """[service] control_thread: the ticks run on their own thread, so a blocked event loop
-    (a status snapshot, a slow callback) does not hold the commands. The loop is kept blocked
-    until the test has the five answers (no clock in the assertion: with the control path on
-    the loop they could not come before the block ends, and the test would fail on its
-    timeout). The thread stops with the service."""
-    r = running(service(True, rate_hz=RATE))
-    assert len(_control_threads()) == 1
-    for k in range(10):
-        r.step(k)
-    release, blocked = threading.Event(), threading.Event()
-
-    def block():
-        blocked.set()
-        release.wait(10.0)                           # the loop blocked until released
-    assert r.svc.loop is not None
-    r.svc.loop.call_soon_threadsafe(block)
-    assert blocked.wait(5.0)
-    try:
-        for k in range(10, 15):
-            r.step(k, timeout=5.0)                   # answered meanwhile, by the thread
-    finally:
-        release.set()
-    wait_for(lambda: r.svc.sup.n_ticks == 15, 5.0, what="15 ticks")
-    r.close()
-    assert not _control_threads()
-
-
-def test_control_thread_held_out_counts_missed_ticks(running):
-    """The control thread is held out of the supervisor (its lock taken, as a long status
-    snapshot would) for 150 ms: the samples that came meanwhile are answered late, counted
-    missed by the kernel's receive time, as a blocked event loop's are in asyncio mode."""
-    r = running(service(True, rate_hz=RATE))
-    floor, t_start = paced_ticks(r)
-    held = threading.Event()
-
-    def hold():
-        with r.svc._guard:
-            held.set()
-            time.sleep(0.15)
-    assert r.svc.loop is not None
-    r.svc.loop.call_soon_threadsafe(hold)
-    assert held.wait(5.0)
-    for k in range(20, 25):
-        time.sleep(max(0.0, t_start + k / RATE - time.monotonic()))
-        r.v.sample(k / RATE)
-    r.v.wait_message("HIL_ACTUATOR_CONTROLS", 5.0, lambda m: m.time_usec == round(24e6 / RATE))
-    wait_for(lambda: r.svc.sup.n_ticks == 25, 10.0, what="25 ticks")
-    assert r.svc.sup.counters["missed"] - floor == 5
