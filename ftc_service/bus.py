@@ -216,7 +216,11 @@ def _read_password(path: str) -> str:
 
 
 def json_default(o: Any) -> Any:
-    """JSON fallback for numpy scalars/arrays (``tolist``) and other odd types."""
+    """JSON fallback for records (``to_dict``: ``records.Alert``, ``records.Status``), numpy
+    scalars/arrays (``tolist``) and other odd types."""
+    to_dict = getattr(o, "to_dict", None)
+    if callable(to_dict):
+        return to_dict()
     if hasattr(o, "tolist"):
         return o.tolist()
     if hasattr(o, "item"):
@@ -241,8 +245,16 @@ def _finite(o: Any) -> Any:
 
 
 def dumps(obj: Any) -> str:
-    return json.dumps(_finite(obj), default=json_default, separators=(",", ":"),
-                      allow_nan=False)
+    """Strict JSON of ``obj`` (a record becomes its ``to_dict`` here, on the bus thread; a
+    non-finite float becomes null). The usual payload has no NaN: it is encoded in one pass of
+    the C encoder (records through :func:`json_default`); only one that has a NaN or an
+    infinity is walked by :func:`_finite` first (a walk in Python, holding the GIL on the bus
+    thread while the loop thread may be waiting for it: issue 13)."""
+    try:
+        return json.dumps(obj, default=json_default, separators=(",", ":"), allow_nan=False)
+    except ValueError:              # a non-finite float somewhere: null in its place
+        return json.dumps(_finite(obj), default=json_default, separators=(",", ":"),
+                          allow_nan=False)
 
 
 class Bus:
