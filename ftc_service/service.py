@@ -31,7 +31,7 @@ thread, as do Zenoh's hand-offs, the status task, the timer, heartbeats and setp
 thread serialises and publishes (``bus.py``), designs run in a worker thread. (A control path on
 a thread of its own, waiting in a blocking ``poll``, was measured against this, runs
 interleaved, and missed more ticks: the GIL hand-over between the two threads costs what the
-event loop's wake-up saves; README "Performance".) The interpreter's switch interval
+event loop's wake-up saves; docs/results/performance.md.) The interpreter's switch interval
 (``[service] switch_interval_us``, 200 us by default, set by ``ftc-service`` for its process:
 ``cli._switch_interval``) bounds how long the tick waits for the GIL the bus thread holds while
 it serialises a status.
