@@ -386,6 +386,9 @@ class IsolationConfig:
     # with the slowest observer poles, where the residual departs most from its noise model
     sensor_window_s: Vector = (0.2, 0.2, 0.2, 0.02, 0.02)
     second_fault: bool = False       # watch the other surface once one is isolated
+    # the Kalman residual's watch starts this long after the first surface is isolated (the
+    # transient of that surface's onset, which no fixed direction is blind to, is skipped)
+    second_settle_s: float = 0.1
     # a reading repeated exactly this many samples in a row is stuck (white measurement noise,
     # ``sensor_noise.std`` > 0, never repeats a value): a pending declaration names that sensor
     # (0: off)
@@ -401,6 +404,7 @@ class IsolationConfig:
         _check(self.sensor_off_nats >= 0, f"{key}.sensor_off_nats", "must be >= 0")
         _check(self.surface_nats >= 0, f"{key}.surface_nats", "must be >= 0")
         _check(self.stuck_repeats >= 0, f"{key}.stuck_repeats", "must be >= 0 samples")
+        _check(self.second_settle_s >= 0, f"{key}.second_settle_s", "must be >= 0 s")
         _check(self.onset_window_s >= 0, f"{key}.onset_window_s", "must be >= 0 s")
         _check(len(self.sensor_window_s) == len(OUTPUT_NAMES)
                and all(v > 0 for v in self.sensor_window_s), f"{key}.sensor_window_s",

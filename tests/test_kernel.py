@@ -324,6 +324,33 @@ def _ext_seen(ra, seen: dict) -> None:
     seen["pair"] += int((ra.faults[:, :2].all(axis=1) & det).sum())
 
 
+# the second-surface watch on the Kalman residual: its direction allows for the first
+# surface's step signature and it starts ``second_settle_s`` after the isolation
+PAIR_SPECS = SPECS + [
+    "aileron:abrupt@0.8:magnitude=0.1 + rudder:abrupt@1.4:magnitude=0.1",
+    "rudder:abrupt@0.8:magnitude=0.1 + aileron:abrupt@1.4:magnitude=0.1",
+    "aileron:abrupt@1:magnitude=0.1 + rudder:abrupt@1:magnitude=0.1",
+    "aileron:abrupt@0.8:magnitude=0.3 + rudder:stuck@1.4"]
+
+
+@pytest.mark.parametrize("rate,settle", [(100.0, 0.1), (250.0, 0.0), (250.0, 0.05)])
+def test_kalman_second_fault_step_agrees_with_reference(rate, settle):
+    """The second-surface watch on the Kalman residual (``[isolation] second_fault``,
+    ``second_settle_s``; pairs one after the other either way and together, beside every
+    surface fault kind): every step, from the same state, as the reference, to 1e-12, and a
+    pair declared."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "isolation": {"second_fault": True,
+                                                    "second_settle_s": settle}})
+    seen: dict = {"sensor": set(), "pair": 0}
+    for k, ra, rb, ref, ker in flight(rate, batch_specs=PAIR_SPECS, cfg=cfg):
+        assert ker.backend == "numba" and not ker.kernel_refused
+        assert ref._sec_settle == round(settle * rate)
+        _assert_same_step(k, ra, rb, ref, ker)
+        _ext_seen(ra, seen)
+    assert seen["pair"] >= 1, seen
+
+
 @pytest.mark.parametrize("rate,seed", [(100.0, 3), (100.0, 11), (250.0, 3), (250.0, 11),
                                        (1000.0, 3)])
 def test_extensions_step_agrees_with_reference(rate, seed):

@@ -44,7 +44,7 @@ import scipy.linalg
 
 from . import backend as _backend
 from . import isolation, lqg, mmst, robust, sprt, whitening
-from .design import Design
+from .design import Design, glr_signatures
 from .isolation import KINDS, UNKNOWN
 from .state import CoreState, StateAttributes, StateDims
 
@@ -228,11 +228,22 @@ class Core(StateAttributes):
             self._shapes = isolation.sensor_shapes(d.isolation)
             self._surf_gap = 2.0 * ic.surface_nats
         if self._second:
-            dirs = [isolation.second_direction(d.isolation, j) for j in (0, 1)]
+            self._sec_len = max(2, int(round(2.0 * ic.window_s * d.rate_hz)))
+            # the Kalman residual is not directional: the watch's direction allows for the
+            # first surface's step signature, from ``second_settle_s`` after its isolation
+            # (isolation.second_direction); the left-EA residual's is exact (no settle)
+            sig, self._sec_settle = None, 0
+            if d.cfg.observer.residual == "kalman":
+                self._sec_settle = int(round(ic.second_settle_s * d.rate_hz))
+                psi, _ = glr_signatures(d.obs.F(d.obs_A_d, d.obs_C), d.obs.H, d.obs_B_d,
+                                        self._sec_settle + self._sec_len + 1)
+                sig = psi.transpose(0, 2, 1)                              # (K, p, 2)
+            dirs = [isolation.second_direction(d.isolation, j, sig, self._sec_settle,
+                                               self._sec_len, float(d.model.limit_rad[j]))
+                    for j in (0, 1)]
             self._sec_a = np.array([a for a, _, _ in dirs])               # (2, p) by first surface
             self._sec_l = np.array([lag for _, _, lag in dirs])
             self._sec_h = 2.0 * math.log(1.0 / d.sprt.alpha)               # GLR, as the SPRT's
-            self._sec_len = max(2, int(round(2.0 * ic.window_s * d.rate_hz)))
             # both surfaces faulted: their joint least-squares estimate from one increment,
             # f = (G' S^-1 G)^-1 G' S^-1 rho (``isolation.pair_estimator``), and its variances
             self._pair_est, self._pair_var = isolation.pair_estimator(d.isolation)
@@ -1048,7 +1059,8 @@ class Core(StateAttributes):
         """Both surfaces: once one surface is isolated (``iso`` decisive), the window-sum GLR of
         the increments' component that surface's fault cannot reach
         (``isolation.second_direction``), ``S^2 / (n - a' lag a)`` over two staggered windows
-        of 2 ``window_s`` (each restarts when full, half a length apart), against
+        of 2 ``window_s`` (each restarts when full, half a length apart; the Kalman residual's
+        from ``second_settle_s`` after the first surface is isolated), against
         2 ln(1 / sprt.alpha) as the SPRT's threshold; it names the other surface (its own
         ``fault_detected``, the latest fault) and the pair models take over. The isolation is
         then frozen, and the fault clears as one."""
@@ -1060,7 +1072,9 @@ class Core(StateAttributes):
             (self.iso == 0) | (self.iso == 1)) & (self.iso == prev_iso)
         fresh = ~watch & self.fault           # (the rows being decided: row by row, as the kernel)
         self.cus[fresh] = 0.0
-        self.cus[fresh, 3] = -0.5 * self._sec_len      # the second window starts half later
+        # both windows start ``_sec_settle`` samples later, the second half a length after
+        self.cus[fresh, 1] = -self._sec_settle
+        self.cus[fresh, 3] = -0.5 * self._sec_len - self._sec_settle
         if not watch.any():
             return
         rows = np.nonzero(watch)[0]

@@ -62,7 +62,8 @@ import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
            "window_cov", "declare", "classify", "onset_tables", "second_direction",
-           "pair_estimator", "off_surface_basis", "off_surface", "sensor_shapes", "sensor_misfit"]
+           "second_leak", "pair_estimator", "off_surface_basis", "off_surface", "sensor_shapes",
+           "sensor_misfit"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -304,23 +305,85 @@ def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray,
     return Phi, dinc
 
 
-def second_direction(params: IsolationParams, j: int) -> tuple[np.ndarray, float, float]:
+def second_direction(params: IsolationParams, j: int, signature: np.ndarray | None = None,
+                     settle: int = 0, n_window: int = 1, f_max: float = 0.0
+                     ) -> tuple[np.ndarray, float, float]:
     """Test direction for a fault on the other surface while surface ``j`` is faulted.
 
-    ``a = Sigma^-1 (g_o - g_j (g_j' Sigma^-1 g_o) / (g_j' Sigma^-1 g_j))`` has a' g_j = 0, so
-    ``a' rho`` does not see surface j's fault whatever its shape (f_j enters rho only through
-    g_j), and sees the other surface's as ``(a' g_o) f_o``. Returns a scaled to unit long-run
-    variance (a' (Sigma + lag) a = 1: the increments are MA(1), nearly a differenced white
-    noise, so a sum of n of them has variance n - a' lag a, far less than n a' Sigma a), the
-    mean ``a' g_o`` per rad and ``a' lag a``.
+    A directional residual (``signature`` None: the left-EA one, whose increments see a fault
+    as G f at every age): ``a = Sigma^-1 (g_o - g_j (g_j' Sigma^-1 g_o) / (g_j' Sigma^-1 g_j))``
+    has a' g_j = 0, so ``a' rho`` does not see surface j's fault whatever its shape (f_j enters
+    rho only through g_j), and sees the other surface's as ``(a' g_o) f_o``.
+
+    A residual that is not directional (``signature`` (K, p, 2): the increments' response
+    psi_h(t) to a unit step on surface h, t samples after its onset; the Kalman residual,
+    ``design.glr_signatures``, whose predictor explains a held step partly by its gust states
+    over the first ~0.1 s, so the direction of a step's residual turns from its first samples
+    to its steady state): no fixed direction is blind to surface j at every age. The watch
+    starts ``settle`` samples after j's onset at the earliest, and sums windows of 1 ..
+    ``n_window`` samples; over such a window a step of j of size f (|f| <= ``f_max``, rad)
+    adds ``f w_(s,n)`` to the window sum, ``w_(s,n) = sum_(s <= t < s + n) psi_j(t)`` (s >=
+    settle). The direction is the matched filter of the other surface's mean signature over a
+    window, ``gbar_o``, against the increments' long-run covariance plus that nuisance:
+
+        a = Omega_j^-1 gbar_o,   Omega_j = Sigma + lag + f_max^2 mean_(s, n) w_(s,n) w_(s,n)' / n
+
+    (the mean over starts s >= settle and lengths n, each window normalised as the GLR
+    S^2 / n reads it). A fault of j of another shape is a sum of steps of successive ages (a
+    drift: many small ones), each leaking as its step does (``second_leak``); the transient
+    of j's own onset is what ``settle`` skips. On the Aerosonde's Kalman residual at 100 Hz (trim linearisation,
+    ``second_leak`` of a step of the 0.35 rad limit, 0.1 s settle): 0.5 with this direction,
+    207 with the plain projection above (678 from the onset), against the watch's threshold
+    2 ln(1 / alpha) = 41.4 (``tests/test_second_fault.py`` holds < 1 and > 41.4).
+
+    Returns a scaled to unit long-run variance (a' (Sigma + lag) a = 1: the increments are
+    MA(1), nearly a differenced white noise, so a sum of n of them has variance n - a' lag a,
+    far less than n a' Sigma a), the mean ``a' g_o`` per rad and ``a' lag a``.
     """
     G, Si = params.G, params.Sigma_inv
     o = 1 - j
     gj, go = G[:, j], G[:, o]
-    gt = go - gj * (gj @ Si @ go) / (gj @ Si @ gj)
-    a = Si @ gt
-    a = a / np.sqrt(a @ (params.Sigma + params.lag) @ a)
+    lr = params.Sigma + params.lag
+    if signature is None:
+        gt = go - gj * (gj @ Si @ go) / (gj @ Si @ gj)
+        a = Si @ gt
+    else:
+        sig = np.asarray(signature, float)
+        W, _ = _leak_windows(sig[:, :, j], settle, n_window)
+        Om = lr + f_max ** 2 * (W.T @ W) / W.shape[0]
+        a = np.linalg.solve(Om, sig[:n_window, :, o].mean(axis=0))
+    a = a / np.sqrt(a @ lr @ a)
     return a, float(a @ go), float(a @ params.lag @ a)
+
+
+def _leak_windows(psi: np.ndarray, settle: int, n_window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Window sums ``w_(s,n) / sqrt(n)`` (rows) of one surface's step signature psi (K, p)
+    over starts s >= ``settle`` and lengths 1 .. ``n_window`` (every start and length up to 30
+    samples beyond ``settle``, geometric steps after), and their lengths n."""
+    K = psi.shape[0]
+    cs = np.concatenate([np.zeros((1, psi.shape[1])), np.cumsum(psi, axis=0)])
+    top = K - n_window
+    if top < settle:
+        raise ValueError(f"second_direction: the signature holds {K} samples, fewer than "
+                         f"settle + n_window = {settle + n_window}")
+    starts = np.unique(np.concatenate([np.arange(settle, min(settle + 30, top + 1)),
+                                       np.round(np.geomspace(max(settle, 1), max(top, 1),
+                                                             40)).astype(int)]))
+    starts = starts[(starts >= settle) & (starts <= top)]
+    lens = np.unique(np.concatenate([np.arange(1, min(30, n_window) + 1),
+                                     np.round(np.geomspace(1, n_window, 40)).astype(int)]))
+    s, n = np.meshgrid(starts, lens, indexing="ij")
+    s, n = s.ravel(), n.ravel()
+    return (cs[s + n] - cs[s]) / np.sqrt(n)[:, None], n
+
+
+def second_leak(a: np.ndarray, signature: np.ndarray, j: int, settle: int, n_window: int,
+                f: float) -> float:
+    """The largest watch GLR ``(f a' w_(s,n))^2 / n`` a step of size f (rad) on surface j
+    makes over the windows ``second_direction`` guards against (starts >= ``settle``, lengths
+    1 .. ``n_window``), for ``a`` of unit long-run variance."""
+    W, _ = _leak_windows(np.asarray(signature, float)[:, :, j], settle, n_window)
+    return float(np.max((f * (W @ a)) ** 2))
 
 
 def pair_estimator(params: IsolationParams) -> tuple[np.ndarray, np.ndarray]:

@@ -61,7 +61,7 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
- S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB) = range(24)
+ S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB, S_SECSETTLE) = range(25)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -141,7 +141,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(24)
+    scal = np.zeros(25)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -223,7 +223,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         fl["sec_a"], fl["sec_l"] = core._sec_a, core._sec_l
         fl["pair_est"], fl["pair_var"] = core._pair_est, core._pair_var
         dims[D_SECOND], dims[D_SECLEN] = 1, core._sec_len
-        scal[S_SECH] = core._sec_h
+        scal[S_SECH], scal[S_SECSETTLE] = core._sec_h, core._sec_settle
     dims[D_PAIR] = int(core._pair_fidx is not None)
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
@@ -878,7 +878,9 @@ def _second_stage(pf, pi, dims, scal, b, p, run2, prev_iso, prev_act, iso_s, act
         if fault[b]:
             for k in range(4):
                 cus[k, b] = 0.0
-            cus[3, b] = -0.5 * L         # the second window starts half a length later
+            # both windows start S_SECSETTLE samples later, the second half a length after
+            cus[1, b] = -scal[S_SECSETTLE]
+            cus[3, b] = -0.5 * L - scal[S_SECSETTLE]
         return False
     a = _fm(pf, pi, F_SECA, (2, p))
     lagv = _fv(pf, pi, F_SECL)
