@@ -200,6 +200,13 @@ def _check_contract(res: dict, budget: rb.Budget) -> None:
             if f["delay_s_median"] is not None:
                 assert 0 < f["delay_s_median"] <= f["delay_s_p95"] <= rb.WINDOW_S
         assert set(c["baselines"]) == set(rb.BASELINES)
+        assert [f["scenario"] for f in c["pairs"]] == list(rb.PAIR_FAULTS)
+        for f in c["pairs"]:
+            assert f["runs"] == budget.part(case)[2][c["rate_hz"]]
+            for k in ("detected_frac", "both_named_frac", "both_named_at_end_frac"):
+                assert 0.0 <= f[k] <= 1.0
+        for f in c["faults"]:
+            assert f["second_surface_named_frac"] is not None
 
 
 def test_robustness_json_contract_linear_cases(cfg, tmp_path):
@@ -218,6 +225,24 @@ def test_robustness_json_contract_linear_cases(cfg, tmp_path):
     files = res["report"]
     assert any(f.endswith("roc.png") for f in files) and any(f.endswith(".md") for f in files)
     assert all(os.path.getsize(f) > 0 for f in files)
+
+
+def test_robustness_pair_rows_name_both_surfaces_with_the_watch_on():
+    """The pair rows (PAIR_FAULTS, issue 14) on the design model: with ``[isolation]
+    second_fault`` on, both surfaces named in every run, the second after its onset, and no
+    single fault gets a second surface; off, the pair reports its first fault only."""
+    bud = rb.Budget(rates_hz=(100.0,), nofault={100.0: (1, 2, 2.0)},
+                    calibration={100.0: (2, 2.0)}, fault_runs={100.0: 2})
+    for on in (True, False):
+        cfg = config.load(overrides={"isolation": {"second_fault": on}})
+        c = rb.robustness(cfg, budget=bud, quiet=True, cases=["nominal"])["cases"][0]
+        for f in c["pairs"]:
+            assert f["detected_frac"] == 1.0, f
+            assert f["both_named_frac"] == f["both_named_at_end_frac"] == (1.0 if on else 0.0), f
+            if on:
+                assert 0.0 < f["second_delay_s_median"] <= f["second_delay_s_p95"] < 1.0, f
+        assert all(f["second_surface_named_frac"] == 0.0 for f in c["faults"]), c["faults"]
+        assert "pairs of surface faults" in "\n".join(rb.pair_table(c))
 
 
 @pytest.mark.slow

@@ -85,7 +85,13 @@ first declaration named is the fault's: abrupt, incipient, stuck, loss), ``pre_o
 ``bound_target_s`` (``BOUND_FACTOR`` 1.5 x the bound), ``within_bound_target``,
 ``issue_target_s`` and ``issue_target_met`` (issue 12's absolute targets of ``KEY_FAULTS``),
 ``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
-(the recoverable runs);
+(the recoverable runs), ``second_surface_named_frac`` (the runs in which the core listed both
+surfaces among its faults after this single one: a spurious pair, ``[isolation] second_fault``);
+``pairs`` [{``scenario`` (:data:`PAIR_FAULTS`, two SPECs joined by " + "), ``runs``,
+``detected_frac`` (the first fault, within ``WINDOW_S``), ``both_named_frac`` (both surfaces
+among the core's faults at some sample), ``both_named_at_end_frac`` (still at the end, RECOVERY_S
+after onset), ``second_delay_s_median``, ``second_delay_s_p95`` (from the second fault's onset
+to both named)}] (FTC flights only, seeds of their own);
 ``baselines`` {detector: {``threshold``, ``false_alarms``, ``false_alarms_per_hour``,
 ``faults`` [{``scenario``, ``runs``, ``detected_frac``, ``delay_s_median``, ``delay_s_p95``}]}};
 ``roc`` {detector: {``levels``, ``level_unit``, ``fa_per_hour``, ``detected_frac``}}.
@@ -121,13 +127,13 @@ from .bound import (
     lateral_predictor,
 )
 from .executor import Progress, open_executor
-from .scenario import Flight, fault_rows, run_batch
+from .scenario import Flight, fault_rows, parse_scenario, run_batch
 
 __all__ = ["Case", "CASES", "FAULTS", "Budget", "FULL", "QUICK", "CaseSetup", "case_setup",
            "select_cases", "jsbsim_substeps", "case_plant", "robustness", "print_table",
            "summary_table", "fault_table", "key_table", "target_table", "BOUND_FACTOR",
            "write_report", "add_arguments", "run_cli", "ONSET_S", "WINDOW_S", "RECOVERY_S",
-           "PHI_LIMIT_DEG", "heading_changes",
+           "PHI_LIMIT_DEG", "heading_changes", "PAIR_FAULTS", "pair_table",
            "TURN_FIRST_S", "TURN_EVERY_S", "TURN_HEADINGS_DEG", "TURN_BANK_DEG"]
 
 ONSET_S = 2.0                  # fault onset in the fault rows, s
@@ -227,6 +233,13 @@ FAULTS = tuple(s.format(t=ONSET_S) for s in (
     "aileron:abrupt@{t:g}:magnitude=0.3", "aileron:incipient@{t:g}:rate=0.05",
     "aileron:incipient@{t:g}:rate=0.2", "aileron:stuck@{t:g}", "aileron:loss@{t:g}:factor=0.5",
     "rudder:abrupt@{t:g}:magnitude=0.1", "rudder:incipient@{t:g}:rate=0.1"))
+# Pairs of surface faults (issue 14; ``scenario.parse_scenario``: specs joined by " + "), flown
+# with FTC only: the first at ONSET_S, the second 1 s later or with it. ``second_fault``
+# (``[isolation]``) names the second surface; without it only the first is reported.
+PAIR_FAULTS = tuple(s.format(t=ONSET_S, t2=ONSET_S + 1.0) for s in (
+    "aileron:abrupt@{t:g}:magnitude=0.1 + rudder:abrupt@{t2:g}:magnitude=0.1",
+    "aileron:abrupt@{t:g}:magnitude=0.1 + rudder:abrupt@{t:g}:magnitude=0.1",
+    "aileron:abrupt@{t:g}:magnitude=0.3 + rudder:abrupt@{t2:g}:magnitude=0.1"))
 
 DETECTORS = {
     "ftc": "the service's detector (the configured [sprt] and [robust])",
@@ -484,6 +497,24 @@ class PhiMax:
         return np.zeros(self.onset.shape[0], bool)
 
 
+class BothNamed:
+    """Per row, the first sample time (s) at which the core lists both surfaces among its
+    active faults (``StepResult.faults``: a pair named; nan: never), and whether it still does
+    at the last sample."""
+
+    def __init__(self, rows: int):
+        self.t = np.full(rows, np.nan)
+        self.end: np.ndarray = np.zeros(rows, bool)
+
+    def update(self, t, res, y, x):
+        both = np.zeros(self.t.shape[0], bool)
+        if res.faults is not None:
+            both[:] = np.asarray(res.faults)[:, :2].all(axis=1)
+        self.t[both & np.isnan(self.t)] = t
+        self.end = both
+        return np.zeros(self.t.shape[0], bool)
+
+
 def _chunk_calibration(setup: CaseSetup, case: Case, rate: float, rows: int, dur: float,
                        seed: int, draw: int) -> dict:
     cfg = setup.cfg
@@ -530,8 +561,11 @@ def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tu
     B = fr.actuator.shape[0]
     if ftc:
         phi = PhiMax(fr.onset_s)
-        tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, rows[0], monitors=[phi])
+        both = BothNamed(B)
+        tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, rows[0],
+                  monitors=[phi, both])
         return {"first": tr.first_detection_s.tolist(), "pre": tr.false_alarms.tolist(),
+                "both_t": both.t.tolist(),
                 "act_end": tr.actuator_at_detection.tolist(),
                 "act_decl": tr.actuator_at_declaration.tolist(),
                 "kind_decl": tr.kind_at_declaration.tolist(),
@@ -553,6 +587,43 @@ def _chunk_faults(setup: CaseSetup, case: Case, rate: float, runs: int, rows: tu
             "bound": bound.bound_s.tolist(),
             **({"bound_milspec": bound.bounds_s["milspec"].tolist()}
                if "milspec" in bound.bounds_s else {})}
+
+
+def _chunk_pairs(setup: CaseSetup, case: Case, rate: float, runs: int, seed: int,
+                 draw: int) -> dict:
+    """The FTC flights of PAIR_FAULTS x runs: the first detection, the surface it named, when
+    both surfaces were first named (``BothNamed``) and whether they still are at the end, the
+    second fault's onset."""
+    cfg = setup.cfg
+    d = design(cfg, rate)
+    specs = [parse_scenario(s) for s in PAIR_FAULTS for _ in range(runs)]
+    fr = fault_rows(specs)
+    both = BothNamed(len(specs))
+    tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, monitors=[both])
+    return {"first": tr.first_detection_s.tolist(),
+            "act_decl": tr.actuator_at_declaration.tolist(), "both_t": both.t.tolist(),
+            "both_end": both.end.tolist(),
+            "second_onset": np.max(np.asarray(fr.surface_onset_s), axis=1).tolist()}
+
+
+def _pairs_summary(runs: int, pa: dict) -> list[dict]:
+    """Per PAIR_FAULTS entry: the first fault detected within WINDOW_S (fraction), both
+    surfaces named (at any time after the first onset, and still at the end), the delay from
+    the second fault's onset to both being named (median, p95, s)."""
+    first = np.asarray(pa["first"], float) - ONSET_S
+    both = np.asarray(pa["both_t"], float) - np.asarray(pa["second_onset"], float)
+    end = np.asarray(pa["both_end"], bool)
+    out = []
+    for i, spec in enumerate(PAIR_FAULTS):
+        sl = slice(i * runs, (i + 1) * runs)
+        det = np.isfinite(first[sl]) & (first[sl] > 0) & (first[sl] <= WINDOW_S + 1e-9)
+        named = np.isfinite(both[sl])
+        med, p95 = _stat(np.where(named & (both[sl] > 0), both[sl], np.nan))
+        out.append({"scenario": spec, "runs": runs, "detected_frac": float(det.mean()),
+                    "both_named_frac": float(named.mean()),
+                    "both_named_at_end_frac": float(end[sl].mean()),
+                    "second_delay_s_median": med, "second_delay_s_p95": p95})
+    return out
 
 
 def _call(fn, *args):
@@ -594,6 +665,7 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
     decl = np.asarray(fa["act_decl"])
     kdecl = np.asarray(fa.get("kind_decl", np.full(decl.shape, -1)))
     pre = np.asarray(fa["pre"])
+    both = np.asarray(fa["both_t"], float) if "both_t" in fa else None
     unrec = np.asarray(fa["unrecoverable"], bool)
     phimax = np.degrees(np.asarray(fa["phi_max"], float))
     bnd = np.asarray(nom["bound"], float)
@@ -618,6 +690,9 @@ def _summarise(case: Case, rate: float, runs: int, calib: list, nf: list, fa: di
                 float(np.mean(kdecl[sl][found] == KINDS.index(_fault_kind(spec))))
                 if found.any() else None),
             "pre_onset_alarms": int(pre[sl].sum()),
+            # a second surface named after this single fault (``[isolation] second_fault``)
+            "second_surface_named_frac": (float(np.isfinite(both[sl]).mean())
+                                          if both is not None else None),
             "bound_s_median": b_med,
             "bound_s_median_milspec": (None if bnd_ms is None
                                        else _bound_median(bnd_ms[sl], runs)),
@@ -723,9 +798,10 @@ def _fault_chunks(case: Case, bud: Budget, rate: float) -> list[tuple[int, int]]
 def _ftc_fault_chunks(live, rates, bud: Budget, seed: int, setups: dict
                       ) -> tuple[list, list]:
     """The FTC flights of the fault rows of every live case and rate (keys ``(case, rate,
-    "ftc")``): they need no calibrated threshold (only the baselines of the nominal flights
-    and no-fault chunks do), so they run beside the calibration chunks, in stage 1 (with one
-    calibration chunk per case and rate a second worker would otherwise wait; issue 13)."""
+    "ftc")``) and of the pairs (``(case, rate, "pairs")``, one chunk): they need no calibrated
+    threshold (only the baselines of the nominal flights and no-fault chunks do), so they run
+    beside the calibration chunks, in stage 1 (with one calibration chunk per case and rate a
+    second worker would otherwise wait; issue 13)."""
     t: list = []
     keys: list = []
     for ci, c in live:
@@ -736,6 +812,10 @@ def _ftc_fault_chunks(live, rates, bud: Budget, seed: int, setups: dict
                 t.append((_chunk_faults, su, c, r, fault_runs[r], rr, _seed(seed, ci, ri, 2, j),
                           _draw_seed(seed, ci, 2, 0), {}, True))
                 keys.append((c.name, r, "ftc"))
+            # the pairs (PAIR_FAULTS): seeds and draws of their own (phase 3)
+            t.append((_chunk_pairs, su, c, r, fault_runs[r], _seed(seed, ci, ri, 3, 0),
+                      _draw_seed(seed, ci, 3, 0)))
+            keys.append((c.name, r, "pairs"))
     return t, keys
 
 
@@ -888,6 +968,7 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
             summ = _summarise(c, r, bud.part(c)[2][r], calib[(c.name, r)],
                               got[(c.name, r, "nofault")], _merge_rows(got[(c.name, r, "ftc")]),
                               _merge_rows(got[(c.name, r, "nominal")]))
+            summ["pairs"] = _pairs_summary(bud.part(c)[2][r], got[(c.name, r, "pairs")][0])
             summ["no_fault_hours_asked"] = bud.hours(r, c)
             if cut:
                 summ["note"] = (f"--time-limit {time_limit_s:g} s: {summ['no_fault_hours']:.2f} "
@@ -1119,11 +1200,12 @@ def fault_table(c: dict) -> list[str]:
     isolation, the bound, |phi| after the fault; the baselines' median delays (detected)."""
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz ({c['faults'][0]['runs']} runs per fault)", "",
              "| fault | ftc median / p95 ms | detected | isolation right (at declaration) | "
-             "kind right at declaration | bound ms (MIL-F-8785C's gusts in brackets) | "
+             "second surface named | kind right at declaration | "
+             "bound ms (MIL-F-8785C's gusts in brackets) | "
              f"median within {BOUND_FACTOR:g}x bound | max abs(phi) deg median / max | within "
              f"{c.get('phi_limit_deg', PHI_LIMIT_DEG):g} deg | unrecoverable | "
              + " | ".join(BASELINES) + " |",
-             "|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
+             "|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(BASELINES)]
     by = {b: {f["scenario"]: f for f in c["baselines"][b]["faults"]} for b in BASELINES}
     for f in c["faults"]:
         s = f["scenario"]
@@ -1134,10 +1216,29 @@ def fault_table(c: dict) -> list[str]:
         lines.append(f"| {_short(s)} | {_ms(f['delay_s_median'])} / {_ms(f['delay_s_p95'])} | "
                      f"{_pct(f['detected_frac'])} | {_pct(f['isolation_right_frac'])} "
                      f"({_pct(f.get('isolation_right_at_declaration_frac'))}) | "
+                     f"{_pct(f.get('second_surface_named_frac'))} | "
                      f"{_pct(f.get('kind_right_at_declaration_frac'))} | "
                      f"{_bound_cell(f)} | {_yes(f.get('within_bound_target'))} | {phs} | "
                      f"{_pct(f.get('phi_within_limit_frac'))} | "
                      f"{_pct(f.get('unrecoverable_frac'))} | {base} |")
+    return lines
+
+
+def pair_table(c: dict) -> list[str]:
+    """Markdown: one case and rate, a row per pair of surface faults (PAIR_FAULTS): the first
+    detected, both surfaces named (and still at the end), the delay from the second fault's
+    onset to both named."""
+    lines = [f"{c['name']} at {c['rate_hz']:g} Hz, pairs of surface faults", "",
+             "| pair | first detected | both named (at the end) | second named after its "
+             "onset, median / p95 ms |", "|---|---|---|---|"]
+    for f in c.get("pairs", []):
+        parts = [x.strip() for x in f["scenario"].split("+")]
+        name = " + ".join(f"{_short(x)} @{x.partition('@')[2].partition(':')[0]} s"
+                          for x in parts)
+        lines.append(f"| {name} | "
+                     f"{_pct(f['detected_frac'])} | {_pct(f['both_named_frac'])} "
+                     f"({_pct(f['both_named_at_end_frac'])}) | "
+                     f"{_ms(f['second_delay_s_median'])} / {_ms(f['second_delay_s_p95'])} |")
     return lines
 
 
@@ -1224,6 +1325,10 @@ def print_table(res: dict, out=None) -> None:
         p("")
         for line in fault_table(c):
             p(line)
+        if c.get("pairs"):
+            p("")
+            for line in pair_table(c):
+                p(line)
     for c in res["cases"]:
         if c.get("note"):
             p(f"{c['name']} at {c['rate_hz']:g} Hz: {c['note']}")
