@@ -331,10 +331,11 @@ def second_direction(params: IsolationParams, j: int, signature: np.ndarray | No
     (the mean over starts s >= settle and lengths n, each window normalised as the GLR
     S^2 / n reads it). A fault of j of another shape is a sum of steps of successive ages (a
     drift: many small ones), each leaking as its step does (``second_leak``); the transient
-    of j's own onset is what ``settle`` skips. On the Aerosonde's Kalman residual at 100 Hz (trim linearisation,
-    ``second_leak`` of a step of the 0.35 rad limit, 0.1 s settle): 0.5 with this direction,
-    207 with the plain projection above (678 from the onset), against the watch's threshold
-    2 ln(1 / alpha) = 41.4 (``tests/test_second_fault.py`` holds < 1 and > 41.4).
+    of j's own onset is what ``settle`` skips. On the Aerosonde's Kalman residual at 100 Hz
+    (trim linearisation, ``second_leak`` of a step of the 0.35 rad limit, 0.1 s settle): 0.5
+    with this direction, 207 with the plain projection above (678 from the onset), against the
+    watch's threshold 2 ln(1 / alpha) = 41.4 (``tests/test_second_fault.py`` holds < 1 and
+    > 41.4).
 
     Returns a scaled to unit long-run variance (a' (Sigma + lag) a = 1: the increments are
     MA(1), nearly a differenced white noise, so a sum of n of them has variance n - a' lag a,
