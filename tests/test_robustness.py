@@ -325,3 +325,47 @@ def test_time_limit_flies_the_first_chunks_and_says_so(cfg):
         for k in ("no_fault_hours", "false_alarms", "declared_frac", "faults", "baselines",
                   "roc"):
             assert c[k] == r[k], k
+
+
+# ----------------------------------------------------------------------------- alarm log
+def test_alarm_log_attributes_each_detection(cfg):
+    """AlarmLog: one event per detection, with the test, channels, the SPRT shift that fired
+    and the state; a 0.3 rad aileron step is the 8 sigma shift's in one sample."""
+    d = design(cfg, 100.0)
+    rows = 3
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@1:magnitude=0.3")] * rows)
+    log = rb.AlarmLog(d, rows)
+    tr = run_batch(d, fr, 1.5, seed=3, monitors=[log])
+    assert len(log.events) == int(tr.detections.sum()) >= rows
+    first: dict[int, dict] = {}
+    for e in log.events:
+        assert set(e) == set(rb.ALARM_KEYS) - {"chunk", "seed"}
+        first.setdefault(e["row"], e)
+    assert sorted(first) == list(range(rows))
+    for b, e in first.items():
+        assert e["t_s"] == pytest.approx(tr.first_detection_s[b])
+        assert e["test"] == "sprt" and e["channels"] and e["channel_names"] is None
+        assert 8.0 in e["shift_sigma"]
+        assert e["surface"] == "aileron"
+        assert len(e["eta"]) == len(e["eta_mean"]) == len(e["bound"]) == d.p
+        assert max(abs(v) for v in e["eta"]) > 8.0
+
+
+def test_chunks_fly_the_alarms_of_the_whole_run_again(cfg):
+    """``chunks``: a no-fault chunk flown alone gives the alarms it gave in the whole run (its
+    seeds are its coordinates), and false_alarm_events lists each with its chunk."""
+    loose = cfg.replace(robust=replace(cfg.robust, bound_gain=0.0, adaptive=False,
+                                       process_psd=tuple(0.0 for _ in cfg.robust.process_psd)))
+    bud = rb.Budget(rates_hz=(100.0,), nofault={100.0: (3, 6, 4.0)},
+                    calibration={100.0: (3, 2.0)}, fault_runs={100.0: 1})
+    kw: dict[str, Any] = dict(budget=bud, quiet=True, cases=["linear-dispersion-0.2"])
+    whole = rb.robustness(loose, **kw)["cases"][0]
+    ev = whole["false_alarm_events"]
+    assert len(ev) == whole["false_alarms"] > 0
+    j = ev[-1]["chunk"]
+    alone = rb.robustness(loose, chunks=[j], **kw)["cases"][0]
+    assert alone["false_alarm_events"] == [e for e in ev if e["chunk"] == j]
+    assert alone["no_fault_hours"] == pytest.approx(6 * 4.0 / 3600)
+    assert f"chunks [{j}]" in alone["note"]
+    res = {"cases": [alone]}
+    assert len(rb.alarm_table(res)) == 2 + len(alone["false_alarm_events"])

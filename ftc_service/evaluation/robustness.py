@@ -113,7 +113,9 @@ import numpy as np
 import config
 from aerosonde.dispersion import GUSTS, PlantVariant, linear_variants
 
+from ..core import sprt
 from ..core.design import Design, design
+from ..core.engine import EVENT_DETECTED
 from ..core.isolation import KINDS
 from . import baselines as bl
 from . import cli_common as common
@@ -457,6 +459,81 @@ def _detectors(cfg, d: Design, B: int, onset, thresholds: dict) -> dict:
     }
 
 
+OUTPUT_NAMES = ("beta", "p", "r", "phi", "psi")   # the measured channels (the Kalman residual's)
+ALARM_MEMORY_S = 1.0           # an attributed alarm's innovation mean is over the last ... s
+
+
+class AlarmLog:
+    """Every detection of the service in no-fault rows, attributed (issue 12: which test fired
+    on which channel, in what state), as ``events`` (one dict each, :data:`ALARM_KEYS`).
+
+    The test: ``sprt`` when a channel's SPRT fired (``channels``: the channels that did, by
+    index and, on the Kalman residual, name; ``shift_sigma``: the shift M whose side reached
+    Wald's upper threshold in a replica of the service's SPRT on the same innovations and
+    bound, restarted where the service declared a fault -- the service's own test restarts
+    with its declarations too), else ``glr`` (the generalised likelihood ratio; ``surface`` and
+    ``kind`` are then the signature's surface and shape: abrupt = step, incipient = ramp).
+    The state: the true ``phi_deg``, ``p_deg_s``, ``r_deg_s``, the measured ``beta_deg``, the
+    command ``u_rad``; ``eta`` and ``bound`` (sigmas) at the alarm, ``eta_mean`` (the
+    innovations' mean over the last ``ALARM_MEMORY_S`` s: a bias the design does not explain)
+    and ``eta_rms`` (their rms over it: how rough the air is there)."""
+
+    def __init__(self, d: Design, B: int, memory_s: float = ALARM_MEMORY_S):
+        self.sprt = d.sprt
+        self.names = OUTPUT_NAMES if d.cfg.observer.residual == "kalman" else None
+        self.state = sprt.init(B, d.p, d.sprt.n_shifts)
+        self.hist = np.zeros((B, max(1, int(round(memory_s * d.rate_hz))), d.p))
+        self.n = np.zeros(B, int)
+        self.k = 0
+        self.events: list[dict] = []
+
+    def update(self, t, res, y, x):
+        eta = np.asarray(res.innovation, float)
+        bnd = np.asarray(res.bound, float)
+        tested = np.asarray(res.tested, bool)
+        M = self.sprt.shift[..., None]                                 # (p or 1, S, 1)
+        trial = self.state + M * (eta[..., None, None] * np.array([1.0, -1.0])
+                                  - bnd[..., None, None] - M / 2)
+        fired = (trial >= self.sprt.upper) & tested[:, None, None, None]   # (B, p, S, 2)
+        self.state = sprt.update(self.sprt, self.state, eta, tested, bnd)[0]
+        self.hist[tested, self.k % self.hist.shape[1]] = eta[tested]
+        self.n += tested
+        self.k += 1
+        det = np.nonzero((np.asarray(res.events) & EVENT_DETECTED) > 0)[0]
+        for b in det:
+            ch = np.nonzero(np.asarray(res.channels[b], bool))[0].tolist()
+            h = self.hist[b, :min(int(self.n[b]), self.hist.shape[1])]
+            sh = np.nonzero(fired[b].any(axis=(0, 2)))[0]
+            self.events.append({
+                "row": int(b), "t_s": float(t), "test": "sprt" if ch else "glr",
+                "channels": ch,
+                "channel_names": [self.names[c] for c in ch] if self.names else None,
+                "shift_sigma": [float(self.sprt.shift[0, s]) for s in sh] if ch else None,
+                "surface": ("aileron", "rudder")[int(res.actuator[b])]
+                if 0 <= int(res.actuator[b]) < 2 else None,
+                "kind": KINDS[int(res.kind[b])],
+                "eta": np.asarray(eta[b]).round(3).tolist(),
+                "bound": np.asarray(bnd[b]).round(3).tolist(),
+                "eta_mean": (h.mean(axis=0) if h.size else np.zeros(eta.shape[1])
+                             ).round(3).tolist(),
+                "eta_rms": (np.sqrt((h ** 2).mean(axis=0)) if h.size
+                            else np.zeros(eta.shape[1])).round(3).tolist(),
+                "phi_deg": round(math.degrees(float(x[b, 3])), 2),
+                "p_deg_s": round(math.degrees(float(x[b, 1])), 2),
+                "r_deg_s": round(math.degrees(float(x[b, 2])), 2),
+                "beta_deg": round(math.degrees(float(y[b, 0])), 2),
+                "u_rad": np.asarray(res.u[b]).round(4).tolist()})
+        declared = np.asarray(res.fault, bool)
+        if declared.any():
+            self.state[declared] = 0.0
+        return np.zeros(eta.shape[0], bool)
+
+
+ALARM_KEYS = ("chunk", "seed", "row", "t_s", "test", "channels", "channel_names",
+              "shift_sigma", "surface", "kind", "eta", "bound", "eta_mean", "eta_rms",
+              "phi_deg", "p_deg_s", "r_deg_s", "beta_deg", "u_rad")
+
+
 class _Declared:
     """Samples with a fault declared (no-fault rows: the time the detector is latched)."""
 
@@ -528,14 +605,16 @@ def _chunk_calibration(setup: CaseSetup, case: Case, rate: float, rows: int, dur
 
 
 def _chunk_nofault(setup: CaseSetup, case: Case, rate: float, rows: int, dur: float, seed: int,
-                   draw: int, thresholds: dict) -> dict:
+                   draw: int, thresholds: dict, chunk: int = 0) -> dict:
     cfg = setup.cfg
     d = design(cfg, rate)
     dets = _detectors(cfg, d, rows, None, thresholds)
     dec = _Declared()
+    log = AlarmLog(d, rows)
     tr = _fly(d, case, cfg, fault_rows([None] * rows), dur, seed, draw,
-              monitors=list(dets.values()) + [dec])
+              monitors=list(dets.values()) + [dec, log])
     return {"hours": rows * dur / 3600, "ftc_detections": int(tr.detections.sum()),
+            "alarms": [{"chunk": chunk, "seed": seed, **e} for e in log.events],
             "rows_with_alarm": int((tr.detections > 0).sum()), "rows": rows,
             "declared_frac": dec.n / max(dec.total, 1),
             "counts": {k: v.sweep.count.sum(axis=0).tolist() for k, v in dets.items()},
@@ -819,11 +898,12 @@ def _ftc_fault_chunks(live, rates, bud: Budget, seed: int, setups: dict
     return t, keys
 
 
-def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
-            ) -> tuple[list, list]:
+def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list,
+            chunks: frozenset | None = None) -> tuple[list, list]:
     """The no-fault chunks and the nominal flights of the fault rows of every live case and
     rate, with the thresholds the calibration chunks ``cal`` (one per case and rate, in that
-    order) gave (the FTC flights: :func:`_ftc_fault_chunks`)."""
+    order) gave (the FTC flights: :func:`_ftc_fault_chunks`); ``chunks``: only the no-fault
+    chunks of these indices (each seeded as in the whole run)."""
     t2: list = []
     keys: list = []
     k = 0
@@ -835,8 +915,10 @@ def _stage2(live, rates, bud: Budget, seed: int, setups: dict, cal: list
             k += 1
             nch, rows, dur = nofault[r]
             for j in range(nch):
+                if chunks is not None and j not in chunks:
+                    continue
                 t2.append((_chunk_nofault, su, c, r, rows, dur, _seed(seed, ci, ri, 1, j),
-                           _draw_seed(seed, ci, 1, j), thr))
+                           _draw_seed(seed, ci, 1, j), thr, j))
                 keys.append((c.name, r, "nofault"))
             for j, rr in enumerate(_fault_chunks(c, bud, r)):
                 t2.append((_chunk_faults, su, c, r, fault_runs[r], rr, _seed(seed, ci, ri, 2, j),
@@ -902,7 +984,8 @@ def select_cases(names=None) -> list[Case]:
 def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int = 1,
                scheduler: str | None = None, quiet: bool = False, cases=None, rates=None,
                report: str | None = None, budget: Budget | None = None,
-               progress: str = "auto", time_limit_s: float | None = None) -> dict:
+               progress: str = "auto", time_limit_s: float | None = None,
+               chunks=None) -> dict:
     """Run every case (``cases``: names, default all) at every rate; the JSON-ready result
     (module docstring).
 
@@ -912,8 +995,11 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
     ``time_limit_s``: no new no-fault chunk starts once the run would pass this wall time
     (:func:`_run_stage2`); every case and rate then reports the hours it flew (the first
     chunks of each, as a shorter ``--hours`` run flies them), ``no_fault_hours_asked`` and a
-    ``note`` saying so."""
+    ``note`` saying so. ``chunks``: fly only the no-fault chunks of these indices (0 the first;
+    each seeded from its coordinates, so a chunk of a 10 h run flies again alone: the slice
+    holding an alarm of ``false_alarm_events``)."""
     bud = budget or (QUICK if quick else FULL)
+    only = None if chunks is None else frozenset(int(j) for j in chunks)
     rates = tuple(float(r) for r in (rates or bud.rates_hz))
     chosen = select_cases(cases)
     for r in rates:
@@ -945,7 +1031,7 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
         res1 = ex.map(_call, t1 + t_ftc, what="robustness chunk", progress=bar)
         cal, res_ftc = res1[:n_cal], res1[n_cal:]
         bar.close()
-        t2, keys = _stage2(live, rates, bud, seed, setups, cal)
+        t2, keys = _stage2(live, rates, bud, seed, setups, cal, only)
         bar = Progress(len(t2), "robustness flights", "off" if quiet else progress)
         t2, keys, res2, cut = _run_stage2(ex, t2, keys, bar, t0, time_limit_s)
         where = ex.describe()
@@ -970,6 +1056,11 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
                               _merge_rows(got[(c.name, r, "nominal")]))
             summ["pairs"] = _pairs_summary(bud.part(c)[2][r], got[(c.name, r, "pairs")][0])
             summ["no_fault_hours_asked"] = bud.hours(r, c)
+            summ["false_alarm_events"] = [e for ch in got.get((c.name, r, "nofault"), [])
+                                          for e in ch["alarms"]]
+            if only is not None:
+                summ["note"] = (f"no-fault chunks {sorted(only)} only "
+                                f"({summ['no_fault_hours']:.2f} h)")
             if cut:
                 summ["note"] = (f"--time-limit {time_limit_s:g} s: {summ['no_fault_hours']:.2f} "
                                 f"of the {summ['no_fault_hours_asked']:.2f} no-fault hours "
@@ -1297,6 +1388,28 @@ def key_table(res: dict) -> list[str]:
     return lines
 
 
+def alarm_table(res: dict) -> list[str]:
+    """Markdown: every no-fault alarm of the service (``false_alarm_events``, :class:`AlarmLog`)
+    per case: where (chunk, row, time), which test, the state, the innovations (sigmas)."""
+    lines = ["| case | chunk | row | t s | test | channel / shift | named | phi deg | "
+             "p, r deg/s | beta deg | eta at alarm | eta mean 1 s | eta rms 1 s | bound |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def v(a) -> str:
+        return " ".join(f"{x:+.2f}" for x in a)
+    for c in res["cases"]:
+        for e in c.get("false_alarm_events", []):
+            ch = e["channel_names"] or e["channels"]
+            what = (f"{','.join(map(str, ch))} / {','.join(f'{m:g}' for m in e['shift_sigma'])}"
+                    if e["test"] == "sprt" else "-")
+            lines.append(
+                f"| {c['name']} | {e['chunk']} | {e['row']} | {e['t_s']:.2f} | {e['test']} | "
+                f"{what} | {e['surface'] or '-'} {e['kind']} | {e['phi_deg']:+.1f} | "
+                f"{e['p_deg_s']:+.1f}, {e['r_deg_s']:+.1f} | {e['beta_deg']:+.2f} | "
+                f"{v(e['eta'])} | {v(e['eta_mean'])} | {v(e['eta_rms'])} | {v(e['bound'])} |")
+    return lines
+
+
 def print_table(res: dict, out=None) -> None:
     out = out or sys.stdout
 
@@ -1329,6 +1442,12 @@ def print_table(res: dict, out=None) -> None:
             p("")
             for line in pair_table(c):
                 p(line)
+    if res.get("alarms"):
+        p("")
+        p("No-fault alarms of the service, attributed (chunk: `--chunks J` flies it again; "
+          "channels [beta, p, r, phi, psi]):")
+        for line in alarm_table(res):
+            p(line)
     for c in res["cases"]:
         if c.get("note"):
             p(f"{c['name']} at {c['rate_hz']:g} Hz: {c['note']}")
@@ -1429,6 +1548,13 @@ def add_arguments(p) -> None:
                    help="start no no-fault chunk once the run would pass S s of wall time; "
                         "each case then reports the hours it flew (no_fault_hours, beside "
                         "no_fault_hours_asked, and a note)")
+    p.add_argument("--alarms", action="store_true",
+                   help="also print every no-fault alarm of the service, attributed: chunk, "
+                        "row, time, test (SPRT channel and shift, or GLR surface and shape), "
+                        "state, innovations (the JSON has them always: false_alarm_events)")
+    p.add_argument("--chunks", type=int, nargs="+", default=None, metavar="J",
+                   help="fly only the no-fault chunks J (0 the first; seeded as in the whole "
+                        "run, so a --hours 10 run's alarm flies again in its chunk alone)")
     p.add_argument("--bound", action="store_true",
                    help="instead: print issue 12's full-information bound table (turbulence x "
                         "target faults, per gust model: MIL-F-8785C as written, JSBSim's across "
@@ -1492,7 +1618,21 @@ def run_cli(args, cfg: config.Config) -> int:
             print(f"ftc-eval: error: --rates: {bad} not in {list(bud.rates_hz)}",
                   file=sys.stderr)
             return 2
-    return common.run(args, lambda: robustness(
-        cfg, quick=args.quick, seed=args.seed, jobs=args.jobs, scheduler=args.scheduler,
-        quiet=args.quiet, cases=names, rates=args.rates, report=args.report, budget=bud,
-        progress=args.progress, time_limit_s=args.time_limit), print_table)
+    if args.chunks is not None:
+        most = min(bud.part(c)[0][float(r)][0] for c in select_cases(names)
+                   for r in (args.rates or bud.rates_hz))
+        bad = [j for j in args.chunks if not 0 <= j < most]
+        if bad:
+            print(f"ftc-eval: error: --chunks: {bad} not in 0..{most - 1} (the no-fault chunks "
+                  "of this budget; --hours sets their number)", file=sys.stderr)
+            return 2
+
+    def run():
+        res = robustness(cfg, quick=args.quick, seed=args.seed, jobs=args.jobs,
+                         scheduler=args.scheduler, quiet=args.quiet, cases=names,
+                         rates=args.rates, report=args.report, budget=bud,
+                         progress=args.progress, time_limit_s=args.time_limit,
+                         chunks=args.chunks)
+        res["alarms"] = bool(args.alarms)
+        return res
+    return common.run(args, run, print_table)
