@@ -369,3 +369,23 @@ def test_chunks_fly_the_alarms_of_the_whole_run_again(cfg):
     assert f"chunks [{j}]" in alone["note"]
     res = {"cases": [alone]}
     assert len(rb.alarm_table(res)) == 2 + len(alone["false_alarm_events"])
+
+
+def test_bound_b_ratio_scales_only_the_input_entries(cfg):
+    """``[robust] bound_gain_b_ratio``: the bound's coefficients of B's entries times the ratio,
+    A's unchanged (``robust.make_params``); 1 is eq. 3 exactly."""
+    from ftc_service.core import robust
+    A, B, *_ = cfg.model.arrays()
+    col = robust.entry_columns(A, B)
+    assert col.size == np.count_nonzero(A) + np.count_nonzero(B)
+    onB = col >= A.shape[0]
+    assert onB.sum() == np.count_nonzero(B)
+    base = design(cfg, 100.0).bound
+    for ratio in (1.0, 1.4, 0.0):
+        d = design(cfg.replace(robust=replace(cfg.robust, bound_gain_b_ratio=ratio)), 100.0)
+        assert d.bound.scale == base.scale and d.bound.active
+        np.testing.assert_allclose(d.bound.c[:, ~onB], base.c[:, ~onB], rtol=0, atol=0)
+        np.testing.assert_allclose(d.bound.c[:, onB], ratio * base.c[:, onB], rtol=1e-12,
+                                   atol=0)
+    with pytest.raises(config.ConfigError, match="bound_gain_b_ratio"):
+        config.load(overrides={"robust": {"bound_gain_b_ratio": -1.0}})

@@ -139,7 +139,7 @@ def _left_ea(cfg: config.Config, model: DiscreteModel):
     def bound_for(w):
         K_ss, S_ss = robust.steady_gain(w.z, w.q, w.rm, w.g)
         return robust.make_params(z, obs.H, model.A, model.B, T, K_ss, S_ss, rc.uncertainty,
-                                  rc.bound_gain)
+                                  rc.bound_gain, rc.bound_gain_b_ratio)
     bp = bound_for(wp)
     wp_alt = bp_alt = noise = None
     if Q_u is not None:

@@ -80,7 +80,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-__all__ = ["BoundParams", "make_params", "make_predictor_params", "init", "update",
+__all__ = ["BoundParams", "make_params", "entry_columns", "make_predictor_params", "init", "update",
            "steady_gain", "sensitivities", "process_cov", "NoiseParams", "select",
            "glr_allowance"]
 
@@ -146,11 +146,25 @@ def sensitivities(A: np.ndarray, B: np.ndarray, T: float,
     return np.array(out).reshape(-1, n, n + k)
 
 
-def make_params(z, H, A, B, T: float, K, S, uncertainty: float, gain: float) -> BoundParams:
+def entry_columns(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(e,) the column in [A B] of each uncertain entry of :func:`sensitivities` (every nonzero
+    one, row-major): < n an entry of A, >= n one of B."""
+    M = np.hstack([np.asarray(A, float), np.asarray(B, float)])
+    return np.nonzero(M != 0.0)[1]
+
+
+def make_params(z, H, A, B, T: float, K, S, uncertainty: float, gain: float,
+                b_ratio: float = 1.0) -> BoundParams:
     """Bound parameters of eqs. (2)-(3) from the design (z, H = W C, continuous A and B, period
-    T) and the whitening's steady-state gain K and variance S per channel."""
+    T) and the whitening's steady-state gain K and variance S per channel. ``b_ratio``: the
+    entries of B are allowed ``b_ratio`` times the gain of A's (their coefficients c_(i,e)
+    scaled by it: b = gain * uncertainty * (sum_(e in A) |phi_e| + b_ratio sum_(e in B)
+    |phi_e|); 1 = eq. 3)."""
     z, K, S = (np.asarray(v, float) for v in (z, K, S))
     D = sensitivities(A, B, T)                                       # (e, n, n + k)
+    if b_ratio != 1.0:
+        D = D * np.where(entry_columns(A, B) >= np.asarray(A).shape[0], b_ratio,
+                         1.0)[:, None, None]
     c = np.einsum("pn,enm->pem", np.asarray(H, float), D) / np.sqrt(S)[:, None, None]
     return BoundParams(a=z - K, c=c, scale=float(gain) * float(uncertainty),
                        active=bool(gain > 0 and uncertainty > 0))
