@@ -338,7 +338,7 @@ class RobustConfig:
     """
     uncertainty: float = 0.0
     bound_gain: float = 0.0
-    bound_gain_b_ratio: float = 1.0   # the B entries' gain over A's (bound_gain) in the bound
+    bound_gain_b_ratio: Vector = (1.0,)   # B's entries' gain over A's (one, or per input)
     process_psd: Vector = ()
     adaptive: bool = True          # choose between noise models with and without process_psd
     memory_s: float = 1.0          # memory of that choice's log-likelihoods, s
@@ -355,8 +355,10 @@ class RobustConfig:
         _check(0.0 <= self.uncertainty <= 0.9, f"{key}.uncertainty",
                "must be in [0, 0.9] (relative error of the model's entries)")
         _check(0.0 <= self.bound_gain <= 10.0, f"{key}.bound_gain", "must be in [0, 10]")
-        _check(0.0 <= self.bound_gain_b_ratio <= 10.0, f"{key}.bound_gain_b_ratio",
-               "must be in [0, 10]")
+        _check(len(self.bound_gain_b_ratio) in (1, 2)
+               and all(0.0 <= v <= 10.0 for v in self.bound_gain_b_ratio),
+               f"{key}.bound_gain_b_ratio",
+               "must be one value or two [aileron, rudder], each in [0, 10]")
         _check(0.0 <= self.kalman_bound <= 1.0, f"{key}.kalman_bound",
                "must be in [0, 1] (relative error of the aerodynamic entries)")
         _check(0.0 <= self.kalman_bound_glr <= 1.0, f"{key}.kalman_bound_glr",

@@ -372,20 +372,24 @@ def test_chunks_fly_the_alarms_of_the_whole_run_again(cfg):
 
 
 def test_bound_b_ratio_scales_only_the_input_entries(cfg):
-    """``[robust] bound_gain_b_ratio``: the bound's coefficients of B's entries times the ratio,
-    A's unchanged (``robust.make_params``); 1 is eq. 3 exactly."""
+    """``[robust] bound_gain_b_ratio``: the bound's coefficients of B's entries times the ratio
+    (one value, or one per input), A's unchanged (``robust.make_params``); 1 is eq. 3 exactly."""
     from ftc_service.core import robust
     A, B, *_ = cfg.model.arrays()
     col = robust.entry_columns(A, B)
     assert col.size == np.count_nonzero(A) + np.count_nonzero(B)
-    onB = col >= A.shape[0]
+    n = A.shape[0]
+    onB = col >= n
     assert onB.sum() == np.count_nonzero(B)
-    base = design(cfg, 100.0).bound
-    for ratio in (1.0, 1.4, 0.0):
-        d = design(cfg.replace(robust=replace(cfg.robust, bound_gain_b_ratio=ratio)), 100.0)
+    plain = replace(cfg.robust, bound_gain_b_ratio=(1.0,))
+    base = design(cfg.replace(robust=plain), 100.0).bound
+    for ratio in ((1.0,), (1.4,), (0.0,), (1.4, 0.5)):
+        d = design(cfg.replace(robust=replace(plain, bound_gain_b_ratio=ratio)), 100.0)
         assert d.bound.scale == base.scale and d.bound.active
-        np.testing.assert_allclose(d.bound.c[:, ~onB], base.c[:, ~onB], rtol=0, atol=0)
-        np.testing.assert_allclose(d.bound.c[:, onB], ratio * base.c[:, onB], rtol=1e-12,
-                                   atol=0)
-    with pytest.raises(config.ConfigError, match="bound_gain_b_ratio"):
-        config.load(overrides={"robust": {"bound_gain_b_ratio": -1.0}})
+        np.testing.assert_array_equal(d.bound.c[:, ~onB], base.c[:, ~onB])
+        per = np.broadcast_to(np.asarray(ratio), (B.shape[1],))[col[onB] - n]
+        np.testing.assert_allclose(d.bound.c[:, onB], per[None, :, None] * base.c[:, onB],
+                                   rtol=1e-12, atol=0)
+    for bad in (-1.0, [1.0, 1.0, 1.0]):
+        with pytest.raises(config.ConfigError, match="bound_gain_b_ratio"):
+            config.load(overrides={"robust": {"bound_gain_b_ratio": bad}})

@@ -154,17 +154,19 @@ def entry_columns(A: np.ndarray, B: np.ndarray) -> np.ndarray:
 
 
 def make_params(z, H, A, B, T: float, K, S, uncertainty: float, gain: float,
-                b_ratio: float = 1.0) -> BoundParams:
+                b_ratio=1.0) -> BoundParams:
     """Bound parameters of eqs. (2)-(3) from the design (z, H = W C, continuous A and B, period
-    T) and the whitening's steady-state gain K and variance S per channel. ``b_ratio``: the
-    entries of B are allowed ``b_ratio`` times the gain of A's (their coefficients c_(i,e)
-    scaled by it: b = gain * uncertainty * (sum_(e in A) |phi_e| + b_ratio sum_(e in B)
-    |phi_e|); 1 = eq. 3)."""
+    T) and the whitening's steady-state gain K and variance S per channel. ``b_ratio`` (one
+    value, or one per input: [aileron, rudder]): the entries of column j of B are allowed
+    ``b_ratio_j`` times the gain of A's (their coefficients c_(i,e) scaled by it: b = gain *
+    uncertainty * (sum_(e in A) |phi_e| + sum_(e in B) b_ratio_(j(e)) |phi_e|); 1 = eq. 3)."""
     z, K, S = (np.asarray(v, float) for v in (z, K, S))
     D = sensitivities(A, B, T)                                       # (e, n, n + k)
-    if b_ratio != 1.0:
-        D = D * np.where(entry_columns(A, B) >= np.asarray(A).shape[0], b_ratio,
-                         1.0)[:, None, None]
+    n, k = np.asarray(A).shape[0], np.asarray(B).shape[1]
+    ratio = np.broadcast_to(np.asarray(b_ratio, float).reshape(-1), (k,))
+    if np.any(ratio != 1.0):
+        col = entry_columns(A, B)
+        D = D * np.where(col >= n, ratio[np.maximum(col - n, 0)], 1.0)[:, None, None]
     c = np.einsum("pn,enm->pem", np.asarray(H, float), D) / np.sqrt(S)[:, None, None]
     return BoundParams(a=z - K, c=c, scale=float(gain) * float(uncertainty),
                        active=bool(gain > 0 and uncertainty > 0))
