@@ -3,7 +3,7 @@
 figure against a target).
 
     .venv/bin/python -m benchmarks.bench_batch_stages [--runs 1000] [--duration 10]
-                                                      [--rate 100] [--repeat 1]
+                                                      [--rate 100] [--repeat 1] [--chunk ROWS]
 
 It flies ``bench_batch``'s workload (``--runs`` rows, half with an abrupt aileron fault at 5 s)
 through ``scenario.run_batch`` with an *instrumented copy* of ``ftc_service/core/kernel.py``:
@@ -196,9 +196,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--chunk", type=int, default=0, metavar="ROWS",
+                    help="rows per compiled chunk (scenario._ROW_CHUNK; default its own)")
     ap.add_argument("--check", action="store_true",
                     help="also fly the product kernel and compare the summaries")
     a = ap.parse_args(argv)
+    if a.chunk > 0:
+        scenario._ROW_CHUNK = a.chunk
     st = kernel_status()
     if st.kernel is None:
         print(f"no compiled kernel: {st.line}")

@@ -64,7 +64,13 @@ __all__ = ["FaultRows", "Trace", "Flight", "JSBSimVehicles", "run_batch", "run_c
 # periods flown per compiled call at most: K * B rows of noise (7 doubles each) in memory
 _CHUNK_ROW_PERIODS = 200_000
 _FLY: list = []             # the loaded flight kernel (or None once it failed to load)
-_ROW_CHUNK = 128            # rows flown together through a compiled stretch (kernel.fly)
+# rows flown together through a compiled stretch (kernel.fly). Not a multiple of 16: a chunk's
+# fields are (k, rows) blocks, so the per-row code of the step (declared rows, isolation) reads
+# one entry per field at a stride of 8 * rows bytes; at 128 rows (1 KiB) those addresses fall
+# in 4 of the 64 L1 sets and evict each other, at 136 (17 cache lines) they spread over all 64
+# (benchmarks.bench_batch_stages --chunk 128 vs 136: 2820 vs 2557 cycles per row-step in fly,
+# the declared rows' stages 199 -> 110, the evidence zeroing 186 -> 81)
+_ROW_CHUNK = 136
 
 
 def _flight_kernel():
