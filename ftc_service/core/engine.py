@@ -858,7 +858,10 @@ class Core(StateAttributes):
         self.actuator = np.where(self.fault, np.where(self.iso >= 0, self.iso, self.actuator),
                                  -1)
         if self._ext:
-            self._second_stage(run & ~detect, r, prev_iso, prev_act, events)
+            # (not once the fault is called unrecoverable: the aircraft then departs from the
+            # design model, and its model error is what the watch would see)
+            self._second_stage(run & ~detect & ~self.unrecoverable, r, prev_iso, prev_act,
+                               events)
         # classify on the isolated surface's window, where it changed (a new sample, or a new
         # isolation); a full window keeps its verdict
         redo = self.fault & (self.iso >= 0) & (fill | (self.iso != prev_iso))

@@ -1636,9 +1636,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             actuator[b] = -1
         elif iso_s[b] >= 0:
             actuator[b] = iso_s[b]
-        if ext and _second_stage(pf, pi, dims, scal, b, p, run[b] and not detect, prev_iso,
-                                 prev_act, iso_s, actuator, fault, announced, multi, sens,
-                                 cus, rho):
+        if ext and _second_stage(pf, pi, dims, scal, b, p, run[b] and not detect
+                                 and not unrec[b], prev_iso, prev_act, iso_s, actuator, fault,
+                                 announced, multi, sens, cus, rho):
             oi[b, 4] |= 1
             # the second surface's kind: a classification window of its own, from now
             win_count[b] = 0
