@@ -617,7 +617,10 @@ def airframe_config(cfg, airframe, airspeed_m_s: float | None = None) -> Airfram
                           disturbance=config.DisturbanceConfig(
                               preset=preset, presets=presets,
                               bandwidth_rad_s=bw, highpass_rad_s=hpass,
-                              rotary_gusts=cfg.disturbance.rotary_gusts),
+                              rotary_gusts=cfg.disturbance.rotary_gusts,
+                              **{f.name: getattr(cfg.disturbance, f.name)
+                                 for f in dataclasses.fields(cfg.disturbance)
+                                 if f.name.startswith("schedule")}),
                           # the detector models the turbulence (issue 12): the Kalman residual
                           # on the model augmented with the Dryden gust states of the
                           # configured preset, plus the kinematic model error; [robust]'s

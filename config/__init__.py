@@ -123,6 +123,16 @@ class DisturbanceConfig:
     bandwidth_rad_s: Vector = ()
     highpass_rad_s: Vector = ()
     rotary_gusts: str = "lowpass"
+    # turbulence scheduling of the Kalman residual (ftc_service.core.schedule): a second
+    # predictor designed for the preset ``schedule_preset`` whose SPRT may alarm only while the
+    # innovations show calm air (discounted log-likelihood ratio, memory s, hysteresis nats)
+    schedule: bool = False
+    schedule_preset: str = "none"
+    schedule_memory_s: float = 10.0
+    schedule_bias_nats_s: float = 5.0
+    schedule_enter_nats: float = 200.0
+    schedule_leave_nats: float = 50.0
+    schedule_cap_nats: float = 300.0
 
     @property
     def psd(self) -> np.ndarray:
@@ -136,6 +146,17 @@ class DisturbanceConfig:
                f"{self.rotary_gusts!r}: expected \"lowpass\" or \"rate\"")
         for name, p in self.presets.items():
             _check(all(v >= 0 for v in p.psd), f"{key}.presets.{name}.psd", "must be >= 0")
+        if self.schedule:
+            _check(self.schedule_preset in self.presets, f"{key}.schedule_preset",
+                   f"unknown preset {self.schedule_preset!r}; known: {sorted(self.presets)}")
+        _check(0.1 <= self.schedule_memory_s <= 600.0, f"{key}.schedule_memory_s",
+               "must be in [0.1, 600] s")
+        _check(0.0 <= self.schedule_bias_nats_s <= 1e4, f"{key}.schedule_bias_nats_s",
+               "must be in [0, 1e4] nats/s")
+        _check(0.0 <= self.schedule_leave_nats < self.schedule_enter_nats
+               <= self.schedule_cap_nats <= 1e6, f"{key}.schedule_enter_nats",
+               "needs 0 <= schedule_leave_nats < schedule_enter_nats <= schedule_cap_nats "
+               "<= 1e6 (nats)")
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ import numpy as np
 
 import config
 
-from . import isolation, lqg, mmst, observer, robust, sprt, whitening
+from . import isolation, lqg, mmst, observer, robust, schedule, sprt, whitening
 from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
@@ -68,6 +68,8 @@ class Design:
     glr_nats: np.ndarray | None = None
     glr_stride: int = 1
     glr_kind: np.ndarray | None = None
+    # the turbulence schedule (``[disturbance] schedule``, ``core.schedule``; None = off)
+    schedule: schedule.ScheduleParams | None = None
     # what the design left out of the configuration it was given, and why: one line each,
     # for the shell to log (the core does no I/O); ``cfg`` is the configuration as designed
     notes: tuple[str, ...] = ()
@@ -216,6 +218,28 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
                                    ambiguity_nats=cfg.isolation.ambiguity_nats,
                                    Sigma=eye.copy(), lag=np.zeros((p, p)))
     return obs, z, wp, bp, ip, (A_o, B_o, C_o)
+
+
+def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDesign,
+              sp: sprt.SprtParams, margin: np.ndarray) -> schedule.ScheduleParams:
+    """The calm predictor of ``[disturbance] schedule`` (``core.schedule``): the Kalman
+    predictor of :func:`_kalman`'s augmented model (the same A_o, B_o, C_o: the shaping filters
+    depend on the airspeed and span, not on the intensity) with the gust intensities of
+    ``schedule_preset`` and the same white model error."""
+    dc, rc = cfg.disturbance, cfg.robust
+    psd = np.array(dc.presets[dc.schedule_preset].psd, dtype=float)
+    A_o, _, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E, psd, dc.bandwidth_rad_s,
+                                            rc.process_psd, model.T_s, dc.highpass_rad_s)
+    A_o[:model.n, :model.n] = model.A_d
+    C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - model.n))])
+    try:
+        calm = observer.kalman_design(A_o, C_o, Q_o, model.R)
+    except observer.DesignError as exc:
+        raise config.ConfigError(f"config key disturbance.schedule_preset: {exc}") from None
+    return schedule.make_params(calm.L, calm.W, obs.W, margin, model.T_s, dc.schedule_memory_s,
+                                dc.schedule_bias_nats_s, dc.schedule_enter_nats,
+                                dc.schedule_leave_nats, dc.schedule_cap_nats, sp,
+                                dc.schedule_preset)
 
 
 def aero_entries(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -367,6 +391,13 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                 raise config.ConfigError(
                     f"config key tracking: the {mname} law of controller {bm.name!r} does not "
                     f"close a stable sampled loop at {rate_hz:g} Hz (spectral radius {rho:.4f})")
+    sched = None
+    if cfg.disturbance.schedule:
+        if cfg.observer.residual == "kalman":
+            sched = _schedule(cfg, model, obs, sp, innovation_margin(cfg, obs.p))
+        else:
+            notes += ("disturbance.schedule ignored: the turbulence schedule is built for "
+                      "observer.residual = \"kalman\" only",)
     mc = cfg.mmst
     mp = mmst.MmstParams(a=mc.a, b=mc.b, decay=math.exp(-mc.forgetting * T),
                          dwell_samples=int(round(mc.dwell_s / T)), hysteresis=mc.hysteresis,
@@ -399,4 +430,4 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))),
-                  notes=notes)
+                  schedule=sched, notes=notes)

@@ -43,7 +43,7 @@ import numpy as np
 import scipy.linalg
 
 from . import backend as _backend
-from . import isolation, lqg, mmst, robust, sprt, whitening
+from . import isolation, lqg, mmst, robust, schedule, sprt, whitening
 from .design import Design, glr_signatures
 from .isolation import KINDS, UNKNOWN
 from .state import CoreState, StateAttributes, StateDims
@@ -104,8 +104,10 @@ def extensions(design: Design) -> list[str]:
     (``tests/test_kernel.py`` holds them to the reference). A feature added to the reference
     only is listed here: a Core of such a design steps in numpy, ``Core.kernel_refused`` says
     why (the service logs it, one line). (The Kalman residual's model-error bound, ``[robust]
-    kalman_bound``, is in the kernel too.)"""
-    del design
+    kalman_bound``, is in the kernel too.) Not in it: the turbulence schedule
+    (``[disturbance] schedule``, :mod:`.schedule`)."""
+    if design.schedule is not None:
+        return ["the turbulence schedule (disturbance.schedule = true)"]
     return []
 
 
@@ -254,6 +256,15 @@ class Core(StateAttributes):
                                G=1 if d.glr_psi is None else
                                -(-d.glr_psi.shape[0] // d.glr_stride),
                                J=2 if d.glr_psi is None else d.glr_psi.shape[1])
+        # the turbulence schedule's calm predictor and arming (``schedule``; numpy only):
+        # dc = its xhat less the FDI observer's, the discounted log-likelihood ratio, armed,
+        # its SPRT. A new core starts disarmed (the rough design), like a reset keeps them
+        sp = d.sprt
+        self._sch_dc = np.zeros((batch, d.obs_A_d.shape[0]))
+        self._sch_ll = np.zeros(batch)
+        self._sch_armed = np.zeros(batch, bool)
+        self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
+        self._sch_innov = np.zeros((batch, m))
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
         status = None
@@ -419,6 +430,17 @@ class Core(StateAttributes):
                 dst[...] = src
             else:
                 dst[mask] = src[mask]
+
+    @property
+    def schedule_armed(self) -> np.ndarray:
+        """(B,) bool: the turbulence schedule's calm test is armed (``[disturbance]
+        schedule``, :mod:`.schedule`; all False without it)."""
+        return self._sch_armed.copy()
+
+    @property
+    def schedule_llr(self) -> np.ndarray:
+        """(B,) the schedule's discounted log-likelihood ratio calm vs rough, nats (0 off)."""
+        return self._sch_ll.copy()
 
     @property
     def alert_pending(self) -> np.ndarray:
@@ -632,6 +654,13 @@ class Core(StateAttributes):
             eta = np.where(run[:, None], eta, 0.0)
         self.sprt_state, alarm, _, llr = sprt.update(d.sprt, self.sprt_state, eta,
                                                      None if every else run, bound=bound)
+        if d.schedule is not None:      # the calm design's test, while the air shows calm
+            if seed_now.any():
+                schedule.seed(self._sch_dc, self._sch_sprt, seed_now)
+            self._sch_innov, self._sch_ll, self._sch_armed, self._sch_sprt, alarm_c = \
+                schedule.test(d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
+                              self._sch_sprt, innov, run, ~self.fault)
+            alarm = alarm | alarm_c
         if d.noise is not None:
             self.noise_ll, self.noise_sel = robust.select(
                 d.noise, self.noise_ll, self.noise_sel, eta0, S0, eta1, S1, run & ~self.fault)
@@ -1287,6 +1316,9 @@ class Core(StateAttributes):
         U_eff = self._effective_inputs(u, fa)
         self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
         self.pred_fa, self.pred_ueff = fa, U_eff      # kept to correct by the applied input
+        if d.schedule is not None:
+            self._sch_dc = schedule.predict(d.schedule, d.obs_A_d, d.obs.L, self._sch_dc, innov,
+                                            self._sch_innov, valid)
         x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + innov @ d.obs.L.T
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample

@@ -1,0 +1,163 @@
+"""The turbulence schedule of the Kalman residual (``[disturbance] schedule``, core.schedule).
+
+On the thesis model with moment gusts (E = [e_p, e_r]) and the Kalman residual, flown by the
+design model itself (numpy, no simulator): the calm predictor the core carries as a difference
+from the rough one is the steady-state Kalman predictor of the calm design (to round-off, across
+a gap, a re-seed and an applied-input report); calm air arms the calm test, rough air never
+does; a small aileron step in calm air is found sooner than by the rough design alone on the
+same noise; and the backend refuses the compiled kernel for it, naming why.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import config
+from ftc_service.core import engine, schedule
+from ftc_service.core.design import design
+from ftc_service.core.engine import Core
+
+RATE_HZ = 100.0
+# the rough design's disturbance: roll and yaw moment gusts (E = e_p, e_r), (rad/s^2)^2 s
+E_MOMENTS = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0], [0.0, 0.0]]
+ROUGH_PSD = [0.1, 0.1]
+
+
+def _cfg(on: bool = True, **sched) -> config.Config:
+    return config.load_dict({
+        "observer": {"residual": "kalman"},
+        "robust": {"bound_gain": 0.0, "uncertainty": 0.0},
+        "isolation": {"sensors": False},
+        "model": {"E": E_MOMENTS},
+        "disturbance": {"schedule": on, "presets": {"default": {"psd": ROUGH_PSD}}, **sched}})
+
+
+def _fly(core: Core, psd, n: int, seed: int, fault_at: int | None = None,
+         fault_rad: float = 0.05, gap_at: int | None = None, report_at: int | None = None):
+    """Fly the design model (the core's commands, disturbance of intensity ``psd`` held per
+    period, the assumed sensor noise) for n samples; return the per-sample first-alarm flags
+    and the core's (xhat + dc) before each step (the calm predictor's prior)."""
+    d = core.design
+    md = d.model
+    rng = np.random.default_rng(seed)
+    x = np.zeros(md.n)
+    u = np.zeros(2)
+    std_w = np.sqrt(np.asarray(psd, float) / md.T_s)
+    fault = np.zeros(n, bool)
+    for k in range(n):
+        y = md.C @ x + md.noise_std * rng.standard_normal(md.m)
+        valid = np.array([gap_at is None or k != gap_at])
+        ua = None
+        if report_at is not None and k == report_at:
+            ua = (u + 0.01)[None, :]       # the vehicle flew a little more than commanded
+            u_fly = u + 0.01
+        else:
+            u_fly = u
+        res = core.step(y[None, :], valid=valid, u_applied=ua)
+        fault[k] = bool(res.fault[0])
+        uf = u_fly.copy()
+        if fault_at is not None and k >= fault_at:
+            uf[0] += fault_rad
+        x = md.A_d @ x + md.B_d @ uf + md.E_d @ (std_w * rng.standard_normal(md.E_d.shape[1]))
+        u = res.u[0].copy()
+    return fault
+
+
+def test_calm_predictor_is_the_calm_kalman_filter():
+    """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c (y - C x), seeded
+    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault), with the
+    applied-input report's correction."""
+    d = design(_cfg(), RATE_HZ)
+    core = Core(d, backend="numpy")
+    md, par = d.model, d.schedule
+    assert par is not None
+    rng = np.random.default_rng(3)
+    x = np.zeros(md.n)
+    xc = None
+    u = np.zeros(2)
+    worst = 0.0
+    for k in range(400):
+        y = md.C @ x + md.noise_std * rng.standard_normal(md.m)
+        valid = k != 150
+        ua = (u + 0.01)[None, :] if k == 250 else None
+        if ua is not None and xc is not None:
+            xc = xc + d.obs_B_d @ (ua[0] - u)
+        if not core.seeded[0]:      # the core re-seeds here (a start, a gap, a cleared fault)
+            xc = None
+        res = core.step(y[None, :], valid=np.array([valid]), u_applied=ua)
+        if not valid:
+            xc = None
+        else:
+            if xc is None:
+                xc = d.obs_C_pinv @ y
+            xc = d.obs_A_d @ xc + d.obs_B_d @ res.u[0] + par.L @ (y - d.obs_C @ xc)
+            worst = max(worst, float(np.max(np.abs(core.xhat[0] + core._sch_dc[0] - xc))))
+        x = md.A_d @ x + md.B_d @ (u if ua is None else ua[0])
+        u = res.u[0].copy()
+    assert worst < 1e-9
+
+
+def test_calm_air_arms_rough_air_does_not():
+    d = design(_cfg(), RATE_HZ)
+    par = d.schedule
+    assert par is not None
+    calm = Core(d, backend="numpy")
+    _fly(calm, [0.0, 0.0], 1500, seed=1)
+    assert calm.schedule_armed[0] and calm.schedule_llr[0] >= par.enter
+    rough = Core(d, backend="numpy")
+    armed = []
+    for s in range(3):
+        _fly(rough, ROUGH_PSD, 500, seed=10 + s)
+        armed.append(bool(rough.schedule_armed[0]))
+    assert not any(armed) and rough.schedule_llr[0] < par.leave
+
+
+def test_small_step_found_sooner_in_calm_air():
+    """Same noise, same 0.02 rad aileron step after 12 s of calm air: the scheduled core
+    declares it in fewer samples than the rough design alone (and neither before onset)."""
+    onset = 1200
+    delays = {}
+    for on in (False, True):
+        core = Core(design(_cfg(on), RATE_HZ), backend="numpy")
+        f = _fly(core, [0.0, 0.0], 1700, seed=5, fault_at=onset, fault_rad=0.02)
+        assert not f[:onset].any()
+        assert f.any(), f"schedule {on}: the step was not found in 5 s"
+        delays[on] = int(np.argmax(f)) - onset
+    assert delays[True] < delays[False]
+
+
+def test_disarm_restarts_the_calm_test_without_an_alarm():
+    """A sample the calm model cannot explain disarms at once (ll below leave) and holds the
+    calm test at 0: the switch itself raises nothing."""
+    d = design(_cfg(schedule_leave_nats=50.0, schedule_enter_nats=60.0,
+                    schedule_cap_nats=60.0), RATE_HZ)
+    par = d.schedule
+    assert par is not None
+    B, p = 1, d.p
+    dc = np.zeros((B, d.obs_A_d.shape[0]))
+    st = np.full((B, p, d.sprt.n_shifts, 2), 0.5)
+    innov = np.zeros((B, d.model.m))
+    innov[0, 1] = 0.2          # 40 sigma of a 0.005 rad/s roll-rate noise: nothing calm
+    _, ll, armed, st2, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
+                                             np.array([True]), st, innov, np.array([True]),
+                                             np.array([False]))
+    assert not armed[0] and ll[0] < par.leave
+    assert not alarm.any() and np.all(st2 == 0.0)
+
+
+def test_kernel_refused_with_a_reason():
+    d = design(_cfg(), RATE_HZ)
+    assert engine.extensions(d) == ["the turbulence schedule (disturbance.schedule = true)"]
+    assert "turbulence schedule" in Core(d).kernel_refused
+    assert engine.extensions(design(_cfg(False), RATE_HZ)) == []
+
+
+@pytest.mark.parametrize("keys, key", [
+    ({"schedule_enter_nats": 10.0, "schedule_leave_nats": 20.0}, "schedule_enter_nats"),
+    ({"schedule_cap_nats": 100.0}, "schedule_enter_nats"),
+    ({"schedule_memory_s": 0.0}, "schedule_memory_s"),
+    ({"schedule_preset": "gale"}, "schedule_preset"),
+])
+def test_bad_keys_refused_naming_them(keys, key):
+    with pytest.raises(config.ConfigError, match=f"disturbance.{key}"):
+        _cfg(**keys)
