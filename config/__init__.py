@@ -126,13 +126,16 @@ class DisturbanceConfig:
     # turbulence scheduling of the Kalman residual (ftc_service.core.schedule): a second
     # predictor designed for the preset ``schedule_preset`` whose SPRT may alarm only while the
     # innovations show calm air (discounted log-likelihood ratio, memory s, hysteresis nats)
+    # and the aircraft has flown level (|phi| <= level_bank_rad) for level_hold_s
     schedule: bool = False
     schedule_preset: str = "none"
     schedule_memory_s: float = 10.0
     schedule_bias_nats_s: float = 5.0
-    schedule_enter_nats: float = 200.0
-    schedule_leave_nats: float = 50.0
+    schedule_enter_nats: float = 40.0
+    schedule_leave_nats: float = 10.0
     schedule_cap_nats: float = 300.0
+    schedule_level_bank_rad: float = 0.05
+    schedule_level_hold_s: float = 1.0
 
     @property
     def psd(self) -> np.ndarray:
@@ -151,6 +154,10 @@ class DisturbanceConfig:
                    f"unknown preset {self.schedule_preset!r}; known: {sorted(self.presets)}")
         _check(0.1 <= self.schedule_memory_s <= 600.0, f"{key}.schedule_memory_s",
                "must be in [0.1, 600] s")
+        _check(0.0 <= self.schedule_level_bank_rad <= 1.0, f"{key}.schedule_level_bank_rad",
+               "must be in [0, 1] rad")
+        _check(0.0 <= self.schedule_level_hold_s <= 600.0, f"{key}.schedule_level_hold_s",
+               "must be in [0, 600] s")
         _check(0.0 <= self.schedule_bias_nats_s <= 1e4, f"{key}.schedule_bias_nats_s",
                "must be in [0, 1e4] nats/s")
         _check(0.0 <= self.schedule_leave_nats < self.schedule_enter_nats

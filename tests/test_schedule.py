@@ -65,8 +65,8 @@ def _fly(core: Core, psd, n: int, seed: int, fault_at: int | None = None,
 
 def test_calm_predictor_is_the_calm_kalman_filter():
     """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c (y - C x), seeded
-    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault), with the
-    applied-input report's correction."""
+    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault) and from the
+    rough estimate where the calm test is armed, with the applied-input report's correction."""
     d = design(_cfg(), RATE_HZ)
     core = Core(d, backend="numpy")
     md, par = d.model, d.schedule
@@ -76,6 +76,7 @@ def test_calm_predictor_is_the_calm_kalman_filter():
     xc = None
     u = np.zeros(2)
     worst = 0.0
+    arming = 0
     for k in range(400):
         y = md.C @ x + md.noise_std * rng.standard_normal(md.m)
         valid = k != 150
@@ -84,17 +85,23 @@ def test_calm_predictor_is_the_calm_kalman_filter():
             xc = xc + d.obs_B_d @ (ua[0] - u)
         if not core.seeded[0]:      # the core re-seeds here (a start, a gap, a cleared fault)
             xc = None
+        xr = core.xhat[0].copy() + (0.0 if ua is None else d.obs_B_d @ (ua[0] - u))
+        was = bool(core.schedule_armed[0])
         res = core.step(y[None, :], valid=np.array([valid]), u_applied=ua)
+        arming += int(core.schedule_armed[0] and not was)
         if not valid:
             xc = None
         else:
             if xc is None:
                 xc = d.obs_C_pinv @ y
+            elif core.schedule_armed[0] and not was:    # armed: from the rough estimate
+                xc = xr
             xc = d.obs_A_d @ xc + d.obs_B_d @ res.u[0] + par.L @ (y - d.obs_C @ xc)
             worst = max(worst, float(np.max(np.abs(core.xhat[0] + core._sch_dc[0] - xc))))
         x = md.A_d @ x + md.B_d @ (u if ua is None else ua[0])
         u = res.u[0].copy()
     assert worst < 1e-9
+    assert arming >= 1
 
 
 def test_calm_air_arms_rough_air_does_not():
@@ -138,9 +145,10 @@ def test_disarm_restarts_the_calm_test_without_an_alarm():
     st = np.full((B, p, d.sprt.n_shifts, 2), 0.5)
     innov = np.zeros((B, d.model.m))
     innov[0, 1] = 0.2          # 40 sigma of a 0.005 rad/s roll-rate noise: nothing calm
-    _, ll, armed, st2, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
-                                             np.array([True]), st, innov, np.array([True]),
-                                             np.array([False]))
+    y = np.zeros((B, d.model.m))
+    _, _, ll, armed, _, st2, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
+                                                   np.array([True]), np.array([1000]), st, y,
+                                                   innov, np.array([True]), np.array([False]))
     assert not armed[0] and ll[0] < par.leave
     assert not alarm.any() and np.all(st2 == 0.0)
 
@@ -154,8 +162,9 @@ def test_kernel_refused_with_a_reason():
 
 @pytest.mark.parametrize("keys, key", [
     ({"schedule_enter_nats": 10.0, "schedule_leave_nats": 20.0}, "schedule_enter_nats"),
-    ({"schedule_cap_nats": 100.0}, "schedule_enter_nats"),
+    ({"schedule_cap_nats": 30.0}, "schedule_enter_nats"),
     ({"schedule_memory_s": 0.0}, "schedule_memory_s"),
+    ({"schedule_level_bank_rad": -0.1}, "schedule_level_bank_rad"),
     ({"schedule_preset": "gale"}, "schedule_preset"),
 ])
 def test_bad_keys_refused_naming_them(keys, key):

@@ -225,7 +225,8 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
     """The calm predictor of ``[disturbance] schedule`` (``core.schedule``): the Kalman
     predictor of :func:`_kalman`'s augmented model (the same A_o, B_o, C_o: the shaping filters
     depend on the airspeed and span, not on the intensity) with the gust intensities of
-    ``schedule_preset`` and the same white model error."""
+    ``schedule_preset`` and the same white model error. Its level-flight gate reads the bank
+    phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
     dc, rc = cfg.disturbance, cfg.robust
     psd = np.array(dc.presets[dc.schedule_preset].psd, dtype=float)
     A_o, _, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E, psd, dc.bandwidth_rad_s,
@@ -239,7 +240,8 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
     return schedule.make_params(calm.L, calm.W, obs.W, margin, model.T_s, dc.schedule_memory_s,
                                 dc.schedule_bias_nats_s, dc.schedule_enter_nats,
                                 dc.schedule_leave_nats, dc.schedule_cap_nats, sp,
-                                dc.schedule_preset)
+                                dc.schedule_preset, np.linalg.pinv(model.C)[3],
+                                dc.schedule_level_bank_rad, dc.schedule_level_hold_s)
 
 
 def aero_entries(A: np.ndarray, B: np.ndarray) -> np.ndarray:

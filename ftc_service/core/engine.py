@@ -263,6 +263,7 @@ class Core(StateAttributes):
         self._sch_dc = np.zeros((batch, d.obs_A_d.shape[0]))
         self._sch_ll = np.zeros(batch)
         self._sch_armed = np.zeros(batch, bool)
+        self._sch_level = np.zeros(batch, np.int64)
         self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
         self._sch_innov = np.zeros((batch, m))
         if backend not in (None, "numpy"):
@@ -657,9 +658,10 @@ class Core(StateAttributes):
         if d.schedule is not None:      # the calm design's test, while the air shows calm
             if seed_now.any():
                 schedule.seed(self._sch_dc, self._sch_sprt, seed_now)
-            self._sch_innov, self._sch_ll, self._sch_armed, self._sch_sprt, alarm_c = \
-                schedule.test(d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
-                              self._sch_sprt, innov, run, ~self.fault)
+            (self._sch_dc, self._sch_innov, self._sch_ll, self._sch_armed, self._sch_level,
+             self._sch_sprt, alarm_c) = schedule.test(
+                d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
+                self._sch_level, self._sch_sprt, y, innov, run, ~self.fault)
             alarm = alarm | alarm_c
         if d.noise is not None:
             self.noise_ll, self.noise_sel = robust.select(

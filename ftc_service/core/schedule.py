@@ -23,14 +23,26 @@ calm one only after the discounted evidence has grown from the leave level to th
 switching toward calm too early is where false alarms come from). A fault, like turbulence,
 drives l_k down; the cap bounds how long a rough spell takes to disarm the calm test.
 
-Hand-over: the calm predictor runs at every sample whether armed or not (so nothing is
-re-initialised at a switch), carried as its difference from the rough one, dc = xhat_c - xhat
-(every change the core makes to xhat outside the prediction -- a seed, the applied-input
-correction, a turn's kinematics -- is made to both, so dc needs nothing but its own
-prediction and a zero at a seed). The calm SPRT's evidence is held at 0 while disarmed and
-restarts from 0 when armed: a switch never carries evidence across designs, so it never
-raises an alarm by itself. The rough design's SPRT and GLR run unchanged: the schedule can
-only add alarms (earlier detections, or false alarms where the arming was wrong).
+The likelihood ratio tells turbulence from calm air, not model error from a fault: both
+predictors share the trim linearisation, so a bias both see (the nonlinear kinematics of a
+banked turn) leaves l_k high while the calm test, expecting nothing but sensor noise, alarms
+on it (the JSBSim Aerosonde's heading changes: ~50 calm-test alarms in 300 s per aircraft
+without the gate below). So the calm test is armed only in level flight near the trim: the
+measured bank |phi| (``y`` through C^+, state 3 of the lateral model) within
+``schedule_level_bank_rad`` for the last ``schedule_level_hold_s``; a bank beyond it disarms
+at once.
+
+Hand-over: the calm predictor runs at every sample whether armed or not (its innovations
+are what the likelihood ratio rates), carried as its difference from the rough one,
+dc = xhat_c - xhat (every change the core makes to xhat outside the prediction -- a seed,
+the applied-input correction, a turn's kinematics -- is made to both, so dc needs nothing but
+its own prediction and a zero at a seed). When the calm test is armed the calm predictor
+restarts from the rough one's estimate (dc = 0: what it carried through a turn or a gust,
+the trim model's slow spiral mode barely corrected by its small gain, is dropped). The calm
+SPRT's evidence is held at 0 while disarmed and restarts from 0 when armed: a switch never
+carries evidence across designs, so it never raises an alarm by itself. The rough design's
+SPRT and GLR run unchanged: the schedule can only add alarms (earlier detections, or false
+alarms where the arming was wrong).
 """
 from __future__ import annotations
 
@@ -52,7 +64,9 @@ class ScheduleParams:
     the rough predictor's, ``logdet`` = 1/2 (ln det S_r - ln det S_c) (nats), ``margin`` (p,)
     the innovation margin both SPRTs divide by (``design.innovation_margin``), ``decay``
     lambda, ``bias`` b T (nats per sample), ``enter``, ``leave``, ``cap`` (nats), ``sprt`` the
-    calm test's parameters (the rough one's), ``preset`` the calm design's preset name."""
+    calm test's parameters (the rough one's), ``preset`` the calm design's preset name,
+    ``phi_row`` (m,) the bank from a measurement (phi = phi_row . y), ``level_bank`` (rad) and
+    ``level_hold`` (samples) the level-flight gate."""
     L: np.ndarray
     W: np.ndarray
     W_rough: np.ndarray
@@ -65,11 +79,15 @@ class ScheduleParams:
     cap: float
     sprt: sprt.SprtParams
     preset: str
+    phi_row: np.ndarray
+    level_bank: float
+    level_hold: int
 
 
 def make_params(L_c: np.ndarray, W_c: np.ndarray, W_r: np.ndarray, margin: np.ndarray,
                 T_s: float, memory_s: float, bias_nats_s: float, enter_nats: float,
-                leave_nats: float, cap_nats: float, sp: sprt.SprtParams, preset: str
+                leave_nats: float, cap_nats: float, sp: sprt.SprtParams, preset: str,
+                phi_row: np.ndarray, level_bank_rad: float, level_hold_s: float
                 ) -> ScheduleParams:
     """:class:`ScheduleParams` from the two predictors' gains and whitenings (``W_i`` =
     S_i^{-1/2}, so 1/2 ln det S_i = -ln |det W_i|)."""
@@ -78,7 +96,9 @@ def make_params(L_c: np.ndarray, W_c: np.ndarray, W_r: np.ndarray, margin: np.nd
                           W_rough=np.asarray(W_r, float), logdet=logdet,
                           margin=np.asarray(margin, float), decay=math.exp(-T_s / memory_s),
                           bias=float(bias_nats_s) * T_s, enter=float(enter_nats),
-                          leave=float(leave_nats), cap=float(cap_nats), sprt=sp, preset=preset)
+                          leave=float(leave_nats), cap=float(cap_nats), sprt=sp, preset=preset,
+                          phi_row=np.asarray(phi_row, float), level_bank=float(level_bank_rad),
+                          level_hold=max(0, int(round(level_hold_s / T_s))))
 
 
 def seed(dc: np.ndarray, sprt_c: np.ndarray, rows: np.ndarray) -> None:
@@ -89,31 +109,43 @@ def seed(dc: np.ndarray, sprt_c: np.ndarray, rows: np.ndarray) -> None:
 
 
 def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
-         armed: np.ndarray, sprt_c: np.ndarray, innov: np.ndarray, run: np.ndarray,
-         allow: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+         armed: np.ndarray, level_n: np.ndarray, sprt_c: np.ndarray, y: np.ndarray,
+         innov: np.ndarray, run: np.ndarray, allow: np.ndarray
+         ) -> tuple[np.ndarray, ...]:
     """One sample: the calm predictor's innovations, the arming rule, the calm SPRT.
 
     ``dc`` (B, n_o) xhat_c - xhat, ``ll`` (B,) the discounted log-likelihood ratio l,
-    ``armed`` (B,) bool, ``sprt_c`` (B, p, S, 2) the calm test's state, ``innov`` (B, m) the
-    rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows, ``allow`` (B,)
-    rows where the calm test may alarm (no fault declared). Returns (innov_c, ll, armed,
-    sprt_c, alarm (B, p)): innov_c = innov - C_o dc (for :func:`predict`). Rows not tested
-    keep ll and armed; a disarmed row's test is held at 0."""
+    ``armed`` (B,) bool, ``level_n`` (B,) int tested samples in a row within the level gate,
+    ``sprt_c`` (B, p, S, 2) the calm test's state, ``y`` (B, m) the measurement, ``innov``
+    (B, m) the rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows,
+    ``allow`` (B,) rows where the calm test may alarm (no fault declared). Returns (dc,
+    innov_c, ll, armed, level_n, sprt_c, alarm (B, p)): innov_c = innov - C_o dc (for
+    :func:`predict`; dc = 0 on the rows armed at this sample). Rows not tested keep ll,
+    armed and level_n; a disarmed row's test is held at 0."""
     innov_c = innov - dc @ C_o.T
+    level = np.abs(y @ par.phi_row) <= par.level_bank
+    level_n = np.where(run, np.where(level, level_n + 1, 0), level_n)
     e_c = innov_c @ par.W.T
     e_r = innov @ par.W_rough.T
     c = 0.5 * (np.einsum("bi,bi->b", e_r, e_r) - np.einsum("bi,bi->b", e_c, e_c)) \
         + par.logdet - par.bias
     ll_new = np.minimum(par.decay * ll + c, par.cap)
     ll = np.where(run, ll_new, ll)
-    armed_new = np.where(armed, ll >= par.leave, ll >= par.enter)
-    # to calm: only from a test at rest (it restarts from 0 below); to rough: at once
+    armed_new = np.where(armed, ll >= par.leave, ll >= par.enter) & (level_n > par.level_hold)
+    # to rough: at once; to calm: from a test at rest (held at 0 while disarmed) and from the
+    # rough predictor's estimate (what the calm one carried through a turn or a gust is
+    # dropped: dc = 0, innov_c = innov)
+    arming = run & armed_new & ~armed
+    if arming.any():
+        dc = np.where(arming[:, None], 0.0, dc)
+        innov_c = np.where(arming[:, None], innov, innov_c)
+        e_c = innov_c @ par.W.T
     armed = np.where(run, armed_new, armed)
     active = run & armed & allow
     eta_c = np.where(active[:, None], e_c / par.margin, 0.0)
     state, alarm, _, _ = sprt.update(par.sprt, sprt_c, eta_c, active)
     state = np.where(active[:, None, None, None], state, 0.0)
-    return innov_c, ll, armed, state, alarm & active[:, None]
+    return dc, innov_c, ll, armed, level_n, state, alarm & active[:, None]
 
 
 def predict(par: ScheduleParams, A_o: np.ndarray, L_r: np.ndarray, dc: np.ndarray,
