@@ -135,7 +135,7 @@ class DisturbanceConfig:
     schedule_leave_nats: float = 10.0
     schedule_cap_nats: float = 300.0
     schedule_level_bank_rad: float = 0.05
-    schedule_level_hold_s: float = 1.0
+    schedule_level_hold_s: float = 5.0
 
     @property
     def psd(self) -> np.ndarray:

@@ -170,3 +170,29 @@ def test_kernel_refused_with_a_reason():
 def test_bad_keys_refused_naming_them(keys, key):
     with pytest.raises(config.ConfigError, match=f"disturbance.{key}"):
         _cfg(**keys)
+
+
+def test_a_bank_disarms_at_once_and_the_hold_delays_rearming():
+    """|phi| beyond schedule_level_bank_rad disarms (with ll at the cap); back level, the calm
+    test re-arms only after schedule_level_hold_s of level samples."""
+    d = design(_cfg(schedule_level_bank_rad=0.05, schedule_level_hold_s=0.5), RATE_HZ)
+    par = d.schedule
+    assert par is not None and par.level_hold == 50
+    m, n_o = d.model.m, d.obs_A_d.shape[0]
+    dc, st = np.zeros((1, n_o)), np.zeros((1, d.p, d.sprt.n_shifts, 2))
+    phi = np.linalg.pinv(np.asarray(d.model.C))[3]      # y with this bank: phi * C e_phi
+    y_bank = (d.model.C @ np.eye(d.model.n)[3] * 0.1)[None, :]
+    assert abs(float(y_bank[0] @ phi) - 0.1) < 1e-12
+    ll, armed, lv = np.array([par.cap]), np.array([True]), np.array([1000])
+    on = np.array([True])
+    args = (np.zeros((1, m)), on, on)
+    dc, _, ll, armed, lv, st, _ = schedule.test(par, d.obs_C, dc, ll, armed, lv, st, y_bank,
+                                                *args)
+    assert not armed[0] and lv[0] == 0
+    steps = 0
+    while not armed[0]:
+        dc, _, ll, armed, lv, st, _ = schedule.test(par, d.obs_C, dc, np.array([par.cap]),
+                                                    armed, lv, st, np.zeros((1, m)), *args)
+        steps += 1
+        assert steps < 1000
+    assert steps == par.level_hold + 1

@@ -263,7 +263,10 @@ class Core(StateAttributes):
         self._sch_dc = np.zeros((batch, d.obs_A_d.shape[0]))
         self._sch_ll = np.zeros(batch)
         self._sch_armed = np.zeros(batch, bool)
-        self._sch_level = np.zeros(batch, np.int64)
+        # samples level since the last bank beyond the gate: a new core has seen none, so its
+        # first level samples count as held (a start in a turn disarms at its first sample)
+        self._sch_level = np.full(batch, 0 if d.schedule is None else d.schedule.level_hold + 1,
+                                  np.int64)
         self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
         self._sch_innov = np.zeros((batch, m))
         if backend not in (None, "numpy"):

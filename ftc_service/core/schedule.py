@@ -29,8 +29,11 @@ banked turn) leaves l_k high while the calm test, expecting nothing but sensor n
 on it (the JSBSim Aerosonde's heading changes: ~50 calm-test alarms in 300 s per aircraft
 without the gate below). So the calm test is armed only in level flight near the trim: the
 measured bank |phi| (``y`` through C^+, state 3 of the lateral model) within
-``schedule_level_bank_rad`` for the last ``schedule_level_hold_s``; a bank beyond it disarms
-at once.
+``schedule_level_bank_rad`` for ``schedule_level_hold_s`` since the last bank beyond it (a
+new core has seen none: the JSBSim cases' faults come 2 s after the start); a bank beyond it
+disarms at once. Measured with 4 aircraft flying the heading changes for 300 s in calm air
+(+60, -120, +60 deg every 10 s): a 1 s hold still let ~37 calm-test alarms per aircraft
+through in the level spells after the turns, 5 s none (the calm test never armed there).
 
 Hand-over: the calm predictor runs at every sample whether armed or not (its innovations
 are what the likelihood ratio rates), carried as its difference from the rough one,
