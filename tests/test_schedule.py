@@ -65,8 +65,9 @@ def _fly(core: Core, psd, n: int, seed: int, fault_at: int | None = None,
 
 def test_calm_predictor_is_the_calm_kalman_filter():
     """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c (y - C x), seeded
-    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault) and from the
-    rough estimate where the calm test is armed, with the applied-input report's correction."""
+    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault), never from
+    the rough estimate (also not where the calm test is armed), with the applied-input
+    report's correction."""
     d = design(_cfg(), RATE_HZ)
     core = Core(d, backend="numpy")
     md, par = d.model, d.schedule
@@ -85,7 +86,6 @@ def test_calm_predictor_is_the_calm_kalman_filter():
             xc = xc + d.obs_B_d @ (ua[0] - u)
         if not core.seeded[0]:      # the core re-seeds here (a start, a gap, a cleared fault)
             xc = None
-        xr = core.xhat[0].copy() + (0.0 if ua is None else d.obs_B_d @ (ua[0] - u))
         was = bool(core.schedule_armed[0])
         res = core.step(y[None, :], valid=np.array([valid]), u_applied=ua)
         arming += int(core.schedule_armed[0] and not was)
@@ -94,8 +94,6 @@ def test_calm_predictor_is_the_calm_kalman_filter():
         else:
             if xc is None:
                 xc = d.obs_C_pinv @ y
-            elif core.schedule_armed[0] and not was:    # armed: from the rough estimate
-                xc = xr
             xc = d.obs_A_d @ xc + d.obs_B_d @ res.u[0] + par.L @ (y - d.obs_C @ xc)
             worst = max(worst, float(np.max(np.abs(core.xhat[0] + core._sch_dc[0] - xc))))
         x = md.A_d @ x + md.B_d @ (u if ua is None else ua[0])

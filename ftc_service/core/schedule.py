@@ -39,13 +39,13 @@ Hand-over: the calm predictor runs at every sample whether armed or not (its inn
 are what the likelihood ratio rates), carried as its difference from the rough one,
 dc = xhat_c - xhat (every change the core makes to xhat outside the prediction -- a seed,
 the applied-input correction, a turn's kinematics -- is made to both, so dc needs nothing but
-its own prediction and a zero at a seed). When the calm test is armed the calm predictor
-restarts from the rough one's estimate (dc = 0: what it carried through a turn or a gust,
-the trim model's slow spiral mode barely corrected by its small gain, is dropped). The calm
-SPRT's evidence is held at 0 while disarmed and restarts from 0 when armed: a switch never
-carries evidence across designs, so it never raises an alarm by itself. The rough design's
-SPRT and GLR run unchanged: the schedule can only add alarms (earlier detections, or false
-alarms where the arming was wrong).
+its own prediction and a zero at a seed); it is never restarted from the rough one's
+estimate (whose error is far above the calm design's steady state: doing so at each arming
+raised 541 false alarms in 1 h of calm air). The calm SPRT's evidence is held at 0 while
+disarmed and restarts from 0 when armed: a switch never carries evidence across designs, so
+it never raises an alarm by itself. The rough design's SPRT and GLR run unchanged: the
+schedule can only add alarms (earlier detections, or false alarms where the arming was
+wrong).
 """
 from __future__ import annotations
 
@@ -123,7 +123,7 @@ def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
     (B, m) the rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows,
     ``allow`` (B,) rows where the calm test may alarm (no fault declared). Returns (dc,
     innov_c, ll, armed, level_n, sprt_c, alarm (B, p)): innov_c = innov - C_o dc (for
-    :func:`predict`; dc = 0 on the rows armed at this sample). Rows not tested keep ll,
+    :func:`predict`; dc unchanged). Rows not tested keep ll,
     armed and level_n; a disarmed row's test is held at 0."""
     innov_c = innov - dc @ C_o.T
     level = np.abs(y @ par.phi_row) <= par.level_bank
@@ -135,14 +135,10 @@ def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
     ll_new = np.minimum(par.decay * ll + c, par.cap)
     ll = np.where(run, ll_new, ll)
     armed_new = np.where(armed, ll >= par.leave, ll >= par.enter) & (level_n > par.level_hold)
-    # to rough: at once; to calm: from a test at rest (held at 0 while disarmed) and from the
-    # rough predictor's estimate (what the calm one carried through a turn or a gust is
-    # dropped: dc = 0, innov_c = innov)
-    arming = run & armed_new & ~armed
-    if arming.any():
-        dc = np.where(arming[:, None], 0.0, dc)
-        innov_c = np.where(arming[:, None], innov, innov_c)
-        e_c = innov_c @ par.W.T
+    # to rough: at once; to calm: from a test at rest (held at 0 while disarmed), on the calm
+    # predictor's own estimate (restarting it from the rough one's at the switch raised 541
+    # false alarms in 1 h of calm air: that estimate's error is far above the calm design's
+    # steady state, which its small gain then takes seconds to work off)
     armed = np.where(run, armed_new, armed)
     active = run & armed & allow
     eta_c = np.where(active[:, None], e_c / par.margin, 0.0)
