@@ -371,6 +371,23 @@ def _take1(buf, o, size):
     return buf[o:o + size], o + size
 
 
+@numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _sparse_row(dst, row, nt, src, stride, off, fresh, B):
+    """dst[b] (+)= sum_t row[t] src[t stride + off, b] over the t < ``nt`` with row[t] != 0,
+    for b < B, the terms added in t order (``fresh``: dst set to 0 first): the skip-zero
+    product of a matrix row with the (k, B) rows of an operand (a zero coefficient's term
+    would add an exact zero), rows innermost (contiguous, vectorised)."""
+    if fresh:
+        for b in range(B):
+            dst[b] = 0.0
+    for t in range(nt):
+        c = row[t]
+        if c != 0.0:
+            ix = t * stride + off
+            for b in range(B):
+                dst[b] += c * src[ix, b]
+
+
 @_jit
 def _spmv(rr, cc, vv, src, dst):
     """dst[rr[k], b] += vv[k] * src[cc[k], b] for every stored entry k and row b."""
@@ -1141,13 +1158,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     C = _fm(pf, pi, F_C, (m, n))
     Wm = _fm(pf, pi, F_W, (p, m))
     for i in range(m):
-        for b in range(B):
-            acc1[b] = 0.0
-        for j in range(n):
-            c = C[i, j]
-            if c != 0.0:
-                for b in range(B):
-                    acc1[b] += c * xhat[j, b]
+        _sparse_row(acc1, C[i], n, xhat, 1, 0, True, B)
         for b in range(B):
             innov[i, b] = yv[i, b] - acc1[b]
     for i in range(p):
@@ -1256,18 +1267,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             bacc = np.zeros((p, B))
             for q in range(NEr):
                 for s_ in range(NBF):
-                    for b in range(B):
-                        acc1[b] = 0.0
-                    for t_ in range(NBF):
-                        f_ = rF[s_, t_]
-                        if f_ != 0.0:
-                            for b in range(B):
-                                acc1[b] += f_ * phi0[t_ * NEr + q, b]
-                    for j in range(n):
-                        c = rc[s_, q, j]
-                        if c != 0.0:
-                            for b in range(B):
-                                acc1[b] += c * xm[j, b]
+                    _sparse_row(acc1, rF[s_], NBF, phi0, NEr, q, True, B)
+                    _sparse_row(acc1, rc[s_, q], n, xm, 1, 0, False, B)
                     c0 = rc[s_, q, n]
                     c1 = rc[s_, q, n + 1]
                     for b in range(B):
@@ -1277,13 +1278,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                         if run[b]:
                             phi0[s_ * NEr + q, b] = tmp[s_, b]
                 for i in range(p):
-                    for b in range(B):
-                        acc1[b] = 0.0
-                    for s_ in range(NBF):
-                        o_ = rO[i, s_]
-                        if o_ != 0.0:
-                            for b in range(B):
-                                acc1[b] += o_ * phi0[s_ * NEr + q, b]
+                    _sparse_row(acc1, rO[i], NBF, phi0, NEr, q, True, B)
                     for b in range(B):
                         bacc[i, b] += abs(acc1[b])
             for i in range(p):
@@ -1301,13 +1296,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for b in range(B):
                     acc2[b] = 0.0
                 for q in range(NEr):
-                    for b in range(B):
-                        acc1[b] = 0.0
-                    for j in range(n):
-                        c = rc[i, q, j]
-                        if c != 0.0:
-                            for b in range(B):
-                                acc1[b] += c * xm[j, b]
+                    _sparse_row(acc1, rc[i, q], n, xm, 1, 0, True, B)
                     c0 = rc[i, q, n]
                     c1 = rc[i, q, n + 1]
                     row = i * NEr + q
