@@ -110,7 +110,7 @@ def test_pending_is_the_sample_awaiting_on_sent(d100):
     sup.on_sent(0.001, 0.001, 50.0)
     assert sup.pending is None
     with pytest.raises(AttributeError):
-        sup.pending = s                              # type: ignore[misc]
+        sup.pending = s                              # read-only: no setter
 
 
 def test_lag_probe_is_wanted_only_for_samples_without_a_kernel_receive_time(d100):
