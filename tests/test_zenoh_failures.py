@@ -79,13 +79,26 @@ def flight(tmp_path, name: str, subscriber: str | None, absent_peer: bool = True
                 mon.kill()
             assert svc.poll() is None, svc.log()[-2000:]
             obs = ZenohObserver(zep, vehicle="uav1")          # a late ground station
-            st = wait_for(lambda: obs.query_state("uav1"), 20, interval=0.2, what="state")
+            st = wait_for(lambda: _after_flight(obs), 20, interval=0.1, what="state")
             svc.stop()
             return st
         finally:
             if obs is not None:
                 obs.close()
             hold.close()
+
+
+def _after_flight(obs: ZenohObserver) -> dict | None:
+    """The state reply once its status is the flight's last: the service takes a status
+    snapshot right after a tick when one is due, else within 1.5 status periods of the last
+    tick (``Service._status_task``); a lockstep flight runs ~30x real time here, so a state
+    queried sooner after the simulator exits may still hold the snapshot of ~0.1 s of
+    simulated time before the end (1892 ticks of 2000 on a fresh clone). Never returning
+    the last one fails the test (``wait_for``'s 20 s)."""
+    st = obs.query_state("uav1")
+    if st and st["status"]["t"] >= FLIGHT_S - 0.05:
+        return st
+    return None
 
 
 @pytest.mark.slow
