@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["SprtParams", "thresholds", "init", "update"]
+__all__ = ["SprtParams", "thresholds", "init", "trial", "update"]
 
 
 _SIDES = np.array([1.0, -1.0])     # positive-mean side, negative-mean side
@@ -68,6 +68,18 @@ def init(batch: int, channels: int, n_shifts: int = 1) -> np.ndarray:
     return np.zeros((batch, channels, n_shifts, 2))
 
 
+def trial(params: SprtParams, state: np.ndarray, eta: np.ndarray,
+          bound: np.ndarray | None = None) -> np.ndarray:
+    """The log-likelihood ratios of every shift and side after this sample, before any
+    restart (batch, channels, shifts, 2): ``state`` plus the increments of :func:`update`
+    (M (+-eta - b - M/2); b = ``bound``, None for Wald's test). Which of them reach
+    ``params.upper`` is which shift and side fires (``evaluation.robustness.AlarmLog``)."""
+    M = params.shift[..., None]                    # (channels or 1, shifts, 1)
+    if bound is None:
+        return state + M * (eta[..., None, None] * _SIDES - M / 2)
+    return state + M * (eta[..., None, None] * _SIDES - bound[..., None, None] - M / 2)
+
+
 def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
            active: np.ndarray | None = None, bound: np.ndarray | None = None
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -85,17 +97,12 @@ def update(params: SprtParams, state: np.ndarray, eta: np.ndarray,
     Rows with ``active`` False keep their state.
     """
     lo, hi = params.lower, params.upper
-    M = params.shift[..., None]                    # (channels or 1, shifts, 1)
-    if bound is None:
-        inc = M * (eta[..., None, None] * _SIDES - M / 2)
-    else:
-        inc = M * (eta[..., None, None] * _SIDES - bound[..., None, None] - M / 2)
-    new = state + inc
+    new = trial(params, state, eta, bound)
     llr = new.max(axis=(-2, -1))
     fire = new >= hi
     rest = new <= lo
     new = np.where(fire | rest, 0.0, new)
-    alarm = fire.any(axis=(-2, -1))
+    alarm = np.asarray(fire.any(axis=(-2, -1)))
     accept = (rest | (new == 0.0)).all(axis=(-2, -1)) & ~alarm
     if active is not None and not np.all(active):
         act = np.asarray(active, bool)[:, None]

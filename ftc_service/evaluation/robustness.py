@@ -491,10 +491,8 @@ class AlarmLog:
         eta = np.asarray(res.innovation, float)
         bnd = np.asarray(res.bound, float)
         tested = np.asarray(res.tested, bool)
-        M = self.sprt.shift[..., None]                                 # (p or 1, S, 1)
-        trial = self.state + M * (eta[..., None, None] * np.array([1.0, -1.0])
-                                  - bnd[..., None, None] - M / 2)
-        fired = (trial >= self.sprt.upper) & tested[:, None, None, None]   # (B, p, S, 2)
+        fired = ((sprt.trial(self.sprt, self.state, eta, bnd) >= self.sprt.upper)
+                 & tested[:, None, None, None])                              # (B, p, S, 2)
         self.state = sprt.update(self.sprt, self.state, eta, tested, bnd)[0]
         self.hist[tested, self.k % self.hist.shape[1]] = eta[tested]
         self.n += tested
