@@ -126,6 +126,61 @@ def test_aileron_then_rudder_isolated_in_order(rate):
     assert max_phi.max() < 0.2, max_phi
 
 
+def _trend(ip, Q, rho):
+    """``isolation.off_surface_trend`` of increments rho (B, t, p) from their first."""
+    from ftc_service.core import isolation
+    C = np.cumsum(rho, axis=1)
+    t = rho.shape[1]
+    m = np.arange(1, t + 1)[None, :, None]
+    return isolation.off_surface_trend(ip, Q, C.sum(axis=1), (m * C).sum(axis=1),
+                                       np.full(rho.shape[0], t))
+
+
+def test_off_surface_trend_is_chi_square_under_any_surface_fault_and_sees_a_gyro_bias():
+    """``isolation.off_surface_trend``: on simulated MA(1) increments (rho_k = W v_k + D v_(k-1)
+    + G f_(k-1), sensor noise v) its mean is p - 2 = 2 (``trend_cov`` is the covariance of the
+    trend), and it is the same whatever the surface fault f (any shape: Q' G = 0); the closed
+    forms of ``trend_cov`` are the sums they stand for; a 0.05 rad/s p-gyro bias over the 0.2 s
+    from its onset (noise-free) gives it 23 / 206 at 100 / 1000 Hz where the window sum's
+    ``off_surface`` gives 5.9 / 6.2 (``2 sensor_off_nats`` = 20)."""
+    from ftc_service.core import isolation
+    cfg = config.load(overrides=EXTENDED)
+    for rate, want in ((100.0, 23.1), (1000.0, 206.3)):
+        ip = design(cfg, rate).isolation
+        Q = isolation.off_surface_basis(ip)
+        W, V = isolation.sensor_shapes(ip)
+        D = V - W
+        R = np.diag(np.asarray(cfg.sensor_noise.std, float) ** 2)
+        assert np.allclose(W @ R @ W.T + D @ R @ D.T, ip.Sigma, rtol=1e-9, atol=0)
+        for t in (2, 7, 30):
+            k = np.arange(1, t + 1)
+            c = k * (t + 1 - k) / 2.0
+            direct = (c * c).sum() * ip.Sigma + (c[:-1] * c[1:]).sum() * ip.lag
+            assert np.allclose(isolation.trend_cov(ip, np.array(t)), direct, rtol=1e-9,
+                               atol=1e-12 * np.abs(direct).max())
+        rng = np.random.default_rng(5)
+        B, t = 4000, 60
+        v = rng.standard_normal((B, t + 1, W.shape[1])) * np.sqrt(np.diag(R))
+        f = np.cumsum(rng.standard_normal((B, t, 2)) * 0.05, axis=1) + 0.3   # any shape
+        noise = v[:, 1:] @ W.T + v[:, :-1] @ D.T
+
+        T0, T1 = (_trend(ip, Q, rho) for rho in (noise, noise + f @ ip.G.T))
+        assert Q.shape[1] == 2                                # p = 4 residual channels
+        assert abs(T0.mean() - 2.0) < 0.2, T0.mean()         # chi-square(2): std of mean 0.03
+        assert np.allclose(T1, T0, rtol=1e-6, atol=1e-6), np.abs(T1 - T0).max()
+        # a p-gyro bias from its onset, noise-free
+        n = int(round(0.2 * rate))
+        mu = np.array([W[:, 1]] + [V[:, 1]] * (n - 1)) * 0.05
+        C = np.cumsum(mu, axis=0)
+        m = np.arange(1, n + 1)[:, None]
+        T = isolation.off_surface_trend(ip, Q, C.sum(0)[None], (m * C).sum(0)[None],
+                                        np.array([n]))[0]
+        E = isolation.off_surface(ip, Q, C[-1][None], np.array([n]))[0]
+        assert T == pytest.approx(want, rel=0.01) and E < 7.0, (rate, T, E)
+    assert isolation.off_surface_trend(ip, Q, np.ones((1, 4)), np.ones((1, 4)),
+                                       np.array([1]))[0] == 0.0
+
+
 def test_sensor_misfit_is_zero_on_a_sensor_shape_and_grows_off_it():
     """``isolation.sensor_misfit``: a window sum that is exactly a bias or a drift of one
     sensor misfits by 0; a surface fault's (G F) by far more, growing as |F|^2, unless it lies
@@ -317,13 +372,14 @@ def test_extensions_run_in_the_compiled_kernel():
     assert core.backend == backend.load().backend
 
 
-def _figures(n: int) -> None:                                  # pragma: no cover (a command)
+def _figures(n: int, plain: bool = False) -> None:             # pragma: no cover (a command)
+    """``plain``: the default configuration's core instead of the extensions'."""
     for rate in (100.0, 250.0, 1000.0):
         rows: list[dict] = [{"sensor": (i, 2.0, 0.05)} for i in range(len(SENSORS))
                             for _ in range(n)]
         rows += [{"spec": "aileron:abrupt@3:magnitude=0.1", "add": (1, 5.0, 0.1)}
                  for _ in range(n)]
-        alerts, res, max_phi, _ = fly(rate, rows, 7.0, seed=21)
+        alerts, res, max_phi, d = fly(rate, rows, 7.0, seed=21, over={} if plain else EXTENDED)
         print(f"{rate:g} Hz")
         for i, s in enumerate(SENSORS):
             idx = range(i * n, (i + 1) * n)
@@ -331,9 +387,11 @@ def _figures(n: int) -> None:                                  # pragma: no cove
             right = sum(1 for _, a, se in first if se == i and a == -1)
             surf = sum(1 for b in idx if any(a >= 0 for _, a, _ in alerts[b]))
             dl = [t - 2.0 for t, _, _ in first]
+            ctl = sorted({d.bank[int(res.controller[b])].name for b in idx})
             print(f"  {s}:bias 0.05: detected {len(first)}/{n}, alert names the sensor {right}, "
                   f"a surface named in {surf}, delay median {np.median(dl):.3f} s "
-                  f"max {max(dl):.3f} s")
+                  f"max {max(dl):.3f} s; at 7 s flying {', '.join(ctl)}, max true |phi| "
+                  f"{max_phi[list(idx)].max():.3f} rad")
         idx = range(len(SENSORS) * n, len(rows))
         ok = [b for b in idx if [a for _, a, _ in alerts[b]] == [0, 1]]
         dl = [alerts[b][1][0] - 5.0 for b in ok]
@@ -374,8 +432,10 @@ if __name__ == "__main__":                                     # pragma: no cove
                     help="the sensor faults' isolation matrix at 100 / 250 / 1000 Hz instead")
     ap.add_argument("--surface-nats", type=float, default=None,
                     help="with --matrix: [isolation] surface_nats (1e9: that rule off)")
+    ap.add_argument("--plain", action="store_true",
+                    help="without --matrix: the default configuration (no sensor naming)")
     a = ap.parse_args()
     if a.matrix:
         _matrix(a.rows, a.surface_nats)
     else:
-        _figures(a.rows)
+        _figures(a.rows, a.plain)

@@ -850,6 +850,12 @@ class Core(StateAttributes):
             if self._sensors:            # ... and so do the onset candidates' matched filters
                 rows = np.nonzero(conf & ~self.announced)[0]
                 self._candidates_grow(rows)
+                # ... and the trend of the partial sums since the declaration
+                # (isolation.off_surface_trend): C_t, sum C_m, sum m C_m
+                self.tr_S[rows, 0] += rho[rows]
+                self.tr_n[rows] += 1
+                self.tr_S[rows, 1] += self.tr_S[rows, 0]
+                self.tr_S[rows, 2] += self.tr_n[rows, None] * self.tr_S[rows, 0]
         # the classification window holds block means of `window_block` samples (at most ~100
         # slots whatever the rate): the fault estimate and the command applied with it
         acc = infault & (self.win_count < d.window)
@@ -993,6 +999,8 @@ class Core(StateAttributes):
         self.cus[rows] = 0.0
         self.sens[rows] = -1
         if self._sensors:
+            self.tr_S[rows] = 0.0
+            self.tr_n[rows] = 0
             hist = self.eps_hist[rows]                                   # (r, R, p)
             R = hist.shape[1]
             H = self._phi.shape[3]
@@ -1031,25 +1039,28 @@ class Core(StateAttributes):
         self.cand_post[rows] = post
 
     def _sensor_stage(self, iso: np.ndarray, events: np.ndarray) -> np.ndarray:
-        """Sensor or surface? The step GLRs over the onset candidates (``isolation.onset_tables``)
-        and the evidence off span(G) (``isolation.off_surface`` on the episode window: what no
-        surface fault of any shape makes; chi-square with p - 2 dof under any surface fault),
-        from the declaration until its alert. A sensor is named only with that evidence beyond
-        ``2 sensor_off_nats``, and then once its step (best onset) beats every surface step
-        (best onset) by ``2 sensor_nats`` and by ``sensor_margin`` of its own GLR, or at
-        ``sensor_wait_s`` (the sensor of the best step; a sensor named stays named: its reading
-        is distrusted until reset). The alert goes out then, or when a surface step beats every
-        sensor step by ``2 sensor_nats`` without that evidence, or at ``sensor_wait_s`` without
-        it (a surface, the usual isolation). The step GLRs alone named a gyro for losses of
-        effectiveness and stuck surfaces (not steps: a gyro step can fit them better than a
-        surface step), and a surface for slow gyro faults. What the alert said, sensor or
-        surface, stands: a surface fault's later course (a loss, a float: not steps) is no
-        evidence of a sensor step. A reading repeated exactly ``stuck_repeats`` samples in a row
-        (``_repeats``; white measurement noise never repeats a value, a surface fault leaves the
-        noise on every reading) is stuck: that sensor is named at once, the longest repeated
-        one (a stuck gyro was named a surface in 7-8 of 8 runs by the step GLRs: a frozen
-        reading is no step). Returns ``iso`` with the sensor rows as 2 + sensor index; the rows
-        with two surface faults keep their isolation."""
+        """Sensor or surface? The step GLRs over the onset candidates
+        (``isolation.onset_tables``) and the evidence off span(G) (``isolation.off_surface``
+        on the episode window, or
+        ``isolation.off_surface_trend`` on the trend of its partial sums since the
+        declaration: what no surface fault of any shape makes; each chi-square with p - 2
+        dof under any surface fault), from the declaration until its alert. A sensor is
+        named only with that evidence beyond ``2 sensor_off_nats``, and then once its step
+        (best onset) beats every surface step (best onset) by ``2 sensor_nats`` and by
+        ``sensor_margin`` of its own GLR, or at ``sensor_wait_s`` (the sensor of the best
+        step; a sensor named stays named: its reading is distrusted until reset). The alert
+        goes out then, or when a surface step beats every sensor step by ``2 sensor_nats``
+        without that evidence, or at ``sensor_wait_s`` without it (a surface, the usual
+        isolation). The step GLRs alone named a gyro for losses of effectiveness and stuck
+        surfaces (not steps: a gyro step can fit them better than a surface step), and a
+        surface for slow gyro faults. What the alert said, sensor or surface, stands: a
+        surface fault's later course (a loss, a float: not steps) is no evidence of a sensor
+        step. A reading repeated exactly ``stuck_repeats`` samples in a row (``_repeats``;
+        white measurement noise never repeats a value, a surface fault leaves the noise on
+        every reading) is stuck: that sensor is named at once, the longest repeated one (a
+        stuck gyro was named a surface in 7-8 of 8 runs by the step GLRs: a frozen reading
+        is no step). Returns ``iso`` with the sensor rows as 2 + sensor index; the rows with
+        two surface faults keep their isolation."""
         iso = np.where(self.multi, self.iso, iso)
         if not self._sensors:
             return iso
@@ -1069,7 +1080,12 @@ class Core(StateAttributes):
             # what no surface fault can make: the episode window's increments off span(G)
             E = isolation.off_surface(self.design.isolation, self._off_Q, self.ep_S[rows],
                                       self.ep_n[rows], self.ep_g[rows])
-            off = E > self._off_gap
+            # ... or in the trend of its partial sums since the declaration (consecutive
+            # increments only: none across a gap)
+            T = isolation.off_surface_trend(self.design.isolation, self._off_Q,
+                                            self.tr_S[rows, 1], self.tr_S[rows, 2],
+                                            self.tr_n[rows])
+            off = (E > self._off_gap) | ((T > self._off_gap) & (self.ep_g[rows] == 0))
             sdec = off & ((sd > np.maximum(self._sens_gap, self._sens_margin * l_sens))
                           | (self.pend_n[rows] >= self._wait))
             self.sens[rows[sdec]] = best[sdec]

@@ -62,8 +62,8 @@ import scipy.linalg
 
 __all__ = ["KINDS", "UNKNOWN", "IsolationParams", "make_params", "increment", "estimate",
            "window_cov", "declare", "classify", "onset_tables", "second_direction",
-           "second_leak", "pair_estimator", "off_surface_basis", "off_surface", "sensor_shapes",
-           "sensor_misfit"]
+           "second_leak", "pair_estimator", "off_surface_basis", "off_surface", "trend_cov",
+           "off_surface_trend", "sensor_shapes", "sensor_misfit"]
 
 KINDS = ("abrupt", "incipient", "intermittent", "stuck", "float", "loss", "unknown")
 UNKNOWN = KINDS.index("unknown")
@@ -425,6 +425,51 @@ def off_surface(params: IsolationParams, Q: np.ndarray, S: np.ndarray, n: np.nda
     z = S @ Q
     E = np.einsum("bk,bk->b", z, np.linalg.solve(M, z[..., None])[..., 0])
     return np.where(n > 0, E, 0.0)
+
+
+def trend_cov(params: IsolationParams, t: np.ndarray) -> np.ndarray:
+    """Covariance (..., p, p) of the trend ``z_t = sum_(m=0..t) (m - t/2) C_m`` of the partial
+    sums ``C_m = rho_1 + ... + rho_m`` (C_0 = 0) of t consecutive increments
+    (``off_surface_trend``): z_t = sum_k c_k rho_k with c_k = k (t + 1 - k) / 2, so (the
+    increments are MA(1), ``window_cov``)
+
+        Cov(z_t) = a_t Sigma + b_t lag = b_t (Sigma + lag) + (a_t - b_t) Sigma,
+        a_t = sum_k c_k^2 = t (t+1) (t+2) (t^2 + 2t + 2) / 120,
+        b_t = sum_k c_k c_(k+1) = (t+3) (t+2) (t+1) t (t-1) / 120,   a_t - b_t = t (t+1) (t+2) / 24
+
+    (the second form: lag ~ -Sigma, and a_t ~ b_t ~ t^5 / 120, so the first cancels)."""
+    tt = np.asarray(t, float)
+    b = (tt + 3.0) * (tt + 2.0) * (tt + 1.0) * tt * (tt - 1.0) / 120.0
+    dd = tt * (tt + 1.0) * (tt + 2.0) / 24.0
+    return b[..., None, None] * (params.Sigma + params.lag) + dd[..., None, None] * params.Sigma
+
+
+def off_surface_trend(params: IsolationParams, Q: np.ndarray, A1: np.ndarray, A2: np.ndarray,
+                      t: np.ndarray) -> np.ndarray:
+    """Evidence off span(G) in the *trend* of the window sums since a declaration: (batch,)
+
+        T = z' (Q' Cov(z_t) Q)^-1 z,   z = Q' (A2 - t/2 A1),   A1 = sum_m C_m,  A2 = sum_m m C_m
+
+    with C_m the sum of the first m increments after the declaration (``trend_cov``), i.e. the
+    least-squares slope of the partial sums C_0 .. C_t (times sum (m - t/2)^2). As for
+    ``off_surface``, a surface fault of any shape gives Q' C_m zero mean for every m, so T is
+    chi-square with p - 2 dof whatever the surface fault; a sensor's after-effect (W + D) e_i f
+    per increment (``sensor_shapes``) makes the partial sums a ramp. The window sum's evidence
+    (``off_surface``) weighs only its end point, whose noise (W v at the last sample, fresh
+    every sample) dominates the window sum's covariance for a gyro: the increments are nearly a
+    differenced white noise. The slope uses every partial sum, so its evidence grows ~t^3 (the
+    window sum's ~t^2) and its noise is not fresh every sample. Noise-free noncentrality of a
+    0.05 rad/s p-gyro bias over the 0.2 s from its onset: window sum 5.9 / 6.1 / 6.2 at 100 /
+    250 / 1000 Hz, the slope 23 / 54 / 206 (``tests/test_core_sensor_faults.py``
+    ``test_off_surface_trend_...``). 0 for t < 2 (no slope yet)."""
+    A1 = np.asarray(A1, float)
+    A2 = np.asarray(A2, float)
+    t = np.asarray(t)
+    tt = np.maximum(t, 2)
+    z = (A2 - 0.5 * tt[:, None] * A1) @ Q
+    M = np.einsum("pk,bpq,ql->bkl", Q, trend_cov(params, tt), Q)
+    T = np.einsum("bk,bk->b", z, np.linalg.solve(M, z[..., None])[..., 0])
+    return np.where(t >= 2, T, 0.0)
 
 
 def sensor_shapes(params: IsolationParams) -> tuple[np.ndarray, np.ndarray]:

@@ -108,6 +108,7 @@ X_WVS, X_EPSH, X_CNUM, X_CN, X_SENS, X_ANN, X_PEND, X_MULTI, X_CUS, X_FAULTS = (
 X_YLAST, X_SAMEN, X_GLRBNUM = (_IDX[k] for k in ("y_last", "same_n", "glr_bnum"))
 X_NEWSEG, X_EPSNEW, X_CDEN, X_CPOST, X_EPG, X_EPAGE, X_EPT = (
     _IDX[k] for k in ("new_seg", "eps_new", "cand_den", "cand_post", "ep_g", "ep_age", "ep_T"))
+X_TRS, X_TRN = (_IDX[k] for k in ("tr_S", "tr_n"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -783,6 +784,47 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g):
 
 
 @_jit
+def _off_surface_trend(pf, pi, dims, b, p, tr_S, tr_n):
+    """``isolation.off_surface_trend`` of row b: z' (Q' Cov(z_t) Q)^-1 z, z = Q' (A2 - t/2 A1),
+    Cov(z_t) = b_t (Sigma + lag) + (a_t - b_t) Sigma (``isolation.trend_cov``); 0 for t < 2."""
+    t = tr_n[b]
+    if t < 2:
+        return 0.0
+    k = dims[D_KOFF]
+    Q = _fm(pf, pi, F_OFFQ, (p, k))
+    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+    lag = _fm(pf, pi, F_ISOLAG, (p, p))
+    tt = float(t)
+    bt = (tt + 3.0) * (tt + 2.0) * (tt + 1.0) * tt * (tt - 1.0) / 120.0
+    dt = tt * (tt + 1.0) * (tt + 2.0) / 24.0
+    Om = np.empty((p, p))
+    for i in range(p):
+        for j in range(p):
+            Om[i, j] = bt * (Sigma[i, j] + lag[i, j]) + dt * Sigma[i, j]
+    M = np.empty((k, k))
+    z = np.empty((k, 1))
+    for a in range(k):
+        acc = 0.0
+        for q in range(p):
+            acc += Q[q, a] * (tr_S[2 * p + q, b] - 0.5 * tt * tr_S[p + q, b])
+        z[a, 0] = acc
+        for c in range(k):
+            acc = 0.0
+            for i in range(p):
+                v = 0.0
+                for j in range(p):
+                    v += Om[i, j] * Q[j, c]
+                acc += Q[i, a] * v
+            M[a, c] = acc
+    zz = z.copy()
+    sol = _solve_spd(M, zz, np.empty(k), k)
+    T = 0.0
+    for a in range(k):
+        T += z[a, 0] * sol[a, 0]
+    return T
+
+
+@_jit
 def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n, ep_g, ep_T):
     """``isolation.sensor_misfit`` of row b's episode window: the least misfit of a bias or a
     drift of any sensor, S' Omega^-1 S - (a' Omega^-1 S)^2 / (a' Omega^-1 a) (a drift's sum
@@ -822,7 +864,7 @@ def _sensor_misfit(pf, pi, dims, b, p, ep_S, ep_n, ep_g, ep_T):
 
 @_jit
 def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, announced, pend_n,
-                  cand_num, cand_den, ep_S, ep_n, ep_g, ep_T, same_n):
+                  cand_num, cand_den, ep_S, ep_n, ep_g, ep_T, same_n, tr_S, tr_n):
     """engine ``_sensor_stage`` for row b: (iso, the alert goes out now)."""
     if multi[b]:
         iso = iso_old
@@ -854,6 +896,8 @@ def _sensor_stage(pf, pi, dims, scal, b, p, iso, iso_old, fault, multi, sens, an
         thr = scal[S_SENSMARGIN] * ls
         E = _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g)
         off = E > scal[S_OFFGAP]
+        if not off and ep_g[b] == 0:   # ... or in the trend since the declaration
+            off = _off_surface_trend(pf, pi, dims, b, p, tr_S, tr_n) > scal[S_OFFGAP]
         if off and (sd > (gap if gap >= thr else thr) or pend_n[b] >= dims[D_WAIT]):
             sens[b] = best
         if dims[D_STUCK] > 0:       # a stuck reading (the longest repeated one) is named
@@ -1043,6 +1087,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     ep_g = _sv(si, so, X_EPG, 1, B)[0]
     ep_age = _sv(si, so, X_EPAGE, 1, B)[0]
     ep_T = _sv(sf, so, X_EPT, 1, B)[0]
+    tr_S = _sv(sf, so, X_TRS, 3 * p, B)
+    tr_n = _sv(si, so, X_TRN, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1542,6 +1588,10 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             ep_age[b] = n0 - 1
             ep_T[b] = 0.5 * n0 * (n0 - 1.0)
             iso_s[b] = -1
+            if sensors:         # the trend since the declaration (isolation.off_surface_trend)
+                tr_n[b] = 0
+                for k in range(3 * p):
+                    tr_S[k, b] = 0.0
             if not ext:
                 oi[b, 4] |= 1
             elif _declared(pf, pi, dims, b, p, eps_hist, eps_new, cand_num, cand_den, cand_n,
@@ -1588,6 +1638,12 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 if sensors and not announced[b]:   # ... and the onset candidates' filters
                     _candidates_grow(pf, pi, dims, b, p, eps_s, first[b], cand_num, cand_den,
                                      cand_n, cand_post)
+                    # ... and the trend of the partial sums since the declaration
+                    tr_n[b] += 1
+                    for q in range(p):
+                        tr_S[q, b] += rho[q, b]
+                        tr_S[p + q, b] += tr_S[q, b]
+                        tr_S[2 * p + q, b] += tr_n[b] * tr_S[q, b]
             if win_count[b] < W:
                 blk_f[0, b] += f_inst[0, b]
                 blk_f[1, b] += f_inst[1, b]
@@ -1617,7 +1673,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         if ext:
             iso, ann_now = _sensor_stage(pf, pi, dims, scal, b, p, iso, prev_iso, fault, multi,
                                          sens, announced, pend_n, cand_num, cand_den, ep_S,
-                                         ep_n, ep_g, ep_T, same_n)
+                                         ep_n, ep_g, ep_T, same_n, tr_S, tr_n)
             if ann_now:
                 oi[b, 4] |= 1
         iso_s[b] = iso if fault[b] else -1

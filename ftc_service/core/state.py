@@ -89,6 +89,9 @@ The fields (name: shape, dtype -- meaning):
   int -- vehicle samples (tested or not) from the window's first increment to the last;
   ``ep_T``: (B,) float -- the sum of its increments' offsets in vehicle samples (a drift's
   window sum, ``isolation.sensor_misfit``)
+* ``tr_S``: (B, 3, p) float -- since the declaration, while its alert waits (sensor naming): the
+  partial sum C_t of the episode's increments, sum_m C_m and sum_m m C_m; ``tr_n``: (B,) int --
+  t, their count (``isolation.off_surface_trend``)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -204,6 +207,9 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "ep_g": (np.int64, ()),
     "ep_age": (np.int64, ()),
     "ep_T": (np.float64, ()),
+    # the trend of the episode's partial sums since the declaration (sensor naming)
+    "tr_S": (np.float64, (3, "p")),
+    "tr_n": (np.int64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -285,6 +291,8 @@ class CoreState:
     ep_g: np.ndarray
     ep_age: np.ndarray
     ep_T: np.ndarray
+    tr_S: np.ndarray
+    tr_n: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -448,3 +456,5 @@ class StateAttributes:
     ep_g = _StateField()
     ep_age = _StateField()
     ep_T = _StateField()
+    tr_S = _StateField()
+    tr_n = _StateField()
