@@ -301,10 +301,16 @@ class ObserverConfig:
     disturbance is modelled, not decoupled; ``eigenvalues`` unused)."""
     eigenvalues: Vector = (-11.5397, -19.4274, -2.0692, -0.9755, -0.4240)
     residual: str = "left-ea"
+    # the Kalman residual's start after a (re)seed: "exact" the time-varying predictor from the
+    # seed's error covariance until the steady state (``core.observer.kalman_start``),
+    # "steady" the steady-state gain from the first sample
+    kalman_start: str = "steady"
 
     def validate(self, key: str) -> None:
         _check(self.residual in ("left-ea", "kalman"), f"{key}.residual",
                f"must be \"left-ea\" or \"kalman\", got {self.residual!r}")
+        _check(self.kalman_start in ("exact", "steady"), f"{key}.kalman_start",
+               f"must be \"exact\" or \"steady\", got {self.kalman_start!r}")
         _check(all(v < 0 for v in self.eigenvalues), f"{key}.eigenvalues",
                "must all be negative (stable observer, rad/s)")
         _check(len(set(self.eigenvalues)) == len(self.eigenvalues), f"{key}.eigenvalues",

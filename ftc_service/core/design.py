@@ -70,6 +70,12 @@ class Design:
     glr_kind: np.ndarray | None = None
     # the turbulence schedule (``[disturbance] schedule``, ``core.schedule``; None = off)
     schedule: schedule.ScheduleParams | None = None
+    # the Kalman residual's time-varying start (``[observer] kalman_start = "exact"``,
+    # ``observer.kalman_start``; None = the steady gain from the first sample): the predictor's
+    # gain L_k (N, n_o, m) and the innovations' weighting W_k (N, p, m) of the k-th tested
+    # sample after a (re)seed, k < N; from the N-th on ``obs.L`` and ``obs.W``
+    start_L: np.ndarray | None = None
+    start_W: np.ndarray | None = None
     # what the design left out of the configuration it was given, and why: one line each,
     # for the shell to log (the core does no I/O); ``cfg`` is the configuration as designed
     notes: tuple[str, ...] = ()
@@ -170,7 +176,10 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     ``ISOLATION_SIGNATURE_S`` (``H sum_k<K F^k B_o / K``, F = A_o - L C_o), not only its first
     sample: the predictor soon explains part of a step by the gusts. ``[robust] kalman_bound``
     (> 0) builds the model-error bound of this residual instead (``robust.make_predictor_params``
-    on :func:`aero_entries`, through the predictor's error transition F = A_o - L C_o)."""
+    on :func:`aero_entries`, through the predictor's error transition F = A_o - L C_o).
+    ``[observer] kalman_start = "exact"``: the time-varying predictor after each seed
+    (``observer.kalman_start``; returned last, None with "steady" or a start already
+    steady)."""
     rc = cfg.robust
     if rc.bound_gain > 0 and rc.uncertainty > 0:
         raise config.ConfigError("config key robust.bound_gain: the model-error bound is not "
@@ -217,7 +226,13 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
                                    min_samples=cfg.isolation.min_samples,
                                    ambiguity_nats=cfg.isolation.ambiguity_nats,
                                    Sigma=eye.copy(), lag=np.zeros((p, p)))
-    return obs, z, wp, bp, ip, (A_o, B_o, C_o)
+    start = None
+    if cfg.observer.kalman_start == "exact":
+        Lk, Wk = observer.kalman_start(A_o, C_o, Q_o, model.R, n, obs,
+                                       int(round(observer.KALMAN_START_MAX_S / T)))
+        if Lk.shape[0]:
+            start = (_ro(Lk), _ro(Wk))
+    return obs, z, wp, bp, ip, (A_o, B_o, C_o), start
 
 
 def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDesign,
@@ -353,9 +368,10 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
             notes += ("isolation.sensors turned off: the sensor-fault signatures are built for "
                       "observer.residual = \"left-ea\" only; this design (\"kalman\") names "
                       "surface faults only",)
-        obs, z, wp, bp, ip, (A_o, B_o, C_o) = _kalman(cfg, model)
+        obs, z, wp, bp, ip, (A_o, B_o, C_o), start = _kalman(cfg, model)
         wp_alt = bp_alt = noise = None
     else:
+        start = None
         obs, z, wp, bp, wp_alt, bp_alt, noise = _left_ea(cfg, model)
         A_o, B_o, C_o = model.A_d, model.B_d, model.C
         ip = isolation.make_params(z, obs.H, obs.W, obs.L, model.B_d, model.R,
@@ -432,4 +448,6 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                   window=window, window_block=block,
                   authority_horizon_s=mc.authority_horizon_s,
                   authority_persist=max(1, int(round(mc.authority_persist_s / T))),
-                  schedule=sched, notes=notes)
+                  schedule=sched, notes=notes,
+                  start_L=None if start is None else start[0],
+                  start_W=None if start is None else start[1])

@@ -61,7 +61,7 @@ _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by k
 # the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
 RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
                  "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded", "glr_num",
-                 "glr_age", "glr_k", "glr_bnum")
+                 "glr_age", "glr_k", "glr_bnum", "kal_k")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -612,6 +612,17 @@ class Core(StateAttributes):
         run = valid & self.seeded
         innov = self.y_minus_C(y, self.xhat)
         r = innov @ d.obs.W.T
+        # the Kalman residual's time-varying start (``Design.start_W``): the k-th tested sample
+        # after a seed weighted by its own S_k^-1/2 (its gain L_k in ``_predict``)
+        self._start_rows = None
+        if d.start_W is not None:
+            tv = np.nonzero(run & (self.kal_k < d.start_W.shape[0]))[0]
+            if tv.size:
+                k = self.kal_k[tv]
+                r[tv] = np.einsum("bpm,bm->bp", d.start_W[k], innov[tv])
+                self._start_rows = (tv, k)
+            self.kal_k = np.where(run, np.minimum(self.kal_k + 1, d.start_W.shape[0]),
+                                  self.kal_k)
         if seed_now.any():
             r[~run] = 0.0
             self.xhat[seed_now] = y[seed_now] @ d.obs_C_pinv.T
@@ -628,6 +639,7 @@ class Core(StateAttributes):
                 self.bound1[seed_now] = 0.0
                 self.phi1[seed_now] = 0.0
             self.seeded[seed_now] = True
+            self.kal_k[seed_now] = 0
         elif not run.all():
             r[~run] = 0.0
         every = run.all()
@@ -1337,10 +1349,15 @@ class Core(StateAttributes):
         U_eff = self._effective_inputs(u, fa)
         self.X = Xpost @ self._A.T + U_eff.reshape(B, -1) @ self._Bu.T
         self.pred_fa, self.pred_ueff = fa, U_eff      # kept to correct by the applied input
-        if d.schedule is not None:
-            self._sch_dc = schedule.predict(d.schedule, d.obs_A_d, d.obs.L, self._sch_dc, innov,
-                                            self._sch_innov, valid)
-        x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + innov @ d.obs.L.T
+        gain = innov @ d.obs.L.T
+        if self._start_rows is not None:      # the time-varying start's L_k (``_residual_test``)
+            assert d.start_L is not None
+            tv, k = self._start_rows
+            gain[tv] = np.einsum("bnm,bm->bn", d.start_L[k], innov[tv])
+        if d.schedule is not None:          # (the observer's correction L innov, as applied)
+            self._sch_dc = schedule.predict(d.schedule, d.obs_A_d, np.eye(gain.shape[1]),
+                                            self._sch_dc, gain, self._sch_innov, valid)
+        x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + gain
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample
         self.u_prev = u

@@ -51,13 +51,14 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "iso_Sigma", "iso_lag", "applied_res", "wp_restart", "rb_a0", "rb_c0", "rb_a1",
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
-           "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out")
+           "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out", "start_L",
+           "start_W")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
- F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO) = range(len(F_SLOTS))
+ F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
@@ -78,7 +79,7 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
  D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
- D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK, D_KB, D_NBF) = range(37)
+ D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK, D_KB, D_NBF, D_KALN) = range(38)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -109,6 +110,7 @@ X_YLAST, X_SAMEN, X_GLRBNUM = (_IDX[k] for k in ("y_last", "same_n", "glr_bnum")
 X_NEWSEG, X_EPSNEW, X_CDEN, X_CPOST, X_EPG, X_EPAGE, X_EPT = (
     _IDX[k] for k in ("new_seg", "eps_new", "cand_den", "cand_post", "ep_g", "ep_age", "ep_T"))
 X_TRS, X_TRN = (_IDX[k] for k in ("tr_S", "tr_n"))
+X_KALK = _IDX["kal_k"]
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -199,11 +201,14 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
           "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0),
           "pair_est": np.zeros(0), "pair_var": np.zeros(0), "sen_w": np.zeros(0),
-          "sen_wd": np.zeros(0)}
+          "sen_wd": np.zeros(0),
+          "start_L": d.start_L if d.start_L is not None else np.zeros(0),
+          "start_W": d.start_W if d.start_W is not None else np.zeros(0)}
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
-    dims = np.zeros(37, np.int64)
+    dims = np.zeros(38, np.int64)
+    dims[D_KALN] = 0 if d.start_L is None else d.start_L.shape[0]
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
     if core._sensors:
@@ -1089,6 +1094,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     ep_T = _sv(sf, so, X_EPT, 1, B)[0]
     tr_S = _sv(sf, so, X_TRS, 3 * p, B)
     tr_n = _sv(si, so, X_TRN, 1, B)[0]
+    kal_k = _sv(si, so, X_KALK, 1, B)[0]
+    NK = dims[D_KALN]               # the Kalman residual's time-varying start (0: none)
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1216,6 +1223,18 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 acc1[b] += c * innov[j, b]
         for b in range(B):
             r[i, b] = acc1[b] if run[b] else 0.0
+    if NK > 0:
+        # the time-varying start (engine ``_residual_test``): the k-th tested sample after a
+        # seed weighted by its own S_k^-1/2 (its gain L_k in the prediction below)
+        Wk = _fm(pf, pi, F_STARTW, (NK, p, m))
+        for b in range(B):
+            k = kal_k[b]
+            if run[b] and k < NK:
+                for i in range(p):
+                    acc = 0.0
+                    for j in range(m):
+                        acc += Wk[k, i, j] * innov[j, b]
+                    r[i, b] = acc
     if any_seed:
         wps = _fv(pf, pi, F_WPSTART)
         wps1 = _fv(pf, pi, F_WPSTART1)
@@ -1250,6 +1269,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     for k in range(p * NEr):
                         phi1[k, b] = 0.0
                 seeded[b] = True
+                kal_k[b] = 0
 
     # -- 2: whitening (exact innovations filter of each channel)
     wz = _fv(pf, pi, F_WZ)
@@ -2001,6 +2021,24 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 acc3[b] += innov[j, b] * c
         for b in range(B):
             xn[i, b] = acc1[b] + acc2[b] + acc3[b]
+    if NK > 0:      # the time-varying start's gain L_k (engine ``_predict``)
+        Lk = _fm(pf, pi, F_STARTL, (NK, n, m))
+        for b in range(B):
+            k = kal_k[b]
+            if run[b]:
+                if k < NK:
+                    for i in range(n):
+                        a1 = 0.0
+                        for j in range(n):
+                            a1 += xhat[j, b] * Ad[i, j]
+                        a2 = 0.0
+                        for j in range(2):
+                            a2 += of[b, j] * Bd[i, j]
+                        acc = 0.0
+                        for j in range(m):
+                            acc += innov[j, b] * Lk[k, i, j]
+                        xn[i, b] = a1 + a2 + acc
+                    kal_k[b] = k + 1
     for b in range(B):
         if valid[b]:
             for i in range(n):

@@ -44,7 +44,14 @@ from config.errors import FtcError
 
 __all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
            "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
-           "decoupling_gain", "kalman_design", "augment_gusts"]
+           "decoupling_gain", "kalman_design", "augment_gusts", "kalman_start",
+           "KALMAN_START_RTOL", "KALMAN_START_MAX_S"]
+
+# the time-varying start of the Kalman predictor (:func:`kalman_start`) ends once its gain and
+# innovations' weighting are within this (relative, max entry) of the steady state, or after
+# KALMAN_START_MAX_S seconds at the latest
+KALMAN_START_RTOL = 1e-6
+KALMAN_START_MAX_S = 10.0
 
 
 class DesignError(FtcError, ValueError):
@@ -377,6 +384,66 @@ def kalman_design(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray
     if not np.max(np.abs(eig)) < 1.0:
         raise DesignError("the Kalman predictor is not stable")
     return ObserverDesign(L=L, W=W, H=W @ C, eigenvalues=eig, T=np.eye(A_d.shape[0]))
+
+
+def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
+                 n_plant: int, steady: ObserverDesign, max_samples: int,
+                 rtol: float = KALMAN_START_RTOL) -> tuple[np.ndarray, np.ndarray]:
+    """The time-varying Kalman predictor from the observer's seed until its steady state.
+
+    The predictor is (re)seeded from one measurement, xhat_0 = C^+ y_0 (``engine``): the
+    plant states' error is then the sensor noise through C^+, e_0 = -C^+ v_0 (a diffuse prior
+    on them, exact for a square C), and the unmeasured shaping-filter states (the gusts,
+    :func:`augment_gusts`) start at 0, their error the gusts' stationary covariance P_g
+    (A_g P_g A_g' + Q_g = P_g). The seed sample's innovation is C (x_0 - xhat_0) ~ 0, so the
+    first prediction's error covariance is P_1 = A_d P_0 A_d' + Q_d with
+    P_0 = blockdiag(C^+ R C^+', P_g), much larger than the steady state's P on the heading
+    (R_psi against a well-filtered integral of r) and roll rate. With the steady gain L the
+    first innovations are then larger than S and correlated (the heading's ~1.7 S at the first
+    sample, a bias decaying over ~20 samples at 100 Hz on the JSBSim Aerosonde): a 2 sigma
+    SPRT fired on them. The exact predictor from that P_1 (Kalman 1960; Anderson & Moore,
+    *Optimal Filtering*, 1979, ch. 3) has white innovations e_k with covariance
+    S_k = C P_k C' + R at every sample,
+
+        L_k = A_d P_k C' S_k^-1,   P_(k+1) = A_d P_k A_d' + Q_d - L_k S_k L_k',   r_k = S_k^-1/2 e_k
+
+    (the symmetric root, as :func:`kalman_design`'s W), and P_k -> P, L_k -> L, S_k -> S.
+
+    Returns (L_k (N, n, m), W_k (N, p, m)) for the k-th tested sample after a seed, k < N,
+    N the first k at which both are within ``rtol`` (relative to the largest entry) of
+    ``steady``'s L and W, at most ``max_samples``; from the N-th sample on the steady ones.
+    ``n_plant``: the plant's states (the first ones; the rest are the shaping filters)."""
+    import scipy.linalg
+    A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
+    n = A_d.shape[0]
+    P0 = np.zeros((n, n))
+    Cp = np.linalg.pinv(C[:, :n_plant])
+    P0[:n_plant, :n_plant] = Cp @ R @ Cp.T
+    if n > n_plant:
+        Pg = scipy.linalg.solve_discrete_lyapunov(A_d[n_plant:, n_plant:],
+                                                  Q_d[n_plant:, n_plant:])
+        P0[n_plant:, n_plant:] = 0.5 * (Pg + Pg.T)
+    P = A_d @ P0 @ A_d.T + Q_d
+    Ls, Ws = [], []
+    tol_L = rtol * float(np.abs(steady.L).max())
+    tol_W = rtol * float(np.abs(steady.W).max())
+    for _ in range(int(max_samples)):
+        P = 0.5 * (P + P.T)
+        S = C @ P @ C.T + R
+        S = 0.5 * (S + S.T)
+        L = A_d @ P @ C.T @ np.linalg.inv(S)
+        mu, U = np.linalg.eigh(S)
+        W = (U / np.sqrt(mu)) @ U.T
+        W = 0.5 * (W + W.T)
+        if (np.abs(L - steady.L).max() <= tol_L and np.abs(W - steady.W).max() <= tol_W):
+            break
+        Ls.append(L)
+        Ws.append(W)
+        P = A_d @ P @ A_d.T + Q_d - L @ S @ L.T
+    m, p = C.shape[0], steady.W.shape[0]
+    if not Ls:
+        return np.zeros((0, n, m)), np.zeros((0, p, m))
+    return np.array(Ls), np.array(Ws)
 
 
 def decoupling_gain(F: np.ndarray, H: np.ndarray, E: np.ndarray, discrete: bool = True,

@@ -92,6 +92,8 @@ The fields (name: shape, dtype -- meaning):
 * ``tr_S``: (B, 3, p) float -- since the declaration, while its alert waits (sensor naming): the
   partial sum C_t of the episode's increments, sum_m C_m and sum_m m C_m; ``tr_n``: (B,) int --
   t, their count (``isolation.off_surface_trend``)
+* ``kal_k``: (B,) int -- samples tested since the FDI observer's last (re)seed, up to the
+  length of the Kalman residual's time-varying start (``Design.start_L``; 0 without it)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -210,6 +212,8 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     # the trend of the episode's partial sums since the declaration (sensor naming)
     "tr_S": (np.float64, (3, "p")),
     "tr_n": (np.int64, ()),
+    # the Kalman residual's time-varying start (``Design.start_L``); after the others
+    "kal_k": (np.int64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -293,6 +297,7 @@ class CoreState:
     ep_T: np.ndarray
     tr_S: np.ndarray
     tr_n: np.ndarray
+    kal_k: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -458,3 +463,4 @@ class StateAttributes:
     ep_T = _StateField()
     tr_S = _StateField()
     tr_n = _StateField()
+    kal_k = _StateField()
