@@ -305,12 +305,15 @@ class ObserverConfig:
     # seed's error covariance until the steady state (``core.observer.kalman_start``),
     # "steady" the steady-state gain from the first sample
     kalman_start: str = "steady"
+    kalman_start_gust: float = 1.0     # the gust states' prior at the seed, x stationary (0..1)
 
     def validate(self, key: str) -> None:
         _check(self.residual in ("left-ea", "kalman"), f"{key}.residual",
                f"must be \"left-ea\" or \"kalman\", got {self.residual!r}")
         _check(self.kalman_start in ("exact", "steady"), f"{key}.kalman_start",
                f"must be \"exact\" or \"steady\", got {self.kalman_start!r}")
+        _check(0.0 <= self.kalman_start_gust <= 1.0, f"{key}.kalman_start_gust",
+               "must be in [0, 1] (a fraction of the gusts' stationary covariance)")
         _check(all(v < 0 for v in self.eigenvalues), f"{key}.eigenvalues",
                "must all be negative (stable observer, rad/s)")
         _check(len(set(self.eigenvalues)) == len(self.eigenvalues), f"{key}.eigenvalues",

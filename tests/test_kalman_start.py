@@ -79,6 +79,15 @@ def test_key_off_on_and_refused():
         is None
     with pytest.raises(config.ConfigError, match="observer.kalman_start"):
         config.load_dict({"observer": {"kalman_start": "soon"}})
+    with pytest.raises(config.ConfigError, match="observer.kalman_start_gust"):
+        config.load_dict({"observer": {"kalman_start_gust": 1.5}})
+    # the gusts' prior at the seed: 0 (known 0) gives smaller first gains than the stationary
+    c0 = config.load_dict({**KALMAN, "observer": {"residual": "kalman", "kalman_start": "exact",
+                                                  "kalman_start_gust": 0.0}})
+    d0 = design(c0, 100.0)
+    assert d0.start_L is not None
+    g = slice(d1.model.n, None)                      # the gust states' rows of the gain
+    assert np.abs(d0.start_L[0][g]).max() < np.abs(d1.start_L[0][g]).max()
 
 
 @pytest.mark.parametrize("start", ["exact", "steady"])

@@ -229,7 +229,8 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     start = None
     if cfg.observer.kalman_start == "exact":
         Lk, Wk = observer.kalman_start(A_o, C_o, Q_o, model.R, n, obs,
-                                       int(round(observer.KALMAN_START_MAX_S / T)))
+                                       int(round(observer.KALMAN_START_MAX_S / T)),
+                                       cfg.observer.kalman_start_gust)
         if Lk.shape[0]:
             start = (_ro(Lk), _ro(Wk))
     return obs, z, wp, bp, ip, (A_o, B_o, C_o), start

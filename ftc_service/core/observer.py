@@ -388,7 +388,8 @@ def kalman_design(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray
 
 def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
                  n_plant: int, steady: ObserverDesign, max_samples: int,
-                 rtol: float = KALMAN_START_RTOL) -> tuple[np.ndarray, np.ndarray]:
+                 gust_prior: float = 1.0, rtol: float = KALMAN_START_RTOL
+                 ) -> tuple[np.ndarray, np.ndarray]:
     """The time-varying Kalman predictor from the observer's seed until its steady state.
 
     The predictor is (re)seeded from one measurement, xhat_0 = C^+ y_0 (``engine``): the
@@ -412,7 +413,10 @@ def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     Returns (L_k (N, n, m), W_k (N, p, m)) for the k-th tested sample after a seed, k < N,
     N the first k at which both are within ``rtol`` (relative to the largest entry) of
     ``steady``'s L and W, at most ``max_samples``; from the N-th sample on the steady ones.
-    ``n_plant``: the plant's states (the first ones; the rest are the shaping filters)."""
+    ``n_plant``: the plant's states (the first ones; the rest are the shaping filters);
+    ``gust_prior`` (0..1): the shaping-filter states' prior is ``gust_prior`` P_g (1: a seed in
+    developed turbulence, a re-seed after a gap; 0: gusts known to be 0 at the seed, the
+    measurement's noise alone)."""
     import scipy.linalg
     A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
     n = A_d.shape[0]
@@ -422,7 +426,7 @@ def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     if n > n_plant:
         Pg = scipy.linalg.solve_discrete_lyapunov(A_d[n_plant:, n_plant:],
                                                   Q_d[n_plant:, n_plant:])
-        P0[n_plant:, n_plant:] = 0.5 * (Pg + Pg.T)
+        P0[n_plant:, n_plant:] = float(gust_prior) * 0.5 * (Pg + Pg.T)
     P = A_d @ P0 @ A_d.T + Q_d
     Ls, Ws = [], []
     tol_L = rtol * float(np.abs(steady.L).max())
