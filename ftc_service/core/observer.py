@@ -400,10 +400,11 @@ def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     first prediction's error covariance is P_1 = A_d P_0 A_d' + Q_d with
     P_0 = blockdiag(C^+ R C^+', P_g), much larger than the steady state's P on the heading
     (R_psi against a well-filtered integral of r) and roll rate. With the steady gain L the
-    first innovations are then larger than S and correlated (the heading's ~1.7 S at the first
-    sample, a bias decaying over ~20 samples at 100 Hz on the JSBSim Aerosonde): a 2 sigma
-    SPRT fired on them. The exact predictor from that P_1 (Kalman 1960; Anderson & Moore,
-    *Optimal Filtering*, 1979, ch. 3) has white innovations e_k with covariance
+    first innovations are then larger than S and correlated (docs/results/detection.md, "The
+    Kalman residual's start": on the JSBSim Aerosonde's design the heading's up to 1.7 S,
+    decaying over ~20 samples at 100 Hz): a 2 sigma SPRT fired on them. The exact predictor
+    from that P_1 (Kalman 1960; Anderson & Moore, *Optimal Filtering*, 1979, ch. 3) has white
+    innovations e_k with covariance
     S_k = C P_k C' + R at every sample,
 
         L_k = A_d P_k C' S_k^-1,   P_(k+1) = A_d P_k A_d' + Q_d - L_k S_k L_k',   r_k = S_k^-1/2 e_k
