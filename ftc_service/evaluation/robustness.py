@@ -91,7 +91,9 @@ surfaces among its faults after this single one: a spurious pair, ``[isolation] 
 ``detected_frac`` (the first fault, within ``WINDOW_S``), ``both_named_frac`` (both surfaces
 among the core's faults at some sample), ``both_named_at_end_frac`` (still at the end, RECOVERY_S
 after onset), ``second_delay_s_median``, ``second_delay_s_p95`` (from the second fault's onset
-to both named)}] (FTC flights only, seeds of their own);
+to both named), ``pair_model_at_end_frac`` (the pair's bank model flying at the end),
+``unrecoverable_frac``, ``phi_max_deg_median``, ``phi_max_deg_max``, ``phi_within_limit_frac``
+(from the first onset, the recoverable runs)}] (FTC flights only, seeds of their own);
 ``baselines`` {detector: {``threshold``, ``false_alarms``, ``false_alarms_per_hour``,
 ``faults`` [{``scenario``, ``runs``, ``detected_frac``, ``delay_s_median``, ``delay_s_p95``}]}};
 ``roc`` {detector: {``levels``, ``level_unit``, ``fa_per_hour``, ``detected_frac``}}.
@@ -590,6 +592,17 @@ class BothNamed:
         return np.zeros(self.t.shape[0], bool)
 
 
+class ActiveAtEnd:
+    """Per row, the bank model (index into ``Design.bank``) flying at the last sample."""
+
+    def __init__(self, rows: int):
+        self.model = np.zeros(rows, int)
+
+    def update(self, t, res, y, x):
+        self.model = np.asarray(res.controller, int).copy()
+        return np.zeros(self.model.shape[0], bool)
+
+
 def _chunk_calibration(setup: CaseSetup, case: Case, rate: float, rows: int, dur: float,
                        seed: int, draw: int) -> dict:
     cfg = setup.cfg
@@ -676,30 +689,48 @@ def _chunk_pairs(setup: CaseSetup, case: Case, rate: float, runs: int, seed: int
     specs = [parse_scenario(s) for s in PAIR_FAULTS for _ in range(runs)]
     fr = fault_rows(specs)
     both = BothNamed(len(specs))
-    tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, monitors=[both])
+    phi = PhiMax(fr.onset_s)
+    act = ActiveAtEnd(len(specs))
+    tr = _fly(d, case, cfg, fr, ONSET_S + RECOVERY_S, seed, draw, monitors=[both, phi, act])
     return {"first": tr.first_detection_s.tolist(),
             "act_decl": tr.actuator_at_declaration.tolist(), "both_t": both.t.tolist(),
             "both_end": both.end.tolist(),
-            "second_onset": np.max(np.asarray(fr.surface_onset_s), axis=1).tolist()}
+            "second_onset": np.max(np.asarray(fr.surface_onset_s), axis=1).tolist(),
+            "pair_model_end": [d.bank[i].kind == "pair" for i in act.model.tolist()],
+            "unrecoverable": tr.unrecoverable.tolist(), "phi_max": phi.max.tolist()}
 
 
-def _pairs_summary(runs: int, pa: dict) -> list[dict]:
+def _pairs_summary(runs: int, pa: dict, phi_limit_deg: float = PHI_LIMIT_DEG) -> list[dict]:
     """Per PAIR_FAULTS entry: the first fault detected within WINDOW_S (fraction), both
     surfaces named (at any time after the first onset, and still at the end), the delay from
-    the second fault's onset to both being named (median, p95, s)."""
+    the second fault's onset to both being named (median, p95, s), the pair's bank model
+    flying at the end (fraction), the runs called unrecoverable, and the largest |phi| from
+    the first onset to the end (deg) of the others (median, max, within ``phi_limit_deg``)."""
     first = np.asarray(pa["first"], float) - ONSET_S
     both = np.asarray(pa["both_t"], float) - np.asarray(pa["second_onset"], float)
     end = np.asarray(pa["both_end"], bool)
+    n = end.shape[0]
+    pair_end = np.asarray(pa.get("pair_model_end", np.zeros(n, bool)), bool)
+    unrec = np.asarray(pa.get("unrecoverable", np.zeros(n, bool)), bool)
+    phimax = np.degrees(np.asarray(pa.get("phi_max", np.full(n, np.nan)), float))
     out = []
     for i, spec in enumerate(PAIR_FAULTS):
         sl = slice(i * runs, (i + 1) * runs)
         det = np.isfinite(first[sl]) & (first[sl] > 0) & (first[sl] <= WINDOW_S + 1e-9)
         named = np.isfinite(both[sl])
         med, p95 = _stat(np.where(named & (both[sl] > 0), both[sl], np.nan))
+        ph = phimax[sl][~unrec[sl]]
+        ph = ph[np.isfinite(ph)]
         out.append({"scenario": spec, "runs": runs, "detected_frac": float(det.mean()),
                     "both_named_frac": float(named.mean()),
                     "both_named_at_end_frac": float(end[sl].mean()),
-                    "second_delay_s_median": med, "second_delay_s_p95": p95})
+                    "second_delay_s_median": med, "second_delay_s_p95": p95,
+                    "pair_model_at_end_frac": float(pair_end[sl].mean()),
+                    "unrecoverable_frac": float(unrec[sl].mean()),
+                    "phi_max_deg_median": float(np.median(ph)) if ph.size else None,
+                    "phi_max_deg_max": float(np.max(ph)) if ph.size else None,
+                    "phi_within_limit_frac": (float(np.mean(ph <= phi_limit_deg)) if ph.size
+                                              else None)})
     return out
 
 
@@ -1052,7 +1083,8 @@ def robustness(cfg: config.Config, quick: bool = False, seed: int = 0, jobs: int
             summ = _summarise(c, r, bud.part(c)[2][r], calib[(c.name, r)],
                               got[(c.name, r, "nofault")], _merge_rows(got[(c.name, r, "ftc")]),
                               _merge_rows(got[(c.name, r, "nominal")]))
-            summ["pairs"] = _pairs_summary(bud.part(c)[2][r], got[(c.name, r, "pairs")][0])
+            summ["pairs"] = _pairs_summary(bud.part(c)[2][r], got[(c.name, r, "pairs")][0],
+                                           c.phi_limit_deg)
             summ["no_fault_hours_asked"] = bud.hours(r, c)
             summ["false_alarm_events"] = [e for ch in got.get((c.name, r, "nofault"), [])
                                           for e in ch["alarms"]]
@@ -1319,15 +1351,21 @@ def pair_table(c: dict) -> list[str]:
     onset to both named."""
     lines = [f"{c['name']} at {c['rate_hz']:g} Hz, pairs of surface faults", "",
              "| pair | first detected | both named (at the end) | second named after its "
-             "onset, median / p95 ms |", "|---|---|---|---|"]
+             "onset, median / p95 ms | pair model at the end | max abs(phi) median / max "
+             "deg | phi ok | unrecoverable |", "|---|---|---|---|---|---|---|---|"]
     for f in c.get("pairs", []):
         parts = [x.strip() for x in f["scenario"].split("+")]
         name = " + ".join(f"{_short(x)} @{x.partition('@')[2].partition(':')[0]} s"
                           for x in parts)
+        ph = f.get("phi_max_deg_median")
+        phs = "-" if ph is None else f"{ph:.1f} / {f['phi_max_deg_max']:.1f}"
         lines.append(f"| {name} | "
                      f"{_pct(f['detected_frac'])} | {_pct(f['both_named_frac'])} "
                      f"({_pct(f['both_named_at_end_frac'])}) | "
-                     f"{_ms(f['second_delay_s_median'])} / {_ms(f['second_delay_s_p95'])} |")
+                     f"{_ms(f['second_delay_s_median'])} / {_ms(f['second_delay_s_p95'])} | "
+                     f"{_pct(f.get('pair_model_at_end_frac'))} | {phs} | "
+                     f"{_pct(f.get('phi_within_limit_frac'))} | "
+                     f"{_pct(f.get('unrecoverable_frac'))} |")
     return lines
 
 
