@@ -229,18 +229,24 @@ def test_robustness_json_contract_linear_cases(cfg, tmp_path):
 
 def test_robustness_pair_rows_name_both_surfaces_with_the_watch_on():
     """The pair rows (PAIR_FAULTS, issue 14) on the design model: with ``[isolation]
-    second_fault`` on, both surfaces named in every run, the second after its onset, and no
-    single fault gets a second surface; off, the pair reports its first fault only."""
+    second_fault`` on and the pair's bank model (``aileron_rudder_bias``) in ``[mmst]
+    models``, both surfaces named in every run, the second after its onset, the pair's model
+    flying at the end and |phi| within PHI_LIMIT_DEG, and no single fault gets a second
+    surface; off, the pair reports its first fault only."""
     bud = rb.Budget(rates_hz=(100.0,), nofault={100.0: (1, 2, 2.0)},
                     calibration={100.0: (2, 2.0)}, fault_runs={100.0: 2})
     for on in (True, False):
-        cfg = config.load(overrides={"isolation": {"second_fault": on}})
+        cfg = config.load(overrides={"isolation": {"second_fault": on},
+                                     "mmst": {"models": list(config.MODEL_NAMES)}})
         c = rb.robustness(cfg, budget=bud, quiet=True, cases=["nominal"])["cases"][0]
         for f in c["pairs"]:
             assert f["detected_frac"] == 1.0, f
             assert f["both_named_frac"] == f["both_named_at_end_frac"] == (1.0 if on else 0.0), f
+            assert f["pair_model_at_end_frac"] == (1.0 if on else 0.0), f
             if on:
+                assert f["unrecoverable_frac"] == 0.0, f
                 assert 0.0 < f["second_delay_s_median"] <= f["second_delay_s_p95"] < 1.0, f
+                assert f["phi_within_limit_frac"] == 1.0, f
         assert all(f["second_surface_named_frac"] == 0.0 for f in c["faults"]), c["faults"]
         assert "pairs of surface faults" in "\n".join(rb.pair_table(c))
 

@@ -75,3 +75,41 @@ def test_left_ea_watch_is_the_exact_projection():
         assert np.array_equal(core._sec_a[j], a)
         assert abs(float(a @ d.isolation.G[:, j])) < 1e-9 * np.linalg.norm(a) \
             * np.linalg.norm(d.isolation.G[:, j])
+
+
+@pytest.mark.slow
+def test_jsbsim_pairs_fly_the_pair_model_and_hold_the_bank():
+    """The second-surface watch and the pair's bank model (``[isolation] second_fault``,
+    ``aileron_rudder_bias`` in ``[mmst] models``) on the JSBSim Aerosonde in calm air
+    (``ftc-eval robustness``'s pair rows, PAIR_FAULTS, 2 runs each, their seeds): every run
+    either names both surfaces and ends flying the pair's model (MMST after the second
+    isolation) with |phi| <= PHI_LIMIT_DEG (10 deg) from the first onset to 5 s after it, or
+    is called unrecoverable (the 0.3 rad aileron step can be: then the watch stops); the two
+    0.1 rad pairs are never unrecoverable. Measured (``ftc-eval --config FILE robustness
+    --quick --rates 100 --case aerosonde-calm``, FILE both on, 4 runs): pair model at the end
+    100 / 100 / 75 %, max |phi| 7.8 deg."""
+    from aerosonde.linearise import airframe_config
+    from ftc_service.evaluation import robustness as rb
+    cfg = config.load(overrides={"isolation": {"second_fault": True},
+                                 "mmst": {"models": list(config.MODEL_NAMES)}})
+    assert "aileron_rudder_bias" in cfg.mmst.models
+    ci = [i for i, c in enumerate(rb.CASES) if c.name == "aerosonde-calm"][0]
+    case = rb.CASES[ci]
+    runs = 2
+    su = rb.CaseSetup(airframe_config(cfg, case.airframe).cfg)
+    pa = rb._chunk_pairs(su, case, 100.0, runs, rb._seed(0, ci, 0, 3, 0),
+                         rb._draw_seed(0, ci, 3, 0))
+    end = np.asarray(pa["both_end"], bool)
+    pair = np.asarray(pa["pair_model_end"], bool)
+    unrec = np.asarray(pa["unrecoverable"], bool)
+    phi = np.degrees(np.asarray(pa["phi_max"], float))
+    for k, spec in enumerate(rb.PAIR_FAULTS):
+        for i in range(k * runs, (k + 1) * runs):
+            row = (spec, bool(end[i]), bool(pair[i]), bool(unrec[i]), float(phi[i]))
+            if k < 2:
+                assert not unrec[i], row
+            if not unrec[i]:
+                assert end[i] and pair[i], row
+                assert phi[i] <= rb.PHI_LIMIT_DEG, row
+    summ = rb._pairs_summary(runs, pa)
+    assert [s["scenario"] for s in summ] == list(rb.PAIR_FAULTS)
