@@ -335,9 +335,17 @@ class SprtConfig:
     # the Kalman residual's GLR: nats added to glr_nats per signature (one value: every
     # signature; two: per surface [aileron, rudder]; 2 len(glr_shapes): per shape and surface)
     glr_extra_nats: tuple[float, ...] = (0.0,)
+    # the Kalman residual's GLR: time constant (s) of the slow mean taken off its input per
+    # measured channel [beta, p, r, phi, psi] (one value: every channel; 0 = none)
+    glr_highpass_s: tuple[float, ...] = (0.0,)
 
     def validate(self, key: str) -> None:
         _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
+        _check(len(self.glr_highpass_s) >= 1
+               and all(v == 0.0 or (math.isfinite(v) and 0.0 < v <= 3600.0)
+                       for v in self.glr_highpass_s),
+               f"{key}.glr_highpass_s", "must be a non-empty list of time constants in "
+               "(0, 3600] s, or 0 (none)")
         _check(len(self.innovation_margin) >= 1
                and all(v >= 1.0 and math.isfinite(v) for v in self.innovation_margin),
                f"{key}.innovation_margin", "must be a non-empty list of factors >= 1")

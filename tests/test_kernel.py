@@ -110,9 +110,11 @@ def _assert_same_step(k, ra, rb, ref, ker) -> None:
             (f, k, getattr(ra, f), getattr(rb, f))
     for name in FIELDS:
         a, b = getattr(ref.state, name), getattr(ker.state, name)
-        if name == "cand_num":
+        if name == "cand_num" or (name == "glr_num" and ref.design.glr_hp is not None):
             # each entry a sum of up to R p products (einsum against a loop: another order),
-            # terms as large as the row's largest entry: 1e-12 of that scale
+            # terms as large as the row's largest entry: 1e-12 of that scale (so are the
+            # GLR's sums psi' eta over its candidates; with [sprt] glr_highpass_s at 1 kHz they
+            # reach 4e5 and a cancelling entry is 1e-11 apart, the innovations' last bits)
             scale = 1.0 + np.abs(a).reshape(a.shape[0], -1).max(axis=1)
             assert np.all(np.abs(a - b).reshape(a.shape[0], -1).max(axis=1)
                           <= 1e-12 * scale), (name, k)
@@ -275,6 +277,26 @@ def test_kalman_residual_step_glr_agrees_with_reference(rate, margin, extra):
         glr_alone += int((ref._glr_alarm & ~(ra.sprt >= ref.design.sprt.upper).any(axis=1)).sum())
     assert seen & EVENT_DETECTED and seen & EVENT_CLEARED, seen
     assert glr_alone > 0
+
+
+@pytest.mark.parametrize("rate,hp", [(100.0, [0.0, 0.0, 0.5, 0.0, 0.0]),
+                                     (1000.0, [0.3, 2.0, 0.5, 0.0, 1.0])])
+def test_kalman_glr_highpass_step_agrees_with_reference(rate, hp):
+    """The GLR's input less its slow mean (``[sprt] glr_highpass_s``, ``design.glr_highpass``;
+    the mean state ``glr_mean``) steps as the reference, to 1e-12, the mean nonzero, with
+    GLR alarms."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0,
+                                               "glr_highpass_s": hp}})
+    glr_alone = 0
+    mean = 0.0
+    for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0):
+        assert ref.design.glr_hp is not None and ker.backend == "numba"
+        assert not ker.kernel_refused
+        _assert_same_step(k, ra, rb, ref, ker)
+        glr_alone += int((ref._glr_alarm & ~(ra.sprt >= ref.design.sprt.upper).any(axis=1)).sum())
+        mean = max(mean, float(np.max(np.abs(ref.glr_mean))))
+    assert glr_alone > 0 and mean > 0.0
 
 
 @pytest.mark.parametrize("rate,kb,kb_glr", [(100.0, 0.1, 0.0), (100.0, 0.1, 0.05),

@@ -18,7 +18,8 @@ from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "GLR_SHAPE_KINDS",
-           "glr_signatures", "glr_extra_nats", "innovation_margin", "aero_entries"]
+           "glr_signatures", "glr_extra_nats", "glr_highpass", "innovation_margin",
+           "aero_entries"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
 # of several samples (same evidence, bounded cost).
@@ -68,6 +69,9 @@ class Design:
     glr_nats: np.ndarray | None = None
     glr_stride: int = 1
     glr_kind: np.ndarray | None = None
+    # the GLR's input less its slow mean (``[sprt] glr_highpass_s``, :func:`glr_highpass`):
+    # per channel (p,) the mean's gain 1 - exp(-T / tau) (0: none); None = off everywhere
+    glr_hp: np.ndarray | None = None
     # the turbulence schedule (``[disturbance] schedule``, ``core.schedule``; None = off)
     schedule: schedule.ScheduleParams | None = None
     # the Kalman residual's time-varying start (``[observer] kalman_start = "exact"``,
@@ -312,6 +316,40 @@ def glr_extra_nats(cfg: config.Config, J: int) -> np.ndarray:
     return v.copy()
 
 
+def glr_highpass(cfg: config.Config, psi: np.ndarray, T: float
+                 ) -> tuple[np.ndarray | None, np.ndarray, np.ndarray]:
+    """``[sprt] glr_highpass_s``: the GLR reads each innovation less its slow mean, and the
+    fault signatures through the same filter. Returns (w, psi_hp, den_hp): w (p,) the mean's
+    gain per sample, 1 - exp(-T / tau_i) (0 where tau_i = 0; None when no channel has one),
+    and the signatures and their cumulative energy as the filtered GLR sees them.
+
+    Per channel i with tau_i > 0, the GLR's input is e_i(k) = eta_i(k) - m_i(k), the mean
+    before the sample, m_i(k + 1) = m_i(k) + w_i (eta_i(k) - m_i(k)) (an exponential mean of
+    time constant tau_i). A bias held longer than tau_i is in m_i and leaves e_i; a fault from
+    an onset on adds psi(t) to eta and, the filter being linear and the mean's share of what
+    came before the onset unchanged, psi_hp(t) = psi(t) - mu(t) to e, mu(0) = 0, mu(t + 1) =
+    mu(t) + w (psi(t) - mu(t)): the GLR of :func:`glr_signatures` with psi_hp and
+    den_hp(t) = sum_(s <= t) |psi_hp(s)|^2. The noise the mean adds to e is of variance
+    w / (2 - w) ~ T / (2 tau) of the innovation's (2.5e-3 at tau = 2 s, 100 Hz): left out of
+    den_hp."""
+    v = np.asarray(cfg.sprt.glr_highpass_s, float).reshape(-1)
+    p = psi.shape[-1]
+    if v.size == 1:
+        v = np.full(p, float(v[0]))
+    elif v.size != p:
+        raise config.ConfigError(f"config key sprt.glr_highpass_s: {v.size} values for {p} "
+                                 f"residual channels (give 1 or {p})")
+    if not (v > 0).any():
+        return None, psi, np.cumsum((psi ** 2).sum(axis=-1), axis=0)
+    w = np.where(v > 0, -np.expm1(-T / np.where(v > 0, v, 1.0)), 0.0)
+    out = np.empty_like(psi)
+    mu = np.zeros(psi.shape[1:])
+    for t in range(psi.shape[0]):
+        out[t] = psi[t] - mu
+        mu = mu + w * (psi[t] - mu)
+    return w, out, np.cumsum((out ** 2).sum(axis=-1), axis=0)
+
+
 # the GLR keeps at most this many onset candidates (one opened every stride samples)
 GLR_MAX_CANDIDATES = 100
 # the fault shapes the GLR matches ([sprt] glr_shapes) and the kind each names at declaration
@@ -427,6 +465,7 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
         n_glr = max(1, int(round(cfg.sprt.glr_window_s * rate_hz)))
         shapes = tuple(cfg.sprt.glr_shapes)
         psi, den = glr_signatures(A_o - obs.L @ C_o, obs.H, B_o, n_glr, shapes)
+        w_hp, psi, den = glr_highpass(cfg, psi, T)
         # per rate: at 250 / 1000 Hz the innovations are more coloured by what the model
         # leaves out (lag-1 correlation of beta's -0.12 at 1 kHz on the JSBSim Aerosonde), and
         # the largest no-fault GLR higher (moderate + 5 m/s: 13.0 nats in 0.5 h at 100 Hz,
@@ -435,7 +474,8 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
         glr = dict(glr_psi=_ro(psi), glr_den=_ro(den),
                    glr_nats=_ro(h_glr + glr_extra_nats(cfg, psi.shape[1])),
                    glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)),
-                   glr_kind=_ro_int(np.repeat([GLR_SHAPE_KINDS[k] for k in shapes], 2)))
+                   glr_kind=_ro_int(np.repeat([GLR_SHAPE_KINDS[k] for k in shapes], 2)),
+                   glr_hp=None if w_hp is None else _ro(w_hp))
     n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))
     block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
     window = max(cfg.isolation.min_samples + 1, n_win // block)

@@ -61,7 +61,7 @@ _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by k
 # the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
 RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
                  "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded", "glr_num",
-                 "glr_age", "glr_k", "glr_bnum", "kal_k")
+                 "glr_age", "glr_k", "glr_bnum", "kal_k", "glr_mean")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -722,7 +722,9 @@ class Core(StateAttributes):
         ``_glr_kind`` (B,) the kind named at a declaration, whichever test fired
         (``Design.glr_kind``: the step's, unless another shape's margin beats the step's by
         ``isolation.ambiguity_nats``). Restarted with the estimators (seed,
-        resync, after every alarm: ``_decide``)."""
+        resync, after every alarm: ``_decide``). With ``[sprt] glr_highpass_s`` the sums read
+        eta less its slow mean ``glr_mean`` (``design.glr_highpass``: the signatures through
+        the same filter; the mean restarts with the estimators, not after an alarm)."""
         d = self.design
         assert d.glr_psi is not None and d.glr_den is not None
         N = d.glr_psi.shape[0]
@@ -732,6 +734,11 @@ class Core(StateAttributes):
             self.glr_bnum[seed_now] = 0.0
             self.glr_age[seed_now] = -1
             self.glr_k[seed_now] = 0
+            self.glr_mean[seed_now] = 0.0
+        if d.glr_hp is not None:
+            mean = self.glr_mean
+            self.glr_mean = np.where(run[:, None], mean + d.glr_hp * (eta - mean), mean)
+            eta = eta - mean
         rows = np.nonzero(run & (self.glr_k % d.glr_stride == 0))[0]
         slot = (self.glr_k[rows] // d.glr_stride) % G
         self.glr_num[rows, slot] = 0.0
@@ -740,7 +747,12 @@ class Core(StateAttributes):
         live = (self.glr_age >= 0) & run[:, None]                          # (B, G)
         a = np.clip(self.glr_age, 0, N - 1)
         psi = d.glr_psi[a]                                                 # (B, G, J, p)
-        num = self.glr_num + np.einsum("bgjp,bp->bgj", psi, eta)
+        # psi' eta summed channel by channel in order, as the kernel's loop (einsum's order
+        # depends on the operands' layout: 1e-11 apart on sums of 1e5 at 1 kHz)
+        acc = psi[..., 0] * eta[:, None, None, 0]
+        for q in range(1, eta.shape[1]):
+            acc = acc + psi[..., q] * eta[:, None, None, q]
+        num = self.glr_num + acc
         self.glr_num = np.where(live[..., None], num, self.glr_num)
         if d.bound.active and d.bound.glr_ratio > 0:
             # the least favourable model error within the bound (robust.glr_allowance):

@@ -52,13 +52,14 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
            "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out", "start_L",
-           "start_W")
+           "start_W", "glr_hp")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
- F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW) = range(len(F_SLOTS))
+ F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW, F_GLRHP
+ ) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
@@ -111,6 +112,7 @@ X_NEWSEG, X_EPSNEW, X_CDEN, X_CPOST, X_EPG, X_EPAGE, X_EPT = (
     _IDX[k] for k in ("new_seg", "eps_new", "cand_den", "cand_post", "ep_g", "ep_age", "ep_T"))
 X_TRS, X_TRN = (_IDX[k] for k in ("tr_S", "tr_n"))
 X_KALK = _IDX["kal_k"]
+X_GLRMEAN = _IDX["glr_mean"]
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -198,6 +200,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "glr_psi": d.glr_psi if d.glr_psi is not None else np.zeros(0),
           "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0),
           "glr_h": d.glr_nats if d.glr_nats is not None else np.zeros(0),
+          "glr_hp": d.glr_hp if d.glr_hp is not None else np.zeros(0),
           "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
           "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0),
           "pair_est": np.zeros(0), "pair_var": np.zeros(0), "sen_w": np.zeros(0),
@@ -1068,6 +1071,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     glr_bnum = _sv(sf, so, X_GLRBNUM, NG * NJ, B)
     glr_age = _sv(si, so, X_GLRAGE, NG, B)
     glr_k = _sv(si, so, X_GLRK, 1, B)[0]
+    glr_mean = _sv(sf, so, X_GLRMEAN, p, B)
     decl_kind = _sv(si, so, X_DECLKIND, 1, B)[0]
     ext = dims[D_EXT] != 0
     sensors = dims[D_SENS] != 0
@@ -1457,6 +1461,9 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         gbest = np.empty(NJ)
         hg = _fv(pf, pi, F_GLRH)
         gratio = scal[S_GLRB] if dims[D_BOUND] else 0.0
+        # the input less its slow mean (engine._glr, design.glr_highpass; none: empty)
+        ghp = _fv(pf, pi, F_GLRHP)
+        geta = np.empty(p)
         for b in range(B):
             if seed_now[b]:
                 for g in range(NG * NJ):
@@ -1465,8 +1472,17 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for g in range(NG):
                     glr_age[g, b] = -1
                 glr_k[b] = 0
+                for q in range(p):
+                    glr_mean[q, b] = 0.0
             if not run[b]:
                 continue
+            for q in range(p):
+                geta[q] = eta[q, b]
+            if ghp.size:
+                for q in range(p):
+                    m_ = glr_mean[q, b]
+                    glr_mean[q, b] = m_ + ghp[q] * (eta[q, b] - m_)
+                    geta[q] = eta[q, b] - m_
             if glr_k[b] % stride == 0:
                 g = (glr_k[b] // stride) % NG
                 for j in range(NJ):
@@ -1482,7 +1498,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for j in range(NJ):
                     acc = 0.0
                     for q in range(p):
-                        acc += gpsi[a, j, q] * eta[q, b]
+                        acc += gpsi[a, j, q] * geta[q]
                     v = glr_num[g * NJ + j, b] + acc
                     glr_num[g * NJ + j, b] = v
                     if gratio > 0.0:    # the model error's allowance (robust.glr_allowance)

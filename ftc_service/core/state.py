@@ -94,6 +94,8 @@ The fields (name: shape, dtype -- meaning):
   t, their count (``isolation.off_surface_trend``)
 * ``kal_k``: (B,) int -- samples tested since the FDI observer's last (re)seed, up to the
   length of the Kalman residual's time-varying start (``Design.start_L``; 0 without it)
+* ``glr_mean``: (B, p) float -- the slow mean of each innovation the GLR's input is taken off
+  (``[sprt] glr_highpass_s``, ``design.glr_highpass``; 0 on channels without one)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -214,6 +216,9 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "tr_n": (np.int64, ()),
     # the Kalman residual's time-varying start (``Design.start_L``); after the others
     "kal_k": (np.int64, ()),
+    # the GLR input's slow mean (``[sprt] glr_highpass_s``); after the others so their
+    # indices stay
+    "glr_mean": (np.float64, ("p",)),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -298,6 +303,7 @@ class CoreState:
     tr_S: np.ndarray
     tr_n: np.ndarray
     kal_k: np.ndarray
+    glr_mean: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -464,3 +470,4 @@ class StateAttributes:
     tr_S = _StateField()
     tr_n = _StateField()
     kal_k = _StateField()
+    glr_mean = _StateField()
