@@ -64,10 +64,11 @@ def _fly(core: Core, psd, n: int, seed: int, fault_at: int | None = None,
 
 
 def test_calm_predictor_is_the_calm_kalman_filter():
-    """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c (y - C x), seeded
-    C^+ y wherever the core re-seeds (the start, after a gap or a cleared fault), never from
-    the rough estimate (also not where the calm test is armed), with the applied-input
-    report's correction."""
+    """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c,k (y - C x) (its
+    time-varying gain by tested samples k since the seed, ``schedule.startup``), seeded C^+ y
+    wherever the core re-seeds (the start, after a gap or a cleared fault), never from the
+    rough estimate (also not where the calm test is armed), with the applied-input report's
+    correction."""
     d = design(_cfg(), RATE_HZ)
     core = Core(d, backend="numpy")
     md, par = d.model, d.schedule
@@ -78,6 +79,8 @@ def test_calm_predictor_is_the_calm_kalman_filter():
     u = np.zeros(2)
     worst = 0.0
     arming = 0
+    age = 0
+    assert par.settle > 10        # a seed's error is far above the calm steady state
     for k in range(400):
         y = md.C @ x + md.noise_std * rng.standard_normal(md.m)
         valid = k != 150
@@ -92,9 +95,13 @@ def test_calm_predictor_is_the_calm_kalman_filter():
         if not valid:
             xc = None
         else:
-            if xc is None:
-                xc = d.obs_C_pinv @ y
-            xc = d.obs_A_d @ xc + d.obs_B_d @ res.u[0] + par.L @ (y - d.obs_C @ xc)
+            if xc is None:        # the seed sample: no innovation; its age starts at 0
+                xc, age = d.obs_C_pinv @ y, 0
+                xc = d.obs_A_d @ xc + d.obs_B_d @ res.u[0]
+            else:                 # a tested sample: the gain of its age
+                xc = (d.obs_A_d @ xc + d.obs_B_d @ res.u[0]
+                      + par.L[min(age, par.settle)] @ (y - d.obs_C @ xc))
+                age += 1
             worst = max(worst, float(np.max(np.abs(core.xhat[0] + core._sch_dc[0] - xc))))
         x = md.A_d @ x + md.B_d @ (u if ua is None else ua[0])
         u = res.u[0].copy()
@@ -144,9 +151,10 @@ def test_disarm_restarts_the_calm_test_without_an_alarm():
     innov = np.zeros((B, d.model.m))
     innov[0, 1] = 0.2          # 40 sigma of a 0.005 rad/s roll-rate noise: nothing calm
     y = np.zeros((B, d.model.m))
-    _, _, ll, armed, _, st2, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
-                                                   np.array([True]), np.array([1000]), st, y,
-                                                   innov, np.array([True]), np.array([False]))
+    _, ll, armed, _, st2, _, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
+                                                   np.array([True]), np.array([1000]), st,
+                                                   np.array([10 ** 6]), y, innov,
+                                                   np.array([True]), np.array([False]))
     assert not armed[0] and ll[0] < par.leave
     assert not alarm.any() and np.all(st2 == 0.0)
 
@@ -183,14 +191,64 @@ def test_a_bank_disarms_at_once_and_the_hold_delays_rearming():
     assert abs(float(y_bank[0] @ phi) - 0.1) < 1e-12
     ll, armed, lv = np.array([par.cap]), np.array([True]), np.array([1000])
     on = np.array([True])
+    age = np.array([10 ** 6])
     args = (np.zeros((1, m)), on, on)
-    dc, _, ll, armed, lv, st, _ = schedule.test(par, d.obs_C, dc, ll, armed, lv, st, y_bank,
-                                                *args)
+    _, ll, armed, lv, st, _, _ = schedule.test(par, d.obs_C, dc, ll, armed, lv, st, age,
+                                               y_bank, *args)
     assert not armed[0] and lv[0] == 0
     steps = 0
     while not armed[0]:
-        dc, _, ll, armed, lv, st, _ = schedule.test(par, d.obs_C, dc, np.array([par.cap]),
-                                                    armed, lv, st, np.zeros((1, m)), *args)
+        _, ll, armed, lv, st, _, _ = schedule.test(par, d.obs_C, dc, np.array([par.cap]),
+                                                   armed, lv, st, age, np.zeros((1, m)), *args)
         steps += 1
         assert steps < 1000
     assert steps == par.level_hold + 1
+
+
+def test_startup_statistics_are_the_calm_innovations():
+    """After a seed the calm predictor's innovations, whitened at their age
+    (``schedule.startup``), have unit variance on the calm design's own air (no gusts, the
+    white model error ``[robust] process_psd`` it assumes; 200 rows x 5 channels over the first
+    40 samples and over the first 5: mean square within 10 % of 1), where the steady-state
+    whitening alone gives more over the first 5 (a seed's error above the calm steady state;
+    on the JSBSim Aerosonde, whose beta sensor is noisier, ~10x on p and r for a second)."""
+    from ftc_service.core import observer
+    cfg = _cfg()
+    d = design(cfg, RATE_HZ)
+    par, md = d.schedule, d.model
+    assert par is not None
+    _, _, Q, _ = observer.augment_gusts(md.A, md.B, md.E, [0.0, 0.0], (), cfg.robust.process_psd,
+                                        md.T_s)
+    mu, U = np.linalg.eigh(Q[:md.n, :md.n])
+    Q_half = U * np.sqrt(np.maximum(mu, 0.0))          # w = Q_half z, Cov w = Q
+    B, K = 200, 40
+    core = Core(d, batch=B, backend="numpy")
+    rng = np.random.default_rng(11)
+    x = np.zeros((B, md.n))
+    tab, ss = [], []
+    orig = schedule.test
+
+    def spy(par_, C_o, dc, ll, armed, lv, st, age, y, innov, run, allow):
+        innov_c = innov - dc @ C_o.T
+        k = np.minimum(age, par_.settle)
+        e = np.einsum("bij,bj->bi", par_.W[k], innov_c)
+        tab.append(np.where(run[:, None], e, np.nan))
+        ss.append(np.where(run[:, None], innov_c @ par_.W[-1].T, np.nan))
+        return orig(par_, C_o, dc, ll, armed, lv, st, age, y, innov, run, allow)
+
+    schedule.test = spy
+    try:
+        for _ in range(K + 1):
+            y = x @ md.C.T + md.noise_std * rng.standard_normal((B, md.m))
+            res = core.step(y)
+            x = x @ md.A_d.T + res.u @ md.B_d.T + rng.standard_normal((B, md.n)) @ Q_half.T
+    finally:
+        schedule.test = orig
+    e_tab = np.array(tab[1:])          # the first step seeds (not tested)
+    e_ss = np.array(ss[1:])
+    assert np.isfinite(e_tab).mean() > 0.9     # (a row the core re-seeds skips a sample)
+    ms = float(np.nanmean(e_tab ** 2))
+    assert 0.9 < ms < 1.1, ms
+    first = float(np.nanmean(e_tab[:5] ** 2))          # 5000 values: sd of the mean ~0.02
+    assert 0.9 < first < 1.1, first
+    assert float(np.nanmean(e_ss[:5] ** 2)) > 1.15     # (1.26 measured: the seed's error)

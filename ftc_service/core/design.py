@@ -245,19 +245,36 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
     """The calm predictor of ``[disturbance] schedule`` (``core.schedule``): the Kalman
     predictor of :func:`_kalman`'s augmented model (the same A_o, B_o, C_o: the shaping filters
     depend on the airspeed and span, not on the intensity) with the gust intensities of
-    ``schedule_preset`` and the same white model error. Its level-flight gate reads the bank
-    phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
+    ``schedule_preset`` and the same white model error, and both predictors' statistics from a
+    seed to their steady state (``schedule.startup``: the seed's error is the sensor noise
+    through C_o^+ and each preset's stationary gust covariance). Its level-flight gate reads
+    the bank phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
+    import scipy.linalg
     dc, rc = cfg.disturbance, cfg.robust
-    psd = np.array(dc.presets[dc.schedule_preset].psd, dtype=float)
-    A_o, _, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E, psd, dc.bandwidth_rad_s,
-                                            rc.process_psd, model.T_s, dc.highpass_rad_s)
-    A_o[:model.n, :model.n] = model.A_d
-    C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - model.n))])
+    n = model.n
+
+    def augmented(psd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        A_o, _, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E,
+                                                np.asarray(psd, dtype=float),
+                                                dc.bandwidth_rad_s, rc.process_psd, model.T_s,
+                                                dc.highpass_rad_s)
+        A_o[:n, :n] = model.A_d
+        C_pinv = np.linalg.pinv(np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))]))
+        P0 = C_pinv @ model.R @ C_pinv.T          # a seed's error: the noise through C_o^+ ...
+        if A_o.shape[0] > n:                      # ... and the gusts' stationary covariance
+            P0[n:, n:] += scipy.linalg.solve_discrete_lyapunov(A_o[n:, n:], Q_o[n:, n:])
+        return A_o, Q_o, P0
+
+    A_o, Q_c, P0_c = augmented(dc.presets[dc.schedule_preset].psd)
+    _, Q_r, P0_r = augmented(dc.psd)
+    C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))])
     try:
-        calm = observer.kalman_design(A_o, C_o, Q_o, model.R)
+        calm = observer.kalman_design(A_o, C_o, Q_c, model.R)
     except observer.DesignError as exc:
         raise config.ConfigError(f"config key disturbance.schedule_preset: {exc}") from None
-    return schedule.make_params(calm.L, calm.W, obs.W, margin, model.T_s, dc.schedule_memory_s,
+    tables = schedule.startup(A_o, C_o, model.R, Q_c, P0_c, calm.L, calm.W, Q_r, P0_r, obs.L,
+                              obs.W)
+    return schedule.make_params(tables, margin, model.T_s, dc.schedule_memory_s,
                                 dc.schedule_bias_nats_s, dc.schedule_enter_nats,
                                 dc.schedule_leave_nats, dc.schedule_cap_nats, sp,
                                 dc.schedule_preset, np.linalg.pinv(model.C)[3],

@@ -268,7 +268,8 @@ class Core(StateAttributes):
         self._sch_level = np.full(batch, 0 if d.schedule is None else d.schedule.level_hold + 1,
                                   np.int64)
         self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
-        self._sch_innov = np.zeros((batch, m))
+        self._sch_age = np.zeros(batch, np.int64)      # tested samples since the seed
+        self._sch_gain = np.zeros((batch, d.obs_A_d.shape[0]))   # L_c,k innov_c
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
         status = None
@@ -672,11 +673,11 @@ class Core(StateAttributes):
                                                      None if every else run, bound=bound)
         if d.schedule is not None:      # the calm design's test, while the air shows calm
             if seed_now.any():
-                schedule.seed(self._sch_dc, self._sch_sprt, seed_now)
-            (self._sch_dc, self._sch_innov, self._sch_ll, self._sch_armed, self._sch_level,
-             self._sch_sprt, alarm_c) = schedule.test(
+                schedule.seed(self._sch_dc, self._sch_sprt, self._sch_age, seed_now)
+            (self._sch_gain, self._sch_ll, self._sch_armed, self._sch_level, self._sch_sprt,
+             self._sch_age, alarm_c) = schedule.test(
                 d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
-                self._sch_level, self._sch_sprt, y, innov, run, ~self.fault)
+                self._sch_level, self._sch_sprt, self._sch_age, y, innov, run, ~self.fault)
             alarm = alarm | alarm_c
         if d.noise is not None:
             self.noise_ll, self.noise_sel = robust.select(
@@ -1367,8 +1368,8 @@ class Core(StateAttributes):
             tv, k = self._start_rows
             gain[tv] = np.einsum("bnm,bm->bn", d.start_L[k], innov[tv])
         if d.schedule is not None:          # (the observer's correction L innov, as applied)
-            self._sch_dc = schedule.predict(d.schedule, d.obs_A_d, np.eye(gain.shape[1]),
-                                            self._sch_dc, gain, self._sch_innov, valid)
+            self._sch_dc = schedule.predict(d.obs_A_d, np.eye(gain.shape[1]), self._sch_dc,
+                                            gain, self._sch_gain, valid)
         x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + gain
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample

@@ -35,6 +35,21 @@ disarms at once. Measured with 4 aircraft flying the heading changes for 300 s i
 (+60, -120, +60 deg every 10 s): a 1 s hold still let ~37 calm-test alarms per aircraft
 through in the level spells after the turns, 5 s none (the calm test never armed there).
 
+Start-up (:func:`startup`): a seed sets both estimates to C_o^+ y, whose error (the beta
+sensor's noise on the side velocity) is far above the calm design's steady state, so with
+the steady-state S_c the first second of a calm flight read as rough air (ll down to -490
+nats; the JSBSim Aerosonde, calm, 16 no-fault rows, ``Core.schedule_armed`` sampled: armed
+at 0.5-5.8 s, 11 of 16 by the 2 s fault onset). The calm predictor therefore runs the
+time-varying Kalman gain from the seed's covariance, and the ratio and the calm SPRT use
+both predictors' innovation covariances at the age since the seed (tables, the same for
+every row): the same 16 rows arm at 0.37-0.53 s.
+``ftc-eval --config FILE robustness --quick --rates 100 --hours 1 --jobs 1 --case
+aerosonde-calm`` (FILE ``[disturbance]`` ``schedule = true``): 0 false alarms in 1 h, the
+0.05 rad aileron step 10 ms (bound 10), the 0.05 rad/s drift 120 ms (bound 110), the 0.1 rad/s
+rudder drift 130 ms (bound 130); the cost is the isolation of the earlier declarations (the
+surface is named on the rough residual's windows: the drift right in 2 of 4 runs, the stuck
+aileron, now found in 3 of 4, in 1 of 3).
+
 Hand-over: the calm predictor runs at every sample whether armed or not (its innovations
 are what the likelihood ratio rates), carried as its difference from the rough one,
 dc = xhat_c - xhat (every change the core makes to xhat outside the prediction -- a seed,
@@ -56,24 +71,26 @@ import numpy as np
 
 from . import sprt
 
-__all__ = ["ScheduleParams", "make_params", "seed", "test", "predict"]
+__all__ = ["ScheduleParams", "make_params", "startup", "seed", "test", "predict"]
 
 
 @dataclass(frozen=True)
 class ScheduleParams:
     """The calm predictor and the arming rule (module docstring).
 
-    ``L`` (n_o, m) its gain, ``W`` (p, m) its whitening S_c^{-1/2} (p = m), ``W_rough`` (p, m)
-    the rough predictor's, ``logdet`` = 1/2 (ln det S_r - ln det S_c) (nats), ``margin`` (p,)
-    the innovation margin both SPRTs divide by (``design.innovation_margin``), ``decay``
-    lambda, ``bias`` b T (nats per sample), ``enter``, ``leave``, ``cap`` (nats), ``sprt`` the
-    calm test's parameters (the rough one's), ``preset`` the calm design's preset name,
-    ``phi_row`` (m,) the bank from a measurement (phi = phi_row . y), ``level_bank`` (rad) and
-    ``level_hold`` (samples) the level-flight gate."""
+    ``L`` (K + 1, n_o, m) its gain by age (samples tested since a seed; the last entry, the
+    steady state, from age K on), ``W`` (K + 1, p, m) its whitening S_c,k^{-1/2} (p = m),
+    ``W_rough`` (K + 1, p, m) the rough predictor's S_r,k^{-1/2}, ``logdet`` (K + 1,)
+    1/2 (ln det S_r,k - ln det S_c,k) (nats) (:func:`startup`), ``margin`` (p,) the innovation
+    margin both SPRTs divide by (``design.innovation_margin``), ``decay`` lambda, ``bias`` b T
+    (nats per sample), ``enter``, ``leave``, ``cap`` (nats), ``sprt`` the calm test's
+    parameters (the rough one's), ``preset`` the calm design's preset name, ``phi_row`` (m,)
+    the bank from a measurement (phi = phi_row . y), ``level_bank`` (rad) and ``level_hold``
+    (samples) the level-flight gate."""
     L: np.ndarray
     W: np.ndarray
     W_rough: np.ndarray
-    logdet: float
+    logdet: np.ndarray
     margin: np.ndarray
     decay: float
     bias: float
@@ -86,17 +103,88 @@ class ScheduleParams:
     level_bank: float
     level_hold: int
 
+    @property
+    def settle(self) -> int:
+        """K: the age (tested samples since a seed) from which the steady state is used."""
+        return self.L.shape[0] - 1
 
-def make_params(L_c: np.ndarray, W_c: np.ndarray, W_r: np.ndarray, margin: np.ndarray,
-                T_s: float, memory_s: float, bias_nats_s: float, enter_nats: float,
-                leave_nats: float, cap_nats: float, sp: sprt.SprtParams, preset: str,
-                phi_row: np.ndarray, level_bank_rad: float, level_hold_s: float
+
+def _inv_sqrt(S: np.ndarray) -> np.ndarray:
+    """The symmetric S^{-1/2} of a covariance (``observer.kalman_design``'s W)."""
+    S = 0.5 * (S + S.T)
+    mu, U = np.linalg.eigh(S)
+    W = (U / np.sqrt(mu)) @ U.T
+    return 0.5 * (W + W.T)
+
+
+def startup(A_o: np.ndarray, C_o: np.ndarray, R: np.ndarray, Q_c: np.ndarray,
+            P0_c: np.ndarray, L_c: np.ndarray, W_c: np.ndarray, Q_r: np.ndarray,
+            P0_r: np.ndarray, L_r: np.ndarray, W_r: np.ndarray, tol: float = 1e-3,
+            max_samples: int = 100_000
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The two predictors' statistics from a seed until their steady state (tables by age k).
+
+    A seed sets both estimates to C_o^+ y_s (``Core``): its error covariance is P0 (the
+    sensor noise through C_o^+, and each hypothesis' stationary gust covariance on the gust
+    states: ``P0_c``, ``P0_r``), far above the calm design's steady state (the side velocity
+    from the beta sensor's noise, which the calm predictor needs ~1.5 s of flight to average:
+    the steady-state statistics rated a calm start as rough air, ll down to -490 nats in the
+    first second on the JSBSim Aerosonde, calm, 16 rows: the arming came at 0.5-5.8 s). The
+    prior at age k (the k-th tested sample after the seed) has covariance P_k, P_0^- = A P0 A'
+    + Q; the innovations are N(0, S_k), S_k = C P_k C' + R (Anderson & Moore 1979, ch. 3):
+
+    * calm: the time-varying Kalman predictor (the optimal gain from that prior),
+      L_k = A P_k C' S_k^-1, P_k+1 = A P_k A' + Q_c - L_k S_k L_k';
+    * rough: its fixed steady-state gain L_r (``design._kalman``; its own tests run on the
+      steady state), so P_k+1 = F P_k F' + Q_r + L_r R L_r', F = A - L_r C (Lyapunov).
+
+    Both are the same for every row (no data in them), so they are tables: the first age K
+    whose whitened S_k of both are within ``tol`` of the identity (max entry of
+    W_ss S_k W_ss' - I) and the calm gain within ``tol`` of L_c (relative to its largest
+    entry) ends them, entry K the steady state itself (L_c, W_c, W_r). Returns (L (K+1, n_o,
+    m), W_c (K+1, m, m), W_r (K+1, m, m), logdet (K+1,) 1/2 (ln det S_r,k - ln det S_c,k)).
+    """
+    A, C, R = (np.asarray(x, float) for x in (A_o, C_o, R))
+    m = C.shape[0]
+    eye = np.eye(m)
+    Pc = A @ np.asarray(P0_c, float) @ A.T + Q_c
+    Pr = A @ np.asarray(P0_r, float) @ A.T + Q_r
+    F_r = A - L_r @ C
+    Q_rr = Q_r + L_r @ R @ L_r.T
+    scale = max(float(np.max(np.abs(L_c))), 1e-300)
+    Ls, Wc, Wr, ld = [], [], [], []
+    for _ in range(max_samples):
+        Sc = C @ Pc @ C.T + R
+        Sr = C @ Pr @ C.T + R
+        Lk = A @ Pc @ C.T @ np.linalg.inv(Sc)
+        if (np.max(np.abs(W_c @ Sc @ W_c.T - eye)) < tol
+                and np.max(np.abs(W_r @ Sr @ W_r.T - eye)) < tol
+                and np.max(np.abs(Lk - L_c)) < tol * scale):
+            break
+        Ls.append(Lk)
+        Wc.append(_inv_sqrt(Sc))
+        Wr.append(_inv_sqrt(Sr))
+        ld.append(0.5 * (np.linalg.slogdet(Sr)[1] - np.linalg.slogdet(Sc)[1]))
+        Pc = A @ Pc @ A.T + Q_c - Lk @ Sc @ Lk.T
+        Pc = 0.5 * (Pc + Pc.T)
+        Pr = F_r @ Pr @ F_r.T + Q_rr
+        Pr = 0.5 * (Pr + Pr.T)
+    Ls.append(np.asarray(L_c, float))
+    Wc.append(np.asarray(W_c, float))
+    Wr.append(np.asarray(W_r, float))
+    ld.append(float(np.linalg.slogdet(W_c)[1] - np.linalg.slogdet(W_r)[1]))
+    return np.array(Ls), np.array(Wc), np.array(Wr), np.array(ld)
+
+
+def make_params(tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+                margin: np.ndarray, T_s: float, memory_s: float, bias_nats_s: float,
+                enter_nats: float, leave_nats: float, cap_nats: float, sp: sprt.SprtParams,
+                preset: str, phi_row: np.ndarray, level_bank_rad: float, level_hold_s: float
                 ) -> ScheduleParams:
-    """:class:`ScheduleParams` from the two predictors' gains and whitenings (``W_i`` =
-    S_i^{-1/2}, so 1/2 ln det S_i = -ln |det W_i|)."""
-    logdet = float(np.linalg.slogdet(W_c)[1] - np.linalg.slogdet(W_r)[1])
-    return ScheduleParams(L=np.asarray(L_c, float), W=np.asarray(W_c, float),
-                          W_rough=np.asarray(W_r, float), logdet=logdet,
+    """:class:`ScheduleParams` from the start-up tables of :func:`startup` (L, W_c, W_r,
+    logdet by age)."""
+    L, W, W_r, logdet = (np.asarray(x, float) for x in tables)
+    return ScheduleParams(L=L, W=W, W_rough=W_r, logdet=logdet,
                           margin=np.asarray(margin, float), decay=math.exp(-T_s / memory_s),
                           bias=float(bias_nats_s) * T_s, enter=float(enter_nats),
                           leave=float(leave_nats), cap=float(cap_nats), sprt=sp, preset=preset,
@@ -104,34 +192,37 @@ def make_params(L_c: np.ndarray, W_c: np.ndarray, W_r: np.ndarray, margin: np.nd
                           level_hold=max(0, int(round(level_hold_s / T_s))))
 
 
-def seed(dc: np.ndarray, sprt_c: np.ndarray, rows: np.ndarray) -> None:
+def seed(dc: np.ndarray, sprt_c: np.ndarray, age: np.ndarray, rows: np.ndarray) -> None:
     """Rows (re)seeded with the rough predictor (``xhat = C_o^+ y``): the calm one too (dc = 0),
-    its test from 0. In place."""
+    its test from 0, its age (tested samples since the seed) 0. In place."""
     dc[rows] = 0.0
     sprt_c[rows] = 0.0
+    age[rows] = 0
 
 
 def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
-         armed: np.ndarray, level_n: np.ndarray, sprt_c: np.ndarray, y: np.ndarray,
-         innov: np.ndarray, run: np.ndarray, allow: np.ndarray
+         armed: np.ndarray, level_n: np.ndarray, sprt_c: np.ndarray, age: np.ndarray,
+         y: np.ndarray, innov: np.ndarray, run: np.ndarray, allow: np.ndarray
          ) -> tuple[np.ndarray, ...]:
     """One sample: the calm predictor's innovations, the arming rule, the calm SPRT.
 
     ``dc`` (B, n_o) xhat_c - xhat, ``ll`` (B,) the discounted log-likelihood ratio l,
     ``armed`` (B,) bool, ``level_n`` (B,) int tested samples in a row within the level gate,
-    ``sprt_c`` (B, p, S, 2) the calm test's state, ``y`` (B, m) the measurement, ``innov``
-    (B, m) the rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows,
-    ``allow`` (B,) rows where the calm test may alarm (no fault declared). Returns (dc,
-    innov_c, ll, armed, level_n, sprt_c, alarm (B, p)): innov_c = innov - C_o dc (for
-    :func:`predict`; dc unchanged). Rows not tested keep ll,
-    armed and level_n; a disarmed row's test is held at 0."""
+    ``sprt_c`` (B, p, S, 2) the calm test's state, ``age`` (B,) int tested samples since the
+    seed (the tables' index, capped at K), ``y`` (B, m) the measurement, ``innov`` (B, m) the
+    rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows, ``allow`` (B,)
+    rows where the calm test may alarm (no fault declared). Returns (gain (B, n_o) the calm
+    predictor's correction L_c,k innov_c for :func:`predict`, ll, armed, level_n, sprt_c, age,
+    alarm (B, p)), innov_c = innov - C_o dc. Rows not tested keep ll, armed, level_n and age;
+    a disarmed row's test is held at 0."""
+    k = np.minimum(age, par.settle)
     innov_c = innov - dc @ C_o.T
     level = np.abs(y @ par.phi_row) <= par.level_bank
     level_n = np.where(run, np.where(level, level_n + 1, 0), level_n)
-    e_c = innov_c @ par.W.T
-    e_r = innov @ par.W_rough.T
+    e_c = np.einsum("bij,bj->bi", par.W[k], innov_c)
+    e_r = np.einsum("bij,bj->bi", par.W_rough[k], innov)
     c = 0.5 * (np.einsum("bi,bi->b", e_r, e_r) - np.einsum("bi,bi->b", e_c, e_c)) \
-        + par.logdet - par.bias
+        + par.logdet[k] - par.bias
     ll_new = np.minimum(par.decay * ll + c, par.cap)
     ll = np.where(run, ll_new, ll)
     armed_new = np.where(armed, ll >= par.leave, ll >= par.enter) & (level_n > par.level_hold)
@@ -144,12 +235,14 @@ def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
     eta_c = np.where(active[:, None], e_c / par.margin, 0.0)
     state, alarm, _, _ = sprt.update(par.sprt, sprt_c, eta_c, active)
     state = np.where(active[:, None, None, None], state, 0.0)
-    return dc, innov_c, ll, armed, level_n, state, alarm & active[:, None]
+    gain = np.einsum("bij,bj->bi", par.L[k], innov_c)
+    return gain, ll, armed, level_n, state, age + run, alarm & active[:, None]
 
 
-def predict(par: ScheduleParams, A_o: np.ndarray, L_r: np.ndarray, dc: np.ndarray,
-            innov: np.ndarray, innov_c: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """dc for the next sample: xhat_c' - xhat' = A_o dc + L_c innov_c - L_r innov (the inputs
-    cancel), on the valid rows (the others keep theirs; they re-seed at their next sample)."""
-    nxt = dc @ A_o.T + innov_c @ par.L.T - innov @ L_r.T
+def predict(A_o: np.ndarray, L_r: np.ndarray, dc: np.ndarray, innov: np.ndarray,
+            gain: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """dc for the next sample: xhat_c' - xhat' = A_o dc + L_c,k innov_c - L_r innov (the inputs
+    cancel; ``gain`` = L_c,k innov_c from :func:`test`), on the valid rows (the others keep
+    theirs; they re-seed at their next sample)."""
+    nxt = dc @ A_o.T + gain - innov @ L_r.T
     return np.where(valid[:, None], nxt, dc)
