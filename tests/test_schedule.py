@@ -151,12 +151,15 @@ def test_disarm_restarts_the_calm_test_without_an_alarm():
     innov = np.zeros((B, d.model.m))
     innov[0, 1] = 0.2          # 40 sigma of a 0.005 rad/s roll-rate noise: nothing calm
     y = np.zeros((B, d.model.m))
-    _, ll, armed, _, st2, _, alarm = schedule.test(par, d.obs_C, dc, np.array([55.0]),
-                                                   np.array([True]), np.array([1000]), st,
-                                                   np.array([10 ** 6]), y, innov,
-                                                   np.array([True]), np.array([False]))
+    evS = np.ones((B, p, d.sprt.n_shifts, 2, p))
+    evn = np.ones((B, p, d.sprt.n_shifts, 2), np.int64)
+    out = schedule.test(par, d.obs_C, dc, np.array([55.0]), np.array([True]), np.array([1000]),
+                        st, evS, evn, np.array([10 ** 6]), y, innov, np.array([True]),
+                        np.array([False]))
+    _, ll, armed, _, st2, evS2, evn2, _, alarm, _, _ = out
     assert not armed[0] and ll[0] < par.leave
     assert not alarm.any() and np.all(st2 == 0.0)
+    assert np.all(evS2 == 0.0) and np.all(evn2 == 0)
 
 
 def test_kernel_refused_with_a_reason():
@@ -192,14 +195,17 @@ def test_a_bank_disarms_at_once_and_the_hold_delays_rearming():
     ll, armed, lv = np.array([par.cap]), np.array([True]), np.array([1000])
     on = np.array([True])
     age = np.array([10 ** 6])
+    evS = np.zeros((1, d.p, d.sprt.n_shifts, 2, d.p))
+    evn = np.zeros((1, d.p, d.sprt.n_shifts, 2), np.int64)
     args = (np.zeros((1, m)), on, on)
-    _, ll, armed, lv, st, _, _ = schedule.test(par, d.obs_C, dc, ll, armed, lv, st, age,
-                                               y_bank, *args)
+    _, ll, armed, lv, st, evS, evn, _, _, _, _ = schedule.test(par, d.obs_C, dc, ll, armed, lv,
+                                                               st, evS, evn, age, y_bank, *args)
     assert not armed[0] and lv[0] == 0
     steps = 0
     while not armed[0]:
-        _, ll, armed, lv, st, _, _ = schedule.test(par, d.obs_C, dc, np.array([par.cap]),
-                                                   armed, lv, st, age, np.zeros((1, m)), *args)
+        _, ll, armed, lv, st, evS, evn, _, _, _, _ = schedule.test(
+            par, d.obs_C, dc, np.array([par.cap]), armed, lv, st, evS, evn, age,
+            np.zeros((1, m)), *args)
         steps += 1
         assert steps < 1000
     assert steps == par.level_hold + 1
@@ -228,13 +234,13 @@ def test_startup_statistics_are_the_calm_innovations():
     tab, ss = [], []
     orig = schedule.test
 
-    def spy(par_, C_o, dc, ll, armed, lv, st, age, y, innov, run, allow):
+    def spy(par_, C_o, dc, ll, armed, lv, st, evS, evn, age, y, innov, run, allow):
         innov_c = innov - dc @ C_o.T
         k = np.minimum(age, par_.settle)
         e = np.einsum("bij,bj->bi", par_.W[k], innov_c)
         tab.append(np.where(run[:, None], e, np.nan))
         ss.append(np.where(run[:, None], innov_c @ par_.W[-1].T, np.nan))
-        return orig(par_, C_o, dc, ll, armed, lv, st, age, y, innov, run, allow)
+        return orig(par_, C_o, dc, ll, armed, lv, st, evS, evn, age, y, innov, run, allow)
 
     schedule.test = spy
     try:

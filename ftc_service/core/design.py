@@ -218,12 +218,7 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
     # its first ISOLATION_SIGNATURE_S (the predictor soon explains part of a step by the
     # gusts, so the first sample's W C_o B_o alone named the rudder for most small aileron
     # faults, found after ~1 s of evidence; measured on the JSBSim Aerosonde, moderate)
-    K = max(1, int(round(ISOLATION_SIGNATURE_S / T)))
-    Fk, acc = np.eye(F.shape[0]), np.zeros_like(B_o)
-    for _ in range(K):
-        acc += Fk @ B_o
-        Fk = F @ Fk
-    G = obs.H @ acc / K
+    G = _step_directions(F, obs.H, B_o, T)
     eye = np.eye(p)
     info = np.einsum("pj,pj->j", G, G)
     ip = isolation.IsolationParams(Z=z, G=G, Sigma_inv=eye, var=1.0 / info, SiG=G.copy(),
@@ -238,6 +233,18 @@ def _kalman(cfg: config.Config, model: DiscreteModel):
         if Lk.shape[0]:
             start = (_ro(Lk), _ro(Wk))
     return obs, z, wp, bp, ip, (A_o, B_o, C_o), start
+
+
+def _step_directions(F: np.ndarray, H: np.ndarray, B_o: np.ndarray, T: float) -> np.ndarray:
+    """(p, 2) a surface's direction for the isolation of a Kalman residual r = H (x - xhat):
+    the mean residual of a unit step of it over its first ``ISOLATION_SIGNATURE_S``,
+    ``H sum_k<K F^k B_o / K`` (F = A_o - L C_o the predictor's error transition)."""
+    K = max(1, int(round(ISOLATION_SIGNATURE_S / T)))
+    Fk, acc = np.eye(F.shape[0]), np.zeros_like(B_o)
+    for _ in range(K):
+        acc += Fk @ B_o
+        Fk = F @ Fk
+    return H @ acc / K
 
 
 def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDesign,
@@ -274,7 +281,11 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
         raise config.ConfigError(f"config key disturbance.schedule_preset: {exc}") from None
     tables = schedule.startup(A_o, C_o, model.R, Q_c, P0_c, calm.L, calm.W, Q_r, P0_r, obs.L,
                               obs.W)
-    return schedule.make_params(tables, margin, model.T_s, dc.schedule_memory_s,
+    B_o = np.vstack([model.B_d, np.zeros((A_o.shape[0] - n, model.B_d.shape[1]))])
+    G_c = _step_directions(A_o - calm.L @ C_o, calm.H, B_o, model.T_s)
+    return schedule.make_params(tables, G_c, cfg.isolation.min_samples,
+                                cfg.isolation.ambiguity_nats, margin, model.T_s,
+                                dc.schedule_memory_s,
                                 dc.schedule_bias_nats_s, dc.schedule_enter_nats,
                                 dc.schedule_leave_nats, dc.schedule_cap_nats, sp,
                                 dc.schedule_preset, np.linalg.pinv(model.C)[3],

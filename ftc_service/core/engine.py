@@ -268,6 +268,10 @@ class Core(StateAttributes):
         self._sch_level = np.full(batch, 0 if d.schedule is None else d.schedule.level_hold + 1,
                                   np.int64)
         self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
+        self._sch_evS = np.zeros((batch, d.p, sp.n_shifts, 2, d.p))   # its tests' windows
+        self._sch_evn = np.zeros((batch, d.p, sp.n_shifts, 2), np.int64)
+        self._sch_only = np.zeros(batch, bool)          # this sample's alarm: the calm test's
+        self._sch_win: tuple = ()                       # ... its channels and windows
         self._sch_age = np.zeros(batch, np.int64)      # tested samples since the seed
         self._sch_gain = np.zeros((batch, d.obs_A_d.shape[0]))   # L_c,k innov_c
         if backend not in (None, "numpy"):
@@ -673,11 +677,16 @@ class Core(StateAttributes):
                                                      None if every else run, bound=bound)
         if d.schedule is not None:      # the calm design's test, while the air shows calm
             if seed_now.any():
-                schedule.seed(self._sch_dc, self._sch_sprt, self._sch_age, seed_now)
+                schedule.seed(self._sch_dc, self._sch_sprt, self._sch_evS, self._sch_evn,
+                              self._sch_age, seed_now)
             (self._sch_gain, self._sch_ll, self._sch_armed, self._sch_level, self._sch_sprt,
-             self._sch_age, alarm_c) = schedule.test(
+             self._sch_evS, self._sch_evn, self._sch_age, alarm_c, win_S, win_n) = schedule.test(
                 d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
-                self._sch_level, self._sch_sprt, self._sch_age, y, innov, run, ~self.fault)
+                self._sch_level, self._sch_sprt, self._sch_evS, self._sch_evn, self._sch_age, y,
+                innov, run, ~self.fault)
+            # a declaration by the calm test alone names the surface on its own windows
+            self._sch_only = np.asarray(alarm_c.any(axis=1) & ~alarm.any(axis=1))
+            self._sch_win = (alarm_c, win_S, win_n)
             alarm = alarm | alarm_c
         if d.noise is not None:
             self.noise_ll, self.noise_sel = robust.select(
@@ -810,6 +819,10 @@ class Core(StateAttributes):
             cS = ev_S[rows].reshape(rows.size, -1, d.p)
             cn = cand_n.reshape(rows.size, -1)
             best, _, win = isolation.declare(d.isolation, cS, cn)
+            if d.schedule is not None and self._sch_only[rows].any():
+                calm = self._sch_only[rows]      # the calm test's alone: its windows' surface
+                ac, wS, wn = (a[rows[calm]] for a in self._sch_win)
+                best[calm] = schedule.name(d.schedule, ac, wS, wn)
             if d.glr_psi is not None:    # an alarm of the GLR alone: its surface
                 by_glr = ~alarm[rows].any(axis=1)
                 best = np.where(by_glr, self._glr_surface[rows], best)

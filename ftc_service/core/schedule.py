@@ -69,9 +69,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sprt
+from . import isolation, sprt
 
-__all__ = ["ScheduleParams", "make_params", "startup", "seed", "test", "predict"]
+__all__ = ["ScheduleParams", "make_params", "startup", "seed", "test", "name", "predict"]
 
 
 @dataclass(frozen=True)
@@ -86,7 +86,8 @@ class ScheduleParams:
     (nats per sample), ``enter``, ``leave``, ``cap`` (nats), ``sprt`` the calm test's
     parameters (the rough one's), ``preset`` the calm design's preset name, ``phi_row`` (m,)
     the bank from a measurement (phi = phi_row . y), ``level_bank`` (rad) and ``level_hold``
-    (samples) the level-flight gate."""
+    (samples) the level-flight gate, ``iso`` the isolation on the calm residual (:func:`name`:
+    its surface directions G_c, white unit-variance increments)."""
     L: np.ndarray
     W: np.ndarray
     W_rough: np.ndarray
@@ -102,6 +103,7 @@ class ScheduleParams:
     phi_row: np.ndarray
     level_bank: float
     level_hold: int
+    iso: isolation.IsolationParams
 
     @property
     def settle(self) -> int:
@@ -177,44 +179,60 @@ def startup(A_o: np.ndarray, C_o: np.ndarray, R: np.ndarray, Q_c: np.ndarray,
 
 
 def make_params(tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-                margin: np.ndarray, T_s: float, memory_s: float, bias_nats_s: float,
-                enter_nats: float, leave_nats: float, cap_nats: float, sp: sprt.SprtParams,
-                preset: str, phi_row: np.ndarray, level_bank_rad: float, level_hold_s: float
+                G_c: np.ndarray, min_samples: int, ambiguity_nats: float, margin: np.ndarray,
+                T_s: float, memory_s: float, bias_nats_s: float, enter_nats: float,
+                leave_nats: float, cap_nats: float, sp: sprt.SprtParams, preset: str,
+                phi_row: np.ndarray, level_bank_rad: float, level_hold_s: float
                 ) -> ScheduleParams:
     """:class:`ScheduleParams` from the start-up tables of :func:`startup` (L, W_c, W_r,
-    logdet by age)."""
+    logdet by age) and the calm residual's surface directions ``G_c`` (p, 2)."""
     L, W, W_r, logdet = (np.asarray(x, float) for x in tables)
+    G = np.asarray(G_c, float)
+    p = G.shape[0]
+    eye = np.eye(p)
+    ip = isolation.IsolationParams(Z=np.zeros(p), G=G, Sigma_inv=eye,
+                                   var=1.0 / np.einsum("pj,pj->j", G, G), SiG=G.copy(),
+                                   min_samples=min_samples, ambiguity_nats=ambiguity_nats,
+                                   Sigma=eye.copy(), lag=np.zeros((p, p)))
     return ScheduleParams(L=L, W=W, W_rough=W_r, logdet=logdet,
                           margin=np.asarray(margin, float), decay=math.exp(-T_s / memory_s),
                           bias=float(bias_nats_s) * T_s, enter=float(enter_nats),
                           leave=float(leave_nats), cap=float(cap_nats), sprt=sp, preset=preset,
                           phi_row=np.asarray(phi_row, float), level_bank=float(level_bank_rad),
-                          level_hold=max(0, int(round(level_hold_s / T_s))))
+                          level_hold=max(0, int(round(level_hold_s / T_s))), iso=ip)
 
 
-def seed(dc: np.ndarray, sprt_c: np.ndarray, age: np.ndarray, rows: np.ndarray) -> None:
+def seed(dc: np.ndarray, sprt_c: np.ndarray, ev_S: np.ndarray, ev_n: np.ndarray,
+         age: np.ndarray, rows: np.ndarray) -> None:
     """Rows (re)seeded with the rough predictor (``xhat = C_o^+ y``): the calm one too (dc = 0),
-    its test from 0, its age (tested samples since the seed) 0. In place."""
+    its test and their evidence windows from 0, its age (tested samples since the seed) 0.
+    In place."""
     dc[rows] = 0.0
     sprt_c[rows] = 0.0
+    ev_S[rows] = 0.0
+    ev_n[rows] = 0
     age[rows] = 0
 
 
 def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
-         armed: np.ndarray, level_n: np.ndarray, sprt_c: np.ndarray, age: np.ndarray,
-         y: np.ndarray, innov: np.ndarray, run: np.ndarray, allow: np.ndarray
-         ) -> tuple[np.ndarray, ...]:
+         armed: np.ndarray, level_n: np.ndarray, sprt_c: np.ndarray, ev_S: np.ndarray,
+         ev_n: np.ndarray, age: np.ndarray, y: np.ndarray, innov: np.ndarray, run: np.ndarray,
+         allow: np.ndarray) -> tuple[np.ndarray, ...]:
     """One sample: the calm predictor's innovations, the arming rule, the calm SPRT.
 
     ``dc`` (B, n_o) xhat_c - xhat, ``ll`` (B,) the discounted log-likelihood ratio l,
     ``armed`` (B,) bool, ``level_n`` (B,) int tested samples in a row within the level gate,
-    ``sprt_c`` (B, p, S, 2) the calm test's state, ``age`` (B,) int tested samples since the
-    seed (the tables' index, capped at K), ``y`` (B, m) the measurement, ``innov`` (B, m) the
-    rough predictor's innovations y - C_o xhat, ``run`` (B,) the tested rows, ``allow`` (B,)
-    rows where the calm test may alarm (no fault declared). Returns (gain (B, n_o) the calm
-    predictor's correction L_c,k innov_c for :func:`predict`, ll, armed, level_n, sprt_c, age,
-    alarm (B, p)), innov_c = innov - C_o dc. Rows not tested keep ll, armed, level_n and age;
-    a disarmed row's test is held at 0."""
+    ``sprt_c`` (B, p, S, 2) the calm test's state, ``ev_S`` (B, p, S, 2, p), ``ev_n``
+    (B, p, S, 2) each calm test's evidence window (the sum and count of the calm residuals
+    e_c since it last restarted, as ``engine``'s ``ev_S``, ``ev_n`` of the rough tests),
+    ``age`` (B,) int tested samples since the seed (the tables' index, capped at K), ``y``
+    (B, m) the measurement, ``innov`` (B, m) the rough predictor's innovations y - C_o xhat,
+    ``run`` (B,) the tested rows, ``allow`` (B,) rows where the calm test may alarm (no fault
+    declared). Returns (gain (B, n_o) the calm predictor's correction L_c,k innov_c for
+    :func:`predict`, ll, armed, level_n, sprt_c, ev_S, ev_n, age, alarm (B, p), win_S, win_n)
+    with innov_c = innov - C_o dc and (win_S, win_n) the windows with this sample, before the
+    restarts (:func:`name`'s evidence). Rows not tested keep ll, armed, level_n and age; a
+    disarmed row's test and windows are held at 0."""
     k = np.minimum(age, par.settle)
     innov_c = innov - dc @ C_o.T
     level = np.abs(y @ par.phi_row) <= par.level_bank
@@ -234,9 +252,31 @@ def test(par: ScheduleParams, C_o: np.ndarray, dc: np.ndarray, ll: np.ndarray,
     active = run & armed & allow
     eta_c = np.where(active[:, None], e_c / par.margin, 0.0)
     state, alarm, _, _ = sprt.update(par.sprt, sprt_c, eta_c, active)
-    state = np.where(active[:, None, None, None], state, 0.0)
+    act = active[:, None, None, None]
+    state = np.where(act, state, 0.0)
+    win_S = np.where(act[..., None], ev_S + e_c[:, None, None, None, :], 0.0)
+    win_n = np.where(act, ev_n + 1, 0)
+    rest = state == 0.0
+    ev_S = np.where(rest[..., None], 0.0, win_S)
+    ev_n = np.where(rest, 0, win_n)
     gain = np.einsum("bij,bj->bi", par.L[k], innov_c)
-    return gain, ll, armed, level_n, state, age + run, alarm & active[:, None]
+    return (gain, ll, armed, level_n, state, ev_S, ev_n, age + run, alarm & active[:, None],
+            win_S, win_n)
+
+
+def name(par: ScheduleParams, alarm: np.ndarray, win_S: np.ndarray, win_n: np.ndarray
+         ) -> np.ndarray:
+    """(R,) the surface (0 aileron, 1 rudder) a declaration by the calm test names: the
+    window-sum GLR (``isolation.declare``) over the windows of the calm tests of the channels
+    that fired (``alarm`` (R, p); ``win_S`` (R, p, S, 2, p), ``win_n`` (R, p, S, 2) from
+    :func:`test`) with the calm residual's surface directions. The rough residual's windows
+    are the wrong evidence for it: at a calm alarm they hold a fault of a tenth of a second,
+    which the rough predictor's gust states have partly explained (the JSBSim Aerosonde,
+    calm: a 0.05 rad/s aileron drift found at 120 ms was named the rudder in 2 of 4 runs)."""
+    R, p = alarm.shape
+    cn = np.where(alarm[:, :, None, None], win_n, 0).reshape(R, -1)
+    best, _, _ = isolation.declare(par.iso, win_S.reshape(R, -1, p), cn)
+    return best
 
 
 def predict(A_o: np.ndarray, L_r: np.ndarray, dc: np.ndarray, innov: np.ndarray,
