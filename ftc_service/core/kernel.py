@@ -529,22 +529,16 @@ def _classify(f, u, count, T_s, var, min_samples, amb, nparam, contains, unknown
 
 
 @_jit
-def _solve_spd(Om, rhs, dg, p):
-    """Omega^-1 rhs for a symmetric positive definite Omega (p, p), by Cholesky, in place: the
-    factor goes to the strict lower triangle of ``Om`` (its diagonal apart), ``rhs`` becomes
-    the solution (no LAPACK call: this runs every sample of every declared fault). A factor
-    that is not positive falls back to ``np.linalg.solve`` on Omega (rebuilt from its upper
-    triangle)."""
-    k = rhs.shape[1]
+def _chol(Om, dg, p):
+    """The Cholesky factor of a symmetric positive definite Omega (p, p) in place: to the strict
+    lower triangle of ``Om`` (its upper triangle and diagonal kept) and ``dg`` (the factor's
+    diagonal). False, the lower triangle partly overwritten, where a pivot is not positive."""
     for j in range(p):
         d = Om[j, j]
         for q in range(j):
             d -= Om[j, q] * Om[j, q]
         if not d > 0.0:
-            for i in range(p):
-                for q in range(i):
-                    Om[i, q] = Om[q, i]
-            return np.linalg.solve(Om, rhs)
+            return False
         d = math.sqrt(d)
         dg[j] = d
         for i in range(j + 1, p):
@@ -552,18 +546,57 @@ def _solve_spd(Om, rhs, dg, p):
             for q in range(j):
                 v -= Om[i, q] * Om[j, q]
             Om[i, j] = v / d
-    for c in range(k):
+    return True
+
+
+@_jit
+def _chol_solve(L, dg, rhs, c, p):
+    """Column c of ``rhs`` (p, k) becomes Omega^-1 of it, in place, with the factor of
+    :func:`_chol` (``L[i, q]``, q < i, and ``dg``): forward then back substitution."""
+    for i in range(p):
+        v = rhs[i, c]
+        for q in range(i):
+            v -= L[i, q] * rhs[q, c]
+        rhs[i, c] = v / dg[i]
+    for i in range(p - 1, -1, -1):
+        v = rhs[i, c]
+        for q in range(i + 1, p):
+            v -= L[q, i] * rhs[q, c]
+        rhs[i, c] = v / dg[i]
+
+
+@_jit
+def _solve_spd(Om, rhs, dg, p):
+    """Omega^-1 rhs for a symmetric positive definite Omega (p, p), by Cholesky, in place: the
+    factor goes to the strict lower triangle of ``Om`` (its diagonal apart), ``rhs`` becomes
+    the solution (no LAPACK call: this runs every sample of every declared fault). A factor
+    that is not positive falls back to ``np.linalg.solve`` on Omega (rebuilt from its upper
+    triangle)."""
+    if not _chol(Om, dg, p):
         for i in range(p):
-            v = rhs[i, c]
             for q in range(i):
-                v -= Om[i, q] * rhs[q, c]
-            rhs[i, c] = v / dg[i]
-        for i in range(p - 1, -1, -1):
-            v = rhs[i, c]
-            for q in range(i + 1, p):
-                v -= Om[q, i] * rhs[q, c]
-            rhs[i, c] = v / dg[i]
+                Om[i, q] = Om[q, i]
+        return np.linalg.solve(Om, rhs)
+    for c in range(rhs.shape[1]):
+        _chol_solve(Om, dg, rhs, c, p)
     return rhs
+
+
+# The window GLR's Omega(n) = n Sigma + (n - 1) lag (``isolation.window_cov``, no breaks), its
+# Cholesky factor and the surfaces' denominators G_j' Omega^-1 G_j depend on the count n alone:
+# they are kept per count (n <= GLR_TAB_N) in a table at the end of the float scratch that every
+# row shares (``glr_tab_size`` entries, :func:`work_sizes`), each filled the first time its count
+# is met. A window's GLR is then one forward and back substitution of its sum: the same
+# arithmetic as solving all three columns every time, so the same bits. Entry of count n at
+# (n - 1) E, E = p^2 + p + 3: the factor (p, p) (its strict lower triangle), its diagonal (p),
+# the two denominators, a status (0 empty, 1 kept, 2 not positive definite: solved directly).
+GLR_TAB_N = 1024
+
+
+def glr_tab_size(p: int) -> int:
+    """Float entries of the window GLR's table (:data:`GLR_TAB_N` counts) for p channels (the
+    last ones of the float scratch: ``step`` finds it there, at any chunk's row count)."""
+    return GLR_TAB_N * (p * p + p + 3)
 
 
 @_jit
@@ -596,7 +629,57 @@ def _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk=0):
 
 
 @_jit
-def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
+def _glr_window_tab(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk, tab):
+    """:func:`_glr_window` with the factor and denominators of the table ``tab`` (above) where
+    the window has no breaks and a count up to ``GLR_TAB_N`` (the entry filled on first use)."""
+    if brk != 0 or cnt < 1 or cnt > GLR_TAB_N:
+        return _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk)
+    pp = p * p
+    E = pp + p + 3
+    e0 = (cnt - 1) * E
+    if tab[e0 + E - 1] == 0.0:
+        nn = float(max(cnt, 1))
+        k = nn - 1.0 - brk
+        for q in range(p):
+            for c in range(p):
+                Om[q, c] = nn * Sigma[q, c] + k * lag[q, c]
+            rhs[q, 1] = G[q, 0]
+            rhs[q, 2] = G[q, 1]
+        if _chol(Om, dg, p):
+            for j in range(2):
+                _chol_solve(Om, dg, rhs, 1 + j, p)
+                den = 0.0
+                for q in range(p):
+                    den += G[q, j] * rhs[q, 1 + j]
+                tab[e0 + pp + p + j] = den
+            for q in range(p):
+                for c in range(p):
+                    tab[e0 + q * p + c] = Om[q, c]
+                tab[e0 + pp + q] = dg[q]
+            tab[e0 + E - 1] = 1.0
+        else:
+            tab[e0 + E - 1] = 2.0
+    if tab[e0 + E - 1] != 1.0:
+        return _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk)
+    L = _shaped(tab[e0:e0 + pp], (p, p))
+    for q in range(p):
+        rhs[q, 0] = src[off + q, b]
+    _chol_solve(L, tab[e0 + pp:e0 + pp + p], rhs, 0, p)
+    lam0 = 0.0
+    lam1 = 0.0
+    for j in range(2):
+        num = 0.0
+        for q in range(p):
+            num += G[q, j] * rhs[q, 0]
+        if j == 0:
+            lam0 = num * num / tab[e0 + pp + p]
+        else:
+            lam1 = num * num / tab[e0 + pp + p + 1]
+    return lam0, lam1
+
+
+@_jit
+def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg, tab):
     """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
     (the surface (column of G) of the largest GLR over the windows, the test whose window that
     is, -1 if none)."""
@@ -614,7 +697,8 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
             cnt = ev_n[k, b]
             if cnt <= 0:
                 continue
-            lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt, p)
+            lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt,
+                                         p, 0, tab)
             if glr0 == glr0 and not lam0 <= glr0:           # numpy max: NaN wins
                 glr0 = lam0
                 k0 = k
@@ -631,7 +715,7 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg):
 
 
 @_jit
-def _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, Om, rhs, dg):
+def _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, Om, rhs, dg, tab):
     """The window-sum GLR's decisive surface over the episode window of row b (-1: not)."""
     cnt = ep_n[b]
     if cnt <= 0:
@@ -639,7 +723,8 @@ def _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, Om, rhs, dg):
     G = _fm(pf, pi, F_ISOG, (p, 2))
     Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
     lag = _fm(pf, pi, F_ISOLAG, (p, p))
-    lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p, ep_g[b])
+    lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p, ep_g[b],
+                                 tab)
     sd = lam0 - lam1
     return 0 if sd > gap else (1 if -sd > gap else -1)
 
@@ -988,7 +1073,7 @@ def work_sizes(dims: StateDims, B: int) -> tuple[int, int, int]:
     per_f = 2 * m + 4 * p + 2 + 2 * ne + nm + 2 * NB + 4 * nm + n + 3
     per_f += n + 5 * p                 # robust: C^+ y, eta of both models, S of both, test bound
     per_f += p                         # sensors: the innovations of all channels
-    return per_f * B + 2 * W, B, (7 + p) * B
+    return per_f * B + 2 * W + glr_tab_size(p), B, (7 + p) * B
 
 
 # ---------------------------------------------------------------------------------- the step
@@ -1551,6 +1636,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     g_Om = np.empty((p, p))          # the GLRs' small solves (once per step, not per row)
     g_rhs = np.empty((p, 3))
     g_dg = np.empty(p)
+    g_tab = sf[sf.size - GLR_TAB_N * (p * p + p + 3):]   # the window GLR's table (shared)
     SiG = _fm(pf, pi, F_ISOSIG, (p, 2))
     ivar = _fv(pf, pi, F_ISOVAR)
     second = dims[D_SECOND] != 0
@@ -1612,7 +1698,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             unrec[b] = False
             # name the more likely surface now, on the windows of the tests of the channels
             # that fired (isolation.declare); the GLR below confirms or changes it later
-            best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg)
+            best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg,
+                                g_tab)
             actuator[b] = glr_surf[b] if glr_hit[b] else best
             if Ng:                  # the kind named now: the GLR's best fault shape
                 decl_kind[b] = glr_kd[b]
@@ -1700,7 +1787,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         diff = chi2_sum[1, b] - chi2_sum[0, b]
         iso = 0 if diff > gap else (1 if -diff > gap else -1)
         if fault[b]:            # the episode's window-sum GLR decides first where decisive
-            s_iso = _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, g_Om, g_rhs, g_dg)
+            s_iso = _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, g_Om, g_rhs, g_dg,
+                                 g_tab)
             if s_iso >= 0:
                 iso = s_iso
         prev_iso = iso_s[b]
