@@ -328,7 +328,14 @@ class DaskCluster(Executor):
                     exc = f.exception()
                     raise _chunk_failed(what, i, names[i], exc,
                                         f" on the cluster at {self.address}") from exc
-                elif st in ("cancelled", "lost"):
+                elif st == "lost":
+                    # finished on a worker that died before the result came over (its done
+                    # callback was queued, then the scheduler reported the data lost): the
+                    # scheduler recomputes a key this client still wants; wait for it again.
+                    # A scheduler that is gone is caught by the no-worker timeout above.
+                    f.add_done_callback(lambda _f, i=i: done_q.put(i))
+                    continue
+                elif st == "cancelled":
                     missing = n - got
                     raise ExecutorError(f"--scheduler {self.address}: lost the scheduler "
                                         f"(chunk {i} {st}): {missing} of {n} {what}s missing")
