@@ -845,21 +845,12 @@ def _window_cov(pf, pi, p, nn, brk):
 
 
 @_jit
-def _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g):
-    """``isolation.off_surface`` of row b's episode window: z' (Q' Omega Q)^-1 z, z = Q' S."""
-    cnt = ep_n[b]
-    if cnt <= 0:
-        return 0.0
-    k = dims[D_KOFF]
-    Q = _fm(pf, pi, F_OFFQ, (p, k))
-    Om = _window_cov(pf, pi, p, float(max(cnt, 1)), ep_g[b])
+def _off_form(Q, Om, z, k, p):
+    """z' (Q' Om Q)^-1 z: the off-span statistic's quadratic form (``_off_surface``,
+    ``_off_surface_trend``), z (k, 1) already projected by Q (p, k), Om (p, p) its
+    increments' covariance."""
     M = np.empty((k, k))
-    z = np.empty((k, 1))
     for a in range(k):
-        acc = 0.0
-        for q in range(p):
-            acc += Q[q, a] * ep_S[q, b]
-        z[a, 0] = acc
         for c in range(k):
             acc = 0.0
             for i in range(p):
@@ -870,10 +861,28 @@ def _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g):
             M[a, c] = acc
     zz = z.copy()
     sol = _solve_spd(M, zz, np.empty(k), k)
-    E = 0.0
+    out = 0.0
     for a in range(k):
-        E += z[a, 0] * sol[a, 0]
-    return E
+        out += z[a, 0] * sol[a, 0]
+    return out
+
+
+@_jit
+def _off_surface(pf, pi, dims, b, p, ep_S, ep_n, ep_g):
+    """``isolation.off_surface`` of row b's episode window: z' (Q' Omega Q)^-1 z, z = Q' S."""
+    cnt = ep_n[b]
+    if cnt <= 0:
+        return 0.0
+    k = dims[D_KOFF]
+    Q = _fm(pf, pi, F_OFFQ, (p, k))
+    Om = _window_cov(pf, pi, p, float(max(cnt, 1)), ep_g[b])
+    z = np.empty((k, 1))
+    for a in range(k):
+        acc = 0.0
+        for q in range(p):
+            acc += Q[q, a] * ep_S[q, b]
+        z[a, 0] = acc
+    return _off_form(Q, Om, z, k, p)
 
 
 @_jit
@@ -894,27 +903,13 @@ def _off_surface_trend(pf, pi, dims, b, p, tr_S, tr_n):
     for i in range(p):
         for j in range(p):
             Om[i, j] = bt * (Sigma[i, j] + lag[i, j]) + dt * Sigma[i, j]
-    M = np.empty((k, k))
     z = np.empty((k, 1))
     for a in range(k):
         acc = 0.0
         for q in range(p):
             acc += Q[q, a] * (tr_S[2 * p + q, b] - 0.5 * tt * tr_S[p + q, b])
         z[a, 0] = acc
-        for c in range(k):
-            acc = 0.0
-            for i in range(p):
-                v = 0.0
-                for j in range(p):
-                    v += Om[i, j] * Q[j, c]
-                acc += Q[i, a] * v
-            M[a, c] = acc
-    zz = z.copy()
-    sol = _solve_spd(M, zz, np.empty(k), k)
-    T = 0.0
-    for a in range(k):
-        T += z[a, 0] * sol[a, 0]
-    return T
+    return _off_form(Q, Om, z, k, p)
 
 
 @_jit
