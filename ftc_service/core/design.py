@@ -256,7 +256,6 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
     seed to their steady state (``schedule.startup``: the seed's error is the sensor noise
     through C_o^+ and each preset's stationary gust covariance). Its level-flight gate reads
     the bank phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
-    import scipy.linalg
     dc, rc = cfg.disturbance, cfg.robust
     n = model.n
 
@@ -266,11 +265,9 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
                                                 dc.bandwidth_rad_s, rc.process_psd, model.T_s,
                                                 dc.highpass_rad_s)
         A_o[:n, :n] = model.A_d
-        C_pinv = np.linalg.pinv(np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))]))
-        P0 = C_pinv @ model.R @ C_pinv.T          # a seed's error: the noise through C_o^+ ...
-        if A_o.shape[0] > n:                      # ... and the gusts' stationary covariance
-            P0[n:, n:] += scipy.linalg.solve_discrete_lyapunov(A_o[n:, n:], Q_o[n:, n:])
-        return A_o, Q_o, P0
+        C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))])
+        # a seed's error: the noise through C^+ and the gusts' stationary covariance
+        return A_o, Q_o, observer.seed_prior(A_o, C_o, Q_o, model.R, n)
 
     A_o, Q_c, P0_c = augmented(dc.presets[dc.schedule_preset].psd)
     _, Q_r, P0_r = augmented(dc.psd)

@@ -44,7 +44,7 @@ from config.errors import FtcError
 
 __all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
            "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
-           "decoupling_gain", "kalman_design", "augment_gusts", "kalman_start",
+           "decoupling_gain", "kalman_design", "augment_gusts", "seed_prior", "kalman_start",
            "KALMAN_START_RTOL", "KALMAN_START_MAX_S"]
 
 # the time-varying start of the Kalman predictor (:func:`kalman_start`) ends once its gain and
@@ -386,6 +386,27 @@ def kalman_design(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray
     return ObserverDesign(L=L, W=W, H=W @ C, eigenvalues=eig, T=np.eye(A_d.shape[0]))
 
 
+def seed_prior(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
+               n_plant: int, gust_prior: float = 1.0) -> np.ndarray:
+    """The error covariance P_0 of a predictor seeded from one measurement, xhat_0 = C^+ y_0
+    (``engine``): blockdiag(C^+ R C^+', gust_prior P_g), the plant states' error the sensor
+    noise through C^+ (C its first ``n_plant`` columns) and the unmeasured shaping-filter
+    states (:func:`augment_gusts`) at 0, their error ``gust_prior`` times the gusts'
+    stationary covariance P_g (A_g P_g A_g' + Q_g = P_g). Used by :func:`kalman_start` and
+    the turbulence schedule's start-up (``design._schedule``)."""
+    import scipy.linalg
+    A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
+    n = A_d.shape[0]
+    P0 = np.zeros((n, n))
+    Cp = np.linalg.pinv(C[:, :n_plant])
+    P0[:n_plant, :n_plant] = Cp @ R @ Cp.T
+    if n > n_plant:
+        Pg = scipy.linalg.solve_discrete_lyapunov(A_d[n_plant:, n_plant:],
+                                                  Q_d[n_plant:, n_plant:])
+        P0[n_plant:, n_plant:] = float(gust_prior) * 0.5 * (Pg + Pg.T)
+    return P0
+
+
 def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
                  n_plant: int, steady: ObserverDesign, max_samples: int,
                  gust_prior: float = 1.0, rtol: float = KALMAN_START_RTOL
@@ -418,17 +439,9 @@ def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     ``gust_prior`` (0..1): the shaping-filter states' prior is ``gust_prior`` P_g (1: a seed in
     developed turbulence, a re-seed after a gap; 0: gusts known to be 0 at the seed, the
     measurement's noise alone)."""
-    import scipy.linalg
     A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
     n = A_d.shape[0]
-    P0 = np.zeros((n, n))
-    Cp = np.linalg.pinv(C[:, :n_plant])
-    P0[:n_plant, :n_plant] = Cp @ R @ Cp.T
-    if n > n_plant:
-        Pg = scipy.linalg.solve_discrete_lyapunov(A_d[n_plant:, n_plant:],
-                                                  Q_d[n_plant:, n_plant:])
-        P0[n_plant:, n_plant:] = float(gust_prior) * 0.5 * (Pg + Pg.T)
-    P = A_d @ P0 @ A_d.T + Q_d
+    P = A_d @ seed_prior(A_d, C, Q_d, R, n_plant, gust_prior) @ A_d.T + Q_d
     Ls, Ws = [], []
     tol_L = rtol * float(np.abs(steady.L).max())
     tol_W = rtol * float(np.abs(steady.W).max())
