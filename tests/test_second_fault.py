@@ -64,17 +64,66 @@ def test_watch_still_finds_the_other_surface(kalman, j):
     assert math.isclose(float(a @ a), 1.0)      # unit long-run variance (Sigma = I, lag = 0)
 
 
+def _left_ea_q_inc(d):
+    """H Q_u H': the left-EA increments' covariance from ``[robust] process_psd``."""
+    from ftc_service.core import robust
+    Q_u = robust.process_cov(d.model.A, d.cfg.robust.process_psd, d.model.T_s)
+    return d.obs.H @ Q_u @ d.obs.H.T
+
+
 def test_left_ea_watch_is_the_exact_projection():
-    """The left-EA residual is directional: the watch keeps the exact projection, no settle."""
+    """The left-EA residual is directional: the watch keeps an exact projection (a' g_j = 0,
+    no settle), weighted by the increments' covariance with ``[robust] process_psd``'s white
+    process noise (H Q_u H') and scaled to unit long-run variance under it."""
     cfg = config.load(overrides={"isolation": {"second_fault": True}})
     d = design(cfg, 100.0)
     core = Core(d, 1, backend="numpy")
     assert core._sec_settle == 0
+    q = _left_ea_q_inc(d)
+    ip = d.isolation
     for j in (0, 1):
-        a = isolation.second_direction(d.isolation, j)[0]
+        a = isolation.second_direction(ip, j, Q_inc=q)[0]
         assert np.array_equal(core._sec_a[j], a)
-        assert abs(float(a @ d.isolation.G[:, j])) < 1e-9 * np.linalg.norm(a) \
-            * np.linalg.norm(d.isolation.G[:, j])
+        assert abs(float(a @ ip.G[:, j])) < 1e-9 * np.linalg.norm(a) \
+            * np.linalg.norm(ip.G[:, j])
+        assert math.isclose(float(a @ (ip.Sigma + q + ip.lag) @ a), 1.0, rel_tol=1e-12)
+        # a 0.1 rad step of the other surface: its mean GLR crosses the threshold in 5 samples
+        n, lag = 5, float(a @ ip.lag @ a)
+        assert (n * 0.1 * float(a @ ip.G[:, 1 - j])) ** 2 / (n - lag) > core._sec_h
+
+
+def test_left_ea_watch_expects_the_unmodelled_gusts():
+    """Why the process noise is in the watch's scale: linear-gust's gusts outside span(E)
+    (``aerosonde.dispersion.GUSTS`` side 1e-3, roll 2e-4, held per period) add
+    a' H Q_g H' to the long-run variance of a' rho. Against the sensor-noise-only direction
+    (unit variance without them) that is over 10x (aileron first) and 30x (rudder first): the
+    watch named a second surface after most single faults on linear-gust. With
+    ``[robust] process_psd`` in the scale the gusts' share is about what it expects of
+    process noise."""
+    import scipy.linalg
+
+    from aerosonde.dispersion import gust_matrix
+    from ftc_service.evaluation import robustness as rb
+    cfg = config.load(overrides={"isolation": {"second_fault": True}})
+    d = design(cfg, 100.0)
+    case = [c for c in rb.CASES if c.name == "linear-gust"][0]
+    names = [g for g, _ in case.gusts]
+    G = gust_matrix(d.model.A, names)
+    T = d.model.T_s
+    n = d.model.n
+    M = np.zeros((n + G.shape[1],) * 2)
+    M[:n, :n], M[:n, n:] = d.model.A, G
+    Gd = scipy.linalg.expm(M * T)[:n, n:]
+    Q_g = Gd @ np.diag([p / T for _, p in case.gusts]) @ Gd.T
+    H = d.obs.H
+    q = _left_ea_q_inc(d)
+    for j, old_min in ((0, 10.0), (1, 30.0)):
+        plain = isolation.second_direction(d.isolation, j)[0]
+        a = isolation.second_direction(d.isolation, j, Q_inc=q)[0]
+        assert float(plain @ H @ Q_g @ H.T @ plain) > old_min
+        # the gusts' share of the new direction's unit long-run variance: about the share the
+        # scale expects of process noise (a' H Q_u H' a < 1)
+        assert float(a @ H @ Q_g @ H.T @ a) < 1.1 * float(a @ q @ a) < 1.1
 
 
 @pytest.mark.slow

@@ -234,14 +234,20 @@ class Core(StateAttributes):
             # the Kalman residual is not directional: the watch's direction allows for the
             # first surface's step signature, from ``second_settle_s`` after its isolation
             # (isolation.second_direction); the left-EA residual's is exact (no settle)
-            sig, self._sec_settle = None, 0
+            sig, self._sec_settle, q_inc = None, 0, None
             if d.cfg.observer.residual == "kalman":
                 self._sec_settle = int(round(ic.second_settle_s * d.rate_hz))
                 psi, _ = glr_signatures(d.obs.F(d.obs_A_d, d.obs_C), d.obs.H, d.obs_B_d,
                                         self._sec_settle + self._sec_len + 1)
                 sig = psi.transpose(0, 2, 1)                              # (K, p, 2)
+            elif any(v > 0 for v in d.cfg.robust.process_psd):
+                # the left-EA increments' share of ``[robust] process_psd``'s white process
+                # noise, H Q_u H' (the isolation's Sigma is the sensor noise's alone)
+                Q_u = robust.process_cov(d.model.A, d.cfg.robust.process_psd, d.model.T_s)
+                q_inc = d.obs.H @ Q_u @ d.obs.H.T
             dirs = [isolation.second_direction(d.isolation, j, sig, self._sec_settle,
-                                               self._sec_len, float(d.model.limit_rad[j]))
+                                               self._sec_len, float(d.model.limit_rad[j]),
+                                               Q_inc=q_inc)
                     for j in (0, 1)]
             self._sec_a = np.array([a for a, _, _ in dirs])               # (2, p) by first surface
             self._sec_l = np.array([lag for _, _, lag in dirs])

@@ -306,14 +306,22 @@ def onset_tables(params: IsolationParams, n_max: int, n_sig: np.ndarray,
 
 
 def second_direction(params: IsolationParams, j: int, signature: np.ndarray | None = None,
-                     settle: int = 0, n_window: int = 1, f_max: float = 0.0
-                     ) -> tuple[np.ndarray, float, float]:
+                     settle: int = 0, n_window: int = 1, f_max: float = 0.0,
+                     Q_inc: np.ndarray | None = None) -> tuple[np.ndarray, float, float]:
     """Test direction for a fault on the other surface while surface ``j`` is faulted.
 
     A directional residual (``signature`` None: the left-EA one, whose increments see a fault
-    as G f at every age): ``a = Sigma^-1 (g_o - g_j (g_j' Sigma^-1 g_o) / (g_j' Sigma^-1 g_j))``
-    has a' g_j = 0, so ``a' rho`` does not see surface j's fault whatever its shape (f_j enters
-    rho only through g_j), and sees the other surface's as ``(a' g_o) f_o``.
+    as G f at every age): ``a = Si (g_o - g_j (g_j' Si g_o) / (g_j' Si g_j))``,
+    ``Si = (Sigma + Q_inc)^-1``, has a' g_j = 0, so ``a' rho`` does not see surface j's fault
+    whatever its shape (f_j enters rho only through g_j), and sees the other surface's as
+    ``(a' g_o) f_o``. ``Q_inc`` (p, p): the increments' covariance from white process noise
+    outside span(E) (``H Q_u H'``, ``Q_u = robust.process_cov`` of ``[robust] process_psd``:
+    rho_k = r_k - Z r_(k-1) carries H w_(k-1), no lag), which the left-EA isolation's Sigma
+    leaves out and the watch must expect: the watch runs for seconds after a first fault, and
+    on the thesis airframe with linear-gust's unmodelled gusts the sensor-noise-only scale
+    understated the variance of a window sum 13x (aileron first) to 38x (rudder first)
+    (``a' H Q_g H'`` of the case's gusts against 1), naming a second surface in most runs.
+    None: Sigma alone (the Kalman residual's Sigma = I already holds its process noise).
 
     A residual that is not directional (``signature`` (K, p, 2): the increments' response
     psi_h(t) to a unit step on surface h, t samples after its onset; the Kalman residual,
@@ -337,7 +345,7 @@ def second_direction(params: IsolationParams, j: int, signature: np.ndarray | No
     watch's threshold 2 ln(1 / alpha) = 41.4 (``tests/test_second_fault.py`` holds < 1 and
     > 41.4).
 
-    Returns a scaled to unit long-run variance (a' (Sigma + lag) a = 1: the increments are
+    Returns a scaled to unit long-run variance (a' (Sigma + Q_inc + lag) a = 1: the increments are
     MA(1), nearly a differenced white noise, so a sum of n of them has variance n - a' lag a,
     far less than n a' Sigma a), the mean ``a' g_o`` per rad and ``a' lag a``.
     """
@@ -345,6 +353,10 @@ def second_direction(params: IsolationParams, j: int, signature: np.ndarray | No
     o = 1 - j
     gj, go = G[:, j], G[:, o]
     lr = params.Sigma + params.lag
+    if Q_inc is not None:
+        Q_inc = np.asarray(Q_inc, float)
+        Si = np.linalg.inv(params.Sigma + Q_inc)
+        lr = lr + Q_inc
     if signature is None:
         gt = go - gj * (gj @ Si @ go) / (gj @ Si @ gj)
         a = Si @ gt
