@@ -435,7 +435,7 @@ class IsolationConfig:
     # (surfaces: the longest); phi and psi offsets are seen in their jump: what follows decays
     # with the slowest observer poles, where the residual departs most from its noise model
     sensor_window_s: Vector = (0.2, 0.2, 0.2, 0.02, 0.02)
-    second_fault: bool = False       # watch the other surface once one is isolated
+    second_fault: bool = True        # watch the other surface once one is isolated
     # the Kalman residual's watch starts this long after the first surface is isolated (the
     # transient of that surface's onset, which no fixed direction is blind to, is skipped)
     second_settle_s: float = 0.1

@@ -1,9 +1,10 @@
 """End to end (issue 14): a gyro bias and a pair of surface faults through the real service.
 
 Real processes (``python -m sim_bridge``, ``python -m ftc_service``), real UDP and a real Zenoh
-subscriber, loopback only, lockstep; the service runs with the core's extensions on
-(``EXTENDED``: ``[isolation] sensors`` and ``second_fault``, the pair and sensor bank models;
-the compiled kernel steps them, as the numpy reference does). Properties:
+subscriber, loopback only, lockstep; the gyro bias with the core's extensions on (``EXTENDED``:
+``[isolation] sensors`` and ``second_fault``, the pair and sensor bank models), the pair with the
+defaults (``second_fault`` and the pair model are on by default); the compiled kernel steps
+them, as the numpy reference does. Properties:
 
 * a 0.05 rad/s bias of the roll-rate gyro (``--fault p:bias@T``) gives one ``fault_detected``
   naming the sensor ``p`` and no surface, the controller that distrusts that reading, and the
@@ -33,12 +34,13 @@ def _phi(path):
     return (np.array([float(r["t"]) for r in rows]), np.array([float(r["phi"]) for r in rows]))
 
 
-def _fly(stack, write_toml, seconds: float, *faults: str):
-    cfg = write_toml("extended.toml", EXTENDED)
-    svc = stack.service("--config", cfg, "--lockstep", "--duration", str(seconds))
+def _fly(stack, write_toml, seconds: float, *faults: str, extended: bool = True):
+    """``extended``: the service and the simulator with ``EXTENDED``, else the defaults."""
+    cfg = ["--config", write_toml("extended.toml", EXTENDED)] if extended else []
+    svc = stack.service(*cfg, "--lockstep", "--duration", str(seconds))
     obs = stack.observe()
     args = [a for f in faults for a in ("--fault", f)]
-    sim = stack.sim("--config", cfg, "--lockstep", "--duration", str(seconds + 1), "--seed", "5",
+    sim = stack.sim(*cfg, "--lockstep", "--duration", str(seconds + 1), "--seed", "5",
                     "--truth", str(stack.tmp / "truth.csv"), *args)
     assert svc.wait(timeout=300) == 0, svc.log()[-3000:]
     sim.stop()             # a lockstep sim waits for the next command forever: SIGTERM it
@@ -67,8 +69,9 @@ def test_gyro_bias_is_reported_as_a_sensor_fault(stack, write_toml):
 
 
 def test_aileron_then_rudder_each_reported_in_order(stack, write_toml):
+    """The default configuration (``[isolation] second_fault``, the pair's bank model)."""
     alerts, st, (t, phi) = _fly(stack, write_toml, 8.0, "aileron:abrupt@3:magnitude=0.1",
-                                "rudder:abrupt@5:magnitude=0.1")
+                                "rudder:abrupt@5:magnitude=0.1", extended=False)
     det = [a for a in alerts if a["event"] == "fault_detected"]
     assert [a["actuator"] for a in det] == ["aileron", "rudder"], alerts
     assert 3.0 <= det[0]["t"] < 3.3 and 5.0 <= det[1]["t"] < 5.5, det

@@ -162,3 +162,15 @@ def test_jsbsim_pairs_fly_the_pair_model_and_hold_the_bank():
                 assert phi[i] <= rb.PHI_LIMIT_DEG, row
     summ = rb._pairs_summary(runs, pa)
     assert [s["scenario"] for s in summ] == list(rb.PAIR_FAULTS)
+
+
+def test_the_watch_and_the_pair_model_are_on_by_default():
+    """Issue 14's pairs are the default behaviour: the second-surface watch is on and the
+    pair's bank model is in the default bank of both residuals' designs (left-EA: the thesis
+    airframe; Kalman: the JSBSim Aerosonde)."""
+    from aerosonde.linearise import airframe_config
+    cfg = config.load()
+    assert cfg.isolation.second_fault and "aileron_rudder_bias" in cfg.mmst.models
+    for c in (cfg, airframe_config(cfg, "aerosonde").cfg):
+        d = design(c, 100.0)
+        assert [b.kind for b in d.bank].count("pair") == 1, d.model_names
