@@ -131,7 +131,7 @@ def _assert_same_step(k, ra, rb, ref, ker) -> None:
 
 
 def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, seconds=SECONDS,
-           seed=3, quantised=False, cfg=None, ones: list | None = None):
+           seed=3, quantised=False, cfg=None, ones: list | None = None, air: float = 1.0):
     """Fly the reference core in closed loop; step the kernel core beside it on the same data,
     with setpoints tracked in some rows (``_setpoints``).
 
@@ -140,7 +140,7 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
     reports come in whole µs of SERVO_OUTPUT_RAW and both cores are told that resolution.
     ``ones`` (with ``synced``): a kernel core of batch 1 per row (the kernel's batch-1 copy)
     steps that row from the same state too; ``ones`` holds ``(result, core)`` of each row for
-    the step just yielded.
+    the step just yielded. ``air`` scales the plant's disturbance (the design's psd x air).
     """
     d = design(config.load() if cfg is None else cfg, rate)
     fr = fault_rows([parse_scenario(s) if s else None for s in batch_specs])
@@ -156,7 +156,7 @@ def flight(rate: float, batch_specs=SPECS, reconfigure=True, synced=True, second
         Core(d, 1, reconfigure=reconfigure, applied_resolution_rad=res) for _ in range(B)]
     rng = np.random.default_rng(seed)
     std_v = np.asarray(d.cfg.sensor_noise.std, float)
-    std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * rate)
+    std_d = np.sqrt(np.asarray(d.cfg.disturbance.psd, float) * rate * air)
     steps = int(round(seconds * rate))
     flown = np.zeros((B, 2))                 # the command the plant holds
     report = None
@@ -297,6 +297,40 @@ def test_kalman_glr_highpass_step_agrees_with_reference(rate, hp):
         glr_alone += int((ref._glr_alarm & ~(ra.sprt >= ref.design.sprt.upper).any(axis=1)).sum())
         mean = max(mean, float(np.max(np.abs(ref.glr_mean))))
     assert glr_alone > 0 and mean > 0.0
+
+
+# the turbulence schedule (``[disturbance] schedule``, core.schedule): the rough design with
+# moment gusts, its calm predictor; flown in calm air so the calm test arms and declares
+SCHEDULE = {**KALMAN, "model": {"E": [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0],
+                                      [0.0, 0.0]]},
+            "disturbance": {"bandwidth_rad_s": [0.0, 5.0], "schedule": True,
+                            "schedule_level_hold_s": 0.3, "schedule_enter_nats": 20.0,
+                            "presets": {"default": {"psd": [0.05, 0.05]}}}}
+
+
+@pytest.mark.parametrize("rate,glr,start", [(100.0, False, "steady"), (100.0, True, "steady"),
+                                            (1000.0, False, "steady"), (100.0, True, "exact")])
+def test_schedule_step_agrees_with_reference(rate, glr, start):
+    """The turbulence schedule (the calm predictor from its start-up tables, the arming ratio,
+    the level gate, the calm SPRT and its windows, the surface its declarations name) steps as
+    the reference, to 1e-12, with and without the step GLR, and with the FDI observer's
+    time-varying start (``[observer] kalman_start = "exact"``: the calm predictor's difference
+    from it takes off the start's gain L_k); the calm test arms and declares alone, a bank and
+    a reset disarm it."""
+    _kernel_loaded()
+    sprt_keys = {"glr_window_s": 0.3, "glr_nats": 12.0} if glr else {}
+    cfg = config.load_dict({**SCHEDULE, "sprt": sprt_keys,
+                            "observer": {**SCHEDULE.get("observer", {}), "kalman_start": start}})
+    armed = 0
+    alone = 0
+    for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0,
+                                      air=0.0):
+        assert ref.design.schedule is not None and ker.backend == "numba"
+        assert (ref.design.start_L is not None) == (start == "exact")
+        _assert_same_step(k, ra, rb, ref, ker)
+        armed += int(ref.schedule_armed.sum())
+        alone += int((ref._sch_only & ((ra.events & EVENT_DETECTED) > 0)).sum())
+    assert armed > 0 and alone > 0, (armed, alone)
 
 
 @pytest.mark.parametrize("rate,kb,kb_glr", [(100.0, 0.1, 0.0), (100.0, 0.1, 0.05),

@@ -102,7 +102,7 @@ def test_calm_predictor_is_the_calm_kalman_filter():
                 xc = (d.obs_A_d @ xc + d.obs_B_d @ res.u[0]
                       + par.L[min(age, par.settle)] @ (y - d.obs_C @ xc))
                 age += 1
-            worst = max(worst, float(np.max(np.abs(core.xhat[0] + core._sch_dc[0] - xc))))
+            worst = max(worst, float(np.max(np.abs(core.xhat[0] + core.sch_dc[0] - xc))))
         x = md.A_d @ x + md.B_d @ (u if ua is None else ua[0])
         u = res.u[0].copy()
     assert worst < 1e-9
@@ -162,11 +162,12 @@ def test_disarm_restarts_the_calm_test_without_an_alarm():
     assert np.all(evS2 == 0.0) and np.all(evn2 == 0)
 
 
-def test_kernel_refused_with_a_reason():
+def test_the_kernel_runs_it():
+    """The compiled kernel implements the schedule (tests/test_kernel.py holds it to the
+    reference): nothing refused."""
     d = design(_cfg(), RATE_HZ)
-    assert engine.extensions(d) == ["the turbulence schedule (disturbance.schedule = true)"]
-    assert "turbulence schedule" in Core(d).kernel_refused
-    assert engine.extensions(design(_cfg(False), RATE_HZ)) == []
+    assert engine.extensions(d) == []
+    assert Core(d).kernel_refused == ""
 
 
 @pytest.mark.parametrize("keys, key", [

@@ -104,10 +104,9 @@ def extensions(design: Design) -> list[str]:
     (``tests/test_kernel.py`` holds them to the reference). A feature added to the reference
     only is listed here: a Core of such a design steps in numpy, ``Core.kernel_refused`` says
     why (the service logs it, one line). (The Kalman residual's model-error bound, ``[robust]
-    kalman_bound``, is in the kernel too.) Not in it: the turbulence schedule
-    (``[disturbance] schedule``, :mod:`.schedule`)."""
-    if design.schedule is not None:
-        return ["the turbulence schedule (disturbance.schedule = true)"]
+    kalman_bound``, and the turbulence schedule, ``[disturbance] schedule``, :mod:`.schedule`,
+    are in the kernel too.)"""
+    del design
     return []
 
 
@@ -262,23 +261,11 @@ class Core(StateAttributes):
                                G=1 if d.glr_psi is None else
                                -(-d.glr_psi.shape[0] // d.glr_stride),
                                J=2 if d.glr_psi is None else d.glr_psi.shape[1])
-        # the turbulence schedule's calm predictor and arming (``schedule``; numpy only):
-        # dc = its xhat less the FDI observer's, the discounted log-likelihood ratio, armed,
-        # its SPRT. A new core starts disarmed (the rough design), like a reset keeps them
-        sp = d.sprt
-        self._sch_dc = np.zeros((batch, d.obs_A_d.shape[0]))
-        self._sch_ll = np.zeros(batch)
-        self._sch_armed = np.zeros(batch, bool)
-        # samples level since the last bank beyond the gate: a new core has seen none, so its
-        # first level samples count as held (a start in a turn disarms at its first sample)
-        self._sch_level = np.full(batch, 0 if d.schedule is None else d.schedule.level_hold + 1,
-                                  np.int64)
-        self._sch_sprt = np.zeros((batch, d.p, sp.n_shifts, 2))
-        self._sch_evS = np.zeros((batch, d.p, sp.n_shifts, 2, d.p))   # its tests' windows
-        self._sch_evn = np.zeros((batch, d.p, sp.n_shifts, 2), np.int64)
+        # the turbulence schedule (``schedule``): its calm predictor and test are state fields
+        # (``sch_*``); these carry one sample's results from the test to the declaration and
+        # the prediction
         self._sch_only = np.zeros(batch, bool)          # this sample's alarm: the calm test's
         self._sch_win: tuple = ()                       # ... its channels and windows
-        self._sch_age = np.zeros(batch, np.int64)      # tested samples since the seed
         self._sch_gain = np.zeros((batch, d.obs_A_d.shape[0]))   # L_c,k innov_c
         if backend not in (None, "numpy"):
             raise ValueError(f"backend must be None or 'numpy', got {backend!r}")
@@ -335,9 +322,12 @@ class Core(StateAttributes):
         """Initial values of the state fields that do not start at 0."""
         d = self.design
         alt = d.whitening_alt if d.whitening_alt is not None else d.whitening
+        # the schedule's level-flight gate: a new core has seen no bank, so its first level
+        # samples count as held (a start in a turn disarms at its first sample)
+        level = 0 if d.schedule is None else d.schedule.level_hold + 1
         return {"wh_P": d.whitening.p_start, "actuator": -1, "iso": -1,
                 "kind": UNKNOWN, "wh1_P": alt.p_start, "noise_sel": 1, "sens": -1,
-                "glr_age": -1, "decl_kind": UNKNOWN}
+                "glr_age": -1, "decl_kind": UNKNOWN, "sch_level": level}
 
     def _fresh_state(self, B: int) -> CoreState:
         return CoreState.allocate(self._dims, B, self._initial())
@@ -450,12 +440,12 @@ class Core(StateAttributes):
     def schedule_armed(self) -> np.ndarray:
         """(B,) bool: the turbulence schedule's calm test is armed (``[disturbance]
         schedule``, :mod:`.schedule`; all False without it)."""
-        return self._sch_armed.copy()
+        return self.sch_armed.copy()
 
     @property
     def schedule_llr(self) -> np.ndarray:
         """(B,) the schedule's discounted log-likelihood ratio calm vs rough, nats (0 off)."""
-        return self._sch_ll.copy()
+        return self.sch_ll.copy()
 
     @property
     def alert_pending(self) -> np.ndarray:
@@ -683,13 +673,13 @@ class Core(StateAttributes):
                                                      None if every else run, bound=bound)
         if d.schedule is not None:      # the calm design's test, while the air shows calm
             if seed_now.any():
-                schedule.seed(self._sch_dc, self._sch_sprt, self._sch_evS, self._sch_evn,
-                              self._sch_age, seed_now)
-            (self._sch_gain, self._sch_ll, self._sch_armed, self._sch_level, self._sch_sprt,
-             self._sch_evS, self._sch_evn, self._sch_age, alarm_c, win_S, win_n) = schedule.test(
-                d.schedule, d.obs_C, self._sch_dc, self._sch_ll, self._sch_armed,
-                self._sch_level, self._sch_sprt, self._sch_evS, self._sch_evn, self._sch_age, y,
-                innov, run, ~self.fault)
+                schedule.seed(self.sch_dc, self.sch_sprt, self.sch_evS, self.sch_evn,
+                              self.sch_age, seed_now)
+            (self._sch_gain, self.sch_ll, self.sch_armed, self.sch_level, self.sch_sprt,
+             self.sch_evS, self.sch_evn, self.sch_age, alarm_c, win_S, win_n) = schedule.test(
+                d.schedule, d.obs_C, self.sch_dc, self.sch_ll, self.sch_armed, self.sch_level,
+                self.sch_sprt, self.sch_evS, self.sch_evn, self.sch_age, y, innov, run,
+                ~self.fault)
             # a declaration by the calm test alone names the surface on its own windows
             self._sch_only = np.asarray(alarm_c.any(axis=1) & ~alarm.any(axis=1))
             self._sch_win = (alarm_c, win_S, win_n)
@@ -1387,8 +1377,8 @@ class Core(StateAttributes):
             tv, k = self._start_rows
             gain[tv] = np.einsum("bnm,bm->bn", d.start_L[k], innov[tv])
         if d.schedule is not None:          # (the observer's correction L innov, as applied)
-            self._sch_dc = schedule.predict(d.obs_A_d, np.eye(gain.shape[1]), self._sch_dc,
-                                            gain, self._sch_gain, valid)
+            self.sch_dc = schedule.predict(d.obs_A_d, np.eye(gain.shape[1]), self.sch_dc,
+                                           gain, self._sch_gain, valid)
         x_next = self.xhat @ d.obs_A_d.T + u @ d.obs_B_d.T + gain
         self.xhat = x_next if valid.all() else np.where(valid[:, None], x_next, self.xhat)
         self.seeded &= valid          # a gap forces a re-seed at the next valid sample

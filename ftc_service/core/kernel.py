@@ -52,18 +52,20 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "rb_c1", "wq1", "wp_start1", "wp_restart1", "trk_dK", "trk_F", "trk_kz",
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
            "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out", "start_L",
-           "start_W", "glr_hp")
+           "start_W", "glr_hp", "sch_L", "sch_W", "sch_Wr", "sch_ld", "sch_phi", "sch_mrg",
+           "sch_G", "sch_Sig", "sch_lag")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
- F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW, F_GLRHP
- ) = range(len(F_SLOTS))
+ F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW, F_GLRHP, F_SCHL,
+ F_SCHW, F_SCHWR, F_SCHLD, F_SCHPHI, F_SCHMRG, F_SCHG, F_SCHSIG, F_SCHLAG) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
- S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB, S_SECSETTLE) = range(25)
+ S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB, S_SECSETTLE, S_SCHDECAY, S_SCHBIAS, S_SCHENTER,
+ S_SCHLEAVE, S_SCHCAP, S_SCHBANK) = range(31)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -80,7 +82,8 @@ I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models"
 (D_N, D_M, D_P, D_S, D_W, D_NB, D_NM, D_BLOCK, D_CLEAR, D_MINS, D_DWELL, D_PERSIST, D_RECONF,
  D_UNKNOWN, D_NE, D_BOUND, D_ALT, D_ADAPT, D_CLEARNOM, D_GLRN, D_GLRSTRIDE,
  D_GLRG, D_EXT, D_SENS, D_SECOND, D_WAIT, D_NPHI, D_R, D_H, D_SECLEN, D_PAIR,
- D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK, D_KB, D_NBF, D_KALN) = range(38)
+ D_KOFF, D_GLRJ, D_STUCK, D_STUCKOK, D_KB, D_NBF, D_KALN, D_SCH, D_SCHK, D_SCHHOLD
+ ) = range(41)
 NF, NI = len(F_SLOTS), len(I_SLOTS)
 
 # state fields: index in state.FIELDS (the order there); slot I_STATE holds their offsets in
@@ -113,6 +116,9 @@ X_NEWSEG, X_EPSNEW, X_CDEN, X_CPOST, X_EPG, X_EPAGE, X_EPT = (
 X_TRS, X_TRN = (_IDX[k] for k in ("tr_S", "tr_n"))
 X_KALK = _IDX["kal_k"]
 X_GLRMEAN = _IDX["glr_mean"]
+X_SCHDC, X_SCHLL, X_SCHARM, X_SCHLEV, X_SCHSPRT, X_SCHEVS, X_SCHEVN, X_SCHAGE = (
+    _IDX[k] for k in ("sch_dc", "sch_ll", "sch_armed", "sch_level", "sch_sprt", "sch_evS",
+                      "sch_evn", "sch_age"))
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -146,7 +152,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(25)
+    scal = np.zeros(31)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
@@ -210,7 +216,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     # sensor faults and a second surface fault (engine ``_declared``, ``_sensor_stage``,
     # ``_second_stage``): the onset candidates' matched-filter tables, the second-surface
     # directions
-    dims = np.zeros(38, np.int64)
+    dims = np.zeros(41, np.int64)
     dims[D_KALN] = 0 if d.start_L is None else d.start_L.shape[0]
     dims[D_EXT] = int(core._ext)
     dims[D_R], dims[D_H] = core._dims.R, core._dims.H
@@ -234,6 +240,20 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         dims[D_SECOND], dims[D_SECLEN] = 1, core._sec_len
         scal[S_SECH], scal[S_SECSETTLE] = core._sec_h, core._sec_settle
     dims[D_PAIR] = int(core._pair_fidx is not None)
+    sc = d.schedule               # the turbulence schedule (core.schedule): its tables by age
+    for k in ("sch_L", "sch_W", "sch_Wr", "sch_ld", "sch_phi", "sch_mrg", "sch_G", "sch_Sig",
+              "sch_lag"):
+        fl[k] = np.zeros(0)
+    if sc is not None:
+        fl["sch_L"], fl["sch_W"], fl["sch_Wr"], fl["sch_ld"] = sc.L, sc.W, sc.W_rough, sc.logdet
+        fl["sch_phi"], fl["sch_mrg"] = sc.phi_row, sc.margin
+        fl["sch_G"], fl["sch_Sig"], fl["sch_lag"] = sc.iso.G, sc.iso.Sigma, sc.iso.lag
+        if sc.sprt is not sp:
+            raise ValueError("kernel: the calm test runs the rough SPRT's parameters")
+        dims[D_SCH], dims[D_SCHK], dims[D_SCHHOLD] = 1, sc.settle, sc.level_hold
+        scal[S_SCHDECAY], scal[S_SCHBIAS] = sc.decay, sc.bias
+        scal[S_SCHENTER], scal[S_SCHLEAVE], scal[S_SCHCAP] = sc.enter, sc.leave, sc.cap
+        scal[S_SCHBANK] = sc.level_bank
     for name, (_r, _c, v) in bank.items():
         fl[name + "_v"] = v
     dims[D_CLEARNOM] = int(d.clear_on_nominal)
@@ -683,9 +703,16 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg, tab):
     """``isolation.declare`` for row b on the windows of the tests of the channels that fired:
     (the surface (column of G) of the largest GLR over the windows, the test whose window that
     is, -1 if none)."""
-    G = _fm(pf, pi, F_ISOG, (p, 2))
-    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
-    lag = _fm(pf, pi, F_ISOLAG, (p, p))
+    return _declare_on(_fm(pf, pi, F_ISOG, (p, 2)), _fm(pf, pi, F_ISOSIGMA, (p, p)),
+                       _fm(pf, pi, F_ISOLAG, (p, p)), ev_S, ev_n, alarm, b, p, S, Om, rhs, dg,
+                       tab)
+
+
+@_jit
+def _declare_on(G, Sigma, lag, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg, tab):
+    """:func:`_declare` with the isolation's directions G and increment covariances Sigma, lag
+    given (the FDI residual's, or the turbulence schedule's calm residual's), and the window
+    GLR's table of those (``tab``; empty: every window factored, :func:`_glr_window`)."""
     glr0 = -np.inf
     glr1 = -np.inf
     k0 = -1
@@ -697,8 +724,11 @@ def _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, Om, rhs, dg, tab):
             cnt = ev_n[k, b]
             if cnt <= 0:
                 continue
-            lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt,
-                                         p, 0, tab)
+            if tab.size:
+                lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt,
+                                             p, 0, tab)
+            else:
+                lam0, lam1 = _glr_window(G, Sigma, lag, Om, rhs, dg, ev_S, k * p, b, cnt, p, 0)
             if glr0 == glr0 and not lam0 <= glr0:           # numpy max: NaN wins
                 glr0 = lam0
                 k0 = k
@@ -1180,6 +1210,14 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     tr_n = _sv(si, so, X_TRN, 1, B)[0]
     kal_k = _sv(si, so, X_KALK, 1, B)[0]
     NK = dims[D_KALN]               # the Kalman residual's time-varying start (0: none)
+    sch_dc = _sv(sf, so, X_SCHDC, n, B)
+    sch_ll = _sv(sf, so, X_SCHLL, 1, B)[0]
+    sch_armed = _sv(sb, so, X_SCHARM, 1, B)[0]
+    sch_level = _sv(si, so, X_SCHLEV, 1, B)[0]
+    sch_sprt = _sv(sf, so, X_SCHSPRT, p * S * 2, B)
+    sch_evS = _sv(sf, so, X_SCHEVS, p * S * 2 * p, B)
+    sch_evn = _sv(si, so, X_SCHEVN, p * S * 2, B)
+    sch_age = _sv(si, so, X_SCHAGE, 1, B)[0]
     # scratch views, (k, B), in work_sizes' order
     o = so[so.size - 3]             # the scratch bases follow the fields' offsets
     yv, o = _take(sf, o, m, B)
@@ -1500,6 +1538,121 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                     alarm_any[b] = alarm_any[b] or hit
                     sprt[k, b] = (0.0 if (new >= hi or new <= lo) else new) if rb else old
 
+    # -- 3a: the turbulence schedule (core.schedule.test): the calm predictor's innovations,
+    # whitened at their age since the seed, the arming ratio and level gate, the calm SPRT and
+    # its tests' evidence windows; a declaration by the calm test alone names the surface on
+    # those windows (schedule.name, before their restarts); its alarms join the rough ones
+    sch_on = dims[D_SCH] != 0
+    sch_only = np.zeros(B, np.bool_)
+    sch_name = np.zeros(B, np.int64)
+    sch_gain = np.zeros((n if sch_on else 0, B))
+    if sch_on:
+        K = dims[D_SCHK]
+        hold = dims[D_SCHHOLD]
+        tL = _fm(pf, pi, F_SCHL, (K + 1, n, m))
+        tW = _fm(pf, pi, F_SCHW, (K + 1, p, m))
+        tWr = _fm(pf, pi, F_SCHWR, (K + 1, p, m))
+        tld = _fv(pf, pi, F_SCHLD)
+        phr = _fv(pf, pi, F_SCHPHI)
+        mrg = _fv(pf, pi, F_SCHMRG)
+        sG = _fm(pf, pi, F_SCHG, (p, 2))
+        sSig = _fm(pf, pi, F_SCHSIG, (p, p))
+        sLag = _fm(pf, pi, F_SCHLAG, (p, p))
+        s_decay = scal[S_SCHDECAY]
+        s_bias = scal[S_SCHBIAS]
+        s_enter = scal[S_SCHENTER]
+        s_leave = scal[S_SCHLEAVE]
+        s_cap = scal[S_SCHCAP]
+        s_bank = scal[S_SCHBANK]
+        ic = np.empty(m)
+        ec = np.empty(p)
+        alarm_c = np.zeros((p, B), np.bool_)
+        c_Om = np.empty((p, p))
+        c_rhs = np.empty((p, 3))
+        c_dg = np.empty(p)
+        no_tab = np.zeros(0)        # (the window GLR's table holds the FDI residual's factors)
+        for b in range(B):
+            if seed_now[b]:                  # schedule.seed
+                for i in range(n):
+                    sch_dc[i, b] = 0.0
+                for kk in range(p * S * 2):
+                    sch_sprt[kk, b] = 0.0
+                    sch_evn[kk, b] = 0
+                for kk in range(p * S * 2 * p):
+                    sch_evS[kk, b] = 0.0
+                sch_age[b] = 0
+            ka = min(sch_age[b], K)
+            for i in range(m):
+                acc = 0.0
+                for j in range(n):
+                    acc += sch_dc[j, b] * C[i, j]
+                ic[i] = innov[i, b] - acc
+            ph = 0.0
+            for i in range(m):
+                ph += yv[i, b] * phr[i]
+            rb_ = run[b]
+            if rb_:
+                sch_level[b] = sch_level[b] + 1 if abs(ph) <= s_bank else 0
+            er2 = 0.0
+            ec2 = 0.0
+            for i in range(p):
+                a_c = 0.0
+                a_r = 0.0
+                for j in range(m):
+                    a_c += tW[ka, i, j] * ic[j]
+                    a_r += tWr[ka, i, j] * innov[j, b]
+                ec[i] = a_c
+                ec2 += a_c * a_c
+                er2 += a_r * a_r
+            if rb_:
+                c = 0.5 * (er2 - ec2) + tld[ka] - s_bias
+                sch_ll[b] = min(s_decay * sch_ll[b] + c, s_cap)
+                on = sch_ll[b] >= s_leave if sch_armed[b] else sch_ll[b] >= s_enter
+                sch_armed[b] = on and sch_level[b] > hold
+            act = rb_ and sch_armed[b] and not fault[b]
+            anyc = False
+            for i in range(p):
+                e_i = ec[i] / mrg[i] if act else 0.0
+                for s in range(S):
+                    M = shift[i, s]
+                    for side in range(2):
+                        kk = (i * S + s) * 2 + side
+                        sd = 1.0 if side == 0 else -1.0
+                        new = sch_sprt[kk, b] + M * (e_i * sd - M / 2)
+                        if act:
+                            if new >= hi:
+                                alarm_c[i, b] = True
+                                anyc = True
+                            sch_sprt[kk, b] = 0.0 if (new >= hi or new <= lo) else new
+                            for q in range(p):
+                                sch_evS[kk * p + q, b] += ec[q]
+                            sch_evn[kk, b] += 1
+                        else:
+                            sch_sprt[kk, b] = 0.0
+                            for q in range(p):
+                                sch_evS[kk * p + q, b] = 0.0
+                            sch_evn[kk, b] = 0
+            if anyc and not alarm_any[b]:
+                sch_only[b] = True
+                sch_name[b], _kw = _declare_on(sG, sSig, sLag, sch_evS, sch_evn, alarm_c, b, p,
+                                              S, c_Om, c_rhs, c_dg, no_tab)
+            for kk in range(p * S * 2):      # the windows of the tests at rest restart
+                if sch_sprt[kk, b] == 0.0:
+                    for q in range(p):
+                        sch_evS[kk * p + q, b] = 0.0
+                    sch_evn[kk, b] = 0
+            for i in range(n):
+                acc = 0.0
+                for j in range(m):
+                    acc += tL[ka, i, j] * ic[j]
+                sch_gain[i, b] = acc
+            if rb_:
+                sch_age[b] += 1
+            if anyc:
+                for i in range(p):
+                    alarm[i, b] = alarm[i, b] or alarm_c[i, b]
+                alarm_any[b] = True
+
     # (robust) the noise-model choice, on rows tested without a declared fault (robust.select)
     if dims[D_ADAPT]:
         c2 = scal[S_NCLIP] * scal[S_NCLIP]
@@ -1695,6 +1848,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
             # that fired (isolation.declare); the GLR below confirms or changes it later
             best, kw = _declare(pf, pi, ev_S, ev_n, alarm, b, p, S, g_Om, g_rhs, g_dg,
                                 g_tab)
+            if sch_only[b]:         # the calm test's alarm alone: the surface of its windows
+                best = sch_name[b]
             actuator[b] = glr_surf[b] if glr_hit[b] else best
             if Ng:                  # the kind named now: the GLR's best fault shape
                 decl_kind[b] = glr_kd[b]
@@ -2120,6 +2275,27 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 acc3[b] += innov[j, b] * c
         for b in range(B):
             xn[i, b] = acc1[b] + acc2[b] + acc3[b]
+    if sch_on:      # the calm predictor less the FDI observer (schedule.predict), less the
+        # observer's correction as applied: L_k innov in the time-varying start (below)
+        Lk0 = _fm(pf, pi, F_STARTL, (NK, n, m))
+        for b in range(B):
+            if not valid[b]:
+                continue
+            tv = NK > 0 and run[b] and kal_k[b] < NK
+            for i in range(n):
+                a1 = 0.0
+                a3 = 0.0
+                for j in range(n):
+                    a1 += sch_dc[j, b] * Ad[i, j]
+                if tv:
+                    for j in range(m):
+                        a3 += innov[j, b] * Lk0[kal_k[b], i, j]
+                else:
+                    for j in range(m):
+                        a3 += innov[j, b] * Lm[i, j]
+                xm[i, b] = a1 + sch_gain[i, b] - a3
+            for i in range(n):
+                sch_dc[i, b] = xm[i, b]
     if NK > 0:      # the time-varying start's gain L_k (engine ``_predict``)
         Lk = _fm(pf, pi, F_STARTL, (NK, n, m))
         for b in range(B):

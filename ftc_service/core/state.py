@@ -96,6 +96,15 @@ The fields (name: shape, dtype -- meaning):
   length of the Kalman residual's time-varying start (``Design.start_L``; 0 without it)
 * ``glr_mean``: (B, p) float -- the slow mean of each innovation the GLR's input is taken off
   (``[sprt] glr_highpass_s``, ``design.glr_highpass``; 0 on channels without one)
+* ``sch_dc``: (B, n) float -- the turbulence schedule's calm predictor less the FDI observer,
+  xhat_c - xhat (``[disturbance] schedule``, ``core.schedule``; 0 without it)
+* ``sch_ll``: (B,) float -- its discounted log-likelihood ratio calm vs rough, nats;
+  ``sch_armed``: (B,) bool -- the calm test armed; ``sch_level``: (B,) int -- tested samples in
+  a row within the level-flight gate; ``sch_age``: (B,) int -- tested samples since the seed
+  (the start-up tables' index)
+* ``sch_sprt``: (B, p, S, 2) float -- the calm SPRT, and ``sch_evS``, ``sch_evn``:
+  (B, p, S, 2, p), (B, p, S, 2) float, int -- its tests' evidence windows (sums of the calm
+  residuals since each restarted, and their counts)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -219,6 +228,16 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     # the GLR input's slow mean (``[sprt] glr_highpass_s``); after the others so their
     # indices stay
     "glr_mean": (np.float64, ("p",)),
+    # the turbulence schedule's calm predictor and test (``[disturbance] schedule``,
+    # ``core.schedule``); after the others so their indices stay
+    "sch_dc": (np.float64, ("n",)),
+    "sch_ll": (np.float64, ()),
+    "sch_armed": (np.bool_, ()),
+    "sch_level": (np.int64, ()),
+    "sch_sprt": (np.float64, ("p", "S", 2)),
+    "sch_evS": (np.float64, ("p", "S", 2, "p")),
+    "sch_evn": (np.int64, ("p", "S", 2)),
+    "sch_age": (np.int64, ()),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -304,6 +323,14 @@ class CoreState:
     tr_n: np.ndarray
     kal_k: np.ndarray
     glr_mean: np.ndarray
+    sch_dc: np.ndarray
+    sch_ll: np.ndarray
+    sch_armed: np.ndarray
+    sch_level: np.ndarray
+    sch_sprt: np.ndarray
+    sch_evS: np.ndarray
+    sch_evn: np.ndarray
+    sch_age: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -471,3 +498,11 @@ class StateAttributes:
     tr_n = _StateField()
     kal_k = _StateField()
     glr_mean = _StateField()
+    sch_dc = _StateField()
+    sch_ll = _StateField()
+    sch_armed = _StateField()
+    sch_level = _StateField()
+    sch_sprt = _StateField()
+    sch_evS = _StateField()
+    sch_evn = _StateField()
+    sch_age = _StateField()
