@@ -5,7 +5,7 @@ design model itself (numpy, no simulator): the calm predictor the core carries a
 from the rough one is the steady-state Kalman predictor of the calm design (to round-off, across
 a gap, a re-seed and an applied-input report); calm air arms the calm test, rough air never
 does; a small aileron step in calm air is found sooner than by the rough design alone on the
-same noise; and the backend refuses the compiled kernel for it, naming why.
+same noise; and the compiled kernel runs it (tests/test_kernel.py holds it to the reference).
 """
 from __future__ import annotations
 
@@ -23,9 +23,9 @@ E_MOMENTS = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.0, 0.0], [0.0, 0.0]]
 ROUGH_PSD = [0.1, 0.1]
 
 
-def _cfg(on: bool = True, **sched) -> config.Config:
+def _cfg(on: bool = True, start: str = "steady", **sched) -> config.Config:
     return config.load_dict({
-        "observer": {"residual": "kalman"},
+        "observer": {"residual": "kalman", "kalman_start": start},
         "robust": {"bound_gain": 0.0, "uncertainty": 0.0},
         "isolation": {"sensors": False},
         "model": {"E": E_MOMENTS},
@@ -63,13 +63,16 @@ def _fly(core: Core, psd, n: int, seed: int, fault_at: int | None = None,
     return fault
 
 
-def test_calm_predictor_is_the_calm_kalman_filter():
+@pytest.mark.parametrize("start", ["steady", "exact"])
+def test_calm_predictor_is_the_calm_kalman_filter(start):
     """xhat + dc follows the calm design's own predictor x' = A x + B u + L_c,k (y - C x) (its
     time-varying gain by tested samples k since the seed, ``schedule.startup``), seeded C^+ y
     wherever the core re-seeds (the start, after a gap or a cleared fault), never from the
     rough estimate (also not where the calm test is armed), with the applied-input report's
-    correction."""
-    d = design(_cfg(), RATE_HZ)
+    correction; also while the FDI observer runs its own time-varying start (``[observer]
+    kalman_start = "exact"``)."""
+    d = design(_cfg(start=start), RATE_HZ)
+    assert (d.start_L is not None) == (start == "exact")
     core = Core(d, backend="numpy")
     md, par = d.model, d.schedule
     assert par is not None
@@ -107,6 +110,49 @@ def test_calm_predictor_is_the_calm_kalman_filter():
         u = res.u[0].copy()
     assert worst < 1e-9
     assert arming >= 1
+
+
+def test_calm_tables_are_the_kalman_start_recursion():
+    """One time-varying Kalman recursion (``observer.kalman_recursion``): the calm predictor's
+    start-up gains and whitening are those ``observer.kalman_start`` gives the calm preset's
+    own design (``[observer] kalman_start = "exact"``, ``disturbance.preset`` the schedule's
+    "none"), over the ages both tables hold."""
+    par = design(_cfg(), RATE_HZ).schedule
+    calm = design(config.load_dict({
+        "observer": {"residual": "kalman", "kalman_start": "exact"},
+        "robust": {"bound_gain": 0.0, "uncertainty": 0.0}, "isolation": {"sensors": False},
+        "model": {"E": E_MOMENTS},
+        "disturbance": {"preset": "none", "presets": {"default": {"psd": ROUGH_PSD}}}}),
+        RATE_HZ)
+    assert par is not None and calm.start_L is not None and calm.start_W is not None
+    k = min(par.settle, calm.start_L.shape[0])
+    assert k > 10
+    tol_L = 1e-12 * float(np.abs(par.L).max())
+    assert float(np.max(np.abs(par.L[:k] - calm.start_L[:k]))) <= tol_L
+    assert float(np.max(np.abs(par.W[:k] - calm.start_W[:k]))) <= 1e-12 * float(
+        np.abs(par.W).max())
+
+
+def test_rough_tables_follow_the_observers_start():
+    """With the FDI observer's time-varying start (``[observer] kalman_start = "exact"``) the
+    rough predictor's innovation covariances at each age are that start's (its whitening
+    S_k^-1/2 = ``Design.start_W``), the tables at least as long; without it the fixed gain's
+    (larger at the start: the steady gain from a seed's large error)."""
+    exact = design(_cfg(start="exact"), RATE_HZ)
+    steady = design(_cfg(), RATE_HZ)
+    par, par0 = exact.schedule, steady.schedule
+    assert par is not None and par0 is not None and exact.start_W is not None
+    n = exact.start_W.shape[0]
+    assert par.settle >= n
+    scale = float(np.abs(exact.start_W).max())
+    assert float(np.max(np.abs(par.W_rough[:n] - exact.start_W))) <= 1e-9 * scale
+    # the calm side does not depend on the rough predictor's gain
+    k = min(par.settle, par0.settle)
+    assert np.allclose(par.L[:k], par0.L[:k], rtol=0, atol=1e-12 * float(np.abs(par.L).max()))
+    # the same prior at the first tested sample; from the next on the fixed gain's
+    # innovations are larger (det S_k larger, det W_k smaller) than the optimal start's
+    assert np.allclose(par0.W_rough[0], par.W_rough[0], rtol=1e-12, atol=0.0)
+    assert np.linalg.det(par0.W_rough[1]) < 0.99 * np.linalg.det(par.W_rough[1])
 
 
 def test_calm_air_arms_rough_air_does_not():

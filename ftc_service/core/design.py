@@ -248,18 +248,21 @@ def _step_directions(F: np.ndarray, H: np.ndarray, B_o: np.ndarray, T: float) ->
 
 
 def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDesign,
-              sp: sprt.SprtParams, margin: np.ndarray) -> schedule.ScheduleParams:
+              sp: sprt.SprtParams, margin: np.ndarray, start_L: np.ndarray | None
+              ) -> schedule.ScheduleParams:
     """The calm predictor of ``[disturbance] schedule`` (``core.schedule``): the Kalman
     predictor of :func:`_kalman`'s augmented model (the same A_o, B_o, C_o: the shaping filters
     depend on the airspeed and span, not on the intensity) with the gust intensities of
     ``schedule_preset`` and the same white model error, and both predictors' statistics from a
     seed to their steady state (``schedule.startup``: the seed's error is the sensor noise
-    through C_o^+ and each preset's stationary gust covariance). Its level-flight gate reads
-    the bank phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
+    through C_o^+ and each preset's stationary gust covariance; the rough predictor's gain
+    as the FDI observer applies it, ``start_L`` (:func:`_kalman`'s time-varying start, its
+    seed prior with ``[observer] kalman_start_gust``) then its steady L). Its level-flight
+    gate reads the bank phi, state 3 of the lateral model [v, p, r, phi, psi], through C^+."""
     dc, rc = cfg.disturbance, cfg.robust
     n = model.n
 
-    def augmented(psd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def augmented(psd, gust_prior: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         A_o, _, Q_o, _ = observer.augment_gusts(model.A, model.B, model.E,
                                                 np.asarray(psd, dtype=float),
                                                 dc.bandwidth_rad_s, rc.process_psd, model.T_s,
@@ -267,17 +270,17 @@ def _schedule(cfg: config.Config, model: DiscreteModel, obs: observer.ObserverDe
         A_o[:n, :n] = model.A_d
         C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))])
         # a seed's error: the noise through C^+ and the gusts' stationary covariance
-        return A_o, Q_o, observer.seed_prior(A_o, C_o, Q_o, model.R, n)
+        return A_o, Q_o, observer.seed_prior(A_o, C_o, Q_o, model.R, n, gust_prior)
 
     A_o, Q_c, P0_c = augmented(dc.presets[dc.schedule_preset].psd)
-    _, Q_r, P0_r = augmented(dc.psd)
+    _, Q_r, P0_r = augmented(dc.psd, 1.0 if start_L is None else cfg.observer.kalman_start_gust)
     C_o = np.hstack([model.C, np.zeros((model.m, A_o.shape[0] - n))])
     try:
         calm = observer.kalman_design(A_o, C_o, Q_c, model.R)
     except observer.DesignError as exc:
         raise config.ConfigError(f"config key disturbance.schedule_preset: {exc}") from None
     tables = schedule.startup(A_o, C_o, model.R, Q_c, P0_c, calm.L, calm.W, Q_r, P0_r, obs.L,
-                              obs.W)
+                              obs.W, L_r_start=start_L)
     B_o = np.vstack([model.B_d, np.zeros((A_o.shape[0] - n, model.B_d.shape[1]))])
     G_c = _step_directions(A_o - calm.L @ C_o, calm.H, B_o, model.T_s)
     return schedule.make_params(tables, G_c, cfg.isolation.min_samples,
@@ -476,7 +479,8 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
     sched = None
     if cfg.disturbance.schedule:
         if cfg.observer.residual == "kalman":
-            sched = _schedule(cfg, model, obs, sp, innovation_margin(cfg, obs.p))
+            sched = _schedule(cfg, model, obs, sp, innovation_margin(cfg, obs.p),
+                              None if start is None else start[0])
         else:
             notes += ("disturbance.schedule ignored: the turbulence schedule is built for "
                       "observer.residual = \"kalman\" only",)

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +45,8 @@ from config.errors import FtcError
 
 __all__ = ["ObserverDesign", "DesignError", "RANK_RTOL", "TIE_RTOL", "numerical_rank",
            "left_null_space", "canonical_basis", "left_eigenstructure_gain", "design_discrete",
-           "decoupling_gain", "kalman_design", "augment_gusts", "seed_prior", "kalman_start",
+           "decoupling_gain", "kalman_design", "augment_gusts", "seed_prior", "kalman_recursion",
+           "kalman_start",
            "KALMAN_START_RTOL", "KALMAN_START_MAX_S"]
 
 # the time-varying start of the Kalman predictor (:func:`kalman_start`) ends once its gain and
@@ -407,6 +409,34 @@ def seed_prior(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     return P0
 
 
+def kalman_recursion(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
+                     P0: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The time-varying Kalman predictor of (A_d, C, Q_d, R) from a seed whose error
+    covariance is ``P0`` (:func:`seed_prior`): yields (L_k, S_k, W_k) for the k-th tested
+    sample after the seed, k = 0, 1, ... (without end), from the first prediction's
+    P_0^- = A_d P0 A_d' + Q_d (the seed sample's innovation is ~0: no update at it) by
+
+        S_k = C P_k C' + R,   L_k = A_d P_k C' S_k^-1,   W_k = S_k^-1/2 (symmetric root),
+        P_(k+1) = A_d P_k A_d' + Q_d - L_k S_k L_k'
+
+    (Kalman 1960; Anderson & Moore, *Optimal Filtering*, 1979, ch. 3; P_k and S_k symmetrised
+    at each step). The one recursion of :func:`kalman_start` (the Kalman residual's start) and
+    of the turbulence schedule's calm predictor (``schedule.startup``), which stop it on their
+    own rules."""
+    A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
+    P = A_d @ np.asarray(P0, float) @ A_d.T + Q_d
+    while True:
+        P = 0.5 * (P + P.T)
+        S = C @ P @ C.T + R
+        S = 0.5 * (S + S.T)
+        L = A_d @ P @ C.T @ np.linalg.inv(S)
+        mu, U = np.linalg.eigh(S)
+        W = (U / np.sqrt(mu)) @ U.T
+        W = 0.5 * (W + W.T)
+        yield L, S, W
+        P = A_d @ P @ A_d.T + Q_d - L @ S @ L.T
+
+
 def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
                  n_plant: int, steady: ObserverDesign, max_samples: int,
                  gust_prior: float = 1.0, rtol: float = KALMAN_START_RTOL
@@ -441,23 +471,15 @@ def kalman_start(A_d: np.ndarray, C: np.ndarray, Q_d: np.ndarray, R: np.ndarray,
     measurement's noise alone)."""
     A_d, C, Q_d, R = (np.atleast_2d(np.asarray(x, float)) for x in (A_d, C, Q_d, R))
     n = A_d.shape[0]
-    P = A_d @ seed_prior(A_d, C, Q_d, R, n_plant, gust_prior) @ A_d.T + Q_d
     Ls, Ws = [], []
     tol_L = rtol * float(np.abs(steady.L).max())
     tol_W = rtol * float(np.abs(steady.W).max())
-    for _ in range(int(max_samples)):
-        P = 0.5 * (P + P.T)
-        S = C @ P @ C.T + R
-        S = 0.5 * (S + S.T)
-        L = A_d @ P @ C.T @ np.linalg.inv(S)
-        mu, U = np.linalg.eigh(S)
-        W = (U / np.sqrt(mu)) @ U.T
-        W = 0.5 * (W + W.T)
+    steps = kalman_recursion(A_d, C, Q_d, R, seed_prior(A_d, C, Q_d, R, n_plant, gust_prior))
+    for L, _S, W in itertools.islice(steps, int(max_samples)):
         if (np.abs(L - steady.L).max() <= tol_L and np.abs(W - steady.W).max() <= tol_W):
             break
         Ls.append(L)
         Ws.append(W)
-        P = A_d @ P @ A_d.T + Q_d - L @ S @ L.T
     m, p = C.shape[0], steady.W.shape[0]
     if not Ls:
         return np.zeros((0, n, m)), np.zeros((0, p, m))

@@ -64,12 +64,13 @@ wrong).
 """
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import isolation, sprt
+from . import isolation, observer, sprt
 
 __all__ = ["ScheduleParams", "make_params", "startup", "seed", "test", "name", "predict"]
 
@@ -122,26 +123,30 @@ def _inv_sqrt(S: np.ndarray) -> np.ndarray:
 def startup(A_o: np.ndarray, C_o: np.ndarray, R: np.ndarray, Q_c: np.ndarray,
             P0_c: np.ndarray, L_c: np.ndarray, W_c: np.ndarray, Q_r: np.ndarray,
             P0_r: np.ndarray, L_r: np.ndarray, W_r: np.ndarray, tol: float = 1e-3,
-            max_samples: int = 100_000
+            max_samples: int = 100_000, L_r_start: np.ndarray | None = None
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The two predictors' statistics from a seed until their steady state (tables by age k).
 
     A seed sets both estimates to C_o^+ y_s (``Core``): its error covariance is P0 (the
     sensor noise through C_o^+, and each hypothesis' stationary gust covariance on the gust
-    states: ``P0_c``, ``P0_r``), far above the calm design's steady state (the side velocity
-    from the beta sensor's noise, which the calm predictor needs ~1.5 s of flight to average:
-    the steady-state statistics rated a calm start as rough air, ll down to -490 nats in the
-    first second on the JSBSim Aerosonde, calm, 16 rows: the arming came at 0.5-5.8 s). The
-    prior at age k (the k-th tested sample after the seed) has covariance P_k, P_0^- = A P0 A'
-    + Q; the innovations are N(0, S_k), S_k = C P_k C' + R (Anderson & Moore 1979, ch. 3):
+    states: ``P0_c``, ``P0_r``, ``observer.seed_prior``), far above the calm design's steady
+    state (the side velocity from the beta sensor's noise, which the calm predictor needs
+    ~1.5 s of flight to average: the steady-state statistics rated a calm start as rough air,
+    ll down to -490 nats in the first second on the JSBSim Aerosonde, calm, 16 rows: the
+    arming came at 0.5-5.8 s). The prior at age k (the k-th tested sample after the seed) has
+    covariance P_k, P_0^- = A P0 A' + Q; the innovations are N(0, S_k), S_k = C P_k C' + R
+    (Anderson & Moore 1979, ch. 3):
 
-    * calm: the time-varying Kalman predictor (the optimal gain from that prior),
-      L_k = A P_k C' S_k^-1, P_k+1 = A P_k A' + Q_c - L_k S_k L_k';
-    * rough: its fixed steady-state gain L_r (``design._kalman``; its own tests run on the
-      steady state), so P_k+1 = F P_k F' + Q_r + L_r R L_r', F = A - L_r C (Lyapunov).
+    * calm: the time-varying Kalman predictor (the optimal gain from that prior,
+      ``observer.kalman_recursion``, the recursion of the Kalman residual's own start
+      ``observer.kalman_start``);
+    * rough: the gain the FDI observer applies, G_k = ``L_r_start[k]`` for k < N (its
+      time-varying start, ``[observer] kalman_start = "exact"``, ``Design.start_L``) and its
+      steady-state L_r after (from the seed with ``L_r_start`` None, ``"steady"``), so
+      P_k+1 = F_k P_k F_k' + Q_r + G_k R G_k', F_k = A - G_k C (Joseph's form, any gain).
 
     Both are the same for every row (no data in them), so they are tables: the first age K
-    whose whitened S_k of both are within ``tol`` of the identity (max entry of
+    >= N whose whitened S_k of both are within ``tol`` of the identity (max entry of
     W_ss S_k W_ss' - I) and the calm gain within ``tol`` of L_c (relative to its largest
     entry) ends them, entry K the steady state itself (L_c, W_c, W_r). Returns (L (K+1, n_o,
     m), W_c (K+1, m, m), W_r (K+1, m, m), logdet (K+1,) 1/2 (ln det S_r,k - ln det S_c,k)).
@@ -149,27 +154,24 @@ def startup(A_o: np.ndarray, C_o: np.ndarray, R: np.ndarray, Q_c: np.ndarray,
     A, C, R = (np.asarray(x, float) for x in (A_o, C_o, R))
     m = C.shape[0]
     eye = np.eye(m)
-    Pc = A @ np.asarray(P0_c, float) @ A.T + Q_c
+    n_start = 0 if L_r_start is None else int(np.shape(L_r_start)[0])
     Pr = A @ np.asarray(P0_r, float) @ A.T + Q_r
-    F_r = A - L_r @ C
-    Q_rr = Q_r + L_r @ R @ L_r.T
     scale = max(float(np.max(np.abs(L_c))), 1e-300)
     Ls, Wc, Wr, ld = [], [], [], []
-    for _ in range(max_samples):
-        Sc = C @ Pc @ C.T + R
+    calm = observer.kalman_recursion(A, C, Q_c, R, P0_c)
+    for k, (Lk, Sc, Wck) in enumerate(itertools.islice(calm, int(max_samples))):
         Sr = C @ Pr @ C.T + R
-        Lk = A @ Pc @ C.T @ np.linalg.inv(Sc)
-        if (np.max(np.abs(W_c @ Sc @ W_c.T - eye)) < tol
+        if (k >= n_start and np.max(np.abs(W_c @ Sc @ W_c.T - eye)) < tol
                 and np.max(np.abs(W_r @ Sr @ W_r.T - eye)) < tol
                 and np.max(np.abs(Lk - L_c)) < tol * scale):
             break
         Ls.append(Lk)
-        Wc.append(_inv_sqrt(Sc))
+        Wc.append(Wck)
         Wr.append(_inv_sqrt(Sr))
         ld.append(0.5 * (np.linalg.slogdet(Sr)[1] - np.linalg.slogdet(Sc)[1]))
-        Pc = A @ Pc @ A.T + Q_c - Lk @ Sc @ Lk.T
-        Pc = 0.5 * (Pc + Pc.T)
-        Pr = F_r @ Pr @ F_r.T + Q_rr
+        G = L_r if L_r_start is None or k >= n_start else np.asarray(L_r_start[k], float)
+        F = A - G @ C
+        Pr = F @ Pr @ F.T + (Q_r + G @ R @ G.T)
         Pr = 0.5 * (Pr + Pr.T)
     Ls.append(np.asarray(L_c, float))
     Wc.append(np.asarray(W_c, float))
