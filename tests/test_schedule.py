@@ -305,3 +305,35 @@ def test_startup_statistics_are_the_calm_innovations():
     first = float(np.nanmean(e_tab[:5] ** 2))          # 5000 values: sd of the mean ~0.02
     assert 0.9 < first < 1.1, first
     assert float(np.nanmean(e_ss[:5] ** 2)) > 1.15     # (1.26 measured: the seed's error)
+
+
+def test_inert_on_the_linear_cases_left_ea_residual():
+    """The linear robustness cases (nominal, linear-dispersion-0.1 / -0.2, linear-gust) design
+    the thesis airframe's left-EA residual (``robustness.case_setup``: the configuration as
+    given): there ``schedule = true`` builds nothing (a design note says so) and the core steps
+    bit for bit as without it, a fault and its declaration included."""
+    from ftc_service.evaluation import robustness
+    cfg_on = config.load_dict({"disturbance": {"schedule": True}})
+    cfg_off = config.load_dict({})
+    for case in robustness.CASES:
+        if case.jsbsim:
+            continue
+        on = design(robustness.case_setup(case, cfg_on, [RATE_HZ]).cfg, RATE_HZ)
+        assert on.cfg.observer.residual == "left-ea" and on.schedule is None, case.name
+        assert any(n.startswith("disturbance.schedule ignored") for n in on.notes)
+    d_on, d_off = design(cfg_on, RATE_HZ), design(cfg_off, RATE_HZ)
+    cores = [Core(d_on, backend="numpy"), Core(d_off, backend="numpy")]
+    md = d_off.model
+    rng = np.random.default_rng(7)
+    x = np.zeros(md.n)
+    std_w = np.sqrt(np.asarray(d_off.cfg.disturbance.psd, float) / md.T_s)
+    declared = False
+    for k in range(600):
+        y = md.C @ x + md.noise_std * rng.standard_normal(md.m)
+        a, b = (c.step(y[None, :]) for c in cores)
+        for f in ("u", "residual", "sprt", "fault", "actuator", "events"):
+            assert np.array_equal(getattr(a, f), getattr(b, f)), (k, f)
+        declared |= bool(a.fault[0])
+        uf = a.u[0] + (np.array([0.1, 0.0]) if k >= 300 else 0.0)
+        x = md.A_d @ x + md.B_d @ uf + md.E_d @ (std_w * rng.standard_normal(md.E_d.shape[1]))
+    assert declared
