@@ -1658,15 +1658,28 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         c2 = scal[S_NCLIP] * scal[S_NCLIP]
         decay = scal[S_NDECAY]
         sw = scal[S_NSWITCH]
+        # the innovation variances follow the same data-free recursion in every row (equal
+        # from equal restarts, and settled): the last one each log was taken of is kept, and
+        # an equal variance reuses its log (the same value, so the same bits)
+        memS = np.full(2 * p, np.nan)
+        memL = np.empty(2 * p)
         for b in range(B):
             if not run[b] or fault[b]:
                 continue
             a0 = 0.0
             a1 = 0.0
             for i in range(p):
+                s0 = S0v[i, b]
+                if s0 != memS[i]:
+                    memS[i] = s0
+                    memL[i] = math.log(s0)
+                s1 = S1v[i, b]
+                if s1 != memS[p + i]:
+                    memS[p + i] = s1
+                    memL[p + i] = math.log(s1)
                 e0 = eta0[i, b]
-                a0 += math.log(S0v[i, b]) + min(e0 * e0, c2)
-                a1 += math.log(S1v[i, b]) + min(eta1[i, b] * eta1[i, b], c2)
+                a0 += memL[i] + min(e0 * e0, c2)
+                a1 += memL[p + i] + min(eta1[i, b] * eta1[i, b], c2)
             l0 = decay * noise_ll[0, b] + (-0.5 * a0)
             l1 = decay * noise_ll[1, b] + (-0.5 * a1)
             noise_ll[0, b] = l0
