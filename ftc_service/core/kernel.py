@@ -602,21 +602,22 @@ def _solve_spd(Om, rhs, dg, p):
     return rhs
 
 
-# The window GLR's Omega(n) = n Sigma + (n - 1) lag (``isolation.window_cov``, no breaks), its
-# Cholesky factor and the surfaces' denominators G_j' Omega^-1 G_j depend on the count n alone:
-# they are kept per count (n <= GLR_TAB_N) in a table at the end of the float scratch that every
-# row shares (``glr_tab_size`` entries, :func:`work_sizes`), each filled the first time its count
-# is met. A window's GLR is then one forward and back substitution of its sum: the same
-# arithmetic as solving all three columns every time, so the same bits. Entry of count n at
-# (n - 1) E, E = p^2 + p + 3: the factor (p, p) (its strict lower triangle), its diagonal (p),
-# the two denominators, a status (0 empty, 1 kept, 2 not positive definite: solved directly).
+# The window GLR's Omega(n) = n Sigma + (n - 1) lag (``isolation.window_cov``, no breaks) depends
+# on the count n alone, and so do h_j = Omega^-1 G_j and the surfaces' denominators
+# den_j = G_j' Omega^-1 G_j: they are kept per count (n <= GLR_TAB_N) in a table at the end of
+# the float scratch that every row shares (``glr_tab_size`` entries, :func:`work_sizes`), each
+# filled (Cholesky factor, two solves) the first time its count is met. A window's GLR is then
+# lambda_j = (h_j' S)^2 / den_j (``isolation.declare``: G_j' Omega^-1 S = h_j' S, Omega
+# symmetric): 2 p products, no solve -- the same values as solving for S, to rounding (~1e-16
+# relative). Entry of count n at (n - 1) E, E = 2 p + 3: den_0, den_1, h_0 (p), h_1 (p), a status
+# (0 empty, 1 kept, 2 not positive definite: solved directly).
 GLR_TAB_N = 1024
 
 
 def glr_tab_size(p: int) -> int:
     """Float entries of the window GLR's table (:data:`GLR_TAB_N` counts) for p channels (the
     last ones of the float scratch: ``step`` finds it there, at any chunk's row count)."""
-    return GLR_TAB_N * (p * p + p + 3)
+    return GLR_TAB_N * (2 * p + 3)
 
 
 @_jit
@@ -649,13 +650,25 @@ def _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk=0):
 
 
 @_jit
+def _glr_tab_lam(tab, e0, p, src, off, b):
+    """(lambda_0, lambda_1) of the window sum ``src[off:off + p, b]`` from the kept entry at
+    ``e0`` of the table above: (h_j' S)^2 / den_j."""
+    num0 = 0.0
+    num1 = 0.0
+    for q in range(p):
+        v = src[off + q, b]
+        num0 += tab[e0 + 2 + q] * v
+        num1 += tab[e0 + 2 + p + q] * v
+    return num0 * num0 / tab[e0], num1 * num1 / tab[e0 + 1]
+
+
+@_jit
 def _glr_window_tab(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk, tab):
-    """:func:`_glr_window` with the factor and denominators of the table ``tab`` (above) where
-    the window has no breaks and a count up to ``GLR_TAB_N`` (the entry filled on first use)."""
+    """:func:`_glr_window` from the table ``tab`` (above) where the window has no breaks and a
+    count up to ``GLR_TAB_N`` (the entry filled on first use)."""
     if brk != 0 or cnt < 1 or cnt > GLR_TAB_N:
         return _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk)
-    pp = p * p
-    E = pp + p + 3
+    E = 2 * p + 3
     e0 = (cnt - 1) * E
     if tab[e0 + E - 1] == 0.0:
         nn = float(max(cnt, 1))
@@ -671,31 +684,14 @@ def _glr_window_tab(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk, tab):
                 den = 0.0
                 for q in range(p):
                     den += G[q, j] * rhs[q, 1 + j]
-                tab[e0 + pp + p + j] = den
-            for q in range(p):
-                for c in range(p):
-                    tab[e0 + q * p + c] = Om[q, c]
-                tab[e0 + pp + q] = dg[q]
+                    tab[e0 + 2 + j * p + q] = rhs[q, 1 + j]
+                tab[e0 + j] = den
             tab[e0 + E - 1] = 1.0
         else:
             tab[e0 + E - 1] = 2.0
     if tab[e0 + E - 1] != 1.0:
         return _glr_window(G, Sigma, lag, Om, rhs, dg, src, off, b, cnt, p, brk)
-    L = _shaped(tab[e0:e0 + pp], (p, p))
-    for q in range(p):
-        rhs[q, 0] = src[off + q, b]
-    _chol_solve(L, tab[e0 + pp:e0 + pp + p], rhs, 0, p)
-    lam0 = 0.0
-    lam1 = 0.0
-    for j in range(2):
-        num = 0.0
-        for q in range(p):
-            num += G[q, j] * rhs[q, 0]
-        if j == 0:
-            lam0 = num * num / tab[e0 + pp + p]
-        else:
-            lam1 = num * num / tab[e0 + pp + p + 1]
-    return lam0, lam1
+    return _glr_tab_lam(tab, e0, p, src, off, b)
 
 
 @_jit
@@ -750,11 +746,15 @@ def _episode_iso(pf, pi, ep_S, ep_n, ep_g, b, p, gap, Om, rhs, dg, tab):
     cnt = ep_n[b]
     if cnt <= 0:
         return -1
-    G = _fm(pf, pi, F_ISOG, (p, 2))
-    Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
-    lag = _fm(pf, pi, F_ISOLAG, (p, p))
-    lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p, ep_g[b],
-                                 tab)
+    e0 = (cnt - 1) * (2 * p + 3)
+    if ep_g[b] == 0 and cnt <= GLR_TAB_N and tab[e0 + 2 * p + 2] == 1.0:
+        lam0, lam1 = _glr_tab_lam(tab, e0, p, ep_S, 0, b)     # (no views: every sample)
+    else:
+        G = _fm(pf, pi, F_ISOG, (p, 2))
+        Sigma = _fm(pf, pi, F_ISOSIGMA, (p, p))
+        lag = _fm(pf, pi, F_ISOLAG, (p, p))
+        lam0, lam1 = _glr_window_tab(G, Sigma, lag, Om, rhs, dg, ep_S, 0, b, cnt, p, ep_g[b],
+                                     tab)
     sd = lam0 - lam1
     return 0 if sd > gap else (1 if -sd > gap else -1)
 
@@ -1797,7 +1797,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     g_Om = np.empty((p, p))          # the GLRs' small solves (once per step, not per row)
     g_rhs = np.empty((p, 3))
     g_dg = np.empty(p)
-    g_tab = sf[sf.size - GLR_TAB_N * (p * p + p + 3):]   # the window GLR's table (shared)
+    g_tab = sf[sf.size - GLR_TAB_N * (2 * p + 3):]   # the window GLR's table (glr_tab_size)
     SiG = _fm(pf, pi, F_ISOSIG, (p, 2))
     ivar = _fv(pf, pi, F_ISOVAR)
     second = dims[D_SECOND] != 0
