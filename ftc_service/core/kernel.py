@@ -1473,6 +1473,8 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for b in range(B):
                     if run[b]:
                         bound0[i, b] = scale * bacc[i, b]
+        ix4 = np.empty(4, np.int64)     # an entry's four x terms (fused pass below)
+        cx4 = np.empty(4)
         for model in range(0 if dims[D_KB] else (2 if alt_on else 1)):
             ra = _fv(pf, pi, F_RBA0 if model == 0 else F_RBA1)
             rc = _fm(pf, pi, F_RBC0 if model == 0 else F_RBC1, (p, NEr, n + 2))
@@ -1484,10 +1486,43 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for b in range(B):
                     acc2[b] = 0.0
                 for q in range(NEr):
-                    _sparse_row(acc1, rc[i, q], n, xm, 1, 0, True, B)
                     c0 = rc[i, q, n]
                     c1 = rc[i, q, n + 1]
                     row = i * NEr + q
+                    nz = 0
+                    for t in range(n):
+                        if rc[i, q, t] != 0.0:
+                            if nz < 4:
+                                ix4[nz] = t
+                                cx4[nz] = rc[i, q, t]
+                            nz += 1
+                    # four x terms (or none): one pass over the rows, the same terms in the
+                    # same order as the passes below (0, + the x terms in t order, + u), no
+                    # acc1 row (the design's entries: 4 of the 5 states, or an input alone)
+                    if nz == 4:
+                        t0, t1, t2, t3 = ix4[0], ix4[1], ix4[2], ix4[3]
+                        k0, k1, k2, k3 = cx4[0], cx4[1], cx4[2], cx4[3]
+                        for b in range(B):
+                            a = 0.0
+                            a += k0 * xm[t0, b]
+                            a += k1 * xm[t1, b]
+                            a += k2 * xm[t2, b]
+                            a += k3 * xm[t3, b]
+                            v = a_i * ph[row, b] + (a + (c0 * u_flown[0, b]
+                                                         + c1 * u_flown[1, b]))
+                            if run[b]:
+                                ph[row, b] = v
+                                acc2[b] += abs(v)
+                        continue
+                    if nz == 0:
+                        for b in range(B):
+                            v = a_i * ph[row, b] + (0.0 + (c0 * u_flown[0, b]
+                                                           + c1 * u_flown[1, b]))
+                            if run[b]:
+                                ph[row, b] = v
+                                acc2[b] += abs(v)
+                        continue
+                    _sparse_row(acc1, rc[i, q], n, xm, 1, 0, True, B)
                     for b in range(B):
                         if run[b]:
                             v = a_i * ph[row, b] + (acc1[b] + (c0 * u_flown[0, b]
