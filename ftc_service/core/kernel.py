@@ -2414,17 +2414,23 @@ def _rows_copy(src, Bs, s0, dst, Bd, d0, nrows, base):
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _row_affine(M, N, i, x, u, b):
-    """Row i of ``M x_b + N u_b`` for row b of ``x`` and ``u``: ``(sum_q x[b, q] M[i, q]) +
-    (sum_q u[b, q] N[i, q])``, each sum in column order (:func:`fly`'s output and period maps:
-    the order the per-period path's numpy products give, to the bit in ``tests/test_kernel``)."""
-    a1 = 0.0
+def _affine_rows(M, N, i, xT, uT, a1, a2, R):
+    """Row i of ``M x + N u`` (= a1 + a2) for the first R rows of the transposed ``xT``
+    (k, rows) and ``uT``, as its two sums ``a1[c] = sum_q xT[q, c] M[i, q]`` and ``a2[c] =
+    sum_q uT[q, c] N[i, q]``, each in column order (:func:`fly`'s output and period maps: the
+    order the per-period path's numpy products give, to the bit in ``tests/test_kernel``), one
+    pass over the rows per term (vectorised)."""
+    for c in range(R):
+        a1[c] = 0.0
+        a2[c] = 0.0
     for q in range(M.shape[1]):
-        a1 += x[b, q] * M[i, q]
-    a2 = 0.0
+        mq = M[i, q]
+        for c in range(R):
+            a1[c] += xT[q, c] * mq
     for q in range(N.shape[1]):
-        a2 += u[b, q] * N[i, q]
-    return a1 + a2
+        nq = N[i, q]
+        for c in range(R):
+            a2[c] += uT[q, c] * nq
 
 
 @_jit
@@ -2466,9 +2472,16 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
     so = _iv(pi, I_STATE)
     s0 = pi[NF + 1 + I_STATE]          # the state offsets' place in pi (pic the same)
     nfld = so.size - 3
-    d = np.empty(ne)
-    xn = np.empty(n)
     base = B * m
+    # the chunk's plant state transposed, (n, Bc) and (2, Bc), rows innermost: the output and
+    # period maps below are passes over the chunk's rows (vectorised), each entry summed in
+    # the order of :func:`_affine_rows` (the same bits); scattered back to x, delta after
+    xT = np.empty((n, Bc))
+    xnT = np.empty((n, Bc))
+    dT = np.empty((2, Bc))
+    dd = np.empty((ne, Bc))
+    a1 = np.empty(Bc)
+    a2 = np.empty(Bc)
     for r0 in range(0, B, Bc):
         R = min(Bc, B - r0)
         for i in range(so.size):       # every offset is B times a field size: now R times
@@ -2481,13 +2494,20 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
         of = np.empty((R, nout[0]))
         oi = np.empty((R, nout[1]), np.int64)
         ob = np.empty((R, nout[2]), np.bool_)
+        for c in range(R):
+            for q in range(n):
+                xT[q, c] = x[r0 + c, q]
+            for q in range(2):
+                dT[q, c] = delta[r0 + c, q]
         for j in range(K):
             kk = k0 + j
             t = kk * T
-            for c in range(R):
-                b = r0 + c
-                for i in range(m):
-                    y[c, i] = _row_affine(Cp, Dp, i, x, delta, b) + noise[j, b * m + i] * std_v[i]
+            # y = C x + D delta + v
+            for i in range(m):
+                _affine_rows(Cp, Dp, i, xT, dT, a1, a2, R)
+                sv = std_v[i]
+                for c in range(R):
+                    y[c, i] = (a1[c] + a2[c]) + noise[j, (r0 + c) * m + i] * sv
             step(pf, pic, cf, ci, cb, y, ua_none, of, oi, ob)
             for c in range(R):
                 b = r0 + c
@@ -2511,15 +2531,13 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
                 if ev & 8:
                     unrec[b] = True
                 if t >= onset[b]:
-                    v = x[b, 3] * x[b, 3]
+                    v = xT[3, c] * xT[3, c]
                     ise_phi[b] += v * T
                     beta = 0.0
                     for q in range(n):
-                        beta += x[b, q] * Cb[0, q]
+                        beta += xT[q, c] * Cb[0, q]
                     ise_beta[b] += (beta * beta) * T
-                # the period: static surface map, then the exact ZOH period map
-                for q in range(ne):
-                    d[q] = noise[j, base + b * ne + q] * std_d[q]
+                # the period's static surface map
                 for s in range(2):
                     if fixed[b, s]:
                         v = hold[b, s]
@@ -2529,16 +2547,34 @@ def fly(pf, pi, sf, si, sb, AdN, BdN, EdN, Cp, Dp, gain, bias, fixed, hold, lim,
                             v = -lim[s]
                         elif v > lim[s]:
                             v = lim[s]
-                    delta[b, s] = v
+                    dT[s, c] = v
                     if abs(v) >= lim[s] - 1e-9:
                         sat[b, s] += 1.0
-                for i in range(n):          # (delta[b] holds the deflections just set)
-                    a3 = 0.0
-                    for q in range(ne):
-                        a3 += d[q] * EdN[i, q]
-                    xn[i] = _row_affine(AdN, BdN, i, x, delta, b) + a3
-                for i in range(n):
-                    x[b, i] = xn[i]
+            # ... then the exact ZOH period map (dT holds the deflections just set)
+            for q in range(ne):
+                sd = std_d[q]
+                for c in range(R):
+                    dd[q, c] = noise[j, base + (r0 + c) * ne + q] * sd
+            for i in range(n):
+                _affine_rows(AdN, BdN, i, xT, dT, a1, a2, R)
+                for c in range(R):
+                    xnT[i, c] = a1[c] + a2[c]
+                for c in range(R):
+                    a1[c] = 0.0
+                for q in range(ne):
+                    eq = EdN[i, q]
+                    for c in range(R):
+                        a1[c] += dd[q, c] * eq
+                for c in range(R):
+                    xnT[i, c] += a1[c]
+            for i in range(n):
+                for c in range(R):
+                    xT[i, c] = xnT[i, c]
+        for c in range(R):
+            for q in range(n):
+                x[r0 + c, q] = xT[q, c]
+            for q in range(2):
+                delta[r0 + c, q] = dT[q, c]
         _rows_copy(cf, R, 0, sf, B, r0, R, so[nfld] // B * R)
         _rows_copy(ci, R, 0, si, B, r0, R, so[nfld + 1] // B * R)
         _rows_copy(cb, R, 0, sb, B, r0, R, so[nfld + 2] // B * R)
