@@ -82,7 +82,9 @@ STEP_DEF = "def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):"
 FLY_CALL = "            step(pf, pic, cf, ci, cb, y, ua_none, of, oi, ob)"
 FLY_DEF_END = "        det_t, counts, pic, cf, ci, cb, Bc, nout):"
 FLY_LOOP = "            t = kk * T"
-FLY_END = "        _rows_copy(cf, R, 0, sf, B, r0, R, so[nfld] // B * R)"
+# the first line after the loop over periods: the scatter of the chunk's transposed plant state
+# (its loop's two header lines before it)
+FLY_END = "                x[r0 + c, q] = xT[q, c]"
 
 RDTSC = '''
 from numba.extending import intrinsic as _intrinsic
@@ -141,8 +143,8 @@ def instrumented_source(src: str) -> str:
             out.append(s[:-2] + ", _tacc):\n")
             continue
         if s == FLY_END:
-            # the end of the loop over periods (the line before this one is its last)
-            out.insert(len(out), _tick("            ", NS + 1))
+            # the end of the loop over periods: before the scatter loop's two header lines
+            out.insert(len(out) - 2, _tick("            ", NS + 1))
         out.append(ln)
         if s == FLY_LOOP:
             out.append("            _t0 = _rdtsc()\n")
