@@ -338,9 +338,20 @@ class SprtConfig:
     # the Kalman residual's GLR: time constant (s) of the slow mean taken off its input per
     # measured channel [beta, p, r, phi, psi] (one value: every channel; 0 = none)
     glr_highpass_s: tuple[float, ...] = (0.0,)
+    # the Kalman residual's GLR: the shapes (of glr_shapes) whose candidates count only where
+    # their signature explains the innovations since the onset better than a constant bias
+    # along the signature's steady direction, by glr_bias_nats (nats; () = no such gate)
+    glr_bias_shapes: tuple[str, ...] = ()
+    glr_bias_nats: float = 0.0
 
     def validate(self, key: str) -> None:
         _check(self.glr_window_s >= 0, f"{key}.glr_window_s", "must be >= 0 (0 = off)")
+        _check(len(set(self.glr_bias_shapes)) == len(self.glr_bias_shapes)
+               and all(s in self.glr_shapes for s in self.glr_bias_shapes),
+               f"{key}.glr_bias_shapes", "must be distinct shapes among glr_shapes "
+               f"{list(self.glr_shapes)} ([] = no gate)")
+        _check(math.isfinite(self.glr_bias_nats) and -50.0 <= self.glr_bias_nats <= 50.0,
+               f"{key}.glr_bias_nats", "must be in [-50, 50] nats")
         _check(len(self.glr_highpass_s) >= 1
                and all(v == 0.0 or (math.isfinite(v) and 0.0 < v <= 3600.0)
                        for v in self.glr_highpass_s),

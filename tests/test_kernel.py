@@ -333,6 +333,35 @@ def test_schedule_step_agrees_with_reference(rate, glr, start):
     assert armed > 0 and alone > 0, (armed, alone)
 
 
+@pytest.mark.parametrize("rate,shapes,nats", [(100.0, ["step"], 0.0),
+                                               (1000.0, ["step", "ramp"], 2.0)])
+def test_kalman_glr_bias_gate_step_agrees_with_reference(rate, shapes, nats):
+    """The GLR's onset gate (``[sprt] glr_bias_shapes``, ``design.glr_bias``; the sums along
+    each signature's steady direction ``glr_bsum``) steps as the reference, to 1e-12, the sums
+    nonzero, with GLR alarms and candidates the gate holds back."""
+    _kernel_loaded()
+    cfg = config.load_dict({**KALMAN, "sprt": {"glr_window_s": 0.3, "glr_nats": 12.0,
+                                               "glr_bias_shapes": shapes,
+                                               "glr_bias_nats": nats}})
+    glr_alone = 0
+    held = 0
+    bsum = 0.0
+    for k, ra, rb, ref, ker in flight(rate, cfg=cfg, seconds=SECONDS if rate < 500 else 2.0):
+        d = ref.design
+        assert d.glr_bias is not None and ker.backend == "numba"
+        assert not ker.kernel_refused
+        _assert_same_step(k, ra, rb, ref, ker)
+        glr_alone += int((ref._glr_alarm & ~(ra.sprt >= d.sprt.upper).any(axis=1)).sum())
+        bsum = max(bsum, float(np.max(np.abs(ref.glr_bsum))))
+        # live candidates whose GLR beats the threshold and not the bias by glr_bias_nats
+        a = np.clip(ref.glr_age - 1, 0, d.glr_den.shape[0] - 1)
+        live = ref.glr_age > 0
+        lam = 0.5 * ref.glr_num ** 2 / d.glr_den[a]
+        lam_b = 0.5 * ref.glr_bsum ** 2 / (a + 1.0)[..., None]
+        held += int((live[..., None] & (lam > d.glr_nats) & ~(lam - lam_b > nats)).sum())
+    assert glr_alone > 0 and bsum > 0.0 and held > 0
+
+
 @pytest.mark.parametrize("rate,kb,kb_glr", [(100.0, 0.1, 0.0), (100.0, 0.1, 0.05),
                                             (1000.0, 0.05, 0.05)])
 def test_kalman_bound_step_agrees_with_reference(rate, kb, kb_glr):

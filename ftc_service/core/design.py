@@ -18,7 +18,7 @@ from .model import DiscreteModel, discretise
 from .whitening import WhiteningParams
 
 __all__ = ["Design", "design", "MAX_WINDOW_SLOTS", "GLR_MAX_CANDIDATES", "GLR_SHAPE_KINDS",
-           "glr_signatures", "glr_extra_nats", "glr_highpass", "innovation_margin",
+           "glr_signatures", "glr_extra_nats", "glr_highpass", "glr_bias", "innovation_margin",
            "aero_entries"]
 
 # The classification window keeps at most this many slots; at high rates each slot is the mean
@@ -72,6 +72,11 @@ class Design:
     # the GLR's input less its slow mean (``[sprt] glr_highpass_s``, :func:`glr_highpass`):
     # per channel (p,) the mean's gain 1 - exp(-T / tau) (0: none); None = off everywhere
     glr_hp: np.ndarray | None = None
+    # the onset gate (``[sprt] glr_bias_shapes``, :func:`glr_bias`): per signature (J, p) the
+    # unit direction of the constant bias a candidate must beat by ``glr_bias_nats`` (zero
+    # rows: not gated); None = off
+    glr_bias: np.ndarray | None = None
+    glr_bias_nats: float = 0.0
     # the turbulence schedule (``[disturbance] schedule``, ``core.schedule``; None = off)
     schedule: schedule.ScheduleParams | None = None
     # the Kalman residual's time-varying start (``[observer] kalman_start = "exact"``,
@@ -378,6 +383,34 @@ def glr_highpass(cfg: config.Config, psi: np.ndarray, T: float
     return w, out, np.cumsum((out ** 2).sum(axis=-1), axis=0)
 
 
+def glr_bias(cfg: config.Config, psi: np.ndarray) -> np.ndarray | None:
+    """``[sprt] glr_bias_shapes``: the onset gate's bias direction per GLR signature, (J, p)
+    unit rows (zero for a signature whose shape is not gated), or None (no gate).
+
+    The direction of signature J is that of its response at the end of the window,
+    b_J = psi_J(n - 1) / |psi_J(n - 1)| (the step's steady innovation: on the JSBSim Aerosonde
+    the aileron's p and r in the ratio 0.31 : 0.49). After t + 1 innovations from a candidate
+    onset k0 the best constant bias c b_J explains them by Lambda_b = (sum_s b_J' eta_(k0+s))^2
+    / (2 (t + 1)) nats (a known direction of unknown size held since k0, white unit
+    innovations), and the candidate's GLR Lambda_J (:func:`glr_signatures`) counts only where
+    Lambda_J - Lambda_b > ``glr_bias_nats``: a plant that is not the model holds such a bias
+    for a second without the onset transient of an abrupt fault (the 0.05 rad aileron step's
+    first innovation is 4 sigma on p, 8.5 of its 20 nats), which a bias cannot explain. Both
+    GLRs are of one unknown size, so a white-noise candidate passes the gate about half the
+    time at 0 nats."""
+    shapes = tuple(cfg.sprt.glr_shapes)
+    gated = set(cfg.sprt.glr_bias_shapes)
+    if not gated:
+        return None
+    end = psi[-1]                                                    # (J, p)
+    norm = np.linalg.norm(end, axis=1)
+    on = np.repeat([k in gated for k in shapes], 2)
+    if (norm[on] <= 0).any():
+        raise config.ConfigError("config key sprt.glr_bias_shapes: a gated GLR signature "
+                                 "has no steady response (zero at the window's end)")
+    return np.where(on[:, None], end / np.where(norm > 0, norm, 1.0)[:, None], 0.0)
+
+
 # the GLR keeps at most this many onset candidates (one opened every stride samples)
 GLR_MAX_CANDIDATES = 100
 # the fault shapes the GLR matches ([sprt] glr_shapes) and the kind each names at declaration
@@ -505,6 +538,9 @@ def design(cfg: config.Config, rate_hz: float) -> Design:
                    glr_stride=int(math.ceil(n_glr / GLR_MAX_CANDIDATES)),
                    glr_kind=_ro_int(np.repeat([GLR_SHAPE_KINDS[k] for k in shapes], 2)),
                    glr_hp=None if w_hp is None else _ro(w_hp))
+        gb = glr_bias(cfg, psi)
+        if gb is not None:
+            glr.update(glr_bias=_ro(gb), glr_bias_nats=float(cfg.sprt.glr_bias_nats))
     n_win = max(cfg.isolation.min_samples + 1, int(round(cfg.isolation.window_s * rate_hz)))
     block = max(1, int(np.ceil(n_win / MAX_WINDOW_SLOTS)))
     window = max(cfg.isolation.min_samples + 1, n_win // block)

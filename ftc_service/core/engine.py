@@ -61,7 +61,7 @@ _LATCHED = np.array([k in ("stuck", "float", "loss") for k in KINDS])     # by k
 # the estimators: what ``Core.resync`` re-initialises (every other field is a decision, kept)
 RESYNC_FIELDS = ("xhat", "seeded", "r_prev", "wh_s", "wh_P", "wh1_s", "wh1_P", "sprt_state",
                  "ev_S", "ev_n", "bound", "phi", "bound1", "phi1", "bank_seeded", "glr_num",
-                 "glr_age", "glr_k", "glr_bnum", "kal_k", "glr_mean")
+                 "glr_age", "glr_k", "glr_bnum", "kal_k", "glr_mean", "glr_bsum")
 _EVENT_NAMES = ((EVENT_DETECTED, "fault_detected"), (EVENT_CLEARED, "fault_cleared"),
                 (EVENT_SWITCHED, "controller_switched"),
                 (EVENT_UNRECOVERABLE, "fault_unrecoverable"))
@@ -730,7 +730,10 @@ class Core(StateAttributes):
         ``isolation.ambiguity_nats``). Restarted with the estimators (seed,
         resync, after every alarm: ``_decide``). With ``[sprt] glr_highpass_s`` the sums read
         eta less its slow mean ``glr_mean`` (``design.glr_highpass``: the signatures through
-        the same filter; the mean restarts with the estimators, not after an alarm)."""
+        the same filter; the mean restarts with the estimators, not after an alarm). With
+        ``[sprt] glr_bias_shapes`` (the onset gate, ``design.glr_bias``) a gated candidate
+        counts only where its GLR beats a constant bias along its signature's steady
+        direction b since the onset, (sum b' eta)^2 / (2 n), by ``glr_bias_nats``."""
         d = self.design
         assert d.glr_psi is not None and d.glr_den is not None
         N = d.glr_psi.shape[0]
@@ -741,6 +744,7 @@ class Core(StateAttributes):
             self.glr_age[seed_now] = -1
             self.glr_k[seed_now] = 0
             self.glr_mean[seed_now] = 0.0
+            self.glr_bsum[seed_now] = 0.0
         if d.glr_hp is not None:
             mean = self.glr_mean
             self.glr_mean = np.where(run[:, None], mean + d.glr_hp * (eta - mean), mean)
@@ -749,6 +753,7 @@ class Core(StateAttributes):
         slot = (self.glr_k[rows] // d.glr_stride) % G
         self.glr_num[rows, slot] = 0.0
         self.glr_bnum[rows, slot] = 0.0
+        self.glr_bsum[rows, slot] = 0.0
         self.glr_age[rows, slot] = 0
         live = (self.glr_age >= 0) & run[:, None]                          # (B, G)
         a = np.clip(self.glr_age, 0, N - 1)
@@ -770,6 +775,19 @@ class Core(StateAttributes):
         else:
             mag = self.glr_num
         lam = np.where(live[..., None], 0.5 * mag ** 2 / d.glr_den[a], 0.0)
+        if d.glr_bias is not None:
+            # the onset gate: the best constant bias along each signature's steady direction
+            # since the candidate's onset, against the signature's GLR (channel order, as
+            # the kernel's loop)
+            gb = d.glr_bias
+            qe = gb[None, :, 0] * eta[:, None, 0]                           # (B, J)
+            for q in range(1, eta.shape[1]):
+                qe = qe + gb[None, :, q] * eta[:, None, q]
+            bsum = self.glr_bsum + qe[:, None, :]
+            self.glr_bsum = np.where(live[..., None], bsum, self.glr_bsum)
+            lam_b = 0.5 * self.glr_bsum ** 2 / (a + 1.0)[..., None]
+            gated = (gb != 0.0).any(axis=1)                                # (J,)
+            lam = np.where(gated & ~(lam - lam_b > d.glr_bias_nats), 0.0, lam)
         age = np.where(live, self.glr_age + 1, self.glr_age)
         self.glr_age = np.where(age >= N, -1, age)
         self.glr_k = np.where(run, self.glr_k + 1, self.glr_k)
@@ -865,6 +883,7 @@ class Core(StateAttributes):
             if d.glr_psi is not None:    # the step GLR restarts with the tests
                 self.glr_num[renew] = 0.0
                 self.glr_bnum[renew] = 0.0
+                self.glr_bsum[renew] = 0.0
                 self.glr_age[renew] = -1
                 self.glr_k[renew] = 0
         # the free-shape GLR that confirms the declared surface starts with the sample after the

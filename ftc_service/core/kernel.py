@@ -53,19 +53,20 @@ F_SLOTS = ("C", "W", "C_pinv", "A_d", "B_d", "L", "wz", "wq", "wrm", "wg", "wp_s
            "glr_psi", "glr_den", "sen_phi", "sen_den", "iso_wK", "sec_a", "sec_l", "off_Q",
            "pair_est", "pair_var", "sen_w", "sen_wd", "glr_h", "rb_F", "rb_out", "start_L",
            "start_W", "glr_hp", "sch_L", "sch_W", "sch_Wr", "sch_ld", "sch_phi", "sch_mrg",
-           "sch_G", "sch_Sig", "sch_lag")
+           "sch_G", "sch_Sig", "sch_lag", "glr_gb")
 (F_C, F_W, F_CPINV, F_AD, F_BD, F_L, F_WZ, F_WQ, F_WRM, F_WG, F_WPSTART, F_SHIFT, F_ISOZ,
  F_ISOSIG, F_ISOVAR, F_ISOSI, F_LOGDET, F_SSGAIN, F_LIMIT, F_SCAL, F_BC, F_BLINV, F_BM, F_BG,
  F_BA, F_BBU, F_BSEED, F_ISOG, F_ISOSIGMA, F_ISOLAG, F_APPRES, F_WPRESTART, F_RBA0, F_RBC0,
  F_RBA1, F_RBC1, F_WQ1, F_WPSTART1, F_WPRESTART1, F_TRKDK, F_TRKF, F_TRKKZ, F_GLRPSI,
  F_GLRDEN, F_SENPHI, F_SENDEN, F_ISOWK, F_SECA, F_SECL, F_OFFQ, F_PAIREST,
  F_PAIRVAR, F_SENW, F_SENWD, F_GLRH, F_RBF, F_RBO, F_STARTL, F_STARTW, F_GLRHP, F_SCHL,
- F_SCHW, F_SCHWR, F_SCHLD, F_SCHPHI, F_SCHMRG, F_SCHG, F_SCHSIG, F_SCHLAG) = range(len(F_SLOTS))
+ F_SCHW, F_SCHWR, F_SCHLD, F_SCHPHI, F_SCHMRG, F_SCHG, F_SCHSIG, F_SCHLAG, F_GLRGB
+ ) = range(len(F_SLOTS))
 # float scalars (slot F_SCAL)
 (S_LO, S_HI, S_AMB, S_TWIN, S_MA, S_MB, S_DECAY, S_HYST, S_BLEND, S_HORIZON, S_RB0, S_RB1,
  S_NDECAY, S_NSWITCH, S_NCLIP, S_TRKLIM, S_TS, S_TRKBAND, S_SENSGAP, S_SENSMARGIN,
  S_SECH, S_OFFGAP, S_SURFGAP, S_GLRB, S_SECSETTLE, S_SCHDECAY, S_SCHBIAS, S_SCHENTER,
- S_SCHLEAVE, S_SCHCAP, S_SCHBANK) = range(31)
+ S_SCHLEAVE, S_SCHCAP, S_SCHBANK, S_GLRBN) = range(32)
 # int parameter vectors
 I_SLOTS = ("dims", "act", "amodel", "fidx", "is_stuck", "is_drift", "add_models", "add_act",
            "latched", "gave_up", "nparam", "contains",
@@ -119,6 +120,7 @@ X_GLRMEAN = _IDX["glr_mean"]
 X_SCHDC, X_SCHLL, X_SCHARM, X_SCHLEV, X_SCHSPRT, X_SCHEVS, X_SCHEVN, X_SCHAGE = (
     _IDX[k] for k in ("sch_dc", "sch_ll", "sch_armed", "sch_level", "sch_sprt", "sch_evS",
                       "sch_evn", "sch_age"))
+X_GLRBSUM = _IDX["glr_bsum"]
 
 # outputs, one row per batch row: floats u (2) | residual (p) | innovation (p) | sprt (p) |
 # fault_estimate (2) | bound (p) | tracking_error; ints actuator | kind | controller |
@@ -152,10 +154,11 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     from .isolation import _CONTAINS, _NPARAM, KINDS, UNKNOWN
     d = core.design
     obs, wp, sp, ip, mp = d.obs, d.whitening, d.sprt, d.isolation, d.mmst
-    scal = np.zeros(31)
+    scal = np.zeros(32)
     scal[S_TRKLIM], scal[S_TS], scal[S_TRKBAND] = core._trk_limit, d.T_s, core._trk_band
     scal[S_LO], scal[S_HI] = sp.lower, sp.upper
     scal[S_AMB] = ip.ambiguity_nats
+    scal[S_GLRBN] = d.glr_bias_nats
     scal[S_TWIN] = d.T_s * d.window_block
     scal[S_MA], scal[S_MB], scal[S_DECAY] = mp.a, mp.b, mp.decay
     scal[S_HYST], scal[S_BLEND] = mp.hysteresis, mp.blend_decay
@@ -207,6 +210,7 @@ def pack(core, state_offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
           "glr_den": d.glr_den if d.glr_den is not None else np.zeros(0),
           "glr_h": d.glr_nats if d.glr_nats is not None else np.zeros(0),
           "glr_hp": d.glr_hp if d.glr_hp is not None else np.zeros(0),
+          "glr_gb": d.glr_bias if d.glr_bias is not None else np.zeros(0),
           "sen_phi": np.zeros(0), "sen_den": np.zeros(0), "iso_wK": np.zeros(0),
           "sec_a": np.zeros(0), "sec_l": np.zeros(0), "off_Q": np.zeros(0),
           "pair_est": np.zeros(0), "pair_var": np.zeros(0), "sen_w": np.zeros(0),
@@ -1182,6 +1186,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
     glr_age = _sv(si, so, X_GLRAGE, NG, B)
     glr_k = _sv(si, so, X_GLRK, 1, B)[0]
     glr_mean = _sv(sf, so, X_GLRMEAN, p, B)
+    glr_bsum = _sv(sf, so, X_GLRBSUM, NG * NJ, B)
     decl_kind = _sv(si, so, X_DECLKIND, 1, B)[0]
     ext = dims[D_EXT] != 0
     sensors = dims[D_SENS] != 0
@@ -1745,11 +1750,24 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
         # the input less its slow mean (engine._glr, design.glr_highpass; none: empty)
         ghp = _fv(pf, pi, F_GLRHP)
         geta = np.empty(p)
+        # the onset gate (engine._glr, design.glr_bias; none: empty): per signature the
+        # steady direction a candidate's GLR must beat a constant bias along by S_GLRBN nats
+        gbf = _fv(pf, pi, F_GLRGB)
+        gon = gbf.size > 0
+        ggb = gbf.reshape((NJ, p)) if gon else np.zeros((NJ, p))
+        gated = np.zeros(NJ, np.bool_)
+        if gon:
+            for j in range(NJ):
+                for q in range(p):
+                    if ggb[j, q] != 0.0:
+                        gated[j] = True
+        gbn = scal[S_GLRBN]
         for b in range(B):
             if seed_now[b]:
                 for g in range(NG * NJ):
                     glr_num[g, b] = 0.0
                     glr_bnum[g, b] = 0.0
+                    glr_bsum[g, b] = 0.0
                 for g in range(NG):
                     glr_age[g, b] = -1
                 glr_k[b] = 0
@@ -1769,6 +1787,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for j in range(NJ):
                     glr_num[g * NJ + j, b] = 0.0
                     glr_bnum[g * NJ + j, b] = 0.0
+                    glr_bsum[g * NJ + j, b] = 0.0
                 glr_age[g, b] = 0
             for j in range(NJ):
                 gbest[j] = 0.0
@@ -1790,6 +1809,14 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                         glr_bnum[g * NJ + j, b] = w_
                         v = max(abs(v) - w_, 0.0)
                     lam = 0.5 * v ** 2 / gden[a, j]
+                    if gon:         # the onset gate: a constant bias along ggb[j] since k0
+                        acc = 0.0
+                        for q in range(p):
+                            acc += ggb[j, q] * geta[q]
+                        w_ = glr_bsum[g * NJ + j, b] + acc
+                        glr_bsum[g * NJ + j, b] = w_
+                        if gated[j] and not lam - 0.5 * w_ ** 2 / (a + 1.0) > gbn:
+                            lam = 0.0
                     gbest[j] = max(gbest[j], lam)
                 glr_age[g, b] = -1 if a + 1 >= Ng else a + 1
             glr_k[b] += 1
@@ -1935,6 +1962,7 @@ def step(pf, pi, sf, si, sb, y, ua, of, oi, ob):
                 for g in range(NG * NJ):
                     glr_num[g, b] = 0.0
                     glr_bnum[g, b] = 0.0
+                    glr_bsum[g, b] = 0.0
                 for g in range(NG):
                     glr_age[g, b] = -1
                 glr_k[b] = 0

@@ -105,6 +105,9 @@ The fields (name: shape, dtype -- meaning):
 * ``sch_sprt``: (B, p, S, 2) float -- the calm SPRT, and ``sch_evS``, ``sch_evn``:
   (B, p, S, 2, p), (B, p, S, 2) float, int -- its tests' evidence windows (sums of the calm
   residuals since each restarted, and their counts)
+* ``glr_bsum``: (B, G, J) float -- per GLR candidate and signature, the sum since its onset of
+  the innovations along the signature's steady direction (the onset gate, ``[sprt]
+  glr_bias_shapes``, ``design.glr_bias``; 0 without it)
 
 Dimensions: n plant states, p residual channels, S SPRT shifts, W window slots, N stacked bank
 states, nm bank models, n_add additive-fault models, ne uncertain entries of [A B]
@@ -238,6 +241,8 @@ FIELDS: dict[str, tuple[type[np.generic], tuple[str | int, ...]]] = {
     "sch_evS": (np.float64, ("p", "S", 2, "p")),
     "sch_evn": (np.int64, ("p", "S", 2)),
     "sch_age": (np.int64, ()),
+    # the GLR's onset gate (``[sprt] glr_bias_shapes``); after the others
+    "glr_bsum": (np.float64, ("G", "J")),
 }
 _DTYPES: tuple[type[np.generic], ...] = (np.float64, np.int64, np.bool_)
 
@@ -331,6 +336,7 @@ class CoreState:
     sch_evS: np.ndarray
     sch_evn: np.ndarray
     sch_age: np.ndarray
+    glr_bsum: np.ndarray
     # flat backing (float, int, bool buffers and the field offsets), None for separate arrays
     buffers: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, init=False, repr=False)
@@ -506,3 +512,4 @@ class StateAttributes:
     sch_evS = _StateField()
     sch_evn = _StateField()
     sch_age = _StateField()
+    glr_bsum = _StateField()
