@@ -304,7 +304,7 @@ class ObserverConfig:
     # the Kalman residual's start after a (re)seed: "exact" the time-varying predictor from the
     # seed's error covariance until the steady state (``core.observer.kalman_start``),
     # "steady" the steady-state gain from the first sample
-    kalman_start: str = "steady"
+    kalman_start: str = "exact"
     kalman_start_gust: float = 1.0     # the gust states' prior at the seed, x stationary (0..1)
 
     def validate(self, key: str) -> None:

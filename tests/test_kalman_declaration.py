@@ -68,9 +68,13 @@ def test_a_drift_is_named_a_drift_at_declaration(jsbsim_design):
 @pytest.mark.timeout(900)
 def test_without_the_rule_the_fault_flaps(jsbsim_design):
     """The test above can fail: the quiet-residual clear alone (the left-EA rule) clears the
-    0.05 rad step and declares it again (measured: 2 declarations per run within 3 s)."""
+    0.05 rad step and declares it again. With the exact Kalman start (``[observer]
+    kalman_start``, the default) the re-seed after a clear normalises the first innovations by
+    their own S_k, so the re-declaration comes seconds later (these rows: 1 declaration in
+    6.5 s, 2 in 12 s; with the steady gain 6-7 in 6.5 s): flown 12 s here."""
     d = dataclasses.replace(jsbsim_design, clear_on_nominal=False)
-    tr = _fly(d, "aileron:abrupt@1.0:magnitude=0.05")
+    fr = fault_rows([config.parse_fault_spec("aileron:abrupt@1.0:magnitude=0.05")] * ROWS)
+    tr = run_batch(d, fr, 12.0, seed=11, flight=Flight("aerosonde", "none"))
     assert (tr.detections >= 2).sum() >= ROWS // 2, tr.detections
 
 
