@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from glrtools import feed as _feed
 
 import config
 from aerosonde.linearise import airframe_config
@@ -32,18 +33,6 @@ def base(cfg):
 def _design(base, shapes=(), nats=0.0):
     return design(base.replace(sprt=dataclasses.replace(base.sprt, glr_bias_shapes=shapes,
                                                         glr_bias_nats=nats)), RATE)
-
-
-def _feed(d, eta):
-    """Replay eta (T, p) into the GLR of a one-row Core: (first alarm sample or -1, surface,
-    the core)."""
-    core = Core(d, 1, backend="numpy")
-    run, seed = np.ones(1, bool), np.zeros(1, bool)
-    for t in range(eta.shape[0]):
-        core._glr(eta[None, t], run, seed)
-        if core._glr_alarm[0]:
-            return t, int(core._glr_surface[0]), core
-    return -1, -1, core
 
 
 def _steady(base):

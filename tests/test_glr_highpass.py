@@ -11,6 +11,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from glrtools import feed as _feed
 
 import config
 from aerosonde.linearise import airframe_config
@@ -31,18 +32,6 @@ def base(cfg):
 def _design(base, hp):
     return design(base.replace(sprt=dataclasses.replace(base.sprt, glr_highpass_s=tuple(hp))),
                   RATE)
-
-
-def _feed(d, eta):
-    """Replay eta (T, p) into the GLR of a one-row Core: (first alarm sample or -1, surface,
-    the core)."""
-    core = Core(d, 1, backend="numpy")
-    run, seed = np.ones(1, bool), np.zeros(1, bool)
-    for t in range(eta.shape[0]):
-        core._glr(eta[None, t], run, seed)
-        if core._glr_alarm[0]:
-            return t, int(core._glr_surface[0]), core
-    return -1, -1, core
 
 
 def _slow_r_bias(sigma=1.0, rise_s=3.0):
