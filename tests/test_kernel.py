@@ -240,9 +240,11 @@ def test_one_step_agrees_with_reference(rate, quantised):
 # with the steady gain from the first sample (kalman_start = "steady", the option beside the
 # default exact start, which test_kalman_start_step_agrees_with_reference flies: with it these
 # flights clear nothing)
-KALMAN = {"observer": {"residual": "kalman", "kalman_start": "steady"}, "disturbance": {"bandwidth_rad_s": [0.0, 5.0]},
-          "robust": {"uncertainty": 0.0, "bound_gain": 0.0,
-                     "process_psd": [0.0, 0.0, 0.0, 1e-4, 1e-5]}}
+KALMAN: dict[str, dict] = {
+    "observer": {"residual": "kalman", "kalman_start": "steady"},
+    "disturbance": {"bandwidth_rad_s": [0.0, 5.0]},
+    "robust": {"uncertainty": 0.0, "bound_gain": 0.0,
+               "process_psd": [0.0, 0.0, 0.0, 1e-4, 1e-5]}}
 
 
 def test_kalman_residual_step_agrees_with_reference():
