@@ -17,3 +17,14 @@ def feed(d, eta: np.ndarray) -> tuple[int, int, Core]:
         if core._glr_alarm[0]:
             return t, int(core._glr_surface[0]), core
     return -1, -1, core
+
+
+def held_step(psi: np.ndarray, a: float, onset: int, samples: int) -> np.ndarray:
+    """The normalised innovations (samples, p) of a surface step of ``a`` rad from sample
+    ``onset`` on: ``a`` times its signature psi (N, p) (``Design.glr_psi``), held at its last
+    value after N samples."""
+    eta = np.zeros((samples, psi.shape[1]))
+    n = psi.shape[0]
+    eta[onset:onset + n] = a * psi
+    eta[onset + n:] = a * psi[-1]
+    return eta

@@ -13,6 +13,7 @@ import dataclasses
 import numpy as np
 import pytest
 from glrtools import feed as _feed
+from glrtools import held_step
 
 import config
 from aerosonde.linearise import airframe_config
@@ -52,11 +53,7 @@ def _aileron_step(base, a=0.05):
     """The normalised innovations of an aileron step of ``a`` rad from ONSET on (the design
     model's response, held at its last value)."""
     psi = np.asarray(_design(base).glr_psi)[:, 0]                             # (N, p)
-    eta = np.zeros((SAMPLES, 5))
-    n = psi.shape[0]
-    eta[ONSET:ONSET + n] = a * psi
-    eta[ONSET + n:] = a * psi[-1]
-    return eta
+    return held_step(psi, a, ONSET, SAMPLES)
 
 
 def test_held_bias_alarms_today_and_not_with_the_gate(base):
